@@ -1,0 +1,95 @@
+//! The input arguments every subcommand shares, and loading a volume from
+//! them (through `partition`, which owns every reader).
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use flexblock_partition::{parse_dims, parse_spacing, Endian, RawLayout, RawSource, Volume, VoxelType};
+use std::path::PathBuf;
+
+/// Where volume data comes from. Without a path, the built-in procedural
+/// volume (mostly empty space with a few separated features) is used.
+#[derive(Args, Debug, Clone)]
+pub struct InputArgs {
+    /// Raw volume file (slices back to back, x fastest, then y, then z).
+    /// Omit it to use the built-in demo volume.
+    #[arg(value_name = "VOLUME")]
+    pub input: Option<PathBuf>,
+
+    /// Voxel counts of the raw volume, as XxYxZ (e.g. 128x128x84).
+    #[arg(long, value_name = "XxYxZ", value_parser = dims_parser)]
+    pub dims: Option<[u32; 3]>,
+
+    /// Voxel type of the raw volume: u8, u16, i16 or f32 (rgb8 and rgba8 are
+    /// read by `prep`, not rendered yet).
+    #[arg(long, value_name = "TYPE", value_parser = voxel_parser)]
+    pub voxel: Option<VoxelType>,
+
+    /// Byte order of multi-byte voxels.
+    #[arg(long, value_name = "little|big", default_value = "little", value_parser = endian_parser)]
+    pub endian: Endian,
+
+    /// Bytes of header to skip before the first voxel.
+    #[arg(long, value_name = "BYTES", default_value_t = 0)]
+    pub offset: u64,
+
+    /// World-space distance between voxel centres, as SX,SY,SZ (or one
+    /// number for all three).
+    #[arg(long, value_name = "SX,SY,SZ", default_value = "1,1,1", value_parser = spacing_parser)]
+    pub spacing: [f32; 3],
+
+    /// Side length of the built-in demo volume (used when no VOLUME is given).
+    #[arg(long, value_name = "N", default_value_t = 128)]
+    pub demo_size: u32,
+}
+
+fn dims_parser(s: &str) -> Result<[u32; 3], String> {
+    parse_dims(s).map_err(|e| e.to_string())
+}
+fn voxel_parser(s: &str) -> Result<VoxelType, String> {
+    s.parse().map_err(|e: flexblock_partition::Error| e.to_string())
+}
+fn endian_parser(s: &str) -> Result<Endian, String> {
+    s.parse().map_err(|e: flexblock_partition::Error| e.to_string())
+}
+fn spacing_parser(s: &str) -> Result<[f32; 3], String> {
+    parse_spacing(s).map_err(|e| e.to_string())
+}
+
+impl InputArgs {
+    /// A short name of the input, for metadata and messages.
+    pub fn describe(&self) -> String {
+        match &self.input {
+            Some(p) => p.display().to_string(),
+            None => format!("built-in demo volume {0}x{0}x{0} u8", self.demo_size),
+        }
+    }
+
+    /// The raw layout the flags describe (requires `--dims` and `--voxel`).
+    pub fn raw_layout(&self) -> Result<RawLayout> {
+        let (Some(dims), Some(voxel)) = (self.dims, self.voxel) else {
+            bail!("a raw volume needs --dims XxYxZ and --voxel TYPE");
+        };
+        Ok(RawLayout {
+            dims,
+            voxel,
+            endian: self.endian,
+            offset: self.offset,
+            spacing: self.spacing,
+        })
+    }
+
+    /// Loads the whole volume into memory.
+    pub fn load_volume(&self) -> Result<Volume> {
+        let Some(path) = &self.input else {
+            if !(2..=1024).contains(&self.demo_size) {
+                bail!("--demo-size must be between 2 and 1024, got {}", self.demo_size);
+            }
+            let mut v = flexblock_partition::procedural::demo(self.demo_size);
+            v.spacing = self.spacing;
+            return Ok(v);
+        };
+        let layout = self.raw_layout()?;
+        let mut src = RawSource::open(path, layout)?;
+        Volume::load(&mut src).with_context(|| format!("reading {}", path.display()))
+    }
+}

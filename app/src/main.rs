@@ -1,0 +1,71 @@
+//! `flexblock`: the command-line front end. It parses arguments, shows
+//! progress and wires the library crates together; no algorithm lives here.
+
+mod input;
+mod render;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use input::InputArgs;
+
+/// flexblock renders volumes far larger than one machine's memory: it
+/// preprocesses out of core, partitions for load balance, and ray casts or
+/// ray traces on the GPU (Vulkan).
+///
+/// Every subcommand takes the same input arguments: a raw VOLUME with
+/// --dims, --voxel, --endian, --offset and --spacing, or no VOLUME for the
+/// built-in demo volume.
+///
+/// Examples:
+///   flexblock render --output out/demo.exr
+///   flexblock render head.raw --dims 128x128x84 --voxel u8 --offset 62 --shading
+///   flexblock render ct.raw --dims 512x512x300 --voxel i16 --endian big --spacing 0.5,0.5,1
+#[derive(Parser, Debug)]
+#[command(name = "flexblock", version, about, long_about, verbatim_doc_comment)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Ray cast a volume on the GPU to an RGBA32F EXR and a PNG preview.
+    Render(render::RenderArgs),
+    /// Preprocess out of core: segment, crop, write a cropped-slice store.
+    Prep(InputOnly),
+    /// Partition a store for N render nodes and compare partitioners.
+    Partition(InputOnly),
+    /// Ray trace a scene with per-cell ray queues (CPU reference).
+    Trace(InputOnly),
+}
+
+/// Arguments of subcommands that later work fills in.
+#[derive(clap::Args, Debug)]
+struct InputOnly {
+    #[command(flatten)]
+    input: InputArgs,
+}
+
+fn main() {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info"))
+        .format_target(false)
+        .init();
+    let cli = Cli::parse();
+    if let Err(e) = run(cli) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Render(args) => render::run(&args),
+        Command::Prep(_) => not_yet("prep", 3, "out-of-core data management"),
+        Command::Partition(_) => not_yet("partition", 4, "load-balanced partitioning"),
+        Command::Trace(_) => not_yet("trace", 5, "ray tracing with cell ray queues"),
+    }
+}
+
+fn not_yet(cmd: &str, issue: u32, what: &str) -> Result<()> {
+    anyhow::bail!("`flexblock {cmd}` is not implemented yet: it arrives with issue #{issue} ({what})")
+}

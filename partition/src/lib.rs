@@ -1,0 +1,25 @@
+//! The data side of flexblock, with no GPU and no notion of rays.
+//!
+//! Volume data enters flexblock here and nowhere else: a [`SliceSource`]
+//! yields one z-slice at a time as a typed buffer (the raw reader,
+//! [`RawSource`], is the first), so that preprocessing can stream volumes far
+//! larger than memory. Small volumes can be gathered into an in-memory
+//! [`Volume`] (tests, the reference ray caster, single-GPU rendering), and
+//! [`procedural`] builds closed-form volumes for tests and the demo.
+//! Extents everywhere are half-open voxel boxes, [`Box3`].
+//!
+//! Later stages (region growing, the cropped-slice store, slab projections,
+//! bricks, partitioners and the flex-block tree) extend this crate.
+
+mod box3;
+mod error;
+pub mod procedural;
+mod source;
+mod voxel;
+mod volume;
+
+pub use box3::Box3;
+pub use error::{Error, Result};
+pub use source::{parse_dims, parse_spacing, RawLayout, RawSource, SliceSource};
+pub use voxel::{Endian, VoxelType};
+pub use volume::{sanitize_f32, Volume, VoxelData};

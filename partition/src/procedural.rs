@@ -1,0 +1,96 @@
+//! Closed-form volumes: the built-in demo volume and test volumes whose
+//! every voxel is known without a data file.
+
+use crate::{Volume, VoxelData};
+use std::f32::consts::TAU;
+
+/// A `u8` volume of `dims` whose voxel `(x, y, z)` is `f(x, y, z)`, rounded
+/// and clamped to 0..=255.
+pub fn from_fn_u8(dims: [u32; 3], spacing: [f32; 3], f: impl Fn(f32, f32, f32) -> f32) -> Volume {
+    let mut v = Vec::with_capacity(dims.iter().map(|&d| d as usize).product());
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                v.push(f(x as f32, y as f32, z as f32).round().clamp(0.0, 255.0) as u8);
+            }
+        }
+    }
+    Volume {
+        dims,
+        spacing,
+        data: VoxelData::U8(v),
+    }
+}
+
+/// An `f32` volume of `dims` whose voxel `(x, y, z)` is `f(x, y, z)`.
+pub fn from_fn_f32(dims: [u32; 3], spacing: [f32; 3], f: impl Fn(f32, f32, f32) -> f32) -> Volume {
+    let mut v = Vec::with_capacity(dims.iter().map(|&d| d as usize).product());
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                v.push(f(x as f32, y as f32, z as f32));
+            }
+        }
+    }
+    Volume {
+        dims,
+        spacing,
+        data: VoxelData::F32(v),
+    }
+}
+
+/// The embedded default volume: `n³` u8 voxels, mostly empty (value 0), with
+/// separated features so that cropping and partitioning have work to do:
+/// two dense soft blobs of different sizes, a torus, a thin helix running
+/// along z, and a hollow shell. Values span 0..=255 with smooth falloff, so
+/// gradients (shading) are meaningful.
+pub fn demo(n: u32) -> Volume {
+    let s = n as f32;
+    from_fn_u8([n; 3], [1.0; 3], move |x, y, z| {
+        let (u, v, w) = ((x + 0.5) / s, (y + 0.5) / s, (z + 0.5) / s);
+        let d = |a: [f32; 3]| ((u - a[0]).powi(2) + (v - a[1]).powi(2) + (w - a[2]).powi(2)).sqrt();
+        let mut val: f32 = 0.0;
+        // Dense blobs: a big one and a small one in opposite corners.
+        val = val.max(240.0 * smooth_bump(d([0.28, 0.30, 0.30]), 0.16));
+        val = val.max(200.0 * smooth_bump(d([0.74, 0.72, 0.26]), 0.09));
+        // Torus in the plane z = 0.72 around (0.3, 0.7).
+        let ring = (((u - 0.30).powi(2) + (v - 0.70).powi(2)).sqrt() - 0.14).hypot(w - 0.72);
+        val = val.max(170.0 * smooth_bump(ring, 0.045));
+        // Thin helix along z around (0.72, 0.72), radius 0.08, 2.5 turns.
+        let phase = TAU * 2.5 * w;
+        let (hx, hy) = (0.72 + 0.08 * phase.cos(), 0.72 + 0.08 * phase.sin());
+        let helix = (u - hx).hypot(v - hy);
+        if (0.40..0.95).contains(&w) {
+            val = val.max(130.0 * smooth_bump(helix, 0.025));
+        }
+        // Hollow shell: a thin spherical surface.
+        let shell = (d([0.70, 0.28, 0.74]) - 0.11).abs();
+        val = val.max(110.0 * smooth_bump(shell, 0.02));
+        val
+    })
+}
+
+/// 1 at distance 0, falling smoothly to exactly 0 at distance `r` and beyond.
+fn smooth_bump(dist: f32, r: f32) -> f32 {
+    let t = (1.0 - dist / r).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn demo_is_mostly_empty_with_separated_features() {
+        let v = demo(64);
+        let VoxelData::U8(d) = &v.data else {
+            panic!("demo is u8")
+        };
+        let nonzero = d.iter().filter(|&&x| x > 0).count() as f64 / d.len() as f64;
+        assert!(nonzero > 0.01 && nonzero < 0.25, "non-empty fraction {nonzero}");
+        assert!(d.iter().any(|&x| x > 200));
+        // Centre of the big blob is dense; a corner is empty.
+        assert!(d[v.index(18, 19, 19)] > 200);
+        assert_eq!(d[v.index(0, 0, 63)], 0);
+    }
+}

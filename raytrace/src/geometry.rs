@@ -1,0 +1,145 @@
+//! Where a volume sits in world space, rays, and robust ray-box clipping.
+
+use glam::Vec3;
+
+/// A ray `p(t) = origin + t·dir` with `|dir| = 1`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    pub origin: Vec3,
+    pub dir: Vec3,
+}
+
+/// A closed axis-aligned box in world space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    pub lo: Vec3,
+    pub hi: Vec3,
+}
+
+impl Aabb {
+    /// The parameter interval `[t0, t1]` where `ray` is inside the closed
+    /// box, or `None` when it misses. A direction component that is exactly
+    /// zero never divides: the ray is inside that slab iff its origin is
+    /// (boundary included), so axis-parallel and grazing rays are exact.
+    pub fn clip(&self, ray: &Ray) -> Option<(f32, f32)> {
+        let (mut t0, mut t1) = (f32::NEG_INFINITY, f32::INFINITY);
+        for a in 0..3 {
+            let (o, d) = (ray.origin[a], ray.dir[a]);
+            if d == 0.0 {
+                if o < self.lo[a] || o > self.hi[a] {
+                    return None;
+                }
+            } else {
+                let (ta, tb) = ((self.lo[a] - o) / d, (self.hi[a] - o) / d);
+                t0 = t0.max(ta.min(tb));
+                t1 = t1.min(ta.max(tb));
+            }
+        }
+        (t0 <= t1).then_some((t0, t1))
+    }
+}
+
+/// The world placement of a voxel grid (ALGORITHMS.md §9): voxel `(i, j, k)`
+/// has its centre at `origin + (i, j, k) ∘ spacing`; the volume box spans the
+/// centres' half-voxel neighbourhood.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VolumeGeometry {
+    pub dims: [u32; 3],
+    pub spacing: Vec3,
+    /// World position of the centre of voxel (0, 0, 0).
+    pub origin: Vec3,
+}
+
+impl VolumeGeometry {
+    /// The grid centred on the world origin.
+    pub fn centered(dims: [u32; 3], spacing: [f32; 3]) -> Self {
+        let spacing = Vec3::from(spacing);
+        let extent = (Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32) - 1.0) * spacing;
+        Self {
+            dims,
+            spacing,
+            origin: -0.5 * extent,
+        }
+    }
+
+    /// The volume box.
+    pub fn bounds(&self) -> Aabb {
+        let d = Vec3::new(self.dims[0] as f32, self.dims[1] as f32, self.dims[2] as f32);
+        Aabb {
+            lo: self.origin - 0.5 * self.spacing,
+            hi: self.origin + (d - 0.5) * self.spacing,
+        }
+    }
+
+    /// Continuous voxel coordinates of world point `p` (integers at centres).
+    pub fn to_voxel(&self, p: Vec3) -> Vec3 {
+        (p - self.origin) / self.spacing
+    }
+
+    /// World-space centre of the volume box.
+    pub fn center(&self) -> Vec3 {
+        let b = self.bounds();
+        0.5 * (b.lo + b.hi)
+    }
+
+    /// Length of the box diagonal.
+    pub fn diagonal(&self) -> f32 {
+        let b = self.bounds();
+        (b.hi - b.lo).length()
+    }
+
+    /// The smallest spacing: one voxel of it is the default reference length.
+    pub fn min_spacing(&self) -> f32 {
+        self.spacing.min_element()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clip_handles_zero_components_and_faces() {
+        let b = Aabb {
+            lo: Vec3::splat(-1.0),
+            hi: Vec3::splat(1.0),
+        };
+        let r = Ray {
+            origin: Vec3::new(-5.0, 0.0, 0.0),
+            dir: Vec3::X,
+        };
+        assert_eq!(b.clip(&r), Some((4.0, 6.0)));
+        // Grazing along the face y = 1 and along the edge y = z = 1: inside.
+        let graze = Ray {
+            origin: Vec3::new(-5.0, 1.0, 0.0),
+            dir: Vec3::X,
+        };
+        assert_eq!(b.clip(&graze), Some((4.0, 6.0)));
+        let edge = Ray {
+            origin: Vec3::new(-5.0, 1.0, 1.0),
+            dir: Vec3::X,
+        };
+        assert_eq!(b.clip(&edge), Some((4.0, 6.0)));
+        let miss = Ray {
+            origin: Vec3::new(-5.0, 1.0 + 1e-6, 0.0),
+            dir: Vec3::X,
+        };
+        assert_eq!(b.clip(&miss), None);
+        // Through the corner diagonally: a single point.
+        let corner = Ray {
+            origin: Vec3::new(2.0, 2.0, 0.0),
+            dir: Vec3::new(-1.0, -1.0, 0.0).normalize(),
+        };
+        assert!(b.clip(&corner).is_some());
+    }
+
+    #[test]
+    fn geometry_places_centres() {
+        let g = VolumeGeometry::centered([4, 2, 1], [1.0, 2.0, 3.0]);
+        assert_eq!(g.origin, Vec3::new(-1.5, -1.0, 0.0));
+        let b = g.bounds();
+        assert_eq!(b.lo, Vec3::new(-2.0, -2.0, -1.5));
+        assert_eq!(b.hi, Vec3::new(2.0, 2.0, 1.5));
+        assert_eq!(g.to_voxel(Vec3::new(1.5, 1.0, 0.0)), Vec3::new(3.0, 1.0, 0.0));
+    }
+}

@@ -1,0 +1,25 @@
+//! Rays on the CPU, with no GPU.
+//!
+//! This crate owns what the CPU tracer and the GPU passes share: the
+//! [`Camera`] that turns pixels into rays, the [`TransferFunction`] that turns
+//! data values into colour and opacity, the volume's world placement
+//! ([`VolumeGeometry`]), the [`RaycastSettings`] of a frame, and the [`Image`]
+//! type with its EXR (with metadata) and PNG writers. Its reference volume
+//! integrator ([`integrator::render`]) implements ALGORITHMS.md §9 in plain
+//! Rust (rayon over rows) and is the oracle the GPU ray-cast pass is tested
+//! against. Scenes, ray queues and the cell-tree (§10) extend this crate.
+
+mod camera;
+mod error;
+mod geometry;
+mod image;
+pub mod integrator;
+mod settings;
+mod transfer;
+
+pub use camera::{Camera, Projection, RayGenerator};
+pub use error::{Error, Result};
+pub use geometry::{Aabb, Ray, VolumeGeometry};
+pub use image::{Image, ImageMetadata};
+pub use settings::{Filter, Phong, RaycastSettings};
+pub use transfer::{ControlPoint, TransferFunction};

@@ -3,7 +3,9 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexblock_partition::{parse_dims, parse_spacing, Endian, RawLayout, RawSource, Volume, VoxelType};
+use flexblock_partition::{
+    parse_dims, parse_spacing, Endian, RawLayout, RawSource, Volume, VoxelType,
+};
 use std::path::PathBuf;
 
 /// Where volume data comes from. Without a path, the built-in procedural
@@ -46,10 +48,12 @@ fn dims_parser(s: &str) -> Result<[u32; 3], String> {
     parse_dims(s).map_err(|e| e.to_string())
 }
 fn voxel_parser(s: &str) -> Result<VoxelType, String> {
-    s.parse().map_err(|e: flexblock_partition::Error| e.to_string())
+    s.parse()
+        .map_err(|e: flexblock_partition::Error| e.to_string())
 }
 fn endian_parser(s: &str) -> Result<Endian, String> {
-    s.parse().map_err(|e: flexblock_partition::Error| e.to_string())
+    s.parse()
+        .map_err(|e: flexblock_partition::Error| e.to_string())
 }
 fn spacing_parser(s: &str) -> Result<[f32; 3], String> {
     parse_spacing(s).map_err(|e| e.to_string())
@@ -82,7 +86,10 @@ impl InputArgs {
     pub fn load_volume(&self) -> Result<Volume> {
         let Some(path) = &self.input else {
             if !(2..=1024).contains(&self.demo_size) {
-                bail!("--demo-size must be between 2 and 1024, got {}", self.demo_size);
+                bail!(
+                    "--demo-size must be between 2 and 1024, got {}",
+                    self.demo_size
+                );
             }
             let mut v = flexblock_partition::procedural::demo(self.demo_size);
             v.spacing = self.spacing;

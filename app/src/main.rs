@@ -67,5 +67,7 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn not_yet(cmd: &str, issue: u32, what: &str) -> Result<()> {
-    anyhow::bail!("`flexblock {cmd}` is not implemented yet: it arrives with issue #{issue} ({what})")
+    anyhow::bail!(
+        "`flexblock {cmd}` is not implemented yet: it arrives with issue #{issue} ({what})"
+    )
 }

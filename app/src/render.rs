@@ -12,5 +12,10 @@ pub struct RenderArgs {
 
 pub fn run(args: &RenderArgs) -> Result<()> {
     let v = args.input.load_volume()?;
-    anyhow::bail!("GPU rendering of {}x{}x{} is not wired yet", v.dims[0], v.dims[1], v.dims[2])
+    anyhow::bail!(
+        "GPU rendering of {}x{}x{} is not wired yet",
+        v.dims[0],
+        v.dims[1],
+        v.dims[2]
+    )
 }

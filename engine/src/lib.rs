@@ -1,3 +1,35 @@
-//! The GPU side of flexblock (ash + gpu-allocator): device, memory,
-//! profiler and passes. It consumes the plain data of `partition` and
-//! `raytrace` and never parses volume files.
+//! The GPU side of flexblock, on ash + gpu-allocator.
+//!
+//! A [`Device`] owns the instance (with the Khronos validation layer in
+//! debug builds and tests), the chosen physical device, one compute queue,
+//! the allocator and a timeline semaphore on which every [`Submission`] is
+//! tracked; resources are `{ raw, desc, allocation }` structs released
+//! explicitly or after a submission. A [`GpuVolume`] is a volume from
+//! `partition` in a 3D texture; the [`RaycastPass`] renders it with the
+//! math of `raytrace`'s reference integrator, timed by the [`Profiler`];
+//! the [`Renderer`] turns one [`Frame`] into a `raytrace::Image`.
+//! `ash` and `gpu_allocator` are re-exported so every crate uses the same
+//! versions.
+
+pub use ash;
+pub use gpu_allocator;
+
+pub mod conv;
+mod debug;
+mod device;
+mod error;
+mod memory;
+mod pipeline;
+mod profiler;
+mod raycast;
+mod renderer;
+mod volume;
+
+pub use device::{Device, DeviceInfo, DeviceOptions, Submission, Validation};
+pub use error::{Error, Result};
+pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
+pub use pipeline::ComputePipeline;
+pub use profiler::{PassTime, Profiler};
+pub use raycast::{RaycastFrame, RaycastPass};
+pub use renderer::{Frame, Rendered, Renderer};
+pub use volume::GpuVolume;

@@ -104,7 +104,9 @@ mod tests {
         assert!(b.contains([1, 9, 7]) && !b.contains([6, 9, 7]));
         let c = b.intersect(&Box3::new([3, 0, 0], [100, 8, 100]));
         assert_eq!(c, Box3::new([3, 6, 7], [6, 8, 8]));
-        assert!(b.intersect(&Box3::new([50, 50, 50], [60, 60, 60])).is_empty());
+        assert!(b
+            .intersect(&Box3::new([50, 50, 50], [60, 60, 60]))
+            .is_empty());
     }
 
     #[test]

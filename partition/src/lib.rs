@@ -15,11 +15,11 @@ mod box3;
 mod error;
 pub mod procedural;
 mod source;
-mod voxel;
 mod volume;
+mod voxel;
 
 pub use box3::Box3;
 pub use error::{Error, Result};
 pub use source::{parse_dims, parse_spacing, RawLayout, RawSource, SliceSource};
-pub use voxel::{Endian, VoxelType};
 pub use volume::{sanitize_f32, Volume, VoxelData};
+pub use voxel::{Endian, VoxelType};

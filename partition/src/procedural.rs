@@ -87,7 +87,10 @@ mod tests {
             panic!("demo is u8")
         };
         let nonzero = d.iter().filter(|&&x| x > 0).count() as f64 / d.len() as f64;
-        assert!(nonzero > 0.01 && nonzero < 0.25, "non-empty fraction {nonzero}");
+        assert!(
+            nonzero > 0.01 && nonzero < 0.25,
+            "non-empty fraction {nonzero}"
+        );
         assert!(d.iter().any(|&x| x > 200));
         // Centre of the big blob is dense; a corner is empty.
         assert!(d[v.index(18, 19, 19)] > 200);

@@ -86,7 +86,10 @@ impl RawSource {
         if actual != expected {
             let [x, y, z] = layout.dims;
             let what = if layout.offset > 0 {
-                format!("{x}x{y}x{z} {} after a {}-byte header", layout.voxel, layout.offset)
+                format!(
+                    "{x}x{y}x{z} {} after a {}-byte header",
+                    layout.voxel, layout.offset
+                )
             } else {
                 format!("{x}x{y}x{z} {}", layout.voxel)
             };
@@ -254,24 +257,43 @@ mod tests {
             bytes.extend_from_slice(&(v * 300).to_be_bytes());
         }
         let f = file_with(&bytes);
-        let mut src =
-            RawSource::open(f.path(), layout([2, 2, 2], VoxelType::U16, Endian::Big, 5)).expect("open");
-        assert_eq!(src.read_slice(1).expect("slice"), VoxelData::U16(vec![1200, 1500, 1800, 2100]));
-        assert!(matches!(src.read_slice(2), Err(Error::SliceOutOfRange { index: 2, count: 2 })));
+        let mut src = RawSource::open(f.path(), layout([2, 2, 2], VoxelType::U16, Endian::Big, 5))
+            .expect("open");
+        assert_eq!(
+            src.read_slice(1).expect("slice"),
+            VoxelData::U16(vec![1200, 1500, 1800, 2100])
+        );
+        assert!(matches!(
+            src.read_slice(2),
+            Err(Error::SliceOutOfRange { index: 2, count: 2 })
+        ));
     }
 
     #[test]
     fn size_mismatch_names_file_and_sizes() {
         let f = file_with(&[0u8; 7]);
-        let err = RawSource::open(f.path(), layout([2, 2, 2], VoxelType::U8, Endian::Little, 0))
-            .expect_err("short file");
+        let err = RawSource::open(
+            f.path(),
+            layout([2, 2, 2], VoxelType::U8, Endian::Little, 0),
+        )
+        .expect_err("short file");
         let msg = err.to_string();
         assert!(msg.contains(&f.path().display().to_string()), "{msg}");
-        assert!(msg.contains("7 bytes") && msg.contains("needs 8 bytes"), "{msg}");
+        assert!(
+            msg.contains("7 bytes") && msg.contains("needs 8 bytes"),
+            "{msg}"
+        );
         let f = file_with(&[0u8; 9]);
         assert!(matches!(
-            RawSource::open(f.path(), layout([2, 2, 2], VoxelType::U8, Endian::Little, 0)),
-            Err(Error::FileSize { actual: 9, expected: 8, .. })
+            RawSource::open(
+                f.path(),
+                layout([2, 2, 2], VoxelType::U8, Endian::Little, 0)
+            ),
+            Err(Error::FileSize {
+                actual: 9,
+                expected: 8,
+                ..
+            })
         ));
     }
 
@@ -297,7 +319,10 @@ mod tests {
 
     #[test]
     fn decodes_every_type() {
-        assert_eq!(decode(&[1, 2], VoxelType::U8, Endian::Little), VoxelData::U8(vec![1, 2]));
+        assert_eq!(
+            decode(&[1, 2], VoxelType::U8, Endian::Little),
+            VoxelData::U8(vec![1, 2])
+        );
         assert_eq!(
             decode(&(-5i16).to_le_bytes(), VoxelType::I16, Endian::Little),
             VoxelData::I16(vec![-5])
@@ -306,6 +331,9 @@ mod tests {
             decode(&1.5f32.to_be_bytes(), VoxelType::F32, Endian::Big),
             VoxelData::F32(vec![1.5])
         );
-        assert_eq!(decode(&[1, 2, 3], VoxelType::Rgb8, Endian::Little).voxel_count(), 1);
+        assert_eq!(
+            decode(&[1, 2, 3], VoxelType::Rgb8, Endian::Little).voxel_count(),
+            1
+        );
     }
 }

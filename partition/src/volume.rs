@@ -179,14 +179,18 @@ impl Volume {
 }
 
 /// The rendering rule for non-finite `f32` voxels, shared by every sampler
-/// (CPU reference and GPU upload): `±Inf` becomes `±f32::MAX`, so that
-/// interpolation stays finite; `NaN` is kept, and a sample whose
-/// interpolation touches a NaN voxel is transparent. No NaN reaches an image.
+/// (CPU reference and GPU upload): NaN and ±Inf voxels are *missing data*
+/// and become NaN. NaN propagates through any arithmetic, so a sample whose
+/// interpolation touches a missing voxel is NaN on every device, and the
+/// samplers make it transparent (and a gradient touching one shades the
+/// sample ambient only). No NaN reaches an image. (Mapping ±Inf to ±MAX
+/// instead was tried: whether `mix(−MAX, MAX, t)` overflows then depends
+/// on the interpolation formula a driver uses, so CPU and GPU disagreed.)
 pub fn sanitize_f32(v: f32) -> f32 {
-    if v.is_infinite() {
-        v.signum() * f32::MAX
-    } else {
+    if v.is_finite() {
         v
+    } else {
+        f32::NAN
     }
 }
 
@@ -203,10 +207,11 @@ mod tests {
     }
 
     #[test]
-    fn sanitize_keeps_nan_clamps_inf() {
-        assert_eq!(sanitize_f32(f32::INFINITY), f32::MAX);
-        assert_eq!(sanitize_f32(f32::NEG_INFINITY), -f32::MAX);
+    fn sanitize_marks_non_finite_missing() {
+        assert!(sanitize_f32(f32::INFINITY).is_nan());
+        assert!(sanitize_f32(f32::NEG_INFINITY).is_nan());
         assert!(sanitize_f32(f32::NAN).is_nan());
+        assert_eq!(sanitize_f32(f32::MAX), f32::MAX);
         assert_eq!(sanitize_f32(3.5), 3.5);
     }
 

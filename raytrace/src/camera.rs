@@ -69,22 +69,28 @@ impl Camera {
     pub fn validate(&self) -> Result<()> {
         let finite = self.eye.is_finite() && self.target.is_finite() && self.up.is_finite();
         if !finite {
-            return Err(Error::invalid("camera", "eye, target and up must be finite"));
+            return Err(Error::invalid(
+                "camera",
+                "eye, target and up must be finite",
+            ));
         }
         let f = self.target - self.eye;
         if f.length() <= f32::EPSILON * self.eye.length().max(1.0) {
             return Err(Error::invalid("camera", "eye and target coincide"));
         }
         if f.normalize().cross(self.up).length() < 1e-6 {
-            return Err(Error::invalid("camera", "up is parallel to the view direction"));
+            return Err(Error::invalid(
+                "camera",
+                "up is parallel to the view direction",
+            ));
         }
         match self.projection {
             Projection::Orthographic { height } if !(height.is_finite() && height > 0.0) => {
                 Err(Error::invalid("camera", "orthographic height must be > 0"))
             }
-            Projection::Perspective { fovy_deg } if !(fovy_deg > 0.0 && fovy_deg < 179.0) => {
-                Err(Error::invalid("camera", "field of view must be in (0, 179) degrees"))
-            }
+            Projection::Perspective { fovy_deg } if !(fovy_deg > 0.0 && fovy_deg < 179.0) => Err(
+                Error::invalid("camera", "field of view must be in (0, 179) degrees"),
+            ),
             _ => Ok(()),
         }
     }
@@ -93,7 +99,10 @@ impl Camera {
     pub fn rays(&self, width: u32, height: u32) -> Result<RayGenerator> {
         self.validate()?;
         if width == 0 || height == 0 {
-            return Err(Error::invalid("image size", "width and height must be at least 1"));
+            return Err(Error::invalid(
+                "image size",
+                "width and height must be at least 1",
+            ));
         }
         let forward = (self.target - self.eye).normalize();
         let r = forward.cross(self.up).normalize();
@@ -121,7 +130,12 @@ impl Camera {
             Projection::Perspective { fovy_deg } => format!("perspective fovy={fovy_deg}"),
         };
         let v = |v: Vec3| format!("{},{},{}", v.x, v.y, v.z);
-        format!("{p} eye={} target={} up={}", v(self.eye), v(self.target), v(self.up))
+        format!(
+            "{p} eye={} target={} up={}",
+            v(self.eye),
+            v(self.target),
+            v(self.up)
+        )
     }
 }
 
@@ -164,7 +178,13 @@ mod tests {
 
     #[test]
     fn perspective_centre_ray_looks_at_target() {
-        let cam = Camera::orbit(Vec3::ONE, 5.0, 30.0, 20.0, Projection::Perspective { fovy_deg: 40.0 });
+        let cam = Camera::orbit(
+            Vec3::ONE,
+            5.0,
+            30.0,
+            20.0,
+            Projection::Perspective { fovy_deg: 40.0 },
+        );
         let g = cam.rays(3, 3).expect("rays");
         let r = g.ray(1, 1);
         let to_target = (Vec3::ONE - r.origin).normalize();
@@ -173,13 +193,25 @@ mod tests {
 
     #[test]
     fn degenerate_cameras_are_errors() {
-        let mut cam = Camera::orbit(Vec3::ZERO, 2.0, 0.0, 0.0, Projection::Perspective { fovy_deg: 40.0 });
+        let mut cam = Camera::orbit(
+            Vec3::ZERO,
+            2.0,
+            0.0,
+            0.0,
+            Projection::Perspective { fovy_deg: 40.0 },
+        );
         cam.up = cam.target - cam.eye;
         assert!(cam.rays(8, 8).is_err());
         cam.up = Vec3::Y;
         cam.target = cam.eye;
         assert!(cam.rays(8, 8).is_err());
-        let ok = Camera::orbit(Vec3::ZERO, 2.0, 0.0, 0.0, Projection::Orthographic { height: 1.0 });
+        let ok = Camera::orbit(
+            Vec3::ZERO,
+            2.0,
+            0.0,
+            0.0,
+            Projection::Orthographic { height: 1.0 },
+        );
         assert!(ok.rays(0, 8).is_err());
     }
 }

@@ -64,7 +64,11 @@ impl VolumeGeometry {
 
     /// The volume box.
     pub fn bounds(&self) -> Aabb {
-        let d = Vec3::new(self.dims[0] as f32, self.dims[1] as f32, self.dims[2] as f32);
+        let d = Vec3::new(
+            self.dims[0] as f32,
+            self.dims[1] as f32,
+            self.dims[2] as f32,
+        );
         Aabb {
             lo: self.origin - 0.5 * self.spacing,
             hi: self.origin + (d - 0.5) * self.spacing,
@@ -140,6 +144,9 @@ mod tests {
         let b = g.bounds();
         assert_eq!(b.lo, Vec3::new(-2.0, -2.0, -1.5));
         assert_eq!(b.hi, Vec3::new(2.0, 2.0, 1.5));
-        assert_eq!(g.to_voxel(Vec3::new(1.5, 1.0, 0.0)), Vec3::new(3.0, 1.0, 0.0));
+        assert_eq!(
+            g.to_voxel(Vec3::new(1.5, 1.0, 0.0)),
+            Vec3::new(3.0, 1.0, 0.0)
+        );
     }
 }

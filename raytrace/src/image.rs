@@ -66,7 +66,10 @@ impl Image {
     }
 
     fn write_exr_to(&self, path: &Path) -> Result<()> {
-        use exr::prelude::{AttributeValue, Encoding, Layer, LayerAttributes, SpecificChannels, Text, Vec2, WritableImage};
+        use exr::prelude::{
+            AttributeValue, Encoding, Layer, LayerAttributes, SpecificChannels, Text, Vec2,
+            WritableImage,
+        };
         let w = self.width as usize;
         let pixels = &self.pixels;
         let mut attrs = LayerAttributes::named("rgba");
@@ -125,7 +128,11 @@ impl Image {
     pub fn write_png(&self, path: &Path, background: [f32; 3]) -> Result<()> {
         let mut bytes = Vec::with_capacity(self.pixels.len() * 3);
         for p in &self.pixels {
-            let a = if p[3].is_finite() { p[3].clamp(0.0, 1.0) } else { 0.0 };
+            let a = if p[3].is_finite() {
+                p[3].clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             for c in 0..3 {
                 let v = p[c] + (1.0 - a) * background[c];
                 bytes.push(to_srgb8(v));
@@ -184,15 +191,28 @@ impl Image {
     /// `|self − other|` per channel, alpha forced to 1, for failure reports.
     pub fn difference(&self, other: &Image) -> Image {
         let mut d = Image::new(self.width, self.height);
-        for (o, (a, b)) in d.pixels.iter_mut().zip(self.pixels.iter().zip(&other.pixels)) {
-            *o = [(a[0] - b[0]).abs(), (a[1] - b[1]).abs(), (a[2] - b[2]).abs(), 1.0];
+        for (o, (a, b)) in d
+            .pixels
+            .iter_mut()
+            .zip(self.pixels.iter().zip(&other.pixels))
+        {
+            *o = [
+                (a[0] - b[0]).abs(),
+                (a[1] - b[1]).abs(),
+                (a[2] - b[2]).abs(),
+                1.0,
+            ];
         }
         d
     }
 }
 
 fn to_srgb8(linear: f32) -> u8 {
-    let v = if linear.is_finite() { linear.clamp(0.0, 1.0) } else { 0.0 };
+    let v = if linear.is_finite() {
+        linear.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let s = if v <= 0.003_130_8 {
         12.92 * v
     } else {
@@ -208,12 +228,19 @@ fn atomic_write(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<
         .file_name()
         .ok_or_else(|| Error::file(path, "not a file path"))?
         .to_string_lossy();
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     if !dir.is_dir() {
-        return Err(Error::file(path, format!("directory {} does not exist", dir.display())));
+        return Err(Error::file(
+            path,
+            format!("directory {} does not exist", dir.display()),
+        ));
     }
     let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::file(path, e)));
+    let result =
+        write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::file(path, e)));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -230,7 +257,9 @@ mod tests {
             let f = i as f32 / 6.0;
             *p = [f * 0.5, f * 0.25, 0.1, f];
         }
-        img.metadata.set("camera", "orthographic eye=0,0,1").set("gpu_ms", 1.25);
+        img.metadata
+            .set("camera", "orthographic eye=0,0,1")
+            .set("gpu_ms", 1.25);
         img
     }
 

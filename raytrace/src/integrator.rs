@@ -32,7 +32,10 @@ impl Reference {
     /// Prepares `volume` (scalar types only) placed by `geometry`.
     pub fn new(volume: &Volume, geometry: VolumeGeometry) -> Result<Self> {
         if geometry.dims != volume.dims {
-            return Err(Error::invalid("geometry", "dimensions differ from the volume's"));
+            return Err(Error::invalid(
+                "geometry",
+                "dimensions differ from the volume's",
+            ));
         }
         Ok(Self {
             geometry,
@@ -50,6 +53,7 @@ impl Reference {
         height: u32,
     ) -> Result<Render> {
         settings.validate()?;
+        settings.check_range(&self.geometry, camera.eye)?;
         tf.validate()?;
         let gen = camera.rays(width, height)?;
         let rows: Vec<(Vec<[f32; 4]>, u64)> = (0..height)
@@ -86,7 +90,9 @@ impl Reference {
         let exponent = s.step / s.step_ref;
         let mut k = (t_enter / s.step).ceil();
         let mut samples = 0;
-        loop {
+        // A bound the loop never reaches when `check_range` holds.
+        let cap = ((t_exit - t_enter) / s.step).ceil() as u64 + 2;
+        for _ in 0..cap {
             let t = k * s.step;
             if t >= t_exit {
                 break;
@@ -138,10 +144,10 @@ impl Reference {
             i1[a] = (i0[a] + 1).min(d[a] as usize - 1);
             f[a] = c - fl;
         }
-        let at = |x: usize, y: usize, z: usize| {
-            self.values[(z * d[1] as usize + y) * d[0] as usize + x]
-        };
-        let lerp = |a: f32, b: f32, t: f32| a + t * (b - a);
+        let at =
+            |x: usize, y: usize, z: usize| self.values[(z * d[1] as usize + y) * d[0] as usize + x];
+        // a·(1−t) + b·t cannot overflow for finite a, b (a + t·(b−a) can).
+        let lerp = |a: f32, b: f32, t: f32| a * (1.0 - t) + b * t;
         let c00 = lerp(at(i0[0], i0[1], i0[2]), at(i1[0], i0[1], i0[2]), f[0]);
         let c10 = lerp(at(i0[0], i1[1], i0[2]), at(i1[0], i1[1], i0[2]), f[0]);
         let c01 = lerp(at(i0[0], i0[1], i1[2]), at(i1[0], i0[1], i1[2]), f[0]);
@@ -221,7 +227,11 @@ mod tests {
             let expected_n = ((28.0 / step).ceil() - (12.0 / step).ceil()) as u64;
             assert_eq!(n, expected_n);
             let alpha = 1.0 - (1.0 - a_tf).powf(n as f32 * step / 1.0);
-            assert!((c[3] - alpha).abs() < 1e-4, "step {step}: {} vs {alpha}", c[3]);
+            assert!(
+                (c[3] - alpha).abs() < 1e-4,
+                "step {step}: {} vs {alpha}",
+                c[3]
+            );
             assert!((c[0] - alpha).abs() < 1e-4);
         }
     }
@@ -236,7 +246,13 @@ mod tests {
         }
         let geo = VolumeGeometry::centered(vol.dims, vol.spacing);
         let r = Reference::new(&vol, geo).expect("ref");
-        let cam = Camera::orbit(Vec3::ZERO, 20.0, 30.0, 20.0, Projection::Perspective { fovy_deg: 30.0 });
+        let cam = Camera::orbit(
+            Vec3::ZERO,
+            20.0,
+            30.0,
+            20.0,
+            Projection::Perspective { fovy_deg: 30.0 },
+        );
         let mut s = RaycastSettings::for_spacing(1.0);
         s.shading = Some(Phong::default());
         let tf = TransferFunction::preset("ramp", 0.0, 5.0).expect("tf");

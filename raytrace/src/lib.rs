@@ -22,4 +22,4 @@ pub use error::{Error, Result};
 pub use geometry::{Aabb, Ray, VolumeGeometry};
 pub use image::{Image, ImageMetadata};
 pub use settings::{Filter, Phong, RaycastSettings};
-pub use transfer::{ControlPoint, TransferFunction};
+pub use transfer::{ControlPoint, TransferFunction, MAX_CONTROL_POINTS};

@@ -1,6 +1,7 @@
 //! The knobs of one ray-cast frame, shared by the CPU reference and the GPU.
 
-use crate::{Error, Result};
+use crate::{Error, Result, VolumeGeometry};
+use glam::Vec3;
 
 /// How samples between voxel centres are reconstructed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -74,10 +75,16 @@ impl RaycastSettings {
     /// Checks ranges: positive finite steps, threshold in (0, 1].
     pub fn validate(&self) -> Result<()> {
         if !(self.step.is_finite() && self.step > 0.0) {
-            return Err(Error::invalid("step", format!("must be > 0, got {}", self.step)));
+            return Err(Error::invalid(
+                "step",
+                format!("must be > 0, got {}", self.step),
+            ));
         }
         if !(self.step_ref.is_finite() && self.step_ref > 0.0) {
-            return Err(Error::invalid("reference step", format!("must be > 0, got {}", self.step_ref)));
+            return Err(Error::invalid(
+                "reference step",
+                format!("must be > 0, got {}", self.step_ref),
+            ));
         }
         if !(self.ert_threshold > 0.0 && self.ert_threshold <= 1.0) {
             return Err(Error::invalid(
@@ -90,8 +97,40 @@ impl RaycastSettings {
                 .iter()
                 .all(|v| v.is_finite() && *v >= 0.0);
             if !ok {
-                return Err(Error::invalid("shading", "coefficients must be finite and ≥ 0"));
+                return Err(Error::invalid(
+                    "shading",
+                    "coefficients must be finite and ≥ 0",
+                ));
             }
+        }
+        Ok(())
+    }
+
+    /// Checks that sample parameters `k·Δs` stay exact in f32 for every ray
+    /// from `eye` through the volume: the farthest point of the box must lie
+    /// fewer than 2²² steps away, so `k` counts exactly and loops end.
+    pub fn check_range(&self, geometry: &VolumeGeometry, eye: Vec3) -> Result<()> {
+        let b = geometry.bounds();
+        let far = (0..8)
+            .map(|i| {
+                let c = Vec3::new(
+                    if i & 1 == 0 { b.lo.x } else { b.hi.x },
+                    if i & 2 == 0 { b.lo.y } else { b.hi.y },
+                    if i & 4 == 0 { b.lo.z } else { b.hi.z },
+                );
+                (c - eye).length()
+            })
+            .fold(0.0f32, f32::max);
+        let steps = far / self.step;
+        if !(steps < (1u32 << 22) as f32) {
+            return Err(Error::invalid(
+                "step",
+                format!(
+                    "{} is too small for a camera {far} away: {steps:.0} steps exceed 2^22; \
+                     use a larger step or move the camera closer",
+                    self.step
+                ),
+            ));
         }
         Ok(())
     }

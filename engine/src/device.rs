@@ -1,0 +1,605 @@
+//! The Vulkan device: instance (with the validation layer when asked),
+//! physical-device choice, one compute queue, the memory allocator, command
+//! submission on a timeline semaphore, and deferred release of resources.
+//!
+//! Choice: discrete > integrated > virtual > CPU, the first of a kind in
+//! enumeration order; `DeviceOptions::device` (or `FLEXBLOCK_DEVICE`) picks
+//! the first device whose name contains that substring instead.
+
+use crate::debug::{self, MessageLog};
+use crate::error::{Error, Result, VkContext};
+use crate::memory::{Buffer, GpuImage};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use std::ffi::{c_char, CStr, CString};
+use std::mem::ManuallyDrop;
+use std::sync::{Arc, Mutex, MutexGuard};
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// Whether to load the Khronos validation layer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Validation {
+    Off,
+    /// Use it when installed, else warn and go on (debug builds of the app).
+    IfAvailable,
+    /// Fail when it is not installed (tests).
+    Required,
+}
+
+/// How to create a [`Device`].
+#[derive(Clone, Debug)]
+pub struct DeviceOptions {
+    pub validation: Validation,
+    /// Substring of the device name to prefer (case-insensitive).
+    pub device: Option<String>,
+    /// Upload through staging buffers even where device memory is
+    /// host-visible (exercises the discrete-GPU path on unified memory).
+    pub force_staging: bool,
+}
+
+impl DeviceOptions {
+    /// Options from the environment: `FLEXBLOCK_VALIDATION` (`1`/`0`;
+    /// default on in debug builds), `FLEXBLOCK_DEVICE` (name substring),
+    /// `FLEXBLOCK_FORCE_STAGING=1`.
+    pub fn from_env() -> Self {
+        let validation = match std::env::var("FLEXBLOCK_VALIDATION").as_deref() {
+            Ok("0") | Ok("off") => Validation::Off,
+            Ok("1") | Ok("on") => Validation::Required,
+            _ if cfg!(debug_assertions) => Validation::IfAvailable,
+            _ => Validation::Off,
+        };
+        Self {
+            validation,
+            device: std::env::var("FLEXBLOCK_DEVICE")
+                .ok()
+                .filter(|s| !s.is_empty()),
+            force_staging: std::env::var("FLEXBLOCK_FORCE_STAGING").is_ok_and(|v| v == "1"),
+        }
+    }
+
+    /// Options for tests: like [`DeviceOptions::from_env`], but validation is
+    /// required unless `FLEXBLOCK_VALIDATION=0` switches it off.
+    pub fn for_tests() -> Self {
+        let mut o = Self::from_env();
+        if o.validation != Validation::Off {
+            o.validation = Validation::Required;
+        }
+        o
+    }
+}
+
+/// What the chosen physical device is and can do.
+#[derive(Clone, Debug)]
+pub struct DeviceInfo {
+    pub name: String,
+    pub kind: &'static str,
+    pub api_version: (u32, u32, u32),
+    /// Nanoseconds per timestamp tick.
+    pub timestamp_period: f32,
+    /// Valid bits of timestamps on the queue (0: no timestamps).
+    pub timestamp_valid_bits: u32,
+    pub max_image_dimension_3d: u32,
+    pub max_image_dimension_2d: u32,
+    pub max_storage_buffer_range: u32,
+    pub validation: bool,
+}
+
+/// A submitted batch of work, identified by the timeline value it signals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Submission(pub u64);
+
+enum Deferred {
+    Buffer(Buffer),
+    Image(GpuImage),
+    Commands(vk::CommandBuffer),
+    DescriptorPool(vk::DescriptorPool),
+}
+
+/// The GPU: instance, device, queue, allocator and submission state.
+pub struct Device {
+    _entry: ash::Entry,
+    pub(crate) instance: ash::Instance,
+    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    debug_device: Option<ash::ext::debug_utils::Device>,
+    messages: Arc<MessageLog>,
+    pub(crate) physical: vk::PhysicalDevice,
+    pub raw: ash::Device,
+    pub(crate) queue: vk::Queue,
+    queue_family: u32,
+    allocator: ManuallyDrop<Mutex<Allocator>>,
+    command_pool: Mutex<vk::CommandPool>,
+    timeline: vk::Semaphore,
+    submitted: Mutex<u64>,
+    deferred: Mutex<Vec<(u64, Deferred)>>,
+    info: DeviceInfo,
+    pub(crate) force_staging: bool,
+}
+
+impl std::fmt::Debug for Device {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Device")
+            .field("info", &self.info)
+            .finish_non_exhaustive()
+    }
+}
+
+struct Candidate {
+    physical: vk::PhysicalDevice,
+    name: String,
+    kind: vk::PhysicalDeviceType,
+    family: u32,
+    api: u32,
+}
+
+impl Device {
+    /// Creates the instance and device described by `options`.
+    pub fn new(options: &DeviceOptions) -> Result<Self> {
+        // SAFETY: loading the system Vulkan loader; it stays loaded in `_entry`.
+        let entry = unsafe { ash::Entry::load()? };
+        let validation = match options.validation {
+            Validation::Off => false,
+            v => {
+                let present = layer_present(&entry)?;
+                if !present && v == Validation::Required {
+                    return Err(Error::Unsupported(
+                        "the Khronos validation layer is not installed (apt-get install \
+                         vulkan-validationlayers, or scripts/setup.sh); set FLEXBLOCK_VALIDATION=0 to run without it"
+                            .into(),
+                    ));
+                }
+                if !present {
+                    log::warn!("validation layer not installed; running without it");
+                }
+                present
+            }
+        };
+        let messages = Arc::new(MessageLog::default());
+        let instance = create_instance(&entry, validation, &messages)?;
+        let messenger = if validation {
+            let du = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            let info = messenger_info(&messages);
+            // SAFETY: valid instance and create info; `messages` outlives the messenger.
+            let m = unsafe { du.create_debug_utils_messenger(&info, None) }
+                .vk("vkCreateDebugUtilsMessengerEXT")?;
+            Some((du, m))
+        } else {
+            None
+        };
+        let chosen = match choose_physical(&instance, options.device.as_deref()) {
+            Ok(c) => c,
+            Err(e) => {
+                // SAFETY: nothing was created from the instance but the messenger.
+                unsafe {
+                    if let Some((du, m)) = &messenger {
+                        du.destroy_debug_utils_messenger(*m, None);
+                    }
+                    instance.destroy_instance(None);
+                }
+                return Err(e);
+            }
+        };
+        Self::finish(
+            entry,
+            instance,
+            messenger,
+            messages,
+            chosen,
+            validation,
+            options.force_staging,
+        )
+    }
+
+    fn finish(
+        entry: ash::Entry,
+        instance: ash::Instance,
+        messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+        messages: Arc<MessageLog>,
+        c: Candidate,
+        validation: bool,
+        force_staging: bool,
+    ) -> Result<Self> {
+        // SAFETY: `c.physical` came from this instance.
+        let props = unsafe { instance.get_physical_device_properties(c.physical) };
+        let families = unsafe { instance.get_physical_device_queue_family_properties(c.physical) };
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(c.family)
+            .queue_priorities(&priorities)];
+        let mut v12 = vk::PhysicalDeviceVulkan12Features::default().timeline_semaphore(true);
+        let info = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .push_next(&mut v12);
+        // SAFETY: valid physical device and create info.
+        let raw =
+            unsafe { instance.create_device(c.physical, &info, None) }.vk("vkCreateDevice")?;
+        let queue = unsafe { raw.get_device_queue(c.family, 0) };
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: raw.clone(),
+            physical_device: c.physical,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        })
+        .map_err(|source| Error::Alloc {
+            name: "allocator".into(),
+            source,
+        })?;
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(c.family)
+            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+        let command_pool =
+            unsafe { raw.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let mut type_info = vk::SemaphoreTypeCreateInfo::default()
+            .semaphore_type(vk::SemaphoreType::TIMELINE)
+            .initial_value(0);
+        let sem_info = vk::SemaphoreCreateInfo::default().push_next(&mut type_info);
+        let timeline = unsafe { raw.create_semaphore(&sem_info, None) }.vk("vkCreateSemaphore")?;
+        let debug_device = validation.then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
+        let l = &props.limits;
+        let info = DeviceInfo {
+            name: c.name,
+            kind: crate::conv::device_type_name(c.kind),
+            api_version: (
+                vk::api_version_major(c.api),
+                vk::api_version_minor(c.api),
+                vk::api_version_patch(c.api),
+            ),
+            timestamp_period: l.timestamp_period,
+            timestamp_valid_bits: families[c.family as usize].timestamp_valid_bits,
+            max_image_dimension_3d: l.max_image_dimension3_d,
+            max_image_dimension_2d: l.max_image_dimension2_d,
+            max_storage_buffer_range: l.max_storage_buffer_range,
+            validation,
+        };
+        log::info!(
+            "vulkan device: {} ({}, Vulkan {}.{}.{}){}",
+            info.name,
+            info.kind,
+            info.api_version.0,
+            info.api_version.1,
+            info.api_version.2,
+            if validation { ", validation on" } else { "" }
+        );
+        Ok(Self {
+            _entry: entry,
+            instance,
+            messenger,
+            debug_device,
+            messages,
+            physical: c.physical,
+            raw,
+            queue,
+            queue_family: c.family,
+            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            command_pool: Mutex::new(command_pool),
+            timeline,
+            submitted: Mutex::new(0),
+            deferred: Mutex::new(Vec::new()),
+            info,
+            force_staging,
+        })
+    }
+
+    /// The queue family all work is submitted to.
+    pub fn queue_family(&self) -> u32 {
+        self.queue_family
+    }
+
+    /// What the device is.
+    pub fn info(&self) -> &DeviceInfo {
+        &self.info
+    }
+
+    /// The validation layer's messages (errors and warnings of type
+    /// VALIDATION) received so far.
+    pub fn validation_messages(&self) -> Vec<String> {
+        self.messages.validation_messages()
+    }
+
+    /// Like [`Device::validation_messages`], and clears them.
+    pub fn take_validation_messages(&self) -> Vec<String> {
+        self.messages.take_validation_messages()
+    }
+
+    pub(crate) fn allocator(&self) -> MutexGuard<'_, Allocator> {
+        // A panic while holding the allocator leaves it usable: recover it.
+        self.allocator.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Gives `object` a debug name (shown in validation messages).
+    pub(crate) fn set_name<H: vk::Handle>(&self, object: H, name: &str) {
+        if let (Some(dd), Ok(name)) = (&self.debug_device, CString::new(name)) {
+            let info = vk::DebugUtilsObjectNameInfoEXT::default()
+                .object_handle(object)
+                .object_name(&name);
+            // SAFETY: `object` is a live handle of this device.
+            let _ = unsafe { dd.set_debug_utils_object_name(&info) };
+        }
+    }
+
+    /// Records commands with `record` and submits them; returns the
+    /// submission to wait on. The command buffer is released once done.
+    pub fn submit(
+        &self,
+        name: &str,
+        record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+    ) -> Result<Submission> {
+        let cmd = {
+            let pool = self.command_pool.lock().unwrap_or_else(|p| p.into_inner());
+            let info = vk::CommandBufferAllocateInfo::default()
+                .command_pool(*pool)
+                .level(vk::CommandBufferLevel::PRIMARY)
+                .command_buffer_count(1);
+            // SAFETY: valid pool, externally synchronised by the mutex.
+            unsafe { self.raw.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0]
+        };
+        self.set_name(cmd, name);
+        let begin = vk::CommandBufferBeginInfo::default()
+            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+        let recorded = unsafe { self.raw.begin_command_buffer(cmd, &begin) }
+            .vk("vkBeginCommandBuffer")
+            .and_then(|()| record(cmd))
+            .and_then(|()| unsafe { self.raw.end_command_buffer(cmd) }.vk("vkEndCommandBuffer"));
+        if let Err(e) = recorded {
+            self.free_commands(cmd);
+            return Err(e);
+        }
+        let mut submitted = self.submitted.lock().unwrap_or_else(|p| p.into_inner());
+        let value = *submitted + 1;
+        let values = [value];
+        let mut timeline_info =
+            vk::TimelineSemaphoreSubmitInfo::default().signal_semaphore_values(&values);
+        let cmds = [cmd];
+        let signals = [self.timeline];
+        let submit = vk::SubmitInfo::default()
+            .command_buffers(&cmds)
+            .signal_semaphores(&signals)
+            .push_next(&mut timeline_info);
+        // SAFETY: recorded command buffer; the queue is synchronised by `submitted`'s lock.
+        if let Err(e) = unsafe {
+            self.raw
+                .queue_submit(self.queue, &[submit], vk::Fence::null())
+        } {
+            self.free_commands(cmd);
+            return Err(Error::Vk {
+                call: "vkQueueSubmit",
+                result: e,
+            });
+        }
+        *submitted = value;
+        drop(submitted);
+        self.defer(Deferred::Commands(cmd), Submission(value));
+        Ok(Submission(value))
+    }
+
+    /// Blocks until `s` has finished on the GPU, then releases what waited
+    /// for it.
+    pub fn wait(&self, s: Submission) -> Result<()> {
+        let sems = [self.timeline];
+        let values = [s.0];
+        let info = vk::SemaphoreWaitInfo::default()
+            .semaphores(&sems)
+            .values(&values);
+        // SAFETY: waiting on our own timeline semaphore.
+        unsafe { self.raw.wait_semaphores(&info, u64::MAX) }.vk("vkWaitSemaphores")?;
+        self.collect_garbage();
+        Ok(())
+    }
+
+    /// The last timeline value the GPU has completed.
+    pub fn completed(&self) -> Result<u64> {
+        unsafe { self.raw.get_semaphore_counter_value(self.timeline) }
+            .vk("vkGetSemaphoreCounterValue")
+    }
+
+    /// Releases `buffer` once submission `after` has completed.
+    pub fn release_buffer_after(&self, buffer: Buffer, after: Submission) {
+        self.defer(Deferred::Buffer(buffer), after);
+    }
+
+    /// Releases `image` once submission `after` has completed.
+    pub fn release_image_after(&self, image: GpuImage, after: Submission) {
+        self.defer(Deferred::Image(image), after);
+    }
+
+    pub(crate) fn release_descriptor_pool_after(
+        &self,
+        pool: vk::DescriptorPool,
+        after: Submission,
+    ) {
+        self.defer(Deferred::DescriptorPool(pool), after);
+    }
+
+    /// The most recent submission (release after it to release after all).
+    pub fn last_submission(&self) -> Submission {
+        Submission(*self.submitted.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+
+    fn defer(&self, what: Deferred, after: Submission) {
+        self.deferred
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((after.0, what));
+        self.collect_garbage();
+    }
+
+    /// Frees every deferred resource whose submission has completed.
+    pub fn collect_garbage(&self) {
+        let done = self.completed().unwrap_or(0);
+        let ready: Vec<Deferred> = {
+            let mut d = self.deferred.lock().unwrap_or_else(|p| p.into_inner());
+            let (ready, keep): (Vec<_>, Vec<_>) = d.drain(..).partition(|(v, _)| *v <= done);
+            *d = keep;
+            ready.into_iter().map(|(_, r)| r).collect()
+        };
+        for r in ready {
+            self.destroy(r);
+        }
+    }
+
+    fn destroy(&self, r: Deferred) {
+        match r {
+            Deferred::Buffer(b) => self.destroy_buffer(b),
+            Deferred::Image(i) => self.destroy_image(i),
+            Deferred::Commands(c) => self.free_commands(c),
+            // SAFETY: the pool's sets are no longer in use by the GPU.
+            Deferred::DescriptorPool(p) => unsafe { self.raw.destroy_descriptor_pool(p, None) },
+        }
+    }
+
+    fn free_commands(&self, cmd: vk::CommandBuffer) {
+        let pool = self.command_pool.lock().unwrap_or_else(|p| p.into_inner());
+        // SAFETY: the command buffer is not pending (never submitted or completed).
+        unsafe { self.raw.free_command_buffers(*pool, &[cmd]) };
+    }
+
+    /// Waits until the GPU is idle and frees everything deferred.
+    pub fn wait_idle(&self) -> Result<()> {
+        unsafe { self.raw.device_wait_idle() }.vk("vkDeviceWaitIdle")?;
+        self.collect_garbage();
+        Ok(())
+    }
+}
+
+impl Drop for Device {
+    fn drop(&mut self) {
+        // SAFETY: teardown in reverse order of creation after the GPU is idle.
+        unsafe {
+            let _ = self.raw.device_wait_idle();
+            self.collect_garbage();
+            let leftover: Vec<_> = self
+                .deferred
+                .get_mut()
+                .map(|d| d.drain(..).collect())
+                .unwrap_or_default();
+            for (_, r) in leftover {
+                self.destroy(r);
+            }
+            self.raw.destroy_semaphore(self.timeline, None);
+            if let Ok(pool) = self.command_pool.get_mut() {
+                self.raw.destroy_command_pool(*pool, None);
+            }
+            let allocator = ManuallyDrop::take(&mut self.allocator);
+            if let Ok(a) = allocator.lock() {
+                a.report_memory_leaks(log::Level::Warn);
+            }
+            drop(allocator);
+            self.raw.destroy_device(None);
+            if let Some((du, m)) = self.messenger.take() {
+                du.destroy_debug_utils_messenger(m, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+    }
+}
+
+fn layer_present(entry: &ash::Entry) -> Result<bool> {
+    // SAFETY: plain enumeration.
+    let layers = unsafe { entry.enumerate_instance_layer_properties() }
+        .vk("vkEnumerateInstanceLayerProperties")?;
+    Ok(layers
+        .iter()
+        .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER)))
+}
+
+fn messenger_info(messages: &Arc<MessageLog>) -> vk::DebugUtilsMessengerCreateInfoEXT<'static> {
+    vk::DebugUtilsMessengerCreateInfoEXT::default()
+        .message_severity(
+            vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
+        )
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+        )
+        .pfn_user_callback(Some(debug::callback))
+        .user_data(Arc::as_ptr(messages) as *mut std::ffi::c_void)
+}
+
+fn create_instance(
+    entry: &ash::Entry,
+    validation: bool,
+    messages: &Arc<MessageLog>,
+) -> Result<ash::Instance> {
+    let app = vk::ApplicationInfo::default()
+        .application_name(c"flexblock")
+        .engine_name(c"flexblock")
+        .api_version(vk::API_VERSION_1_2);
+    let layers: Vec<*const c_char> = if validation {
+        vec![VALIDATION_LAYER.as_ptr()]
+    } else {
+        vec![]
+    };
+    let exts: Vec<*const c_char> = if validation {
+        vec![ash::ext::debug_utils::NAME.as_ptr()]
+    } else {
+        vec![]
+    };
+    // Messages during instance creation and destruction go to the same log.
+    let mut during = messenger_info(messages);
+    let mut info = vk::InstanceCreateInfo::default()
+        .application_info(&app)
+        .enabled_layer_names(&layers)
+        .enabled_extension_names(&exts);
+    if validation {
+        info = info.push_next(&mut during);
+    }
+    // SAFETY: valid create info; pointers live until the call returns.
+    unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")
+}
+
+fn choose_physical(instance: &ash::Instance, want: Option<&str>) -> Result<Candidate> {
+    // SAFETY: plain enumeration on a live instance.
+    let physicals =
+        unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
+    let mut candidates = Vec::new();
+    for p in physicals {
+        let props = unsafe { instance.get_physical_device_properties(p) };
+        let name = props
+            .device_name_as_c_str()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|_| "unnamed device".into());
+        let families = unsafe { instance.get_physical_device_queue_family_properties(p) };
+        let family = families
+            .iter()
+            .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE));
+        let mut v12 = vk::PhysicalDeviceVulkan12Features::default();
+        let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut v12);
+        unsafe { instance.get_physical_device_features2(p, &mut f2) };
+        let ok = props.api_version >= vk::API_VERSION_1_2 && v12.timeline_semaphore == vk::TRUE;
+        match (family, ok) {
+            (Some(f), true) => candidates.push(Candidate {
+                physical: p,
+                name,
+                kind: props.device_type,
+                family: f as u32,
+                api: props.api_version,
+            }),
+            _ => log::info!("skipping Vulkan device {name}: needs Vulkan 1.2 with timeline semaphores and a compute queue"),
+        }
+    }
+    let names: Vec<String> = candidates.iter().map(|c| c.name.clone()).collect();
+    if let Some(want) = want {
+        let w = want.to_lowercase();
+        let pos = candidates
+            .iter()
+            .position(|c| c.name.to_lowercase().contains(&w));
+        return pos.map(|i| candidates.swap_remove(i)).ok_or_else(|| {
+            Error::NoDevice(format!(
+                "no device name contains `{want}`; available: {}",
+                names.join(", ")
+            ))
+        });
+    }
+    candidates.sort_by_key(|c| crate::conv::device_type_rank(c.kind));
+    candidates.into_iter().next().ok_or_else(|| {
+        Error::NoDevice(
+            "no Vulkan 1.2 device with a compute queue (install mesa-vulkan-drivers for lavapipe)"
+                .into(),
+        )
+    })
+}

@@ -1,0 +1,43 @@
+//! The crate's one error type. Vulkan failures keep the failing call's name.
+
+use ash::vk;
+
+/// Errors from the GPU side.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("could not load the Vulkan library: {0} (install libvulkan1, e.g. scripts/setup.sh)")]
+    Loading(#[from] ash::LoadingError),
+    #[error("{call} failed: {result}")]
+    Vk {
+        call: &'static str,
+        result: vk::Result,
+    },
+    #[error("GPU memory for `{name}`: {source}")]
+    Alloc {
+        name: String,
+        #[source]
+        source: gpu_allocator::AllocationError,
+    },
+    #[error("no suitable Vulkan device: {0}")]
+    NoDevice(String),
+    #[error("{0}")]
+    Unsupported(String),
+    #[error(transparent)]
+    Raytrace(#[from] flexblock_raytrace::Error),
+    #[error(transparent)]
+    Volume(#[from] flexblock_partition::Error),
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Attaches the name of the Vulkan call to its result.
+pub(crate) trait VkContext<T> {
+    fn vk(self, call: &'static str) -> Result<T>;
+}
+
+impl<T> VkContext<T> for std::result::Result<T, vk::Result> {
+    fn vk(self, call: &'static str) -> Result<T> {
+        self.map_err(|result| Error::Vk { call, result })
+    }
+}

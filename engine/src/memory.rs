@@ -1,0 +1,446 @@
+//! GPU resources as plain `{ raw, desc, allocation }` structs, every
+//! allocation named, all memory from gpu-allocator.
+//!
+//! Uploads write straight into device memory when it is host-visible
+//! (unified memory, e.g. lavapipe) and go through a staging buffer
+//! otherwise (discrete GPUs); images always take a staging copy because
+//! their tiling is opaque. Nothing is destroyed implicitly: release is
+//! explicit, or deferred until a submission completes (see `Device`).
+
+use crate::device::{Device, Submission};
+use crate::error::{Error, Result, VkContext};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
+use gpu_allocator::MemoryLocation;
+
+/// What a buffer is: size, usage, memory location. Keys caches and pools.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct BufferDesc {
+    pub size: u64,
+    pub usage: vk::BufferUsageFlags,
+    pub location: MemoryLocation,
+}
+
+impl BufferDesc {
+    /// Device-local memory, filled by upload or by the GPU.
+    pub fn gpu_only(size: u64, usage: vk::BufferUsageFlags) -> Self {
+        Self {
+            size,
+            usage: usage | vk::BufferUsageFlags::TRANSFER_DST,
+            location: MemoryLocation::GpuOnly,
+        }
+    }
+    /// Host-visible memory the CPU writes each frame (uniforms, small tables).
+    pub fn host_to_gpu(size: u64, usage: vk::BufferUsageFlags) -> Self {
+        Self {
+            size,
+            usage,
+            location: MemoryLocation::CpuToGpu,
+        }
+    }
+    /// A staging buffer for uploads.
+    pub fn staging(size: u64) -> Self {
+        Self::host_to_gpu(size, vk::BufferUsageFlags::TRANSFER_SRC)
+    }
+    /// Host-visible memory the GPU copies results into.
+    pub fn readback(size: u64) -> Self {
+        Self {
+            size,
+            usage: vk::BufferUsageFlags::TRANSFER_DST,
+            location: MemoryLocation::GpuToCpu,
+        }
+    }
+}
+
+/// A buffer and its memory.
+#[derive(Debug)]
+pub struct Buffer {
+    pub raw: vk::Buffer,
+    pub desc: BufferDesc,
+    pub allocation: Allocation,
+}
+
+/// What an image is: extent (depth 1 for 2D), format, usage.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ImageDesc {
+    pub extent: [u32; 3],
+    pub format: vk::Format,
+    pub usage: vk::ImageUsageFlags,
+    pub ty: vk::ImageType,
+}
+
+impl ImageDesc {
+    /// A 3D volume texture, sampled and filled by copy.
+    pub fn volume(extent: [u32; 3], format: vk::Format) -> Self {
+        Self {
+            extent,
+            format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            ty: vk::ImageType::TYPE_3D,
+        }
+    }
+    /// A 2D RGBA32F storage image that can be copied out.
+    pub fn storage_rgba32f(width: u32, height: u32) -> Self {
+        Self {
+            extent: [width, height, 1],
+            format: vk::Format::R32G32B32A32_SFLOAT,
+            usage: vk::ImageUsageFlags::STORAGE
+                | vk::ImageUsageFlags::TRANSFER_SRC
+                | vk::ImageUsageFlags::TRANSFER_DST,
+            ty: vk::ImageType::TYPE_2D,
+        }
+    }
+}
+
+/// An image, its default view and its memory.
+#[derive(Debug)]
+pub struct GpuImage {
+    pub raw: vk::Image,
+    pub view: vk::ImageView,
+    pub desc: ImageDesc,
+    pub allocation: Allocation,
+}
+
+impl Device {
+    /// Creates a buffer named `name`.
+    pub fn create_buffer(&self, name: &str, desc: BufferDesc) -> Result<Buffer> {
+        let info = vk::BufferCreateInfo::default()
+            .size(desc.size.max(4))
+            .usage(desc.usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid create info on a live device.
+        let raw = unsafe { self.raw.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
+        let requirements = unsafe { self.raw.get_buffer_memory_requirements(raw) };
+        let allocation = self
+            .allocator()
+            .allocate(&AllocationCreateDesc {
+                name,
+                requirements,
+                location: desc.location,
+                linear: true,
+                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+            })
+            .map_err(|source| {
+                unsafe { self.raw.destroy_buffer(raw, None) };
+                Error::Alloc {
+                    name: name.to_string(),
+                    source,
+                }
+            })?;
+        // SAFETY: fresh allocation that satisfies the buffer's requirements.
+        unsafe {
+            self.raw
+                .bind_buffer_memory(raw, allocation.memory(), allocation.offset())
+        }
+        .vk("vkBindBufferMemory")?;
+        self.set_name(raw, name);
+        Ok(Buffer {
+            raw,
+            desc,
+            allocation,
+        })
+    }
+
+    /// Destroys `buffer` now; the caller guarantees the GPU is done with it.
+    pub fn destroy_buffer(&self, buffer: Buffer) {
+        let _ = self.allocator().free(buffer.allocation);
+        // SAFETY: per the contract, no pending GPU work uses the buffer.
+        unsafe { self.raw.destroy_buffer(buffer.raw, None) };
+    }
+
+    /// Creates an image (optimal tiling) and its view, named `name`. Fails
+    /// with a clear message when the format lacks what `desc.usage` needs.
+    pub fn create_image(&self, name: &str, desc: ImageDesc) -> Result<GpuImage> {
+        self.check_format(desc.format, desc.usage, name)?;
+        let info = vk::ImageCreateInfo::default()
+            .image_type(desc.ty)
+            .format(desc.format)
+            .extent(vk::Extent3D {
+                width: desc.extent[0],
+                height: desc.extent[1],
+                depth: desc.extent[2],
+            })
+            .mip_levels(1)
+            .array_layers(1)
+            .samples(vk::SampleCountFlags::TYPE_1)
+            .tiling(vk::ImageTiling::OPTIMAL)
+            .usage(desc.usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE)
+            .initial_layout(vk::ImageLayout::UNDEFINED);
+        // SAFETY: valid create info.
+        let raw = unsafe { self.raw.create_image(&info, None) }.vk("vkCreateImage")?;
+        let requirements = unsafe { self.raw.get_image_memory_requirements(raw) };
+        let allocation = self
+            .allocator()
+            .allocate(&AllocationCreateDesc {
+                name,
+                requirements,
+                location: MemoryLocation::GpuOnly,
+                linear: false,
+                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+            })
+            .map_err(|source| {
+                unsafe { self.raw.destroy_image(raw, None) };
+                Error::Alloc {
+                    name: name.to_string(),
+                    source,
+                }
+            })?;
+        unsafe {
+            self.raw
+                .bind_image_memory(raw, allocation.memory(), allocation.offset())
+        }
+        .vk("vkBindImageMemory")?;
+        let view_type = if desc.ty == vk::ImageType::TYPE_3D {
+            vk::ImageViewType::TYPE_3D
+        } else {
+            vk::ImageViewType::TYPE_2D
+        };
+        let view_info = vk::ImageViewCreateInfo::default()
+            .image(raw)
+            .view_type(view_type)
+            .format(desc.format)
+            .subresource_range(color_range());
+        let view =
+            unsafe { self.raw.create_image_view(&view_info, None) }.vk("vkCreateImageView")?;
+        self.set_name(raw, name);
+        self.set_name(view, name);
+        Ok(GpuImage {
+            raw,
+            view,
+            desc,
+            allocation,
+        })
+    }
+
+    /// Destroys `image` now; the caller guarantees the GPU is done with it.
+    pub fn destroy_image(&self, image: GpuImage) {
+        // SAFETY: per the contract, no pending GPU work uses the image.
+        unsafe { self.raw.destroy_image_view(image.view, None) };
+        let _ = self.allocator().free(image.allocation);
+        unsafe { self.raw.destroy_image(image.raw, None) };
+    }
+
+    fn check_format(
+        &self,
+        format: vk::Format,
+        usage: vk::ImageUsageFlags,
+        name: &str,
+    ) -> Result<()> {
+        // SAFETY: plain query.
+        let props = unsafe {
+            self.instance
+                .get_physical_device_format_properties(self.physical, format)
+        };
+        let f = props.optimal_tiling_features;
+        let mut need = vk::FormatFeatureFlags::empty();
+        if usage.contains(vk::ImageUsageFlags::SAMPLED) {
+            need |= vk::FormatFeatureFlags::SAMPLED_IMAGE;
+        }
+        if usage.contains(vk::ImageUsageFlags::STORAGE) {
+            need |= vk::FormatFeatureFlags::STORAGE_IMAGE;
+        }
+        if !f.contains(need) {
+            return Err(Error::Unsupported(format!(
+                "`{name}`: {} does not support {format:?} with {usage:?}",
+                self.info().name
+            )));
+        }
+        Ok(())
+    }
+
+    /// True when `format` can be linearly filtered (hardware filtering).
+    pub fn supports_linear_filter(&self, format: vk::Format) -> bool {
+        let props = unsafe {
+            self.instance
+                .get_physical_device_format_properties(self.physical, format)
+        };
+        props
+            .optimal_tiling_features
+            .contains(vk::FormatFeatureFlags::SAMPLED_IMAGE_FILTER_LINEAR)
+    }
+
+    /// Writes `bytes` at the start of `buffer`: directly when its memory is
+    /// mapped (and staging is not forced), else through a staging buffer
+    /// and a copy, waited for.
+    pub fn upload_buffer(&self, buffer: &mut Buffer, bytes: &[u8]) -> Result<()> {
+        if bytes.len() as u64 > buffer.desc.size {
+            return Err(Error::Unsupported(format!(
+                "upload of {} bytes into a buffer of {}",
+                bytes.len(),
+                buffer.desc.size
+            )));
+        }
+        let direct = !self.force_staging || buffer.desc.location != MemoryLocation::GpuOnly;
+        if direct {
+            if let Some(dst) = buffer.allocation.mapped_slice_mut() {
+                dst[..bytes.len()].copy_from_slice(bytes);
+                return Ok(());
+            }
+        }
+        let staging = self.staging_with(bytes)?;
+        let (src, dst, size) = (staging.raw, buffer.raw, bytes.len() as u64);
+        let sub = self.submit("upload buffer", |cmd| {
+            let region = vk::BufferCopy::default().size(size);
+            // SAFETY: both buffers are live and large enough.
+            unsafe { self.raw.cmd_copy_buffer(cmd, src, dst, &[region]) };
+            Ok(())
+        })?;
+        self.release_buffer_after(staging, sub);
+        self.wait(sub)
+    }
+
+    /// Fills a whole image (all texels, tightly packed) from `bytes` and
+    /// leaves it in `SHADER_READ_ONLY_OPTIMAL`. Waits for the copy.
+    pub fn upload_image(&self, image: &GpuImage, bytes: &[u8]) -> Result<Submission> {
+        let staging = self.staging_with(bytes)?;
+        let (src, dst) = (staging.raw, image.raw);
+        let [w, h, d] = image.desc.extent;
+        let sub = self.submit("upload image", |cmd| {
+            self.transition(
+                cmd,
+                dst,
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+            );
+            let region = vk::BufferImageCopy::default()
+                .image_subresource(color_layers())
+                .image_extent(vk::Extent3D {
+                    width: w,
+                    height: h,
+                    depth: d,
+                });
+            // SAFETY: staging holds exactly the image's texels.
+            unsafe {
+                self.raw.cmd_copy_buffer_to_image(
+                    cmd,
+                    src,
+                    dst,
+                    vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                    &[region],
+                )
+            };
+            self.transition(
+                cmd,
+                dst,
+                vk::ImageLayout::TRANSFER_DST_OPTIMAL,
+                vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL,
+            );
+            Ok(())
+        })?;
+        self.release_buffer_after(staging, sub);
+        self.wait(sub)?;
+        Ok(sub)
+    }
+
+    fn staging_with(&self, bytes: &[u8]) -> Result<Buffer> {
+        let mut staging = self.create_buffer("staging", BufferDesc::staging(bytes.len() as u64))?;
+        match staging.allocation.mapped_slice_mut() {
+            Some(dst) => {
+                dst[..bytes.len()].copy_from_slice(bytes);
+                Ok(staging)
+            }
+            None => {
+                self.destroy_buffer(staging);
+                Err(Error::Unsupported(
+                    "staging memory is not host-visible".into(),
+                ))
+            }
+        }
+    }
+
+    /// Records a layout transition of a whole colour image with a full
+    /// barrier between the stages that typically touch each layout.
+    pub fn transition(
+        &self,
+        cmd: vk::CommandBuffer,
+        image: vk::Image,
+        from: vk::ImageLayout,
+        to: vk::ImageLayout,
+    ) {
+        let (src_access, src_stage) = access_for(from);
+        let (dst_access, dst_stage) = access_for(to);
+        let barrier = vk::ImageMemoryBarrier::default()
+            .old_layout(from)
+            .new_layout(to)
+            .src_access_mask(src_access)
+            .dst_access_mask(dst_access)
+            .src_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .dst_queue_family_index(vk::QUEUE_FAMILY_IGNORED)
+            .image(image)
+            .subresource_range(color_range());
+        // SAFETY: recording into a command buffer in the recording state.
+        unsafe {
+            self.raw.cmd_pipeline_barrier(
+                cmd,
+                src_stage,
+                dst_stage,
+                vk::DependencyFlags::empty(),
+                &[],
+                &[],
+                &[barrier],
+            )
+        };
+    }
+
+    /// Records a global memory barrier between two stages.
+    pub fn memory_barrier(
+        &self,
+        cmd: vk::CommandBuffer,
+        (src_stage, src_access): (vk::PipelineStageFlags, vk::AccessFlags),
+        (dst_stage, dst_access): (vk::PipelineStageFlags, vk::AccessFlags),
+    ) {
+        let barrier = vk::MemoryBarrier::default()
+            .src_access_mask(src_access)
+            .dst_access_mask(dst_access);
+        unsafe {
+            self.raw.cmd_pipeline_barrier(
+                cmd,
+                src_stage,
+                dst_stage,
+                vk::DependencyFlags::empty(),
+                &[barrier],
+                &[],
+                &[],
+            )
+        };
+    }
+}
+
+fn access_for(layout: vk::ImageLayout) -> (vk::AccessFlags, vk::PipelineStageFlags) {
+    match layout {
+        vk::ImageLayout::UNDEFINED => (
+            vk::AccessFlags::empty(),
+            vk::PipelineStageFlags::TOP_OF_PIPE,
+        ),
+        vk::ImageLayout::TRANSFER_DST_OPTIMAL => (
+            vk::AccessFlags::TRANSFER_WRITE,
+            vk::PipelineStageFlags::TRANSFER,
+        ),
+        vk::ImageLayout::TRANSFER_SRC_OPTIMAL => (
+            vk::AccessFlags::TRANSFER_READ,
+            vk::PipelineStageFlags::TRANSFER,
+        ),
+        vk::ImageLayout::SHADER_READ_ONLY_OPTIMAL => (
+            vk::AccessFlags::SHADER_READ,
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+        ),
+        _ => (
+            vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+        ),
+    }
+}
+
+pub(crate) fn color_range() -> vk::ImageSubresourceRange {
+    vk::ImageSubresourceRange::default()
+        .aspect_mask(vk::ImageAspectFlags::COLOR)
+        .level_count(1)
+        .layer_count(1)
+}
+
+pub(crate) fn color_layers() -> vk::ImageSubresourceLayers {
+    vk::ImageSubresourceLayers::default()
+        .aspect_mask(vk::ImageAspectFlags::COLOR)
+        .layer_count(1)
+}

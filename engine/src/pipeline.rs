@@ -1,0 +1,100 @@
+//! Compute pipelines from embedded SPIR-V, with boolean specialization
+//! constants selecting compiled-out variants.
+
+use crate::device::Device;
+use crate::error::{Error, Result, VkContext};
+use ash::vk;
+
+/// A compute pipeline with its layout and single descriptor-set layout.
+#[derive(Debug)]
+pub struct ComputePipeline {
+    pub raw: vk::Pipeline,
+    pub layout: vk::PipelineLayout,
+    pub set_layout: vk::DescriptorSetLayout,
+    pub name: String,
+}
+
+impl ComputePipeline {
+    /// Builds pipeline `name` from `spirv` with descriptor `bindings` (binding
+    /// `i` has type `bindings[i]`) and specialization constants `spec`
+    /// (constant id `i` = `spec[i]`, as a VkBool32).
+    pub fn new(
+        device: &Device,
+        name: &str,
+        spirv: &[u8],
+        bindings: &[vk::DescriptorType],
+        spec: &[bool],
+    ) -> Result<Self> {
+        let code = ash::util::read_spv(&mut std::io::Cursor::new(spirv))
+            .map_err(|e| Error::Unsupported(format!("shader `{name}`: bad SPIR-V: {e}")))?;
+        let dev = &device.raw;
+        let module_info = vk::ShaderModuleCreateInfo::default().code(&code);
+        // SAFETY: valid SPIR-V produced at build time.
+        let module =
+            unsafe { dev.create_shader_module(&module_info, None) }.vk("vkCreateShaderModule")?;
+        let layout_bindings: Vec<_> = bindings
+            .iter()
+            .enumerate()
+            .map(|(i, &ty)| {
+                vk::DescriptorSetLayoutBinding::default()
+                    .binding(i as u32)
+                    .descriptor_type(ty)
+                    .descriptor_count(1)
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            })
+            .collect();
+        let set_info = vk::DescriptorSetLayoutCreateInfo::default().bindings(&layout_bindings);
+        let set_layout = unsafe { dev.create_descriptor_set_layout(&set_info, None) }
+            .vk("vkCreateDescriptorSetLayout")?;
+        let set_layouts = [set_layout];
+        let layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+        let layout = unsafe { dev.create_pipeline_layout(&layout_info, None) }
+            .vk("vkCreatePipelineLayout")?;
+        let values: Vec<u32> = spec.iter().map(|&b| u32::from(b)).collect();
+        let entries: Vec<_> = (0..values.len() as u32)
+            .map(|i| {
+                vk::SpecializationMapEntry::default()
+                    .constant_id(i)
+                    .offset(4 * i)
+                    .size(4)
+            })
+            .collect();
+        let data: &[u8] = bytemuck::cast_slice(&values);
+        let spec_info = vk::SpecializationInfo::default()
+            .map_entries(&entries)
+            .data(data);
+        let stage = vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::COMPUTE)
+            .module(module)
+            .name(c"main")
+            .specialization_info(&spec_info);
+        let info = vk::ComputePipelineCreateInfo::default()
+            .stage(stage)
+            .layout(layout);
+        let result =
+            unsafe { dev.create_compute_pipelines(vk::PipelineCache::null(), &[info], None) };
+        unsafe { dev.destroy_shader_module(module, None) };
+        let raw = result.map_err(|(_, e)| Error::Vk {
+            call: "vkCreateComputePipelines",
+            result: e,
+        })?[0];
+        device.set_name(raw, name);
+        Ok(Self {
+            raw,
+            layout,
+            set_layout,
+            name: name.to_string(),
+        })
+    }
+
+    /// Destroys the pipeline; the caller guarantees no pending work uses it.
+    pub fn destroy(self, device: &Device) {
+        unsafe {
+            device.raw.destroy_pipeline(self.raw, None);
+            device.raw.destroy_pipeline_layout(self.layout, None);
+            device
+                .raw
+                .destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}

@@ -4,13 +4,13 @@
 #
 #   Vulkan loader + lavapipe (CPU Vulkan), Khronos validation layer,
 #   shaderc/glslang static libraries (linked by .cargo/config.toml), SPIR-V
-#   tools, Xvfb for windowed tests, pkg-config.
+#   tools, Xvfb for windowed tests, a TTF font for benchmark plots, pkg-config.
 set -euo pipefail
 
 PACKAGES=(
   libvulkan1 mesa-vulkan-drivers vulkan-validationlayers vulkan-tools
   libshaderc-dev glslang-dev spirv-tools
-  xvfb libxkbcommon-x11-0
+  xvfb libxkbcommon-x11-0 fonts-dejavu-core
   pkg-config
 )
 

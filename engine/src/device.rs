@@ -472,7 +472,7 @@ impl Drop for Device {
             let leftover: Vec<_> = self
                 .deferred
                 .get_mut()
-                .map(|d| d.drain(..).collect())
+                .map(std::mem::take)
                 .unwrap_or_default();
             for (_, r) in leftover {
                 self.destroy(r);

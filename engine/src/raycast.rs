@@ -99,31 +99,31 @@ impl RaycastPass {
         })
     }
 
-    fn pipeline(&mut self, device: &Device, shading: bool, hw: bool) -> Result<&ComputePipeline> {
-        if !self.pipelines.contains_key(&(shading, hw)) {
+    fn ensure_pipeline(&mut self, device: &Device, shading: bool, hw: bool) -> Result<()> {
+        if let std::collections::hash_map::Entry::Vacant(e) = self.pipelines.entry((shading, hw)) {
             let name = format!(
                 "raycast{}{}",
                 if shading { "+shading" } else { "" },
                 if hw { "+hwfilter" } else { "" }
             );
-            let p = ComputePipeline::new(device, &name, RAYCAST_SPV, &BINDINGS, &[shading, hw])?;
-            self.pipelines.insert((shading, hw), p);
+            e.insert(ComputePipeline::new(
+                device,
+                &name,
+                RAYCAST_SPV,
+                &BINDINGS,
+                &[shading, hw],
+            )?);
         }
-        self.pipelines
-            .get(&(shading, hw))
-            .ok_or_else(|| Error::Unsupported("pipeline cache".into()))
+        Ok(())
     }
 
-    fn targets(&mut self, device: &Device, width: u32, height: u32) -> Result<&Targets> {
+    fn ensure_targets(&mut self, device: &Device, width: u32, height: u32) -> Result<()> {
         if self
             .targets
             .as_ref()
             .is_some_and(|t| t.size == (width, height))
         {
-            return self
-                .targets
-                .as_ref()
-                .ok_or_else(|| Error::Unsupported("targets".into()));
+            return Ok(());
         }
         if let Some(old) = self.targets.take() {
             let after = device.last_submission();
@@ -150,12 +150,13 @@ impl RaycastPass {
             "raycast readback",
             BufferDesc::readback(u64::from(width) * u64::from(height) * 16 + u64::from(height) * 4),
         )?;
-        Ok(self.targets.insert(Targets {
+        self.targets = Some(Targets {
             size: (width, height),
             image,
             counters,
             readback,
-        }))
+        });
+        Ok(())
     }
 
     /// Ray casts `volume` from `camera` into a `width × height` image.
@@ -193,13 +194,14 @@ impl RaycastPass {
             .collect();
         write_mapped(&mut self.tf, bytemuck::cast_slice(&points))?;
 
-        self.targets(device, width, height)?;
-        self.pipeline(device, settings.shading.is_some(), hw)?;
-        let pipeline = &self.pipelines[&(settings.shading.is_some(), hw)];
-        let t = self
-            .targets
-            .as_ref()
-            .ok_or_else(|| Error::Unsupported("targets".into()))?;
+        let key = (settings.shading.is_some(), hw);
+        self.ensure_targets(device, width, height)?;
+        self.ensure_pipeline(device, key.0, key.1)?;
+        let (Some(pipeline), Some(t)) = (self.pipelines.get(&key), self.targets.as_ref()) else {
+            return Err(Error::Unsupported(
+                "ray-cast resources missing after creation".into(),
+            ));
+        };
         let sampler = if hw { self.linear } else { self.nearest };
         let (pool, set) =
             descriptor_set(device, pipeline, &self.params, &self.tf, volume, sampler, t)?;

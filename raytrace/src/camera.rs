@@ -46,7 +46,9 @@ pub struct RayGenerator {
 
 impl Camera {
     /// A camera on a sphere of `distance` around `center`: `azimuth_deg`
-    /// turns about +y from the +z axis, `elevation_deg` lifts toward +y.
+    /// turns about +y from the +z axis, `elevation_deg` lifts toward +y. The
+    /// up vector is the orbit's local north, so it is never parallel to the
+    /// view, even at the poles.
     pub fn orbit(
         center: Vec3,
         distance: f32,
@@ -56,10 +58,11 @@ impl Camera {
     ) -> Self {
         let (az, el) = (azimuth_deg.to_radians(), elevation_deg.to_radians());
         let dir = Vec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos());
+        let north = Vec3::new(-el.sin() * az.sin(), el.cos(), -el.sin() * az.cos());
         Camera {
             eye: center + distance * dir,
             target: center,
-            up: Vec3::Y,
+            up: north,
             projection,
         }
     }
@@ -189,6 +192,20 @@ mod tests {
         let r = g.ray(1, 1);
         let to_target = (Vec3::ONE - r.origin).normalize();
         assert!((r.dir - to_target).length() < 1e-5);
+    }
+
+    #[test]
+    fn orbit_works_at_the_poles() {
+        for el in [90.0, -90.0, 89.999] {
+            let cam = Camera::orbit(
+                Vec3::ZERO,
+                3.0,
+                40.0,
+                el,
+                Projection::Orthographic { height: 1.0 },
+            );
+            assert!(cam.rays(4, 4).is_ok(), "elevation {el}");
+        }
     }
 
     #[test]

@@ -122,7 +122,7 @@ impl RaycastSettings {
             })
             .fold(0.0f32, f32::max);
         let steps = far / self.step;
-        if !(steps < (1u32 << 22) as f32) {
+        if steps.is_nan() || steps >= (1u32 << 22) as f32 {
             return Err(Error::invalid(
                 "step",
                 format!(

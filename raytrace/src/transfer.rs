@@ -94,26 +94,27 @@ impl TransferFunction {
         let span = if hi > lo { hi - lo } else { 1.0 };
         let at = |f: f32| lo + f * span;
         let pt = |f: f32, rgba: [f32; 4]| ControlPoint { value: at(f), rgba };
-        let points =
-            match name {
-                "default" => vec![
-                    pt(0.0, [0.0, 0.0, 0.0, 0.0]),
-                    pt(0.12, [0.1, 0.2, 0.6, 0.0]),
-                    pt(0.35, [0.2, 0.5, 0.9, 0.08]),
-                    pt(0.6, [0.95, 0.55, 0.15, 0.25]),
-                    pt(0.85, [1.0, 0.9, 0.7, 0.6]),
-                    pt(1.0, [1.0, 1.0, 1.0, 0.9]),
-                ],
-                "ramp" => vec![pt(0.0, [0.0, 0.0, 0.0, 0.0]), pt(1.0, [1.0, 1.0, 1.0, 1.0])],
-                "opaque" => vec![pt(0.0, [1.0; 4])],
-                "transparent" => vec![pt(0.0, [0.0; 4])],
-                other => return Err(Error::invalid(
+        let points = match name {
+            "default" => vec![
+                pt(0.0, [0.0, 0.0, 0.0, 0.0]),
+                pt(0.12, [0.1, 0.2, 0.6, 0.0]),
+                pt(0.35, [0.2, 0.5, 0.9, 0.08]),
+                pt(0.6, [0.95, 0.55, 0.15, 0.25]),
+                pt(0.85, [1.0, 0.9, 0.7, 0.6]),
+                pt(1.0, [1.0, 1.0, 1.0, 0.9]),
+            ],
+            "ramp" => vec![pt(0.0, [0.0, 0.0, 0.0, 0.0]), pt(1.0, [1.0, 1.0, 1.0, 1.0])],
+            "opaque" => vec![pt(0.0, [1.0; 4])],
+            "transparent" => vec![pt(0.0, [0.0; 4])],
+            other => {
+                return Err(Error::invalid(
                     "transfer function",
                     format!(
                         "unknown preset `{other}` (presets: default, ramp, opaque, transparent)"
                     ),
-                )),
-            };
+                ))
+            }
+        };
         TransferFunction::new(name, points)
     }
 

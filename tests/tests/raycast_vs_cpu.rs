@@ -394,7 +394,7 @@ fn homogeneous_slab_matches_closed_form_on_gpu() {
     let n = (0..1000)
         .filter(|k| {
             let t = *k as f32 * 0.3;
-            t >= 30.0 && t < 50.0
+            (30.0..50.0).contains(&t)
         })
         .count() as u64;
     assert_eq!(out.samples, n * 64, "every ray takes n samples");

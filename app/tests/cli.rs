@@ -1,0 +1,271 @@
+//! The `flexblock` binary end to end: bad input fails clearly (exit code ≠ 0,
+//! a message naming the file and the problem) and leaves no output behind;
+//! a good raw volume renders to an EXR that reads back and a PNG.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn flexblock(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(args)
+        .env(
+            "FLEXBLOCK_VALIDATION",
+            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
+        )
+        .output()
+        .expect("run flexblock")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn raw_file(dir: &Path, name: &str, bytes: usize) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, vec![7u8; bytes]).expect("write raw");
+    p.display().to_string()
+}
+
+fn assert_nothing_written(dir: &Path) {
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .expect("ls")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.ends_with(".raw"))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+#[test]
+fn raw_file_shorter_or_longer_than_dims_is_an_error() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("x.exr");
+    for (name, bytes) in [("short.raw", 8 * 8 * 8 - 1), ("long.raw", 8 * 8 * 8 + 1)] {
+        let f = raw_file(dir.path(), name, bytes);
+        let o = flexblock(&[
+            "render",
+            &f,
+            "--dims",
+            "8x8x8",
+            "--voxel",
+            "u8",
+            "-o",
+            out.to_str().expect("utf8"),
+        ]);
+        let e = stderr(&o);
+        assert!(!o.status.success());
+        assert!(
+            e.contains(name) && e.contains(&format!("{bytes} bytes")) && e.contains("512 bytes"),
+            "{e}"
+        );
+    }
+    assert_nothing_written(dir.path());
+}
+
+#[test]
+fn header_offset_counts_toward_the_size() {
+    let dir = tempfile::tempdir().expect("dir");
+    let f = raw_file(dir.path(), "hdr.raw", 100);
+    let o = flexblock(&[
+        "render",
+        &f,
+        "--dims",
+        "4x4x4",
+        "--voxel",
+        "u8",
+        "--offset",
+        "62",
+        "-o",
+        "/tmp/never-written.exr",
+    ]);
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("62-byte header") && e.contains("126 bytes"),
+        "{e}"
+    );
+    assert!(!Path::new("/tmp/never-written.exr").exists());
+}
+
+#[test]
+fn zero_and_overflowing_dims_are_errors() {
+    let dir = tempfile::tempdir().expect("dir");
+    let f = raw_file(dir.path(), "v.raw", 64);
+    let o = flexblock(&["render", &f, "--dims", "0x4x4", "--voxel", "u8"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("--dims") && stderr(&o).contains("at least 1"),
+        "{}",
+        stderr(&o)
+    );
+    let o = flexblock(&[
+        "render",
+        &f,
+        "--dims",
+        "100000x100000x100000",
+        "--voxel",
+        "f32",
+    ]);
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("v.raw") && e.contains("4000000000000000 bytes"),
+        "{e}"
+    );
+    let o = flexblock(&[
+        "render",
+        &f,
+        "--dims",
+        "4294967295x4294967295x4294967295",
+        "--voxel",
+        "f32",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("overflows"), "{}", stderr(&o));
+    assert_nothing_written(dir.path());
+}
+
+#[test]
+fn unknown_voxel_type_lists_the_known_ones() {
+    let o = flexblock(&[
+        "render",
+        "whatever.raw",
+        "--dims",
+        "4x4x4",
+        "--voxel",
+        "u32",
+    ]);
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(e.contains("u32") && e.contains("u8, u16, i16, f32"), "{e}");
+}
+
+#[test]
+fn missing_file_names_it() {
+    let o = flexblock(&[
+        "render",
+        "/nonexistent/vol.raw",
+        "--dims",
+        "4x4x4",
+        "--voxel",
+        "u8",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("/nonexistent/vol.raw"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn unwritable_or_wrong_output_path_is_an_error() {
+    let o = flexblock(&["render", "--demo-size", "8", "-o", "/proc/flexblock.exr"]);
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("/proc/flexblock.exr") && e.contains("not writable"),
+        "{e}"
+    );
+    let o = flexblock(&["render", "--demo-size", "8", "-o", "image.png"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains(".exr"), "{}", stderr(&o));
+    assert!(!Path::new("image.png").exists());
+}
+
+#[test]
+fn raw_volume_renders_to_exr_and_png_with_json_summary() {
+    let dir = tempfile::tempdir().expect("dir");
+    // A 16³ u16 big-endian ramp after a 10-byte header.
+    let mut bytes = vec![0u8; 10];
+    for z in 0..16u16 {
+        for y in 0..16u16 {
+            for x in 0..16u16 {
+                bytes.extend_from_slice(&((x + y + z) * 100).to_be_bytes());
+            }
+        }
+    }
+    let raw = dir.path().join("ramp.raw");
+    std::fs::write(&raw, &bytes).expect("write");
+    let exr = dir.path().join("sub/ramp.exr");
+    let o = flexblock(&[
+        "render",
+        raw.to_str().expect("utf8"),
+        "--dims",
+        "16x16x16",
+        "--voxel",
+        "u16",
+        "--endian",
+        "big",
+        "--offset",
+        "10",
+        "--spacing",
+        "1,1,2",
+        "--size",
+        "24x16",
+        "--shading",
+        "--json",
+        "-o",
+        exr.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is JSON");
+    assert_eq!(json["width"], 24);
+    assert_eq!(json["height"], 16);
+    assert_eq!(json["validation_messages"], 0);
+    assert!(json["samples"].as_u64().is_some_and(|s| s > 0));
+    assert!(json["device"].as_str().is_some_and(|d| !d.is_empty()));
+    let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR reads back");
+    assert_eq!((img.width, img.height), (24, 16));
+    assert!(!img.has_nan());
+    assert!(img.pixels.iter().any(|p| p[3] > 0.0));
+    assert_eq!(
+        img.metadata.get("effects"),
+        Some("emission-absorption,phong-shading,early-ray-termination")
+    );
+    assert!(img.metadata.get("gpu_ms").is_some() && img.metadata.get("camera").is_some());
+    let png = image::open(exr.with_extension("png")).expect("PNG opens");
+    assert_eq!((png.width(), png.height()), (24, 16));
+}
+
+#[test]
+fn help_explains_every_option_and_later_subcommands_say_so() {
+    let o = flexblock(&["--help"]);
+    let top = String::from_utf8_lossy(&o.stdout);
+    for word in ["render", "prep", "partition", "trace", "--dims"] {
+        assert!(top.contains(word), "--help lacks {word}");
+    }
+    let o = flexblock(&["render", "--help"]);
+    let help = String::from_utf8_lossy(&o.stdout);
+    for opt in [
+        "--dims",
+        "--voxel",
+        "--endian",
+        "--offset",
+        "--spacing",
+        "--output",
+        "--size",
+        "--projection",
+        "--azimuth",
+        "--elevation",
+        "--step",
+        "--tf",
+        "--tf-range",
+        "--shading",
+        "--filter",
+        "--ert",
+        "--json",
+        "--device",
+    ] {
+        assert!(help.contains(opt), "render --help lacks {opt}");
+    }
+    for (cmd, issue) in [("prep", "#3"), ("partition", "#4"), ("trace", "#5")] {
+        let o = flexblock(&[cmd]);
+        assert!(!o.status.success());
+        assert!(
+            stderr(&o).contains("not implemented yet") && stderr(&o).contains(issue),
+            "{}",
+            stderr(&o)
+        );
+    }
+}

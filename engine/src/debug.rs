@@ -4,15 +4,39 @@
 
 use ash::vk;
 use std::ffi::c_void;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
+
+/// How many messages of each kind the messenger has received.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MessageCounts {
+    /// VALIDATION-type errors and warnings (these fail tests).
+    pub validation: u64,
+    /// Other warnings and errors (loader GENERAL, PERFORMANCE): logged only.
+    pub other_warnings: u64,
+    /// Informational messages: logged at debug level.
+    pub info: u64,
+}
 
 /// Messages received from the validation layer.
 #[derive(Debug, Default)]
 pub struct MessageLog {
     inner: Mutex<Vec<String>>,
+    validation: AtomicU64,
+    other_warnings: AtomicU64,
+    info: AtomicU64,
 }
 
 impl MessageLog {
+    /// Counts of every message received since the device was created.
+    pub fn counts(&self) -> MessageCounts {
+        MessageCounts {
+            validation: self.validation.load(Ordering::Relaxed),
+            other_warnings: self.other_warnings.load(Ordering::Relaxed),
+            info: self.info.load(Ordering::Relaxed),
+        }
+    }
+
     /// VALIDATION-type errors and warnings received so far.
     pub fn validation_messages(&self) -> Vec<String> {
         self.inner.lock().map(|v| v.clone()).unwrap_or_default()
@@ -58,12 +82,19 @@ pub(crate) unsafe extern "system" fn callback(
     if types.contains(vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION) && serious {
         log::error!("vulkan validation: {text}");
         if let Some(log) = log {
+            log.validation.fetch_add(1, Ordering::Relaxed);
             log.push(text);
         }
     } else if serious {
         log::warn!("vulkan: {text}");
+        if let Some(log) = log {
+            log.other_warnings.fetch_add(1, Ordering::Relaxed);
+        }
     } else {
         log::debug!("vulkan: {text}");
+        if let Some(log) = log {
+            log.info.fetch_add(1, Ordering::Relaxed);
+        }
     }
     vk::FALSE
 }

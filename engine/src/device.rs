@@ -298,6 +298,11 @@ impl Device {
         self.messages.validation_messages()
     }
 
+    /// Counts of all messages the messenger received (zero without validation).
+    pub fn message_counts(&self) -> crate::debug::MessageCounts {
+        self.messages.counts()
+    }
+
     /// Like [`Device::validation_messages`], and clears them.
     pub fn take_validation_messages(&self) -> Vec<String> {
         self.messages.take_validation_messages()
@@ -582,24 +587,83 @@ fn choose_physical(instance: &ash::Instance, want: Option<&str>) -> Result<Candi
             _ => log::info!("skipping Vulkan device {name}: needs Vulkan 1.2 with timeline semaphores and a compute queue"),
         }
     }
-    let names: Vec<String> = candidates.iter().map(|c| c.name.clone()).collect();
+    let listed: Vec<(String, vk::PhysicalDeviceType)> = candidates
+        .iter()
+        .map(|c| (c.name.clone(), c.kind))
+        .collect();
+    let i = pick_device(&listed, want)?;
+    Ok(candidates.swap_remove(i))
+}
+
+/// Index of the device to use among `(name, type)` in enumeration order:
+/// the first whose name contains `want` (case-insensitive) when given,
+/// else the first of the best type (discrete > integrated > virtual > CPU).
+pub(crate) fn pick_device(
+    devices: &[(String, vk::PhysicalDeviceType)],
+    want: Option<&str>,
+) -> Result<usize> {
+    let names = || {
+        devices
+            .iter()
+            .map(|d| d.0.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     if let Some(want) = want {
         let w = want.to_lowercase();
-        let pos = candidates
+        return devices
             .iter()
-            .position(|c| c.name.to_lowercase().contains(&w));
-        return pos.map(|i| candidates.swap_remove(i)).ok_or_else(|| {
-            Error::NoDevice(format!(
-                "no device name contains `{want}`; available: {}",
-                names.join(", ")
-            ))
-        });
+            .position(|d| d.0.to_lowercase().contains(&w))
+            .ok_or_else(|| {
+                Error::NoDevice(format!(
+                    "no device name contains `{want}`; available: {}",
+                    names()
+                ))
+            });
     }
-    candidates.sort_by_key(|c| crate::conv::device_type_rank(c.kind));
-    candidates.into_iter().next().ok_or_else(|| {
-        Error::NoDevice(
-            "no Vulkan 1.2 device with a compute queue (install mesa-vulkan-drivers for lavapipe)"
-                .into(),
-        )
-    })
+    (0..devices.len())
+        .min_by_key(|&i| (crate::conv::device_type_rank(devices[i].1), i))
+        .ok_or_else(|| {
+            Error::NoDevice("no Vulkan 1.2 device with a compute queue (install mesa-vulkan-drivers for lavapipe)".into())
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vk::PhysicalDeviceType as T;
+
+    fn list(v: &[(&str, T)]) -> Vec<(String, T)> {
+        v.iter().map(|(n, t)| (n.to_string(), *t)).collect()
+    }
+
+    #[test]
+    fn discrete_beats_integrated_beats_cpu() {
+        let d = list(&[
+            ("llvmpipe", T::CPU),
+            ("Intel UHD", T::INTEGRATED_GPU),
+            ("RTX A", T::DISCRETE_GPU),
+            ("RTX B", T::DISCRETE_GPU),
+        ]);
+        assert_eq!(pick_device(&d, None).ok(), Some(2));
+        assert_eq!(pick_device(&d[..2], None).ok(), Some(1));
+        assert_eq!(pick_device(&d[..1], None).ok(), Some(0));
+    }
+
+    #[test]
+    fn substring_overrides_and_lists_devices_when_missing() {
+        let d = list(&[
+            ("llvmpipe (LLVM 15)", T::CPU),
+            ("NVIDIA H100", T::DISCRETE_GPU),
+        ]);
+        assert_eq!(pick_device(&d, Some("LLVMpipe")).ok(), Some(0));
+        let err = pick_device(&d, Some("radeon"))
+            .expect_err("no match")
+            .to_string();
+        assert!(
+            err.contains("radeon") && err.contains("NVIDIA H100"),
+            "{err}"
+        );
+        assert!(pick_device(&[], None).is_err());
+    }
 }

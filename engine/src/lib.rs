@@ -25,6 +25,7 @@ mod raycast;
 mod renderer;
 mod volume;
 
+pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, Validation};
 pub use error::{Error, Result};
 pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};

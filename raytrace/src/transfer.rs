@@ -173,3 +173,42 @@ mod tests {
         assert!(TransferFunction::preset("nope", 0.0, 1.0).is_err());
     }
 }
+
+#[cfg(test)]
+mod asset_tests {
+    use super::TransferFunction;
+
+    #[test]
+    fn every_shipped_transfer_function_loads() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/tf");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).expect("assets/tf exists") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "json") {
+                let tf = TransferFunction::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                assert!(!tf.points.is_empty());
+                n += 1;
+            }
+        }
+        assert!(
+            n >= 2,
+            "expected the shipped transfer functions in {}",
+            dir.display()
+        );
+    }
+
+    #[test]
+    fn bad_file_names_the_file() {
+        let dir = tempfile::tempdir().expect("dir");
+        let p = dir.path().join("bad.json");
+        std::fs::write(
+            &p,
+            r#"{"name": "x", "points": [{"value": 1, "rgba": [2, 0, 0, 0]}]}"#,
+        )
+        .expect("write");
+        let err = TransferFunction::load(&p)
+            .expect_err("colour out of range")
+            .to_string();
+        assert!(err.contains("bad.json") && err.contains("[0, 1]"), "{err}");
+    }
+}

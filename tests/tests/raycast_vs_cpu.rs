@@ -410,7 +410,7 @@ fn homogeneous_slab_matches_closed_form_on_gpu() {
 }
 
 #[test]
-fn hardware_filtering_is_close_but_not_exact() {
+fn hardware_filtering_stays_close_to_exact() {
     let v = demo();
     let geo = VolumeGeometry::centered(v.dims, v.spacing);
     let cam = Camera::orbit(

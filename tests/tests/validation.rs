@@ -31,6 +31,11 @@ fn validation_layer_catches_a_broken_rule() {
             device.raw.destroy_buffer(b, None);
         }
     }
+    assert_eq!(
+        device.message_counts().validation,
+        1,
+        "the messenger counts it"
+    );
     let msgs = device.take_validation_messages();
     println!(
         "caught: {}",

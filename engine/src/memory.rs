@@ -111,34 +111,51 @@ impl Device {
         // SAFETY: valid create info on a live device.
         let raw = unsafe { self.raw.create_buffer(&info, None) }.vk("vkCreateBuffer")?;
         let requirements = unsafe { self.raw.get_buffer_memory_requirements(raw) };
-        let allocation = self
-            .allocator()
-            .allocate(&AllocationCreateDesc {
-                name,
-                requirements,
-                location: desc.location,
-                linear: true,
-                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
-            })
-            .map_err(|source| {
-                unsafe { self.raw.destroy_buffer(raw, None) };
-                Error::Alloc {
-                    name: name.to_string(),
-                    source,
-                }
-            })?;
-        // SAFETY: fresh allocation that satisfies the buffer's requirements.
-        unsafe {
-            self.raw
-                .bind_buffer_memory(raw, allocation.memory(), allocation.offset())
-        }
-        .vk("vkBindBufferMemory")?;
+        let bound =
+            self.allocate_bound(name, requirements, desc.location, true, |memory, offset| {
+                // SAFETY: fresh allocation that satisfies the buffer's requirements.
+                unsafe { self.raw.bind_buffer_memory(raw, memory, offset) }.vk("vkBindBufferMemory")
+            });
+        let allocation = bound.inspect_err(|_| unsafe { self.raw.destroy_buffer(raw, None) })?;
         self.set_name(raw, name);
         Ok(Buffer {
             raw,
             desc,
             allocation,
         })
+    }
+
+    /// Allocates named memory and binds it with `bind`; on a failed bind the
+    /// memory is freed again, so nothing leaks.
+    fn allocate_bound(
+        &self,
+        name: &str,
+        requirements: vk::MemoryRequirements,
+        location: MemoryLocation,
+        linear: bool,
+        bind: impl FnOnce(vk::DeviceMemory, u64) -> Result<()>,
+    ) -> Result<Allocation> {
+        let allocation = self
+            .allocator()
+            .allocate(&AllocationCreateDesc {
+                name,
+                requirements,
+                location,
+                linear,
+                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
+            })
+            .map_err(|source| Error::Alloc {
+                name: name.to_string(),
+                source,
+            })?;
+        // SAFETY: the memory handle of a live allocation.
+        match bind(unsafe { allocation.memory() }, allocation.offset()) {
+            Ok(()) => Ok(allocation),
+            Err(e) => {
+                let _ = self.allocator().free(allocation);
+                Err(e)
+            }
+        }
     }
 
     /// Destroys `buffer` now; the caller guarantees the GPU is done with it.
@@ -170,27 +187,17 @@ impl Device {
         // SAFETY: valid create info.
         let raw = unsafe { self.raw.create_image(&info, None) }.vk("vkCreateImage")?;
         let requirements = unsafe { self.raw.get_image_memory_requirements(raw) };
-        let allocation = self
-            .allocator()
-            .allocate(&AllocationCreateDesc {
-                name,
-                requirements,
-                location: MemoryLocation::GpuOnly,
-                linear: false,
-                allocation_scheme: AllocationScheme::GpuAllocatorManaged,
-            })
-            .map_err(|source| {
-                unsafe { self.raw.destroy_image(raw, None) };
-                Error::Alloc {
-                    name: name.to_string(),
-                    source,
-                }
-            })?;
-        unsafe {
-            self.raw
-                .bind_image_memory(raw, allocation.memory(), allocation.offset())
-        }
-        .vk("vkBindImageMemory")?;
+        let bound = self.allocate_bound(
+            name,
+            requirements,
+            MemoryLocation::GpuOnly,
+            false,
+            |memory, offset| {
+                // SAFETY: fresh allocation that satisfies the image's requirements.
+                unsafe { self.raw.bind_image_memory(raw, memory, offset) }.vk("vkBindImageMemory")
+            },
+        );
+        let allocation = bound.inspect_err(|_| unsafe { self.raw.destroy_image(raw, None) })?;
         let view_type = if desc.ty == vk::ImageType::TYPE_3D {
             vk::ImageViewType::TYPE_3D
         } else {

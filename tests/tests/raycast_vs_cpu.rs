@@ -18,6 +18,13 @@ fn demo() -> Volume {
     procedural::demo(48)
 }
 
+/// The 48³ demo volume and its centred placement.
+fn demo_placed() -> (Volume, VolumeGeometry) {
+    let v = demo();
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    (v, geo)
+}
+
 fn tf_default() -> TransferFunction {
     TransferFunction::preset("default", 0.0, 255.0).expect("preset")
 }
@@ -58,8 +65,7 @@ fn settings(shading: bool) -> RaycastSettings {
 #[test]
 fn orthographic_axis_parallel_rays() {
     // forward = (0, 0, −1) exactly: two direction components are exactly 0.
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let cam = Camera {
         eye: Vec3::new(0.0, 0.0, 60.0),
         target: Vec3::ZERO,
@@ -74,8 +80,7 @@ fn orthographic_axis_parallel_rays() {
 
 #[test]
 fn orthographic_oblique_with_shading() {
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let cam = Camera::orbit(
         Vec3::ZERO,
         80.0,
@@ -94,8 +99,7 @@ fn orthographic_oblique_with_shading() {
 
 #[test]
 fn perspective_from_outside() {
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let cam = Camera::orbit(
         Vec3::ZERO,
         90.0,
@@ -120,8 +124,7 @@ fn perspective_from_outside() {
 
 #[test]
 fn perspective_camera_inside_volume() {
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let cam = Camera {
         eye: Vec3::new(3.0, -2.0, 5.0),
         target: Vec3::new(-10.0, -8.0, -15.0),
@@ -142,8 +145,7 @@ fn grazing_rays_along_face_and_edge() {
     // Odd image size: the middle row and column have sx = sy = 0 exactly, so
     // those rays start exactly on the top face (y = hi) and the middle ray
     // runs exactly along the edge y = hi, z = hi, with d = (1, 0, 0).
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let hi = geo.bounds().hi;
     let cam = Camera {
         eye: Vec3::new(-40.0, hi.y, hi.z),
@@ -163,8 +165,7 @@ fn grazing_rays_along_face_and_edge() {
 
 #[test]
 fn rays_through_a_corner_and_misses() {
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let b = geo.bounds();
     let cam = Camera {
         eye: b.hi + Vec3::splat(30.0),
@@ -178,8 +179,7 @@ fn rays_through_a_corner_and_misses() {
 
 #[test]
 fn transparent_and_opaque_transfer_functions() {
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let cam = Camera::orbit(
         Vec3::ZERO,
         90.0,
@@ -206,8 +206,7 @@ fn transparent_and_opaque_transfer_functions() {
 #[test]
 fn steep_transfer_function() {
     // Opacity 0 → 1 within one data unit.
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let tf = TransferFunction::new(
         "steep",
         vec![
@@ -411,8 +410,7 @@ fn homogeneous_slab_matches_closed_form_on_gpu() {
 
 #[test]
 fn hardware_filtering_stays_close_to_exact() {
-    let v = demo();
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let (v, geo) = demo_placed();
     let cam = Camera::orbit(
         Vec3::ZERO,
         80.0,

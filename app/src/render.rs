@@ -49,7 +49,7 @@ pub struct RenderArgs {
     pub elevation: f32,
 
     /// Orbit camera: distance from the volume centre, in box diagonals.
-    #[arg(long, value_name = "DIAGONALS", default_value_t = 1.6)]
+    #[arg(long, value_name = "DIAGONALS", default_value_t = 1.3)]
     pub distance: f32,
 
     /// Vertical field of view (perspective), in degrees.

@@ -13,6 +13,7 @@
 
 mod box3;
 mod error;
+pub mod grow;
 pub mod procedural;
 mod source;
 mod volume;
@@ -21,5 +22,5 @@ mod voxel;
 pub use box3::Box3;
 pub use error::{Error, Result};
 pub use source::{parse_dims, parse_spacing, RawLayout, RawSource, SliceSource};
-pub use volume::{sanitize_f32, Volume, VoxelData};
+pub use volume::{sanitize_f32, Volume, VolumeSlices, VoxelData};
 pub use voxel::{Endian, VoxelType};

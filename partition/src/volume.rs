@@ -226,3 +226,60 @@ mod tests {
         assert_eq!(v.value_range(), Some((-2.0, 7.0)));
     }
 }
+
+/// A [`SliceSource`] over an in-memory volume (tests, procedural inputs).
+#[derive(Debug)]
+pub struct VolumeSlices<'a> {
+    volume: &'a Volume,
+    name: String,
+}
+
+impl Volume {
+    /// The volume as a slice source.
+    pub fn slices(&self) -> VolumeSlices<'_> {
+        VolumeSlices {
+            volume: self,
+            name: format!(
+                "in-memory {}x{}x{} {}",
+                self.dims[0],
+                self.dims[1],
+                self.dims[2],
+                self.data.voxel_type()
+            ),
+        }
+    }
+}
+
+impl SliceSource for VolumeSlices<'_> {
+    fn dims(&self) -> [u32; 3] {
+        self.volume.dims
+    }
+    fn voxel_type(&self) -> VoxelType {
+        self.volume.data.voxel_type()
+    }
+    fn spacing(&self) -> [f32; 3] {
+        self.volume.spacing
+    }
+    fn describe(&self) -> String {
+        self.name.clone()
+    }
+    fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
+        let d = self.volume.dims;
+        if z >= d[2] {
+            return Err(Error::SliceOutOfRange {
+                index: z,
+                count: d[2],
+            });
+        }
+        let n = d[0] as usize * d[1] as usize;
+        let (a, b) = (z as usize * n, (z as usize + 1) * n);
+        Ok(match &self.volume.data {
+            VoxelData::U8(v) => VoxelData::U8(v[a..b].to_vec()),
+            VoxelData::U16(v) => VoxelData::U16(v[a..b].to_vec()),
+            VoxelData::I16(v) => VoxelData::I16(v[a..b].to_vec()),
+            VoxelData::F32(v) => VoxelData::F32(v[a..b].to_vec()),
+            VoxelData::Rgb8(v) => VoxelData::Rgb8(v[a * 3..b * 3].to_vec()),
+            VoxelData::Rgba8(v) => VoxelData::Rgba8(v[a * 4..b * 4].to_vec()),
+        })
+    }
+}

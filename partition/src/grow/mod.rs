@@ -1,0 +1,518 @@
+//! Out-of-core seeded region growing that equals the in-core result exactly
+//! (ALGORITHMS.md §3, "beyond").
+//!
+//! Pass 1 streams the slices once: each slab's qualifying voxels
+//! (`lo ≤ v ≤ hi`) are labelled in memory; components touching no slab face
+//! are settled inside the slab (in the mask iff they hold a seed); the
+//! others get global ids and are unioned across slab faces in a union-find
+//! over component ids, so regions that leave a slab and come back (U-shapes,
+//! helices) join. The 1-bit qualify mask of each slab goes to a temporary
+//! file. Pass 2 reads those bits back slab by slab, relabels them with the
+//! same deterministic labelling, and emits the mask slice by slice, with
+//! split and merge events between slabs. Memory: a slab's bits and labels
+//! plus tables proportional to the components that touch slab faces.
+
+mod labels;
+mod temp;
+
+use crate::{Error, Result, SliceSource, VoxelData};
+use labels::{label_slab, SlabLabels};
+use std::collections::HashSet;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+pub use temp::TempDir;
+
+/// Which voxels are neighbours.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Connectivity {
+    /// Face neighbours (the default).
+    #[default]
+    Six,
+    /// Face, edge and corner neighbours.
+    TwentySix,
+}
+
+/// What an all-empty slice (no qualifying voxel) means for continuity.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum EmptySlices {
+    /// It separates what lies before from what lies after (the default).
+    #[default]
+    Break,
+    /// It is skipped: the slices on either side count as adjacent (bridges
+    /// missing or damaged slices).
+    Bridge,
+}
+
+/// Parameters of region growing.
+#[derive(Clone, Debug)]
+pub struct GrowParams {
+    /// Inclusive threshold range in data units (luminance for rgb data).
+    pub lo: f64,
+    pub hi: f64,
+    pub seeds: Vec<[u32; 3]>,
+    pub connectivity: Connectivity,
+    /// Slices per slab (≥ 1).
+    pub slab: u32,
+    pub empty: EmptySlices,
+    /// Where the temporary qualify bits go (a subdirectory is made and
+    /// removed on success, error and cancellation).
+    pub temp_dir: PathBuf,
+}
+
+/// What region growing found.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct GrowReport {
+    pub slabs: u32,
+    /// Components labelled over all slabs (a region crossing k slabs counts k times).
+    pub components: u64,
+    /// Components that touch a slab face (the union-find's size).
+    pub face_components: u64,
+    /// Unions across slab faces that joined two different sets.
+    pub face_unions: u64,
+    /// Mask regions of a slab's last slice touching two or more of the next slab's.
+    pub splits: u64,
+    /// Mask regions of a slab's first slice touched by two or more of the previous slab's.
+    pub merges: u64,
+    pub mask_voxels: u64,
+    pub empty_slices: u32,
+    pub temp_bytes: u64,
+}
+
+/// Bytes of memory one slab of `slab` slices of `x × y` needs while
+/// labelled (bits, labels and worst-case label table).
+pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
+    u64::from(x) * u64::from(y) * u64::from(slab) * 9
+}
+
+/// Grows the seeded regions of `source` and hands each mask slice, in z
+/// order, to `emit` (`true` = in a region). `cancel` is polled between
+/// slices; setting it ends the run with an error after cleaning up.
+pub fn grow(
+    source: &mut dyn SliceSource,
+    params: &GrowParams,
+    cancel: Option<&AtomicBool>,
+    emit: &mut dyn FnMut(u32, &[bool]) -> Result<()>,
+) -> Result<GrowReport> {
+    let dims = source.dims();
+    check_params(params, dims)?;
+    let temp = TempDir::new(&params.temp_dir, "grow")?;
+    let needed = (u64::from(dims[0]) * u64::from(dims[1])).div_ceil(8) * u64::from(dims[2]);
+    temp.check_free_space(needed)?;
+    let mut g = Grower::new(dims, params, temp)?;
+    for z in 0..dims[2] {
+        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+            return Err(Error::Invalid(
+                "interrupted: temporary files removed".into(),
+            ));
+        }
+        let slice = source.read_slice(z)?;
+        let bits = g.qualify(&slice, z)?;
+        g.push_slice(z, bits)?;
+    }
+    g.finish_pass1()?;
+    g.pass2(cancel, emit)
+}
+
+fn check_params(p: &GrowParams, dims: [u32; 3]) -> Result<()> {
+    if p.slab == 0 {
+        return Err(Error::Parse {
+            field: "slab",
+            value: "0".into(),
+            reason: "a slab holds at least one slice".into(),
+        });
+    }
+    if p.lo.is_nan() || p.hi.is_nan() || p.lo > p.hi {
+        return Err(Error::Parse {
+            field: "threshold",
+            value: format!("{}:{}", p.lo, p.hi),
+            reason: "expected LO ≤ HI".into(),
+        });
+    }
+    if p.seeds.is_empty() {
+        return Err(Error::Invalid(
+            "region growing needs at least one --seed X,Y,Z".into(),
+        ));
+    }
+    for s in &p.seeds {
+        if (0..3).any(|a| s[a] >= dims[a]) {
+            return Err(Error::Parse {
+                field: "seed",
+                value: format!("{},{},{}", s[0], s[1], s[2]),
+                reason: format!("outside the volume of {}x{}x{}", dims[0], dims[1], dims[2]),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The value thresholding sees: the scalar, or Rec. 709 luminance of rgb(a).
+pub fn qualify_value(data: &VoxelData, i: usize) -> f64 {
+    match data {
+        VoxelData::Rgb8(v) | VoxelData::Rgba8(v) => {
+            let c = if matches!(data, VoxelData::Rgb8(_)) {
+                3
+            } else {
+                4
+            };
+            let p = &v[i * c..i * c + 3];
+            0.2126 * f64::from(p[0]) + 0.7152 * f64::from(p[1]) + 0.0722 * f64::from(p[2])
+        }
+        _ => data.scalar(i).map_or(f64::NAN, f64::from),
+    }
+}
+
+/// A union-find over global face-component ids with a seeded flag per set.
+#[derive(Debug, Default)]
+struct Faces {
+    parent: Vec<u32>,
+    seeded: Vec<bool>,
+}
+
+impl Faces {
+    fn add(&mut self) -> u32 {
+        let id = self.parent.len() as u32;
+        self.parent.push(id);
+        self.seeded.push(false);
+        id
+    }
+    fn find(&mut self, mut a: u32) -> u32 {
+        while self.parent[a as usize] != a {
+            let p = self.parent[a as usize];
+            self.parent[a as usize] = self.parent[p as usize];
+            a = p;
+        }
+        a
+    }
+    /// Joins the sets of `a` and `b`; true when they were different.
+    fn union(&mut self, a: u32, b: u32) -> bool {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return false;
+        }
+        let (lo, hi) = (ra.min(rb), ra.max(rb));
+        self.parent[hi as usize] = lo;
+        self.seeded[lo as usize] |= self.seeded[hi as usize];
+        true
+    }
+    fn seed(&mut self, a: u32) {
+        let r = self.find(a);
+        self.seeded[r as usize] = true;
+    }
+    fn is_seeded(&mut self, a: u32) -> bool {
+        let r = self.find(a);
+        self.seeded[r as usize]
+    }
+}
+
+/// One slab as stored between the passes.
+#[derive(Debug)]
+struct SlabRecord {
+    /// The z of each of its slices.
+    zs: Vec<u32>,
+    /// Global id of its first face component.
+    face_base: u32,
+}
+
+struct Grower<'p> {
+    dims: [u32; 3],
+    params: &'p GrowParams,
+    temp: TempDir,
+    writer: temp::BitWriter,
+    bits: Vec<bool>,
+    zs: Vec<u32>,
+    labels: SlabLabels,
+    faces: Faces,
+    /// Global id + 1 of each voxel of the previous slab's last slice (0: none).
+    prev_last: Vec<u32>,
+    slabs: Vec<SlabRecord>,
+    report: GrowReport,
+}
+
+impl<'p> Grower<'p> {
+    fn new(dims: [u32; 3], params: &'p GrowParams, temp: TempDir) -> Result<Self> {
+        let writer = temp.writer("qualify.bits")?;
+        Ok(Self {
+            dims,
+            params,
+            temp,
+            writer,
+            bits: Vec::new(),
+            zs: Vec::new(),
+            labels: SlabLabels::default(),
+            faces: Faces::default(),
+            prev_last: Vec::new(),
+            slabs: Vec::new(),
+            report: GrowReport::default(),
+        })
+    }
+
+    fn area(&self) -> usize {
+        self.dims[0] as usize * self.dims[1] as usize
+    }
+
+    fn qualify(&self, slice: &VoxelData, z: u32) -> Result<Vec<bool>> {
+        let (lo, hi) = (self.params.lo, self.params.hi);
+        let bits: Vec<bool> = (0..self.area())
+            .map(|i| {
+                let v = qualify_value(slice, i);
+                lo <= v && v <= hi
+            })
+            .collect();
+        for s in self.params.seeds.iter().filter(|s| s[2] == z) {
+            let i = s[1] as usize * self.dims[0] as usize + s[0] as usize;
+            if !bits[i] {
+                return Err(Error::Parse {
+                    field: "seed",
+                    value: format!("{},{},{}", s[0], s[1], s[2]),
+                    reason: format!(
+                        "its value {} is outside the threshold range [{}, {}]",
+                        qualify_value(slice, i),
+                        lo,
+                        hi
+                    ),
+                });
+            }
+        }
+        Ok(bits)
+    }
+
+    fn push_slice(&mut self, z: u32, bits: Vec<bool>) -> Result<()> {
+        if !bits.contains(&true) {
+            self.report.empty_slices += 1;
+            if self.params.empty == EmptySlices::Bridge {
+                return Ok(());
+            }
+        }
+        self.writer.write(&bits)?;
+        self.bits.extend_from_slice(&bits);
+        self.zs.push(z);
+        if self.zs.len() == self.params.slab as usize {
+            self.close_slab();
+        }
+        Ok(())
+    }
+
+    fn close_slab(&mut self) {
+        if self.zs.is_empty() {
+            return;
+        }
+        let t = self.zs.len();
+        let dims = [self.dims[0] as usize, self.dims[1] as usize, t];
+        label_slab(&self.bits, dims, self.params.connectivity, &mut self.labels);
+        let face_base = self.faces.parent.len() as u32;
+        let gids = face_ids(&self.labels, dims, face_base);
+        for _ in 0..gids.count {
+            self.faces.add();
+        }
+        let area = self.area();
+        // Seeds mark face components globally; interior ones are settled
+        // in pass 2 from the seeds directly.
+        for s in &self.params.seeds {
+            if let Some(k) = self.zs.iter().position(|&z| z == s[2]) {
+                let i = k * area + s[1] as usize * dims[0] + s[0] as usize;
+                if let Some(g) = gids.of(self.labels.labels[i]) {
+                    self.faces.seed(g);
+                }
+            }
+        }
+        // Union across the face shared with the previous slab.
+        if !self.prev_last.is_empty() {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let l = self.labels.labels[y * dims[0] + x];
+                    let Some(g) = gids.of(l) else { continue };
+                    for_each_across(dims, x, y, self.params.connectivity, |j| {
+                        let p = self.prev_last[j];
+                        if p != 0 && self.faces.union(g, p - 1) {
+                            self.report.face_unions += 1;
+                        }
+                    });
+                }
+            }
+        }
+        let last = (t - 1) * area;
+        self.prev_last = self.labels.labels[last..last + area]
+            .iter()
+            .map(|&l| gids.of(l).map_or(0, |g| g + 1))
+            .collect();
+        self.report.components += u64::from(self.labels.count);
+        self.report.face_components += u64::from(gids.count);
+        self.slabs.push(SlabRecord {
+            zs: std::mem::take(&mut self.zs),
+            face_base,
+        });
+        self.bits.clear();
+    }
+
+    fn finish_pass1(&mut self) -> Result<()> {
+        self.close_slab();
+        self.report.slabs = self.slabs.len() as u32;
+        self.report.temp_bytes = self.writer.finish()?;
+        Ok(())
+    }
+
+    fn pass2(
+        mut self,
+        cancel: Option<&AtomicBool>,
+        emit: &mut dyn FnMut(u32, &[bool]) -> Result<()>,
+    ) -> Result<GrowReport> {
+        let mut reader = self.temp.reader("qualify.bits", self.area())?;
+        let area = self.area();
+        let empty = vec![false; area];
+        let mut next_z = 0u32;
+        let mut prev_mask_labels: Vec<u32> = Vec::new();
+        let slabs = std::mem::take(&mut self.slabs);
+        let mut mask = Vec::new();
+        for slab in &slabs {
+            if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                return Err(Error::Invalid(
+                    "interrupted: temporary files removed".into(),
+                ));
+            }
+            let t = slab.zs.len();
+            let dims = [self.dims[0] as usize, self.dims[1] as usize, t];
+            self.bits.clear();
+            for _ in 0..t {
+                self.bits.extend_from_slice(reader.read()?);
+            }
+            label_slab(&self.bits, dims, self.params.connectivity, &mut self.labels);
+            let gids = face_ids(&self.labels, dims, slab.face_base);
+            let mut in_mask = vec![false; self.labels.count as usize + 1];
+            for l in 1..=self.labels.count {
+                if let Some(g) = gids.of(l) {
+                    in_mask[l as usize] = self.faces.is_seeded(g);
+                }
+            }
+            for s in &self.params.seeds {
+                if let Some(k) = slab.zs.iter().position(|&z| z == s[2]) {
+                    let l = self.labels.labels[k * area + s[1] as usize * dims[0] + s[0] as usize];
+                    in_mask[l as usize] = true;
+                }
+            }
+            let first: Vec<u32> = self.labels.labels[..area]
+                .iter()
+                .map(|&l| if in_mask[l as usize] { l } else { 0 })
+                .collect();
+            if !prev_mask_labels.is_empty() {
+                let (s, m) = split_merge(&prev_mask_labels, &first, dims, self.params.connectivity);
+                self.report.splits += s;
+                self.report.merges += m;
+            }
+            for (k, &z) in slab.zs.iter().enumerate() {
+                while next_z < z {
+                    emit(next_z, &empty)?;
+                    next_z += 1;
+                }
+                mask.clear();
+                mask.extend(
+                    self.labels.labels[k * area..(k + 1) * area]
+                        .iter()
+                        .map(|&l| in_mask[l as usize]),
+                );
+                self.report.mask_voxels += mask.iter().filter(|&&b| b).count() as u64;
+                emit(z, &mask)?;
+                next_z = z + 1;
+            }
+            let last = (t - 1) * area;
+            prev_mask_labels = self.labels.labels[last..last + area]
+                .iter()
+                .map(|&l| if in_mask[l as usize] { l } else { 0 })
+                .collect();
+        }
+        while next_z < self.dims[2] {
+            emit(next_z, &empty)?;
+            next_z += 1;
+        }
+        drop(reader);
+        self.temp.remove()?;
+        Ok(self.report)
+    }
+}
+
+/// Global ids of a slab's face components: `base + rank` in label order.
+struct FaceIds {
+    rank: Vec<u32>, // 0: not a face component, else rank + 1
+    base: u32,
+    count: u32,
+}
+
+impl FaceIds {
+    fn of(&self, label: u32) -> Option<u32> {
+        match self.rank.get(label as usize) {
+            Some(&r) if r > 0 => Some(self.base + r - 1),
+            _ => None,
+        }
+    }
+}
+
+fn face_ids(labels: &SlabLabels, dims: [usize; 3], base: u32) -> FaceIds {
+    let area = dims[0] * dims[1];
+    let mut is_face = vec![false; labels.count as usize + 1];
+    let last = (dims[2] - 1) * area;
+    for &l in labels.labels[..area]
+        .iter()
+        .chain(&labels.labels[last..last + area])
+    {
+        is_face[l as usize] = true;
+    }
+    let mut rank = vec![0u32; labels.count as usize + 1];
+    let mut count = 0;
+    for l in 1..=labels.count as usize {
+        if is_face[l] {
+            count += 1;
+            rank[l] = count;
+        }
+    }
+    FaceIds { rank, base, count }
+}
+
+/// Calls `f` with the index (in a slice) of every voxel of the adjacent slice
+/// that neighbours `(x, y)` across the face.
+fn for_each_across(
+    dims: [usize; 3],
+    x: usize,
+    y: usize,
+    conn: Connectivity,
+    mut f: impl FnMut(usize),
+) {
+    match conn {
+        Connectivity::Six => f(y * dims[0] + x),
+        Connectivity::TwentySix => {
+            for yy in y.saturating_sub(1)..(y + 2).min(dims[1]) {
+                for xx in x.saturating_sub(1)..(x + 2).min(dims[0]) {
+                    f(yy * dims[0] + xx);
+                }
+            }
+        }
+    }
+}
+
+/// Split and merge counts between two adjacent slices' region labels.
+fn split_merge(prev: &[u32], cur: &[u32], dims: [usize; 3], conn: Connectivity) -> (u64, u64) {
+    let mut pairs = HashSet::new();
+    for y in 0..dims[1] {
+        for x in 0..dims[0] {
+            let c = cur[y * dims[0] + x];
+            if c == 0 {
+                continue;
+            }
+            for_each_across(dims, x, y, conn, |j| {
+                if prev[j] != 0 {
+                    pairs.insert((prev[j], c));
+                }
+            });
+        }
+    }
+    let mut from_prev = std::collections::HashMap::<u32, u32>::new();
+    let mut into_cur = std::collections::HashMap::<u32, u32>::new();
+    for &(p, c) in &pairs {
+        *from_prev.entry(p).or_default() += 1;
+        *into_cur.entry(c).or_default() += 1;
+    }
+    let splits = from_prev.values().filter(|&&n| n >= 2).count() as u64;
+    let merges = into_cur.values().filter(|&&n| n >= 2).count() as u64;
+    (splits, merges)
+}
+
+#[cfg(test)]
+mod tests;

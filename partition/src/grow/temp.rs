@@ -1,0 +1,134 @@
+//! Temporary files of region growing: a private directory that is removed
+//! on success, on error and on cancellation (its guard's `Drop`), packed
+//! 1-bit slices written and read back in order, and a free-space check.
+
+use crate::{Error, Result};
+use std::fs::File;
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
+
+/// A directory that deletes itself (and everything in it) when dropped.
+#[derive(Debug)]
+pub struct TempDir {
+    path: Option<PathBuf>,
+}
+
+impl TempDir {
+    /// Creates `BASE/flexblock-PURPOSE-PID-N`.
+    pub fn new(base: &Path, purpose: &str) -> Result<Self> {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let path = base.join(format!("flexblock-{purpose}-{}-{n}", std::process::id()));
+        std::fs::create_dir_all(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(Self { path: Some(path) })
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        self.path.as_deref().unwrap_or(Path::new(""))
+    }
+
+    /// Fails unless the file system holds `bytes` more (plus 1% and 16 MiB).
+    pub fn check_free_space(&self, bytes: u64) -> Result<()> {
+        let free = fs4::available_space(self.path()).map_err(|e| Error::io(self.path(), e))?;
+        let need = bytes + bytes / 100 + (16 << 20);
+        if free < need {
+            return Err(Error::Invalid(format!(
+                "{}: temporary files need {} MiB, only {} MiB free (choose another --temp-dir)",
+                self.path().display(),
+                need >> 20,
+                free >> 20
+            )));
+        }
+        Ok(())
+    }
+
+    pub(crate) fn writer(&self, name: &str) -> Result<BitWriter> {
+        let path = self.path().join(name);
+        let f = File::create(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(BitWriter {
+            out: BufWriter::with_capacity(1 << 20, f),
+            path,
+            bytes: 0,
+            packed: Vec::new(),
+        })
+    }
+
+    pub(crate) fn reader(&self, name: &str, area: usize) -> Result<BitReader> {
+        let path = self.path().join(name);
+        let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(BitReader {
+            input: BufReader::with_capacity(1 << 20, f),
+            path,
+            packed: vec![0; area.div_ceil(8)],
+            bits: vec![false; area],
+        })
+    }
+
+    /// Removes the directory now, reporting failure.
+    pub fn remove(mut self) -> Result<()> {
+        match self.path.take() {
+            Some(p) => std::fs::remove_dir_all(&p).map_err(|e| Error::io(&p, e)),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if let Some(p) = self.path.take() {
+            let _ = std::fs::remove_dir_all(p);
+        }
+    }
+}
+
+/// Writes slices of bits, 8 per byte.
+pub(crate) struct BitWriter {
+    out: BufWriter<File>,
+    path: PathBuf,
+    bytes: u64,
+    packed: Vec<u8>,
+}
+
+impl BitWriter {
+    pub fn write(&mut self, bits: &[bool]) -> Result<()> {
+        self.packed.clear();
+        self.packed.extend(bits.chunks(8).map(|c| {
+            c.iter()
+                .enumerate()
+                .fold(0u8, |b, (i, &on)| b | (u8::from(on) << i))
+        }));
+        self.out
+            .write_all(&self.packed)
+            .map_err(|e| Error::io(&self.path, e))?;
+        self.bytes += self.packed.len() as u64;
+        Ok(())
+    }
+
+    /// Flushes; returns the bytes written.
+    pub fn finish(&mut self) -> Result<u64> {
+        self.out.flush().map_err(|e| Error::io(&self.path, e))?;
+        Ok(self.bytes)
+    }
+}
+
+/// Reads back slices written by [`BitWriter`], in order.
+pub(crate) struct BitReader {
+    input: BufReader<File>,
+    path: PathBuf,
+    packed: Vec<u8>,
+    bits: Vec<bool>,
+}
+
+impl BitReader {
+    pub fn read(&mut self) -> Result<&[bool]> {
+        self.input
+            .read_exact(&mut self.packed)
+            .map_err(|e| Error::io(&self.path, e))?;
+        for (i, b) in self.bits.iter_mut().enumerate() {
+            *b = self.packed[i / 8] >> (i % 8) & 1 == 1;
+        }
+        Ok(&self.bits)
+    }
+}

@@ -13,9 +13,12 @@
 
 mod box3;
 mod error;
+pub mod formats;
 pub mod grow;
 pub mod procedural;
 mod source;
+#[cfg(test)]
+pub(crate) mod test_data;
 mod volume;
 mod voxel;
 

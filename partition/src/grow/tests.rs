@@ -461,3 +461,82 @@ fn random_volumes_near_percolation_equal_the_oracle() {
         unions.get()
     );
 }
+
+/// The real MRI volumes with a threshold range, seeded near the centre:
+/// exact against the oracle for two slab sizes and both connectivities.
+#[test]
+fn real_mri_volumes_equal_the_oracle() {
+    use crate::formats::open_source;
+    use crate::test_data::real_data;
+    let brain = crate::RawLayout {
+        dims: [128, 128, 84],
+        voxel: crate::VoxelType::U8,
+        endian: crate::Endian::Little,
+        offset: 62,
+        spacing: [1.0; 3],
+    };
+    for (name, layout, lo, hi) in [
+        ("brainsmall.den", Some(brain), 40.0, 255.0),
+        ("ch2.nii.gz", None, 60.0, 255.0),
+        ("ch2bet.nii.gz", None, 50.0, 120.0),
+    ] {
+        let v = Volume::load(
+            open_source(&real_data(name), layout)
+                .expect("open")
+                .as_mut(),
+        )
+        .expect("load");
+        let d = v.dims.map(|x| x as usize);
+        let q: Vec<bool> = (0..v.data.voxel_count())
+            .map(|i| {
+                let x = qualify_value(&v.data, i);
+                lo <= x && x <= hi
+            })
+            .collect();
+        let centre = [d[0] / 2, d[1] / 2, d[2] / 2];
+        let seed = (0..q.len())
+            .filter(|&i| q[i])
+            .min_by_key(|&i| {
+                let p = [i % d[0], i / d[0] % d[1], i / (d[0] * d[1])];
+                (0..3)
+                    .map(|a| p[a].abs_diff(centre[a]).pow(2))
+                    .sum::<usize>()
+            })
+            .expect("a qualifying voxel");
+        let seeds = [[
+            (seed % d[0]) as u32,
+            (seed / d[0] % d[1]) as u32,
+            (seed / (d[0] * d[1])) as u32,
+        ]];
+        for (conn, slab) in [(Connectivity::Six, 20), (Connectivity::TwentySix, 7)] {
+            let dir = tempfile::tempdir().expect("temp");
+            let params = GrowParams {
+                lo,
+                hi,
+                seeds: seeds.to_vec(),
+                connectivity: conn,
+                slab,
+                empty: EmptySlices::Break,
+                temp_dir: dir.path().to_path_buf(),
+            };
+            let area = d[0] * d[1];
+            let mut got = vec![false; q.len()];
+            let report = grow(&mut v.slices(), &params, None, &mut |z, m| {
+                got[z as usize * area..(z as usize + 1) * area].copy_from_slice(m);
+                Ok(())
+            })
+            .expect("grow");
+            let want = oracle(&q, d, &seeds, conn, EmptySlices::Break);
+            let diff = got.iter().zip(&want).filter(|(a, b)| a != b).count();
+            println!(
+                "{name} [{lo}, {hi}] {conn:?} slab {slab}: {} mask voxels, {} face unions, {} splits, {} merges, {diff} differ",
+                report.mask_voxels, report.face_unions, report.splits, report.merges
+            );
+            assert_eq!(diff, 0, "{name}: differs from the in-core flood fill");
+            assert!(
+                report.mask_voxels > 1000 && report.face_unions > 0,
+                "{name}: {report:?}"
+            );
+        }
+    }
+}

@@ -103,7 +103,7 @@ impl NrrdSource {
             }
             None => return Err(bad("header field `encoding` is missing".into())),
         };
-        let spacing = spacing_of(&fields, space_axes).map_err(|e| bad(e))?;
+        let spacing = spacing_of(&fields, space_axes).map_err(&bad)?;
         let skip = match get("byte skip") {
             None => 0,
             Some(v) => v

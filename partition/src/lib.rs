@@ -12,18 +12,23 @@
 //! bricks, partitioners and the flex-block tree) extend this crate.
 
 mod box3;
+mod bricks;
 mod error;
 pub mod formats;
 pub mod grow;
 pub mod procedural;
 mod source;
+mod sps;
+pub mod store;
 #[cfg(test)]
 pub(crate) mod test_data;
 mod volume;
 mod voxel;
 
 pub use box3::Box3;
+pub use bricks::{octant_order, BaseBrick, BrickBuilder};
 pub use error::{Error, Result};
 pub use source::{parse_dims, parse_spacing, RawLayout, RawSource, SliceSource};
+pub use sps::{SlabBuilder, SlabProjection};
 pub use volume::{sanitize_f32, Volume, VolumeSlices, VoxelData};
 pub use voxel::{Endian, VoxelType};

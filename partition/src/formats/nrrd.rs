@@ -84,9 +84,11 @@ impl NrrdSource {
             ([x, y, z], t) => (t, [*x, *y, *z], 0),
             ([3, x, y, z], VoxelType::U8) => (VoxelType::Rgb8, [*x, *y, *z], 1),
             ([4, x, y, z], VoxelType::U8) => (VoxelType::Rgba8, [*x, *y, *z], 1),
-            _ => return Err(bad(format!(
+            _ => {
+                return Err(bad(format!(
                 "field `sizes`: {sizes:?}: only 3-D volumes (or 3/4 uchar channels + 3-D) are read"
-            ))),
+            )))
+            }
         };
         let endian = match get("endian") {
             None | Some("little") => Endian::Little,

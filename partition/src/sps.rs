@@ -1,0 +1,240 @@
+//! Slab-projection slices (ALGORITHMS.md §5), built while mask slices stream
+//! in: per slab `[z0, z1)` an `X × Y` count of non-empty voxels per column,
+//! stored cropped to its non-zero rectangle.
+//!
+//! Cut rule: before adding a slice, if the open slab holds at least
+//! `slab_min` slices and the slice's regions split or merge the slab's
+//! footprint regions (2D regions of counts > 0, 8-connected; a split: two
+//! slice regions overlap one footprint region; a merge: one slice region
+//! overlaps two or more), the slab is closed and the slice starts the next.
+//! A slab is also closed when it reaches `slab_max` slices.
+
+use crate::store::Rect;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// One slab's projection.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SlabProjection {
+    pub z0: u32,
+    pub z1: u32,
+    /// Rectangle of non-zero counts (`None`: the slab is empty).
+    pub bbox: Option<Rect>,
+    /// Counts inside `bbox`, row-major.
+    #[serde(skip)]
+    pub counts: Vec<u32>,
+}
+
+impl SlabProjection {
+    /// Count at `(x, y)` (0 outside the rectangle).
+    pub fn count(&self, x: u32, y: u32) -> u32 {
+        match self.bbox {
+            Some(r) if r.contains(x, y) => {
+                self.counts[((y - r.y0) * (r.x1 - r.x0) + (x - r.x0)) as usize]
+            }
+            _ => 0,
+        }
+    }
+    /// Non-empty voxels in the slab.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().map(|&c| u64::from(c)).sum()
+    }
+}
+
+/// Builds slabs and their projections from mask slices in z order.
+#[derive(Debug)]
+pub struct SlabBuilder {
+    nx: usize,
+    ny: usize,
+    slab_min: u32,
+    slab_max: u32,
+    counts: Vec<u32>,
+    z0: u32,
+    len: u32,
+    done: Vec<SlabProjection>,
+    /// Split/merge events that caused cuts.
+    pub cuts_by_event: u32,
+}
+
+impl SlabBuilder {
+    /// A builder for slices of `nx × ny` with `1 ≤ slab_min ≤ slab_max`.
+    pub fn new(nx: u32, ny: u32, slab_min: u32, slab_max: u32) -> Self {
+        let slab_min = slab_min.max(1);
+        Self {
+            nx: nx as usize,
+            ny: ny as usize,
+            slab_min,
+            slab_max: slab_max.max(slab_min),
+            counts: vec![0; nx as usize * ny as usize],
+            z0: 0,
+            len: 0,
+            done: Vec::new(),
+            cuts_by_event: 0,
+        }
+    }
+
+    /// Adds mask slice `z` (slices must come in order, each once).
+    pub fn push(&mut self, z: u32, mask: &[bool]) {
+        if self.len >= self.slab_min && self.splits_or_merges(mask) {
+            self.cuts_by_event += 1;
+            self.close(z);
+        }
+        if self.len == 0 {
+            self.z0 = z;
+        }
+        for (c, &m) in self.counts.iter_mut().zip(mask) {
+            *c += u32::from(m);
+        }
+        self.len += 1;
+        if self.len == self.slab_max {
+            self.close(z + 1);
+        }
+    }
+
+    /// Closes the open slab and returns all slabs.
+    pub fn finish(mut self) -> Vec<SlabProjection> {
+        let end = self.z0 + self.len;
+        self.close(end);
+        self.done
+    }
+
+    fn close(&mut self, z1: u32) {
+        if self.len == 0 {
+            return;
+        }
+        let mut bbox: Option<Rect> = None;
+        for y in 0..self.ny {
+            for x in 0..self.nx {
+                if self.counts[y * self.nx + x] > 0 {
+                    let (x, y) = (x as u32, y as u32);
+                    bbox = Some(match bbox {
+                        None => Rect {
+                            x0: x,
+                            y0: y,
+                            x1: x + 1,
+                            y1: y + 1,
+                        },
+                        Some(r) => Rect {
+                            x0: r.x0.min(x),
+                            y0: r.y0.min(y),
+                            x1: r.x1.max(x + 1),
+                            y1: r.y1.max(y + 1),
+                        },
+                    });
+                }
+            }
+        }
+        let counts = match bbox {
+            None => Vec::new(),
+            Some(r) => (r.y0..r.y1)
+                .flat_map(|y| (r.x0..r.x1).map(move |x| (x, y)))
+                .map(|(x, y)| self.counts[y as usize * self.nx + x as usize])
+                .collect(),
+        };
+        self.done.push(SlabProjection {
+            z0: self.z0,
+            z1,
+            bbox,
+            counts,
+        });
+        self.counts.iter_mut().for_each(|c| *c = 0);
+        self.len = 0;
+    }
+
+    fn splits_or_merges(&self, mask: &[bool]) -> bool {
+        let foot: Vec<bool> = self.counts.iter().map(|&c| c > 0).collect();
+        let a = regions(&foot, self.nx, self.ny);
+        let b = regions(mask, self.nx, self.ny);
+        let mut pairs = std::collections::HashSet::new();
+        for i in 0..mask.len() {
+            if a[i] != 0 && b[i] != 0 {
+                pairs.insert((a[i], b[i]));
+            }
+        }
+        let mut per_foot: HashMap<u32, u32> = HashMap::new();
+        let mut per_slice: HashMap<u32, u32> = HashMap::new();
+        for &(f, s) in &pairs {
+            *per_foot.entry(f).or_default() += 1;
+            *per_slice.entry(s).or_default() += 1;
+        }
+        per_foot.values().any(|&n| n >= 2) || per_slice.values().any(|&n| n >= 2)
+    }
+}
+
+/// 8-connected region labels (0 = background).
+pub(crate) fn regions(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
+    let mut label = vec![0u32; mask.len()];
+    let mut next = 0;
+    let mut stack = Vec::new();
+    for s in 0..mask.len() {
+        if !mask[s] || label[s] != 0 {
+            continue;
+        }
+        next += 1;
+        label[s] = next;
+        stack.push(s);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % nx, i / nx);
+            for yy in y.saturating_sub(1)..(y + 2).min(ny) {
+                for xx in x.saturating_sub(1)..(x + 2).min(nx) {
+                    let j = yy * nx + xx;
+                    if mask[j] && label[j] == 0 {
+                        label[j] = next;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+    }
+    label
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn slice(nx: usize, on: &[(usize, usize)]) -> Vec<bool> {
+        let mut m = vec![false; nx * nx];
+        for &(x, y) in on {
+            m[y * nx + x] = true;
+        }
+        m
+    }
+
+    #[test]
+    fn split_cuts_after_slab_min_and_counts_are_exact() {
+        let trunk = slice(6, &[(1, 1), (2, 1), (3, 1), (4, 1)]);
+        let fork = slice(6, &[(1, 1), (4, 1)]);
+        let mut b = SlabBuilder::new(6, 6, 2, 100);
+        for z in 0..3 {
+            b.push(z, &trunk);
+        }
+        for z in 3..6 {
+            b.push(z, &fork);
+        }
+        assert_eq!(b.cuts_by_event, 1);
+        let slabs = b.finish();
+        assert_eq!(
+            slabs.iter().map(|s| (s.z0, s.z1)).collect::<Vec<_>>(),
+            vec![(0, 3), (3, 6)]
+        );
+        assert_eq!(slabs[0].count(2, 1), 3);
+        assert_eq!(slabs[1].count(2, 1), 0);
+        assert_eq!(slabs[1].count(4, 1), 3);
+        assert_eq!(slabs[0].total() + slabs[1].total(), 18);
+    }
+
+    #[test]
+    fn slab_max_and_min_bound_the_lengths() {
+        let a = slice(4, &[(0, 0), (3, 3)]);
+        let b = slice(4, &[(0, 0), (1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (3, 3)]);
+        let mut s = SlabBuilder::new(4, 4, 3, 4);
+        for z in 0..10 {
+            s.push(z, if z % 2 == 0 { &a } else { &b });
+        }
+        let slabs = s.finish();
+        assert!(slabs.iter().all(|p| p.z1 - p.z0 <= 4));
+        assert!(slabs[..slabs.len() - 1].iter().all(|p| p.z1 - p.z0 >= 3));
+        assert_eq!(slabs.last().map(|p| p.z1), Some(10));
+    }
+}

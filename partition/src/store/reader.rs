@@ -1,0 +1,172 @@
+//! Opening a store: the manifest, then a full verification of every piece
+//! and slab against its checksum.
+
+use super::{Manifest, FORMAT, VERSION};
+use crate::source::decode;
+use crate::{Endian, Error, Result, SlabProjection, VoxelData};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+/// An opened, verified store.
+#[derive(Debug)]
+pub struct Store {
+    dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+impl Store {
+    /// Opens `dir` and verifies every piece and slab (CRC-32). Errors name
+    /// the store and the first bad piece.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let mpath = dir.join("manifest.json");
+        if !dir.is_dir() {
+            return Err(Error::Invalid(format!(
+                "{}: no such store directory",
+                dir.display()
+            )));
+        }
+        let text = match std::fs::read_to_string(&mpath) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(Error::Invalid(format!(
+                    "{}: incomplete store: no manifest.json (prep was interrupted or failed); run prep again",
+                    dir.display()
+                )))
+            }
+            Err(e) => return Err(Error::io(&mpath, e)),
+        };
+        let manifest: Manifest = serde_json::from_str(&text)
+            .map_err(|e| Error::Invalid(format!("{}: bad manifest: {e}", mpath.display())))?;
+        if manifest.format != FORMAT || manifest.version != VERSION {
+            return Err(Error::Invalid(format!(
+                "{}: format `{}` version {} (this flexblock reads `{FORMAT}` version {VERSION})",
+                mpath.display(),
+                manifest.format,
+                manifest.version
+            )));
+        }
+        let store = Self {
+            dir: dir.to_path_buf(),
+            manifest,
+        };
+        store.verify()?;
+        Ok(store)
+    }
+
+    /// Checks file sizes and every checksum; names the first bad piece.
+    pub fn verify(&self) -> Result<()> {
+        let path = self.dir.join("pieces.bin");
+        let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
+        let expected: u64 = self.manifest.pieces.iter().map(|p| p.len).sum();
+        if size != expected {
+            return Err(Error::Invalid(format!(
+                "{}: {size} bytes, the manifest lists {expected}",
+                path.display()
+            )));
+        }
+        let bpv = self.manifest.voxel.bytes() as u64;
+        let mut buf = Vec::new();
+        for (i, p) in self.manifest.pieces.iter().enumerate() {
+            let area = p.rect.area();
+            if p.len != area * bpv + area.div_ceil(8) || p.z >= self.manifest.dims[2] {
+                return Err(self.bad_piece(i, "length or slice does not fit its rectangle"));
+            }
+            buf.resize(p.len as usize, 0);
+            f.seek(SeekFrom::Start(p.offset))
+                .and_then(|_| f.read_exact(&mut buf))
+                .map_err(|e| Error::io(&path, e))?;
+            if crc32fast::hash(&buf) != p.crc32 {
+                return Err(self.bad_piece(i, "checksum mismatch"));
+            }
+        }
+        for (i, s) in self.manifest.slabs.iter().enumerate() {
+            let bytes = self.read_sps_bytes(s.offset, s.len)?;
+            if crc32fast::hash(&bytes) != s.crc32 {
+                return Err(Error::Invalid(format!(
+                    "{}: slab {i} (z {}..{}) projection checksum mismatch",
+                    self.dir.join("sps.bin").display(),
+                    s.z0,
+                    s.z1
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    fn bad_piece(&self, i: usize, what: &str) -> Error {
+        let p = &self.manifest.pieces[i];
+        let r = p.rect;
+        Error::Invalid(format!(
+            "{}: piece {i} (slice z={}, rectangle x {}..{}, y {}..{}): {what}",
+            self.dir.join("pieces.bin").display(),
+            p.z,
+            r.x0,
+            r.x1,
+            r.y0,
+            r.y1
+        ))
+    }
+
+    fn read_sps_bytes(&self, offset: u64, len: u64) -> Result<Vec<u8>> {
+        let path = self.dir.join("sps.bin");
+        let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let mut b = vec![0u8; len as usize];
+        f.seek(SeekFrom::Start(offset))
+            .and_then(|_| f.read_exact(&mut b))
+            .map_err(|e| Error::io(&path, e))?;
+        Ok(b)
+    }
+
+    /// The slab projections, counts included.
+    pub fn slabs(&self) -> Result<Vec<SlabProjection>> {
+        self.manifest
+            .slabs
+            .iter()
+            .map(|s| {
+                let b = self.read_sps_bytes(s.offset, s.len)?;
+                Ok(SlabProjection {
+                    z0: s.z0,
+                    z1: s.z1,
+                    bbox: s.bbox,
+                    counts: b
+                        .chunks_exact(4)
+                        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect(),
+                })
+            })
+            .collect()
+    }
+
+    /// Slice `z` rebuilt from its pieces: values (0 outside the region) and
+    /// the mask.
+    pub fn read_slice(&self, z: u32) -> Result<(VoxelData, Vec<bool>)> {
+        let [nx, ny, _] = self.manifest.dims;
+        let t = self.manifest.voxel;
+        let bpv = t.bytes();
+        let mut bytes = vec![0u8; nx as usize * ny as usize * bpv];
+        let mut mask = vec![false; nx as usize * ny as usize];
+        let path = self.dir.join("pieces.bin");
+        let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        for p in self.manifest.pieces.iter().filter(|p| p.z == z) {
+            let mut buf = vec![0u8; p.len as usize];
+            f.seek(SeekFrom::Start(p.offset))
+                .and_then(|_| f.read_exact(&mut buf))
+                .map_err(|e| Error::io(&path, e))?;
+            let r = p.rect;
+            let area = r.area() as usize;
+            let (vals, bits) = buf.split_at(area * bpv);
+            let mut k = 0;
+            for y in r.y0..r.y1 {
+                for x in r.x0..r.x1 {
+                    let i = (y * nx + x) as usize;
+                    bytes[i * bpv..(i + 1) * bpv].copy_from_slice(&vals[k * bpv..(k + 1) * bpv]);
+                    mask[i] = bits[k / 8] >> (k % 8) & 1 == 1;
+                    k += 1;
+                }
+            }
+        }
+        Ok((decode(&bytes, t, Endian::Little), mask))
+    }
+}

@@ -1,0 +1,165 @@
+//! Store round trip, verification, and crash safety.
+
+use super::*;
+use crate::{BrickBuilder, Result, SlabBuilder, Volume, VoxelData, VoxelType};
+
+fn sample() -> (Volume, Vec<bool>) {
+    let v = crate::procedural::demo(24);
+    let VoxelData::U8(d) = &v.data else {
+        panic!("u8")
+    };
+    let mask: Vec<bool> = d.iter().map(|&x| x > 40).collect();
+    (v, mask)
+}
+
+/// Writes `v` with `mask` through the streaming builders, as `prep` does.
+fn write(dir: &std::path::Path, v: &Volume, mask: &[bool]) -> Result<Manifest> {
+    write_failing(dir, v, mask, None)
+}
+
+fn write_failing(
+    dir: &std::path::Path,
+    v: &Volume,
+    mask: &[bool],
+    fail_after: Option<usize>,
+) -> Result<Manifest> {
+    let [nx, ny, nz] = v.dims;
+    let area = (nx * ny) as usize;
+    let mut w = StoreWriter::create(
+        dir,
+        v.dims,
+        VoxelType::U8,
+        v.spacing,
+        "test".into(),
+        "mask".into(),
+        8,
+    )?;
+    if let Some(n) = fail_after {
+        w.inject_failure_after(n);
+    }
+    let mut slabs = SlabBuilder::new(nx, ny, 2, 6);
+    let mut bricks = BrickBuilder::new(nx, ny, 8);
+    let mut src = v.slices();
+    for z in 0..nz {
+        let m = &mask[z as usize * area..(z as usize + 1) * area];
+        w.add_slice(z, &crate::SliceSource::read_slice(&mut src, z)?, m)?;
+        slabs.push(z, m);
+        bricks.push(z, m);
+    }
+    w.finish(&slabs.finish(), bricks.finish())
+}
+
+#[test]
+fn round_trip_slices_slabs_and_bricks() {
+    let (v, mask) = sample();
+    let dir = tempfile::tempdir().expect("dir");
+    let m = write(dir.path(), &v, &mask).expect("write");
+    let store = Store::open(dir.path()).expect("open verifies");
+    assert_eq!(store.manifest, m);
+    let [nx, ny, nz] = v.dims;
+    let area = (nx * ny) as usize;
+    let VoxelData::U8(all) = &v.data else {
+        panic!("u8")
+    };
+    for z in 0..nz {
+        let (vals, got_mask) = store.read_slice(z).expect("slice");
+        let want_mask = &mask[z as usize * area..(z as usize + 1) * area];
+        assert_eq!(got_mask, want_mask, "mask of slice {z}");
+        let want: Vec<u8> = (0..area)
+            .map(|i| {
+                if want_mask[i] {
+                    all[z as usize * area + i]
+                } else {
+                    0
+                }
+            })
+            .collect();
+        assert_eq!(vals, VoxelData::U8(want), "values of slice {z}");
+    }
+    let nonempty = mask.iter().filter(|&&b| b).count() as u64;
+    assert_eq!(m.stats.nonempty_voxels, nonempty);
+    assert!(
+        m.stats.stored_bytes < m.stats.input_bytes,
+        "cropping stores less"
+    );
+    // Every slab-projection count equals the direct count.
+    let slabs = store.slabs().expect("slabs");
+    assert_eq!(slabs.first().map(|s| s.z0), Some(0));
+    assert_eq!(slabs.last().map(|s| s.z1), Some(nz));
+    for s in &slabs {
+        for y in 0..ny {
+            for x in 0..nx {
+                let direct = (s.z0..s.z1)
+                    .filter(|&z| mask[(z * ny * nx + y * nx + x) as usize])
+                    .count() as u32;
+                assert_eq!(
+                    s.count(x, y),
+                    direct,
+                    "slab {}..{} at ({x},{y})",
+                    s.z0,
+                    s.z1
+                );
+            }
+        }
+    }
+    assert_eq!(m.bricks.iter().map(|b| b.count).sum::<u64>(), nonempty);
+}
+
+#[test]
+fn corruption_names_the_first_bad_piece() {
+    let (v, mask) = sample();
+    let dir = tempfile::tempdir().expect("dir");
+    let m = write(dir.path(), &v, &mask).expect("write");
+    let p = dir.path().join("pieces.bin");
+    let mut bytes = std::fs::read(&p).expect("read");
+    let victim = &m.pieces[3];
+    bytes[victim.offset as usize] ^= 0xff;
+    std::fs::write(&p, &bytes).expect("write");
+    let e = Store::open(dir.path()).expect_err("corrupt").to_string();
+    assert!(
+        e.contains("piece 3") && e.contains(&format!("z={}", victim.z)) && e.contains("checksum"),
+        "{e}"
+    );
+    bytes.truncate(bytes.len() - 1);
+    std::fs::write(&p, &bytes).expect("write");
+    let e = Store::open(dir.path()).expect_err("short").to_string();
+    assert!(
+        e.contains("pieces.bin") && e.contains("manifest lists"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_crash_midway_leaves_an_incomplete_store_and_a_rerun_succeeds() {
+    let (v, mask) = sample();
+    let dir = tempfile::tempdir().expect("dir");
+    write(dir.path(), &v, &mask).expect("first, complete run");
+    // A second run that dies after 5 pieces: the old manifest is gone first,
+    // so the half-written directory does not open as complete.
+    let failed = write_failing(dir.path(), &v, &mask, Some(5));
+    assert!(failed
+        .expect_err("injected")
+        .to_string()
+        .contains("injected failure"));
+    let e = Store::open(dir.path()).expect_err("incomplete").to_string();
+    assert!(
+        e.contains("incomplete store") && e.contains("run prep again"),
+        "{e}"
+    );
+    write(dir.path(), &v, &mask).expect("re-run");
+    Store::open(dir.path()).expect("valid after re-run");
+}
+
+#[test]
+fn missing_or_foreign_stores_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("dir");
+    let e = Store::open(&dir.path().join("nope"))
+        .expect_err("missing")
+        .to_string();
+    assert!(e.contains("no such store"), "{e}");
+    std::fs::write(dir.path().join("manifest.json"), r#"{"format": "other"}"#).expect("write");
+    assert!(Store::open(dir.path())
+        .expect_err("foreign")
+        .to_string()
+        .contains("bad manifest"));
+}

@@ -1,0 +1,192 @@
+//! Writing a store: pieces as slices arrive, slabs and bricks at the end,
+//! the manifest last.
+
+use super::{crop_rects, Manifest, Piece, SlabEntry, StoreStats, FORMAT, VERSION};
+use crate::{BaseBrick, Error, Result, SlabProjection, VoxelData, VoxelType};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Writes a store directory.
+#[derive(Debug)]
+pub struct StoreWriter {
+    dir: PathBuf,
+    pieces: BufWriter<File>,
+    offset: u64,
+    manifest: Manifest,
+    /// Fail (as a crash would) after this many pieces (crash tests).
+    fail_after: Option<usize>,
+}
+
+impl StoreWriter {
+    /// Starts a store in `dir` (created if missing). An existing manifest is
+    /// deleted first, so the directory never opens as complete until
+    /// [`StoreWriter::finish`] succeeds.
+    pub fn create(
+        dir: &Path,
+        dims: [u32; 3],
+        voxel: VoxelType,
+        spacing: [f32; 3],
+        source: String,
+        segmentation: String,
+        brick_size: u32,
+    ) -> Result<Self> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let manifest_path = dir.join("manifest.json");
+        match std::fs::remove_file(&manifest_path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(Error::io(&manifest_path, e))
+            }
+            _ => {}
+        }
+        sync_dir(dir)?;
+        let path = dir.join("pieces.bin");
+        let f = File::create(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            pieces: BufWriter::with_capacity(1 << 20, f),
+            offset: 0,
+            manifest: Manifest {
+                format: FORMAT.into(),
+                version: VERSION,
+                dims,
+                voxel,
+                spacing,
+                source,
+                segmentation,
+                brick_size,
+                stats: StoreStats {
+                    input_bytes: dims.iter().map(|&d| u64::from(d)).product::<u64>()
+                        * voxel.bytes() as u64,
+                    ..Default::default()
+                },
+                pieces: Vec::new(),
+                slabs: Vec::new(),
+                bricks: Vec::new(),
+            },
+            fail_after: None,
+        })
+    }
+
+    /// Makes the writer fail, as a crash midway would, once `pieces` pieces
+    /// are written: the hook for crash tests (the CLI sets it from
+    /// `FLEXBLOCK_INJECT_STORE_FAILURE_AFTER`).
+    pub fn inject_failure_after(&mut self, pieces: usize) {
+        self.fail_after = Some(pieces);
+    }
+
+    /// Crops slice `z` by the store's rule and appends its pieces: values
+    /// outside the mask are stored as 0, and the mask bits are kept.
+    pub fn add_slice(&mut self, z: u32, values: &VoxelData, mask: &[bool]) -> Result<()> {
+        let [nx, ny, _] = self.manifest.dims;
+        let bpv = self.manifest.voxel.bytes();
+        let bytes = le_bytes(values);
+        for rect in crop_rects(mask, nx as usize, ny as usize) {
+            if self
+                .fail_after
+                .is_some_and(|n| self.manifest.pieces.len() >= n)
+            {
+                return Err(Error::Invalid(format!(
+                    "{}: injected failure after {} pieces",
+                    self.dir.display(),
+                    self.manifest.pieces.len()
+                )));
+            }
+            let area = rect.area() as usize;
+            let mut buf = Vec::with_capacity(area * bpv + area.div_ceil(8));
+            let mut bits = vec![0u8; area.div_ceil(8)];
+            let mut k = 0;
+            for y in rect.y0..rect.y1 {
+                for x in rect.x0..rect.x1 {
+                    let i = (y * nx + x) as usize;
+                    if mask[i] {
+                        buf.extend_from_slice(&bytes[i * bpv..(i + 1) * bpv]);
+                        bits[k / 8] |= 1 << (k % 8);
+                        self.manifest.stats.nonempty_voxels += 1;
+                    } else {
+                        buf.extend(std::iter::repeat_n(0u8, bpv));
+                    }
+                    k += 1;
+                }
+            }
+            buf.extend_from_slice(&bits);
+            let path = self.dir.join("pieces.bin");
+            self.pieces
+                .write_all(&buf)
+                .map_err(|e| Error::io(&path, e))?;
+            self.manifest.pieces.push(Piece {
+                z,
+                rect,
+                offset: self.offset,
+                len: buf.len() as u64,
+                crc32: crc32fast::hash(&buf),
+            });
+            self.offset += buf.len() as u64;
+        }
+        Ok(())
+    }
+
+    /// Syncs the data, writes the slabs and bricks, and publishes the
+    /// manifest by atomic rename. Returns it.
+    pub fn finish(mut self, slabs: &[SlabProjection], bricks: Vec<BaseBrick>) -> Result<Manifest> {
+        let pieces_path = self.dir.join("pieces.bin");
+        self.pieces
+            .flush()
+            .map_err(|e| Error::io(&pieces_path, e))?;
+        self.pieces
+            .get_ref()
+            .sync_all()
+            .map_err(|e| Error::io(&pieces_path, e))?;
+        let sps_path = self.dir.join("sps.bin");
+        let mut sps = BufWriter::new(File::create(&sps_path).map_err(|e| Error::io(&sps_path, e))?);
+        let mut at = 0u64;
+        for s in slabs {
+            let bytes: Vec<u8> = s.counts.iter().flat_map(|c| c.to_le_bytes()).collect();
+            sps.write_all(&bytes).map_err(|e| Error::io(&sps_path, e))?;
+            self.manifest.slabs.push(SlabEntry {
+                z0: s.z0,
+                z1: s.z1,
+                bbox: s.bbox,
+                offset: at,
+                len: bytes.len() as u64,
+                crc32: crc32fast::hash(&bytes),
+            });
+            at += bytes.len() as u64;
+        }
+        sps.flush().map_err(|e| Error::io(&sps_path, e))?;
+        sps.get_ref()
+            .sync_all()
+            .map_err(|e| Error::io(&sps_path, e))?;
+        self.manifest.bricks = bricks;
+        self.manifest.stats.stored_bytes = self.offset;
+        let text =
+            serde_json::to_string(&self.manifest).map_err(|e| Error::Invalid(e.to_string()))?;
+        let tmp = self.dir.join("manifest.json.tmp");
+        let dst = self.dir.join("manifest.json");
+        {
+            let mut f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+            f.write_all(text.as_bytes())
+                .map_err(|e| Error::io(&tmp, e))?;
+            f.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        }
+        std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
+        sync_dir(&self.dir)?;
+        Ok(self.manifest)
+    }
+}
+
+/// Voxel values as little-endian bytes (the store's byte order).
+fn le_bytes(v: &VoxelData) -> Vec<u8> {
+    match v {
+        VoxelData::U8(x) | VoxelData::Rgb8(x) | VoxelData::Rgba8(x) => x.clone(),
+        VoxelData::U16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        VoxelData::I16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        VoxelData::F32(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
+    }
+}
+
+fn sync_dir(dir: &Path) -> Result<()> {
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| Error::io(dir, e))
+}

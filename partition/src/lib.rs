@@ -16,6 +16,7 @@ mod bricks;
 mod error;
 pub mod formats;
 pub mod grow;
+pub mod prep;
 pub mod procedural;
 mod source;
 mod sps;

@@ -84,6 +84,20 @@ pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
     u64::from(x) * u64::from(y) * u64::from(slab) * 9
 }
 
+/// Pass 1's hook: slice `z` as read, and its qualify bits.
+pub type ReadHook<'a> = &'a mut dyn FnMut(u32, &VoxelData, &[bool]) -> Result<()>;
+
+/// What a caller sees of pass 1 (each slice as read, with its qualify
+/// bits) and of pass 2 (each mask slice, in z order, `true` = in a region).
+#[allow(missing_debug_implementations, reason = "holds closures")]
+pub struct GrowHooks<'a> {
+    /// Called once per slice in pass 1, before region growing uses it: the
+    /// only time raw data is read.
+    pub read: ReadHook<'a>,
+    /// Called once per slice in pass 2 with the final mask.
+    pub emit: &'a mut dyn FnMut(u32, &[bool]) -> Result<()>,
+}
+
 /// Grows the seeded regions of `source` and hands each mask slice, in z
 /// order, to `emit` (`true` = in a region). `cancel` is polled between
 /// slices; setting it ends the run with an error after cleaning up.
@@ -92,6 +106,24 @@ pub fn grow(
     params: &GrowParams,
     cancel: Option<&AtomicBool>,
     emit: &mut dyn FnMut(u32, &[bool]) -> Result<()>,
+) -> Result<GrowReport> {
+    grow_with(
+        source,
+        params,
+        cancel,
+        GrowHooks {
+            read: &mut |_, _, _| Ok(()),
+            emit,
+        },
+    )
+}
+
+/// [`grow`] with a hook on pass 1 as well.
+pub fn grow_with(
+    source: &mut dyn SliceSource,
+    params: &GrowParams,
+    cancel: Option<&AtomicBool>,
+    hooks: GrowHooks<'_>,
 ) -> Result<GrowReport> {
     let dims = source.dims();
     check_params(params, dims)?;
@@ -107,10 +139,11 @@ pub fn grow(
         }
         let slice = source.read_slice(z)?;
         let bits = g.qualify(&slice, z)?;
+        (hooks.read)(z, &slice, &bits)?;
         g.push_slice(z, bits)?;
     }
     g.finish_pass1()?;
-    g.pass2(cancel, emit)
+    g.pass2(cancel, hooks.emit)
 }
 
 fn check_params(p: &GrowParams, dims: [u32; 3]) -> Result<()> {

@@ -3,8 +3,9 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use flexblock_partition::formats::open_source;
 use flexblock_partition::{
-    parse_dims, parse_spacing, Endian, RawLayout, RawSource, Volume, VoxelType,
+    parse_dims, parse_spacing, Endian, OwnedSlices, RawLayout, SliceSource, Volume, VoxelType,
 };
 use std::path::PathBuf;
 
@@ -12,7 +13,9 @@ use std::path::PathBuf;
 /// volume (mostly empty space with a few separated features) is used.
 #[derive(Args, Debug, Clone)]
 pub struct InputArgs {
-    /// Raw volume file (slices back to back, x fastest, then y, then z).
+    /// Volume file: NIfTI-1 (.nii, .nii.gz), NRRD (.nrrd, .nhdr), VTK
+    /// ImageData (.vti), or raw (slices back to back, x fastest; needs
+    /// --dims and --voxel). Image stacks and DICOM series are not read yet.
     /// Omit it to use the built-in demo volume.
     #[arg(value_name = "VOLUME")]
     pub input: Option<PathBuf>,
@@ -68,12 +71,12 @@ impl InputArgs {
         }
     }
 
-    /// The raw layout the flags describe (requires `--dims` and `--voxel`).
-    pub fn raw_layout(&self) -> Result<RawLayout> {
+    /// The raw layout the flags describe, when `--dims` and `--voxel` are given.
+    pub fn raw_layout(&self) -> Option<RawLayout> {
         let (Some(dims), Some(voxel)) = (self.dims, self.voxel) else {
-            bail!("a raw volume needs --dims XxYxZ and --voxel TYPE");
+            return None;
         };
-        Ok(RawLayout {
+        Some(RawLayout {
             dims,
             voxel,
             endian: self.endian,
@@ -82,8 +85,8 @@ impl InputArgs {
         })
     }
 
-    /// Loads the whole volume into memory.
-    pub fn load_volume(&self) -> Result<Volume> {
+    /// The input as a slice source (the demo volume is generated in memory).
+    pub fn open(&self) -> Result<Box<dyn SliceSource>> {
         let Some(path) = &self.input else {
             if !(2..=1024).contains(&self.demo_size) {
                 bail!(
@@ -93,10 +96,14 @@ impl InputArgs {
             }
             let mut v = flexblock_partition::procedural::demo(self.demo_size);
             v.spacing = self.spacing;
-            return Ok(v);
+            return Ok(Box::new(OwnedSlices(v)));
         };
-        let layout = self.raw_layout()?;
-        let mut src = RawSource::open(path, layout)?;
-        Volume::load(&mut src).with_context(|| format!("reading {}", path.display()))
+        Ok(open_source(path, self.raw_layout())?)
+    }
+
+    /// Loads the whole volume into memory.
+    pub fn load_volume(&self) -> Result<Volume> {
+        let mut src = self.open()?;
+        Volume::load(src.as_mut()).with_context(|| format!("reading {}", self.describe()))
     }
 }

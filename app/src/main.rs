@@ -1,7 +1,10 @@
 //! `flexblock`: the command-line front end. It parses arguments, shows
 //! progress and wires the library crates together; no algorithm lives here.
 
+mod info;
 mod input;
+mod mosaic;
+mod prep;
 mod render;
 
 use anyhow::Result;
@@ -20,6 +23,9 @@ use input::InputArgs;
 ///   flexblock render --output out/demo.exr
 ///   flexblock render head.raw --dims 128x128x84 --voxel u8 --offset 62 --shading
 ///   flexblock render ct.raw --dims 512x512x300 --voxel i16 --endian big --spacing 0.5,0.5,1
+///   flexblock info ch2.nii.gz
+///   flexblock prep ch2.nii.gz --out ch2.store --threshold 60:255 --seed 90,108,90 --memory 256M
+///   flexblock prep frog.vti --out frog.store --mask frog.vti --labels 1-29
 #[derive(Parser, Debug)]
 #[command(name = "flexblock", version, about, long_about, verbatim_doc_comment)]
 struct Cli {
@@ -31,8 +37,11 @@ struct Cli {
 enum Command {
     /// Ray cast a volume on the GPU to an RGBA32F EXR and a PNG preview.
     Render(render::RenderArgs),
-    /// Preprocess out of core: segment, crop, write a cropped-slice store.
-    Prep(InputOnly),
+    /// Preprocess out of core: segment (threshold + seeds, or a mask), crop,
+    /// and write a cropped-slice store with slab projections and bricks.
+    Prep(prep::PrepArgs),
+    /// Describe a volume (range, histogram) or verify and describe a store.
+    Info(info::InfoArgs),
     /// Partition a store for N render nodes and compare partitioners.
     Partition(InputOnly),
     /// Ray trace a scene with per-cell ray queues (CPU reference).
@@ -60,7 +69,8 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Render(args) => render::run(&args),
-        Command::Prep(_) => not_yet("prep", 3, "out-of-core data management"),
+        Command::Prep(args) => prep::run(&args),
+        Command::Info(args) => info::run(&args),
         Command::Partition(_) => not_yet("partition", 4, "load-balanced partitioning"),
         Command::Trace(_) => not_yet("trace", 5, "ray tracing with cell ray queues"),
     }

@@ -232,7 +232,7 @@ fn raw_volume_renders_to_exr_and_png_with_json_summary() {
 fn help_explains_every_option_and_later_subcommands_say_so() {
     let o = flexblock(&["--help"]);
     let top = String::from_utf8_lossy(&o.stdout);
-    for word in ["render", "prep", "partition", "trace", "--dims"] {
+    for word in ["render", "prep", "info", "partition", "trace", "--dims"] {
         assert!(top.contains(word), "--help lacks {word}");
     }
     let o = flexblock(&["render", "--help"]);
@@ -259,7 +259,7 @@ fn help_explains_every_option_and_later_subcommands_say_so() {
     ] {
         assert!(help.contains(opt), "render --help lacks {opt}");
     }
-    for (cmd, issue) in [("prep", "#3"), ("partition", "#4"), ("trace", "#5")] {
+    for (cmd, issue) in [("partition", "#4"), ("trace", "#5")] {
         let o = flexblock(&[cmd]);
         assert!(!o.status.success());
         assert!(
@@ -268,4 +268,170 @@ fn help_explains_every_option_and_later_subcommands_say_so() {
             stderr(&o)
         );
     }
+}
+
+fn demo_raw(dir: &Path) -> String {
+    // A 32³ u8 volume: a solid ball of 200 in a background of 10.
+    let mut bytes = Vec::new();
+    for z in 0..32i32 {
+        for y in 0..32i32 {
+            for x in 0..32i32 {
+                let d2 = (x - 16).pow(2) + (y - 16).pow(2) + (z - 16).pow(2);
+                bytes.push(if d2 < 100 { 200u8 } else { 10 });
+            }
+        }
+    }
+    let p = dir.join("ball.raw");
+    std::fs::write(&p, bytes).expect("write");
+    p.display().to_string()
+}
+
+#[test]
+fn prep_writes_a_verified_store_and_info_reads_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let raw = demo_raw(dir.path());
+    let store = dir.path().join("s");
+    let tmp = dir.path().join("tmp");
+    std::fs::create_dir(&tmp).expect("tmp");
+    let o = flexblock(&[
+        "prep",
+        &raw,
+        "--dims",
+        "32x32x32",
+        "--voxel",
+        "u8",
+        "--out",
+        store.to_str().expect("utf8"),
+        "--threshold",
+        "100:255",
+        "--seed",
+        "16,16,16",
+        "--slab",
+        "3",
+        "--brick",
+        "16",
+        "--memory",
+        "64M",
+        "--temp-dir",
+        tmp.to_str().expect("utf8"),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    let ball = j["nonempty_voxels"].as_u64().expect("count");
+    assert!((3000..4300).contains(&ball), "ball of radius 10: {ball}");
+    assert!(j["peak_rss_bytes"].as_u64().is_some_and(|b| b < 64 << 20));
+    assert_eq!(
+        std::fs::read_dir(&tmp).expect("ls").count(),
+        0,
+        "temporary files removed"
+    );
+    assert!(store.join("mosaic.png").is_file());
+    let o = flexblock(&["info", store.to_str().expect("utf8"), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(j["verified"], true);
+    assert_eq!(j["nonempty_voxels"].as_u64(), Some(ball));
+    let o = flexblock(&[
+        "info", &raw, "--dims", "32x32x32", "--voxel", "u8", "--json",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(
+        (j["min"].as_f64(), j["max"].as_f64()),
+        (Some(10.0), Some(200.0))
+    );
+}
+
+#[test]
+fn prep_killed_midway_leaves_a_store_that_is_rejected_and_a_rerun_fixes_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let raw = demo_raw(dir.path());
+    let store = dir.path().join("s");
+    let s = store.to_str().expect("utf8");
+    let args = [
+        "prep",
+        raw.as_str(),
+        "--dims",
+        "32x32x32",
+        "--voxel",
+        "u8",
+        "--out",
+        s,
+        "--threshold",
+        "100:255",
+        "--seed",
+        "16,16,16",
+    ];
+    assert!(flexblock(&args).status.success());
+    let o = Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(args)
+        .env("FLEXBLOCK_INJECT_STORE_FAILURE_AFTER", "4")
+        .output()
+        .expect("run");
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("injected failure"), "{}", stderr(&o));
+    let o = flexblock(&["info", s]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("incomplete store"), "{}", stderr(&o));
+    assert!(flexblock(&args).status.success());
+    assert!(flexblock(&["info", s]).status.success());
+}
+
+#[test]
+fn prep_bad_input_names_the_flag() {
+    let dir = tempfile::tempdir().expect("dir");
+    let raw = demo_raw(dir.path());
+    let out = dir.path().join("s");
+    let base = [
+        "prep",
+        raw.as_str(),
+        "--dims",
+        "32x32x32",
+        "--voxel",
+        "u8",
+        "--out",
+        out.to_str().expect("utf8"),
+    ];
+    let run = |extra: &[&str]| {
+        let mut a: Vec<&str> = base.to_vec();
+        a.extend_from_slice(extra);
+        flexblock(&a)
+    };
+    let o = run(&["--threshold", "100:255", "--seed", "40,1,1"]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("seed") && stderr(&o).contains("outside"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&["--threshold", "100:255", "--seed", "1,1,1"]);
+    assert!(
+        stderr(&o).contains("value 10 is outside the threshold range"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&[
+        "--threshold",
+        "100:255",
+        "--seed",
+        "16,16,16",
+        "--memory",
+        "4K",
+    ]);
+    assert!(
+        stderr(&o).contains("memory") && stderr(&o).contains("too small"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&[]);
+    assert!(
+        stderr(&o).contains("choose a segmentation"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&["--threshold", "100:255"]);
+    assert!(stderr(&o).contains("--seed"), "{}", stderr(&o));
+    assert!(
+        !out.join("manifest.json").exists(),
+        "no store claims to be complete"
+    );
 }

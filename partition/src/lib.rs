@@ -31,5 +31,5 @@ pub use bricks::{octant_order, BaseBrick, BrickBuilder};
 pub use error::{Error, Result};
 pub use source::{parse_dims, parse_spacing, RawLayout, RawSource, SliceSource};
 pub use sps::{SlabBuilder, SlabProjection};
-pub use volume::{sanitize_f32, Volume, VolumeSlices, VoxelData};
+pub use volume::{sanitize_f32, OwnedSlices, Volume, VolumeSlices, VoxelData};
 pub use voxel::{Endian, VoxelType};

@@ -283,3 +283,25 @@ impl SliceSource for VolumeSlices<'_> {
         })
     }
 }
+
+/// A [`SliceSource`] that owns its in-memory volume.
+#[derive(Debug)]
+pub struct OwnedSlices(pub Volume);
+
+impl SliceSource for OwnedSlices {
+    fn dims(&self) -> [u32; 3] {
+        self.0.dims
+    }
+    fn voxel_type(&self) -> VoxelType {
+        self.0.data.voxel_type()
+    }
+    fn spacing(&self) -> [f32; 3] {
+        self.0.spacing
+    }
+    fn describe(&self) -> String {
+        self.0.slices().describe()
+    }
+    fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
+        self.0.slices().read_slice(z)
+    }
+}

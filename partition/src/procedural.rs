@@ -45,29 +45,51 @@ pub fn from_fn_f32(dims: [u32; 3], spacing: [f32; 3], f: impl Fn(f32, f32, f32) 
 /// along z, and a hollow shell. Values span 0..=255 with smooth falloff, so
 /// gradients (shading) are meaningful.
 pub fn demo(n: u32) -> Volume {
+    let mut v = Vec::with_capacity((n as usize).pow(3));
+    for z in 0..n {
+        v.extend(demo_slice(n, z));
+    }
+    Volume {
+        dims: [n; 3],
+        spacing: [1.0; 3],
+        data: VoxelData::U8(v),
+    }
+}
+
+/// Slice `z` of [`demo`]`(n)`, for generating volumes too large to hold.
+pub fn demo_slice(n: u32, z: u32) -> Vec<u8> {
     let s = n as f32;
-    from_fn_u8([n; 3], [1.0; 3], move |x, y, z| {
-        let (u, v, w) = ((x + 0.5) / s, (y + 0.5) / s, (z + 0.5) / s);
-        let d = |a: [f32; 3]| ((u - a[0]).powi(2) + (v - a[1]).powi(2) + (w - a[2]).powi(2)).sqrt();
-        let mut val: f32 = 0.0;
-        // Dense blobs: a big one and a small one in opposite corners.
-        val = val.max(240.0 * smooth_bump(d([0.28, 0.30, 0.30]), 0.16));
-        val = val.max(200.0 * smooth_bump(d([0.74, 0.72, 0.26]), 0.09));
-        // Torus in the plane z = 0.72 around (0.3, 0.7).
-        let ring = (((u - 0.30).powi(2) + (v - 0.70).powi(2)).sqrt() - 0.14).hypot(w - 0.72);
-        val = val.max(170.0 * smooth_bump(ring, 0.045));
-        // Thin helix along z around (0.72, 0.72), radius 0.08, 2.5 turns.
-        let phase = TAU * 2.5 * w;
-        let (hx, hy) = (0.72 + 0.08 * phase.cos(), 0.72 + 0.08 * phase.sin());
-        let helix = (u - hx).hypot(v - hy);
-        if (0.40..0.95).contains(&w) {
-            val = val.max(130.0 * smooth_bump(helix, 0.025));
+    let w = (z as f32 + 0.5) / s;
+    let mut out = Vec::with_capacity(n as usize * n as usize);
+    for y in 0..n {
+        let v = (y as f32 + 0.5) / s;
+        for x in 0..n {
+            let u = (x as f32 + 0.5) / s;
+            out.push(demo_value(u, v, w).round().clamp(0.0, 255.0) as u8);
         }
-        // Hollow shell: a thin spherical surface.
-        let shell = (d([0.70, 0.28, 0.74]) - 0.11).abs();
-        val = val.max(110.0 * smooth_bump(shell, 0.02));
-        val
-    })
+    }
+    out
+}
+
+/// The demo volume's closed form at normalised coordinates.
+fn demo_value(u: f32, v: f32, w: f32) -> f32 {
+    let d = |a: [f32; 3]| ((u - a[0]).powi(2) + (v - a[1]).powi(2) + (w - a[2]).powi(2)).sqrt();
+    let mut val: f32 = 0.0;
+    // Dense blobs: a big one and a small one in opposite corners.
+    val = val.max(240.0 * smooth_bump(d([0.28, 0.30, 0.30]), 0.16));
+    val = val.max(200.0 * smooth_bump(d([0.74, 0.72, 0.26]), 0.09));
+    // Torus in the plane z = 0.72 around (0.3, 0.7).
+    let ring = (((u - 0.30).powi(2) + (v - 0.70).powi(2)).sqrt() - 0.14).hypot(w - 0.72);
+    val = val.max(170.0 * smooth_bump(ring, 0.045));
+    // Thin helix along z around (0.72, 0.72), radius 0.08, 2.5 turns.
+    let phase = TAU * 2.5 * w;
+    let (hx, hy) = (0.72 + 0.08 * phase.cos(), 0.72 + 0.08 * phase.sin());
+    if (0.40..0.95).contains(&w) {
+        val = val.max(130.0 * smooth_bump((u - hx).hypot(v - hy), 0.025));
+    }
+    // Hollow shell: a thin spherical surface.
+    let shell = (d([0.70, 0.28, 0.74]) - 0.11).abs();
+    val.max(110.0 * smooth_bump(shell, 0.02))
 }
 
 /// 1 at distance 0, falling smoothly to exactly 0 at distance `r` and beyond.

@@ -3,7 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexblock_partition::formats::open_source;
+use flexblock_partition::formats::open_source_with;
 use flexblock_partition::{
     parse_dims, parse_spacing, Endian, OwnedSlices, RawLayout, SliceSource, Volume, VoxelType,
 };
@@ -13,9 +13,12 @@ use std::path::PathBuf;
 /// volume (mostly empty space with a few separated features) is used.
 #[derive(Args, Debug, Clone)]
 pub struct InputArgs {
-    /// Volume file: NIfTI-1 (.nii, .nii.gz), NRRD (.nrrd, .nhdr), VTK
-    /// ImageData (.vti), or raw (slices back to back, x fastest; needs
-    /// --dims and --voxel). Image stacks and DICOM series are not read yet.
+    /// Volume: NIfTI-1 (.nii, .nii.gz), NRRD (.nrrd, .nhdr), VTK ImageData
+    /// (.vti), multipage TIFF (.tif), an image stack (a directory or quoted
+    /// glob of PNG/TIFF slices, 8/16-bit grey or RGB), or raw: one file
+    /// (slices back to back, x fastest) or a directory/glob of one file per
+    /// slice, described by --dims and --voxel or by a JSON sidecar
+    /// (VOLUME.json). DICOM series are a later issue.
     /// Omit it to use the built-in demo volume.
     #[arg(value_name = "VOLUME")]
     pub input: Option<PathBuf>,
@@ -98,7 +101,7 @@ impl InputArgs {
             v.spacing = self.spacing;
             return Ok(Box::new(OwnedSlices(v)));
         };
-        Ok(open_source(path, self.raw_layout())?)
+        Ok(open_source_with(path, self.raw_layout(), self.spacing)?)
     }
 
     /// Loads the whole volume into memory.

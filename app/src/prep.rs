@@ -3,7 +3,7 @@
 use crate::input::InputArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flexblock_partition::formats::open_source;
+use flexblock_partition::formats::open_source_with;
 use flexblock_partition::grow::{Connectivity, EmptySlices, GrowParams};
 use flexblock_partition::prep::{prep, LabelSet, PrepParams, Progress, Segmentation};
 use flexblock_partition::store::Store;
@@ -159,7 +159,7 @@ pub fn run(args: &PrepArgs) -> Result<()> {
                 spacing: source.spacing(),
             };
             Segmentation::Mask {
-                source: open_source(mask, Some(layout))
+                source: open_source_with(mask, Some(layout), layout.spacing)
                     .with_context(|| format!("--mask {}", mask.display()))?,
                 labels: LabelSet::parse(&args.labels)?,
             }

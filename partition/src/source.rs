@@ -337,3 +337,122 @@ mod tests {
         );
     }
 }
+
+/// A raw volume stored as one file per slice (each with the same header
+/// size), files in natural name order.
+#[derive(Debug)]
+pub struct RawSlices {
+    files: Vec<PathBuf>,
+    layout: RawLayout,
+    buf: Vec<u8>,
+}
+
+impl RawSlices {
+    /// Opens `files` as the slices of `layout` (its z must equal the file
+    /// count) and checks every file's size.
+    pub fn open(files: Vec<PathBuf>, layout: RawLayout) -> Result<Self> {
+        layout.data_bytes()?;
+        if files.len() as u64 != u64::from(layout.dims[2]) {
+            return Err(Error::Dims {
+                dims: layout.dims.map(u64::from),
+                reason: format!(
+                    "{} slice files were found, --dims says {} slices",
+                    files.len(),
+                    layout.dims[2]
+                ),
+            });
+        }
+        let expected = layout.offset + layout.slice_bytes();
+        for f in &files {
+            let actual = std::fs::metadata(f).map_err(|e| Error::io(f, e))?.len();
+            if actual != expected {
+                return Err(Error::FileSize {
+                    path: f.clone(),
+                    what: format!(
+                        "one {}x{} {} slice",
+                        layout.dims[0], layout.dims[1], layout.voxel
+                    ),
+                    expected,
+                    actual,
+                });
+            }
+        }
+        Ok(Self {
+            files,
+            layout,
+            buf: Vec::new(),
+        })
+    }
+}
+
+impl SliceSource for RawSlices {
+    fn dims(&self) -> [u32; 3] {
+        self.layout.dims
+    }
+    fn voxel_type(&self) -> VoxelType {
+        self.layout.voxel
+    }
+    fn spacing(&self) -> [f32; 3] {
+        self.layout.spacing
+    }
+    fn describe(&self) -> String {
+        format!(
+            "{} raw slice files from {}",
+            self.files.len(),
+            self.files[0].display()
+        )
+    }
+    fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
+        let f = self.files.get(z as usize).ok_or(Error::SliceOutOfRange {
+            index: z,
+            count: self.layout.dims[2],
+        })?;
+        let mut file = File::open(f).map_err(|e| Error::io(f, e))?;
+        self.buf.resize(self.layout.slice_bytes() as usize, 0);
+        file.seek(SeekFrom::Start(self.layout.offset))
+            .and_then(|_| file.read_exact(&mut self.buf))
+            .map_err(|e| Error::io(f, e))?;
+        Ok(decode(&self.buf, self.layout.voxel, self.layout.endian))
+    }
+}
+
+/// The JSON sidecar of a raw file, `VOLUME.json` or `VOLUME.raw.json`:
+/// `{"dims": [X, Y, Z], "voxel": "u16", "endian": "big", "offset": 0,
+/// "spacing": [1, 1, 2]}` (`endian`, `offset`, `spacing` optional).
+#[derive(Debug, serde::Deserialize)]
+struct Sidecar {
+    dims: [u32; 3],
+    voxel: VoxelType,
+    #[serde(default)]
+    endian: Endian,
+    #[serde(default)]
+    offset: u64,
+    spacing: Option<[f32; 3]>,
+}
+
+/// The layout in `path`'s sidecar, if it has one.
+pub fn sidecar_layout(path: &Path) -> Result<Option<RawLayout>> {
+    let candidates = [
+        PathBuf::from(format!("{}.json", path.display())),
+        path.with_extension("json"),
+    ];
+    for c in candidates
+        .iter()
+        .filter(|c| c.as_path() != path && c.is_file())
+    {
+        let text = std::fs::read_to_string(c).map_err(|e| Error::io(c, e))?;
+        let s: Sidecar = serde_json::from_str(&text).map_err(|e| Error::Parse {
+            field: "sidecar",
+            value: c.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        return Ok(Some(RawLayout {
+            dims: s.dims,
+            voxel: s.voxel,
+            endian: s.endian,
+            offset: s.offset,
+            spacing: s.spacing.unwrap_or([1.0; 3]),
+        }));
+    }
+    Ok(None)
+}

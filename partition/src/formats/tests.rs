@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::test_data::real_data;
-use crate::{Endian, Volume, VoxelData, VoxelType};
+use crate::{Endian, SliceSource, Volume, VoxelData, VoxelType};
 use std::io::Write;
 
 fn nifti_header(
@@ -242,4 +242,132 @@ fn real_volumes_open_with_documented_shapes() {
     )
     .expect("load");
     assert!(v.value_range().is_some_and(|(lo, hi)| lo < hi));
+}
+
+#[test]
+fn png_stacks_in_natural_order_dir_and_glob() {
+    let dir = tempfile::tempdir().expect("dir");
+    // Slices named s2, s10, s1: natural order is s1, s2, s10.
+    for (name, z) in [("s2.png", 1u16), ("s10.png", 2), ("s1.png", 0)] {
+        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(4, 3, |x, y| {
+            image::Luma([z * 1000 + (y * 4 + x) as u16])
+        });
+        img.save(dir.path().join(name)).expect("png");
+    }
+    for spec in [dir.path().to_path_buf(), dir.path().join("s*.png")] {
+        let v = Volume::load(
+            open_source_with(&spec, None, [0.5, 0.5, 2.0])
+                .expect("stack")
+                .as_mut(),
+        )
+        .expect("load");
+        assert_eq!((v.dims, v.spacing), ([4, 3, 3], [0.5, 0.5, 2.0]));
+        let want: Vec<u16> = (0..3)
+            .flat_map(|z| (0..12).map(move |i| z * 1000 + i))
+            .collect();
+        assert_eq!(v.data, VoxelData::U16(want));
+    }
+    image::GrayImage::new(5, 3)
+        .save(dir.path().join("s3.png"))
+        .expect("png");
+    let mut s = open_source_with(dir.path(), None, [1.0; 3]).expect("stack");
+    let e = (0..4)
+        .map(|z| s.read_slice(z))
+        .find_map(|r| r.err())
+        .expect("mismatch")
+        .to_string();
+    assert!(e.contains("s3.png") && e.contains("5x3"), "{e}");
+}
+
+#[test]
+fn multipage_tiff_pages_are_slices() {
+    use tiff::encoder::{colortype, TiffEncoder};
+    let dir = tempfile::tempdir().expect("dir");
+    let p = dir.path().join("pages.tif");
+    {
+        let mut enc =
+            TiffEncoder::new(std::fs::File::create(&p).expect("create")).expect("encoder");
+        for z in 0..3u8 {
+            let data: Vec<u8> = (0..6).map(|i| z * 10 + i).collect();
+            enc.write_image::<colortype::Gray8>(3, 2, &data)
+                .expect("page");
+        }
+    }
+    let mut s = open_source_with(&p, None, [1.0; 3]).expect("tiff");
+    assert_eq!((s.dims(), s.voxel_type()), ([3, 2, 3], VoxelType::U8));
+    assert_eq!(
+        s.read_slice(2).expect("z2"),
+        VoxelData::U8((20..26).collect())
+    );
+    assert_eq!(
+        s.read_slice(0).expect("z0 after z2"),
+        VoxelData::U8((0..6).collect())
+    );
+}
+
+#[test]
+fn raw_slice_files_and_sidecars() {
+    let dir = tempfile::tempdir().expect("dir");
+    let slices = dir.path().join("slices");
+    std::fs::create_dir(&slices).expect("mkdir");
+    for z in 0..4u8 {
+        let mut b = vec![0xEEu8; 2]; // 2-byte header per file
+        b.extend((0..6).map(|i| z * 6 + i));
+        std::fs::write(slices.join(format!("slice{z}.raw")), b).expect("write");
+    }
+    let layout = RawLayout {
+        dims: [3, 2, 4],
+        voxel: VoxelType::U8,
+        endian: Endian::Little,
+        offset: 2,
+        spacing: [1.0; 3],
+    };
+    let v = Volume::load(
+        open_source_with(&slices, Some(layout), [1.0; 3])
+            .expect("slices")
+            .as_mut(),
+    )
+    .expect("load");
+    assert_eq!(v.data, VoxelData::U8((0..24).collect()));
+    let wrong = RawLayout {
+        dims: [3, 2, 5],
+        ..layout
+    };
+    let e = open_source_with(&slices, Some(wrong), [1.0; 3])
+        .expect_err("count")
+        .to_string();
+    assert!(e.contains("4 slice files") && e.contains("5 slices"), "{e}");
+    std::fs::write(slices.join("slice9.raw"), [0u8; 3]).expect("write");
+    let five = RawLayout {
+        dims: [3, 2, 5],
+        ..layout
+    };
+    let e = open_source_with(&slices, Some(five), [1.0; 3])
+        .expect_err("size")
+        .to_string();
+    assert!(e.contains("slice9.raw") && e.contains("3 bytes"), "{e}");
+    // A sidecar describes a raw file without flags.
+    let raw = dir.path().join("v.raw");
+    std::fs::write(&raw, (0..24u8).collect::<Vec<_>>()).expect("write");
+    std::fs::write(
+        dir.path().join("v.raw.json"),
+        r#"{"dims": [4, 3, 2], "voxel": "u8", "spacing": [1, 1, 3]}"#,
+    )
+    .expect("write");
+    let v = Volume::load(
+        open_source_with(&raw, None, [1.0; 3])
+            .expect("sidecar")
+            .as_mut(),
+    )
+    .expect("load");
+    assert_eq!((v.dims, v.spacing), ([4, 3, 2], [1.0, 1.0, 3.0]));
+    std::fs::write(
+        dir.path().join("v.raw.json"),
+        r#"{"dims": [4, 3], "voxel": "u8"}"#,
+    )
+    .expect("write");
+    let e = open_source_with(&raw, None, [1.0; 3])
+        .expect_err("bad sidecar")
+        .to_string();
+    assert!(e.contains("v.raw.json"), "{e}");
 }

@@ -40,7 +40,7 @@ pub fn stack_files(spec: &Path) -> Result<Vec<PathBuf>> {
             }
         })
         .collect();
-    files.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    files.sort_by_key(|p| natural_key(p));
     if files.is_empty() {
         return Err(Error::Invalid(format!(
             "{}: no PNG or TIFF slices found",
@@ -76,7 +76,7 @@ pub(crate) fn matching_files(spec: &Path) -> Result<Vec<PathBuf>> {
             )
         })
         .collect();
-    files.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+    files.sort_by_key(|p| natural_key(p));
     if files.is_empty() {
         return Err(Error::Invalid(format!(
             "{}: no files match",

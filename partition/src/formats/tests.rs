@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::test_data::real_data;
-use crate::{Endian, SliceSource, Volume, VoxelData, VoxelType};
+use crate::{Endian, Volume, VoxelData, VoxelType};
 use std::io::Write;
 
 fn nifti_header(

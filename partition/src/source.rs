@@ -436,23 +436,23 @@ pub fn sidecar_layout(path: &Path) -> Result<Option<RawLayout>> {
         PathBuf::from(format!("{}.json", path.display())),
         path.with_extension("json"),
     ];
-    for c in candidates
+    let Some(c) = candidates
         .iter()
-        .filter(|c| c.as_path() != path && c.is_file())
-    {
-        let text = std::fs::read_to_string(c).map_err(|e| Error::io(c, e))?;
-        let s: Sidecar = serde_json::from_str(&text).map_err(|e| Error::Parse {
-            field: "sidecar",
-            value: c.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        return Ok(Some(RawLayout {
-            dims: s.dims,
-            voxel: s.voxel,
-            endian: s.endian,
-            offset: s.offset,
-            spacing: s.spacing.unwrap_or([1.0; 3]),
-        }));
-    }
-    Ok(None)
+        .find(|c| c.as_path() != path && c.is_file())
+    else {
+        return Ok(None);
+    };
+    let text = std::fs::read_to_string(c).map_err(|e| Error::io(c, e))?;
+    let s: Sidecar = serde_json::from_str(&text).map_err(|e| Error::Parse {
+        field: "sidecar",
+        value: c.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    Ok(Some(RawLayout {
+        dims: s.dims,
+        voxel: s.voxel,
+        endian: s.endian,
+        offset: s.offset,
+        spacing: s.spacing.unwrap_or([1.0; 3]),
+    }))
 }

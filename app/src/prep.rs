@@ -4,7 +4,7 @@ use crate::input::InputArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use flexblock_partition::formats::open_source_with;
-use flexblock_partition::grow::{Connectivity, EmptySlices, GrowParams};
+use flexblock_partition::grow::{Channel, Connectivity, EmptySlices, GrowParams};
 use flexblock_partition::prep::{prep, LabelSet, PrepParams, Progress, Segmentation};
 use flexblock_partition::store::Store;
 use flexblock_partition::{RawLayout, VoxelType};
@@ -43,6 +43,11 @@ pub struct PrepArgs {
     /// Voxel type of a raw mask.
     #[arg(long, value_name = "TYPE", default_value = "u8")]
     pub mask_voxel: VoxelType,
+
+    /// For rgb/rgba volumes: the value thresholding sees, `luminance` or one
+    /// channel `r`, `g`, `b`, `a` (every channel is kept in the store).
+    #[arg(long, value_name = "CHANNEL", default_value = "luminance", value_parser = channel_parser)]
+    pub channel: Channel,
 
     /// Neighbourhood for region growing: 6 (faces) or 26 (faces, edges, corners).
     #[arg(long, value_name = "6|26", default_value_t = 6, value_parser = connectivity_parser)]
@@ -95,6 +100,17 @@ fn range_parser(s: &str) -> Result<(f64, f64), String> {
         return Err("expected finite LO ≤ HI".into());
     }
     Ok((lo, hi))
+}
+
+fn channel_parser(s: &str) -> Result<Channel, String> {
+    match s.trim().to_ascii_lowercase().as_str() {
+        "luminance" | "l" => Ok(Channel::Luminance),
+        "r" | "red" => Ok(Channel::Index(0)),
+        "g" | "green" => Ok(Channel::Index(1)),
+        "b" | "blue" => Ok(Channel::Index(2)),
+        "a" | "alpha" => Ok(Channel::Index(3)),
+        _ => Err("expected luminance, r, g, b or a".into()),
+    }
 }
 
 fn connectivity_parser(s: &str) -> Result<u32, String> {
@@ -169,6 +185,7 @@ pub fn run(args: &PrepArgs) -> Result<()> {
                 bail!("--threshold needs at least one --seed X,Y,Z");
             }
             Segmentation::Grow(GrowParams {
+                channel: args.channel,
                 lo,
                 hi,
                 seeds: args.seed.clone(),

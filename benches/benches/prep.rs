@@ -80,6 +80,7 @@ fn child_prep(n: u32, file: &Path) {
     let params = PrepParams {
         out: dir.join(format!("store-{n}")),
         segmentation: Segmentation::Grow(GrowParams {
+            channel: Default::default(),
             lo: 1.0,
             hi: 255.0,
             seeds: vec![seed(n)],

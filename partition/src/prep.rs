@@ -554,6 +554,7 @@ mod tests {
 
     fn grow_params(dir: &Path, seed: [u32; 3]) -> GrowParams {
         GrowParams {
+            channel: Default::default(),
             lo: 60.0,
             hi: 255.0,
             seeds: vec![seed],

@@ -43,9 +43,22 @@ pub enum EmptySlices {
     Bridge,
 }
 
+/// Which value of a multichannel (rgb8, rgba8) voxel thresholding sees;
+/// scalar data is used as it is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Channel {
+    /// Rec. 709 luminance `0.2126 R + 0.7152 G + 0.0722 B` (the default).
+    #[default]
+    Luminance,
+    /// One channel: 0 = R, 1 = G, 2 = B, 3 = A.
+    Index(u8),
+}
+
 /// Parameters of region growing.
 #[derive(Clone, Debug)]
 pub struct GrowParams {
+    /// The value of multichannel voxels that is thresholded.
+    pub channel: Channel,
     /// Inclusive threshold range in data units (luminance for rgb data).
     pub lo: f64,
     pub hi: f64,
@@ -180,6 +193,12 @@ fn check_params(p: &GrowParams, dims: [u32; 3]) -> Result<()> {
 
 /// The value thresholding sees: the scalar, or Rec. 709 luminance of rgb(a).
 pub fn qualify_value(data: &VoxelData, i: usize) -> f64 {
+    channel_value(data, i, Channel::Luminance)
+}
+
+/// The value of voxel `i` that `channel` selects (scalars: the value; a
+/// channel beyond the type's count reads as NaN, which never qualifies).
+pub fn channel_value(data: &VoxelData, i: usize, channel: Channel) -> f64 {
     match data {
         VoxelData::Rgb8(v) | VoxelData::Rgba8(v) => {
             let c = if matches!(data, VoxelData::Rgb8(_)) {
@@ -187,8 +206,13 @@ pub fn qualify_value(data: &VoxelData, i: usize) -> f64 {
             } else {
                 4
             };
-            let p = &v[i * c..i * c + 3];
-            0.2126 * f64::from(p[0]) + 0.7152 * f64::from(p[1]) + 0.0722 * f64::from(p[2])
+            let p = &v[i * c..(i + 1) * c];
+            match channel {
+                Channel::Luminance => {
+                    0.2126 * f64::from(p[0]) + 0.7152 * f64::from(p[1]) + 0.0722 * f64::from(p[2])
+                }
+                Channel::Index(k) => p.get(k as usize).map_or(f64::NAN, |&x| f64::from(x)),
+            }
         }
         _ => data.scalar(i).map_or(f64::NAN, f64::from),
     }
@@ -287,7 +311,7 @@ impl<'p> Grower<'p> {
         let (lo, hi) = (self.params.lo, self.params.hi);
         let bits: Vec<bool> = (0..self.area())
             .map(|i| {
-                let v = qualify_value(slice, i);
+                let v = channel_value(slice, i, self.params.channel);
                 lo <= v && v <= hi
             })
             .collect();
@@ -299,7 +323,7 @@ impl<'p> Grower<'p> {
                     value: format!("{},{},{}", s[0], s[1], s[2]),
                     reason: format!(
                         "its value {} is outside the threshold range [{}, {}]",
-                        qualify_value(slice, i),
+                        channel_value(slice, i, self.params.channel),
                         lo,
                         hi
                     ),

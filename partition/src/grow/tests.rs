@@ -86,6 +86,7 @@ fn run(
     let v = volume_of(q, dims);
     let dir = tempfile::tempdir().expect("temp");
     let params = GrowParams {
+        channel: Default::default(),
         lo: 100.0,
         hi: 255.0,
         seeds: seeds.to_vec(),
@@ -341,6 +342,7 @@ fn bad_seeds_and_params_are_errors_naming_the_field() {
     let v = volume_of(&g.q, g.dims);
     let dir = tempfile::tempdir().expect("temp");
     let mut p = GrowParams {
+        channel: Default::default(),
         lo: 100.0,
         hi: 255.0,
         seeds: vec![[9, 0, 0]],
@@ -377,6 +379,7 @@ fn cancellation_removes_temporary_files() {
     let v = volume_of(&g.q, g.dims);
     let dir = tempfile::tempdir().expect("temp");
     let p = GrowParams {
+        channel: Default::default(),
         lo: 100.0,
         hi: 255.0,
         seeds: vec![[1, 1, 1]],
@@ -511,6 +514,7 @@ fn real_mri_volumes_equal_the_oracle() {
         for (conn, slab) in [(Connectivity::Six, 20), (Connectivity::TwentySix, 7)] {
             let dir = tempfile::tempdir().expect("temp");
             let params = GrowParams {
+                channel: Default::default(),
                 lo,
                 hi,
                 seeds: seeds.to_vec(),
@@ -539,4 +543,47 @@ fn real_mri_volumes_equal_the_oracle() {
             );
         }
     }
+}
+
+#[test]
+fn multichannel_grows_on_the_chosen_channel() {
+    // Red ramps along x, green is constant 200: thresholding red > 100 keeps
+    // the right half, green keeps everything.
+    let (nx, ny, nz) = (8usize, 4usize, 4usize);
+    let mut rgb = Vec::new();
+    for _z in 0..nz {
+        for _y in 0..ny {
+            for x in 0..nx {
+                rgb.extend_from_slice(&[(x * 30) as u8, 200, 0]);
+            }
+        }
+    }
+    let v = Volume::new(
+        [nx as u32, ny as u32, nz as u32],
+        [1.0; 3],
+        VoxelData::Rgb8(rgb),
+    )
+    .expect("rgb");
+    let dir = tempfile::tempdir().expect("temp");
+    let count = |channel: Channel| {
+        let p = GrowParams {
+            channel,
+            lo: 101.0,
+            hi: 255.0,
+            seeds: vec![[7, 0, 0]],
+            connectivity: Connectivity::Six,
+            slab: 2,
+            empty: EmptySlices::Break,
+            temp_dir: dir.path().to_path_buf(),
+        };
+        grow(&mut v.slices(), &p, None, &mut |_, _| Ok(()))
+            .expect("grow")
+            .mask_voxels
+    };
+    assert_eq!(count(Channel::Index(0)), 4 * 4 * 4, "red > 100 at x = 4..8");
+    assert_eq!(count(Channel::Index(1)), 8 * 4 * 4, "green everywhere");
+    assert_eq!(
+        channel_value(&v.data, 5, Channel::Luminance).round(),
+        (0.2126f64 * 150.0 + 0.7152 * 200.0).round()
+    );
 }

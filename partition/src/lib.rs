@@ -11,6 +11,7 @@
 //! Later stages (region growing, the cropped-slice store, slab projections,
 //! bricks, partitioners and the flex-block tree) extend this crate.
 
+mod blocks;
 mod box3;
 mod bricks;
 mod error;
@@ -26,6 +27,7 @@ pub(crate) mod test_data;
 mod volume;
 mod voxel;
 
+pub use blocks::{Block, BlockGroup, Blocks};
 pub use box3::Box3;
 pub use bricks::{octant_order, BaseBrick, BrickBuilder};
 pub use error::{Error, Result};

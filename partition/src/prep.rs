@@ -110,6 +110,8 @@ pub struct PrepReport {
     pub reduction: f64,
     pub slabs: usize,
     pub bricks: usize,
+    pub blocks: usize,
+    pub block_groups: usize,
     pub grow: Option<GrowReport>,
     /// Slices per region-growing slab actually used.
     pub grow_slab: Option<u32>,
@@ -282,7 +284,9 @@ pub fn prep(
     if let Some(e) = export {
         e.finish()?;
     }
-    let slabs = slabs.finish();
+    let (slabs, blocks) = slabs.finish_with_blocks();
+    let mut writer = writer;
+    writer.set_blocks(blocks);
     let manifest = writer.finish(&slabs, bricks.finish())?;
     let s = &manifest.stats;
     let report = PrepReport {
@@ -295,6 +299,8 @@ pub fn prep(
         reduction: 1.0 - s.stored_bytes as f64 / s.input_bytes.max(1) as f64,
         slabs: manifest.slabs.len(),
         bricks: manifest.bricks.len(),
+        blocks: manifest.blocks.blocks.len(),
+        block_groups: manifest.blocks.groups.len(),
         grow: grow_report,
         grow_slab,
         memory_budget: params.memory,

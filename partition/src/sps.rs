@@ -9,7 +9,9 @@
 //! overlaps two or more), the slab is closed and the slice starts the next.
 //! A slab is also closed when it reaches `slab_max` slices.
 
+use crate::blocks::BlockBuilder;
 use crate::store::Rect;
+use crate::Blocks;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -52,6 +54,7 @@ pub struct SlabBuilder {
     z0: u32,
     len: u32,
     done: Vec<SlabProjection>,
+    blocks: BlockBuilder,
     /// Split/merge events that caused cuts.
     pub cuts_by_event: u32,
 }
@@ -69,6 +72,7 @@ impl SlabBuilder {
             z0: 0,
             len: 0,
             done: Vec::new(),
+            blocks: BlockBuilder::new(nx, ny),
             cuts_by_event: 0,
         }
     }
@@ -85,6 +89,7 @@ impl SlabBuilder {
         for (c, &m) in self.counts.iter_mut().zip(mask) {
             *c += u32::from(m);
         }
+        self.blocks.push(z, mask);
         self.len += 1;
         if self.len == self.slab_max {
             self.close(z + 1);
@@ -92,10 +97,16 @@ impl SlabBuilder {
     }
 
     /// Closes the open slab and returns all slabs.
-    pub fn finish(mut self) -> Vec<SlabProjection> {
+    pub fn finish(self) -> Vec<SlabProjection> {
+        self.finish_with_blocks().0
+    }
+
+    /// Closes the open slab and returns all slabs with their blocks and
+    /// block groups.
+    pub fn finish_with_blocks(mut self) -> (Vec<SlabProjection>, Blocks) {
         let end = self.z0 + self.len;
         self.close(end);
-        self.done
+        (self.done, self.blocks.finish())
     }
 
     fn close(&mut self, z1: u32) {
@@ -137,6 +148,7 @@ impl SlabBuilder {
             bbox,
             counts,
         });
+        self.blocks.close_slab();
         self.counts.iter_mut().for_each(|c| *c = 0);
         self.len = 0;
     }

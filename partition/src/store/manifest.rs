@@ -1,7 +1,7 @@
 //! The store's manifest, `manifest.json`.
 
 use super::Rect;
-use crate::{BaseBrick, VoxelType};
+use crate::{BaseBrick, Blocks, VoxelType};
 use serde::{Deserialize, Serialize};
 
 /// The `format` field of every manifest.
@@ -59,4 +59,7 @@ pub struct Manifest {
     pub pieces: Vec<Piece>,
     pub slabs: Vec<SlabEntry>,
     pub bricks: Vec<BaseBrick>,
+    /// Blocks (regions per slab) and block groups (§3).
+    #[serde(default)]
+    pub blocks: Blocks,
 }

@@ -46,7 +46,9 @@ fn write_failing(
         slabs.push(z, m);
         bricks.push(z, m);
     }
-    w.finish(&slabs.finish(), bricks.finish())
+    let (slabs, blocks) = slabs.finish_with_blocks();
+    w.set_blocks(blocks);
+    w.finish(&slabs, bricks.finish())
 }
 
 #[test]
@@ -103,6 +105,29 @@ fn round_trip_slices_slabs_and_bricks() {
         }
     }
     assert_eq!(m.bricks.iter().map(|b| b.count).sum::<u64>(), nonempty);
+    // Blocks partition the non-empty voxels, each inside its slab, and
+    // every block is in exactly one group that contains it.
+    assert_eq!(
+        m.blocks.blocks.iter().map(|b| b.count).sum::<u64>(),
+        nonempty
+    );
+    for b in &m.blocks.blocks {
+        let s = &m.slabs[b.slab as usize];
+        assert!(
+            s.z0 <= b.bbox.lo[2] && b.bbox.hi[2] <= s.z1,
+            "block {b:?} outside slab {}..{}",
+            s.z0,
+            s.z1
+        );
+    }
+    let mut seen = vec![0; m.blocks.blocks.len()];
+    for g in &m.blocks.groups {
+        for &i in &g.blocks {
+            seen[i] += 1;
+            assert_eq!(g.bbox.union(&m.blocks.blocks[i].bbox), g.bbox);
+        }
+    }
+    assert!(seen.iter().all(|&n| n == 1));
 }
 
 #[test]

@@ -63,6 +63,7 @@ impl StoreWriter {
                 pieces: Vec::new(),
                 slabs: Vec::new(),
                 bricks: Vec::new(),
+                blocks: Default::default(),
             },
             fail_after: None,
         })
@@ -124,6 +125,11 @@ impl StoreWriter {
             self.offset += buf.len() as u64;
         }
         Ok(())
+    }
+
+    /// Records the blocks and block groups (published with the manifest).
+    pub fn set_blocks(&mut self, blocks: crate::Blocks) {
+        self.manifest.blocks = blocks;
     }
 
     /// Syncs the data, writes the slabs and bricks, and publishes the

@@ -1,0 +1,359 @@
+//! Blocks and block groups (ALGORITHMS.md §3), built while mask slices
+//! stream in, slab by slab (the slabs of the slab projections, §5).
+//!
+//! A *block* is a 6-connected region of the mask inside one slab, cropped to
+//! its bounding box. It is labelled incrementally, slice by slice: each
+//! slice's 4-connected regions get provisional ids, unioned with the ids
+//! they touch in the previous slice, so only two slices of labels are held.
+//!
+//! A *block group* chains blocks of consecutive slabs that touch across the
+//! slab face (a voxel of one in the slab's last slice face-adjacent to a
+//! voxel of the other in the next slab's first slice). A block continues a
+//! group when they touch one-to-one. A group is closed when its regions
+//! merge (a block touches two or more groups), when it splits (its last
+//! block touches two or more blocks: a chain cannot fork — our addition),
+//! when nothing continues it, or at a local-minimum slice: the last slice
+//! of a slab or the first of the next has a smaller non-empty area than
+//! both its neighbours.
+
+use crate::Box3;
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, HashSet};
+
+/// One region of one slab.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Block {
+    pub slab: u32,
+    pub bbox: Box3,
+    pub count: u64,
+}
+
+/// Consecutive blocks forming one structure; indices into the block list.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BlockGroup {
+    pub blocks: Vec<usize>,
+    pub bbox: Box3,
+}
+
+/// Blocks and groups of a volume.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Blocks {
+    pub blocks: Vec<Block>,
+    pub groups: Vec<BlockGroup>,
+}
+
+/// Incremental builder; see the module notes.
+#[derive(Debug)]
+pub(crate) struct BlockBuilder {
+    nx: usize,
+    ny: usize,
+    slab: u32,
+    parent: Vec<u32>,
+    bbox: Vec<Box3>,
+    count: Vec<u64>,
+    prev: Vec<u32>,
+    first_slice: Vec<u32>,
+    first_z: bool,
+    /// z of the open slab's first slice.
+    z0: u32,
+    /// Block index of each voxel of the previous slab's last slice (u32::MAX: none).
+    prev_last_blocks: Vec<u32>,
+    areas: Vec<u64>,
+    /// Per active group: its index in `out.groups`, and its last block.
+    active: Vec<(usize, usize)>,
+    out: Blocks,
+}
+
+const NONE: u32 = u32::MAX;
+
+impl BlockBuilder {
+    pub fn new(nx: u32, ny: u32) -> Self {
+        Self {
+            nx: nx as usize,
+            ny: ny as usize,
+            slab: 0,
+            parent: Vec::new(),
+            bbox: Vec::new(),
+            count: Vec::new(),
+            prev: vec![NONE; nx as usize * ny as usize],
+            first_slice: Vec::new(),
+            first_z: true,
+            z0: 0,
+            prev_last_blocks: Vec::new(),
+            areas: Vec::new(),
+            active: Vec::new(),
+            out: Blocks::default(),
+        }
+    }
+
+    fn find(&mut self, mut a: u32) -> u32 {
+        while self.parent[a as usize] != a {
+            let p = self.parent[a as usize];
+            self.parent[a as usize] = self.parent[p as usize];
+            a = p;
+        }
+        a
+    }
+
+    fn union(&mut self, a: u32, b: u32) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            let (lo, hi) = (ra.min(rb), ra.max(rb));
+            self.parent[hi as usize] = lo;
+            let hb = self.bbox[hi as usize];
+            self.bbox[lo as usize] = self.bbox[lo as usize].union(&hb);
+            self.count[lo as usize] += self.count[hi as usize];
+        }
+    }
+
+    /// Adds slice `z` of the open slab.
+    pub fn push(&mut self, z: u32, mask: &[bool]) {
+        self.areas.push(mask.iter().filter(|&&m| m).count() as u64);
+        let (nx, ny) = (self.nx, self.ny);
+        let mut cur = vec![NONE; mask.len()];
+        for y in 0..ny {
+            for x in 0..nx {
+                let i = y * nx + x;
+                if !mask[i] {
+                    continue;
+                }
+                let mut l = NONE;
+                for j in [(x > 0).then(|| i - 1), (y > 0).then(|| i - nx)]
+                    .into_iter()
+                    .flatten()
+                {
+                    if cur[j] != NONE {
+                        if l == NONE {
+                            l = cur[j];
+                        } else {
+                            self.union(l, cur[j]);
+                        }
+                    }
+                }
+                if l == NONE {
+                    l = self.parent.len() as u32;
+                    self.parent.push(l);
+                    self.bbox.push(Box3::EMPTY);
+                    self.count.push(0);
+                }
+                cur[i] = l;
+                let r = self.find(l) as usize;
+                self.bbox[r].include([x as u32, y as u32, z]);
+                self.count[r] += 1;
+                if !self.first_z && self.prev[i] != NONE {
+                    self.union(l, self.prev[i]);
+                }
+            }
+        }
+        if self.first_z {
+            self.first_slice = cur.clone();
+            self.z0 = z;
+        }
+        self.prev = cur;
+        self.first_z = false;
+    }
+
+    /// True when slice `k` has a smaller area than both neighbours.
+    fn local_min(&self, k: usize) -> bool {
+        k > 0
+            && k + 1 < self.areas.len()
+            && self.areas[k] < self.areas[k - 1]
+            && self.areas[k] < self.areas[k + 1]
+    }
+
+    /// Closes the open slab: its regions become blocks, and groups go on,
+    /// start or close.
+    pub fn close_slab(&mut self) {
+        if self.first_z {
+            return;
+        }
+        let base = self.out.blocks.len();
+        let mut block_of_root: HashMap<u32, usize> = HashMap::new();
+        let mut resolve = |this: &mut Self, l: u32| -> u32 {
+            if l == NONE {
+                return NONE;
+            }
+            let r = this.find(l);
+            let next = base + block_of_root.len();
+            let b = *block_of_root.entry(r).or_insert_with(|| {
+                this.out.blocks.push(Block {
+                    slab: this.slab,
+                    bbox: this.bbox[r as usize],
+                    count: this.count[r as usize],
+                });
+                next
+            });
+            b as u32
+        };
+        // Every component becomes a block, in order of its first label.
+        for l in 0..self.parent.len() as u32 {
+            resolve(self, l);
+        }
+        let first: Vec<u32> = std::mem::take(&mut self.first_slice)
+            .into_iter()
+            .map(|l| resolve(self, l))
+            .collect();
+        let last: Vec<u32> = std::mem::take(&mut self.prev)
+            .into_iter()
+            .map(|l| resolve(self, l))
+            .collect();
+        // Blocks touching across the face to the previous slab.
+        let (mut old_to_new, mut new_to_old): (
+            HashMap<u32, HashSet<u32>>,
+            HashMap<u32, HashSet<u32>>,
+        ) = Default::default();
+        if !self.prev_last_blocks.is_empty() {
+            for (&o, &n) in self.prev_last_blocks.iter().zip(&first) {
+                if o != NONE && n != NONE {
+                    old_to_new.entry(o).or_default().insert(n);
+                    new_to_old.entry(n).or_default().insert(o);
+                }
+            }
+        }
+        let z0 = self.z0 as usize;
+        let boundary_min = z0 > 0 && (self.local_min(z0 - 1) || self.local_min(z0));
+        let active = std::mem::take(&mut self.active);
+        let group_of_last: HashMap<u32, usize> =
+            active.iter().map(|&(g, b)| (b as u32, g)).collect();
+        for b in base..self.out.blocks.len() {
+            let olds: Vec<u32> = new_to_old
+                .get(&(b as u32))
+                .map(|s| {
+                    s.iter()
+                        .copied()
+                        .filter(|o| group_of_last.contains_key(o))
+                        .collect()
+                })
+                .unwrap_or_default();
+            let continues = match olds.as_slice() {
+                [o] if !boundary_min && old_to_new.get(o).is_some_and(|n| n.len() == 1) => {
+                    group_of_last.get(o).copied()
+                }
+                _ => None,
+            };
+            let g = match continues {
+                Some(g) => {
+                    self.out.groups[g].blocks.push(b);
+                    g
+                }
+                None => {
+                    self.out.groups.push(BlockGroup {
+                        blocks: vec![b],
+                        bbox: Box3::EMPTY,
+                    });
+                    self.out.groups.len() - 1
+                }
+            };
+            self.active.push((g, b));
+        }
+        self.prev_last_blocks = last;
+        self.prev = vec![NONE; self.nx * self.ny];
+        self.parent.clear();
+        self.bbox.clear();
+        self.count.clear();
+        self.first_z = true;
+        self.slab += 1;
+    }
+
+    /// Closes the last slab and returns blocks and groups.
+    pub fn finish(mut self) -> Blocks {
+        self.close_slab();
+        for g in &mut self.out.groups {
+            g.bbox = g
+                .blocks
+                .iter()
+                .fold(Box3::EMPTY, |a, &b| a.union(&self.out.blocks[b].bbox));
+        }
+        self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs slices (as strings of '#' per row) through the builder with the
+    /// given slab lengths.
+    fn build(slices: &[Vec<&str>], slab_lengths: &[usize]) -> Blocks {
+        let nx = slices[0][0].len();
+        let ny = slices[0].len();
+        let mut b = BlockBuilder::new(nx as u32, ny as u32);
+        let mut z = 0;
+        for &len in slab_lengths {
+            for _ in 0..len {
+                let m: Vec<bool> = slices[z]
+                    .iter()
+                    .flat_map(|r| r.chars().map(|c| c == '#'))
+                    .collect();
+                b.push(z as u32, &m);
+                z += 1;
+            }
+            b.close_slab();
+        }
+        b.finish()
+    }
+
+    #[test]
+    fn straight_tube_is_one_group_of_one_block_per_slab() {
+        let s: Vec<Vec<&str>> = (0..6).map(|_| vec!["....", ".##.", "...."]).collect();
+        let r = build(&s, &[2, 2, 2]);
+        assert_eq!(r.blocks.len(), 3);
+        assert_eq!(r.groups.len(), 1);
+        assert_eq!(r.groups[0].blocks, vec![0, 1, 2]);
+        assert_eq!(r.groups[0].bbox, Box3::new([1, 1, 0], [3, 2, 6]));
+        assert_eq!(r.blocks.iter().map(|b| b.count).sum::<u64>(), 12);
+    }
+
+    #[test]
+    fn split_and_merge_close_groups() {
+        let trunk = vec!["######"];
+        let fork = vec!["#....#"];
+        let s = vec![
+            trunk.clone(),
+            trunk.clone(),
+            fork.clone(),
+            fork.clone(),
+            trunk.clone(),
+            trunk,
+        ];
+        let r = build(&s, &[2, 2, 2]);
+        // Slab 1 holds two blocks (the fork's arms); slab 2 one again.
+        assert_eq!(
+            r.blocks.iter().map(|b| b.slab).collect::<Vec<_>>(),
+            vec![0, 1, 1, 2]
+        );
+        // Trunk, two arms (split closes the trunk), the join (merge): 4 groups.
+        assert_eq!(r.groups.len(), 4);
+    }
+
+    #[test]
+    fn interior_components_are_blocks_too() {
+        let s = vec![vec!["...."], vec!["..#."], vec!["...."]];
+        let r = build(&s, &[3]);
+        assert_eq!((r.blocks.len(), r.blocks[0].count), (1, 1));
+    }
+
+    #[test]
+    fn a_u_inside_one_slab_is_one_block() {
+        let s = vec![vec!["#..#"], vec!["#..#"], vec!["####"]];
+        let r = build(&s, &[3]);
+        assert_eq!(r.blocks.len(), 1);
+        assert_eq!(r.blocks[0].count, 8);
+    }
+
+    #[test]
+    fn local_minimum_at_the_boundary_closes_the_group() {
+        let wide = vec!["####"];
+        let neck = vec!["#..."];
+        let s = vec![wide.clone(), neck.clone(), wide.clone(), wide];
+        // Slab boundary after the neck (z = 1 is a local minimum).
+        let r = build(&s, &[2, 2]);
+        assert_eq!(r.blocks.len(), 2);
+        assert_eq!(r.groups.len(), 2, "the neck closes the group");
+        let r = build(
+            &[vec!["####"], vec!["###."], vec!["##.."], vec!["#..."]],
+            &[2, 2],
+        );
+        assert_eq!(r.groups.len(), 1, "a shrinking tube has no local minimum");
+    }
+}

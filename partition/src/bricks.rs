@@ -189,4 +189,73 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn octant_order_matches_depth_along_sampled_rays() {
+        // A 4x3x5 tile grid of 8³ bricks; random directions in every octant
+        // (components exactly 0 included); along each ray, the bricks whose
+        // boxes it crosses, sorted by entry depth, must appear in order.
+        let size = 8.0f64;
+        let bricks: Vec<BaseBrick> = (0..60)
+            .map(|i| BaseBrick {
+                tile: [i % 4, i / 4 % 3, i / 12],
+                bbox: Box3::EMPTY,
+                count: 1,
+            })
+            .collect();
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for oct in 0..8 {
+            let pos = [oct & 1 != 0, oct & 2 != 0, oct & 4 != 0];
+            let order = octant_order(&bricks, pos);
+            let mut rank = vec![0; bricks.len()];
+            for (k, &i) in order.iter().enumerate() {
+                rank[i] = k;
+            }
+            for ray in 0..200 {
+                let d: [f64; 3] = std::array::from_fn(|a| {
+                    let m = if ray % 5 == a { 0.0 } else { rnd() + 0.01 };
+                    if pos[a] {
+                        m
+                    } else {
+                        -m
+                    }
+                });
+                let o: [f64; 3] = std::array::from_fn(|a| rnd() * [32.0, 24.0, 40.0][a]);
+                // Entry depth of the ray (a full line through o) into each box.
+                let mut hits: Vec<(f64, usize)> = Vec::new();
+                for (i, b) in bricks.iter().enumerate() {
+                    let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+                    let mut inside = true;
+                    for a in 0..3 {
+                        let (lo, hi) = (b.tile[a] as f64 * size, (b.tile[a] + 1) as f64 * size);
+                        if d[a] == 0.0 {
+                            inside &= lo < o[a] && o[a] < hi;
+                        } else {
+                            let (ta, tb) = ((lo - o[a]) / d[a], (hi - o[a]) / d[a]);
+                            t0 = t0.max(ta.min(tb));
+                            t1 = t1.min(ta.max(tb));
+                        }
+                    }
+                    if inside && t0 < t1 - 1e-9 {
+                        hits.push((t0, i));
+                    }
+                }
+                hits.sort_by(|a, b| a.0.total_cmp(&b.0));
+                for w in hits.windows(2) {
+                    assert!(
+                        rank[w[0].1] < rank[w[1].1],
+                        "octant {oct}: brick {} is in front of {} but after it",
+                        w[0].1,
+                        w[1].1
+                    );
+                }
+            }
+        }
+    }
 }

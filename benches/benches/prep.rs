@@ -38,16 +38,21 @@ fn work_dir() -> PathBuf {
 }
 
 fn generate(n: u32, path: &Path) {
-    if std::fs::metadata(path).is_ok_and(|m| m.len() == u64::from(n).pow(3)) {
+    generate_deep(n, n, path);
+}
+
+/// `n × n × nz`: slice `z` is slice `z mod n` of the `n³` demo volume.
+fn generate_deep(n: u32, nz: u32, path: &Path) {
+    if std::fs::metadata(path).is_ok_and(|m| m.len() == u64::from(n).pow(2) * u64::from(nz)) {
         return;
     }
     let tmp = path.with_extension("tmp");
     let mut f =
         std::io::BufWriter::with_capacity(8 << 20, std::fs::File::create(&tmp).expect("create"));
-    for chunk in (0..n).collect::<Vec<_>>().chunks(16) {
+    for chunk in (0..nz).collect::<Vec<_>>().chunks(16) {
         let slices: Vec<Vec<u8>> = chunk
             .par_iter()
-            .map(|&z| procedural::demo_slice(n, z))
+            .map(|&z| procedural::demo_slice(n, z % n))
             .collect();
         for s in slices {
             f.write_all(&s).expect("write");
@@ -66,10 +71,10 @@ fn peak_rss() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
-/// Child: one `prep` run of the `n³` file; prints JSON.
-fn child_prep(n: u32, file: &Path) {
+/// Child: one `prep` run of the `n × n × nz` file; prints JSON.
+fn child_prep(n: u32, nz: u32, file: &Path) {
     let layout = RawLayout {
-        dims: [n; 3],
+        dims: [n, n, nz],
         voxel: VoxelType::U8,
         endian: Endian::Little,
         offset: 0,
@@ -78,7 +83,7 @@ fn child_prep(n: u32, file: &Path) {
     let mut src = RawSource::open(file, layout).expect("open");
     let dir = work_dir();
     let params = PrepParams {
-        out: dir.join(format!("store-{n}")),
+        out: dir.join(format!("store-{n}-{nz}")),
         segmentation: Segmentation::Grow(GrowParams {
             channel: Default::default(),
             lo: 1.0,
@@ -100,7 +105,7 @@ fn child_prep(n: u32, file: &Path) {
     let (r, _) = prep(&mut src, params, None, &mut |_| {}).expect("prep");
     println!(
         "{}",
-        json!({"n": n, "seconds": r.seconds, "mb_per_s": r.input_bytes as f64 / r.seconds / 1e6,
+        json!({"n": n, "nz": nz, "seconds": r.seconds, "mb_per_s": r.input_bytes as f64 / r.seconds / 1e6,
                "peak_rss": peak_rss(), "nonempty_fraction": r.nonempty_fraction, "reduction": r.reduction,
                "slabs": r.slabs, "bricks": r.bricks, "grow_slab": r.grow_slab,
                "face_unions": r.grow.as_ref().map(|g| g.face_unions)})
@@ -166,13 +171,14 @@ fn read_speed(file: &Path) -> f64 {
     len as f64 / median(&mut times) / 1e6
 }
 
-fn run_child(kind: &str, n: u32, file: &Path) -> Value {
+fn run_child(kind: &str, n: u32, nz: u32, file: &Path) -> Value {
     let out = std::process::Command::new(std::env::current_exe().expect("exe"))
         .args([
             "--child",
             kind,
             &n.to_string(),
             file.to_str().expect("utf8"),
+            &nz.to_string(),
         ])
         .output()
         .expect("child");
@@ -192,8 +198,9 @@ fn main() {
     if let Some(i) = args.iter().position(|a| a == "--child") {
         let n: u32 = args[i + 2].parse().expect("n");
         let file = PathBuf::from(&args[i + 3]);
+        let nz: u32 = args[i + 4].parse().expect("nz");
         match args[i + 1].as_str() {
-            "prep" => child_prep(n, &file),
+            "prep" => child_prep(n, nz, &file),
             _ => child_flood(n, &file),
         }
         return;
@@ -221,7 +228,7 @@ fn main() {
                 .ok()
         })
         .unwrap_or(u64::MAX);
-    let need: u64 = sizes.iter().map(|&n| u64::from(n).pow(3)).sum::<u64>() + 2 * biggest;
+    let need: u64 = sizes.iter().map(|&n| u64::from(n).pow(3)).sum::<u64>() + 3 * biggest;
     if free < need {
         eprintln!(
             "prep bench needs {} MiB free in {}, has {} MiB",
@@ -237,7 +244,7 @@ fn main() {
         let file = dir.join(format!("demo-{n}.raw"));
         generate(n, &file);
         let disk = read_speed(&file);
-        let r = run_child("prep", n, &file);
+        let r = run_child("prep", n, n, &file);
         println!(
             "prep {n:>4}³ ({:>6.0} MiB): {:6.2} s  {:7.1} MB/s  peak RSS {:6.1} MiB (budget {} MiB)  raw read {:7.1} MB/s  ({:.0}% of it)  slab {}",
             (u64::from(n).pow(3) >> 20) as f64,
@@ -250,7 +257,7 @@ fn main() {
             r["grow_slab"]
         );
         if n == flood_n {
-            flood = run_child("flood", n, &file);
+            flood = run_child("flood", n, n, &file);
             let ratio = r["seconds"].as_f64().unwrap_or(0.0)
                 / flood["fill_seconds"].as_f64().unwrap_or(1.0);
             println!(
@@ -263,7 +270,30 @@ fn main() {
         let mut row = r;
         row["raw_read_mb_per_s"] = json!(disk);
         rows.push(row);
-        let _ = std::fs::remove_dir_all(dir.join(format!("store-{n}")));
+        let _ = std::fs::remove_dir_all(dir.join(format!("store-{n}-{n}")));
+    }
+    // Depth series: the same slice size, ever more slices. Peak memory is
+    // set by the slab (slices × area), so it must not grow with depth.
+    let (dn, depths): (u32, &[u32]) = if quick {
+        (128, &[64, 256])
+    } else {
+        (512, &[256, 1024, 4096])
+    };
+    let mut deep = Vec::new();
+    for &nz in depths {
+        let file = dir.join(format!("deep-{dn}-{nz}.raw"));
+        generate_deep(dn, nz, &file);
+        let r = run_child("prep", dn, nz, &file);
+        println!(
+            "prep {dn}²×{nz:<5} ({:>6.0} MiB): {:6.2} s  {:7.1} MB/s  peak RSS {:6.1} MiB",
+            ((u64::from(dn).pow(2) * u64::from(nz)) >> 20) as f64,
+            r["seconds"].as_f64().unwrap_or(0.0),
+            r["mb_per_s"].as_f64().unwrap_or(0.0),
+            r["peak_rss"].as_f64().unwrap_or(0.0) / 1048576.0
+        );
+        deep.push(r);
+        let _ = std::fs::remove_dir_all(dir.join(format!("store-{dn}-{nz}")));
+        let _ = std::fs::remove_file(&file);
     }
     let path = out_dir().join("prep.json");
     let report =

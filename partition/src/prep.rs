@@ -365,31 +365,14 @@ impl Stash {
 
     fn write(&mut self, values: &VoxelData, bits: &[bool], nx: u32) -> Result<()> {
         let nx = nx as usize;
-        let mut r: Option<Rect> = None;
-        for (i, _) in bits.iter().enumerate().filter(|(_, &b)| b) {
-            let (x, y) = ((i % nx) as u32, (i / nx) as u32);
-            r = Some(match r {
-                None => Rect {
-                    x0: x,
-                    y0: y,
-                    x1: x + 1,
-                    y1: y + 1,
-                },
-                Some(r) => Rect {
-                    x0: r.x0.min(x),
-                    y0: r.y0.min(y),
-                    x1: r.x1.max(x + 1),
-                    y1: r.y1.max(y + 1),
-                },
-            });
-        }
+        let r = Rect::bounding(bits.iter().copied(), nx);
         let r = r.unwrap_or(Rect {
             x0: 0,
             y0: 0,
             x1: 0,
             y1: 0,
         });
-        let bytes = le_bytes(values);
+        let bytes = values.to_le_bytes();
         let mut buf = Vec::with_capacity(16 + r.area() as usize * self.bpv);
         for v in [r.x0, r.y0, r.x1, r.y1] {
             buf.extend_from_slice(&v.to_le_bytes());
@@ -465,15 +448,6 @@ impl StashReader {
             self.voxel,
             crate::Endian::Little,
         ))
-    }
-}
-
-fn le_bytes(v: &VoxelData) -> Vec<u8> {
-    match v {
-        VoxelData::U8(x) | VoxelData::Rgb8(x) | VoxelData::Rgba8(x) => x.clone(),
-        VoxelData::U16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        VoxelData::I16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        VoxelData::F32(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
     }
 }
 

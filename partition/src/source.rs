@@ -22,6 +22,15 @@ pub trait SliceSource: std::fmt::Debug {
     fn describe(&self) -> String;
 }
 
+/// Fails unless slice `z` exists in a volume of `count` slices (for
+/// [`SliceSource::read_slice`] implementations).
+pub fn check_slice(z: u32, count: u32) -> Result<()> {
+    if z >= count {
+        return Err(Error::SliceOutOfRange { index: z, count });
+    }
+    Ok(())
+}
+
 /// How a raw file is laid out: what the user says with `--dims`, `--voxel`,
 /// `--endian`, `--offset` and `--spacing`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -129,12 +138,7 @@ impl SliceSource for RawSource {
     }
 
     fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
-        if z >= self.layout.dims[2] {
-            return Err(Error::SliceOutOfRange {
-                index: z,
-                count: self.layout.dims[2],
-            });
-        }
+        crate::source::check_slice(z, self.layout.dims[2])?;
         let n = self.layout.slice_bytes();
         let at = self.layout.offset + u64::from(z) * n;
         self.buf.resize(n as usize, 0);

@@ -113,28 +113,7 @@ impl SlabBuilder {
         if self.len == 0 {
             return;
         }
-        let mut bbox: Option<Rect> = None;
-        for y in 0..self.ny {
-            for x in 0..self.nx {
-                if self.counts[y * self.nx + x] > 0 {
-                    let (x, y) = (x as u32, y as u32);
-                    bbox = Some(match bbox {
-                        None => Rect {
-                            x0: x,
-                            y0: y,
-                            x1: x + 1,
-                            y1: y + 1,
-                        },
-                        Some(r) => Rect {
-                            x0: r.x0.min(x),
-                            y0: r.y0.min(y),
-                            x1: r.x1.max(x + 1),
-                            y1: r.y1.max(y + 1),
-                        },
-                    });
-                }
-            }
-        }
+        let bbox = Rect::bounding(self.counts.iter().map(|&c| c > 0), self.nx);
         let counts = match bbox {
             None => Vec::new(),
             Some(r) => (r.y0..r.y1)

@@ -72,6 +72,16 @@ impl VoxelData {
         Ok(())
     }
 
+    /// The values as little-endian bytes (the byte order of stores).
+    pub fn to_le_bytes(&self) -> Vec<u8> {
+        match self {
+            VoxelData::U8(x) | VoxelData::Rgb8(x) | VoxelData::Rgba8(x) => x.clone(),
+            VoxelData::U16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            VoxelData::I16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            VoxelData::F32(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        }
+    }
+
     /// Scalar value of voxel `i` in data units, or `None` for multichannel
     /// data. `f32` values are returned as stored (NaN and ±Inf included).
     pub fn scalar(&self, i: usize) -> Option<f32> {
@@ -265,12 +275,7 @@ impl SliceSource for VolumeSlices<'_> {
     }
     fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
         let d = self.volume.dims;
-        if z >= d[2] {
-            return Err(Error::SliceOutOfRange {
-                index: z,
-                count: d[2],
-            });
-        }
+        crate::source::check_slice(z, d[2])?;
         let n = d[0] as usize * d[1] as usize;
         let (a, b) = (z as usize * n, (z as usize + 1) * n);
         Ok(match &self.volume.data {

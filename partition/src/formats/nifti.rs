@@ -150,12 +150,7 @@ impl SliceSource for NiftiSource {
         self.path.display().to_string()
     }
     fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
-        if z >= self.dims[2] {
-            return Err(Error::SliceOutOfRange {
-                index: z,
-                count: self.dims[2],
-            });
-        }
+        crate::source::check_slice(z, self.dims[2])?;
         let n = self.dims[0] as u64 * self.dims[1] as u64 * self.voxel.bytes() as u64;
         self.buf.resize(n as usize, 0);
         self.stream

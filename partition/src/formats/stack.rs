@@ -283,12 +283,7 @@ impl SliceSource for TiffPages {
         format!("{} ({} pages)", self.path.display(), self.dims[2])
     }
     fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
-        if z >= self.dims[2] {
-            return Err(Error::SliceOutOfRange {
-                index: z,
-                count: self.dims[2],
-            });
-        }
+        crate::source::check_slice(z, self.dims[2])?;
         if z < self.page {
             self.decoder = open_decoder(&self.path)?;
             self.page = 0;

@@ -262,12 +262,7 @@ impl SliceSource for VtiSource {
         self.path.display().to_string()
     }
     fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
-        if z >= self.dims[2] {
-            return Err(Error::SliceOutOfRange {
-                index: z,
-                count: self.dims[2],
-            });
-        }
+        crate::source::check_slice(z, self.dims[2])?;
         let n = self.dims[0] as usize * self.dims[1] as usize * self.voxel.bytes();
         let mut buf = vec![0u8; n];
         self.data

@@ -41,6 +41,33 @@ impl Rect {
     fn overlaps(&self, o: &Rect) -> bool {
         self.x0 < o.x1 && o.x0 < self.x1 && self.y0 < o.y1 && o.y0 < self.y1
     }
+    /// The bounding rectangle of the set cells of a row-major `nx`-wide
+    /// slice (`None` when none is set).
+    pub fn bounding(set: impl Iterator<Item = bool>, nx: usize) -> Option<Rect> {
+        let mut r: Option<Rect> = None;
+        for (i, on) in set.enumerate() {
+            if !on {
+                continue;
+            }
+            let (x, y) = ((i % nx) as u32, (i / nx) as u32);
+            r = Some(match r {
+                None => Rect {
+                    x0: x,
+                    y0: y,
+                    x1: x + 1,
+                    y1: y + 1,
+                },
+                Some(r) => Rect {
+                    x0: r.x0.min(x),
+                    y0: r.y0.min(y),
+                    x1: r.x1.max(x + 1),
+                    y1: r.y1.max(y + 1),
+                },
+            });
+        }
+        r
+    }
+
     /// True when `(x, y)` is inside.
     pub fn contains(&self, x: u32, y: u32) -> bool {
         self.x0 <= x && x < self.x1 && self.y0 <= y && y < self.y1

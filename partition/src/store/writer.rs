@@ -81,7 +81,7 @@ impl StoreWriter {
     pub fn add_slice(&mut self, z: u32, values: &VoxelData, mask: &[bool]) -> Result<()> {
         let [nx, ny, _] = self.manifest.dims;
         let bpv = self.manifest.voxel.bytes();
-        let bytes = le_bytes(values);
+        let bytes = values.to_le_bytes();
         for rect in crop_rects(mask, nx as usize, ny as usize) {
             if self
                 .fail_after
@@ -178,16 +178,6 @@ impl StoreWriter {
         std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
         sync_dir(&self.dir)?;
         Ok(self.manifest)
-    }
-}
-
-/// Voxel values as little-endian bytes (the store's byte order).
-fn le_bytes(v: &VoxelData) -> Vec<u8> {
-    match v {
-        VoxelData::U8(x) | VoxelData::Rgb8(x) | VoxelData::Rgba8(x) => x.clone(),
-        VoxelData::U16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        VoxelData::I16(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
-        VoxelData::F32(x) => x.iter().flat_map(|v| v.to_le_bytes()).collect(),
     }
 }
 

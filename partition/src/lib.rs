@@ -17,6 +17,7 @@ mod bricks;
 mod error;
 pub mod formats;
 pub mod grow;
+pub mod partitioners;
 pub mod prep;
 pub mod procedural;
 mod source;

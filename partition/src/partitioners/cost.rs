@@ -1,0 +1,56 @@
+//! The cost model of the DP partitioners (ALGORITHMS.md §7): render time per
+//! brick `R`, local composite time `L`, network time per inter-node image
+//! `X` (one tier), and a per-node capacity in bricks.
+
+use serde::{Deserialize, Serialize};
+
+/// How the local composite term combines over cells.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Composite {
+    /// The original: `Σ_k L·(n_k − 1)` (nodes composite one after another).
+    #[default]
+    Sum,
+    /// `max_k L·(n_k − 1)`: nodes composite in parallel.
+    Max,
+}
+
+/// Cost parameters. The original's values are the [`Default`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CostModel {
+    /// Render time per brick `R`, seconds.
+    pub render: f64,
+    /// Local composite time per extra brick `L`, seconds.
+    pub composite: f64,
+    /// Network time per inter-node image `X`, seconds.
+    pub network: f64,
+    pub combine: Composite,
+    /// Most bricks a node can hold.
+    pub capacity: usize,
+}
+
+impl Default for CostModel {
+    fn default() -> Self {
+        Self {
+            render: 0.001,
+            composite: 0.0002,
+            network: 0.0005,
+            combine: Composite::Sum,
+            capacity: usize::MAX,
+        }
+    }
+}
+
+impl CostModel {
+    /// Cost of a partition of `bricks` bricks into `cells` cells whose
+    /// largest holds `largest`: `X·(p − 1) + R·max n_k + L-term`. With
+    /// [`Composite::Sum`], `Σ (n_k − 1) = B − p`, so only `p` and the
+    /// largest cell matter — the fact the DP rests on.
+    pub fn cost(&self, bricks: usize, cells: usize, largest: usize) -> f64 {
+        let p = cells as f64;
+        let local = match self.combine {
+            Composite::Sum => self.composite * (bricks as f64 - p),
+            Composite::Max => self.composite * (largest as f64 - 1.0),
+        };
+        self.network * (p - 1.0) + self.render * largest as f64 + local
+    }
+}

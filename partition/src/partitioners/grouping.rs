@@ -22,6 +22,9 @@ use super::{BrickGraph, CostModel};
 use crate::{Error, Result};
 use std::collections::HashMap;
 
+/// For each (ideal, cell count): the ideal before the last cell, and that cell.
+type Parents = HashMap<(u64, usize), (u64, u64)>;
+
 /// Parameters of brick grouping.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GroupingParams {
@@ -176,7 +179,7 @@ fn dp(
     sets: &[u64],
     m: usize,
     keep: u64,
-    mut parents: Option<&mut HashMap<(u64, usize), (u64, u64)>>,
+    mut parents: Option<&mut Parents>,
 ) -> HashMap<u64, u64> {
     let mut reach: HashMap<u64, u64> = HashMap::new();
     reach.insert(0, 1);

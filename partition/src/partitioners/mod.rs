@@ -1,15 +1,20 @@
-//! Load-balanced partitioners (ALGORITHMS.md §7–§8). This first part holds
-//! the cost model, the brick graph and the exact brick-grouping DP (one
-//! tier); grid, kd-tree, slab-projected kd-tree, moving walls, the
-//! flex-block tree and the `Partitioner` trait follow (issue #4).
+//! Load-balanced partitioners (ALGORITHMS.md §7–§8). So far: the cost
+//! model, the brick graph, the exact brick-grouping DP (one tier) and the
+//! flex-block tree with visibility order and neighbours; grid, kd-tree,
+//! slab-projected kd-tree, moving walls and the `Partitioner` trait follow
+//! (issue #4).
 
 mod cost;
 mod graph;
 mod grouping;
+mod tree;
 
 pub use cost::{Composite, CostModel};
 pub use graph::BrickGraph;
 pub use grouping::{group_bricks, Grouping, GroupingParams};
+pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tree_tests;

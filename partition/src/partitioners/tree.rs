@@ -227,7 +227,7 @@ impl FlexBlockTree {
     pub fn neighbours(&self) -> Vec<[Vec<u32>; 6]> {
         let n = self.cells.len();
         let mut out: Vec<[Vec<u32>; 6]> = (0..n).map(|_| Default::default()).collect();
-        for i in 0..n {
+        for (i, faces) in out.iter_mut().enumerate() {
             for j in 0..n {
                 let (a, b) = (&self.cells[i].bounds, &self.cells[j].bounds);
                 for axis in 0..3 {
@@ -235,10 +235,10 @@ impl FlexBlockTree {
                     let overlap = |k: usize| a.lo[k] < b.hi[k] && b.lo[k] < a.hi[k];
                     if overlap(o1) && overlap(o2) {
                         if a.hi[axis] == b.lo[axis] {
-                            out[i][2 * axis + 1].push(j as u32);
+                            faces[2 * axis + 1].push(j as u32);
                         }
                         if a.lo[axis] == b.hi[axis] {
-                            out[i][2 * axis].push(j as u32);
+                            faces[2 * axis].push(j as u32);
                         }
                     }
                 }

@@ -7,13 +7,17 @@
 mod cost;
 mod graph;
 mod grouping;
+mod kd;
 mod tree;
 
 pub use cost::{Composite, CostModel};
 pub use graph::BrickGraph;
 pub use grouping::{group_bricks, Grouping, GroupingParams};
+pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};
 
+#[cfg(test)]
+mod kd_tests;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]

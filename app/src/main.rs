@@ -4,6 +4,7 @@
 mod info;
 mod input;
 mod mosaic;
+mod partition;
 mod prep;
 mod render;
 
@@ -43,7 +44,7 @@ enum Command {
     /// Describe a volume (range, histogram) or verify and describe a store.
     Info(info::InfoArgs),
     /// Partition a store for N render nodes and compare partitioners.
-    Partition(InputOnly),
+    Partition(partition::PartitionArgs),
     /// Ray trace a scene with per-cell ray queues (CPU reference).
     Trace(InputOnly),
 }
@@ -71,7 +72,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Render(args) => render::run(&args),
         Command::Prep(args) => prep::run(&args),
         Command::Info(args) => info::run(&args),
-        Command::Partition(_) => not_yet("partition", 4, "load-balanced partitioning"),
+        Command::Partition(args) => partition::run(&args),
         Command::Trace(_) => not_yet("trace", 5, "ray tracing with cell ray queues"),
     }
 }

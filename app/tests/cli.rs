@@ -259,7 +259,7 @@ fn help_explains_every_option_and_later_subcommands_say_so() {
     ] {
         assert!(help.contains(opt), "render --help lacks {opt}");
     }
-    for (cmd, issue) in [("partition", "#4"), ("trace", "#5")] {
+    for (cmd, issue) in [("trace", "#5")] {
         let o = flexblock(&[cmd]);
         assert!(!o.status.success());
         assert!(
@@ -433,5 +433,64 @@ fn prep_bad_input_names_the_flag() {
     assert!(
         !out.join("manifest.json").exists(),
         "no store claims to be complete"
+    );
+}
+
+#[test]
+fn partition_compares_methods_and_writes_files_that_load_back() {
+    let dir = tempfile::tempdir().expect("dir");
+    let raw = demo_raw(dir.path());
+    let store = dir.path().join("s");
+    let s = store.to_str().expect("utf8");
+    let o = flexblock(&[
+        "prep",
+        &raw,
+        "--dims",
+        "32x32x32",
+        "--voxel",
+        "u8",
+        "--out",
+        s,
+        "--threshold",
+        "100:255",
+        "--seed",
+        "16,16,16",
+        "--brick",
+        "8",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s,
+        "--nodes",
+        "4",
+        "--method",
+        "all",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).expect("json array");
+    let names: Vec<&str> = rows.iter().filter_map(|r| r["method"].as_str()).collect();
+    assert_eq!(names, ["grid", "grid-3d", "kd", "slab-kd", "grouping"]);
+    for r in &rows {
+        for k in [
+            "method",
+            "nodes",
+            "max_bytes",
+            "mean_bytes",
+            "max_over_mean",
+            "cells",
+            "seconds",
+        ] {
+            assert!(!r[k].is_null(), "{k} missing in {r}");
+        }
+        assert!(Path::new(r["file"].as_str().expect("file")).is_file());
+    }
+    let o = flexblock(&["partition", "--store", s, "--method", "moving-walls"]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("unknown --method"),
+        "{}",
+        stderr(&o)
     );
 }

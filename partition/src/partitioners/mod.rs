@@ -6,12 +6,14 @@
 
 mod cost;
 mod graph;
+mod grouped;
 mod grouping;
 mod kd;
 mod tree;
 
 pub use cost::{Composite, CostModel};
 pub use graph::BrickGraph;
+pub use grouped::{GroupedPartition, GROUPING_FORMAT};
 pub use grouping::{group_bricks, Grouping, GroupingParams};
 pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};

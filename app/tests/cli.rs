@@ -259,15 +259,13 @@ fn help_explains_every_option_and_later_subcommands_say_so() {
     ] {
         assert!(help.contains(opt), "render --help lacks {opt}");
     }
-    for (cmd, issue) in [("trace", "#5")] {
-        let o = flexblock(&[cmd]);
-        assert!(!o.status.success());
-        assert!(
-            stderr(&o).contains("not implemented yet") && stderr(&o).contains(issue),
-            "{}",
-            stderr(&o)
-        );
-    }
+    let o = flexblock(&["trace"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("not implemented yet") && stderr(&o).contains("#5"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 fn demo_raw(dir: &Path) -> String {

@@ -3,6 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use flexblock_partition::partitioners::MovingWalls;
 use flexblock_partition::partitioners::{
     stats, Composite, CostModel, FlexBlockTree, Grid, GroupedPartition, GroupingParams, KdTree,
     PartitionInput, PartitionStats, Partitioner, SlabKd,
@@ -24,7 +25,7 @@ pub struct PartitionArgs {
 
     /// Methods, comma-separated: grid, grid-3d, kd (baseline, re-reads the
     /// store; N a power of two), slab-kd, grouping (brick-grouping DP,
-    /// orthographic views), or all. Moving walls arrives later.
+    /// orthographic views), moving-walls (DP over z-stages and x-walls), or all.
     #[arg(
         long,
         value_name = "METHODS",
@@ -45,6 +46,14 @@ pub struct PartitionArgs {
     /// Brick grouping: most bricks per cell (default: no limit).
     #[arg(long, value_name = "M")]
     pub max_per_cell: Option<usize>,
+
+    /// Moving walls: stages G (groups of consecutive slabs; z-cuts between them).
+    #[arg(long, value_name = "G", default_value_t = 8)]
+    pub stages: usize,
+
+    /// Moving walls: x-cut candidate spacing w in voxels (default: the brick size).
+    #[arg(long, value_name = "VOXELS")]
+    pub spacing: Option<u32>,
 
     /// Cost model: render time per brick R, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.001)]
@@ -82,9 +91,16 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         .map(|m| m.trim().to_ascii_lowercase())
         .collect();
     if methods.iter().any(|m| m == "all") {
-        methods = ["grid", "grid-3d", "kd", "slab-kd", "grouping"]
-            .map(String::from)
-            .to_vec();
+        methods = [
+            "grid",
+            "grid-3d",
+            "kd",
+            "slab-kd",
+            "grouping",
+            "moving-walls",
+        ]
+        .map(String::from)
+        .to_vec();
     }
     let cost = CostModel {
         render: args.render,
@@ -125,7 +141,13 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                 )
             }
             name => {
+                let walls = MovingWalls {
+                    stages: args.stages,
+                    spacing: args.spacing.unwrap_or(store.manifest.brick_size),
+                    cost,
+                };
                 let p: Box<dyn Partitioner> = match name {
+                    "moving-walls" => Box::new(walls),
                     "grid" => Box::new(Grid { three_d: false }),
                     "grid-3d" => Box::new(Grid { three_d: true }),
                     "kd" => Box::new(KdTree),

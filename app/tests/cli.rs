@@ -470,7 +470,17 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
     assert!(o.status.success(), "{}", stderr(&o));
     let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).expect("json array");
     let names: Vec<&str> = rows.iter().filter_map(|r| r["method"].as_str()).collect();
-    assert_eq!(names, ["grid", "grid-3d", "kd", "slab-kd", "grouping"]);
+    assert_eq!(
+        names,
+        [
+            "grid",
+            "grid-3d",
+            "kd",
+            "slab-kd",
+            "grouping",
+            "moving-walls"
+        ]
+    );
     for r in &rows {
         for k in [
             "method",
@@ -485,7 +495,7 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
         }
         assert!(Path::new(r["file"].as_str().expect("file")).is_file());
     }
-    let o = flexblock(&["partition", "--store", s, "--method", "moving-walls"]);
+    let o = flexblock(&["partition", "--store", s, "--method", "voronoi"]);
     assert!(
         !o.status.success() && stderr(&o).contains("unknown --method"),
         "{}",

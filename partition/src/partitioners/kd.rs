@@ -127,7 +127,7 @@ fn even_cuts(lo: u32, hi: u32, parts: usize) -> Vec<u32> {
 
 /// A balanced subtree over the pieces of `b` cut along `axis` at `cuts`;
 /// `leaf` builds each piece.
-fn split_list(
+pub(crate) fn split_list(
     tb: &mut TreeBuilder,
     b: Box3,
     axis: usize,

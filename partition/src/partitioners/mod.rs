@@ -10,6 +10,7 @@ mod grouped;
 mod grouping;
 mod kd;
 mod tree;
+mod walls;
 
 pub use cost::{Composite, CostModel};
 pub use graph::BrickGraph;
@@ -17,6 +18,7 @@ pub use grouped::{GroupedPartition, GROUPING_FORMAT};
 pub use grouping::{group_bricks, Grouping, GroupingParams};
 pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};
+pub use walls::MovingWalls;
 
 #[cfg(test)]
 mod kd_tests;
@@ -24,3 +26,5 @@ mod kd_tests;
 mod tests;
 #[cfg(test)]
 mod tree_tests;
+#[cfg(test)]
+mod walls_tests;

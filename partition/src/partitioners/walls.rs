@@ -1,0 +1,318 @@
+//! Moving walls DP (ALGORITHMS.md §7), exact within its cut family.
+//!
+//! Cut family: the slabs of the slab projections are grouped into `G`
+//! stages of consecutive slabs (as equal in slab count as possible); z-cuts
+//! lie only at stage boundaries, making z-slabs; inside each z-slab, cuts
+//! along the longer of x and y ("x") lie at candidates every `w` voxels,
+//! rounded to whole base-brick tiles; each resulting cell is one node's.
+//!
+//! A cell's load `b` is the number of non-empty base-brick tiles it overlaps
+//! (a tile cut by a z-cut is loaded on both sides): O(1) from a 2D prefix
+//! table over (x-tile, z-tile) of the tiles' non-empty counts summed over y.
+//! Every cell has `1 ≤ b ≤ C`, at most `n` cells, and the cost is
+//! `N_net·(r − 1) + R·max b + Σ L·(b − 1)`. The max does not add across
+//! z-slabs, so the bottleneck `β` loops over the distinct loads: for each,
+//! the additive part is minimised with every `b ≤ β` by
+//! `c*_i(m) = min_{j ≥ i, 1 ≤ k ≤ m} cost_β(i, j, k) + c*_{j+1}(m − k)`
+//! over stages, with `cost_β(i, j, k)` from an inner DP over x-candidates;
+//! the loop stops once `R·β` alone exceeds the best total. Complexity per
+//! `β`: `O(G² · K² · n)` for `K` candidates (inner tables shared over `k`).
+
+use super::{CostModel, FlexBlockTree, PartitionInput, TreeBuilder};
+use crate::{Box3, Error, Result};
+
+/// The knobs of moving walls: stages `G` and candidate spacing `w`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MovingWalls {
+    pub stages: usize,
+    /// Candidate spacing in voxels (rounded up to whole tiles).
+    pub spacing: u32,
+    pub cost: CostModel,
+}
+
+/// The loads of a cut family: tiles per (x-candidate interval, stage range).
+#[derive(Debug)]
+pub(crate) struct Loads {
+    /// Voxel z of stage boundaries: stage `s` spans `zs[s]..zs[s + 1]`.
+    pub zs: Vec<u32>,
+    /// Voxel positions of x-candidates along `axis`, including both ends.
+    pub xs: Vec<u32>,
+    pub axis: usize,
+    /// prefix[z-tile][x-tile] of non-empty tiles (summed over the other axis).
+    prefix: Vec<Vec<u64>>,
+    tile: u32,
+}
+
+impl Loads {
+    pub fn new(input: &PartitionInput<'_>, stages: usize, spacing: u32) -> Result<Self> {
+        let tile = input.store.manifest.brick_size.max(1);
+        let d = input.dims;
+        let axis = if d[0] >= d[1] { 0 } else { 1 };
+        let mut bounds: Vec<u32> = input.slabs.iter().map(|s| s.z0).collect();
+        bounds.push(d[2]);
+        bounds.dedup();
+        let slabs = bounds.len() - 1;
+        let g = stages.clamp(1, slabs.max(1));
+        let zs: Vec<u32> = (0..=g).map(|i| bounds[i * slabs / g]).collect();
+        let step = spacing.max(1).div_ceil(tile) * tile;
+        let mut xs: Vec<u32> = (0..)
+            .map(|i| i * step)
+            .take_while(|&x| x < d[axis])
+            .collect();
+        xs.push(d[axis]);
+        let (tx, tz) = (
+            d[axis].div_ceil(tile) as usize,
+            d[2].div_ceil(tile) as usize,
+        );
+        let mut grid = vec![vec![0u64; tx]; tz];
+        for b in input.bricks {
+            grid[b.tile[2] as usize][b.tile[axis] as usize] += 1;
+        }
+        let mut prefix = vec![vec![0u64; tx + 1]; tz + 1];
+        for z in 0..tz {
+            for x in 0..tx {
+                prefix[z + 1][x + 1] =
+                    grid[z][x] + prefix[z][x + 1] + prefix[z + 1][x] - prefix[z][x];
+            }
+        }
+        Ok(Self {
+            zs,
+            xs,
+            axis,
+            prefix,
+            tile,
+        })
+    }
+
+    /// Load of the cell over x-candidates `a..b` and stages `i..=j`.
+    pub fn load(&self, a: usize, b: usize, i: usize, j: usize) -> u64 {
+        let t = self.tile;
+        let (x0, x1) = ((self.xs[a] / t) as usize, self.xs[b].div_ceil(t) as usize);
+        let (z0, z1) = (
+            (self.zs[i] / t) as usize,
+            self.zs[j + 1].div_ceil(t) as usize,
+        );
+        let p = &self.prefix;
+        p[z1][x1] + p[z0][x0] - p[z0][x1] - p[z1][x0]
+    }
+
+    pub fn stages(&self) -> usize {
+        self.zs.len() - 1
+    }
+    pub fn candidates(&self) -> usize {
+        self.xs.len() - 1
+    }
+}
+
+/// One solution: per z-slab (stage range) its x-cut positions (indices).
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Walls {
+    pub slabs: Vec<(usize, usize, Vec<usize>)>,
+    pub cost: f64,
+}
+
+/// Cost of a solution by the definition (for the brute force and checks).
+pub(crate) fn cost_of(l: &Loads, w: &Walls, c: &CostModel) -> Option<f64> {
+    let mut loads = Vec::new();
+    for (i, j, cuts) in &w.slabs {
+        let mut pts = vec![0];
+        pts.extend(cuts);
+        pts.push(l.candidates());
+        for p in pts.windows(2) {
+            loads.push(l.load(p[0], p[1], *i, *j));
+        }
+    }
+    if loads.iter().any(|&b| b == 0 || b as usize > c.capacity) {
+        return None;
+    }
+    let r = loads.len() as f64;
+    let max = *loads.iter().max()? as f64;
+    let local = match c.combine {
+        super::Composite::Sum => loads.iter().map(|&b| (b - 1) as f64).sum::<f64>(),
+        super::Composite::Max => max - 1.0,
+    };
+    Some(c.network * (r - 1.0) + c.render * max + c.composite * local)
+}
+
+/// The optimum within the cut family for at most `n` cells.
+pub(crate) fn solve(l: &Loads, n: usize, c: &CostModel) -> Option<Walls> {
+    let (g, k) = (l.stages(), l.candidates());
+    let mut betas: Vec<u64> = Vec::new();
+    for i in 0..g {
+        for j in i..g {
+            for a in 0..k {
+                for b in a + 1..=k {
+                    betas.push(l.load(a, b, i, j));
+                }
+            }
+        }
+    }
+    betas.retain(|&b| b >= 1 && b as usize <= c.capacity);
+    betas.sort_unstable();
+    betas.dedup();
+    let mut best: Option<Walls> = None;
+    for &beta in &betas {
+        if best
+            .as_ref()
+            .is_some_and(|b| c.render * beta as f64 > b.cost)
+        {
+            break;
+        }
+        if let Some(w) = solve_beta(l, n, c, beta) {
+            if let Some(total) = cost_of(l, &w, c) {
+                if best.as_ref().is_none_or(|b| total < b.cost - 1e-15) {
+                    best = Some(Walls { cost: total, ..w });
+                }
+            }
+        }
+    }
+    best
+}
+
+/// Best additive cost and x-cuts of one z-slab with a given cell count.
+type SlabBest = Option<(f64, Vec<usize>)>;
+
+/// With every load ≤ `beta`: minimise `N_net·r + L-term` (Sum) exactly;
+/// for the Max combine the additive part is `N_net·r` alone.
+#[allow(
+    clippy::needless_range_loop,
+    reason = "i, j index a triangular table of z-slabs"
+)]
+fn solve_beta(l: &Loads, n: usize, c: &CostModel, beta: u64) -> Option<Walls> {
+    let (g, k) = (l.stages(), l.candidates());
+    let add = |b: u64| {
+        c.network
+            + if c.combine == super::Composite::Sum {
+                c.composite * (b - 1) as f64
+            } else {
+                0.0
+            }
+    };
+    // inner[i][j][m]: best additive cost and cuts for z-slab i..=j with m cells.
+    let mut inner: Vec<Vec<Vec<SlabBest>>> = vec![vec![Vec::new(); g]; g];
+    for i in 0..g {
+        for j in i..g {
+            // x[a][m]: best for candidates 0..a covered by m cells.
+            let mut x: Vec<Vec<Option<(f64, usize)>>> = vec![vec![None; n + 1]; k + 1];
+            x[0][0] = Some((0.0, 0));
+            for b in 1..=k {
+                for a in 0..b {
+                    let load = l.load(a, b, i, j);
+                    if load == 0 || load > beta {
+                        continue;
+                    }
+                    for m in 1..=n {
+                        if let Some((prev, _)) = x[a][m - 1] {
+                            let v = prev + add(load);
+                            if x[b][m].is_none_or(|(cur, _)| v < cur - 1e-15) {
+                                x[b][m] = Some((v, a));
+                            }
+                        }
+                    }
+                }
+            }
+            inner[i][j] = (0..=n)
+                .map(|m| {
+                    let (v, _) = x[k][m]?;
+                    let mut cuts = Vec::new();
+                    let (mut b, mut mm) = (k, m);
+                    while b > 0 {
+                        let (_, a) = x[b][mm]?;
+                        if a > 0 {
+                            cuts.push(a);
+                        }
+                        b = a;
+                        mm -= 1;
+                    }
+                    cuts.reverse();
+                    Some((v, cuts))
+                })
+                .collect();
+        }
+    }
+    // Outer DP over stages from the last: best[i][m] for stages i.. with m cells.
+    let mut best: Vec<Vec<Option<(f64, usize, usize)>>> = vec![vec![None; n + 1]; g + 1];
+    best[g][0] = Some((0.0, 0, 0));
+    for i in (0..g).rev() {
+        for j in i..g {
+            for kk in 1..=n {
+                let Some((v, _)) = inner[i][j][kk].as_ref() else {
+                    continue;
+                };
+                for m in kk..=n {
+                    if let Some((rest, _, _)) = best[j + 1][m - kk] {
+                        let t = v + rest;
+                        if best[i][m].is_none_or(|(cur, _, _)| t < cur - 1e-15) {
+                            best[i][m] = Some((t, j, kk));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let m = (1..=n).filter(|&m| best[0][m].is_some()).min_by(|&a, &b| {
+        best[0][a]
+            .map(|x| x.0)
+            .unwrap_or(f64::MAX)
+            .total_cmp(&best[0][b].map(|x| x.0).unwrap_or(f64::MAX))
+    })?;
+    let mut slabs = Vec::new();
+    let (mut i, mut mm) = (0, m);
+    while i < g {
+        let (_, j, kk) = best[i][mm]?;
+        slabs.push((i, j, inner[i][j][kk].as_ref()?.1.clone()));
+        i = j + 1;
+        mm -= kk;
+    }
+    Some(Walls { slabs, cost: 0.0 })
+}
+
+impl super::Partitioner for MovingWalls {
+    fn name(&self) -> String {
+        "moving-walls".into()
+    }
+
+    /// The flex-block tree of the optimum for `nodes` nodes: the middle
+    /// z-cut at the root, each side recursively, then inside each z-slab
+    /// its x-cuts the same way.
+    fn partition(&self, input: &PartitionInput<'_>, nodes: usize) -> Result<FlexBlockTree> {
+        if nodes == 0 {
+            return Err(Error::Invalid("at least one render node is needed".into()));
+        }
+        let l = Loads::new(input, self.stages, self.spacing)?;
+        let w = solve(&l, nodes, &self.cost).ok_or_else(|| {
+            Error::Invalid(format!(
+                "moving walls: no partition into at most {nodes} cells fits a capacity of {} bricks (with G = {}, w = {})",
+                self.cost.capacity, self.stages, self.spacing
+            ))
+        })?;
+        let bounds = Box3::from_dims(input.dims);
+        let mut tb = TreeBuilder::new();
+        let mut node = 0u32;
+        let z_cuts: Vec<u32> = w.slabs.iter().skip(1).map(|s| l.zs[s.0]).collect();
+        let slab_cuts: Vec<Vec<u32>> = w
+            .slabs
+            .iter()
+            .map(|s| s.2.iter().map(|&c| l.xs[c]).collect())
+            .collect();
+        let mut slab_index = 0usize;
+        let mut by_x = |tb: &mut TreeBuilder, b: Box3| {
+            let cuts = &slab_cuts[slab_index];
+            slab_index += 1;
+            let mut leaf = |tb: &mut TreeBuilder, c: Box3| {
+                node += 1;
+                tb.leaf(c, node - 1, input.flex_blocks(&c))
+            };
+            super::kd::split_list(tb, b, l.axis, cuts, &mut leaf)
+        };
+        let root = super::kd::split_list(&mut tb, bounds, 2, &z_cuts, &mut by_x);
+        tb.finish(
+            bounds,
+            root,
+            format!(
+                "moving-walls G={} w={} for {nodes} nodes, cost {:.6}",
+                self.stages, self.spacing, w.cost
+            ),
+        )
+    }
+}

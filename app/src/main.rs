@@ -7,6 +7,7 @@ mod mosaic;
 mod partition;
 mod prep;
 mod render;
+mod report;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};

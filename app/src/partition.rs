@@ -71,9 +71,105 @@ pub struct PartitionArgs {
     #[arg(long, value_name = "BRICKS")]
     pub capacity: Option<usize>,
 
+    /// Also write plots here: max data per node vs node count (4…64) for
+    /// every method, and slab pictures with each tree's cuts.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+
     /// Print the table as a JSON array on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// One method's result at one node count.
+struct Evaluated {
+    stats: PartitionStats,
+    seconds: f64,
+    file: Option<PathBuf>,
+    extra: serde_json::Value,
+    tree: Option<FlexBlockTree>,
+}
+
+/// Runs `method` for `nodes` nodes; writes its file into `out` when given
+/// (checking it loads back identically). `None`: the method does not apply
+/// (the kd baseline at a node count that is not a power of two).
+fn evaluate(
+    method: &str,
+    nodes: usize,
+    input: &PartitionInput<'_>,
+    args: &PartitionArgs,
+    cost: CostModel,
+    out: Option<&std::path::Path>,
+) -> Result<Option<Evaluated>> {
+    let t0 = Instant::now();
+    if method == "grouping" {
+        let params = GroupingParams {
+            nodes,
+            max_per_cell: args.max_per_cell.unwrap_or(usize::MAX),
+            cost,
+        };
+        let g = GroupedPartition::build(input, &params, args.max_bricks)?;
+        let seconds = t0.elapsed().as_secs_f64();
+        let mut file = None;
+        if let Some(dir) = out {
+            let f = dir.join(format!("grouping-{nodes}.json"));
+            write_atomic(&f, &serde_json::to_string_pretty(&g)?)?;
+            let back = GroupedPartition::from_json(
+                &std::fs::read_to_string(&f)?,
+                &f.display().to_string(),
+            )?;
+            if back != g {
+                bail!("{}: does not load back identically", f.display());
+            }
+            file = Some(f);
+        }
+        let extra = serde_json::json!({"coarsening": g.factor, "bricks": g.tiles.len()});
+        return Ok(Some(Evaluated {
+            stats: g.stats(input, nodes),
+            seconds,
+            file,
+            extra,
+            tree: None,
+        }));
+    }
+    let walls = MovingWalls {
+        stages: args.stages,
+        spacing: args.spacing.unwrap_or(input.store.manifest.brick_size),
+        cost,
+    };
+    let p: Box<dyn Partitioner> = match method {
+        "moving-walls" => Box::new(walls),
+        "grid" => Box::new(Grid { three_d: false }),
+        "grid-3d" => Box::new(Grid { three_d: true }),
+        "kd" => Box::new(KdTree),
+        "slab-kd" => Box::new(SlabKd),
+        other => bail!(
+            "unknown --method `{other}` (grid, grid-3d, kd, slab-kd, grouping, moving-walls, all)"
+        ),
+    };
+    if method == "kd" && !nodes.is_power_of_two() {
+        return Ok(None);
+    }
+    let tree = p.partition(input, nodes)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let mut file = None;
+    if let Some(dir) = out {
+        let f = dir.join(format!("{method}-{nodes}.json"));
+        write_atomic(&f, &tree.to_json()?)?;
+        let back =
+            FlexBlockTree::from_json(&std::fs::read_to_string(&f)?, &f.display().to_string())?;
+        if back != tree {
+            bail!("{}: does not load back identically", f.display());
+        }
+        file = Some(f);
+    }
+    Ok(Some(Evaluated {
+        stats: stats(&tree, input, nodes)?,
+        seconds,
+        file,
+        extra: serde_json::json!({}),
+        tree: Some(tree),
+    }))
 }
 
 /// Runs `flexblock partition`.
@@ -114,90 +210,61 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         capacity: args.capacity.unwrap_or(usize::MAX),
     };
     let mut rows = Vec::new();
+    let mut trees = Vec::new();
     for m in &methods {
-        let t0 = Instant::now();
-        let (s, file, extra): (PartitionStats, PathBuf, serde_json::Value) = match m.as_str() {
-            "grouping" => {
-                let params = GroupingParams {
-                    nodes: args.nodes,
-                    max_per_cell: args.max_per_cell.unwrap_or(usize::MAX),
-                    cost,
-                };
-                let g = GroupedPartition::build(&input, &params, args.max_bricks)?;
-                let secs = t0.elapsed().as_secs_f64();
-                let file = out.join(format!("grouping-{}.json", args.nodes));
-                write_atomic(&file, &serde_json::to_string_pretty(&g)?)?;
-                let back = GroupedPartition::from_json(
-                    &std::fs::read_to_string(&file)?,
-                    &file.display().to_string(),
-                )?;
-                if back != g {
-                    bail!("{}: does not load back identically", file.display());
-                }
-                (
-                    g.stats(&input, args.nodes),
-                    file,
-                    serde_json::json!({"seconds": secs, "coarsening": g.factor, "bricks": g.tiles.len()}),
-                )
-            }
-            name => {
-                let walls = MovingWalls {
-                    stages: args.stages,
-                    spacing: args.spacing.unwrap_or(store.manifest.brick_size),
-                    cost,
-                };
-                let p: Box<dyn Partitioner> = match name {
-                    "moving-walls" => Box::new(walls),
-                    "grid" => Box::new(Grid { three_d: false }),
-                    "grid-3d" => Box::new(Grid { three_d: true }),
-                    "kd" => Box::new(KdTree),
-                    "slab-kd" => Box::new(SlabKd),
-                    other => bail!(
-                        "unknown --method `{other}` (grid, grid-3d, kd, slab-kd, grouping, all)"
-                    ),
-                };
-                if name == "kd" && !args.nodes.is_power_of_two() {
-                    eprintln!(
-                        "kd: skipped, {} is not a power of two (use slab-kd)",
-                        args.nodes
-                    );
-                    continue;
-                }
-                let tree = p.partition(&input, args.nodes)?;
-                let secs = t0.elapsed().as_secs_f64();
-                let file = out.join(format!("{name}-{}.json", args.nodes));
-                write_atomic(&file, &tree.to_json()?)?;
-                let back = FlexBlockTree::from_json(
-                    &std::fs::read_to_string(&file)?,
-                    &file.display().to_string(),
-                )?;
-                if back != tree {
-                    bail!("{}: does not load back identically", file.display());
-                }
-                (
-                    stats(&tree, &input, args.nodes)?,
-                    file,
-                    serde_json::json!({"seconds": secs}),
-                )
-            }
+        let Some(e) = evaluate(m, args.nodes, &input, args, cost, Some(&out))? else {
+            eprintln!(
+                "{m}: skipped, {} is not a power of two (slab-kd takes any)",
+                args.nodes
+            );
+            continue;
         };
+        let s = &e.stats;
         let mut row = serde_json::json!({
             "method": m, "nodes": args.nodes, "max_bytes": s.max_bytes, "mean_bytes": s.mean_bytes,
             "max_over_mean": s.max_over_mean, "cells": s.cells, "images_per_frame": s.images_per_frame,
             "max_voxels": s.voxels.iter().max(), "idle_nodes": s.voxels.iter().filter(|&&v| v == 0).count(),
-            "file": file,
+            "seconds": e.seconds, "file": e.file,
         });
-        if let (Some(r), Some(e)) = (row.as_object_mut(), extra.as_object()) {
-            r.extend(e.clone());
+        if let (Some(r), Some(x)) = (row.as_object_mut(), e.extra.as_object()) {
+            r.extend(x.clone());
         }
         rows.push(row);
+        if let Some(t) = e.tree {
+            trees.push((m.clone(), t));
+        }
+    }
+    if let Some(dir) = &args.report {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut series = Vec::new();
+        for m in &methods {
+            let mut pts = Vec::new();
+            for n in [4usize, 8, 16, 32, 64] {
+                if let Some(e) = evaluate(m, n, &input, args, cost, None)? {
+                    pts.push((n, e.stats.max_bytes));
+                }
+            }
+            series.push((m.clone(), pts));
+        }
+        let title = format!("max data per node: {}", args.store.display());
+        crate::report::plot_max_data(&series, dir, &title)?;
+        for (m, t) in &trees {
+            crate::report::draw_cuts(&input, t, m, dir)?;
+        }
+        eprintln!("report in {}", dir.display());
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
+    print_table(&rows);
+    eprintln!("partitions in {}", out.display());
+    Ok(())
+}
+
+fn print_table(rows: &[serde_json::Value]) {
     eprintln!(
-        "{:<9} {:>5} {:>6} {:>14} {:>14} {:>9} {:>7} {:>6} {:>9}",
+        "{:<12} {:>5} {:>6} {:>14} {:>14} {:>9} {:>7} {:>6} {:>9}",
         "method",
         "nodes",
         "cells",
@@ -208,9 +275,9 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         "idle",
         "seconds"
     );
-    for r in &rows {
+    for r in rows {
         eprintln!(
-            "{:<9} {:>5} {:>6} {:>14} {:>14.0} {:>9.3} {:>7} {:>6} {:>9.4}",
+            "{:<12} {:>5} {:>6} {:>14} {:>14.0} {:>9.3} {:>7} {:>6} {:>9.4}",
             r["method"].as_str().unwrap_or(""),
             r["nodes"].as_u64().unwrap_or(0),
             r["cells"].as_u64().unwrap_or(0),
@@ -222,8 +289,6 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             r["seconds"].as_f64().unwrap_or(0.0)
         );
     }
-    eprintln!("partitions in {}", out.display());
-    Ok(())
 }
 
 fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {

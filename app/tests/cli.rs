@@ -495,6 +495,9 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
         }
         assert!(Path::new(r["file"].as_str().expect("file")).is_file());
     }
+    assert!(
+        report.join("max-data-per-node.png").is_file() && report.join("cuts-slab-kd.png").is_file()
+    );
     let o = flexblock(&["partition", "--store", s, "--method", "voronoi"]);
     assert!(
         !o.status.success() && stderr(&o).contains("unknown --method"),

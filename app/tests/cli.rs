@@ -457,6 +457,8 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
         "8",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    let report = dir.path().join("report");
+    let r = report.to_str().expect("utf8");
     let o = flexblock(&[
         "partition",
         "--store",
@@ -466,6 +468,8 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
         "--method",
         "all",
         "--json",
+        "--report",
+        r,
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).expect("json array");

@@ -158,3 +158,89 @@ fn an_empty_volume_is_a_clear_error() {
         .to_string();
     assert!(e.contains("no non-empty voxel"), "{e}");
 }
+
+fn store_with(dir: &std::path::Path, name: &str, f: impl Fn(f32, f32, f32) -> f32) -> Store {
+    let v = procedural::from_fn_u8([24, 24, 24], [1.0; 3], f);
+    let out = dir.join(name);
+    let params = PrepParams {
+        out: out.clone(),
+        segmentation: Segmentation::Mask {
+            source: Box::new(OwnedSlices(v.clone())),
+            labels: LabelSet::parse("1-255").expect("labels"),
+        },
+        brick_size: 8,
+        slab_min: 4,
+        slab_max: 24,
+        memory: None,
+        temp_dir: dir.to_path_buf(),
+        export_mask: None,
+        fail_after_pieces: None,
+    };
+    prep(&mut OwnedSlices(v), params, None, &mut |_| {}).expect("prep");
+    Store::open(&out).expect("store")
+}
+
+#[test]
+fn hard_cases_one_brick_one_slab_many_nodes_one_node() {
+    let dir = tempfile::tempdir().expect("dir");
+    let one_voxel = store_with(dir.path(), "one", |x, y, z| {
+        if (x, y, z) == (5.0, 6.0, 7.0) {
+            9.0
+        } else {
+            0.0
+        }
+    });
+    let thin = store_with(dir.path(), "thin", |x, y, z| {
+        if (10.0..12.0).contains(&z) && (x + y) % 3.0 == 0.0 {
+            9.0
+        } else {
+            0.0
+        }
+    });
+    for (name, store) in [("one brick", &one_voxel), ("all in one slab", &thin)] {
+        let input = PartitionInput::from_store(store).expect("input");
+        if name == "all in one slab" {
+            let slabs_with_data = input.slabs.iter().filter(|s| s.total() > 0).count();
+            assert_eq!(slabs_with_data, 1, "the thin band lies in one slab");
+        }
+        let parts: Vec<Box<dyn Partitioner>> = vec![
+            Box::new(Grid::default()),
+            Box::new(SlabKd),
+            Box::new(KdTree),
+            Box::new(MovingWalls {
+                stages: 4,
+                spacing: 8,
+                cost: CostModel::default(),
+            }),
+        ];
+        for nodes in [1usize, 4, 64] {
+            for p in &parts {
+                let tree = p
+                    .partition(&input, nodes)
+                    .unwrap_or_else(|e| panic!("{name}, {} N={nodes}: {e}", p.name()));
+                check_valid(&tree, &input, nodes);
+            }
+            let g = GroupedPartition::build(
+                &input,
+                &GroupingParams {
+                    nodes,
+                    max_per_cell: usize::MAX,
+                    cost: CostModel::default(),
+                },
+                20,
+            )
+            .unwrap_or_else(|e| panic!("{name}, grouping N={nodes}: {e}"));
+            for cells in &g.octants {
+                assert!(cells.len() <= nodes && !cells.is_empty());
+                assert_eq!(
+                    cells.iter().fold(0u64, |a, &c| a | c).count_ones() as usize,
+                    g.tiles.len()
+                );
+            }
+            assert_eq!(
+                g.stats(&input, nodes).voxels.iter().sum::<u64>(),
+                store.manifest.stats.nonempty_voxels
+            );
+        }
+    }
+}

@@ -10,6 +10,7 @@ mod grouped;
 mod grouping;
 mod kd;
 mod tree;
+mod two_tier;
 mod walls;
 
 pub use cost::{Composite, CostModel};
@@ -18,6 +19,7 @@ pub use grouped::{GroupedPartition, GROUPING_FORMAT};
 pub use grouping::{group_bricks, Grouping, GroupingParams};
 pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};
+pub use two_tier::{group_bricks_two_tier, TwoTierGrouping, TwoTierParams};
 pub use walls::MovingWalls;
 
 #[cfg(test)]

@@ -4,32 +4,17 @@
 
 use super::*;
 
-/// Feasibility by the §7 definition, and the partition's cost.
-fn brute_force(g: &BrickGraph, p: &GroupingParams) -> Option<f64> {
-    let b = g.len();
+/// Calls `f` with every set partition of `b` items (restricted growth
+/// strings: `label[i]` is item `i`'s cell) and its number of cells.
+fn for_each_partition(b: usize, mut f: impl FnMut(&[usize], usize)) {
     let mut label = vec![0usize; b];
-    let mut best: Option<f64> = None;
     loop {
         let cells = label.iter().max().map_or(0, |&m| m + 1);
-        let mut masks = vec![0u64; cells];
-        for (i, &l) in label.iter().enumerate() {
-            masks[l] |= 1 << i;
-        }
-        let sizes: Vec<usize> = masks.iter().map(|m| m.count_ones() as usize).collect();
-        let largest = sizes.iter().copied().max().unwrap_or(0);
-        let ok = cells <= p.nodes
-            && largest <= p.max_per_cell.min(p.cost.capacity)
-            && masks.iter().all(|&m| connected(g, m))
-            && acyclic(g, &label, cells);
-        if ok {
-            let c = p.cost.cost(b, cells, largest);
-            best = Some(best.map_or(c, |x: f64| x.min(c)));
-        }
-        // Next restricted growth string.
+        f(&label, cells);
         let mut i = b;
         loop {
-            if i == 1 {
-                return best;
+            if i <= 1 {
+                return;
             }
             i -= 1;
             let max_before = label[..i].iter().copied().max().unwrap_or(0);
@@ -42,6 +27,80 @@ fn brute_force(g: &BrickGraph, p: &GroupingParams) -> Option<f64> {
             }
         }
     }
+}
+
+/// Cell masks of a labelling, and whether the partition is feasible
+/// (connected cells of at most `m` bricks, acyclic contraction).
+fn feasible(g: &BrickGraph, label: &[usize], cells: usize, m: usize) -> Option<Vec<u64>> {
+    let mut masks = vec![0u64; cells];
+    for (i, &l) in label.iter().enumerate() {
+        masks[l] |= 1 << i;
+    }
+    let ok = masks
+        .iter()
+        .all(|&c| c.count_ones() as usize <= m && connected(g, c))
+        && acyclic(g, label, cells);
+    ok.then_some(masks)
+}
+
+/// Feasibility by the §7 definition, and the partition's cost.
+fn brute_force(g: &BrickGraph, p: &GroupingParams) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    for_each_partition(g.len(), |label, cells| {
+        if cells > p.nodes {
+            return;
+        }
+        if let Some(masks) = feasible(g, label, cells, p.max_per_cell.min(p.cost.capacity)) {
+            let largest = masks
+                .iter()
+                .map(|m| m.count_ones() as usize)
+                .max()
+                .unwrap_or(0);
+            let c = p.cost.cost(g.len(), cells, largest);
+            best = Some(best.map_or(c, |x: f64| x.min(c)));
+        }
+    });
+    best
+}
+
+/// Two tiers: every feasible partition and every assignment of its cells
+/// to nodes (node loads within capacity).
+fn brute_force_two_tier(g: &BrickGraph, p: &TwoTierParams) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    for_each_partition(g.len(), |label, cells| {
+        let Some(masks) = feasible(g, label, cells, p.max_per_cell) else {
+            return;
+        };
+        let mut sizes: Vec<u8> = masks.iter().map(|m| m.count_ones() as u8).collect();
+        let mut assign = vec![0usize; cells];
+        loop {
+            let mut loads = vec![0usize; p.nodes];
+            for (c, &n) in assign.iter().enumerate() {
+                loads[n] += sizes[c] as usize;
+            }
+            let load = loads.iter().copied().max().unwrap_or(0);
+            if load <= p.capacity {
+                let mut sorted = sizes.clone();
+                sorted.sort_unstable();
+                let c = p.cost(g.len(), &sorted, load);
+                best = Some(best.map_or(c, |x: f64| x.min(c)));
+            }
+            let mut d = 0;
+            while d < cells {
+                assign[d] += 1;
+                if assign[d] < p.nodes {
+                    break;
+                }
+                assign[d] = 0;
+                d += 1;
+            }
+            if d == cells {
+                break;
+            }
+        }
+        sizes.clear();
+    });
+    best
 }
 
 /// Connected by breadth-first search over face neighbours of the tiles.
@@ -277,4 +336,69 @@ fn hard_cases_are_clear() {
         cost: CostModel::default(),
     };
     assert_eq!(group_bricks(&g, &single).expect("one node").cells.len(), 1);
+}
+
+#[test]
+fn two_tier_equals_brute_force_over_partitions_and_assignments() {
+    let mut rng = Rng(0x1234_5678_9abc_def1);
+    let mut checked = 0;
+    for b in 1..=7usize {
+        for _ in 0..if b <= 5 { 25 } else { 6 } {
+            let (g, one) = random_instance(&mut rng, b);
+            let p = TwoTierParams {
+                nodes: 1 + rng.below(3) as usize,
+                max_per_cell: one.max_per_cell,
+                render: one.cost.render,
+                composite: one.cost.composite,
+                x1: 0.0005,
+                x2: 0.0005 * (1 + rng.below(6)) as f64,
+                combine: one.cost.combine,
+                capacity: if rng.below(3) == 0 {
+                    2 + rng.below(4) as usize
+                } else {
+                    usize::MAX
+                },
+            };
+            let want = brute_force_two_tier(&g, &p);
+            match group_bricks_two_tier(&g, &p) {
+                Ok(r) => {
+                    let w = want.expect("brute force found none");
+                    assert!(
+                        (r.cost - w).abs() < 1e-12,
+                        "B={b}: DP {} vs brute force {w} ({p:?})",
+                        r.cost
+                    );
+                    assert_eq!(r.cells.iter().fold(0u64, |a, &c| a | c), g.all());
+                    assert!(r.node_of.iter().all(|&n| n < p.nodes));
+                }
+                Err(e) => assert!(
+                    want.is_none(),
+                    "B={b}: DP failed ({e}), brute force {want:?}"
+                ),
+            }
+            checked += 1;
+        }
+    }
+    println!("{checked} two-tier instances equal brute force");
+}
+
+#[test]
+fn two_tier_uses_more_cells_than_nodes_when_images_are_cheap() {
+    // Six bricks in a row, 2 nodes: with cheap extra images and costly local
+    // composites, more cells than nodes is optimal.
+    let row: Vec<[u32; 3]> = (0..6).map(|x| [x, 0, 0]).collect();
+    let g = BrickGraph::new(&row, [true; 3]).expect("graph");
+    let p = TwoTierParams {
+        nodes: 2,
+        max_per_cell: 6,
+        render: 0.001,
+        composite: 0.002,
+        x1: 0.0005,
+        x2: 0.0001,
+        combine: Composite::Sum,
+        capacity: usize::MAX,
+    };
+    let r = group_bricks_two_tier(&g, &p).expect("two tier");
+    assert!(r.cells.len() > 2, "{r:?}");
+    assert!((r.cost - brute_force_two_tier(&g, &p).expect("bf")).abs() < 1e-12);
 }

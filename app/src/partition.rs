@@ -39,7 +39,8 @@ pub struct PartitionArgs {
     pub out: Option<PathBuf>,
 
     /// Brick grouping: base bricks are coarsened by the smallest integer
-    /// factor that leaves at most this many (the DP is exact and exponential).
+    /// factor that leaves at most this many (the DP is exact and exponential;
+    /// with two tiers at most 12).
     #[arg(long, value_name = "B", default_value_t = 20)]
     pub max_bricks: usize,
 
@@ -64,6 +65,10 @@ pub struct PartitionArgs {
     /// Cost model: network time per inter-node image X, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.0005)]
     pub network: f64,
+    /// Cost model, two tiers: network time of each image beyond the first
+    /// N − 1 (brick grouping may then use more cells than nodes).
+    #[arg(long, value_name = "S")]
+    pub network2: Option<f64>,
     /// Cost model: take the max, not the sum, of local composite times.
     #[arg(long)]
     pub composite_max: bool,
@@ -102,6 +107,9 @@ fn evaluate(
     out: Option<&std::path::Path>,
 ) -> Result<Option<Evaluated>> {
     let t0 = Instant::now();
+    if method == "grouping" && args.network2.is_some() {
+        return two_tier(nodes, input, args, cost, t0).map(Some);
+    }
     if method == "grouping" {
         let params = GroupingParams {
             nodes,
@@ -170,6 +178,74 @@ fn evaluate(
         extra: serde_json::json!({}),
         tree: Some(tree),
     }))
+}
+
+/// Brick grouping with two network tiers, for the octant (+, +, +).
+fn two_tier(
+    nodes: usize,
+    input: &PartitionInput<'_>,
+    args: &PartitionArgs,
+    cost: CostModel,
+    t0: Instant,
+) -> Result<Evaluated> {
+    use flexblock_partition::partitioners::{group_bricks_two_tier, BrickGraph, TwoTierParams};
+    // Coarsen as one-tier grouping does, then solve the first octant.
+    let one = GroupingParams {
+        nodes,
+        max_per_cell: args.max_per_cell.unwrap_or(usize::MAX),
+        cost,
+    };
+    let coarse = GroupedPartition::build(
+        input,
+        &GroupingParams { nodes: 1, ..one },
+        args.max_bricks.min(12),
+    )?;
+    let g = BrickGraph::new(&coarse.tiles, [true, true, true])?;
+    let p = TwoTierParams {
+        nodes,
+        max_per_cell: one.max_per_cell,
+        render: cost.render,
+        composite: cost.composite,
+        x1: cost.network,
+        x2: args.network2.unwrap_or(cost.network),
+        combine: cost.combine,
+        capacity: cost.capacity,
+    };
+    let r = group_bricks_two_tier(&g, &p)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let (mut voxels, mut bytes) = (vec![0u64; nodes], vec![0u64; nodes]);
+    for (cell, &node) in r.cells.iter().zip(&r.node_of) {
+        for c in (0..coarse.tiles.len()).filter(|&c| cell >> c & 1 == 1) {
+            for &b in &coarse.members[c] {
+                voxels[node] += input.bricks[b].count;
+                bytes[node] += input.bricks[b].bbox.volume() * input.bytes_per_voxel;
+            }
+        }
+    }
+    let max_bytes = bytes.iter().copied().max().unwrap_or(0);
+    let mean_bytes = bytes.iter().sum::<u64>() as f64 / nodes as f64;
+    let stats = PartitionStats {
+        nodes,
+        cells: r.cells.len(),
+        images_per_frame: r.cells.len().saturating_sub(1),
+        voxels,
+        bytes,
+        max_bytes,
+        mean_bytes,
+        max_over_mean: if mean_bytes > 0.0 {
+            max_bytes as f64 / mean_bytes
+        } else {
+            0.0
+        },
+    };
+    let extra = serde_json::json!({"two_tier": true, "coarsening": coarse.factor, "bricks": coarse.tiles.len(), "cost": r.cost});
+    Ok(Evaluated {
+        stats,
+        seconds,
+        file: None,
+        extra,
+        tree: None,
+    })
 }
 
 /// Runs `flexblock partition`.

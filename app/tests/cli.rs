@@ -502,6 +502,21 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
     assert!(
         report.join("max-data-per-node.png").is_file() && report.join("cuts-slab-kd.png").is_file()
     );
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s,
+        "--nodes",
+        "2",
+        "--method",
+        "grouping",
+        "--network2",
+        "0.0001",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(rows[0]["two_tier"], true);
     let o = flexblock(&["partition", "--store", s, "--method", "voronoi"]);
     assert!(
         !o.status.success() && stderr(&o).contains("unknown --method"),

@@ -7,13 +7,16 @@
 //! type with its EXR (with metadata) and PNG writers. Its reference volume
 //! integrator ([`integrator::Reference`]) implements ALGORITHMS.md §9 in plain
 //! Rust (rayon over rows) and is the oracle the GPU ray-cast pass is tested
-//! against. Scenes, ray queues and the cell-tree (§10) extend this crate.
+//! against. [`celltree`] and [`schedule`] hold the cell-tree, its peeling
+//! and the fetch schedulers of §10; scenes and the queue tracer extend them.
 
 mod camera;
+pub mod celltree;
 mod error;
 mod geometry;
 mod image;
 pub mod integrator;
+pub mod schedule;
 mod settings;
 mod transfer;
 

@@ -1,0 +1,344 @@
+//! The cell-tree of a frame (ALGORITHMS.md §10) and peeling it into the next
+//! frame's fetch schedule.
+//!
+//! Every node but the root has a cell id and a ray count. An eye ray whose
+//! first cell is `c` is tagged with the root's child of cell `c`; a ray
+//! tagged `n` entering cell `c` is tagged with `n`'s child of cell `c`
+//! (created if missing; counts incremented). A node's *generation* is 1 +
+//! the number of its ancestors with the same cell id; `maxGen(i)` is the
+//! largest generation among the current nodes of cell `i`, and
+//! `Σ_i maxGen(i)` over a frame's full tree is a lower bound on that frame's
+//! fetches at a residency of one cell.
+
+use std::collections::BTreeMap;
+
+/// Index of a node; the root is 0.
+pub type NodeId = u32;
+
+/// The root's id.
+pub const ROOT: NodeId = 0;
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Node {
+    cell: u32,
+    parent: NodeId,
+    children: Vec<NodeId>,
+    rays: u64,
+    generation: u32,
+}
+
+/// A cell-tree.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CellTree {
+    nodes: Vec<Node>,
+}
+
+impl Default for CellTree {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A peeled schedule and how it was made.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Peeling {
+    /// Cells to process, in order.
+    pub schedule: Vec<u32>,
+    pub completion_peels: u32,
+    pub split_peels: u32,
+}
+
+impl CellTree {
+    /// A tree holding only the root.
+    pub fn new() -> Self {
+        Self {
+            nodes: vec![Node {
+                cell: u32::MAX,
+                parent: ROOT,
+                children: Vec::new(),
+                rays: 0,
+                generation: 0,
+            }],
+        }
+    }
+
+    /// Tags a ray tagged `from` that enters `cell`: `from`'s child of that
+    /// cell, created if missing; its ray count goes up by one.
+    pub fn enter(&mut self, from: NodeId, cell: u32) -> NodeId {
+        let found = self.nodes[from as usize]
+            .children
+            .iter()
+            .copied()
+            .find(|&c| self.nodes[c as usize].cell == cell);
+        let id = match found {
+            Some(c) => c,
+            None => {
+                let generation = 1 + self
+                    .ancestors(from)
+                    .filter(|&a| self.nodes[a as usize].cell == cell)
+                    .count() as u32;
+                let id = self.nodes.len() as NodeId;
+                self.nodes.push(Node {
+                    cell,
+                    parent: from,
+                    children: Vec::new(),
+                    rays: 0,
+                    generation,
+                });
+                self.nodes[from as usize].children.push(id);
+                id
+            }
+        };
+        self.nodes[id as usize].rays += 1;
+        id
+    }
+
+    /// Records one ray's whole path (its cells in order), from the root.
+    pub fn record_path(&mut self, cells: &[u32]) {
+        let mut tag = ROOT;
+        for &c in cells {
+            tag = self.enter(tag, c);
+        }
+    }
+
+    /// `n` and its ancestors up to, not including, the root.
+    fn ancestors(&self, n: NodeId) -> impl Iterator<Item = NodeId> + '_ {
+        let mut cur = n;
+        std::iter::from_fn(move || {
+            if cur == ROOT {
+                return None;
+            }
+            let here = cur;
+            cur = self.nodes[cur as usize].parent;
+            Some(here)
+        })
+    }
+
+    /// Nodes other than the root.
+    pub fn len(&self) -> usize {
+        self.nodes.len() - 1
+    }
+
+    /// True when only the root is there.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Cell, parent, ray count and generation of node `n` (not the root).
+    pub fn node(&self, n: NodeId) -> (u32, NodeId, u64, u32) {
+        let x = &self.nodes[n as usize];
+        (x.cell, x.parent, x.rays, x.generation)
+    }
+
+    /// Children of `n`, in creation order.
+    pub fn children(&self, n: NodeId) -> &[NodeId] {
+        &self.nodes[n as usize].children
+    }
+
+    /// `maxGen(i)` for every cell with nodes.
+    pub fn max_generations(&self) -> BTreeMap<u32, u32> {
+        let mut m = BTreeMap::new();
+        for n in &self.nodes[1..] {
+            let e = m.entry(n.cell).or_insert(0);
+            *e = (*e).max(n.generation);
+        }
+        m
+    }
+
+    /// `Σ maxGen(i)`: the lower bound on fetches at a residency of one cell.
+    pub fn fetch_bound(&self) -> u64 {
+        self.max_generations().values().map(|&g| u64::from(g)).sum()
+    }
+
+    /// Peels the tree into a schedule, back to front. While nodes remain:
+    /// if some cell is *ready* — all its current nodes of generation
+    /// `maxGen(i)` are leaves — a completion peel pushes the ready cell with
+    /// the most leaves (then the lowest id) to the front and removes its
+    /// leaves; otherwise a split peel does the same for the cell with the
+    /// most leaves, then the most rays in them, then the lowest id.
+    /// Worst case `O(n²)` in tree nodes.
+    pub fn peel(&self) -> Peeling {
+        let n = self.nodes.len();
+        let mut alive = vec![true; n];
+        let mut live_children: Vec<usize> = self.nodes.iter().map(|x| x.children.len()).collect();
+        let mut remaining = n - 1;
+        let mut schedule = Vec::new();
+        let (mut completion_peels, mut split_peels) = (0, 0);
+        while remaining > 0 {
+            // Per cell: max generation, whether its max-generation nodes are
+            // all leaves, leaf count and rays in leaves.
+            let mut stat: BTreeMap<u32, (u32, bool, u32, u64)> = BTreeMap::new();
+            for i in 1..n {
+                if !alive[i] {
+                    continue;
+                }
+                let x = &self.nodes[i];
+                let leaf = live_children[i] == 0;
+                let e = stat.entry(x.cell).or_insert((0, true, 0, 0));
+                if x.generation > e.0 {
+                    e.0 = x.generation;
+                    e.1 = leaf;
+                } else if x.generation == e.0 {
+                    e.1 &= leaf;
+                }
+                if leaf {
+                    e.2 += 1;
+                    e.3 += x.rays;
+                }
+            }
+            let ready = stat
+                .iter()
+                .filter(|(_, s)| s.1)
+                .max_by(|a, b| a.1 .2.cmp(&b.1 .2).then(b.0.cmp(a.0)));
+            let cell = match ready {
+                Some((&c, _)) => {
+                    completion_peels += 1;
+                    c
+                }
+                None => {
+                    // Live nodes always include a leaf, so this finds one.
+                    let Some((&c, _)) = stat.iter().filter(|(_, s)| s.2 > 0).max_by(|a, b| {
+                        a.1 .2
+                            .cmp(&b.1 .2)
+                            .then(a.1 .3.cmp(&b.1 .3))
+                            .then(b.0.cmp(a.0))
+                    }) else {
+                        break;
+                    };
+                    split_peels += 1;
+                    c
+                }
+            };
+            schedule.push(cell);
+            for i in 1..n {
+                if alive[i] && live_children[i] == 0 && self.nodes[i].cell == cell {
+                    alive[i] = false;
+                    live_children[self.nodes[i].parent as usize] -= 1;
+                    remaining -= 1;
+                }
+            }
+        }
+        schedule.reverse();
+        Peeling {
+            schedule,
+            completion_peels,
+            split_peels,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::{simulate, MaxWork, Peeled};
+
+    const A: u32 = 0;
+    const B: u32 = 1;
+    const C: u32 = 2;
+
+    #[test]
+    fn hand_built_paths_give_the_hand_computed_tree() {
+        let mut t = CellTree::new();
+        for p in [vec![A, B], vec![A, C], vec![A, B, A]] {
+            t.record_path(&p);
+        }
+        // root → A(3 rays, gen 1) → B(2, gen 1) → A(1, gen 2); A → C(1, gen 1)
+        assert_eq!(t.len(), 4);
+        let a = t.children(ROOT)[0];
+        assert_eq!(t.node(a), (A, ROOT, 3, 1));
+        let kids: Vec<_> = t.children(a).iter().map(|&n| t.node(n)).collect();
+        assert_eq!(kids, vec![(B, a, 2, 1), (C, a, 1, 1)]);
+        let b = t.children(a)[0];
+        assert_eq!(t.node(t.children(b)[0]), (A, b, 1, 2));
+        assert_eq!(
+            t.max_generations().into_iter().collect::<Vec<_>>(),
+            vec![(A, 2), (B, 1), (C, 1)]
+        );
+        assert_eq!(t.fetch_bound(), 4);
+        // Peeling by hand: A (completion, tie with C to the lower id), then
+        // B, C, A — read front to back: A C B A.
+        let p = t.peel();
+        assert_eq!(p.schedule, vec![A, C, B, A]);
+        assert_eq!((p.completion_peels, p.split_peels), (4, 0));
+        let paths = [vec![A, B], vec![A, C], vec![A, B, A]];
+        let s = simulate(&paths, 3, &mut Peeled::new(p.schedule));
+        assert_eq!((s.fetches, s.leftover_picks), (4, 0));
+    }
+
+    #[test]
+    fn crossing_paths_need_a_split_peel() {
+        // [A, B] and [B, A]: neither cell is ready, so a split peel (tie on
+        // leaves and rays, to the lower id) takes A first: schedule A B A.
+        let mut t = CellTree::new();
+        t.record_path(&[A, B]);
+        t.record_path(&[B, A]);
+        assert_eq!(t.fetch_bound(), 2);
+        let p = t.peel();
+        assert_eq!(p.schedule, vec![A, B, A]);
+        assert_eq!((p.completion_peels, p.split_peels), (2, 1));
+        let paths = [vec![A, B], vec![B, A]];
+        assert_eq!(simulate(&paths, 2, &mut Peeled::new(p.schedule)).fetches, 3);
+        assert_eq!(simulate(&paths, 2, &mut MaxWork).fetches, 3);
+    }
+
+    fn is_subsequence(path: &[u32], schedule: &[u32]) -> bool {
+        let mut it = schedule.iter();
+        path.iter().all(|c| it.any(|s| s == c))
+    }
+
+    #[test]
+    fn peeled_schedules_are_feasible_bounded_and_need_no_leftovers() {
+        let mut state = 0x0123_4567_89ab_cdefu64;
+        let mut rnd = move |n: u64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state % n
+        };
+        for _ in 0..300 {
+            let cells = 2 + rnd(5) as u32;
+            let paths: Vec<Vec<u32>> = (0..1 + rnd(30))
+                .map(|_| {
+                    let mut p = vec![rnd(u64::from(cells)) as u32];
+                    for _ in 0..rnd(8) {
+                        let mut c = rnd(u64::from(cells)) as u32;
+                        if Some(&c) == p.last() {
+                            c = (c + 1) % cells;
+                        }
+                        p.push(c);
+                    }
+                    p
+                })
+                .collect();
+            let mut t = CellTree::new();
+            for p in &paths {
+                t.record_path(p);
+            }
+            let bound = t.fetch_bound();
+            let peel = t.peel();
+            assert!(peel.schedule.len() as u64 >= bound);
+            for p in &paths {
+                assert!(
+                    is_subsequence(p, &peel.schedule),
+                    "path {p:?} not in schedule {:?}",
+                    peel.schedule
+                );
+            }
+            let sim = simulate(
+                &paths,
+                cells as usize,
+                &mut Peeled::new(peel.schedule.clone()),
+            );
+            assert_eq!(
+                sim.leftover_picks, 0,
+                "followed on its own frame, the schedule needs no max-work"
+            );
+            assert!(
+                sim.fetches >= bound,
+                "fetches {} below the bound {bound}",
+                sim.fetches
+            );
+            assert!(simulate(&paths, cells as usize, &mut MaxWork).fetches >= bound);
+        }
+    }
+}

@@ -1,0 +1,113 @@
+//! Fetch schedulers for per-cell ray queues (ALGORITHMS.md §10), and a
+//! queue simulation over fixed ray paths that counts fetches — the model the
+//! tracer's queues follow, small enough to check by hand.
+//!
+//! Residency is one cell. Processing a cell moves every ray in its queue to
+//! the queue of its next cell (or finishes it). Loading a cell that is not
+//! resident is a fetch; a scheduled cell whose queue is empty is skipped.
+
+/// Picks the next cell to process.
+pub trait Scheduler {
+    /// The next cell, given queue lengths per cell and the resident cell;
+    /// `None` once every queue is empty.
+    fn next_cell(&mut self, queues: &[usize], resident: Option<u32>) -> Option<u32>;
+    /// Picks made by falling back to max-work after a schedule ran out.
+    fn leftover_picks(&self) -> u32 {
+        0
+    }
+}
+
+/// Max-work: the longest queue; ties to the lowest cell id.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MaxWork;
+
+impl Scheduler for MaxWork {
+    fn next_cell(&mut self, queues: &[usize], _resident: Option<u32>) -> Option<u32> {
+        let (i, &q) = queues
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))?;
+        (q > 0).then_some(i as u32)
+    }
+}
+
+/// Follows a peeled schedule, skipping cells with empty queues; when it
+/// runs out with rays pending, finishes with max-work.
+#[derive(Clone, Debug)]
+pub struct Peeled {
+    schedule: Vec<u32>,
+    pos: usize,
+    leftovers: u32,
+}
+
+impl Peeled {
+    /// A scheduler following `schedule`.
+    pub fn new(schedule: Vec<u32>) -> Self {
+        Self {
+            schedule,
+            pos: 0,
+            leftovers: 0,
+        }
+    }
+}
+
+impl Scheduler for Peeled {
+    fn next_cell(&mut self, queues: &[usize], resident: Option<u32>) -> Option<u32> {
+        while let Some(&c) = self.schedule.get(self.pos) {
+            self.pos += 1;
+            if queues.get(c as usize).is_some_and(|&q| q > 0) {
+                return Some(c);
+            }
+        }
+        let c = MaxWork.next_cell(queues, resident)?;
+        self.leftovers += 1;
+        Some(c)
+    }
+    fn leftover_picks(&self) -> u32 {
+        self.leftovers
+    }
+}
+
+/// What a simulated frame cost.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Simulation {
+    pub fetches: u64,
+    /// Cells processed (resident or not).
+    pub steps: u64,
+    pub leftover_picks: u32,
+}
+
+/// Runs rays with fixed `paths` (cell ids, no cell twice in a row) over
+/// `cells` cells with `scheduler`; every path starts in its first cell's queue.
+pub fn simulate(paths: &[Vec<u32>], cells: usize, scheduler: &mut dyn Scheduler) -> Simulation {
+    let mut pos = vec![0usize; paths.len()];
+    let mut queues: Vec<Vec<usize>> = vec![Vec::new(); cells];
+    for (r, p) in paths.iter().enumerate() {
+        if let Some(&c) = p.first() {
+            queues[c as usize].push(r);
+        }
+    }
+    let (mut resident, mut fetches, mut steps) = (None, 0u64, 0u64);
+    loop {
+        let lens: Vec<usize> = queues.iter().map(Vec::len).collect();
+        let Some(c) = scheduler.next_cell(&lens, resident) else {
+            break;
+        };
+        if resident != Some(c) {
+            fetches += 1;
+            resident = Some(c);
+        }
+        steps += 1;
+        for r in std::mem::take(&mut queues[c as usize]) {
+            pos[r] += 1;
+            if let Some(&next) = paths[r].get(pos[r]) {
+                queues[next as usize].push(r);
+            }
+        }
+    }
+    Simulation {
+        fetches,
+        steps,
+        leftover_picks: scheduler.leftover_picks(),
+    }
+}

@@ -16,6 +16,7 @@ mod error;
 mod geometry;
 mod image;
 pub mod integrator;
+pub mod scene;
 pub mod schedule;
 mod settings;
 mod transfer;

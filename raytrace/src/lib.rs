@@ -19,6 +19,7 @@ pub mod integrator;
 pub mod scene;
 pub mod schedule;
 mod settings;
+pub mod surfaces;
 mod transfer;
 
 pub use camera::{Camera, Projection, RayGenerator};

@@ -11,6 +11,7 @@
 //! and the fetch schedulers of §10; scenes and the queue tracer extend them.
 
 mod camera;
+pub mod cells;
 pub mod celltree;
 mod error;
 mod geometry;

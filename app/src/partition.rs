@@ -188,22 +188,15 @@ fn two_tier(
     cost: CostModel,
     t0: Instant,
 ) -> Result<Evaluated> {
-    use flexblock_partition::partitioners::{group_bricks_two_tier, BrickGraph, TwoTierParams};
-    // Coarsen as one-tier grouping does, then solve the first octant.
-    let one = GroupingParams {
-        nodes,
-        max_per_cell: args.max_per_cell.unwrap_or(usize::MAX),
-        cost,
+    use flexblock_partition::partitioners::{
+        coarsen, group_bricks_two_tier, node_loads, BrickGraph, TwoTierParams,
     };
-    let coarse = GroupedPartition::build(
-        input,
-        &GroupingParams { nodes: 1, ..one },
-        args.max_bricks.min(12),
-    )?;
+    // Coarsen as one-tier grouping does, then solve the first octant.
+    let coarse = coarsen(input, args.max_bricks.min(12))?;
     let g = BrickGraph::new(&coarse.tiles, [true, true, true])?;
     let p = TwoTierParams {
         nodes,
-        max_per_cell: one.max_per_cell,
+        max_per_cell: args.max_per_cell.unwrap_or(usize::MAX),
         render: cost.render,
         composite: cost.composite,
         x1: cost.network,
@@ -213,31 +206,14 @@ fn two_tier(
     };
     let r = group_bricks_two_tier(&g, &p)?;
     let seconds = t0.elapsed().as_secs_f64();
-    let (mut voxels, mut bytes) = (vec![0u64; nodes], vec![0u64; nodes]);
-    for (cell, &node) in r.cells.iter().zip(&r.node_of) {
-        for c in (0..coarse.tiles.len()).filter(|&c| cell >> c & 1 == 1) {
-            for &b in &coarse.members[c] {
-                voxels[node] += input.bricks[b].count;
-                bytes[node] += input.bricks[b].bbox.volume() * input.bytes_per_voxel;
-            }
-        }
-    }
-    let max_bytes = bytes.iter().copied().max().unwrap_or(0);
-    let mean_bytes = bytes.iter().sum::<u64>() as f64 / nodes as f64;
-    let stats = PartitionStats {
+    let (voxels, bytes) = node_loads(input, &coarse.members, &r.cells, |k| r.node_of[k], nodes);
+    let stats = PartitionStats::from_loads(
         nodes,
-        cells: r.cells.len(),
-        images_per_frame: r.cells.len().saturating_sub(1),
+        r.cells.len(),
+        r.cells.len().saturating_sub(1),
         voxels,
         bytes,
-        max_bytes,
-        mean_bytes,
-        max_over_mean: if mean_bytes > 0.0 {
-            max_bytes as f64 / mean_bytes
-        } else {
-            0.0
-        },
-    };
+    );
     let extra = serde_json::json!({"two_tier": true, "coarsening": coarse.factor, "bricks": coarse.tiles.len(), "cost": r.cost});
     Ok(Evaluated {
         stats,

@@ -35,24 +35,11 @@ impl GroupedPartition {
         params: &GroupingParams,
         bound: usize,
     ) -> Result<Self> {
-        if input.bricks.is_empty() {
-            return Err(Error::Invalid(
-                "the store has no base brick: nothing to group".into(),
-            ));
-        }
-        let bound = bound.clamp(1, 64);
-        let mut factor = 1u32;
-        let (tiles, members) = loop {
-            let mut map: std::collections::BTreeMap<[u32; 3], Vec<usize>> = Default::default();
-            for (i, b) in input.bricks.iter().enumerate() {
-                map.entry(b.tile.map(|t| t / factor)).or_default().push(i);
-            }
-            if map.len() <= bound {
-                let (t, m): (Vec<_>, Vec<_>) = map.into_iter().unzip();
-                break (t, m);
-            }
-            factor += 1;
-        };
+        let Coarse {
+            factor,
+            tiles,
+            members,
+        } = coarsen(input, bound)?;
         let mut octants = Vec::with_capacity(8);
         let mut cost = Vec::with_capacity(8);
         for o in 0..8 {
@@ -92,44 +79,20 @@ impl GroupedPartition {
     pub fn stats(&self, input: &PartitionInput<'_>, nodes: usize) -> PartitionStats {
         let mut worst: Option<PartitionStats> = None;
         for cells in &self.octants {
-            let (mut voxels, mut bytes) = (vec![0u64; nodes], vec![0u64; nodes]);
-            for (k, &mask) in cells.iter().enumerate() {
-                for c in (0..self.tiles.len()).filter(|&c| mask >> c & 1 == 1) {
-                    for &b in &self.members[c] {
-                        voxels[k] += input.bricks[b].count;
-                        bytes[k] += input.bricks[b].bbox.volume() * input.bytes_per_voxel;
-                    }
-                }
-            }
-            let max_bytes = bytes.iter().copied().max().unwrap_or(0);
-            let mean_bytes = bytes.iter().sum::<u64>() as f64 / nodes as f64;
-            let s = PartitionStats {
+            let (voxels, bytes) = node_loads(input, &self.members, cells, |k| k, nodes);
+            let s = PartitionStats::from_loads(
                 nodes,
-                cells: cells.len(),
-                images_per_frame: cells.len().saturating_sub(1),
+                cells.len(),
+                cells.len().saturating_sub(1),
                 voxels,
                 bytes,
-                max_bytes,
-                mean_bytes,
-                max_over_mean: if mean_bytes > 0.0 {
-                    max_bytes as f64 / mean_bytes
-                } else {
-                    0.0
-                },
-            };
+            );
             if worst.as_ref().is_none_or(|w| s.max_bytes > w.max_bytes) {
                 worst = Some(s);
             }
         }
-        worst.unwrap_or(PartitionStats {
-            nodes,
-            cells: 0,
-            voxels: vec![0; nodes],
-            bytes: vec![0; nodes],
-            max_bytes: 0,
-            mean_bytes: 0.0,
-            max_over_mean: 0.0,
-            images_per_frame: 0,
+        worst.unwrap_or_else(|| {
+            PartitionStats::from_loads(nodes, 0, 0, vec![0; nodes], vec![0; nodes])
         })
     }
 
@@ -145,4 +108,63 @@ impl GroupedPartition {
         }
         Ok(g)
     }
+}
+
+/// Base bricks coarsened for the grouping DPs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Coarse {
+    /// Base bricks per coarse brick side: the smallest integer factor that
+    /// leaves at most the bound of non-empty coarse tiles.
+    pub factor: u32,
+    pub tiles: Vec<[u32; 3]>,
+    /// Indices of the store's base bricks in each coarse brick.
+    pub members: Vec<Vec<usize>>,
+}
+
+/// Coarsens the store's base bricks to at most `bound` (1..=64) bricks.
+pub fn coarsen(input: &PartitionInput<'_>, bound: usize) -> Result<Coarse> {
+    if input.bricks.is_empty() {
+        return Err(Error::Invalid(
+            "the store has no base brick: nothing to group".into(),
+        ));
+    }
+    let bound = bound.clamp(1, 64);
+    let mut factor = 1u32;
+    loop {
+        let mut map: std::collections::BTreeMap<[u32; 3], Vec<usize>> = Default::default();
+        for (i, b) in input.bricks.iter().enumerate() {
+            map.entry(b.tile.map(|t| t / factor)).or_default().push(i);
+        }
+        if map.len() <= bound {
+            let (tiles, members) = map.into_iter().unzip();
+            return Ok(Coarse {
+                factor,
+                tiles,
+                members,
+            });
+        }
+        factor += 1;
+    }
+}
+
+/// Non-empty voxels and flex-block bytes per node of `cells` (coarse-brick
+/// masks), cell `k` on node `node_of(k)`.
+pub fn node_loads(
+    input: &PartitionInput<'_>,
+    members: &[Vec<usize>],
+    cells: &[u64],
+    node_of: impl Fn(usize) -> usize,
+    nodes: usize,
+) -> (Vec<u64>, Vec<u64>) {
+    let (mut voxels, mut bytes) = (vec![0u64; nodes], vec![0u64; nodes]);
+    for (k, &mask) in cells.iter().enumerate() {
+        let node = node_of(k);
+        for c in (0..members.len()).filter(|&c| mask >> c & 1 == 1) {
+            for &b in &members[c] {
+                voxels[node] += input.bricks[b].count;
+                bytes[node] += input.bricks[b].bbox.volume() * input.bytes_per_voxel;
+            }
+        }
+    }
+    (voxels, bytes)
 }

@@ -95,26 +95,37 @@ pub(crate) fn connected_sets(g: &BrickGraph, limit: usize) -> Vec<u64> {
     out
 }
 
-/// The optimal grouping of `g`'s bricks (see the module notes).
-pub fn group_bricks(g: &BrickGraph, p: &GroupingParams) -> Result<Grouping> {
-    let b = g.len();
-    if b == 0 {
+/// Checks a grouping instance of `bricks` bricks and returns the largest
+/// cell size allowed (by `max_per_cell`, the node capacity and the count).
+pub(crate) fn cell_bound(
+    bricks: usize,
+    nodes: usize,
+    max_per_cell: usize,
+    capacity: usize,
+) -> Result<usize> {
+    if bricks == 0 {
         return Err(Error::Invalid(
             "brick grouping: the volume has no non-empty brick".into(),
         ));
     }
-    if p.nodes == 0 {
+    if nodes == 0 {
         return Err(Error::Invalid(
             "brick grouping: at least one render node is needed".into(),
         ));
     }
-    let m_max = p.max_per_cell.min(p.cost.capacity).min(b);
-    if m_max == 0 {
+    let m = max_per_cell.min(capacity).min(bricks);
+    if m == 0 {
         return Err(Error::Invalid(format!(
-            "brick grouping: a node capacity of {} bricks (and at most {} per cell) holds nothing",
-            p.cost.capacity, p.max_per_cell
+            "brick grouping: a node capacity of {capacity} bricks (and at most {max_per_cell} per cell) holds nothing"
         )));
     }
+    Ok(m)
+}
+
+/// The optimal grouping of `g`'s bricks (see the module notes).
+pub fn group_bricks(g: &BrickGraph, p: &GroupingParams) -> Result<Grouping> {
+    let b = g.len();
+    let m_max = cell_bound(b, p.nodes, p.max_per_cell, p.cost.capacity)?;
     // Cell counts 0..=n as bits of a u64; never more cells than bricks.
     let n = p.nodes.min(b).min(63);
     let keep = if n == 63 {

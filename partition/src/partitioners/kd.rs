@@ -378,20 +378,40 @@ pub fn stats(
             voxels[c.node as usize] += n;
         }
     }
-    let max_bytes = bytes.iter().copied().max().unwrap_or(0);
-    let mean_bytes = bytes.iter().sum::<u64>() as f64 / nodes as f64;
-    Ok(PartitionStats {
+    let images = voxels.iter().filter(|&&v| v > 0).count().saturating_sub(1);
+    Ok(PartitionStats::from_loads(
         nodes,
-        cells: tree.cells.len(),
-        images_per_frame: voxels.iter().filter(|&&v| v > 0).count().saturating_sub(1),
+        tree.cells.len(),
+        images,
         voxels,
         bytes,
-        max_bytes,
-        mean_bytes,
-        max_over_mean: if mean_bytes > 0.0 {
-            max_bytes as f64 / mean_bytes
-        } else {
-            0.0
-        },
-    })
+    ))
+}
+
+impl PartitionStats {
+    /// The figures of merit from per-node voxels and bytes.
+    pub fn from_loads(
+        nodes: usize,
+        cells: usize,
+        images_per_frame: usize,
+        voxels: Vec<u64>,
+        bytes: Vec<u64>,
+    ) -> Self {
+        let max_bytes = bytes.iter().copied().max().unwrap_or(0);
+        let mean_bytes = bytes.iter().sum::<u64>() as f64 / nodes as f64;
+        Self {
+            nodes,
+            cells,
+            images_per_frame,
+            voxels,
+            bytes,
+            max_bytes,
+            mean_bytes,
+            max_over_mean: if mean_bytes > 0.0 {
+                max_bytes as f64 / mean_bytes
+            } else {
+                0.0
+            },
+        }
+    }
 }

@@ -15,7 +15,7 @@ mod walls;
 
 pub use cost::{Composite, CostModel};
 pub use graph::BrickGraph;
-pub use grouped::{GroupedPartition, GROUPING_FORMAT};
+pub use grouped::{coarsen, node_loads, Coarse, GroupedPartition, GROUPING_FORMAT};
 pub use grouping::{group_bricks, Grouping, GroupingParams};
 pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};

@@ -9,7 +9,7 @@
 //! the full set, the best assignment is an exact makespan search. Exact, and
 //! exponential in more ways than one tier: meant for small brick counts.
 
-use super::grouping::connected_sets;
+use super::grouping::{cell_bound, connected_sets};
 use super::{BrickGraph, Composite};
 use crate::{Error, Result};
 use std::collections::{HashMap, HashSet};
@@ -99,23 +99,7 @@ pub(crate) fn makespan(sizes: &[u8], nodes: usize, capacity: usize) -> Option<(u
 /// The optimal two-tier grouping of `g`'s bricks.
 pub fn group_bricks_two_tier(g: &BrickGraph, p: &TwoTierParams) -> Result<TwoTierGrouping> {
     let b = g.len();
-    if b == 0 {
-        return Err(Error::Invalid(
-            "brick grouping: the volume has no non-empty brick".into(),
-        ));
-    }
-    if p.nodes == 0 {
-        return Err(Error::Invalid(
-            "brick grouping: at least one render node is needed".into(),
-        ));
-    }
-    let m = p.max_per_cell.min(p.capacity).min(b);
-    if m == 0 {
-        return Err(Error::Invalid(format!(
-            "brick grouping: a capacity of {} bricks holds nothing",
-            p.capacity
-        )));
-    }
+    let m = cell_bound(b, p.nodes, p.max_per_cell, p.capacity)?;
     let sets = connected_sets(g, m);
     type Key = (u64, Vec<u8>);
     let mut reach: HashMap<u64, HashSet<Vec<u8>>> = HashMap::new();

@@ -15,7 +15,7 @@ use flexblock_partition::partitioners::{
     stats, CostModel, Grid, GroupedPartition, GroupingParams, KdTree, MovingWalls, PartitionInput,
     PartitionStats, Partitioner, SlabKd,
 };
-use flexblock_partition::prep::{prep, LabelSet, PrepParams, Segmentation};
+use flexblock_partition::prep::{prep, PrepParams, Segmentation};
 use flexblock_partition::store::Store;
 use flexblock_partition::{procedural, OwnedSlices, Volume};
 use serde_json::{json, Value};
@@ -52,18 +52,14 @@ fn store_from(v: Volume, dir: &Path, name: &str) -> Store {
         return s;
     }
     let params = PrepParams {
-        out: out.clone(),
-        segmentation: Segmentation::Mask {
-            source: Box::new(OwnedSlices(v.clone())),
-            labels: LabelSet::parse("1-255").expect("labels"),
-        },
         brick_size: 16,
         slab_min: 8,
         slab_max: 32,
-        memory: None,
-        temp_dir: dir.to_path_buf(),
-        export_mask: None,
-        fail_after_pieces: None,
+        ..PrepParams::new(
+            out.clone(),
+            Segmentation::nonzero(v.clone()),
+            dir.to_path_buf(),
+        )
     };
     prep(&mut OwnedSlices(v), params, None, &mut |_| {}).expect("prep");
     Store::open(&out).expect("store")

@@ -87,6 +87,34 @@ pub struct PrepParams {
     pub fail_after_pieces: Option<usize>,
 }
 
+impl PrepParams {
+    /// Parameters with the CLI's defaults: 64³ bricks, slabs of 8 to 64
+    /// slices, no memory budget, no mask export.
+    pub fn new(out: PathBuf, segmentation: Segmentation, temp_dir: PathBuf) -> Self {
+        Self {
+            out,
+            segmentation,
+            brick_size: 64,
+            slab_min: 8,
+            slab_max: 64,
+            memory: None,
+            temp_dir,
+            export_mask: None,
+            fail_after_pieces: None,
+        }
+    }
+}
+
+impl Segmentation {
+    /// The non-zero voxels of an in-memory volume (it is its own mask).
+    pub fn nonzero(volume: crate::Volume) -> Self {
+        Segmentation::Mask {
+            source: Box::new(crate::OwnedSlices(volume)),
+            labels: LabelSet(vec![(1, u32::MAX)]),
+        }
+    }
+}
+
 /// Progress of a run, for bars.
 #[derive(Clone, Copy, Debug)]
 pub struct Progress {
@@ -547,15 +575,10 @@ mod tests {
 
     fn params(out: PathBuf, seg: Segmentation, tmp: &Path) -> PrepParams {
         PrepParams {
-            out,
-            segmentation: seg,
             brick_size: 8,
             slab_min: 2,
             slab_max: 8,
-            memory: None,
-            temp_dir: tmp.to_path_buf(),
-            export_mask: None,
-            fail_after_pieces: None,
+            ..PrepParams::new(out, seg, tmp.to_path_buf())
         }
     }
 

@@ -1,7 +1,7 @@
 //! Tree partitioners on stores made by `prep`.
 
 use super::*;
-use crate::prep::{prep, LabelSet, PrepParams, Segmentation};
+use crate::prep::{prep, PrepParams, Segmentation};
 use crate::store::Store;
 use crate::{procedural, OwnedSlices};
 
@@ -20,21 +20,16 @@ fn uneven_store(dir: &std::path::Path, slab: (u32, u32)) -> Store {
             0.0
         }
     });
-    let mask = Box::new(OwnedSlices(v.clone()));
     let out = dir.join(format!("store-{}-{}", slab.0, slab.1));
     let params = PrepParams {
-        out: out.clone(),
-        segmentation: Segmentation::Mask {
-            source: mask,
-            labels: LabelSet::parse("1-255").expect("labels"),
-        },
         brick_size: 8,
         slab_min: slab.0,
         slab_max: slab.1,
-        memory: None,
-        temp_dir: dir.to_path_buf(),
-        export_mask: None,
-        fail_after_pieces: None,
+        ..PrepParams::new(
+            out.clone(),
+            Segmentation::nonzero(v.clone()),
+            dir.to_path_buf(),
+        )
     };
     prep(&mut OwnedSlices(v), params, None, &mut |_| {}).expect("prep");
     Store::open(&out).expect("store")
@@ -138,18 +133,14 @@ fn an_empty_volume_is_a_clear_error() {
     let dir = tempfile::tempdir().expect("dir");
     let v = procedural::from_fn_u8([8, 8, 8], [1.0; 3], |_, _, _| 0.0);
     let params = PrepParams {
-        out: dir.path().join("empty"),
-        segmentation: Segmentation::Mask {
-            source: Box::new(OwnedSlices(v.clone())),
-            labels: LabelSet::parse("1-255").expect("labels"),
-        },
         brick_size: 8,
         slab_min: 2,
         slab_max: 4,
-        memory: None,
-        temp_dir: dir.path().to_path_buf(),
-        export_mask: None,
-        fail_after_pieces: None,
+        ..PrepParams::new(
+            dir.path().join("empty"),
+            Segmentation::nonzero(v.clone()),
+            dir.path().to_path_buf(),
+        )
     };
     prep(&mut OwnedSlices(v), params, None, &mut |_| {}).expect("prep");
     let store = Store::open(&dir.path().join("empty")).expect("store");
@@ -163,18 +154,14 @@ fn store_with(dir: &std::path::Path, name: &str, f: impl Fn(f32, f32, f32) -> f3
     let v = procedural::from_fn_u8([24, 24, 24], [1.0; 3], f);
     let out = dir.join(name);
     let params = PrepParams {
-        out: out.clone(),
-        segmentation: Segmentation::Mask {
-            source: Box::new(OwnedSlices(v.clone())),
-            labels: LabelSet::parse("1-255").expect("labels"),
-        },
         brick_size: 8,
         slab_min: 4,
         slab_max: 24,
-        memory: None,
-        temp_dir: dir.to_path_buf(),
-        export_mask: None,
-        fail_after_pieces: None,
+        ..PrepParams::new(
+            out.clone(),
+            Segmentation::nonzero(v.clone()),
+            dir.to_path_buf(),
+        )
     };
     prep(&mut OwnedSlices(v), params, None, &mut |_| {}).expect("prep");
     Store::open(&out).expect("store")

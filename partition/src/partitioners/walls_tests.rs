@@ -3,7 +3,7 @@
 use super::walls::{cost_of, solve, Loads, Walls};
 use super::Partitioner;
 use super::*;
-use crate::prep::{prep, LabelSet, PrepParams, Segmentation};
+use crate::prep::{prep, PrepParams, Segmentation};
 use crate::store::Store;
 use crate::{procedural, OwnedSlices};
 
@@ -35,18 +35,14 @@ fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
     });
     let out = dir.join(format!("s{seed}"));
     let params = PrepParams {
-        out: out.clone(),
-        segmentation: Segmentation::Mask {
-            source: Box::new(OwnedSlices(v.clone())),
-            labels: LabelSet::parse("1-255").expect("labels"),
-        },
         brick_size: 4,
         slab_min: 2,
         slab_max: 4,
-        memory: None,
-        temp_dir: dir.to_path_buf(),
-        export_mask: None,
-        fail_after_pieces: None,
+        ..PrepParams::new(
+            out.clone(),
+            Segmentation::nonzero(v.clone()),
+            dir.to_path_buf(),
+        )
     };
     prep(&mut OwnedSlices(v), params, None, &mut |_| {}).expect("prep");
     Store::open(&out).expect("store")

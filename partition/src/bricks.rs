@@ -203,13 +203,8 @@ mod tests {
                 count: 1,
             })
             .collect();
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::test_data::XorShift(0x9e37_79b9_7f4a_7c15);
+        let mut rnd = || rng.unit();
         for oct in 0..8 {
             let pos = [oct & 1 != 0, oct & 2 != 0, oct & 4 != 0];
             let order = octant_order(&bricks, pos);

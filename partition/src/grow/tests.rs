@@ -417,13 +417,8 @@ fn random_volumes_near_percolation_equal_the_oracle() {
     );
     runner
         .run(&strategy, |(nx, ny, nz, slab, c26, bridge, seed, fill)| {
-            let mut state = seed | 1;
-            let mut rnd = || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64
-            };
+            let mut rng = crate::test_data::XorShift(seed | 1);
+            let mut rnd = || rng.unit();
             let dims = [nx, ny, nz];
             let q: Vec<bool> = (0..nx * ny * nz).map(|_| rnd() < fill).collect();
             let on: Vec<usize> = (0..q.len()).filter(|&i| q[i]).collect();

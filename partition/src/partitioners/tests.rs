@@ -180,18 +180,7 @@ fn check_valid(g: &BrickGraph, p: &GroupingParams, r: &Grouping) {
     }
 }
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-}
+use crate::test_data::XorShift as Rng;
 
 fn random_instance(rng: &mut Rng, b: usize) -> (BrickGraph, GroupingParams) {
     let mut tiles = Vec::new();

@@ -4,21 +4,7 @@
 use super::tree::*;
 use crate::Box3;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n.max(1)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use crate::test_data::XorShift as Rng;
 
 fn random_tree(rng: &mut Rng, leaves: usize) -> FlexBlockTree {
     fn split(rng: &mut Rng, b: &mut TreeBuilder, bx: Box3, leaves: usize, node: &mut u32) -> u32 {

@@ -8,13 +8,8 @@ use crate::store::Store;
 use crate::{procedural, OwnedSlices};
 
 fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
-    let mut s = seed | 1;
-    let mut rnd = move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = crate::test_data::XorShift(seed | 1);
+    let mut rnd = move || rng.unit();
     // A few random dense boxes in an n³ volume.
     let boxes: Vec<[f32; 6]> = (0..4)
         .map(|_| {

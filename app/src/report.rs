@@ -95,62 +95,22 @@ pub fn draw_cuts(
     name: &str,
     out: &Path,
 ) -> Result<()> {
-    let [nx, ny, _] = input.dims;
-    let mut pick: Vec<usize> = (0..input.slabs.len()).collect();
-    pick.sort_by_key(|&i| std::cmp::Reverse(input.slabs[i].total()));
-    pick.truncate(3);
-    pick.sort_unstable();
-    let scale = (220.0 / nx.max(ny).max(1) as f64).clamp(0.25, 4.0);
-    let (w, h) = (
-        ((nx as f64 * scale).ceil() as u32).max(1),
-        ((ny as f64 * scale).ceil() as u32).max(1),
-    );
-    let gap = 4;
-    let mut img = image::RgbImage::from_pixel(
-        pick.len().max(1) as u32 * (w + gap) + gap,
-        h + 2 * gap,
-        image::Rgb([24, 24, 32]),
-    );
+    use crate::mosaic::{canvas, fullest, Panel};
+    let pick = fullest(&input.slabs, 3);
+    let size = Panel::fit(input.dims[0], input.dims[1], 220.0);
+    let mut img = canvas(&size, pick.len().max(1) as u32, 1);
     for (k, &i) in pick.iter().enumerate() {
+        let panel = size.at(k as u32, 0);
         let s = &input.slabs[i];
-        let max = s.counts.iter().copied().max().unwrap_or(1).max(1) as f64;
-        let (ox, oy) = (gap + k as u32 * (w + gap), gap);
-        for py in 0..h {
-            for px in 0..w {
-                let (x, y) = (
-                    ((px as f64 / scale) as u32).min(nx - 1),
-                    ((py as f64 / scale) as u32).min(ny - 1),
-                );
-                let c = f64::from(s.count(x, y));
-                let g = if c > 0.0 {
-                    (60.0 + 195.0 * (c / max).sqrt()) as u8
-                } else {
-                    0
-                };
-                img.put_pixel(ox + px, oy + py, image::Rgb([g, g, g]));
-            }
-        }
-        for (ci, c) in tree
+        panel.projection(&mut img, s);
+        let reaching = tree
             .cells
             .iter()
             .enumerate()
-            .filter(|(_, c)| c.bounds.lo[2] < s.z1 && c.bounds.hi[2] > s.z0)
-        {
+            .filter(|(_, c)| c.bounds.lo[2] < s.z1 && c.bounds.hi[2] > s.z0);
+        for (ci, c) in reaching {
             let colour = image::Rgb([60 + (ci * 97 % 196) as u8, 200 - (ci * 53 % 140) as u8, 255]);
-            let to = |v: u32| ((v as f64 * scale) as u32).min(w.max(h) - 1);
-            let (x0, y0) = (to(c.bounds.lo[0]).min(w - 1), to(c.bounds.lo[1]).min(h - 1));
-            let (x1, y1) = (
-                (to(c.bounds.hi[0]).max(x0 + 1) - 1).min(w - 1),
-                (to(c.bounds.hi[1]).max(y0 + 1) - 1).min(h - 1),
-            );
-            for x in x0..=x1 {
-                img.put_pixel(ox + x, oy + y0, colour);
-                img.put_pixel(ox + x, oy + y1, colour);
-            }
-            for y in y0..=y1 {
-                img.put_pixel(ox + x0, oy + y, colour);
-                img.put_pixel(ox + x1, oy + y, colour);
-            }
+            panel.outline(&mut img, &c.bounds, colour);
         }
     }
     let path = out.join(format!("cuts-{name}.png"));

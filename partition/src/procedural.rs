@@ -92,6 +92,49 @@ fn demo_value(u: f32, v: f32, w: f32) -> f32 {
     val.max(110.0 * smooth_bump(shell, 0.02))
 }
 
+/// A cloud-like `n³` u8 volume: a soft ellipsoidal puff whose density is
+/// modulated by two octaves of seeded value noise, so it has wisps and
+/// holes but no hard edges; the same `seed` always gives the same cloud.
+/// Mostly empty near the faces of the box (value 0).
+pub fn cloud(n: u32, seed: u64) -> Volume {
+    let s = n as f32;
+    from_fn_u8([n; 3], [1.0; 3], |x, y, z| {
+        let (u, v, w) = ((x + 0.5) / s, (y + 0.5) / s, (z + 0.5) / s);
+        let r =
+            ((u - 0.5).powi(2) / 0.16 + (v - 0.5).powi(2) / 0.09 + (w - 0.5).powi(2) / 0.16).sqrt();
+        let n1 = value_noise(seed, 4.0 * u, 4.0 * v, 4.0 * w);
+        let n2 = value_noise(seed ^ 0x9e37_79b9, 9.0 * u, 9.0 * v, 9.0 * w);
+        let density = smooth_bump(r, 1.0) * (0.35 + 0.45 * n1 + 0.2 * n2);
+        (300.0 * density - 20.0).max(0.0)
+    })
+}
+
+/// Smooth value noise in [0, 1]: random values on the integer lattice
+/// (hashed from `seed`), blended with a smoothstep.
+fn value_noise(seed: u64, x: f32, y: f32, z: f32) -> f32 {
+    let lattice = |i: i64, j: i64, k: i64| {
+        let mut h = seed
+            ^ (i as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            ^ (j as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f)
+            ^ (k as u64).wrapping_mul(0x1656_67b1_9e37_79f9);
+        h ^= h >> 33;
+        h = h.wrapping_mul(0xff51_afd7_ed55_8ccd);
+        h ^= h >> 33;
+        (h >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let (fx, fy, fz) = (x.floor(), y.floor(), z.floor());
+    let (i, j, k) = (fx as i64, fy as i64, fz as i64);
+    let sm = |t: f32| t * t * (3.0 - 2.0 * t);
+    let (tx, ty, tz) = (sm(x - fx), sm(y - fy), sm(z - fz));
+    let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+    let plane = |k: i64| {
+        let a = lerp(lattice(i, j, k), lattice(i + 1, j, k), tx);
+        let b = lerp(lattice(i, j + 1, k), lattice(i + 1, j + 1, k), tx);
+        lerp(a, b, ty)
+    };
+    lerp(plane(k), plane(k + 1), tz)
+}
+
 /// 1 at distance 0, falling smoothly to exactly 0 at distance `r` and beyond.
 fn smooth_bump(dist: f32, r: f32) -> f32 {
     let t = (1.0 - dist / r).clamp(0.0, 1.0);
@@ -117,5 +160,17 @@ mod tests {
         // Centre of the big blob is dense; a corner is empty.
         assert!(d[v.index(18, 19, 19)] > 200);
         assert_eq!(d[v.index(0, 0, 63)], 0);
+    }
+
+    #[test]
+    fn clouds_are_soft_seeded_and_empty_at_the_faces() {
+        let a = cloud(32, 1);
+        let VoxelData::U8(d) = &a.data else {
+            panic!("cloud is u8")
+        };
+        assert_eq!(d[a.index(0, 16, 16)], 0);
+        assert!(d[a.index(16, 16, 16)] > 0);
+        assert_eq!(cloud(32, 1).data, a.data);
+        assert_ne!(cloud(32, 2).data, a.data);
     }
 }

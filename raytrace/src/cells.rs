@@ -113,6 +113,52 @@ impl CellGrid {
         }
     }
 
+    /// Where a ray that starts outside the box enters it: the parameter and
+    /// the entry point snapped onto the entry face, so its owner is exact.
+    /// `None` when it misses the box or only touches it at a point.
+    pub fn entry(&self, ray: &Ray) -> Option<(f32, Vec3)> {
+        match self.bounds.clip(ray) {
+            Some((t0, t1)) if t0 >= 0.0 && t0 < t1 => {
+                let mut p = ray.origin + t0 * ray.dir;
+                for a in 0..3 {
+                    p[a] = p[a].clamp(self.bounds.lo[a], self.bounds.hi[a]);
+                }
+                Some((t0, p))
+            }
+            _ => None,
+        }
+    }
+
+    /// One step of a walk: a ray along `dir` in cell `c` at point `p`
+    /// (parameter `t`) leaves the cell through the nearest face in its
+    /// direction of travel, at the returned parameter and point; the
+    /// coordinates that reach a face are snapped exactly onto it, so the
+    /// next [`place`](Self::place) follows the ownership rule.
+    pub fn exit(&self, c: u32, p: Vec3, t: f32, dir: Vec3) -> (f32, Vec3) {
+        let b = self.cell_box(c);
+        let mut t_exit = f32::INFINITY;
+        for a in 0..3 {
+            let d = dir[a];
+            if d == 0.0 {
+                continue;
+            }
+            let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
+            t_exit = t_exit.min(t + (plane - p[a]) / d);
+        }
+        let mut next = p;
+        for a in 0..3 {
+            let d = dir[a];
+            next[a] = p[a] + (t_exit - t) * d;
+            if d != 0.0 {
+                let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
+                if (t + (plane - p[a]) / d) <= t_exit {
+                    next[a] = plane;
+                }
+            }
+        }
+        (t_exit, next)
+    }
+
     /// The cells a ray passes through from `t = 0`, in order, each with the
     /// parameter where it leaves, then `Outside` once it exits the box.
     pub fn walk(&self, ray: &Ray) -> Vec<(Place, f32)> {
@@ -121,50 +167,19 @@ impl CellGrid {
         let mut p = ray.origin;
         // Outside at the start: enter the box if the ray reaches it.
         if self.place(p, ray.dir) == Place::Outside {
-            match self.bounds.clip(ray) {
-                Some((t0, t1)) if t0 >= 0.0 && t0 < t1 => {
+            match self.entry(ray) {
+                Some((t0, p0)) => {
                     out.push((Place::Outside, t0));
-                    t = t0;
-                    p = ray.origin + t0 * ray.dir;
-                    // Snap onto the entry face so the owner is exact.
-                    for a in 0..3 {
-                        p[a] = p[a].clamp(self.bounds.lo[a], self.bounds.hi[a]);
-                    }
+                    (t, p) = (t0, p0);
                 }
-                _ => return vec![(Place::Outside, f32::INFINITY)],
+                None => return vec![(Place::Outside, f32::INFINITY)],
             }
         }
         let mut steps = 0;
         while let Place::Cell(c) = self.place(p, ray.dir) {
-            let b = self.cell_box(c);
-            // Leave through the nearest face in the direction of travel.
-            let mut t_exit = f32::INFINITY;
-            let mut next = p;
-            for a in 0..3 {
-                let d = ray.dir[a];
-                if d == 0.0 {
-                    continue;
-                }
-                let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
-                let ta = t + (plane - p[a]) / d;
-                if ta < t_exit {
-                    t_exit = ta;
-                }
-            }
-            for a in 0..3 {
-                let d = ray.dir[a];
-                next[a] = p[a] + (t_exit - t) * d;
-                // Snap the coordinates that reached a face exactly onto it.
-                if d != 0.0 {
-                    let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
-                    if (t + (plane - p[a]) / d) <= t_exit {
-                        next[a] = plane;
-                    }
-                }
-            }
+            let (t_exit, next) = self.exit(c, p, t, ray.dir);
             out.push((Place::Cell(c), t_exit));
-            t = t_exit;
-            p = next;
+            (t, p) = (t_exit, next);
             steps += 1;
             if steps > 4 * self.len() + 8 || !t_exit.is_finite() {
                 break;

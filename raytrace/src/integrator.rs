@@ -21,6 +21,15 @@ pub struct Reference {
     values: Vec<f32>,
 }
 
+/// A classified sample: value, colour (not premultiplied) and step-corrected opacity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Classified {
+    /// The reconstructed value, data units.
+    pub value: f32,
+    pub rgb: [f32; 3],
+    pub alpha: f32,
+}
+
 /// An image and the number of samples taken to make it.
 #[derive(Debug)]
 pub struct Render {
@@ -99,23 +108,12 @@ impl Reference {
             }
             k += 1.0;
             samples += 1;
-            let u = self.geometry.to_voxel(ray.origin + t * ray.dir);
-            let value = self.sample(u);
-            if value.is_nan() {
+            let Some(c) = self.classify(ray.origin + t * ray.dir, ray.dir, tf, s, exponent) else {
                 continue;
-            }
-            let [r, g, b, a] = tf.eval(value);
-            let alpha = if a >= 1.0 {
-                1.0
-            } else {
-                1.0 - (1.0 - a).powf(exponent)
             };
+            let (c, alpha) = (c.rgb, c.alpha);
             if alpha <= 0.0 {
                 continue;
-            }
-            let mut c = [r, g, b];
-            if let Some(p) = &s.shading {
-                c = self.shade(c, u, ray.dir, p);
             }
             let w = (1.0 - acc[3]) * alpha;
             for i in 0..3 {
@@ -127,6 +125,50 @@ impl Reference {
             }
         }
         (acc, samples)
+    }
+
+    /// The sample at world point `p` on a ray along `dir`: its value in
+    /// data units, then colour and step-corrected opacity
+    /// `α_s = 1 − (1 − α_tf)^exponent` (`exponent = Δs / Δs_ref`), Phong
+    /// shaded if the settings ask (not when the opacity is zero). `None` for
+    /// missing data (NaN). The ray caster and the queue tracer both sample here,
+    /// so there is one volume integrator, not two.
+    pub fn classify(
+        &self,
+        p: Vec3,
+        dir: Vec3,
+        tf: &TransferFunction,
+        s: &RaycastSettings,
+        exponent: f32,
+    ) -> Option<Classified> {
+        let u = self.geometry.to_voxel(p);
+        let value = self.sample(u);
+        if value.is_nan() {
+            return None;
+        }
+        let [r, g, b, a] = tf.eval(value);
+        let alpha = if a >= 1.0 {
+            1.0
+        } else {
+            1.0 - (1.0 - a).powf(exponent)
+        };
+        let mut rgb = [r, g, b];
+        if alpha <= 0.0 {
+            return Some(Classified {
+                value,
+                rgb,
+                alpha: 0.0,
+            });
+        }
+        if let Some(ph) = &s.shading {
+            rgb = self.shade(rgb, u, dir, ph);
+        }
+        Some(Classified { value, rgb, alpha })
+    }
+
+    /// The volume's placement.
+    pub fn geometry(&self) -> &VolumeGeometry {
+        &self.geometry
     }
 
     /// Exact trilinear value at continuous voxel coordinates `u`, clamped to

@@ -8,7 +8,8 @@
 //! integrator ([`integrator::Reference`]) implements ALGORITHMS.md §9 in plain
 //! Rust (rayon over rows) and is the oracle the GPU ray-cast pass is tested
 //! against. [`celltree`] and [`schedule`] hold the cell-tree, its peeling
-//! and the fetch schedulers of §10; scenes and the queue tracer extend them.
+//! and the fetch schedulers of §10; [`scene`] parses scene files, [`world`]
+//! builds them, and [`tracer`] traces them with per-cell ray queues.
 
 mod camera;
 pub mod cells;
@@ -21,7 +22,9 @@ pub mod scene;
 pub mod schedule;
 mod settings;
 pub mod surfaces;
+pub mod tracer;
 mod transfer;
+pub mod world;
 
 pub use camera::{Camera, Projection, RayGenerator};
 pub use error::{Error, Result};

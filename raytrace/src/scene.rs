@@ -34,9 +34,24 @@ pub struct ImageSpec {
     /// Most bounces (reflection/refraction generations) per eye ray.
     #[serde(default = "default_depth")]
     pub max_depth: u32,
-    /// Rays whose remaining throughput falls below this are not spawned.
+    /// Rays whose remaining throughput falls below this are not spawned,
+    /// and a ray stops marching once its throughput times transmittance
+    /// falls below it (early ray termination).
     #[serde(default = "default_cutoff")]
     pub throughput_cutoff: f32,
+    /// Colour of rays that escape everything (linear RGB).
+    #[serde(default)]
+    pub background: [f32; 3],
+    /// Ambient light on surfaces, as a fraction of their diffuse colour.
+    #[serde(default = "default_ambient")]
+    pub ambient: f32,
+    /// Distance between volume samples, world units (default: half the
+    /// smallest voxel of any volume).
+    pub step: Option<f32>,
+}
+
+fn default_ambient() -> f32 {
+    0.1
 }
 
 fn default_depth() -> u32 {
@@ -73,8 +88,22 @@ fn default_fov() -> f32 {
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VolumeSpec {
-    /// `procedural:demo:N`, a store directory, or a raw/NIfTI/NRRD/VTI file.
+    /// `procedural:demo:N`, `procedural:cloud:N:SEED`, a store directory,
+    /// or a NIfTI/NRRD/VTI/raw file; relative paths are relative to the
+    /// scene file.
     pub source: String,
+    /// Raw files only: voxel counts `[x, y, z]`.
+    pub dims: Option<[u32; 3]>,
+    /// Raw files only: `u8`, `u16`, `i16` or `f32`.
+    pub voxel: Option<String>,
+    /// Raw files only: header bytes before the first voxel.
+    #[serde(default)]
+    pub offset: u64,
+    /// Raw files only: `little` (default) or `big`.
+    pub endian: Option<String>,
+    /// Data range `[lo, hi]` a transfer function preset spreads over
+    /// (default: the volume's own range).
+    pub tf_range: Option<[f32; 2]>,
     /// World position of the volume box's centre.
     #[serde(default)]
     pub center: [f32; 3],
@@ -91,7 +120,8 @@ pub struct VolumeSpec {
     pub iso_surface: Option<f32>,
     /// Material index used at the iso-surface.
     pub iso_material: Option<usize>,
-    /// Opt-in: shadow rays from volume samples (expensive).
+    /// Opt-in: shadow rays from volume samples (expensive: one per light
+    /// per visible sample).
     #[serde(default)]
     pub volume_shadows: bool,
 }
@@ -303,7 +333,9 @@ impl SceneFile {
     /// The effects this scene calls for:
     /// - shadows: some light casts shadows and something can be lit and
     ///   occluded (geometry, or a volume iso-surface);
-    /// - reflection / refraction: some used material reflects / transmits;
+    /// - reflection: some used material reflects, or transmits (a
+    ///   transmitting surface can reflect totally internally);
+    /// - refraction: some used material transmits;
     /// - volume shading: some volume asks for it;
     /// - volume shadows: some volume opts in, and a light casts shadows.
     pub fn effects(&self) -> Effects {
@@ -328,7 +360,7 @@ impl SceneFile {
             !self.objects.is_empty() || self.volumes.iter().any(|v| v.iso_surface.is_some());
         Effects {
             shadows: casts && surfaces,
-            reflection: used.iter().any(|m| m.reflect > 0.0),
+            reflection: used.iter().any(|m| m.reflect > 0.0 || m.transmit > 0.0),
             refraction: used.iter().any(|m| m.transmit > 0.0),
             volume_shading: self.volumes.iter().any(|v| v.shading),
             volume_shadows: casts && self.volumes.iter().any(|v| v.volume_shadows),
@@ -369,8 +401,8 @@ mod tests {
              [[lights]]\nkind = \"directional\"\ndirection = [0, -1, 0]\n",
         );
         let e = glass.effects();
-        assert!(e.refraction && e.shadows && !e.reflection, "{e:?}");
-        assert_eq!(e.names(), vec!["shadows", "refraction"]);
+        assert!(e.refraction && e.shadows && e.reflection, "{e:?}");
+        assert_eq!(e.names(), vec!["shadows", "reflection", "refraction"]);
         // A shadow-casting light with nothing to be lit makes no shadow rays.
         let lonely = scene("[[lights]]\nkind = \"point\"\nposition = [0, 5, 0]\n[[volumes]]\nsource = \"procedural:demo:8\"\nshading = true\n");
         let e = lonely.effects();

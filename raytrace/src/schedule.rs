@@ -2,15 +2,16 @@
 //! queue simulation over fixed ray paths that counts fetches — the model the
 //! tracer's queues follow, small enough to check by hand.
 //!
-//! Residency is one cell. Processing a cell moves every ray in its queue to
+//! The simulation's residency is one cell (the tracer's may be more, with
+//! least-recently-used eviction). Processing a cell moves every ray in its queue to
 //! the queue of its next cell (or finishes it). Loading a cell that is not
 //! resident is a fetch; a scheduled cell whose queue is empty is skipped.
 
 /// Picks the next cell to process.
 pub trait Scheduler {
-    /// The next cell, given queue lengths per cell and the resident cell;
+    /// The next cell, given queue lengths per cell and the resident cells;
     /// `None` once every queue is empty.
-    fn next_cell(&mut self, queues: &[usize], resident: Option<u32>) -> Option<u32>;
+    fn next_cell(&mut self, queues: &[usize], resident: &[u32]) -> Option<u32>;
     /// Picks made by falling back to max-work after a schedule ran out.
     fn leftover_picks(&self) -> u32 {
         0
@@ -22,7 +23,7 @@ pub trait Scheduler {
 pub struct MaxWork;
 
 impl Scheduler for MaxWork {
-    fn next_cell(&mut self, queues: &[usize], _resident: Option<u32>) -> Option<u32> {
+    fn next_cell(&mut self, queues: &[usize], _resident: &[u32]) -> Option<u32> {
         let (i, &q) = queues
             .iter()
             .enumerate()
@@ -52,7 +53,7 @@ impl Peeled {
 }
 
 impl Scheduler for Peeled {
-    fn next_cell(&mut self, queues: &[usize], resident: Option<u32>) -> Option<u32> {
+    fn next_cell(&mut self, queues: &[usize], resident: &[u32]) -> Option<u32> {
         while let Some(&c) = self.schedule.get(self.pos) {
             self.pos += 1;
             if queues.get(c as usize).is_some_and(|&q| q > 0) {
@@ -65,6 +66,27 @@ impl Scheduler for Peeled {
     }
     fn leftover_picks(&self) -> u32 {
         self.leftovers
+    }
+}
+
+/// A random order: any cell with work, chosen by a seeded xorshift — for
+/// tests that the image does not depend on the schedule.
+#[derive(Clone, Debug)]
+pub struct RandomOrder(pub u64);
+
+impl Scheduler for RandomOrder {
+    fn next_cell(&mut self, queues: &[usize], _resident: &[u32]) -> Option<u32> {
+        let busy: Vec<u32> = (0..queues.len() as u32)
+            .filter(|&c| queues[c as usize] > 0)
+            .collect();
+        if busy.is_empty() {
+            return None;
+        }
+        let s = &mut self.0;
+        *s ^= *s << 13;
+        *s ^= *s >> 7;
+        *s ^= *s << 17;
+        Some(busy[(*s % busy.len() as u64) as usize])
     }
 }
 
@@ -90,7 +112,7 @@ pub fn simulate(paths: &[Vec<u32>], cells: usize, scheduler: &mut dyn Scheduler)
     let (mut resident, mut fetches, mut steps) = (None, 0u64, 0u64);
     loop {
         let lens: Vec<usize> = queues.iter().map(Vec::len).collect();
-        let Some(c) = scheduler.next_cell(&lens, resident) else {
+        let Some(c) = scheduler.next_cell(&lens, resident.as_slice()) else {
             break;
         };
         if resident != Some(c) {

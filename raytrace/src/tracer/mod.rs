@@ -1,0 +1,13 @@
+//! The CPU ray tracer (ALGORITHMS.md §10): Whitted recursion over
+//! emission–absorption volumes and geometry, expressed as work on per-cell
+//! ray queues ([`QueueTracer`]), and a direct recursive tracer with no
+//! queues ([`trace_recursive`]) that must give the same image. Both run
+//! the same per-ray steps ([`kernel`]); only the order differs, and every
+//! ray's contribution is independent of it.
+
+pub mod kernel;
+mod queues;
+mod ray;
+
+pub use queues::{eye_ray, trace_recursive, Frame, QueueTracer, TraceOptions};
+pub use ray::{child_id, RayCounts, RayKind, TraceRay, SHADOW_MIN_TRANSMITTANCE};

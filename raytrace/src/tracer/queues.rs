@@ -1,0 +1,320 @@
+//! The per-cell queue tracer (ALGORITHMS.md §10): eye rays are queued in
+//! the place they start; a scheduler picks the cell to make resident; a
+//! resident cell runs every ray in its queue, and the rays spawned there
+//! that stay there, before it can be replaced. Rays leaving go to the
+//! queue of the place they enter. The outside region (where the mirrors
+//! live) is always resident: its queue is drained after every batch, so a
+//! ray that leaves a cell, meets a mirror and comes back is served in the
+//! same residency — and keeps its cell-tree node (only a change of cell
+//! makes a new node). Loading a cell that is not resident is a fetch;
+//! with a capacity above one cell the least recently used cell is evicted.
+//!
+//! Rays in one batch run in parallel (rayon); their outputs are merged in
+//! batch order, so a frame is deterministic for a given scheduler.
+
+use super::kernel::{advance, Out};
+use super::ray::{RayCounts, RayKind, TraceRay};
+use crate::cells::{CellGrid, Place};
+use crate::celltree::{CellTree, ROOT};
+use crate::schedule::Scheduler;
+use crate::world::World;
+use crate::{Camera, Image, Result};
+use glam::Vec3;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Rays per parallel work item.
+const CHUNK: usize = 256;
+
+/// How a frame is traced.
+#[derive(Clone, Copy, Debug)]
+pub struct TraceOptions {
+    /// Cells resident at once (1 as in the original model).
+    pub capacity: usize,
+    /// Build the cell-tree while tracing.
+    pub build_tree: bool,
+    /// Record every ray id created and finished (tests).
+    pub audit: bool,
+}
+
+impl Default for TraceOptions {
+    fn default() -> Self {
+        Self {
+            capacity: 1,
+            build_tree: true,
+            audit: false,
+        }
+    }
+}
+
+/// One traced frame.
+#[derive(Debug)]
+pub struct Frame {
+    pub image: Image,
+    pub created: RayCounts,
+    pub finished: RayCounts,
+    /// Loads of non-resident cells.
+    pub fetches: u64,
+    /// Cells processed (picked with work), resident or not.
+    pub cells_processed: u64,
+    /// Picks made by max-work after a peeled schedule ran out.
+    pub leftover_picks: u32,
+    pub tree: CellTree,
+    /// Seconds spent building the cell-tree, and tracing in all.
+    pub tree_seconds: f64,
+    pub seconds: f64,
+    /// Ray ids created and finished, with [`TraceOptions::audit`].
+    pub audit: Option<(Vec<u64>, Vec<u64>)>,
+}
+
+/// The queue tracer over a world and a grid of cells.
+#[derive(Debug)]
+pub struct QueueTracer<'w> {
+    pub world: &'w World,
+    pub grid: CellGrid,
+    pub options: TraceOptions,
+}
+
+struct State {
+    queues: Vec<Vec<TraceRay>>,
+    outside: Vec<TraceRay>,
+    pixels: Vec<[f32; 4]>,
+    tree: CellTree,
+    tree_seconds: f64,
+    created: RayCounts,
+    finished: RayCounts,
+    audit: Option<(Vec<u64>, Vec<u64>)>,
+    build_tree: bool,
+}
+
+impl State {
+    /// Takes a batch's output in: deposits, counts, and each ray that goes
+    /// on into the queue of its place, with its cell-tree tag.
+    fn merge(&mut self, outs: Vec<Out>) {
+        let clock = Instant::now();
+        for o in outs {
+            for (pixel, d) in o.deposits {
+                let px = &mut self.pixels[pixel as usize];
+                for c in 0..4 {
+                    px[c] += d[c];
+                }
+            }
+            self.created.merge(&o.created);
+            self.finished.merge(&o.finished);
+            if let (Some(a), Some(b)) = (&mut self.audit, o.audit) {
+                a.0.extend(b.0);
+                a.1.extend(b.1);
+            }
+            for (place, mut r) in o.next {
+                match place {
+                    Place::Cell(c) => {
+                        if self.build_tree && (r.tag == ROOT || self.tree.node(r.tag).0 != c) {
+                            r.tag = self.tree.enter(r.tag, c);
+                        }
+                        self.queues[c as usize].push(r);
+                    }
+                    Place::Outside => self.outside.push(r),
+                }
+            }
+        }
+        self.tree_seconds += clock.elapsed().as_secs_f64();
+    }
+}
+
+impl<'w> QueueTracer<'w> {
+    /// A tracer for `world` with cells `grid`.
+    pub fn new(world: &'w World, grid: CellGrid, options: TraceOptions) -> Self {
+        Self {
+            world,
+            grid,
+            options,
+        }
+    }
+
+    fn run(&self, batch: Vec<TraceRay>, place: Place) -> Vec<Out> {
+        let (world, grid, audit) = (self.world, &self.grid, self.options.audit);
+        batch
+            .par_chunks(CHUNK)
+            .map(|chunk| {
+                let mut out = Out::new(audit);
+                for &r in chunk {
+                    advance(world, grid, r, place, &mut out);
+                }
+                out
+            })
+            .collect()
+    }
+
+    fn drain_outside(&self, st: &mut State) {
+        while !st.outside.is_empty() {
+            let batch = std::mem::take(&mut st.outside);
+            let outs = self.run(batch, Place::Outside);
+            st.merge(outs);
+        }
+    }
+
+    /// Traces one frame seen by `camera`, picking cells with `scheduler`.
+    pub fn trace(&self, camera: &Camera, scheduler: &mut dyn Scheduler) -> Result<Frame> {
+        let start = Instant::now();
+        let (w, h) = self.world.image_size();
+        let gen = camera.rays(w, h)?;
+        let mut st = State {
+            queues: vec![Vec::new(); self.grid.len()],
+            outside: Vec::new(),
+            pixels: vec![[0.0; 4]; (w * h) as usize],
+            tree: CellTree::new(),
+            tree_seconds: 0.0,
+            created: RayCounts::default(),
+            finished: RayCounts::default(),
+            audit: self.options.audit.then(Default::default),
+            build_tree: self.options.build_tree,
+        };
+        let mut first = Out::new(self.options.audit);
+        for y in 0..h {
+            for x in 0..w {
+                let pixel = y * w + x;
+                let (place, r) = eye_ray(self.world, &self.grid, gen.ray(x, y), pixel);
+                first.created.add(RayKind::Eye);
+                if let Some(a) = &mut first.audit {
+                    a.0.push(r.id);
+                }
+                first.next.push((place, r));
+            }
+        }
+        st.merge(vec![first]);
+        let capacity = self.options.capacity.max(1);
+        let mut resident: Vec<u32> = Vec::new(); // least recently used first
+        let (mut fetches, mut processed) = (0u64, 0u64);
+        loop {
+            self.drain_outside(&mut st);
+            let lens: Vec<usize> = st.queues.iter().map(Vec::len).collect();
+            let Some(c) = scheduler.next_cell(&lens, &resident) else {
+                break;
+            };
+            if st.queues[c as usize].is_empty() {
+                continue; // a scheduler may name an empty cell: skipped
+            }
+            if let Some(i) = resident.iter().position(|&x| x == c) {
+                resident.remove(i);
+            } else {
+                fetches += 1;
+                if resident.len() == capacity {
+                    resident.remove(0);
+                }
+            }
+            resident.push(c);
+            processed += 1;
+            while !st.queues[c as usize].is_empty() {
+                let batch = std::mem::take(&mut st.queues[c as usize]);
+                let outs = self.run(batch, Place::Cell(c));
+                st.merge(outs);
+                self.drain_outside(&mut st);
+            }
+        }
+        let mut image = Image::new(w, h);
+        image.pixels = st.pixels;
+        let m = &mut image.metadata;
+        m.set("renderer", "flexblock queue tracer (CPU)");
+        m.set("camera", camera.describe());
+        m.set("effects", self.world.effects.names().join(","));
+        m.set(
+            "cells",
+            format!("{}x{}x{}", self.grid.n[0], self.grid.n[1], self.grid.n[2]),
+        );
+        m.set("step", self.world.step);
+        Ok(Frame {
+            image,
+            created: st.created,
+            finished: st.finished,
+            fetches,
+            cells_processed: processed,
+            leftover_picks: scheduler.leftover_picks(),
+            tree: st.tree,
+            tree_seconds: st.tree_seconds,
+            seconds: start.elapsed().as_secs_f64(),
+            audit: st.audit,
+        })
+    }
+}
+
+/// The eye ray of `pixel`, with the place it starts in.
+pub fn eye_ray(world: &World, grid: &CellGrid, ray: crate::Ray, pixel: u32) -> (Place, TraceRay) {
+    TraceRay::new(
+        world,
+        grid,
+        ray,
+        RayKind::Eye,
+        0,
+        pixel,
+        super::ray::child_id(0x00e7_e000, u64::from(pixel)),
+        Vec3::ONE,
+        0.0,
+    )
+}
+
+/// The direct reference: every eye ray traced depth-first to the end, its
+/// spawned rays recursively, with no queues, cells or tree.
+pub fn trace_recursive(
+    world: &World,
+    grid: &CellGrid,
+    camera: &Camera,
+    audit: bool,
+) -> Result<Frame> {
+    let start = Instant::now();
+    let (w, h) = world.image_size();
+    let gen = camera.rays(w, h)?;
+    let rows: Vec<Out> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut out = Out::new(audit);
+            for x in 0..w {
+                let (_, r) = eye_ray(world, grid, gen.ray(x, y), y * w + x);
+                out.created.add(RayKind::Eye);
+                if let Some(a) = &mut out.audit {
+                    a.0.push(r.id);
+                }
+                recurse(world, grid, r, &mut out);
+            }
+            out
+        })
+        .collect();
+    let mut image = Image::new(w, h);
+    let (mut created, mut finished) = (RayCounts::default(), RayCounts::default());
+    let mut ids: Option<(Vec<u64>, Vec<u64>)> = audit.then(Default::default);
+    for o in rows {
+        for (pixel, d) in o.deposits {
+            let px = &mut image.pixels[pixel as usize];
+            for c in 0..4 {
+                px[c] += d[c];
+            }
+        }
+        created.merge(&o.created);
+        finished.merge(&o.finished);
+        if let (Some(a), Some(b)) = (&mut ids, o.audit) {
+            a.0.extend(b.0);
+            a.1.extend(b.1);
+        }
+    }
+    Ok(Frame {
+        image,
+        created,
+        finished,
+        fetches: 0,
+        cells_processed: 0,
+        leftover_picks: 0,
+        tree: CellTree::new(),
+        tree_seconds: 0.0,
+        seconds: start.elapsed().as_secs_f64(),
+        audit: ids,
+    })
+}
+
+/// One ray and, depth first, everything it spawns.
+fn recurse(world: &World, grid: &CellGrid, r: TraceRay, out: &mut Out) {
+    let before = out.next.len();
+    super::kernel::run_whole(world, grid, r, out);
+    let spawned: Vec<TraceRay> = out.next.drain(before..).map(|(_, r)| r).collect();
+    for child in spawned {
+        recurse(world, grid, child, out);
+    }
+}

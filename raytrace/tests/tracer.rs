@@ -1,0 +1,329 @@
+//! The queue tracer against the direct recursive tracer, schedules against
+//! each other, ray conservation, effect analysis and the hard cases of
+//! ALGORITHMS.md §10.
+
+use flexblock_raytrace::cells::CellGrid;
+use flexblock_raytrace::scene::SceneFile;
+use flexblock_raytrace::schedule::{MaxWork, Peeled, RandomOrder};
+use flexblock_raytrace::tracer::{trace_recursive, Frame, QueueTracer, RayCounts, TraceOptions};
+use flexblock_raytrace::world::World;
+use flexblock_raytrace::{Camera, Projection};
+use std::path::Path;
+
+fn world(toml: &str) -> World {
+    let s = SceneFile::parse(toml, "test.toml").expect("scene");
+    World::build(&s, Path::new(".")).expect("world")
+}
+
+fn grid(w: &World, n: u32) -> CellGrid {
+    CellGrid::new(w.bounds, [n; 3])
+}
+
+fn audit() -> TraceOptions {
+    TraceOptions {
+        audit: true,
+        ..Default::default()
+    }
+}
+
+/// Every ray created finished exactly once, and no ray id repeats.
+fn conserved(f: &Frame) -> Vec<u64> {
+    assert_eq!(f.created, f.finished, "rays created vs finished");
+    let (mut c, mut d) = f.audit.clone().expect("audit");
+    c.sort_unstable();
+    d.sort_unstable();
+    let n = c.len();
+    c.dedup();
+    assert_eq!(c.len(), n, "a ray id was created twice");
+    assert_eq!(c, d, "finished rays differ from created rays");
+    assert_eq!(n as u64, f.created.total());
+    c
+}
+
+/// Two volumes in front of a mirror over a reflecting floor, a glass
+/// sphere, a diffuse box, a shadow-casting point light and a dim
+/// directional light.
+const MIXED: &str = r#"
+[image]
+width = 40
+height = 32
+max_depth = 4
+[camera]
+eye = [30, 14, 52]
+target = [0, 0, 0]
+fov_deg = 45
+[[volumes]]
+source = "procedural:demo:24"
+shading = true
+[[volumes]]
+source = "procedural:cloud:16:7"
+center = [6, 4, -2]
+[[materials]]
+diffuse = [0.8, 0.8, 0.9]
+reflect = 0.7
+[[materials]]
+diffuse = [0.9, 0.5, 0.3]
+specular = 0.4
+transmit = 0.6
+reflect = 0.1
+ior = 1.45
+[[materials]]
+diffuse = [0.3, 0.6, 0.3]
+[[objects]]
+kind = "rectangle"
+corner = [-20, -20, -16]
+edge_u = [40, 0, 0]
+edge_v = [0, 40, 0]
+material = 0
+[[objects]]
+kind = "plane"
+point = [0, -14, 0]
+normal = [0, 1, 0]
+material = 0
+[[objects]]
+kind = "sphere"
+center = [-4, 2, 6]
+radius = 5
+material = 1
+[[objects]]
+kind = "box"
+min = [8, -13, 4]
+max = [12, -9, 8]
+material = 2
+[[lights]]
+kind = "point"
+position = [20, 40, 30]
+[[lights]]
+kind = "directional"
+direction = [-1, -2, -0.5]
+color = [0.3, 0.3, 0.4]
+"#;
+
+#[test]
+fn every_schedule_and_the_recursive_tracer_make_the_same_image() {
+    let w = world(MIXED);
+    let cam = w.camera(0, 0.0);
+    for n in [2, 3] {
+        let g = grid(&w, n);
+        let reference = trace_recursive(&w, &g, &cam, true).expect("recursive");
+        let ids = conserved(&reference);
+        let e = reference.created;
+        assert!(
+            e.shadow > 0 && e.reflection > 0 && e.refraction > 0,
+            "{e:?}"
+        );
+        let t = QueueTracer::new(&w, g, audit());
+        let mw = t.trace(&cam, &mut MaxWork).expect("max-work");
+        let peel = mw.tree.peel();
+        let ct = t
+            .trace(&cam, &mut Peeled::new(peel.schedule.clone()))
+            .expect("cell-tree");
+        assert_eq!(
+            ct.leftover_picks, 0,
+            "its own frame's schedule needs no max-work"
+        );
+        // Next frame's camera, this frame's schedule: leftovers allowed.
+        let next = t
+            .trace(&w.camera(1, 3.0), &mut Peeled::new(peel.schedule))
+            .expect("next frame");
+        conserved(&next);
+        for seed in [1u64, 99] {
+            let rnd = t.trace(&cam, &mut RandomOrder(seed)).expect("random");
+            let (rmse, max) = rnd.image.compare(&reference.image).expect("compare");
+            assert!(max < 1e-5, "{n}³ random {seed}: rmse {rmse} max {max}");
+            assert_eq!(conserved(&rnd), ids);
+        }
+        for (name, f) in [("max-work", &mw), ("cell-tree", &ct)] {
+            let (rmse, max) = f.image.compare(&reference.image).expect("compare");
+            assert!(max < 1e-5, "{n}³ {name}: rmse {rmse} max {max}");
+            assert!(!f.image.has_nan());
+            assert_eq!(
+                conserved(f),
+                ids,
+                "{name}: the same rays as the recursive tracer"
+            );
+            assert!(f.fetches >= f.tree.fetch_bound(), "{name} below the bound");
+        }
+        assert!(
+            ct.fetches <= mw.fetches,
+            "own schedule {} vs max-work {}",
+            ct.fetches,
+            mw.fetches
+        );
+        // The tree does not depend on the schedule.
+        assert_eq!(mw.tree.len(), ct.tree.len());
+        assert_eq!(mw.tree.fetch_bound(), ct.tree.fetch_bound());
+        assert!(
+            reference.image.pixels.iter().any(|p| p[0] > 0.05),
+            "something is visible"
+        );
+    }
+}
+
+#[test]
+fn a_volume_only_scene_is_plain_ray_casting() {
+    let w = world(
+        r#"
+[image]
+width = 48
+height = 40
+[camera]
+eye = [20, 30, 60]
+target = [0, 0, 0]
+[[volumes]]
+source = "procedural:demo:32"
+shading = true
+"#,
+    );
+    assert!(w.effects.eye_rays_only());
+    let cam = w.camera(0, 0.0);
+    let g = grid(&w, 3);
+    let f = QueueTracer::new(&w, g, audit())
+        .trace(&cam, &mut MaxWork)
+        .expect("trace");
+    assert_eq!(
+        f.created,
+        RayCounts {
+            eye: 48 * 40,
+            ..Default::default()
+        }
+    );
+    conserved(&f);
+    let v = &w.volumes[0];
+    let mut s = v.settings;
+    s.ert_threshold = 1.0 - w.scene.image.throughput_cutoff;
+    let cast = v.data.render(&cam, &v.tf, &s, 48, 40).expect("ray cast");
+    let (rmse, max) = f.image.compare(&cast.image).expect("compare");
+    assert!(
+        max < 1e-6,
+        "tracer vs the ray caster: rmse {rmse} max {max}"
+    );
+    assert!(f.fetches > 1);
+}
+
+fn without_shadows(s: &str) -> String {
+    s.replace(
+        "[[lights]]\nkind = \"point\"",
+        "[[lights]]\ncast_shadows = false\nkind = \"point\"",
+    )
+    .replace(
+        "color = [0.3, 0.3, 0.4]",
+        "color = [0.3, 0.3, 0.4]\ncast_shadows = false",
+    )
+}
+
+fn without_mirrors_and_glass(s: &str) -> String {
+    s.replace("reflect = 0.7", "reflect = 0.0")
+        .replace("transmit = 0.6", "transmit = 0.0")
+        .replace("reflect = 0.1", "reflect = 0.0")
+}
+
+#[test]
+fn effect_analysis_creates_only_the_rays_a_scene_calls_for() {
+    type Check = fn(&RayCounts) -> bool;
+    let cases: [(&str, String, Check); 4] = [
+        ("no shadow-casting light", without_shadows(MIXED), |c| {
+            c.shadow == 0 && c.reflection > 0 && c.refraction > 0
+        }),
+        (
+            "no mirrors and no glass",
+            without_mirrors_and_glass(MIXED),
+            |c| c.reflection == 0 && c.refraction == 0 && c.shadow > 0,
+        ),
+        (
+            "no transmitting material",
+            MIXED.replace("transmit = 0.6", "transmit = 0.0"),
+            |c| c.refraction == 0 && c.reflection > 0,
+        ),
+        (
+            "none of them",
+            without_shadows(&without_mirrors_and_glass(MIXED)),
+            |c| c.eye == c.total(),
+        ),
+    ];
+    for (name, text, ok) in cases {
+        let w = world(&text);
+        let f = QueueTracer::new(&w, grid(&w, 2), audit())
+            .trace(&w.camera(0, 0.0), &mut MaxWork)
+            .expect("trace");
+        conserved(&f);
+        assert!(
+            ok(&f.created),
+            "{name}: {:?} (effects {:?})",
+            f.created,
+            w.effects
+        );
+    }
+}
+
+#[test]
+fn parallel_mirrors_stop_at_the_depth_limit() {
+    // Two facing mirrors, the eye between them looking straight at one:
+    // every ray bounces exactly max_depth times.
+    for depth in [1u32, 3, 7] {
+        let w = world(&format!(
+            r#"
+[image]
+width = 3
+height = 3
+max_depth = {depth}
+throughput_cutoff = 0.0
+[camera]
+eye = [0, 0, 0]
+target = [0, 0, -1]
+fov_deg = 1
+[[volumes]]
+source = "procedural:cloud:8:3"
+center = [0, 0, -4]
+[[materials]]
+reflect = 0.9
+[[objects]]
+kind = "plane"
+point = [0, 0, -10]
+normal = [0, 0, 1]
+material = 0
+[[objects]]
+kind = "plane"
+point = [0, 0, 10]
+normal = [0, 0, -1]
+material = 0
+"#
+        ));
+        let f = QueueTracer::new(&w, grid(&w, 2), audit())
+            .trace(&w.camera(0, 0.0), &mut MaxWork)
+            .expect("trace");
+        conserved(&f);
+        assert_eq!(f.created.reflection, 9 * u64::from(depth), "depth {depth}");
+        assert!(f.image.pixels.iter().all(|p| p[0] <= 1.0 && p[0] >= 0.0));
+    }
+}
+
+#[test]
+fn camera_inside_a_cell_and_on_cell_boundaries() {
+    // The demo volume is 24³ centred on the origin; with 2³ cells the
+    // planes are at −12, 0, 12. Eyes inside a cell, on a face, on an edge
+    // and on the corner where all eight cells meet.
+    for eye in [
+        [-5.0, 3.0, 4.0],
+        [0.0, 3.0, 4.0],
+        [0.0, 0.0, 4.0],
+        [0.0, 0.0, 0.0],
+    ] {
+        let w = world(MIXED);
+        let g = grid(&w, 2);
+        let cam = Camera {
+            eye: eye.into(),
+            target: glam::Vec3::new(1.0, 2.0, -3.0),
+            up: glam::Vec3::Y,
+            projection: Projection::Perspective { fovy_deg: 70.0 },
+        };
+        let reference = trace_recursive(&w, &g, &cam, true).expect("recursive");
+        let f = QueueTracer::new(&w, g, audit())
+            .trace(&cam, &mut MaxWork)
+            .expect("trace");
+        assert_eq!(conserved(&f), conserved(&reference));
+        let (_, max) = f.image.compare(&reference.image).expect("compare");
+        assert!(max < 1e-5, "eye {eye:?}: max {max}");
+        assert!(f.fetches >= f.tree.fetch_bound());
+    }
+}

@@ -8,10 +8,10 @@ mod partition;
 mod prep;
 mod render;
 mod report;
+mod trace;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use input::InputArgs;
 
 /// flexblock renders volumes far larger than one machine's memory: it
 /// preprocesses out of core, partitions for load balance, and ray casts or
@@ -46,15 +46,9 @@ enum Command {
     Info(info::InfoArgs),
     /// Partition a store for N render nodes and compare partitioners.
     Partition(partition::PartitionArgs),
-    /// Ray trace a scene with per-cell ray queues (CPU reference).
-    Trace(InputOnly),
-}
-
-/// Arguments of subcommands that later work fills in.
-#[derive(clap::Args, Debug)]
-struct InputOnly {
-    #[command(flatten)]
-    input: InputArgs,
+    /// Ray trace a scene on the CPU with per-cell ray queues, over a camera
+    /// orbit, and compare max-work and cell-tree fetch scheduling.
+    Trace(trace::TraceArgs),
 }
 
 fn main() {
@@ -74,12 +68,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Prep(args) => prep::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Partition(args) => partition::run(&args),
-        Command::Trace(_) => not_yet("trace", 5, "ray tracing with cell ray queues"),
+        Command::Trace(args) => trace::run(&args),
     }
-}
-
-fn not_yet(cmd: &str, issue: u32, what: &str) -> Result<()> {
-    anyhow::bail!(
-        "`flexblock {cmd}` is not implemented yet: it arrives with issue #{issue} ({what})"
-    )
 }

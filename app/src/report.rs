@@ -1,9 +1,11 @@
 //! `flexblock partition --report DIR`: a plot of the maximum data per node
 //! against node count for every method, and pictures of a few slabs (their
-//! projections) with each tree partition's cuts drawn.
+//! projections) with each tree partition's cuts drawn; and the line plots
+//! `flexblock trace --report` draws.
 
 use anyhow::{anyhow, Context, Result};
 use flexblock_partition::partitioners::{FlexBlockTree, PartitionInput};
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -21,69 +23,118 @@ fn register_font() -> Result<()> {
 
 /// Writes `max-data-per-node.png`: one line per method.
 pub fn plot_max_data(series: &[Series], out: &Path, title: &str) -> Result<()> {
+    let lines: Vec<Line> = series
+        .iter()
+        .map(|(name, pts)| {
+            let p = pts.iter().map(|&(n, b)| (n as f64, (b as f64).max(1.0)));
+            (name.clone(), p.collect())
+        })
+        .collect();
+    let ymax = lines
+        .iter()
+        .flat_map(|l| l.1.iter().map(|p| p.1))
+        .fold(1.0, f64::max)
+        * 1.1;
+    let xmax = lines
+        .iter()
+        .flat_map(|l| l.1.iter().map(|p| p.0))
+        .fold(64.0, f64::max);
+    let plot = Plot {
+        title,
+        x_desc: "render nodes",
+        y_desc: "max data per node [bytes]",
+        x: (3.0, xmax * 1.2),
+        y: (ymax / 400.0, ymax),
+        log: (true, true),
+    };
+    plot_lines(&plot, &lines, &out.join("max-data-per-node.png"))
+}
+
+/// A named polyline of `(x, y)` points.
+pub type Line = (String, Vec<(f64, f64)>);
+
+/// Axes and labels of a line plot.
+#[derive(Debug)]
+pub struct Plot<'a> {
+    pub title: &'a str,
+    pub x_desc: &'a str,
+    pub y_desc: &'a str,
+    /// Axis ranges.
+    pub x: (f64, f64),
+    pub y: (f64, f64),
+    /// Logarithmic x and y axes.
+    pub log: (bool, bool),
+}
+
+/// Writes a PNG line plot: one coloured line with point markers per series,
+/// and a legend.
+pub fn plot_lines(plot: &Plot, lines: &[Line], path: &Path) -> Result<()> {
     register_font()?;
     let (w, h) = (900u32, 600u32);
     let mut pixels = vec![0u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-        let ymax = series
-            .iter()
-            .flat_map(|s| s.1.iter().map(|p| p.1))
-            .max()
-            .unwrap_or(1) as f64
-            * 1.1;
-        let xmax = series
-            .iter()
-            .flat_map(|s| s.1.iter().map(|p| p.0))
-            .max()
-            .unwrap_or(64) as f64;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 20))
+        let mut builder = ChartBuilder::on(&root);
+        builder
+            .caption(plot.title, ("sans-serif", 20))
             .margin(15)
             .x_label_area_size(40)
-            .y_label_area_size(80)
-            .build_cartesian_2d(
-                (3.0..xmax * 1.2).log_scale(),
-                (ymax / 400.0..ymax).log_scale(),
-            )
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .configure_mesh()
-            .x_desc("render nodes")
-            .y_desc("max data per node [bytes]")
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-        for (i, (name, pts)) in series.iter().enumerate() {
-            let c = Palette99::pick(i).to_rgba();
-            let data: Vec<(f64, f64)> = pts
-                .iter()
-                .map(|&(n, b)| (n as f64, (b as f64).max(1.0)))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(data.clone(), c.stroke_width(2)))
-                .map_err(|e| anyhow!("{e}"))?
-                .label(name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
-            chart
-                .draw_series(data.iter().map(|&p| Circle::new(p, 4, c.filled())))
-                .map_err(|e| anyhow!("{e}"))?;
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
+            .y_label_area_size(80);
+        let (x, y) = (plot.x.0..plot.x.1, plot.y.0..plot.y.1);
+        match plot.log {
+            (true, true) => draw(
+                builder.build_cartesian_2d(x.log_scale(), y.log_scale()),
+                plot,
+                lines,
+            ),
+            (false, true) => draw(builder.build_cartesian_2d(x, y.log_scale()), plot, lines),
+            (true, false) => draw(builder.build_cartesian_2d(x.log_scale(), y), plot, lines),
+            (false, false) => draw(builder.build_cartesian_2d(x, y), plot, lines),
+        }?;
         root.present().map_err(|e| anyhow!("{e}"))?;
     }
-    let path = out.join("max-data-per-node.png");
-    image::save_buffer(&path, &pixels, w, h, image::ColorType::Rgb8)
+    image::save_buffer(path, &pixels, w, h, image::ColorType::Rgb8)
         .with_context(|| format!("writing {}", path.display()))
+}
+
+fn draw<'a, DB, X, Y, E>(
+    chart: std::result::Result<ChartContext<'a, DB, Cartesian2d<X, Y>>, E>,
+    plot: &Plot,
+    lines: &[Line],
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    E: std::fmt::Display,
+{
+    let mut chart = chart.map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc(plot.x_desc)
+        .y_desc(plot.y_desc)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    for (i, (name, pts)) in lines.iter().enumerate() {
+        let c = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        chart
+            .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+            .map_err(|e| anyhow!("{e}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))
 }
 
 /// Writes `cuts-METHOD.png`: three slabs (the fullest) of the projections,

@@ -259,10 +259,82 @@ fn help_explains_every_option_and_later_subcommands_say_so() {
     ] {
         assert!(help.contains(opt), "render --help lacks {opt}");
     }
-    let o = flexblock(&["trace"]);
+    let o = flexblock(&["trace", "--help"]);
+    let help = String::from_utf8_lossy(&o.stdout);
+    for opt in [
+        "SCENE",
+        "--frames",
+        "--orbit-deg",
+        "--cells",
+        "--capacity",
+        "--json",
+        "--report",
+    ] {
+        assert!(help.contains(opt), "trace --help lacks {opt}");
+    }
+}
+
+#[test]
+fn trace_runs_an_asset_scene_and_prints_one_json_object_per_frame() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
+    let out = dir.path().join("frames");
+    let report = dir.path().join("report");
+    let o = flexblock(&[
+        "trace",
+        scene,
+        "--frames",
+        "3",
+        "--size",
+        "24x20",
+        "--cells",
+        "3",
+        "--json",
+        "--verify",
+        "--output",
+        &out.display().to_string(),
+        "--report",
+        &report.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON object per line"))
+        .collect();
+    assert_eq!(rows.len(), 3);
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r["frame"], i);
+        for k in [
+            "cell_tree_nodes",
+            "fetches_max_work",
+            "fetches_cell_tree",
+            "fetch_bound",
+        ] {
+            assert!(r[k].as_u64().is_some(), "{k} missing in {r}");
+        }
+        assert!(r["rays"]["eye"].as_u64() == Some(24 * 20), "{r}");
+        assert!(r["rays"]["shadow"].as_u64() > Some(0) && r["rays"]["refraction"] == 0);
+        assert!(r["fetches_cell_tree"].as_u64() >= r["fetch_bound"].as_u64());
+        assert!(r["recursive_max_diff"].as_f64().expect("verify") < 1e-5);
+        let exr = out.join(format!("lake/frame_{i:03}.exr"));
+        let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR reads back");
+        assert_eq!(img.metadata.get("frame"), Some(i.to_string().as_str()));
+    }
+    for f in [
+        "lake-fetches.png",
+        "lake-tree-vs-rays.png",
+        "lake-report.json",
+    ] {
+        assert!(report.join(f).is_file(), "{f} not written");
+    }
+    // A bad scene names the file and the field.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[image]\nwidth = 8\nheight = 8\nmax_dept = 3\n[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n").expect("write");
+    let o = flexblock(&["trace", &bad.display().to_string()]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("not implemented yet") && stderr(&o).contains("#5"),
+        stderr(&o).contains("bad.toml") && stderr(&o).contains("max_dept"),
         "{}",
         stderr(&o)
     );

@@ -320,6 +320,12 @@ impl SceneFile {
             }
         }
         for (i, v) in self.volumes.iter().enumerate() {
+            if v.volume_shadows {
+                return Err(Error::invalid(
+                    "volumes",
+                    format!("volume {i}: volume_shadows (shadow rays from volume samples) is not supported yet; shadows fall from surfaces and iso-surfaces"),
+                ));
+            }
             if v.iso_material.is_some_and(|m| m >= self.materials.len()) {
                 return Err(Error::invalid(
                     "volumes",

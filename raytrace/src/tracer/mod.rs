@@ -6,6 +6,7 @@
 //! ray's contribution is independent of it.
 
 pub mod kernel;
+pub mod orbit;
 mod queues;
 mod ray;
 

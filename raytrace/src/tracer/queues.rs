@@ -73,6 +73,8 @@ pub struct QueueTracer<'w> {
     pub world: &'w World,
     pub grid: CellGrid,
     pub options: TraceOptions,
+    /// Image width and height (the scene's by default).
+    pub size: (u32, u32),
 }
 
 struct State {
@@ -128,6 +130,7 @@ impl<'w> QueueTracer<'w> {
             world,
             grid,
             options,
+            size: world.image_size(),
         }
     }
 
@@ -156,7 +159,7 @@ impl<'w> QueueTracer<'w> {
     /// Traces one frame seen by `camera`, picking cells with `scheduler`.
     pub fn trace(&self, camera: &Camera, scheduler: &mut dyn Scheduler) -> Result<Frame> {
         let start = Instant::now();
-        let (w, h) = self.world.image_size();
+        let (w, h) = self.size;
         let gen = camera.rays(w, h)?;
         let mut st = State {
             queues: vec![Vec::new(); self.grid.len()],

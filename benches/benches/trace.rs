@@ -1,0 +1,134 @@
+//! The queue tracer's fetch figures (ALGORITHMS.md §10 targets) and speed.
+//!
+//! For the three asset scenes, 2×2×2 and 3×3×3 cells (capacity one cell:
+//! 1/8 and 1/27 of the volume), orbits of 30 frames at 3° and 12°: mean
+//! fetches under max-work, under cell-tree scheduling and the bound, the
+//! cell-tree size against the ray count, and rays per second. Then the cost
+//! of building the cell-tree: frame 0 traced with and without it (median
+//! of 3), and the direct recursive tracer's speed for comparison.
+//! `FLEXBLOCK_BENCH_QUICK=1`: 4 frames, 3×3×3 skipped.
+
+use flexblock_benches::{median, out_dir};
+use flexblock_raytrace::cells::CellGrid;
+use flexblock_raytrace::schedule::MaxWork;
+use flexblock_raytrace::tracer::orbit::{trace_orbit, Summary};
+use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
+use flexblock_raytrace::world::World;
+use std::path::PathBuf;
+
+fn main() {
+    let quick = std::env::var_os("FLEXBLOCK_BENCH_QUICK").is_some();
+    let frames = if quick { 4 } else { 30 };
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut results = Vec::new();
+    println!(
+        "{:<13} {:>5} {:>4} {:>9} {:>9} {:>7} {:>8} {:>9} {:>9} {:>7} {:>6} {:>6}",
+        "scene",
+        "cells",
+        "deg",
+        "max-work",
+        "cell-tree",
+        "bound",
+        "ct vs mw",
+        "ct/bound",
+        "rays",
+        "nodes",
+        "Mray/s",
+        "tree%"
+    );
+    for scene in ["head-mirrors", "lake", "tunnel"] {
+        let path = root.join(format!("assets/scenes/{scene}.toml"));
+        let world = match World::load(&path) {
+            Ok(w) => w,
+            Err(e) => {
+                println!("{scene}: skipped: {e} (scripts/fetch-data.sh fetches the MRI head)");
+                continue;
+            }
+        };
+        for n in [2u32, 3] {
+            if quick && n == 3 {
+                continue;
+            }
+            let grid = CellGrid::new(world.bounds, [n; 3]);
+            let tracer = QueueTracer::new(&world, grid, TraceOptions::default());
+            for deg in [3.0f32, 12.0] {
+                let rows = trace_orbit(&tracer, frames, deg, false, |_, _| Ok(())).expect("trace");
+                let s = Summary::of(&rows);
+                println!(
+                    "{:<13} {:>5} {:>4} {:>9.1} {:>9.1} {:>7.1} {:>+7.1}% {:>9.3} {:>9.0} {:>7.0} {:>6.2} {:>5.1}%",
+                    scene,
+                    format!("{n}³"),
+                    deg,
+                    s.mean_fetches_max_work,
+                    s.mean_fetches_cell_tree,
+                    s.mean_fetch_bound,
+                    -100.0 * s.mean_reduction,
+                    1.0 + s.mean_over_bound,
+                    s.mean_rays,
+                    s.mean_tree_nodes,
+                    s.rays_per_second / 1e6,
+                    100.0 * s.tree_time_share,
+                );
+                results.push(serde_json::json!({
+                    "scene": scene, "cells": n, "deg_per_frame": deg, "summary": s, "frames": rows,
+                }));
+            }
+        }
+    }
+    // Cell-tree building cost and the recursive tracer, frame 0, 2³ cells.
+    let mut cost = Vec::new();
+    for scene in ["head-mirrors", "lake", "tunnel"] {
+        let Ok(world) = World::load(&root.join(format!("assets/scenes/{scene}.toml"))) else {
+            continue;
+        };
+        let grid = CellGrid::new(world.bounds, [2; 3]);
+        let cam = world.camera(0, 0.0);
+        let time = |build_tree: bool| {
+            let t = QueueTracer::new(
+                &world,
+                grid,
+                TraceOptions {
+                    build_tree,
+                    ..Default::default()
+                },
+            );
+            let mut v: Vec<f64> = (0..3)
+                .map(|_| t.trace(&cam, &mut MaxWork).expect("trace").seconds)
+                .collect();
+            median(&mut v)
+        };
+        let (with, without) = (time(true), time(false));
+        let rays = QueueTracer::new(&world, grid, TraceOptions::default())
+            .trace(&cam, &mut MaxWork)
+            .expect("trace")
+            .created
+            .total();
+        let mut rec: Vec<f64> = (0..3)
+            .map(|_| {
+                trace_recursive(&world, &grid, &cam, false)
+                    .expect("recursive")
+                    .seconds
+            })
+            .collect();
+        let rec = median(&mut rec);
+        println!(
+            "{scene}: frame 0 {rays} rays: queue tracer {:.3} s with cell-tree, {:.3} s without ({:+.1}%); \
+             recursive tracer {:.3} s; {:.2} / {:.2} M rays/s",
+            with,
+            without,
+            100.0 * (with / without - 1.0),
+            rec,
+            rays as f64 / with / 1e6,
+            rays as f64 / rec / 1e6,
+        );
+        cost.push(serde_json::json!({
+            "scene": scene, "rays": rays, "seconds_with_tree": with, "seconds_without_tree": without,
+            "seconds_recursive": rec,
+        }));
+    }
+    let out = out_dir().join("trace.json");
+    let json = serde_json::json!({ "frames": frames, "runs": results, "tree_cost": cost,
+        "threads": rayon::current_num_threads() });
+    std::fs::write(&out, serde_json::to_string_pretty(&json).expect("json")).expect("write");
+    println!("wrote {}", out.display());
+}

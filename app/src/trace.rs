@@ -131,7 +131,7 @@ pub fn run(args: &TraceArgs) -> Result<()> {
     let tracer = QueueTracer::new(&world, grid, options);
     let bar = progress(u64::from(args.frames), args.json);
     if !args.json {
-        println!("{}", header());
+        emit(&header());
     }
     let rows = trace_orbit(&tracer, args.frames, deg, args.verify, |row, frame| {
         let path = out_dir.join(format!("frame_{:03}.exr", row.frame));
@@ -155,9 +155,9 @@ pub fn run(args: &TraceArgs) -> Result<()> {
                 reason: e.to_string(),
             })?;
             v["image"] = path.display().to_string().into();
-            println!("{v}");
+            emit(&v.to_string());
         } else {
-            bar.suspend(|| println!("{}", line(row)));
+            bar.suspend(|| emit(&line(row)));
         }
         bar.inc(1);
         Ok(())
@@ -168,6 +168,16 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         report(&world, &grid, options, &rows, dir, &name)?;
     }
     Ok(())
+}
+
+/// Prints a line to stdout; a closed pipe (`| head`) ends the program
+/// quietly instead of panicking.
+fn emit(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if writeln!(out, "{text}").and_then(|_| out.flush()).is_err() {
+        std::process::exit(0);
+    }
 }
 
 fn progress(n: u64, hidden: bool) -> indicatif::ProgressBar {

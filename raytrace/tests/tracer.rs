@@ -40,8 +40,8 @@ fn conserved(f: &Frame) -> Vec<u64> {
     c
 }
 
-/// Two volumes in front of a mirror over a reflecting floor, a glass
-/// sphere, a diffuse box, a shadow-casting point light and a dim
+/// Two volumes (one with a glass iso-surface) in front of a mirror over a
+/// reflecting floor, a glass sphere, a diffuse box, a shadow-casting point light and a dim
 /// directional light.
 const MIXED: &str = r#"
 [image]
@@ -58,6 +58,8 @@ shading = true
 [[volumes]]
 source = "procedural:cloud:16:7"
 center = [6, 4, -2]
+iso_surface = 90
+iso_material = 1
 [[materials]]
 diffuse = [0.8, 0.8, 0.9]
 reflect = 0.7
@@ -131,7 +133,7 @@ fn every_schedule_and_the_recursive_tracer_make_the_same_image() {
             let rnd = t.trace(&cam, &mut RandomOrder(seed)).expect("random");
             let (rmse, max) = rnd.image.compare(&reference.image).expect("compare");
             assert!(max < 1e-5, "{n}³ random {seed}: rmse {rmse} max {max}");
-            assert_eq!(conserved(&rnd), ids);
+            assert!(conserved(&rnd) == ids, "random {seed}: other rays");
         }
         for (name, f) in [("max-work", &mw), ("cell-tree", &ct)] {
             let (rmse, max) = f.image.compare(&reference.image).expect("compare");
@@ -321,7 +323,10 @@ fn camera_inside_a_cell_and_on_cell_boundaries() {
         let f = QueueTracer::new(&w, g, audit())
             .trace(&cam, &mut MaxWork)
             .expect("trace");
-        assert_eq!(conserved(&f), conserved(&reference));
+        assert!(
+            conserved(&f) == conserved(&reference),
+            "eye {eye:?}: not the same rays as the recursive tracer"
+        );
         let (_, max) = f.image.compare(&reference.image).expect("compare");
         assert!(max < 1e-5, "eye {eye:?}: max {max}");
         assert!(f.fetches >= f.tree.fetch_bound());

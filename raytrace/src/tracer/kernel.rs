@@ -260,12 +260,11 @@ fn shade(world: &World, grid: &CellGrid, r: &TraceRay, s: &Surface, out: &mut Ou
             None => w_reflect += w * m.transmit,
         }
     }
-    if (m.reflect > 0.0 || m.transmit > 0.0) && (e.reflection || e.refraction) {
-        if w_reflect.max_element() >= img.throughput_cutoff && w_reflect.max_element() > 0.0 {
-            let ray = leave(s.p, s.n, reflect(d, s.n), world.extent);
-            let c = spawn(out, ray, RayKind::Reflection, r.depth + 1, w_reflect, 0.0);
-            out.next.push(c);
-        }
+    let wr = w_reflect.max_element();
+    if e.reflection && wr > 0.0 && wr >= img.throughput_cutoff {
+        let ray = leave(s.p, s.n, reflect(d, s.n), world.extent);
+        let c = spawn(out, ray, RayKind::Reflection, r.depth + 1, w_reflect, 0.0);
+        out.next.push(c);
     }
 }
 

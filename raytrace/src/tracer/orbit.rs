@@ -95,9 +95,10 @@ pub struct Summary {
     pub mean_fetches_max_work: f64,
     pub mean_fetches_cell_tree: f64,
     pub mean_fetch_bound: f64,
-    /// Mean of `1 − cell-tree / max-work`.
+    /// `1 − mean cell-tree / mean max-work` (a ratio of means, so frames
+    /// that see no cell do not count as a 100% saving).
     pub mean_reduction: f64,
-    /// Mean of `cell-tree / bound − 1`.
+    /// `mean cell-tree / mean bound − 1`.
     pub mean_over_bound: f64,
     pub mean_rays: f64,
     pub mean_tree_nodes: f64,
@@ -126,12 +127,12 @@ impl Summary {
             mean_fetches_max_work: mean(&|r| r.fetches_max_work as f64),
             mean_fetches_cell_tree: mean(&|r| r.fetches_cell_tree as f64),
             mean_fetch_bound: mean(&|r| r.fetch_bound as f64),
-            mean_reduction: mean(&|r| {
-                1.0 - r.fetches_cell_tree as f64 / r.fetches_max_work.max(1) as f64
-            }),
-            mean_over_bound: mean(&|r| {
-                r.fetches_cell_tree as f64 / r.fetch_bound.max(1) as f64 - 1.0
-            }),
+            mean_reduction: 1.0
+                - mean(&|r| r.fetches_cell_tree as f64)
+                    / mean(&|r| r.fetches_max_work as f64).max(1e-9),
+            mean_over_bound: mean(&|r| r.fetches_cell_tree as f64)
+                / mean(&|r| r.fetch_bound as f64).max(1e-9)
+                - 1.0,
             mean_rays: mean(&|r| r.rays_total as f64),
             mean_tree_nodes: mean(&|r| r.cell_tree_nodes as f64),
             rays_per_second: rays as f64 / seconds.max(1e-9),

@@ -93,8 +93,7 @@ impl State {
     /// Takes a batch's output in: deposits, counts, and each ray that goes
     /// on into the queue of its place, with its cell-tree tag.
     fn merge(&mut self, outs: Vec<Out>) {
-        let clock = Instant::now();
-        for o in outs {
+        for mut o in outs {
             for (pixel, d) in o.deposits {
                 let px = &mut self.pixels[pixel as usize];
                 for c in 0..4 {
@@ -107,19 +106,25 @@ impl State {
                 a.0.extend(b.0);
                 a.1.extend(b.1);
             }
-            for (place, mut r) in o.next {
-                match place {
-                    Place::Cell(c) => {
-                        if self.build_tree && (r.tag == ROOT || self.tree.node(r.tag).0 != c) {
+            if self.build_tree {
+                // Only a change of cell makes a node (see the module note).
+                let clock = Instant::now();
+                for (place, r) in &mut o.next {
+                    if let Place::Cell(c) = *place {
+                        if r.tag == ROOT || self.tree.node(r.tag).0 != c {
                             r.tag = self.tree.enter(r.tag, c);
                         }
-                        self.queues[c as usize].push(r);
                     }
+                }
+                self.tree_seconds += clock.elapsed().as_secs_f64();
+            }
+            for (place, r) in o.next {
+                match place {
+                    Place::Cell(c) => self.queues[c as usize].push(r),
                     Place::Outside => self.outside.push(r),
                 }
             }
         }
-        self.tree_seconds += clock.elapsed().as_secs_f64();
     }
 }
 

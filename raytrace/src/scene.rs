@@ -143,12 +143,16 @@ pub enum ObjectSpec {
         normal: [f32; 3],
         material: usize,
     },
-    /// A rectangle: `corner` and two edge vectors.
+    /// A rectangle: `corner` and two edge vectors. One-sided rectangles
+    /// exist only for rays meeting their front (the side `edge_u × edge_v`
+    /// points to); from behind they are not there.
     Rectangle {
         corner: [f32; 3],
         edge_u: [f32; 3],
         edge_v: [f32; 3],
         material: usize,
+        #[serde(default = "yes")]
+        two_sided: bool,
     },
     Sphere {
         center: [f32; 3],

@@ -34,7 +34,12 @@ pub struct SceneVolume {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
     Plane { point: Vec3, normal: Vec3 },
-    Rectangle { corner: Vec3, u: Vec3, v: Vec3 },
+    Rectangle {
+        corner: Vec3,
+        u: Vec3,
+        v: Vec3,
+        two_sided: bool,
+    },
     Sphere { center: Vec3, radius: f32 },
     Box { min: Vec3, max: Vec3 },
 }
@@ -57,7 +62,17 @@ impl Shape {
     fn hit(&self, ray: &Ray) -> Option<Hit> {
         match *self {
             Shape::Plane { point, normal } => surfaces::plane(ray, point, normal, 0.0),
-            Shape::Rectangle { corner, u, v } => surfaces::rectangle(ray, corner, u, v, 0.0),
+            Shape::Rectangle {
+                corner,
+                u,
+                v,
+                two_sided,
+            } => {
+                if !two_sided && u.cross(v).dot(ray.dir) >= 0.0 {
+                    return None; // from behind (or edge-on): not there
+                }
+                surfaces::rectangle(ray, corner, u, v, 0.0)
+            }
             Shape::Sphere { center, radius } => surfaces::sphere(ray, center, radius, 0.0),
             Shape::Box { min, max } => surfaces::aabb(ray, min, max, 0.0),
         }
@@ -189,7 +204,7 @@ impl World {
         for o in &objects {
             extent = extent.max(match o.shape {
                 Shape::Plane { point, .. } => point.abs().max_element(),
-                Shape::Rectangle { corner, u, v } => {
+                Shape::Rectangle { corner, u, v, .. } => {
                     (corner.abs() + u.abs() + v.abs()).max_element()
                 }
                 Shape::Sphere { center, radius } => center.abs().max_element() + radius,
@@ -430,6 +445,7 @@ fn build_object(o: &ObjectSpec) -> Result<Object> {
             edge_u,
             edge_v,
             material,
+            two_sided,
         } => {
             if v(edge_u).cross(v(edge_v)).length() == 0.0 {
                 return Err(Error::invalid(
@@ -442,6 +458,7 @@ fn build_object(o: &ObjectSpec) -> Result<Object> {
                     corner: v(corner),
                     u: v(edge_u),
                     v: v(edge_v),
+                    two_sided,
                 },
                 material,
             )
@@ -479,4 +496,48 @@ fn build_object(o: &ObjectSpec) -> Result<Object> {
         }
     };
     Ok(Object { shape, material })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_sided_rectangles_exist_only_from_the_front() {
+        let text = r#"
+            [image]
+            width = 4
+            height = 4
+            [camera]
+            eye = [0, 0, 5]
+            target = [0, 0, 0]
+            [[materials]]
+            reflect = 1.0
+            [[objects]]
+            kind = "rectangle"
+            corner = [-1, -1, 0]
+            edge_u = [2, 0, 0]
+            edge_v = [0, 2, 0]
+            material = 0
+            two_sided = false
+        "#;
+        let w = World::build(&SceneFile::parse(text, "t.toml").expect("scene"), Path::new("."))
+            .expect("world");
+        let front = Ray {
+            origin: Vec3::new(0.0, 0.0, 5.0),
+            dir: -Vec3::Z,
+        };
+        let back = Ray {
+            origin: Vec3::new(0.0, 0.0, -5.0),
+            dir: Vec3::Z,
+        };
+        assert_eq!(w.nearest_hit(&front).map(|h| h.hit.t), Some(5.0));
+        assert!(w.nearest_hit(&back).is_none());
+        let two = World::build(
+            &SceneFile::parse(&text.replace("two_sided = false", ""), "t.toml").expect("scene"),
+            Path::new("."),
+        )
+        .expect("world");
+        assert!(two.nearest_hit(&back).is_some());
+    }
 }

@@ -121,7 +121,8 @@ pub struct VolumeSpec {
     /// Material index used at the iso-surface.
     pub iso_material: Option<usize>,
     /// Opt-in: shadow rays from volume samples (expensive: one per light
-    /// per visible sample).
+    /// per visible sample); the sample keeps only its ambient share and the
+    /// rest arrives through the shadow rays.
     #[serde(default)]
     pub volume_shadows: bool,
 }
@@ -324,12 +325,6 @@ impl SceneFile {
             }
         }
         for (i, v) in self.volumes.iter().enumerate() {
-            if v.volume_shadows {
-                return Err(Error::invalid(
-                    "volumes",
-                    format!("volume {i}: volume_shadows (shadow rays from volume samples) is not supported yet; shadows fall from surfaces and iso-surfaces"),
-                ));
-            }
             if v.iso_material.is_some_and(|m| m >= self.materials.len()) {
                 return Err(Error::invalid(
                     "volumes",

@@ -27,21 +27,33 @@ pub struct SceneVolume {
     pub settings: RaycastSettings,
     /// Declared iso-surface value and its material.
     pub iso: Option<(f32, usize)>,
+    /// Shadow rays from this volume's samples (opt-in, and only when a light
+    /// casts shadows).
+    pub volume_shadows: bool,
     pub bounds: Aabb,
 }
 
 /// A geometric primitive.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
-    Plane { point: Vec3, normal: Vec3 },
+    Plane {
+        point: Vec3,
+        normal: Vec3,
+    },
     Rectangle {
         corner: Vec3,
         u: Vec3,
         v: Vec3,
         two_sided: bool,
     },
-    Sphere { center: Vec3, radius: f32 },
-    Box { min: Vec3, max: Vec3 },
+    Sphere {
+        center: Vec3,
+        radius: f32,
+    },
+    Box {
+        min: Vec3,
+        max: Vec3,
+    },
 }
 
 impl Shape {
@@ -181,8 +193,11 @@ impl World {
             None => 0.5 * min_voxel,
         };
         let mut volumes = Vec::new();
+        let effects = scene.effects();
         for (i, (vol, spec)) in loaded.into_iter().enumerate() {
-            volumes.push(place_volume(i, vol, spec, step, base)?);
+            let mut v = place_volume(i, vol, spec, step, base)?;
+            v.volume_shadows &= effects.volume_shadows;
+            volumes.push(v);
         }
         let bounds = volumes
             .iter()
@@ -233,7 +248,7 @@ impl World {
             bounds,
             step,
             extent: extent.max(f32::MIN_POSITIVE),
-            effects: scene.effects(),
+            effects,
         })
     }
 
@@ -417,6 +432,7 @@ fn place_volume(
         iso: spec
             .iso_surface
             .map(|v| (v, spec.iso_material.unwrap_or(0))),
+        volume_shadows: spec.volume_shadows,
     })
 }
 
@@ -521,8 +537,11 @@ mod tests {
             material = 0
             two_sided = false
         "#;
-        let w = World::build(&SceneFile::parse(text, "t.toml").expect("scene"), Path::new("."))
-            .expect("world");
+        let w = World::build(
+            &SceneFile::parse(text, "t.toml").expect("scene"),
+            Path::new("."),
+        )
+        .expect("world");
         let front = Ray {
             origin: Vec3::new(0.0, 0.0, 5.0),
             dir: -Vec3::Z,

@@ -332,3 +332,78 @@ fn camera_inside_a_cell_and_on_cell_boundaries() {
         assert!(f.fetches >= f.tree.fetch_bound());
     }
 }
+
+/// A cloud lit from above by a point light, with an opaque slab that can
+/// hang between them; the camera sees the cloud, not the slab.
+fn cloud_scene(volume_shadows: bool, slab: bool, casts: bool) -> World {
+    let mut text = format!(
+        r#"
+[image]
+width = 32
+height = 32
+ambient = 0.2
+[camera]
+eye = [0, 0, 40]
+target = [0, 0, 0]
+[[volumes]]
+source = "procedural:cloud:16:5"
+transfer_function = "ramp"
+volume_shadows = {volume_shadows}
+[[materials]]
+diffuse = [0.5, 0.5, 0.5]
+[[lights]]
+kind = "point"
+position = [0, 60, 0]
+cast_shadows = {casts}
+"#
+    );
+    if slab {
+        text.push_str(
+            "[[objects]]\nkind = \"box\"\nmin = [-20, 30, -20]\nmax = [20, 31, 20]\nmaterial = 0\n",
+        );
+    }
+    world(&text)
+}
+
+#[test]
+fn volume_shadows_are_opt_in_attenuated_and_schedule_independent() {
+    let sum = |f: &Frame| f.image.pixels.iter().map(|p| p[0] as f64).sum::<f64>();
+    let trace = |w: &World, seed: Option<u64>| {
+        let t = QueueTracer::new(w, grid(w, 2), audit());
+        let cam = w.camera(0, 0.0);
+        match seed {
+            Some(s) => t.trace(&cam, &mut RandomOrder(s)),
+            None => t.trace(&cam, &mut MaxWork),
+        }
+        .expect("trace")
+    };
+    // Not asked for: no shadow rays from samples.
+    let plain = trace(&cloud_scene(false, false, true), None);
+    assert_eq!(plain.created.shadow, 0);
+    // Asked for, but no light casts shadows: none either.
+    let w = cloud_scene(true, false, false);
+    assert!(!w.effects.volume_shadows);
+    assert_eq!(trace(&w, None).created.shadow, 0);
+    // Asked for: shadow rays, the same image under any order and in the
+    // recursive tracer, and self-shadowing darkens the cloud.
+    let w = cloud_scene(true, false, true);
+    let lit = trace(&w, None);
+    conserved(&lit);
+    assert!(lit.created.shadow > 0);
+    let rnd = trace(&w, Some(7));
+    let rec = trace_recursive(&w, &grid(&w, 2), &w.camera(0, 0.0), true).expect("recursive");
+    assert!(conserved(&rnd) == conserved(&rec));
+    assert!(lit.image.compare(&rnd.image).expect("cmp").1 < 1e-5);
+    assert!(lit.image.compare(&rec.image).expect("cmp").1 < 1e-5);
+    assert!(sum(&lit) < sum(&plain), "{} vs {}", sum(&lit), sum(&plain));
+    // An opaque slab between the light and the cloud leaves only ambient.
+    let shaded = trace(&cloud_scene(true, true, true), None);
+    let ambient_only = sum(&plain) * 0.2;
+    assert!(sum(&shaded) < sum(&lit));
+    assert!(
+        (sum(&shaded) - ambient_only).abs() < 1e-3 * ambient_only,
+        "{} vs ambient {}",
+        sum(&shaded),
+        ambient_only
+    );
+}

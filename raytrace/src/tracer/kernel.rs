@@ -61,8 +61,11 @@ pub enum March {
     Terminated,
 }
 
-/// Takes the ray's samples with `k·Δs < end`.
-pub fn march(world: &World, r: &mut TraceRay, end: f32) -> March {
+/// Takes the ray's samples with `k·Δs < end`. In a volume that opts into
+/// volume shadows, a sample keeps only its ambient share and sends the rest
+/// towards each shadow-casting light on a shadow ray from the sample: one
+/// shadow ray per light per visible sample, which is why it is opt-in.
+pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &mut Out) -> March {
     let step = world.step;
     let shadow = r.kind == RayKind::Shadow;
     loop {
@@ -112,12 +115,60 @@ pub fn march(world: &World, r: &mut TraceRay, end: f32) -> March {
             }
             let w = (1.0 - r.alpha) * c.alpha;
             if !shadow {
-                r.color += w * Vec3::from(c.rgb);
+                let emitted = w * Vec3::from(c.rgb);
+                if v.volume_shadows {
+                    sample_shadows(world, grid, r, p, emitted, out);
+                } else {
+                    r.color += emitted;
+                }
             }
             r.alpha += w;
         }
         if r.alpha >= r.alpha_stop {
             return March::Terminated;
+        }
+    }
+}
+
+/// A volume sample's light with volume shadows: the ambient share stays on
+/// the ray; each light's share goes on a shadow ray from the sample.
+fn sample_shadows(
+    world: &World,
+    grid: &CellGrid,
+    r: &mut TraceRay,
+    p: Vec3,
+    emitted: Vec3,
+    out: &mut Out,
+) {
+    r.color += emitted * world.scene.image.ambient;
+    for (j, light) in world.lights.iter().enumerate() {
+        let share = emitted * light.color();
+        let contrib = r.weight * share;
+        if !light.casts_shadows() || contrib.max_element() <= 0.0 {
+            r.color += share;
+            continue;
+        }
+        let (l, dist) = light.towards(p);
+        let ray = Ray { origin: p, dir: l };
+        let geo = world.transmission(&ray, dist);
+        let id = child_id(r.id, (1 << 32) + ((r.next_k as u64) << 4) + j as u64);
+        let (place, mut child) = TraceRay::new(
+            world,
+            grid,
+            ray,
+            RayKind::Shadow,
+            r.depth,
+            r.pixel,
+            id,
+            contrib * geo,
+            dist,
+        );
+        child.tag = r.tag;
+        out.created(&child);
+        if geo <= 0.0 {
+            finish(world, &child, false, false, out);
+        } else {
+            out.next.push((place, child));
         }
     }
 }
@@ -364,7 +415,7 @@ pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, ou
             };
             let reached = r.t_end <= seg;
             let end = seg.min(r.t_end);
-            let m = march(world, &mut r, end);
+            let m = march(world, grid, &mut r, end, out);
             if settle(world, grid, &r, m, reached, out) {
                 return;
             }
@@ -399,7 +450,7 @@ pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, ou
 pub fn run_whole(world: &World, grid: &CellGrid, mut r: TraceRay, out: &mut Out) {
     let end = r.box_out.min(r.t_end);
     let m = if r.box_in <= r.box_out {
-        march(world, &mut r, end)
+        march(world, grid, &mut r, end, out)
     } else {
         March::Reached
     };

@@ -61,6 +61,11 @@ pub struct TraceArgs {
     /// and report the largest pixel difference.
     #[arg(long)]
     pub verify: bool,
+
+    /// Take every volume sample, even in blocks where nothing can be seen
+    /// (the same image, slower: for measuring empty-space skipping).
+    #[arg(long)]
+    pub no_skip: bool,
 }
 
 fn parse_cells(s: &str) -> Result<[u32; 3]> {
@@ -96,6 +101,7 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         world.scene.image.width = w;
         world.scene.image.height = h;
     }
+    world.skip_empty = !args.no_skip;
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }

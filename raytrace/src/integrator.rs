@@ -171,6 +171,11 @@ impl Reference {
         &self.geometry
     }
 
+    /// The voxel values in data units, x fastest.
+    pub fn values(&self) -> &[f32] {
+        &self.values
+    }
+
     /// Exact trilinear value at continuous voxel coordinates `u`, clamped to
     /// the grid of voxel centres.
     pub fn sample(&self, u: Vec3) -> f32 {

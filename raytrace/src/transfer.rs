@@ -86,6 +86,17 @@ impl TransferFunction {
         std::array::from_fn(|c| a.rgba[c] + t * (b.rgba[c] - a.rgba[c]))
     }
 
+    /// The largest opacity over the data interval `[lo, hi]` — exact, as
+    /// the function is piecewise linear: the ends and the points between.
+    pub fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
+        let inner = self
+            .points
+            .iter()
+            .filter(|p| p.value > lo && p.value < hi)
+            .map(|p| p.rgba[3]);
+        inner.fold(self.eval(lo)[3].max(self.eval(hi)[3]), f32::max)
+    }
+
     /// A built-in preset spread over the data range `[lo, hi]`:
     /// `default` (transparent low values, blue → orange → white with rising
     /// opacity), `ramp` (grey, opacity rising linearly), `opaque` (white,

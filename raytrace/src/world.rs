@@ -6,6 +6,7 @@
 use crate::integrator::Reference;
 use crate::scene::{Effects, LightSpec, MaterialSpec, ObjectSpec, SceneFile, VolumeSpec};
 use crate::surfaces::{self, Hit};
+use crate::tracer::skip::EmptyBlocks;
 use crate::{Aabb, Camera, Error, Phong, Projection, Ray, RaycastSettings, Result};
 use crate::{TransferFunction, VolumeGeometry};
 use flexblock_partition::formats::open_source_with;
@@ -30,6 +31,8 @@ pub struct SceneVolume {
     /// Shadow rays from this volume's samples (opt-in, and only when a light
     /// casts shadows).
     pub volume_shadows: bool,
+    /// Its empty blocks, for empty-space skipping.
+    pub blocks: EmptyBlocks,
     pub bounds: Aabb,
 }
 
@@ -158,6 +161,9 @@ pub struct World {
     /// Size of the scene, for the surface offset rule.
     pub extent: f32,
     pub effects: Effects,
+    /// Skip empty space when marching (on by default; the images are the
+    /// same either way).
+    pub skip_empty: bool,
 }
 
 impl World {
@@ -249,6 +255,7 @@ impl World {
             step,
             extent: extent.max(f32::MIN_POSITIVE),
             effects,
+            skip_empty: true,
         })
     }
 
@@ -423,7 +430,7 @@ fn place_volume(
     settings.shading = spec.shading.then(Phong::default);
     let data = Reference::new(&vol, geometry)?;
     let name = format!("volume {i} ({})", spec.source);
-    Ok(SceneVolume {
+    let mut v = SceneVolume {
         name,
         bounds: geometry.bounds(),
         data,
@@ -433,7 +440,10 @@ fn place_volume(
             .iso_surface
             .map(|v| (v, spec.iso_material.unwrap_or(0))),
         volume_shadows: spec.volume_shadows,
-    })
+        blocks: EmptyBlocks::default(),
+    };
+    v.blocks = EmptyBlocks::new(&v);
+    Ok(v)
 }
 
 fn build_object(o: &ObjectSpec) -> Result<Object> {

@@ -407,3 +407,55 @@ fn volume_shadows_are_opt_in_attenuated_and_schedule_independent() {
         ambient_only
     );
 }
+
+#[test]
+fn empty_space_skipping_changes_no_pixel_and_no_ray() {
+    // The mixed scene (two volumes, an iso-surface), without shadows, and
+    // with the iso-surface's volume otherwise transparent (so only the
+    // iso-surface keeps its blocks from being empty).
+    let glass_only = MIXED.replace(
+        "iso_material = 1\n",
+        "iso_material = 1\ntransfer_function = \"transparent\"\n",
+    );
+    assert_ne!(glass_only, MIXED);
+    let iso_alone = r#"
+[image]
+width = 32
+height = 32
+[camera]
+eye = [10, 20, 40]
+target = [0, 0, 0]
+[[volumes]]
+source = "procedural:cloud:32:3"
+transfer_function = "transparent"
+iso_surface = 60
+[[materials]]
+diffuse = [0.9, 0.9, 0.9]
+[[lights]]
+kind = "directional"
+direction = [0, -1, -1]
+"#;
+    for text in [
+        MIXED.to_string(),
+        without_shadows(MIXED),
+        glass_only,
+        iso_alone.into(),
+    ] {
+        let mut w = world(&text);
+        let g = grid(&w, 3);
+        let cam = w.camera(2, 20.0);
+        let fast = QueueTracer::new(&w, g, audit())
+            .trace(&cam, &mut MaxWork)
+            .expect("skip");
+        w.skip_empty = false;
+        let slow = QueueTracer::new(&w, g, audit())
+            .trace(&cam, &mut MaxWork)
+            .expect("no skip");
+        assert!(conserved(&fast) == conserved(&slow), "other rays");
+        let (rmse, max) = fast.image.compare(&slow.image).expect("compare");
+        assert!(
+            max < 1e-6,
+            "skipping changed the image: rmse {rmse} max {max}"
+        );
+    }
+}

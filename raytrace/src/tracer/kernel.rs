@@ -13,6 +13,7 @@
 //! throughput cut-off.
 
 use super::ray::{child_id, RayCounts, RayKind, TraceRay};
+use super::skip;
 use crate::cells::{CellGrid, Place};
 use crate::surfaces::{leave, reflect, refract};
 use crate::world::World;
@@ -127,6 +128,59 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
         if r.alpha >= r.alpha_stop {
             return March::Terminated;
         }
+        if world.skip_empty {
+            skip_empty(world, r, t, p, end);
+        }
+    }
+}
+
+/// After the sample at `t` (point `p`): when every volume holding `p` is
+/// in an empty block there, and no other volume's box starts before the
+/// blocks end, jumps the sample index past those blocks (not past `end`),
+/// keeping the iso-surface state as if the samples had been taken.
+fn skip_empty(world: &World, r: &mut TraceRay, t: f32, p: Vec3, end: f32) {
+    let margin = 1e-4 * t.abs() + 1e-3 * world.step;
+    let mut run = f32::INFINITY;
+    for v in &world.volumes {
+        if inside(&v.bounds, p) {
+            match v.blocks.empty_until(v, &r.ray, p) {
+                Some(t_exit) => run = run.min(t_exit),
+                None => return,
+            }
+        } else if let Some(t0) = skip::entry_after(&tolerant(&v.bounds), &r.ray, t) {
+            run = run.min(t0 - margin);
+        }
+    }
+    let run = run.min(end);
+    let step = world.step;
+    let mut last = None;
+    while r.next_k * step < run {
+        last = Some(r.next_k);
+        r.next_k += 1.0;
+    }
+    let Some(k) = last else {
+        return;
+    };
+    if r.kind == RayKind::Shadow {
+        return;
+    }
+    let q = r.ray.origin + (k * step) * r.ray.dir;
+    for (i, v) in world.volumes.iter().enumerate() {
+        if v.iso.is_some() {
+            r.prev[i] = if inside(&v.bounds, q) {
+                v.data.sample(v.data.geometry().to_voxel(q))
+            } else {
+                f32::NAN
+            };
+        }
+    }
+}
+
+fn tolerant(b: &crate::Aabb) -> crate::Aabb {
+    let tol = 1e-5 * (b.hi - b.lo).max_element();
+    crate::Aabb {
+        lo: b.lo - tol,
+        hi: b.hi + tol,
     }
 }
 

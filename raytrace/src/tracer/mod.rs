@@ -9,6 +9,7 @@ pub mod kernel;
 pub mod orbit;
 mod queues;
 mod ray;
+pub mod skip;
 
 pub use queues::{eye_ray, trace_recursive, Frame, QueueTracer, TraceOptions};
 pub use ray::{child_id, RayCounts, RayKind, TraceRay, SHADOW_MIN_TRANSMITTANCE};

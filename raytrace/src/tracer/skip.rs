@@ -1,0 +1,104 @@
+//! Empty-space skipping for marching: a volume is cut into blocks of 8³
+//! voxels, and a block is *empty* when no sample in it can be visible —
+//! the transfer function is transparent over the block's whole value range
+//! (taken over the block and a one-voxel apron, so trilinear samples near
+//! its faces are covered, whatever the rounding), no voxel is missing
+//! (NaN), and a declared iso-surface value lies outside the range (no
+//! crossing inside). A ray in empty blocks of every volume it is in jumps
+//! to the first sample past them; samples skipped are exactly those that
+//! add nothing, so images do not change (the tracer is tested against the
+//! ray caster, which does not skip).
+
+use crate::world::SceneVolume;
+use crate::{Aabb, Ray};
+use glam::Vec3;
+
+/// Voxels per block edge.
+pub const BLOCK: u32 = 8;
+
+/// The empty blocks of one volume.
+#[derive(Clone, Debug, Default)]
+pub struct EmptyBlocks {
+    n: [u32; 3],
+    empty: Vec<bool>,
+}
+
+impl EmptyBlocks {
+    /// Finds the empty blocks of `v`.
+    pub fn new(v: &SceneVolume) -> Self {
+        let d = v.data.geometry().dims;
+        let values = v.data.values();
+        let n = d.map(|x| x.div_ceil(BLOCK));
+        let mut empty = Vec::with_capacity((n[0] * n[1] * n[2]) as usize);
+        for bz in 0..n[2] {
+            for by in 0..n[1] {
+                for bx in 0..n[0] {
+                    let range = |b: u32, a: usize| {
+                        let lo = (b * BLOCK).saturating_sub(1);
+                        let hi = ((b + 1) * BLOCK + 1).min(d[a] - 1);
+                        lo..=hi
+                    };
+                    let (mut lo, mut hi, mut nan) = (f32::INFINITY, f32::NEG_INFINITY, false);
+                    for z in range(bz, 2) {
+                        for y in range(by, 1) {
+                            let row = ((z * d[1] + y) * d[0]) as usize;
+                            for x in range(bx, 0) {
+                                let val = values[row + x as usize];
+                                nan |= val.is_nan();
+                                lo = lo.min(val);
+                                hi = hi.max(val);
+                            }
+                        }
+                    }
+                    let iso_inside = v.iso.is_some_and(|(iso, _)| iso >= lo && iso <= hi);
+                    empty.push(!nan && !iso_inside && v.tf.max_alpha(lo, hi) <= 0.0);
+                }
+            }
+        }
+        Self { n, empty }
+    }
+
+    /// When world point `p` lies in an empty block of `v`: the parameter
+    /// where `ray` leaves that block.
+    pub fn empty_until(&self, v: &SceneVolume, ray: &Ray, p: Vec3) -> Option<f32> {
+        if self.empty.is_empty() {
+            return None;
+        }
+        let g = v.data.geometry();
+        let u = g.to_voxel(p);
+        let mut b = [0u32; 3];
+        for a in 0..3 {
+            b[a] = ((u[a].max(0.0) / BLOCK as f32) as u32).min(self.n[a] - 1);
+        }
+        if !self.empty[((b[2] * self.n[1] + b[1]) * self.n[0] + b[0]) as usize] {
+            return None;
+        }
+        let mut t_exit = f32::INFINITY;
+        for a in 0..3 {
+            let d = ray.dir[a];
+            if d == 0.0 {
+                continue;
+            }
+            let face = if d > 0.0 {
+                if b[a] + 1 == self.n[a] {
+                    g.dims[a] as f32 - 0.5
+                } else {
+                    ((b[a] + 1) * BLOCK) as f32
+                }
+            } else if b[a] == 0 {
+                -0.5
+            } else {
+                (b[a] * BLOCK) as f32
+            };
+            let world = g.origin[a] + face * g.spacing[a];
+            t_exit = t_exit.min((world - ray.origin[a]) / d);
+        }
+        Some(t_exit)
+    }
+}
+
+/// Where `ray` enters box `b` after parameter `t` (`None`: it does not).
+pub fn entry_after(b: &Aabb, ray: &Ray, t: f32) -> Option<f32> {
+    let (t0, t1) = b.clip(ray)?;
+    (t0 > t && t0 <= t1).then_some(t0)
+}

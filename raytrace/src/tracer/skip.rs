@@ -66,10 +66,8 @@ impl EmptyBlocks {
         }
         let g = v.data.geometry();
         let u = g.to_voxel(p);
-        let mut b = [0u32; 3];
-        for a in 0..3 {
-            b[a] = ((u[a].max(0.0) / BLOCK as f32) as u32).min(self.n[a] - 1);
-        }
+        let b: [u32; 3] =
+            std::array::from_fn(|a| ((u[a].max(0.0) / BLOCK as f32) as u32).min(self.n[a] - 1));
         if !self.empty[((b[2] * self.n[1] + b[1]) * self.n[0] + b[0]) as usize] {
             return None;
         }

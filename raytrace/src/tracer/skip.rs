@@ -72,21 +72,21 @@ impl EmptyBlocks {
             return None;
         }
         let mut t_exit = f32::INFINITY;
-        for a in 0..3 {
+        for (a, &ba) in b.iter().enumerate() {
             let d = ray.dir[a];
             if d == 0.0 {
                 continue;
             }
             let face = if d > 0.0 {
-                if b[a] + 1 == self.n[a] {
+                if ba + 1 == self.n[a] {
                     g.dims[a] as f32 - 0.5
                 } else {
-                    ((b[a] + 1) * BLOCK) as f32
+                    ((ba + 1) * BLOCK) as f32
                 }
-            } else if b[a] == 0 {
+            } else if ba == 0 {
                 -0.5
             } else {
-                (b[a] * BLOCK) as f32
+                (ba * BLOCK) as f32
             };
             let world = g.origin[a] + face * g.spacing[a];
             t_exit = t_exit.min((world - ray.origin[a]) / d);

@@ -66,6 +66,11 @@ pub struct TraceArgs {
     /// (the same image, slower: for measuring empty-space skipping).
     #[arg(long)]
     pub no_skip: bool,
+
+    /// Queue rays in every cell they cross, even where all their samples
+    /// are empty (the original model; the same image, more fetches).
+    #[arg(long)]
+    pub no_pass: bool,
 }
 
 fn parse_cells(s: &str) -> Result<[u32; 3]> {
@@ -102,6 +107,7 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         world.scene.image.height = h;
     }
     world.skip_empty = !args.no_skip;
+    world.pass_empty_cells = !args.no_pass;
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }

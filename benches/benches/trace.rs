@@ -1,12 +1,14 @@
 //! The queue tracer's fetch figures (ALGORITHMS.md §10 targets) and speed.
 //!
 //! For the three asset scenes, 2×2×2 and 3×3×3 cells (capacity one cell:
-//! 1/8 and 1/27 of the volume), orbits of 30 frames at 3° and 12°: mean
+//! 1/8 and 1/27 of the volume), with rays passing through cells where they
+//! see nothing (the default) and queued in every cell they cross (the
+//! original model), orbits of 30 frames at 3° and 12°: mean
 //! fetches under max-work, under cell-tree scheduling and the bound, the
 //! cell-tree size against the ray count, and rays per second. Then the cost
 //! of building the cell-tree: frame 0 traced with and without it (median
 //! of 3), and the direct recursive tracer's speed for comparison.
-//! `FLEXBLOCK_BENCH_QUICK=1`: 4 frames, 3×3×3 skipped.
+//! `FLEXBLOCK_BENCH_QUICK=1`: 4 frames, 2×2×2 at 3° only.
 
 use flexblock_benches::{median, out_dir};
 use flexblock_raytrace::cells::CellGrid;
@@ -15,6 +17,21 @@ use flexblock_raytrace::tracer::orbit::{trace_orbit, Summary};
 use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
 use flexblock_raytrace::world::World;
 use std::path::PathBuf;
+
+/// (cells per axis, pass through empty cells, degrees per frame).
+fn configs(quick: bool) -> Vec<(u32, bool, f32)> {
+    let mut v = Vec::new();
+    for n in [2u32, 3] {
+        for pass in [true, false] {
+            for deg in [3.0f32, 12.0] {
+                if !(quick && (n == 3 || deg == 12.0)) {
+                    v.push((n, pass, deg));
+                }
+            }
+        }
+    }
+    v
+}
 
 fn main() {
     let quick = std::env::var_os("FLEXBLOCK_BENCH_QUICK").is_some();
@@ -38,27 +55,35 @@ fn main() {
     );
     for scene in ["head-mirrors", "lake", "tunnel"] {
         let path = root.join(format!("assets/scenes/{scene}.toml"));
-        let world = match World::load(&path) {
+        let mut world = match World::load(&path) {
             Ok(w) => w,
             Err(e) => {
                 println!("{scene}: skipped: {e} (scripts/fetch-data.sh fetches the MRI head)");
                 continue;
             }
         };
-        for n in [2u32, 3] {
-            if quick && n == 3 {
-                continue;
-            }
+        for (n, pass, deg) in configs(quick) {
+            world.pass_empty_cells = pass;
             let grid = CellGrid::new(world.bounds, [n; 3]);
             let tracer = QueueTracer::new(&world, grid, TraceOptions::default());
-            for deg in [3.0f32, 12.0] {
+            {
                 let rows = trace_orbit(&tracer, frames, deg, false, |_, _| Ok(())).expect("trace");
                 let s = Summary::of(&rows);
+                let later = rows.iter().filter(|r| r.frame > 0);
+                let n_later = (rows.len().max(2) - 1) as f64;
+                let split = later.clone().map(|r| f64::from(r.split_peels)).sum::<f64>() / n_later;
+                let compl = later
+                    .clone()
+                    .map(|r| f64::from(r.completion_peels))
+                    .sum::<f64>()
+                    / n_later;
+                let left = later.map(|r| f64::from(r.leftover_picks)).sum::<f64>() / n_later;
                 println!(
-                    "{:<13} {:>5} {:>4} {:>9.1} {:>9.1} {:>7.1} {:>+7.1}% {:>9.3} {:>9.0} {:>7.0} {:>6.2} {:>5.1}%",
+                    "{:<13} {:>5} {:>4} {:>5} {:>9.1} {:>9.1} {:>7.1} {:>+7.1}% {:>9.3} {:>9.0} {:>7.0} {:>6.2} {:>5.1}% {:>11} {:>5.1}",
                     scene,
                     format!("{n}³"),
                     deg,
+                    if pass { "yes" } else { "no" },
                     s.mean_fetches_max_work,
                     s.mean_fetches_cell_tree,
                     s.mean_fetch_bound,
@@ -68,9 +93,12 @@ fn main() {
                     s.mean_tree_nodes,
                     s.rays_per_second / 1e6,
                     100.0 * s.tree_time_share,
+                    format!("{split:.1}/{compl:.1}"),
+                    left,
                 );
                 results.push(serde_json::json!({
-                    "scene": scene, "cells": n, "deg_per_frame": deg, "summary": s, "frames": rows,
+                    "scene": scene, "cells": n, "deg_per_frame": deg, "pass_empty_cells": pass,
+                    "summary": s, "frames": rows,
                 }));
             }
         }

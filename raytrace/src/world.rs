@@ -164,6 +164,10 @@ pub struct World {
     /// Skip empty space when marching (on by default; the images are the
     /// same either way).
     pub skip_empty: bool,
+    /// Rays pass through cells where they would take only empty samples,
+    /// without queuing there (on by default; the same images, fewer
+    /// fetches — see `tracer::kernel::pass_empty`).
+    pub pass_empty_cells: bool,
 }
 
 impl World {
@@ -256,6 +260,7 @@ impl World {
             extent: extent.max(f32::MIN_POSITIVE),
             effects,
             skip_empty: true,
+            pass_empty_cells: true,
         })
     }
 

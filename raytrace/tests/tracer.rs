@@ -101,11 +101,21 @@ direction = [-1, -2, -0.5]
 color = [0.3, 0.3, 0.4]
 "#;
 
+/// MIXED without its iso-surface: rays pass through cells where they see
+/// nothing (which iso-surfaces turn off).
+fn no_iso(s: &str) -> String {
+    s.replace("iso_surface = 90\niso_material = 1\n", "")
+}
+
 #[test]
 fn every_schedule_and_the_recursive_tracer_make_the_same_image() {
-    let w = world(MIXED);
-    let cam = w.camera(0, 0.0);
-    for n in [2, 3] {
+    for (text, n) in [
+        (MIXED.to_string(), 2),
+        (MIXED.to_string(), 3),
+        (no_iso(MIXED), 3),
+    ] {
+        let w = world(&text);
+        let cam = w.camera(0, 0.0);
         let g = grid(&w, n);
         let reference = trace_recursive(&w, &g, &cam, true).expect("recursive");
         let ids = conserved(&reference);
@@ -458,4 +468,34 @@ direction = [0, -1, -1]
             "skipping changed the image: rmse {rmse} max {max}"
         );
     }
+}
+
+#[test]
+fn passing_through_empty_cells_changes_no_pixel_and_no_ray() {
+    let text = no_iso(MIXED);
+    assert_ne!(text, MIXED);
+    let mut w = world(&text);
+    let g = grid(&w, 3);
+    let cam = w.camera(1, 15.0);
+    let pass = QueueTracer::new(&w, g, audit())
+        .trace(&cam, &mut MaxWork)
+        .expect("pass");
+    w.pass_empty_cells = false;
+    let stay = QueueTracer::new(&w, g, audit())
+        .trace(&cam, &mut MaxWork)
+        .expect("stay");
+    assert!(conserved(&pass) == conserved(&stay), "other rays");
+    let (rmse, max) = pass.image.compare(&stay.image).expect("compare");
+    assert!(
+        max < 1e-5,
+        "passing through changed the image: rmse {rmse} max {max}"
+    );
+    // Fewer cell visits per ray: the tree holds fewer ray-entries.
+    assert!(pass.tree.fetch_bound() <= stay.tree.fetch_bound());
+    assert!(
+        pass.tree.len() < stay.tree.len(),
+        "{} vs {}",
+        pass.tree.len(),
+        stay.tree.len()
+    );
 }

@@ -139,18 +139,9 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
 /// blocks end, jumps the sample index past those blocks (not past `end`),
 /// keeping the iso-surface state as if the samples had been taken.
 fn skip_empty(world: &World, r: &mut TraceRay, t: f32, p: Vec3, end: f32) {
-    let margin = 1e-4 * t.abs() + 1e-3 * world.step;
-    let mut run = f32::INFINITY;
-    for v in &world.volumes {
-        if inside(&v.bounds, p) {
-            match v.blocks.empty_until(v, &r.ray, p) {
-                Some(t_exit) => run = run.min(t_exit),
-                None => return,
-            }
-        } else if let Some(t0) = skip::entry_after(&tolerant(&v.bounds), &r.ray, t) {
-            run = run.min(t0 - margin);
-        }
-    }
+    let Some(run) = empty_run(world, &r.ray, t, p) else {
+        return;
+    };
     let run = run.min(end);
     let step = world.step;
     let mut last = None;
@@ -174,6 +165,87 @@ fn skip_empty(world: &World, r: &mut TraceRay, t: f32, p: Vec3, end: f32) {
             };
         }
     }
+}
+
+/// When every volume holding `p` (at parameter `t` of `ray`) is in an
+/// empty block there: the parameter up to which samples stay empty — the
+/// nearest block exit, or a little before another volume's box begins.
+fn empty_run(world: &World, ray: &Ray, t: f32, p: Vec3) -> Option<f32> {
+    let margin = 1e-4 * t.abs() + 1e-3 * world.step;
+    let mut run = f32::INFINITY;
+    for v in &world.volumes {
+        if inside(&v.bounds, p) {
+            run = run.min(v.blocks.empty_until(v, ray, p)?);
+        } else if let Some(t0) = skip::entry_after(&tolerant(&v.bounds), ray, t) {
+            run = run.min(t0 - margin);
+        }
+    }
+    Some(run)
+}
+
+/// Where a ray in cell `c` leaves it: the end of its samples there
+/// (`box_out` when it leaves the volume box), the exit parameter and point,
+/// and the place it goes to.
+fn leave_cell(world: &World, grid: &CellGrid, r: &TraceRay, c: u32) -> (f32, f32, Vec3, Place) {
+    let place = Place::Cell(c);
+    let (t_exit, mut p_next) = grid.exit(c, r.at, r.t_at, r.ray.dir);
+    let mut next = grid.place(p_next, r.ray.dir);
+    if next == place {
+        // A rounding corner case: nudge on so the walk always moves.
+        p_next += r.ray.dir * (1e-6 * world.extent);
+        next = grid.place(p_next, r.ray.dir);
+    }
+    let seg = if next == Place::Outside {
+        r.box_out
+    } else {
+        t_exit.min(r.box_out)
+    };
+    (seg, t_exit, p_next, next)
+}
+
+/// A ray entering `place` with no work there — no surface or light in its
+/// segment, every sample of it in empty space — goes straight on: the cell
+/// is not needed for it (block emptiness is metadata, always resident),
+/// and the state it would have after the cell is set exactly. Repeats
+/// until a place with work (or the outside region). Off in scenes with
+/// iso-surfaces (their crossings need the values) and when
+/// [`World::pass_empty_cells`] is off.
+pub fn pass_empty(world: &World, grid: &CellGrid, r: &mut TraceRay, mut place: Place) -> Place {
+    if !(world.pass_empty_cells && world.skip_empty)
+        || world.volumes.iter().any(|v| v.iso.is_some())
+    {
+        return place;
+    }
+    let step = world.step;
+    while let Place::Cell(c) = place {
+        let (seg, t_exit, p_next, next) = leave_cell(world, grid, r, c);
+        if r.t_end <= seg {
+            return place;
+        }
+        let mut k = r.next_k;
+        loop {
+            let t = k * step;
+            if t >= seg {
+                break;
+            }
+            if r.alpha >= r.alpha_stop {
+                return place; // the march would stop here
+            }
+            let p = r.ray.origin + t * r.ray.dir;
+            let Some(run) = empty_run(world, &r.ray, t, p) else {
+                return place;
+            };
+            k += 1.0;
+            while k * step < run.min(seg) {
+                k += 1.0;
+            }
+        }
+        r.next_k = k;
+        r.at = p_next;
+        r.t_at = t_exit;
+        place = next;
+    }
+    place
 }
 
 fn tolerant(b: &crate::Aabb) -> crate::Aabb {
@@ -455,18 +527,7 @@ pub fn settle(
 pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, out: &mut Out) {
     match place {
         Place::Cell(c) => {
-            let (t_exit, mut p_next) = grid.exit(c, r.at, r.t_at, r.ray.dir);
-            let mut next = grid.place(p_next, r.ray.dir);
-            if next == place {
-                // A rounding corner case: nudge on so the walk always moves.
-                p_next += r.ray.dir * (1e-6 * world.extent);
-                next = grid.place(p_next, r.ray.dir);
-            }
-            let seg = if next == Place::Outside {
-                r.box_out
-            } else {
-                t_exit.min(r.box_out)
-            };
+            let (seg, t_exit, p_next, next) = leave_cell(world, grid, &r, c);
             let reached = r.t_end <= seg;
             let end = seg.min(r.t_end);
             let m = march(world, grid, &mut r, end, out);
@@ -475,6 +536,7 @@ pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, ou
             }
             r.at = p_next;
             r.t_at = t_exit;
+            let next = pass_empty(world, grid, &mut r, next);
             out.next.push((next, r));
         }
         Place::Outside => {
@@ -484,7 +546,8 @@ pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, ou
                     if let Place::Cell(c) = grid.place(p, r.ray.dir) {
                         r.at = p;
                         r.t_at = t0;
-                        out.next.push((Place::Cell(c), r));
+                        let next = pass_empty(world, grid, &mut r, Place::Cell(c));
+                        out.next.push((next, r));
                         return;
                     }
                 }

@@ -179,6 +179,8 @@ impl TraceRay {
             prev: [f32::NAN; MAX_VOLUMES],
             tag: ROOT,
         };
+        let mut r = r;
+        let place = super::kernel::pass_empty(world, grid, &mut r, place);
         (place, r)
     }
 }

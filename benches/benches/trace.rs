@@ -7,7 +7,7 @@
 //! fetches under max-work, under cell-tree scheduling and the bound, the
 //! cell-tree size against the ray count, and rays per second. Then the cost
 //! of building the cell-tree: frame 0 traced with and without it (median
-//! of 3), and the direct recursive tracer's speed for comparison.
+//! of 7), and the direct recursive tracer's speed for comparison.
 //! `FLEXBLOCK_BENCH_QUICK=1`: 4 frames, 2×2×2 at 3° only.
 
 use flexblock_benches::{median, out_dir};
@@ -120,7 +120,7 @@ fn main() {
                     ..Default::default()
                 },
             );
-            let mut v: Vec<f64> = (0..3)
+            let mut v: Vec<f64> = (0..7)
                 .map(|_| t.trace(&cam, &mut MaxWork).expect("trace").seconds)
                 .collect();
             median(&mut v)
@@ -131,7 +131,7 @@ fn main() {
             .expect("trace")
             .created
             .total();
-        let mut rec: Vec<f64> = (0..3)
+        let mut rec: Vec<f64> = (0..7)
             .map(|_| {
                 trace_recursive(&world, &grid, &cam, false)
                     .expect("recursive")

@@ -451,44 +451,51 @@ direction = [0, -1, -1]
         glass_only,
         iso_alone.into(),
     ] {
-        let mut w = world(&text);
-        let g = grid(&w, 3);
-        let cam = w.camera(2, 20.0);
-        let fast = QueueTracer::new(&w, g, audit())
-            .trace(&cam, &mut MaxWork)
-            .expect("skip");
-        w.skip_empty = false;
-        let slow = QueueTracer::new(&w, g, audit())
-            .trace(&cam, &mut MaxWork)
-            .expect("no skip");
-        assert!(conserved(&fast) == conserved(&slow), "other rays");
-        let (rmse, max) = fast.image.compare(&slow.image).expect("compare");
-        assert!(
-            max < 1e-6,
-            "skipping changed the image: rmse {rmse} max {max}"
+        unchanged_by(
+            &mut world(&text),
+            (2, 20.0),
+            |w| w.skip_empty = false,
+            "skipping",
         );
     }
+}
+
+/// Traces frame `view.0` of an orbit of `view.1`° per frame with 3³ cells
+/// and max-work, then again after `off` turns an optimisation off: the same
+/// rays and the same pixels. Returns both frames (on, off).
+fn unchanged_by(
+    w: &mut World,
+    view: (u32, f32),
+    off: fn(&mut World),
+    what: &str,
+) -> (Frame, Frame) {
+    let g = grid(w, 3);
+    let cam = w.camera(view.0, view.1);
+    let on = QueueTracer::new(w, g, audit())
+        .trace(&cam, &mut MaxWork)
+        .expect("on");
+    off(w);
+    let without = QueueTracer::new(w, g, audit())
+        .trace(&cam, &mut MaxWork)
+        .expect("off");
+    assert!(conserved(&on) == conserved(&without), "{what}: other rays");
+    let (rmse, max) = on.image.compare(&without.image).expect("compare");
+    assert!(
+        max < 1e-5,
+        "{what} changed the image: rmse {rmse} max {max}"
+    );
+    (on, without)
 }
 
 #[test]
 fn passing_through_empty_cells_changes_no_pixel_and_no_ray() {
     let text = no_iso(MIXED);
     assert_ne!(text, MIXED);
-    let mut w = world(&text);
-    let g = grid(&w, 3);
-    let cam = w.camera(1, 15.0);
-    let pass = QueueTracer::new(&w, g, audit())
-        .trace(&cam, &mut MaxWork)
-        .expect("pass");
-    w.pass_empty_cells = false;
-    let stay = QueueTracer::new(&w, g, audit())
-        .trace(&cam, &mut MaxWork)
-        .expect("stay");
-    assert!(conserved(&pass) == conserved(&stay), "other rays");
-    let (rmse, max) = pass.image.compare(&stay.image).expect("compare");
-    assert!(
-        max < 1e-5,
-        "passing through changed the image: rmse {rmse} max {max}"
+    let (pass, stay) = unchanged_by(
+        &mut world(&text),
+        (1, 15.0),
+        |w| w.pass_empty_cells = false,
+        "passing through",
     );
     // Fewer cell visits per ray: the tree holds fewer ray-entries.
     assert!(pass.tree.fetch_bound() <= stay.tree.fetch_bound());

@@ -410,6 +410,36 @@ fn prep_writes_a_verified_store_and_info_reads_it() {
         (j["min"].as_f64(), j["max"].as_f64()),
         (Some(10.0), Some(200.0))
     );
+    // The store and the raw file as scene volumes, with opacity rising with
+    // the value: both show the ball in the centre; beside it only the raw
+    // file has its background of 10 (the store holds 0 outside the region).
+    for source in [
+        "source = \"s\"",
+        "source = \"ball.raw\"\ndims = [32, 32, 32]\nvoxel = \"u8\"",
+    ] {
+        let scene = dir.path().join("scene.toml");
+        std::fs::write(
+            &scene,
+            format!("[image]\nwidth = 9\nheight = 9\n[camera]\neye = [0, 0, 80]\ntarget = [0, 0, 0]\n[[volumes]]\n{source}\ntransfer_function = \"ramp\"\ntf_range = [0, 255]\n"),
+        )
+        .expect("scene");
+        let out = dir.path().join("frames");
+        let o = flexblock(&[
+            "trace",
+            scene.to_str().expect("utf8"),
+            "--json",
+            "--output",
+            out.to_str().expect("utf8"),
+        ]);
+        assert!(o.status.success(), "{source}: {}", stderr(&o));
+        let img =
+            flexblock_raytrace::Image::read_exr(&out.join("scene/frame_000.exr")).expect("exr");
+        assert!(
+            img.pixel(4, 4)[3] > 0.99,
+            "{source}: centre {:?}",
+            img.pixel(4, 4)
+        );
+    }
 }
 
 #[test]

@@ -506,3 +506,60 @@ fn passing_through_empty_cells_changes_no_pixel_and_no_ray() {
         stay.tree.len()
     );
 }
+
+/// Fetches of least-recently-used residency of `capacity` cells over
+/// `picks`, counted independently of the tracer.
+fn lru_fetches(picks: &[u32], capacity: usize) -> u64 {
+    let mut resident: std::collections::VecDeque<u32> = Default::default();
+    let mut fetches = 0;
+    for &c in picks {
+        if let Some(i) = resident.iter().position(|&x| x == c) {
+            resident.remove(i);
+        } else {
+            fetches += 1;
+            if resident.len() == capacity {
+                resident.pop_front();
+            }
+        }
+        resident.push_back(c);
+    }
+    fetches
+}
+
+#[test]
+fn residency_above_one_cell_evicts_the_least_recently_used() {
+    // Max-work's picks do not depend on residency, so every capacity sees
+    // the same picks; its fetches are those of LRU over them, fall as the
+    // capacity grows, and with every cell resident each cell is fetched
+    // once. The image never changes.
+    let w = world(MIXED);
+    let g = grid(&w, 3);
+    let cam = w.camera(0, 0.0);
+    let one = QueueTracer::new(&w, g, audit())
+        .trace(&cam, &mut MaxWork)
+        .expect("trace");
+    let mut last = one.fetches;
+    for capacity in [2usize, 3, 5, 27] {
+        let t = QueueTracer::new(
+            &w,
+            g,
+            TraceOptions {
+                capacity,
+                ..audit()
+            },
+        );
+        let f = t.trace(&cam, &mut MaxWork).expect("trace");
+        assert_eq!(f.picks, one.picks, "capacity {capacity}: other picks");
+        assert_eq!(
+            f.fetches,
+            lru_fetches(&f.picks, capacity),
+            "capacity {capacity}"
+        );
+        assert!(f.fetches <= last);
+        last = f.fetches;
+        assert!(f.image.compare(&one.image).expect("compare").1 < 1e-6);
+    }
+    let distinct: std::collections::BTreeSet<u32> = one.picks.iter().copied().collect();
+    assert_eq!(last, distinct.len() as u64);
+    assert!(one.fetches > last, "one cell at a time needs more fetches");
+}

@@ -57,6 +57,8 @@ pub struct Frame {
     pub fetches: u64,
     /// Cells processed (picked with work), resident or not.
     pub cells_processed: u64,
+    /// The cells processed, in order.
+    pub picks: Vec<u32>,
     /// Picks made by max-work after a peeled schedule ran out.
     pub leftover_picks: u32,
     pub tree: CellTree,
@@ -193,6 +195,7 @@ impl<'w> QueueTracer<'w> {
         let capacity = self.options.capacity.max(1);
         let mut resident: Vec<u32> = Vec::new(); // least recently used first
         let (mut fetches, mut processed) = (0u64, 0u64);
+        let mut picks = Vec::new();
         loop {
             self.drain_outside(&mut st);
             let lens: Vec<usize> = st.queues.iter().map(Vec::len).collect();
@@ -212,6 +215,7 @@ impl<'w> QueueTracer<'w> {
             }
             resident.push(c);
             processed += 1;
+            picks.push(c);
             while !st.queues[c as usize].is_empty() {
                 let batch = std::mem::take(&mut st.queues[c as usize]);
                 let outs = self.run(batch, Place::Cell(c));
@@ -236,6 +240,7 @@ impl<'w> QueueTracer<'w> {
             finished: st.finished,
             fetches,
             cells_processed: processed,
+            picks,
             leftover_picks: scheduler.leftover_picks(),
             tree: st.tree,
             tree_seconds: st.tree_seconds,
@@ -309,6 +314,7 @@ pub fn trace_recursive(
         finished,
         fetches: 0,
         cells_processed: 0,
+        picks: Vec::new(),
         leftover_picks: 0,
         tree: CellTree::new(),
         tree_seconds: 0.0,

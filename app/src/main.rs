@@ -48,6 +48,16 @@ enum Command {
     Partition(partition::PartitionArgs),
     /// Ray trace a scene on the CPU with per-cell ray queues, over a camera
     /// orbit, and compare max-work and cell-tree fetch scheduling.
+    ///
+    /// Each frame is traced under max-work and under the schedule peeled from
+    /// the previous frame's cell-tree; the table gives rays by type, cell-tree
+    /// nodes, both schedulers' fetches and the lower bound Σ maxGen.
+    ///
+    /// Examples:
+    ///   flexblock trace assets/scenes/tunnel.toml
+    ///   flexblock trace assets/scenes/lake.toml --frames 30 --cells 3 --report out/trace-report
+    ///   flexblock trace assets/scenes/head-mirrors.toml --frames 30 --orbit-deg 12 --json
+    #[command(verbatim_doc_comment)]
     Trace(trace::TraceArgs),
 }
 

@@ -166,7 +166,7 @@ pub struct World {
     pub skip_empty: bool,
     /// Rays pass through cells where they would take only empty samples,
     /// without queuing there (on by default; the same images, fewer
-    /// fetches — see `tracer::kernel::pass_empty`).
+    /// fetches — see `tracer::skip::pass_empty`).
     pub pass_empty_cells: bool,
 }
 

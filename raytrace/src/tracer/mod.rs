@@ -9,7 +9,9 @@ pub mod kernel;
 pub mod orbit;
 mod queues;
 mod ray;
+mod recursive;
 pub mod skip;
 
-pub use queues::{eye_ray, trace_recursive, Frame, QueueTracer, TraceOptions};
+pub use queues::{eye_ray, Frame, QueueTracer, TraceOptions};
 pub use ray::{child_id, RayCounts, RayKind, TraceRay, SHADOW_MIN_TRANSMITTANCE};
+pub use recursive::trace_recursive;

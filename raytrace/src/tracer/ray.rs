@@ -180,7 +180,7 @@ impl TraceRay {
             tag: ROOT,
         };
         let mut r = r;
-        let place = super::kernel::pass_empty(world, grid, &mut r, place);
+        let place = super::skip::pass_empty(world, grid, &mut r, place);
         (place, r)
     }
 }

@@ -7,9 +7,14 @@
 //! crossing inside). A ray in empty blocks of every volume it is in jumps
 //! to the first sample past them; samples skipped are exactly those that
 //! add nothing, so images do not change (the tracer is tested against the
-//! ray caster, which does not skip).
+//! ray caster, which does not skip). The same test lets a ray pass through
+//! a cell in which all its samples are empty without being queued there
+//! ([`pass_empty`]).
 
-use crate::world::SceneVolume;
+use super::kernel::{inside, leave_cell};
+use super::ray::{RayKind, TraceRay};
+use crate::cells::{CellGrid, Place};
+use crate::world::{SceneVolume, World};
 use crate::{Aabb, Ray};
 use glam::Vec3;
 
@@ -99,4 +104,106 @@ impl EmptyBlocks {
 pub fn entry_after(b: &Aabb, ray: &Ray, t: f32) -> Option<f32> {
     let (t0, t1) = b.clip(ray)?;
     (t0 > t && t0 <= t1).then_some(t0)
+}
+
+/// After the sample at `t` (point `p`): when every volume holding `p` is
+/// in an empty block there, and no other volume's box starts before the
+/// blocks end, jumps the sample index past those blocks (not past `end`),
+/// keeping the iso-surface state as if the samples had been taken.
+pub(super) fn skip_empty(world: &World, r: &mut TraceRay, t: f32, p: Vec3, end: f32) {
+    let Some(run) = empty_run(world, &r.ray, t, p) else {
+        return;
+    };
+    let run = run.min(end);
+    let step = world.step;
+    let mut last = None;
+    while r.next_k * step < run {
+        last = Some(r.next_k);
+        r.next_k += 1.0;
+    }
+    let Some(k) = last else {
+        return;
+    };
+    if r.kind == RayKind::Shadow {
+        return;
+    }
+    let q = r.ray.origin + (k * step) * r.ray.dir;
+    for (i, v) in world.volumes.iter().enumerate() {
+        if v.iso.is_some() {
+            r.prev[i] = if inside(&v.bounds, q) {
+                v.data.sample(v.data.geometry().to_voxel(q))
+            } else {
+                f32::NAN
+            };
+        }
+    }
+}
+
+/// When every volume holding `p` (at parameter `t` of `ray`) is in an
+/// empty block there: the parameter up to which samples stay empty — the
+/// nearest block exit, or a little before another volume's box begins.
+fn empty_run(world: &World, ray: &Ray, t: f32, p: Vec3) -> Option<f32> {
+    let margin = 1e-4 * t.abs() + 1e-3 * world.step;
+    let mut run = f32::INFINITY;
+    for v in &world.volumes {
+        if inside(&v.bounds, p) {
+            run = run.min(v.blocks.empty_until(v, ray, p)?);
+        } else if let Some(t0) = entry_after(&tolerant(&v.bounds), ray, t) {
+            run = run.min(t0 - margin);
+        }
+    }
+    Some(run)
+}
+
+/// A ray entering `place` with no work there — no surface or light in its
+/// segment, every sample of it in empty space — goes straight on: the cell
+/// is not needed for it (block emptiness is metadata, always resident),
+/// and the state it would have after the cell is set exactly. Repeats
+/// until a place with work (or the outside region). Off in scenes with
+/// iso-surfaces (their crossings need the values) and when
+/// [`World::pass_empty_cells`] is off.
+pub fn pass_empty(world: &World, grid: &CellGrid, r: &mut TraceRay, mut place: Place) -> Place {
+    if !(world.pass_empty_cells && world.skip_empty)
+        || world.volumes.iter().any(|v| v.iso.is_some())
+    {
+        return place;
+    }
+    let step = world.step;
+    while let Place::Cell(c) = place {
+        let (seg, t_exit, p_next, next) = leave_cell(world, grid, r, c);
+        if r.t_end <= seg {
+            return place;
+        }
+        let mut k = r.next_k;
+        loop {
+            let t = k * step;
+            if t >= seg {
+                break;
+            }
+            if r.alpha >= r.alpha_stop {
+                return place; // the march would stop here
+            }
+            let p = r.ray.origin + t * r.ray.dir;
+            let Some(run) = empty_run(world, &r.ray, t, p) else {
+                return place;
+            };
+            k += 1.0;
+            while k * step < run.min(seg) {
+                k += 1.0;
+            }
+        }
+        r.next_k = k;
+        r.at = p_next;
+        r.t_at = t_exit;
+        place = next;
+    }
+    place
+}
+
+fn tolerant(b: &Aabb) -> Aabb {
+    let tol = 1e-5 * (b.hi - b.lo).max_element();
+    Aabb {
+        lo: b.lo - tol,
+        hi: b.hi + tol,
+    }
 }

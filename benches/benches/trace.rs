@@ -7,13 +7,17 @@
 //! fetches under max-work, under cell-tree scheduling and the bound, the
 //! cell-tree size against the ray count, and rays per second. Then the cost
 //! of building the cell-tree: frame 0 traced with and without it (median
-//! of 7), and the direct recursive tracer's speed for comparison.
+//! of 7), and the direct recursive tracer's speed for comparison. For
+//! 2×2×2 cells at 3°, the true optimum per frame (A* over the cell-tree,
+//! `celltree::optimal_fetches`) for trees of at most 150 nodes, where it
+//! is found within 10⁶ states.
 //! `FLEXBLOCK_BENCH_QUICK=1`: 4 frames, 2×2×2 at 3° only.
 
 use flexblock_benches::{median, out_dir};
 use flexblock_raytrace::cells::CellGrid;
+use flexblock_raytrace::celltree::optimal_fetches;
 use flexblock_raytrace::schedule::MaxWork;
-use flexblock_raytrace::tracer::orbit::{trace_orbit, Summary};
+use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, Summary};
 use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
 use flexblock_raytrace::world::World;
 use std::path::PathBuf;
@@ -67,7 +71,22 @@ fn main() {
             let grid = CellGrid::new(world.bounds, [n; 3]);
             let tracer = QueueTracer::new(&world, grid, TraceOptions::default());
             {
-                let rows = trace_orbit(&tracer, frames, deg, false, |_, _| Ok(())).expect("trace");
+                // The true optimum (A*), where the tree is small enough:
+                // 2³ cells at 3°.
+                let mut optimum: Vec<Option<u64>> = Vec::new();
+                let exact = n == 2 && pass && deg == 3.0;
+                let rows = trace_orbit(&tracer, frames, deg, false, |row, frame| {
+                    if exact && row.frame > 0 {
+                        let small = frame.tree.len() <= 150;
+                        optimum.push(
+                            small
+                                .then(|| optimal_fetches(&frame.tree, 1_000_000))
+                                .flatten(),
+                        );
+                    }
+                    Ok(())
+                })
+                .expect("trace");
                 let s = Summary::of(&rows);
                 let later = rows.iter().filter(|r| r.frame > 0);
                 let n_later = (rows.len().max(2) - 1) as f64;
@@ -96,9 +115,30 @@ fn main() {
                     format!("{split:.1}/{compl:.1}"),
                     left,
                 );
+                if exact {
+                    let solved: Vec<(u64, &FrameRow)> = optimum
+                        .iter()
+                        .zip(rows.iter().filter(|r| r.frame > 0))
+                        .filter_map(|(o, r)| o.map(|o| (o, r)))
+                        .collect();
+                    let k = solved.len().max(1) as f64;
+                    let mean = |f: &dyn Fn(&(u64, &FrameRow)) -> u64| {
+                        solved.iter().map(|x| f(x) as f64).sum::<f64>() / k
+                    };
+                    println!(
+                        "  optimum (A*) solved for {} of {} frames: bound {:.1}, optimum {:.1}, \
+                         cell-tree {:.1}, max-work {:.1} on those frames",
+                        solved.len(),
+                        optimum.len(),
+                        mean(&|x| x.1.fetch_bound),
+                        mean(&|x| x.0),
+                        mean(&|x| x.1.fetches_cell_tree),
+                        mean(&|x| x.1.fetches_max_work),
+                    );
+                }
                 results.push(serde_json::json!({
                     "scene": scene, "cells": n, "deg_per_frame": deg, "pass_empty_cells": pass,
-                    "summary": s, "frames": rows,
+                    "summary": s, "frames": rows, "optimum": optimum,
                 }));
             }
         }

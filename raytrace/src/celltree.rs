@@ -227,6 +227,85 @@ impl CellTree {
     }
 }
 
+/// The fewest fetches any schedule needs for a tree's rays at a residency
+/// of one cell, found by A* search — to show how far the bound and the
+/// schedulers are from the true optimum, where the tree is small enough.
+///
+/// A state is the set of nodes whose rays have been processed (closed
+/// towards the root). A step makes one cell resident and processes every
+/// node of that cell whose parent is done (no child shares its parent's
+/// cell, so nothing more of that cell becomes ready in the same
+/// residency); each step is one fetch. The heuristic — over cells, the
+/// largest number of not-yet-processed nodes of that cell on one path —
+/// never overestimates, as with `Σ maxGen`.
+pub fn optimal_fetches(tree: &CellTree, max_states: usize) -> Option<u64> {
+    use std::cmp::Reverse;
+    use std::collections::{BinaryHeap, HashMap};
+    let n = tree.nodes.len();
+    let words = n.div_ceil(64);
+    let done = |s: &[u64], i: usize| s[i / 64] >> (i % 64) & 1 == 1;
+    let heuristic = |s: &[u64]| -> u64 {
+        // Remaining generation per node, top-down (parents come first).
+        let mut rgen = vec![0u32; n];
+        let mut best: BTreeMap<u32, u32> = BTreeMap::new();
+        for i in 1..n {
+            if done(s, i) {
+                continue;
+            }
+            let x = &tree.nodes[i];
+            let mut g = 1;
+            let mut a = x.parent as usize;
+            while a != 0 && !done(s, a) {
+                if tree.nodes[a].cell == x.cell {
+                    g = rgen[a] + 1;
+                    break;
+                }
+                a = tree.nodes[a].parent as usize;
+            }
+            rgen[i] = g;
+            let e = best.entry(x.cell).or_insert(0);
+            *e = (*e).max(g);
+        }
+        best.values().map(|&g| u64::from(g)).sum()
+    };
+    let mut start = vec![0u64; words];
+    start[0] |= 1; // the root
+    let mut seen: HashMap<Vec<u64>, u64> = HashMap::new();
+    let mut open = BinaryHeap::new();
+    open.push(Reverse((heuristic(&start), 0u64, start.clone())));
+    seen.insert(start, 0);
+    while let Some(Reverse((_, cost, state))) = open.pop() {
+        if seen.get(&state).is_some_and(|&c| c < cost) {
+            continue;
+        }
+        // Ready nodes by cell.
+        let mut ready: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+        for i in 1..n {
+            if !done(&state, i) && done(&state, tree.nodes[i].parent as usize) {
+                ready.entry(tree.nodes[i].cell).or_default().push(i);
+            }
+        }
+        if ready.is_empty() {
+            return Some(cost);
+        }
+        for nodes in ready.values() {
+            let mut next = state.clone();
+            for &i in nodes {
+                next[i / 64] |= 1 << (i % 64);
+            }
+            let c = cost + 1;
+            if seen.get(&next).is_none_or(|&old| c < old) {
+                if seen.len() >= max_states {
+                    return None;
+                }
+                seen.insert(next.clone(), c);
+                open.push(Reverse((c + heuristic(&next), c, next)));
+            }
+        }
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,6 +342,7 @@ mod tests {
         let paths = [vec![A, B], vec![A, C], vec![A, B, A]];
         let s = simulate(&paths, 3, &mut Peeled::new(p.schedule));
         assert_eq!((s.fetches, s.leftover_picks), (4, 0));
+        assert_eq!(optimal_fetches(&t, 1000), Some(4), "the bound is met here");
     }
 
     #[test]
@@ -278,6 +358,11 @@ mod tests {
         assert_eq!((p.completion_peels, p.split_peels), (2, 1));
         let paths = [vec![A, B], vec![B, A]];
         assert_eq!(simulate(&paths, 2, &mut Peeled::new(p.schedule)).fetches, 3);
+        assert_eq!(
+            optimal_fetches(&t, 1000),
+            Some(3),
+            "no schedule meets the bound of 2"
+        );
         assert_eq!(simulate(&paths, 2, &mut MaxWork).fetches, 3);
     }
 
@@ -295,6 +380,7 @@ mod tests {
             state ^= state << 17;
             state % n
         };
+        let mut solved = 0;
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
             let paths: Vec<Vec<u32>> = (0..1 + rnd(30))
@@ -338,7 +424,17 @@ mod tests {
                 "fetches {} below the bound {bound}",
                 sim.fetches
             );
-            assert!(simulate(&paths, cells as usize, &mut MaxWork).fetches >= bound);
+            let mw = simulate(&paths, cells as usize, &mut MaxWork).fetches;
+            assert!(mw >= bound);
+            if let Some(opt) = optimal_fetches(&t, 5_000) {
+                solved += 1;
+                assert!(
+                    bound <= opt && opt <= sim.fetches && opt <= mw,
+                    "{bound} {opt} {} {mw}",
+                    sim.fetches
+                );
+            }
         }
+        assert!(solved >= 100, "only {solved} of 300 trees solved exactly");
     }
 }

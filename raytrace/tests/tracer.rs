@@ -563,3 +563,67 @@ fn residency_above_one_cell_evicts_the_least_recently_used() {
     assert_eq!(last, distinct.len() as u64);
     assert!(one.fetches > last, "one cell at a time needs more fetches");
 }
+
+#[test]
+fn surfaces_never_create_energy_and_total_internal_reflection_keeps_it() {
+    use flexblock_raytrace::tracer::kernel::{run_whole, Out};
+    use flexblock_raytrace::tracer::{RayKind, TraceRay};
+    use flexblock_raytrace::Ray;
+    use glam::Vec3;
+    // A glass sphere (reflect 0.1, transmit 0.6, ior 1.5) and nothing else.
+    let w = world(
+        r#"
+[image]
+width = 4
+height = 4
+max_depth = 8
+throughput_cutoff = 0.0
+[camera]
+eye = [0, 0, 10]
+target = [0, 0, 0]
+[[materials]]
+reflect = 0.1
+transmit = 0.6
+ior = 1.5
+[[objects]]
+kind = "sphere"
+center = [0, 0, 0]
+radius = 1
+material = 0
+"#,
+    );
+    let g = grid(&w, 2);
+    let children = |ray: Ray| {
+        let (_, r) = TraceRay::new(&w, &g, ray, RayKind::Eye, 0, 0, 1, Vec3::ONE, 0.0);
+        let mut out = Out::new(false);
+        run_whole(&w, &g, r, &mut out);
+        out.next
+            .into_iter()
+            .map(|(_, c)| (c.kind, c.weight.x))
+            .collect::<Vec<_>>()
+    };
+    // From outside, at many angles: reflected 0.1 + transmitted 0.6.
+    for k in 0..20 {
+        let y = k as f32 / 20.0;
+        let kids = children(Ray {
+            origin: Vec3::new(0.0, y, 10.0),
+            dir: -Vec3::Z,
+        });
+        let total: f32 = kids.iter().map(|k| k.1).sum();
+        assert!(total <= 0.7 + 1e-6, "offset {y}: {kids:?}");
+        assert!(
+            (total - 0.7).abs() < 1e-6,
+            "no energy lost either: {kids:?}"
+        );
+    }
+    // From inside, beyond the critical angle (asin(1/1.5) ≈ 41.8°): total
+    // internal reflection, all 0.7 reflected, no refraction ray.
+    let inside = Ray {
+        origin: Vec3::new(0.0, 0.0, 0.0) + Vec3::new(0.0, -0.8, 0.0),
+        dir: Vec3::new(1.0, 0.3, 0.0).normalize(),
+    };
+    let kids = children(inside);
+    assert_eq!(kids.len(), 1, "{kids:?}");
+    assert_eq!(kids[0].0, RayKind::Reflection);
+    assert!((kids[0].1 - 0.7).abs() < 1e-6, "{kids:?}");
+}

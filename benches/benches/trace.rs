@@ -43,10 +43,11 @@ fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut results = Vec::new();
     println!(
-        "{:<13} {:>5} {:>4} {:>9} {:>9} {:>7} {:>8} {:>9} {:>9} {:>7} {:>6} {:>6}",
+        "{:<13} {:>5} {:>4} {:>5} {:>9} {:>9} {:>7} {:>8} {:>9} {:>9} {:>7} {:>6} {:>6} {:>11} {:>5}",
         "scene",
         "cells",
         "deg",
+        "pass",
         "max-work",
         "cell-tree",
         "bound",
@@ -55,7 +56,9 @@ fn main() {
         "rays",
         "nodes",
         "Mray/s",
-        "tree%"
+        "tree%",
+        "split/compl",
+        "left"
     );
     for scene in ["head-mirrors", "lake", "tunnel"] {
         let path = root.join(format!("assets/scenes/{scene}.toml"));

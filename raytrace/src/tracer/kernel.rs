@@ -42,11 +42,51 @@ impl Out {
         }
     }
 
-    fn created(&mut self, r: &TraceRay) {
+    /// Counts (and, when auditing, records) a ray just made.
+    pub fn created(&mut self, r: &TraceRay) {
         self.created.add(r.kind);
         if let Some(a) = &mut self.audit {
             a.0.push(r.id);
         }
+    }
+}
+
+/// What a frame has gathered from batch outputs: the image's pixels, ray
+/// counts and audit ids. Both tracers add their outputs up here.
+#[derive(Debug)]
+pub struct Tally {
+    pub pixels: Vec<[f32; 4]>,
+    pub created: RayCounts,
+    pub finished: RayCounts,
+    pub audit: Option<(Vec<u64>, Vec<u64>)>,
+}
+
+impl Tally {
+    /// Empty, for `pixels` pixels; `audit` records ray ids.
+    pub fn new(pixels: usize, audit: bool) -> Self {
+        Self {
+            pixels: vec![[0.0; 4]; pixels],
+            created: RayCounts::default(),
+            finished: RayCounts::default(),
+            audit: audit.then(Default::default),
+        }
+    }
+
+    /// Adds `o`'s deposits, counts and ids; returns the rays that go on.
+    pub fn absorb(&mut self, o: Out) -> Vec<(Place, TraceRay)> {
+        for (pixel, d) in o.deposits {
+            let px = &mut self.pixels[pixel as usize];
+            for c in 0..4 {
+                px[c] += d[c];
+            }
+        }
+        self.created.merge(&o.created);
+        self.finished.merge(&o.finished);
+        if let (Some(a), Some(b)) = (&mut self.audit, o.audit) {
+            a.0.extend(b.0);
+            a.1.extend(b.1);
+        }
+        o.next
     }
 }
 

@@ -12,7 +12,7 @@
 //! Rays in one batch run in parallel (rayon); their outputs are merged in
 //! batch order, so a frame is deterministic for a given scheduler.
 
-use super::kernel::{advance, Out};
+use super::kernel::{advance, Out, Tally};
 use super::ray::{RayCounts, RayKind, TraceRay};
 use crate::cells::{CellGrid, Place};
 use crate::celltree::{CellTree, ROOT};
@@ -82,12 +82,9 @@ pub struct QueueTracer<'w> {
 struct State {
     queues: Vec<Vec<TraceRay>>,
     outside: Vec<TraceRay>,
-    pixels: Vec<[f32; 4]>,
+    tally: Tally,
     tree: CellTree,
     tree_seconds: f64,
-    created: RayCounts,
-    finished: RayCounts,
-    audit: Option<(Vec<u64>, Vec<u64>)>,
     build_tree: bool,
 }
 
@@ -95,23 +92,12 @@ impl State {
     /// Takes a batch's output in: deposits, counts, and each ray that goes
     /// on into the queue of its place, with its cell-tree tag.
     fn merge(&mut self, outs: Vec<Out>) {
-        for mut o in outs {
-            for (pixel, d) in o.deposits {
-                let px = &mut self.pixels[pixel as usize];
-                for c in 0..4 {
-                    px[c] += d[c];
-                }
-            }
-            self.created.merge(&o.created);
-            self.finished.merge(&o.finished);
-            if let (Some(a), Some(b)) = (&mut self.audit, o.audit) {
-                a.0.extend(b.0);
-                a.1.extend(b.1);
-            }
+        for o in outs {
+            let mut next = self.tally.absorb(o);
             if self.build_tree {
                 // Only a change of cell makes a node (see the module note).
                 let clock = Instant::now();
-                for (place, r) in &mut o.next {
+                for (place, r) in &mut next {
                     if let Place::Cell(c) = *place {
                         if r.tag == ROOT || self.tree.node(r.tag).0 != c {
                             r.tag = self.tree.enter(r.tag, c);
@@ -120,7 +106,7 @@ impl State {
                 }
                 self.tree_seconds += clock.elapsed().as_secs_f64();
             }
-            for (place, r) in o.next {
+            for (place, r) in next {
                 match place {
                     Place::Cell(c) => self.queues[c as usize].push(r),
                     Place::Outside => self.outside.push(r),
@@ -171,12 +157,9 @@ impl<'w> QueueTracer<'w> {
         let mut st = State {
             queues: vec![Vec::new(); self.grid.len()],
             outside: Vec::new(),
-            pixels: vec![[0.0; 4]; (w * h) as usize],
+            tally: Tally::new((w * h) as usize, self.options.audit),
             tree: CellTree::new(),
             tree_seconds: 0.0,
-            created: RayCounts::default(),
-            finished: RayCounts::default(),
-            audit: self.options.audit.then(Default::default),
             build_tree: self.options.build_tree,
         };
         let mut first = Out::new(self.options.audit);
@@ -184,10 +167,7 @@ impl<'w> QueueTracer<'w> {
             for x in 0..w {
                 let pixel = y * w + x;
                 let (place, r) = eye_ray(self.world, &self.grid, gen.ray(x, y), pixel);
-                first.created.add(RayKind::Eye);
-                if let Some(a) = &mut first.audit {
-                    a.0.push(r.id);
-                }
+                first.created(&r);
                 first.next.push((place, r));
             }
         }
@@ -224,7 +204,7 @@ impl<'w> QueueTracer<'w> {
             }
         }
         let mut image = Image::new(w, h);
-        image.pixels = st.pixels;
+        image.pixels = st.tally.pixels;
         let m = &mut image.metadata;
         m.set("renderer", "flexblock queue tracer (CPU)");
         m.set("camera", camera.describe());
@@ -236,8 +216,8 @@ impl<'w> QueueTracer<'w> {
         m.set("step", self.world.step);
         Ok(Frame {
             image,
-            created: st.created,
-            finished: st.finished,
+            created: st.tally.created,
+            finished: st.tally.finished,
             fetches,
             cells_processed: processed,
             picks,
@@ -245,7 +225,7 @@ impl<'w> QueueTracer<'w> {
             tree: st.tree,
             tree_seconds: st.tree_seconds,
             seconds: start.elapsed().as_secs_f64(),
-            audit: st.audit,
+            audit: st.tally.audit,
         })
     }
 }

@@ -3,9 +3,9 @@
 //! cell-tree. It runs the same per-ray kernel as the queue tracer, in
 //! another order; the two must make the same image and the same rays.
 
-use super::kernel::{run_whole, Out};
+use super::kernel::{run_whole, Out, Tally};
 use super::queues::{eye_ray, Frame};
-use super::ray::{RayCounts, RayKind, TraceRay};
+use super::ray::TraceRay;
 use crate::cells::CellGrid;
 use crate::celltree::CellTree;
 use crate::world::World;
@@ -30,36 +30,22 @@ pub fn trace_recursive(
             let mut out = Out::new(audit);
             for x in 0..w {
                 let (_, r) = eye_ray(world, grid, gen.ray(x, y), y * w + x);
-                out.created.add(RayKind::Eye);
-                if let Some(a) = &mut out.audit {
-                    a.0.push(r.id);
-                }
+                out.created(&r);
                 recurse(world, grid, r, &mut out);
             }
             out
         })
         .collect();
-    let mut image = Image::new(w, h);
-    let (mut created, mut finished) = (RayCounts::default(), RayCounts::default());
-    let mut ids: Option<(Vec<u64>, Vec<u64>)> = audit.then(Default::default);
+    let mut tally = Tally::new((w * h) as usize, audit);
     for o in rows {
-        for (pixel, d) in o.deposits {
-            let px = &mut image.pixels[pixel as usize];
-            for c in 0..4 {
-                px[c] += d[c];
-            }
-        }
-        created.merge(&o.created);
-        finished.merge(&o.finished);
-        if let (Some(a), Some(b)) = (&mut ids, o.audit) {
-            a.0.extend(b.0);
-            a.1.extend(b.1);
-        }
+        tally.absorb(o);
     }
+    let mut image = Image::new(w, h);
+    image.pixels = tally.pixels;
     Ok(Frame {
         image,
-        created,
-        finished,
+        created: tally.created,
+        finished: tally.finished,
         fetches: 0,
         cells_processed: 0,
         picks: Vec::new(),
@@ -67,7 +53,7 @@ pub fn trace_recursive(
         tree: CellTree::new(),
         tree_seconds: 0.0,
         seconds: start.elapsed().as_secs_f64(),
-        audit: ids,
+        audit: tally.audit,
     })
 }
 

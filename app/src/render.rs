@@ -121,7 +121,8 @@ pub enum FilterArg {
     Hardware,
 }
 
-fn size_parser(s: &str) -> Result<(u32, u32), String> {
+/// Parses `WIDTHxHEIGHT` (each 1..=16384), for `--size` options.
+pub(crate) fn size_parser(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s
         .split_once(['x', 'X'])
         .ok_or("expected WIDTHxHEIGHT, e.g. 512x512")?;

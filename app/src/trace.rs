@@ -6,6 +6,7 @@
 use crate::report::{plot_lines, Line, Plot};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use flexblock_partition::parse_dims;
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::schedule::MaxWork;
 use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, Summary};
@@ -33,16 +34,16 @@ pub struct TraceArgs {
 
     /// Cells tiling the volume box: N (N×N×N) or NXxNYxNZ. With a residency
     /// of one cell, 2 holds 1/8 of the volume in memory and 3 holds 1/27.
-    #[arg(long, value_name = "N|XxYxZ", default_value = "2")]
-    pub cells: String,
+    #[arg(long, value_name = "N|XxYxZ", default_value = "2", value_parser = cells_parser)]
+    pub cells: [u32; 3],
 
     /// Cells resident at once (the least recently used is evicted).
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub capacity: usize,
 
     /// Image size WxH (default: the scene's).
-    #[arg(long, value_name = "WxH")]
-    pub size: Option<String>,
+    #[arg(long, value_name = "WxH", value_parser = crate::render::size_parser)]
+    pub size: Option<(u32, u32)>,
 
     /// Directory for frame_NNN.exr (RGBA32F with metadata) and .png previews.
     #[arg(long, value_name = "DIR", default_value = "out/trace")]
@@ -73,36 +74,19 @@ pub struct TraceArgs {
     pub no_pass: bool,
 }
 
-fn parse_cells(s: &str) -> Result<[u32; 3]> {
-    let parts: Vec<&str> = s.split('x').collect();
-    let n: Vec<u32> = parts
-        .iter()
-        .map(|p| p.trim().parse::<u32>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--cells `{s}`: expected N or NXxNYxNZ"))?;
-    match n.as_slice() {
-        [a] if *a >= 1 => Ok([*a; 3]),
-        [a, b, c] if *a >= 1 && *b >= 1 && *c >= 1 => Ok([*a, *b, *c]),
-        _ => bail!("--cells `{s}`: expected N or NXxNYxNZ, each at least 1"),
+/// `N` (N×N×N cells) or `NXxNYxNZ` (as `--dims` is parsed).
+fn cells_parser(s: &str) -> Result<[u32; 3], String> {
+    match s.trim().parse::<u32>() {
+        Ok(n) if n >= 1 => Ok([n; 3]),
+        Ok(_) => Err("at least one cell per axis".into()),
+        Err(_) => parse_dims(s).map_err(|e| e.to_string()),
     }
-}
-
-fn parse_size(s: &str) -> Result<(u32, u32)> {
-    let (w, h) = s
-        .split_once('x')
-        .with_context(|| format!("--size `{s}`: expected WxH"))?;
-    let (w, h): (u32, u32) = (w.parse()?, h.parse()?);
-    if w == 0 || h == 0 || w > 8192 || h > 8192 {
-        bail!("--size `{s}`: width and height must be in 1..=8192");
-    }
-    Ok((w, h))
 }
 
 /// Runs `flexblock trace`.
 pub fn run(args: &TraceArgs) -> Result<()> {
     let mut world = World::load(&args.scene)?;
-    if let Some(s) = &args.size {
-        let (w, h) = parse_size(s)?;
+    if let Some((w, h)) = args.size {
         world.scene.image.width = w;
         world.scene.image.height = h;
     }
@@ -111,7 +95,7 @@ pub fn run(args: &TraceArgs) -> Result<()> {
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let cells = parse_cells(&args.cells)?;
+    let cells = args.cells;
     let grid = CellGrid::new(world.bounds, cells);
     let deg = args
         .orbit_deg

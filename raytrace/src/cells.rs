@@ -113,17 +113,18 @@ impl CellGrid {
         }
     }
 
-    /// Where a ray that starts outside the box enters it: the parameter and
-    /// the entry point snapped onto the entry face, so its owner is exact.
-    /// `None` when it misses the box or only touches it at a point.
-    pub fn entry(&self, ray: &Ray) -> Option<(f32, Vec3)> {
+    /// Where a ray that starts outside the box enters it: the entry and exit
+    /// parameters, and the entry point snapped onto the entry face, so its
+    /// owner is exact. `None` when it misses the box or only touches it at a
+    /// point.
+    pub fn entry(&self, ray: &Ray) -> Option<(f32, f32, Vec3)> {
         match self.bounds.clip(ray) {
             Some((t0, t1)) if t0 >= 0.0 && t0 < t1 => {
                 let mut p = ray.origin + t0 * ray.dir;
                 for a in 0..3 {
                     p[a] = p[a].clamp(self.bounds.lo[a], self.bounds.hi[a]);
                 }
-                Some((t0, p))
+                Some((t0, t1, p))
             }
             _ => None,
         }
@@ -168,7 +169,7 @@ impl CellGrid {
         // Outside at the start: enter the box if the ray reaches it.
         if self.place(p, ray.dir) == Place::Outside {
             match self.entry(ray) {
-                Some((t0, p0)) => {
+                Some((t0, _, p0)) => {
                     out.push((Place::Outside, t0));
                     (t, p) = (t0, p0);
                 }

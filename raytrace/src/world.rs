@@ -26,6 +26,8 @@ pub struct SceneVolume {
     pub tf: TransferFunction,
     /// Step, reference step and shading of its samples (the global step).
     pub settings: RaycastSettings,
+    /// The same without shading, for shadow rays (they only attenuate).
+    pub unshaded: RaycastSettings,
     /// Declared iso-surface value and its material.
     pub iso: Option<(f32, usize)>,
     /// Shadow rays from this volume's samples (opt-in, and only when a light
@@ -441,6 +443,10 @@ fn place_volume(
         data,
         tf,
         settings,
+        unshaded: RaycastSettings {
+            shading: None,
+            ..settings
+        },
         iso: spec
             .iso_surface
             .map(|v| (v, spec.iso_material.unwrap_or(0))),

@@ -116,22 +116,14 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
         }
         r.next_k += 1.0;
         let p = r.ray.origin + t * r.ray.dir;
+        let mut visible = false;
         for (i, v) in world.volumes.iter().enumerate() {
             if !inside(&v.bounds, p) {
                 r.prev[i] = f32::NAN;
                 continue;
             }
             let s = &v.settings;
-            let plain;
-            let settings = if shadow && s.shading.is_some() {
-                plain = crate::RaycastSettings {
-                    shading: None,
-                    ..*s
-                };
-                &plain
-            } else {
-                s
-            };
+            let settings = if shadow { &v.unshaded } else { s };
             let Some(c) = v
                 .data
                 .classify(p, r.ray.dir, &v.tf, settings, s.step / s.step_ref)
@@ -154,6 +146,7 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
             if c.alpha <= 0.0 {
                 continue;
             }
+            visible = true;
             let w = (1.0 - r.alpha) * c.alpha;
             if !shadow {
                 let emitted = w * Vec3::from(c.rgb);
@@ -168,7 +161,8 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
         if r.alpha >= r.alpha_stop {
             return March::Terminated;
         }
-        if world.skip_empty {
+        // A visible sample lies in a block that is not empty: no skip to try.
+        if world.skip_empty && !visible {
             skip_empty(world, r, t, p, end);
         }
     }
@@ -245,8 +239,17 @@ fn sample_shadows(
 /// Closed-box test with a tolerance of 10⁻⁵ of the box size, so samples a
 /// rounding error outside the box still count.
 pub(super) fn inside(b: &crate::Aabb, p: Vec3) -> bool {
+    let t = tolerant(b);
+    p.cmpge(t.lo).all() && p.cmple(t.hi).all()
+}
+
+/// `b` grown by the tolerance [`inside`] allows.
+pub(super) fn tolerant(b: &crate::Aabb) -> crate::Aabb {
     let tol = 1e-5 * (b.hi - b.lo).max_element();
-    p.cmpge(b.lo - tol).all() && p.cmple(b.hi + tol).all()
+    crate::Aabb {
+        lo: b.lo - tol,
+        hi: b.hi + tol,
+    }
 }
 
 /// The ray is done: adds what it carries to its pixel.
@@ -485,7 +488,7 @@ pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, ou
         Place::Outside => {
             if !r.entered && r.box_in < r.t_end {
                 r.entered = true;
-                if let Some((t0, p)) = grid.entry(&r.ray) {
+                if let Some((t0, _, p)) = grid.entry(&r.ray) {
                     if let Place::Cell(c) = grid.place(p, r.ray.dir) {
                         r.at = p;
                         r.t_at = t0;

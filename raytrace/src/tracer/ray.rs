@@ -134,7 +134,7 @@ impl TraceRay {
                 None => (f32::INFINITY, f32::NEG_INFINITY, true),
             },
             Place::Outside => match grid.entry(&ray) {
-                Some((t0, _)) => (t0, grid.bounds.clip(&ray).map_or(t0, |c| c.1), false),
+                Some((t0, t1, _)) => (t0, t1, false),
                 None => (f32::INFINITY, f32::NEG_INFINITY, true),
             },
         };

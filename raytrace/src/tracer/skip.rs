@@ -11,7 +11,7 @@
 //! a cell in which all its samples are empty without being queued there
 //! ([`pass_empty`]).
 
-use super::kernel::{inside, leave_cell};
+use super::kernel::{inside, leave_cell, tolerant};
 use super::ray::{RayKind, TraceRay};
 use crate::cells::{CellGrid, Place};
 use crate::world::{SceneVolume, World};
@@ -198,12 +198,4 @@ pub fn pass_empty(world: &World, grid: &CellGrid, r: &mut TraceRay, mut place: P
         place = next;
     }
     place
-}
-
-fn tolerant(b: &Aabb) -> Aabb {
-    let tol = 1e-5 * (b.hi - b.lo).max_element();
-    Aabb {
-        lo: b.lo - tol,
-        hi: b.hi + tol,
-    }
 }

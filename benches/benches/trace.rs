@@ -73,77 +73,68 @@ fn main() {
             world.pass_empty_cells = pass;
             let grid = CellGrid::new(world.bounds, [n; 3]);
             let tracer = QueueTracer::new(&world, grid, TraceOptions::default());
-            {
-                // The true optimum (A*), where the tree is small enough:
-                // 2³ cells at 3°.
-                let mut optimum: Vec<Option<u64>> = Vec::new();
-                let exact = n == 2 && pass && deg == 3.0;
-                let rows = trace_orbit(&tracer, frames, deg, false, |row, frame| {
-                    if exact && row.frame > 0 {
-                        let small = frame.tree.len() <= 150;
-                        optimum.push(
-                            small
-                                .then(|| optimal_fetches(&frame.tree, 1_000_000))
-                                .flatten(),
-                        );
-                    }
-                    Ok(())
-                })
-                .expect("trace");
-                let s = Summary::of(&rows);
-                let later = rows.iter().filter(|r| r.frame > 0);
-                let n_later = (rows.len().max(2) - 1) as f64;
-                let split = later.clone().map(|r| f64::from(r.split_peels)).sum::<f64>() / n_later;
-                let compl = later
-                    .clone()
-                    .map(|r| f64::from(r.completion_peels))
-                    .sum::<f64>()
-                    / n_later;
-                let left = later.map(|r| f64::from(r.leftover_picks)).sum::<f64>() / n_later;
-                println!(
-                    "{:<13} {:>5} {:>4} {:>5} {:>9.1} {:>9.1} {:>7.1} {:>+7.1}% {:>9.3} {:>9.0} {:>7.0} {:>6.2} {:>5.1}% {:>11} {:>5.1}",
-                    scene,
-                    format!("{n}³"),
-                    deg,
-                    if pass { "yes" } else { "no" },
-                    s.mean_fetches_max_work,
-                    s.mean_fetches_cell_tree,
-                    s.mean_fetch_bound,
-                    -100.0 * s.mean_reduction,
-                    1.0 + s.mean_over_bound,
-                    s.mean_rays,
-                    s.mean_tree_nodes,
-                    s.rays_per_second / 1e6,
-                    100.0 * s.tree_time_share,
-                    format!("{split:.1}/{compl:.1}"),
-                    left,
-                );
-                if exact {
-                    let solved: Vec<(u64, &FrameRow)> = optimum
-                        .iter()
-                        .zip(rows.iter().filter(|r| r.frame > 0))
-                        .filter_map(|(o, r)| o.map(|o| (o, r)))
-                        .collect();
-                    let k = solved.len().max(1) as f64;
-                    let mean = |f: &dyn Fn(&(u64, &FrameRow)) -> u64| {
-                        solved.iter().map(|x| f(x) as f64).sum::<f64>() / k
-                    };
-                    println!(
-                        "  optimum (A*) solved for {} of {} frames: bound {:.1}, optimum {:.1}, \
-                         cell-tree {:.1}, max-work {:.1} on those frames",
-                        solved.len(),
-                        optimum.len(),
-                        mean(&|x| x.1.fetch_bound),
-                        mean(&|x| x.0),
-                        mean(&|x| x.1.fetches_cell_tree),
-                        mean(&|x| x.1.fetches_max_work),
+            // The true optimum (A*), where the tree is small enough:
+            // 2³ cells at 3°.
+            let mut optimum: Vec<Option<u64>> = Vec::new();
+            let exact = n == 2 && pass && deg == 3.0;
+            let rows = trace_orbit(&tracer, frames, deg, false, |row, frame| {
+                if exact && row.frame > 0 {
+                    let small = frame.tree.len() <= 150;
+                    optimum.push(
+                        small
+                            .then(|| optimal_fetches(&frame.tree, 1_000_000))
+                            .flatten(),
                     );
                 }
-                results.push(serde_json::json!({
-                    "scene": scene, "cells": n, "deg_per_frame": deg, "pass_empty_cells": pass,
-                    "summary": s, "frames": rows, "optimum": optimum,
-                }));
+                Ok(())
+            })
+            .expect("trace");
+            let s = Summary::of(&rows);
+            println!(
+                "{:<13} {:>5} {:>4} {:>5} {:>9.1} {:>9.1} {:>7.1} {:>+7.1}% {:>9.3} {:>9.0} {:>7.0} {:>6.2} {:>5.1}% {:>11} {:>5.1}",
+                scene,
+                format!("{n}³"),
+                deg,
+                if pass { "yes" } else { "no" },
+                s.mean_fetches_max_work,
+                s.mean_fetches_cell_tree,
+                s.mean_fetch_bound,
+                -100.0 * s.mean_reduction,
+                1.0 + s.mean_over_bound,
+                s.mean_rays,
+                s.mean_tree_nodes,
+                s.rays_per_second / 1e6,
+                100.0 * s.tree_time_share,
+                format!("{:.1}/{:.1}", s.mean_split_peels, s.mean_completion_peels),
+                s.mean_leftover_picks,
+            );
+            if exact && optimum.iter().all(Option::is_none) {
+                println!("  optimum (A*): no frame's tree small enough (≤ 150 nodes) to solve");
+            } else if exact {
+                let solved: Vec<(u64, &FrameRow)> = optimum
+                    .iter()
+                    .zip(rows.iter().filter(|r| r.frame > 0))
+                    .filter_map(|(o, r)| o.map(|o| (o, r)))
+                    .collect();
+                let k = solved.len().max(1) as f64;
+                let mean = |f: &dyn Fn(&(u64, &FrameRow)) -> u64| {
+                    solved.iter().map(|x| f(x) as f64).sum::<f64>() / k
+                };
+                println!(
+                    "  optimum (A*) solved for {} of {} frames: bound {:.1}, optimum {:.1}, \
+                     cell-tree {:.1}, max-work {:.1} on those frames",
+                    solved.len(),
+                    optimum.len(),
+                    mean(&|x| x.1.fetch_bound),
+                    mean(&|x| x.0),
+                    mean(&|x| x.1.fetches_cell_tree),
+                    mean(&|x| x.1.fetches_max_work),
+                );
             }
+            results.push(serde_json::json!({
+                "scene": scene, "cells": n, "deg_per_frame": deg, "pass_empty_cells": pass,
+                "summary": s, "frames": rows, "optimum": optimum,
+            }));
         }
     }
     // Cell-tree building cost and the recursive tracer, frame 0, 2³ cells.

@@ -106,6 +106,9 @@ pub struct Summary {
     pub rays_per_second: f64,
     /// Share of tracing time spent building cell-trees.
     pub tree_time_share: f64,
+    pub mean_split_peels: f64,
+    pub mean_completion_peels: f64,
+    pub mean_leftover_picks: f64,
 }
 
 impl Summary {
@@ -137,6 +140,9 @@ impl Summary {
             mean_tree_nodes: mean(&|r| r.cell_tree_nodes as f64),
             rays_per_second: rays as f64 / seconds.max(1e-9),
             tree_time_share: tree / seconds.max(1e-9),
+            mean_split_peels: mean(&|r| f64::from(r.split_peels)),
+            mean_completion_peels: mean(&|r| f64::from(r.completion_peels)),
+            mean_leftover_picks: mean(&|r| f64::from(r.leftover_picks)),
         }
     }
 

@@ -37,6 +37,14 @@ impl Aabb {
         }
         (t0 <= t1).then_some((t0, t1))
     }
+
+    /// The smallest box holding both.
+    pub fn union(&self, other: &Aabb) -> Aabb {
+        Aabb {
+            lo: self.lo.min(other.lo),
+            hi: self.hi.max(other.hi),
+        }
+    }
 }
 
 /// The world placement of a voxel grid (ALGORITHMS.md §9): voxel `(i, j, k)`

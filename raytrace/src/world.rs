@@ -153,7 +153,6 @@ pub struct World {
     pub scene: SceneFile,
     pub volumes: Vec<SceneVolume>,
     pub objects: Vec<Object>,
-    pub materials: Vec<MaterialSpec>,
     pub lights: Vec<Light>,
     /// The box the cells tile: the union of the volumes' boxes (a unit box
     /// at the origin when there is no volume).
@@ -214,10 +213,7 @@ impl World {
         let bounds = volumes
             .iter()
             .map(|v| v.bounds)
-            .reduce(|a, b| Aabb {
-                lo: a.lo.min(b.lo),
-                hi: a.hi.max(b.hi),
-            })
+            .reduce(|a, b| a.union(&b))
             .unwrap_or(Aabb {
                 lo: Vec3::splat(-0.5),
                 hi: Vec3::splat(0.5),
@@ -255,7 +251,6 @@ impl World {
             scene: scene.clone(),
             volumes,
             objects,
-            materials: scene.materials.clone(),
             lights: scene.lights.iter().map(|&spec| Light { spec }).collect(),
             bounds,
             step,
@@ -292,6 +287,11 @@ impl World {
         }
     }
 
+    /// Material `i` of the scene (indices are checked when it is parsed).
+    pub fn material(&self, i: usize) -> &MaterialSpec {
+        &self.scene.materials[i]
+    }
+
     /// The nearest hit of `ray` with any primitive (`t > 0`).
     pub fn nearest_hit(&self, ray: &Ray) -> Option<ObjectHit> {
         let mut best: Option<ObjectHit> = None;
@@ -322,7 +322,9 @@ impl World {
             if h.hit.t >= left {
                 return factor;
             }
-            factor *= self.materials[self.objects[h.object as usize].material].transmit;
+            factor *= self
+                .material(self.objects[h.object as usize].material)
+                .transmit;
             if factor <= 0.0 {
                 return 0.0;
             }

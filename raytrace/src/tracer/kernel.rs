@@ -302,7 +302,7 @@ struct Surface {
 /// The ray ends on a surface: finish it and spawn its secondary rays.
 fn shade(world: &World, grid: &CellGrid, r: &TraceRay, s: &Surface, out: &mut Out) {
     finish(world, r, false, true, out);
-    let m = &world.materials[s.material];
+    let m = world.material(s.material);
     let e = world.effects;
     let img = &world.scene.image;
     let w = r.weight * (1.0 - r.alpha);
@@ -422,7 +422,7 @@ pub fn settle(
                 -r.ray.dir
             };
             let material = v.iso.map_or(0, |x| x.1);
-            let ior = world.materials[material].ior;
+            let ior = world.material(material).ior;
             let (n1, n2) = if entering { (1.0, ior) } else { (ior, 1.0) };
             shade(
                 world,
@@ -446,7 +446,7 @@ pub fn settle(
             }
             let o = &world.objects[r.hit as usize];
             let p = r.ray.origin + r.t_end * r.ray.dir;
-            let ior = world.materials[o.material].ior;
+            let ior = world.material(o.material).ior;
             let (n1, n2) = if !o.shape.is_closed() {
                 (1.0, 1.0)
             } else if o.shape.contains(r.ray.origin) {

@@ -9,11 +9,14 @@
 //! Extents everywhere are half-open voxel boxes, [`Box3`].
 //!
 //! Later stages (region growing, the cropped-slice store, slab projections,
-//! bricks, partitioners and the flex-block tree) extend this crate.
+//! bricks, partitioners and the flex-block tree) extend this crate. The
+//! renderer reads bricks through one [`BrickSource`] (a store or an
+//! in-memory volume), see [`bricksrc`].
 
 mod blocks;
 mod box3;
 mod bricks;
+pub mod bricksrc;
 mod error;
 pub mod formats;
 pub mod grow;
@@ -31,6 +34,7 @@ mod voxel;
 pub use blocks::{Block, BlockGroup, Blocks};
 pub use box3::Box3;
 pub use bricks::{octant_order, BaseBrick, BrickBuilder};
+pub use bricksrc::{BlockRanges, BrickLayout, BrickSource, Range, VolumeBricks};
 pub use error::{Error, Result};
 pub use source::{parse_dims, parse_spacing, RawLayout, RawSource, SliceSource};
 pub use sps::{SlabBuilder, SlabProjection};

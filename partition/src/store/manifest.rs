@@ -6,8 +6,28 @@ use serde::{Deserialize, Serialize};
 
 /// The `format` field of every manifest.
 pub const FORMAT: &str = "flexblock-store";
-/// The manifest version this code writes and reads.
-pub const VERSION: u32 = 1;
+/// The manifest version this code writes. Version 1 (no brick records, no
+/// block ranges) still opens; its bricks are cut from the cropped slices.
+pub const VERSION: u32 = 2;
+/// The oldest manifest version this code reads.
+pub const MIN_VERSION: u32 = 1;
+
+/// One brick record in `bricks.bin` (store version 2): tile `tile`'s
+/// payload plus apron, `BrickLayout::record_bytes` long.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BrickRecord {
+    pub tile: [u32; 3],
+    pub offset: u64,
+    pub crc32: u32,
+}
+
+/// Where the block ranges of the records' tiles are: `ranges.bin`, in
+/// record order (see `BlockRanges::to_bytes`).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RangesEntry {
+    pub len: u64,
+    pub crc32: u32,
+}
 
 /// One stored piece: a rectangle of slice `z`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,4 +82,11 @@ pub struct Manifest {
     /// Blocks (regions per slab) and block groups (§3).
     #[serde(default)]
     pub blocks: Blocks,
+    /// Brick records (version 2; empty in version 1, or when the brick size
+    /// is not a multiple of 8 and the store cannot be rendered).
+    #[serde(default)]
+    pub records: Vec<BrickRecord>,
+    /// The block ranges of the records' tiles (version 2).
+    #[serde(default)]
+    pub ranges: Option<RangesEntry>,
 }

@@ -1,22 +1,29 @@
 //! The cropped-slice store (ALGORITHMS.md §4): a directory holding
 //! `pieces.bin` (each piece: a slice rectangle's masked voxel values,
-//! little-endian, then its mask bits), `sps.bin` (slab-projection counts)
-//! and `manifest.json` (versioned: dimensions, voxel type, spacing, every
-//! piece's slice, rectangle, offset, length and CRC-32, the slabs and the
-//! base bricks).
+//! little-endian, then its mask bits), `sps.bin` (slab-projection counts),
+//! from version 2 `bricks.bin` (one record per tile that can hold data:
+//! payload plus an apron of 2, see `bricksrc`) and `ranges.bin` (min/max of
+//! every 8³ block of those tiles), and `manifest.json` (versioned:
+//! dimensions, voxel type, spacing, every piece's slice, rectangle, offset,
+//! length and CRC-32, the slabs, the base bricks, the brick records with
+//! their CRC-32 and the ranges' CRC-32).
 //!
 //! Crash safety: the writer deletes `manifest.json` before anything else and
 //! writes it last, by atomic rename after the data is synced; a store
 //! without a manifest opens as incomplete, whatever else is there. Opening
 //! verifies every piece and names the first bad one.
 
+mod bricks;
 mod crop;
 mod manifest;
 mod reader;
 mod writer;
 
+pub use bricks::StoreBricks;
 pub use crop::{crop_rects, Rect, MAX_REGIONS};
-pub use manifest::{Manifest, Piece, SlabEntry, StoreStats, FORMAT, VERSION};
+pub use manifest::{
+    BrickRecord, Manifest, Piece, RangesEntry, SlabEntry, StoreStats, FORMAT, MIN_VERSION, VERSION,
+};
 pub use reader::Store;
 pub use writer::StoreWriter;
 

@@ -1,7 +1,7 @@
 //! Opening a store: the manifest, then a full verification of every piece
 //! and slab against its checksum.
 
-use super::{Manifest, FORMAT, VERSION};
+use super::{Manifest, FORMAT, MIN_VERSION, VERSION};
 use crate::source::decode;
 use crate::{Endian, Error, Result, SlabProjection, VoxelData};
 use std::fs::File;
@@ -16,9 +16,17 @@ pub struct Store {
 }
 
 impl Store {
-    /// Opens `dir` and verifies every piece and slab (CRC-32). Errors name
-    /// the store and the first bad piece.
+    /// Opens `dir` and verifies every piece, slab and brick record
+    /// (CRC-32). Errors name the store and the first bad piece.
     pub fn open(dir: &Path) -> Result<Self> {
+        let store = Self::open_manifest(dir)?;
+        store.verify()?;
+        Ok(store)
+    }
+
+    /// Opens `dir`'s manifest without reading the data: what rendering
+    /// does, verifying each brick's checksum when it is first read instead.
+    pub fn open_manifest(dir: &Path) -> Result<Self> {
         let mpath = dir.join("manifest.json");
         if !dir.is_dir() {
             return Err(Error::Invalid(format!(
@@ -38,20 +46,31 @@ impl Store {
         };
         let manifest: Manifest = serde_json::from_str(&text)
             .map_err(|e| Error::Invalid(format!("{}: bad manifest: {e}", mpath.display())))?;
-        if manifest.format != FORMAT || manifest.version != VERSION {
+        if manifest.format != FORMAT || !(MIN_VERSION..=VERSION).contains(&manifest.version) {
             return Err(Error::Invalid(format!(
-                "{}: format `{}` version {} (this flexblock reads `{FORMAT}` version {VERSION})",
+                "{}: format `{}` version {} (this flexblock reads `{FORMAT}` versions {MIN_VERSION} to {VERSION})",
                 mpath.display(),
                 manifest.format,
                 manifest.version
             )));
         }
-        let store = Self {
+        Ok(Self {
             dir: dir.to_path_buf(),
             manifest,
-        };
-        store.verify()?;
-        Ok(store)
+        })
+    }
+
+    /// A store from its parts, for the writer (nothing is checked).
+    pub(super) fn from_parts(dir: &Path, manifest: Manifest) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            manifest,
+        }
+    }
+
+    /// The store's directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     /// Checks file sizes and every checksum; names the first bad piece.
@@ -92,10 +111,10 @@ impl Store {
                 )));
             }
         }
-        Ok(())
+        super::bricks::verify_records(self)
     }
 
-    fn bad_piece(&self, i: usize, what: &str) -> Error {
+    pub(super) fn bad_piece(&self, i: usize, what: &str) -> Error {
         let p = &self.manifest.pieces[i];
         let r = p.rect;
         Error::Invalid(format!(
@@ -142,31 +161,52 @@ impl Store {
     /// Slice `z` rebuilt from its pieces: values (0 outside the region) and
     /// the mask.
     pub fn read_slice(&self, z: u32) -> Result<(VoxelData, Vec<bool>)> {
+        let (bytes, mask) = self.read_slice_parts(z, true)?;
+        Ok((decode(&bytes, self.manifest.voxel, Endian::Little), mask))
+    }
+
+    /// Slice `z`'s values as little-endian bytes (0 outside the region).
+    pub fn read_slice_bytes(&self, z: u32) -> Result<Vec<u8>> {
+        Ok(self.read_slice_parts(z, false)?.0)
+    }
+
+    fn read_slice_parts(&self, z: u32, with_mask: bool) -> Result<(Vec<u8>, Vec<bool>)> {
         let [nx, ny, _] = self.manifest.dims;
-        let t = self.manifest.voxel;
-        let bpv = t.bytes();
+        let bpv = self.manifest.voxel.bytes();
         let mut bytes = vec![0u8; nx as usize * ny as usize * bpv];
-        let mut mask = vec![false; nx as usize * ny as usize];
+        let mut mask = vec![
+            false;
+            if with_mask {
+                nx as usize * ny as usize
+            } else {
+                0
+            }
+        ];
         let path = self.dir.join("pieces.bin");
         let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let mut buf = Vec::new();
         for p in self.manifest.pieces.iter().filter(|p| p.z == z) {
-            let mut buf = vec![0u8; p.len as usize];
+            buf.resize(p.len as usize, 0);
             f.seek(SeekFrom::Start(p.offset))
                 .and_then(|_| f.read_exact(&mut buf))
                 .map_err(|e| Error::io(&path, e))?;
             let r = p.rect;
-            let area = r.area() as usize;
+            let (w, area) = ((r.x1 - r.x0) as usize, r.area() as usize);
             let (vals, bits) = buf.split_at(area * bpv);
-            let mut k = 0;
-            for y in r.y0..r.y1 {
-                for x in r.x0..r.x1 {
-                    let i = (y * nx + x) as usize;
-                    bytes[i * bpv..(i + 1) * bpv].copy_from_slice(&vals[k * bpv..(k + 1) * bpv]);
-                    mask[i] = bits[k / 8] >> (k % 8) & 1 == 1;
-                    k += 1;
+            for (k, y) in (r.y0..r.y1).enumerate() {
+                let at = (y as usize * nx as usize + r.x0 as usize) * bpv;
+                bytes[at..at + w * bpv].copy_from_slice(&vals[k * w * bpv..(k + 1) * w * bpv]);
+            }
+            if with_mask {
+                let mut k = 0;
+                for y in r.y0..r.y1 {
+                    for x in r.x0..r.x1 {
+                        mask[(y * nx + x) as usize] = bits[k / 8] >> (k % 8) & 1 == 1;
+                        k += 1;
+                    }
                 }
             }
         }
-        Ok((decode(&bytes, t, Endian::Little), mask))
+        Ok((bytes, mask))
     }
 }

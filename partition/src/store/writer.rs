@@ -64,6 +64,8 @@ impl StoreWriter {
                 slabs: Vec::new(),
                 bricks: Vec::new(),
                 blocks: Default::default(),
+                records: Vec::new(),
+                ranges: None,
             },
             fail_after: None,
         })
@@ -132,8 +134,10 @@ impl StoreWriter {
         self.manifest.blocks = blocks;
     }
 
-    /// Syncs the data, writes the slabs and bricks, and publishes the
-    /// manifest by atomic rename. Returns it.
+    /// Syncs the data, writes the slabs, the base bricks, the brick records
+    /// and their block ranges (cut from the pieces just written, one tile
+    /// layer of slices in memory), and publishes the manifest by atomic
+    /// rename. Returns it.
     pub fn finish(mut self, slabs: &[SlabProjection], bricks: Vec<BaseBrick>) -> Result<Manifest> {
         let pieces_path = self.dir.join("pieces.bin");
         self.pieces
@@ -165,6 +169,8 @@ impl StoreWriter {
             .map_err(|e| Error::io(&sps_path, e))?;
         self.manifest.bricks = bricks;
         self.manifest.stats.stored_bytes = self.offset;
+        let partial = super::Store::from_parts(&self.dir, self.manifest.clone());
+        super::bricks::write_records(&partial, &mut self.manifest)?;
         let text =
             serde_json::to_string(&self.manifest).map_err(|e| Error::Invalid(e.to_string()))?;
         let tmp = self.dir.join("manifest.json.tmp");

@@ -1,0 +1,407 @@
+//! Bricks out of a store (ALGORITHMS.md §12). Version 2 keeps one record
+//! per tile that can hold data in `bricks.bin`, so a brick is one read, and
+//! the block ranges in `ranges.bin`; `prep` cuts both from the cropped
+//! slices it has just written, one tile layer at a time. A version-1 store
+//! still renders: bricks are cut from the pieces row by row (cost in
+//! proportion to the brick), and its ranges are computed once and cached
+//! beside the store in `ranges.cache`.
+//!
+//! Rendering opens a store without reading its data; each record's (or, in
+//! version 1, each piece's) checksum is verified when it is first read.
+
+use super::{BrickRecord, Manifest, RangesEntry, Store};
+use crate::bricksrc::{cut_layers, data_tiles, fill_record, BlockRanges, BrickLayout, BrickSource};
+use crate::{Error, Result};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The store's brick layout, or why it has none.
+pub(super) fn layout_of(m: &Manifest) -> Result<BrickLayout> {
+    BrickLayout::new(m.dims, m.voxel, m.spacing, m.brick_size)
+}
+
+/// Writes `bricks.bin` and `ranges.bin` for the store in `dir` whose pieces
+/// are complete, and records them in `manifest` (synced before return).
+/// Stores whose brick size is not a multiple of 8 get no records.
+pub(super) fn write_records(store: &Store, manifest: &mut Manifest) -> Result<()> {
+    let Ok(layout) = layout_of(manifest) else {
+        return Ok(());
+    };
+    let dir = store.dir();
+    let path = dir.join("bricks.bin");
+    let mut out = BufWriter::with_capacity(
+        1 << 20,
+        File::create(&path).map_err(|e| Error::io(&path, e))?,
+    );
+    let mut ranges = BlockRanges::new(layout);
+    let mut records = Vec::new();
+    let mut offset = 0u64;
+    cut_layers(
+        &layout,
+        &data_tiles(&layout, &manifest.bricks),
+        |z| store.read_slice_bytes(z),
+        |b| {
+            out.write_all(b.record).map_err(|e| Error::io(&path, e))?;
+            records.push(BrickRecord {
+                tile: b.tile,
+                offset,
+                crc32: crc32fast::hash(b.record),
+            });
+            offset += b.record.len() as u64;
+            ranges.insert(b.tile, b.ranges)
+        },
+    )?;
+    out.flush().map_err(|e| Error::io(&path, e))?;
+    out.get_ref().sync_all().map_err(|e| Error::io(&path, e))?;
+    let bytes = ranges.to_bytes();
+    let rpath = dir.join("ranges.bin");
+    let mut f = File::create(&rpath).map_err(|e| Error::io(&rpath, e))?;
+    f.write_all(&bytes)
+        .and_then(|()| f.sync_all())
+        .map_err(|e| Error::io(&rpath, e))?;
+    manifest.records = records;
+    manifest.ranges = Some(RangesEntry {
+        len: bytes.len() as u64,
+        crc32: crc32fast::hash(&bytes),
+    });
+    Ok(())
+}
+
+/// Checks `bricks.bin` and `ranges.bin` against the manifest (version 2).
+pub(super) fn verify_records(store: &Store) -> Result<()> {
+    let m = &store.manifest;
+    if m.records.is_empty() {
+        return Ok(());
+    }
+    let layout = layout_of(m)?;
+    let bricks = StoreBricks::records_file(store, &layout)?;
+    let mut buf = vec![0u8; layout.record_bytes()];
+    for (i, r) in m.records.iter().enumerate() {
+        read_record(&bricks, r, i, &mut buf)?;
+    }
+    read_ranges(store, &layout).map(|_| ())
+}
+
+fn read_record(f: &(File, PathBuf), r: &BrickRecord, i: usize, buf: &mut [u8]) -> Result<()> {
+    f.0.read_exact_at(buf, r.offset)
+        .map_err(|e| Error::io(&f.1, e))?;
+    if crc32fast::hash(buf) != r.crc32 {
+        return Err(Error::Invalid(format!(
+            "{}: brick record {i} (tile {:?}, offset {}): checksum mismatch",
+            f.1.display(),
+            r.tile,
+            r.offset
+        )));
+    }
+    Ok(())
+}
+
+fn read_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
+    let m = &store.manifest;
+    let path = store.dir().join("ranges.bin");
+    let entry = m.ranges.as_ref().ok_or_else(|| {
+        Error::Invalid(format!(
+            "{}: manifest lists no block ranges",
+            path.display()
+        ))
+    })?;
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    if bytes.len() as u64 != entry.len || crc32fast::hash(&bytes) != entry.crc32 {
+        return Err(Error::Invalid(format!(
+            "{}: {} bytes, checksum {:08x}; the manifest lists {} bytes, {:08x}",
+            path.display(),
+            bytes.len(),
+            crc32fast::hash(&bytes),
+            entry.len,
+            entry.crc32
+        )));
+    }
+    let tiles: Vec<[u32; 3]> = m.records.iter().map(|r| r.tile).collect();
+    BlockRanges::from_bytes(*layout, &tiles, &bytes)
+        .map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))
+}
+
+/// A store served as bricks.
+#[derive(Debug)]
+pub struct StoreBricks {
+    store: Store,
+    layout: BrickLayout,
+    ranges: BlockRanges,
+    kind: Kind,
+}
+
+#[derive(Debug)]
+enum Kind {
+    /// Version 2: record index per tile (u32::MAX: none) and first-read flags.
+    Records {
+        file: (File, PathBuf),
+        by_tile: Vec<u32>,
+        verified: Vec<AtomicBool>,
+    },
+    /// Version 1: pieces per slice and first-read flags per piece.
+    Rows {
+        file: (File, PathBuf),
+        by_z: Vec<Vec<usize>>,
+        verified: Vec<AtomicBool>,
+    },
+}
+
+impl StoreBricks {
+    /// Opens the store in `dir` for rendering (manifest and sizes checked,
+    /// data verified as it is first read). A version-1 store's ranges come
+    /// from `ranges.cache`, computed now (one pass over the pieces) when
+    /// missing or stale.
+    pub fn open(dir: &Path) -> Result<Self> {
+        let store = Store::open_manifest(dir)?;
+        let m = &store.manifest;
+        let layout = layout_of(m).map_err(|e| {
+            Error::Invalid(format!(
+                "{}: bricks of {}³ cannot be rendered ({e}); run prep with --brick 64",
+                dir.display(),
+                m.brick_size
+            ))
+        })?;
+        let (ranges, kind) = if m.version >= 2 && m.ranges.is_some() {
+            let file = Self::records_file(&store, &layout)?;
+            let mut by_tile = vec![u32::MAX; layout.tile_count()];
+            for (i, r) in m.records.iter().enumerate() {
+                if (0..3).any(|a| r.tile[a] >= layout.tiles()[a]) {
+                    return Err(Error::Invalid(format!(
+                        "{}: brick record {i}: tile {:?} outside the grid {:?}",
+                        dir.join("manifest.json").display(),
+                        r.tile,
+                        layout.tiles()
+                    )));
+                }
+                by_tile[layout.tile_index(r.tile)] = i as u32;
+            }
+            let verified = m.records.iter().map(|_| AtomicBool::new(false)).collect();
+            (
+                read_ranges(&store, &layout)?,
+                Kind::Records {
+                    file,
+                    by_tile,
+                    verified,
+                },
+            )
+        } else {
+            let path = dir.join("pieces.bin");
+            let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+            let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
+            let bpv = m.voxel.bytes() as u64;
+            let mut by_z = vec![Vec::new(); m.dims[2] as usize];
+            for (i, p) in m.pieces.iter().enumerate() {
+                let r = p.rect;
+                let area = r.area();
+                if p.z >= m.dims[2]
+                    || r.x1 > m.dims[0]
+                    || r.y1 > m.dims[1]
+                    || p.len != area * bpv + area.div_ceil(8)
+                    || p.offset.checked_add(p.len).is_none_or(|end| end > size)
+                {
+                    return Err(
+                        store.bad_piece(i, "rectangle, length or offset does not fit the store")
+                    );
+                }
+                by_z[p.z as usize].push(i);
+            }
+            let verified = m.pieces.iter().map(|_| AtomicBool::new(false)).collect();
+            (
+                v1_ranges(&store, &layout)?,
+                Kind::Rows {
+                    file: (f, path),
+                    by_z,
+                    verified,
+                },
+            )
+        };
+        Ok(Self {
+            store,
+            layout,
+            ranges,
+            kind,
+        })
+    }
+
+    fn records_file(store: &Store, layout: &BrickLayout) -> Result<(File, PathBuf)> {
+        let path = store.dir().join("bricks.bin");
+        let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
+        let need = store.manifest.records.len() as u64 * layout.record_bytes() as u64;
+        if size != need {
+            return Err(Error::FileSize {
+                path,
+                what: format!("{} brick records", store.manifest.records.len()),
+                expected: need,
+                actual: size,
+            });
+        }
+        Ok((f, path))
+    }
+
+    /// The store's manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.store.manifest
+    }
+
+    /// True when bricks are single records (version 2).
+    pub fn has_records(&self) -> bool {
+        matches!(self.kind, Kind::Records { .. })
+    }
+}
+
+impl BrickSource for StoreBricks {
+    fn layout(&self) -> &BrickLayout {
+        &self.layout
+    }
+
+    fn ranges(&self) -> &BlockRanges {
+        &self.ranges
+    }
+
+    fn read_brick(&self, t: [u32; 3], out: &mut [u8]) -> Result<()> {
+        match &self.kind {
+            Kind::Records {
+                file,
+                by_tile,
+                verified,
+            } => {
+                let i = by_tile[self.layout.tile_index(t)];
+                if i == u32::MAX {
+                    // No record: the tile and its apron hold only 0.
+                    out.fill(0);
+                    return Ok(());
+                }
+                let r = &self.store.manifest.records[i as usize];
+                if verified[i as usize].load(Ordering::Acquire) {
+                    return file
+                        .0
+                        .read_exact_at(out, r.offset)
+                        .map_err(|e| Error::io(&file.1, e));
+                }
+                read_record(file, r, i as usize, out)?;
+                verified[i as usize].store(true, Ordering::Release);
+                Ok(())
+            }
+            Kind::Rows {
+                file,
+                by_z,
+                verified,
+            } => {
+                let m = &self.store.manifest;
+                let bpv = m.voxel.bytes();
+                fill_record(&self.layout, t, out, |x0, x1, y, z, line| {
+                    line.fill(0);
+                    for &i in &by_z[z as usize] {
+                        let p = &m.pieces[i];
+                        let r = p.rect;
+                        let (a, b) = (x0.max(r.x0), x1.min(r.x1));
+                        if y < r.y0 || y >= r.y1 || a >= b {
+                            continue;
+                        }
+                        if !verified[i].load(Ordering::Acquire) {
+                            let mut whole = vec![0u8; p.len as usize];
+                            file.0
+                                .read_exact_at(&mut whole, p.offset)
+                                .map_err(|e| Error::io(&file.1, e))?;
+                            if crc32fast::hash(&whole) != p.crc32 {
+                                return Err(self.store.bad_piece(i, "checksum mismatch"));
+                            }
+                            verified[i].store(true, Ordering::Release);
+                        }
+                        let w = u64::from(r.x1 - r.x0);
+                        let at =
+                            p.offset + (u64::from(y - r.y0) * w + u64::from(a - r.x0)) * bpv as u64;
+                        let dst = &mut line[(a - x0) as usize * bpv..(b - x0) as usize * bpv];
+                        file.0
+                            .read_exact_at(dst, at)
+                            .map_err(|e| Error::io(&file.1, e))?;
+                    }
+                    Ok(())
+                })
+            }
+        }
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "store {} (version {})",
+            self.store.dir().display(),
+            self.store.manifest.version
+        )
+    }
+}
+
+const CACHE_MAGIC: &[u8; 8] = b"FBRCACH1";
+
+/// A version-1 store's ranges: from `ranges.cache` when it matches the
+/// manifest, else computed (one pass over the pieces) and cached. A store
+/// on read-only media keeps them in memory only.
+fn v1_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
+    let mpath = store.dir().join("manifest.json");
+    let key = crc32fast::hash(&std::fs::read(&mpath).map_err(|e| Error::io(&mpath, e))?);
+    let path = store.dir().join("ranges.cache");
+    if let Ok(bytes) = std::fs::read(&path) {
+        if let Some(r) = parse_cache(&bytes, key, layout) {
+            return Ok(r);
+        }
+        log::warn!("{}: stale or damaged, recomputing", path.display());
+    }
+    let mut ranges = BlockRanges::new(*layout);
+    cut_layers(
+        layout,
+        &data_tiles(layout, &store.manifest.bricks),
+        |z| store.read_slice_bytes(z),
+        |b| ranges.insert(b.tile, b.ranges),
+    )?;
+    let mut bytes = CACHE_MAGIC.to_vec();
+    bytes.extend_from_slice(&key.to_le_bytes());
+    bytes.extend_from_slice(&(ranges.data_tiles().len() as u64).to_le_bytes());
+    for t in ranges.data_tiles() {
+        for v in t {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    bytes.extend_from_slice(&ranges.to_bytes());
+    let crc = crc32fast::hash(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    let tmp = store.dir().join("ranges.cache.tmp");
+    if std::fs::write(&tmp, &bytes)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .is_err()
+    {
+        let _ = std::fs::remove_file(&tmp);
+        log::info!(
+            "{}: cannot write the range cache; keeping it in memory",
+            path.display()
+        );
+    }
+    Ok(ranges)
+}
+
+fn parse_cache(bytes: &[u8], key: u32, layout: &BrickLayout) -> Option<BlockRanges> {
+    let (body, crc) = bytes.split_at(bytes.len().checked_sub(4)?);
+    if crc32fast::hash(body) != u32::from_le_bytes(crc.try_into().ok()?) {
+        return None;
+    }
+    let (magic, rest) = body.split_at_checked(8)?;
+    let (k, rest) = rest.split_at_checked(4)?;
+    let (n, rest) = rest.split_at_checked(8)?;
+    if magic != CACHE_MAGIC || u32::from_le_bytes(k.try_into().ok()?) != key {
+        return None;
+    }
+    let n = usize::try_from(u64::from_le_bytes(n.try_into().ok()?)).ok()?;
+    let (tiles, ranges) = rest.split_at_checked(n.checked_mul(12)?)?;
+    let tiles: Vec<[u32; 3]> = tiles
+        .chunks_exact(12)
+        .map(|c| {
+            std::array::from_fn(|a| {
+                u32::from_le_bytes([c[4 * a], c[4 * a + 1], c[4 * a + 2], c[4 * a + 3]])
+            })
+        })
+        .collect();
+    BlockRanges::from_bytes(*layout, &tiles, ranges).ok()
+}

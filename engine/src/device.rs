@@ -82,6 +82,13 @@ pub struct DeviceInfo {
     pub max_image_dimension_3d: u32,
     pub max_image_dimension_2d: u32,
     pub max_storage_buffer_range: u32,
+    pub min_storage_buffer_offset_alignment: u64,
+    /// Largest single allocation (`maxMemoryAllocationSize`).
+    pub max_allocation: u64,
+    /// Size of the largest device-local heap.
+    pub device_local_heap: u64,
+    /// True when device-local memory is also host-visible (unified memory).
+    pub unified_memory: bool,
     pub validation: bool,
 }
 
@@ -238,6 +245,26 @@ impl Device {
         let timeline = unsafe { raw.create_semaphore(&sem_info, None) }.vk("vkCreateSemaphore")?;
         let debug_device = validation.then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
         let l = &props.limits;
+        let mut m3 = vk::PhysicalDeviceMaintenance3Properties::default();
+        let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut m3);
+        // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
+        unsafe { instance.get_physical_device_properties2(c.physical, &mut p2) };
+        let max_allocation = m3.max_memory_allocation_size;
+        let mem = unsafe { instance.get_physical_device_memory_properties(c.physical) };
+        let heaps = &mem.memory_heaps[..mem.memory_heap_count as usize];
+        let device_local_heap = heaps
+            .iter()
+            .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+            .map(|h| h.size)
+            .max()
+            .unwrap_or(0);
+        let unified_memory = mem.memory_types[..mem.memory_type_count as usize]
+            .iter()
+            .any(|t| {
+                t.property_flags.contains(
+                    vk::MemoryPropertyFlags::DEVICE_LOCAL | vk::MemoryPropertyFlags::HOST_VISIBLE,
+                ) && heaps[t.heap_index as usize].size == device_local_heap
+            });
         let info = DeviceInfo {
             name: c.name,
             kind: crate::conv::device_type_name(c.kind),
@@ -251,6 +278,10 @@ impl Device {
             max_image_dimension_3d: l.max_image_dimension3_d,
             max_image_dimension_2d: l.max_image_dimension2_d,
             max_storage_buffer_range: l.max_storage_buffer_range,
+            min_storage_buffer_offset_alignment: l.min_storage_buffer_offset_alignment,
+            max_allocation,
+            device_local_heap,
+            unified_memory,
             validation,
         };
         log::info!(
@@ -540,18 +571,26 @@ fn create_instance(
         vec![]
     };
     let exts: Vec<*const c_char> = if validation {
-        vec![ash::ext::debug_utils::NAME.as_ptr()]
+        vec![
+            ash::ext::debug_utils::NAME.as_ptr(),
+            ash::ext::validation_features::NAME.as_ptr(),
+        ]
     } else {
         vec![]
     };
     // Messages during instance creation and destruction go to the same log.
     let mut during = messenger_info(messages);
+    // Synchronization validation sees hazards within and (with the layer's
+    // QueueSubmit check, VK_LAYER_ENABLES=...QUEUE_SUBMIT) between command
+    // buffers; never host writes (ALGORITHMS.md §12).
+    let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+    let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
     let mut info = vk::InstanceCreateInfo::default()
         .application_info(&app)
         .enabled_layer_names(&layers)
         .enabled_extension_names(&exts);
     if validation {
-        info = info.push_next(&mut during);
+        info = info.push_next(&mut during).push_next(&mut features);
     }
     // SAFETY: valid create info; pointers live until the call returns.
     unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")

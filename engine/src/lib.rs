@@ -7,13 +7,18 @@
 //! explicitly or after a submission. A [`GpuVolume`] is a volume from
 //! `partition` in a 3D texture; the [`RaycastPass`] renders it with the
 //! math of `raytrace`'s reference integrator, timed by the [`Profiler`];
-//! the [`Renderer`] turns one [`Frame`] into a `raytrace::Image`.
+//! the [`Renderer`] turns one [`Frame`] into a `raytrace::Image`. That
+//! single-texture path is the test oracle; volumes are rendered from
+//! bricks by the [`BrickRenderer`] ([`bricks`]): a bounded device pool fed
+//! from a `partition::BrickSource`, one ray-cast pass per batch of bricks
+//! in visibility order, empty space skipped.
 //! `ash` and `gpu_allocator` are re-exported so every crate uses the same
 //! versions.
 
 pub use ash;
 pub use gpu_allocator;
 
+pub mod bricks;
 pub mod conv;
 mod debug;
 mod device;
@@ -23,8 +28,10 @@ mod pipeline;
 mod profiler;
 mod raycast;
 mod renderer;
+pub mod sync;
 mod volume;
 
+pub use bricks::{BrickOptions, BrickPool, BrickRenderer, FrameStats};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, Validation};
 pub use error::{Error, Result};

@@ -220,6 +220,31 @@ impl Device {
         })
     }
 
+    /// Bytes of memory an image of `desc` would take (tiling and alignment
+    /// included), asked of the driver with a throwaway image.
+    pub fn image_memory_size(&self, desc: &ImageDesc) -> Result<u64> {
+        let info = vk::ImageCreateInfo::default()
+            .image_type(desc.ty)
+            .format(desc.format)
+            .extent(vk::Extent3D {
+                width: desc.extent[0],
+                height: desc.extent[1],
+                depth: desc.extent[2],
+            })
+            .mip_levels(1)
+            .array_layers(1)
+            .samples(vk::SampleCountFlags::TYPE_1)
+            .tiling(vk::ImageTiling::OPTIMAL)
+            .usage(desc.usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE)
+            .initial_layout(vk::ImageLayout::UNDEFINED);
+        // SAFETY: valid create info; the image is destroyed before return.
+        let raw = unsafe { self.raw.create_image(&info, None) }.vk("vkCreateImage")?;
+        let size = unsafe { self.raw.get_image_memory_requirements(raw) }.size;
+        unsafe { self.raw.destroy_image(raw, None) };
+        Ok(size)
+    }
+
     /// Destroys `image` now; the caller guarantees the GPU is done with it.
     pub fn destroy_image(&self, image: GpuImage) {
         // SAFETY: per the contract, no pending GPU work uses the image.

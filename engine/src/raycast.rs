@@ -182,17 +182,17 @@ impl RaycastPass {
                 device.info().name
             )));
         }
-        let params = frame_params(volume, camera, tf, settings, width, height)?;
+        let params = frame_params(
+            &volume.geometry,
+            &volume.format,
+            camera,
+            tf,
+            settings,
+            width,
+            height,
+        )?;
         write_mapped(&mut self.params, bytemuck::bytes_of(&params))?;
-        let points: Vec<TfPoint> = tf
-            .points
-            .iter()
-            .map(|p| TfPoint {
-                rgba: p.rgba,
-                value: [p.value, 0.0, 0.0, 0.0],
-            })
-            .collect();
-        write_mapped(&mut self.tf, bytemuck::cast_slice(&points))?;
+        write_mapped(&mut self.tf, bytemuck::cast_slice(&tf_points(tf)))?;
 
         let key = (settings.shading.is_some(), hw);
         self.ensure_targets(device, width, height)?;
@@ -211,15 +211,24 @@ impl RaycastPass {
             if let Some(p) = profiler.as_mut() {
                 p.reset(device, cmd);
             }
+            // The previous frame wrote the counters and copied the image
+            // and counters into the readback buffer.
+            crate::sync::memory(
+                device,
+                cmd,
+                crate::sync::PREVIOUS_FRAME,
+                crate::sync::TRANSFER_WRITE,
+            );
             // SAFETY: recording into `cmd`; every resource is live and sized for this frame.
             unsafe {
                 d.cmd_fill_buffer(cmd, t.counters.raw, 0, vk::WHOLE_SIZE, 0);
             }
-            device.transition(
+            crate::sync::discard_to_general(
+                device,
                 cmd,
                 t.image.raw,
-                vk::ImageLayout::UNDEFINED,
-                vk::ImageLayout::GENERAL,
+                crate::sync::PREVIOUS_FRAME,
+                crate::sync::COMPUTE_RW,
             );
             device.memory_barrier(
                 cmd,
@@ -355,7 +364,19 @@ impl RaycastPass {
     }
 }
 
-fn write_mapped(buffer: &mut Buffer, bytes: &[u8]) -> Result<()> {
+/// The transfer function as the shaders read it.
+pub(crate) fn tf_points(tf: &TransferFunction) -> Vec<TfPoint> {
+    tf.points
+        .iter()
+        .map(|p| TfPoint {
+            rgba: p.rgba,
+            value: [p.value, 0.0, 0.0, 0.0],
+        })
+        .collect()
+}
+
+/// Writes `bytes` at the start of host-visible `buffer`.
+pub(crate) fn write_mapped(buffer: &mut Buffer, bytes: &[u8]) -> Result<()> {
     let dst = buffer
         .allocation
         .mapped_slice_mut()
@@ -366,8 +387,10 @@ fn write_mapped(buffer: &mut Buffer, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-fn frame_params(
-    volume: &GpuVolume,
+/// The shared per-frame parameters of both ray-cast passes.
+pub(crate) fn frame_params(
+    geo: &flexblock_raytrace::VolumeGeometry,
+    format: &crate::conv::VoxelFormat,
     camera: &Camera,
     tf: &TransferFunction,
     s: &RaycastSettings,
@@ -375,7 +398,6 @@ fn frame_params(
     height: u32,
 ) -> Result<RaycastParams> {
     let g = camera.rays(width, height)?;
-    let geo = &volume.geometry;
     let b = geo.bounds();
     let v4 = |v: glam::Vec3, w: f32| [v.x, v.y, v.z, w];
     let phong = s.shading.unwrap_or_default();
@@ -384,8 +406,8 @@ fn frame_params(
         forward: v4(g.forward, s.step),
         right: v4(g.right, s.step / s.step_ref),
         up: v4(g.up, s.ert_threshold),
-        box_lo: v4(b.lo, volume.format.scale),
-        box_hi: v4(b.hi, volume.format.bias),
+        box_lo: v4(b.lo, format.scale),
+        box_hi: v4(b.hi, format.bias),
         origin: v4(geo.origin, 0.0),
         spacing: v4(geo.spacing, phong.min_gradient),
         phong: [phong.ka, phong.kd, phong.ks, phong.shininess],

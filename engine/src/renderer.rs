@@ -68,27 +68,14 @@ impl Renderer {
             pixels: out.pixels,
             metadata: Default::default(),
         };
-        let s = &frame.settings;
-        let m = &mut image.metadata;
-        m.set("camera", frame.camera.describe())
-            .set("step", s.step)
-            .set("step_ref", s.step_ref)
-            .set("ert_threshold", s.ert_threshold)
-            .set(
-                "filter",
-                match s.filter {
-                    Filter::Exact => "exact",
-                    Filter::Hardware => "hardware",
-                },
-            )
-            .set("transfer_function", &frame.tf.name)
-            .set("effects", s.effects().join(","))
-            .set("samples", out.samples)
-            .set("device", &device.info().name)
-            .set("wall_ms", format!("{wall_ms:.3}"));
-        if let Some(ms) = out.gpu_ms {
-            m.set("gpu_ms", format!("{ms:.3}"));
-        }
+        fill_metadata(
+            &mut image.metadata,
+            device,
+            frame,
+            out.samples,
+            wall_ms,
+            out.gpu_ms,
+        );
         Ok(Rendered {
             image,
             gpu_ms: out.gpu_ms,
@@ -100,5 +87,37 @@ impl Renderer {
     /// Destroys the renderer's GPU resources.
     pub fn destroy(self, device: &Device) -> Result<()> {
         self.raycast.destroy(device)
+    }
+}
+
+/// The metadata every rendered frame carries (camera, step, TF, effects,
+/// samples, device, times).
+pub(crate) fn fill_metadata(
+    m: &mut flexblock_raytrace::ImageMetadata,
+    device: &Device,
+    frame: &Frame<'_>,
+    samples: u64,
+    wall_ms: f64,
+    gpu_ms: Option<f64>,
+) {
+    let s = &frame.settings;
+    m.set("camera", frame.camera.describe())
+        .set("step", s.step)
+        .set("step_ref", s.step_ref)
+        .set("ert_threshold", s.ert_threshold)
+        .set(
+            "filter",
+            match s.filter {
+                Filter::Exact => "exact",
+                Filter::Hardware => "hardware",
+            },
+        )
+        .set("transfer_function", &frame.tf.name)
+        .set("effects", s.effects().join(","))
+        .set("samples", samples)
+        .set("device", &device.info().name)
+        .set("wall_ms", format!("{wall_ms:.3}"));
+    if let Some(ms) = gpu_ms {
+        m.set("gpu_ms", format!("{ms:.3}"));
     }
 }

@@ -11,6 +11,36 @@ pub use layout::member_offsets;
 /// SPIR-V of the ray-cast compute pass (`glsl/raycast.comp`), as bytes.
 pub static RAYCAST_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/raycast.comp.spv"));
 
+/// SPIR-V of the bricked ray-cast pass (`glsl/raycast_bricked.comp`).
+pub static RAYCAST_BRICKED_SPV: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/raycast_bricked.comp.spv"));
+
+/// Page-table entry states of `glsl/brick_params.glsl` (entry `x` is
+/// `state << 28 | slot`, `y` the constant's texel value as float bits).
+pub mod page {
+    pub const SKIP: u32 = 0;
+    pub const RESIDENT: u32 = 1;
+    pub const CONSTANT: u32 = 2;
+    pub const LATER: u32 = 3;
+    pub const EARLIER: u32 = 4;
+    /// Largest slot index an entry can hold.
+    pub const MAX_SLOT: u32 = (1 << 28) - 1;
+    /// Resume-image value of a finished ray.
+    pub const RAY_DONE: u32 = u32::MAX;
+    /// Resume-image value of a ray not started yet.
+    pub const RAY_START: u32 = u32::MAX - 1;
+}
+
+/// Host mirror of `BrickParams` in `glsl/brick_params.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct BrickParams {
+    pub tiles: [u32; 4],
+    pub atlas: [u32; 4],
+    pub blocks: [u32; 4],
+    pub extent: [f32; 4],
+}
+
 /// Host mirror of `RaycastParams` in `glsl/raycast_params.glsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
@@ -59,6 +89,20 @@ mod tests {
         ];
         assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
         assert_eq!(std::mem::size_of::<RaycastParams>(), 11 * 16);
+    }
+
+    #[test]
+    fn brick_params_layout_matches_spirv() {
+        let spirv = member_offsets(RAYCAST_BRICKED_SPV, "BrickParams").expect("struct in SPIR-V");
+        let host = [
+            offset_of!(BrickParams, tiles),
+            offset_of!(BrickParams, atlas),
+            offset_of!(BrickParams, blocks),
+            offset_of!(BrickParams, extent),
+        ];
+        assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
+        let params = member_offsets(RAYCAST_BRICKED_SPV, "RaycastParams").expect("params");
+        assert_eq!(params.len(), 11, "both passes share RaycastParams");
     }
 
     #[test]

@@ -4,12 +4,14 @@
 //! that prints its figures and writes `actual`, `expected` and `difference`
 //! images on failure.
 
-use flexblock_engine::{Device, DeviceOptions, Frame, GpuVolume, Renderer};
-use flexblock_partition::Volume;
+use flexblock_engine::{
+    BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats, GpuVolume, Renderer,
+};
+use flexblock_partition::{BrickSource, Volume};
 use flexblock_raytrace::integrator::Reference;
 use flexblock_raytrace::{Image, VolumeGeometry};
 use std::path::PathBuf;
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
 /// The process's GPU and renderer.
 #[derive(Debug)]
@@ -58,6 +60,47 @@ impl Gpu {
             .expect("CPU render");
         self.assert_no_validation_messages();
         (gpu.image, cpu.image, gpu.samples, cpu.samples)
+    }
+
+    /// Renders `frame` of `volume` with the single-texture pass (the oracle
+    /// of the bricked path): image and samples.
+    pub fn render_single(
+        &mut self,
+        volume: &Volume,
+        geometry: VolumeGeometry,
+        frame: &Frame<'_>,
+    ) -> (Image, u64) {
+        let gv = GpuVolume::upload(&self.device, volume, geometry).expect("upload volume");
+        let out = self
+            .renderer
+            .render(&self.device, &gv, frame)
+            .expect("GPU render");
+        gv.release(&self.device);
+        self.assert_no_validation_messages();
+        (out.image, out.samples)
+    }
+
+    /// Renders `frames` of `source` with a fresh [`BrickRenderer`] (one
+    /// renderer for all, so residency carries over): images and figures.
+    pub fn render_bricked(
+        &mut self,
+        source: Arc<dyn BrickSource>,
+        geometry: VolumeGeometry,
+        frames: &[Frame<'_>],
+        options: BrickOptions,
+    ) -> Vec<(Image, FrameStats)> {
+        let mut r =
+            BrickRenderer::new(&self.device, source, geometry, options).expect("brick renderer");
+        let out = frames
+            .iter()
+            .map(|f| {
+                let (img, stats) = r.render(&self.device, f).expect("bricked render");
+                (img.image, stats)
+            })
+            .collect();
+        r.destroy(&self.device).expect("destroy");
+        self.assert_no_validation_messages();
+        out
     }
 
     /// Fails with the messages if the validation layer reported anything.

@@ -1,0 +1,17 @@
+//! Out-of-core ray casting from bricks (ALGORITHMS.md §12): the frame's
+//! plan ([`schedule`]: what is skipped, constant or uploaded, in what
+//! order, cut into batches), the device [`pool`] and its residency,
+//! [`stream`]ing from a `BrickSource` through reader threads and a staging
+//! ring, the bricked ray-cast [`pass`], and the [`BrickRenderer`] that
+//! drives one multipass frame.
+
+pub mod pass;
+pub mod pool;
+mod renderer;
+pub mod schedule;
+mod screen;
+pub mod stream;
+
+pub use pool::{BrickPool, Residency};
+pub use renderer::{BrickOptions, BrickRenderer, FrameStats};
+pub use schedule::{FramePlan, TileClass, Viewpoint};

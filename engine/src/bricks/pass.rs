@@ -1,0 +1,250 @@
+//! The bricked ray-cast pass: pipelines (variants by specialization
+//! constants: shading, hardware filtering, in-brick block skipping), the
+//! descriptor sets of a frame (one per pass, differing only in the pass's
+//! page table), and recording one dispatch over a screen rectangle. It
+//! records; the frame submits.
+
+use crate::device::Device;
+use crate::error::{Error, Result, VkContext};
+use crate::memory::{Buffer, GpuImage};
+use crate::pipeline::ComputePipeline;
+use ash::vk;
+use flexblock_shaders::RAYCAST_BRICKED_SPV;
+use std::collections::HashMap;
+
+const BINDINGS: [vk::DescriptorType; 9] = [
+    vk::DescriptorType::UNIFORM_BUFFER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::UNIFORM_BUFFER,
+    vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::STORAGE_BUFFER,
+];
+const GROUP: u32 = 8;
+
+/// Which compiled variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Variant {
+    pub shading: bool,
+    pub hw_filter: bool,
+    pub block_skip: bool,
+}
+
+/// What one frame's descriptor sets point at.
+#[derive(Debug)]
+pub struct Bindings<'a> {
+    pub params: &'a Buffer,
+    pub atlas: &'a GpuImage,
+    pub tf: &'a Buffer,
+    pub accum: &'a GpuImage,
+    pub resume: &'a GpuImage,
+    pub counters: &'a Buffer,
+    pub bricks: &'a Buffer,
+    pub pages: &'a Buffer,
+    /// Bytes per pass in `pages` (aligned).
+    pub page_stride: u64,
+    pub block_bits: &'a Buffer,
+}
+
+/// The pass: pipelines and samplers.
+#[derive(Debug)]
+pub struct BrickedPass {
+    pipelines: HashMap<Variant, ComputePipeline>,
+    nearest: vk::Sampler,
+    linear: vk::Sampler,
+}
+
+impl BrickedPass {
+    /// Creates the pass (pipelines are built on first use of a variant).
+    pub fn new(device: &Device) -> Result<Self> {
+        let sampler = |filter: vk::Filter, name: &str| -> Result<vk::Sampler> {
+            let info = vk::SamplerCreateInfo::default()
+                .mag_filter(filter)
+                .min_filter(filter)
+                .mipmap_mode(vk::SamplerMipmapMode::NEAREST)
+                .address_mode_u(vk::SamplerAddressMode::CLAMP_TO_EDGE)
+                .address_mode_v(vk::SamplerAddressMode::CLAMP_TO_EDGE)
+                .address_mode_w(vk::SamplerAddressMode::CLAMP_TO_EDGE)
+                .max_lod(0.0);
+            // SAFETY: valid create info.
+            let s = unsafe { device.raw.create_sampler(&info, None) }.vk("vkCreateSampler")?;
+            device.set_name(s, name);
+            Ok(s)
+        };
+        Ok(Self {
+            pipelines: HashMap::new(),
+            nearest: sampler(vk::Filter::NEAREST, "atlas sampler (exact)")?,
+            linear: sampler(vk::Filter::LINEAR, "atlas sampler (hardware)")?,
+        })
+    }
+
+    /// Builds the pipeline of `v` unless it exists; then [`BrickedPass::get`].
+    pub fn ensure(&mut self, device: &Device, v: Variant) -> Result<()> {
+        if let std::collections::hash_map::Entry::Vacant(e) = self.pipelines.entry(v) {
+            let name = format!(
+                "raycast-bricked{}{}{}",
+                if v.shading { "+shading" } else { "" },
+                if v.hw_filter { "+hwfilter" } else { "" },
+                if v.block_skip { "+blockskip" } else { "" }
+            );
+            e.insert(ComputePipeline::new(
+                device,
+                &name,
+                RAYCAST_BRICKED_SPV,
+                &BINDINGS,
+                &[v.shading, v.hw_filter, v.block_skip],
+            )?);
+        }
+        Ok(())
+    }
+
+    /// The pipeline of `v` (after [`BrickedPass::ensure`]).
+    pub fn get(&self, v: Variant) -> Result<&ComputePipeline> {
+        self.pipelines
+            .get(&v)
+            .ok_or_else(|| Error::Unsupported("bricked pipeline missing after creation".into()))
+    }
+
+    /// A descriptor pool with one set per pass (`passes`) for `b`. The
+    /// caller releases the pool after the frame's last submission.
+    pub fn descriptor_sets(
+        &self,
+        device: &Device,
+        pipeline: &ComputePipeline,
+        b: &Bindings<'_>,
+        passes: usize,
+        hw_filter: bool,
+    ) -> Result<(vk::DescriptorPool, Vec<vk::DescriptorSet>)> {
+        let n = passes as u32;
+        let count =
+            |ty: vk::DescriptorType| BINDINGS.iter().filter(|&&t| t == ty).count() as u32 * n;
+        let sizes: Vec<vk::DescriptorPoolSize> = [
+            vk::DescriptorType::UNIFORM_BUFFER,
+            vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+            vk::DescriptorType::STORAGE_BUFFER,
+            vk::DescriptorType::STORAGE_IMAGE,
+        ]
+        .into_iter()
+        .map(|ty| {
+            vk::DescriptorPoolSize::default()
+                .ty(ty)
+                .descriptor_count(count(ty))
+        })
+        .collect();
+        let info = vk::DescriptorPoolCreateInfo::default()
+            .max_sets(n)
+            .pool_sizes(&sizes);
+        // SAFETY: valid create info.
+        let pool = unsafe { device.raw.create_descriptor_pool(&info, None) }
+            .vk("vkCreateDescriptorPool")?;
+        let layouts = vec![pipeline.set_layout; passes];
+        let alloc = vk::DescriptorSetAllocateInfo::default()
+            .descriptor_pool(pool)
+            .set_layouts(&layouts);
+        let sets = match unsafe { device.raw.allocate_descriptor_sets(&alloc) } {
+            Ok(s) => s,
+            Err(e) => {
+                unsafe { device.raw.destroy_descriptor_pool(pool, None) };
+                return Err(Error::Vk {
+                    call: "vkAllocateDescriptorSets",
+                    result: e,
+                });
+            }
+        };
+        let buf = |b: &Buffer| {
+            [vk::DescriptorBufferInfo::default()
+                .buffer(b.raw)
+                .range(vk::WHOLE_SIZE)]
+        };
+        let (params, tf, counters, bricks, bits) = (
+            buf(b.params),
+            buf(b.tf),
+            buf(b.counters),
+            buf(b.bricks),
+            buf(b.block_bits),
+        );
+        let atlas = [vk::DescriptorImageInfo::default()
+            .sampler(if hw_filter { self.linear } else { self.nearest })
+            .image_view(b.atlas.view)
+            .image_layout(vk::ImageLayout::GENERAL)];
+        let storage = |i: &GpuImage| {
+            [vk::DescriptorImageInfo::default()
+                .image_view(i.view)
+                .image_layout(vk::ImageLayout::GENERAL)]
+        };
+        let (accum, resume) = (storage(b.accum), storage(b.resume));
+        for (p, &set) in sets.iter().enumerate() {
+            let pages = [vk::DescriptorBufferInfo::default()
+                .buffer(b.pages.raw)
+                .offset(p as u64 * b.page_stride)
+                .range(b.page_stride)];
+            let w = |binding: u32| {
+                vk::WriteDescriptorSet::default()
+                    .dst_set(set)
+                    .dst_binding(binding)
+                    .descriptor_type(BINDINGS[binding as usize])
+            };
+            let writes = [
+                w(0).buffer_info(&params),
+                w(1).image_info(&atlas),
+                w(2).buffer_info(&tf),
+                w(3).image_info(&accum),
+                w(4).image_info(&resume),
+                w(5).buffer_info(&counters),
+                w(6).buffer_info(&bricks),
+                w(7).buffer_info(&pages),
+                w(8).buffer_info(&bits),
+            ];
+            // SAFETY: every resource is live; the sets are not in use.
+            unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
+        }
+        Ok((pool, sets))
+    }
+
+    /// Records one dispatch of `pipeline` with `set` over the pixels of
+    /// `rect` (`[x0, y0, x1, y1)`, also in the set's page table).
+    pub fn record(
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        pipeline: &ComputePipeline,
+        set: vk::DescriptorSet,
+        rect: [u32; 4],
+    ) {
+        let (w, h) = (
+            rect[2].saturating_sub(rect[0]),
+            rect[3].saturating_sub(rect[1]),
+        );
+        if w == 0 || h == 0 {
+            return;
+        }
+        let d = &device.raw;
+        // SAFETY: recording; the pipeline and set are live for the frame.
+        unsafe {
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                pipeline.layout,
+                0,
+                &[set],
+                &[],
+            );
+            d.cmd_dispatch(cmd, w.div_ceil(GROUP), h.div_ceil(GROUP), 1);
+        }
+    }
+
+    /// Destroys the pass; the caller guarantees no pending work uses it.
+    pub fn destroy(mut self, device: &Device) {
+        for (_, p) in self.pipelines.drain() {
+            p.destroy(device);
+        }
+        // SAFETY: per the contract, no pending work uses the samplers.
+        unsafe {
+            device.raw.destroy_sampler(self.nearest, None);
+            device.raw.destroy_sampler(self.linear, None);
+        }
+    }
+}

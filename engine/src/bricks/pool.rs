@@ -1,0 +1,342 @@
+//! The device brick pool (ALGORITHMS.md §12): slots of one size, `(P + 4)³`
+//! texels, in one 3D atlas laid out as a grid of slots within
+//! `maxImageDimension3D` and `maxMemoryAllocationSize`, under a budget
+//! (`--device-memory`). [`Residency`] maps tiles to slots across frames and
+//! evicts by Belady over the rest of this frame and the predicted next
+//! frame (a pool smaller than the visible set makes every frame a cyclic
+//! scan, on which LRU never hits).
+
+use crate::conv::VoxelFormat;
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::memory::{GpuImage, ImageDesc};
+use ash::vk;
+use flexblock_partition::BrickLayout;
+use std::collections::HashMap;
+
+/// Which tile each slot holds and where each resident tile is.
+#[derive(Clone, Debug)]
+pub struct Residency {
+    slots: Vec<Option<usize>>,
+    of_tile: HashMap<usize, u32>,
+}
+
+/// The slots of one batch, and what it cost.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Assignment {
+    /// `(tile, slot)` for every tile of the batch, in batch order.
+    pub slots: Vec<(usize, u32)>,
+    /// Tiles that must be uploaded (not resident before), with their slot.
+    pub uploads: Vec<(usize, u32)>,
+    /// Resident tiles evicted to make room.
+    pub evicted: usize,
+}
+
+impl Residency {
+    /// An empty pool of `capacity` slots.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            slots: vec![None; capacity],
+            of_tile: HashMap::new(),
+        }
+    }
+
+    /// Number of slots.
+    pub fn capacity(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// The slot holding `tile`, if resident.
+    pub fn slot_of(&self, tile: usize) -> Option<u32> {
+        self.of_tile.get(&tile).copied()
+    }
+
+    /// Makes every tile of `batch` (at most `capacity`, no repeats)
+    /// resident. Free slots are used first; then the resident tile outside
+    /// the batch whose `next_use` is farthest is evicted (Belady);
+    /// `next_use` returns `u64::MAX` for a tile not needed again.
+    pub fn assign(
+        &mut self,
+        batch: &[usize],
+        next_use: impl Fn(usize) -> u64,
+    ) -> Result<Assignment> {
+        if batch.len() > self.slots.len() {
+            return Err(Error::Unsupported(format!(
+                "a batch of {} bricks does not fit a pool of {} slots",
+                batch.len(),
+                self.slots.len()
+            )));
+        }
+        let mut out = Assignment::default();
+        let in_batch: std::collections::HashSet<usize> = batch.iter().copied().collect();
+        // Victims: free slots first, then resident tiles outside the batch,
+        // farthest next use first.
+        let mut free: Vec<u32> = (0..self.slots.len() as u32)
+            .filter(|&s| self.slots[s as usize].is_none())
+            .rev()
+            .collect();
+        let mut victims: Vec<(u64, u32)> = self
+            .slots
+            .iter()
+            .enumerate()
+            .filter_map(|(s, t)| {
+                t.filter(|t| !in_batch.contains(t))
+                    .map(|t| (next_use(t), s as u32))
+            })
+            .collect();
+        victims.sort_unstable_by_key(|&(n, s)| (std::cmp::Reverse(n), s));
+        let mut victims = victims.into_iter();
+        for &tile in batch {
+            if let Some(s) = self.slot_of(tile) {
+                out.slots.push((tile, s));
+                continue;
+            }
+            let slot = match free.pop() {
+                Some(s) => s,
+                None => {
+                    let (_, s) = victims.next().ok_or_else(|| {
+                        Error::Unsupported(
+                            "brick pool: no slot to evict (repeated tile in a batch?)".into(),
+                        )
+                    })?;
+                    if let Some(old) = self.slots[s as usize].take() {
+                        self.of_tile.remove(&old);
+                    }
+                    out.evicted += 1;
+                    s
+                }
+            };
+            self.slots[slot as usize] = Some(tile);
+            self.of_tile.insert(tile, slot);
+            out.slots.push((tile, slot));
+            out.uploads.push((tile, slot));
+        }
+        Ok(out)
+    }
+
+    /// Forgets every resident tile (e.g. when the source changes).
+    pub fn clear(&mut self) {
+        self.slots.iter_mut().for_each(|s| *s = None);
+        self.of_tile.clear();
+    }
+}
+
+/// The atlas and its slot grid.
+#[derive(Debug)]
+pub struct BrickPool {
+    pub atlas: GpuImage,
+    /// Slots per axis.
+    pub grid: [u32; 3],
+    /// Texels per slot side.
+    pub side: u32,
+    pub format: VoxelFormat,
+    pub residency: Residency,
+    /// Bytes of device memory the atlas holds.
+    pub bytes: u64,
+}
+
+impl BrickPool {
+    /// The slot grid for `budget` bytes of slots of `side³ × bytes_per_texel`
+    /// under `max_dim` texels per side and `max_alloc` bytes: as many slots
+    /// as fit, x then y then z. Errors name the flag when not one fits.
+    pub fn plan(
+        side: u32,
+        texel_bytes: usize,
+        budget: u64,
+        max_dim: u32,
+        max_alloc: u64,
+    ) -> Result<[u32; 3]> {
+        Self::plan_capped(side, texel_bytes, budget, max_dim, max_alloc, u64::MAX)
+    }
+
+    fn plan_capped(
+        side: u32,
+        texel_bytes: usize,
+        budget: u64,
+        max_dim: u32,
+        max_alloc: u64,
+        most: u64,
+    ) -> Result<[u32; 3]> {
+        let slot = u64::from(side).pow(3) * texel_bytes as u64;
+        let per_axis = u64::from(max_dim / side.max(1));
+        let cap = (budget.min(max_alloc) / slot)
+            .min(per_axis.pow(3))
+            .min(most);
+        if cap == 0 {
+            return Err(Error::Unsupported(format!(
+                "--device-memory {budget} bytes is below one brick slot of {side}³ texels ({slot} bytes){}",
+                if per_axis == 0 { "; the slot exceeds the device's 3D texture limit" } else { "" }
+            )));
+        }
+        let a = cap.min(per_axis);
+        let b = (cap / a).min(per_axis);
+        let c = (cap / (a * b)).min(per_axis);
+        Ok([a as u32, b as u32, c as u32])
+    }
+
+    /// Creates a pool for `layout`'s bricks in `format` within `budget` bytes.
+    pub fn new(
+        device: &Device,
+        layout: &BrickLayout,
+        format: VoxelFormat,
+        budget: u64,
+    ) -> Result<Self> {
+        let side = layout.record_side();
+        let info = device.info();
+        let desc = |grid: [u32; 3]| ImageDesc {
+            extent: grid.map(|g| g * side),
+            format: format.format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            ty: vk::ImageType::TYPE_3D,
+        };
+        // The driver's tiling may need more than the texels: shrink the
+        // grid until the atlas's real size fits the budget.
+        let limit = budget.min(info.max_allocation);
+        let mut most = u64::MAX;
+        let grid = loop {
+            let grid = Self::plan_capped(
+                side,
+                format.bytes,
+                budget,
+                info.max_image_dimension_3d,
+                info.max_allocation,
+                most,
+            )?;
+            let size = device.image_memory_size(&desc(grid))?;
+            if size <= limit {
+                break grid;
+            }
+            let n = grid.iter().map(|&g| u64::from(g)).product::<u64>();
+            if n == 1 {
+                return Err(Error::Unsupported(format!(
+                    "--device-memory {budget} bytes is below one brick slot: a {side}³ slot takes {size} bytes on {}",
+                    info.name
+                )));
+            }
+            most = (n * limit / size).min(n - 1);
+        };
+        let atlas = device.create_image("brick pool atlas", desc(grid))?;
+        let bytes = atlas.allocation.size();
+        let capacity = grid.iter().map(|&g| g as usize).product();
+        // One layout for the atlas's whole life: copies and sampling both
+        // work in GENERAL, so no per-upload layout transitions are needed.
+        let sub = device.submit("brick pool layout", |cmd| {
+            device.transition(
+                cmd,
+                atlas.raw,
+                vk::ImageLayout::UNDEFINED,
+                vk::ImageLayout::GENERAL,
+            );
+            Ok(())
+        });
+        match sub.and_then(|s| device.wait(s)) {
+            Ok(()) => {}
+            Err(e) => {
+                device.destroy_image(atlas);
+                return Err(e);
+            }
+        }
+        Ok(Self {
+            atlas,
+            grid,
+            side,
+            format,
+            residency: Residency::new(capacity),
+            bytes,
+        })
+    }
+
+    /// Number of slots.
+    pub fn capacity(&self) -> usize {
+        self.residency.capacity()
+    }
+
+    /// Device memory an atlas of `slots` slots (in one row, as the pool
+    /// lays them out first) of `layout`'s bricks in `format` takes on
+    /// `device`, tiling included: the `--device-memory` that holds them.
+    pub fn budget_for(
+        device: &Device,
+        layout: &BrickLayout,
+        format: VoxelFormat,
+        slots: u32,
+    ) -> Result<u64> {
+        let side = layout.record_side();
+        device.image_memory_size(&ImageDesc {
+            extent: [side * slots, side, side],
+            format: format.format,
+            usage: vk::ImageUsageFlags::SAMPLED | vk::ImageUsageFlags::TRANSFER_DST,
+            ty: vk::ImageType::TYPE_3D,
+        })
+    }
+
+    /// Texel origin of `slot` in the atlas.
+    pub fn slot_origin(&self, slot: u32) -> [u32; 3] {
+        let [a, b, _] = self.grid;
+        [slot % a, slot / a % b, slot / (a * b)].map(|v| v * self.side)
+    }
+
+    /// Releases the atlas once all submitted work has completed.
+    pub fn release(self, device: &Device) {
+        device.release_image_after(self.atlas, device.last_submission());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plan_fits_budget_and_limits() {
+        let g = BrickPool::plan(20, 1, 8000 * 10, 4096, u64::MAX).expect("plan");
+        assert_eq!(g.iter().product::<u32>(), 10);
+        let g = BrickPool::plan(68, 1, 1 << 31, 4096, 1 << 31).expect("plan");
+        assert!(g.iter().all(|&v| v * 68 <= 4096));
+        assert!(u64::from(g.iter().product::<u32>()) * 68u64.pow(3) <= 1 << 31);
+        let e = BrickPool::plan(68, 1, 1000, 4096, u64::MAX).expect_err("below one slot");
+        assert!(e.to_string().contains("--device-memory"), "{e}");
+    }
+
+    /// Belady with a two-frame horizon against the textbook Belady (full
+    /// look-ahead over the whole access sequence), on a cyclic scan of 6
+    /// tiles through 4 slots: the same misses, and far fewer than LRU's
+    /// (which misses every access of a cyclic scan).
+    #[test]
+    fn belady_keeps_what_is_needed_soonest() {
+        let (n, cap, frames) = (6usize, 4usize, 5usize);
+        let seq: Vec<usize> = (0..frames * n).map(|i| i % n).collect();
+        let mut oracle: Vec<usize> = Vec::new();
+        let mut oracle_misses = 0;
+        for (i, &t) in seq.iter().enumerate() {
+            if oracle.contains(&t) {
+                continue;
+            }
+            oracle_misses += 1;
+            if oracle.len() == cap {
+                let next = |x: usize| {
+                    seq[i + 1..]
+                        .iter()
+                        .position(|&s| s == x)
+                        .unwrap_or(usize::MAX)
+                };
+                let far = (0..cap).max_by_key(|&j| next(oracle[j])).unwrap_or(0);
+                oracle.remove(far);
+            }
+            oracle.push(t);
+        }
+        let mut r = Residency::new(cap);
+        let mut misses = 0;
+        for (i, &t) in seq.iter().enumerate() {
+            let k = i % n;
+            let a = r
+                .assign(&[t], |x| if x > k { x as u64 } else { (n + x) as u64 })
+                .expect("assign");
+            misses += a.uploads.len();
+        }
+        assert_eq!(misses, oracle_misses);
+        assert!(misses < seq.len() / 2, "{misses} misses");
+        assert!(
+            r.assign(&[0, 1, 2, 3, 4], |_| 0).is_err(),
+            "a batch larger than the pool"
+        );
+    }
+}

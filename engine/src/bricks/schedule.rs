@@ -1,0 +1,285 @@
+//! What one frame of bricked ray casting does, decided on the host before
+//! any GPU work (ALGORITHMS.md §12): which tiles are skipped (grown range
+//! transparent under the transfer function), which are sampled as a
+//! constant without upload, the visibility order of the rest, and its cut
+//! into batches that fit the pool — one pass per batch.
+
+use flexblock_partition::{BlockRanges, BrickLayout, Range};
+use flexblock_raytrace::{RayGenerator, TransferFunction, VolumeGeometry};
+use glam::Vec3;
+
+/// What a tile is in a frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TileClass {
+    /// Every sample it owns is transparent: rays jump over it.
+    Skip,
+    /// One non-transparent value over its grown box: sampled as that value
+    /// (in data units), without upload.
+    Constant(f32),
+    /// Sampled from its brick in the pool.
+    Upload,
+}
+
+/// True when every value in `r` (widened by a relative 1e-5, so that a
+/// GPU's rounding of a value at the end of the range cannot reach an
+/// opacity the host did not see) is transparent under `tf`.
+pub fn transparent(tf: &TransferFunction, r: Range) -> bool {
+    if r.is_empty() {
+        return true;
+    }
+    let pad = |v: f32| 1e-5 * v.abs().max(1.0);
+    tf.max_alpha(r.lo - pad(r.lo), r.hi + pad(r.hi)) <= 0.0
+}
+
+/// Classifies every tile of `ranges` under `tf`. With `skipping` off
+/// nothing is skipped and every tile with data is uploaded; tiles without
+/// data (0 everywhere, no record) are constants either way.
+pub fn classify(ranges: &BlockRanges, tf: &TransferFunction, skipping: bool) -> Vec<TileClass> {
+    let l = ranges.layout();
+    (0..l.tile_count())
+        .map(|i| {
+            let t = l.tile_at(i);
+            let grown = ranges.grown_tile(t);
+            if !skipping {
+                return if ranges.has_data(t) {
+                    TileClass::Upload
+                } else {
+                    TileClass::Constant(0.0)
+                };
+            }
+            if transparent(tf, grown) {
+                TileClass::Skip
+            } else if let Some(v) = grown.constant() {
+                TileClass::Constant(v)
+            } else {
+                TileClass::Upload
+            }
+        })
+        .collect()
+}
+
+/// One bit per global 8³ block: set when the block's grown range is
+/// transparent (rays jump over it inside resident bricks). Only blocks of
+/// tiles in `upload` are decided; the rest stay 0 (sampled).
+pub fn block_skip_bits(ranges: &BlockRanges, tf: &TransferFunction, upload: &[usize]) -> Vec<u32> {
+    let g = ranges.block_grid();
+    let n = g.iter().map(|&v| v as usize).product::<usize>();
+    let mut bits = vec![0u32; n.div_ceil(32).max(1)];
+    let l = ranges.layout();
+    let bpt = l.blocks_per_tile();
+    for &i in upload {
+        let t = l.tile_at(i);
+        for z in t[2] * bpt..((t[2] + 1) * bpt).min(g[2]) {
+            for y in t[1] * bpt..((t[1] + 1) * bpt).min(g[1]) {
+                for x in t[0] * bpt..((t[0] + 1) * bpt).min(g[0]) {
+                    if transparent(tf, ranges.grown_block([x, y, z])) {
+                        let b =
+                            (z as usize * g[1] as usize + y as usize) * g[0] as usize + x as usize;
+                        bits[b / 32] |= 1 << (b % 32);
+                    }
+                }
+            }
+        }
+    }
+    bits
+}
+
+/// Where rays come from, in tile-grid units (tile faces at integers).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Viewpoint {
+    /// A perspective eye.
+    Eye(Vec3),
+    /// An orthographic view direction.
+    Direction(Vec3),
+}
+
+impl Viewpoint {
+    /// The viewpoint of `rays` over a volume placed by `geometry` and cut
+    /// into tiles of side `tile`.
+    pub fn of(rays: &RayGenerator, geometry: &VolumeGeometry, tile: u32) -> Self {
+        if rays.perspective {
+            let u = (rays.eye - geometry.origin) / geometry.spacing;
+            Viewpoint::Eye((u + 0.5) / tile as f32)
+        } else {
+            Viewpoint::Direction(rays.forward / geometry.spacing)
+        }
+    }
+
+    /// True when the lower side of the plane `x[axis] = s` is met first.
+    fn lower_first(&self, axis: usize, s: u32) -> bool {
+        match *self {
+            Viewpoint::Eye(e) => e[axis] < s as f32,
+            Viewpoint::Direction(d) => d[axis] >= 0.0,
+        }
+    }
+}
+
+/// Front-to-back order of the tiles of a `tiles` grid for `view` (linear
+/// tile indices): the grid as a kd-tree with a cut at every tile face
+/// (halving the longest side), traversed eye side first. Valid for
+/// perspective and orthographic rays alike; for parallel rays it equals an
+/// octant order.
+pub fn visibility_order(tiles: [u32; 3], view: Viewpoint) -> Vec<usize> {
+    let mut out = Vec::with_capacity(tiles.iter().map(|&t| t as usize).product());
+    let mut stack = vec![([0u32; 3], tiles)];
+    // Depth first with an explicit stack: push the far side, then the near.
+    while let Some((lo, hi)) = stack.pop() {
+        let size: [u32; 3] = std::array::from_fn(|a| hi[a] - lo[a]);
+        if size.contains(&0) {
+            continue;
+        }
+        if size == [1, 1, 1] {
+            out.push(((lo[2] * tiles[1] + lo[1]) * tiles[0] + lo[0]) as usize);
+            continue;
+        }
+        let axis = (0..3).max_by_key(|&a| (size[a], 3 - a)).unwrap_or(0);
+        let s = lo[axis] + size[axis] / 2;
+        let (mut lower_hi, mut upper_lo) = (hi, lo);
+        lower_hi[axis] = s;
+        upper_lo[axis] = s;
+        let (near, far) = if view.lower_first(axis, s) {
+            ((lo, lower_hi), (upper_lo, hi))
+        } else {
+            ((upper_lo, hi), (lo, lower_hi))
+        };
+        stack.push(far);
+        stack.push(near);
+    }
+    out
+}
+
+/// A frame's plan: classes, the ordered tiles to upload and their batches.
+#[derive(Clone, Debug)]
+pub struct FramePlan {
+    pub classes: Vec<TileClass>,
+    /// Tiles to upload, in visibility order.
+    pub order: Vec<usize>,
+    /// Batch `p` is `order[batches[p].clone()]`: at most `capacity` tiles.
+    pub batches: Vec<std::ops::Range<usize>>,
+}
+
+impl FramePlan {
+    /// Plans a frame: classify, order, cut into batches of `capacity`.
+    pub fn new(
+        classes: Vec<TileClass>,
+        layout: &BrickLayout,
+        view: Viewpoint,
+        capacity: usize,
+    ) -> Self {
+        let order: Vec<usize> = visibility_order(layout.tiles(), view)
+            .into_iter()
+            .filter(|&i| classes[i] == TileClass::Upload)
+            .collect();
+        let cap = capacity.max(1);
+        let batches = (0..order.len())
+            .step_by(cap)
+            .map(|s| s..(s + cap).min(order.len()))
+            .collect();
+        Self {
+            classes,
+            order,
+            batches,
+        }
+    }
+
+    /// Tiles skipped and sampled as constants.
+    pub fn counts(&self) -> (usize, usize) {
+        let skip = self
+            .classes
+            .iter()
+            .filter(|c| **c == TileClass::Skip)
+            .count();
+        let constant = self
+            .classes
+            .iter()
+            .filter(|c| matches!(c, TileClass::Constant(_)))
+            .count();
+        (skip, constant)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force: for random rays, tiles in the order in which the ray
+    /// enters them must appear in the same order in the visibility order.
+    fn check_rays(tiles: [u32; 3], view: Viewpoint, rays: &[(Vec3, Vec3)]) {
+        let order = visibility_order(tiles, view);
+        assert_eq!(
+            order.len(),
+            tiles.iter().map(|&t| t as usize).product::<usize>()
+        );
+        let mut pos = vec![0usize; order.len()];
+        for (p, &t) in order.iter().enumerate() {
+            pos[t] = p;
+        }
+        for &(o, d) in rays {
+            let mut last = None;
+            for k in 0..4000 {
+                let p = o + d * (k as f32 * 0.005);
+                if (0..3).any(|a| p[a] < 0.0 || p[a] >= tiles[a] as f32) {
+                    continue;
+                }
+                let t = ((p.z as u32 * tiles[1] + p.y as u32) * tiles[0] + p.x as u32) as usize;
+                if let Some(l) = last {
+                    assert!(pos[t] >= l, "ray {o:?} {d:?} meets tile {t} out of order");
+                }
+                last = Some(pos[t]);
+            }
+        }
+    }
+
+    fn rng(seed: &mut u64) -> f32 {
+        *seed ^= *seed << 13;
+        *seed ^= *seed >> 7;
+        *seed ^= *seed << 17;
+        (*seed >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    #[test]
+    fn perspective_order_is_front_to_back_along_every_ray() {
+        let tiles = [5, 3, 4];
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..20 {
+            let eye = Vec3::new(
+                rng(&mut s) * 9.0 - 2.0,
+                rng(&mut s) * 7.0 - 2.0,
+                rng(&mut s) * 8.0 - 2.0,
+            );
+            let rays: Vec<_> = (0..50)
+                .map(|_| {
+                    let d = Vec3::new(rng(&mut s) - 0.5, rng(&mut s) - 0.5, rng(&mut s) - 0.5);
+                    (eye, d.normalize_or(Vec3::X))
+                })
+                .collect();
+            check_rays(tiles, Viewpoint::Eye(eye), &rays);
+        }
+    }
+
+    #[test]
+    fn orthographic_order_is_front_to_back_along_every_ray() {
+        let tiles = [4, 4, 3];
+        let mut s = 0x1234_5678_9abc_def1u64;
+        for _ in 0..20 {
+            let d = Vec3::new(rng(&mut s) - 0.5, rng(&mut s) - 0.5, rng(&mut s) - 0.5)
+                .normalize_or(Vec3::Z);
+            let rays: Vec<_> = (0..50)
+                .map(|_| {
+                    let o = Vec3::new(rng(&mut s) * 4.0, rng(&mut s) * 4.0, rng(&mut s) * 3.0)
+                        - d * 10.0;
+                    (o, d)
+                })
+                .collect();
+            check_rays(tiles, Viewpoint::Direction(d), &rays);
+        }
+    }
+
+    #[test]
+    fn transparency_is_widened_and_exact_at_steps() {
+        let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
+        assert!(transparent(&tf, Range::ZERO));
+        assert!(transparent(&tf, Range::EMPTY));
+        assert!(!transparent(&tf, Range { lo: 0.0, hi: 255.0 }));
+    }
+}

@@ -1,0 +1,28 @@
+// Host/GPU shared: the brick pool's layout for the bricked ray-cast pass,
+// and the page-table entry states (ALGORITHMS.md §12). Mirrored by
+// `flexblock_shaders::BrickParams`; only uvec4/vec4 members, so std140 and
+// std430 agree.
+#ifndef BRICK_PARAMS_GLSL
+#define BRICK_PARAMS_GLSL
+
+struct BrickParams {
+    uvec4 tiles;   // xyz: tiles per axis; w: tile side P
+    uvec4 atlas;   // xyz: slots per axis in the atlas; w: slot side P + 2*APRON
+    uvec4 blocks;  // xyz: 8^3 blocks per axis; w: unused
+    vec4 extent;   // xyz: atlas extent in texels (hardware filtering); w: unused
+};
+
+// Page-table entry: x = state << 28 | slot, y = constant texel (float bits).
+const uint PAGE_SKIP = 0u;      // transparent: jump over the tile
+const uint PAGE_RESIDENT = 1u;  // in the pool, in this pass
+const uint PAGE_CONSTANT = 2u;  // one value, no upload
+const uint PAGE_LATER = 3u;     // a later pass: stop and save the ray
+const uint PAGE_EARLIER = 4u;   // an earlier pass: must never be met
+const uint APRON = 2u;
+const uint BLOCK = 8u;
+
+// Resume image values besides a sample index.
+const uint RAY_DONE = 0xFFFFFFFFu;
+const uint RAY_START = 0xFFFFFFFEu;
+
+#endif

@@ -1,0 +1,185 @@
+// Bricked ray-cast pass (ALGORITHMS.md §12): one dispatch per pass over
+// the screen rectangle of the pass's batch of bricks. A ray resumes at its
+// saved sample index k (samples at t_k = k*ds, as in the whole-volume
+// pass), finds the tile owning each sample from the sample's own position
+// (tile g owns [g*P - 1/2, (g+1)*P - 1/2), far volume faces closed),
+// samples resident bricks through the atlas with global trilinear weights,
+// samples constant tiles without a brick, jumps over transparent tiles and
+// (BLOCK_SKIP) transparent 8^3 blocks, and at a tile of a later pass saves
+// its state and stops. Meeting a tile of an earlier pass is counted: it
+// would mean the visibility order is wrong.
+#version 460
+#extension GL_GOOGLE_include_directive : require
+#include "raycast_params.glsl"
+#include "brick_params.glsl"
+
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+layout(constant_id = 0) const bool SHADING = false;
+layout(constant_id = 1) const bool HW_FILTER = false;
+layout(constant_id = 2) const bool BLOCK_SKIP = false;
+
+layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
+layout(set = 0, binding = 1) uniform sampler3D atlas;
+layout(std430, set = 0, binding = 2) readonly buffer Tf { TfPoint points[]; };
+layout(set = 0, binding = 3, rgba32f) uniform image2D accum;
+layout(set = 0, binding = 4, r32ui) uniform uimage2D resume;
+layout(std430, set = 0, binding = 5) buffer Counters {
+    uint earlier_pass_hits;
+    uint counters_pad[3];
+    uint row_samples[];
+};
+layout(std140, set = 0, binding = 6) uniform Bricks { BrickParams q; };
+layout(std430, set = 0, binding = 7) readonly buffer Pages {
+    uvec4 rect;  // pixels [rect.xy, rect.zw) this pass runs on
+    uvec2 pages[];
+};
+layout(std430, set = 0, binding = 8) readonly buffer BlockSkip { uint block_bits[]; };
+
+#include "raycast_common.glsl"
+
+// The tile being sampled: volume voxel of its record's first texel, atlas
+// texel of its slot, or its constant value.
+ivec3 g_record_lo;
+ivec3 g_slot_lo;
+bool g_constant;
+float g_value;
+
+float texel(ivec3 i) {
+    if (g_constant) {
+        return g_value;
+    }
+    return texelFetch(atlas, g_slot_lo + (i - g_record_lo), 0).r * p.box_lo.w + p.box_hi.w;
+}
+
+// The same reconstruction as the whole-volume pass: clamp to the grid of
+// voxel centres, global weights; only texel indices move into the slot.
+float sample_volume(vec3 u) {
+    vec3 hi = vec3(p.dims.xyz) - 1.0;
+    vec3 c = clamp(u, vec3(0.0), hi);
+    if (HW_FILTER && !g_constant) {
+        vec3 at = vec3(g_slot_lo) + (c - vec3(g_record_lo)) + 0.5;
+        return texture(atlas, at / q.extent.xyz).r * p.box_lo.w + p.box_hi.w;
+    }
+    vec3 fl = floor(c);
+    ivec3 i0 = ivec3(fl);
+    ivec3 i1 = min(i0 + 1, ivec3(p.dims.xyz) - 1);
+    vec3 f = c - fl;
+    float c00 = lerp(texel(ivec3(i0.x, i0.y, i0.z)), texel(ivec3(i1.x, i0.y, i0.z)), f.x);
+    float c10 = lerp(texel(ivec3(i0.x, i1.y, i0.z)), texel(ivec3(i1.x, i1.y, i0.z)), f.x);
+    float c01 = lerp(texel(ivec3(i0.x, i0.y, i1.z)), texel(ivec3(i1.x, i0.y, i1.z)), f.x);
+    float c11 = lerp(texel(ivec3(i0.x, i1.y, i1.z)), texel(ivec3(i1.x, i1.y, i1.z)), f.x);
+    return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
+}
+
+// The first sample index worth visiting after leaving the voxel-space box
+// [lo, hi) along u(t) = uo + t*ud, from sample k: one before the exit (so
+// no sample of the next region is passed over by rounding), at least k+1.
+uint jump(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
+    float te = 1.0 / 0.0;
+    for (int a = 0; a < 3; ++a) {
+        if (ud[a] != 0.0) {
+            te = min(te, max((lo[a] - uo[a]) / ud[a], (hi[a] - uo[a]) / ud[a]));
+        }
+    }
+    float kj = ceil(te / p.forward.w) - 1.0;
+    if (!(kj > float(k + 1u)) || isinf(kj)) {
+        return k + 1u;
+    }
+    return uint(kj);
+}
+
+void main() {
+    uvec2 px = rect.xy + gl_GlobalInvocationID.xy;
+    if (px.x >= rect.z || px.y >= rect.w) {
+        return;
+    }
+    uint k = imageLoad(resume, ivec2(px)).r;
+    if (k == RAY_DONE) {
+        return;
+    }
+    vec3 o;
+    vec3 d;
+    pixel_ray(px, o, d);
+    float t_enter;
+    float t_exit;
+    if (!clip(o, d, t_enter, t_exit)) {
+        imageStore(resume, ivec2(px), uvec4(RAY_DONE));
+        return;
+    }
+    float ds = p.forward.w;
+    if (k == RAY_START) {
+        k = uint(ceil(max(t_enter, 0.0) / ds));
+    }
+    vec4 acc = imageLoad(accum, ivec2(px));
+    vec3 uo = (o - p.origin.xyz) / p.spacing.xyz;
+    vec3 ud = d / p.spacing.xyz;
+    float side = float(q.tiles.w);
+    ivec3 last_tile = ivec3(q.tiles.xyz) - 1;
+    // A bound the loop never reaches when the host's range check holds.
+    uint cap = uint(max(ceil(t_exit / ds), 0.0)) + 2u;
+    uint samples = 0u;
+    bool done = true;
+    while (k < cap) {
+        float t = float(k) * ds;
+        if (t >= t_exit) {
+            break;
+        }
+        vec3 u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
+        ivec3 tile = clamp(ivec3(floor((u + 0.5) / side)), ivec3(0), last_tile);
+        uint ti = (uint(tile.z) * q.tiles.y + uint(tile.y)) * q.tiles.x + uint(tile.x);
+        uvec2 e = pages[ti];
+        uint state = e.x >> 28;
+        if (state == PAGE_LATER) {
+            done = false;
+            break;
+        }
+        if (state == PAGE_SKIP || state == PAGE_EARLIER) {
+            if (state == PAGE_EARLIER) {
+                atomicAdd(earlier_pass_hits, 1u);
+            }
+            vec3 lo = vec3(tile) * side - 0.5;
+            k = jump(k, uo, ud, lo, lo + side);
+            continue;
+        }
+        g_constant = state == PAGE_CONSTANT;
+        g_value = uintBitsToFloat(e.y) * p.box_lo.w + p.box_hi.w;
+        g_record_lo = tile * int(q.tiles.w) - int(APRON);
+        uint slot = e.x & 0x0FFFFFFFu;
+        uvec3 s = uvec3(slot % q.atlas.x, (slot / q.atlas.x) % q.atlas.y, slot / (q.atlas.x * q.atlas.y));
+        g_slot_lo = ivec3(s * q.atlas.w);
+        if (BLOCK_SKIP && !g_constant) {
+            ivec3 b = ivec3(floor(clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0))) / int(BLOCK);
+            uint bi = (uint(b.z) * q.blocks.y + uint(b.y)) * q.blocks.x + uint(b.x);
+            if ((block_bits[bi >> 5] & (1u << (bi & 31u))) != 0u) {
+                vec3 lo = vec3(b * int(BLOCK));
+                k = jump(k, uo, ud, lo, lo + float(BLOCK));
+                continue;
+            }
+        }
+        k += 1u;
+        samples += 1u;
+        float v = sample_volume(u);
+        if (isnan(v)) {
+            continue;
+        }
+        vec4 c = transfer(v);
+        float alpha = step_alpha(c.a);
+        if (alpha <= 0.0) {
+            continue;
+        }
+        vec3 rgb = c.rgb;
+        if (SHADING) {
+            rgb = shade(rgb, u, d);
+        }
+        float w = (1.0 - acc.a) * alpha;
+        acc.rgb += w * rgb;
+        acc.a += w;
+        if (acc.a >= p.up.w) {
+            break;
+        }
+    }
+    imageStore(accum, ivec2(px), acc);
+    imageStore(resume, ivec2(px), uvec4(done ? RAY_DONE : k));
+    atomicAdd(row_samples[px.y], samples);
+}

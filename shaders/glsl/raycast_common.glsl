@@ -1,0 +1,93 @@
+// Shared by the ray-cast passes (whole-volume oracle and bricked): the
+// math of ALGORITHMS.md §9 that must be identical in both, so that
+// bricked = single texture on the exact path. The including shader
+// declares `p` (RaycastParams), `points[]` (TfPoint) and defines
+// `sample_volume`.
+#ifndef RAYCAST_COMMON_GLSL
+#define RAYCAST_COMMON_GLSL
+
+float sample_volume(vec3 u);
+
+// a*(1-t) + b*t, spelled out so that no driver's mix() formula can
+// overflow for large finite values (the CPU reference uses the same).
+float lerp(float a, float b, float t) {
+    return a * (1.0 - t) + b * t;
+}
+
+// Piecewise-linear transfer function: i is the first point whose value
+// exceeds v; ends clamp; NaN is transparent (checked by the caller).
+vec4 transfer(float v) {
+    uint n = p.dims.w;
+    if (v < points[0].value.x) {
+        return points[0].rgba;
+    }
+    for (uint i = 1u; i < n; ++i) {
+        if (v < points[i].value.x) {
+            TfPoint a = points[i - 1u];
+            TfPoint b = points[i];
+            float t = (v - a.value.x) / (b.value.x - a.value.x);
+            return a.rgba + t * (b.rgba - a.rgba);
+        }
+    }
+    return points[n - 1u].rgba;
+}
+
+vec3 gradient(vec3 u) {
+    vec3 g;
+    g.x = (sample_volume(u + vec3(1, 0, 0)) - sample_volume(u - vec3(1, 0, 0))) / (2.0 * p.spacing.x);
+    g.y = (sample_volume(u + vec3(0, 1, 0)) - sample_volume(u - vec3(0, 1, 0))) / (2.0 * p.spacing.y);
+    g.z = (sample_volume(u + vec3(0, 0, 1)) - sample_volume(u - vec3(0, 0, 1))) / (2.0 * p.spacing.z);
+    return g;
+}
+
+// Two-sided Phong with a headlight; zero or non-finite gradient: ambient only.
+vec3 shade(vec3 c, vec3 u, vec3 dir) {
+    vec3 g = gradient(u);
+    float len = length(g);
+    bool finite = !(isnan(len) || isinf(len));
+    if (!finite || len < p.spacing.w) {
+        return clamp(c * p.phong.x, 0.0, 1.0);
+    }
+    float ndl = min(abs(dot(g, dir) / len), 1.0);
+    float spec = p.phong.z * pow(ndl, p.phong.w);
+    return clamp(c * (p.phong.x + p.phong.y * ndl) + spec, 0.0, 1.0);
+}
+
+// Closed-box clip; a zero direction component never divides.
+bool clip(vec3 o, vec3 d, out float t0, out float t1) {
+    t0 = -1.0 / 0.0;
+    t1 = 1.0 / 0.0;
+    for (int a = 0; a < 3; ++a) {
+        if (d[a] == 0.0) {
+            if (o[a] < p.box_lo[a] || o[a] > p.box_hi[a]) {
+                return false;
+            }
+        } else {
+            float ta = (p.box_lo[a] - o[a]) / d[a];
+            float tb = (p.box_hi[a] - o[a]) / d[a];
+            t0 = max(t0, min(ta, tb));
+            t1 = min(t1, max(ta, tb));
+        }
+    }
+    return t0 <= t1;
+}
+
+// The ray of pixel px: origin and unit direction.
+void pixel_ray(uvec2 px, out vec3 o, out vec3 d) {
+    float sx = 2.0 * (float(px.x) + 0.5) / float(p.image.x) - 1.0;
+    float sy = 1.0 - 2.0 * (float(px.y) + 0.5) / float(p.image.y);
+    if (p.eye.w > 0.5) {
+        o = p.eye.xyz;
+        d = normalize(p.forward.xyz + sx * p.right.xyz + sy * p.up.xyz);
+    } else {
+        o = p.eye.xyz + sx * p.right.xyz + sy * p.up.xyz;
+        d = p.forward.xyz;
+    }
+}
+
+// Step-corrected opacity of TF opacity a.
+float step_alpha(float a) {
+    return a >= 1.0 ? 1.0 : 1.0 - pow(1.0 - a, p.right.w);
+}
+
+#endif

@@ -1,0 +1,343 @@
+//! The bricked, multipass ray caster against the single-texture pass (its
+//! oracle) on lavapipe with validation on: the same image to 1e-6 for
+//! random orthographic and perspective views, a camera inside the volume,
+//! axis-parallel rays and eyes on tile faces, under budgets forcing 1, 2
+//! and many passes (down to 2 slots); skipping changes no pixel; the
+//! earlier-pass counter stays zero; the pool stays within its budget.
+
+use flexblock_engine::{BrickOptions, Frame, FrameStats};
+use flexblock_partition::{procedural, BrickSource, Volume, VolumeBricks};
+use flexblock_raytrace::{
+    Camera, ControlPoint, Image, Phong, Projection, RaycastSettings, TransferFunction,
+    VolumeGeometry,
+};
+use flexblock_tests::{assert_images_close, gpu};
+use glam::Vec3;
+use std::sync::Arc;
+
+const EXACT: f64 = 1e-6;
+
+fn settings(shading: bool) -> RaycastSettings {
+    let mut s = RaycastSettings::for_spacing(1.0);
+    s.shading = shading.then(Phong::default);
+    s
+}
+
+fn frame(camera: Camera, tf: &TransferFunction, shading: bool, size: u32) -> Frame<'_> {
+    Frame {
+        camera,
+        tf,
+        settings: settings(shading),
+        width: size,
+        height: size,
+    }
+}
+
+/// Options with room for `slots` bricks of `source`.
+fn slots(source: &dyn BrickSource, slots: u32) -> BrickOptions {
+    let l = source.layout();
+    let format = flexblock_engine::conv::voxel_format(l.voxel).expect("scalar");
+    let budget =
+        flexblock_engine::BrickPool::budget_for(&gpu().device, l, format, slots).expect("budget");
+    BrickOptions {
+        device_memory: Some(budget),
+        host_memory: 64 * l.record_bytes() as u64,
+        skipping: true,
+        readers: 2,
+    }
+}
+
+/// Renders `frames` bricked with `options` and as one texture, and checks
+/// every image; returns the figures of each bricked frame.
+fn check(
+    name: &str,
+    v: &Volume,
+    tile: u32,
+    frames: &[Frame<'_>],
+    options: BrickOptions,
+) -> Vec<FrameStats> {
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(v, tile, name.into()).expect("bricks"));
+    let mut g = gpu();
+    let bricked = g.render_bricked(src, geo, frames, options);
+    let mut out = Vec::new();
+    for (i, (f, (img, stats))) in frames.iter().zip(bricked).enumerate() {
+        let (single, samples) = g.render_single(v, geo, f);
+        assert_images_close(&format!("{name}-{i}"), &img, &single, EXACT, EXACT);
+        assert_eq!(
+            stats.earlier_pass_hits, 0,
+            "{name}-{i}: a ray met a tile of an earlier pass"
+        );
+        if !options.skipping {
+            assert_eq!(
+                stats.samples, samples,
+                "{name}-{i}: without skipping, the same samples"
+            );
+        }
+        assert!(
+            stats.pool_bytes <= options.device_memory.unwrap_or(u64::MAX),
+            "{name}: pool over budget"
+        );
+        assert!(
+            stats.passes >= 2,
+            "{name}: a batch and the final pass at least"
+        );
+        out.push(stats);
+    }
+    out
+}
+
+fn rng(seed: &mut u64) -> f32 {
+    *seed ^= *seed << 13;
+    *seed ^= *seed >> 7;
+    *seed ^= *seed << 17;
+    (*seed >> 40) as f32 / (1u64 << 24) as f32
+}
+
+fn tf_default() -> TransferFunction {
+    TransferFunction::preset("default", 0.0, 255.0).expect("preset")
+}
+
+#[test]
+fn random_views_equal_single_texture_at_one_two_and_many_passes() {
+    let v = procedural::demo(40);
+    let tf = tf_default();
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let cams: Vec<Camera> = (0..4)
+        .map(|i| {
+            let projection = if i % 2 == 0 {
+                Projection::Perspective { fovy_deg: 40.0 }
+            } else {
+                Projection::Orthographic { height: 70.0 }
+            };
+            Camera::orbit(
+                Vec3::ZERO,
+                70.0 + 30.0 * rng(&mut seed),
+                360.0 * rng(&mut seed),
+                160.0 * rng(&mut seed) - 80.0,
+                projection,
+            )
+        })
+        .collect();
+    let frames: Vec<Frame<'_>> = cams
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| frame(c, &tf, i < 2, 48))
+        .collect();
+    let src = VolumeBricks::new(&v, 16, "demo".into()).expect("bricks");
+    let many = check("random-2-slots", &v, 16, &frames, slots(&src, 2));
+    assert!(
+        many.iter().all(|s| s.passes > 3),
+        "2 slots: many passes {:?}",
+        many.iter().map(|s| s.passes).collect::<Vec<_>>()
+    );
+    let two = check("random-half", &v, 16, &frames, slots(&src, 14));
+    assert!(two.iter().any(|s| s.passes >= 3));
+    let one = check("random-all", &v, 16, &frames, slots(&src, 64));
+    assert!(
+        one.iter().all(|s| s.passes <= 2),
+        "one batch + the final pass"
+    );
+    // Residency carries over: with the whole volume in the pool, later
+    // frames upload nothing.
+    assert!(
+        one[1..].iter().all(|s| s.uploaded == 0),
+        "{:?}",
+        one.iter().map(|s| s.uploaded).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn without_skipping_the_same_samples_and_pixels() {
+    let v = procedural::demo(40);
+    let tf = tf_default();
+    let cam = Camera::orbit(
+        Vec3::ZERO,
+        80.0,
+        20.0,
+        30.0,
+        Projection::Perspective { fovy_deg: 45.0 },
+    );
+    let src = VolumeBricks::new(&v, 16, "demo".into()).expect("bricks");
+    let mut o = slots(&src, 5);
+    o.skipping = false;
+    check("no-skip", &v, 16, &[frame(cam, &tf, true, 48)], o);
+}
+
+#[test]
+fn camera_inside_axis_parallel_and_eyes_on_tile_faces() {
+    let v = procedural::demo(48);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let tf = tf_default();
+    // Tile faces of 16³ tiles lie at voxel coordinates 15.5 and 31.5, i.e.
+    // at world −8 and +8 on every axis of the centred 48³ volume.
+    let face = geo.origin + Vec3::splat(15.5);
+    let cams = [
+        Camera {
+            eye: Vec3::new(3.0, -2.0, 5.0),
+            target: Vec3::new(-10.0, -8.0, -15.0),
+            up: Vec3::Y,
+            projection: Projection::Perspective { fovy_deg: 70.0 },
+        },
+        Camera {
+            eye: Vec3::new(0.0, 0.0, 60.0),
+            target: Vec3::ZERO,
+            up: Vec3::Y,
+            projection: Projection::Orthographic { height: 56.0 },
+        },
+        Camera {
+            eye: Vec3::new(face.x, face.y, 40.0),
+            target: Vec3::new(face.x, face.y, 0.0),
+            up: Vec3::Y,
+            projection: Projection::Perspective { fovy_deg: 60.0 },
+        },
+        Camera {
+            eye: Vec3::new(face.x, 2.0, face.z),
+            target: Vec3::new(face.x + 20.0, -3.0, face.z - 10.0),
+            up: Vec3::Y,
+            projection: Projection::Perspective { fovy_deg: 80.0 },
+        },
+    ];
+    let frames: Vec<Frame<'_>> = cams.iter().map(|&c| frame(c, &tf, true, 33)).collect();
+    let src = VolumeBricks::new(&v, 16, "demo".into()).expect("bricks");
+    check("inside-axis-faces", &v, 16, &frames, slots(&src, 3));
+}
+
+/// A TF with TF(0) > 0: empty space is not transparent, every zero tile is
+/// a constant sampled without upload, and the image still equals the
+/// single texture.
+#[test]
+fn tf_with_visible_zero_and_data_next_to_empty_tiles() {
+    let v = procedural::demo(40);
+    let tf = TransferFunction::new(
+        "fog",
+        vec![
+            ControlPoint {
+                value: 0.0,
+                rgba: [0.2, 0.3, 0.9, 0.02],
+            },
+            ControlPoint {
+                value: 100.0,
+                rgba: [1.0, 0.6, 0.2, 0.5],
+            },
+            ControlPoint {
+                value: 255.0,
+                rgba: [1.0, 1.0, 1.0, 0.9],
+            },
+        ],
+    )
+    .expect("tf");
+    let cam = Camera::orbit(
+        Vec3::ZERO,
+        75.0,
+        40.0,
+        -20.0,
+        Projection::Perspective { fovy_deg: 45.0 },
+    );
+    let src = VolumeBricks::new(&v, 8, "demo".into()).expect("bricks");
+    let stats = check(
+        "visible-zero",
+        &v,
+        8,
+        &[frame(cam, &tf, true, 48)],
+        slots(&src, 6),
+    );
+    assert!(stats[0].tiles_constant > 0, "zero tiles are constants");
+    assert_eq!(stats[0].tiles_skipped, 0, "nothing is transparent");
+}
+
+#[test]
+fn skipping_changes_no_pixel_and_never_uploads_skipped_tiles() {
+    let v = procedural::demo(40);
+    let tf = tf_default();
+    let cam = Camera::orbit(
+        Vec3::ZERO,
+        80.0,
+        110.0,
+        15.0,
+        Projection::Perspective { fovy_deg: 40.0 },
+    );
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let f = frame(cam, &tf, true, 48);
+    let mut o = slots(src.as_ref(), 7);
+    let mut g = gpu();
+    let on = g.render_bricked(Arc::clone(&src), geo, std::slice::from_ref(&f), o);
+    o.skipping = false;
+    let off = g.render_bricked(src, geo, std::slice::from_ref(&f), o);
+    let (a, sa) = &on[0];
+    let (b, sb) = &off[0];
+    assert_eq!(a.pixels, b.pixels, "skipping is exact: identical pixels");
+    assert!(sa.tiles_skipped > 0);
+    assert_eq!(
+        sa.uploaded + sa.resident_hits,
+        sa.tiles_bricked,
+        "only bricked tiles are uploaded"
+    );
+    assert!(
+        sa.uploaded < sb.uploaded,
+        "skipping uploads less: {} vs {}",
+        sa.uploaded,
+        sb.uploaded
+    );
+    assert!(
+        sa.samples < sb.samples,
+        "skipping samples less: {} vs {}",
+        sa.samples,
+        sb.samples
+    );
+}
+
+/// Seams: a linear ramp (constant gradient) and a sphere, shaded, across
+/// many tile faces: bricked equals the single texture.
+#[test]
+fn seams_on_a_ramp_and_a_sphere() {
+    let ramp = procedural::from_fn_u8([37, 29, 33], [1.0; 3], |x, y, z| 2.0 * x + 3.0 * y + z);
+    let sphere = procedural::from_fn_u8([40, 40, 40], [1.0, 1.2, 0.8], |x, y, z| {
+        let d = ((x - 19.5).powi(2) + (y - 19.5).powi(2) + (z - 19.5).powi(2)).sqrt();
+        (255.0 - 14.0 * d).max(0.0)
+    });
+    let tf = TransferFunction::preset("ramp", 0.0, 255.0).expect("preset");
+    let cam = Camera::orbit(
+        Vec3::ZERO,
+        70.0,
+        33.0,
+        27.0,
+        Projection::Perspective { fovy_deg: 50.0 },
+    );
+    for (name, v) in [("seam-ramp", ramp), ("seam-sphere", sphere)] {
+        let src = VolumeBricks::new(&v, 8, name.into()).expect("bricks");
+        check(name, &v, 8, &[frame(cam, &tf, true, 48)], slots(&src, 4));
+    }
+}
+
+#[test]
+fn device_memory_below_one_slot_is_a_clear_error() {
+    let v = procedural::demo(16);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let g = gpu();
+    let o = BrickOptions {
+        device_memory: Some(1000),
+        ..BrickOptions::default()
+    };
+    let err = flexblock_engine::BrickRenderer::new(&g.device, src, geo, o)
+        .expect_err("too small")
+        .to_string();
+    assert!(
+        err.contains("--device-memory") && err.contains("slot"),
+        "{err}"
+    );
+    g.assert_no_validation_messages();
+}
+
+#[allow(dead_code, reason = "used when debugging a failing comparison")]
+fn save(name: &str, img: &Image) {
+    let _ = img.save(
+        &flexblock_tests::failure_dir().join(format!("{name}.exr")),
+        [0.0; 3],
+    );
+}

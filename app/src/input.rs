@@ -1,11 +1,11 @@
 //! The input arguments every subcommand shares, and loading a volume from
 //! them (through `partition`, which owns every reader).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use flexblock_partition::formats::open_source_with;
 use flexblock_partition::{
-    parse_dims, parse_spacing, Endian, OwnedSlices, RawLayout, SliceSource, Volume, VoxelType,
+    parse_dims, parse_spacing, Endian, OwnedSlices, RawLayout, SliceSource, VoxelType,
 };
 use std::path::PathBuf;
 
@@ -102,11 +102,5 @@ impl InputArgs {
             return Ok(Box::new(OwnedSlices(v)));
         };
         Ok(open_source_with(path, self.raw_layout(), self.spacing)?)
-    }
-
-    /// Loads the whole volume into memory.
-    pub fn load_volume(&self) -> Result<Volume> {
-        let mut src = self.open()?;
-        Volume::load(src.as_mut()).with_context(|| format!("reading {}", self.describe()))
     }
 }

@@ -36,6 +36,12 @@ pub struct PrepArgs {
     #[arg(long, value_name = "MASK", conflicts_with_all = ["threshold", "seed"])]
     pub mask: Option<PathBuf>,
 
+    /// Keep every non-zero voxel (the input is its own mask, labels
+    /// 1-4294967295): for volumes that are already segmented, such as the
+    /// built-in demo volume.
+    #[arg(long, conflicts_with_all = ["threshold", "seed", "mask"])]
+    pub nonzero: bool,
+
     /// Labels of the mask to keep, e.g. 3,7-9.
     #[arg(long, value_name = "SET", default_value = "1-4294967295")]
     pub labels: String,
@@ -166,6 +172,10 @@ pub fn run(args: &PrepArgs) -> Result<()> {
     let dims = source.dims();
     let temp_dir = args.temp_dir.clone().unwrap_or_else(std::env::temp_dir);
     let segmentation = match (&args.mask, args.threshold) {
+        _ if args.nonzero => Segmentation::Mask {
+            source: args.input.open()?,
+            labels: LabelSet::parse("1-4294967295")?,
+        },
         (Some(mask), _) => {
             let layout = RawLayout {
                 dims,
@@ -204,7 +214,7 @@ pub fn run(args: &PrepArgs) -> Result<()> {
             })
         }
         (None, None) => bail!(
-            "choose a segmentation: --threshold LO:HI --seed X,Y,Z, or --mask MASK [--labels SET]"
+            "choose a segmentation: --threshold LO:HI --seed X,Y,Z, --mask MASK [--labels SET], or --nonzero"
         ),
     };
     let cancel = Arc::new(AtomicBool::new(false));

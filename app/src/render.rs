@@ -1,21 +1,67 @@
-//! `flexblock render`: load a volume, ray cast it on the GPU, write an EXR
-//! with metadata and a PNG preview beside it.
+//! `flexblock render`: ray cast a store or a volume on the GPU from bricks
+//! streamed through a bounded device pool, in as many passes as the pool
+//! needs; write an EXR with metadata and a PNG preview beside it, and with
+//! `--frames` measure steady-state frames over an orbit.
 
 use crate::input::InputArgs;
+use crate::prep::size_parser as bytes_parser;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use flexblock_engine::{Device, DeviceOptions, Frame, GpuVolume, Renderer};
+use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats};
+use flexblock_partition::store::StoreBricks;
+use flexblock_partition::{BrickSource, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Filter, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
 };
 use glam::Vec3;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Options of `flexblock render`.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
     #[command(flatten)]
     pub input: InputArgs,
+
+    /// Render a store written by `flexblock prep` (bricks are read from it
+    /// as needed; a VOLUME that is a store directory works too).
+    #[arg(long, value_name = "STORE", conflicts_with = "input")]
+    pub store: Option<PathBuf>,
+
+    /// Device memory for the brick pool, e.g. 512M or 2G (default: half
+    /// the device-local heap, capped by one allocation). Smaller pools
+    /// render in more passes.
+    #[arg(long, value_name = "SIZE", value_parser = bytes_parser)]
+    pub device_memory: Option<u64>,
+
+    /// Host memory budget: a VOLUME larger than this is refused (prep it
+    /// into a store); a quarter of it buffers bricks read ahead and staged.
+    #[arg(long, value_name = "SIZE", default_value = "2G", value_parser = bytes_parser)]
+    pub memory: u64,
+
+    /// Brick side for a VOLUME bricked in memory (a store keeps its own).
+    #[arg(long, value_name = "N", default_value_t = 64)]
+    pub brick: u32,
+
+    /// Render N frames in one process, the camera orbiting by --orbit-deg
+    /// between frames; one JSON line per frame with --json. The EXR holds
+    /// the last frame.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub frames: u32,
+
+    /// Orbit step between frames, in degrees of azimuth.
+    #[arg(
+        long,
+        value_name = "DEG",
+        default_value_t = 5.0,
+        allow_negative_numbers = true
+    )]
+    pub orbit_deg: f32,
+
+    /// Sample all space: no skipping of transparent tiles and blocks (for
+    /// measuring what skipping saves; the image is the same).
+    #[arg(long)]
+    pub no_skip: bool,
 
     /// Output EXR (RGBA32F, premultiplied, with metadata); a PNG preview is
     /// written beside it with the same stem. Missing directories are created.
@@ -160,13 +206,58 @@ fn range_parser(s: &str) -> Result<(f32, f32), String> {
     Ok((lo, hi))
 }
 
+/// The brick source for the arguments: a store, or the input volume
+/// bricked in memory when its claimed size fits `--memory`.
+fn brick_source(args: &RenderArgs) -> Result<Arc<dyn BrickSource>> {
+    let store = args.store.clone().or_else(|| {
+        args.input
+            .input
+            .clone()
+            .filter(|p| p.is_dir() && p.join("manifest.json").is_file())
+    });
+    if let Some(dir) = store {
+        let s =
+            StoreBricks::open(&dir).with_context(|| format!("opening store {}", dir.display()))?;
+        return Ok(Arc::new(s));
+    }
+    let mut src = args.input.open()?;
+    let d = src.dims();
+    let claimed =
+        d.iter().map(|&v| u64::from(v)).product::<u64>() * src.voxel_type().bytes() as u64;
+    if claimed > args.memory {
+        bail!(
+            "{}: {}x{}x{} {} voxels are {:.2} GiB, more than --memory {:.2} GiB; \
+             prepare a store first (`flexblock prep {} --out STORE`) and render it with --store STORE, \
+             or raise --memory",
+            args.input.describe(),
+            d[0],
+            d[1],
+            d[2],
+            src.voxel_type(),
+            claimed as f64 / (1u64 << 30) as f64,
+            args.memory as f64 / (1u64 << 30) as f64,
+            args.input.describe()
+        );
+    }
+    let volume = flexblock_partition::Volume::load(src.as_mut())
+        .with_context(|| format!("reading {}", args.input.describe()))?;
+    Ok(Arc::new(VolumeBricks::new(
+        &volume,
+        args.brick,
+        args.input.describe(),
+    )?))
+}
+
 /// Runs `flexblock render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let output = checked_output(&args.output)?;
-    let volume = args.input.load_volume()?;
-    let geometry = VolumeGeometry::centered(volume.dims, volume.spacing);
-    let tf = transfer_function(args, &volume)?;
-    let camera = camera(args, &geometry);
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let source = brick_source(args)?;
+    let layout = *source.layout();
+    let geometry = VolumeGeometry::centered(layout.dims, layout.spacing);
+    let tf = transfer_function(args, source.ranges().value_range())?;
     let min_spacing = geometry.min_spacing();
     let mut settings = RaycastSettings::for_spacing(min_spacing);
     settings.step = args.step * min_spacing;
@@ -183,20 +274,38 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         options.device.clone_from(&args.device);
     }
     let device = Device::new(&options)?;
-    let mut renderer = Renderer::new(&device)?;
-    let gpu_volume = GpuVolume::upload(&device, &volume, geometry)?;
-    let frame = Frame {
-        camera,
-        tf: &tf,
-        settings,
-        width: args.size.0,
-        height: args.size.1,
+    let brick_options = BrickOptions {
+        device_memory: args.device_memory,
+        host_memory: args.memory / 4,
+        skipping: !args.no_skip,
+        readers: 2,
     };
-    let result = renderer.render(&device, &gpu_volume, &frame);
-    gpu_volume.release(&device);
+    let mut renderer = BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
+    let mut last = None;
+    for i in 0..args.frames {
+        let camera = camera(args, &geometry, i as f32 * args.orbit_deg);
+        let frame = Frame {
+            camera,
+            tf: &tf,
+            settings,
+            width: args.size.0,
+            height: args.size.1,
+        };
+        let (rendered, stats) = match renderer.render(&device, &frame) {
+            Ok(r) => r,
+            Err(e) => {
+                let _ = renderer.destroy(&device);
+                return Err(e.into());
+            }
+        };
+        report_frame(args, i, &frame, &stats, &device);
+        last = Some((rendered, stats, frame.camera));
+    }
     renderer.destroy(&device)?;
-    let mut rendered = result?;
-    rendered.image.metadata.set("volume", args.input.describe());
+    let Some((mut rendered, stats, camera)) = last else {
+        bail!("no frame rendered");
+    };
+    rendered.image.metadata.set("volume", source.describe());
     let bg = args.background.to_array();
     let png = rendered
         .image
@@ -204,48 +313,71 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .with_context(|| format!("writing {}", output.display()))?;
     let msgs = device.validation_messages();
     if !msgs.is_empty() {
-        log::warn!("{} validation message(s) during the frame", msgs.len());
+        log::warn!("{} validation message(s) during rendering", msgs.len());
     }
-
-    let samples_per_s = rendered
-        .gpu_ms
-        .filter(|&ms| ms > 0.0)
-        .map(|ms| rendered.samples as f64 / (ms * 1e-3));
     if args.json {
         let summary = serde_json::json!({
             "output": output,
             "png": png,
             "width": args.size.0,
             "height": args.size.1,
-            "dims": volume.dims,
-            "voxel": volume.data.voxel_type().name(),
-            "gpu_ms": rendered.gpu_ms,
-            "wall_ms": rendered.wall_ms,
-            "samples": rendered.samples,
-            "samples_per_second": samples_per_s,
+            "dims": layout.dims,
+            "voxel": layout.voxel.name(),
+            "source": source.describe(),
             "device": device.info().name,
             "validation": device.info().validation,
             "validation_messages": msgs.len(),
-            "camera": frame.camera.describe(),
+            "camera": camera.describe(),
             "step": settings.step,
             "transfer_function": tf.name,
             "effects": settings.effects(),
+            "samples": stats.samples,
+            "gpu_ms": stats.gpu_ms,
+            "passes": stats.passes,
+            "last_frame": stats,
         });
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        crate::emit(&serde_json::to_string(&summary)?);
     } else {
         eprintln!(
-            "wrote {} and {} ({}x{}, {} samples, GPU {} ms, {:.1} M samples/s, on {})",
+            "wrote {} and {} ({}x{}, {} passes, {} samples, GPU {} ms, on {})",
             output.display(),
             png.display(),
             args.size.0,
             args.size.1,
-            rendered.samples,
-            rendered.gpu_ms.map_or("n/a".into(), |m| format!("{m:.2}")),
-            samples_per_s.unwrap_or(0.0) / 1e6,
+            stats.passes,
+            stats.samples,
+            stats.gpu_ms.map_or("n/a".into(), |m| format!("{m:.2}")),
             device.info().name
         );
     }
     Ok(())
+}
+
+/// One line per frame: JSON on stdout with `--json`, else a short summary
+/// on stderr when there are several frames.
+fn report_frame(args: &RenderArgs, i: u32, frame: &Frame<'_>, s: &FrameStats, device: &Device) {
+    if args.json {
+        let line = serde_json::json!({
+            "frame": i,
+            "camera": frame.camera.describe(),
+            "stats": s,
+            "validation_messages": device.validation_messages().len(),
+        });
+        crate::emit(&line.to_string());
+    } else if args.frames > 1 {
+        eprintln!(
+            "frame {i:>3}: {:>8.2} ms, GPU {:>8.2} ms, {} passes, {} uploaded ({:.1} MiB), {} hits, {} skipped / {} constant / {} bricked tiles",
+            s.frame_ms,
+            s.gpu_ms.unwrap_or(0.0),
+            s.passes,
+            s.uploaded,
+            s.bytes_uploaded as f64 / (1u64 << 20) as f64,
+            s.resident_hits,
+            s.tiles_skipped,
+            s.tiles_constant,
+            s.tiles_bricked
+        );
+    }
 }
 
 /// Checks the output path before any work: `.exr` extension, a directory
@@ -286,21 +418,21 @@ fn checked_output(path: &Path) -> Result<PathBuf> {
     Ok(path.to_path_buf())
 }
 
-fn transfer_function(
-    args: &RenderArgs,
-    volume: &flexblock_partition::Volume,
-) -> Result<TransferFunction> {
+/// The transfer function: a file, or a preset over --tf-range or the value
+/// range the brick metadata records (no scan of the data).
+fn transfer_function(args: &RenderArgs, range: Option<(f32, f32)>) -> Result<TransferFunction> {
     if args.tf.ends_with(".json") || Path::new(&args.tf).is_file() {
         return Ok(TransferFunction::load(Path::new(&args.tf))?);
     }
     let (lo, hi) = match args.tf_range {
         Some(r) => r,
-        None => volume.value_range().unwrap_or((0.0, 1.0)),
+        None => range.filter(|(lo, hi)| lo < hi).unwrap_or((0.0, 1.0)),
     };
     Ok(TransferFunction::preset(&args.tf, lo, hi)?)
 }
 
-fn camera(args: &RenderArgs, geometry: &VolumeGeometry) -> Camera {
+/// The camera of frame `i`, orbited by `extra_deg` of azimuth.
+fn camera(args: &RenderArgs, geometry: &VolumeGeometry, extra_deg: f32) -> Camera {
     let diag = geometry.diagonal();
     let projection = match args.projection {
         ProjectionArg::Perspective => Projection::Perspective { fovy_deg: args.fov },
@@ -319,7 +451,7 @@ fn camera(args: &RenderArgs, geometry: &VolumeGeometry) -> Camera {
         None => Camera::orbit(
             target,
             args.distance * diag,
-            args.azimuth,
+            args.azimuth + extra_deg,
             args.elevation,
             projection,
         ),

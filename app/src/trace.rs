@@ -3,6 +3,7 @@
 //! cell-tree size and the fetches under max-work, under cell-tree
 //! scheduling (the previous frame's tree, peeled) and the lower bound.
 
+use crate::emit;
 use crate::report::{plot_lines, Line, Plot};
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -164,16 +165,6 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         report(&world, &grid, options, &rows, dir, &name)?;
     }
     Ok(())
-}
-
-/// Prints a line to stdout; a closed pipe (`| head`) ends the program
-/// quietly instead of panicking.
-fn emit(text: &str) {
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    if writeln!(out, "{text}").and_then(|_| out.flush()).is_err() {
-        std::process::exit(0);
-    }
 }
 
 fn progress(n: u64, hidden: bool) -> indicatif::ProgressBar {

@@ -209,7 +209,15 @@ fn raw_volume_renders_to_exr_and_png_with_json_summary() {
         exr.to_str().expect("utf8"),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let json: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is JSON");
+    // One JSON object per line: each frame's figures, then the summary.
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each stdout line is JSON"))
+        .collect();
+    assert_eq!(lines.len(), 2, "one frame line and the summary");
+    assert_eq!(lines[0]["frame"], 0);
+    assert!(lines[0]["stats"]["passes"].as_u64().is_some_and(|p| p >= 1));
+    let json = &lines[1];
     assert_eq!(json["width"], 24);
     assert_eq!(json["height"], 16);
     assert_eq!(json["validation_messages"], 0);

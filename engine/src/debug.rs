@@ -58,6 +58,12 @@ impl MessageLog {
 }
 
 /// The messenger callback; `user` points at the device's [`MessageLog`].
+/// The layer's performance hint for copies in `GENERAL` layout. The brick
+/// atlas and the ray state stay in `GENERAL` on purpose: slots are copied
+/// while other slots are sampled, and a layout is per image, not per slot.
+/// Counted, logged at debug level.
+const GENERAL_LAYOUT_HINT: &str = "UNASSIGNED-CoreValidation-DrawState-InvalidImageLayout";
+
 pub(crate) unsafe extern "system" fn callback(
     severity: vk::DebugUtilsMessageSeverityFlagsEXT,
     types: vk::DebugUtilsMessageTypeFlagsEXT,
@@ -85,8 +91,13 @@ pub(crate) unsafe extern "system" fn callback(
             log.validation.fetch_add(1, Ordering::Relaxed);
             log.push(text);
         }
-    } else if serious {
+    } else if serious && !text.contains(GENERAL_LAYOUT_HINT) {
         log::warn!("vulkan: {text}");
+        if let Some(log) = log {
+            log.other_warnings.fetch_add(1, Ordering::Relaxed);
+        }
+    } else if serious {
+        log::debug!("vulkan: {text}");
         if let Some(log) = log {
             log.other_warnings.fetch_add(1, Ordering::Relaxed);
         }

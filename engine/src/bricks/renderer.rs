@@ -73,8 +73,11 @@ pub struct FrameStats {
     pub frame_ms: f64,
     /// Host time reading records (summed over reader threads).
     pub read_ms: f64,
-    /// Host time waiting for records and converting them into staging.
+    /// Host time waiting for records and converting them into staging
+    /// (waits for the GPU to free staging excluded).
     pub stage_ms: f64,
+    /// Host time waiting for the GPU to free staging chunks.
+    pub staging_wait_ms: f64,
     /// Bytes read from the source per second of reader time.
     pub read_gbps: f64,
     /// Bytes uploaded per second of frame time spent staging.
@@ -150,9 +153,11 @@ impl BrickRenderer {
             .unwrap_or(device.info().device_local_heap / 2);
         let pool = BrickPool::new(device, &layout, format, budget)?;
         let record = layout.record_bytes() as u64;
-        // Half the host budget each for staging and read-ahead, at least 2 records each.
+        // Half the host budget each for staging and read-ahead, at least 2
+        // records each; staging for two batches is enough to fill the next
+        // batch while the GPU renders this one.
         let per = (options.host_memory / 2 / record).max(2) as usize;
-        let ring = StagingRing::new(device, record, per.min(pool.capacity().max(2)))?;
+        let ring = StagingRing::new(device, record, per.min(2 * pool.capacity()).max(2))?;
         let readers = Readers::new(Arc::clone(&source), options.readers, per);
         let host_buf = |name: &str, size: u64, usage| {
             device.create_buffer(name, BufferDesc::host_to_gpu(size, usage))
@@ -658,7 +663,9 @@ impl BrickRenderer {
                             }),
                     );
                 }
-                stats.stage_ms += stage_start.elapsed().as_secs_f64() * 1e3;
+                let waited = self.ring.take_wait_s() * 1e3;
+                stats.staging_wait_ms += waited;
+                stats.stage_ms += stage_start.elapsed().as_secs_f64() * 1e3 - waited;
                 let dispatch = chunks.peek().is_none();
                 let staging = self.ring.buffer.raw;
                 let profiler = &mut self.profiler;

@@ -230,6 +230,9 @@ pub struct StagingRing {
     next: usize,
     /// Chunks handed out since the last [`StagingRing::submitted`].
     open: Vec<usize>,
+    /// Seconds spent waiting for the GPU to release chunks, since the last
+    /// [`StagingRing::take_wait_s`].
+    wait_s: f64,
 }
 
 impl StagingRing {
@@ -250,6 +253,7 @@ impl StagingRing {
             busy_until: vec![0; chunks],
             next: 0,
             open: Vec::new(),
+            wait_s: 0.0,
         })
     }
 
@@ -276,7 +280,9 @@ impl StagingRing {
         self.next = (self.next + 1) % self.chunks();
         let until = self.busy_until[i];
         if device.completed()? < until {
+            let t = Instant::now();
             device.wait(Submission(until))?;
+            self.wait_s += t.elapsed().as_secs_f64();
         }
         // The host-side check the validation layer cannot make.
         let done = device.completed()?;
@@ -293,6 +299,11 @@ impl StagingRing {
             .mapped_slice_mut()
             .ok_or_else(|| Error::Unsupported("staging memory is not host-visible".into()))?;
         Ok((off, &mut mem[off as usize..(off + self.chunk) as usize]))
+    }
+
+    /// Seconds waited for chunks since the last call.
+    pub fn take_wait_s(&mut self) -> f64 {
+        std::mem::take(&mut self.wait_s)
     }
 
     /// Marks the chunks handed out since the last call as read by `sub`.

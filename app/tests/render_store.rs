@@ -1,0 +1,145 @@
+//! `flexblock render` from bricks end to end: a store renders in several
+//! passes under a small `--device-memory`; a version-1 copy of the store
+//! renders the same image; lying headers and budgets below one slot are
+//! clear errors naming the file, the size and the flag, never an abort.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn flexblock(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(args)
+        .env(
+            "FLEXBLOCK_VALIDATION",
+            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
+        )
+        .output()
+        .expect("run flexblock")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf8")
+}
+
+fn frame_lines(o: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON line"))
+        .filter(|v: &serde_json::Value| v.get("frame").is_some())
+        .collect()
+}
+
+#[test]
+fn store_renders_in_several_passes_and_a_v1_store_renders_the_same() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("demo.store");
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "48",
+        "--brick",
+        "16",
+        "--nonzero",
+        "--out",
+        s(&store),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let render = |out: &Path| {
+        flexblock(&[
+            "render",
+            "--store",
+            s(&store),
+            "--device-memory",
+            "64K",
+            "--size",
+            "40x32",
+            "--shading",
+            "--frames",
+            "2",
+            "--orbit-deg",
+            "20",
+            "--json",
+            "-o",
+            s(out),
+        ])
+    };
+    let a = dir.path().join("v2.exr");
+    let o = render(&a);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let frames = frame_lines(&o);
+    assert_eq!(frames.len(), 2);
+    for f in &frames {
+        let st = &f["stats"];
+        assert!(
+            st["passes"].as_u64().is_some_and(|p| p > 2),
+            "several passes: {st}"
+        );
+        assert_eq!(st["earlier_pass_hits"], 0);
+        assert_eq!(f["validation_messages"], 0);
+        assert!(st["pool_bytes"].as_u64().is_some_and(|b| b <= 64 << 10));
+    }
+
+    // The same store as version 1: no brick records, bricks cut from rows.
+    let mpath = store.join("manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&mpath).expect("read")).expect("json");
+    m["version"] = 1.into();
+    let obj = m.as_object_mut().expect("object");
+    obj.remove("records");
+    obj.remove("ranges");
+    std::fs::write(&mpath, serde_json::to_vec(&m).expect("json")).expect("write");
+    std::fs::remove_file(store.join("bricks.bin")).expect("rm");
+    std::fs::remove_file(store.join("ranges.bin")).expect("rm");
+    let b = dir.path().join("v1.exr");
+    let o = render(&b);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ia = flexblock_raytrace::Image::read_exr(&a).expect("v2 EXR");
+    let ib = flexblock_raytrace::Image::read_exr(&b).expect("v1 EXR");
+    assert!(ia.pixels.iter().any(|p| p[3] > 0.0));
+    assert_eq!(
+        ia.pixels, ib.pixels,
+        "v1 and v2 stores render the same image"
+    );
+}
+
+#[test]
+fn header_claiming_more_than_memory_is_a_clear_error() {
+    let dir = tempfile::tempdir().expect("dir");
+    let nrrd = dir.path().join("liar.nrrd");
+    let mut bytes =
+        b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4096 4096 4096\nencoding: raw\n\n".to_vec();
+    bytes.extend_from_slice(&[1u8; 1000]);
+    std::fs::write(&nrrd, bytes).expect("write");
+    let o = flexblock(&["render", s(&nrrd), "-o", s(&dir.path().join("x.exr"))]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "an error, not an abort: {e}");
+    assert!(
+        e.contains("liar.nrrd") && (e.contains("--memory") || e.contains("bytes")),
+        "{e}"
+    );
+}
+
+#[test]
+fn volume_larger_than_memory_names_prep_and_device_memory_below_a_slot_names_the_flag() {
+    let dir = tempfile::tempdir().expect("dir");
+    let raw = dir.path().join("v.raw");
+    std::fs::write(&raw, vec![9u8; 64 * 64 * 64]).expect("write");
+    let base = ["render", s(&raw), "--dims", "64x64x64", "--voxel", "u8"];
+    let out = dir.path().join("x.exr");
+    let o = flexblock(&[&base[..], &["--memory", "100K", "-o", s(&out)]].concat());
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("v.raw") && e.contains("--memory") && e.contains("prep"),
+        "{e}"
+    );
+    let o = flexblock(&[&base[..], &["--device-memory", "1K", "-o", s(&out)]].concat());
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(e.contains("--device-memory") && e.contains("slot"), "{e}");
+    assert!(!out.exists());
+}

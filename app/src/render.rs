@@ -7,7 +7,9 @@ use crate::input::InputArgs;
 use crate::prep::size_parser as bytes_parser;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats};
+use flexblock_engine::{
+    BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats, Gradient,
+};
 use flexblock_partition::store::StoreBricks;
 use flexblock_partition::{BrickSource, VolumeBricks};
 use flexblock_raytrace::{
@@ -137,6 +139,28 @@ pub struct RenderArgs {
     #[arg(long, value_enum, default_value_t = FilterArg::Exact)]
     pub filter: FilterArg,
 
+    /// Shading normals (with --shading): `precomputed` per voxel on the GPU
+    /// after upload (1 filtered read per sample, 8 more bytes per voxel of
+    /// device memory, a compute pass per uploaded brick); central
+    /// differences of the `exact` trilinear field (48 texel reads); or of
+    /// hardware-`filtered` samples (6 reads). `auto`: precomputed when the
+    /// pool holds every brick with data, else exact. Precomputed vs exact:
+    /// RMSE 1e-4 on ch2 (benches/knobs).
+    #[arg(long, value_enum, default_value_t = GradientArg::Auto)]
+    pub gradient: GradientArg,
+
+    /// Classify through a per-frame table of N entries (2..65536) with the
+    /// opacity correction baked in, or `exact` for the exact transfer
+    /// function. 4096 entries: RMSE 1e-6 against exact on ch2.
+    #[arg(long, value_name = "N|exact", default_value = "4096", value_parser = table_parser)]
+    pub tf_table: TableArg,
+
+    /// The exact path: exact gradients and the exact transfer function
+    /// (same as --gradient exact --tf-table exact; with --filter exact, the
+    /// default, the image equals the single-texture oracle).
+    #[arg(long)]
+    pub exact: bool,
+
     /// Early ray termination once opacity reaches this (1 disables).
     #[arg(long, value_name = "ALPHA", default_value_t = 0.99)]
     pub ert: f32,
@@ -162,6 +186,14 @@ pub enum ProjectionArg {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum GradientArg {
+    Auto,
+    Exact,
+    Filtered,
+    Precomputed,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum FilterArg {
     Exact,
     Hardware,
@@ -181,6 +213,20 @@ pub(crate) fn size_parser(s: &str) -> Result<(u32, u32), String> {
     match (parse(w), parse(h)) {
         (Some(w), Some(h)) => Ok((w, h)),
         _ => Err("width and height must be whole numbers from 1 to 16384".into()),
+    }
+}
+
+/// `--tf-table`: entries of the table, or `None` for the exact TF.
+#[derive(Clone, Copy, Debug)]
+pub struct TableArg(pub Option<u32>);
+
+fn table_parser(s: &str) -> Result<TableArg, String> {
+    if s.eq_ignore_ascii_case("exact") {
+        return Ok(TableArg(None));
+    }
+    match s.parse::<u32>() {
+        Ok(n) if (2..=65536).contains(&n) => Ok(TableArg(Some(n))),
+        _ => Err("expected a number of entries from 2 to 65536, or `exact`".into()),
     }
 }
 
@@ -279,6 +325,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         host_memory: args.memory / 4,
         skipping: !args.no_skip,
         readers: 2,
+        gradient: match (args.exact, args.gradient) {
+            (true, _) | (_, GradientArg::Exact) => Gradient::Exact,
+            (_, GradientArg::Filtered) => Gradient::Filtered,
+            (_, GradientArg::Precomputed) => Gradient::Precomputed,
+            (_, GradientArg::Auto) => Gradient::Auto,
+        },
+        tf_table: args.tf_table.0.filter(|_| !args.exact),
     };
     let mut renderer = BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
     let mut last = None;

@@ -132,7 +132,8 @@ def main():
             g, ginfo = vtk_frames(a, spacing, "gpu", o.frames)
             row["vtk_gpu_ms"] = med(g)
             row["vtk_gpu_renderer"] = ginfo["renderer"]
-        for label, extra in [("flexblock_default", []), ("flexblock_exact_no_skip", ["--no-skip"])]:
+        for label, extra in [("flexblock_default", []), ("flexblock_exact", ["--exact"]),
+                             ("flexblock_exact_no_skip", ["--exact", "--no-skip"])]:
             t, s = flexblock_frames(o.flexblock, args, a, spacing, info["distance"], o.frames, extra)
             row[label + "_ms"] = med(t)
             px = 512 * 512
@@ -143,12 +144,12 @@ def main():
         rows.append(row)
         print(json.dumps(row), flush=True)
     print()
-    print(f"{'volume':<11} {'VTK FP ms':>10} {'VTK GPU ms':>11} {'flexblock ms':>13} {'exact ms':>9} {'vs FP':>7} {'vs GPU':>7}")
+    print(f"{'volume':<11} {'VTK FP ms':>10} {'VTK GPU ms':>11} {'fb default':>11} {'fb exact':>9} {'fb no-skip':>11} {'vs FP':>7} {'vs GPU':>7}")
     for r in rows:
         f = r["flexblock_default_ms"]
         g = r.get("vtk_gpu_ms", float("nan"))
-        print(f"{r['volume']:<11} {r['vtk_fixed_point_ms']:>10.1f} {g:>11.1f} {f:>13.1f} {r['flexblock_exact_no_skip_ms']:>9.1f} "
-              f"{f / r['vtk_fixed_point_ms']:>6.2f}x {f / g:>6.2f}x   (targets <= 0.5x and <= 0.25x)")
+        print(f"{r['volume']:<11} {r['vtk_fixed_point_ms']:>10.1f} {g:>11.1f} {f:>11.1f} {r['flexblock_exact_ms']:>9.1f} "
+              f"{r['flexblock_exact_no_skip_ms']:>11.1f} {f / r['vtk_fixed_point_ms']:>6.2f}x {f / g:>6.2f}x   (targets <= 0.5x, <= 0.25x)")
     os.makedirs(os.path.join(ROOT, "out/bench"), exist_ok=True)
     json.dump({"rows": rows, "frames": o.frames}, open(os.path.join(ROOT, "out/bench/vtk_peers.json"), "w"), indent=1)
 

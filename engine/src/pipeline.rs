@@ -16,14 +16,14 @@ pub struct ComputePipeline {
 
 impl ComputePipeline {
     /// Builds pipeline `name` from `spirv` with descriptor `bindings` (binding
-    /// `i` has type `bindings[i]`) and specialization constants `spec`
-    /// (constant id `i` = `spec[i]`, as a VkBool32).
+    /// `i` has type `bindings[i]`) and 32-bit specialization constants `spec`
+    /// (constant id `i` = `spec[i]`; a bool constant takes 0 or 1).
     pub fn new(
         device: &Device,
         name: &str,
         spirv: &[u8],
         bindings: &[vk::DescriptorType],
-        spec: &[bool],
+        spec: &[u32],
     ) -> Result<Self> {
         let code = ash::util::read_spv(&mut std::io::Cursor::new(spirv))
             .map_err(|e| Error::Unsupported(format!("shader `{name}`: bad SPIR-V: {e}")))?;
@@ -50,7 +50,7 @@ impl ComputePipeline {
         let layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
         let layout = unsafe { dev.create_pipeline_layout(&layout_info, None) }
             .vk("vkCreatePipelineLayout")?;
-        let values: Vec<u32> = spec.iter().map(|&b| u32::from(b)).collect();
+        let values: Vec<u32> = spec.to_vec();
         let entries: Vec<_> = (0..values.len() as u32)
             .map(|i| {
                 vk::SpecializationMapEntry::default()

@@ -111,7 +111,7 @@ impl RaycastPass {
                 &name,
                 RAYCAST_SPV,
                 &BINDINGS,
-                &[shading, hw],
+                &[u32::from(shading), u32::from(hw)],
             )?);
         }
         Ok(())

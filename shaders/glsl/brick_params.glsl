@@ -8,9 +8,15 @@
 struct BrickParams {
     uvec4 tiles;   // xyz: tiles per axis; w: tile side P
     uvec4 atlas;   // xyz: slots per axis in the atlas; w: slot side P + 2*APRON
-    uvec4 blocks;  // xyz: 8^3 blocks per axis; w: unused
+    uvec4 blocks;  // xyz: 8^3 blocks per axis; w: transfer-function table entries
     vec4 extent;   // xyz: atlas extent in texels (hardware filtering); w: unused
+    vec4 table;    // x: value of table entry 0; y: entries per data unit; zw: unused
 };
+
+// Gradient modes (specialization constant GRADIENT).
+const uint GRADIENT_EXACT = 0u;       // central differences of the exact trilinear field
+const uint GRADIENT_FILTERED = 1u;    // central differences of hardware-filtered samples
+const uint GRADIENT_PRECOMPUTED = 2u; // per-voxel central differences, filtered (RGBA16F atlas)
 
 // Page-table entry: x = state << 28 | slot, y = constant texel (float bits).
 const uint PAGE_SKIP = 0u;      // transparent: jump over the tile

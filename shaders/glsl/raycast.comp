@@ -46,6 +46,10 @@ float sample_volume(vec3 u) {
     return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
 }
 
+vec3 gradient(vec3 u) {
+    return central_gradient(u);
+}
+
 void main() {
     uvec2 px = gl_GlobalInvocationID.xy;
     if (px.x >= p.image.x || px.y >= p.image.y) {

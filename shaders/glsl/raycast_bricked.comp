@@ -18,6 +18,8 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(constant_id = 0) const bool SHADING = false;
 layout(constant_id = 1) const bool HW_FILTER = false;
 layout(constant_id = 2) const bool BLOCK_SKIP = false;
+layout(constant_id = 3) const uint GRADIENT = GRADIENT_EXACT;
+layout(constant_id = 4) const bool TF_TABLE = false;
 
 layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
 layout(set = 0, binding = 1) uniform sampler3D atlas;
@@ -35,6 +37,10 @@ layout(std430, set = 0, binding = 7) readonly buffer Pages {
     uvec2 pages[];
 };
 layout(std430, set = 0, binding = 8) readonly buffer BlockSkip { uint block_bits[]; };
+// Per-voxel gradients (GRADIENT_PRECOMPUTED), texel units, slots as in `atlas`.
+layout(set = 0, binding = 9) uniform sampler3D gradients;
+// Transfer function as a table with the opacity correction baked in (TF_TABLE).
+layout(std430, set = 0, binding = 10) readonly buffer TfTable { vec4 tf_table[]; };
 
 #include "raycast_common.glsl"
 
@@ -44,6 +50,11 @@ ivec3 g_record_lo;
 ivec3 g_slot_lo;
 bool g_constant;
 float g_value;
+
+// The texel of the atlas (or gradient atlas) at clamped voxel coordinates c.
+vec3 atlas_coord(vec3 c) {
+    return (vec3(g_slot_lo) + (c - vec3(g_record_lo)) + 0.5) / q.extent.xyz;
+}
 
 float texel(ivec3 i) {
     if (g_constant) {
@@ -58,8 +69,7 @@ float sample_volume(vec3 u) {
     vec3 hi = vec3(p.dims.xyz) - 1.0;
     vec3 c = clamp(u, vec3(0.0), hi);
     if (HW_FILTER && !g_constant) {
-        vec3 at = vec3(g_slot_lo) + (c - vec3(g_record_lo)) + 0.5;
-        return texture(atlas, at / q.extent.xyz).r * p.box_lo.w + p.box_hi.w;
+        return texture(atlas, atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
     }
     vec3 fl = floor(c);
     ivec3 i0 = ivec3(fl);
@@ -70,6 +80,44 @@ float sample_volume(vec3 u) {
     float c01 = lerp(texel(ivec3(i0.x, i0.y, i1.z)), texel(ivec3(i1.x, i0.y, i1.z)), f.x);
     float c11 = lerp(texel(ivec3(i0.x, i1.y, i1.z)), texel(ivec3(i1.x, i1.y, i1.z)), f.x);
     return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
+}
+
+float filtered(vec3 u) {
+    if (g_constant) {
+        return g_value;
+    }
+    vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
+    return texture(atlas, atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
+}
+
+vec3 gradient(vec3 u) {
+    if (GRADIENT == GRADIENT_PRECOMPUTED) {
+        if (g_constant) {
+            return vec3(0.0);
+        }
+        vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
+        return texture(gradients, atlas_coord(c)).xyz * p.box_lo.w / p.spacing.xyz;
+    }
+    if (GRADIENT == GRADIENT_FILTERED) {
+        vec3 g;
+        g.x = (filtered(u + vec3(1, 0, 0)) - filtered(u - vec3(1, 0, 0))) / (2.0 * p.spacing.x);
+        g.y = (filtered(u + vec3(0, 1, 0)) - filtered(u - vec3(0, 1, 0))) / (2.0 * p.spacing.y);
+        g.z = (filtered(u + vec3(0, 0, 1)) - filtered(u - vec3(0, 0, 1))) / (2.0 * p.spacing.z);
+        return g;
+    }
+    return central_gradient(u);
+}
+
+// Colour and step-corrected opacity of value v: exact, or from the table.
+vec4 classify(float v) {
+    if (TF_TABLE) {
+        float x = clamp((v - q.table.x) * q.table.y, 0.0, float(q.blocks.w - 1u));
+        uint i = min(uint(x), q.blocks.w - 2u);
+        float f = x - float(i);
+        return mix(tf_table[i], tf_table[i + 1u], f);
+    }
+    vec4 c = transfer(v);
+    return vec4(c.rgb, step_alpha(c.a));
 }
 
 // The first sample index worth visiting after leaving the voxel-space box
@@ -163,8 +211,8 @@ void main() {
         if (isnan(v)) {
             continue;
         }
-        vec4 c = transfer(v);
-        float alpha = step_alpha(c.a);
+        vec4 c = classify(v);
+        float alpha = c.a;
         if (alpha <= 0.0) {
             continue;
         }

@@ -2,11 +2,12 @@
 // math of ALGORITHMS.md §9 that must be identical in both, so that
 // bricked = single texture on the exact path. The including shader
 // declares `p` (RaycastParams), `points[]` (TfPoint) and defines
-// `sample_volume`.
+// `sample_volume` and `gradient` (`central_gradient` on the exact path).
 #ifndef RAYCAST_COMMON_GLSL
 #define RAYCAST_COMMON_GLSL
 
 float sample_volume(vec3 u);
+vec3 gradient(vec3 u);
 
 // a*(1-t) + b*t, spelled out so that no driver's mix() formula can
 // overflow for large finite values (the CPU reference uses the same).
@@ -32,7 +33,8 @@ vec4 transfer(float v) {
     return points[n - 1u].rgba;
 }
 
-vec3 gradient(vec3 u) {
+// Central differences of the reconstructed field, data units per world unit.
+vec3 central_gradient(vec3 u) {
     vec3 g;
     g.x = (sample_volume(u + vec3(1, 0, 0)) - sample_volume(u - vec3(1, 0, 0))) / (2.0 * p.spacing.x);
     g.y = (sample_volume(u + vec3(0, 1, 0)) - sample_volume(u - vec3(0, 1, 0))) / (2.0 * p.spacing.y);

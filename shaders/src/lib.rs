@@ -15,6 +15,17 @@ pub static RAYCAST_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/raycas
 pub static RAYCAST_BRICKED_SPV: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/raycast_bricked.comp.spv"));
 
+/// SPIR-V of the gradient precomputation pass (`glsl/gradients.comp`).
+pub static GRADIENTS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/gradients.comp.spv"));
+
+/// Gradient modes of `glsl/brick_params.glsl` (specialization constant 3
+/// of the bricked pass).
+pub mod gradient {
+    pub const EXACT: u32 = 0;
+    pub const FILTERED: u32 = 1;
+    pub const PRECOMPUTED: u32 = 2;
+}
+
 /// Page-table entry states of `glsl/brick_params.glsl` (entry `x` is
 /// `state << 28 | slot`, `y` the constant's texel value as float bits).
 pub mod page {
@@ -39,6 +50,7 @@ pub struct BrickParams {
     pub atlas: [u32; 4],
     pub blocks: [u32; 4],
     pub extent: [f32; 4],
+    pub table: [f32; 4],
 }
 
 /// Host mirror of `RaycastParams` in `glsl/raycast_params.glsl`.
@@ -99,6 +111,7 @@ mod tests {
             offset_of!(BrickParams, atlas),
             offset_of!(BrickParams, blocks),
             offset_of!(BrickParams, extent),
+            offset_of!(BrickParams, table),
         ];
         assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
         let params = member_offsets(RAYCAST_BRICKED_SPV, "RaycastParams").expect("params");

@@ -44,6 +44,7 @@ fn slots(source: &dyn BrickSource, slots: u32) -> BrickOptions {
         host_memory: 64 * l.record_bytes() as u64,
         skipping: true,
         readers: 2,
+        ..BrickOptions::default()
     }
 }
 
@@ -269,7 +270,7 @@ fn skipping_changes_no_pixel_and_never_uploads_skipped_tiles() {
     let off = g.render_bricked(src, geo, std::slice::from_ref(&f), o);
     let (a, sa) = &on[0];
     let (b, sb) = &off[0];
-    assert_eq!(a.pixels, b.pixels, "skipping is exact: identical pixels");
+    assert_identical("skipping", a, b);
     assert!(sa.tiles_skipped > 0);
     assert_eq!(
         sa.uploaded + sa.resident_hits,
@@ -334,10 +335,82 @@ fn device_memory_below_one_slot_is_a_clear_error() {
     g.assert_no_validation_messages();
 }
 
+/// Fails unless both images hold the same bits, naming how many pixels
+/// differ and by how much (never printing the images).
+fn assert_identical(name: &str, a: &Image, b: &Image) {
+    let diff: Vec<f32> = a
+        .pixels
+        .iter()
+        .zip(&b.pixels)
+        .map(|(p, q)| (0..4).map(|c| (p[c] - q[c]).abs()).fold(0.0, f32::max))
+        .filter(|&d| d != 0.0)
+        .collect();
+    assert!(
+        diff.is_empty(),
+        "{name}: skipping must not change a pixel; {} differ, by up to {:e}",
+        diff.len(),
+        diff.iter().copied().fold(0.0, f32::max)
+    );
+}
+
 #[allow(dead_code, reason = "used when debugging a failing comparison")]
 fn save(name: &str, img: &Image) {
     let _ = img.save(
         &flexblock_tests::failure_dir().join(format!("{name}.exr")),
         [0.0; 3],
     );
+}
+
+/// The accuracy knobs against the exact path: filtered and precomputed
+/// gradients, and the transfer function as a table, stay close (bounds
+/// below, many times what lavapipe gives) and skipping stays exact with
+/// each: identical pixels with the table; with hardware-filtered gradients
+/// within 1e-6, because the texture unit's fixed-point weights depend on
+/// where in the atlas a brick's slot lies, and skipping changes the slots.
+#[test]
+fn knobs_stay_close_to_the_exact_path_and_skipping_stays_exact() {
+    use flexblock_engine::Gradient;
+    let v = procedural::demo(40);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let tf = tf_default();
+    let cam = Camera::orbit(
+        Vec3::ZERO,
+        75.0,
+        50.0,
+        25.0,
+        Projection::Perspective { fovy_deg: 45.0 },
+    );
+    let f = frame(cam, &tf, true, 48);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 16, "demo".into()).expect("bricks"));
+    let base = slots(src.as_ref(), 30);
+    let mut g = gpu();
+    let exact = g
+        .render_bricked(Arc::clone(&src), geo, std::slice::from_ref(&f), base)
+        .remove(0)
+        .0;
+    for (name, gradient, table, bound) in [
+        ("gradient-filtered", Gradient::Filtered, None, 1e-3),
+        ("gradient-precomputed", Gradient::Precomputed, None, 1e-4),
+        ("tf-table-4096", Gradient::Exact, Some(4096), 1e-5),
+    ] {
+        let mut o = base;
+        o.gradient = gradient;
+        o.tf_table = table;
+        let on = g
+            .render_bricked(Arc::clone(&src), geo, std::slice::from_ref(&f), o)
+            .remove(0)
+            .0;
+        assert_images_close(name, &on, &exact, bound, 10.0 * bound);
+        o.skipping = false;
+        let off = g
+            .render_bricked(Arc::clone(&src), geo, std::slice::from_ref(&f), o)
+            .remove(0)
+            .0;
+        if gradient == Gradient::Exact {
+            assert_identical(name, &on, &off);
+        } else {
+            assert_images_close(&format!("{name}-skip"), &on, &off, 1e-6, 1e-6);
+        }
+    }
 }

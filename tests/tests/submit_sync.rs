@@ -51,6 +51,7 @@ fn multipass_orbit_is_clean_under_queue_submit_validation() {
         host_memory: 4 * src.layout().record_bytes() as u64,
         skipping: true,
         readers: 2,
+        ..BrickOptions::default()
     };
     let mut g = gpu();
     assert!(

@@ -5,13 +5,17 @@
 //! ring, the bricked ray-cast [`pass`], and the [`BrickRenderer`] that
 //! drives one multipass frame.
 
+mod host_data;
+mod options;
 pub mod pass;
 pub mod pool;
+mod record;
 mod renderer;
 pub mod schedule;
 mod screen;
 pub mod stream;
 
+pub use options::{BrickOptions, FrameStats, Gradient};
 pub use pool::{BrickPool, Residency};
-pub use renderer::{BrickOptions, BrickRenderer, FrameStats};
+pub use renderer::BrickRenderer;
 pub use schedule::{FramePlan, TileClass, Viewpoint};

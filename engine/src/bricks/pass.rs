@@ -9,10 +9,10 @@ use crate::error::{Error, Result, VkContext};
 use crate::memory::{Buffer, GpuImage};
 use crate::pipeline::ComputePipeline;
 use ash::vk;
-use flexblock_shaders::RAYCAST_BRICKED_SPV;
+use flexblock_shaders::{GRADIENTS_SPV, RAYCAST_BRICKED_SPV};
 use std::collections::HashMap;
 
-const BINDINGS: [vk::DescriptorType; 9] = [
+const BINDINGS: [vk::DescriptorType; 11] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
     vk::DescriptorType::STORAGE_BUFFER,
@@ -22,8 +22,16 @@ const BINDINGS: [vk::DescriptorType; 9] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::STORAGE_BUFFER,
 ];
 const GROUP: u32 = 8;
+const GRADIENT_BINDINGS: [vk::DescriptorType; 4] = [
+    vk::DescriptorType::UNIFORM_BUFFER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_BUFFER,
+];
 
 /// Which compiled variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -31,6 +39,9 @@ pub struct Variant {
     pub shading: bool,
     pub hw_filter: bool,
     pub block_skip: bool,
+    /// `flexblock_shaders::gradient::*`.
+    pub gradient: u32,
+    pub tf_table: bool,
 }
 
 /// What one frame's descriptor sets point at.
@@ -47,13 +58,18 @@ pub struct Bindings<'a> {
     /// Bytes per pass in `pages` (aligned).
     pub page_stride: u64,
     pub block_bits: &'a Buffer,
+    /// The gradient atlas (or any image when gradients are not precomputed).
+    pub gradients: &'a GpuImage,
+    pub tf_table: &'a Buffer,
 }
 
-/// The pass: pipelines and samplers.
+/// The pass: pipelines and the atlas sampler. The sampler filters linearly:
+/// the exact path reads texels with `texelFetch`, which ignores it, and the
+/// hardware-filtered knobs use `texture`.
 #[derive(Debug)]
 pub struct BrickedPass {
     pipelines: HashMap<Variant, ComputePipeline>,
-    nearest: vk::Sampler,
+    gradients: Option<ComputePipeline>,
     linear: vk::Sampler,
 }
 
@@ -76,26 +92,45 @@ impl BrickedPass {
         };
         Ok(Self {
             pipelines: HashMap::new(),
-            nearest: sampler(vk::Filter::NEAREST, "atlas sampler (exact)")?,
-            linear: sampler(vk::Filter::LINEAR, "atlas sampler (hardware)")?,
+            gradients: None,
+            linear: sampler(vk::Filter::LINEAR, "atlas sampler")?,
         })
     }
 
-    /// Builds the pipeline of `v` unless it exists; then [`BrickedPass::get`].
+    /// Builds the pipeline of `v` (and the gradient pass it needs) unless
+    /// it exists; then [`BrickedPass::get`].
     pub fn ensure(&mut self, device: &Device, v: Variant) -> Result<()> {
+        if v.gradient == flexblock_shaders::gradient::PRECOMPUTED && self.gradients.is_none() {
+            self.gradients = Some(ComputePipeline::new(
+                device,
+                "gradients",
+                GRADIENTS_SPV,
+                &GRADIENT_BINDINGS,
+                &[],
+            )?);
+        }
         if let std::collections::hash_map::Entry::Vacant(e) = self.pipelines.entry(v) {
             let name = format!(
-                "raycast-bricked{}{}{}",
+                "raycast-bricked{}{}{}{}{}",
                 if v.shading { "+shading" } else { "" },
                 if v.hw_filter { "+hwfilter" } else { "" },
-                if v.block_skip { "+blockskip" } else { "" }
+                if v.block_skip { "+blockskip" } else { "" },
+                ["", "+filtered-gradient", "+precomputed-gradient"][v.gradient.min(2) as usize],
+                if v.tf_table { "+tf-table" } else { "" },
             );
+            let spec = [
+                u32::from(v.shading),
+                u32::from(v.hw_filter),
+                u32::from(v.block_skip),
+                v.gradient,
+                u32::from(v.tf_table),
+            ];
             e.insert(ComputePipeline::new(
                 device,
                 &name,
                 RAYCAST_BRICKED_SPV,
                 &BINDINGS,
-                &[v.shading, v.hw_filter, v.block_skip],
+                &spec,
             )?);
         }
         Ok(())
@@ -116,7 +151,6 @@ impl BrickedPass {
         pipeline: &ComputePipeline,
         b: &Bindings<'_>,
         passes: usize,
-        hw_filter: bool,
     ) -> Result<(vk::DescriptorPool, Vec<vk::DescriptorSet>)> {
         let n = passes as u32;
         let count =
@@ -159,17 +193,21 @@ impl BrickedPass {
                 .buffer(b.raw)
                 .range(vk::WHOLE_SIZE)]
         };
-        let (params, tf, counters, bricks, bits) = (
+        let (params, tf, counters, bricks, bits, table) = (
             buf(b.params),
             buf(b.tf),
             buf(b.counters),
             buf(b.bricks),
             buf(b.block_bits),
+            buf(b.tf_table),
         );
-        let atlas = [vk::DescriptorImageInfo::default()
-            .sampler(if hw_filter { self.linear } else { self.nearest })
-            .image_view(b.atlas.view)
-            .image_layout(vk::ImageLayout::GENERAL)];
+        let sampled = |i: &GpuImage| {
+            [vk::DescriptorImageInfo::default()
+                .sampler(self.linear)
+                .image_view(i.view)
+                .image_layout(vk::ImageLayout::GENERAL)]
+        };
+        let (atlas, grads) = (sampled(b.atlas), sampled(b.gradients));
         let storage = |i: &GpuImage| {
             [vk::DescriptorImageInfo::default()
                 .image_view(i.view)
@@ -197,6 +235,8 @@ impl BrickedPass {
                 w(6).buffer_info(&bricks),
                 w(7).buffer_info(&pages),
                 w(8).buffer_info(&bits),
+                w(9).image_info(&grads),
+                w(10).buffer_info(&table),
             ];
             // SAFETY: every resource is live; the sets are not in use.
             unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
@@ -236,15 +276,92 @@ impl BrickedPass {
         }
     }
 
+    /// Records the gradient precomputation for the `count` slots listed
+    /// in `slots` (at `offset`, bytes): reads `atlas`, writes `gradients`.
+    /// The caller orders the uploads before and the ray cast after it.
+    #[allow(clippy::too_many_arguments, reason = "one dispatch's resources")]
+    pub fn record_gradients(
+        &self,
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        bricks: &Buffer,
+        atlas: &GpuImage,
+        gradients: &GpuImage,
+        slots: &Buffer,
+        offset: u64,
+        count: u32,
+        side: u32,
+        pool: vk::DescriptorPool,
+    ) -> Result<()> {
+        if count == 0 {
+            return Ok(());
+        }
+        let Some(pipeline) = self.gradients.as_ref() else {
+            return Err(Error::Unsupported(
+                "gradient pipeline missing after creation".into(),
+            ));
+        };
+        let layouts = [pipeline.set_layout];
+        let alloc = vk::DescriptorSetAllocateInfo::default()
+            .descriptor_pool(pool)
+            .set_layouts(&layouts);
+        // SAFETY: the pool was sized for one gradient set per pass.
+        let set = unsafe { device.raw.allocate_descriptor_sets(&alloc) }
+            .vk("vkAllocateDescriptorSets")?[0];
+        let ubo = [vk::DescriptorBufferInfo::default()
+            .buffer(bricks.raw)
+            .range(vk::WHOLE_SIZE)];
+        let src = [vk::DescriptorImageInfo::default()
+            .sampler(self.linear)
+            .image_view(atlas.view)
+            .image_layout(vk::ImageLayout::GENERAL)];
+        let dst = [vk::DescriptorImageInfo::default()
+            .image_view(gradients.view)
+            .image_layout(vk::ImageLayout::GENERAL)];
+        let list = [vk::DescriptorBufferInfo::default()
+            .buffer(slots.raw)
+            .offset(offset)
+            .range(u64::from(count) * 4)];
+        let w = |binding: u32| {
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(binding)
+                .descriptor_type(GRADIENT_BINDINGS[binding as usize])
+        };
+        let writes = [
+            w(0).buffer_info(&ubo),
+            w(1).image_info(&src),
+            w(2).image_info(&dst),
+            w(3).buffer_info(&list),
+        ];
+        let groups = side.div_ceil(4);
+        // SAFETY: every resource is live for the frame; recording.
+        unsafe {
+            device.raw.update_descriptor_sets(&writes, &[]);
+            let d = &device.raw;
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                pipeline.layout,
+                0,
+                &[set],
+                &[],
+            );
+            d.cmd_dispatch(cmd, groups, groups, groups * count);
+        }
+        Ok(())
+    }
+
     /// Destroys the pass; the caller guarantees no pending work uses it.
     pub fn destroy(mut self, device: &Device) {
         for (_, p) in self.pipelines.drain() {
             p.destroy(device);
         }
-        // SAFETY: per the contract, no pending work uses the samplers.
-        unsafe {
-            device.raw.destroy_sampler(self.nearest, None);
-            device.raw.destroy_sampler(self.linear, None);
+        if let Some(p) = self.gradients.take() {
+            p.destroy(device);
         }
+        // SAFETY: per the contract, no pending work uses the sampler.
+        unsafe { device.raw.destroy_sampler(self.linear, None) };
     }
 }

@@ -7,123 +7,65 @@
 //! constant tiles. All work goes to one queue in submission order; each
 //! pass's barriers order it after exactly what it reads.
 
+use super::options::{BrickOptions, FrameStats, Gradient};
 use super::pass::{Bindings, BrickedPass, Variant};
 use super::pool::BrickPool;
-use super::schedule::{block_skip_bits, classify, FramePlan, TileClass, Viewpoint};
-use super::screen::{box_rect, tile_world_box, union};
-use super::stream::{to_texels, Readers, StagingRing};
+use super::record::FrameWork;
+use super::schedule::{classify, Classifier, FramePlan, TfTable, Viewpoint};
+use super::stream::{Readers, StagingRing};
 use crate::conv::{voxel_format, VoxelFormat};
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
-use crate::memory::{color_layers, Buffer, BufferDesc, GpuImage, ImageDesc};
+use crate::memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
 use crate::profiler::Profiler;
-use crate::raycast::{frame_params, tf_points, write_mapped};
 use crate::renderer::{fill_metadata, Frame, Rendered};
-use crate::sync;
 use ash::vk;
 use flexblock_partition::{BrickLayout, BrickSource};
-use flexblock_raytrace::{Filter, Image, VolumeGeometry};
-use flexblock_shaders::{page, BrickParams};
+use flexblock_raytrace::{Filter, VolumeGeometry};
+use flexblock_shaders::BrickParams;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// How a [`BrickRenderer`] uses memory and skips.
-#[derive(Clone, Copy, Debug)]
-pub struct BrickOptions {
-    /// Device memory for the pool (`None`: half the device-local heap).
-    pub device_memory: Option<u64>,
-    /// Host memory for read-ahead buffers and the staging ring.
-    pub host_memory: u64,
-    /// Empty-space skipping (tiles and 8³ blocks); off samples everything.
-    pub skipping: bool,
-    /// Reader threads.
-    pub readers: usize,
-}
-
-impl Default for BrickOptions {
-    fn default() -> Self {
-        Self {
-            device_memory: None,
-            host_memory: 256 << 20,
-            skipping: true,
-            readers: 2,
-        }
-    }
-}
-
-/// What one frame did (ALGORITHMS.md §12's per-frame figures).
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct FrameStats {
-    pub tiles_total: usize,
-    pub tiles_with_data: usize,
-    pub tiles_skipped: usize,
-    pub tiles_constant: usize,
-    /// Tiles sampled from bricks this frame.
-    pub tiles_bricked: usize,
-    pub uploaded: usize,
-    pub evicted: usize,
-    pub resident_hits: usize,
-    pub bytes_uploaded: u64,
-    pub passes: usize,
-    pub pool_slots: usize,
-    pub pool_bytes: u64,
-    /// GPU time of each ray-cast pass (the last finishes constant tiles).
-    pub pass_ms: Vec<f64>,
-    pub gpu_ms: Option<f64>,
-    pub frame_ms: f64,
-    /// Host time reading records (summed over reader threads).
-    pub read_ms: f64,
-    /// Host time waiting for records and converting them into staging
-    /// (waits for the GPU to free staging excluded).
-    pub stage_ms: f64,
-    /// Host time waiting for the GPU to free staging chunks.
-    pub staging_wait_ms: f64,
-    /// Bytes read from the source per second of reader time.
-    pub read_gbps: f64,
-    /// Bytes uploaded per second of frame time spent staging.
-    pub store_to_slot_gbps: f64,
-    pub samples: u64,
-    /// Rays that met a tile of an earlier pass (must be 0).
-    pub earlier_pass_hits: u32,
-}
-
 /// Per-size targets: accumulation and resume images, counters, readback.
 #[derive(Debug)]
-struct Targets {
-    size: (u32, u32),
-    accum: GpuImage,
-    resume: GpuImage,
-    counters: Buffer,
-    readback: Buffer,
+pub(super) struct Targets {
+    pub(super) size: (u32, u32),
+    pub(super) accum: GpuImage,
+    pub(super) resume: GpuImage,
+    pub(super) counters: Buffer,
+    pub(super) readback: Buffer,
 }
 
 /// Host-written per-frame buffers, reused once the frame that last read
 /// them has completed (asserted on the timeline).
 #[derive(Debug)]
-struct HostBuffers {
-    params: Buffer,
-    bricks: Buffer,
-    tf: Buffer,
-    pages: Buffer,
-    bits: Buffer,
-    last_use: Submission,
+pub(super) struct HostBuffers {
+    pub(super) params: Buffer,
+    pub(super) bricks: Buffer,
+    pub(super) tf: Buffer,
+    pub(super) pages: Buffer,
+    pub(super) bits: Buffer,
+    pub(super) table: Buffer,
+    /// Per pass, the slots whose gradients to compute (aligned lists).
+    pub(super) grad_slots: Buffer,
+    pub(super) last_use: Submission,
 }
 
 /// Renders frames of one brick source.
 #[derive(Debug)]
 pub struct BrickRenderer {
-    source: Arc<dyn BrickSource>,
-    layout: BrickLayout,
-    geometry: VolumeGeometry,
-    format: VoxelFormat,
-    options: BrickOptions,
-    pool: BrickPool,
-    ring: StagingRing,
-    readers: Readers,
-    pass: BrickedPass,
-    targets: Option<Targets>,
-    host: HostBuffers,
-    profiler: Option<Profiler>,
+    pub(super) source: Arc<dyn BrickSource>,
+    pub(super) layout: BrickLayout,
+    pub(super) geometry: VolumeGeometry,
+    pub(super) format: VoxelFormat,
+    pub(super) options: BrickOptions,
+    pub(super) pool: BrickPool,
+    pub(super) ring: StagingRing,
+    pub(super) readers: Readers,
+    pub(super) pass: BrickedPass,
+    pub(super) targets: Option<Targets>,
+    pub(super) host: HostBuffers,
+    pub(super) profiler: Option<Profiler>,
 }
 
 const PROFILED_PASSES: u32 = 512;
@@ -151,7 +93,35 @@ impl BrickRenderer {
         let budget = options
             .device_memory
             .unwrap_or(device.info().device_local_heap / 2);
-        let pool = BrickPool::new(device, &layout, format, budget)?;
+        let mut options = options;
+        if options.gradient == Gradient::Auto {
+            // Precomputing costs a compute pass per uploaded brick: worth it
+            // when the pool keeps every brick with data across frames.
+            let info = device.info();
+            let fits = BrickPool::plan(
+                layout.record_side(),
+                format.bytes + 8,
+                budget,
+                info.max_image_dimension_3d,
+                info.max_allocation,
+            )
+            .is_ok_and(|g| {
+                g.iter().map(|&v| v as usize).product::<usize>()
+                    >= source.ranges().data_tiles().len()
+            });
+            options.gradient = if fits {
+                Gradient::Precomputed
+            } else {
+                Gradient::Exact
+            };
+        }
+        let pool = BrickPool::new(
+            device,
+            &layout,
+            format,
+            budget,
+            options.gradient == Gradient::Precomputed,
+        )?;
         let record = layout.record_bytes() as u64;
         // Half the host budget each for staging and read-ahead, at least 2
         // records each; staging for two batches is enough to fill the next
@@ -185,6 +155,16 @@ impl BrickRenderer {
                 1 << 12,
                 vk::BufferUsageFlags::STORAGE_BUFFER,
             )?,
+            table: host_buf(
+                "transfer-function table",
+                1 << 12,
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+            )?,
+            grad_slots: host_buf(
+                "gradient slot lists",
+                1 << 12,
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+            )?,
             last_use: Submission(0),
         };
         Ok(Self {
@@ -201,6 +181,11 @@ impl BrickRenderer {
             host,
             profiler: Profiler::new(device, PROFILED_PASSES)?,
         })
+    }
+
+    /// The gradient mode in use (`Auto` resolved).
+    pub fn gradient(&self) -> Gradient {
+        self.options.gradient
     }
 
     /// Slots in the pool.
@@ -284,7 +269,15 @@ impl BrickRenderer {
         let (w, h) = (frame.width, frame.height);
         let rays = frame.camera.rays(w, h)?;
         let ranges = self.source.ranges();
-        let classes = classify(ranges, frame.tf, self.options.skipping);
+        let table = self
+            .options
+            .tf_table
+            .map(|n| TfTable::new(frame.tf, n, frame.settings.step / frame.settings.step_ref));
+        let classifier = match &table {
+            Some(t) => Classifier::Table(t),
+            None => Classifier::Exact(frame.tf),
+        };
+        let classes = classify(ranges, classifier, self.options.skipping);
         let view = Viewpoint::of(&rays, &self.geometry, self.layout.tile);
         let plan = FramePlan::new(classes, &self.layout, view, self.pool.capacity());
         let (skipped, constant) = plan.counts();
@@ -297,6 +290,8 @@ impl BrickRenderer {
             passes: plan.batches.len() + 1,
             pool_slots: self.pool.capacity(),
             pool_bytes: self.pool.bytes,
+            gradient: self.options.gradient,
+            tf_table: self.options.tf_table.unwrap_or(0),
             ..Default::default()
         };
 
@@ -335,12 +330,26 @@ impl BrickRenderer {
         if device.completed()? < self.host.last_use.0 {
             device.wait(self.host.last_use)?;
         }
-        self.write_frame_buffers(device, frame, &plan, &assignments, &batch_of, &rays)?;
+        self.write_frame_buffers(
+            device,
+            frame,
+            &plan,
+            &assignments,
+            &batch_of,
+            &rays,
+            table.as_ref(),
+        )?;
         self.ensure_targets(device, w, h)?;
         let variant = Variant {
             shading: s.shading.is_some(),
             hw_filter: hw,
             block_skip: self.options.skipping,
+            gradient: match self.options.gradient {
+                Gradient::Exact | Gradient::Auto => flexblock_shaders::gradient::EXACT,
+                Gradient::Filtered => flexblock_shaders::gradient::FILTERED,
+                Gradient::Precomputed => flexblock_shaders::gradient::PRECOMPUTED,
+            },
+            tf_table: table.is_some(),
         };
         self.pass.ensure(device, variant)?;
         let passes = plan.batches.len() + 1;
@@ -361,14 +370,23 @@ impl BrickRenderer {
             pages: &self.host.pages,
             page_stride,
             block_bits: &self.host.bits,
+            gradients: self.pool.gradients.as_ref().unwrap_or(&self.pool.atlas),
+            tf_table: &self.host.table,
         };
         let pipeline = self.pass.get(variant)?;
         let (dpool, sets) = self
             .pass
-            .descriptor_sets(device, pipeline, &bindings, passes, hw)?;
+            .descriptor_sets(device, pipeline, &bindings, passes)?;
         let rects = self.pass_rects(&plan, &rays);
 
-        let result = self.record_passes(device, variant, &assignments, &sets, &rects, &mut stats);
+        let work = FrameWork {
+            variant,
+            assignments: &assignments,
+            sets: &sets,
+            rects: &rects,
+            pool: dpool,
+        };
+        let result = self.record_passes(device, &work, &mut stats);
         let last = device.last_submission();
         device.release_descriptor_pool_after(dpool, last);
         self.host.last_use = last;
@@ -379,8 +397,17 @@ impl BrickRenderer {
         stats.earlier_pass_hits = earlier;
         if let Some(p) = &self.profiler {
             let times = p.read(device)?;
-            stats.pass_ms = times.iter().map(|t| t.ms).collect();
-            stats.gpu_ms = Some(stats.pass_ms.iter().sum());
+            let of = |name: &'static str| -> Vec<f64> {
+                times
+                    .iter()
+                    .filter(|t| t.name == name)
+                    .map(|t| t.ms)
+                    .collect()
+            };
+            stats.pass_ms = of("raycast pass");
+            stats.upload_gpu_ms = of("uploads").iter().fold(0.0, |a, b| a + b);
+            stats.gradient_gpu_ms = of("gradients").iter().fold(0.0, |a, b| a + b);
+            stats.gpu_ms = Some(times.iter().map(|t| t.ms).sum());
         }
         stats.frame_ms = start.elapsed().as_secs_f64() * 1e3;
         let read_bytes = self.readers.read_bytes;
@@ -414,401 +441,18 @@ impl BrickRenderer {
             .set("passes", stats.passes)
             .set("brick_size", self.layout.tile)
             .set("skipping", self.options.skipping)
+            .set(
+                "gradient",
+                format!("{:?}", self.options.gradient).to_lowercase(),
+            )
+            .set(
+                "tf_table",
+                self.options
+                    .tf_table
+                    .map_or("exact".to_string(), |n| n.to_string()),
+            )
             .set("pool_slots", stats.pool_slots);
         Ok((rendered, stats))
-    }
-
-    fn page_stride(&self) -> u64 {
-        let bytes = 16 + self.layout.tile_count() as u64 * 8;
-        bytes.next_multiple_of(256)
-    }
-
-    /// Screen rectangle of each batch, then the whole image (final pass).
-    fn pass_rects(
-        &self,
-        plan: &FramePlan,
-        rays: &flexblock_raytrace::RayGenerator,
-    ) -> Vec<[u32; 4]> {
-        let mut rects: Vec<[u32; 4]> = plan
-            .batches
-            .iter()
-            .map(|r| {
-                plan.order[r.clone()].iter().fold([0; 4], |acc, &t| {
-                    let (lo, hi) =
-                        tile_world_box(&self.layout, &self.geometry, self.layout.tile_at(t));
-                    union(acc, box_rect(rays, lo, hi))
-                })
-            })
-            .collect();
-        rects.push([0, 0, rays.width, rays.height]);
-        rects
-    }
-
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the pieces of one frame's host data"
-    )]
-    fn write_frame_buffers(
-        &mut self,
-        device: &Device,
-        frame: &Frame<'_>,
-        plan: &FramePlan,
-        assignments: &[super::pool::Assignment],
-        batch_of: &[usize],
-        rays: &flexblock_raytrace::RayGenerator,
-    ) -> Result<()> {
-        let params = frame_params(
-            &self.geometry,
-            &self.format,
-            &frame.camera,
-            frame.tf,
-            &frame.settings,
-            frame.width,
-            frame.height,
-        )?;
-        write_mapped(&mut self.host.params, bytemuck::bytes_of(&params))?;
-        write_mapped(
-            &mut self.host.tf,
-            bytemuck::cast_slice(&tf_points(frame.tf)),
-        )?;
-        let ranges = self.source.ranges();
-        let g = ranges.block_grid();
-        let extent = self.pool.grid.map(|v| (v * self.pool.side) as f32);
-        let bp = BrickParams {
-            tiles: [
-                self.layout.tiles()[0],
-                self.layout.tiles()[1],
-                self.layout.tiles()[2],
-                self.layout.tile,
-            ],
-            atlas: [
-                self.pool.grid[0],
-                self.pool.grid[1],
-                self.pool.grid[2],
-                self.pool.side,
-            ],
-            blocks: [g[0], g[1], g[2], 0],
-            extent: [extent[0], extent[1], extent[2], 0.0],
-        };
-        write_mapped(&mut self.host.bricks, bytemuck::bytes_of(&bp))?;
-        let bits = block_skip_bits(
-            ranges,
-            frame.tf,
-            if self.options.skipping {
-                &plan.order
-            } else {
-                &[]
-            },
-        );
-        grow(
-            device,
-            &mut self.host.bits,
-            bits.len() as u64 * 4,
-            "block skip bits",
-        )?;
-        write_mapped(&mut self.host.bits, bytemuck::cast_slice(&bits))?;
-
-        // One page table per pass (+ the final pass), each after a header
-        // holding the pass's screen rectangle.
-        let rects = self.pass_rects(plan, rays);
-        let stride = self.page_stride();
-        let passes = plan.batches.len() + 1;
-        grow(
-            device,
-            &mut self.host.pages,
-            stride * passes as u64,
-            "page tables",
-        )?;
-        let mut slot_of = vec![0u32; self.layout.tile_count()];
-        for a in assignments {
-            for &(t, s) in &a.slots {
-                slot_of[t] = s;
-            }
-        }
-        let base: Vec<[u32; 2]> = plan
-            .classes
-            .iter()
-            .map(|c| match *c {
-                TileClass::Skip => [page::SKIP << 28, 0],
-                TileClass::Constant(v) => [
-                    page::CONSTANT << 28,
-                    ((v - self.format.bias) / self.format.scale).to_bits(),
-                ],
-                TileClass::Upload => [page::LATER << 28, 0],
-            })
-            .collect();
-        let mem = self
-            .host
-            .pages
-            .allocation
-            .mapped_slice_mut()
-            .ok_or_else(|| Error::Unsupported("page tables are not host-visible".into()))?;
-        for (p, header) in rects.iter().enumerate().take(passes) {
-            let at = p * stride as usize;
-            mem[at..at + 16].copy_from_slice(bytemuck::cast_slice(header));
-            let table: &mut [[u32; 2]] =
-                bytemuck::cast_slice_mut(&mut mem[at + 16..at + 16 + base.len() * 8]);
-            table.copy_from_slice(&base);
-            for &t in &plan.order {
-                let b = batch_of[t];
-                table[t][0] = if b < p {
-                    page::EARLIER << 28
-                } else if b == p {
-                    page::RESIDENT << 28 | slot_of[t]
-                } else {
-                    page::LATER << 28
-                };
-            }
-        }
-        Ok(())
-    }
-
-    /// Records and submits every pass; returns the last submission.
-    fn record_passes(
-        &mut self,
-        device: &Device,
-        variant: Variant,
-        assignments: &[super::pool::Assignment],
-        sets: &[vk::DescriptorSet],
-        rects: &[[u32; 4]],
-        stats: &mut FrameStats,
-    ) -> Result<Submission> {
-        let Some(t) = self.targets.as_ref() else {
-            return Err(Error::Unsupported("bricked targets missing".into()));
-        };
-        let (accum, resume, counters) = (t.accum.raw, t.resume.raw, t.counters.raw);
-        let atlas = self.pool.atlas.raw;
-        let pipeline = self.pass.get(variant)?;
-        // Clear the accumulation (0), resume (not started) and counters.
-        let profiler = &mut self.profiler;
-        device.submit("bricked frame start", |cmd| {
-            if let Some(p) = profiler.as_mut() {
-                p.reset(device, cmd);
-            }
-            // The previous frame wrote and read these targets.
-            sync::discard_to_general(
-                device,
-                cmd,
-                accum,
-                sync::PREVIOUS_FRAME,
-                sync::TRANSFER_WRITE,
-            );
-            sync::discard_to_general(
-                device,
-                cmd,
-                resume,
-                sync::PREVIOUS_FRAME,
-                sync::TRANSFER_WRITE,
-            );
-            sync::memory(device, cmd, sync::PREVIOUS_FRAME, sync::TRANSFER_WRITE);
-            let zero = vk::ClearColorValue { float32: [0.0; 4] };
-            let start = vk::ClearColorValue {
-                uint32: [page::RAY_START; 4],
-            };
-            let range = [crate::memory::color_range()];
-            // SAFETY: recording; both images are in GENERAL and live.
-            unsafe {
-                device.raw.cmd_clear_color_image(
-                    cmd,
-                    accum,
-                    vk::ImageLayout::GENERAL,
-                    &zero,
-                    &range,
-                );
-                device.raw.cmd_clear_color_image(
-                    cmd,
-                    resume,
-                    vk::ImageLayout::GENERAL,
-                    &start,
-                    &range,
-                );
-                device
-                    .raw
-                    .cmd_fill_buffer(cmd, counters, 0, vk::WHOLE_SIZE, 0);
-            }
-            sync::general_image(device, cmd, accum, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
-            sync::general_image(device, cmd, resume, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
-            sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
-            Ok(())
-        })?;
-        let side = self.pool.side;
-        for (p, &set) in sets.iter().enumerate() {
-            let uploads: &[(usize, u32)] = assignments.get(p).map_or(&[], |a| &a.uploads);
-            let mut chunks = uploads.chunks(self.ring.chunks()).peekable();
-            let mut first = true;
-            loop {
-                let group = chunks.next().unwrap_or(&[]);
-                let stage_start = Instant::now();
-                let mut copies = Vec::with_capacity(group.len());
-                for &(tile, slot) in group {
-                    let record = self.readers.take(tile)?;
-                    let (offset, dst) = self.ring.acquire(device)?;
-                    let r = to_texels(self.layout.voxel, &self.format, &record, dst);
-                    self.readers.recycle(record);
-                    r?;
-                    let o = self.pool.slot_origin(slot);
-                    copies.push(
-                        vk::BufferImageCopy::default()
-                            .buffer_offset(offset)
-                            .image_subresource(color_layers())
-                            .image_offset(vk::Offset3D {
-                                x: o[0] as i32,
-                                y: o[1] as i32,
-                                z: o[2] as i32,
-                            })
-                            .image_extent(vk::Extent3D {
-                                width: side,
-                                height: side,
-                                depth: side,
-                            }),
-                    );
-                }
-                let waited = self.ring.take_wait_s() * 1e3;
-                stats.staging_wait_ms += waited;
-                stats.stage_ms += stage_start.elapsed().as_secs_f64() * 1e3 - waited;
-                let dispatch = chunks.peek().is_none();
-                let staging = self.ring.buffer.raw;
-                let profiler = &mut self.profiler;
-                let name = if dispatch {
-                    "bricked pass"
-                } else {
-                    "brick uploads"
-                };
-                let sub = device.submit(name, |cmd| {
-                    if !copies.is_empty() {
-                        // Earlier passes sampled these slots: their reads
-                        // finish before the copies overwrite them.
-                        sync::general_image(
-                            device,
-                            cmd,
-                            atlas,
-                            sync::COMPUTE_READ,
-                            sync::TRANSFER_WRITE,
-                        );
-                        // SAFETY: staging holds the converted records at the offsets.
-                        unsafe {
-                            device.raw.cmd_copy_buffer_to_image(
-                                cmd,
-                                staging,
-                                atlas,
-                                vk::ImageLayout::GENERAL,
-                                &copies,
-                            )
-                        };
-                        sync::general_image(
-                            device,
-                            cmd,
-                            atlas,
-                            sync::TRANSFER_WRITE,
-                            sync::COMPUTE_READ,
-                        );
-                    }
-                    if dispatch {
-                        if !first || p > 0 {
-                            // The previous pass's rays are read and extended.
-                            sync::general_image(
-                                device,
-                                cmd,
-                                accum,
-                                sync::COMPUTE_RW,
-                                sync::COMPUTE_RW,
-                            );
-                            sync::general_image(
-                                device,
-                                cmd,
-                                resume,
-                                sync::COMPUTE_RW,
-                                sync::COMPUTE_RW,
-                            );
-                            sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
-                        }
-                        let scope = profiler
-                            .as_mut()
-                            .and_then(|pr| pr.begin(device, cmd, "raycast pass"));
-                        BrickedPass::record(device, cmd, pipeline, set, rects[p]);
-                        if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
-                            pr.end(device, cmd, s);
-                        }
-                    }
-                    Ok(())
-                })?;
-                self.ring.submitted(sub);
-                first = false;
-                if dispatch {
-                    break;
-                }
-            }
-        }
-        // Read back the accumulation and the counters.
-        let (readback, (w, h)) = (t.readback.raw, t.size);
-        device.submit("bricked readback", |cmd| {
-            sync::general_image(device, cmd, accum, sync::COMPUTE_RW, sync::TRANSFER_READ);
-            sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
-            let region = vk::BufferImageCopy::default()
-                .image_subresource(color_layers())
-                .image_extent(vk::Extent3D {
-                    width: w,
-                    height: h,
-                    depth: 1,
-                });
-            let pixel_bytes = u64::from(w) * u64::from(h) * 16;
-            let counts = vk::BufferCopy::default()
-                .dst_offset(pixel_bytes)
-                .size(16 + u64::from(h) * 4);
-            // SAFETY: recording; sizes match the targets.
-            unsafe {
-                device.raw.cmd_copy_image_to_buffer(
-                    cmd,
-                    accum,
-                    vk::ImageLayout::GENERAL,
-                    readback,
-                    &[region],
-                );
-                device
-                    .raw
-                    .cmd_copy_buffer(cmd, counters, readback, &[counts]);
-            }
-            sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
-            Ok(())
-        })
-    }
-
-    fn read_back(
-        &self,
-        device: &Device,
-        frame: &Frame<'_>,
-        start: Instant,
-    ) -> Result<(Rendered, u64, u32)> {
-        let _ = device;
-        let Some(t) = self.targets.as_ref() else {
-            return Err(Error::Unsupported("bricked targets missing".into()));
-        };
-        let bytes = t
-            .readback
-            .allocation
-            .mapped_slice()
-            .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
-        let (w, h) = t.size;
-        let n = w as usize * h as usize;
-        let pixels: Vec<[f32; 4]> = bytemuck::cast_slice::<u8, [f32; 4]>(&bytes[..n * 16]).to_vec();
-        let counters: &[u32] = bytemuck::cast_slice(&bytes[n * 16..n * 16 + 16 + h as usize * 4]);
-        let samples = counters[4..].iter().map(|&c| u64::from(c)).sum();
-        let image = Image {
-            width: frame.width,
-            height: frame.height,
-            pixels,
-            metadata: Default::default(),
-        };
-        Ok((
-            Rendered {
-                image,
-                gpu_ms: None,
-                wall_ms: start.elapsed().as_secs_f64() * 1e3,
-                samples,
-            },
-            samples,
-            counters[0],
-        ))
     }
 
     /// Destroys the renderer's GPU resources after all submitted work.
@@ -817,12 +461,15 @@ impl BrickRenderer {
         self.pass.destroy(device);
         self.pool.release(device);
         self.ring.release(device);
+        let h = self.host;
         for b in [
-            self.host.params,
-            self.host.bricks,
-            self.host.tf,
-            self.host.pages,
-            self.host.bits,
+            h.params,
+            h.bricks,
+            h.tf,
+            h.pages,
+            h.bits,
+            h.table,
+            h.grad_slots,
         ] {
             device.destroy_buffer(b);
         }
@@ -838,17 +485,4 @@ impl BrickRenderer {
         device.collect_garbage();
         Ok(())
     }
-}
-
-/// Replaces host-visible `buffer` by a larger one when it holds fewer than
-/// `size` bytes (the old one is released after the last submission).
-fn grow(device: &Device, buffer: &mut Buffer, size: u64, name: &str) -> Result<()> {
-    if buffer.desc.size >= size {
-        return Ok(());
-    }
-    let desc = BufferDesc::host_to_gpu(size.next_power_of_two(), buffer.desc.usage);
-    let new = device.create_buffer(name, desc)?;
-    let old = std::mem::replace(buffer, new);
-    device.release_buffer_after(old, device.last_submission());
-    Ok(())
 }

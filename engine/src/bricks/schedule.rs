@@ -31,10 +31,82 @@ pub fn transparent(tf: &TransferFunction, r: Range) -> bool {
     tf.max_alpha(r.lo - pad(r.lo), r.hi + pad(r.hi)) <= 0.0
 }
 
+/// A transfer function as a per-frame table (the classification knob):
+/// `n` entries from the first control point's value to the last, colour
+/// and opacity with the step's opacity correction baked in, interpolated
+/// linearly by the shader; outside, the end entries hold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TfTable {
+    /// Value of entry 0.
+    pub v0: f32,
+    /// Entries per data unit.
+    pub per_unit: f32,
+    pub entries: Vec<[f32; 4]>,
+}
+
+impl TfTable {
+    /// The table of `n` (≥ 2) entries for `tf` at opacity exponent
+    /// `Δs / Δs_ref`.
+    pub fn new(tf: &TransferFunction, n: u32, exponent: f32) -> Self {
+        let n = n.max(2);
+        let v0 = tf.points.first().map_or(0.0, |p| p.value);
+        let v1 = tf.points.last().map_or(1.0, |p| p.value);
+        let span = if v1 > v0 { v1 - v0 } else { 1.0 };
+        let entries = (0..n)
+            .map(|i| {
+                let v = v0 + span * i as f32 / (n - 1) as f32;
+                let [r, g, b, a] = tf.eval(v);
+                let alpha = if a >= 1.0 {
+                    1.0
+                } else {
+                    1.0 - (1.0 - a).powf(exponent)
+                };
+                [r, g, b, alpha]
+            })
+            .collect();
+        Self {
+            v0,
+            per_unit: (n - 1) as f32 / span,
+            entries,
+        }
+    }
+
+    /// True when every value in `r` reads only fully transparent entries.
+    pub fn transparent(&self, r: Range) -> bool {
+        if r.is_empty() {
+            return true;
+        }
+        let last = (self.entries.len() - 1) as f32;
+        let x = |v: f32| ((v - self.v0) * self.per_unit).clamp(0.0, last);
+        let (i0, i1) = (x(r.lo).floor() as usize, x(r.hi).ceil() as usize);
+        self.entries[i0.saturating_sub(1)..=(i1 + 1).min(self.entries.len() - 1)]
+            .iter()
+            .all(|e| e[3] <= 0.0)
+    }
+}
+
+/// How a frame classifies samples: the exact transfer function, or a table.
+#[derive(Clone, Copy, Debug)]
+pub enum Classifier<'a> {
+    Exact(&'a TransferFunction),
+    Table(&'a TfTable),
+}
+
+impl Classifier<'_> {
+    /// True when every value in `r` is transparent as the shader will
+    /// classify it.
+    pub fn transparent(&self, r: Range) -> bool {
+        match self {
+            Classifier::Exact(tf) => transparent(tf, r),
+            Classifier::Table(t) => t.transparent(r),
+        }
+    }
+}
+
 /// Classifies every tile of `ranges` under `tf`. With `skipping` off
 /// nothing is skipped and every tile with data is uploaded; tiles without
 /// data (0 everywhere, no record) are constants either way.
-pub fn classify(ranges: &BlockRanges, tf: &TransferFunction, skipping: bool) -> Vec<TileClass> {
+pub fn classify(ranges: &BlockRanges, tf: Classifier<'_>, skipping: bool) -> Vec<TileClass> {
     let l = ranges.layout();
     (0..l.tile_count())
         .map(|i| {
@@ -47,7 +119,7 @@ pub fn classify(ranges: &BlockRanges, tf: &TransferFunction, skipping: bool) -> 
                     TileClass::Constant(0.0)
                 };
             }
-            if transparent(tf, grown) {
+            if tf.transparent(grown) {
                 TileClass::Skip
             } else if let Some(v) = grown.constant() {
                 TileClass::Constant(v)
@@ -61,7 +133,7 @@ pub fn classify(ranges: &BlockRanges, tf: &TransferFunction, skipping: bool) -> 
 /// One bit per global 8³ block: set when the block's grown range is
 /// transparent (rays jump over it inside resident bricks). Only blocks of
 /// tiles in `upload` are decided; the rest stay 0 (sampled).
-pub fn block_skip_bits(ranges: &BlockRanges, tf: &TransferFunction, upload: &[usize]) -> Vec<u32> {
+pub fn block_skip_bits(ranges: &BlockRanges, tf: Classifier<'_>, upload: &[usize]) -> Vec<u32> {
     let g = ranges.block_grid();
     let n = g.iter().map(|&v| v as usize).product::<usize>();
     let mut bits = vec![0u32; n.div_ceil(32).max(1)];
@@ -72,7 +144,7 @@ pub fn block_skip_bits(ranges: &BlockRanges, tf: &TransferFunction, upload: &[us
         for z in t[2] * bpt..((t[2] + 1) * bpt).min(g[2]) {
             for y in t[1] * bpt..((t[1] + 1) * bpt).min(g[1]) {
                 for x in t[0] * bpt..((t[0] + 1) * bpt).min(g[0]) {
-                    if transparent(tf, ranges.grown_block([x, y, z])) {
+                    if tf.transparent(ranges.grown_block([x, y, z])) {
                         let b =
                             (z as usize * g[1] as usize + y as usize) * g[0] as usize + x as usize;
                         bits[b / 32] |= 1 << (b % 32);
@@ -272,6 +344,59 @@ mod tests {
                 })
                 .collect();
             check_rays(tiles, Viewpoint::Direction(d), &rays);
+        }
+    }
+
+    #[test]
+    fn table_transparency_covers_the_entries_the_shader_reads() {
+        let tf = TransferFunction::new(
+            "step",
+            vec![
+                flexblock_raytrace::ControlPoint {
+                    value: 0.0,
+                    rgba: [0.0; 4],
+                },
+                flexblock_raytrace::ControlPoint {
+                    value: 100.0,
+                    rgba: [0.0; 4],
+                },
+                flexblock_raytrace::ControlPoint {
+                    value: 101.0,
+                    rgba: [1.0, 1.0, 1.0, 0.5],
+                },
+                flexblock_raytrace::ControlPoint {
+                    value: 200.0,
+                    rgba: [1.0, 1.0, 1.0, 0.5],
+                },
+            ],
+        )
+        .expect("tf");
+        let t = TfTable::new(&tf, 201, 0.5);
+        assert!(t.transparent(Range { lo: 0.0, hi: 90.0 }));
+        // Table entries at 100 and 101 straddle the step: 99.5 reads entry 100
+        // and its neighbour 101, which is opaque.
+        assert!(!t.transparent(Range { lo: 0.0, hi: 99.5 }));
+        assert!(!t.transparent(Range {
+            lo: 150.0,
+            hi: 150.0
+        }));
+        // Against brute force: for values densely sampled in a range the
+        // table calls transparent, the interpolated opacity is 0.
+        for lo in (0..200).step_by(7) {
+            let r = Range {
+                lo: lo as f32,
+                hi: lo as f32 + 3.0,
+            };
+            if t.transparent(r) {
+                for k in 0..=30 {
+                    let v = r.lo + 0.1 * k as f32;
+                    let x = ((v - t.v0) * t.per_unit).clamp(0.0, 200.0);
+                    let i = (x as usize).min(199);
+                    let f = x - i as f32;
+                    let a = t.entries[i][3] * (1.0 - f) + t.entries[i + 1][3] * f;
+                    assert!(a <= 0.0, "{v}: {a}");
+                }
+            }
         }
     }
 

@@ -1,0 +1,96 @@
+//! What a [`super::BrickRenderer`] is asked to do and what it reports: the
+//! accuracy knobs, memory budgets and skipping, and one frame's figures
+//! (ALGORITHMS.md §12).
+
+/// How shading normals are computed (an accuracy-for-time knob).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub enum Gradient {
+    /// Central differences of the exact trilinear field (48 texel fetches).
+    #[default]
+    Exact,
+    /// `Precomputed` when the pool, gradients included, holds every brick
+    /// with data (so each brick's gradients are computed once), else
+    /// `Exact`; decided when the renderer is created.
+    Auto,
+    /// Central differences of hardware-filtered samples (6 fetches).
+    Filtered,
+    /// Per-voxel central differences computed on the GPU after upload into
+    /// an RGBA16F atlas (8 bytes per voxel of pool memory), one filtered
+    /// fetch per sample.
+    Precomputed,
+}
+
+/// How a [`BrickRenderer`] uses memory, skips and classifies.
+#[derive(Clone, Copy, Debug)]
+pub struct BrickOptions {
+    /// Device memory for the pool (`None`: half the device-local heap).
+    pub device_memory: Option<u64>,
+    /// Host memory for read-ahead buffers and the staging ring.
+    pub host_memory: u64,
+    /// Empty-space skipping (tiles and 8³ blocks); off samples everything.
+    pub skipping: bool,
+    /// Reader threads.
+    pub readers: usize,
+    pub gradient: Gradient,
+    /// Classify through a per-frame table of this many entries (opacity
+    /// correction baked in) instead of the exact transfer function.
+    pub tf_table: Option<u32>,
+}
+
+impl Default for BrickOptions {
+    fn default() -> Self {
+        Self {
+            device_memory: None,
+            host_memory: 256 << 20,
+            skipping: true,
+            readers: 2,
+            gradient: Gradient::Exact,
+            tf_table: None,
+        }
+    }
+}
+
+/// What one frame did (ALGORITHMS.md §12's per-frame figures).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct FrameStats {
+    pub tiles_total: usize,
+    pub tiles_with_data: usize,
+    pub tiles_skipped: usize,
+    pub tiles_constant: usize,
+    /// Tiles sampled from bricks this frame.
+    pub tiles_bricked: usize,
+    pub uploaded: usize,
+    pub evicted: usize,
+    pub resident_hits: usize,
+    pub bytes_uploaded: u64,
+    pub passes: usize,
+    pub pool_slots: usize,
+    pub pool_bytes: u64,
+    /// GPU time of each ray-cast pass (the last finishes constant tiles).
+    pub pass_ms: Vec<f64>,
+    /// GPU time of the buffer→atlas copies, all passes.
+    pub upload_gpu_ms: f64,
+    /// GPU time of the gradient precomputation, all passes.
+    pub gradient_gpu_ms: f64,
+    /// All of the frame's GPU time (ray casts, copies, gradients).
+    pub gpu_ms: Option<f64>,
+    pub frame_ms: f64,
+    /// Host time reading records (summed over reader threads).
+    pub read_ms: f64,
+    /// Host time waiting for records and converting them into staging
+    /// (waits for the GPU to free staging excluded).
+    pub stage_ms: f64,
+    /// Host time waiting for the GPU to free staging chunks.
+    pub staging_wait_ms: f64,
+    /// Bytes read from the source per second of reader time.
+    pub read_gbps: f64,
+    /// Bytes uploaded per second of frame time spent staging.
+    pub store_to_slot_gbps: f64,
+    pub samples: u64,
+    /// The gradient mode used (`auto` resolved) and the TF table's entries
+    /// (0: the exact transfer function).
+    pub gradient: Gradient,
+    pub tf_table: u32,
+    /// Rays that met a tile of an earlier pass (must be 0).
+    pub earlier_pass_hits: u32,
+}

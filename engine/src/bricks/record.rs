@@ -1,0 +1,332 @@
+//! Recording and submitting one frame's passes: per pass, stage and copy
+//! the batch's missing bricks, precompute their gradients when asked, and
+//! dispatch the ray cast over the batch's screen rectangle; then read the
+//! accumulation and the counters back. Every barrier names its hazard.
+
+use super::options::FrameStats;
+use super::pass::{BrickedPass, Variant};
+use super::renderer::BrickRenderer;
+use super::stream::to_texels;
+use crate::device::{Device, Submission};
+use crate::error::{Error, Result};
+use crate::memory::color_layers;
+use crate::renderer::{Frame, Rendered};
+use crate::sync;
+use ash::vk;
+use flexblock_raytrace::Image;
+use flexblock_shaders::page;
+use std::time::Instant;
+
+/// What the passes of one frame use, decided before recording.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct FrameWork<'a> {
+    pub variant: Variant,
+    pub assignments: &'a [super::pool::Assignment],
+    /// One descriptor set per pass, from `pool`.
+    pub sets: &'a [vk::DescriptorSet],
+    /// Each pass's screen rectangle.
+    pub rects: &'a [[u32; 4]],
+    pub pool: vk::DescriptorPool,
+}
+
+impl BrickRenderer {
+    /// Records and submits every pass; returns the last submission.
+    pub(super) fn record_passes(
+        &mut self,
+        device: &Device,
+        work: &FrameWork<'_>,
+        stats: &mut FrameStats,
+    ) -> Result<Submission> {
+        let FrameWork {
+            variant,
+            assignments,
+            sets,
+            rects,
+            pool: dpool,
+        } = *work;
+        let Some(t) = self.targets.as_ref() else {
+            return Err(Error::Unsupported("bricked targets missing".into()));
+        };
+        let (accum, resume, counters) = (t.accum.raw, t.resume.raw, t.counters.raw);
+        let atlas = self.pool.atlas.raw;
+        let pipeline = self.pass.get(variant)?;
+        let grad_lists = self.gradient_lists(assignments);
+        // Clear the accumulation (0), resume (not started) and counters.
+        let profiler = &mut self.profiler;
+        device.submit("bricked frame start", |cmd| {
+            if let Some(p) = profiler.as_mut() {
+                p.reset(device, cmd);
+            }
+            // The previous frame wrote and read these targets.
+            sync::discard_to_general(
+                device,
+                cmd,
+                accum,
+                sync::PREVIOUS_FRAME,
+                sync::TRANSFER_WRITE,
+            );
+            sync::discard_to_general(
+                device,
+                cmd,
+                resume,
+                sync::PREVIOUS_FRAME,
+                sync::TRANSFER_WRITE,
+            );
+            sync::memory(device, cmd, sync::PREVIOUS_FRAME, sync::TRANSFER_WRITE);
+            let zero = vk::ClearColorValue { float32: [0.0; 4] };
+            let start = vk::ClearColorValue {
+                uint32: [page::RAY_START; 4],
+            };
+            let range = [crate::memory::color_range()];
+            // SAFETY: recording; both images are in GENERAL and live.
+            unsafe {
+                device.raw.cmd_clear_color_image(
+                    cmd,
+                    accum,
+                    vk::ImageLayout::GENERAL,
+                    &zero,
+                    &range,
+                );
+                device.raw.cmd_clear_color_image(
+                    cmd,
+                    resume,
+                    vk::ImageLayout::GENERAL,
+                    &start,
+                    &range,
+                );
+                device
+                    .raw
+                    .cmd_fill_buffer(cmd, counters, 0, vk::WHOLE_SIZE, 0);
+            }
+            sync::general_image(device, cmd, accum, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
+            sync::general_image(device, cmd, resume, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
+            sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
+            Ok(())
+        })?;
+        let side = self.pool.side;
+        for (p, &set) in sets.iter().enumerate() {
+            let uploads: &[(usize, u32)] = assignments.get(p).map_or(&[], |a| &a.uploads);
+            let mut chunks = uploads.chunks(self.ring.chunks()).peekable();
+            let mut first = true;
+            loop {
+                let group = chunks.next().unwrap_or(&[]);
+                let stage_start = Instant::now();
+                let mut copies = Vec::with_capacity(group.len());
+                for &(tile, slot) in group {
+                    let record = self.readers.take(tile)?;
+                    let (offset, dst) = self.ring.acquire(device)?;
+                    let r = to_texels(self.layout.voxel, &self.format, &record, dst);
+                    self.readers.recycle(record);
+                    r?;
+                    let o = self.pool.slot_origin(slot);
+                    copies.push(
+                        vk::BufferImageCopy::default()
+                            .buffer_offset(offset)
+                            .image_subresource(color_layers())
+                            .image_offset(vk::Offset3D {
+                                x: o[0] as i32,
+                                y: o[1] as i32,
+                                z: o[2] as i32,
+                            })
+                            .image_extent(vk::Extent3D {
+                                width: side,
+                                height: side,
+                                depth: side,
+                            }),
+                    );
+                }
+                let waited = self.ring.take_wait_s() * 1e3;
+                stats.staging_wait_ms += waited;
+                stats.stage_ms += stage_start.elapsed().as_secs_f64() * 1e3 - waited;
+                let dispatch = chunks.peek().is_none();
+                let staging = self.ring.buffer.raw;
+                let profiler = &mut self.profiler;
+                let (pass, pool, host) = (&self.pass, &self.pool, &self.host);
+                let name = if dispatch {
+                    "bricked pass"
+                } else {
+                    "brick uploads"
+                };
+                let sub = device.submit(name, |cmd| {
+                    if !copies.is_empty() {
+                        let scope = profiler
+                            .as_mut()
+                            .and_then(|pr| pr.begin(device, cmd, "uploads"));
+                        // Earlier passes sampled these slots: their reads
+                        // finish before the copies overwrite them.
+                        sync::general_image(
+                            device,
+                            cmd,
+                            atlas,
+                            sync::COMPUTE_READ,
+                            sync::TRANSFER_WRITE,
+                        );
+                        // SAFETY: staging holds the converted records at the offsets.
+                        unsafe {
+                            device.raw.cmd_copy_buffer_to_image(
+                                cmd,
+                                staging,
+                                atlas,
+                                vk::ImageLayout::GENERAL,
+                                &copies,
+                            )
+                        };
+                        sync::general_image(
+                            device,
+                            cmd,
+                            atlas,
+                            sync::TRANSFER_WRITE,
+                            sync::COMPUTE_READ,
+                        );
+                        if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
+                            pr.end(device, cmd, s);
+                        }
+                    }
+                    if dispatch {
+                        if let (Some(grads), Some((off, list))) =
+                            (pool.gradients.as_ref(), grad_lists.get(p))
+                        {
+                            if !list.is_empty() {
+                                // Earlier passes sampled the slots being
+                                // rewritten; the ray cast reads the result.
+                                sync::general_image(
+                                    device,
+                                    cmd,
+                                    grads.raw,
+                                    sync::COMPUTE_READ,
+                                    sync::COMPUTE_RW,
+                                );
+                                let scope = profiler
+                                    .as_mut()
+                                    .and_then(|pr| pr.begin(device, cmd, "gradients"));
+                                pass.record_gradients(
+                                    device,
+                                    cmd,
+                                    &host.bricks,
+                                    &pool.atlas,
+                                    grads,
+                                    &host.grad_slots,
+                                    *off,
+                                    list.len() as u32,
+                                    pool.side,
+                                    dpool,
+                                )?;
+                                if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
+                                    pr.end(device, cmd, s);
+                                }
+                                sync::general_image(
+                                    device,
+                                    cmd,
+                                    grads.raw,
+                                    sync::COMPUTE_RW,
+                                    sync::COMPUTE_READ,
+                                );
+                            }
+                        }
+                        if !first || p > 0 {
+                            // The previous pass's rays are read and extended.
+                            sync::general_image(
+                                device,
+                                cmd,
+                                accum,
+                                sync::COMPUTE_RW,
+                                sync::COMPUTE_RW,
+                            );
+                            sync::general_image(
+                                device,
+                                cmd,
+                                resume,
+                                sync::COMPUTE_RW,
+                                sync::COMPUTE_RW,
+                            );
+                            sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
+                        }
+                        let scope = profiler
+                            .as_mut()
+                            .and_then(|pr| pr.begin(device, cmd, "raycast pass"));
+                        BrickedPass::record(device, cmd, pipeline, set, rects[p]);
+                        if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
+                            pr.end(device, cmd, s);
+                        }
+                    }
+                    Ok(())
+                })?;
+                self.ring.submitted(sub);
+                first = false;
+                if dispatch {
+                    break;
+                }
+            }
+        }
+        // Read back the accumulation and the counters.
+        let (readback, (w, h)) = (t.readback.raw, t.size);
+        device.submit("bricked readback", |cmd| {
+            sync::general_image(device, cmd, accum, sync::COMPUTE_RW, sync::TRANSFER_READ);
+            sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
+            let region = vk::BufferImageCopy::default()
+                .image_subresource(color_layers())
+                .image_extent(vk::Extent3D {
+                    width: w,
+                    height: h,
+                    depth: 1,
+                });
+            let pixel_bytes = u64::from(w) * u64::from(h) * 16;
+            let counts = vk::BufferCopy::default()
+                .dst_offset(pixel_bytes)
+                .size(16 + u64::from(h) * 4);
+            // SAFETY: recording; sizes match the targets.
+            unsafe {
+                device.raw.cmd_copy_image_to_buffer(
+                    cmd,
+                    accum,
+                    vk::ImageLayout::GENERAL,
+                    readback,
+                    &[region],
+                );
+                device
+                    .raw
+                    .cmd_copy_buffer(cmd, counters, readback, &[counts]);
+            }
+            sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
+            Ok(())
+        })
+    }
+
+    pub(super) fn read_back(
+        &self,
+        device: &Device,
+        frame: &Frame<'_>,
+        start: Instant,
+    ) -> Result<(Rendered, u64, u32)> {
+        let _ = device;
+        let Some(t) = self.targets.as_ref() else {
+            return Err(Error::Unsupported("bricked targets missing".into()));
+        };
+        let bytes = t
+            .readback
+            .allocation
+            .mapped_slice()
+            .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
+        let (w, h) = t.size;
+        let n = w as usize * h as usize;
+        let pixels: Vec<[f32; 4]> = bytemuck::cast_slice::<u8, [f32; 4]>(&bytes[..n * 16]).to_vec();
+        let counters: &[u32] = bytemuck::cast_slice(&bytes[n * 16..n * 16 + 16 + h as usize * 4]);
+        let samples = counters[4..].iter().map(|&c| u64::from(c)).sum();
+        let image = Image {
+            width: frame.width,
+            height: frame.height,
+            pixels,
+            metadata: Default::default(),
+        };
+        Ok((
+            Rendered {
+                image,
+                gpu_ms: None,
+                wall_ms: start.elapsed().as_secs_f64() * 1e3,
+                samples,
+            },
+            samples,
+            counters[0],
+        ))
+    }
+}

@@ -27,8 +27,9 @@ pub struct InputArgs {
     #[arg(long, value_name = "XxYxZ", value_parser = dims_parser)]
     pub dims: Option<[u32; 3]>,
 
-    /// Voxel type of the raw volume: u8, u16, i16 or f32 (rgb8 and rgba8 are
-    /// read by `prep`, not rendered yet).
+    /// Voxel type of the raw volume: u8, u16, i16, f32, rgb8 or rgba8
+    /// (colour volumes render with colour from the data, see
+    /// `render --colour-opacity`).
     #[arg(long, value_name = "TYPE", value_parser = voxel_parser)]
     pub voxel: Option<VoxelType>,
 

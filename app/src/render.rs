@@ -8,7 +8,7 @@ use crate::prep::size_parser as bytes_parser;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use flexblock_engine::{
-    BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats, Gradient,
+    BrickOptions, BrickRenderer, ColourOpacity, Device, DeviceOptions, Frame, FrameStats, Gradient,
 };
 use flexblock_partition::store::StoreBricks;
 use flexblock_partition::{BrickSource, VolumeBricks};
@@ -161,6 +161,12 @@ pub struct RenderArgs {
     #[arg(long)]
     pub exact: bool,
 
+    /// Colour volumes (rgb8, rgba8): colour from the data, opacity from the
+    /// transfer function over the luminance, or from the alpha channel
+    /// (opacity per voxel of length).
+    #[arg(long, value_enum, default_value_t = ColourOpacityArg::Luminance)]
+    pub colour_opacity: ColourOpacityArg,
+
     /// Early ray termination once opacity reaches this (1 disables).
     #[arg(long, value_name = "ALPHA", default_value_t = 0.99)]
     pub ert: f32,
@@ -183,6 +189,12 @@ pub struct RenderArgs {
 pub enum ProjectionArg {
     Perspective,
     Orthographic,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ColourOpacityArg {
+    Luminance,
+    Alpha,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -332,6 +344,10 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             (_, GradientArg::Auto) => Gradient::Auto,
         },
         tf_table: args.tf_table.0.filter(|_| !args.exact),
+        colour_opacity: match args.colour_opacity {
+            ColourOpacityArg::Luminance => ColourOpacity::Luminance,
+            ColourOpacityArg::Alpha => ColourOpacity::Alpha,
+        },
     };
     let mut renderer = BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
     let mut last = None;

@@ -49,6 +49,19 @@ pub fn voxel_format(t: VoxelType) -> Option<VoxelFormat> {
     })
 }
 
+/// The brick-atlas format of voxel type `t`: [`voxel_format`] for scalar
+/// types; RGBA8 (UNORM, rgb8 widened with alpha 255) for colour volumes,
+/// whose data values (for the transfer function and skipping) are the
+/// luminance 0.299 r + 0.587 g + 0.114 b in 0..255.
+pub fn brick_format(t: VoxelType) -> VoxelFormat {
+    voxel_format(t).unwrap_or(VoxelFormat {
+        format: vk::Format::R8G8B8A8_UNORM,
+        scale: 255.0,
+        bias: 0.0,
+        bytes: 4,
+    })
+}
+
 /// A readable name of a physical-device type.
 pub fn device_type_name(t: vk::PhysicalDeviceType) -> &'static str {
     match t {

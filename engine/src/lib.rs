@@ -31,7 +31,7 @@ mod renderer;
 pub mod sync;
 mod volume;
 
-pub use bricks::{BrickOptions, BrickPool, BrickRenderer, FrameStats, Gradient};
+pub use bricks::{BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, Validation};
 pub use error::{Error, Result};

@@ -13,6 +13,12 @@ struct BrickParams {
     vec4 table;    // x: value of table entry 0; y: entries per data unit; zw: unused
 };
 
+// Colour modes (specialization constant COLOUR): scalar data; colour from
+// rgb(a) data with opacity from the TF over luminance; or from alpha.
+const uint COLOUR_SCALAR = 0u;
+const uint COLOUR_LUMINANCE = 1u;
+const uint COLOUR_ALPHA = 2u;
+
 // Gradient modes (specialization constant GRADIENT).
 const uint GRADIENT_EXACT = 0u;       // central differences of the exact trilinear field
 const uint GRADIENT_FILTERED = 1u;    // central differences of hardware-filtered samples

@@ -20,6 +20,7 @@ layout(constant_id = 1) const bool HW_FILTER = false;
 layout(constant_id = 2) const bool BLOCK_SKIP = false;
 layout(constant_id = 3) const uint GRADIENT = GRADIENT_EXACT;
 layout(constant_id = 4) const bool TF_TABLE = false;
+layout(constant_id = 5) const uint COLOUR = COLOUR_SCALAR;
 
 layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
 layout(set = 0, binding = 1) uniform sampler3D atlas;
@@ -56,6 +57,33 @@ vec3 atlas_coord(vec3 c) {
     return (vec3(g_slot_lo) + (c - vec3(g_record_lo)) + 0.5) / q.extent.xyz;
 }
 
+// Colour data: RGBA in [0, 1]; a constant tile of a colour volume holds 0.
+vec4 texel4(ivec3 i) {
+    if (g_constant) {
+        return vec4(0.0);
+    }
+    return texelFetch(atlas, g_slot_lo + (i - g_record_lo), 0);
+}
+
+// Data units of a colour: luminance in 0..255, as the brick ranges hold.
+float luminance(vec4 c) {
+    return (0.299 * c.r + 0.587 * c.g + 0.114 * c.b) * 255.0;
+}
+
+// Exact trilinear colour at voxel coordinates u (as sample_volume).
+vec4 sample_colour(vec3 u) {
+    vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
+    vec3 fl = floor(c);
+    ivec3 i0 = ivec3(fl);
+    ivec3 i1 = min(i0 + 1, ivec3(p.dims.xyz) - 1);
+    vec3 f = c - fl;
+    vec4 c00 = mix(texel4(ivec3(i0.x, i0.y, i0.z)), texel4(ivec3(i1.x, i0.y, i0.z)), f.x);
+    vec4 c10 = mix(texel4(ivec3(i0.x, i1.y, i0.z)), texel4(ivec3(i1.x, i1.y, i0.z)), f.x);
+    vec4 c01 = mix(texel4(ivec3(i0.x, i0.y, i1.z)), texel4(ivec3(i1.x, i0.y, i1.z)), f.x);
+    vec4 c11 = mix(texel4(ivec3(i0.x, i1.y, i1.z)), texel4(ivec3(i1.x, i1.y, i1.z)), f.x);
+    return mix(mix(c00, c10, f.y), mix(c01, c11, f.y), f.z);
+}
+
 float texel(ivec3 i) {
     if (g_constant) {
         return g_value;
@@ -66,6 +94,9 @@ float texel(ivec3 i) {
 // The same reconstruction as the whole-volume pass: clamp to the grid of
 // voxel centres, global weights; only texel indices move into the slot.
 float sample_volume(vec3 u) {
+    if (COLOUR != COLOUR_SCALAR) {
+        return luminance(sample_colour(u));
+    }
     vec3 hi = vec3(p.dims.xyz) - 1.0;
     vec3 c = clamp(u, vec3(0.0), hi);
     if (HW_FILTER && !g_constant) {
@@ -207,11 +238,25 @@ void main() {
         }
         k += 1u;
         samples += 1u;
-        float v = sample_volume(u);
+        vec4 data = vec4(0.0);
+        float v;
+        if (COLOUR != COLOUR_SCALAR) {
+            data = sample_colour(u);
+            v = luminance(data);
+        } else {
+            v = sample_volume(u);
+        }
         if (isnan(v)) {
             continue;
         }
         vec4 c = classify(v);
+        if (COLOUR != COLOUR_SCALAR) {
+            // Colour from the data; opacity from the TF or the alpha channel.
+            c.rgb = data.rgb;
+            if (COLOUR == COLOUR_ALPHA) {
+                c.a = step_alpha(data.a);
+            }
+        }
         float alpha = c.a;
         if (alpha <= 0.0) {
             continue;

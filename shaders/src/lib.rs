@@ -26,6 +26,14 @@ pub mod gradient {
     pub const PRECOMPUTED: u32 = 2;
 }
 
+/// Colour modes of `glsl/brick_params.glsl` (specialization constant 5 of
+/// the bricked pass).
+pub mod colour {
+    pub const SCALAR: u32 = 0;
+    pub const LUMINANCE: u32 = 1;
+    pub const ALPHA: u32 = 2;
+}
+
 /// Page-table entry states of `glsl/brick_params.glsl` (entry `x` is
 /// `state << 28 | slot`, `y` the constant's texel value as float bits).
 pub mod page {

@@ -36,7 +36,7 @@ fn frame(camera: Camera, tf: &TransferFunction, shading: bool, size: u32) -> Fra
 /// Options with room for `slots` bricks of `source`.
 fn slots(source: &dyn BrickSource, slots: u32) -> BrickOptions {
     let l = source.layout();
-    let format = flexblock_engine::conv::voxel_format(l.voxel).expect("scalar");
+    let format = flexblock_engine::conv::brick_format(l.voxel);
     let budget =
         flexblock_engine::BrickPool::budget_for(&gpu().device, l, format, slots).expect("budget");
     BrickOptions {
@@ -412,5 +412,135 @@ fn knobs_stay_close_to_the_exact_path_and_skipping_stays_exact() {
         } else {
             assert_images_close(&format!("{name}-skip"), &on, &off, 1e-6, 1e-6);
         }
+    }
+}
+
+/// Bricked and multipass against the CPU reference directly (the wave-1
+/// bounds: RMSE < 1e-3, max abs < 1e-2), shaded, both projections.
+#[test]
+fn bricked_matches_the_cpu_reference() {
+    use flexblock_raytrace::integrator::Reference;
+    let v = procedural::demo(40);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let tf = tf_default();
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let o = slots(src.as_ref(), 4);
+    let cams = [
+        Camera::orbit(
+            Vec3::ZERO,
+            70.0,
+            120.0,
+            -30.0,
+            Projection::Perspective { fovy_deg: 45.0 },
+        ),
+        Camera::orbit(
+            Vec3::ZERO,
+            70.0,
+            10.0,
+            60.0,
+            Projection::Orthographic { height: 60.0 },
+        ),
+    ];
+    let frames: Vec<Frame<'_>> = cams.iter().map(|&c| frame(c, &tf, true, 48)).collect();
+    let out = gpu().render_bricked(src, geo, &frames, o);
+    let reference = Reference::new(&v, geo).expect("reference");
+    for (i, (f, (img, stats))) in frames.iter().zip(out).enumerate() {
+        assert!(stats.passes > 2);
+        let cpu = reference
+            .render(&f.camera, f.tf, &f.settings, f.width, f.height)
+            .expect("cpu");
+        assert_images_close(&format!("bricked-vs-cpu-{i}"), &img, &cpu.image, 1e-3, 1e-2);
+    }
+}
+
+/// Colour volumes against the closed form: a uniform colour `c` crossed by
+/// `n` samples of step opacity `α_s` gives premultiplied `(c·A, A)` with
+/// `A = 1 − (1 − α_s)^n`; opacity from the TF over the luminance (rgb8) or
+/// from the alpha channel (rgba8); several passes.
+#[test]
+fn colour_volumes_match_the_closed_form() {
+    use flexblock_engine::ColourOpacity;
+    let dims = [24u32, 20, 16];
+    let n = (dims[0] * dims[1] * dims[2]) as usize;
+    let geo = VolumeGeometry::centered(dims, [1.0; 3]);
+    let cam = Camera {
+        eye: Vec3::new(0.5, -0.25, 40.0),
+        target: Vec3::new(0.5, -0.25, 0.0),
+        up: Vec3::Y,
+        projection: Projection::Orthographic { height: 14.0 },
+    };
+    let alpha_tf = 0.05f32;
+    let tf = TransferFunction::new(
+        "flat",
+        vec![
+            ControlPoint {
+                value: 0.0,
+                rgba: [1.0, 1.0, 1.0, alpha_tf],
+            },
+            ControlPoint {
+                value: 255.0,
+                rgba: [1.0, 1.0, 1.0, alpha_tf],
+            },
+        ],
+    )
+    .expect("tf");
+    let mut s = RaycastSettings::for_spacing(1.0);
+    s.ert_threshold = 1.0;
+    let f = Frame {
+        camera: cam,
+        tf: &tf,
+        settings: s,
+        width: 16,
+        height: 16,
+    };
+    let rgb = [200u8, 100, 50];
+    let cases = [
+        (
+            "rgb8-luminance",
+            flexblock_partition::VoxelData::Rgb8(rgb.repeat(n)),
+            ColourOpacity::Luminance,
+            alpha_tf,
+        ),
+        (
+            "rgba8-alpha",
+            flexblock_partition::VoxelData::Rgba8([200, 100, 50, 64].repeat(n)),
+            ColourOpacity::Alpha,
+            64.0 / 255.0,
+        ),
+    ];
+    for (name, data, opacity, a) in cases {
+        let v = Volume::new(dims, [1.0; 3], data).expect("volume");
+        let src: Arc<dyn BrickSource> =
+            Arc::new(VolumeBricks::new(&v, 8, name.into()).expect("bricks"));
+        let mut o = slots(src.as_ref(), 2);
+        o.colour_opacity = opacity;
+        let (img, stats) = gpu()
+            .render_bricked(src, geo, std::slice::from_ref(&f), o)
+            .remove(0);
+        assert!(stats.passes > 2, "{name}: several passes");
+        let step_alpha = 1.0 - (1.0 - a).powf(s.step / s.step_ref);
+        let rays = cam.rays(16, 16).expect("rays");
+        let mut expected = Image::new(16, 16);
+        for y in 0..16 {
+            for x in 0..16 {
+                let ray = rays.ray(x, y);
+                let mut acc = 0.0f32;
+                if let Some((t0, t1)) = geo.bounds().clip(&ray) {
+                    let mut k = (t0.max(0.0) / s.step).ceil();
+                    while k * s.step < t1 {
+                        acc += (1.0 - acc) * step_alpha;
+                        k += 1.0;
+                    }
+                }
+                let c = rgb.map(|v| f32::from(v) / 255.0 * acc);
+                expected.pixels[(y * 16 + x) as usize] = [c[0], c[1], c[2], acc];
+            }
+        }
+        assert!(
+            expected.pixels.iter().any(|p| p[3] > 0.3),
+            "{name}: the rays cross the volume"
+        );
+        assert_images_close(name, &img, &expected, 1e-5, 1e-4);
     }
 }

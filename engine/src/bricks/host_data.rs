@@ -141,7 +141,7 @@ impl BrickRenderer {
         let bits = block_skip_bits(
             ranges,
             classifier,
-            if self.options.skipping {
+            if self.block_skipping() {
                 &plan.order
             } else {
                 &[]

@@ -15,7 +15,7 @@ pub mod schedule;
 mod screen;
 pub mod stream;
 
-pub use options::{BrickOptions, FrameStats, Gradient};
+pub use options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 pub use pool::{BrickPool, Residency};
 pub use renderer::BrickRenderer;
 pub use schedule::{FramePlan, TileClass, Viewpoint};

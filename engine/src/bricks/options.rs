@@ -20,6 +20,17 @@ pub enum Gradient {
     Precomputed,
 }
 
+/// Where the opacity of a colour volume (rgb8, rgba8) comes from; its
+/// colour always comes from the data.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub enum ColourOpacity {
+    /// The transfer function's opacity over the luminance.
+    #[default]
+    Luminance,
+    /// The data's alpha channel, as opacity per reference length.
+    Alpha,
+}
+
 /// How a [`BrickRenderer`] uses memory, skips and classifies.
 #[derive(Clone, Copy, Debug)]
 pub struct BrickOptions {
@@ -35,6 +46,8 @@ pub struct BrickOptions {
     /// Classify through a per-frame table of this many entries (opacity
     /// correction baked in) instead of the exact transfer function.
     pub tf_table: Option<u32>,
+    /// Colour volumes only.
+    pub colour_opacity: ColourOpacity,
 }
 
 impl Default for BrickOptions {
@@ -46,6 +59,7 @@ impl Default for BrickOptions {
             readers: 2,
             gradient: Gradient::Exact,
             tf_table: None,
+            colour_opacity: ColourOpacity::Luminance,
         }
     }
 }

@@ -42,6 +42,8 @@ pub struct Variant {
     /// `flexblock_shaders::gradient::*`.
     pub gradient: u32,
     pub tf_table: bool,
+    /// `flexblock_shaders::colour::*`.
+    pub colour: u32,
 }
 
 /// What one frame's descriptor sets point at.
@@ -117,13 +119,14 @@ impl BrickedPass {
                 if v.block_skip { "+blockskip" } else { "" },
                 ["", "+filtered-gradient", "+precomputed-gradient"][v.gradient.min(2) as usize],
                 if v.tf_table { "+tf-table" } else { "" },
-            );
+            ) + ["", "+colour", "+colour-alpha"][v.colour.min(2) as usize];
             let spec = [
                 u32::from(v.shading),
                 u32::from(v.hw_filter),
                 u32::from(v.block_skip),
                 v.gradient,
                 u32::from(v.tf_table),
+                v.colour,
             ];
             e.insert(ComputePipeline::new(
                 device,

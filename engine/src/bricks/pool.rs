@@ -368,7 +368,11 @@ mod tests {
             misses += a.uploads.len();
         }
         assert_eq!(misses, oracle_misses);
-        assert!(2 * misses <= seq.len(), "{misses} misses; LRU misses all {}", seq.len());
+        assert!(
+            2 * misses <= seq.len(),
+            "{misses} misses; LRU misses all {}",
+            seq.len()
+        );
         assert!(
             r.assign(&[0, 1, 2, 3, 4], |_| 0).is_err(),
             "a batch larger than the pool"

@@ -7,13 +7,13 @@
 //! constant tiles. All work goes to one queue in submission order; each
 //! pass's barriers order it after exactly what it reads.
 
-use super::options::{BrickOptions, FrameStats, Gradient};
+use super::options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 use super::pass::{Bindings, BrickedPass, Variant};
 use super::pool::BrickPool;
 use super::record::FrameWork;
-use super::schedule::{classify, Classifier, FramePlan, TfTable, Viewpoint};
+use super::schedule::{classify, Classifier, FramePlan, TfTable, TileClass, Viewpoint};
 use super::stream::{Readers, StagingRing};
-use crate::conv::{voxel_format, VoxelFormat};
+use crate::conv::{brick_format, VoxelFormat};
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
@@ -84,16 +84,21 @@ impl BrickRenderer {
                 "geometry and bricks disagree on the dimensions".into(),
             ));
         }
-        let format = voxel_format(layout.voxel).ok_or_else(|| {
-            Error::Unsupported(format!(
-                "{} volumes cannot be rendered yet: choose a channel",
-                layout.voxel
-            ))
-        })?;
+        let format = brick_format(layout.voxel);
+        let colour = layout.voxel.channels() > 1;
+        if colour && matches!(options.gradient, Gradient::Precomputed | Gradient::Filtered) {
+            return Err(Error::Unsupported(format!(
+                "{:?} gradients are for scalar volumes; this one is {} (use exact gradients)",
+                options.gradient, layout.voxel
+            )));
+        }
         let budget = options
             .device_memory
             .unwrap_or(device.info().device_local_heap / 2);
         let mut options = options;
+        if colour && options.gradient == Gradient::Auto {
+            options.gradient = Gradient::Exact;
+        }
         if options.gradient == Gradient::Auto {
             // Precomputing costs a compute pass per uploaded brick: worth it
             // when the pool keeps every brick with data across frames.
@@ -122,7 +127,8 @@ impl BrickRenderer {
             budget,
             options.gradient == Gradient::Precomputed,
         )?;
-        let record = layout.record_bytes() as u64;
+        // Staging holds converted texels; reader buffers hold records.
+        let record = (layout.record_voxels() * format.bytes) as u64;
         // Half the host budget each for staging and read-ahead, at least 2
         // records each; staging for two batches is enough to fill the next
         // batch while the GPU renders this one.
@@ -181,6 +187,43 @@ impl BrickRenderer {
             host,
             profiler: Profiler::new(device, PROFILED_PASSES)?,
         })
+    }
+
+    /// Colour volumes: ranges hold luminance, so a tile is constant only
+    /// when it holds no data (colour 0); with opacity from alpha, only
+    /// tiles without data (alpha 0) are skipped.
+    fn colour_classes(&self, classes: &mut [TileClass]) {
+        let ranges = self.source.ranges();
+        for (i, c) in classes.iter_mut().enumerate() {
+            let data = ranges.has_data(self.layout.tile_at(i));
+            let alpha = self.options.colour_opacity == ColourOpacity::Alpha;
+            *c = match *c {
+                TileClass::Constant(_) | TileClass::Skip if !data && alpha => TileClass::Skip,
+                TileClass::Constant(v) if data && v != 0.0 => TileClass::Upload,
+                TileClass::Skip if data && alpha => TileClass::Upload,
+                other => other,
+            };
+        }
+    }
+
+    /// In-brick block skipping: with skipping, unless opacity comes from
+    /// a colour volume's alpha (the ranges are of luminance).
+    pub(super) fn block_skipping(&self) -> bool {
+        self.options.skipping
+            && !(self.layout.voxel.channels() > 1
+                && self.options.colour_opacity == ColourOpacity::Alpha)
+    }
+
+    /// `flexblock_shaders::colour::*` for this volume.
+    fn colour_mode(&self) -> u32 {
+        match (
+            self.layout.voxel.channels() > 1,
+            self.options.colour_opacity,
+        ) {
+            (false, _) => flexblock_shaders::colour::SCALAR,
+            (true, ColourOpacity::Luminance) => flexblock_shaders::colour::LUMINANCE,
+            (true, ColourOpacity::Alpha) => flexblock_shaders::colour::ALPHA,
+        }
     }
 
     /// The gradient mode in use (`Auto` resolved).
@@ -277,7 +320,10 @@ impl BrickRenderer {
             Some(t) => Classifier::Table(t),
             None => Classifier::Exact(frame.tf),
         };
-        let classes = classify(ranges, classifier, self.options.skipping);
+        let mut classes = classify(ranges, classifier, self.options.skipping);
+        if self.layout.voxel.channels() > 1 {
+            self.colour_classes(&mut classes);
+        }
         let view = Viewpoint::of(&rays, &self.geometry, self.layout.tile);
         let plan = FramePlan::new(classes, &self.layout, view, self.pool.capacity());
         let (skipped, constant) = plan.counts();
@@ -343,7 +389,8 @@ impl BrickRenderer {
         let variant = Variant {
             shading: s.shading.is_some(),
             hw_filter: hw,
-            block_skip: self.options.skipping,
+            block_skip: self.block_skipping(),
+            colour: self.colour_mode(),
             gradient: match self.options.gradient {
                 Gradient::Exact | Gradient::Auto => flexblock_shaders::gradient::EXACT,
                 Gradient::Filtered => flexblock_shaders::gradient::FILTERED,

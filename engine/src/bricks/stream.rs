@@ -182,9 +182,11 @@ impl Drop for Readers {
 }
 
 /// Converts a little-endian record of `voxel` values into texels of
-/// `format` (i16 biased to unsigned, f32 by [`sanitize_f32`]) in `dst`.
+/// `format` (i16 biased to unsigned, f32 by [`sanitize_f32`], rgb8 widened
+/// to rgba8 with alpha 255) in `dst`.
 pub fn to_texels(voxel: VoxelType, format: &VoxelFormat, src: &[u8], dst: &mut [u8]) -> Result<()> {
-    if dst.len() != src.len() || format.bytes != voxel.bytes() {
+    let voxels = src.len() / voxel.bytes();
+    if dst.len() != voxels * format.bytes || src.len() % voxel.bytes() != 0 {
         return Err(Error::Unsupported(format!(
             "staging: {} bytes of {voxel} into {} bytes of {:?}",
             src.len(),
@@ -211,10 +213,11 @@ pub fn to_texels(voxel: VoxelType, format: &VoxelFormat, src: &[u8], dst: &mut [
                 d.copy_from_slice(&v.to_ne_bytes());
             }
         }
-        VoxelType::Rgb8 | VoxelType::Rgba8 => {
-            return Err(Error::Unsupported(format!(
-                "{voxel} bricks need a colour pool"
-            )))
+        VoxelType::Rgba8 => dst.copy_from_slice(src),
+        VoxelType::Rgb8 => {
+            for (d, s) in dst.chunks_exact_mut(4).zip(src.chunks_exact(3)) {
+                d.copy_from_slice(&[s[0], s[1], s[2], 255]);
+            }
         }
     }
     Ok(())

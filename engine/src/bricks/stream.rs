@@ -186,7 +186,7 @@ impl Drop for Readers {
 /// to rgba8 with alpha 255) in `dst`.
 pub fn to_texels(voxel: VoxelType, format: &VoxelFormat, src: &[u8], dst: &mut [u8]) -> Result<()> {
     let voxels = src.len() / voxel.bytes();
-    if dst.len() != voxels * format.bytes || src.len() % voxel.bytes() != 0 {
+    if dst.len() != voxels * format.bytes || !src.len().is_multiple_of(voxel.bytes()) {
         return Err(Error::Unsupported(format!(
             "staging: {} bytes of {voxel} into {} bytes of {:?}",
             src.len(),

@@ -18,6 +18,13 @@ pub static RAYCAST_BRICKED_SPV: &[u8] =
 /// SPIR-V of the gradient precomputation pass (`glsl/gradients.comp`).
 pub static GRADIENTS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/gradients.comp.spv"));
 
+/// SPIR-V of the liveness pass (`glsl/liveness.comp`): one bit per
+/// 16×16-pixel cell holding a live ray.
+pub static LIVENESS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/liveness.comp.spv"));
+
+/// Pixels per side of a liveness cell.
+pub const LIVE_CELL: u32 = 16;
+
 /// Gradient modes of `glsl/brick_params.glsl` (specialization constant 3
 /// of the bricked pass).
 pub mod gradient {

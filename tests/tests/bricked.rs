@@ -544,3 +544,38 @@ fn colour_volumes_match_the_closed_form() {
         assert_images_close(name, &img, &expected, 1e-5, 1e-4);
     }
 }
+
+/// Bricks behind opaque matter are never uploaded: every ray terminates in
+/// the first tile layer, so batches farther back (decided from the rays'
+/// state two passes before) are left out, and the image still equals the
+/// single texture.
+#[test]
+fn batches_behind_opaque_matter_are_left_out() {
+    let v = procedural::from_fn_u8([32, 32, 32], [1.0; 3], |x, y, z| {
+        40.0 + 2.0 * x + y + 3.0 * z
+    });
+    let tf = TransferFunction::preset("opaque", 0.0, 255.0).expect("opaque");
+    let cam = Camera {
+        eye: Vec3::new(0.0, 0.0, 60.0),
+        target: Vec3::ZERO,
+        up: Vec3::Y,
+        projection: Projection::Orthographic { height: 30.0 },
+    };
+    let src = VolumeBricks::new(&v, 8, "ramp".into()).expect("bricks");
+    let stats = check(
+        "opaque-front",
+        &v,
+        8,
+        &[frame(cam, &tf, true, 32)],
+        slots(&src, 4),
+    );
+    let s = &stats[0];
+    assert!(s.batches_left_out > 0, "{s:?}");
+    assert!(s.uploaded + s.uploads_left_out + s.resident_hits == s.tiles_bricked);
+    assert!(
+        s.uploaded < s.tiles_bricked / 2,
+        "uploaded {} of {}",
+        s.uploaded,
+        s.tiles_bricked
+    );
+}

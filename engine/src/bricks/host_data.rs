@@ -158,6 +158,18 @@ impl BrickRenderer {
         // One page table per pass (+ the final pass), each after a header
         // holding the pass's screen rectangle.
         let rects = self.pass_rects(plan, rays);
+        // Liveness bitmaps, one region per pass, zeroed (the previous frame,
+        // which last wrote them, has completed).
+        let (live_stride, _) = Self::live_layout((frame.width, frame.height));
+        let live_bytes = live_stride * (plan.batches.len() as u64 + 1);
+        grow(device, &mut self.host.live, live_bytes, "liveness bitmaps")?;
+        self.host
+            .live
+            .allocation
+            .mapped_slice_mut()
+            .ok_or_else(|| Error::Unsupported("liveness bitmaps are not host-visible".into()))?
+            [..live_bytes as usize]
+            .fill(0);
         let stride = self.page_stride();
         let passes = plan.batches.len() + 1;
         grow(
@@ -236,7 +248,10 @@ pub(super) fn grow(device: &Device, buffer: &mut Buffer, size: u64, name: &str) 
     if buffer.desc.size >= size {
         return Ok(());
     }
-    let desc = BufferDesc::host_to_gpu(size.next_power_of_two(), buffer.desc.usage);
+    let desc = BufferDesc {
+        size: size.next_power_of_two(),
+        ..buffer.desc
+    };
     let new = device.create_buffer(name, desc)?;
     let old = std::mem::replace(buffer, new);
     device.release_buffer_after(old, device.last_submission());

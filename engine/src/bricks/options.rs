@@ -74,6 +74,11 @@ pub struct FrameStats {
     /// Tiles sampled from bricks this frame.
     pub tiles_bricked: usize,
     pub uploaded: usize,
+    /// Batches left out because no live ray reached their screen
+    /// rectangle two passes before (bricks behind opaque matter), and the
+    /// uploads that saved.
+    pub batches_left_out: usize,
+    pub uploads_left_out: usize,
     pub evicted: usize,
     pub resident_hits: usize,
     pub bytes_uploaded: u64,
@@ -94,7 +99,8 @@ pub struct FrameStats {
     /// Host time waiting for records and converting them into staging
     /// (waits for the GPU to free staging excluded).
     pub stage_ms: f64,
-    /// Host time waiting for the GPU to free staging chunks.
+    /// Host time waiting for the GPU: to free staging chunks, and to keep
+    /// the host at most two passes ahead.
     pub staging_wait_ms: f64,
     /// Bytes read from the source per second of reader time.
     pub read_gbps: f64,

@@ -9,7 +9,7 @@ use crate::error::{Error, Result, VkContext};
 use crate::memory::{Buffer, GpuImage};
 use crate::pipeline::ComputePipeline;
 use ash::vk;
-use flexblock_shaders::{GRADIENTS_SPV, RAYCAST_BRICKED_SPV};
+use flexblock_shaders::{GRADIENTS_SPV, LIVENESS_SPV, LIVE_CELL, RAYCAST_BRICKED_SPV};
 use std::collections::HashMap;
 
 const BINDINGS: [vk::DescriptorType; 11] = [
@@ -26,6 +26,10 @@ const BINDINGS: [vk::DescriptorType; 11] = [
     vk::DescriptorType::STORAGE_BUFFER,
 ];
 const GROUP: u32 = 8;
+const LIVENESS_BINDINGS: [vk::DescriptorType; 2] = [
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_BUFFER,
+];
 const GRADIENT_BINDINGS: [vk::DescriptorType; 4] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
@@ -72,6 +76,7 @@ pub struct Bindings<'a> {
 pub struct BrickedPass {
     pipelines: HashMap<Variant, ComputePipeline>,
     gradients: Option<ComputePipeline>,
+    liveness: Option<ComputePipeline>,
     linear: vk::Sampler,
 }
 
@@ -95,6 +100,7 @@ impl BrickedPass {
         Ok(Self {
             pipelines: HashMap::new(),
             gradients: None,
+            liveness: None,
             linear: sampler(vk::Filter::LINEAR, "atlas sampler")?,
         })
     }
@@ -102,6 +108,15 @@ impl BrickedPass {
     /// Builds the pipeline of `v` (and the gradient pass it needs) unless
     /// it exists; then [`BrickedPass::get`].
     pub fn ensure(&mut self, device: &Device, v: Variant) -> Result<()> {
+        if self.liveness.is_none() {
+            self.liveness = Some(ComputePipeline::new(
+                device,
+                "liveness",
+                LIVENESS_SPV,
+                &LIVENESS_BINDINGS,
+                &[],
+            )?);
+        }
         if v.gradient == flexblock_shaders::gradient::PRECOMPUTED && self.gradients.is_none() {
             self.gradients = Some(ComputePipeline::new(
                 device,
@@ -356,12 +371,81 @@ impl BrickedPass {
         Ok(())
     }
 
+    /// Records the liveness pass over `resume` (`width × height`) into the
+    /// `words` of `live` at `offset` (bytes), zeroed by the host.
+    #[allow(clippy::too_many_arguments, reason = "one dispatch's resources")]
+    pub fn record_liveness(
+        &self,
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        resume: &GpuImage,
+        live: &Buffer,
+        offset: u64,
+        words: u64,
+        (width, height): (u32, u32),
+        pool: vk::DescriptorPool,
+    ) -> Result<()> {
+        let Some(pipeline) = self.liveness.as_ref() else {
+            return Err(Error::Unsupported("liveness pipeline missing".into()));
+        };
+        let layouts = [pipeline.set_layout];
+        let alloc = vk::DescriptorSetAllocateInfo::default()
+            .descriptor_pool(pool)
+            .set_layouts(&layouts);
+        // SAFETY: the pool was sized for one liveness set per pass.
+        let set = unsafe { device.raw.allocate_descriptor_sets(&alloc) }
+            .vk("vkAllocateDescriptorSets")?[0];
+        let image = [vk::DescriptorImageInfo::default()
+            .image_view(resume.view)
+            .image_layout(vk::ImageLayout::GENERAL)];
+        let buffer = [vk::DescriptorBufferInfo::default()
+            .buffer(live.raw)
+            .offset(offset)
+            .range(words * 4)];
+        let writes = [
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(0)
+                .descriptor_type(LIVENESS_BINDINGS[0])
+                .image_info(&image),
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(1)
+                .descriptor_type(LIVENESS_BINDINGS[1])
+                .buffer_info(&buffer),
+        ];
+        // SAFETY: live resources of this frame; recording.
+        unsafe {
+            device.raw.update_descriptor_sets(&writes, &[]);
+            let d = &device.raw;
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                pipeline.layout,
+                0,
+                &[set],
+                &[],
+            );
+            d.cmd_dispatch(
+                cmd,
+                width.div_ceil(LIVE_CELL),
+                height.div_ceil(LIVE_CELL),
+                1,
+            );
+        }
+        Ok(())
+    }
+
     /// Destroys the pass; the caller guarantees no pending work uses it.
     pub fn destroy(mut self, device: &Device) {
         for (_, p) in self.pipelines.drain() {
             p.destroy(device);
         }
-        if let Some(p) = self.gradients.take() {
+        for p in [self.gradients.take(), self.liveness.take()]
+            .into_iter()
+            .flatten()
+        {
             p.destroy(device);
         }
         // SAFETY: per the contract, no pending work uses the sampler.

@@ -114,6 +114,13 @@ impl Residency {
         Ok(out)
     }
 
+    /// Forgets `tile` (its slot becomes free): its upload was left out.
+    pub fn forget(&mut self, tile: usize) {
+        if let Some(s) = self.of_tile.remove(&tile) {
+            self.slots[s as usize] = None;
+        }
+    }
+
     /// Forgets every resident tile (e.g. when the source changes).
     pub fn clear(&mut self) {
         self.slots.iter_mut().for_each(|s| *s = None);

@@ -14,7 +14,7 @@ use crate::renderer::{Frame, Rendered};
 use crate::sync;
 use ash::vk;
 use flexblock_raytrace::Image;
-use flexblock_shaders::page;
+use flexblock_shaders::{page, LIVE_CELL};
 use std::time::Instant;
 
 /// What the passes of one frame use, decided before recording.
@@ -48,6 +48,8 @@ impl BrickRenderer {
             return Err(Error::Unsupported("bricked targets missing".into()));
         };
         let (accum, resume, counters) = (t.accum.raw, t.resume.raw, t.counters.raw);
+        let (resume_image, size) = (&t.resume, t.size);
+        let (live_stride, live_words) = Self::live_layout(size);
         let atlas = self.pool.atlas.raw;
         let pipeline = self.pass.get(variant)?;
         let grad_lists = self.gradient_lists(assignments);
@@ -104,8 +106,38 @@ impl BrickRenderer {
             Ok(())
         })?;
         let side = self.pool.side;
+        let last_pass = sets.len() - 1;
+        // Per pass: its last submission, and which liveness region holds
+        // the rays' state after it (a left-out pass changes nothing).
+        let mut pass_sub: Vec<Submission> = Vec::with_capacity(sets.len());
+        let mut live_after: Vec<Option<usize>> = Vec::with_capacity(sets.len());
         for (p, &set) in sets.iter().enumerate() {
             let uploads: &[(usize, u32)] = assignments.get(p).map_or(&[], |a| &a.uploads);
+            // The host stays at most two passes ahead of the GPU: the GPU
+            // always has the previous pass queued, and the rays' state two
+            // passes back is known.
+            if p >= 2 && device.completed()? < pass_sub[p - 2].0 {
+                let t = Instant::now();
+                device.wait(pass_sub[p - 2])?;
+                stats.staging_wait_ms += t.elapsed().as_secs_f64() * 1e3;
+            }
+            if p >= 2
+                && p < last_pass
+                && self.no_live_ray(device, rects[p], pass_sub[p - 2], live_after[p - 2])?
+            {
+                // No ray alive two passes ago reaches this batch's
+                // rectangle: its bricks are neither uploaded nor sampled.
+                for &(tile, _) in uploads {
+                    let record = self.readers.take(tile)?;
+                    self.readers.recycle(record);
+                    self.pool.residency.forget(tile);
+                }
+                stats.batches_left_out += 1;
+                stats.uploads_left_out += uploads.len();
+                pass_sub.push(pass_sub[p - 1]);
+                live_after.push(live_after[p - 1]);
+                continue;
+            }
             let mut chunks = uploads.chunks(self.ring.chunks()).peekable();
             let mut first = true;
             loop {
@@ -245,6 +277,28 @@ impl BrickRenderer {
                             .as_mut()
                             .and_then(|pr| pr.begin(device, cmd, "raycast pass"));
                         BrickedPass::record(device, cmd, pipeline, set, rects[p]);
+                        if p < last_pass {
+                            // Which cells still hold live rays, for the
+                            // decision two passes on.
+                            sync::general_image(
+                                device,
+                                cmd,
+                                resume_image.raw,
+                                sync::COMPUTE_RW,
+                                sync::COMPUTE_READ,
+                            );
+                            pass.record_liveness(
+                                device,
+                                cmd,
+                                resume_image,
+                                &host.live,
+                                p as u64 * live_stride,
+                                live_words,
+                                size,
+                                dpool,
+                            )?;
+                            sync::memory(device, cmd, sync::COMPUTE_RW, sync::HOST_READ);
+                        }
                         if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
                             pr.end(device, cmd, s);
                         }
@@ -254,6 +308,8 @@ impl BrickRenderer {
                 self.ring.submitted(sub);
                 first = false;
                 if dispatch {
+                    pass_sub.push(sub);
+                    live_after.push((p < last_pass).then_some(p));
                     break;
                 }
             }
@@ -290,6 +346,54 @@ impl BrickRenderer {
             sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
             Ok(())
         })
+    }
+
+    /// Bytes per pass and words of one liveness bitmap for an image of `size`.
+    pub(super) fn live_layout(size: (u32, u32)) -> (u64, u64) {
+        let cells = u64::from(size.0.div_ceil(LIVE_CELL)) * u64::from(size.1.div_ceil(LIVE_CELL));
+        let words = cells.div_ceil(32);
+        ((words * 4).next_multiple_of(256), words)
+    }
+
+    /// True when the liveness bitmap `region` (written by submission
+    /// `after`, already complete: nothing waits here) has no live ray in a
+    /// cell that `rect` touches. Unknown (not complete, or no bitmap yet)
+    /// counts as live.
+    fn no_live_ray(
+        &self,
+        device: &Device,
+        rect: [u32; 4],
+        after: Submission,
+        region: Option<usize>,
+    ) -> Result<bool> {
+        let Some(region) = region else {
+            return Ok(false);
+        };
+        if device.completed()? < after.0 {
+            return Ok(false);
+        }
+        let Some(t) = self.targets.as_ref() else {
+            return Ok(false);
+        };
+        let (stride, words) = Self::live_layout(t.size);
+        let mem =
+            self.host.live.allocation.mapped_slice().ok_or_else(|| {
+                Error::Unsupported("liveness bitmaps are not host-visible".into())
+            })?;
+        let at = region * stride as usize;
+        let bits: &[u32] = bytemuck::cast_slice(&mem[at..at + words as usize * 4]);
+        let cells_x = t.size.0.div_ceil(LIVE_CELL);
+        let (x0, y0) = (rect[0] / LIVE_CELL, rect[1] / LIVE_CELL);
+        let (x1, y1) = (rect[2].div_ceil(LIVE_CELL), rect[3].div_ceil(LIVE_CELL));
+        for cy in y0..y1 {
+            for cx in x0..x1 {
+                let c = (cy * cells_x + cx) as usize;
+                if bits[c / 32] >> (c % 32) & 1 == 1 {
+                    return Ok(false);
+                }
+            }
+        }
+        Ok(true)
     }
 
     pub(super) fn read_back(

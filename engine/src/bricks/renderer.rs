@@ -46,6 +46,9 @@ pub(super) struct HostBuffers {
     pub(super) pages: Buffer,
     pub(super) bits: Buffer,
     pub(super) table: Buffer,
+    /// Per pass, one bit per 16×16-pixel cell holding a live ray after it
+    /// (written by the GPU, read by the host two passes later).
+    pub(super) live: Buffer,
     /// Per pass, the slots whose gradients to compute (aligned lists).
     pub(super) grad_slots: Buffer,
     pub(super) last_use: Submission,
@@ -165,6 +168,14 @@ impl BrickRenderer {
                 "transfer-function table",
                 1 << 12,
                 vk::BufferUsageFlags::STORAGE_BUFFER,
+            )?,
+            live: device.create_buffer(
+                "liveness bitmaps",
+                BufferDesc {
+                    size: 1 << 12,
+                    usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                    location: gpu_allocator::MemoryLocation::GpuToCpu,
+                },
             )?,
             grad_slots: host_buf(
                 "gradient slot lists",
@@ -434,6 +445,9 @@ impl BrickRenderer {
             pool: dpool,
         };
         let result = self.record_passes(device, &work, &mut stats);
+        stats.uploaded -= stats.uploads_left_out;
+        stats.bytes_uploaded =
+            stats.uploaded as u64 * (self.layout.record_voxels() * self.format.bytes) as u64;
         let last = device.last_submission();
         device.release_descriptor_pool_after(dpool, last);
         self.host.last_use = last;

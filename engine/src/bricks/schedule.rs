@@ -177,6 +177,20 @@ impl Viewpoint {
         }
     }
 
+    /// How directly rays cross the region `lo..hi` along each axis: the
+    /// direction from the eye to the region's centre, or the view direction.
+    fn direction(&self, lo: [u32; 3], hi: [u32; 3]) -> Vec3 {
+        match *self {
+            Viewpoint::Eye(e) => {
+                let c = Vec3::from(std::array::from_fn::<f32, 3, _>(|a| {
+                    0.5 * (lo[a] + hi[a]) as f32
+                }));
+                c - e
+            }
+            Viewpoint::Direction(d) => d,
+        }
+    }
+
     /// True when the lower side of the plane `x[axis] = s` is met first.
     fn lower_first(&self, axis: usize, s: u32) -> bool {
         match *self {
@@ -187,10 +201,12 @@ impl Viewpoint {
 }
 
 /// Front-to-back order of the tiles of a `tiles` grid for `view` (linear
-/// tile indices): the grid as a kd-tree with a cut at every tile face
-/// (halving the longest side), traversed eye side first. Valid for
-/// perspective and orthographic rays alike; for parallel rays it equals an
-/// octant order.
+/// tile indices): the grid as a kd-tree with a cut at every tile face,
+/// traversed eye side first. Any cut axis gives a valid order (for
+/// perspective and orthographic rays alike); cutting first across the
+/// axis the rays travel along most (halving that side) puts whole front
+/// layers first, so early ray termination empties the screen rectangles
+/// of the batches behind them and those are left out.
 pub fn visibility_order(tiles: [u32; 3], view: Viewpoint) -> Vec<usize> {
     let mut out = Vec::with_capacity(tiles.iter().map(|&t| t as usize).product());
     let mut stack = vec![([0u32; 3], tiles)];
@@ -204,7 +220,15 @@ pub fn visibility_order(tiles: [u32; 3], view: Viewpoint) -> Vec<usize> {
             out.push(((lo[2] * tiles[1] + lo[1]) * tiles[0] + lo[0]) as usize);
             continue;
         }
-        let axis = (0..3).max_by_key(|&a| (size[a], 3 - a)).unwrap_or(0);
+        let d = view.direction(lo, hi).abs();
+        let axis = (0..3)
+            .filter(|&a| size[a] > 1)
+            .max_by(|&a, &b| {
+                d[a].total_cmp(&d[b])
+                    .then(size[a].cmp(&size[b]))
+                    .then(b.cmp(&a))
+            })
+            .unwrap_or(0);
         let s = lo[axis] + size[axis] / 2;
         let (mut lower_hi, mut upper_lo) = (hi, lo);
         lower_hi[axis] = s;

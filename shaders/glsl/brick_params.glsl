@@ -31,6 +31,9 @@ const uint PAGE_CONSTANT = 2u;  // one value, no upload
 const uint PAGE_LATER = 3u;     // a later pass: stop and save the ray
 const uint PAGE_EARLIER = 4u;   // an earlier pass: must never be met
 const uint APRON = 2u;
+// Tiles per side of a macro cell: a macro cell whose tiles are all skipped
+// is jumped over whole.
+const uint MACRO = 4u;
 const uint BLOCK = 8u;
 
 // Resume image values besides a sample index.

@@ -42,6 +42,8 @@ layout(std430, set = 0, binding = 8) readonly buffer BlockSkip { uint block_bits
 layout(set = 0, binding = 9) uniform sampler3D gradients;
 // Transfer function as a table with the opacity correction baked in (TF_TABLE).
 layout(std430, set = 0, binding = 10) readonly buffer TfTable { vec4 tf_table[]; };
+// One bit per macro cell of MACRO^3 tiles, set when every tile is skipped.
+layout(std430, set = 0, binding = 11) readonly buffer MacroSkip { uint macro_bits[]; };
 
 #include "raycast_common.glsl"
 
@@ -206,6 +208,14 @@ void main() {
         }
         vec3 u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
         ivec3 tile = clamp(ivec3(floor((u + 0.5) / side)), ivec3(0), last_tile);
+        uvec3 mc = uvec3(tile) / MACRO;
+        uvec3 mgrid = (q.tiles.xyz + MACRO - 1u) / MACRO;
+        uint mi = (mc.z * mgrid.y + mc.y) * mgrid.x + mc.x;
+        if ((macro_bits[mi >> 5] & (1u << (mi & 31u))) != 0u) {
+            vec3 lo = vec3(mc * MACRO) * side - 0.5;
+            k = jump(k, uo, ud, lo, lo + side * float(MACRO));
+            continue;
+        }
         uint ti = (uint(tile.z) * q.tiles.y + uint(tile.y)) * q.tiles.x + uint(tile.x);
         uvec2 e = pages[ti];
         uint state = e.x >> 28;

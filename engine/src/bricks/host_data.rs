@@ -4,7 +4,9 @@
 //! frame that read them has completed (checked on the timeline).
 
 use super::renderer::BrickRenderer;
-use super::schedule::{block_skip_bits, Classifier, FramePlan, TfTable, TileClass};
+use super::schedule::{
+    block_skip_bits, macro_skip_bits, Classifier, FramePlan, TfTable, TileClass,
+};
 use super::screen::{box_rect, tile_world_box, union};
 use crate::device::Device;
 use crate::error::{Error, Result};
@@ -158,6 +160,14 @@ impl BrickRenderer {
         // One page table per pass (+ the final pass), each after a header
         // holding the pass's screen rectangle.
         let rects = self.pass_rects(plan, rays);
+        let macro_bits = macro_skip_bits(&self.layout, &plan.classes);
+        grow(
+            device,
+            &mut self.host.macro_bits,
+            macro_bits.len() as u64 * 4,
+            "macro skip bits",
+        )?;
+        write_mapped(&mut self.host.macro_bits, bytemuck::cast_slice(&macro_bits))?;
         // Liveness bitmaps, one region per pass, zeroed (the previous frame,
         // which last wrote them, has completed).
         let (live_stride, _) = Self::live_layout((frame.width, frame.height));

@@ -12,7 +12,7 @@ use ash::vk;
 use flexblock_shaders::{GRADIENTS_SPV, LIVENESS_SPV, LIVE_CELL, RAYCAST_BRICKED_SPV};
 use std::collections::HashMap;
 
-const BINDINGS: [vk::DescriptorType; 11] = [
+const BINDINGS: [vk::DescriptorType; 12] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
     vk::DescriptorType::STORAGE_BUFFER,
@@ -23,6 +23,7 @@ const BINDINGS: [vk::DescriptorType; 11] = [
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
 ];
 const GROUP: u32 = 8;
@@ -67,6 +68,7 @@ pub struct Bindings<'a> {
     /// The gradient atlas (or any image when gradients are not precomputed).
     pub gradients: &'a GpuImage,
     pub tf_table: &'a Buffer,
+    pub macro_bits: &'a Buffer,
 }
 
 /// The pass: pipelines and the atlas sampler. The sampler filters linearly:
@@ -219,6 +221,7 @@ impl BrickedPass {
             buf(b.block_bits),
             buf(b.tf_table),
         );
+        let macro_bits = buf(b.macro_bits);
         let sampled = |i: &GpuImage| {
             [vk::DescriptorImageInfo::default()
                 .sampler(self.linear)
@@ -255,6 +258,7 @@ impl BrickedPass {
                 w(8).buffer_info(&bits),
                 w(9).image_info(&grads),
                 w(10).buffer_info(&table),
+                w(11).buffer_info(&macro_bits),
             ];
             // SAFETY: every resource is live; the sets are not in use.
             unsafe { device.raw.update_descriptor_sets(&writes, &[]) };

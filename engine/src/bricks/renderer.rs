@@ -46,6 +46,8 @@ pub(super) struct HostBuffers {
     pub(super) pages: Buffer,
     pub(super) bits: Buffer,
     pub(super) table: Buffer,
+    /// One bit per macro cell of skipped tiles.
+    pub(super) macro_bits: Buffer,
     /// Per pass, one bit per 16×16-pixel cell holding a live ray after it
     /// (written by the GPU, read by the host two passes later).
     pub(super) live: Buffer,
@@ -166,6 +168,11 @@ impl BrickRenderer {
             )?,
             table: host_buf(
                 "transfer-function table",
+                1 << 12,
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+            )?,
+            macro_bits: host_buf(
+                "macro skip bits",
                 1 << 12,
                 vk::BufferUsageFlags::STORAGE_BUFFER,
             )?,
@@ -430,6 +437,7 @@ impl BrickRenderer {
             block_bits: &self.host.bits,
             gradients: self.pool.gradients.as_ref().unwrap_or(&self.pool.atlas),
             tf_table: &self.host.table,
+            macro_bits: &self.host.macro_bits,
         };
         let pipeline = self.pass.get(variant)?;
         let (dpool, sets) = self
@@ -531,6 +539,8 @@ impl BrickRenderer {
             h.bits,
             h.table,
             h.grad_slots,
+            h.live,
+            h.macro_bits,
         ] {
             device.destroy_buffer(b);
         }

@@ -156,6 +156,32 @@ pub fn block_skip_bits(ranges: &BlockRanges, tf: Classifier<'_>, upload: &[usize
     bits
 }
 
+/// Tiles per side of a macro cell (`MACRO` in `glsl/brick_params.glsl`).
+pub const MACRO: u32 = 4;
+
+/// One bit per macro cell of `MACRO³` tiles: set when every tile in it is
+/// skipped, so rays jump over the cell whole.
+pub fn macro_skip_bits(layout: &BrickLayout, classes: &[TileClass]) -> Vec<u32> {
+    let t = layout.tiles();
+    let g = t.map(|v| v.div_ceil(MACRO));
+    let n = g.iter().map(|&v| v as usize).product::<usize>();
+    let mut all_skip = vec![true; n];
+    for (i, c) in classes.iter().enumerate() {
+        if *c != TileClass::Skip {
+            let tile = layout.tile_at(i);
+            let m = tile.map(|v| v / MACRO);
+            all_skip
+                [(m[2] as usize * g[1] as usize + m[1] as usize) * g[0] as usize + m[0] as usize] =
+                false;
+        }
+    }
+    let mut bits = vec![0u32; n.div_ceil(32).max(1)];
+    for (i, _) in all_skip.iter().enumerate().filter(|(_, &s)| s) {
+        bits[i / 32] |= 1 << (i % 32);
+    }
+    bits
+}
+
 /// Where rays come from, in tile-grid units (tile faces at integers).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Viewpoint {

@@ -211,18 +211,20 @@ fn sequential_read_gbps(path: &std::path::Path) -> f64 {
 }
 
 fn streaming_row(s: &FrameStats, warm: &FrameStats, seq: f64) -> Value {
-    // Host time on the streaming path: reads (two threads, summed, so /2)
-    // and staging; what the frame could not hide is its time beyond the
-    // same frame with every brick already resident.
+    // Streaming time: reads (two threads, summed, so /2), staging, and
+    // the GPU's buffer→atlas copies; what the frame could not hide is its
+    // time beyond the same frame with every brick already resident.
     let host_ms = s.read_ms / 2.0 + s.stage_ms;
+    let streaming_ms = host_ms + s.upload_gpu_ms;
     let exposed = (s.frame_ms - warm.frame_ms).max(0.0);
     json!({
         "bytes": s.bytes_uploaded, "uploaded": s.uploaded, "read_gbps_per_thread": s.read_gbps,
         "staging_gbps": if s.stage_ms > 0.0 { s.bytes_uploaded as f64 / (s.stage_ms * 1e-3) / 1e9 } else { 0.0 },
-        "store_to_slot_gbps": s.bytes_uploaded as f64 / (host_ms.max(1e-6) * 1e-3) / 1e9,
+        "store_to_slot_gbps": s.bytes_uploaded as f64 / (streaming_ms.max(1e-6) * 1e-3) / 1e9,
+        "upload_gpu_ms": s.upload_gpu_ms, "streaming_ms": streaming_ms,
         "sequential_read_gbps": seq, "host_streaming_ms": host_ms, "frame_ms": s.frame_ms,
         "gpu_ms": s.gpu_ms, "warm_frame_ms": warm.frame_ms, "exposed_ms": exposed,
-        "hidden_share": if host_ms > 0.0 { (1.0 - exposed / host_ms).clamp(0.0, 1.0) } else { 1.0 },
+        "hidden_share": if streaming_ms > 0.0 { (1.0 - exposed / streaming_ms).clamp(0.0, 1.0) } else { 1.0 },
     })
 }
 

@@ -201,9 +201,6 @@ void main() {
     uint cap = uint(max(ceil(t_exit / ds), 0.0)) + 2u;
     uint samples = 0u;
     bool done = true;
-    uvec3 mgrid = (q.tiles.xyz + MACRO - 1u) / MACRO;
-    // The tile whose page is loaded (a sampled one); none yet.
-    uint cur_tile = 0xFFFFFFFFu;
     while (k < cap) {
         float t = float(k) * ds;
         if (t >= t_exit) {
@@ -211,39 +208,35 @@ void main() {
         }
         vec3 u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
         ivec3 tile = clamp(ivec3(floor((u + 0.5) / side)), ivec3(0), last_tile);
-        uint ti = (uint(tile.z) * q.tiles.y + uint(tile.y)) * q.tiles.x + uint(tile.x);
-        // The page and slot of the tile being sampled are looked up once
-        // per tile a ray enters, not once per sample.
-        if (ti != cur_tile) {
-            uvec3 mc = uvec3(tile) / MACRO;
-            uint mi = (mc.z * mgrid.y + mc.y) * mgrid.x + mc.x;
-            if ((macro_bits[mi >> 5] & (1u << (mi & 31u))) != 0u) {
-                vec3 lo = vec3(mc * MACRO) * side - 0.5;
-                k = jump(k, uo, ud, lo, lo + side * float(MACRO));
-                continue;
-            }
-            uvec2 e = pages[ti];
-            uint state = e.x >> 28;
-            if (state == PAGE_LATER) {
-                done = false;
-                break;
-            }
-            if (state == PAGE_SKIP || state == PAGE_EARLIER) {
-                if (state == PAGE_EARLIER) {
-                    atomicAdd(earlier_pass_hits, 1u);
-                }
-                vec3 lo = vec3(tile) * side - 0.5;
-                k = jump(k, uo, ud, lo, lo + side);
-                continue;
-            }
-            cur_tile = ti;
-            g_constant = state == PAGE_CONSTANT;
-            g_value = uintBitsToFloat(e.y) * p.box_lo.w + p.box_hi.w;
-            g_record_lo = tile * int(q.tiles.w) - int(APRON);
-            uint slot = e.x & 0x0FFFFFFFu;
-            uvec3 s = uvec3(slot % q.atlas.x, (slot / q.atlas.x) % q.atlas.y, slot / (q.atlas.x * q.atlas.y));
-            g_slot_lo = ivec3(s * q.atlas.w);
+        uvec3 mc = uvec3(tile) / MACRO;
+        uvec3 mgrid = (q.tiles.xyz + MACRO - 1u) / MACRO;
+        uint mi = (mc.z * mgrid.y + mc.y) * mgrid.x + mc.x;
+        if ((macro_bits[mi >> 5] & (1u << (mi & 31u))) != 0u) {
+            vec3 lo = vec3(mc * MACRO) * side - 0.5;
+            k = jump(k, uo, ud, lo, lo + side * float(MACRO));
+            continue;
         }
+        uint ti = (uint(tile.z) * q.tiles.y + uint(tile.y)) * q.tiles.x + uint(tile.x);
+        uvec2 e = pages[ti];
+        uint state = e.x >> 28;
+        if (state == PAGE_LATER) {
+            done = false;
+            break;
+        }
+        if (state == PAGE_SKIP || state == PAGE_EARLIER) {
+            if (state == PAGE_EARLIER) {
+                atomicAdd(earlier_pass_hits, 1u);
+            }
+            vec3 lo = vec3(tile) * side - 0.5;
+            k = jump(k, uo, ud, lo, lo + side);
+            continue;
+        }
+        g_constant = state == PAGE_CONSTANT;
+        g_value = uintBitsToFloat(e.y) * p.box_lo.w + p.box_hi.w;
+        g_record_lo = tile * int(q.tiles.w) - int(APRON);
+        uint slot = e.x & 0x0FFFFFFFu;
+        uvec3 s = uvec3(slot % q.atlas.x, (slot / q.atlas.x) % q.atlas.y, slot / (q.atlas.x * q.atlas.y));
+        g_slot_lo = ivec3(s * q.atlas.w);
         if (BLOCK_SKIP && !g_constant) {
             ivec3 b = ivec3(floor(clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0))) / int(BLOCK);
             uint bi = (uint(b.z) * q.blocks.y + uint(b.y)) * q.blocks.x + uint(b.x);

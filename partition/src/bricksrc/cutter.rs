@@ -5,6 +5,7 @@
 
 use super::{fill_record, BrickLayout, Range, APRON, BLOCK};
 use crate::{BaseBrick, Result, VoxelType};
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 /// One cut brick: its tile, record bytes and block ranges (local blocks,
@@ -83,17 +84,17 @@ pub(crate) fn record_ranges(layout: &BrickLayout, t: [u32; 3], record: &[u8]) ->
 /// tile order (z layer, then y, then x), from slices that `read_slice`
 /// yields as little-endian bytes. Each slice is read at most once: it stays
 /// in a window until no later tile layer's apron needs it.
-pub fn cut_layers(
+pub fn cut_layers<'a>(
     layout: &BrickLayout,
     wanted: &[bool],
-    mut read_slice: impl FnMut(u32) -> Result<Vec<u8>>,
+    mut read_slice: impl FnMut(u32) -> Result<Cow<'a, [u8]>>,
     mut emit: impl FnMut(CutBrick<'_>) -> Result<()>,
 ) -> Result<()> {
     let n = layout.tiles();
     let p = layout.tile;
     let [nx, _, nz] = layout.dims;
     let bpv = layout.voxel.bytes();
-    let mut window: BTreeMap<u32, Vec<u8>> = BTreeMap::new();
+    let mut window: BTreeMap<u32, Cow<'a, [u8]>> = BTreeMap::new();
     let mut record = vec![0u8; layout.record_bytes()];
     for tz in 0..n[2] {
         let tiles: Vec<[u32; 3]> = (0..n[1])

@@ -76,6 +76,13 @@ fn volume_bricks_are_the_volume_with_clamped_aprons() {
     let b = VolumeBricks::new(&v, 8, "odd".into()).expect("bricks");
     assert_eq!(b.layout().tiles(), [3, 3, 2]);
     check_all_bricks(&b, &v);
+    let owned = VolumeBricks::from_volume(v.clone(), 8, "odd".into()).expect("bricks");
+    check_all_bricks(&owned, &v);
+    let u8v = procedural::demo(20);
+    check_all_bricks(
+        &VolumeBricks::from_volume(u8v.clone(), 8, "demo".into()).expect("bricks"),
+        &u8v,
+    );
 }
 
 #[test]

@@ -16,14 +16,48 @@ pub struct VolumeBricks {
 impl VolumeBricks {
     /// Bricks of side `tile` over `volume` (every tile counts as data).
     pub fn new(volume: &Volume, tile: u32, name: String) -> Result<Self> {
+        Self::from_bytes(volume, volume.data.to_le_bytes(), tile, name)
+    }
+
+    /// Like [`VolumeBricks::new`], taking the volume: 8-bit data (u8, rgb8,
+    /// rgba8) is kept without a copy, so a volume is held once.
+    pub fn from_volume(volume: Volume, tile: u32, name: String) -> Result<Self> {
+        let shape = Volume {
+            dims: volume.dims,
+            spacing: volume.spacing,
+            data: crate::VoxelData::with_capacity(volume.data.voxel_type(), 0),
+        };
+        let bytes = match volume.data {
+            crate::VoxelData::U8(v) | crate::VoxelData::Rgb8(v) | crate::VoxelData::Rgba8(v) => v,
+            other => other.to_le_bytes(),
+        };
+        Self::from_bytes(&shape, bytes, tile, name)
+    }
+
+    fn from_bytes(volume: &Volume, bytes: Vec<u8>, tile: u32, name: String) -> Result<Self> {
         let layout = BrickLayout::new(volume.dims, volume.data.voxel_type(), volume.spacing, tile)?;
-        let bytes = volume.data.to_le_bytes();
+        let need =
+            layout.dims.iter().map(|&d| d as usize).product::<usize>() * layout.voxel.bytes();
+        if bytes.len() != need {
+            return Err(crate::Error::Invalid(format!(
+                "volume data of {} bytes, {}x{}x{} {} needs {need}",
+                bytes.len(),
+                layout.dims[0],
+                layout.dims[1],
+                layout.dims[2],
+                layout.voxel
+            )));
+        }
         let slice = volume.dims[0] as usize * volume.dims[1] as usize * layout.voxel.bytes();
         let mut ranges = BlockRanges::new(layout);
         cut_layers(
             &layout,
             &vec![true; layout.tile_count()],
-            |z| Ok(bytes[z as usize * slice..(z as usize + 1) * slice].to_vec()),
+            |z| {
+                Ok(std::borrow::Cow::Borrowed(
+                    &bytes[z as usize * slice..(z as usize + 1) * slice],
+                ))
+            },
             |b| ranges.insert(b.tile, b.ranges),
         )?;
         Ok(Self {

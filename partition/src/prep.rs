@@ -173,6 +173,17 @@ pub fn prep(
         if budget < fixed {
             return Err(too_little(budget, fixed, "the slice buffers alone"));
         }
+        // Brick records are cut after the pieces, one tile layer of slices
+        // (side + 2·apron) at a time, when the other buffers are gone.
+        let cut =
+            u64::from(params.brick_size + 2 * crate::bricksrc::APRON) * area * bpv + (8 << 20);
+        if budget < cut {
+            return Err(too_little(
+                budget,
+                cut,
+                "one tile layer of slices for the brick records",
+            ));
+        }
         if let Segmentation::Grow(g) = &mut segmentation {
             let per = crate::grow::slab_memory(dims[0], dims[1], 1);
             let fits = ((budget - fixed) / per).min(u64::from(u32::MAX)) as u32;

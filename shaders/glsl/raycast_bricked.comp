@@ -105,13 +105,25 @@ float sample_volume(vec3 u) {
         return texture(atlas, atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
     }
     vec3 fl = floor(c);
+    vec3 f = c - fl;
+    if (g_constant) {
+        // The same arithmetic as eight equal texels: the same bits.
+        float v = g_value;
+        float e = lerp(v, v, f.x);
+        return lerp(lerp(e, e, f.y), lerp(e, e, f.y), f.z);
+    }
+    // Texel indices inside the slot: the record starts APRON voxels
+    // before the tile, and the neighbour is clamped to the volume.
     ivec3 i0 = ivec3(fl);
     ivec3 i1 = min(i0 + 1, ivec3(p.dims.xyz) - 1);
-    vec3 f = c - fl;
-    float c00 = lerp(texel(ivec3(i0.x, i0.y, i0.z)), texel(ivec3(i1.x, i0.y, i0.z)), f.x);
-    float c10 = lerp(texel(ivec3(i0.x, i1.y, i0.z)), texel(ivec3(i1.x, i1.y, i0.z)), f.x);
-    float c01 = lerp(texel(ivec3(i0.x, i0.y, i1.z)), texel(ivec3(i1.x, i0.y, i1.z)), f.x);
-    float c11 = lerp(texel(ivec3(i0.x, i1.y, i1.z)), texel(ivec3(i1.x, i1.y, i1.z)), f.x);
+    ivec3 a = g_slot_lo + (i0 - g_record_lo);
+    ivec3 b = g_slot_lo + (i1 - g_record_lo);
+    float s = p.box_lo.w;
+    float o = p.box_hi.w;
+    float c00 = lerp(texelFetch(atlas, ivec3(a.x, a.y, a.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, a.y, a.z), 0).r * s + o, f.x);
+    float c10 = lerp(texelFetch(atlas, ivec3(a.x, b.y, a.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, b.y, a.z), 0).r * s + o, f.x);
+    float c01 = lerp(texelFetch(atlas, ivec3(a.x, a.y, b.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, a.y, b.z), 0).r * s + o, f.x);
+    float c11 = lerp(texelFetch(atlas, ivec3(a.x, b.y, b.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, b.y, b.z), 0).r * s + o, f.x);
     return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
 }
 

@@ -3,22 +3,10 @@
 //! a good raw volume renders to an EXR that reads back and a PNG.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn flexblock(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args(args)
-        .env(
-            "FLEXBLOCK_VALIDATION",
-            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
-        )
-        .output()
-        .expect("run flexblock")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use common::{flexblock, stderr};
+use std::process::Command;
 
 fn raw_file(dir: &Path, name: &str, bytes: usize) -> String {
     let p = dir.join(name);

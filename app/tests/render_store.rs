@@ -4,22 +4,10 @@
 //! clear errors naming the file, the size and the flag, never an abort.
 
 use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn flexblock(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args(args)
-        .env(
-            "FLEXBLOCK_VALIDATION",
-            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
-        )
-        .output()
-        .expect("run flexblock")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use common::{flexblock, stderr};
+use std::process::Output;
 
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf8")

@@ -103,15 +103,7 @@ fn main() {
     let mut sweep = Vec::new();
     for div in [1u32, 2, 4, 8, 16] {
         let slots = (all / div).max(1);
-        let budget = BrickPool::budget_for(
-            &device,
-            &layout,
-            format,
-            slots.min(4096 / layout.record_side()),
-        )
-        .expect("budget");
-        let budget = budget
-            .max(budget / u64::from(slots.min(4096 / layout.record_side())) * u64::from(slots));
+        let budget = budget_for(&device, &layout, format, slots);
         let mut r = BrickRenderer::new(
             &device,
             Arc::clone(&source),
@@ -135,15 +127,7 @@ fn main() {
 
     // 3. Pool hits per frame over an orbit at half the bricked bytes.
     let slots = (all / 2).max(1);
-    let budget = BrickPool::budget_for(
-        &device,
-        &layout,
-        format,
-        slots.min(4096 / layout.record_side()),
-    )
-    .expect("budget");
-    let budget =
-        budget.max(budget / u64::from(slots.min(4096 / layout.record_side())) * u64::from(slots));
+    let budget = budget_for(&device, &layout, format, slots);
     let mut r = BrickRenderer::new(
         &device,
         Arc::clone(&source),
@@ -180,6 +164,19 @@ fn main() {
         eprintln!("plot: {e}");
     }
     println!("wrote {}", out.join("bricks.json").display());
+}
+
+/// Device memory for about `slots` slots: the real size of one row of
+/// slots (at most the texture limit), scaled up for more rows.
+fn budget_for(
+    device: &Device,
+    layout: &flexblock_partition::BrickLayout,
+    format: flexblock_engine::conv::VoxelFormat,
+    slots: u32,
+) -> u64 {
+    let row = slots.min(4096 / layout.record_side()).max(1);
+    let bytes = BrickPool::budget_for(device, layout, format, row).expect("budget");
+    bytes.max(bytes / u64::from(row) * u64::from(slots))
 }
 
 fn options(device_memory: Option<u64>) -> BrickOptions {

@@ -92,6 +92,27 @@ impl ImageDesc {
     }
 }
 
+impl ImageDesc {
+    /// The Vulkan create info: one mip, one layer, optimal tiling, exclusive.
+    fn create_info(&self) -> vk::ImageCreateInfo<'static> {
+        vk::ImageCreateInfo::default()
+            .image_type(self.ty)
+            .format(self.format)
+            .extent(vk::Extent3D {
+                width: self.extent[0],
+                height: self.extent[1],
+                depth: self.extent[2],
+            })
+            .mip_levels(1)
+            .array_layers(1)
+            .samples(vk::SampleCountFlags::TYPE_1)
+            .tiling(vk::ImageTiling::OPTIMAL)
+            .usage(self.usage)
+            .sharing_mode(vk::SharingMode::EXCLUSIVE)
+            .initial_layout(vk::ImageLayout::UNDEFINED)
+    }
+}
+
 /// An image, its default view and its memory.
 #[derive(Debug)]
 pub struct GpuImage {
@@ -158,6 +179,22 @@ impl Device {
         }
     }
 
+    /// A sampler named `name` with `filter`, clamped to the edge, one mip.
+    pub fn create_sampler(&self, filter: vk::Filter, name: &str) -> Result<vk::Sampler> {
+        let info = vk::SamplerCreateInfo::default()
+            .mag_filter(filter)
+            .min_filter(filter)
+            .mipmap_mode(vk::SamplerMipmapMode::NEAREST)
+            .address_mode_u(vk::SamplerAddressMode::CLAMP_TO_EDGE)
+            .address_mode_v(vk::SamplerAddressMode::CLAMP_TO_EDGE)
+            .address_mode_w(vk::SamplerAddressMode::CLAMP_TO_EDGE)
+            .max_lod(0.0);
+        // SAFETY: valid create info.
+        let s = unsafe { self.raw.create_sampler(&info, None) }.vk("vkCreateSampler")?;
+        self.set_name(s, name);
+        Ok(s)
+    }
+
     /// Destroys `buffer` now; the caller guarantees the GPU is done with it.
     pub fn destroy_buffer(&self, buffer: Buffer) {
         let _ = self.allocator().free(buffer.allocation);
@@ -169,21 +206,7 @@ impl Device {
     /// with a clear message when the format lacks what `desc.usage` needs.
     pub fn create_image(&self, name: &str, desc: ImageDesc) -> Result<GpuImage> {
         self.check_format(desc.format, desc.usage, name)?;
-        let info = vk::ImageCreateInfo::default()
-            .image_type(desc.ty)
-            .format(desc.format)
-            .extent(vk::Extent3D {
-                width: desc.extent[0],
-                height: desc.extent[1],
-                depth: desc.extent[2],
-            })
-            .mip_levels(1)
-            .array_layers(1)
-            .samples(vk::SampleCountFlags::TYPE_1)
-            .tiling(vk::ImageTiling::OPTIMAL)
-            .usage(desc.usage)
-            .sharing_mode(vk::SharingMode::EXCLUSIVE)
-            .initial_layout(vk::ImageLayout::UNDEFINED);
+        let info = desc.create_info();
         // SAFETY: valid create info.
         let raw = unsafe { self.raw.create_image(&info, None) }.vk("vkCreateImage")?;
         let requirements = unsafe { self.raw.get_image_memory_requirements(raw) };
@@ -223,21 +246,7 @@ impl Device {
     /// Bytes of memory an image of `desc` would take (tiling and alignment
     /// included), asked of the driver with a throwaway image.
     pub fn image_memory_size(&self, desc: &ImageDesc) -> Result<u64> {
-        let info = vk::ImageCreateInfo::default()
-            .image_type(desc.ty)
-            .format(desc.format)
-            .extent(vk::Extent3D {
-                width: desc.extent[0],
-                height: desc.extent[1],
-                depth: desc.extent[2],
-            })
-            .mip_levels(1)
-            .array_layers(1)
-            .samples(vk::SampleCountFlags::TYPE_1)
-            .tiling(vk::ImageTiling::OPTIMAL)
-            .usage(desc.usage)
-            .sharing_mode(vk::SharingMode::EXCLUSIVE)
-            .initial_layout(vk::ImageLayout::UNDEFINED);
+        let info = desc.create_info();
         // SAFETY: valid create info; the image is destroyed before return.
         let raw = unsafe { self.raw.create_image(&info, None) }.vk("vkCreateImage")?;
         let size = unsafe { self.raw.get_image_memory_requirements(raw) }.size;

@@ -60,20 +60,7 @@ pub struct RaycastPass {
 impl RaycastPass {
     /// Creates the pass (pipelines are built on first use of a variant).
     pub fn new(device: &Device) -> Result<Self> {
-        let sampler = |filter: vk::Filter, name: &str| -> Result<vk::Sampler> {
-            let info = vk::SamplerCreateInfo::default()
-                .mag_filter(filter)
-                .min_filter(filter)
-                .mipmap_mode(vk::SamplerMipmapMode::NEAREST)
-                .address_mode_u(vk::SamplerAddressMode::CLAMP_TO_EDGE)
-                .address_mode_v(vk::SamplerAddressMode::CLAMP_TO_EDGE)
-                .address_mode_w(vk::SamplerAddressMode::CLAMP_TO_EDGE)
-                .max_lod(0.0);
-            // SAFETY: valid create info.
-            let s = unsafe { device.raw.create_sampler(&info, None) }.vk("vkCreateSampler")?;
-            device.set_name(s, name);
-            Ok(s)
-        };
+        let sampler = |filter: vk::Filter, name: &str| device.create_sampler(filter, name);
         let params = device.create_buffer(
             "raycast params",
             BufferDesc::host_to_gpu(

@@ -85,20 +85,7 @@ pub struct BrickedPass {
 impl BrickedPass {
     /// Creates the pass (pipelines are built on first use of a variant).
     pub fn new(device: &Device) -> Result<Self> {
-        let sampler = |filter: vk::Filter, name: &str| -> Result<vk::Sampler> {
-            let info = vk::SamplerCreateInfo::default()
-                .mag_filter(filter)
-                .min_filter(filter)
-                .mipmap_mode(vk::SamplerMipmapMode::NEAREST)
-                .address_mode_u(vk::SamplerAddressMode::CLAMP_TO_EDGE)
-                .address_mode_v(vk::SamplerAddressMode::CLAMP_TO_EDGE)
-                .address_mode_w(vk::SamplerAddressMode::CLAMP_TO_EDGE)
-                .max_lod(0.0);
-            // SAFETY: valid create info.
-            let s = unsafe { device.raw.create_sampler(&info, None) }.vk("vkCreateSampler")?;
-            device.set_name(s, name);
-            Ok(s)
-        };
+        let sampler = |filter: vk::Filter, name: &str| device.create_sampler(filter, name);
         Ok(Self {
             pipelines: HashMap::new(),
             gradients: None,
@@ -282,20 +269,13 @@ impl BrickedPass {
         if w == 0 || h == 0 {
             return;
         }
-        let d = &device.raw;
-        // SAFETY: recording; the pipeline and set are live for the frame.
-        unsafe {
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
-            d.cmd_bind_descriptor_sets(
-                cmd,
-                vk::PipelineBindPoint::COMPUTE,
-                pipeline.layout,
-                0,
-                &[set],
-                &[],
-            );
-            d.cmd_dispatch(cmd, w.div_ceil(GROUP), h.div_ceil(GROUP), 1);
-        }
+        bind_dispatch(
+            device,
+            cmd,
+            pipeline,
+            set,
+            [w.div_ceil(GROUP), h.div_ceil(GROUP), 1],
+        );
     }
 
     /// Records the gradient precomputation for the `count` slots listed
@@ -323,13 +303,7 @@ impl BrickedPass {
                 "gradient pipeline missing after creation".into(),
             ));
         };
-        let layouts = [pipeline.set_layout];
-        let alloc = vk::DescriptorSetAllocateInfo::default()
-            .descriptor_pool(pool)
-            .set_layouts(&layouts);
-        // SAFETY: the pool was sized for one gradient set per pass.
-        let set = unsafe { device.raw.allocate_descriptor_sets(&alloc) }
-            .vk("vkAllocateDescriptorSets")?[0];
+        let set = one_set(device, pool, pipeline)?;
         let ubo = [vk::DescriptorBufferInfo::default()
             .buffer(bricks.raw)
             .range(vk::WHOLE_SIZE)];
@@ -357,21 +331,9 @@ impl BrickedPass {
             w(3).buffer_info(&list),
         ];
         let groups = side.div_ceil(4);
-        // SAFETY: every resource is live for the frame; recording.
-        unsafe {
-            device.raw.update_descriptor_sets(&writes, &[]);
-            let d = &device.raw;
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
-            d.cmd_bind_descriptor_sets(
-                cmd,
-                vk::PipelineBindPoint::COMPUTE,
-                pipeline.layout,
-                0,
-                &[set],
-                &[],
-            );
-            d.cmd_dispatch(cmd, groups, groups, groups * count);
-        }
+        // SAFETY: every resource is live for the frame; the set is new.
+        unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
+        bind_dispatch(device, cmd, pipeline, set, [groups, groups, groups * count]);
         Ok(())
     }
 
@@ -392,13 +354,7 @@ impl BrickedPass {
         let Some(pipeline) = self.liveness.as_ref() else {
             return Err(Error::Unsupported("liveness pipeline missing".into()));
         };
-        let layouts = [pipeline.set_layout];
-        let alloc = vk::DescriptorSetAllocateInfo::default()
-            .descriptor_pool(pool)
-            .set_layouts(&layouts);
-        // SAFETY: the pool was sized for one liveness set per pass.
-        let set = unsafe { device.raw.allocate_descriptor_sets(&alloc) }
-            .vk("vkAllocateDescriptorSets")?[0];
+        let set = one_set(device, pool, pipeline)?;
         let image = [vk::DescriptorImageInfo::default()
             .image_view(resume.view)
             .image_layout(vk::ImageLayout::GENERAL)];
@@ -418,26 +374,10 @@ impl BrickedPass {
                 .descriptor_type(LIVENESS_BINDINGS[1])
                 .buffer_info(&buffer),
         ];
-        // SAFETY: live resources of this frame; recording.
-        unsafe {
-            device.raw.update_descriptor_sets(&writes, &[]);
-            let d = &device.raw;
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
-            d.cmd_bind_descriptor_sets(
-                cmd,
-                vk::PipelineBindPoint::COMPUTE,
-                pipeline.layout,
-                0,
-                &[set],
-                &[],
-            );
-            d.cmd_dispatch(
-                cmd,
-                width.div_ceil(LIVE_CELL),
-                height.div_ceil(LIVE_CELL),
-                1,
-            );
-        }
+        // SAFETY: live resources of this frame; the set is new.
+        unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
+        let groups = [width.div_ceil(LIVE_CELL), height.div_ceil(LIVE_CELL), 1];
+        bind_dispatch(device, cmd, pipeline, set, groups);
         Ok(())
     }
 
@@ -454,5 +394,45 @@ impl BrickedPass {
         }
         // SAFETY: per the contract, no pending work uses the sampler.
         unsafe { device.raw.destroy_sampler(self.linear, None) };
+    }
+}
+
+/// One descriptor set of `pipeline`'s layout from the frame's `pool`.
+fn one_set(
+    device: &Device,
+    pool: vk::DescriptorPool,
+    pipeline: &ComputePipeline,
+) -> Result<vk::DescriptorSet> {
+    let layouts = [pipeline.set_layout];
+    let alloc = vk::DescriptorSetAllocateInfo::default()
+        .descriptor_pool(pool)
+        .set_layouts(&layouts);
+    // SAFETY: the pool was sized for one set of each pass kind per pass.
+    let sets =
+        unsafe { device.raw.allocate_descriptor_sets(&alloc) }.vk("vkAllocateDescriptorSets")?;
+    Ok(sets[0])
+}
+
+/// Records binding `pipeline` with `set` and dispatching `groups`.
+fn bind_dispatch(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    pipeline: &ComputePipeline,
+    set: vk::DescriptorSet,
+    groups: [u32; 3],
+) {
+    let d = &device.raw;
+    // SAFETY: recording; the pipeline and set are live for the frame.
+    unsafe {
+        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+        d.cmd_bind_descriptor_sets(
+            cmd,
+            vk::PipelineBindPoint::COMPUTE,
+            pipeline.layout,
+            0,
+            &[set],
+            &[],
+        );
+        d.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
     }
 }

@@ -87,6 +87,31 @@ impl ComputePipeline {
         })
     }
 
+    /// Records binding this pipeline with `set` and dispatching `groups`.
+    pub fn dispatch(
+        &self,
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        set: vk::DescriptorSet,
+        groups: [u32; 3],
+    ) {
+        let d = &device.raw;
+        // SAFETY: recording into `cmd`; the pipeline and set are live until
+        // the submission completes (the callers' contract).
+        unsafe {
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.raw);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                self.layout,
+                0,
+                &[set],
+                &[],
+            );
+            d.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
+        }
+    }
+
     /// Destroys the pipeline; the caller guarantees no pending work uses it.
     pub fn destroy(self, device: &Device) {
         unsafe {

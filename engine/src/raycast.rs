@@ -231,18 +231,12 @@ impl RaycastPass {
             let scope = profiler
                 .as_mut()
                 .and_then(|p| p.begin(device, cmd, "raycast"));
-            unsafe {
-                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
-                d.cmd_bind_descriptor_sets(
-                    cmd,
-                    vk::PipelineBindPoint::COMPUTE,
-                    pipeline.layout,
-                    0,
-                    &[set],
-                    &[],
-                );
-                d.cmd_dispatch(cmd, width.div_ceil(GROUP), height.div_ceil(GROUP), 1);
-            }
+            pipeline.dispatch(
+                device,
+                cmd,
+                set,
+                [width.div_ceil(GROUP), height.div_ceil(GROUP), 1],
+            );
             if let (Some(p), Some(s)) = (profiler.as_ref(), scope) {
                 p.end(device, cmd, s);
             }

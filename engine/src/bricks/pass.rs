@@ -269,13 +269,7 @@ impl BrickedPass {
         if w == 0 || h == 0 {
             return;
         }
-        bind_dispatch(
-            device,
-            cmd,
-            pipeline,
-            set,
-            [w.div_ceil(GROUP), h.div_ceil(GROUP), 1],
-        );
+        pipeline.dispatch(device, cmd, set, [w.div_ceil(GROUP), h.div_ceil(GROUP), 1]);
     }
 
     /// Records the gradient precomputation for the `count` slots listed
@@ -333,7 +327,7 @@ impl BrickedPass {
         let groups = side.div_ceil(4);
         // SAFETY: every resource is live for the frame; the set is new.
         unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
-        bind_dispatch(device, cmd, pipeline, set, [groups, groups, groups * count]);
+        pipeline.dispatch(device, cmd, set, [groups, groups, groups * count]);
         Ok(())
     }
 
@@ -377,7 +371,7 @@ impl BrickedPass {
         // SAFETY: live resources of this frame; the set is new.
         unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
         let groups = [width.div_ceil(LIVE_CELL), height.div_ceil(LIVE_CELL), 1];
-        bind_dispatch(device, cmd, pipeline, set, groups);
+        pipeline.dispatch(device, cmd, set, groups);
         Ok(())
     }
 
@@ -411,28 +405,4 @@ fn one_set(
     let sets =
         unsafe { device.raw.allocate_descriptor_sets(&alloc) }.vk("vkAllocateDescriptorSets")?;
     Ok(sets[0])
-}
-
-/// Records binding `pipeline` with `set` and dispatching `groups`.
-fn bind_dispatch(
-    device: &Device,
-    cmd: vk::CommandBuffer,
-    pipeline: &ComputePipeline,
-    set: vk::DescriptorSet,
-    groups: [u32; 3],
-) {
-    let d = &device.raw;
-    // SAFETY: recording; the pipeline and set are live for the frame.
-    unsafe {
-        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
-        d.cmd_bind_descriptor_sets(
-            cmd,
-            vk::PipelineBindPoint::COMPUTE,
-            pipeline.layout,
-            0,
-            &[set],
-            &[],
-        );
-        d.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
-    }
 }

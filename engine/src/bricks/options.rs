@@ -31,7 +31,7 @@ pub enum ColourOpacity {
     Alpha,
 }
 
-/// How a [`BrickRenderer`] uses memory, skips and classifies.
+/// How a [`super::BrickRenderer`] uses memory, skips and classifies.
 #[derive(Clone, Copy, Debug)]
 pub struct BrickOptions {
     /// Device memory for the pool (`None`: half the device-local heap).

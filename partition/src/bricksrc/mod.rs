@@ -7,7 +7,7 @@
 //!
 //! Every input reaches the engine through one [`BrickSource`]: a store
 //! (version 2 reads one record per brick; version 1 cuts bricks from the
-//! cropped slices by rows) or an in-memory [`Volume`] bricked on the fly
+//! cropped slices by rows) or an in-memory [`crate::Volume`] bricked on the fly
 //! ([`VolumeBricks`]). Tiles outside [`BlockRanges::has_data`] hold only 0
 //! in their payload *and* apron, so the renderer never asks for them.
 

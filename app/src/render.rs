@@ -60,6 +60,13 @@ pub struct RenderArgs {
     )]
     pub orbit_deg: f32,
 
+    /// With --frames: run odd frames back to front, so each frame begins
+    /// with the bricks the previous one ended with (pool hits when the
+    /// pool is smaller than the view). Back-to-front frames cannot stop
+    /// rays early: use --ert 1 for frames that agree.
+    #[arg(long)]
+    pub alternate: bool,
+
     /// Sample all space: no skipping of transparent tiles and blocks (for
     /// measuring what skipping saves; the image is the same).
     #[arg(long)]
@@ -344,6 +351,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             (_, GradientArg::Auto) => Gradient::Auto,
         },
         tf_table: args.tf_table.0.filter(|_| !args.exact),
+        alternate: args.alternate,
         colour_opacity: match args.colour_opacity {
             ColourOpacityArg::Luminance => ColourOpacity::Luminance,
             ColourOpacityArg::Alpha => ColourOpacity::Alpha,

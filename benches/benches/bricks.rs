@@ -142,6 +142,27 @@ fn main() {
         })
         .collect();
     r.destroy(&device).expect("destroy");
+    // The same orbit with alternating frames (back to front on odd frames;
+    // termination off on both so the frames agree).
+    let mut o = options(Some(budget));
+    o.alternate = true;
+    let mut r = BrickRenderer::new(&device, Arc::clone(&source), geometry, o).expect("renderer");
+    let alternating: Vec<Value> = (0..if quick { 4 } else { 12 })
+        .map(|i| {
+            let mut f = frame(i);
+            f.settings.ert_threshold = 1.0;
+            let (_, s) = r.render(&device, &f).expect("render");
+            json!({"frame": i, "hits": s.resident_hits, "uploaded": s.uploaded, "bricked": s.tiles_bricked, "passes": s.passes, "frame_ms": s.frame_ms, "back_to_front": s.back_to_front})
+        })
+        .collect();
+    r.destroy(&device).expect("destroy");
+    println!(
+        "orbit hits, alternating: {:?}",
+        alternating
+            .iter()
+            .map(|o| o["hits"].as_u64().unwrap_or(0))
+            .collect::<Vec<_>>()
+    );
     println!(
         "orbit hits: {:?}",
         orbit
@@ -153,7 +174,7 @@ fn main() {
     let out = out_dir();
     let report = json!({
         "device": device.info().name, "volume": n, "tile": layout.tile, "image": size,
-        "sequential_read_gbps": seq, "streaming": streaming, "budget_sweep": sweep, "orbit": orbit,
+        "sequential_read_gbps": seq, "streaming": streaming, "budget_sweep": sweep, "orbit": orbit, "orbit_alternating": alternating,
     });
     std::fs::write(
         out.join("bricks.json"),

@@ -21,6 +21,9 @@ layout(constant_id = 2) const bool BLOCK_SKIP = false;
 layout(constant_id = 3) const uint GRADIENT = GRADIENT_EXACT;
 layout(constant_id = 4) const bool TF_TABLE = false;
 layout(constant_id = 5) const uint COLOUR = COLOUR_SCALAR;
+// Back to front (alternate frames): samples from the last to the first,
+// composited under, no early termination.
+layout(constant_id = 6) const bool REVERSE = false;
 
 layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
 layout(set = 0, binding = 1) uniform sampler3D atlas;
@@ -86,6 +89,10 @@ vec4 sample_colour(vec3 u) {
     return mix(mix(c00, c10, f.y), mix(c01, c11, f.y), f.z);
 }
 
+// Voxel i of the tile being sampled, in data units: the same expression
+// as the whole-volume pass's `texel`, so both compute the same bits (a
+// version that branched once per reconstruction instead was 8% faster on
+// lavapipe but rounded shaded samples differently by an ulp).
 float texel(ivec3 i) {
     if (g_constant) {
         return g_value;
@@ -105,25 +112,13 @@ float sample_volume(vec3 u) {
         return texture(atlas, atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
     }
     vec3 fl = floor(c);
-    vec3 f = c - fl;
-    if (g_constant) {
-        // The same arithmetic as eight equal texels: the same bits.
-        float v = g_value;
-        float e = lerp(v, v, f.x);
-        return lerp(lerp(e, e, f.y), lerp(e, e, f.y), f.z);
-    }
-    // Texel indices inside the slot: the record starts APRON voxels
-    // before the tile, and the neighbour is clamped to the volume.
     ivec3 i0 = ivec3(fl);
     ivec3 i1 = min(i0 + 1, ivec3(p.dims.xyz) - 1);
-    ivec3 a = g_slot_lo + (i0 - g_record_lo);
-    ivec3 b = g_slot_lo + (i1 - g_record_lo);
-    float s = p.box_lo.w;
-    float o = p.box_hi.w;
-    float c00 = lerp(texelFetch(atlas, ivec3(a.x, a.y, a.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, a.y, a.z), 0).r * s + o, f.x);
-    float c10 = lerp(texelFetch(atlas, ivec3(a.x, b.y, a.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, b.y, a.z), 0).r * s + o, f.x);
-    float c01 = lerp(texelFetch(atlas, ivec3(a.x, a.y, b.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, a.y, b.z), 0).r * s + o, f.x);
-    float c11 = lerp(texelFetch(atlas, ivec3(a.x, b.y, b.z), 0).r * s + o, texelFetch(atlas, ivec3(b.x, b.y, b.z), 0).r * s + o, f.x);
+    vec3 f = c - fl;
+    float c00 = lerp(texel(ivec3(i0.x, i0.y, i0.z)), texel(ivec3(i1.x, i0.y, i0.z)), f.x);
+    float c10 = lerp(texel(ivec3(i0.x, i1.y, i0.z)), texel(ivec3(i1.x, i1.y, i0.z)), f.x);
+    float c01 = lerp(texel(ivec3(i0.x, i0.y, i1.z)), texel(ivec3(i1.x, i0.y, i1.z)), f.x);
+    float c11 = lerp(texel(ivec3(i0.x, i1.y, i1.z)), texel(ivec3(i1.x, i1.y, i1.z)), f.x);
     return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
 }
 
@@ -182,6 +177,42 @@ uint jump(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
     return uint(kj);
 }
 
+// Back to front: the first sample index worth visiting before entering the
+// box [lo, hi) from sample k, one after the entry (so no sample outside the
+// box is passed over by rounding), at most k - 1; RAY_DONE below sample 0.
+uint jump_back(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
+    float ts = -1.0 / 0.0;
+    for (int a = 0; a < 3; ++a) {
+        if (ud[a] != 0.0) {
+            ts = max(ts, min((lo[a] - uo[a]) / ud[a], (hi[a] - uo[a]) / ud[a]));
+        }
+    }
+    float kj = floor(ts / p.forward.w) + 1.0;
+    if (k == 0u) {
+        return RAY_DONE;
+    }
+    if (!(kj < float(k - 1u)) || isinf(kj)) {
+        return k - 1u;
+    }
+    return kj < 0.0 ? RAY_DONE : uint(kj);
+}
+
+// The next sample index after k, or the jump over [lo, hi), in the
+// frame's direction.
+uint step_from(uint k) {
+    if (REVERSE) {
+        return k == 0u ? RAY_DONE : k - 1u;
+    }
+    return k + 1u;
+}
+
+uint skip_box(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
+    if (REVERSE) {
+        return jump_back(k, uo, ud, lo, hi);
+    }
+    return jump(k, uo, ud, lo, hi);
+}
+
 void main() {
     uvec2 px = rect.xy + gl_GlobalInvocationID.xy;
     if (px.x >= rect.z || px.y >= rect.w) {
@@ -201,8 +232,20 @@ void main() {
         return;
     }
     float ds = p.forward.w;
+    uint k_first = uint(ceil(max(t_enter, 0.0) / ds));
     if (k == RAY_START) {
-        k = uint(ceil(max(t_enter, 0.0) / ds));
+        k = k_first;
+        if (REVERSE) {
+            // The last k with k*ds < t_exit, exactly as the forward loop ends.
+            k = uint(max(ceil(t_exit / ds), 0.0)) + 1u;
+            while (k > 0u && float(k) * ds >= t_exit) {
+                k -= 1u;
+            }
+            if (k < k_first || float(k) * ds >= t_exit) {
+                imageStore(resume, ivec2(px), uvec4(RAY_DONE));
+                return;
+            }
+        }
     }
     vec4 acc = imageLoad(accum, ivec2(px));
     vec3 uo = (o - p.origin.xyz) / p.spacing.xyz;
@@ -213,9 +256,13 @@ void main() {
     uint cap = uint(max(ceil(t_exit / ds), 0.0)) + 2u;
     uint samples = 0u;
     bool done = true;
-    while (k < cap) {
+    while (REVERSE ? (k != RAY_DONE && k >= k_first) : k < cap) {
         float t = float(k) * ds;
         if (t >= t_exit) {
+            if (REVERSE) {
+                k = step_from(k);
+                continue;
+            }
             break;
         }
         vec3 u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
@@ -225,7 +272,7 @@ void main() {
         uint mi = (mc.z * mgrid.y + mc.y) * mgrid.x + mc.x;
         if ((macro_bits[mi >> 5] & (1u << (mi & 31u))) != 0u) {
             vec3 lo = vec3(mc * MACRO) * side - 0.5;
-            k = jump(k, uo, ud, lo, lo + side * float(MACRO));
+            k = skip_box(k, uo, ud, lo, lo + side * float(MACRO));
             continue;
         }
         uint ti = (uint(tile.z) * q.tiles.y + uint(tile.y)) * q.tiles.x + uint(tile.x);
@@ -240,7 +287,7 @@ void main() {
                 atomicAdd(earlier_pass_hits, 1u);
             }
             vec3 lo = vec3(tile) * side - 0.5;
-            k = jump(k, uo, ud, lo, lo + side);
+            k = skip_box(k, uo, ud, lo, lo + side);
             continue;
         }
         g_constant = state == PAGE_CONSTANT;
@@ -254,11 +301,11 @@ void main() {
             uint bi = (uint(b.z) * q.blocks.y + uint(b.y)) * q.blocks.x + uint(b.x);
             if ((block_bits[bi >> 5] & (1u << (bi & 31u))) != 0u) {
                 vec3 lo = vec3(b * int(BLOCK));
-                k = jump(k, uo, ud, lo, lo + float(BLOCK));
+                k = skip_box(k, uo, ud, lo, lo + float(BLOCK));
                 continue;
             }
         }
-        k += 1u;
+        k = step_from(k);
         samples += 1u;
         vec4 data = vec4(0.0);
         float v;
@@ -286,6 +333,11 @@ void main() {
         vec3 rgb = c.rgb;
         if (SHADING) {
             rgb = shade(rgb, u, d);
+        }
+        if (REVERSE) {
+            acc.rgb = alpha * rgb + (1.0 - alpha) * acc.rgb;
+            acc.a = alpha + (1.0 - alpha) * acc.a;
+            continue;
         }
         float w = (1.0 - acc.a) * alpha;
         acc.rgb += w * rgb;

@@ -579,3 +579,48 @@ fn batches_behind_opaque_matter_are_left_out() {
         s.tiles_bricked
     );
 }
+
+/// Alternating frames: odd frames run back to front (composited under, no
+/// early termination), so each frame begins with the bricks the previous
+/// one ended with. With termination off both directions equal the single
+/// texture (to float rounding, as the two operators round differently),
+/// and a pool smaller than the visible set gets hits across frames.
+#[test]
+fn alternating_frames_match_and_reuse_the_last_batch() {
+    let v = procedural::demo(40);
+    let tf = tf_default();
+    let cams: Vec<Camera> = (0..4)
+        .map(|i| {
+            Camera::orbit(
+                Vec3::ZERO,
+                75.0,
+                30.0 + 2.0 * i as f32,
+                20.0,
+                Projection::Perspective { fovy_deg: 45.0 },
+            )
+        })
+        .collect();
+    let mut frames: Vec<Frame<'_>> = cams.iter().map(|&c| frame(c, &tf, true, 40)).collect();
+    for f in &mut frames {
+        f.settings.ert_threshold = 1.0;
+    }
+    let src = VolumeBricks::new(&v, 8, "demo".into()).expect("bricks");
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let mut o = slots(&src, 12);
+    o.alternate = true;
+    let src: Arc<dyn BrickSource> = Arc::new(src);
+    let mut g = gpu();
+    let out = g.render_bricked(src, geo, &frames, o);
+    for (i, (f, (img, s))) in frames.iter().zip(&out).enumerate() {
+        assert_eq!(s.back_to_front, i % 2 == 1);
+        assert!(s.passes > 2, "frame {i}: several passes");
+        assert_eq!(s.earlier_pass_hits, 0);
+        let (single, _) = g.render_single(&v, geo, f);
+        assert_images_close(&format!("alternate-{i}"), img, &single, 1e-5, 1e-4);
+    }
+    let hits: Vec<usize> = out.iter().map(|(_, s)| s.resident_hits).collect();
+    assert!(
+        hits[1..].iter().all(|&h| h > 0),
+        "each frame reuses the previous one's last batch: {hits:?}"
+    );
+}

@@ -48,6 +48,12 @@ pub struct BrickOptions {
     pub tf_table: Option<u32>,
     /// Colour volumes only.
     pub colour_opacity: ColourOpacity,
+    /// Odd frames run back to front, so each frame begins with the bricks
+    /// the previous one ended with: pool hits across frames when the pool
+    /// is smaller than the visible set. Back-to-front frames cannot stop
+    /// rays early (set the early-termination threshold to 1 for frames
+    /// that agree).
+    pub alternate: bool,
 }
 
 impl Default for BrickOptions {
@@ -60,6 +66,7 @@ impl Default for BrickOptions {
             gradient: Gradient::Exact,
             tf_table: None,
             colour_opacity: ColourOpacity::Luminance,
+            alternate: false,
         }
     }
 }
@@ -111,6 +118,8 @@ pub struct FrameStats {
     /// (0: the exact transfer function).
     pub gradient: Gradient,
     pub tf_table: u32,
+    /// The frame ran back to front (alternation).
+    pub back_to_front: bool,
     /// Rays that met a tile of an earlier pass (must be 0).
     pub earlier_pass_hits: u32,
 }

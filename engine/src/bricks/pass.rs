@@ -49,6 +49,8 @@ pub struct Variant {
     pub tf_table: bool,
     /// `flexblock_shaders::colour::*`.
     pub colour: u32,
+    /// Back to front (no early termination).
+    pub reverse: bool,
 }
 
 /// What one frame's descriptor sets point at.
@@ -123,7 +125,8 @@ impl BrickedPass {
                 if v.block_skip { "+blockskip" } else { "" },
                 ["", "+filtered-gradient", "+precomputed-gradient"][v.gradient.min(2) as usize],
                 if v.tf_table { "+tf-table" } else { "" },
-            ) + ["", "+colour", "+colour-alpha"][v.colour.min(2) as usize];
+            ) + ["", "+colour", "+colour-alpha"][v.colour.min(2) as usize]
+                + if v.reverse { "+back-to-front" } else { "" };
             let spec = [
                 u32::from(v.shading),
                 u32::from(v.hw_filter),
@@ -131,6 +134,7 @@ impl BrickedPass {
                 v.gradient,
                 u32::from(v.tf_table),
                 v.colour,
+                u32::from(v.reverse),
             ];
             e.insert(ComputePipeline::new(
                 device,

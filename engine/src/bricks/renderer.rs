@@ -71,6 +71,8 @@ pub struct BrickRenderer {
     pub(super) targets: Option<Targets>,
     pub(super) host: HostBuffers,
     pub(super) profiler: Option<Profiler>,
+    /// Frames rendered (alternation runs odd frames back to front).
+    pub(super) frames: u64,
 }
 
 const PROFILED_PASSES: u32 = 512;
@@ -204,6 +206,7 @@ impl BrickRenderer {
             targets: None,
             host,
             profiler: Profiler::new(device, PROFILED_PASSES)?,
+            frames: 0,
         })
     }
 
@@ -343,7 +346,11 @@ impl BrickRenderer {
             self.colour_classes(&mut classes);
         }
         let view = Viewpoint::of(&rays, &self.geometry, self.layout.tile);
-        let plan = FramePlan::new(classes, &self.layout, view, self.pool.capacity());
+        // Alternate frames run back to front, so a frame starts with the
+        // bricks the previous one ended with (still resident).
+        let reverse = self.options.alternate && self.frames % 2 == 1;
+        self.frames += 1;
+        let plan = FramePlan::new(classes, &self.layout, view, self.pool.capacity(), reverse);
         let (skipped, constant) = plan.counts();
         let mut stats = FrameStats {
             tiles_total: self.layout.tile_count(),
@@ -356,6 +363,7 @@ impl BrickRenderer {
             pool_bytes: self.pool.bytes,
             gradient: self.options.gradient,
             tf_table: self.options.tf_table.unwrap_or(0),
+            back_to_front: reverse,
             ..Default::default()
         };
 
@@ -374,6 +382,9 @@ impl BrickRenderer {
             let a = self.pool.residency.assign(tiles, |t| match pos[t] {
                 u64::MAX => u64::MAX,
                 p if p >= end => p,
+                // Used: next in the next frame, which runs the other way
+                // when frames alternate.
+                p if self.options.alternate => n + (n - 1 - p),
                 p => n + p,
             })?;
             stats.resident_hits += tiles.len() - a.uploads.len();
@@ -409,6 +420,7 @@ impl BrickRenderer {
             hw_filter: hw,
             block_skip: self.block_skipping(),
             colour: self.colour_mode(),
+            reverse,
             gradient: match self.options.gradient {
                 Gradient::Exact | Gradient::Auto => flexblock_shaders::gradient::EXACT,
                 Gradient::Filtered => flexblock_shaders::gradient::FILTERED,

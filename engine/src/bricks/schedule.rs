@@ -281,17 +281,22 @@ pub struct FramePlan {
 }
 
 impl FramePlan {
-    /// Plans a frame: classify, order, cut into batches of `capacity`.
+    /// Plans a frame: classify, order (back to front when `reverse`), cut
+    /// into batches of `capacity`.
     pub fn new(
         classes: Vec<TileClass>,
         layout: &BrickLayout,
         view: Viewpoint,
         capacity: usize,
+        reverse: bool,
     ) -> Self {
-        let order: Vec<usize> = visibility_order(layout.tiles(), view)
+        let mut order: Vec<usize> = visibility_order(layout.tiles(), view)
             .into_iter()
             .filter(|&i| classes[i] == TileClass::Upload)
             .collect();
+        if reverse {
+            order.reverse();
+        }
         let cap = capacity.max(1);
         let batches = (0..order.len())
             .step_by(cap)

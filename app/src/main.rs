@@ -23,6 +23,7 @@ use clap::{Parser, Subcommand};
 ///
 /// Examples:
 ///   flexblock render --output out/demo.exr
+///   flexblock prep --nonzero --out demo.store && flexblock render --store demo.store
 ///   flexblock render head.raw --dims 128x128x84 --voxel u8 --offset 62 --shading
 ///   flexblock render ct.raw --dims 512x512x300 --voxel i16 --endian big --spacing 0.5,0.5,1
 ///   flexblock info ch2.nii.gz
@@ -37,7 +38,15 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Ray cast a volume on the GPU to an RGBA32F EXR and a PNG preview.
+    /// Ray cast a store or a volume on the GPU from bricks, through a
+    /// bounded device brick pool in as many passes as it needs, to an
+    /// RGBA32F EXR and a PNG preview.
+    ///
+    /// Examples:
+    ///   flexblock render --store ch2.store --shading
+    ///   flexblock render --store big.store --device-memory 512M --frames 8 --orbit-deg 5 --json
+    ///   flexblock render head.raw --dims 128x128x84 --voxel u8 --offset 62 --exact
+    #[command(verbatim_doc_comment)]
     Render(render::RenderArgs),
     /// Preprocess out of core: segment (threshold + seeds, or a mask), crop,
     /// and write a cropped-slice store with slab projections and bricks.

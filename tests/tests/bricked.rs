@@ -624,3 +624,84 @@ fn alternating_frames_match_and_reuse_the_last_batch() {
         "each frame reuses the previous one's last batch: {hits:?}"
     );
 }
+
+/// Every scalar voxel type through bricks: u16 and biased i16 in data
+/// units, and f32 with NaN and ±Inf voxels (missing data, transparent),
+/// equal to the single texture in several passes; skipping stays exact
+/// with missing data next to the region.
+#[test]
+fn u16_i16_and_f32_with_missing_data_through_bricks() {
+    use flexblock_partition::VoxelData;
+    let base = procedural::demo(32);
+    let VoxelData::U8(b) = &base.data else {
+        panic!("u8 demo")
+    };
+    let u16v = Volume::new(
+        base.dims,
+        base.spacing,
+        VoxelData::U16(b.iter().map(|&x| u16::from(x) * 250).collect()),
+    )
+    .expect("u16");
+    let i16v = Volume::new(
+        base.dims,
+        base.spacing,
+        VoxelData::I16(
+            b.iter()
+                .map(|&x| (i32::from(x) * 250 - 32768) as i16)
+                .collect(),
+        ),
+    )
+    .expect("i16");
+    let mut f32v = procedural::from_fn_f32([32; 3], [1.0; 3], |x, y, z| {
+        let d = ((x - 15.5).powi(2) + (y - 15.5).powi(2) + (z - 15.5).powi(2)).sqrt();
+        (12.0 - d).max(0.0)
+    });
+    if let VoxelData::F32(d) = &mut f32v.data {
+        for i in (0..d.len()).step_by(97) {
+            d[i] = f32::NAN;
+        }
+        for i in (5..d.len()).step_by(131) {
+            d[i] = f32::INFINITY;
+        }
+        for i in (11..d.len()).step_by(173) {
+            d[i] = f32::NEG_INFINITY;
+        }
+    }
+    let cam = Camera::orbit(
+        Vec3::ZERO,
+        60.0,
+        200.0,
+        20.0,
+        Projection::Perspective { fovy_deg: 40.0 },
+    );
+    let cases = [
+        (
+            "bricked-u16",
+            u16v,
+            TransferFunction::preset("default", 0.0, 63750.0).expect("tf"),
+        ),
+        (
+            "bricked-i16",
+            i16v,
+            TransferFunction::preset("default", -32768.0, 30982.0).expect("tf"),
+        ),
+        (
+            "bricked-f32-nan",
+            f32v,
+            TransferFunction::preset("default", 0.0, 12.0).expect("tf"),
+        ),
+    ];
+    for (name, v, tf) in cases {
+        let src = VolumeBricks::new(&v, 8, name.into()).expect("bricks");
+        let mut o = slots(&src, 5);
+        check(name, &v, 8, &[frame(cam, &tf, true, 40)], o);
+        o.skipping = false;
+        check(
+            &format!("{name}-no-skip"),
+            &v,
+            8,
+            &[frame(cam, &tf, true, 40)],
+            o,
+        );
+    }
+}

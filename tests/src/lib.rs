@@ -147,6 +147,58 @@ pub fn assert_images_close(
     (rmse, max)
 }
 
+/// Test volumes shared by the GPU test binaries.
+pub mod volumes {
+    use flexblock_partition::{procedural, Volume, VoxelData};
+
+    /// The 32³ demo volume as u16 (×250) and as i16 (×250 − 32768): the
+    /// same shapes in wider data units.
+    pub fn u16_and_i16_demo() -> (Volume, Volume) {
+        let base = procedural::demo(32);
+        let VoxelData::U8(b) = &base.data else {
+            panic!("u8 demo")
+        };
+        let u16v = Volume::new(
+            base.dims,
+            base.spacing,
+            VoxelData::U16(b.iter().map(|&x| u16::from(x) * 250).collect()),
+        )
+        .expect("u16");
+        let i16v = Volume::new(
+            base.dims,
+            base.spacing,
+            VoxelData::I16(
+                b.iter()
+                    .map(|&x| (i32::from(x) * 250 - 32768) as i16)
+                    .collect(),
+            ),
+        )
+        .expect("i16");
+        (u16v, i16v)
+    }
+
+    /// A 32³ f32 ball (12 − distance) with NaN, +Inf and −Inf voxels
+    /// sprinkled through it: missing data.
+    pub fn f32_ball_with_missing_data() -> Volume {
+        let mut v = procedural::from_fn_f32([32; 3], [1.0; 3], |x, y, z| {
+            let d = ((x - 15.5).powi(2) + (y - 15.5).powi(2) + (z - 15.5).powi(2)).sqrt();
+            (12.0 - d).max(0.0)
+        });
+        if let VoxelData::F32(d) = &mut v.data {
+            for i in (0..d.len()).step_by(97) {
+                d[i] = f32::NAN;
+            }
+            for i in (5..d.len()).step_by(131) {
+                d[i] = f32::INFINITY;
+            }
+            for i in (11..d.len()).step_by(173) {
+                d[i] = f32::NEG_INFINITY;
+            }
+        }
+        v
+    }
+}
+
 /// Where failing comparisons leave their images.
 pub fn failure_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-failures")

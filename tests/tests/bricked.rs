@@ -631,42 +631,8 @@ fn alternating_frames_match_and_reuse_the_last_batch() {
 /// with missing data next to the region.
 #[test]
 fn u16_i16_and_f32_with_missing_data_through_bricks() {
-    use flexblock_partition::VoxelData;
-    let base = procedural::demo(32);
-    let VoxelData::U8(b) = &base.data else {
-        panic!("u8 demo")
-    };
-    let u16v = Volume::new(
-        base.dims,
-        base.spacing,
-        VoxelData::U16(b.iter().map(|&x| u16::from(x) * 250).collect()),
-    )
-    .expect("u16");
-    let i16v = Volume::new(
-        base.dims,
-        base.spacing,
-        VoxelData::I16(
-            b.iter()
-                .map(|&x| (i32::from(x) * 250 - 32768) as i16)
-                .collect(),
-        ),
-    )
-    .expect("i16");
-    let mut f32v = procedural::from_fn_f32([32; 3], [1.0; 3], |x, y, z| {
-        let d = ((x - 15.5).powi(2) + (y - 15.5).powi(2) + (z - 15.5).powi(2)).sqrt();
-        (12.0 - d).max(0.0)
-    });
-    if let VoxelData::F32(d) = &mut f32v.data {
-        for i in (0..d.len()).step_by(97) {
-            d[i] = f32::NAN;
-        }
-        for i in (5..d.len()).step_by(131) {
-            d[i] = f32::INFINITY;
-        }
-        for i in (11..d.len()).step_by(173) {
-            d[i] = f32::NEG_INFINITY;
-        }
-    }
+    let (u16v, i16v) = flexblock_tests::volumes::u16_and_i16_demo();
+    let f32v = flexblock_tests::volumes::f32_ball_with_missing_data();
     let cam = Camera::orbit(
         Vec3::ZERO,
         60.0,

@@ -293,21 +293,7 @@ fn anisotropic_spacing() {
 
 #[test]
 fn f32_volume_with_nan_and_inf_voxels() {
-    let mut v = procedural::from_fn_f32([32; 3], [1.0; 3], |x, y, z| {
-        let d = ((x - 15.5).powi(2) + (y - 15.5).powi(2) + (z - 15.5).powi(2)).sqrt();
-        (12.0 - d).max(0.0)
-    });
-    if let VoxelData::F32(d) = &mut v.data {
-        for i in (0..d.len()).step_by(97) {
-            d[i] = f32::NAN;
-        }
-        for i in (5..d.len()).step_by(131) {
-            d[i] = f32::INFINITY;
-        }
-        for i in (11..d.len()).step_by(173) {
-            d[i] = f32::NEG_INFINITY;
-        }
-    }
+    let v = flexblock_tests::volumes::f32_ball_with_missing_data();
     let geo = VolumeGeometry::centered(v.dims, v.spacing);
     let tf = TransferFunction::preset("default", 0.0, 12.0).expect("preset");
     let cam = Camera::orbit(
@@ -322,27 +308,8 @@ fn f32_volume_with_nan_and_inf_voxels() {
 
 #[test]
 fn u16_and_i16_volumes_in_data_units() {
-    let base = procedural::demo(32);
-    let VoxelData::U8(b) = &base.data else {
-        panic!("u8 demo")
-    };
-    let u16v = Volume::new(
-        base.dims,
-        base.spacing,
-        VoxelData::U16(b.iter().map(|&x| u16::from(x) * 250).collect()),
-    )
-    .expect("u16");
-    let i16v = Volume::new(
-        base.dims,
-        base.spacing,
-        VoxelData::I16(
-            b.iter()
-                .map(|&x| (i32::from(x) * 250 - 32768) as i16)
-                .collect(),
-        ),
-    )
-    .expect("i16");
-    let geo = VolumeGeometry::centered(base.dims, base.spacing);
+    let (u16v, i16v) = flexblock_tests::volumes::u16_and_i16_demo();
+    let geo = VolumeGeometry::centered(u16v.dims, u16v.spacing);
     let cam = Camera::orbit(
         Vec3::ZERO,
         60.0,

@@ -202,7 +202,23 @@ fn camera_inside_axis_parallel_and_eyes_on_tile_faces() {
     ];
     let frames: Vec<Frame<'_>> = cams.iter().map(|&c| frame(c, &tf, true, 33)).collect();
     let src = VolumeBricks::new(&v, 16, "demo".into()).expect("bricks");
-    check("inside-axis-faces", &v, 16, &frames, slots(&src, 3));
+    let mut frames = frames;
+    // A narrow view of one corner: tiles out of view are not bricked.
+    let corner = Camera {
+        eye: Vec3::new(70.0, 60.0, 50.0),
+        target: Vec3::splat(18.0),
+        up: Vec3::Y,
+        projection: Projection::Perspective { fovy_deg: 8.0 },
+    };
+    frames.push(frame(corner, &tf, true, 33));
+    let stats = check("inside-axis-faces", &v, 16, &frames, slots(&src, 3));
+    let s = &stats[4];
+    assert!(
+        s.tiles_visible < s.tiles_total,
+        "a narrow view of a corner: {} of {}",
+        s.tiles_visible,
+        s.tiles_total
+    );
 }
 
 /// A TF with TF(0) > 0: empty space is not transparent, every zero tile is

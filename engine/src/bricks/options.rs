@@ -76,6 +76,8 @@ impl Default for BrickOptions {
 pub struct FrameStats {
     pub tiles_total: usize,
     pub tiles_with_data: usize,
+    /// Tiles whose box projects into the image (any class).
+    pub tiles_visible: usize,
     pub tiles_skipped: usize,
     pub tiles_constant: usize,
     /// Tiles sampled from bricks this frame.

@@ -247,6 +247,19 @@ impl BrickRenderer {
         }
     }
 
+    /// Per tile: whether its box projects into the image of `rays`
+    /// (conservatively: see `screen::box_rect`).
+    fn visible_tiles(&self, rays: &flexblock_raytrace::RayGenerator) -> Vec<bool> {
+        (0..self.layout.tile_count())
+            .map(|i| {
+                let t = self.layout.tile_at(i);
+                let (lo, hi) = super::screen::tile_world_box(&self.layout, &self.geometry, t);
+                let r = super::screen::box_rect(rays, lo, hi);
+                r[2] > r[0] && r[3] > r[1]
+            })
+            .collect()
+    }
+
     /// The gradient mode in use (`Auto` resolved).
     pub fn gradient(&self) -> Gradient {
         self.options.gradient
@@ -345,6 +358,14 @@ impl BrickRenderer {
         if self.layout.voxel.channels() > 1 {
             self.colour_classes(&mut classes);
         }
+        // A tile whose box projects outside the image meets no ray: it is
+        // neither uploaded nor looked at this frame.
+        let visible = self.visible_tiles(&rays);
+        for (c, v) in classes.iter_mut().zip(&visible) {
+            if !v {
+                *c = TileClass::Skip;
+            }
+        }
         let view = Viewpoint::of(&rays, &self.geometry, self.layout.tile);
         // Alternate frames run back to front, so a frame starts with the
         // bricks the previous one ended with (still resident).
@@ -357,6 +378,7 @@ impl BrickRenderer {
             tiles_with_data: ranges.data_tiles().len(),
             tiles_skipped: skipped,
             tiles_constant: constant,
+            tiles_visible: visible.iter().filter(|&&v| v).count(),
             tiles_bricked: plan.order.len(),
             passes: plan.batches.len() + 1,
             pool_slots: self.pool.capacity(),

@@ -1,8 +1,11 @@
-//! One multipass frame from bricks (ALGORITHMS.md §12): plan on the host,
-//! assign pool slots for every batch (Belady over this frame and the next,
-//! predicted to repeat this one), read bricks ahead in that order, then per
-//! pass stage and copy the batch's missing bricks and dispatch the ray-cast
-//! pass over the batch's screen rectangle. A final pass over the whole
+//! One multipass frame from bricks (ALGORITHMS.md §12): plan on the host
+//! (classes under the TF, tiles out of view dropped, visibility order, one
+//! batch per pool-full), assign pool slots for every batch (Belady over
+//! this frame and the next, predicted to repeat this one or, alternating,
+//! to run the other way), read bricks ahead in that order, then record the
+//! passes (`record.rs`): per pass stage and copy the batch's missing
+//! bricks and dispatch the ray cast over the batch's screen rectangle,
+//! leaving out batches no live ray reaches. A final pass over the whole
 //! image, with every brick marked *earlier*, finishes rays that only cross
 //! constant tiles. All work goes to one queue in submission order; each
 //! pass's barriers order it after exactly what it reads.

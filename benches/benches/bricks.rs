@@ -82,19 +82,40 @@ fn main() {
     // 1. Streaming on a cold pool.
     let seq = sequential_read_gbps(&store.join("bricks.bin"));
     let mut streaming = Vec::new();
-    for i in 0..if quick { 2 } else { 4 } {
-        // The same view with every brick streamed (cold pool) and with every
-        // brick resident (warm): the difference is what streaming costs the
-        // frame beyond what overlaps the GPU.
-        let mut r = BrickRenderer::new(&device, Arc::clone(&source), geometry, options(None))
-            .expect("renderer");
+    // One renderer (pipelines built by a first frame); per view the pool
+    // is cleared, so the frame streams every brick (cold), then the same
+    // view with every brick resident (warm, the median of 3 frames): the
+    // difference is what streaming costs the frame beyond what overlaps
+    // the GPU.
+    let mut r = BrickRenderer::new(&device, Arc::clone(&source), geometry, options(None))
+        .expect("renderer");
+    r.render(&device, &frame(0)).expect("warm-up");
+    for i in 0..if quick { 2 } else { 6 } {
+        r.clear_pool();
         let (_, cold) = r.render(&device, &frame(i)).expect("render");
-        let (_, warm) = r.render(&device, &frame(i)).expect("render");
-        r.destroy(&device).expect("destroy");
-        if i > 0 && warm.uploaded == 0 {
-            streaming.push(streaming_row(&cold, &warm, seq));
+        let mut warm: Vec<FrameStats> = (0..3)
+            .map(|_| r.render(&device, &frame(i)).expect("render").1)
+            .collect();
+        warm.sort_by(|a, b| a.frame_ms.total_cmp(&b.frame_ms));
+        if warm[1].uploaded == 0 {
+            streaming.push(streaming_row(&cold, &warm[1], seq));
         }
     }
+    r.destroy(&device).expect("destroy");
+    let mut hidden: Vec<f64> = streaming
+        .iter()
+        .filter_map(|r| r["hidden_share"].as_f64())
+        .collect();
+    let mut exposed: Vec<f64> = streaming
+        .iter()
+        .filter_map(|r| r["exposed_ms"].as_f64())
+        .collect();
+    println!(
+        "streaming: median hidden share {:.2}, median exposed {:.1} ms over {} views",
+        median(&mut hidden),
+        median(&mut exposed),
+        streaming.len()
+    );
     for r in &streaming {
         println!("streaming: {r}");
     }

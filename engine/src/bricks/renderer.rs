@@ -263,6 +263,12 @@ impl BrickRenderer {
             .collect()
     }
 
+    /// Forgets every resident brick: the next frame streams all it needs
+    /// (benchmarks measure streaming this way, pipelines already built).
+    pub fn clear_pool(&mut self) {
+        self.pool.residency.clear();
+    }
+
     /// The gradient mode in use (`Auto` resolved).
     pub fn gradient(&self) -> Gradient {
         self.options.gradient

@@ -67,9 +67,11 @@ fn main() {
         height: size,
     };
     let format = flexblock_engine::conv::voxel_format(layout.voxel).expect("scalar");
+    let new_renderer = |o: BrickOptions| {
+        BrickRenderer::new(&device, Arc::clone(&source), geometry, o).expect("renderer")
+    };
     let all = {
-        let mut r = BrickRenderer::new(&device, Arc::clone(&source), geometry, options(None))
-            .expect("renderer");
+        let mut r = new_renderer(options(None));
         let (_, s) = r.render(&device, &frame(0)).expect("render");
         r.destroy(&device).expect("destroy");
         s.tiles_bricked as u32
@@ -87,8 +89,7 @@ fn main() {
     // view with every brick resident (warm, the median of 3 frames): the
     // difference is what streaming costs the frame beyond what overlaps
     // the GPU.
-    let mut r = BrickRenderer::new(&device, Arc::clone(&source), geometry, options(None))
-        .expect("renderer");
+    let mut r = new_renderer(options(None));
     r.render(&device, &frame(0)).expect("warm-up");
     for i in 0..if quick { 2 } else { 6 } {
         r.clear_pool();
@@ -125,13 +126,7 @@ fn main() {
     for div in [1u32, 2, 4, 8, 16] {
         let slots = (all / div).max(1);
         let budget = budget_for(&device, &layout, format, slots);
-        let mut r = BrickRenderer::new(
-            &device,
-            Arc::clone(&source),
-            geometry,
-            options(Some(budget)),
-        )
-        .expect("renderer");
+        let mut r = new_renderer(options(Some(budget)));
         let stats: Vec<FrameStats> = (0..4)
             .map(|i| r.render(&device, &frame(i)).expect("render").1)
             .collect();
@@ -149,13 +144,7 @@ fn main() {
     // 3. Pool hits per frame over an orbit at half the bricked bytes.
     let slots = (all / 2).max(1);
     let budget = budget_for(&device, &layout, format, slots);
-    let mut r = BrickRenderer::new(
-        &device,
-        Arc::clone(&source),
-        geometry,
-        options(Some(budget)),
-    )
-    .expect("renderer");
+    let mut r = new_renderer(options(Some(budget)));
     let orbit: Vec<Value> = (0..if quick { 4 } else { 12 })
         .map(|i| {
             let (_, s) = r.render(&device, &frame(i)).expect("render");
@@ -167,7 +156,7 @@ fn main() {
     // termination off on both so the frames agree).
     let mut o = options(Some(budget));
     o.alternate = true;
-    let mut r = BrickRenderer::new(&device, Arc::clone(&source), geometry, o).expect("renderer");
+    let mut r = new_renderer(o);
     let alternating: Vec<Value> = (0..if quick { 4 } else { 12 })
         .map(|i| {
             let mut f = frame(i);

@@ -95,6 +95,23 @@ impl Profiler {
         };
     }
 
+    /// Records `record` into `cmd` between the timestamps of pass `name`
+    /// (untimed when there is no profiler or the frame's capacity is used).
+    pub fn scoped<T>(
+        profiler: &mut Option<Profiler>,
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        name: &str,
+        record: impl FnOnce() -> T,
+    ) -> T {
+        let scope = profiler.as_mut().and_then(|p| p.begin(device, cmd, name));
+        let out = record();
+        if let (Some(p), Some(s)) = (profiler.as_ref(), scope) {
+            p.end(device, cmd, s);
+        }
+        out
+    }
+
     /// The times of this frame's passes; call after its submission completed.
     pub fn read(&self, device: &Device) -> Result<Vec<PassTime>> {
         let n = self.names.len();

@@ -228,18 +228,14 @@ impl RaycastPass {
                     vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE,
                 ),
             );
-            let scope = profiler
-                .as_mut()
-                .and_then(|p| p.begin(device, cmd, "raycast"));
-            pipeline.dispatch(
-                device,
-                cmd,
-                set,
-                [width.div_ceil(GROUP), height.div_ceil(GROUP), 1],
-            );
-            if let (Some(p), Some(s)) = (profiler.as_ref(), scope) {
-                p.end(device, cmd, s);
-            }
+            Profiler::scoped(profiler, device, cmd, "raycast", || {
+                pipeline.dispatch(
+                    device,
+                    cmd,
+                    set,
+                    [width.div_ceil(GROUP), height.div_ceil(GROUP), 1],
+                );
+            });
             device.transition(
                 cmd,
                 t.image.raw,

@@ -53,7 +53,8 @@ impl BrickRenderer {
         plan: &FramePlan,
         assignments: &[super::pool::Assignment],
         batch_of: &[usize],
-        rays: &flexblock_raytrace::RayGenerator,
+        rects: &[[u32; 4]],
+        grad_lists: &[(u64, Vec<u32>)],
         table: Option<&TfTable>,
     ) -> Result<()> {
         let params = frame_params(
@@ -111,8 +112,7 @@ impl BrickRenderer {
             write_mapped(&mut self.host.table, bytemuck::cast_slice(&t.entries))?;
         }
         if self.pool.gradients.is_some() {
-            let lists = self.gradient_lists(assignments);
-            let bytes: u64 = lists
+            let bytes: u64 = grad_lists
                 .iter()
                 .map(|(o, l)| o + l.len() as u64 * 4)
                 .max()
@@ -131,9 +131,9 @@ impl BrickRenderer {
                 .ok_or_else(|| {
                     Error::Unsupported("gradient slot lists are not host-visible".into())
                 })?;
-            for (off, list) in lists {
-                let at = off as usize;
-                mem[at..at + list.len() * 4].copy_from_slice(bytemuck::cast_slice(&list));
+            for (off, list) in grad_lists {
+                let at = *off as usize;
+                mem[at..at + list.len() * 4].copy_from_slice(bytemuck::cast_slice(list));
             }
         }
         let classifier = match table {
@@ -159,7 +159,6 @@ impl BrickRenderer {
 
         // One page table per pass (+ the final pass), each after a header
         // holding the pass's screen rectangle.
-        let rects = self.pass_rects(plan, rays);
         let macro_bits = macro_skip_bits(&self.layout, &plan.classes);
         grow(
             device,

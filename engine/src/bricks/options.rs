@@ -100,7 +100,7 @@ pub struct FrameStats {
     pub upload_gpu_ms: f64,
     /// GPU time of the gradient precomputation, all passes.
     pub gradient_gpu_ms: f64,
-    /// All of the frame's GPU time (ray casts, copies, gradients).
+    /// All of the frame's GPU time (ray casts, copies, gradients, liveness).
     pub gpu_ms: Option<f64>,
     pub frame_ms: f64,
     /// Host time reading records (summed over reader threads).

@@ -10,6 +10,7 @@ use super::stream::to_texels;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::color_layers;
+use crate::profiler::Profiler;
 use crate::renderer::{Frame, Rendered};
 use crate::sync;
 use ash::vk;
@@ -26,6 +27,8 @@ pub(super) struct FrameWork<'a> {
     pub sets: &'a [vk::DescriptorSet],
     /// Each pass's screen rectangle.
     pub rects: &'a [[u32; 4]],
+    /// Each pass's gradient slot list and its offset (see `gradient_lists`).
+    pub grad_lists: &'a [(u64, Vec<u32>)],
     pub pool: vk::DescriptorPool,
 }
 
@@ -42,6 +45,7 @@ impl BrickRenderer {
             assignments,
             sets,
             rects,
+            grad_lists,
             pool: dpool,
         } = *work;
         let Some(t) = self.targets.as_ref() else {
@@ -52,7 +56,6 @@ impl BrickRenderer {
         let (live_stride, live_words) = Self::live_layout(size);
         let atlas = self.pool.atlas.raw;
         let pipeline = self.pass.get(variant)?;
-        let grad_lists = self.gradient_lists(assignments);
         // Clear the accumulation (0), resume (not started) and counters.
         let profiler = &mut self.profiler;
         device.submit("bricked frame start", |cmd| {
@@ -181,38 +184,34 @@ impl BrickRenderer {
                 };
                 let sub = device.submit(name, |cmd| {
                     if !copies.is_empty() {
-                        let scope = profiler
-                            .as_mut()
-                            .and_then(|pr| pr.begin(device, cmd, "uploads"));
-                        // Earlier passes sampled these slots: their reads
-                        // finish before the copies overwrite them.
-                        sync::general_image(
-                            device,
-                            cmd,
-                            atlas,
-                            sync::COMPUTE_READ,
-                            sync::TRANSFER_WRITE,
-                        );
-                        // SAFETY: staging holds the converted records at the offsets.
-                        unsafe {
-                            device.raw.cmd_copy_buffer_to_image(
+                        Profiler::scoped(profiler, device, cmd, "uploads", || {
+                            // Earlier passes sampled these slots: their reads
+                            // finish before the copies overwrite them.
+                            sync::general_image(
+                                device,
                                 cmd,
-                                staging,
                                 atlas,
-                                vk::ImageLayout::GENERAL,
-                                &copies,
-                            )
-                        };
-                        sync::general_image(
-                            device,
-                            cmd,
-                            atlas,
-                            sync::TRANSFER_WRITE,
-                            sync::COMPUTE_READ,
-                        );
-                        if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
-                            pr.end(device, cmd, s);
-                        }
+                                sync::COMPUTE_READ,
+                                sync::TRANSFER_WRITE,
+                            );
+                            // SAFETY: staging holds the converted records at the offsets.
+                            unsafe {
+                                device.raw.cmd_copy_buffer_to_image(
+                                    cmd,
+                                    staging,
+                                    atlas,
+                                    vk::ImageLayout::GENERAL,
+                                    &copies,
+                                )
+                            };
+                            sync::general_image(
+                                device,
+                                cmd,
+                                atlas,
+                                sync::TRANSFER_WRITE,
+                                sync::COMPUTE_READ,
+                            );
+                        });
                     }
                     if dispatch {
                         if let (Some(grads), Some((off, list))) =
@@ -228,24 +227,20 @@ impl BrickRenderer {
                                     sync::COMPUTE_READ,
                                     sync::COMPUTE_RW,
                                 );
-                                let scope = profiler
-                                    .as_mut()
-                                    .and_then(|pr| pr.begin(device, cmd, "gradients"));
-                                pass.record_gradients(
-                                    device,
-                                    cmd,
-                                    &host.bricks,
-                                    &pool.atlas,
-                                    grads,
-                                    &host.grad_slots,
-                                    *off,
-                                    list.len() as u32,
-                                    pool.side,
-                                    dpool,
-                                )?;
-                                if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
-                                    pr.end(device, cmd, s);
-                                }
+                                Profiler::scoped(profiler, device, cmd, "gradients", || {
+                                    pass.record_gradients(
+                                        device,
+                                        cmd,
+                                        &host.bricks,
+                                        &pool.atlas,
+                                        grads,
+                                        &host.grad_slots,
+                                        *off,
+                                        list.len() as u32,
+                                        pool.side,
+                                        dpool,
+                                    )
+                                })?;
                                 sync::general_image(
                                     device,
                                     cmd,
@@ -273,10 +268,9 @@ impl BrickRenderer {
                             );
                             sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
                         }
-                        let scope = profiler
-                            .as_mut()
-                            .and_then(|pr| pr.begin(device, cmd, "raycast pass"));
-                        BrickedPass::record(device, cmd, pipeline, set, rects[p]);
+                        Profiler::scoped(profiler, device, cmd, "raycast pass", || {
+                            BrickedPass::record(device, cmd, pipeline, set, rects[p]);
+                        });
                         if p < last_pass {
                             // Which cells still hold live rays, for the
                             // decision two passes on.
@@ -287,20 +281,19 @@ impl BrickRenderer {
                                 sync::COMPUTE_RW,
                                 sync::COMPUTE_READ,
                             );
-                            pass.record_liveness(
-                                device,
-                                cmd,
-                                resume_image,
-                                &host.live,
-                                p as u64 * live_stride,
-                                live_words,
-                                size,
-                                dpool,
-                            )?;
+                            Profiler::scoped(profiler, device, cmd, "liveness", || {
+                                pass.record_liveness(
+                                    device,
+                                    cmd,
+                                    resume_image,
+                                    &host.live,
+                                    p as u64 * live_stride,
+                                    live_words,
+                                    size,
+                                    dpool,
+                                )
+                            })?;
                             sync::memory(device, cmd, sync::COMPUTE_RW, sync::HOST_READ);
-                        }
-                        if let (Some(pr), Some(s)) = (profiler.as_ref(), scope) {
-                            pr.end(device, cmd, s);
                         }
                     }
                     Ok(())

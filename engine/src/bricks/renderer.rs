@@ -14,7 +14,9 @@ use super::options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 use super::pass::{Bindings, BrickedPass, Variant};
 use super::pool::BrickPool;
 use super::record::FrameWork;
-use super::schedule::{classify, Classifier, FramePlan, TfTable, TileClass, Viewpoint};
+use super::schedule::{
+    classify, Classifier, FramePlan, RangeMeaning, TfTable, TileClass, Viewpoint,
+};
 use super::stream::{Readers, StagingRing};
 use crate::conv::{brick_format, VoxelFormat};
 use crate::device::{Device, Submission};
@@ -213,29 +215,22 @@ impl BrickRenderer {
         })
     }
 
-    /// Colour volumes: ranges hold luminance, so a tile is constant only
-    /// when it holds no data (colour 0); with opacity from alpha, only
-    /// tiles without data (alpha 0) are skipped.
-    fn colour_classes(&self, classes: &mut [TileClass]) {
-        let ranges = self.source.ranges();
-        for (i, c) in classes.iter_mut().enumerate() {
-            let data = ranges.has_data(self.layout.tile_at(i));
-            let alpha = self.options.colour_opacity == ColourOpacity::Alpha;
-            *c = match *c {
-                TileClass::Constant(_) | TileClass::Skip if !data && alpha => TileClass::Skip,
-                TileClass::Constant(v) if data && v != 0.0 => TileClass::Upload,
-                TileClass::Skip if data && alpha => TileClass::Upload,
-                other => other,
-            };
+    /// What this volume's block ranges mean for skipping.
+    fn range_meaning(&self) -> RangeMeaning {
+        match (
+            self.layout.voxel.channels() > 1,
+            self.options.colour_opacity,
+        ) {
+            (false, _) => RangeMeaning::Scalar,
+            (true, ColourOpacity::Luminance) => RangeMeaning::Luminance,
+            (true, ColourOpacity::Alpha) => RangeMeaning::Alpha,
         }
     }
 
     /// In-brick block skipping: with skipping, unless opacity comes from
     /// a colour volume's alpha (the ranges are of luminance).
     pub(super) fn block_skipping(&self) -> bool {
-        self.options.skipping
-            && !(self.layout.voxel.channels() > 1
-                && self.options.colour_opacity == ColourOpacity::Alpha)
+        self.options.skipping && self.range_meaning() != RangeMeaning::Alpha
     }
 
     /// `flexblock_shaders::colour::*` for this volume.
@@ -363,10 +358,12 @@ impl BrickRenderer {
             Some(t) => Classifier::Table(t),
             None => Classifier::Exact(frame.tf),
         };
-        let mut classes = classify(ranges, classifier, self.options.skipping);
-        if self.layout.voxel.channels() > 1 {
-            self.colour_classes(&mut classes);
-        }
+        let mut classes = classify(
+            ranges,
+            classifier,
+            self.options.skipping,
+            self.range_meaning(),
+        );
         // A tile whose box projects outside the image meets no ray: it is
         // neither uploaded nor looked at this frame.
         let visible = self.visible_tiles(&rays);
@@ -436,13 +433,18 @@ impl BrickRenderer {
         if device.completed()? < self.host.last_use.0 {
             device.wait(self.host.last_use)?;
         }
+        // Each pass's screen rectangle and gradient slot list, computed once
+        // for the host buffers and the recording.
+        let rects = self.pass_rects(&plan, &rays);
+        let grad_lists = self.gradient_lists(&assignments);
         self.write_frame_buffers(
             device,
             frame,
             &plan,
             &assignments,
             &batch_of,
-            &rays,
+            &rects,
+            &grad_lists,
             table.as_ref(),
         )?;
         self.ensure_targets(device, w, h)?;
@@ -486,13 +488,12 @@ impl BrickRenderer {
         let (dpool, sets) = self
             .pass
             .descriptor_sets(device, pipeline, &bindings, passes)?;
-        let rects = self.pass_rects(&plan, &rays);
-
         let work = FrameWork {
             variant,
             assignments: &assignments,
             sets: &sets,
             rects: &rects,
+            grad_lists: &grad_lists,
             pool: dpool,
         };
         let result = self.record_passes(device, &work, &mut stats);

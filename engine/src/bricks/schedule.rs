@@ -103,28 +103,57 @@ impl Classifier<'_> {
     }
 }
 
+/// What a volume's block ranges say about its samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RangeMeaning {
+    /// Scalar data: the ranges hold the sampled values.
+    Scalar,
+    /// Colour data, opacity from the TF over luminance: the ranges hold
+    /// the luminance, so they decide transparency, but a tile is sampled
+    /// as a constant only when it holds no data (colour 0).
+    Luminance,
+    /// Colour data, opacity from alpha: the ranges (luminance) say nothing
+    /// about opacity; only tiles without data (alpha 0) are skipped.
+    Alpha,
+}
+
 /// Classifies every tile of `ranges` under `tf`. With `skipping` off
 /// nothing is skipped and every tile with data is uploaded; tiles without
-/// data (0 everywhere, no record) are constants either way.
-pub fn classify(ranges: &BlockRanges, tf: Classifier<'_>, skipping: bool) -> Vec<TileClass> {
+/// data (0 everywhere, no record) are constants either way (skipped when
+/// opacity comes from alpha, which is then 0).
+pub fn classify(
+    ranges: &BlockRanges,
+    tf: Classifier<'_>,
+    skipping: bool,
+    meaning: RangeMeaning,
+) -> Vec<TileClass> {
     let l = ranges.layout();
     (0..l.tile_count())
         .map(|i| {
             let t = l.tile_at(i);
-            let grown = ranges.grown_tile(t);
+            let data = ranges.has_data(t);
+            if meaning == RangeMeaning::Alpha {
+                return if data {
+                    TileClass::Upload
+                } else {
+                    TileClass::Skip
+                };
+            }
             if !skipping {
-                return if ranges.has_data(t) {
+                return if data {
                     TileClass::Upload
                 } else {
                     TileClass::Constant(0.0)
                 };
             }
+            let grown = ranges.grown_tile(t);
             if tf.transparent(grown) {
                 TileClass::Skip
-            } else if let Some(v) = grown.constant() {
-                TileClass::Constant(v)
             } else {
-                TileClass::Upload
+                match grown.constant() {
+                    Some(v) if meaning == RangeMeaning::Scalar || !data => TileClass::Constant(v),
+                    _ => TileClass::Upload,
+                }
             }
         })
         .collect()

@@ -524,8 +524,21 @@ fn colour_volumes_match_the_closed_form() {
             ColourOpacity::Alpha,
             64.0 / 255.0,
         ),
+        // Black (luminance 0 everywhere) but not transparent: its tiles
+        // must be sampled, not taken for the constant 0.
+        (
+            "rgba8-black-alpha",
+            flexblock_partition::VoxelData::Rgba8([0, 0, 0, 64].repeat(n)),
+            ColourOpacity::Alpha,
+            64.0 / 255.0,
+        ),
     ];
     for (name, data, opacity, a) in cases {
+        let rgb = if name.contains("black") {
+            [0u8; 3]
+        } else {
+            rgb
+        };
         let v = Volume::new(dims, [1.0; 3], data).expect("volume");
         let src: Arc<dyn BrickSource> =
             Arc::new(VolumeBricks::new(&v, 8, name.into()).expect("bricks"));
@@ -535,6 +548,10 @@ fn colour_volumes_match_the_closed_form() {
             .render_bricked(src, geo, std::slice::from_ref(&f), o)
             .remove(0);
         assert!(stats.passes > 2, "{name}: several passes");
+        assert!(
+            img.pixels.iter().any(|p| p[3] > 0.3),
+            "{name}: opaque enough to see"
+        );
         let step_alpha = 1.0 - (1.0 - a).powf(s.step / s.step_ref);
         let rays = cam.rays(16, 16).expect("rays");
         let mut expected = Image::new(16, 16);

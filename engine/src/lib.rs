@@ -19,11 +19,13 @@ pub use ash;
 pub use gpu_allocator;
 
 pub mod bricks;
+pub mod composite;
 pub mod conv;
 mod debug;
 mod device;
 mod error;
 mod memory;
+pub mod nodes;
 mod pipeline;
 mod profiler;
 mod raycast;
@@ -32,10 +34,12 @@ pub mod sync;
 mod volume;
 
 pub use bricks::{BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient};
+pub use composite::{CompositeMethod, CompositeStats, Compositor, Layer};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, Validation};
 pub use error::{Error, Result};
 pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
+pub use nodes::{NodeFrameStats, NodeRenderer, NodeStats};
 pub use pipeline::ComputePipeline;
 pub use profiler::{PassTime, Profiler};
 pub use raycast::{RaycastFrame, RaycastPass};

@@ -40,6 +40,11 @@ pub const PREVIOUS_FRAME: Scope = (
         vk::AccessFlags::SHADER_WRITE.as_raw() | vk::AccessFlags::TRANSFER_WRITE.as_raw(),
     ),
 );
+/// Nothing earlier (a resource no submitted work has used).
+pub const NONE: Scope = (
+    vk::PipelineStageFlags::TOP_OF_PIPE,
+    vk::AccessFlags::empty(),
+);
 /// Host reads of mapped memory.
 pub const HOST_READ: Scope = (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ);
 

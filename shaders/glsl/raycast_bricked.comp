@@ -47,8 +47,29 @@ layout(set = 0, binding = 9) uniform sampler3D gradients;
 layout(std430, set = 0, binding = 10) readonly buffer TfTable { vec4 tf_table[]; };
 // One bit per macro cell of MACRO^3 tiles, set when every tile is skipped.
 layout(std430, set = 0, binding = 11) readonly buffer MacroSkip { uint macro_bits[]; };
+// The region this render covers (render nodes, ALGORITHMS.md §13): boxes
+// in voxel-grid units (lo, hi pairs; a face on the volume's border is
+// infinite). A sample at u belongs to the box holding u + 1/2, half-open;
+// only tiles whose entry has PAGE_CUT set test it (the others lie inside
+// one box, or are skipped).
+layout(std430, set = 0, binding = 12) readonly buffer Region {
+    uvec4 region_count;
+    vec4 region_boxes[];
+};
 
 #include "raycast_common.glsl"
+
+bool in_region(vec3 u) {
+    vec3 v = u + 0.5;
+    for (uint i = 0u; i < region_count.x; ++i) {
+        vec3 lo = region_boxes[2u * i].xyz;
+        vec3 hi = region_boxes[2u * i + 1u].xyz;
+        if (all(greaterThanEqual(v, lo)) && all(lessThan(v, hi))) {
+            return true;
+        }
+    }
+    return false;
+}
 
 // The tile being sampled: volume voxel of its record's first texel, atlas
 // texel of its slot, or its constant value.
@@ -266,7 +287,14 @@ void main() {
             break;
         }
         vec3 u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
-        ivec3 tile = clamp(ivec3(floor((u + 0.5) / side)), ivec3(0), last_tile);
+        // Tile g owns v = u + 1/2 in [g*P, (g+1)*P), decided by exact
+        // comparisons (the division may round across a face when P is not
+        // a power of two), so that it agrees with the region's boxes.
+        vec3 uh = u + 0.5;
+        ivec3 tile = ivec3(floor(uh / side));
+        tile -= ivec3(lessThan(uh, vec3(tile) * side));
+        tile += ivec3(greaterThanEqual(uh, vec3(tile + 1) * side));
+        tile = clamp(tile, ivec3(0), last_tile);
         uvec3 mc = uvec3(tile) / MACRO;
         uvec3 mgrid = (q.tiles.xyz + MACRO - 1u) / MACRO;
         uint mi = (mc.z * mgrid.y + mc.y) * mgrid.x + mc.x;
@@ -290,10 +318,15 @@ void main() {
             k = skip_box(k, uo, ud, lo, lo + side);
             continue;
         }
+        if ((e.x & PAGE_CUT) != 0u && !in_region(u)) {
+            // Another region's sample in a tile cut by this region's face.
+            k = step_from(k);
+            continue;
+        }
         g_constant = state == PAGE_CONSTANT;
         g_value = uintBitsToFloat(e.y) * p.box_lo.w + p.box_hi.w;
         g_record_lo = tile * int(q.tiles.w) - int(APRON);
-        uint slot = e.x & 0x0FFFFFFFu;
+        uint slot = e.x & PAGE_SLOT;
         uvec3 s = uvec3(slot % q.atlas.x, (slot / q.atlas.x) % q.atlas.y, slot / (q.atlas.x * q.atlas.y));
         g_slot_lo = ivec3(s * q.atlas.w);
         if (BLOCK_SKIP && !g_constant) {

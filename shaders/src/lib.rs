@@ -22,6 +22,10 @@ pub static GRADIENTS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/grad
 /// 16×16-pixel cell holding a live ray.
 pub static LIVENESS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/liveness.comp.spv"));
 
+/// SPIR-V of the compositing step (`glsl/composite.comp`): one
+/// front-to-back `over` of two rectangle images.
+pub static COMPOSITE_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/composite.comp.spv"));
+
 /// Pixels per side of a liveness cell.
 pub const LIVE_CELL: u32 = 16;
 
@@ -42,15 +46,19 @@ pub mod colour {
 }
 
 /// Page-table entry states of `glsl/brick_params.glsl` (entry `x` is
-/// `state << 28 | slot`, `y` the constant's texel value as float bits).
+/// `state << 28 | cut << 27 | slot`, `y` the constant's texel value as
+/// float bits; `cut`: the tile is cut by a face of the render's region).
 pub mod page {
     pub const SKIP: u32 = 0;
     pub const RESIDENT: u32 = 1;
     pub const CONSTANT: u32 = 2;
     pub const LATER: u32 = 3;
     pub const EARLIER: u32 = 4;
+    /// Set in an entry whose tile is cut by a face of the render's region:
+    /// its samples are tested against the region's boxes.
+    pub const CUT: u32 = 1 << 27;
     /// Largest slot index an entry can hold.
-    pub const MAX_SLOT: u32 = (1 << 28) - 1;
+    pub const MAX_SLOT: u32 = CUT - 1;
     /// Resume-image value of a finished ray.
     pub const RAY_DONE: u32 = u32::MAX;
     /// Resume-image value of a ray not started yet.

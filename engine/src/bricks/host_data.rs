@@ -3,11 +3,12 @@
 //! rectangle, and the gradient slot lists. Written only after the previous
 //! frame that read them has completed (checked on the timeline).
 
+use super::region::Region;
 use super::renderer::BrickRenderer;
 use super::schedule::{
     block_skip_bits, macro_skip_bits, Classifier, FramePlan, TfTable, TileClass,
 };
-use super::screen::{box_rect, tile_world_box, union};
+use super::screen::{box_rect, intersect, tile_world_box, union};
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
@@ -21,11 +22,13 @@ impl BrickRenderer {
         bytes.next_multiple_of(256)
     }
 
-    /// Screen rectangle of each batch, then the whole image (final pass).
+    /// Screen rectangle of each batch within `within` (the image, or a
+    /// region's rectangle), then `within` itself (the final pass).
     pub(super) fn pass_rects(
         &self,
         plan: &FramePlan,
         rays: &flexblock_raytrace::RayGenerator,
+        within: [u32; 4],
     ) -> Vec<[u32; 4]> {
         let mut rects: Vec<[u32; 4]> = plan
             .batches
@@ -37,8 +40,9 @@ impl BrickRenderer {
                     union(acc, box_rect(rays, lo, hi))
                 })
             })
+            .map(|r| intersect(r, within))
             .collect();
-        rects.push([0, 0, rays.width, rays.height]);
+        rects.push(within);
         rects
     }
 
@@ -56,6 +60,7 @@ impl BrickRenderer {
         rects: &[[u32; 4]],
         grad_lists: &[(u64, Vec<u32>)],
         table: Option<&TfTable>,
+        (cut, region): (&[bool], Option<&Region>),
     ) -> Result<()> {
         let params = frame_params(
             &self.geometry,
@@ -179,6 +184,18 @@ impl BrickRenderer {
             .ok_or_else(|| Error::Unsupported("liveness bitmaps are not host-visible".into()))?
             [..live_bytes as usize]
             .fill(0);
+        // The region's boxes (none: no tile is cut, so none is read).
+        let boxes = region.map_or(Vec::new(), |r| r.gpu_boxes(self.layout.dims));
+        let mut words: Vec<[f32; 4]> = vec![[0.0; 4]];
+        words[0][0] = f32::from_bits(boxes.len() as u32 / 2);
+        words.extend(boxes);
+        grow(
+            device,
+            &mut self.host.region,
+            words.len() as u64 * 16,
+            "render region",
+        )?;
+        write_mapped(&mut self.host.region, bytemuck::cast_slice(&words))?;
         let stride = self.page_stride();
         let passes = plan.batches.len() + 1;
         grow(
@@ -226,6 +243,9 @@ impl BrickRenderer {
                 } else {
                     page::LATER << 28
                 };
+            }
+            for (entry, _) in table.iter_mut().zip(cut).filter(|(_, &c)| c) {
+                entry[0] |= page::CUT;
             }
         }
         Ok(())

@@ -10,6 +10,7 @@ mod options;
 pub mod pass;
 pub mod pool;
 mod record;
+pub mod region;
 mod renderer;
 pub mod schedule;
 mod screen;
@@ -17,5 +18,6 @@ pub mod stream;
 
 pub use options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 pub use pool::{BrickPool, Residency};
-pub use renderer::BrickRenderer;
+pub use region::{Overlap, Region};
+pub use renderer::{BrickRenderer, RegionImage};
 pub use schedule::{FramePlan, TileClass, Viewpoint};

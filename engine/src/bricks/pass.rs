@@ -12,7 +12,7 @@ use ash::vk;
 use flexblock_shaders::{GRADIENTS_SPV, LIVENESS_SPV, LIVE_CELL, RAYCAST_BRICKED_SPV};
 use std::collections::HashMap;
 
-const BINDINGS: [vk::DescriptorType; 12] = [
+const BINDINGS: [vk::DescriptorType; 13] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
     vk::DescriptorType::STORAGE_BUFFER,
@@ -23,6 +23,7 @@ const BINDINGS: [vk::DescriptorType; 12] = [
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
 ];
@@ -71,6 +72,8 @@ pub struct Bindings<'a> {
     pub gradients: &'a GpuImage,
     pub tf_table: &'a Buffer,
     pub macro_bits: &'a Buffer,
+    /// The render's region boxes.
+    pub region: &'a Buffer,
 }
 
 /// The pass: pipelines and the atlas sampler. The sampler filters linearly:
@@ -212,7 +215,7 @@ impl BrickedPass {
             buf(b.block_bits),
             buf(b.tf_table),
         );
-        let macro_bits = buf(b.macro_bits);
+        let (macro_bits, region) = (buf(b.macro_bits), buf(b.region));
         let sampled = |i: &GpuImage| {
             [vk::DescriptorImageInfo::default()
                 .sampler(self.linear)
@@ -250,6 +253,7 @@ impl BrickedPass {
                 w(9).image_info(&grads),
                 w(10).buffer_info(&table),
                 w(11).buffer_info(&macro_bits),
+                w(12).buffer_info(&region),
             ];
             // SAFETY: every resource is live; the sets are not in use.
             unsafe { device.raw.update_descriptor_sets(&writes, &[]) };

@@ -30,6 +30,9 @@ pub(super) struct FrameWork<'a> {
     /// Each pass's gradient slot list and its offset (see `gradient_lists`).
     pub grad_lists: &'a [(u64, Vec<u32>)],
     pub pool: vk::DescriptorPool,
+    /// A region render: the image its rectangle of the accumulation is
+    /// copied into (instead of reading the whole image back).
+    pub into: Option<(vk::Image, [u32; 4])>,
 }
 
 impl BrickRenderer {
@@ -47,6 +50,7 @@ impl BrickRenderer {
             rects,
             grad_lists,
             pool: dpool,
+            into,
         } = *work;
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("bricked targets missing".into()));
@@ -312,6 +316,43 @@ impl BrickRenderer {
         device.submit("bricked readback", |cmd| {
             sync::general_image(device, cmd, accum, sync::COMPUTE_RW, sync::TRANSFER_READ);
             sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
+            if let Some((dst, r)) = into {
+                // A new image: nothing to wait for; the compositor reads it.
+                sync::discard_to_general(device, cmd, dst, sync::NONE, sync::TRANSFER_WRITE);
+                let copy = vk::ImageCopy::default()
+                    .src_subresource(color_layers())
+                    .dst_subresource(color_layers())
+                    .src_offset(vk::Offset3D {
+                        x: r[0] as i32,
+                        y: r[1] as i32,
+                        z: 0,
+                    })
+                    .extent(vk::Extent3D {
+                        width: r[2] - r[0],
+                        height: r[3] - r[1],
+                        depth: 1,
+                    });
+                let counts = vk::BufferCopy::default()
+                    .dst_offset(u64::from(w) * u64::from(h) * 16)
+                    .size(16 + u64::from(h) * 4);
+                // SAFETY: recording; the rectangle lies inside both images.
+                unsafe {
+                    device.raw.cmd_copy_image(
+                        cmd,
+                        accum,
+                        vk::ImageLayout::GENERAL,
+                        dst,
+                        vk::ImageLayout::GENERAL,
+                        &[copy],
+                    );
+                    device
+                        .raw
+                        .cmd_copy_buffer(cmd, counters, readback, &[counts]);
+                }
+                sync::general_image(device, cmd, dst, sync::TRANSFER_WRITE, sync::COMPUTE_READ);
+                sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
+                return Ok(());
+            }
             let region = vk::BufferImageCopy::default()
                 .image_subresource(color_layers())
                 .image_extent(vk::Extent3D {
@@ -394,6 +435,7 @@ impl BrickRenderer {
         device: &Device,
         frame: &Frame<'_>,
         start: Instant,
+        pixels: bool,
     ) -> Result<(Rendered, u64, u32)> {
         let _ = device;
         let Some(t) = self.targets.as_ref() else {
@@ -406,7 +448,11 @@ impl BrickRenderer {
             .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
         let (w, h) = t.size;
         let n = w as usize * h as usize;
-        let pixels: Vec<[f32; 4]> = bytemuck::cast_slice::<u8, [f32; 4]>(&bytes[..n * 16]).to_vec();
+        let pixels: Vec<[f32; 4]> = if pixels {
+            bytemuck::cast_slice::<u8, [f32; 4]>(&bytes[..n * 16]).to_vec()
+        } else {
+            Vec::new()
+        };
         let counters: &[u32] = bytemuck::cast_slice(&bytes[n * 16..n * 16 + 16 + h as usize * 4]);
         let samples = counters[4..].iter().map(|&c| u64::from(c)).sum();
         let image = Image {

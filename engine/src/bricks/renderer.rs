@@ -14,6 +14,7 @@ use super::options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 use super::pass::{Bindings, BrickedPass, Variant};
 use super::pool::BrickPool;
 use super::record::FrameWork;
+use super::region::{Overlap, Region};
 use super::schedule::{
     classify, Classifier, FramePlan, RangeMeaning, TfTable, TileClass, Viewpoint,
 };
@@ -58,7 +59,26 @@ pub(super) struct HostBuffers {
     pub(super) live: Buffer,
     /// Per pass, the slots whose gradients to compute (aligned lists).
     pub(super) grad_slots: Buffer,
+    /// The render's region boxes (a count, then `lo, hi` pairs).
+    pub(super) region: Buffer,
     pub(super) last_use: Submission,
+}
+
+/// A region's render, left on the GPU: its pixels `rect` of the frame
+/// (`[x0, y0, x1, y1)`, the image holds pixel `(x0, y0)` at its origin),
+/// premultiplied RGBA, transparent outside the region's samples.
+#[derive(Debug)]
+pub struct RegionImage {
+    pub image: GpuImage,
+    pub rect: [u32; 4],
+    pub stats: FrameStats,
+}
+
+/// What one render produced.
+enum Output {
+    Image(Rendered, FrameStats),
+    Region(RegionImage),
+    Nothing,
 }
 
 /// Renders frames of one brick source.
@@ -89,6 +109,19 @@ impl BrickRenderer {
         source: Arc<dyn BrickSource>,
         geometry: VolumeGeometry,
         options: BrickOptions,
+    ) -> Result<Self> {
+        Self::for_region(device, source, geometry, options, None)
+    }
+
+    /// A renderer that will render `region` only (a render node's cells):
+    /// automatic gradients are precomputed when its pool holds every data
+    /// tile the region meets.
+    pub fn for_region(
+        device: &Device,
+        source: Arc<dyn BrickSource>,
+        geometry: VolumeGeometry,
+        options: BrickOptions,
+        region: Option<&Region>,
     ) -> Result<Self> {
         let layout = *source.layout();
         if geometry.dims != layout.dims {
@@ -123,8 +156,13 @@ impl BrickRenderer {
                 info.max_allocation,
             )
             .is_ok_and(|g| {
-                g.iter().map(|&v| v as usize).product::<usize>()
-                    >= source.ranges().data_tiles().len()
+                let needed = source
+                    .ranges()
+                    .data_tiles()
+                    .iter()
+                    .filter(|&&t| region.is_none_or(|r| r.overlap(&layout, t) != Overlap::Outside))
+                    .count();
+                g.iter().map(|&v| v as usize).product::<usize>() >= needed
             });
             options.gradient = if fits {
                 Gradient::Precomputed
@@ -194,6 +232,11 @@ impl BrickRenderer {
             grad_slots: host_buf(
                 "gradient slot lists",
                 1 << 12,
+                vk::BufferUsageFlags::STORAGE_BUFFER,
+            )?,
+            region: host_buf(
+                "render region",
+                1 << 10,
                 vk::BufferUsageFlags::STORAGE_BUFFER,
             )?,
             last_use: Submission(0),
@@ -334,6 +377,39 @@ impl BrickRenderer {
 
     /// Renders `frame` in as many passes as the pool needs.
     pub fn render(&mut self, device: &Device, frame: &Frame<'_>) -> Result<(Rendered, FrameStats)> {
+        match self.render_to(device, frame, None)? {
+            Output::Image(rendered, stats) => Ok((rendered, stats)),
+            _ => Err(Error::Unsupported(
+                "a whole-volume render produced no image".into(),
+            )),
+        }
+    }
+
+    /// Renders the samples of `frame` inside `region` (a render node's run
+    /// of cells) into a new image of the region's screen rectangle, left on
+    /// the GPU for compositing; `None` when the region projects off screen
+    /// (nothing is rendered).
+    pub fn render_region(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        region: &Region,
+    ) -> Result<Option<RegionImage>> {
+        match self.render_to(device, frame, Some(region))? {
+            Output::Region(image) => Ok(Some(image)),
+            Output::Nothing => Ok(None),
+            Output::Image(..) => Err(Error::Unsupported(
+                "a region render read its image back".into(),
+            )),
+        }
+    }
+
+    fn render_to(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        region: Option<&Region>,
+    ) -> Result<Output> {
         let start = Instant::now();
         let s = &frame.settings;
         s.validate()?;
@@ -370,6 +446,23 @@ impl BrickRenderer {
         for (c, v) in classes.iter_mut().zip(&visible) {
             if !v {
                 *c = TileClass::Skip;
+            }
+        }
+        // A region: tiles outside it are skipped, tiles cut by its faces
+        // test their samples, and no pass runs outside its rectangle.
+        let mut cut = vec![false; self.layout.tile_count()];
+        let mut region_rect = [0, 0, w, h];
+        if let Some(r) = region {
+            region_rect = r.screen_rect(&self.geometry, &rays);
+            if region_rect[2] <= region_rect[0] || region_rect[3] <= region_rect[1] {
+                return Ok(Output::Nothing);
+            }
+            for (i, c) in classes.iter_mut().enumerate() {
+                match r.overlap(&self.layout, self.layout.tile_at(i)) {
+                    Overlap::Outside => *c = TileClass::Skip,
+                    Overlap::Cut => cut[i] = true,
+                    Overlap::Inside => {}
+                }
             }
         }
         let view = Viewpoint::of(&rays, &self.geometry, self.layout.tile);
@@ -435,7 +528,7 @@ impl BrickRenderer {
         }
         // Each pass's screen rectangle and gradient slot list, computed once
         // for the host buffers and the recording.
-        let rects = self.pass_rects(&plan, &rays);
+        let rects = self.pass_rects(&plan, &rays, region_rect);
         let grad_lists = self.gradient_lists(&assignments);
         self.write_frame_buffers(
             device,
@@ -446,6 +539,7 @@ impl BrickRenderer {
             &rects,
             &grad_lists,
             table.as_ref(),
+            (&cut, region),
         )?;
         self.ensure_targets(device, w, h)?;
         let variant = Variant {
@@ -483,12 +577,24 @@ impl BrickRenderer {
             gradients: self.pool.gradients.as_ref().unwrap_or(&self.pool.atlas),
             tf_table: &self.host.table,
             macro_bits: &self.host.macro_bits,
+            region: &self.host.region,
         };
         let pipeline = self.pass.get(variant)?;
         let (dpool, sets) = self
             .pass
             .descriptor_sets(device, pipeline, &bindings, passes)?;
+        let out = match region {
+            Some(_) => Some(device.create_image(
+                "region image",
+                ImageDesc::storage_rgba32f(
+                    region_rect[2] - region_rect[0],
+                    region_rect[3] - region_rect[1],
+                ),
+            )?),
+            None => None,
+        };
         let work = FrameWork {
+            into: out.as_ref().map(|i| (i.raw, region_rect)),
             variant,
             assignments: &assignments,
             sets: &sets,
@@ -503,9 +609,17 @@ impl BrickRenderer {
         let last = device.last_submission();
         device.release_descriptor_pool_after(dpool, last);
         self.host.last_use = last;
-        let sub = result?;
+        let sub = match result {
+            Ok(s) => s,
+            Err(e) => {
+                if let Some(i) = out {
+                    device.release_image_after(i, last);
+                }
+                return Err(e);
+            }
+        };
         device.wait(sub)?;
-        let (rendered, samples, earlier) = self.read_back(device, frame, start)?;
+        let (rendered, samples, earlier) = self.read_back(device, frame, start, out.is_none())?;
         stats.samples = samples;
         stats.earlier_pass_hits = earlier;
         if let Some(p) = &self.profiler {
@@ -537,6 +651,13 @@ impl BrickRenderer {
         };
         self.readers.read_s = 0.0;
         self.readers.read_bytes = 0;
+        if let Some(image) = out {
+            return Ok(Output::Region(RegionImage {
+                image,
+                rect: region_rect,
+                stats,
+            }));
+        }
         let mut rendered = rendered;
         rendered.gpu_ms = stats.gpu_ms;
         fill_metadata(
@@ -565,7 +686,7 @@ impl BrickRenderer {
                     .map_or("exact".to_string(), |n| n.to_string()),
             )
             .set("pool_slots", stats.pool_slots);
-        Ok((rendered, stats))
+        Ok(Output::Image(rendered, stats))
     }
 
     /// Destroys the renderer's GPU resources after all submitted work.
@@ -585,6 +706,7 @@ impl BrickRenderer {
             h.grad_slots,
             h.live,
             h.macro_bits,
+            h.region,
         ] {
             device.destroy_buffer(b);
         }

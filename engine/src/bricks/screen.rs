@@ -85,6 +85,21 @@ pub fn union(a: [u32; 4], b: [u32; 4]) -> [u32; 4] {
     ]
 }
 
+/// Intersection of rectangles (`[0; 4]` when they do not overlap).
+pub fn intersect(a: [u32; 4], b: [u32; 4]) -> [u32; 4] {
+    let r = [
+        a[0].max(b[0]),
+        a[1].max(b[1]),
+        a[2].min(b[2]),
+        a[3].min(b[3]),
+    ];
+    if r[2] <= r[0] || r[3] <= r[1] {
+        [0; 4]
+    } else {
+        r
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,456 @@
+//! Render nodes and sort-last compositing (ALGORITHMS.md §13) against the
+//! one-node bricked render (itself tested against the single texture), on
+//! lavapipe with validation on: random flex-block trees with cuts through
+//! tiles and nodes holding non-contiguous cells, random views (orthographic,
+//! perspective, the eye inside, the eye on a cut plane), budgets forcing
+//! multipass; chain = tree; with early termination each node's error stays
+//! within 1 − threshold; the order of images matters; a node off screen
+//! costs no composite step.
+
+use flexblock_engine::bricks::Region;
+use flexblock_engine::{
+    BrickOptions, BrickRenderer, CompositeMethod, Compositor, Frame, Gradient, Layer, NodeRenderer,
+};
+use flexblock_partition::partitioners::{FlexBlockTree, TreeBuilder};
+use flexblock_partition::{procedural, Box3, BrickSource, Volume, VolumeBricks};
+use flexblock_raytrace::{
+    Camera, ControlPoint, Image, Phong, Projection, RaycastSettings, TransferFunction,
+    VolumeGeometry,
+};
+use flexblock_tests::{assert_images_close, gpu};
+use glam::Vec3;
+use std::sync::Arc;
+
+const EXACT: f64 = 1e-6;
+
+fn rng(seed: &mut u64) -> u64 {
+    *seed ^= *seed << 13;
+    *seed ^= *seed >> 7;
+    *seed ^= *seed << 17;
+    *seed >> 16
+}
+
+fn unit(seed: &mut u64) -> f32 {
+    (rng(seed) % (1 << 24)) as f32 / (1u64 << 24) as f32
+}
+
+/// A random flex-block tree of `cells` cells over `dims`, cut at any
+/// voxel (through tiles or on their faces), cells dealt to `nodes` nodes
+/// at random (so a node's cells need not be contiguous in the order).
+fn random_tree(dims: [u32; 3], cells: usize, nodes: u32, seed: &mut u64) -> FlexBlockTree {
+    fn split(
+        tb: &mut TreeBuilder,
+        b: Box3,
+        cells: usize,
+        nodes: u32,
+        seed: &mut u64,
+        next: &mut u32,
+    ) -> u32 {
+        let axes: Vec<usize> = (0..3).filter(|&a| b.hi[a] - b.lo[a] >= 2).collect();
+        if cells <= 1 || axes.is_empty() {
+            // Every node gets a cell first, then at random.
+            let node = if *next < nodes {
+                *next
+            } else {
+                (rng(seed) % u64::from(nodes)) as u32
+            };
+            *next += 1;
+            return tb.leaf(b, node, Vec::new());
+        }
+        let a = axes[(rng(seed) % axes.len() as u64) as usize];
+        let cut = b.lo[a] + 1 + (rng(seed) % u64::from(b.hi[a] - b.lo[a] - 1)) as u32;
+        let (mut l, mut h) = (b, b);
+        l.hi[a] = cut;
+        h.lo[a] = cut;
+        let left = cells / 2;
+        let lo = split(tb, l, left, nodes, seed, next);
+        let hi = split(tb, h, cells - left, nodes, seed, next);
+        tb.inner(a as u8, cut, lo, hi)
+    }
+    let mut tb = TreeBuilder::new();
+    let bounds = Box3::from_dims(dims);
+    let mut next = 0;
+    let root = split(&mut tb, bounds, cells, nodes, seed, &mut next);
+    tb.finish(bounds, root, "random".into()).expect("tree")
+}
+
+fn settings(shading: bool, ert: f32) -> RaycastSettings {
+    let mut s = RaycastSettings::for_spacing(1.0);
+    s.shading = shading.then(Phong::default);
+    s.ert_threshold = ert;
+    s
+}
+
+/// Room for `slots` bricks per node (many passes when small).
+fn options(d: &flexblock_engine::Device, source: &dyn BrickSource, slots: u32) -> BrickOptions {
+    let l = source.layout();
+    let format = flexblock_engine::conv::brick_format(l.voxel);
+    let budget = flexblock_engine::BrickPool::budget_for(d, l, format, slots).expect("budget");
+    BrickOptions {
+        device_memory: Some(budget),
+        host_memory: 64 * l.record_bytes() as u64,
+        skipping: true,
+        readers: 1,
+        gradient: Gradient::Exact,
+        ..BrickOptions::default()
+    }
+}
+
+fn tf_soft() -> TransferFunction {
+    TransferFunction::new(
+        "soft",
+        vec![
+            ControlPoint {
+                value: 0.0,
+                rgba: [0.0, 0.0, 0.0, 0.0],
+            },
+            ControlPoint {
+                value: 60.0,
+                rgba: [0.9, 0.5, 0.2, 0.05],
+            },
+            ControlPoint {
+                value: 255.0,
+                rgba: [0.3, 0.6, 1.0, 0.3],
+            },
+        ],
+    )
+    .expect("tf")
+}
+
+/// Renders `frames` with one node and with `tree`'s nodes (chain and
+/// tree compositing); checks both against the one node and each other.
+/// Returns the node renders' image counts.
+fn check(
+    name: &str,
+    v: &Volume,
+    tree: &FlexBlockTree,
+    frames: &[Frame<'_>],
+    slots: u32,
+) -> Vec<usize> {
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(v, 16, name.into()).expect("bricks"));
+    let nodes = tree
+        .cells
+        .iter()
+        .map(|c| c.node as u64 + 1)
+        .max()
+        .unwrap_or(1);
+    let g = gpu();
+    let d = &g.device;
+    let per_node = options(d, src.as_ref(), slots);
+    let mut one = BrickRenderer::new(d, Arc::clone(&src), geo, per_node).expect("one node");
+    let total = BrickOptions {
+        device_memory: per_node.device_memory.map(|b| b * nodes),
+        host_memory: per_node.host_memory * nodes,
+        ..per_node
+    };
+    let mut many = NodeRenderer::new(
+        d,
+        Arc::clone(&src),
+        geo,
+        total,
+        tree.clone(),
+        CompositeMethod::Chain,
+    )
+    .expect("nodes");
+    let mut images = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let (reference, _) = one.render(d, f).expect("one-node render");
+        many.set_method(CompositeMethod::Chain);
+        let (chain, stats) = many.render(d, f).expect("chain");
+        many.set_method(CompositeMethod::Tree);
+        let (treed, tstats) = many.render(d, f).expect("tree");
+        let tag = format!("{name}-{i}");
+        assert_images_close(
+            &format!("{tag}-chain"),
+            &chain.image,
+            &reference.image,
+            EXACT,
+            1e-5,
+        );
+        assert_images_close(
+            &format!("{tag}-tree"),
+            &treed.image,
+            &reference.image,
+            EXACT,
+            1e-5,
+        );
+        assert_images_close(
+            &format!("{tag}-chain-vs-tree"),
+            &chain.image,
+            &treed.image,
+            EXACT,
+            1e-5,
+        );
+        assert_eq!(stats.images, tstats.images);
+        assert_eq!(
+            stats.composite.steps, stats.images,
+            "{tag}: chain, one step per image"
+        );
+        assert_eq!(
+            tstats.composite.steps,
+            tstats.images.saturating_sub(1),
+            "{tag}: tree, one step per pair"
+        );
+        assert!(stats.parallel_gpu_ms <= stats.serial_gpu_ms + 1e-9);
+        images.push(stats.images);
+    }
+    one.destroy(d).expect("destroy");
+    many.destroy(d).expect("destroy");
+    g.assert_no_validation_messages();
+    images
+}
+
+#[test]
+fn random_trees_and_views_composite_to_the_one_node_image() {
+    let v = procedural::demo(40);
+    let tf = tf_soft();
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    for (t, &(cells, nodes)) in [(2usize, 2u32), (5, 3), (7, 4)].iter().enumerate() {
+        let tree = random_tree(v.dims, cells, nodes, &mut seed);
+        // A cut plane of the tree, in world units, for an eye on it.
+        let (axis, cut) = tree
+            .nodes
+            .iter()
+            .find_map(|n| match *n {
+                flexblock_partition::partitioners::TreeNode::Inner { axis, cut, .. } => {
+                    Some((axis as usize, cut))
+                }
+                _ => None,
+            })
+            .expect("an inner node");
+        let mut on_plane = Vec3::new(5.0, -3.0, 60.0);
+        on_plane[axis] = geo.origin[axis] + (cut as f32 - 0.5) * geo.spacing[axis];
+        let mut target = Vec3::ZERO;
+        target[axis] = on_plane[axis];
+        let mut cams = vec![
+            Camera::orbit(
+                Vec3::ZERO,
+                75.0,
+                360.0 * unit(&mut seed),
+                120.0 * unit(&mut seed) - 60.0,
+                Projection::Perspective { fovy_deg: 45.0 },
+            ),
+            Camera::orbit(
+                Vec3::ZERO,
+                80.0,
+                360.0 * unit(&mut seed),
+                120.0 * unit(&mut seed) - 60.0,
+                Projection::Orthographic { height: 70.0 },
+            ),
+            // Inside the volume.
+            Camera {
+                eye: Vec3::new(2.0, -3.0, 4.0),
+                target: Vec3::new(-12.0, 6.0, -15.0),
+                up: Vec3::Y,
+                projection: Projection::Perspective { fovy_deg: 75.0 },
+            },
+        ];
+        if axis != 2 || on_plane.z != target.z {
+            cams.push(Camera {
+                eye: on_plane,
+                target,
+                up: if axis == 1 { Vec3::X } else { Vec3::Y },
+                projection: Projection::Perspective { fovy_deg: 50.0 },
+            });
+        }
+        let frames: Vec<Frame<'_>> = cams
+            .iter()
+            .enumerate()
+            .map(|(i, &camera)| Frame {
+                camera,
+                tf: &tf,
+                settings: settings(i % 2 == 0, 1.0),
+                width: 40,
+                height: 40,
+            })
+            .collect();
+        // 2 slots per node: many passes.
+        let images = check(&format!("random-tree-{t}"), &v, &tree, &frames, 2);
+        assert!(images.iter().any(|&n| n >= 2), "{images:?}");
+    }
+}
+
+/// Reads a region image back through a one-layer chain composite.
+fn host_image(
+    d: &flexblock_engine::Device,
+    c: &mut Compositor,
+    img: flexblock_engine::bricks::RegionImage,
+    size: u32,
+) -> Image {
+    c.composite(
+        d,
+        vec![Layer {
+            image: img.image,
+            rect: img.rect,
+        }],
+        (size, size),
+        CompositeMethod::Chain,
+    )
+    .expect("composite")
+    .0
+}
+
+#[test]
+fn with_early_termination_each_node_stays_within_one_minus_threshold() {
+    let v = procedural::demo(40);
+    let dense = TransferFunction::preset("default", 0.0, 255.0).expect("preset");
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 16, "ert".into()).expect("bricks"));
+    let g = gpu();
+    let d = &g.device;
+    let o = options(d, src.as_ref(), 8);
+    let mut r = BrickRenderer::new(d, Arc::clone(&src), geo, o).expect("renderer");
+    let mut c = Compositor::new(d).expect("compositor");
+    let camera = Camera::orbit(
+        Vec3::ZERO,
+        75.0,
+        30.0,
+        20.0,
+        Projection::Perspective { fovy_deg: 45.0 },
+    );
+    let halves = [
+        Region::new(vec![Box3::new([0, 0, 0], [17, 40, 40])]).expect("region"),
+        Region::new(vec![Box3::new([17, 0, 0], [40, 40, 40])]).expect("region"),
+    ];
+    let mut changed = false;
+    for threshold in [0.9f32, 0.6] {
+        for (h, region) in halves.iter().enumerate() {
+            let mut images = Vec::new();
+            for ert in [1.0, threshold] {
+                let f = Frame {
+                    camera,
+                    tf: &dense,
+                    settings: settings(false, ert),
+                    width: 40,
+                    height: 40,
+                };
+                let img = r
+                    .render_region(d, &f, region)
+                    .expect("render")
+                    .expect("on screen");
+                images.push(host_image(d, &mut c, img, 40));
+            }
+            let max = images[0]
+                .pixels
+                .iter()
+                .zip(&images[1].pixels)
+                .flat_map(|(a, b)| (0..4).map(move |k| (a[k] - b[k]).abs()))
+                .fold(0.0f32, f32::max);
+            println!("half {h}, threshold {threshold}: max error {max:.4}");
+            assert!(
+                max <= 1.0 - threshold + 1e-5,
+                "half {h}: error {max} over 1 - {threshold}"
+            );
+            changed |= max > 0.0;
+        }
+    }
+    assert!(changed, "termination changed nothing (the test is void)");
+    r.destroy(d).expect("destroy");
+    c.destroy(d);
+    g.assert_no_validation_messages();
+}
+
+#[test]
+fn swapping_two_node_images_changes_the_composite() {
+    // A cloud through the middle: the halves overlap on screen.
+    let v = procedural::cloud(40, 7);
+    let tf = tf_soft();
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 16, "swap".into()).expect("bricks"));
+    let g = gpu();
+    let d = &g.device;
+    let mut r = BrickRenderer::new(d, Arc::clone(&src), geo, options(d, src.as_ref(), 16))
+        .expect("renderer");
+    let mut c = Compositor::new(d).expect("compositor");
+    // Looking down −z: the near half (z ≥ 20) is in front.
+    let f = Frame {
+        camera: Camera {
+            eye: Vec3::new(0.0, 0.0, 90.0),
+            target: Vec3::ZERO,
+            up: Vec3::Y,
+            projection: Projection::Orthographic { height: 50.0 },
+        },
+        tf: &tf,
+        settings: settings(false, 1.0),
+        width: 32,
+        height: 32,
+    };
+    let near = Region::new(vec![Box3::new([0, 0, 20], [40, 40, 40])]).expect("near");
+    let far = Region::new(vec![Box3::new([0, 0, 0], [40, 40, 20])]).expect("far");
+    let mut composite = |first: &Region, second: &Region| {
+        let a = r
+            .render_region(d, &f, first)
+            .expect("a")
+            .expect("on screen");
+        let b = r
+            .render_region(d, &f, second)
+            .expect("b")
+            .expect("on screen");
+        let layers = vec![
+            Layer {
+                image: a.image,
+                rect: a.rect,
+            },
+            Layer {
+                image: b.image,
+                rect: b.rect,
+            },
+        ];
+        c.composite(d, layers, (32, 32), CompositeMethod::Tree)
+            .expect("composite")
+            .0
+    };
+    let right = composite(&near, &far);
+    let wrong = composite(&far, &near);
+    let (one, _) = r.render(d, &f).expect("one");
+    assert_images_close("in-order", &right, &one.image, EXACT, 1e-5);
+    let (rmse, _) = wrong.compare(&one.image).expect("same size");
+    println!("swapped order: RMSE {rmse:.3e} against the right image");
+    assert!(
+        rmse > 1e-3,
+        "the swapped order gave the same image (RMSE {rmse:.3e})"
+    );
+    r.destroy(d).expect("destroy");
+    c.destroy(d);
+    g.assert_no_validation_messages();
+}
+
+#[test]
+fn a_node_off_screen_costs_no_composite_step() {
+    let v = procedural::demo(40);
+    let tf = tf_soft();
+    // Four slabs along x, one per node.
+    let mut tb = TreeBuilder::new();
+    let b = Box3::from_dims(v.dims);
+    let slab = |x0: u32, x1: u32| Box3::new([x0, 0, 0], [x1, 40, 40]);
+    let l0 = tb.leaf(slab(0, 10), 0, Vec::new());
+    let l1 = tb.leaf(slab(10, 20), 1, Vec::new());
+    let l2 = tb.leaf(slab(20, 30), 2, Vec::new());
+    let l3 = tb.leaf(slab(30, 40), 3, Vec::new());
+    let a = tb.inner(0, 10, l0, l1);
+    let c = tb.inner(0, 30, l2, l3);
+    let root = tb.inner(0, 20, a, c);
+    let tree = tb.finish(b, root, "slabs".into()).expect("tree");
+    // A narrow view down −z of the high-x edge: the low slabs are off screen.
+    let camera = Camera {
+        eye: Vec3::new(16.0, 0.0, 80.0),
+        target: Vec3::new(16.0, 0.0, 0.0),
+        up: Vec3::Y,
+        projection: Projection::Perspective { fovy_deg: 8.0 },
+    };
+    let frames = [Frame {
+        camera,
+        tf: &tf,
+        settings: settings(true, 1.0),
+        width: 32,
+        height: 32,
+    }];
+    let images = check("off-screen", &v, &tree, &frames, 4);
+    assert!(images[0] < 4, "every slab composited: {images:?}");
+    assert!(images[0] >= 1, "{images:?}");
+}

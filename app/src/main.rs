@@ -7,6 +7,7 @@ mod mosaic;
 mod partition;
 mod prep;
 mod render;
+mod render_nodes;
 mod report;
 mod trace;
 

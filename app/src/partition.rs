@@ -145,19 +145,10 @@ fn evaluate(
         spacing: args.spacing.unwrap_or(input.store.manifest.brick_size),
         cost,
     };
-    let p: Box<dyn Partitioner> = match method {
-        "moving-walls" => Box::new(walls),
-        "grid" => Box::new(Grid { three_d: false }),
-        "grid-3d" => Box::new(Grid { three_d: true }),
-        "kd" => Box::new(KdTree),
-        "slab-kd" => Box::new(SlabKd),
-        other => bail!(
-            "unknown --method `{other}` (grid, grid-3d, kd, slab-kd, grouping, moving-walls, all)"
-        ),
-    };
     if method == "kd" && !nodes.is_power_of_two() {
         return Ok(None);
     }
+    let p = tree_partitioner(method, walls)?;
     let tree = p.partition(input, nodes)?;
     let seconds = t0.elapsed().as_secs_f64();
     let mut file = None;
@@ -178,6 +169,24 @@ fn evaluate(
         extra: serde_json::json!({}),
         tree: Some(tree),
     }))
+}
+
+/// The tree partitioner called `method` (`walls` is short for
+/// `moving-walls`, configured by `walls`).
+pub fn tree_partitioner(method: &str, walls: MovingWalls) -> Result<Box<dyn Partitioner>> {
+    Ok(match method {
+        "moving-walls" | "walls" => Box::new(walls),
+        "grid" => Box::new(Grid { three_d: false }),
+        "grid-3d" => Box::new(Grid { three_d: true }),
+        "kd" => Box::new(KdTree),
+        "slab-kd" => Box::new(SlabKd),
+        "grouping" => bail!(
+            "brick grouping makes cells per view octant, not a flex-block tree; use it with `flexblock partition`"
+        ),
+        other => bail!(
+            "unknown --method `{other}` (grid, grid-3d, kd, slab-kd, grouping, moving-walls, all)"
+        ),
+    })
 }
 
 /// Brick grouping with two network tiers, for the octant (+, +, +).

@@ -187,9 +187,39 @@ pub struct RenderArgs {
     #[arg(long, value_name = "NAME")]
     pub device: Option<String>,
 
+    /// Render with N render nodes (ALGORITHMS.md §13): the store is
+    /// partitioned by --method, each node renders the cells it is given
+    /// with its own pool (--device-memory and --memory are split evenly),
+    /// and the node images are composited on the GPU in visibility order.
+    /// On one device the nodes run one after another: the parallel frame
+    /// time printed is computed from their measured GPU times.
+    #[arg(long, value_name = "N")]
+    pub nodes: Option<usize>,
+
+    /// Partitioner for --nodes: kd (N a power of two), slab-kd, grid,
+    /// grid-3d, or walls (moving walls; needs a store).
+    #[arg(long, value_name = "METHOD", default_value = "slab-kd")]
+    pub method: String,
+
+    /// Render the nodes of a partition file written by `flexblock
+    /// partition` (a flex-block tree) instead of partitioning with --method.
+    #[arg(long, value_name = "FILE.json")]
+    pub partition: Option<PathBuf>,
+
+    /// How node images are combined on the GPU: `chain` folds them front to
+    /// back (one step per image), `tree` pairwise (⌈log2 n⌉ levels).
+    #[arg(long, value_enum, default_value_t = CompositeArg::Chain)]
+    pub composite: CompositeArg,
+
     /// Print a machine-readable summary on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum CompositeArg {
+    Chain,
+    Tree,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -313,8 +343,19 @@ fn brick_source(args: &RenderArgs) -> Result<Arc<dyn BrickSource>> {
     )?))
 }
 
-/// Runs `flexblock render`.
-pub fn run(args: &RenderArgs) -> Result<()> {
+/// What every render sets up before its first frame.
+pub(crate) struct Setup {
+    pub output: PathBuf,
+    pub source: Arc<dyn BrickSource>,
+    pub geometry: VolumeGeometry,
+    pub tf: TransferFunction,
+    pub settings: RaycastSettings,
+    pub device: Device,
+    pub brick_options: BrickOptions,
+}
+
+/// Checks the arguments, opens the source and the device.
+fn setup(args: &RenderArgs) -> Result<Setup> {
     let output = checked_output(&args.output)?;
     if args.frames == 0 {
         bail!("--frames must be at least 1");
@@ -357,6 +398,33 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             ColourOpacityArg::Alpha => ColourOpacity::Alpha,
         },
     };
+    Ok(Setup {
+        output,
+        source,
+        geometry,
+        tf,
+        settings,
+        device,
+        brick_options,
+    })
+}
+
+/// Runs `flexblock render`.
+pub fn run(args: &RenderArgs) -> Result<()> {
+    let setup = setup(args)?;
+    if args.nodes.is_some() || args.partition.is_some() {
+        return crate::render_nodes::run(args, setup);
+    }
+    let Setup {
+        output,
+        source,
+        geometry,
+        tf,
+        settings,
+        device,
+        brick_options,
+    } = setup;
+    let layout = *source.layout();
     let mut renderer = BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
     let mut last = None;
     for i in 0..args.frames {
@@ -432,7 +500,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
 
 /// One line per frame: JSON on stdout with `--json`, else a short summary
 /// on stderr when there are several frames.
-fn report_frame(args: &RenderArgs, i: u32, frame: &Frame<'_>, s: &FrameStats, device: &Device) {
+pub(crate) fn report_frame(
+    args: &RenderArgs,
+    i: u32,
+    frame: &Frame<'_>,
+    s: &FrameStats,
+    device: &Device,
+) {
     if args.json {
         let line = serde_json::json!({
             "frame": i,
@@ -509,7 +583,7 @@ fn transfer_function(args: &RenderArgs, range: Option<(f32, f32)>) -> Result<Tra
 }
 
 /// The camera of frame `i`, orbited by `extra_deg` of azimuth.
-fn camera(args: &RenderArgs, geometry: &VolumeGeometry, extra_deg: f32) -> Camera {
+pub(crate) fn camera(args: &RenderArgs, geometry: &VolumeGeometry, extra_deg: f32) -> Camera {
     let diag = geometry.diagonal();
     let projection = match args.projection {
         ProjectionArg::Perspective => Projection::Perspective { fovy_deg: args.fov },

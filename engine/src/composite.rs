@@ -52,7 +52,7 @@ pub struct Layer {
 }
 
 /// What one composite cost.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct CompositeStats {
     /// Compute steps recorded (0 for no image, as for one image by tree).
     pub steps: usize,

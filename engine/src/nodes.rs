@@ -27,7 +27,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// One node's share of a frame.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct NodeStats {
     /// Images it produced (runs on screen).
     pub images: usize,
@@ -45,7 +45,7 @@ pub struct NodeStats {
 }
 
 /// What a frame over render nodes cost.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct NodeFrameStats {
     pub nodes: Vec<NodeStats>,
     /// Images composited.

@@ -1,0 +1,205 @@
+//! `flexblock render --nodes N`: partition the store on the spot (or read
+//! a partition file), render every node's cells with its own pool and
+//! composite the node images on the GPU; print each node's measured GPU
+//! time, the compositing time, the serial frame time (measured, one device)
+//! and the parallel frame time (computed: slowest node + compositing
+//! critical path).
+
+use crate::render::{camera, CompositeArg, RenderArgs, Setup};
+use anyhow::{bail, Context, Result};
+use flexblock_engine::{CompositeMethod, Frame, NodeFrameStats, NodeRenderer};
+use flexblock_partition::partitioners::{
+    CostModel, FlexBlockTree, MovingWalls, PartitionInput, TREE_FORMAT,
+};
+use flexblock_partition::store::Store;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The partition to render: a file, or `--method` over the store.
+fn tree(args: &RenderArgs) -> Result<FlexBlockTree> {
+    if let Some(file) = &args.partition {
+        let text =
+            std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+        if !text.contains(TREE_FORMAT) {
+            bail!(
+                "{}: not a flex-block tree (brick-grouping files hold cells per view octant and cannot be rendered by nodes yet)",
+                file.display()
+            );
+        }
+        let t = FlexBlockTree::from_json(&text, &file.display().to_string())?;
+        if let Some(n) = args.nodes {
+            let have = t
+                .cells
+                .iter()
+                .map(|c| c.node as usize + 1)
+                .max()
+                .unwrap_or(0);
+            if have != n {
+                bail!(
+                    "{}: the partition has {have} render nodes, --nodes says {n}",
+                    file.display()
+                );
+            }
+        }
+        return Ok(t);
+    }
+    let nodes = args.nodes.unwrap_or(1);
+    let dir = store_dir(args)?;
+    let store = Store::open(dir).with_context(|| format!("opening store {}", dir.display()))?;
+    let input = PartitionInput::from_store(&store)?;
+    let method = args.method.trim().to_ascii_lowercase();
+    if method == "kd" && !nodes.is_power_of_two() {
+        bail!("--method kd needs a power-of-two --nodes, got {nodes} (slab-kd takes any)");
+    }
+    let walls = MovingWalls {
+        stages: 8,
+        spacing: store.manifest.brick_size,
+        cost: CostModel::default(),
+    };
+    let p = crate::partition::tree_partitioner(&method, walls)?;
+    let t0 = Instant::now();
+    let tree = p.partition(&input, nodes)?;
+    eprintln!(
+        "partitioned by {method} for {nodes} nodes in {:.3} s: {} cells",
+        t0.elapsed().as_secs_f64(),
+        tree.cells.len()
+    );
+    Ok(tree)
+}
+
+fn store_dir(args: &RenderArgs) -> Result<&Path> {
+    if let Some(s) = &args.store {
+        return Ok(s);
+    }
+    match &args.input.input {
+        Some(p) if p.join("manifest.json").is_file() => Ok(p),
+        _ => bail!(
+            "--nodes with --method partitions a store: pass --store STORE (from `flexblock prep`), or --partition FILE"
+        ),
+    }
+}
+
+/// Runs a render over nodes.
+pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
+    let Setup {
+        output,
+        source,
+        geometry,
+        tf,
+        settings,
+        device,
+        brick_options,
+    } = setup;
+    let tree = tree(args)?;
+    let method = match args.composite {
+        CompositeArg::Chain => CompositeMethod::Chain,
+        CompositeArg::Tree => CompositeMethod::Tree,
+    };
+    let made_by = tree.made_by.clone();
+    let mut nodes = NodeRenderer::new(
+        &device,
+        Arc::clone(&source),
+        geometry,
+        brick_options,
+        tree,
+        method,
+    )?;
+    let mut last = None;
+    for i in 0..args.frames {
+        let frame = Frame {
+            camera: camera(args, &geometry, i as f32 * args.orbit_deg),
+            tf: &tf,
+            settings,
+            width: args.size.0,
+            height: args.size.1,
+        };
+        let (rendered, stats) = match nodes.render(&device, &frame) {
+            Ok(r) => r,
+            Err(e) => {
+                let _ = nodes.destroy(&device);
+                return Err(e.into());
+            }
+        };
+        if args.json {
+            let line =
+                serde_json::json!({"frame": i, "camera": frame.camera.describe(), "stats": stats});
+            crate::emit(&line.to_string());
+        } else if args.frames > 1 {
+            eprintln!(
+                "frame {i:>3}: {:>8.2} ms, serial GPU {:>8.2} ms, parallel GPU {:>8.2} ms (computed), {} images",
+                stats.frame_ms, stats.serial_gpu_ms, stats.parallel_gpu_ms, stats.images
+            );
+        }
+        last = Some((rendered, stats));
+    }
+    let count = nodes.node_count();
+    nodes.destroy(&device)?;
+    let Some((mut rendered, stats)) = last else {
+        bail!("no frame rendered");
+    };
+    rendered.image.metadata.set("volume", source.describe());
+    let png = rendered
+        .image
+        .save(&output, args.background.to_array())
+        .with_context(|| format!("writing {}", output.display()))?;
+    let msgs = device.validation_messages();
+    if args.json {
+        let summary = serde_json::json!({
+            "output": output, "png": png, "nodes": count, "partition": made_by,
+            "composite": format!("{method:?}").to_lowercase(),
+            "device": device.info().name, "validation_messages": msgs.len(),
+            "serial_gpu_ms": stats.serial_gpu_ms,
+            "parallel_gpu_ms_computed": stats.parallel_gpu_ms,
+            "last_frame": stats,
+        });
+        crate::emit(&serde_json::to_string(&summary)?);
+        return Ok(());
+    }
+    print_table(&stats, method);
+    eprintln!(
+        "wrote {} and {} ({}x{}, {count} nodes by {made_by}, on {})",
+        output.display(),
+        png.display(),
+        args.size.0,
+        args.size.1,
+        device.info().name
+    );
+    Ok(())
+}
+
+fn print_table(s: &NodeFrameStats, method: CompositeMethod) {
+    eprintln!(
+        "{:>5} {:>6} {:>7} {:>7} {:>9} {:>10} {:>12} {:>10}",
+        "node", "cells", "images", "passes", "uploaded", "MiB", "samples", "GPU ms"
+    );
+    for (i, n) in s.nodes.iter().enumerate() {
+        eprintln!(
+            "{i:>5} {:>6} {:>7} {:>7} {:>9} {:>10.1} {:>12} {:>10.2}",
+            n.cells,
+            n.images,
+            n.passes,
+            n.uploaded,
+            n.bytes_uploaded as f64 / 1048576.0,
+            n.samples,
+            n.gpu_ms
+        );
+    }
+    let c = &s.composite;
+    eprintln!(
+        "composite ({}): {} images, {} steps over {} pixels, GPU {:.3} ms, critical path {:.3} ms (computed)",
+        format!("{method:?}").to_lowercase(),
+        s.images,
+        c.steps,
+        c.pixels,
+        c.gpu_ms.unwrap_or(0.0),
+        c.critical_ms.unwrap_or(0.0)
+    );
+    eprintln!(
+        "frame: serial GPU {:.2} ms (measured, nodes one after another), parallel GPU {:.2} ms (computed: slowest node + composite critical path), host {:.1} ms; duplicated bytes {:.1} MiB",
+        s.serial_gpu_ms,
+        s.parallel_gpu_ms,
+        s.frame_ms,
+        s.duplicated_bytes as f64 / 1048576.0
+    );
+}

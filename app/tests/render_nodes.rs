@@ -1,0 +1,151 @@
+//! `flexblock render --nodes` end to end: every tree method at the node
+//! counts it supports writes the EXR of the one-node render (early
+//! termination off, budgets forcing multipass), by chain and by tree
+//! compositing, and from a partition file; methods and files that cannot
+//! be rendered are clear errors.
+
+mod common;
+
+use common::{flexblock, stderr};
+use flexblock_raytrace::Image;
+use std::path::{Path, PathBuf};
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf8")
+}
+
+fn demo_store(dir: &Path) -> PathBuf {
+    let store = dir.join("demo.store");
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "48",
+        "--brick",
+        "16",
+        "--nonzero",
+        "--out",
+        s(&store),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    store
+}
+
+fn render(store: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "render",
+        "--store",
+        s(store),
+        "--ert",
+        "1",
+        "--size",
+        "40x36",
+        "--shading",
+        "--gradient",
+        "exact",
+        "--azimuth",
+        "37",
+        "--elevation",
+        "-25",
+        "-o",
+        s(out),
+    ];
+    args.extend_from_slice(extra);
+    flexblock(&args)
+}
+
+fn rmse(a: &Path, b: &Path) -> f64 {
+    let a = Image::read_exr(a).expect("read");
+    let b = Image::read_exr(b).expect("read");
+    a.compare(&b).expect("same size").0
+}
+
+#[test]
+fn every_tree_method_writes_the_one_node_image() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let one = dir.path().join("one.exr");
+    let o = render(&store, &one, &["--device-memory", "64K"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for (method, n) in [
+        ("walls", "8"),
+        ("grid", "3"),
+        ("grid-3d", "8"),
+        ("kd", "4"),
+        ("slab-kd", "5"),
+    ] {
+        for composite in ["chain", "tree"] {
+            let out = dir.path().join(format!("{method}-{n}-{composite}.exr"));
+            let o = render(
+                &store,
+                &out,
+                &[
+                    "--nodes",
+                    n,
+                    "--method",
+                    method,
+                    "--composite",
+                    composite,
+                    "--device-memory",
+                    "512K",
+                ],
+            );
+            let err = stderr(&o);
+            assert!(o.status.success(), "{method} {n}: {err}");
+            assert!(
+                err.contains("GPU ms") && err.contains("composite ("),
+                "{err}"
+            );
+            assert!(
+                err.contains("parallel GPU") && err.contains("computed"),
+                "{err}"
+            );
+            let e = rmse(&out, &one);
+            println!("{method} N={n} {composite}: RMSE {e:.3e}");
+            assert!(e < 1e-6, "{method} N={n} {composite}: RMSE {e:.3e}");
+        }
+    }
+}
+
+#[test]
+fn a_partition_file_renders_and_bad_partitions_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let parts = dir.path().join("parts");
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--nodes",
+        "4",
+        "--method",
+        "slab-kd,grouping",
+        "--out",
+        s(&parts),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let one = dir.path().join("one.exr");
+    assert!(render(&store, &one, &[]).status.success());
+    let file = parts.join("slab-kd-4.json");
+    let out = dir.path().join("file.exr");
+    let o = render(&store, &out, &["--partition", s(&file)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(rmse(&out, &one) < 1e-6);
+    // Wrong node count, a grouping file, kd at 3 nodes, grouping by method.
+    let o = render(&store, &out, &["--partition", s(&file), "--nodes", "3"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("slab-kd-4.json") && stderr(&o).contains("--nodes"),
+        "{}",
+        stderr(&o)
+    );
+    let g = parts.join("grouping-4.json");
+    let o = render(&store, &out, &["--partition", s(&g)]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("grouping-4.json"), "{}", stderr(&o));
+    let o = render(&store, &out, &["--nodes", "3", "--method", "kd"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("power-of-two"), "{}", stderr(&o));
+    let o = render(&store, &out, &["--nodes", "2", "--method", "grouping"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("grouping"), "{}", stderr(&o));
+}

@@ -8,7 +8,9 @@ use flexblock_partition::partitioners::{
     stats, Composite, CostModel, FlexBlockTree, Grid, GroupedPartition, GroupingParams, KdTree,
     PartitionInput, PartitionStats, Partitioner, SlabKd,
 };
-use flexblock_partition::store::Store;
+use flexblock_partition::partitioners::{CostProfile, Predictor};
+use flexblock_partition::store::{Store, StoreBricks};
+use flexblock_partition::BrickSource;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -81,6 +83,54 @@ pub struct PartitionArgs {
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
 
+    /// Moving walls: exactly one cell per node (the cost model may
+    /// otherwise prefer fewer, larger cells than nodes).
+    #[arg(long)]
+    pub one_cell_per_node: bool,
+
+    /// A cost profile from `--calibrate`: moving walls balances its work
+    /// (under --tf) instead of brick counts, and every partition's
+    /// predicted frame time comes from it (without one: the constants
+    /// above).
+    #[arg(long, value_name = "FILE.json")]
+    pub profile: Option<PathBuf>,
+
+    /// Calibrate the cost model: render --views orbit views of the store
+    /// over a 3D grid of --calibrate-nodes nodes (cells of widely different work), fit render time per node image
+    /// against three predictors of work (tiles, non-empty voxels, samples
+    /// under --tf) on half the views, score them on the other half, keep
+    /// the best, and write the profile to --profile (default
+    /// STORE/cost-profile.json).
+    #[arg(long)]
+    pub calibrate: bool,
+
+    /// Nodes of the calibration partition.
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    pub calibrate_nodes: usize,
+
+    /// Also render every tree partition on the held-out views and report
+    /// its measured parallel frame time (computed from per-node GPU times
+    /// on this one device) beside the prediction.
+    #[arg(long)]
+    pub measure: bool,
+
+    /// Transfer-function preset (over the store's value range) for work
+    /// under the TF, calibration and measurement.
+    #[arg(long, value_name = "PRESET", default_value = "default")]
+    pub tf: String,
+
+    /// Views for calibration and measurement (even: fit; odd: held out).
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    pub views: usize,
+
+    /// Image size for calibration and measurement.
+    #[arg(long, value_name = "WxH", default_value = "256x256", value_parser = crate::render::size_parser)]
+    pub size: (u32, u32),
+
+    /// Device memory for all nodes' pools together (default: half the heap).
+    #[arg(long, value_name = "SIZE", value_parser = crate::prep::size_parser)]
+    pub device_memory: Option<u64>,
+
     /// Print the table as a JSON array on stdout.
     #[arg(long)]
     pub json: bool,
@@ -98,10 +148,13 @@ struct Evaluated {
 /// Runs `method` for `nodes` nodes; writes its file into `out` when given
 /// (checking it loads back identically). `None`: the method does not apply
 /// (the kd baseline at a node count that is not a power of two).
+#[allow(clippy::too_many_arguments, reason = "one method's evaluation")]
 fn evaluate(
     method: &str,
     nodes: usize,
     input: &PartitionInput<'_>,
+    weighted: &PartitionInput<'_>,
+    walls_cost: Option<CostModel>,
     args: &PartitionArgs,
     cost: CostModel,
     out: Option<&std::path::Path>,
@@ -143,13 +196,23 @@ fn evaluate(
     let walls = MovingWalls {
         stages: args.stages,
         spacing: args.spacing.unwrap_or(input.store.manifest.brick_size),
-        cost,
+        cost: walls_cost.unwrap_or(cost),
+        one_cell_per_node: args.one_cell_per_node,
     };
     if method == "kd" && !nodes.is_power_of_two() {
         return Ok(None);
     }
     let p = tree_partitioner(method, walls)?;
-    let tree = p.partition(input, nodes)?;
+    // Moving walls balances work under a profile; the others their own
+    // measures (voxels by slab projections, or the grid).
+    let tree = p.partition(
+        if walls_cost.is_some() {
+            weighted
+        } else {
+            input
+        },
+        nodes,
+    )?;
     let seconds = t0.elapsed().as_secs_f64();
     let mut file = None;
     if let Some(dir) = out {
@@ -237,6 +300,50 @@ fn two_tier(
 pub fn run(args: &PartitionArgs) -> Result<()> {
     let store = Store::open(&args.store)?;
     let input = PartitionInput::from_store(&store)?;
+    if args.calibrate {
+        return calibrate(args, &store, &input);
+    }
+    let profile = args
+        .profile
+        .as_ref()
+        .map(|p| CostProfile::load(p))
+        .transpose()?;
+    // Work per base brick under the TF: the profile's predictor, or
+    // samples under the TF when there is none (reported, not balanced).
+    let source = StoreBricks::open(&args.store)
+        .with_context(|| format!("opening store {}", args.store.display()))?;
+    let layout = *source.layout();
+    let geometry = flexblock_raytrace::VolumeGeometry::centered(layout.dims, layout.spacing);
+    let (lo, hi) = source
+        .ranges()
+        .value_range()
+        .filter(|(a, b)| a < b)
+        .unwrap_or((0.0, 1.0));
+    let tf = flexblock_raytrace::TransferFunction::preset(&args.tf, lo, hi)?;
+    let s = flexblock_raytrace::RaycastSettings::for_spacing(geometry.min_spacing());
+    let predictor = profile
+        .as_ref()
+        .map_or(Predictor::Samples, |p| p.best.predictor);
+    let work = flexblock_engine::cost::brick_work(
+        &source,
+        &store.manifest.bricks,
+        predictor,
+        &tf,
+        0.5 * geometry.min_spacing() / s.step_ref,
+    );
+    let weighted = PartitionInput::from_store(&store)?.with_work(work)?;
+    let walls_cost = profile.as_ref().map(CostProfile::cost_model);
+    let bench = if args.measure {
+        Some(crate::calibrate::Bench::open(
+            &args.store,
+            &args.tf,
+            args.size,
+            args.views,
+            args.device_memory,
+        )?)
+    } else {
+        None
+    };
     let out = args
         .out
         .clone()
@@ -269,11 +376,22 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             Composite::Sum
         },
         capacity: args.capacity.unwrap_or(usize::MAX),
+        unit: flexblock_partition::partitioners::LoadUnit::Bricks,
     };
     let mut rows = Vec::new();
     let mut trees = Vec::new();
     for m in &methods {
-        let Some(e) = evaluate(m, args.nodes, &input, args, cost, Some(&out))? else {
+        let Some(e) = evaluate(
+            m,
+            args.nodes,
+            &input,
+            &weighted,
+            walls_cost,
+            args,
+            cost,
+            Some(&out),
+        )?
+        else {
             eprintln!(
                 "{m}: skipped, {} is not a power of two (slab-kd takes any)",
                 args.nodes
@@ -290,6 +408,40 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         if let (Some(r), Some(x)) = (row.as_object_mut(), e.extra.as_object()) {
             r.extend(x.clone());
         }
+        if let (Some(t), Some(r)) = (&e.tree, row.as_object_mut()) {
+            let w = weighted.node_work(t, args.nodes);
+            let mean = w.iter().sum::<u64>() as f64 / args.nodes as f64;
+            let max = w.iter().copied().max().unwrap_or(0) as f64;
+            let predicted = match &profile {
+                Some(p) => p.predict_ms(t, &weighted, args.nodes),
+                None => crate::calibrate::predict_wave1(
+                    t,
+                    &input,
+                    args.nodes,
+                    args.render,
+                    args.network,
+                ),
+            };
+            r.insert(
+                "max_over_mean_work".into(),
+                serde_json::json!(if mean > 0.0 { max / mean } else { 0.0 }),
+            );
+            r.insert("work_unit".into(), serde_json::json!(predictor));
+            r.insert("predicted_ms".into(), serde_json::json!(predicted));
+            r.insert(
+                "predicted_by".into(),
+                serde_json::json!(if profile.is_some() {
+                    "profile"
+                } else {
+                    "wave-1 constants"
+                }),
+            );
+            if let Some(b) = &bench {
+                let (par, ser) = crate::calibrate::measure(b, t)?;
+                r.insert("measured_parallel_ms".into(), serde_json::json!(par));
+                r.insert("measured_serial_ms".into(), serde_json::json!(ser));
+            }
+        }
         rows.push(row);
         if let Some(t) = e.tree {
             trees.push((m.clone(), t));
@@ -301,14 +453,25 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         for m in &methods {
             let mut pts = Vec::new();
             for n in [4usize, 8, 16, 32, 64] {
-                if let Some(e) = evaluate(m, n, &input, args, cost, None)? {
-                    pts.push((n, e.stats.max_bytes));
+                match evaluate(m, n, &input, &weighted, walls_cost, args, cost, None) {
+                    Ok(Some(e)) => pts.push((n, e.stats.max_bytes)),
+                    Ok(None) => {}
+                    // Exactly N cells may not exist in the cut family.
+                    Err(e) if args.one_cell_per_node => eprintln!("{m} at {n} nodes: {e}"),
+                    Err(e) => return Err(e),
                 }
             }
             series.push((m.clone(), pts));
         }
         let title = format!("max data per node: {}", args.store.display());
         crate::report::plot_max_data(&series, dir, &title)?;
+        if bench.is_some() {
+            crate::report::plot_predicted(
+                &rows,
+                dir,
+                &format!("predicted vs measured, {} nodes", args.nodes),
+            )?;
+        }
         for (m, t) in &trees {
             crate::report::draw_cuts(&input, t, m, dir)?;
         }
@@ -356,4 +519,53 @@ fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
     let tmp = path.with_extension("json.tmp");
     std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+}
+
+/// `--calibrate`: fit the profile from renders of a 3D grid partition.
+fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) -> Result<()> {
+    let bench = crate::calibrate::Bench::open(
+        &args.store,
+        &args.tf,
+        args.size,
+        args.views,
+        args.device_memory,
+    )?;
+    // A regular grid: its cells' work differs widely (what a fit needs).
+    let tree = Grid { three_d: true }.partition(input, args.calibrate_nodes)?;
+    let t0 = Instant::now();
+    let profile = crate::calibrate::calibrate(&bench, store, &tree)?;
+    let path = args
+        .profile
+        .clone()
+        .unwrap_or_else(|| args.store.join("cost-profile.json"));
+    profile.save(&path)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&profile)?);
+    } else {
+        eprintln!(
+            "{:<9} {:>14} {:>14} {:>10} {:>10}",
+            "predictor", "ms per image", "ms per unit", "fit err", "held out"
+        );
+        for f in &profile.fits {
+            eprintln!(
+                "{:<9} {:>14.4} {:>14.3e} {:>9.1}% {:>9.1}%",
+                format!("{:?}", f.predictor).to_lowercase(),
+                f.per_image_ms,
+                f.per_unit_ms,
+                100.0 * f.fit_error,
+                100.0 * f.held_out_error
+            );
+        }
+        eprintln!(
+            "kept {:?}; composite {:.3e} ms per pixel; {} views fitted, {} held out; {:.1} s on {}",
+            profile.best.predictor,
+            profile.composite_ms_per_pixel,
+            profile.fit_views,
+            profile.held_out_views,
+            t0.elapsed().as_secs_f64(),
+            profile.device
+        );
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
 }

@@ -201,6 +201,10 @@ pub struct RenderArgs {
     #[arg(long, value_name = "METHOD", default_value = "slab-kd")]
     pub method: String,
 
+    /// With --method walls: exactly one cell per node.
+    #[arg(long)]
+    pub one_cell_per_node: bool,
+
     /// Render the nodes of a partition file written by `flexblock
     /// partition` (a flex-block tree) instead of partitioning with --method.
     #[arg(long, value_name = "FILE.json")]

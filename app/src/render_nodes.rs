@@ -56,6 +56,7 @@ fn tree(args: &RenderArgs) -> Result<FlexBlockTree> {
         stages: 8,
         spacing: store.manifest.brick_size,
         cost: CostModel::default(),
+        one_cell_per_node: args.one_cell_per_node,
     };
     let p = crate::partition::tree_partitioner(&method, walls)?;
     let t0 = Instant::now();

@@ -168,3 +168,31 @@ pub fn draw_cuts(
     img.save(&path)
         .with_context(|| format!("writing {}", path.display()))
 }
+
+/// Writes `predicted-vs-measured.png`: each method's predicted frame time
+/// against its measured parallel frame time (rows of `partition --json`
+/// with both), and the line where they agree.
+pub fn plot_predicted(rows: &[serde_json::Value], out: &Path, title: &str) -> Result<()> {
+    let pts: Vec<(String, f64, f64)> = rows
+        .iter()
+        .filter_map(|r| {
+            Some((
+                r["method"].as_str()?.to_string(),
+                r["predicted_ms"].as_f64()?,
+                r["measured_parallel_ms"].as_f64()?,
+            ))
+        })
+        .collect();
+    let hi = pts.iter().map(|p| p.1.max(p.2)).fold(1e-3, f64::max) * 1.1;
+    let mut lines: Vec<Line> = vec![("predicted = measured".into(), vec![(0.0, 0.0), (hi, hi)])];
+    lines.extend(pts.iter().map(|(m, p, q)| (m.clone(), vec![(*p, *q)])));
+    let plot = Plot {
+        title,
+        x_desc: "predicted frame time (ms)",
+        y_desc: "measured parallel frame time (ms, computed from node times)",
+        x: (0.0, hi),
+        y: (0.0, hi),
+        log: (false, false),
+    };
+    plot_lines(&plot, &lines, &out.join("predicted-vs-measured.png"))
+}

@@ -101,6 +101,7 @@ fn compare(input: &PartitionInput<'_>, label: &str) -> Vec<Value> {
             stages: 16,
             spacing: 16,
             cost,
+            one_cell_per_node: false,
         }),
     ];
     for nodes in [8usize, 16, 32, 64] {
@@ -201,6 +202,7 @@ fn main() {
                 stages: g,
                 spacing: w,
                 cost,
+                one_cell_per_node: false,
             }
             .partition(&ui, 8)
             .expect("walls");

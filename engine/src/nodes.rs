@@ -62,8 +62,20 @@ pub struct NodeFrameStats {
     /// Bytes of data tiles that more than one node uploads (each extra
     /// node counted), for the whole volume.
     pub duplicated_bytes: u64,
-    /// Per run in composite order: its node.
-    pub run_nodes: Vec<u32>,
+    /// Every image, in composite order.
+    pub runs: Vec<RunStats>,
+}
+
+/// One node image (a run of a node's cells) of a frame.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct RunStats {
+    pub node: u32,
+    /// The run's cells (tree cell indices), front to back.
+    pub cells: Vec<u32>,
+    /// GPU time of its passes, ms.
+    pub gpu_ms: f64,
+    /// Pixels of its screen rectangle.
+    pub pixels: u64,
 }
 
 /// Renders frames of one brick source over a partition's render nodes.
@@ -215,6 +227,11 @@ impl NodeRenderer {
         })
     }
 
+    /// The partition.
+    pub fn tree(&self) -> &FlexBlockTree {
+        &self.tree
+    }
+
     /// Renders `frame`: every node its runs, then the composite.
     pub fn render(
         &mut self,
@@ -223,12 +240,12 @@ impl NodeRenderer {
     ) -> Result<(Rendered, NodeFrameStats)> {
         let start = Instant::now();
         let order = self.order(frame)?;
-        let mut runs: Vec<(u32, Vec<Box3>)> = Vec::new();
+        let mut runs: Vec<(u32, Vec<u32>)> = Vec::new();
         for &c in &order {
-            let cell = &self.tree.cells[c as usize];
+            let node = self.tree.cells[c as usize].node;
             match runs.last_mut() {
-                Some((n, boxes)) if *n == cell.node => boxes.push(cell.bounds),
-                _ => runs.push((cell.node, vec![cell.bounds])),
+                Some((n, cells)) if *n == node => cells.push(c),
+                _ => runs.push((node, vec![c])),
             }
         }
         let mut stats = NodeFrameStats {
@@ -242,7 +259,11 @@ impl NodeRenderer {
         let mut layers: Vec<Layer> = Vec::with_capacity(runs.len());
         let mut samples = 0u64;
         let rendered = (|| -> Result<()> {
-            for (node, boxes) in runs {
+            for (node, cells) in runs {
+                let boxes = cells
+                    .iter()
+                    .map(|&c| self.tree.cells[c as usize].bounds)
+                    .collect();
                 let region = Region::new(boxes)?;
                 let t = Instant::now();
                 let r = self.renderers[node as usize].render_region(device, frame, &region)?;
@@ -251,7 +272,13 @@ impl NodeRenderer {
                 let Some(img) = r else { continue };
                 add(s, &img.stats);
                 samples += img.stats.samples;
-                stats.run_nodes.push(node);
+                stats.runs.push(RunStats {
+                    node,
+                    cells,
+                    gpu_ms: img.stats.gpu_ms.unwrap_or(0.0),
+                    pixels: u64::from(img.rect[2] - img.rect[0])
+                        * u64::from(img.rect[3] - img.rect[1]),
+                });
                 layers.push(Layer {
                     image: img.image,
                     rect: img.rect,

@@ -14,6 +14,19 @@ pub enum Composite {
     Max,
 }
 
+/// What a DP's load counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LoadUnit {
+    /// Base bricks (the original): `R` is time per brick, and a cell of `b`
+    /// bricks composites `b − 1` of them locally.
+    #[default]
+    Bricks,
+    /// Calibrated work ([`crate::partitioners::CostProfile`]): `R` is time
+    /// per unit of work; the composite terms count images, so a cell (one
+    /// image) adds no local term.
+    Work,
+}
+
 /// Cost parameters. The original's values are the [`Default`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CostModel {
@@ -24,8 +37,10 @@ pub struct CostModel {
     /// Network time per inter-node image `X`, seconds.
     pub network: f64,
     pub combine: Composite,
-    /// Most bricks a node can hold.
+    /// Most bricks a node can hold (in the load unit).
     pub capacity: usize,
+    #[serde(default)]
+    pub unit: LoadUnit,
 }
 
 impl Default for CostModel {
@@ -36,6 +51,7 @@ impl Default for CostModel {
             network: 0.0005,
             combine: Composite::Sum,
             capacity: usize::MAX,
+            unit: LoadUnit::Bricks,
         }
     }
 }
@@ -46,6 +62,9 @@ impl CostModel {
     /// [`Composite::Sum`], `Σ (n_k − 1) = B − p`, so only `p` and the
     /// largest cell matter — the fact the DP rests on.
     pub fn cost(&self, bricks: usize, cells: usize, largest: usize) -> f64 {
+        if self.unit == LoadUnit::Work {
+            return self.network * (cells as f64 - 1.0) + self.render * largest as f64;
+        }
         let p = cells as f64;
         let local = match self.combine {
             Composite::Sum => self.composite * (bricks as f64 - p),

@@ -14,6 +14,10 @@ pub struct PartitionInput<'a> {
     pub slabs: Vec<SlabProjection>,
     pub bricks: &'a [BaseBrick],
     pub store: &'a Store,
+    /// Work of each base brick in the load unit of the DPs (1 each: the
+    /// brick count; or calibrated work under a transfer function, see
+    /// [`super::CostProfile`]).
+    pub work: Vec<u64>,
 }
 
 impl<'a> PartitionInput<'a> {
@@ -31,7 +35,43 @@ impl<'a> PartitionInput<'a> {
             slabs: store.slabs()?,
             bricks: &m.bricks,
             store,
+            work: vec![1; m.bricks.len()],
         })
+    }
+
+    /// The same input with `work` per base brick (same order as `bricks`).
+    pub fn with_work(mut self, work: Vec<u64>) -> Result<Self> {
+        if work.len() != self.bricks.len() {
+            return Err(Error::Invalid(format!(
+                "{} work values for {} base bricks",
+                work.len(),
+                self.bricks.len()
+            )));
+        }
+        self.work = work;
+        Ok(self)
+    }
+
+    /// Work per node of `tree`: the work of every base brick whose tile
+    /// meets one of the node's cells (a tile cut by a face counts on
+    /// both sides, as it is uploaded and sampled on both).
+    pub fn node_work(&self, tree: &FlexBlockTree, nodes: usize) -> Vec<u64> {
+        let t = self.store.manifest.brick_size;
+        let mut out = vec![0u64; nodes];
+        for (n, w) in out.iter_mut().enumerate() {
+            for (b, &bw) in self.bricks.iter().zip(&self.work) {
+                let lo = b.tile.map(|v| v * t);
+                let tile = Box3::new(lo, std::array::from_fn(|a| lo[a] + t));
+                if tree
+                    .cells
+                    .iter()
+                    .any(|c| c.node as usize == n && !c.bounds.intersect(&tile).is_empty())
+                {
+                    *w += bw;
+                }
+            }
+        }
+        out
     }
 
     /// Flex-blocks of a cell: each base brick's tight box cut to the cell.

@@ -198,6 +198,7 @@ fn hard_cases_one_brick_one_slab_many_nodes_one_node() {
                 stages: 4,
                 spacing: 8,
                 cost: CostModel::default(),
+                one_cell_per_node: false,
             }),
         ];
         for nodes in [1usize, 4, 64] {

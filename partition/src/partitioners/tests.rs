@@ -56,7 +56,19 @@ fn brute_force(g: &BrickGraph, p: &GroupingParams) -> Option<f64> {
                 .map(|m| m.count_ones() as usize)
                 .max()
                 .unwrap_or(0);
-            let c = p.cost.cost(g.len(), cells, largest);
+            // The §7 cost from the cells themselves (not the DP's helper):
+            // X per extra cell, R for the largest, L per locally
+            // composited brick (summed, or the largest cell's).
+            let m = &p.cost;
+            let local = match m.combine {
+                Composite::Sum => masks
+                    .iter()
+                    .map(|c| c.count_ones() as f64 - 1.0)
+                    .sum::<f64>(),
+                Composite::Max => largest as f64 - 1.0,
+            };
+            let c =
+                m.network * (cells as f64 - 1.0) + m.render * largest as f64 + m.composite * local;
             best = Some(best.map_or(c, |x: f64| x.min(c)));
         }
     });
@@ -80,9 +92,15 @@ fn brute_force_two_tier(g: &BrickGraph, p: &TwoTierParams) -> Option<f64> {
             }
             let load = loads.iter().copied().max().unwrap_or(0);
             if load <= p.capacity {
-                let mut sorted = sizes.clone();
-                sorted.sort_unstable();
-                let c = p.cost(g.len(), &sorted, load);
+                // Two network tiers: the first N − 1 extra images at X1,
+                // the rest at X2; not the DP's cost helper.
+                let net = p.x1 * (cells.min(p.nodes) as f64 - 1.0).max(0.0)
+                    + p.x2 * cells.saturating_sub(p.nodes) as f64;
+                let local = match p.combine {
+                    Composite::Sum => sizes.iter().map(|&z| f64::from(z) - 1.0).sum::<f64>(),
+                    Composite::Max => f64::from(*sizes.iter().max().unwrap_or(&1)) - 1.0,
+                };
+                let c = net + p.render * load as f64 + p.composite * local;
                 best = Some(best.map_or(c, |x: f64| x.min(c)));
             }
             let mut d = 0;
@@ -210,6 +228,7 @@ fn random_instance(rng: &mut Rng, b: usize) -> (BrickGraph, GroupingParams) {
         } else {
             usize::MAX
         },
+        unit: LoadUnit::Bricks,
     };
     let p = GroupingParams {
         nodes: 1 + rng.below(5) as usize,

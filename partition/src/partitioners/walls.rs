@@ -28,6 +28,9 @@ pub struct MovingWalls {
     /// Candidate spacing in voxels (rounded up to whole tiles).
     pub spacing: u32,
     pub cost: CostModel,
+    /// Exactly one cell per node (otherwise at most one: the model may
+    /// prefer fewer cells than nodes).
+    pub one_cell_per_node: bool,
 }
 
 /// The loads of a cut family: tiles per (x-candidate interval, stage range).
@@ -65,8 +68,8 @@ impl Loads {
             d[2].div_ceil(tile) as usize,
         );
         let mut grid = vec![vec![0u64; tx]; tz];
-        for b in input.bricks {
-            grid[b.tile[2] as usize][b.tile[axis] as usize] += 1;
+        for (b, &w) in input.bricks.iter().zip(&input.work) {
+            grid[b.tile[2] as usize][b.tile[axis] as usize] += w;
         }
         let mut prefix = vec![vec![0u64; tx + 1]; tz + 1];
         for z in 0..tz {
@@ -84,7 +87,8 @@ impl Loads {
         })
     }
 
-    /// Load of the cell over x-candidates `a..b` and stages `i..=j`.
+    /// Load of the cell over x-candidates `a..b` and stages `i..=j`: the
+    /// work of the base bricks whose tiles it overlaps.
     pub fn load(&self, a: usize, b: usize, i: usize, j: usize) -> u64 {
         let t = self.tile;
         let (x0, x1) = ((self.xs[a] / t) as usize, self.xs[b].div_ceil(t) as usize);
@@ -127,15 +131,20 @@ pub(crate) fn cost_of(l: &Loads, w: &Walls, c: &CostModel) -> Option<f64> {
     }
     let r = loads.len() as f64;
     let max = *loads.iter().max()? as f64;
-    let local = match c.combine {
-        super::Composite::Sum => loads.iter().map(|&b| (b - 1) as f64).sum::<f64>(),
-        super::Composite::Max => max - 1.0,
+    let local = match (c.unit, c.combine) {
+        (super::LoadUnit::Work, _) => 0.0,
+        (_, super::Composite::Sum) => loads.iter().map(|&b| (b - 1) as f64).sum::<f64>(),
+        (_, super::Composite::Max) => max - 1.0,
     };
     Some(c.network * (r - 1.0) + c.render * max + c.composite * local)
 }
 
-/// The optimum within the cut family for at most `n` cells.
-pub(crate) fn solve(l: &Loads, n: usize, c: &CostModel) -> Option<Walls> {
+/// The optimum within the cut family for at most `n` cells (exactly `n`
+/// when `exact`). The bottleneck `β` runs over the distinct cell loads:
+/// feasibility is monotone in `β`, so the smallest feasible one is found by
+/// binary search; the total is not monotone, so from there the scan goes
+/// upward while `R·β` alone is below the best total.
+pub(crate) fn solve(l: &Loads, n: usize, c: &CostModel, exact: bool) -> Option<Walls> {
     let (g, k) = (l.stages(), l.candidates());
     let mut betas: Vec<u64> = Vec::new();
     for i in 0..g {
@@ -150,15 +159,26 @@ pub(crate) fn solve(l: &Loads, n: usize, c: &CostModel) -> Option<Walls> {
     betas.retain(|&b| b >= 1 && b as usize <= c.capacity);
     betas.sort_unstable();
     betas.dedup();
+    // Binary search for the first feasible β (the largest is feasible
+    // unless nothing is).
+    let (mut lo, mut hi) = (0usize, betas.len());
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        if solve_beta(l, n, c, betas[mid], exact).is_some() {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
     let mut best: Option<Walls> = None;
-    for &beta in &betas {
+    for &beta in &betas[lo..] {
         if best
             .as_ref()
             .is_some_and(|b| c.render * beta as f64 > b.cost)
         {
             break;
         }
-        if let Some(w) = solve_beta(l, n, c, beta) {
+        if let Some(w) = solve_beta(l, n, c, beta, exact) {
             if let Some(total) = cost_of(l, &w, c) {
                 if best.as_ref().is_none_or(|b| total < b.cost - 1e-15) {
                     best = Some(Walls { cost: total, ..w });
@@ -178,11 +198,11 @@ type SlabBest = Option<(f64, Vec<usize>)>;
     clippy::needless_range_loop,
     reason = "i, j index a triangular table of z-slabs"
 )]
-fn solve_beta(l: &Loads, n: usize, c: &CostModel, beta: u64) -> Option<Walls> {
+fn solve_beta(l: &Loads, n: usize, c: &CostModel, beta: u64, exact: bool) -> Option<Walls> {
     let (g, k) = (l.stages(), l.candidates());
     let add = |b: u64| {
         c.network
-            + if c.combine == super::Composite::Sum {
+            + if c.combine == super::Composite::Sum && c.unit == super::LoadUnit::Bricks {
                 c.composite * (b - 1) as f64
             } else {
                 0.0
@@ -250,7 +270,8 @@ fn solve_beta(l: &Loads, n: usize, c: &CostModel, beta: u64) -> Option<Walls> {
             }
         }
     }
-    let m = (1..=n).filter(|&m| best[0][m].is_some()).min_by(|&a, &b| {
+    let counts = if exact { n..=n } else { 1..=n };
+    let m = counts.filter(|&m| best[0][m].is_some()).min_by(|&a, &b| {
         best[0][a]
             .map(|x| x.0)
             .unwrap_or(f64::MAX)
@@ -280,9 +301,10 @@ impl super::Partitioner for MovingWalls {
             return Err(Error::Invalid("at least one render node is needed".into()));
         }
         let l = Loads::new(input, self.stages, self.spacing)?;
-        let w = solve(&l, nodes, &self.cost).ok_or_else(|| {
+        let w = solve(&l, nodes, &self.cost, self.one_cell_per_node).ok_or_else(|| {
             Error::Invalid(format!(
-                "moving walls: no partition into at most {nodes} cells fits a capacity of {} bricks (with G = {}, w = {})",
+                "moving walls: no partition into {} {nodes} cells fits a capacity of {} (with G = {}, w = {}; every cell needs data)",
+                if self.one_cell_per_node { "exactly" } else { "at most" },
                 self.cost.capacity, self.stages, self.spacing
             ))
         })?;
@@ -310,8 +332,15 @@ impl super::Partitioner for MovingWalls {
             bounds,
             root,
             format!(
-                "moving-walls G={} w={} for {nodes} nodes, cost {:.6}",
-                self.stages, self.spacing, w.cost
+                "moving-walls G={} w={}{} for {nodes} nodes, cost {:.6}",
+                self.stages,
+                self.spacing,
+                if self.one_cell_per_node {
+                    " one-cell-per-node"
+                } else {
+                    ""
+                },
+                w.cost
             ),
         )
     }

@@ -1,6 +1,6 @@
 //! Moving walls against brute force over the same cut family.
 
-use super::walls::{cost_of, solve, Loads, Walls};
+use super::walls::{cost_of, solve, Loads};
 use super::Partitioner;
 use super::*;
 use crate::prep::{prep, PrepParams, Segmentation};
@@ -43,38 +43,88 @@ fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
     Store::open(&out).expect("store")
 }
 
-/// Every z-slab decomposition and every x-cut subset per z-slab.
-fn brute_force(l: &Loads, n: usize, c: &CostModel) -> Option<f64> {
-    let (g, k) = (l.stages(), l.candidates());
+/// The cut family from its definition (ALGORITHMS.md §7), written here
+/// again: stage boundaries `zs` (slabs grouped as evenly as possible),
+/// x-candidates `xs` every `spacing` voxels rounded up to whole tiles.
+fn family(input: &PartitionInput<'_>, stages: usize, spacing: u32) -> (Vec<u32>, Vec<u32>, usize) {
+    let t = input.store.manifest.brick_size;
+    let d = input.dims;
+    let axis = if d[0] >= d[1] { 0 } else { 1 };
+    let mut bounds: Vec<u32> = input.slabs.iter().map(|s| s.z0).collect();
+    bounds.push(d[2]);
+    bounds.dedup();
+    let slabs = bounds.len() - 1;
+    let g = stages.clamp(1, slabs);
+    let zs = (0..=g).map(|i| bounds[i * slabs / g]).collect();
+    let step = spacing.div_ceil(t) * t;
+    let mut xs: Vec<u32> = (0..d[axis]).step_by(step as usize).collect();
+    xs.push(d[axis]);
+    (zs, xs, axis)
+}
+
+/// Every z-slab decomposition and every x-cut subset per z-slab; each
+/// cell's load is summed over the store's base bricks (their tiles'
+/// overlap with the cell's voxel box), and the cost is the model's formula
+/// — none of it from the DP's code.
+fn brute_force(
+    input: &PartitionInput<'_>,
+    (stages, spacing): (usize, u32),
+    n: usize,
+    c: &CostModel,
+    exact: bool,
+) -> Option<f64> {
+    let (zs, xs, axis) = family(input, stages, spacing);
+    let t = input.store.manifest.brick_size;
+    let load = |x0: u32, x1: u32, z0: u32, z1: u32| -> u64 {
+        input
+            .bricks
+            .iter()
+            .zip(&input.work)
+            .filter(|(b, _)| {
+                let (bx, bz) = (b.tile[axis] * t, b.tile[2] * t);
+                bx < x1 && x0 < bx + t && bz < z1 && z0 < bz + t
+            })
+            .map(|(_, &w)| w)
+            .sum()
+    };
+    let (g, k) = (zs.len() - 1, xs.len() - 1);
     let mut best: Option<f64> = None;
     for zmask in 0u32..(1 << (g - 1)) {
         let mut slabs = Vec::new();
         let mut start = 0;
         for s in 0..g {
             if s == g - 1 || zmask >> s & 1 == 1 {
-                slabs.push((start, s));
+                slabs.push((zs[start], zs[s + 1]));
                 start = s + 1;
             }
         }
-        // All x-cut subsets, one per slab: an odometer over 2^(k-1) each.
         let per = 1u32 << (k - 1);
         let mut choice = vec![0u32; slabs.len()];
         loop {
-            let walls = Walls {
-                slabs: slabs
-                    .iter()
-                    .zip(&choice)
-                    .map(|(&(i, j), &m)| {
-                        (i, j, (1..k).filter(|&c| m >> (c - 1) & 1 == 1).collect())
-                    })
-                    .collect(),
-                cost: 0.0,
-            };
-            let cells: usize = walls.slabs.iter().map(|s| s.2.len() + 1).sum();
-            if cells <= n {
-                if let Some(v) = cost_of(l, &walls, c) {
-                    best = Some(best.map_or(v, |b: f64| b.min(v)));
+            let mut loads = Vec::new();
+            for (&(z0, z1), &m) in slabs.iter().zip(&choice) {
+                let mut pts = vec![xs[0]];
+                pts.extend((1..k).filter(|&c| m >> (c - 1) & 1 == 1).map(|c| xs[c]));
+                pts.push(xs[k]);
+                for p in pts.windows(2) {
+                    loads.push(load(p[0], p[1], z0, z1));
                 }
+            }
+            let ok_count = if exact {
+                loads.len() == n
+            } else {
+                loads.len() <= n
+            };
+            if ok_count && loads.iter().all(|&b| b >= 1 && b as usize <= c.capacity) {
+                let r = loads.len() as f64;
+                let max = *loads.iter().max().expect("a cell") as f64;
+                let local = match (c.unit, c.combine) {
+                    (LoadUnit::Work, _) => 0.0,
+                    (_, Composite::Sum) => loads.iter().map(|&b| b as f64 - 1.0).sum(),
+                    (_, Composite::Max) => max - 1.0,
+                };
+                let v = c.network * (r - 1.0) + c.render * max + c.composite * local;
+                best = Some(best.map_or(v, |b: f64| b.min(v)));
             }
             let mut d = 0;
             while d < choice.len() {
@@ -99,32 +149,57 @@ fn moving_walls_equals_brute_force_over_its_cut_family() {
     let mut checked = 0;
     for seed in 1..=6u64 {
         let store = store_of(dir.path(), seed, 20);
+        // Uneven work per brick (as a transfer function makes it).
         let input = PartitionInput::from_store(&store).expect("input");
-        for (stages, spacing) in [(3, 4), (4, 8), (2, 4)] {
-            let l = Loads::new(&input, stages, spacing).expect("loads");
-            if l.candidates() > 5 || l.stages() > 4 {
-                continue;
-            }
-            for combine in [Composite::Sum, Composite::Max] {
-                for nodes in [1usize, 2, 4, 7] {
-                    for (net, cap) in [(0.0005, usize::MAX), (0.00005, usize::MAX), (0.0005, 12)] {
-                        let c = CostModel {
-                            network: net,
-                            combine,
-                            capacity: cap,
-                            ..Default::default()
-                        };
-                        let want = brute_force(&l, nodes, &c);
-                        let got = solve(&l, nodes, &c);
-                        match (got, want) {
-                            (Some(g), Some(w)) => {
-                                assert!((g.cost - w).abs() < 1e-12, "seed {seed} G={stages} w={spacing} n={nodes}: DP {} vs brute {w}", g.cost);
-                                assert_eq!(cost_of(&l, &g, &c), Some(g.cost));
+        let work: Vec<u64> = (0..input.bricks.len() as u64)
+            .map(|i| 1 + (i * 7 + seed) % 5)
+            .collect();
+        let weighted = PartitionInput::from_store(&store)
+            .expect("input")
+            .with_work(work)
+            .expect("work");
+        for input in [&input, &weighted] {
+            for (stages, spacing) in [(3, 4), (4, 8), (2, 4)] {
+                let l = Loads::new(input, stages, spacing).expect("loads");
+                if l.candidates() > 5 || l.stages() > 4 {
+                    continue;
+                }
+                for (combine, unit, exact) in [
+                    (Composite::Sum, LoadUnit::Bricks, false),
+                    (Composite::Max, LoadUnit::Bricks, false),
+                    (Composite::Sum, LoadUnit::Work, false),
+                    (Composite::Sum, LoadUnit::Work, true),
+                    (Composite::Sum, LoadUnit::Bricks, true),
+                ] {
+                    for nodes in [1usize, 2, 4, 7] {
+                        for (net, cap) in
+                            [(0.0005, usize::MAX), (0.00005, usize::MAX), (0.0005, 12)]
+                        {
+                            let c = CostModel {
+                                network: net,
+                                combine,
+                                capacity: cap,
+                                unit,
+                                ..Default::default()
+                            };
+                            let want = brute_force(input, (stages, spacing), nodes, &c, exact);
+                            let got = solve(&l, nodes, &c, exact);
+                            match (got, want) {
+                                (Some(g), Some(w)) => {
+                                    assert!((g.cost - w).abs() < 1e-12, "seed {seed} G={stages} w={spacing} n={nodes} {unit:?} exact {exact}: DP {} vs brute {w}", g.cost);
+                                    assert_eq!(cost_of(&l, &g, &c), Some(g.cost));
+                                    let cells: usize = g.slabs.iter().map(|s| s.2.len() + 1).sum();
+                                    assert!(if exact {
+                                        cells == nodes
+                                    } else {
+                                        cells <= nodes
+                                    });
+                                }
+                                (None, None) => {}
+                                (g, w) => panic!("seed {seed}: DP {g:?} vs brute force {w:?}"),
                             }
-                            (None, None) => {}
-                            (g, w) => panic!("seed {seed}: DP {g:?} vs brute force {w:?}"),
+                            checked += 1;
                         }
-                        checked += 1;
                     }
                 }
             }
@@ -144,6 +219,7 @@ fn moving_walls_tree_is_valid_and_balanced() {
             stages: 6,
             spacing: 4,
             cost: CostModel::default(),
+            one_cell_per_node: false,
         };
         let tree = mw.partition(&input, nodes).expect("walls");
         tree.validate().expect("valid");
@@ -161,6 +237,7 @@ fn moving_walls_tree_is_valid_and_balanced() {
             capacity: 1,
             ..Default::default()
         },
+        one_cell_per_node: false,
     };
     let e = tight
         .partition(&input, 2)

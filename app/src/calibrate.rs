@@ -1,0 +1,248 @@
+//! `flexblock partition --calibrate` and `--measure` (ALGORITHMS.md §13):
+//! render a store over render nodes for a set of orbit views and read the
+//! GPU timestamps. Calibration fits, per predictor of work (tiles,
+//! non-empty voxels, samples under the TF), render time per node image as
+//! `a + b·work` on half the views and scores it on the other half; the
+//! predictor with the lowest held-out error is kept in a versioned profile
+//! with the compositing time per pixel. Measuring renders a partition on
+//! the held-out views and reports its parallel frame time (computed from
+//! the measured per-node times on one device).
+
+use anyhow::{bail, Context, Result};
+use flexblock_engine::{
+    cost::brick_work, BrickOptions, CompositeMethod, Device, DeviceOptions, Frame, NodeFrameStats,
+    NodeRenderer,
+};
+use flexblock_partition::partitioners::{
+    fit_line, relative_error, CostProfile, Fit, FlexBlockTree, PartitionInput, Predictor,
+    PROFILE_FORMAT, PROFILE_VERSION,
+};
+use flexblock_partition::store::{Store, StoreBricks};
+use flexblock_partition::{BaseBrick, Box3, BrickSource};
+use flexblock_raytrace::{Camera, Projection, RaycastSettings, TransferFunction, VolumeGeometry};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// A store opened for rendering views over nodes.
+pub struct Bench {
+    pub device: Device,
+    pub source: Arc<dyn BrickSource>,
+    pub geometry: VolumeGeometry,
+    pub tf: TransferFunction,
+    pub settings: RaycastSettings,
+    pub size: (u32, u32),
+    pub views: usize,
+    pub device_memory: Option<u64>,
+}
+
+impl Bench {
+    /// Opens `store` with the preset `tf` over its value range.
+    pub fn open(
+        store: &std::path::Path,
+        tf: &str,
+        size: (u32, u32),
+        views: usize,
+        device_memory: Option<u64>,
+    ) -> Result<Self> {
+        if views < 2 {
+            bail!("--views must be at least 2 (half fit, half held out)");
+        }
+        let source: Arc<dyn BrickSource> = Arc::new(
+            StoreBricks::open(store)
+                .with_context(|| format!("opening store {}", store.display()))?,
+        );
+        let layout = *source.layout();
+        let geometry = VolumeGeometry::centered(layout.dims, layout.spacing);
+        let (lo, hi) = source
+            .ranges()
+            .value_range()
+            .filter(|(a, b)| a < b)
+            .unwrap_or((0.0, 1.0));
+        let tf = TransferFunction::preset(tf, lo, hi)?;
+        let mut settings = RaycastSettings::for_spacing(geometry.min_spacing());
+        settings.step = 0.5 * geometry.min_spacing();
+        let device = Device::new(&DeviceOptions::from_env())?;
+        Ok(Self {
+            device,
+            source,
+            geometry,
+            tf,
+            settings,
+            size,
+            views,
+            device_memory,
+        })
+    }
+
+    /// View `i`: an orbit, elevation alternating above and below.
+    pub fn camera(&self, i: usize) -> Camera {
+        let diag = self.geometry.diagonal();
+        Camera::orbit(
+            self.geometry.center(),
+            1.3 * diag,
+            360.0 * i as f32 / self.views as f32 + 11.0,
+            if i.is_multiple_of(2) { 25.0 } else { -15.0 },
+            Projection::Perspective { fovy_deg: 40.0 },
+        )
+    }
+
+    /// Work of each base brick under `p` and this bench's TF.
+    pub fn work(&self, bricks: &[BaseBrick], p: Predictor) -> Vec<u64> {
+        let exponent = self.settings.step / self.settings.step_ref;
+        brick_work(self.source.as_ref(), bricks, p, &self.tf, exponent)
+    }
+
+    /// Renders `views` (indices) over `tree`'s nodes, each twice: the
+    /// second, with the pools warm, is kept.
+    pub fn render(
+        &self,
+        tree: &FlexBlockTree,
+        views: impl Iterator<Item = usize>,
+    ) -> Result<Vec<(usize, NodeFrameStats)>> {
+        let options = BrickOptions {
+            device_memory: self.device_memory,
+            readers: 2,
+            ..BrickOptions::default()
+        };
+        let mut nodes = NodeRenderer::new(
+            &self.device,
+            Arc::clone(&self.source),
+            self.geometry,
+            options,
+            tree.clone(),
+            CompositeMethod::Chain,
+        )?;
+        let mut out = Vec::new();
+        let result = (|| -> Result<()> {
+            for v in views {
+                let frame = Frame {
+                    camera: self.camera(v),
+                    tf: &self.tf,
+                    settings: self.settings,
+                    width: self.size.0,
+                    height: self.size.1,
+                };
+                nodes.render(&self.device, &frame)?;
+                let (_, stats) = nodes.render(&self.device, &frame)?;
+                out.push((v, stats));
+            }
+            Ok(())
+        })();
+        nodes.destroy(&self.device)?;
+        result?;
+        Ok(out)
+    }
+}
+
+/// Sum of `work` over the base bricks whose tiles meet one of `cells`.
+fn run_work(bricks: &[BaseBrick], work: &[u64], tile: u32, cells: &[Box3]) -> u64 {
+    bricks
+        .iter()
+        .zip(work)
+        .filter(|(b, _)| {
+            let lo = b.tile.map(|v| v * tile);
+            let t = Box3::new(lo, std::array::from_fn(|a| lo[a] + tile));
+            cells.iter().any(|c| !c.intersect(&t).is_empty())
+        })
+        .map(|(_, &w)| w)
+        .sum()
+}
+
+/// Fits the profile of `bench` from renders of `tree` (a partition with
+/// many cells of different work): even views fit, odd views score.
+pub fn calibrate(bench: &Bench, store: &Store, tree: &FlexBlockTree) -> Result<CostProfile> {
+    let bricks = &store.manifest.bricks;
+    let tile = store.manifest.brick_size;
+    let frames = bench.render(tree, 0..bench.views)?;
+    let works: HashMap<Predictor, Vec<u64>> = Predictor::ALL
+        .iter()
+        .map(|&p| (p, bench.work(bricks, p)))
+        .collect();
+    let mut fits = Vec::new();
+    for p in Predictor::ALL {
+        let w = &works[&p];
+        let mut fit_pts = Vec::new();
+        let mut held = Vec::new();
+        for (v, stats) in &frames {
+            for r in &stats.runs {
+                let cells: Vec<Box3> = r
+                    .cells
+                    .iter()
+                    .map(|&c| tree.cells[c as usize].bounds)
+                    .collect();
+                let x = run_work(bricks, w, tile, &cells) as f64;
+                if v.is_multiple_of(2) {
+                    fit_pts.push((x, r.gpu_ms));
+                } else {
+                    held.push((x, r.gpu_ms));
+                }
+            }
+        }
+        if std::env::var_os("FLEXBLOCK_CALIBRATION_DUMP").is_some() {
+            for (x, y) in fit_pts.iter().chain(&held) {
+                eprintln!("{p:?} {x} {y}");
+            }
+        }
+        let (a, b) = fit_line(&fit_pts);
+        fits.push(Fit {
+            predictor: p,
+            per_image_ms: a,
+            per_unit_ms: b,
+            fit_error: relative_error(&fit_pts, (a, b)),
+            held_out_error: relative_error(&held, (a, b)),
+        });
+    }
+    let best = fits
+        .iter()
+        .min_by(|a, b| a.held_out_error.total_cmp(&b.held_out_error))
+        .cloned()
+        .context("no predictor")?;
+    let (mut ms, mut px, mut runs, mut run_px) = (0.0, 0u64, 0usize, 0u64);
+    for (_, s) in &frames {
+        ms += s.composite.gpu_ms.unwrap_or(0.0);
+        px += s.composite.pixels;
+        runs += s.runs.len();
+        run_px += s.runs.iter().map(|r| r.pixels).sum::<u64>();
+    }
+    Ok(CostProfile {
+        format: PROFILE_FORMAT.into(),
+        version: PROFILE_VERSION,
+        device: bench.device.info().name.clone(),
+        store: bench.source.describe(),
+        transfer_function: bench.tf.name.clone(),
+        best,
+        fits,
+        composite_ms_per_pixel: if px > 0 { ms / px as f64 } else { 0.0 },
+        mean_image_pixels: if runs > 0 {
+            run_px as f64 / runs as f64
+        } else {
+            0.0
+        },
+        transfer_ms_per_image: 0.0,
+        fit_views: bench.views.div_ceil(2),
+        held_out_views: bench.views / 2,
+    })
+}
+
+/// Mean measured parallel and serial GPU frame time of `tree` over the
+/// held-out (odd) views, ms.
+pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<(f64, f64)> {
+    let frames = bench.render(tree, (1..bench.views).step_by(2))?;
+    let n = frames.len().max(1) as f64;
+    let par = frames.iter().map(|(_, s)| s.parallel_gpu_ms).sum::<f64>() / n;
+    let ser = frames.iter().map(|(_, s)| s.serial_gpu_ms).sum::<f64>() / n;
+    Ok((par, ser))
+}
+
+/// Predicted frame time without a profile: the wave-1 cost model's
+/// constants (`R` per brick on the fullest node, `X` per extra cell), ms.
+pub fn predict_wave1(
+    tree: &FlexBlockTree,
+    input: &PartitionInput<'_>,
+    nodes: usize,
+    render_s: f64,
+    network_s: f64,
+) -> f64 {
+    let max = input.node_work(tree, nodes).into_iter().max().unwrap_or(0);
+    (render_s * max as f64 + network_s * (tree.cells.len() as f64 - 1.0).max(0.0)) * 1e3
+}

@@ -95,6 +95,12 @@ pub struct PartitionArgs {
     #[arg(long, value_name = "FILE.json")]
     pub profile: Option<PathBuf>,
 
+    /// Use this predictor's fit from the profile instead of the one it
+    /// kept (tiles, voxels, samples): `samples` makes the work follow the
+    /// transfer function.
+    #[arg(long, value_name = "PREDICTOR", requires = "profile")]
+    pub predictor: Option<String>,
+
     /// Calibrate the cost model: render --views orbit views of the store
     /// over a 3D grid of --calibrate-nodes nodes (cells of widely different work), fit render time per node image
     /// against three predictors of work (tiles, non-empty voxels, samples
@@ -303,11 +309,22 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     if args.calibrate {
         return calibrate(args, &store, &input);
     }
-    let profile = args
+    let mut profile = args
         .profile
         .as_ref()
         .map(|p| CostProfile::load(p))
         .transpose()?;
+    if let (Some(p), Some(name)) = (profile.as_mut(), &args.predictor) {
+        let fit = p
+            .fits
+            .iter()
+            .find(|f| format!("{:?}", f.predictor).eq_ignore_ascii_case(name))
+            .cloned()
+            .with_context(|| {
+                format!("--predictor {name}: the profile has no such fit (tiles, voxels, samples)")
+            })?;
+        p.best = fit;
+    }
     // Work per base brick under the TF: the profile's predictor, or
     // samples under the TF when there is none (reported, not balanced).
     let source = StoreBricks::open(&args.store)

@@ -149,3 +149,70 @@ fn a_partition_file_renders_and_bad_partitions_are_clear_errors() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("grouping"), "{}", stderr(&o));
 }
+
+#[test]
+fn calibration_writes_a_profile_that_partitioning_reads() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let profile = dir.path().join("profile.json");
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--calibrate",
+        "--calibrate-nodes",
+        "8",
+        "--views",
+        "4",
+        "--size",
+        "32x32",
+        "--profile",
+        s(&profile),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("held out"), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&profile).expect("profile");
+    assert!(text.contains("flexblock-cost-profile"), "{text}");
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--nodes",
+        "4",
+        "--method",
+        "moving-walls,slab-kd",
+        "--one-cell-per-node",
+        "--profile",
+        s(&profile),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    for r in rows.as_array().expect("rows") {
+        assert!(r["predicted_ms"].as_f64().is_some_and(|v| v > 0.0), "{r}");
+        assert!(
+            r["max_over_mean_work"].as_f64().is_some_and(|v| v >= 1.0),
+            "{r}"
+        );
+        assert_eq!(r["predicted_by"], "profile");
+    }
+    let walls = &rows[0];
+    assert_eq!(walls["cells"], 4, "one cell per node: {walls}");
+    // A missing or foreign profile names the file.
+    for bad in [dir.path().join("missing.json"), store.join("manifest.json")] {
+        let o = flexblock(&[
+            "partition",
+            "--store",
+            s(&store),
+            "--nodes",
+            "2",
+            "--method",
+            "grid",
+            "--profile",
+            s(&bad),
+        ]);
+        assert!(!o.status.success());
+        let name = bad.file_name().and_then(|n| n.to_str()).expect("name");
+        assert!(stderr(&o).contains(name), "{}", stderr(&o));
+    }
+}

@@ -112,14 +112,15 @@ impl CostProfile {
 
     /// The DP cost model in work units: `R` per unit of work (seconds),
     /// `X` per image (the composite step of a mean image plus transfer),
-    /// `L` unused (a cell is one image).
+    /// `L` unused (a cell is one image). The fixed time per image is paid
+    /// by every node in parallel, once per frame: a constant the DP can
+    /// leave out.
     pub fn cost_model(&self) -> CostModel {
         CostModel {
             render: self.best.per_unit_ms * 1e-3,
             composite: 0.0,
             network: (self.composite_ms_per_pixel * self.mean_image_pixels
-                + self.transfer_ms_per_image
-                + self.best.per_image_ms)
+                + self.transfer_ms_per_image)
                 * 1e-3,
             unit: LoadUnit::Work,
             ..CostModel::default()

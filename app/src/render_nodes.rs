@@ -7,9 +7,11 @@
 
 use crate::render::{camera, CompositeArg, RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
+use flexblock_engine::nodes::Partition;
 use flexblock_engine::{CompositeMethod, Frame, NodeFrameStats, NodeRenderer};
 use flexblock_partition::partitioners::{
-    CostModel, FlexBlockTree, MovingWalls, PartitionInput, TREE_FORMAT,
+    CostModel, FlexBlockTree, GroupedPartition, GroupingParams, MovingWalls, PartitionInput,
+    GROUPING_FORMAT, TREE_FORMAT,
 };
 use flexblock_partition::store::Store;
 use std::path::Path;
@@ -17,38 +19,55 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// The partition to render: a file, or `--method` over the store.
-fn tree(args: &RenderArgs) -> Result<FlexBlockTree> {
+fn partition(args: &RenderArgs, brick: u32) -> Result<Partition> {
     if let Some(file) = &args.partition {
         let text =
             std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
-        if !text.contains(TREE_FORMAT) {
-            bail!(
-                "{}: not a flex-block tree (brick-grouping files hold cells per view octant and cannot be rendered by nodes yet)",
-                file.display()
-            );
-        }
-        let t = FlexBlockTree::from_json(&text, &file.display().to_string())?;
-        if let Some(n) = args.nodes {
-            let have = t
+        let name = file.display().to_string();
+        let (p, have) = if text.contains(GROUPING_FORMAT) {
+            let g = GroupedPartition::from_json(&text, &name)?;
+            let n = g.octants.iter().map(Vec::len).max().unwrap_or(0);
+            let side = g.factor * brick;
+            (Partition::Grouping { grouping: g, side }, n)
+        } else if text.contains(TREE_FORMAT) {
+            let t = FlexBlockTree::from_json(&text, &name)?;
+            let n = t
                 .cells
                 .iter()
                 .map(|c| c.node as usize + 1)
                 .max()
                 .unwrap_or(0);
-            if have != n {
-                bail!(
-                    "{}: the partition has {have} render nodes, --nodes says {n}",
-                    file.display()
-                );
-            }
+            (Partition::Tree(t), n)
+        } else {
+            bail!("{name}: neither a flex-block tree nor a brick grouping (write one with `flexblock partition`)");
+        };
+        if let Some(n) = args.nodes.filter(|&n| n != have) {
+            bail!("{name}: the partition has {have} render nodes, --nodes says {n}");
         }
-        return Ok(t);
+        return Ok(p);
     }
     let nodes = args.nodes.unwrap_or(1);
     let dir = store_dir(args)?;
     let store = Store::open(dir).with_context(|| format!("opening store {}", dir.display()))?;
     let input = PartitionInput::from_store(&store)?;
     let method = args.method.trim().to_ascii_lowercase();
+    if method == "grouping" {
+        let params = GroupingParams {
+            nodes,
+            max_per_cell: usize::MAX,
+            cost: CostModel::default(),
+        };
+        let t0 = Instant::now();
+        let g = GroupedPartition::build(&input, &params, 20)?;
+        eprintln!(
+            "grouped for {nodes} nodes in {:.3} s (coarsening {}, {} coarse bricks; orthographic views only)",
+            t0.elapsed().as_secs_f64(),
+            g.factor,
+            g.tiles.len()
+        );
+        let side = g.factor * store.manifest.brick_size;
+        return Ok(Partition::Grouping { grouping: g, side });
+    }
     if method == "kd" && !nodes.is_power_of_two() {
         bail!("--method kd needs a power-of-two --nodes, got {nodes} (slab-kd takes any)");
     }
@@ -66,7 +85,7 @@ fn tree(args: &RenderArgs) -> Result<FlexBlockTree> {
         t0.elapsed().as_secs_f64(),
         tree.cells.len()
     );
-    Ok(tree)
+    Ok(Partition::Tree(tree))
 }
 
 fn store_dir(args: &RenderArgs) -> Result<&Path> {
@@ -92,12 +111,17 @@ pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
         device,
         brick_options,
     } = setup;
-    let tree = tree(args)?;
+    let tree = partition(args, source.layout().tile)?;
     let method = match args.composite {
         CompositeArg::Chain => CompositeMethod::Chain,
         CompositeArg::Tree => CompositeMethod::Tree,
     };
-    let made_by = tree.made_by.clone();
+    let made_by = match &tree {
+        Partition::Tree(t) => t.made_by.clone(),
+        Partition::Grouping { grouping, .. } => {
+            format!("brick grouping (coarsening {})", grouping.factor)
+        }
+    };
     let mut nodes = NodeRenderer::new(
         &device,
         Arc::clone(&source),
@@ -170,6 +194,11 @@ pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
 }
 
 fn print_table(s: &NodeFrameStats, method: CompositeMethod) {
+    if s.turns {
+        eprintln!(
+            "the nodes' shares of --device-memory were below a few brick slots each: they took turns on one pool of the whole budget"
+        );
+    }
     eprintln!(
         "{:>5} {:>6} {:>7} {:>7} {:>9} {:>10} {:>12} {:>10}",
         "node", "cells", "images", "passes", "uploaded", "MiB", "samples", "GPU ms"
@@ -203,4 +232,10 @@ fn print_table(s: &NodeFrameStats, method: CompositeMethod) {
         s.frame_ms,
         s.duplicated_bytes as f64 / 1048576.0
     );
+    if s.reassigned_bytes > 0 {
+        eprintln!(
+            "the view crossed an octant: brick grouping re-assigned {:.1} MiB of bricks to other nodes",
+            s.reassigned_bytes as f64 / 1048576.0
+        );
+    }
 }

@@ -138,16 +138,35 @@ fn a_partition_file_renders_and_bad_partitions_are_clear_errors() {
         "{}",
         stderr(&o)
     );
+    // A grouping file renders orthographic views (and names itself when
+    // its node count disagrees).
     let g = parts.join("grouping-4.json");
-    let o = render(&store, &out, &["--partition", s(&g)]);
+    let o = render(
+        &store,
+        &out,
+        &["--partition", s(&g), "--projection", "orthographic"],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = render(
+        &store,
+        &out,
+        &[
+            "--partition",
+            s(&g),
+            "--nodes",
+            "2",
+            "--projection",
+            "orthographic",
+        ],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("grouping-4.json"), "{}", stderr(&o));
     let o = render(&store, &out, &["--nodes", "3", "--method", "kd"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("power-of-two"), "{}", stderr(&o));
-    let o = render(&store, &out, &["--nodes", "2", "--method", "grouping"]);
+    let o = render(&store, &out, &["--nodes", "2", "--method", "nonsense"]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("grouping"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("unknown --method"), "{}", stderr(&o));
 }
 
 #[test]
@@ -215,4 +234,31 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
         let name = bad.file_name().and_then(|n| n.to_str()).expect("name");
         assert!(stderr(&o).contains(name), "{}", stderr(&o));
     }
+}
+
+#[test]
+fn brick_grouping_renders_orthographic_views_only() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let ortho = ["--projection", "orthographic"];
+    let one = dir.path().join("one.exr");
+    assert!(render(&store, &one, &ortho).status.success());
+    let out = dir.path().join("grouping.exr");
+    let mut args = ortho.to_vec();
+    args.extend(["--nodes", "3", "--method", "grouping"]);
+    let o = render(&store, &out, &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("brick grouping"), "{}", stderr(&o));
+    // Samples outside every coarse brick with data are not rendered; in
+    // the demo no such sample is visible, so the image is the one-node one.
+    let e = rmse(&out, &one);
+    println!("grouping N=3: RMSE {e:.3e}");
+    assert!(e < 1e-6, "RMSE {e:.3e}");
+    let o = render(&store, &out, &["--nodes", "3", "--method", "grouping"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("orthographic views only"),
+        "{}",
+        stderr(&o)
+    );
 }

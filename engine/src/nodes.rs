@@ -13,18 +13,23 @@
 //! by every node they meet (reported as duplicated bytes). On one device
 //! the nodes render one after another; the *parallel* frame time — the
 //! slowest node plus the compositing critical path — is computed from
-//! their measured GPU times, never measured.
+//! their measured GPU times, never measured. When the budget split over
+//! the nodes leaves each fewer than a few slots, the nodes take turns on
+//! one pool of the whole budget instead (said in the stats).
 
 use crate::bricks::{BrickOptions, BrickRenderer, FrameStats, Overlap, Region};
 use crate::composite::{CompositeMethod, CompositeStats, Compositor, Layer};
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::renderer::{fill_metadata, Frame, Rendered};
-use flexblock_partition::partitioners::FlexBlockTree;
+use flexblock_partition::partitioners::{FlexBlockTree, GroupedPartition};
 use flexblock_partition::{Box3, BrickSource};
 use flexblock_raytrace::VolumeGeometry;
 use std::sync::Arc;
 use std::time::Instant;
+
+/// Fewest slots a node's own pool may have; below, nodes take turns.
+const MIN_SLOTS: u32 = 4;
 
 /// One node's share of a frame.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -64,6 +69,11 @@ pub struct NodeFrameStats {
     pub duplicated_bytes: u64,
     /// Every image, in composite order.
     pub runs: Vec<RunStats>,
+    /// The nodes took turns on one pool (their shares were too small).
+    pub turns: bool,
+    /// Brick grouping: bytes of data tiles whose node changed since the
+    /// previous frame (the orbit crossed a view octant).
+    pub reassigned_bytes: u64,
 }
 
 /// One node image (a run of a node's cells) of a frame.
@@ -78,11 +88,38 @@ pub struct RunStats {
     pub pixels: u64,
 }
 
+/// What the nodes render.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Partition {
+    /// A flex-block tree: cells with their nodes, ordered for any eye.
+    Tree(FlexBlockTree),
+    /// Brick grouping: per view octant, cells of coarse bricks of `side`
+    /// voxels in front-to-back order, cell `k` on node `k`; orthographic
+    /// views only. Samples outside every coarse brick with data are not
+    /// rendered (exact when the TF is transparent there: see the note on
+    /// the cells' faces in ALGORITHMS.md §13).
+    Grouping {
+        grouping: GroupedPartition,
+        side: u32,
+    },
+}
+
+impl From<FlexBlockTree> for Partition {
+    fn from(t: FlexBlockTree) -> Self {
+        Partition::Tree(t)
+    }
+}
+
 /// Renders frames of one brick source over a partition's render nodes.
 #[derive(Debug)]
 pub struct NodeRenderer {
-    tree: FlexBlockTree,
+    partition: Partition,
+    /// The octant of the last grouping frame and each coarse brick's node.
+    last_octant: Option<(usize, Vec<u32>)>,
+    /// One per node, or one that every node takes turns on.
     renderers: Vec<BrickRenderer>,
+    count: usize,
+    turns: bool,
     compositor: Compositor,
     geometry: VolumeGeometry,
     method: CompositeMethod,
@@ -99,22 +136,41 @@ impl NodeRenderer {
         source: Arc<dyn BrickSource>,
         geometry: VolumeGeometry,
         options: BrickOptions,
-        tree: FlexBlockTree,
+        partition: impl Into<Partition>,
         method: CompositeMethod,
     ) -> Result<Self> {
+        let partition = partition.into();
         let layout = *source.layout();
-        if tree.bounds != Box3::from_dims(layout.dims) {
-            return Err(Error::Unsupported(format!(
-                "the partition covers {:?} but the volume is {:?} voxels: it was made for another store",
-                tree.bounds.hi, layout.dims
-            )));
-        }
-        let count = tree
-            .cells
-            .iter()
-            .map(|c| c.node as usize + 1)
-            .max()
-            .unwrap_or(1);
+        let count = match &partition {
+            Partition::Tree(tree) => {
+                if tree.bounds != Box3::from_dims(layout.dims) {
+                    return Err(Error::Unsupported(format!(
+                        "the partition covers {:?} but the volume is {:?} voxels: it was made for another store",
+                        tree.bounds.hi, layout.dims
+                    )));
+                }
+                tree.cells
+                    .iter()
+                    .map(|c| c.node as usize + 1)
+                    .max()
+                    .unwrap_or(1)
+            }
+            Partition::Grouping { grouping, side } => {
+                if *side == 0 || side % layout.tile != 0 {
+                    return Err(Error::Unsupported(format!(
+                        "coarse bricks of {side} voxels are not whole tiles of {}",
+                        layout.tile
+                    )));
+                }
+                grouping
+                    .octants
+                    .iter()
+                    .map(Vec::len)
+                    .max()
+                    .unwrap_or(1)
+                    .max(1)
+            }
+        };
         let total = options
             .device_memory
             .unwrap_or(device.info().device_local_heap / 2);
@@ -123,33 +179,47 @@ impl NodeRenderer {
             host_memory: (options.host_memory / count as u64).max(1),
             ..options
         };
+        // Shares below a few slots: the nodes take turns on one pool of
+        // the whole budget (one renderer renders every node's runs).
+        let format = crate::conv::brick_format(layout.voxel);
+        let floor = crate::bricks::BrickPool::budget_for(device, &layout, format, MIN_SLOTS)?;
+        let turns = total / (count as u64) < floor && count > 1;
+        // A node's region: its tree cells; a grouping's change per octant.
         let regions: Vec<Option<Region>> = (0..count as u32)
-            .map(|n| {
-                let boxes: Vec<Box3> = tree
-                    .cells
-                    .iter()
-                    .filter(|c| c.node == n)
-                    .map(|c| c.bounds)
-                    .collect();
-                Region::new(boxes).ok()
+            .map(|n| match &partition {
+                Partition::Tree(tree) => Region::new(
+                    tree.cells
+                        .iter()
+                        .filter(|c| c.node == n)
+                        .map(|c| c.bounds)
+                        .collect(),
+                )
+                .ok(),
+                Partition::Grouping { .. } => None,
             })
             .collect();
-        let mut renderers = Vec::with_capacity(count);
-        for (n, region) in regions.iter().enumerate() {
-            let r = BrickRenderer::for_region(
-                device,
-                Arc::clone(&source),
-                geometry,
-                per_node,
-                region.as_ref(),
+        let (per_node, own): (BrickOptions, Vec<Option<&Region>>) = if turns {
+            (
+                BrickOptions {
+                    device_memory: Some(total),
+                    ..options
+                },
+                vec![None],
             )
-            .map_err(|e| match e {
-                Error::Unsupported(m) => Error::Unsupported(format!(
+        } else {
+            (per_node, regions.iter().map(Option::as_ref).collect())
+        };
+        let mut renderers = Vec::with_capacity(own.len());
+        for (n, region) in own.iter().enumerate() {
+            let r =
+                BrickRenderer::for_region(device, Arc::clone(&source), geometry, per_node, *region)
+                    .map_err(|e| match e {
+                        Error::Unsupported(m) => Error::Unsupported(format!(
                     "render node {n} of {count} (a {:.0} MiB share of the device memory): {m}",
                     per_node.device_memory.unwrap_or(0) as f64 / 1048576.0
                 )),
-                other => other,
-            })?;
+                        other => other,
+                    })?;
             renderers.push(r);
         }
         // The same gradients everywhere, or node images would not match.
@@ -162,13 +232,13 @@ impl NodeRenderer {
                 gradient: crate::bricks::Gradient::Exact,
                 ..per_node
             };
-            for region in &regions {
+            for region in &own {
                 renderers.push(BrickRenderer::for_region(
                     device,
                     Arc::clone(&source),
                     geometry,
                     exact,
-                    region.as_ref(),
+                    *region,
                 )?);
             }
         }
@@ -187,8 +257,11 @@ impl NodeRenderer {
             })
             .sum();
         Ok(Self {
-            tree,
+            partition,
+            last_octant: None,
             renderers,
+            count,
+            turns,
             compositor: Compositor::new(device)?,
             geometry,
             method,
@@ -198,12 +271,18 @@ impl NodeRenderer {
 
     /// Render nodes.
     pub fn node_count(&self) -> usize {
-        self.renderers.len()
+        self.count
+    }
+
+    /// True when the nodes' shares of the device memory were too small
+    /// and they take turns on one pool of the whole budget.
+    pub fn takes_turns(&self) -> bool {
+        self.turns
     }
 
     /// The renderer of node `n` (its pool, its gradient mode).
     pub fn node(&self, n: usize) -> Option<&BrickRenderer> {
-        self.renderers.get(n)
+        self.renderers.get(if self.turns { 0 } else { n })
     }
 
     /// How node images are combined from now on.
@@ -211,25 +290,95 @@ impl NodeRenderer {
         self.method = method;
     }
 
-    /// The cells' front-to-back order for `frame`'s camera.
-    pub fn order(&self, frame: &Frame<'_>) -> Result<Vec<u32>> {
+    /// The cells of `frame`, front to back: node, box, cell index (a
+    /// grouping cell has one box per coarse brick).
+    pub fn cells(&self, frame: &Frame<'_>) -> Result<Vec<(u32, Box3, u32)>> {
         let rays = frame.camera.rays(frame.width, frame.height)?;
         let g = &self.geometry;
-        // Tree units: voxel i spans [i, i + 1), its centre at i + 1/2.
-        let to_tree = |a: usize, w: f32| f64::from((w - g.origin[a]) / g.spacing[a] + 0.5);
-        Ok(if rays.perspective {
-            let e = [0, 1, 2].map(|a| to_tree(a, rays.eye[a]));
-            self.tree.order_perspective(e)
-        } else {
-            // Spacing is positive: the direction's signs are the same.
-            let d = [0, 1, 2].map(|a| f64::from(rays.forward[a]));
-            self.tree.order_orthographic(d)
-        })
+        // Spacing is positive: a world direction's signs are the voxels'.
+        let d = [0, 1, 2].map(|a| f64::from(rays.forward[a]));
+        match &self.partition {
+            Partition::Tree(tree) => {
+                // Tree units: voxel i spans [i, i + 1), its centre at i + 1/2.
+                let to_tree = |a: usize, w: f32| f64::from((w - g.origin[a]) / g.spacing[a] + 0.5);
+                let order = if rays.perspective {
+                    tree.order_perspective([0, 1, 2].map(|a| to_tree(a, rays.eye[a])))
+                } else {
+                    tree.order_orthographic(d)
+                };
+                Ok(order
+                    .into_iter()
+                    .map(|c| {
+                        (
+                            tree.cells[c as usize].node,
+                            tree.cells[c as usize].bounds,
+                            c,
+                        )
+                    })
+                    .collect())
+            }
+            Partition::Grouping { grouping, side } => {
+                if rays.perspective {
+                    return Err(Error::Unsupported(
+                        grouping
+                            .perspective()
+                            .err()
+                            .map_or_else(String::new, |e| e.to_string()),
+                    ));
+                }
+                let mut out = Vec::new();
+                for (k, &mask) in grouping.cells_for(d).iter().enumerate() {
+                    for (c, t) in grouping.tiles.iter().enumerate() {
+                        if mask >> c & 1 == 1 {
+                            let lo = t.map(|v| v * side);
+                            let hi: [u32; 3] =
+                                std::array::from_fn(|a| ((t[a] + 1) * side).min(g.dims[a]));
+                            out.push((k as u32, Box3::new(lo, hi), k as u32));
+                        }
+                    }
+                }
+                Ok(out)
+            }
+        }
     }
 
     /// The partition.
-    pub fn tree(&self) -> &FlexBlockTree {
-        &self.tree
+    pub fn partition(&self) -> &Partition {
+        &self.partition
+    }
+
+    /// A grouping frame: the octant, and the bytes of data tiles whose
+    /// node changed since the previous frame (an orbit crossing octants
+    /// re-assigns data).
+    fn reassigned(&mut self, frame: &Frame<'_>, record: u64) -> Result<u64> {
+        let Partition::Grouping { grouping, .. } = &self.partition else {
+            return Ok(0);
+        };
+        let rays = frame.camera.rays(frame.width, frame.height)?;
+        let octant = (0..3)
+            .filter(|&a| rays.forward[a] > 0.0)
+            .map(|a| 1usize << a)
+            .sum::<usize>();
+        let mut owner = vec![u32::MAX; grouping.tiles.len()];
+        for (k, &mask) in grouping.octants[octant].iter().enumerate() {
+            for (c, o) in owner.iter_mut().enumerate() {
+                if mask >> c & 1 == 1 {
+                    *o = k as u32;
+                }
+            }
+        }
+        let moved = match &self.last_octant {
+            Some((o, prev)) if *o != octant => prev
+                .iter()
+                .zip(&owner)
+                .enumerate()
+                .filter(|(_, (a, b))| a != b)
+                .map(|(c, _)| grouping.members[c].len() as u64 * record)
+                .sum(),
+            _ => 0,
+        };
+        self.last_octant = Some((octant, owner));
+        Ok(moved)
     }
 
     /// Renders `frame`: every node its runs, then the composite.
@@ -239,34 +388,43 @@ impl NodeRenderer {
         frame: &Frame<'_>,
     ) -> Result<(Rendered, NodeFrameStats)> {
         let start = Instant::now();
-        let order = self.order(frame)?;
-        let mut runs: Vec<(u32, Vec<u32>)> = Vec::new();
-        for &c in &order {
-            let node = self.tree.cells[c as usize].node;
+        let cells = self.cells(frame)?;
+        let mut runs: Vec<(u32, Vec<u32>, Vec<Box3>)> = Vec::new();
+        for &(node, b, c) in &cells {
             match runs.last_mut() {
-                Some((n, cells)) if *n == node => cells.push(c),
-                _ => runs.push((node, vec![c])),
+                Some((n, cs, boxes)) if *n == node => {
+                    if cs.last() != Some(&c) {
+                        cs.push(c);
+                    }
+                    boxes.push(b);
+                }
+                _ => runs.push((node, vec![c], vec![b])),
             }
         }
+        let layout = *self.renderers[0].layout();
+        let record = (layout.record_voxels() * layout.voxel.bytes()) as u64;
+        let reassigned_bytes = self.reassigned(frame, record)?;
         let mut stats = NodeFrameStats {
-            nodes: vec![NodeStats::default(); self.renderers.len()],
+            nodes: vec![NodeStats::default(); self.count],
+            turns: self.turns,
             duplicated_bytes: self.duplicated_bytes,
             ..Default::default()
         };
-        for c in &self.tree.cells {
-            stats.nodes[c.node as usize].cells += 1;
+        stats.reassigned_bytes = reassigned_bytes;
+        let mut seen = std::collections::HashSet::new();
+        for &(node, _, c) in &cells {
+            if seen.insert(c) {
+                stats.nodes[node as usize].cells += 1;
+            }
         }
         let mut layers: Vec<Layer> = Vec::with_capacity(runs.len());
         let mut samples = 0u64;
         let rendered = (|| -> Result<()> {
-            for (node, cells) in runs {
-                let boxes = cells
-                    .iter()
-                    .map(|&c| self.tree.cells[c as usize].bounds)
-                    .collect();
+            for (node, cells, boxes) in runs {
                 let region = Region::new(boxes)?;
                 let t = Instant::now();
-                let r = self.renderers[node as usize].render_region(device, frame, &region)?;
+                let which = if self.turns { 0 } else { node as usize };
+                let r = self.renderers[which].render_region(device, frame, &region)?;
                 let s = &mut stats.nodes[node as usize];
                 s.wall_ms += t.elapsed().as_secs_f64() * 1e3;
                 let Some(img) = r else { continue };
@@ -321,8 +479,17 @@ impl NodeRenderer {
         rendered
             .image
             .metadata
-            .set("nodes", self.renderers.len())
-            .set("partition", self.tree.made_by.clone())
+            .set("nodes", self.count)
+            .set("nodes_take_turns", self.turns)
+            .set(
+                "partition",
+                match &self.partition {
+                    Partition::Tree(t) => t.made_by.clone(),
+                    Partition::Grouping { grouping, .. } => {
+                        format!("brick grouping, coarsening {}", grouping.factor)
+                    }
+                },
+            )
             .set("node_images", stats.images)
             .set("composite", format!("{:?}", self.method).to_lowercase())
             .set(

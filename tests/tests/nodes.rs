@@ -454,3 +454,150 @@ fn a_node_off_screen_costs_no_composite_step() {
     assert!(images[0] < 4, "every slab composited: {images:?}");
     assert!(images[0] >= 1, "{images:?}");
 }
+
+#[test]
+fn nodes_take_turns_on_one_pool_when_their_shares_are_too_small() {
+    let v = procedural::demo(40);
+    let tf = tf_soft();
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 16, "turns".into()).expect("bricks"));
+    let mut seed = 0x1234_5678_9abc_def1u64;
+    let tree = random_tree(v.dims, 6, 6, &mut seed);
+    let g = gpu();
+    let d = &g.device;
+    // Room for 5 slots in all: under 4 per node for 6 nodes.
+    let o = options(d, src.as_ref(), 5);
+    let mut one = BrickRenderer::new(d, Arc::clone(&src), geo, o).expect("one");
+    let mut many =
+        NodeRenderer::new(d, Arc::clone(&src), geo, o, tree, CompositeMethod::Tree).expect("nodes");
+    assert!(many.takes_turns());
+    let f = Frame {
+        camera: Camera::orbit(
+            Vec3::ZERO,
+            75.0,
+            130.0,
+            35.0,
+            Projection::Perspective { fovy_deg: 45.0 },
+        ),
+        tf: &tf,
+        settings: settings(true, 1.0),
+        width: 36,
+        height: 36,
+    };
+    let (reference, _) = one.render(d, &f).expect("one");
+    let (img, stats) = many.render(d, &f).expect("nodes");
+    assert!(stats.turns);
+    assert_eq!(stats.nodes.len(), 6);
+    assert_images_close("turns", &img.image, &reference.image, EXACT, 1e-5);
+    one.destroy(d).expect("destroy");
+    many.destroy(d).expect("destroy");
+    g.assert_no_validation_messages();
+}
+
+/// A brick grouping over every 16³ tile of a 40³ volume: two cells split at
+/// x = 16 (so nothing is left out and the image is exact), ordered per
+/// octant by the sign of the view's x.
+fn halves_grouping() -> flexblock_partition::partitioners::GroupedPartition {
+    let mut tiles = Vec::new();
+    for z in 0..3u32 {
+        for y in 0..3u32 {
+            for x in 0..3u32 {
+                tiles.push([x, y, z]);
+            }
+        }
+    }
+    let a: u64 = tiles
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t[0] == 0)
+        .map(|(i, _)| 1u64 << i)
+        .sum();
+    let b = ((1u64 << tiles.len()) - 1) & !a;
+    flexblock_partition::partitioners::GroupedPartition {
+        format: flexblock_partition::partitioners::GROUPING_FORMAT.into(),
+        version: 1,
+        factor: 1,
+        members: (0..tiles.len()).map(|i| vec![i]).collect(),
+        tiles,
+        octants: (0..8)
+            .map(|o| if o & 1 == 1 { vec![a, b] } else { vec![b, a] })
+            .collect(),
+        cost: vec![0.0; 8],
+    }
+}
+
+#[test]
+fn brick_grouping_renders_orthographic_views_and_refuses_perspective() {
+    use flexblock_engine::nodes::Partition;
+    let v = procedural::demo(40);
+    let tf = tf_soft();
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 16, "grouping".into()).expect("bricks"));
+    let g = gpu();
+    let d = &g.device;
+    let o = options(d, src.as_ref(), 8);
+    let mut one = BrickRenderer::new(d, Arc::clone(&src), geo, o).expect("one");
+    let p = Partition::Grouping {
+        grouping: halves_grouping(),
+        side: 16,
+    };
+    let total = BrickOptions {
+        device_memory: o.device_memory.map(|b| b * 2),
+        ..o
+    };
+    let mut many = NodeRenderer::new(d, Arc::clone(&src), geo, total, p, CompositeMethod::Chain)
+        .expect("nodes");
+    let ortho = |eye: Vec3| Frame {
+        camera: Camera {
+            eye,
+            target: Vec3::ZERO,
+            up: Vec3::Y,
+            projection: Projection::Orthographic { height: 70.0 },
+        },
+        tf: &tf,
+        settings: settings(false, 1.0),
+        width: 32,
+        height: 32,
+    };
+    // +x, then −x (an octant crossing on x: every brick moves), then −x
+    // with the other y (a crossing that moves nothing).
+    let eyes = [
+        Vec3::new(-70.0, 20.0, 30.0),
+        Vec3::new(70.0, 20.0, 30.0),
+        Vec3::new(70.0, -20.0, 30.0),
+    ];
+    let mut moved = Vec::new();
+    for (i, &eye) in eyes.iter().enumerate() {
+        let f = ortho(eye);
+        let (reference, _) = one.render(d, &f).expect("one");
+        let (img, stats) = many.render(d, &f).expect("grouping");
+        assert_images_close(
+            &format!("grouping-{i}"),
+            &img.image,
+            &reference.image,
+            EXACT,
+            1e-5,
+        );
+        moved.push(stats.reassigned_bytes);
+    }
+    assert_eq!(moved[0], 0, "first frame");
+    assert!(moved[1] > 0, "crossing x re-assigns: {moved:?}");
+    assert_eq!(moved[2], 0, "crossing y moves nothing here: {moved:?}");
+    let persp = Frame {
+        camera: Camera::orbit(
+            Vec3::ZERO,
+            80.0,
+            30.0,
+            20.0,
+            Projection::Perspective { fovy_deg: 40.0 },
+        ),
+        ..ortho(eyes[0])
+    };
+    let e = many.render(d, &persp).expect_err("perspective").to_string();
+    assert!(e.contains("orthographic"), "{e}");
+    one.destroy(d).expect("destroy");
+    many.destroy(d).expect("destroy");
+    g.assert_no_validation_messages();
+}

@@ -148,12 +148,17 @@ fn run_work(bricks: &[BaseBrick], work: &[u64], tile: u32, cells: &[Box3]) -> u6
         .sum()
 }
 
-/// Fits the profile of `bench` from renders of `tree` (a partition with
-/// many cells of different work): even views fit, odd views score.
-pub fn calibrate(bench: &Bench, store: &Store, tree: &FlexBlockTree) -> Result<CostProfile> {
+/// Fits the profile of `bench` from renders of `trees` (partitions whose
+/// cells span a wide range of work): even views fit, odd views score.
+pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Result<CostProfile> {
     let bricks = &store.manifest.bricks;
     let tile = store.manifest.brick_size;
-    let frames = bench.render(tree, 0..bench.views)?;
+    let mut frames = Vec::new();
+    for tree in trees {
+        for (v, s) in bench.render(tree, 0..bench.views)? {
+            frames.push((v, s, tree));
+        }
+    }
     let works: HashMap<Predictor, Vec<u64>> = Predictor::ALL
         .iter()
         .map(|&p| (p, bench.work(bricks, p)))
@@ -163,7 +168,7 @@ pub fn calibrate(bench: &Bench, store: &Store, tree: &FlexBlockTree) -> Result<C
         let w = &works[&p];
         let mut fit_pts = Vec::new();
         let mut held = Vec::new();
-        for (v, stats) in &frames {
+        for (v, stats, tree) in &frames {
             for r in &stats.runs {
                 let cells: Vec<Box3> = r
                     .cells
@@ -171,16 +176,19 @@ pub fn calibrate(bench: &Bench, store: &Store, tree: &FlexBlockTree) -> Result<C
                     .map(|&c| tree.cells[c as usize].bounds)
                     .collect();
                 let x = run_work(bricks, w, tile, &cells) as f64;
+                if std::env::var_os("FLEXBLOCK_CALIBRATION_DUMP").is_some() {
+                    eprintln!(
+                        "RUN {p:?} {v} {x} {} {} {}",
+                        r.pixels,
+                        r.gpu_ms,
+                        r.cells.len()
+                    );
+                }
                 if v.is_multiple_of(2) {
                     fit_pts.push((x, r.gpu_ms));
                 } else {
                     held.push((x, r.gpu_ms));
                 }
-            }
-        }
-        if std::env::var_os("FLEXBLOCK_CALIBRATION_DUMP").is_some() {
-            for (x, y) in fit_pts.iter().chain(&held) {
-                eprintln!("{p:?} {x} {y}");
             }
         }
         let (a, b) = fit_line(&fit_pts);
@@ -198,7 +206,7 @@ pub fn calibrate(bench: &Bench, store: &Store, tree: &FlexBlockTree) -> Result<C
         .cloned()
         .context("no predictor")?;
     let (mut ms, mut px, mut runs, mut run_px) = (0.0, 0u64, 0usize, 0u64);
-    for (_, s) in &frames {
+    for (_, s, _) in &frames {
         ms += s.composite.gpu_ms.unwrap_or(0.0);
         px += s.composite.pixels;
         runs += s.runs.len();

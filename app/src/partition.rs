@@ -102,7 +102,7 @@ pub struct PartitionArgs {
     pub predictor: Option<String>,
 
     /// Calibrate the cost model: render --views orbit views of the store
-    /// over a 3D grid of --calibrate-nodes nodes (cells of widely different work), fit render time per node image
+    /// over 3D grids of --calibrate-nodes nodes (cells of widely different work), fit render time per node image
     /// against three predictors of work (tiles, non-empty voxels, samples
     /// under --tf) on half the views, score them on the other half, keep
     /// the best, and write the profile to --profile (default
@@ -110,9 +110,15 @@ pub struct PartitionArgs {
     #[arg(long)]
     pub calibrate: bool,
 
-    /// Nodes of the calibration partition.
-    #[arg(long, value_name = "N", default_value_t = 8)]
-    pub calibrate_nodes: usize,
+    /// Node counts of the calibration partitions (3D grids): cells from
+    /// large to small, so the fit covers the cell sizes partitions use.
+    #[arg(
+        long,
+        value_name = "N,..",
+        default_value = "2,8,27",
+        value_delimiter = ','
+    )]
+    pub calibrate_nodes: Vec<usize>,
 
     /// Also render every tree partition on the held-out views and report
     /// its measured parallel frame time (computed from per-node GPU times
@@ -538,7 +544,7 @@ fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
 }
 
-/// `--calibrate`: fit the profile from renders of a 3D grid partition.
+/// `--calibrate`: fit the profile from renders of 3D grid partitions.
 fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) -> Result<()> {
     let bench = crate::calibrate::Bench::open(
         &args.store,
@@ -547,10 +553,14 @@ fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) ->
         args.views,
         args.device_memory,
     )?;
-    // A regular grid: its cells' work differs widely (what a fit needs).
-    let tree = Grid { three_d: true }.partition(input, args.calibrate_nodes)?;
+    // Regular grids: their cells' work differs widely (what a fit needs).
+    let trees = args
+        .calibrate_nodes
+        .iter()
+        .map(|&n| Grid { three_d: true }.partition(input, n))
+        .collect::<flexblock_partition::Result<Vec<_>>>()?;
     let t0 = Instant::now();
-    let profile = crate::calibrate::calibrate(&bench, store, &tree)?;
+    let profile = crate::calibrate::calibrate(&bench, store, &trees)?;
     let path = args
         .profile
         .clone()

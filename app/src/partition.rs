@@ -88,8 +88,8 @@ pub struct PartitionArgs {
     #[arg(long)]
     pub one_cell_per_node: bool,
 
-    /// A cost profile from `--calibrate`: moving walls balances its work
-    /// (under --tf) instead of brick counts, and every partition's
+    /// A cost profile from `--calibrate`: moving walls and brick grouping
+    /// balance its work (under --tf) instead of brick counts, and every partition's
     /// predicted frame time comes from it (without one: the constants
     /// above).
     #[arg(long, value_name = "FILE.json")]
@@ -176,12 +176,17 @@ fn evaluate(
         return two_tier(nodes, input, args, cost, t0).map(Some);
     }
     if method == "grouping" {
+        // Under a profile, loads in its work (as moving walls).
+        let (gin, gcost) = match walls_cost {
+            Some(c) => (weighted, c),
+            None => (input, cost),
+        };
         let params = GroupingParams {
             nodes,
             max_per_cell: args.max_per_cell.unwrap_or(usize::MAX),
-            cost,
+            cost: gcost,
         };
-        let g = GroupedPartition::build(input, &params, args.max_bricks)?;
+        let g = GroupedPartition::build(gin, &params, args.max_bricks)?;
         let seconds = t0.elapsed().as_secs_f64();
         let mut file = None;
         if let Some(dir) = out {

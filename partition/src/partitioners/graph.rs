@@ -14,6 +14,8 @@ pub struct BrickGraph {
     pub adj: Vec<u64>,
     /// `pred[i]`: bricks that must be composited before brick `i`.
     pub pred: Vec<u64>,
+    /// Work of each brick (1 each unless given: see [`BrickGraph::with_work`]).
+    pub work: Vec<u64>,
 }
 
 impl BrickGraph {
@@ -52,7 +54,21 @@ impl BrickGraph {
             tiles: tiles.to_vec(),
             adj,
             pred,
+            work: vec![1; n],
         })
+    }
+
+    /// The same graph with `work` per brick (for loads in calibrated work).
+    pub fn with_work(mut self, work: Vec<u64>) -> Result<Self> {
+        if work.len() != self.tiles.len() {
+            return Err(Error::Invalid(format!(
+                "{} work values for {} bricks",
+                work.len(),
+                self.tiles.len()
+            )));
+        }
+        self.work = work;
+        Ok(self)
     }
 
     /// Number of bricks.

@@ -42,8 +42,14 @@ impl GroupedPartition {
         } = coarsen(input, bound)?;
         let mut octants = Vec::with_capacity(8);
         let mut cost = Vec::with_capacity(8);
+        // A coarse brick's work: its base bricks' (1 each without a profile).
+        let work: Vec<u64> = members
+            .iter()
+            .map(|m| m.iter().map(|&b| input.work[b]).sum())
+            .collect();
         for o in 0..8 {
-            let g = BrickGraph::new(&tiles, [o & 1 != 0, o & 2 != 0, o & 4 != 0])?;
+            let g = BrickGraph::new(&tiles, [o & 1 != 0, o & 2 != 0, o & 4 != 0])?
+                .with_work(work.clone())?;
             let r = group_bricks(&g, params)?;
             octants.push(r.cells);
             cost.push(r.cost);

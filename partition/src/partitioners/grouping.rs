@@ -136,8 +136,11 @@ pub fn group_bricks(g: &BrickGraph, p: &GroupingParams) -> Result<Grouping> {
     let sets = connected_sets(g, m_max);
     let all = g.all();
     let mut best: Option<(f64, usize, usize)> = None; // cost, m, p
+    if p.cost.unit == super::LoadUnit::Work {
+        return group_by_work(g, p, &sets, keep, n);
+    }
     for m in 1..=m_max {
-        let reach = dp(g, &sets, m, keep, None);
+        let reach = dp(g, &sets, |s| s.count_ones() as usize <= m, keep, None);
         let Some(&counts) = reach.get(&all) else {
             continue;
         };
@@ -156,20 +159,7 @@ pub fn group_bricks(g: &BrickGraph, p: &GroupingParams) -> Result<Grouping> {
             p.nodes, p.cost.capacity
         )));
     };
-    let mut parents = HashMap::new();
-    dp(g, &sets, m, keep, Some(&mut parents));
-    // Walk back from (all, cells).
-    let mut out = Vec::with_capacity(cells);
-    let (mut ideal, mut k) = (all, cells);
-    while k > 0 {
-        let &(prev, cell) = parents
-            .get(&(ideal, k))
-            .ok_or_else(|| Error::Invalid("brick grouping: lost its way back (a bug)".into()))?;
-        out.push(cell);
-        ideal = prev;
-        k -= 1;
-    }
-    out.reverse();
+    let out = walk_back(g, &sets, |s| s.count_ones() as usize <= m, keep, cells)?;
     let largest = out
         .iter()
         .map(|c| c.count_ones() as usize)
@@ -183,12 +173,108 @@ pub fn group_bricks(g: &BrickGraph, p: &GroupingParams) -> Result<Grouping> {
     })
 }
 
+/// The cells of one way to build every brick with `cells` cells that `fits`.
+fn walk_back(
+    g: &BrickGraph,
+    sets: &[u64],
+    fits: impl Fn(u64) -> bool,
+    keep: u64,
+    cells: usize,
+) -> Result<Vec<u64>> {
+    let mut parents = HashMap::new();
+    dp(g, sets, fits, keep, Some(&mut parents));
+    let mut out = Vec::with_capacity(cells);
+    let (mut ideal, mut k) = (g.all(), cells);
+    while k > 0 {
+        let &(prev, cell) = parents
+            .get(&(ideal, k))
+            .ok_or_else(|| Error::Invalid("brick grouping: lost its way back (a bug)".into()))?;
+        out.push(cell);
+        ideal = prev;
+        k -= 1;
+    }
+    out.reverse();
+    Ok(out)
+}
+
+/// Work of a cell: the sum of its bricks' work.
+fn cell_work(work: &[u64], cell: u64) -> u64 {
+    (0..work.len())
+        .filter(|&i| cell >> i & 1 == 1)
+        .map(|i| work[i])
+        .sum()
+}
+
+/// Loads in calibrated work (ALGORITHMS.md §13): the cost of `k` cells is
+/// `X·(k − 1) + R·β` for the largest cell work `β` (a cell is one image:
+/// no local term). Feasibility with `k` cells is monotone in `β`, so per
+/// `k` a binary search over the distinct works of connected sets finds the
+/// smallest `β`; the best `k` wins.
+fn group_by_work(
+    g: &BrickGraph,
+    p: &GroupingParams,
+    sets: &[u64],
+    keep: u64,
+    n: usize,
+) -> Result<Grouping> {
+    let work = g.work.as_slice();
+    let cap = p.cost.capacity as u64;
+    let sets: Vec<u64> = sets
+        .iter()
+        .copied()
+        .filter(|&s| cell_work(work, s) <= cap)
+        .collect();
+    let mut betas: Vec<u64> = sets.iter().map(|&s| cell_work(work, s)).collect();
+    betas.sort_unstable();
+    betas.dedup();
+    let reaches = |beta: u64, k: usize| {
+        dp(g, &sets, |s| cell_work(work, s) <= beta, keep, None)
+            .get(&g.all())
+            .is_some_and(|c| c >> k & 1 == 1)
+    };
+    let mut best: Option<(f64, u64, usize)> = None;
+    for k in 1..=n {
+        if betas.is_empty() || !reaches(betas[betas.len() - 1], k) {
+            continue;
+        }
+        let (mut lo, mut hi) = (0usize, betas.len() - 1);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if reaches(betas[mid], k) {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        let beta = betas[lo];
+        let c = p.cost.network * (k as f64 - 1.0) + p.cost.render * beta as f64;
+        if best.is_none_or(|(bc, _, _)| c < bc - 1e-15) {
+            best = Some((c, beta, k));
+        }
+    }
+    let Some((cost, beta, cells)) = best else {
+        return Err(Error::Invalid(format!(
+            "brick grouping: {} bricks do not fit {} nodes within a capacity of {} units of work",
+            g.len(),
+            p.nodes,
+            p.cost.capacity
+        )));
+    };
+    let out = walk_back(g, &sets, |s| cell_work(work, s) <= beta, keep, cells)?;
+    let largest = out.iter().map(|&c| cell_work(work, c)).max().unwrap_or(0) as usize;
+    Ok(Grouping {
+        cells: out,
+        cost,
+        largest,
+    })
+}
+
 /// Cell counts (bit sets, within `keep`) that build each reachable ideal
-/// with cells of at most `m` bricks; optionally one parent per (ideal, count).
+/// with cells that `fits`; optionally one parent per (ideal, count).
 fn dp(
     g: &BrickGraph,
     sets: &[u64],
-    m: usize,
+    fits: impl Fn(u64) -> bool,
     keep: u64,
     mut parents: Option<&mut Parents>,
 ) -> HashMap<u64, u64> {
@@ -202,7 +288,7 @@ fn dp(
         for ideal in ideals {
             let counts = reach[&ideal];
             for &s in sets {
-                if s & ideal != 0 || s.count_ones() as usize > m || !g.is_ideal(ideal | s) {
+                if s & ideal != 0 || !fits(s) || !g.is_ideal(ideal | s) {
                     continue;
                 }
                 let next = ideal | s;

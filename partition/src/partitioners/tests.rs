@@ -410,3 +410,67 @@ fn two_tier_uses_more_cells_than_nodes_when_images_are_cheap() {
     assert!(r.cells.len() > 2, "{r:?}");
     assert!((r.cost - brute_force_two_tier(&g, &p).expect("bf")).abs() < 1e-12);
 }
+
+/// Work loads: every feasible partition (by the §7 definition) of bricks
+/// with random work, its cost `X·(k − 1) + R·max cell work` computed here.
+fn brute_force_work(g: &BrickGraph, p: &GroupingParams) -> Option<f64> {
+    let mut best: Option<f64> = None;
+    for_each_partition(g.len(), |label, cells| {
+        if cells > p.nodes {
+            return;
+        }
+        if let Some(masks) = feasible(g, label, cells, p.max_per_cell) {
+            let works: Vec<u64> = masks
+                .iter()
+                .map(|m| {
+                    (0..g.len())
+                        .filter(|&i| m >> i & 1 == 1)
+                        .map(|i| g.work[i])
+                        .sum()
+                })
+                .collect();
+            let max = *works.iter().max().unwrap_or(&0);
+            if max as usize > p.cost.capacity {
+                return;
+            }
+            let c = p.cost.network * (cells as f64 - 1.0) + p.cost.render * max as f64;
+            best = Some(best.map_or(c, |x: f64| x.min(c)));
+        }
+    });
+    best
+}
+
+#[test]
+fn dp_in_work_units_equals_brute_force_on_random_instances() {
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut checked = 0;
+    for b in 1..=9usize {
+        for _ in 0..if b <= 6 { 25 } else { 4 } {
+            let (g, mut p) = random_instance(&mut rng, b);
+            let work: Vec<u64> = (0..b).map(|_| 1 + rng.below(6)).collect();
+            let g = g.with_work(work).expect("work");
+            p.cost.unit = LoadUnit::Work;
+            if p.cost.capacity != usize::MAX {
+                p.cost.capacity = 4 + rng.below(12) as usize;
+            }
+            let want = brute_force_work(&g, &p);
+            match group_bricks(&g, &p) {
+                Ok(r) => {
+                    let w = want.expect("brute force found none, the DP found one");
+                    assert!(
+                        (r.cost - w).abs() < 1e-12,
+                        "B={b}: DP {} vs brute force {w} ({p:?})",
+                        r.cost
+                    );
+                    check_valid(&g, &p, &r);
+                }
+                Err(e) => assert!(
+                    want.is_none(),
+                    "B={b}: DP failed ({e}) but brute force found {want:?}"
+                ),
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 100, "{checked}");
+}

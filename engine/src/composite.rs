@@ -11,7 +11,7 @@
 //! step with a barrier between dependent ones; the frame waits once.
 
 use crate::device::Device;
-use crate::error::{Error, Result, VkContext};
+use crate::error::{Error, Result};
 use crate::memory::{color_layers, Buffer, BufferDesc, GpuImage, ImageDesc};
 use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
@@ -342,15 +342,6 @@ impl Compositor {
                 .ty(vk::DescriptorType::STORAGE_IMAGE)
                 .descriptor_count(3 * n),
         ];
-        let info = vk::DescriptorPoolCreateInfo::default()
-            .max_sets(n)
-            .pool_sizes(&sizes);
-        // SAFETY: valid create info.
-        let pool = unsafe { device.raw.create_descriptor_pool(&info, None) }
-            .vk("vkCreateDescriptorPool")?;
-        if steps.is_empty() {
-            return Ok((pool, Vec::new()));
-        }
         let layouts: Vec<_> = steps
             .iter()
             .map(|s| {
@@ -361,20 +352,7 @@ impl Compositor {
                 }
             })
             .collect();
-        let alloc = vk::DescriptorSetAllocateInfo::default()
-            .descriptor_pool(pool)
-            .set_layouts(&layouts);
-        // SAFETY: the pool holds one set per step.
-        let sets = match unsafe { device.raw.allocate_descriptor_sets(&alloc) } {
-            Ok(s) => s,
-            Err(e) => {
-                unsafe { device.raw.destroy_descriptor_pool(pool, None) };
-                return Err(Error::Vk {
-                    call: "vkAllocateDescriptorSets",
-                    result: e,
-                });
-            }
-        };
+        let (pool, sets) = crate::pipeline::pool_with_sets(device, &sizes, &layouts)?;
         for (i, (s, &set)) in steps.iter().zip(&sets).enumerate() {
             let buf = [vk::DescriptorBufferInfo::default()
                 .buffer(params.raw)

@@ -123,3 +123,37 @@ impl ComputePipeline {
         }
     }
 }
+
+/// A descriptor pool of `sizes` holding one set per entry of `layouts`,
+/// and those sets (the pool is destroyed again if they cannot be had).
+/// The caller releases the pool after the last submission using them.
+pub(crate) fn pool_with_sets(
+    device: &Device,
+    sizes: &[vk::DescriptorPoolSize],
+    layouts: &[vk::DescriptorSetLayout],
+) -> Result<(vk::DescriptorPool, Vec<vk::DescriptorSet>)> {
+    let info = vk::DescriptorPoolCreateInfo::default()
+        .max_sets(layouts.len().max(1) as u32)
+        .pool_sizes(sizes);
+    // SAFETY: valid create info.
+    let pool =
+        unsafe { device.raw.create_descriptor_pool(&info, None) }.vk("vkCreateDescriptorPool")?;
+    if layouts.is_empty() {
+        return Ok((pool, Vec::new()));
+    }
+    let alloc = vk::DescriptorSetAllocateInfo::default()
+        .descriptor_pool(pool)
+        .set_layouts(layouts);
+    // SAFETY: the pool was sized for these sets.
+    match unsafe { device.raw.allocate_descriptor_sets(&alloc) } {
+        Ok(sets) => Ok((pool, sets)),
+        Err(e) => {
+            // SAFETY: nothing uses the new pool.
+            unsafe { device.raw.destroy_descriptor_pool(pool, None) };
+            Err(Error::Vk {
+                call: "vkAllocateDescriptorSets",
+                result: e,
+            })
+        }
+    }
+}

@@ -4,7 +4,7 @@
 //! nothing.
 
 use crate::device::Device;
-use crate::error::{Error, Result, VkContext};
+use crate::error::{Error, Result};
 use crate::memory::{color_layers, Buffer, BufferDesc, GpuImage, ImageDesc};
 use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
@@ -421,26 +421,8 @@ fn descriptor_set(
             .ty(vk::DescriptorType::STORAGE_IMAGE)
             .descriptor_count(1),
     ];
-    let info = vk::DescriptorPoolCreateInfo::default()
-        .max_sets(1)
-        .pool_sizes(&sizes);
-    // SAFETY: valid create info.
-    let pool =
-        unsafe { device.raw.create_descriptor_pool(&info, None) }.vk("vkCreateDescriptorPool")?;
-    let layouts = [pipeline.set_layout];
-    let alloc = vk::DescriptorSetAllocateInfo::default()
-        .descriptor_pool(pool)
-        .set_layouts(&layouts);
-    let set = match unsafe { device.raw.allocate_descriptor_sets(&alloc) } {
-        Ok(s) => s[0],
-        Err(e) => {
-            unsafe { device.raw.destroy_descriptor_pool(pool, None) };
-            return Err(Error::Vk {
-                call: "vkAllocateDescriptorSets",
-                result: e,
-            });
-        }
-    };
+    let (pool, sets) = crate::pipeline::pool_with_sets(device, &sizes, &[pipeline.set_layout])?;
+    let set = sets[0];
     let ubo = [vk::DescriptorBufferInfo::default()
         .buffer(params.raw)
         .range(vk::WHOLE_SIZE)];

@@ -182,26 +182,8 @@ impl BrickedPass {
                 .descriptor_count(count(ty))
         })
         .collect();
-        let info = vk::DescriptorPoolCreateInfo::default()
-            .max_sets(n)
-            .pool_sizes(&sizes);
-        // SAFETY: valid create info.
-        let pool = unsafe { device.raw.create_descriptor_pool(&info, None) }
-            .vk("vkCreateDescriptorPool")?;
         let layouts = vec![pipeline.set_layout; passes];
-        let alloc = vk::DescriptorSetAllocateInfo::default()
-            .descriptor_pool(pool)
-            .set_layouts(&layouts);
-        let sets = match unsafe { device.raw.allocate_descriptor_sets(&alloc) } {
-            Ok(s) => s,
-            Err(e) => {
-                unsafe { device.raw.destroy_descriptor_pool(pool, None) };
-                return Err(Error::Vk {
-                    call: "vkAllocateDescriptorSets",
-                    result: e,
-                });
-            }
-        };
+        let (pool, sets) = crate::pipeline::pool_with_sets(device, &sizes, &layouts)?;
         let buf = |b: &Buffer| {
             [vk::DescriptorBufferInfo::default()
                 .buffer(b.raw)

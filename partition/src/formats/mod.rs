@@ -111,4 +111,6 @@ pub fn open_source(path: &Path, raw: Option<RawLayout>) -> Result<Box<dyn SliceS
 }
 
 #[cfg(test)]
+mod hostile_tests;
+#[cfg(test)]
 mod tests;

@@ -117,6 +117,15 @@ impl NiftiSource {
             return Err(bad(format!("vox_offset is {vox_offset}")));
         }
         let scaling = (f32_at(112), f32_at(116));
+        let claimed = dims
+            .iter()
+            .try_fold(voxel.bytes() as u64, |a, &d| a.checked_mul(u64::from(d)))
+            .and_then(|b| b.checked_add(vox_offset as u64))
+            .ok_or_else(|| bad(format!("dim {dims:?} overflows a byte count")))?;
+        stream.check_claim(
+            claimed,
+            &format!("the header (dim {dims:?}, {voxel}, vox_offset {vox_offset})"),
+        )?;
         Ok(Self {
             path: path.to_path_buf(),
             stream,

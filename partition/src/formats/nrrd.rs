@@ -112,13 +112,36 @@ impl NrrdSource {
                 .parse::<u64>()
                 .map_err(|_| bad(format!("field `byte skip`: `{v}` (-1 is not supported)")))?,
         };
-        let stream = match get("data file").or(get("datafile")) {
-            Some(file) => {
-                let data = path.parent().unwrap_or(Path::new(".")).join(file);
-                Stream::open(&data, compression)?
-            }
-            None => Stream::open_at(path, compression, header_len)?,
+        let (data, start) = match get("data file").or(get("datafile")) {
+            Some(file) => (path.parent().unwrap_or(Path::new(".")).join(file), 0),
+            None => (path.to_path_buf(), header_len),
         };
+        // `line skip`: whole lines before the data (raw data only; for
+        // gzip the lines would be in the compressed file).
+        let start = match get("line skip") {
+            None | Some("0") => start,
+            Some(v) => {
+                let lines: u64 = v
+                    .parse()
+                    .map_err(|_| bad(format!("field `line skip`: `{v}` is not a whole number")))?;
+                if compression != Compression::None {
+                    return Err(bad(
+                        "field `line skip` with gzip encoding is not supported".into()
+                    ));
+                }
+                start + skip_lines(&data, start, lines)?
+            }
+        };
+        let stream = Stream::open_at(&data, compression, start)?;
+        let claimed = dims
+            .iter()
+            .try_fold(voxel.bytes() as u64, |a, &d| a.checked_mul(u64::from(d)))
+            .and_then(|b| b.checked_add(skip))
+            .ok_or_else(|| bad(format!("field `sizes`: {sizes:?} overflows a byte count")))?;
+        stream.check_claim(
+            claimed,
+            &format!("the header (sizes {sizes:?}, type {ty}, byte skip {skip})"),
+        )?;
         Ok(Self {
             path: path.to_path_buf(),
             stream,
@@ -130,6 +153,31 @@ impl NrrdSource {
             buf: Vec::new(),
         })
     }
+}
+
+/// Bytes of the first `lines` lines of `path` from offset `start`.
+fn skip_lines(path: &Path, start: u64, lines: u64) -> Result<u64> {
+    use std::io::{Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    f.seek(SeekFrom::Start(start))
+        .map_err(|e| Error::io(path, e))?;
+    let mut r = BufReader::new(f);
+    let mut skipped = 0u64;
+    let mut buf = Vec::new();
+    for i in 0..lines {
+        buf.clear();
+        let n = r
+            .read_until(b'\n', &mut buf)
+            .map_err(|e| Error::io(path, e))?;
+        if n == 0 {
+            return Err(Error::Invalid(format!(
+                "{}: `line skip` {lines}: the data ends after {i} lines",
+                path.display()
+            )));
+        }
+        skipped += n as u64;
+    }
+    Ok(skipped)
 }
 
 fn spacing_of(

@@ -7,6 +7,10 @@ use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 
+/// Deflate expands at most 1032 times (a run of one byte, maximally
+/// coded); gzip adds headers, so a bound on a gzip file's decompressed size.
+pub const MAX_INFLATE: u64 = 1032;
+
 /// Compression of the byte stream.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Compression {
@@ -88,6 +92,29 @@ impl Stream {
             }
         }
         self.pos += out.len() as u64;
+        Ok(())
+    }
+
+    /// Checks, before anything is allocated, that the file can hold
+    /// `claimed` bytes of (decompressed) stream: a raw file must have them
+    /// after the stream's start; a gzip stream cannot inflate to more than
+    /// `MAX_INFLATE` times its compressed size. `what` says where the
+    /// claim comes from (the header's fields).
+    pub fn check_claim(&self, claimed: u64, what: &str) -> Result<()> {
+        let len = std::fs::metadata(&self.path)
+            .map_err(|e| Error::io(&self.path, e))?
+            .len()
+            .saturating_sub(self.start);
+        let (limit, how) = match self.compression {
+            Compression::None => (len, "holds"),
+            Compression::Gzip => (len.saturating_mul(MAX_INFLATE), "can inflate to at most"),
+        };
+        if claimed > limit {
+            return Err(Error::Invalid(format!(
+                "{}: {what} claims {claimed} bytes of data, but the file {how} {limit}: truncated, or a header that lies",
+                self.path.display()
+            )));
+        }
         Ok(())
     }
 

@@ -101,12 +101,16 @@ fn nifti_truncated_and_lying_headers_are_errors() {
     for (name, data) in [("t.nii", bytes.clone()), ("t.nii.gz", gz(&bytes))] {
         let p = dir.path().join(name);
         std::fs::write(&p, data).expect("write");
-        let mut s = open_source(&p, None).expect("header is fine");
-        let e = (0..8)
-            .map(|z| s.read_slice(z))
-            .find_map(|r| r.err())
-            .expect("truncated")
-            .to_string();
+        // Raw: refused at open (the file is shorter than the header
+        // claims); gzip: the claim fits the inflation bound, reading fails.
+        let e = match open_source(&p, None) {
+            Err(e) => e.to_string(),
+            Ok(mut s) => (0..8)
+                .map(|z| s.read_slice(z))
+                .find_map(|r| r.err())
+                .expect("truncated")
+                .to_string(),
+        };
         assert!(e.contains(name) && e.contains("truncated"), "{e}");
     }
     let mut lie = nifti_header([8, 8, 8], 99, 8, [1.0; 3], false);

@@ -180,11 +180,19 @@ fn decode_body(
         .get(..header_chars)
         .ok_or("data too short for its block header")?)?;
     let (block, last) = (word(&header, 1) as usize, word(&header, 2) as usize);
+    if nblocks > 0 && (block == 0 || last > block) {
+        return Err(format!(
+            "block header: blocks of {block} bytes, the last of {last}: block sizes must be positive and the last no larger"
+        ));
+    }
     let raw_total = if nblocks == 0 {
-        0
+        Some(0)
     } else {
-        (nblocks - 1) * block + if last == 0 { block } else { last }
+        (nblocks - 1)
+            .checked_mul(block)
+            .and_then(|b| b.checked_add(if last == 0 { block } else { last }))
     };
+    let raw_total = raw_total.ok_or("block header: the block sizes overflow")?;
     if raw_total as u64 != total {
         return Err(format!(
             "compressed blocks hold {raw_total} bytes, the extent needs {total}"
@@ -229,9 +237,17 @@ impl Blocks {
                     if cached.as_ref().map(|c| c.0) != Some(i) {
                         let (s, l) = *spans.get(i).ok_or("read past the last block")?;
                         let mut inflated = Vec::with_capacity(*block);
+                        // Inflate no more than the block holds (+1 to see
+                        // a block that would be longer).
                         flate2::read::ZlibDecoder::new(&bytes[s..s + l])
+                            .take(*block as u64 + 1)
                             .read_to_end(&mut inflated)
                             .map_err(|e| format!("block {i}: {e}"))?;
+                        if inflated.len() > *block {
+                            return Err(format!(
+                                "block {i} inflates to more than the {block} bytes its header says"
+                            ));
+                        }
                         *cached = Some((i, inflated));
                     }
                     let data = cached.as_ref().map(|c| &c.1).ok_or("no block")?;

@@ -54,6 +54,7 @@ impl Store {
                 manifest.version
             )));
         }
+        validate(dir, &manifest)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             manifest,
@@ -209,4 +210,75 @@ impl Store {
         }
         Ok((bytes, mask))
     }
+}
+
+/// Checks a manifest's structure before anything uses it: dimensions,
+/// every piece's rectangle inside its slice and its length that of the
+/// rectangle, every piece and slab inside its file, base bricks inside the
+/// volume. Errors name the manifest and the entry.
+fn validate(dir: &Path, m: &Manifest) -> Result<()> {
+    let mpath = dir.join("manifest.json");
+    let bad = |what: String| Error::Invalid(format!("{}: {what}", mpath.display()));
+    let d = m.dims;
+    if d.contains(&0) || m.brick_size == 0 {
+        return Err(bad(format!(
+            "dims {d:?} and brick size {} must be positive",
+            m.brick_size
+        )));
+    }
+    let file_len = |name: &str| std::fs::metadata(dir.join(name)).map_or(0, |md| md.len());
+    let pieces_len = file_len("pieces.bin");
+    let bpv = m.voxel.bytes() as u64;
+    for (i, p) in m.pieces.iter().enumerate() {
+        let r = p.rect;
+        if p.z >= d[2] || r.x0 >= r.x1 || r.y0 >= r.y1 || r.x1 > d[0] || r.y1 > d[1] {
+            return Err(bad(format!(
+                "piece {i}: slice z={} rectangle x {}..{}, y {}..{} is not inside {}x{}x{}",
+                p.z, r.x0, r.x1, r.y0, r.y1, d[0], d[1], d[2]
+            )));
+        }
+        let area = r.area();
+        if p.len != area * bpv + area.div_ceil(8) {
+            return Err(bad(format!(
+                "piece {i}: {} bytes, its rectangle needs {}",
+                p.len,
+                area * bpv + area.div_ceil(8)
+            )));
+        }
+        if p.offset.checked_add(p.len).is_none_or(|e| e > pieces_len) {
+            return Err(bad(format!(
+                "piece {i}: bytes {}..+{} are past the end of pieces.bin ({pieces_len} bytes)",
+                p.offset, p.len
+            )));
+        }
+    }
+    let sps_len = file_len("sps.bin");
+    for (i, s) in m.slabs.iter().enumerate() {
+        let inside = s
+            .bbox
+            .is_none_or(|r| r.x0 < r.x1 && r.y0 < r.y1 && r.x1 <= d[0] && r.y1 <= d[1]);
+        if s.z0 >= s.z1 || s.z1 > d[2] || !inside {
+            return Err(bad(format!(
+                "slab {i}: z {}..{} or its box is not inside the volume",
+                s.z0, s.z1
+            )));
+        }
+        if s.offset.checked_add(s.len).is_none_or(|e| e > sps_len) {
+            return Err(bad(format!(
+                "slab {i}: its projection is past the end of sps.bin ({sps_len} bytes)"
+            )));
+        }
+    }
+    let tiles = d.map(|v| v.div_ceil(m.brick_size));
+    for (i, b) in m.bricks.iter().enumerate() {
+        let inside = (0..3)
+            .all(|a| b.tile[a] < tiles[a] && b.bbox.lo[a] < b.bbox.hi[a] && b.bbox.hi[a] <= d[a]);
+        if !inside {
+            return Err(bad(format!(
+                "base brick {i}: tile {:?} or box {:?} is not inside the volume",
+                b.tile, b.bbox
+            )));
+        }
+    }
+    Ok(())
 }

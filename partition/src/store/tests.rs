@@ -149,7 +149,7 @@ fn corruption_names_the_first_bad_piece() {
     std::fs::write(&p, &bytes).expect("write");
     let e = Store::open(dir.path()).expect_err("short").to_string();
     assert!(
-        e.contains("pieces.bin") && e.contains("manifest lists"),
+        e.contains("pieces.bin") && e.contains("past the end"),
         "{e}"
     );
 }
@@ -187,4 +187,41 @@ fn missing_or_foreign_stores_are_clear_errors() {
         .expect_err("foreign")
         .to_string()
         .contains("bad manifest"));
+}
+
+#[test]
+fn manifests_are_checked_before_any_use() {
+    let (v, mask) = sample();
+    let dir = tempfile::tempdir().expect("dir");
+    write(dir.path(), &v, &mask).expect("write");
+    let mpath = dir.path().join("manifest.json");
+    let good = std::fs::read_to_string(&mpath).expect("manifest");
+    let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+        let mut m: serde_json::Value = serde_json::from_str(&good).expect("json");
+        f(&mut m);
+        std::fs::write(&mpath, serde_json::to_string(&m).expect("json")).expect("write");
+        Store::open_manifest(dir.path())
+            .expect_err("a bad manifest")
+            .to_string()
+    };
+    // A rectangle past the slice, one turned inside out, a length that
+    // does not match, an offset past the file, a brick outside the volume.
+    let e = edit(&|m| m["pieces"][0]["rect"]["x1"] = serde_json::json!(v.dims[0] + 5));
+    assert!(
+        e.contains("manifest.json") && e.contains("piece 0") && e.contains("not inside"),
+        "{e}"
+    );
+    let e = edit(&|m| {
+        m["pieces"][1]["rect"]["x0"] = serde_json::json!(5);
+        m["pieces"][1]["rect"]["x1"] = serde_json::json!(2);
+    });
+    assert!(e.contains("piece 1"), "{e}");
+    let e = edit(&|m| m["pieces"][2]["len"] = serde_json::json!(1));
+    assert!(e.contains("piece 2") && e.contains("needs"), "{e}");
+    let e = edit(&|m| m["pieces"][0]["offset"] = serde_json::json!(u64::MAX - 3));
+    assert!(e.contains("past the end of pieces.bin"), "{e}");
+    let e = edit(&|m| m["bricks"][0]["tile"] = serde_json::json!([9999, 0, 0]));
+    assert!(e.contains("base brick 0"), "{e}");
+    std::fs::write(&mpath, &good).expect("restore");
+    Store::open(dir.path()).expect("the good manifest still opens");
 }

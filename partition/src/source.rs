@@ -81,13 +81,15 @@ impl RawSource {
     /// Opens `path` and checks that its size is exactly header plus data.
     pub fn open(path: impl AsRef<Path>, layout: RawLayout) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
-        let data = layout.data_bytes()?;
+        // Layout errors name the file they were meant for.
+        let named = |e: Error| Error::Invalid(format!("{}: {e}", path.display()));
+        let data = layout.data_bytes().map_err(named)?;
         if layout.spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(Error::Parse {
+            return Err(named(Error::Parse {
                 field: "spacing",
                 value: format!("{:?}", layout.spacing),
                 reason: "every spacing must be finite and > 0".into(),
-            });
+            }));
         }
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let actual = file.metadata().map_err(|e| Error::io(&path, e))?.len();

@@ -156,8 +156,7 @@ impl ImageStack {
     /// slice fixes the size and type every slice must have.
     pub fn open(spec: &Path, spacing: [f32; 3]) -> Result<Self> {
         let files = stack_files(spec)?;
-        let first = image::open(&files[0])
-            .map_err(|e| Error::Invalid(format!("{}: {e}", files[0].display())))?;
+        let first = open_image(&files[0])?;
         let (w, h) = (first.width(), first.height());
         let voxel = from_image(first, &files[0])?.voxel_type();
         Ok(Self {
@@ -188,7 +187,7 @@ impl SliceSource for ImageStack {
             index: z,
             count: self.dims[2],
         })?;
-        let img = image::open(f).map_err(|e| Error::Invalid(format!("{}: {e}", f.display())))?;
+        let img = open_image(f)?;
         if (img.width(), img.height()) != (self.dims[0], self.dims[1]) {
             return Err(Error::Invalid(format!(
                 "{}: slice is {}x{}, the stack's first slice {}x{}",
@@ -236,9 +235,102 @@ fn tiff_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Invalid(format!("{}: {e}", path.display()))
 }
 
+/// Most bytes a file of `len` bytes may decode to: stored as is, or
+/// compressed at most [`MAX_INFLATE`](super::stream::MAX_INFLATE) times
+/// (deflate's bound; also taken for LZW and PackBits), plus 1 MiB.
+fn decode_bound(path: &Path) -> Result<u64> {
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    Ok(len
+        .saturating_mul(super::stream::MAX_INFLATE)
+        .saturating_add(1 << 20))
+}
+
+/// Checks the first directory of a TIFF before the decoder reads it with
+/// its default limits (it allocates what a tag's count claims, up to 256
+/// MiB): every tag's values must lie inside the file.
+fn check_first_ifd(path: &Path) -> Result<()> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let len = bytes.len() as u64;
+    let bad = |what: &str| Err(tiff_err(path, format!("{what}: not a valid TIFF")));
+    let Some(order) = bytes.get(..2) else {
+        return bad("shorter than a header");
+    };
+    let le = match order {
+        b"II" => true,
+        b"MM" => false,
+        _ => return bad("no byte-order mark"),
+    };
+    let int = |at: u64, n: usize| -> Option<u64> {
+        let s = bytes.get(at as usize..at as usize + n)?;
+        let mut v = 0u64;
+        for i in 0..n {
+            let b = u64::from(if le { s[n - 1 - i] } else { s[i] });
+            v = v << 8 | b;
+        }
+        Some(v)
+    };
+    let (big, first, entry, count_bytes) = match int(2, 2) {
+        Some(42) => (false, int(4, 4), 12u64, 2usize),
+        Some(43) => (true, int(8, 8), 20u64, 8usize),
+        _ => return bad("no TIFF version"),
+    };
+    let Some(ifd) = first else {
+        return bad("no first directory");
+    };
+    let Some(n) = int(ifd, count_bytes) else {
+        return bad("the first directory lies past the end");
+    };
+    if n.saturating_mul(entry) > len {
+        return bad(&format!("the first directory claims {n} entries"));
+    }
+    for k in 0..n {
+        let at = ifd + count_bytes as u64 + k * entry;
+        let (Some(ty), Some(count)) = (int(at + 2, 2), int(at + 4, if big { 8 } else { 4 })) else {
+            return bad("the first directory runs past the end");
+        };
+        let size = match ty {
+            1 | 2 | 6 | 7 => 1u64,
+            3 | 8 => 2,
+            4 | 9 | 11 | 13 => 4,
+            5 | 10 | 12 | 16 | 17 | 18 => 8,
+            _ => 1,
+        };
+        if count.saturating_mul(size) > len {
+            return bad(&format!(
+                "tag {} claims {count} values, more than the file's {len} bytes",
+                int(at, 2).unwrap_or(0)
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn open_decoder(path: &Path) -> Result<tiff::decoder::Decoder<std::io::BufReader<std::fs::File>>> {
+    check_first_ifd(path)?;
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    tiff::decoder::Decoder::new(std::io::BufReader::new(f)).map_err(|e| tiff_err(path, e))
+    let bound = usize::try_from(decode_bound(path)?).unwrap_or(usize::MAX);
+    let mut limits = tiff::decoder::Limits::default();
+    limits.decoding_buffer_size = limits.decoding_buffer_size.min(bound);
+    limits.intermediate_buffer_size = limits.intermediate_buffer_size.min(bound);
+    Ok(tiff::decoder::Decoder::new(std::io::BufReader::new(f))
+        .map_err(|e| tiff_err(path, e))?
+        .with_limits(limits))
+}
+
+/// Decodes the image file `f`, refusing (before decoding) one whose header
+/// claims more pixels than the file can hold.
+fn open_image(f: &Path) -> Result<image::DynamicImage> {
+    let err = |e: image::ImageError| Error::Invalid(format!("{}: {e}", f.display()));
+    let mut r = image::ImageReader::open(f)
+        .map_err(|e| Error::io(f, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(f, e))?;
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(decode_bound(f)?);
+    r.limits(limits);
+    r.decode().map_err(err)
 }
 
 impl TiffPages {

@@ -226,6 +226,17 @@ fn validate(dir: &Path, m: &Manifest) -> Result<()> {
             m.brick_size
         )));
     }
+    // The dimensions agree with the input size prep recorded (a lying
+    // dimension would size every per-tile table of the volume).
+    let claimed = d
+        .iter()
+        .try_fold(m.voxel.bytes() as u64, |a, &v| a.checked_mul(u64::from(v)));
+    if claimed != Some(m.stats.input_bytes) {
+        return Err(bad(format!(
+            "dims {d:?} of {} make {claimed:?} bytes, the store recorded an input of {}",
+            m.voxel, m.stats.input_bytes
+        )));
+    }
     let file_len = |name: &str| std::fs::metadata(dir.join(name)).map_or(0, |md| md.len());
     let pieces_len = file_len("pieces.bin");
     let bpv = m.voxel.bytes() as u64;
@@ -271,8 +282,14 @@ fn validate(dir: &Path, m: &Manifest) -> Result<()> {
     }
     let tiles = d.map(|v| v.div_ceil(m.brick_size));
     for (i, b) in m.bricks.iter().enumerate() {
-        let inside = (0..3)
-            .all(|a| b.tile[a] < tiles[a] && b.bbox.lo[a] < b.bbox.hi[a] && b.bbox.hi[a] <= d[a]);
+        let bs = m.brick_size;
+        let inside = (0..3).all(|a| {
+            b.tile[a] < tiles[a]
+                && b.bbox.lo[a] < b.bbox.hi[a]
+                && b.bbox.hi[a] <= d[a]
+                && b.bbox.lo[a] >= b.tile[a] * bs
+                && b.bbox.hi[a] <= (b.tile[a] + 1) * bs
+        });
         if !inside {
             return Err(bad(format!(
                 "base brick {i}: tile {:?} or box {:?} is not inside the volume",

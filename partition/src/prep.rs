@@ -320,13 +320,14 @@ pub fn prep(
         bricks,
         export,
     } = sink;
-    if let Some(e) = export {
-        e.finish()?;
-    }
     let (slabs, blocks) = slabs.finish_with_blocks();
     let mut writer = writer;
     writer.set_blocks(blocks);
     let manifest = writer.finish(&slabs, bricks.finish())?;
+    // The mask is published after the store it was made with.
+    if let Some(e) = export {
+        e.finish()?;
+    }
     let s = &manifest.stats;
     let report = PrepReport {
         dims,
@@ -527,9 +528,21 @@ impl MaskExport {
             .write_all(&bytes)
             .map_err(|e| Error::io(&self.dst, e))
     }
+    /// Syncs the mask and publishes it by rename (the caller does this
+    /// after the store is published), then syncs its directory.
     fn finish(mut self) -> Result<()> {
         self.out.flush().map_err(|e| Error::io(&self.dst, e))?;
-        std::fs::rename(&self.tmp, &self.dst).map_err(|e| Error::io(&self.dst, e))
+        self.out
+            .get_ref()
+            .sync_all()
+            .map_err(|e| Error::io(&self.tmp, e))?;
+        std::fs::rename(&self.tmp, &self.dst).map_err(|e| Error::io(&self.dst, e))?;
+        let parent = self
+            .dst
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        crate::store::sync_dir(parent)
     }
 }
 

@@ -30,8 +30,7 @@ pub(super) fn write_records(store: &Store, manifest: &mut Manifest) -> Result<()
     let Ok(layout) = layout_of(manifest) else {
         return Ok(());
     };
-    let dir = store.dir();
-    let path = dir.join("bricks.bin");
+    let path = store.dir().join(manifest.file("bricks.bin"));
     let mut out = BufWriter::with_capacity(
         1 << 20,
         File::create(&path).map_err(|e| Error::io(&path, e))?,
@@ -57,7 +56,7 @@ pub(super) fn write_records(store: &Store, manifest: &mut Manifest) -> Result<()
     out.flush().map_err(|e| Error::io(&path, e))?;
     out.get_ref().sync_all().map_err(|e| Error::io(&path, e))?;
     let bytes = ranges.to_bytes();
-    let rpath = dir.join("ranges.bin");
+    let rpath = store.dir().join(manifest.file("ranges.bin"));
     let mut f = File::create(&rpath).map_err(|e| Error::io(&rpath, e))?;
     f.write_all(&bytes)
         .and_then(|()| f.sync_all())
@@ -101,7 +100,7 @@ fn read_record(f: &(File, PathBuf), r: &BrickRecord, i: usize, buf: &mut [u8]) -
 
 fn read_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
     let m = &store.manifest;
-    let path = store.dir().join("ranges.bin");
+    let path = store.file("ranges.bin");
     let entry = m.ranges.as_ref().ok_or_else(|| {
         Error::Invalid(format!(
             "{}: manifest lists no block ranges",
@@ -188,7 +187,7 @@ impl StoreBricks {
                 },
             )
         } else {
-            let path = dir.join("pieces.bin");
+            let path = dir.join(m.file("pieces.bin"));
             let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
             let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
             let bpv = m.voxel.bytes() as u64;
@@ -227,7 +226,7 @@ impl StoreBricks {
     }
 
     fn records_file(store: &Store, layout: &BrickLayout) -> Result<(File, PathBuf)> {
-        let path = store.dir().join("bricks.bin");
+        let path = store.file("bricks.bin");
         let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
         let need = store.manifest.records.len() as u64 * layout.record_bytes() as u64;
@@ -343,7 +342,7 @@ const CACHE_MAGIC: &[u8; 8] = b"FBRCACH1";
 fn v1_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
     let mpath = store.dir().join("manifest.json");
     let key = crc32fast::hash(&std::fs::read(&mpath).map_err(|e| Error::io(&mpath, e))?);
-    let path = store.dir().join("ranges.cache");
+    let path = store.file("ranges.cache");
     if let Ok(bytes) = std::fs::read(&path) {
         if let Some(r) = parse_cache(&bytes, key, layout) {
             return Ok(r);

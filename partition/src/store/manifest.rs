@@ -67,6 +67,12 @@ pub struct StoreStats {
 pub struct Manifest {
     pub format: String,
     pub version: u32,
+    /// Which of two sets of data files the manifest describes (0:
+    /// `pieces.bin`, …; 1: `pieces.1.bin`, …): a re-run of `prep` writes
+    /// the other set beside the old store and publishes it by replacing
+    /// the manifest atomically, so one complete store always opens.
+    #[serde(default)]
+    pub generation: u32,
     pub dims: [u32; 3],
     pub voxel: VoxelType,
     pub spacing: [f32; 3],
@@ -89,4 +95,20 @@ pub struct Manifest {
     /// The block ranges of the records' tiles (version 2).
     #[serde(default)]
     pub ranges: Option<RangesEntry>,
+}
+
+impl Manifest {
+    /// The file name of data file `base` (e.g. `pieces.bin`) in this
+    /// manifest's generation.
+    pub fn file(&self, base: &str) -> String {
+        file_of(base, self.generation)
+    }
+}
+
+/// `base` in generation `g`: `pieces.bin`, or `pieces.1.bin`.
+pub(crate) fn file_of(base: &str, g: u32) -> String {
+    match (g, base.rsplit_once('.')) {
+        (0, _) | (_, None) => base.to_string(),
+        (g, Some((stem, ext))) => format!("{stem}.{g}.{ext}"),
+    }
 }

@@ -25,6 +25,7 @@ pub use manifest::{
     BrickRecord, Manifest, Piece, RangesEntry, SlabEntry, StoreStats, FORMAT, MIN_VERSION, VERSION,
 };
 pub use reader::Store;
+pub(crate) use writer::sync_dir;
 pub use writer::StoreWriter;
 
 #[cfg(test)]

@@ -74,9 +74,15 @@ impl Store {
         &self.dir
     }
 
+    /// The path of data file `base` (`pieces.bin`, `sps.bin`, `bricks.bin`,
+    /// `ranges.bin`, `ranges.cache`) of this store's generation.
+    pub fn file(&self, base: &str) -> PathBuf {
+        self.dir.join(self.manifest.file(base))
+    }
+
     /// Checks file sizes and every checksum; names the first bad piece.
     pub fn verify(&self) -> Result<()> {
-        let path = self.dir.join("pieces.bin");
+        let path = self.file("pieces.bin");
         let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
         let expected: u64 = self.manifest.pieces.iter().map(|p| p.len).sum();
@@ -106,7 +112,7 @@ impl Store {
             if crc32fast::hash(&bytes) != s.crc32 {
                 return Err(Error::Invalid(format!(
                     "{}: slab {i} (z {}..{}) projection checksum mismatch",
-                    self.dir.join("sps.bin").display(),
+                    self.file("sps.bin").display(),
                     s.z0,
                     s.z1
                 )));
@@ -120,7 +126,7 @@ impl Store {
         let r = p.rect;
         Error::Invalid(format!(
             "{}: piece {i} (slice z={}, rectangle x {}..{}, y {}..{}): {what}",
-            self.dir.join("pieces.bin").display(),
+            self.file("pieces.bin").display(),
             p.z,
             r.x0,
             r.x1,
@@ -130,7 +136,7 @@ impl Store {
     }
 
     fn read_sps_bytes(&self, offset: u64, len: u64) -> Result<Vec<u8>> {
-        let path = self.dir.join("sps.bin");
+        let path = self.file("sps.bin");
         let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let mut b = vec![0u8; len as usize];
         f.seek(SeekFrom::Start(offset))
@@ -183,7 +189,7 @@ impl Store {
                 0
             }
         ];
-        let path = self.dir.join("pieces.bin");
+        let path = self.file("pieces.bin");
         let mut f = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let mut buf = Vec::new();
         for p in self.manifest.pieces.iter().filter(|p| p.z == z) {
@@ -237,7 +243,7 @@ fn validate(dir: &Path, m: &Manifest) -> Result<()> {
             m.voxel, m.stats.input_bytes
         )));
     }
-    let file_len = |name: &str| std::fs::metadata(dir.join(name)).map_or(0, |md| md.len());
+    let file_len = |name: &str| std::fs::metadata(dir.join(m.file(name))).map_or(0, |md| md.len());
     let pieces_len = file_len("pieces.bin");
     let bpv = m.voxel.bytes() as u64;
     for (i, p) in m.pieces.iter().enumerate() {

@@ -155,12 +155,10 @@ fn corruption_names_the_first_bad_piece() {
 }
 
 #[test]
-fn a_crash_midway_leaves_an_incomplete_store_and_a_rerun_succeeds() {
+fn a_crash_midway_keeps_the_old_store_and_a_rerun_succeeds() {
     let (v, mask) = sample();
     let dir = tempfile::tempdir().expect("dir");
-    write(dir.path(), &v, &mask).expect("first, complete run");
-    // A second run that dies after 5 pieces: the old manifest is gone first,
-    // so the half-written directory does not open as complete.
+    // A first run that dies: nothing opens as complete.
     let failed = write_failing(dir.path(), &v, &mask, Some(5));
     assert!(failed
         .expect_err("injected")
@@ -171,8 +169,29 @@ fn a_crash_midway_leaves_an_incomplete_store_and_a_rerun_succeeds() {
         e.contains("incomplete store") && e.contains("run prep again"),
         "{e}"
     );
-    write(dir.path(), &v, &mask).expect("re-run");
+    let first = write(dir.path(), &v, &mask).expect("first, complete run");
+    assert_eq!(first.generation, 0);
+    // A re-run that dies after 5 pieces writes beside the old store, which
+    // stays valid.
+    let failed = write_failing(dir.path(), &v, &mask, Some(5));
+    assert!(failed
+        .expect_err("injected")
+        .to_string()
+        .contains("injected failure"));
+    let old = Store::open(dir.path()).expect("the old store still opens and verifies");
+    assert_eq!(old.manifest, first);
+    // A complete re-run publishes the other generation and removes the old.
+    let second = write(dir.path(), &v, &mask).expect("re-run");
+    assert_eq!(second.generation, 1);
     Store::open(dir.path()).expect("valid after re-run");
+    assert!(
+        !dir.path().join("pieces.bin").exists(),
+        "the old generation is removed"
+    );
+    let third = write(dir.path(), &v, &mask).expect("re-run");
+    assert_eq!(third.generation, 0);
+    assert!(!dir.path().join("pieces.1.bin").exists());
+    Store::open(dir.path()).expect("valid");
 }
 
 #[test]

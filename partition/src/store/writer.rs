@@ -16,12 +16,27 @@ pub struct StoreWriter {
     manifest: Manifest,
     /// Fail (as a crash would) after this many pieces (crash tests).
     fail_after: Option<usize>,
+    /// The generation of the complete store this run replaces, if any.
+    replaces: Option<u32>,
 }
 
+/// The data files of a store generation.
+const DATA_FILES: [&str; 5] = [
+    "pieces.bin",
+    "sps.bin",
+    "bricks.bin",
+    "ranges.bin",
+    "ranges.cache",
+];
+
 impl StoreWriter {
-    /// Starts a store in `dir` (created if missing). An existing manifest is
-    /// deleted first, so the directory never opens as complete until
-    /// [`StoreWriter::finish`] succeeds.
+    /// Starts a store in `dir` (created if missing). A complete store
+    /// already there stays untouched and valid: this run writes the other
+    /// generation's data files beside it, and [`StoreWriter::finish`]
+    /// publishes them by replacing the manifest atomically, then removes
+    /// the old files. Otherwise (nothing there, or an interrupted run) any
+    /// manifest is deleted first, so the directory never opens as complete
+    /// until `finish` succeeds.
     pub fn create(
         dir: &Path,
         dims: [u32; 3],
@@ -32,15 +47,19 @@ impl StoreWriter {
         brick_size: u32,
     ) -> Result<Self> {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        let manifest_path = dir.join("manifest.json");
-        match std::fs::remove_file(&manifest_path) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(Error::io(&manifest_path, e))
-            }
-            _ => {}
+        let replaces = super::Store::open_manifest(dir)
+            .ok()
+            .map(|s| s.manifest.generation);
+        let generation = replaces.map_or(0, |g| u32::from(g == 0));
+        if replaces.is_none() {
+            remove_if_present(&dir.join("manifest.json"))?;
+        }
+        // Files of this generation left by an interrupted run are replaced.
+        for base in DATA_FILES {
+            remove_if_present(&dir.join(super::manifest::file_of(base, generation)))?;
         }
         sync_dir(dir)?;
-        let path = dir.join("pieces.bin");
+        let path = dir.join(super::manifest::file_of("pieces.bin", generation));
         let f = File::create(&path).map_err(|e| Error::io(&path, e))?;
         Ok(Self {
             dir: dir.to_path_buf(),
@@ -49,6 +68,7 @@ impl StoreWriter {
             manifest: Manifest {
                 format: FORMAT.into(),
                 version: VERSION,
+                generation,
                 dims,
                 voxel,
                 spacing,
@@ -68,6 +88,7 @@ impl StoreWriter {
                 ranges: None,
             },
             fail_after: None,
+            replaces,
         })
     }
 
@@ -113,7 +134,7 @@ impl StoreWriter {
                 }
             }
             buf.extend_from_slice(&bits);
-            let path = self.dir.join("pieces.bin");
+            let path = self.dir.join(self.manifest.file("pieces.bin"));
             self.pieces
                 .write_all(&buf)
                 .map_err(|e| Error::io(&path, e))?;
@@ -139,7 +160,7 @@ impl StoreWriter {
     /// layer of slices in memory), and publishes the manifest by atomic
     /// rename. Returns it.
     pub fn finish(mut self, slabs: &[SlabProjection], bricks: Vec<BaseBrick>) -> Result<Manifest> {
-        let pieces_path = self.dir.join("pieces.bin");
+        let pieces_path = self.dir.join(self.manifest.file("pieces.bin"));
         self.pieces
             .flush()
             .map_err(|e| Error::io(&pieces_path, e))?;
@@ -147,7 +168,7 @@ impl StoreWriter {
             .get_ref()
             .sync_all()
             .map_err(|e| Error::io(&pieces_path, e))?;
-        let sps_path = self.dir.join("sps.bin");
+        let sps_path = self.dir.join(self.manifest.file("sps.bin"));
         let mut sps = BufWriter::new(File::create(&sps_path).map_err(|e| Error::io(&sps_path, e))?);
         let mut at = 0u64;
         for s in slabs {
@@ -181,13 +202,28 @@ impl StoreWriter {
                 .map_err(|e| Error::io(&tmp, e))?;
             f.sync_all().map_err(|e| Error::io(&tmp, e))?;
         }
+        // The switch: before this rename the old store (if any) opens,
+        // after it the new one; both are complete on disk.
         std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
         sync_dir(&self.dir)?;
+        if let Some(old) = self.replaces.filter(|&g| g != self.manifest.generation) {
+            for base in DATA_FILES {
+                remove_if_present(&self.dir.join(super::manifest::file_of(base, old)))?;
+            }
+            sync_dir(&self.dir)?;
+        }
         Ok(self.manifest)
     }
 }
 
-fn sync_dir(dir: &Path) -> Result<()> {
+fn remove_if_present(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
+        _ => Ok(()),
+    }
+}
+
+pub(crate) fn sync_dir(dir: &Path) -> Result<()> {
     File::open(dir)
         .and_then(|d| d.sync_all())
         .map_err(|e| Error::io(dir, e))

@@ -2,7 +2,9 @@
 //! stream in, slab by slab (the slabs of the slab projections, §5).
 //!
 //! A *block* is a 6-connected region of the mask inside one slab, cropped to
-//! its bounding box. It is labelled incrementally, slice by slice: each
+//! its bounding box — or, in a slab of more than [`MAX_BLOCKS_PER_SLAB`]
+//! regions, all of the slab's mask (one block, so a noisy mask cannot
+//! grow the tables without bound). It is labelled incrementally, slice by slice: each
 //! slice's 4-connected regions get provisional ids, unioned with the ids
 //! they touch in the previous slice, so only two slices of labels are held.
 //!
@@ -65,6 +67,9 @@ pub(crate) struct BlockBuilder {
 }
 
 const NONE: u32 = u32::MAX;
+
+/// Regions per slab beyond which the slab is one block (see `close_slab`).
+pub const MAX_BLOCKS_PER_SLAB: usize = 256;
 
 impl BlockBuilder {
     pub fn new(nx: u32, ny: u32) -> Self {
@@ -167,6 +172,19 @@ impl BlockBuilder {
         if self.first_z {
             return;
         }
+        // A slab of more regions than MAX_BLOCKS_PER_SLAB (a noisy mask) is
+        // one block, as a slice of too many regions is one rectangle: the
+        // tables stay bounded by the slab count, not the noise.
+        let mut roots = HashSet::new();
+        for l in 0..self.parent.len() as u32 {
+            if roots.insert(self.find(l)) && roots.len() > MAX_BLOCKS_PER_SLAB {
+                for l in 1..self.parent.len() as u32 {
+                    self.union(0, l);
+                }
+                break;
+            }
+        }
+        drop(roots);
         let base = self.out.blocks.len();
         let mut block_of_root: HashMap<u32, usize> = HashMap::new();
         let mut resolve = |this: &mut Self, l: u32| -> u32 {

@@ -309,12 +309,23 @@ impl<'p> Grower<'p> {
 
     fn qualify(&self, slice: &VoxelData, z: u32) -> Result<Vec<bool>> {
         let (lo, hi) = (self.params.lo, self.params.hi);
-        let bits: Vec<bool> = (0..self.area())
-            .map(|i| {
-                let v = channel_value(slice, i, self.params.channel);
-                lo <= v && v <= hi
-            })
-            .collect();
+        let bits: Vec<bool> = match slice {
+            // 8-bit scalars: one table lookup per voxel (the same test,
+            // decided once per value).
+            VoxelData::U8(v) => {
+                let table: [bool; 256] = std::array::from_fn(|x| {
+                    let x = x as f64;
+                    lo <= x && x <= hi
+                });
+                v.iter().map(|&x| table[x as usize]).collect()
+            }
+            _ => (0..self.area())
+                .map(|i| {
+                    let v = channel_value(slice, i, self.params.channel);
+                    lo <= v && v <= hi
+                })
+                .collect(),
+        };
         for s in self.params.seeds.iter().filter(|s| s[2] == z) {
             let i = s[1] as usize * self.dims[0] as usize + s[0] as usize;
             if !bits[i] {

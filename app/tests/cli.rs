@@ -439,7 +439,7 @@ fn prep_writes_a_verified_store_and_info_reads_it() {
 }
 
 #[test]
-fn prep_killed_midway_leaves_a_store_that_is_rejected_and_a_rerun_fixes_it() {
+fn prep_failing_midway_keeps_the_old_store_or_leaves_an_incomplete_one() {
     let dir = tempfile::tempdir().expect("dir");
     let raw = demo_raw(dir.path());
     let store = dir.path().join("s");
@@ -458,17 +458,26 @@ fn prep_killed_midway_leaves_a_store_that_is_rejected_and_a_rerun_fixes_it() {
         "--seed",
         "16,16,16",
     ];
-    assert!(flexblock(&args).status.success());
-    let o = Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args(args)
-        .env("FLEXBLOCK_INJECT_STORE_FAILURE_AFTER", "4")
-        .output()
-        .expect("run");
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("injected failure"), "{}", stderr(&o));
+    let failing = || {
+        let o = Command::new(env!("CARGO_BIN_EXE_flexblock"))
+            .args(args)
+            .env("FLEXBLOCK_INJECT_STORE_FAILURE_AFTER", "4")
+            .output()
+            .expect("run");
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains("injected failure"), "{}", stderr(&o));
+    };
+    // A first run that fails leaves a store that is rejected as incomplete.
+    failing();
     let o = flexblock(&["info", s]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("incomplete store"), "{}", stderr(&o));
+    assert!(flexblock(&args).status.success());
+    assert!(flexblock(&["info", s]).status.success());
+    // A re-run that fails keeps the complete store it was replacing.
+    failing();
+    let o = flexblock(&["info", s]);
+    assert!(o.status.success(), "{}", stderr(&o));
     assert!(flexblock(&args).status.success());
     assert!(flexblock(&["info", s]).status.success());
 }

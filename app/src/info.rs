@@ -88,7 +88,15 @@ fn print_histogram(s: &Stats) {
 
 /// Runs `flexblock info`.
 pub fn run(args: &InfoArgs) -> Result<()> {
-    if let Some(p) = args.input.input.as_ref().filter(|p| p.is_dir()) {
+    // A directory is a store when it holds store files (else a volume:
+    // an image stack, raw slices or a DICOM series).
+    let is_store = |p: &std::path::Path| {
+        p.is_dir()
+            && ["manifest.json", "pieces.bin", "pieces.1.bin"]
+                .iter()
+                .any(|f| p.join(f).exists())
+    };
+    if let Some(p) = args.input.input.as_ref().filter(|p| is_store(p)) {
         let store = Store::open(p)?;
         let m = &store.manifest;
         let nz = m.dims[2];

@@ -201,6 +201,44 @@ fn tiff() -> Vec<u8> {
     out.into_inner()
 }
 
+/// A 6x5 u16 CT slice at z (explicit VR little endian), as file bytes.
+fn dicom_slice(z: u16) -> Vec<u8> {
+    use dicom_core::{DataElement, PrimitiveValue, VR};
+    use dicom_dictionary_std::{tags, uids};
+    let obj = dicom_object::InMemDicomObject::from_element_iter([
+        DataElement::new(tags::SOP_CLASS_UID, VR::UI, uids::CT_IMAGE_STORAGE),
+        DataElement::new(tags::SOP_INSTANCE_UID, VR::UI, format!("2.25.{}", 7 + z)),
+        DataElement::new(tags::ROWS, VR::US, PrimitiveValue::from(5u16)),
+        DataElement::new(tags::COLUMNS, VR::US, PrimitiveValue::from(6u16)),
+        DataElement::new(tags::BITS_ALLOCATED, VR::US, PrimitiveValue::from(16u16)),
+        DataElement::new(
+            tags::PIXEL_REPRESENTATION,
+            VR::US,
+            PrimitiveValue::from(0u16),
+        ),
+        DataElement::new(tags::IMAGE_POSITION_PATIENT, VR::DS, format!("0\\0\\{z}")),
+        DataElement::new(tags::PIXEL_SPACING, VR::DS, "1\\1"),
+        DataElement::new(tags::RESCALE_SLOPE, VR::DS, "1"),
+        DataElement::new(tags::RESCALE_INTERCEPT, VR::DS, "-1024"),
+        DataElement::new(
+            tags::PIXEL_DATA,
+            VR::OW,
+            PrimitiveValue::U16((0..30).map(|i| i * 9 + z).collect()),
+        ),
+    ]);
+    let mut out = Vec::new();
+    obj.with_meta(
+        dicom_object::meta::FileMetaTableBuilder::new()
+            .media_storage_sop_class_uid(uids::CT_IMAGE_STORAGE)
+            .media_storage_sop_instance_uid(format!("2.25.{}", 7 + z))
+            .transfer_syntax(uids::EXPLICIT_VR_LITTLE_ENDIAN),
+    )
+    .expect("meta")
+    .write_all(&mut out)
+    .expect("dicom");
+    out
+}
+
 /// Opens a volume and reads every slice.
 fn read_volume(path: &Path, stack_spacing: bool) -> Result<(), String> {
     let mut s = if stack_spacing {
@@ -387,6 +425,14 @@ fn targets(dir: &Path) -> Vec<Target> {
             extra: vec![],
             parse: |p| read_volume(p, true),
             names: None,
+        },
+        Target {
+            name: "dicom series",
+            file: "dcm/b.dcm",
+            seed: dicom_slice(1),
+            extra: vec![("dcm/a.dcm", dicom_slice(0))],
+            parse: |p| read_volume(p.parent().expect("dir"), true),
+            names: Some("dcm"),
         },
         Target {
             name: "scene toml",

@@ -1,13 +1,15 @@
-//! Volume file formats behind [`SliceSource`]: NIfTI-1, NRRD, VTI, image
-//! stacks and multipage TIFF here, raw in `source.rs`; [`open_source`]
+//! Volume file formats behind [`SliceSource`]: NIfTI-1, NRRD, VTI, DICOM
+//! series, image stacks and multipage TIFF here, raw in `source.rs`; [`open_source`]
 //! picks one by file name.
 
+mod dicom;
 mod nifti;
 mod nrrd;
 mod stack;
 mod stream;
 mod vti;
 
+pub use dicom::DicomSeries;
 pub use nifti::NiftiSource;
 pub use nrrd::NrrdSource;
 pub use stack::{stack_files, ImageStack, TiffPages};
@@ -19,6 +21,7 @@ use std::path::Path;
 
 /// Like [`open_source`], with the spacing for formats that carry none
 /// (image stacks, multipage TIFF):
+/// - a directory holding DICOM files: a DICOM series;
 /// - a directory or a glob (`*`, `?`) of `.png`/`.tif`/`.tiff`: an image
 ///   stack; of other files, with `raw`: raw slices, one file each;
 /// - a single `.tif`/`.tiff`: multipage TIFF;
@@ -33,6 +36,15 @@ pub fn open_source_with(
     let globbed = path
         .file_name()
         .is_some_and(|n| n.to_string_lossy().contains(['*', '?']));
+    if path.is_dir() {
+        let dicom = std::fs::read_dir(path)
+            .map_err(|e| Error::io(path, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .any(|p| p.is_file() && dicom::is_dicom(&p));
+        if dicom {
+            return Ok(Box::new(DicomSeries::open(path)?));
+        }
+    }
     if path.is_dir() || globbed {
         let images = stack_files(path).ok().filter(|f| {
             f.iter()
@@ -110,6 +122,8 @@ pub fn open_source(path: &Path, raw: Option<RawLayout>) -> Result<Box<dyn SliceS
     }
 }
 
+#[cfg(test)]
+mod dicom_tests;
 #[cfg(test)]
 mod hostile_tests;
 #[cfg(test)]

@@ -251,19 +251,29 @@ fn decode_bound(path: &Path) -> Result<u64> {
 /// its default limits (it allocates what a tag's count claims, up to 256
 /// MiB): every tag's values must lie inside the file.
 fn check_first_ifd(path: &Path) -> Result<()> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let len = bytes.len() as u64;
+    // Only the header and the first directory are read (a multipage TIFF
+    // may be gigabytes), at their offsets.
+    use std::io::{Read, Seek, SeekFrom};
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
     let bad = |what: &str| Err(tiff_err(path, format!("{what}: not a valid TIFF")));
-    let Some(order) = bytes.get(..2) else {
+    let read = |at: u64, n: usize| -> Option<Vec<u8>> {
+        let mut f = &file;
+        let mut b = vec![0u8; n];
+        f.seek(SeekFrom::Start(at)).ok()?;
+        f.read_exact(&mut b).ok()?;
+        Some(b)
+    };
+    let Some(order) = read(0, 2) else {
         return bad("shorter than a header");
     };
-    let le = match order {
+    let le = match order.as_slice() {
         b"II" => true,
         b"MM" => false,
         _ => return bad("no byte-order mark"),
     };
     let int = |at: u64, n: usize| -> Option<u64> {
-        let s = bytes.get(at as usize..at as usize + n)?;
+        let s = read(at, n)?;
         let mut v = 0u64;
         for i in 0..n {
             let b = u64::from(if le { s[n - 1 - i] } else { s[i] });
@@ -282,7 +292,7 @@ fn check_first_ifd(path: &Path) -> Result<()> {
     let Some(n) = int(ifd, count_bytes) else {
         return bad("the first directory lies past the end");
     };
-    if n.saturating_mul(entry) > len {
+    if n > 65535 || n.saturating_mul(entry) > len {
         return bad(&format!("the first directory claims {n} entries"));
     }
     for k in 0..n {

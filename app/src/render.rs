@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use flexblock_engine::{
     BrickOptions, BrickRenderer, ColourOpacity, Device, DeviceOptions, Frame, FrameStats, Gradient,
+    Rendered,
 };
 use flexblock_partition::store::StoreBricks;
 use flexblock_partition::{BrickSource, VolumeBricks};
@@ -358,6 +359,32 @@ pub(crate) struct Setup {
     pub brick_options: BrickOptions,
 }
 
+impl Setup {
+    /// Frame `i` of the arguments' orbit.
+    pub(crate) fn frame(&self, args: &RenderArgs, i: u32) -> Frame<'_> {
+        Frame {
+            camera: camera(args, &self.geometry, i as f32 * args.orbit_deg),
+            tf: &self.tf,
+            settings: self.settings,
+            width: args.size.0,
+            height: args.size.1,
+        }
+    }
+
+    /// Writes `rendered` (with the source named in its metadata) to the
+    /// EXR and the PNG beside it; returns the PNG's path.
+    pub(crate) fn save(&self, args: &RenderArgs, rendered: &mut Rendered) -> Result<PathBuf> {
+        rendered
+            .image
+            .metadata
+            .set("volume", self.source.describe());
+        rendered
+            .image
+            .save(&self.output, args.background.to_array())
+            .with_context(|| format!("writing {}", self.output.display()))
+    }
+}
+
 /// Checks the arguments, opens the source and the device.
 fn setup(args: &RenderArgs) -> Result<Setup> {
     let output = checked_output(&args.output)?;
@@ -419,47 +446,33 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     if args.nodes.is_some() || args.partition.is_some() {
         return crate::render_nodes::run(args, setup);
     }
-    let Setup {
-        output,
-        source,
-        geometry,
-        tf,
-        settings,
+    let layout = *setup.source.layout();
+    let device = &setup.device;
+    let mut renderer = BrickRenderer::new(
         device,
-        brick_options,
-    } = setup;
-    let layout = *source.layout();
-    let mut renderer = BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
+        Arc::clone(&setup.source),
+        setup.geometry,
+        setup.brick_options,
+    )?;
     let mut last = None;
     for i in 0..args.frames {
-        let camera = camera(args, &geometry, i as f32 * args.orbit_deg);
-        let frame = Frame {
-            camera,
-            tf: &tf,
-            settings,
-            width: args.size.0,
-            height: args.size.1,
-        };
-        let (rendered, stats) = match renderer.render(&device, &frame) {
+        let frame = setup.frame(args, i);
+        let (rendered, stats) = match renderer.render(device, &frame) {
             Ok(r) => r,
             Err(e) => {
-                let _ = renderer.destroy(&device);
+                let _ = renderer.destroy(device);
                 return Err(e.into());
             }
         };
-        report_frame(args, i, &frame, &stats, &device);
+        report_frame(args, i, &frame, &stats, device);
         last = Some((rendered, stats, frame.camera));
     }
-    renderer.destroy(&device)?;
+    renderer.destroy(device)?;
     let Some((mut rendered, stats, camera)) = last else {
         bail!("no frame rendered");
     };
-    rendered.image.metadata.set("volume", source.describe());
-    let bg = args.background.to_array();
-    let png = rendered
-        .image
-        .save(&output, bg)
-        .with_context(|| format!("writing {}", output.display()))?;
+    let png = setup.save(args, &mut rendered)?;
+    let (output, source, tf, settings) = (&setup.output, &setup.source, &setup.tf, setup.settings);
     let msgs = device.validation_messages();
     if !msgs.is_empty() {
         log::warn!("{} validation message(s) during rendering", msgs.len());

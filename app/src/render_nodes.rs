@@ -5,10 +5,10 @@
 //! and the parallel frame time (computed: slowest node + compositing
 //! critical path).
 
-use crate::render::{camera, CompositeArg, RenderArgs, Setup};
+use crate::render::{CompositeArg, RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
 use flexblock_engine::nodes::Partition;
-use flexblock_engine::{CompositeMethod, Frame, NodeFrameStats, NodeRenderer};
+use flexblock_engine::{CompositeMethod, NodeFrameStats, NodeRenderer};
 use flexblock_partition::partitioners::{
     CostModel, FlexBlockTree, GroupedPartition, GroupingParams, MovingWalls, PartitionInput,
     GROUPING_FORMAT, TREE_FORMAT,
@@ -102,15 +102,7 @@ fn store_dir(args: &RenderArgs) -> Result<&Path> {
 
 /// Runs a render over nodes.
 pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
-    let Setup {
-        output,
-        source,
-        geometry,
-        tf,
-        settings,
-        device,
-        brick_options,
-    } = setup;
+    let (source, device) = (&setup.source, &setup.device);
     let tree = partition(args, source.layout().tile)?;
     let method = match args.composite {
         CompositeArg::Chain => CompositeMethod::Chain,
@@ -123,26 +115,20 @@ pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
         }
     };
     let mut nodes = NodeRenderer::new(
-        &device,
-        Arc::clone(&source),
-        geometry,
-        brick_options,
+        device,
+        Arc::clone(source),
+        setup.geometry,
+        setup.brick_options,
         tree,
         method,
     )?;
     let mut last = None;
     for i in 0..args.frames {
-        let frame = Frame {
-            camera: camera(args, &geometry, i as f32 * args.orbit_deg),
-            tf: &tf,
-            settings,
-            width: args.size.0,
-            height: args.size.1,
-        };
-        let (rendered, stats) = match nodes.render(&device, &frame) {
+        let frame = setup.frame(args, i);
+        let (rendered, stats) = match nodes.render(device, &frame) {
             Ok(r) => r,
             Err(e) => {
-                let _ = nodes.destroy(&device);
+                let _ = nodes.destroy(device);
                 return Err(e.into());
             }
         };
@@ -159,15 +145,12 @@ pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
         last = Some((rendered, stats));
     }
     let count = nodes.node_count();
-    nodes.destroy(&device)?;
+    nodes.destroy(device)?;
     let Some((mut rendered, stats)) = last else {
         bail!("no frame rendered");
     };
-    rendered.image.metadata.set("volume", source.describe());
-    let png = rendered
-        .image
-        .save(&output, args.background.to_array())
-        .with_context(|| format!("writing {}", output.display()))?;
+    let png = setup.save(args, &mut rendered)?;
+    let output = &setup.output;
     let msgs = device.validation_messages();
     if args.json {
         let summary = serde_json::json!({

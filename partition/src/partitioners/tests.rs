@@ -200,6 +200,26 @@ fn check_valid(g: &BrickGraph, p: &GroupingParams, r: &Grouping) {
 
 use crate::test_data::XorShift as Rng;
 
+/// The DP on `g` finds the brute force's optimum `want` (or both find
+/// none), and its grouping is valid.
+fn assert_dp_equals(g: &BrickGraph, p: &GroupingParams, want: Option<f64>, b: usize) {
+    match group_bricks(g, p) {
+        Ok(r) => {
+            let w = want.expect("brute force found none, the DP found one");
+            assert!(
+                (r.cost - w).abs() < 1e-12,
+                "B={b}: DP {} vs brute force {w} ({p:?})",
+                r.cost
+            );
+            check_valid(g, p, &r);
+        }
+        Err(e) => assert!(
+            want.is_none(),
+            "B={b}: DP failed ({e}) but brute force found {want:?}"
+        ),
+    }
+}
+
 fn random_instance(rng: &mut Rng, b: usize) -> (BrickGraph, GroupingParams) {
     let mut tiles = Vec::new();
     while tiles.len() < b {
@@ -250,22 +270,7 @@ fn dp_equals_brute_force_on_random_instances_up_to_10_bricks() {
         };
         for _ in 0..cases {
             let (g, p) = random_instance(&mut rng, b);
-            let want = brute_force(&g, &p);
-            match group_bricks(&g, &p) {
-                Ok(r) => {
-                    let w = want.expect("brute force found none, the DP found one");
-                    assert!(
-                        (r.cost - w).abs() < 1e-12,
-                        "B={b}: DP {} vs brute force {w} ({p:?})",
-                        r.cost
-                    );
-                    check_valid(&g, &p, &r);
-                }
-                Err(e) => assert!(
-                    want.is_none(),
-                    "B={b}: DP failed ({e}) but brute force found {want:?}"
-                ),
-            }
+            assert_dp_equals(&g, &p, brute_force(&g, &p), b);
             checked += 1;
         }
     }
@@ -453,22 +458,7 @@ fn dp_in_work_units_equals_brute_force_on_random_instances() {
             if p.cost.capacity != usize::MAX {
                 p.cost.capacity = 4 + rng.below(12) as usize;
             }
-            let want = brute_force_work(&g, &p);
-            match group_bricks(&g, &p) {
-                Ok(r) => {
-                    let w = want.expect("brute force found none, the DP found one");
-                    assert!(
-                        (r.cost - w).abs() < 1e-12,
-                        "B={b}: DP {} vs brute force {w} ({p:?})",
-                        r.cost
-                    );
-                    check_valid(&g, &p, &r);
-                }
-                Err(e) => assert!(
-                    want.is_none(),
-                    "B={b}: DP failed ({e}) but brute force found {want:?}"
-                ),
-            }
+            assert_dp_equals(&g, &p, brute_force_work(&g, &p), b);
             checked += 1;
         }
     }

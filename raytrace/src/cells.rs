@@ -100,11 +100,7 @@ impl CellGrid {
 
     /// The box of cell `c`.
     pub fn cell_box(&self, c: u32) -> Aabb {
-        let k = [
-            c % self.n[0],
-            c / self.n[0] % self.n[1],
-            c / (self.n[0] * self.n[1]),
-        ];
+        let k = self.coords(c);
         Aabb {
             lo: Vec3::from(std::array::from_fn::<f32, 3, _>(|a| self.plane(a, k[a]))),
             hi: Vec3::from(std::array::from_fn::<f32, 3, _>(|a| {
@@ -130,38 +126,63 @@ impl CellGrid {
         }
     }
 
-    /// One step of a walk: a ray along `dir` in cell `c` at point `p`
-    /// (parameter `t`) leaves the cell through the nearest face in its
-    /// direction of travel, at the returned parameter and point; the
-    /// coordinates that reach a face are snapped exactly onto it, so the
-    /// next [`place`](Self::place) follows the ownership rule.
-    pub fn exit(&self, c: u32, p: Vec3, t: f32, dir: Vec3) -> (f32, Vec3) {
+    /// The integer coordinates of cell `c`.
+    pub fn coords(&self, c: u32) -> [u32; 3] {
+        [
+            c % self.n[0],
+            c / self.n[0] % self.n[1],
+            c / (self.n[0] * self.n[1]),
+        ]
+    }
+
+    /// One step of the walk every tracer uses: a ray along `dir` in cell
+    /// `c` at point `p` (parameter `t`) leaves the cell through the nearest
+    /// face(s) in its direction of travel. Returns the exit parameter
+    /// (never before `t`), the exit point, and the place entered, found by
+    /// *integer* steps: every axis whose face is reached at the exit moves
+    /// one cell in the direction of travel (several at once through an edge
+    /// or a corner). So a step always changes cell — a ray crosses at most
+    /// `n[0] + n[1] + n[2]` faces and the walk ends — and the cell entered
+    /// is the one the ownership rule gives a point exactly on those faces.
+    /// Coordinates reaching a face are snapped onto it; the others are
+    /// clamped into the cell entered, so rounding never puts the point
+    /// outside its cell.
+    pub fn step(&self, c: u32, p: Vec3, t: f32, dir: Vec3) -> (f32, Vec3, Place) {
         let b = self.cell_box(c);
-        let mut t_exit = f32::INFINITY;
+        let k = self.coords(c);
+        let mut t_face = [f32::INFINITY; 3];
         for a in 0..3 {
             let d = dir[a];
-            if d == 0.0 {
-                continue;
+            if d != 0.0 {
+                let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
+                t_face[a] = t + (plane - p[a]) / d;
             }
-            let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
-            t_exit = t_exit.min(t + (plane - p[a]) / d);
         }
+        let t_exit = t_face[0].min(t_face[1]).min(t_face[2]).max(t);
         let mut next = p;
+        let mut kn = k.map(i64::from);
         for a in 0..3 {
             let d = dir[a];
             next[a] = p[a] + (t_exit - t) * d;
-            if d != 0.0 {
-                let plane = if d > 0.0 { b.hi[a] } else { b.lo[a] };
-                if (t + (plane - p[a]) / d) <= t_exit {
-                    next[a] = plane;
-                }
+            if d != 0.0 && t_face[a] <= t_exit {
+                next[a] = if d > 0.0 { b.hi[a] } else { b.lo[a] };
+                kn[a] += if d > 0.0 { 1 } else { -1 };
             }
         }
-        (t_exit, next)
+        if (0..3).any(|a| kn[a] < 0 || kn[a] >= i64::from(self.n[a])) {
+            return (t_exit, next, Place::Outside);
+        }
+        let kn = kn.map(|v| v as u32);
+        let nb = self.cell_box(self.flat(kn));
+        for a in 0..3 {
+            next[a] = next[a].clamp(nb.lo[a], nb.hi[a]);
+        }
+        (t_exit, next, Place::Cell(self.flat(kn)))
     }
 
     /// The cells a ray passes through from `t = 0`, in order, each with the
-    /// parameter where it leaves, then `Outside` once it exits the box.
+    /// parameter where it leaves, then `Outside` once it exits the box: the
+    /// tracers' walk ([`step`](Self::step)), collected.
     pub fn walk(&self, ray: &Ray) -> Vec<(Place, f32)> {
         let mut out = Vec::new();
         let mut t = 0.0f32;
@@ -176,15 +197,11 @@ impl CellGrid {
                 None => return vec![(Place::Outside, f32::INFINITY)],
             }
         }
-        let mut steps = 0;
-        while let Place::Cell(c) = self.place(p, ray.dir) {
-            let (t_exit, next) = self.exit(c, p, t, ray.dir);
+        let mut place = self.place(p, ray.dir);
+        while let Place::Cell(c) = place {
+            let (t_exit, next, entered) = self.step(c, p, t, ray.dir);
             out.push((Place::Cell(c), t_exit));
-            (t, p) = (t_exit, next);
-            steps += 1;
-            if steps > 4 * self.len() + 8 || !t_exit.is_finite() {
-                break;
-            }
+            (t, p, place) = (t_exit, next, entered);
         }
         if out.last().is_none_or(|l| l.0 != Place::Outside) {
             out.push((Place::Outside, f32::INFINITY));

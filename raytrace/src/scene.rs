@@ -31,7 +31,8 @@ pub struct SceneFile {
 pub struct ImageSpec {
     pub width: u32,
     pub height: u32,
-    /// Most bounces (reflection/refraction generations) per eye ray.
+    /// Most bounces (reflection/refraction generations) per eye ray, at
+    /// most [`MAX_DEPTH`].
     #[serde(default = "default_depth")]
     pub max_depth: u32,
     /// Rays whose remaining throughput falls below this are not spawned,
@@ -57,6 +58,11 @@ fn default_ambient() -> f32 {
 fn default_depth() -> u32 {
     5
 }
+
+/// The largest `max_depth` a scene may ask for. Past a few dozen bounces
+/// a ray's throughput is far below any cut-off; the cap keeps a ray's
+/// depth in the byte it is stored in, on the CPU and the GPU alike.
+pub const MAX_DEPTH: u32 = 64;
 fn default_cutoff() -> f32 {
     0.01
 }
@@ -118,13 +124,22 @@ pub struct VolumeSpec {
     pub shading: bool,
     /// Data value of a declared iso-surface that spawns secondary rays.
     pub iso_surface: Option<f32>,
-    /// Material index used at the iso-surface.
+    /// Material index used at the iso-surface (default 0).
     pub iso_material: Option<usize>,
     /// Opt-in: shadow rays from volume samples (expensive: one per light
     /// per visible sample); the sample keeps only its ambient share and the
     /// rest arrives through the shadow rays.
     #[serde(default)]
     pub volume_shadows: bool,
+}
+
+impl VolumeSpec {
+    /// The iso-surface value and the material it uses (`iso_material`,
+    /// default 0), when the volume declares one.
+    pub fn iso(&self) -> Option<(f32, usize)> {
+        self.iso_surface
+            .map(|v| (v, self.iso_material.unwrap_or(0)))
+    }
 }
 
 fn one() -> f32 {
@@ -324,12 +339,36 @@ impl SceneFile {
                 ));
             }
         }
+        if self.image.max_depth > MAX_DEPTH {
+            return Err(Error::invalid(
+                "image",
+                format!(
+                    "max_depth = {} is above the cap of {MAX_DEPTH}",
+                    self.image.max_depth
+                ),
+            ));
+        }
         for (i, v) in self.volumes.iter().enumerate() {
             if v.iso_material.is_some_and(|m| m >= self.materials.len()) {
                 return Err(Error::invalid(
                     "volumes",
-                    format!("volume {i}: iso_material out of range"),
+                    format!(
+                        "volume {i}: iso_material {} of {} materials",
+                        v.iso_material.unwrap_or(0),
+                        self.materials.len()
+                    ),
                 ));
+            }
+            if let Some((_, m)) = v.iso() {
+                if m >= self.materials.len() {
+                    return Err(Error::invalid(
+                        "volumes",
+                        format!(
+                            "volume {i}: iso_surface uses material {m} (iso_material, default 0) but the scene has {} materials: add [[materials]]",
+                            self.materials.len()
+                        ),
+                    ));
+                }
             }
         }
         Ok(())
@@ -348,12 +387,7 @@ impl SceneFile {
             .objects
             .iter()
             .map(|o| o.material())
-            .chain(
-                self.volumes
-                    .iter()
-                    .filter(|v| v.iso_surface.is_some())
-                    .filter_map(|v| v.iso_material),
-            )
+            .chain(self.volumes.iter().filter_map(|v| v.iso().map(|i| i.1)))
             .filter_map(|m| self.materials.get(m))
             .collect();
         let casts = self.lights.iter().any(|l| match l {

@@ -449,9 +449,7 @@ fn place_volume(
             shading: None,
             ..settings
         },
-        iso: spec
-            .iso_surface
-            .map(|v| (v, spec.iso_material.unwrap_or(0))),
+        iso: spec.iso(),
         volume_shadows: spec.volume_shadows,
         blocks: EmptyBlocks::default(),
     };

@@ -233,7 +233,10 @@ fn without_mirrors_and_glass(s: &str) -> String {
 #[test]
 fn effect_analysis_creates_only_the_rays_a_scene_calls_for() {
     type Check = fn(&RayCounts) -> bool;
-    let cases: [(&str, String, Check); 4] = [
+    let cases: [(&str, String, Check); 5] = [
+        ("all of them", MIXED.to_string(), |c| {
+            c.shadow > 0 && c.reflection > 0 && c.refraction > 0
+        }),
         ("no shadow-casting light", without_shadows(MIXED), |c| {
             c.shadow == 0 && c.reflection > 0 && c.refraction > 0
         }),
@@ -265,6 +268,23 @@ fn effect_analysis_creates_only_the_rays_a_scene_calls_for() {
             f.created,
             w.effects
         );
+        // The kinds made are a subset of the effects analysed: a check that
+        // fails if the analysis says off where the tracer makes rays (the
+        // counts above alone would pass with every effect forced on).
+        let (c, e) = (f.created, w.effects);
+        assert!(
+            c.shadow == 0 || e.shadows || e.volume_shadows,
+            "{name}: {c:?} {e:?}"
+        );
+        assert!(c.reflection == 0 || e.reflection, "{name}: {c:?} {e:?}");
+        assert!(c.refraction == 0 || e.refraction, "{name}: {c:?} {e:?}");
+        // …and every effect analysed on is one the frame needs.
+        assert!(
+            !e.shadows || e.volume_shadows || c.shadow > 0,
+            "{name}: {c:?} {e:?}"
+        );
+        assert!(!e.reflection || c.reflection > 0, "{name}: {c:?} {e:?}");
+        assert!(!e.refraction || c.refraction > 0, "{name}: {c:?} {e:?}");
     }
 }
 
@@ -406,9 +426,10 @@ fn volume_shadows_are_opt_in_attenuated_and_schedule_independent() {
     assert!(lit.image.compare(&rnd.image).expect("cmp").1 < 1e-5);
     assert!(lit.image.compare(&rec.image).expect("cmp").1 < 1e-5);
     assert!(sum(&lit) < sum(&plain), "{} vs {}", sum(&lit), sum(&plain));
-    // An opaque slab between the light and the cloud leaves only ambient.
+    // An opaque slab between the light and the cloud leaves only the
+    // ambient share: ambient / (ambient + light) = 0.2 / 1.2 of the colour.
     let shaded = trace(&cloud_scene(true, true, true), None);
-    let ambient_only = sum(&plain) * 0.2;
+    let ambient_only = sum(&plain) * 0.2 / 1.2;
     assert!(sum(&shaded) < sum(&lit));
     assert!(
         (sum(&shaded) - ambient_only).abs() < 1e-3 * ambient_only,

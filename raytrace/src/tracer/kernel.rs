@@ -12,7 +12,7 @@
 //! stronger reflection ray), each only within the depth limit and above the
 //! throughput cut-off.
 
-use super::ray::{child_id, RayCounts, RayKind, TraceRay};
+use super::ray::{child_id, sample_t, RayCounts, RayKind, TraceRay};
 use super::skip::{pass_empty, skip_empty};
 use crate::cells::{CellGrid, Place};
 use crate::surfaces::{leave, reflect, refract};
@@ -110,11 +110,11 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
     let step = world.step;
     let shadow = r.kind == RayKind::Shadow;
     loop {
-        let t = r.next_k * step;
+        let t = sample_t(r.next_k, step);
         if t >= end {
             return March::Reached;
         }
-        r.next_k += 1.0;
+        r.next_k += 1;
         let p = r.ray.origin + t * r.ray.dir;
         let mut visible = false;
         for (i, v) in world.volumes.iter().enumerate() {
@@ -170,21 +170,9 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
 
 /// Where a ray in cell `c` leaves it: the end of its samples there
 /// (`box_out` when it leaves the volume box), the exit parameter and point,
-/// and the place it goes to.
-pub(super) fn leave_cell(
-    world: &World,
-    grid: &CellGrid,
-    r: &TraceRay,
-    c: u32,
-) -> (f32, f32, Vec3, Place) {
-    let place = Place::Cell(c);
-    let (t_exit, mut p_next) = grid.exit(c, r.at, r.t_at, r.ray.dir);
-    let mut next = grid.place(p_next, r.ray.dir);
-    if next == place {
-        // A rounding corner case: nudge on so the walk always moves.
-        p_next += r.ray.dir * (1e-6 * world.extent);
-        next = grid.place(p_next, r.ray.dir);
-    }
+/// and the place it goes to — one [`CellGrid::step`] of the walk.
+pub(super) fn leave_cell(grid: &CellGrid, r: &TraceRay, c: u32) -> (f32, f32, Vec3, Place) {
+    let (t_exit, p_next, next) = grid.step(c, r.at, r.t_at, r.ray.dir);
     let seg = if next == Place::Outside {
         r.box_out
     } else {
@@ -193,8 +181,14 @@ pub(super) fn leave_cell(
     (seg, t_exit, p_next, next)
 }
 
-/// A volume sample's light with volume shadows: the ambient share stays on
-/// the ray; each light's share goes on a shadow ray from the sample.
+/// A volume sample's light with volume shadows. The sample's colour is
+/// split, per channel, in proportion to the ambient term and each light's
+/// colour; the ambient share stays on the ray, each shadow-casting light's
+/// share goes on a shadow ray from the sample and arrives attenuated by
+/// what lies between. Unoccluded, the shares add up to the colour the
+/// sample has without volume shadows, so shadows only ever take light away.
+/// The shadow ray starts one step from the sample: the sample it comes from
+/// is not in its own way.
 fn sample_shadows(
     world: &World,
     grid: &CellGrid,
@@ -203,9 +197,14 @@ fn sample_shadows(
     emitted: Vec3,
     out: &mut Out,
 ) {
-    r.color += emitted * world.scene.image.ambient;
+    let ambient = Vec3::splat(world.scene.image.ambient);
+    let total = world.lights.iter().fold(ambient, |acc, l| acc + l.color());
+    // Channels no light reaches keep their colour (nothing to split).
+    let dark = total.cmple(Vec3::ZERO);
+    let split = Vec3::select(dark, Vec3::ZERO, emitted / total);
+    r.color += Vec3::select(dark, emitted, split * ambient);
     for (j, light) in world.lights.iter().enumerate() {
-        let share = emitted * light.color();
+        let share = split * light.color();
         let contrib = r.weight * share;
         if !light.casts_shadows() || contrib.max_element() <= 0.0 {
             r.color += share;
@@ -214,7 +213,8 @@ fn sample_shadows(
         let (l, dist) = light.towards(p);
         let ray = Ray { origin: p, dir: l };
         let geo = world.transmission(&ray, dist);
-        let id = child_id(r.id, (1 << 32) + ((r.next_k as u64) << 4) + j as u64);
+        // One id per (sample, light): any number of lights and samples.
+        let id = child_id(child_id(r.id, VOLUME_SHADOW_SALT | r.next_k), j as u64);
         let (place, mut child) = TraceRay::new(
             world,
             grid,
@@ -226,6 +226,12 @@ fn sample_shadows(
             contrib * geo,
             dist,
         );
+        let place = if child.next_k == 0 {
+            child.next_k = 1; // not the sample it comes from
+            pass_empty(world, grid, &mut child, place)
+        } else {
+            place
+        };
         child.tag = r.tag;
         out.created(&child);
         if geo <= 0.0 {
@@ -235,6 +241,10 @@ fn sample_shadows(
         }
     }
 }
+
+/// Sets volume-sample shadow rays' ids apart from surface children, which
+/// count from 0.
+const VOLUME_SHADOW_SALT: u64 = 1 << 63;
 
 /// Closed-box test with a tolerance of 10⁻⁵ of the box size, so samples a
 /// rounding error outside the box still count.
@@ -473,7 +483,7 @@ pub fn settle(
 pub fn advance(world: &World, grid: &CellGrid, mut r: TraceRay, place: Place, out: &mut Out) {
     match place {
         Place::Cell(c) => {
-            let (seg, t_exit, p_next, next) = leave_cell(world, grid, &r, c);
+            let (seg, t_exit, p_next, next) = leave_cell(grid, &r, c);
             let reached = r.t_end <= seg;
             let end = seg.min(r.t_end);
             let m = march(world, grid, &mut r, end, out);

@@ -80,7 +80,9 @@ pub struct TraceRay {
     pub color: Vec3,
     /// Early termination once `alpha` reaches this.
     pub alpha_stop: f32,
-    pub next_k: f32,
+    /// Index of the next sample (at `next_k·Δs`). An integer: an `f32`
+    /// stops counting at 2²⁴.
+    pub next_k: u64,
     pub box_in: f32,
     pub box_out: f32,
     /// Has been in the volume box (a straight ray enters a box once).
@@ -110,6 +112,28 @@ pub fn child_id(parent: u64, k: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^ (z >> 31)
+}
+
+/// Parameter of sample `k`: how the march places every sample.
+pub fn sample_t(k: u64, step: f32) -> f32 {
+    k as f32 * step
+}
+
+/// The first sample index `≥ from` whose parameter is `≥ t` — a jump in
+/// constant time, where counting one by one would take as many steps as
+/// are skipped (and, in `f32`, never end past 2²⁴).
+pub fn first_sample_from(from: u64, t: f32, step: f32) -> u64 {
+    if t.is_nan() || sample_t(from, step) >= t {
+        return from;
+    }
+    let mut k = ((f64::from(t) / f64::from(step)).ceil() as u64).max(from);
+    while k > from && sample_t(k - 1, step) >= t {
+        k -= 1;
+    }
+    while sample_t(k, step) < t {
+        k += 1;
+    }
+    k
 }
 
 impl TraceRay {
@@ -164,9 +188,9 @@ impl TraceRay {
             color: Vec3::ZERO,
             alpha_stop,
             next_k: if box_in.is_finite() {
-                (box_in / step).ceil()
+                (box_in / step).ceil() as u64
             } else {
-                0.0
+                0
             },
             box_in,
             box_out,

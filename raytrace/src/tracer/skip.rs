@@ -12,7 +12,7 @@
 //! ([`pass_empty`]).
 
 use super::kernel::{inside, leave_cell, tolerant};
-use super::ray::{RayKind, TraceRay};
+use super::ray::{first_sample_from, sample_t, RayKind, TraceRay};
 use crate::cells::{CellGrid, Place};
 use crate::world::{SceneVolume, World};
 use crate::{Aabb, Ray};
@@ -116,18 +116,16 @@ pub(super) fn skip_empty(world: &World, r: &mut TraceRay, t: f32, p: Vec3, end: 
     };
     let run = run.min(end);
     let step = world.step;
-    let mut last = None;
-    while r.next_k * step < run {
-        last = Some(r.next_k);
-        r.next_k += 1.0;
-    }
-    let Some(k) = last else {
+    let next = first_sample_from(r.next_k, run, step);
+    if next == r.next_k {
         return;
-    };
+    }
+    let k = next - 1; // the last sample skipped
+    r.next_k = next;
     if r.kind == RayKind::Shadow {
         return;
     }
-    let q = r.ray.origin + (k * step) * r.ray.dir;
+    let q = r.ray.origin + sample_t(k, step) * r.ray.dir;
     for (i, v) in world.volumes.iter().enumerate() {
         if v.iso.is_some() {
             r.prev[i] = if inside(&v.bounds, q) {
@@ -170,13 +168,13 @@ pub fn pass_empty(world: &World, grid: &CellGrid, r: &mut TraceRay, mut place: P
     }
     let step = world.step;
     while let Place::Cell(c) = place {
-        let (seg, t_exit, p_next, next) = leave_cell(world, grid, r, c);
+        let (seg, t_exit, p_next, next) = leave_cell(grid, r, c);
         if r.t_end <= seg {
             return place;
         }
         let mut k = r.next_k;
         loop {
-            let t = k * step;
+            let t = sample_t(k, step);
             if t >= seg {
                 break;
             }
@@ -187,10 +185,7 @@ pub fn pass_empty(world: &World, grid: &CellGrid, r: &mut TraceRay, mut place: P
             let Some(run) = empty_run(world, &r.ray, t, p) else {
                 return place;
             };
-            k += 1.0;
-            while k * step < run.min(seg) {
-                k += 1.0;
-            }
+            k = first_sample_from(k + 1, run.min(seg), step);
         }
         r.next_k = k;
         r.at = p_next;

@@ -10,7 +10,7 @@ use clap::Args;
 use flexblock_partition::parse_dims;
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::schedule::MaxWork;
-use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, Summary};
+use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, OrbitOptions, Summary};
 use flexblock_raytrace::tracer::{Frame, QueueTracer, TraceOptions};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::Error;
@@ -73,6 +73,20 @@ pub struct TraceArgs {
     /// are empty (the original model; the same image, more fetches).
     #[arg(long)]
     pub no_pass: bool,
+
+    /// Also compute, per frame, the stronger lower bounds and schedules of
+    /// ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the true
+    /// optimum where an A* search finds it within --states, the fetches of
+    /// same-frame peeling, and the share of max-work's excess over the best
+    /// bound that cell-tree scheduling saves (headroom captured). Costs one
+    /// more trace per frame and the searches.
+    #[arg(long)]
+    pub bounds: bool,
+
+    /// States each A* search may visit with --bounds; a pair not solved
+    /// within it counts no excess (the bound stays a bound, only weaker).
+    #[arg(long, value_name = "N", default_value_t = OrbitOptions::DEFAULT_STATES)]
+    pub states: usize,
 }
 
 /// `N` (N×N×N cells) or `NXxNYxNZ` (as `--dims` is parsed).
@@ -130,7 +144,12 @@ pub fn run(args: &TraceArgs) -> Result<()> {
     if !args.json {
         emit(&header());
     }
-    let rows = trace_orbit(&tracer, args.frames, deg, args.verify, |row, frame| {
+    let orbit = OrbitOptions {
+        verify: args.verify,
+        bounds: args.bounds,
+        max_states: args.states,
+    };
+    let rows = trace_orbit(&tracer, args.frames, deg, orbit, |row, frame| {
         let path = out_dir.join(format!("frame_{:03}.exr", row.frame));
         let mut image = frame.image.clone();
         let m = &mut image.metadata;
@@ -154,7 +173,12 @@ pub fn run(args: &TraceArgs) -> Result<()> {
             v["image"] = path.display().to_string().into();
             emit(&v.to_string());
         } else {
-            bar.suspend(|| emit(&line(row)));
+            bar.suspend(|| {
+                emit(&line(row));
+                if let Some(b) = &row.bounds {
+                    emit(&bounds_line(b));
+                }
+            });
         }
         bar.inc(1);
         Ok(())
@@ -214,6 +238,21 @@ fn line(r: &FrameRow) -> String {
         r.fetches_cell_tree as f64 / r.fetches_max_work.max(1) as f64,
         format!("{}/{}", r.split_peels, r.completion_peels),
         r.trace_seconds,
+    )
+}
+
+fn bounds_line(b: &flexblock_raytrace::tracer::orbit::BoundsRow) -> String {
+    let opt = b.optimum.map_or("not found".into(), |o| o.to_string());
+    let h = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
+    format!(
+        "      bounds: pairwise {} ({}/{} pairs solved), optimum {opt}, same-frame peeling {}; \
+         headroom captured {} (same-frame {})",
+        b.pairwise_bound,
+        b.pairs_solved,
+        b.pairs,
+        b.fetches_same_frame,
+        h(b.headroom_captured),
+        h(b.headroom_same_frame),
     )
 }
 

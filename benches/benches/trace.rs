@@ -11,13 +11,22 @@
 //! 2×2×2 cells at 3°, the true optimum per frame (A* over the cell-tree,
 //! `celltree::optimal_fetches`) for trees of at most 150 nodes, where it
 //! is found within 10⁶ states.
+//! With rays passing through empty cells, each frame also gets the bounds
+//! of ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the A*
+//! optimum where found within 2·10⁵ states, same-frame peeling, and the
+//! *headroom captured* `(max-work − cell-tree) / (max-work − best bound)`.
+//! Then residency above one cell at 3°: capacities 1, 2 and 4 under
+//! max-work, max-work preferring resident cells and the cell-tree
+//! schedule, and each run's picks replayed under LRU and Belady:
+//! `(LRU − Belady) / (LRU − compulsory)`.
 //! `FLEXBLOCK_BENCH_QUICK=1`: 4 frames, 2×2×2 at 3° only.
 
 use flexblock_benches::{median, out_dir};
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::celltree::optimal_fetches;
-use flexblock_raytrace::schedule::MaxWork;
-use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, Summary};
+use flexblock_raytrace::residency::Replay;
+use flexblock_raytrace::schedule::{MaxWork, MaxWorkResident, Peeled, Scheduler};
+use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, OrbitOptions, Summary};
 use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
 use flexblock_raytrace::world::World;
 use std::path::PathBuf;
@@ -77,7 +86,11 @@ fn main() {
             // 2³ cells at 3°.
             let mut optimum: Vec<Option<u64>> = Vec::new();
             let exact = n == 2 && pass && deg == 3.0;
-            let rows = trace_orbit(&tracer, frames, deg, false, |row, frame| {
+            let orbit = OrbitOptions {
+                bounds: pass,
+                ..Default::default()
+            };
+            let rows = trace_orbit(&tracer, frames, deg, orbit, |row, frame| {
                 if exact && row.frame > 0 {
                     let small = frame.tree.len() <= 150;
                     optimum.push(
@@ -108,6 +121,16 @@ fn main() {
                 format!("{:.1}/{:.1}", s.mean_split_peels, s.mean_completion_peels),
                 s.mean_leftover_picks,
             );
+            if let (Some(best), Some(pair)) = (s.mean_best_bound, s.mean_pairwise_bound) {
+                let h = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
+                println!(
+                    "  §14: pairwise bound {pair:.1}, best bound {best:.1}, same-frame peeling {:.1}; \
+                     headroom captured {} (same-frame {})",
+                    s.mean_fetches_same_frame.unwrap_or(0.0),
+                    h(s.headroom_captured),
+                    h(s.headroom_same_frame),
+                );
+            }
             if exact && optimum.iter().all(Option::is_none) {
                 println!("  optimum (A*): no frame's tree small enough (≤ 150 nodes) to solve");
             } else if exact {
@@ -137,6 +160,7 @@ fn main() {
             }));
         }
     }
+    let residency = residency_runs(&root, if quick { 2 } else { 10 }, quick);
     // Cell-tree building cost and the recursive tracer, frame 0, 2³ cells.
     let mut cost = Vec::new();
     for scene in ["head-mirrors", "lake", "tunnel"] {
@@ -190,7 +214,95 @@ fn main() {
     }
     let out = out_dir().join("trace.json");
     let json = serde_json::json!({ "frames": frames, "runs": results, "tree_cost": cost,
+        "residency": residency,
         "threads": rayon::current_num_threads() });
     std::fs::write(&out, serde_json::to_string_pretty(&json).expect("json")).expect("write");
     println!("wrote {}", out.display());
+}
+
+/// Residency above one cell (3° orbits, rays passing empty cells): mean
+/// fetches per frame under three schedulers at capacities 1, 2 and 4, and
+/// each run's picks replayed under LRU and Belady.
+fn residency_runs(root: &std::path::Path, frames: u32, quick: bool) -> Vec<serde_json::Value> {
+    println!(
+        "\nresidency ({frames} frames at 3°): mean fetches; replay of the picks: LRU, Belady, compulsory, (LRU−Belady)/(LRU−compulsory)"
+    );
+    println!(
+        "{:<13} {:>5} {:>3} {:<16} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "scene", "cells", "K", "scheduler", "fetches", "LRU", "Belady", "compuls", "gap"
+    );
+    let mut out = Vec::new();
+    for scene in ["head-mirrors", "lake", "tunnel"] {
+        let Ok(world) = World::load(&root.join(format!("assets/scenes/{scene}.toml"))) else {
+            continue;
+        };
+        for n in [2u32, 3] {
+            if quick && n == 3 {
+                continue;
+            }
+            let grid = CellGrid::new(world.bounds, [n; 3]);
+            for k in [1usize, 2, 4] {
+                let tracer = QueueTracer::new(
+                    &world,
+                    grid,
+                    TraceOptions {
+                        capacity: k,
+                        ..Default::default()
+                    },
+                );
+                for name in ["max-work", "max-work-resident", "cell-tree"] {
+                    let (mut f, mut lru, mut bel, mut comp) = (0u64, 0u64, 0u64, 0u64);
+                    let mut schedule: Option<Vec<u32>> = None;
+                    for frame in 1..=frames {
+                        let cam = world.camera(frame, 3.0);
+                        let prev = world.camera(frame - 1, 3.0);
+                        let mut sched: Box<dyn Scheduler> = match name {
+                            "max-work" => Box::new(MaxWork),
+                            "max-work-resident" => Box::new(MaxWorkResident),
+                            _ => {
+                                let s = schedule.take().unwrap_or_else(|| {
+                                    tracer
+                                        .trace(&prev, &mut MaxWork)
+                                        .expect("trace")
+                                        .tree
+                                        .peel()
+                                        .schedule
+                                });
+                                Box::new(Peeled::new(s))
+                            }
+                        };
+                        let fr = tracer.trace(&cam, sched.as_mut()).expect("trace");
+                        if name == "cell-tree" {
+                            schedule = Some(fr.tree.peel().schedule);
+                        }
+                        let r = Replay::of(&fr.picks, k);
+                        f += fr.fetches;
+                        lru += r.lru;
+                        bel += r.belady;
+                        comp += r.compulsory;
+                    }
+                    let m = |x: u64| x as f64 / f64::from(frames);
+                    let gap = (lru > comp).then(|| (lru - bel) as f64 / (lru - comp) as f64);
+                    println!(
+                        "{:<13} {:>5} {:>3} {:<16} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8}",
+                        scene,
+                        format!("{n}³"),
+                        k,
+                        name,
+                        m(f),
+                        m(lru),
+                        m(bel),
+                        m(comp),
+                        gap.map_or("n/a".into(), |g| format!("{g:.2}")),
+                    );
+                    out.push(serde_json::json!({
+                        "scene": scene, "cells": n, "capacity": k, "scheduler": name,
+                        "mean_fetches": m(f), "mean_lru": m(lru), "mean_belady": m(bel),
+                        "mean_compulsory": m(comp), "lru_gap": gap,
+                    }));
+                }
+            }
+        }
+    }
+    out
 }

@@ -150,6 +150,39 @@ impl CellTree {
         self.max_generations().values().map(|&g| u64::from(g)).sum()
     }
 
+    /// The tree projected onto the cells in `keep`, *keeping repeats*: the
+    /// nodes of those cells, each hung from its nearest ancestor of a kept
+    /// cell (or the root), with their ray counts and generations. A path
+    /// `i k i` becomes `i i`: the second `i` still waits for a fetch after
+    /// the first, so any schedule of the whole tree, restricted to the kept
+    /// cells, schedules the projection — which makes the projection's
+    /// optimum a lower bound on the kept cells' fetches.
+    pub fn project(&self, keep: &[u32]) -> CellTree {
+        let mut out = CellTree::new();
+        // New id of each kept node; for others, of their nearest kept ancestor.
+        let mut map = vec![ROOT; self.nodes.len()];
+        for i in 1..self.nodes.len() {
+            // Parents are created before their children.
+            let x = &self.nodes[i];
+            let up = map[x.parent as usize];
+            if !keep.contains(&x.cell) {
+                map[i] = up;
+                continue;
+            }
+            let id = out.nodes.len() as NodeId;
+            out.nodes.push(Node {
+                cell: x.cell,
+                parent: up,
+                children: Vec::new(),
+                rays: x.rays,
+                generation: x.generation,
+            });
+            out.nodes[up as usize].children.push(id);
+            map[i] = id;
+        }
+        out
+    }
+
     /// Peels the tree into a schedule, back to front. While nodes remain:
     /// if some cell is *ready* — all its current nodes of generation
     /// `maxGen(i)` are leaves — a completion peel pushes the ready cell with

@@ -8,9 +8,11 @@
 //! integrator ([`integrator::Reference`]) implements ALGORITHMS.md §9 in plain
 //! Rust (rayon over rows) and is the oracle the GPU ray-cast pass is tested
 //! against. [`celltree`] and [`schedule`] hold the cell-tree, its peeling
-//! and the fetch schedulers of §10; [`scene`] parses scene files, [`world`]
+//! and the fetch schedulers of §10, [`bounds`] and [`residency`] the lower
+//! bounds and residency replays of §14; [`scene`] parses scene files, [`world`]
 //! builds them, and [`tracer`] traces them with per-cell ray queues.
 
+pub mod bounds;
 mod camera;
 pub mod cells;
 pub mod celltree;
@@ -18,6 +20,7 @@ mod error;
 mod geometry;
 mod image;
 pub mod integrator;
+pub mod residency;
 pub mod scene;
 pub mod schedule;
 mod settings;

@@ -32,6 +32,25 @@ impl Scheduler for MaxWork {
     }
 }
 
+/// Max-work preferring resident cells: with more than one cell resident,
+/// the longest queue among resident cells with work (a pick that costs no
+/// fetch); when none has work, the longest queue overall. Ties to the
+/// lowest cell id. With a residency of one it differs from max-work only
+/// by keeping the cell just processed when rays came back to it.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MaxWorkResident;
+
+impl Scheduler for MaxWorkResident {
+    fn next_cell(&mut self, queues: &[usize], resident: &[u32]) -> Option<u32> {
+        let best = resident
+            .iter()
+            .copied()
+            .filter(|&c| queues.get(c as usize).is_some_and(|&q| q > 0))
+            .max_by(|&a, &b| queues[a as usize].cmp(&queues[b as usize]).then(b.cmp(&a)));
+        best.or_else(|| MaxWork.next_cell(queues, resident))
+    }
+}
+
 /// Follows a peeled schedule, skipping cells with empty queues; when it
 /// runs out with rays pending, finishes with max-work.
 #[derive(Clone, Debug)]
@@ -131,5 +150,28 @@ pub fn simulate(paths: &[Vec<u32>], cells: usize, scheduler: &mut dyn Scheduler)
         fetches,
         steps,
         leftover_picks: scheduler.leftover_picks(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn max_work_resident_prefers_a_resident_cell_with_work() {
+        let queues = [5, 3, 0, 3];
+        assert_eq!(MaxWorkResident.next_cell(&queues, &[1]), Some(1));
+        assert_eq!(
+            MaxWorkResident.next_cell(&queues, &[3, 1]),
+            Some(1),
+            "ties: lowest id"
+        );
+        assert_eq!(
+            MaxWorkResident.next_cell(&queues, &[2]),
+            Some(0),
+            "resident but idle"
+        );
+        assert_eq!(MaxWorkResident.next_cell(&[0, 0], &[1]), None);
+        assert_eq!(MaxWork.next_cell(&queues, &[1]), Some(0));
     }
 }

@@ -4,7 +4,7 @@
 
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::scene::SceneFile;
-use flexblock_raytrace::schedule::{MaxWork, Peeled, RandomOrder};
+use flexblock_raytrace::schedule::{MaxWork, MaxWorkResident, Peeled, RandomOrder};
 use flexblock_raytrace::tracer::{trace_recursive, Frame, QueueTracer, RayCounts, TraceOptions};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Projection};
@@ -583,6 +583,25 @@ fn residency_above_one_cell_evicts_the_least_recently_used() {
     let distinct: std::collections::BTreeSet<u32> = one.picks.iter().copied().collect();
     assert_eq!(last, distinct.len() as u64);
     assert!(one.fetches > last, "one cell at a time needs more fetches");
+    // Max-work preferring resident cells: the same image and rays; its
+    // fetches are LRU's over its own picks, and Belady's over them (the
+    // best eviction for those picks) is never more.
+    for capacity in [2usize, 4] {
+        let t = QueueTracer::new(
+            &w,
+            g,
+            TraceOptions {
+                capacity,
+                ..audit()
+            },
+        );
+        let f = t.trace(&cam, &mut MaxWorkResident).expect("trace");
+        conserved(&f);
+        assert!(f.image.compare(&one.image).expect("compare").1 < 1e-5);
+        assert_eq!(f.fetches, lru_fetches(&f.picks, capacity));
+        let r = flexblock_raytrace::residency::Replay::of(&f.picks, capacity);
+        assert!(r.belady <= f.fetches && r.compulsory <= r.belady, "{r:?}");
+    }
 }
 
 #[test]

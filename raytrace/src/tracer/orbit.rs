@@ -2,9 +2,13 @@
 //! traced under max-work and under the schedule peeled from the previous
 //! frame's cell-tree (frame 0: max-work), and its figures are gathered —
 //! rays by type, cell-tree size, fetches under both schedulers and the
-//! lower bound. The CLI and the benchmark share this loop.
+//! lower bound; with [`OrbitOptions::bounds`], also the pairwise bound, the
+//! exact optimum where A* finds it, same-frame peeling and the headroom
+//! captured (ALGORITHMS.md §14). The CLI and the benchmark share this loop.
 
 use super::{trace_recursive, Frame, QueueTracer, RayCounts};
+use crate::bounds::{headroom_captured, pairwise_bound};
+use crate::celltree::optimal_fetches;
 use crate::schedule::{MaxWork, Peeled};
 use crate::Result;
 use serde::Serialize;
@@ -32,6 +36,75 @@ pub struct FrameRow {
     /// Seconds of the max-work trace, and of its cell-tree building.
     pub trace_seconds: f64,
     pub tree_seconds: f64,
+    /// With [`OrbitOptions::bounds`]: the figures of §14.
+    pub bounds: Option<BoundsRow>,
+}
+
+/// A frame's fetch bounds and schedules beyond the original (§14), all at
+/// a residency of one cell.
+#[derive(Clone, Debug, Serialize)]
+pub struct BoundsRow {
+    /// `Σ maxGen` + the fractional matching of pairwise excesses.
+    pub pairwise_bound: u64,
+    pub pairs: usize,
+    /// Pairs solved exactly (the others count no excess).
+    pub pairs_solved: usize,
+    /// The fewest fetches of any schedule (A*), when found within the
+    /// state budget.
+    pub optimum: Option<u64>,
+    /// Fetches following this frame's own peeled tree (no lag).
+    pub fetches_same_frame: u64,
+    /// The best lower bound known: the optimum, else the pairwise bound.
+    pub best_bound: u64,
+    /// `(max-work − cell-tree) / (max-work − best bound)`, for the
+    /// previous-frame schedule and for same-frame peeling.
+    pub headroom_captured: Option<f64>,
+    pub headroom_same_frame: Option<f64>,
+}
+
+/// What [`trace_orbit`] computes besides the two schedulers' frames.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct OrbitOptions {
+    /// Also trace each frame with the direct recursive tracer.
+    pub verify: bool,
+    /// Compute [`BoundsRow`] (one more trace per frame, and searches).
+    pub bounds: bool,
+    /// States A* may visit per search (the optimum, and each pair).
+    pub max_states: usize,
+}
+
+impl OrbitOptions {
+    /// The state budget used when none is given.
+    pub const DEFAULT_STATES: usize = 200_000;
+}
+
+fn bounds_row(
+    tracer: &QueueTracer,
+    camera: &crate::Camera,
+    mw: &Frame,
+    shown_fetches: u64,
+    states: usize,
+) -> Result<BoundsRow> {
+    let states = if states == 0 {
+        OrbitOptions::DEFAULT_STATES
+    } else {
+        states
+    };
+    let pair = pairwise_bound(&mw.tree, states);
+    let optimum = optimal_fetches(&mw.tree, states);
+    let same = tracer.trace(camera, &mut Peeled::new(mw.tree.peel().schedule))?;
+    let best = optimum.unwrap_or(pair.fetches).max(pair.fetches);
+    let captured = |f: u64| headroom_captured(mw.fetches as f64, f as f64, best as f64);
+    Ok(BoundsRow {
+        pairwise_bound: pair.fetches,
+        pairs: pair.pairs,
+        pairs_solved: pair.pairs_solved,
+        optimum,
+        fetches_same_frame: same.fetches,
+        best_bound: best,
+        headroom_captured: captured(shown_fetches),
+        headroom_same_frame: captured(same.fetches),
+    })
 }
 
 /// The frames of an orbit, with the cell-tree-scheduled frame (max-work on
@@ -40,7 +113,7 @@ pub fn trace_orbit(
     tracer: &QueueTracer,
     frames: u32,
     deg_per_frame: f32,
-    verify: bool,
+    options: OrbitOptions,
     mut on_frame: impl FnMut(&FrameRow, &Frame) -> Result<()>,
 ) -> Result<Vec<FrameRow>> {
     let mut rows = Vec::new();
@@ -59,7 +132,7 @@ pub fn trace_orbit(
             Some(c) => c.image.compare(&mw.image)?.1,
             None => 0.0,
         };
-        let recursive_max_diff = if verify {
+        let recursive_max_diff = if options.verify {
             let r = trace_recursive(tracer.world, &tracer.grid, &camera, false)?;
             Some(r.image.compare(&mw.image)?.1)
         } else {
@@ -80,6 +153,17 @@ pub fn trace_orbit(
             recursive_max_diff,
             trace_seconds: mw.seconds,
             tree_seconds: mw.tree_seconds,
+            bounds: if options.bounds {
+                Some(bounds_row(
+                    tracer,
+                    &camera,
+                    &mw,
+                    shown.fetches,
+                    options.max_states,
+                )?)
+            } else {
+                None
+            },
         };
         on_frame(&row, shown)?;
         rows.push(row);
@@ -109,6 +193,14 @@ pub struct Summary {
     pub mean_split_peels: f64,
     pub mean_completion_peels: f64,
     pub mean_leftover_picks: f64,
+    /// With bounds: means of the pairwise and best bounds, same-frame
+    /// fetches, and the headroom captured, as a ratio of means
+    /// `(mw − ct) / (mw − best)` (frames with no headroom still count).
+    pub mean_pairwise_bound: Option<f64>,
+    pub mean_best_bound: Option<f64>,
+    pub mean_fetches_same_frame: Option<f64>,
+    pub headroom_captured: Option<f64>,
+    pub headroom_same_frame: Option<f64>,
 }
 
 impl Summary {
@@ -125,7 +217,7 @@ impl Summary {
         let seconds: f64 = rows.iter().map(|r| r.trace_seconds).sum();
         let rays: u64 = rows.iter().map(|r| r.rays_total).sum();
         let tree: f64 = rows.iter().map(|r| r.tree_seconds).sum();
-        Summary {
+        let mut s = Summary {
             frames: set.len(),
             mean_fetches_max_work: mean(&|r| r.fetches_max_work as f64),
             mean_fetches_cell_tree: mean(&|r| r.fetches_cell_tree as f64),
@@ -143,7 +235,24 @@ impl Summary {
             mean_split_peels: mean(&|r| f64::from(r.split_peels)),
             mean_completion_peels: mean(&|r| f64::from(r.completion_peels)),
             mean_leftover_picks: mean(&|r| f64::from(r.leftover_picks)),
+            mean_pairwise_bound: None,
+            mean_best_bound: None,
+            mean_fetches_same_frame: None,
+            headroom_captured: None,
+            headroom_same_frame: None,
+        };
+        if set.iter().all(|r| r.bounds.is_some()) && !set.is_empty() {
+            let b = |f: &dyn Fn(&BoundsRow) -> f64| mean(&|r| r.bounds.as_ref().map_or(0.0, f));
+            let (mw, ct) = (s.mean_fetches_max_work, s.mean_fetches_cell_tree);
+            let best = b(&|x| x.best_bound as f64);
+            let same = b(&|x| x.fetches_same_frame as f64);
+            s.mean_pairwise_bound = Some(b(&|x| x.pairwise_bound as f64));
+            s.mean_best_bound = Some(best);
+            s.mean_fetches_same_frame = Some(same);
+            s.headroom_captured = headroom_captured(mw, ct, best);
+            s.headroom_same_frame = headroom_captured(mw, same, best);
         }
+        s
     }
 
     /// One line for people.
@@ -163,6 +272,17 @@ impl Summary {
             self.mean_rays / self.mean_tree_nodes.max(1.0),
             self.rays_per_second / 1e6,
             100.0 * self.tree_time_share,
-        )
+        ) + &match (self.mean_best_bound, self.headroom_captured) {
+            (Some(best), captured) => format!(
+                "; best lower bound {best:.1} (pairwise {:.1}), same-frame peeling {:.1}; \
+                 headroom captured {} (same-frame {})",
+                self.mean_pairwise_bound.unwrap_or(0.0),
+                self.mean_fetches_same_frame.unwrap_or(0.0),
+                captured.map_or("n/a".into(), |h| format!("{h:.2}")),
+                self.headroom_same_frame
+                    .map_or("n/a".into(), |h| format!("{h:.2}")),
+            ),
+            (None, _) => String::new(),
+        }
     }
 }

@@ -90,6 +90,9 @@ pub struct DeviceInfo {
     /// True when device-local memory is also host-visible (unified memory).
     pub unified_memory: bool,
     pub validation: bool,
+    /// `shaderInt64` and `shaderBufferInt64Atomics` are enabled (the GPU
+    /// tracer's cell-tree hash needs them).
+    pub int64_atomics: bool,
 }
 
 /// A submitted batch of work, identified by the timeline value it signals.
@@ -213,9 +216,21 @@ impl Device {
         let queue_info = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(c.family)
             .queue_priorities(&priorities)];
-        let mut v12 = vk::PhysicalDeviceVulkan12Features::default().timeline_semaphore(true);
+        // 64-bit integers and buffer atomics, where offered: the GPU
+        // tracer's wait-free cell-tree hash needs one 64-bit CAS per insert.
+        let mut have12 = vk::PhysicalDeviceVulkan12Features::default();
+        let mut have = vk::PhysicalDeviceFeatures2::default().push_next(&mut have12);
+        // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
+        unsafe { instance.get_physical_device_features2(c.physical, &mut have) };
+        let int64_atomics = have.features.shader_int64 == vk::TRUE
+            && have12.shader_buffer_int64_atomics == vk::TRUE;
+        let core = vk::PhysicalDeviceFeatures::default().shader_int64(int64_atomics);
+        let mut v12 = vk::PhysicalDeviceVulkan12Features::default()
+            .timeline_semaphore(true)
+            .shader_buffer_int64_atomics(int64_atomics);
         let info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_info)
+            .enabled_features(&core)
             .push_next(&mut v12);
         // SAFETY: valid physical device and create info.
         let raw =
@@ -283,6 +298,7 @@ impl Device {
             device_local_heap,
             unified_memory,
             validation,
+            int64_atomics,
         };
         log::info!(
             "vulkan device: {} ({}, Vulkan {}.{}.{}){}",

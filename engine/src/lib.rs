@@ -32,6 +32,7 @@ mod profiler;
 mod raycast;
 mod renderer;
 pub mod sync;
+pub mod trace;
 mod volume;
 
 pub use bricks::{BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient};

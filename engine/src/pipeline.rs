@@ -112,6 +112,33 @@ impl ComputePipeline {
         }
     }
 
+    /// Records binding this pipeline with `set` and an indirect dispatch
+    /// whose group counts a previous stage wrote into `args` at `offset`.
+    pub fn dispatch_indirect(
+        &self,
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        set: vk::DescriptorSet,
+        args: vk::Buffer,
+        offset: u64,
+    ) {
+        let d = &device.raw;
+        // SAFETY: as for `dispatch`; `args` holds a VkDispatchIndirectCommand
+        // at `offset`, made visible to indirect reads by the caller.
+        unsafe {
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.raw);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                self.layout,
+                0,
+                &[set],
+                &[],
+            );
+            d.cmd_dispatch_indirect(cmd, args, offset);
+        }
+    }
+
     /// Destroys the pipeline; the caller guarantees no pending work uses it.
     pub fn destroy(self, device: &Device) {
         unsafe {

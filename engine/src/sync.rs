@@ -45,6 +45,19 @@ pub const NONE: Scope = (
     vk::PipelineStageFlags::TOP_OF_PIPE,
     vk::AccessFlags::empty(),
 );
+/// Indirect dispatch arguments and compute reads (a dispatch sized by
+/// what an earlier stage wrote, reading what it wrote).
+pub const INDIRECT_AND_COMPUTE: Scope = (
+    vk::PipelineStageFlags::from_raw(
+        vk::PipelineStageFlags::DRAW_INDIRECT.as_raw()
+            | vk::PipelineStageFlags::COMPUTE_SHADER.as_raw(),
+    ),
+    vk::AccessFlags::from_raw(
+        vk::AccessFlags::INDIRECT_COMMAND_READ.as_raw()
+            | vk::AccessFlags::SHADER_READ.as_raw()
+            | vk::AccessFlags::SHADER_WRITE.as_raw(),
+    ),
+);
 /// Host reads of mapped memory.
 pub const HOST_READ: Scope = (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ);
 

@@ -5,6 +5,7 @@
 //! recorded in the compiled SPIR-V.
 
 mod layout;
+pub mod trace;
 
 pub use layout::member_offsets;
 

@@ -1,0 +1,20 @@
+//! The GPU ray tracer (ALGORITHMS.md §14), built up stage by stage against
+//! the CPU queue tracer in `raytrace`, its oracle.
+//!
+//! What is here: the ray record in structure-of-arrays streams
+//! ([`rays`]); paged per-cell ray queues in device memory with an explicit
+//! overflow error; the cell-tree built on the GPU by a wait-free hash and
+//! compared canonically with the CPU's ([`tree`]); and the *fixed-path
+//! kernel* ([`walker`]): rays walking the cell grid under host scheduling
+//! from queue lengths read back after each batch, with indirect dispatches
+//! sized by queue length — the frame loop of the wavefront tracer with a
+//! march stage that takes no samples, which contract (a) of §14 checks
+//! exactly (same picks, fetches, canonical tree and ray counts as the CPU
+//! tracer). Sampling, shading and spawning stages come next.
+
+pub mod rays;
+pub mod tree;
+pub mod walker;
+
+pub use tree::CanonicalTree;
+pub use walker::{GpuWalker, WalkFrame, WalkOptions};

@@ -1,0 +1,594 @@
+//! The fixed-path kernel of the GPU tracer (ALGORITHMS.md §14, contract
+//! (a)): the wavefront frame loop with a march stage that walks rays from
+//! cell to cell and takes no samples.
+//!
+//! A frame: the rays (placed in their first cells on the host, as the CPU
+//! tracer places its eye rays) are uploaded in structure-of-arrays streams;
+//! a *start* batch tags each with the root's child of its cell in the GPU
+//! cell-tree and queues it. Then, as the CPU tracer does, the host picks a
+//! cell from the queue lengths read back after each batch (any
+//! [`Scheduler`]; a fetch when the cell is not among the `K` resident,
+//! least recently used evicted) and submits one batch for it:
+//!
+//! 1. *args*: the walk's group count from the cell's queue length;
+//! 2. *walk* (indirect): each queued ray takes one step of the cell walk —
+//!    entering another cell it gets that cell's cell-tree node and leaves an
+//!    exit record, leaving the box it finishes;
+//! 3. *admin* (one workgroup): the cell's queue pages go back to the free
+//!    stack, and each cell receiving rays gets the pages it needs;
+//! 4. *args*, then *scatter* (indirect): exit records appended to queues;
+//! 5. the queue lengths and control words copied for the host.
+//!
+//! Every dependency between stages has its barrier; no stage waits for
+//! itself; a batch records, [`GpuWalker::walk`] submits. Overflow of the
+//! page pool, the exit records or the cell-tree hash is an error naming
+//! what to enlarge, never a lost ray.
+
+use super::rays::RayStreams;
+use super::tree::CanonicalTree;
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::memory::{Buffer, BufferDesc};
+use crate::pipeline::{pool_with_sets, ComputePipeline};
+use crate::sync;
+use ash::vk;
+use flexblock_raytrace::cells::{CellGrid, Place};
+use flexblock_raytrace::schedule::Scheduler;
+use flexblock_raytrace::tracer::TraceRay;
+use flexblock_shaders::trace::consts::{
+    ADMIN, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, OVERFLOW_EXITS, OVERFLOW_PAGES,
+    OVERFLOW_TREE, ROOT, SCATTER,
+};
+use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
+use std::time::Instant;
+
+/// Storage buffers bound by every stage (bindings 0‥12 of
+/// `glsl/trace_common.glsl`).
+const BINDINGS: usize = 13;
+/// Bytes of the `Queues` block: lengths, pages and incoming counts.
+const QUEUES_BYTES: u64 = 3 * MAX_CELLS as u64 * 4;
+
+/// Sizes of a walk's device structures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WalkOptions {
+    /// Cells resident at once.
+    pub capacity: usize,
+    /// Ray slots per queue page.
+    pub page_size: u32,
+    /// Pages in the pool (default: enough for every ray plus a partial
+    /// page per cell).
+    pub max_pages: Option<u32>,
+    /// Cell-tree hash slots, a power of two (default: 4 per ray step any
+    /// ray can take, at least 4096).
+    pub tree_capacity: Option<u32>,
+}
+
+impl Default for WalkOptions {
+    fn default() -> Self {
+        Self {
+            capacity: 1,
+            page_size: 256,
+            max_pages: None,
+            tree_capacity: None,
+        }
+    }
+}
+
+/// What a walked frame did.
+#[derive(Clone, Debug)]
+pub struct WalkFrame {
+    /// Cells processed, in order, and loads of non-resident ones.
+    pub picks: Vec<u32>,
+    pub fetches: u64,
+    /// Rays given and rays finished (left the box, or never in it).
+    pub created: u64,
+    pub finished: u64,
+    /// Ray steps the walk took.
+    pub steps: u64,
+    pub tree: CanonicalTree,
+    /// Batches submitted (the start batch included).
+    pub batches: u32,
+    pub seconds: f64,
+    /// The rays' final state (where each left the box).
+    pub rays: RayStreams,
+}
+
+/// The pipelines of the fixed-path kernel.
+#[derive(Debug)]
+pub struct GpuWalker {
+    start: ComputePipeline,
+    walk: ComputePipeline,
+    args_walk: ComputePipeline,
+    admin: ComputePipeline,
+    scatter: ComputePipeline,
+    args_scatter: ComputePipeline,
+}
+
+/// The device buffers of one frame, in binding order.
+struct Buffers {
+    all: Vec<Buffer>,
+}
+
+impl Buffers {
+    fn raw(&self, binding: usize) -> vk::Buffer {
+        self.all[binding].raw
+    }
+}
+
+impl GpuWalker {
+    /// Builds the stages; needs 64-bit buffer atomics (the cell-tree hash).
+    pub fn new(device: &Device) -> Result<Self> {
+        if !device.info().int64_atomics {
+            return Err(Error::Unsupported(format!(
+                "{}: the GPU tracer needs shaderInt64 and shaderBufferInt64Atomics",
+                device.info().name
+            )));
+        }
+        let ty = [vk::DescriptorType::STORAGE_BUFFER; BINDINGS];
+        let q = |name: &str, mode: u32| {
+            ComputePipeline::new(device, name, TRACE_QUEUE_SPV, &ty, &[mode])
+        };
+        Ok(Self {
+            start: ComputePipeline::new(device, "trace-start", TRACE_WALK_SPV, &ty, &[1])?,
+            walk: ComputePipeline::new(device, "trace-walk", TRACE_WALK_SPV, &ty, &[0])?,
+            args_walk: q("trace-args-walk", ARGS_WALK)?,
+            admin: q("trace-admin", ADMIN)?,
+            scatter: q("trace-scatter", SCATTER)?,
+            args_scatter: q("trace-args-scatter", ARGS_SCATTER)?,
+        })
+    }
+
+    fn pipelines(&self) -> [&ComputePipeline; 6] {
+        [
+            &self.start,
+            &self.walk,
+            &self.args_walk,
+            &self.admin,
+            &self.scatter,
+            &self.args_scatter,
+        ]
+    }
+
+    /// Walks `rays` (each in the place it starts) over `grid`, picking
+    /// cells with `scheduler`.
+    pub fn walk(
+        &self,
+        device: &Device,
+        grid: &CellGrid,
+        rays: &[(Place, TraceRay)],
+        scheduler: &mut dyn Scheduler,
+        options: WalkOptions,
+    ) -> Result<WalkFrame> {
+        let clock = Instant::now();
+        let cells = grid.len();
+        if cells > MAX_CELLS as usize {
+            return Err(Error::Unsupported(format!(
+                "{cells} cells: the GPU tracer holds at most {MAX_CELLS}"
+            )));
+        }
+        let streams = RayStreams::pack(rays);
+        let outside = rays.iter().filter(|r| r.0 == Place::Outside).count() as u64;
+        let n = streams.len() as u32;
+        let page = options.page_size.max(1);
+        let max_pages = options
+            .max_pages
+            .unwrap_or(n.div_ceil(page) + cells as u32 + 1)
+            .max(1);
+        let walk_max = grid.n.iter().sum::<u32>() + 1;
+        let tree_capacity = options
+            .tree_capacity
+            .unwrap_or(
+                (4 * u64::from(n) * u64::from(walk_max))
+                    .clamp(4096, 1 << 24)
+                    .next_power_of_two() as u32,
+            )
+            .next_power_of_two();
+        let params = TraceParams {
+            lo: grid.bounds.lo.extend(0.0).to_array(),
+            hi: grid.bounds.hi.extend(0.0).to_array(),
+            n: [grid.n[0], grid.n[1], grid.n[2], cells as u32],
+            cell: ROOT,
+            rays: n,
+            page_size: page,
+            max_pages,
+            tree_capacity,
+            exit_capacity: n.max(1),
+            pad: [0; 2],
+        };
+        let buffers = self.buffers(device, &streams, &params)?;
+        let result = self.run(device, &buffers, streams, params, scheduler, options, cells);
+        let last = device.last_submission();
+        for b in buffers.all {
+            device.release_buffer_after(b, last);
+        }
+        let mut frame = result?;
+        frame.created = u64::from(n);
+        frame.finished += outside;
+        frame.seconds = clock.elapsed().as_secs_f64();
+        Ok(frame)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &self,
+        device: &Device,
+        b: &Buffers,
+        streams: RayStreams,
+        mut params: TraceParams,
+        scheduler: &mut dyn Scheduler,
+        options: WalkOptions,
+        cells: usize,
+    ) -> Result<WalkFrame> {
+        let sizes = [vk::DescriptorPoolSize::default()
+            .ty(vk::DescriptorType::STORAGE_BUFFER)
+            .descriptor_count((BINDINGS * 6) as u32)];
+        let layouts: Vec<_> = self.pipelines().iter().map(|p| p.set_layout).collect();
+        let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
+        let out = (|| {
+            self.bind(device, b, &sets);
+            let readback = device.create_buffer(
+                "trace queue readback",
+                BufferDesc::readback(QUEUES_BYTES + 16),
+            )?;
+            let result = self.frame(
+                device,
+                b,
+                &sets,
+                &readback,
+                streams,
+                &mut params,
+                scheduler,
+                options,
+                cells,
+            );
+            device.release_buffer_after(readback, device.last_submission());
+            result
+        })();
+        device.release_descriptor_pool_after(dpool, device.last_submission());
+        out
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn frame(
+        &self,
+        device: &Device,
+        b: &Buffers,
+        sets: &[vk::DescriptorSet],
+        readback: &Buffer,
+        mut streams: RayStreams,
+        params: &mut TraceParams,
+        scheduler: &mut dyn Scheduler,
+        options: WalkOptions,
+        cells: usize,
+    ) -> Result<WalkFrame> {
+        let mut batches = 0u32;
+        let mut batch = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
+            write_params(&b.all[0], params)?;
+            let sub = device.submit("trace batch", |cmd| {
+                self.record(
+                    device,
+                    cmd,
+                    b,
+                    sets,
+                    readback,
+                    params.cell == ROOT,
+                    params.rays,
+                );
+                Ok(())
+            })?;
+            device.wait(sub)?;
+            batches += 1;
+            let bytes = readback
+                .allocation
+                .mapped_slice()
+                .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
+            let words: &[u32] = bytemuck::cast_slice(&bytes[..(QUEUES_BYTES + 16) as usize]);
+            let lens = words[..cells].iter().map(|&l| l as usize).collect();
+            let control: [u32; 4] = words[3 * MAX_CELLS as usize..][..4]
+                .try_into()
+                .expect("four words");
+            check_overflow(control[0], params)?;
+            Ok((lens, control))
+        };
+        let (mut lens, mut control) = batch(params)?;
+        let mut resident: Vec<u32> = Vec::new(); // least recently used first
+        let (mut picks, mut fetches) = (Vec::new(), 0u64);
+        let capacity = options.capacity.max(1);
+        while let Some(c) = scheduler.next_cell(&lens, &resident) {
+            if lens.get(c as usize).is_none_or(|&l| l == 0) {
+                continue; // a scheduler may name an empty cell: skipped
+            }
+            if let Some(i) = resident.iter().position(|&x| x == c) {
+                resident.remove(i);
+            } else {
+                fetches += 1;
+                if resident.len() == capacity {
+                    resident.remove(0);
+                }
+            }
+            resident.push(c);
+            picks.push(c);
+            params.cell = c;
+            while lens[c as usize] > 0 {
+                (lens, control) = batch(params)?;
+            }
+        }
+        let tree = self.read_back(device, b, &mut streams, params)?;
+        Ok(WalkFrame {
+            picks,
+            fetches,
+            created: 0,
+            finished: u64::from(control[1]),
+            steps: u64::from(control[3]),
+            tree,
+            batches,
+            seconds: 0.0,
+            rays: streams,
+        })
+    }
+
+    /// Records one batch: the start batch (`start`) or the resident cell's.
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &self,
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        b: &Buffers,
+        sets: &[vk::DescriptorSet],
+        readback: &Buffer,
+        start: bool,
+        rays: u32,
+    ) {
+        let d = &device.raw;
+        let args = b.raw(12);
+        // SAFETY (all blocks below): recording into `cmd`; every buffer is
+        // live until the batch completes (waited for by the caller).
+        // Earlier batches' reads and writes, and the uploads, before the
+        // fills below.
+        sync::memory(device, cmd, sync::PREVIOUS_FRAME, sync::TRANSFER_WRITE);
+        unsafe {
+            if start {
+                d.cmd_fill_buffer(cmd, b.raw(4), 0, vk::WHOLE_SIZE, u32::MAX); // empty keys
+                for binding in [5, 6, 11] {
+                    d.cmd_fill_buffer(cmd, b.raw(binding), 0, vk::WHOLE_SIZE, 0);
+                }
+            }
+            d.cmd_fill_buffer(cmd, b.raw(10), 0, 16, 0); // exit count
+            if !start {
+                // Incoming counts (the start batch cleared all queues).
+                let cells = u64::from(MAX_CELLS) * 4;
+                d.cmd_fill_buffer(cmd, b.raw(6), 2 * cells, cells, 0);
+            }
+        }
+        sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
+        if start {
+            let groups = rays.div_ceil(GROUP).clamp(1, 65_535);
+            self.start.dispatch(device, cmd, sets[0], [groups, 1, 1]);
+        } else {
+            self.args_walk.dispatch(device, cmd, sets[2], [1, 1, 1]);
+            sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
+            self.walk.dispatch_indirect(device, cmd, sets[1], args, 0);
+        }
+        // Exit records and incoming counts, then pages for them.
+        sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
+        self.admin.dispatch(device, cmd, sets[3], [1, 1, 1]);
+        sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
+        self.args_scatter.dispatch(device, cmd, sets[5], [1, 1, 1]);
+        sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
+        self.scatter
+            .dispatch_indirect(device, cmd, sets[4], args, 16);
+        sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
+        let copies = [
+            vk::BufferCopy::default().size(u64::from(MAX_CELLS) * 4),
+            vk::BufferCopy::default().dst_offset(QUEUES_BYTES).size(16),
+        ];
+        unsafe {
+            d.cmd_copy_buffer(cmd, b.raw(6), readback.raw, &copies[..1]);
+            d.cmd_copy_buffer(cmd, b.raw(11), readback.raw, &copies[1..]);
+        }
+        sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
+    }
+
+    /// Reads the cell-tree and the rays' final walk state back.
+    fn read_back(
+        &self,
+        device: &Device,
+        b: &Buffers,
+        streams: &mut RayStreams,
+        params: &TraceParams,
+    ) -> Result<CanonicalTree> {
+        let cap = params.tree_capacity as u64;
+        let n = streams.len() as u64;
+        let parts = [
+            (4usize, cap * 8),
+            (5, cap * 16),
+            (1, n * 32),
+            (2, n * 32),
+            (3, n * 4),
+        ];
+        let mut out = Vec::new();
+        for &(binding, size) in &parts {
+            out.push((
+                binding,
+                device.create_buffer("trace readback", BufferDesc::readback(size))?,
+            ));
+        }
+        let sub = device.submit("trace readback", |cmd| {
+            sync::memory(device, cmd, sync::PREVIOUS_FRAME, sync::TRANSFER_READ);
+            for ((binding, size), (_, dst)) in parts.iter().zip(&out) {
+                let region = [vk::BufferCopy::default().size(*size)];
+                // SAFETY: recording; both buffers are live and large enough.
+                unsafe {
+                    device
+                        .raw
+                        .cmd_copy_buffer(cmd, b.raw(*binding), dst.raw, &region)
+                };
+            }
+            sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
+            Ok(())
+        });
+        let result = sub.and_then(|s| device.wait(s)).and_then(|()| {
+            let bytes =
+                |i: usize| -> Result<&[u8]> {
+                    out[i].1.allocation.mapped_slice().ok_or_else(|| {
+                        Error::Unsupported("readback memory is not host-visible".into())
+                    })
+                };
+            let keys: &[u64] = bytemuck::cast_slice(&bytes(0)?[..(cap * 8) as usize]);
+            let nodes: &[[u32; 4]] = bytemuck::cast_slice(&bytes(1)?[..(cap * 16) as usize]);
+            let used: Vec<bool> = keys.iter().map(|&k| k != u64::MAX).collect();
+            let tree = CanonicalTree::of_gpu(nodes, &used).map_err(Error::Unsupported)?;
+            streams.walk = bytemuck::cast_slice(&bytes(2)?[..(n * 32) as usize]).to_vec();
+            streams.ids = bytemuck::cast_slice(&bytes(3)?[..(n * 32) as usize]).to_vec();
+            streams.place = bytemuck::cast_slice(&bytes(4)?[..(n * 4) as usize]).to_vec();
+            Ok(tree)
+        });
+        let last = device.last_submission();
+        for (_, buf) in out {
+            device.release_buffer_after(buf, last);
+        }
+        result
+    }
+
+    /// The frame's buffers in binding order, with the rays and the free
+    /// page stack uploaded.
+    fn buffers(&self, device: &Device, s: &RayStreams, p: &TraceParams) -> Result<Buffers> {
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
+        let n = s.len().max(1) as u64;
+        let cap = u64::from(p.tree_capacity);
+        let pages = u64::from(p.max_pages);
+        let cells = u64::from(p.n[3]);
+        let sizes: [(&str, u64); BINDINGS] = [
+            ("trace params", 80),
+            ("trace ray walk", n * 32),
+            ("trace ray ids", n * 32),
+            ("trace ray places", n * 4),
+            ("trace tree keys", cap * 8),
+            ("trace tree nodes", cap * 16),
+            ("trace queues", QUEUES_BYTES),
+            ("trace page table", cells * pages * 4),
+            ("trace pages", pages * u64::from(p.page_size) * 4),
+            ("trace free pages", 16 + pages * 4),
+            ("trace exits", 16 + u64::from(p.exit_capacity) * 8),
+            ("trace control", 16),
+            ("trace args", 32),
+        ];
+        let mut all = Vec::with_capacity(BINDINGS);
+        let made = (|| -> Result<()> {
+            for (i, &(name, size)) in sizes.iter().enumerate() {
+                let desc = match i {
+                    0 => BufferDesc::host_to_gpu(size, vk::BufferUsageFlags::STORAGE_BUFFER),
+                    12 => {
+                        BufferDesc::gpu_only(size, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)
+                    }
+                    _ => BufferDesc::gpu_only(size, storage),
+                };
+                all.push(device.create_buffer(name, desc)?);
+            }
+            device.upload_buffer(&mut all[1], bytemuck::cast_slice(&s.walk))?;
+            device.upload_buffer(&mut all[2], bytemuck::cast_slice(&s.ids))?;
+            device.upload_buffer(&mut all[3], bytemuck::cast_slice(&s.place))?;
+            let mut free: Vec<u32> = vec![p.max_pages, 0, 0, 0];
+            free.extend(0..p.max_pages);
+            device.upload_buffer(&mut all[9], bytemuck::cast_slice(&free))
+        })();
+        match made {
+            Ok(()) => Ok(Buffers { all }),
+            Err(e) => {
+                let last = device.last_submission();
+                for b in all {
+                    device.release_buffer_after(b, last);
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// Points every stage's set at the frame's buffers.
+    fn bind(&self, device: &Device, b: &Buffers, sets: &[vk::DescriptorSet]) {
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = b
+            .all
+            .iter()
+            .map(|x| {
+                [vk::DescriptorBufferInfo::default()
+                    .buffer(x.raw)
+                    .range(vk::WHOLE_SIZE)]
+            })
+            .collect();
+        let mut writes = Vec::new();
+        for &set in sets {
+            for (i, info) in infos.iter().enumerate() {
+                writes.push(
+                    vk::WriteDescriptorSet::default()
+                        .dst_set(set)
+                        .dst_binding(i as u32)
+                        .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                        .buffer_info(info),
+                );
+            }
+        }
+        // SAFETY: live buffers; the sets are new and unused.
+        unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
+    }
+
+    /// Destroys the pipelines; the caller guarantees no pending work.
+    pub fn destroy(self, device: &Device) {
+        for p in [
+            self.start,
+            self.walk,
+            self.args_walk,
+            self.admin,
+            self.scatter,
+            self.args_scatter,
+        ] {
+            p.destroy(device);
+        }
+    }
+}
+
+/// Writes the batch's parameters into the mapped parameter buffer.
+fn write_params(buf: &Buffer, p: &TraceParams) -> Result<()> {
+    let ptr = buf
+        .allocation
+        .mapped_ptr()
+        .ok_or_else(|| Error::Unsupported("host-to-GPU memory is not host-visible".into()))?;
+    let bytes = bytemuck::bytes_of(p);
+    if (bytes.len() as u64) > buf.desc.size {
+        return Err(Error::Unsupported("trace params buffer too small".into()));
+    }
+    // SAFETY: a live host-visible (coherent) mapping of at least
+    // `bytes.len()` bytes, and no GPU work in flight reads it: every batch
+    // is waited for before the next parameters are written.
+    unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), ptr.as_ptr().cast::<u8>(), bytes.len())
+    };
+    Ok(())
+}
+
+/// An overflow flag as an error naming what to enlarge.
+fn check_overflow(flags: u32, p: &TraceParams) -> Result<()> {
+    let mut what = Vec::new();
+    if flags & OVERFLOW_PAGES != 0 {
+        what.push(format!(
+            "the queue page pool ({} pages of {} rays; WalkOptions::max_pages)",
+            p.max_pages, p.page_size
+        ));
+    }
+    if flags & OVERFLOW_EXITS != 0 {
+        what.push(format!("the exit records ({})", p.exit_capacity));
+    }
+    if flags & OVERFLOW_TREE != 0 {
+        what.push(format!(
+            "the cell-tree hash ({} slots; WalkOptions::tree_capacity)",
+            p.tree_capacity
+        ));
+    }
+    if what.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Unsupported(format!(
+            "GPU tracer overflow: {} is full — no ray was dropped; the frame stops here",
+            what.join(" and ")
+        )))
+    }
+}

@@ -1,0 +1,46 @@
+// The GPU tracer's march stage for the fixed-path kernel (ALGORITHMS.md
+// §14, contract (a)): every ray of the resident cell's queue takes one step
+// of the cell walk; a ray entering another cell is tagged with the
+// cell-tree node of that cell and leaves an exit record for the scatter
+// stage; a ray leaving the volume box finishes. START places the eye rays
+// in their first cells instead (tagged with the root's child).
+#version 460
+#include "trace_common.glsl"
+
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+layout(constant_id = 0) const bool START = false;
+
+void main() {
+    uint stride = gl_NumWorkGroups.x * GROUP;
+    if (START) {
+        for (uint s = gl_GlobalInvocationID.x; s < p.rays; s += stride) {
+            uint c = place[s];
+            if (c == OUTSIDE) {
+                continue;
+            }
+            ids[s].a.x = tree_enter(ROOT, c);
+            push_exit(s, c);
+        }
+        return;
+    }
+    uint c = p.cell;
+    uint n = queue_len[c];
+    for (uint i = gl_GlobalInvocationID.x; i < n; i += stride) {
+        uint page = page_of[c * p.max_pages + i / p.page_size];
+        uint s = page_slot[page * p.page_size + i % p.page_size];
+        RayWalk r = walk[s];
+        float t_exit;
+        vec3 next;
+        uint entered = cell_step(c, r.at.xyz, r.at.w, r.dir.xyz, t_exit, next);
+        walk[s].at = vec4(next, t_exit);
+        atomicAdd(walked, 1u);
+        if (entered == OUTSIDE) {
+            place[s] = OUTSIDE;
+            atomicAdd(finished, 1u);
+        } else {
+            ids[s].a.x = tree_enter(ids[s].a.x, entered);
+            push_exit(s, entered);
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! The GPU tracer's fixed-path kernel against the CPU queue tracer
+//! (ALGORITHMS.md §14, contract (a)), on lavapipe with validation on.
+//!
+//! A world whose volume is transparent and whose rays are queued in every
+//! cell they cross (no passing through empty cells) makes the CPU tracer
+//! a pure cell walk: each processed cell moves its rays on to the next.
+//! The GPU walks the same eye rays through paged device queues and builds
+//! the cell-tree in its hash; picks, fetches, the canonical cell-tree and
+//! the ray counts must equal the CPU's exactly — under max-work, under a
+//! peeled schedule, with one and two cells resident, for rays along cell
+//! faces, edges and the box's faces, and for eyes inside a cell, on a face
+//! and on the corner where all cells meet. Overflow of each device
+//! structure is an error, not a lost ray.
+
+use flexblock_engine::trace::{CanonicalTree, GpuWalker, WalkFrame, WalkOptions};
+use flexblock_raytrace::cells::{CellGrid, Place};
+use flexblock_raytrace::scene::SceneFile;
+use flexblock_raytrace::schedule::{MaxWork, Peeled, Scheduler};
+use flexblock_raytrace::tracer::kernel::{advance, Out};
+use flexblock_raytrace::tracer::{eye_ray, Frame, QueueTracer, TraceOptions, TraceRay};
+use flexblock_raytrace::world::World;
+use flexblock_raytrace::{Camera, Projection};
+use flexblock_tests::gpu;
+use glam::Vec3;
+use std::path::Path;
+
+/// The demo volume (32³, box [−16, 16]³), transparent, walked cell by cell.
+fn walk_world(size: u32) -> World {
+    let text = format!(
+        "[image]\nwidth = {size}\nheight = {size}\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
+         [[volumes]]\nsource = \"procedural:demo:32\"\ntransfer_function = \"transparent\"\n"
+    );
+    let scene = SceneFile::parse(&text, "walk.toml").expect("scene");
+    let mut w = World::build(&scene, Path::new(".")).expect("world");
+    w.pass_empty_cells = false;
+    w
+}
+
+/// The CPU tracer's eye rays for `camera`, each moved into the first cell
+/// it enters (as the CPU's outside region does); those that miss the box
+/// finish there and are not walked.
+fn placed_eye_rays(w: &World, g: &CellGrid, camera: &Camera) -> (Vec<(Place, TraceRay)>, u64) {
+    let (width, height) = w.image_size();
+    let gen = camera.rays(width, height).expect("rays");
+    let (mut rays, mut missed) = (Vec::new(), 0);
+    for y in 0..height {
+        for x in 0..width {
+            let (place, r) = eye_ray(w, g, gen.ray(x, y), y * width + x);
+            if place != Place::Outside {
+                rays.push((place, r));
+                continue;
+            }
+            let mut out = Out::new(false);
+            advance(w, g, r, Place::Outside, &mut out);
+            match out.next.pop() {
+                Some(placed) => rays.push(placed),
+                None => missed += 1,
+            }
+        }
+    }
+    (rays, missed)
+}
+
+fn cpu(w: &World, g: CellGrid, camera: &Camera, s: &mut dyn Scheduler, k: usize) -> Frame {
+    let opts = TraceOptions {
+        capacity: k,
+        ..Default::default()
+    };
+    QueueTracer::new(w, g, opts)
+        .trace(camera, s)
+        .expect("CPU trace")
+}
+
+fn gpu_walk(
+    w: &World,
+    g: CellGrid,
+    camera: &Camera,
+    s: &mut dyn Scheduler,
+    options: WalkOptions,
+) -> Result<WalkFrame, String> {
+    let (rays, missed) = placed_eye_rays(w, &g, camera);
+    let gpu = gpu();
+    let walker = GpuWalker::new(&gpu.device).expect("walker");
+    let f = walker.walk(&gpu.device, &g, &rays, s, options);
+    gpu.device.wait_idle().expect("idle");
+    walker.destroy(&gpu.device);
+    gpu.assert_no_validation_messages();
+    f.map(|mut f| {
+        f.created += missed;
+        f.finished += missed;
+        f
+    })
+    .map_err(|e| e.to_string())
+}
+
+fn assert_same(name: &str, c: &Frame, g: &WalkFrame) {
+    assert_eq!(g.picks, c.picks, "{name}: picks");
+    assert_eq!(g.fetches, c.fetches, "{name}: fetches");
+    assert_eq!(g.created, c.created.total(), "{name}: rays created");
+    assert_eq!(g.finished, c.finished.total(), "{name}: rays finished");
+    assert_eq!(g.created, g.finished, "{name}: every ray finished");
+    let ct = CanonicalTree::of_cpu(&c.tree);
+    assert!(
+        g.tree == ct,
+        "{name}: cell-trees differ ({} vs {} nodes): {:?}",
+        g.tree.len(),
+        ct.len(),
+        g.tree.differences(&ct, 6)
+    );
+    assert!(!ct.is_empty(), "{name}: the rays went somewhere");
+}
+
+fn ortho(eye: Vec3, height: f32) -> Camera {
+    Camera {
+        eye,
+        target: Vec3::ZERO,
+        up: if eye.cross(Vec3::Y).length() < 1e-6 {
+            Vec3::Z
+        } else {
+            Vec3::Y
+        },
+        projection: Projection::Orthographic { height },
+    }
+}
+
+fn perspective(eye: Vec3, target: Vec3) -> Camera {
+    Camera {
+        eye,
+        target,
+        up: Vec3::Y,
+        projection: Projection::Perspective { fovy_deg: 70.0 },
+    }
+}
+
+#[test]
+fn axis_aligned_rays_on_faces_edges_and_box_faces_walk_as_on_the_cpu() {
+    // 17 pixels over a view 34 high: pixel centres at −16, −14, …, 16 —
+    // on the planes x, y = 0 (faces, and their edge x = y = 0) and on the
+    // box's own faces ±16.
+    let w = walk_world(17);
+    for n in [[2, 2, 2], [4, 2, 1], [3, 3, 3]] {
+        let g = CellGrid::new(w.bounds, n);
+        for (name, cam) in [
+            ("along -z", ortho(Vec3::new(0.0, 0.0, 40.0), 34.0)),
+            ("along +x", ortho(Vec3::new(-40.0, 0.0, 0.0), 34.0)),
+            ("along -y", ortho(Vec3::new(0.0, 40.0, 0.0), 34.0)),
+        ] {
+            let name = format!("{name}, {n:?} cells");
+            let c = cpu(&w, g, &cam, &mut MaxWork, 1);
+            let f = gpu_walk(&w, g, &cam, &mut MaxWork, WalkOptions::default()).expect("walk");
+            assert_same(&name, &c, &f);
+            assert!(
+                f.batches as usize > c.picks.len(),
+                "{name}: a batch per pick"
+            );
+        }
+    }
+}
+
+#[test]
+fn eyes_inside_on_a_face_and_on_the_corner_walk_as_on_the_cpu() {
+    let w = walk_world(24);
+    let g = CellGrid::new(w.bounds, [2; 3]);
+    let target = Vec3::new(1.0, 2.0, -3.0);
+    for (name, cam) in [
+        (
+            "eye inside a cell",
+            perspective(Vec3::new(-5.0, 3.0, 4.0), target),
+        ),
+        (
+            "eye on a face",
+            perspective(Vec3::new(0.0, 3.0, 4.0), target),
+        ),
+        (
+            "eye on an edge",
+            perspective(Vec3::new(0.0, 0.0, 4.0), target),
+        ),
+        ("eye on the corner", perspective(Vec3::ZERO, target)),
+        (
+            "eye outside",
+            perspective(Vec3::new(30.0, 14.0, 52.0), Vec3::ZERO),
+        ),
+    ] {
+        let c = cpu(&w, g, &cam, &mut MaxWork, 1);
+        let f = gpu_walk(&w, g, &cam, &mut MaxWork, WalkOptions::default()).expect("walk");
+        assert_same(name, &c, &f);
+    }
+}
+
+#[test]
+fn a_peeled_schedule_and_two_resident_cells_give_the_cpu_picks_and_fetches() {
+    let w = walk_world(20);
+    let g = CellGrid::new(w.bounds, [3; 3]);
+    let cam = perspective(Vec3::new(30.0, 14.0, 52.0), Vec3::ZERO);
+    let next = perspective(Vec3::new(32.0, 14.0, 50.0), Vec3::ZERO);
+    let schedule = cpu(&w, g, &cam, &mut MaxWork, 1).tree.peel().schedule;
+    for k in [1usize, 2] {
+        let c = cpu(&w, g, &next, &mut Peeled::new(schedule.clone()), k);
+        let options = WalkOptions {
+            capacity: k,
+            ..Default::default()
+        };
+        let f = gpu_walk(&w, g, &next, &mut Peeled::new(schedule.clone()), options).expect("walk");
+        assert_same(&format!("peeled, K = {k}"), &c, &f);
+    }
+}
+
+#[test]
+fn small_pages_spread_a_queue_over_many_pages_without_loss() {
+    // Pages of 3 rays: every queue spans pages, freed and reused as cells
+    // are processed; the walk is unchanged.
+    let w = walk_world(17);
+    let g = CellGrid::new(w.bounds, [2; 3]);
+    let cam = perspective(Vec3::new(30.0, 14.0, 52.0), Vec3::ZERO);
+    let c = cpu(&w, g, &cam, &mut MaxWork, 1);
+    let options = WalkOptions {
+        page_size: 3,
+        ..Default::default()
+    };
+    let f = gpu_walk(&w, g, &cam, &mut MaxWork, options).expect("walk");
+    assert_same("pages of 3", &c, &f);
+}
+
+#[test]
+fn overflowing_pages_or_the_tree_hash_is_an_error_not_a_lost_ray() {
+    let w = walk_world(17);
+    let g = CellGrid::new(w.bounds, [2; 3]);
+    let cam = ortho(Vec3::new(0.0, 0.0, 40.0), 34.0);
+    let few_pages = WalkOptions {
+        page_size: 4,
+        max_pages: Some(2),
+        ..Default::default()
+    };
+    let e = gpu_walk(&w, g, &cam, &mut MaxWork, few_pages).expect_err("pages overflow");
+    assert!(e.contains("overflow") && e.contains("page pool"), "{e}");
+    let tiny_tree = WalkOptions {
+        tree_capacity: Some(2),
+        ..Default::default()
+    };
+    let e = gpu_walk(&w, g, &cam, &mut MaxWork, tiny_tree).expect_err("tree overflow");
+    assert!(e.contains("cell-tree hash"), "{e}");
+}

@@ -14,11 +14,12 @@ use std::path::PathBuf;
 #[derive(Args, Debug, Clone)]
 pub struct InputArgs {
     /// Volume: NIfTI-1 (.nii, .nii.gz), NRRD (.nrrd, .nhdr), VTK ImageData
-    /// (.vti), multipage TIFF (.tif), an image stack (a directory or quoted
-    /// glob of PNG/TIFF slices, 8/16-bit grey or RGB), or raw: one file
-    /// (slices back to back, x fastest) or a directory/glob of one file per
-    /// slice, described by --dims and --voxel or by a JSON sidecar
-    /// (VOLUME.json). DICOM series are a later issue.
+    /// (.vti), multipage TIFF (.tif), a DICOM series (a directory of
+    /// single-frame CT/MR files, uncompressed little-endian), an image stack
+    /// (a directory or quoted glob of PNG/TIFF slices, 8/16-bit grey or
+    /// RGB), or raw: one file (slices back to back, x fastest) or a
+    /// directory/glob of one file per slice, described by --dims and
+    /// --voxel or by a JSON sidecar (VOLUME.json).
     /// Omit it to use the built-in demo volume.
     #[arg(value_name = "VOLUME")]
     pub input: Option<PathBuf>,

@@ -129,7 +129,10 @@ pub struct RenderArgs {
     /// Transfer function: a preset (default, ramp, opaque, transparent)
     /// spread over --tf-range, or a JSON file
     /// {"name": .., "points": [{"value": v, "rgba": [r, g, b, a]}, ..]}
-    /// with values in data units and opacity per voxel of length.
+    /// with values in data units and opacity per voxel of length, or a
+    /// ParaView colormap preset (FILE.json, or FILE.json#NAME for one of
+    /// several), rescaled onto --tf-range (default: the data range) as
+    /// ParaView does; without opacity Points the opacity ramps 0 → 1.
     #[arg(long, value_name = "PRESET|FILE.json", default_value = "default")]
     pub tf: String,
 
@@ -589,13 +592,15 @@ fn checked_output(path: &Path) -> Result<PathBuf> {
 /// The transfer function: a file, or a preset over --tf-range or the value
 /// range the brick metadata records (no scan of the data).
 fn transfer_function(args: &RenderArgs, range: Option<(f32, f32)>) -> Result<TransferFunction> {
-    if args.tf.ends_with(".json") || Path::new(&args.tf).is_file() {
-        return Ok(TransferFunction::load(Path::new(&args.tf))?);
-    }
     let (lo, hi) = match args.tf_range {
         Some(r) => r,
         None => range.filter(|(lo, hi)| lo < hi).unwrap_or((0.0, 1.0)),
     };
+    if TransferFunction::is_file_spec(&args.tf) || Path::new(&args.tf).is_file() {
+        return Ok(TransferFunction::load_in(Path::new(&args.tf), || {
+            Ok((lo, hi))
+        })?);
+    }
     Ok(TransferFunction::preset(&args.tf, lo, hi)?)
 }
 

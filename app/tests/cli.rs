@@ -631,3 +631,53 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
         stderr(&o)
     );
 }
+
+#[test]
+fn render_reads_paraview_colormap_presets() {
+    // A preset file of two ParaView presets; one picked by name, mapped
+    // onto --tf-range; the file alone is ambiguous and the error lists them.
+    let dir = tempfile::tempdir().expect("dir");
+    let presets = dir.path().join("maps.json");
+    std::fs::write(
+        &presets,
+        r#"[{"Name": "Cool to Warm", "ColorSpace": "Diverging",
+             "RGBPoints": [0, 0.23, 0.299, 0.754, 0.5, 0.865, 0.865, 0.865, 1, 0.706, 0.016, 0.15],
+             "Points": [0, 0, 0.5, 0, 0.3, 0, 0.5, 0, 1, 0.9, 0.5, 0]},
+            {"Name": "Grey", "RGBPoints": [-1, 0, 0, 0, 1, 1, 1, 1]}]"#,
+    )
+    .expect("write");
+    let exr = dir.path().join("cw.exr");
+    let pick = format!("{}#Cool to Warm", presets.display());
+    let o = flexblock(&[
+        "render",
+        "--tf",
+        &pick,
+        "--tf-range",
+        "0:255",
+        "--size",
+        "32x32",
+        "-o",
+        exr.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR");
+    assert!(
+        img.pixels.iter().any(|p| p[3] > 0.0),
+        "the preset's opacity shows"
+    );
+    let o = flexblock(&[
+        "render",
+        "--tf",
+        presets.to_str().expect("utf8"),
+        "--size",
+        "8x8",
+        "-o",
+        dir.path().join("x.exr").to_str().expect("utf8"),
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("maps.json") && e.contains("Cool to Warm, Grey"),
+        "{e}"
+    );
+}

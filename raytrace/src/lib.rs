@@ -20,6 +20,7 @@ mod error;
 mod geometry;
 mod image;
 pub mod integrator;
+pub mod paraview;
 pub mod residency;
 pub mod scene;
 pub mod schedule;

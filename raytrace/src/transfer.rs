@@ -129,11 +129,46 @@ impl TransferFunction {
         TransferFunction::new(name, points)
     }
 
-    /// Loads `{"name": .., "points": [{"value": v, "rgba": [r, g, b, a]}, ..]}`.
+    /// Loads `{"name": .., "points": [{"value": v, "rgba": [r, g, b, a]}, ..]}`
+    /// (values in data units). ParaView presets need a data range: see
+    /// [`load_in`](Self::load_in).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::file(path, e))?;
-        let tf: TransferFunction = serde_json::from_str(&text).map_err(|e| Error::file(path, e))?;
-        tf.validate().map_err(|e| Error::file(path, e))?;
+        Self::load_in(path, || {
+            Err(Error::invalid(
+                "transfer function",
+                "a ParaView preset needs a data range to map onto",
+            ))
+        })
+    }
+
+    /// True when `spec` names a transfer-function file (`*.json`, or
+    /// `*.json#NAME` for one preset of a ParaView preset file) rather
+    /// than a preset.
+    pub fn is_file_spec(spec: &str) -> bool {
+        spec.ends_with(".json") || spec.contains(".json#")
+    }
+
+    /// Loads flexblock's JSON, or a ParaView colormap preset
+    /// (`FILE.json` or `FILE.json#NAME`, see [`crate::paraview`]) mapped
+    /// onto the data range `range` yields (asked for only then).
+    pub fn load_in(path: &Path, range: impl FnOnce() -> Result<(f32, f32)>) -> Result<Self> {
+        let spec = path.to_string_lossy();
+        let (file, name) = match spec.rsplit_once(".json#") {
+            Some((f, n)) if !path.exists() => (format!("{f}.json"), Some(n.to_string())),
+            _ => (spec.to_string(), None),
+        };
+        let file = Path::new(&file);
+        let text = std::fs::read_to_string(file).map_err(|e| Error::file(file, e))?;
+        let json: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| Error::file(file, e))?;
+        if crate::paraview::is_preset(&json) || name.is_some() {
+            let (lo, hi) = range().map_err(|e| Error::file(file, e))?;
+            return crate::paraview::from_preset(&json, name.as_deref(), lo, hi)
+                .map_err(|e| Error::file(file, e));
+        }
+        let tf: TransferFunction =
+            serde_json::from_value(json).map_err(|e| Error::file(file, e))?;
+        tf.validate().map_err(|e| Error::file(file, e))?;
         Ok(tf)
     }
 }

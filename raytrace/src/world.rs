@@ -414,23 +414,21 @@ fn place_volume(
         spacing,
         origin: Vec3::from(spec.center) - 0.5 * extent,
     };
-    let tf = if spec.transfer_function.ends_with(".json") {
-        TransferFunction::load(&base.join(&spec.transfer_function))?
+    // The data range presets spread over: `tf_range`, else the volume's.
+    let range = || -> Result<(f32, f32)> {
+        if let Some([lo, hi]) = spec.tf_range {
+            return Ok((lo, hi));
+        }
+        let vals = vol.scalar_values()?;
+        let finite = vals.iter().copied().filter(|v| v.is_finite());
+        let lo = finite.clone().fold(f32::INFINITY, f32::min);
+        let hi = finite.fold(f32::NEG_INFINITY, f32::max);
+        Ok(if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) })
+    };
+    let tf = if TransferFunction::is_file_spec(&spec.transfer_function) {
+        TransferFunction::load_in(&base.join(&spec.transfer_function), range)?
     } else {
-        let [lo, hi] = match spec.tf_range {
-            Some(r) => r,
-            None => {
-                let vals = vol.scalar_values()?;
-                let finite = vals.iter().copied().filter(|v| v.is_finite());
-                let lo = finite.clone().fold(f32::INFINITY, f32::min);
-                let hi = finite.fold(f32::NEG_INFINITY, f32::max);
-                if lo.is_finite() {
-                    [lo, hi]
-                } else {
-                    [0.0, 1.0]
-                }
-            }
-        };
+        let (lo, hi) = range()?;
         TransferFunction::preset(&spec.transfer_function, lo, hi)?
     };
     let mut settings = RaycastSettings::for_spacing(geometry.min_spacing());

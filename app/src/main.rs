@@ -1,6 +1,7 @@
 //! `flexblock`: the command-line front end. It parses arguments, shows
 //! progress and wires the library crates together; no algorithm lives here.
 
+mod bench;
 mod calibrate;
 mod info;
 mod input;
@@ -70,6 +71,15 @@ enum Command {
     ///   flexblock trace assets/scenes/head-mirrors.toml --frames 30 --orbit-deg 12 --json
     #[command(verbatim_doc_comment)]
     Trace(trace::TraceArgs),
+    /// Measure what accuracy costs in time for every knob (ray casting,
+    /// ray tracing, partitioning) on this device: bench.json, plots with
+    /// their Pareto fronts, and report.md.
+    ///
+    /// Examples:
+    ///   flexblock bench --quick
+    ///   flexblock bench --output out/bench --sections raycast,dp
+    #[command(verbatim_doc_comment)]
+    Bench(bench::BenchArgs),
 }
 
 fn main() {
@@ -100,5 +110,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Info(args) => info::run(&args),
         Command::Partition(args) => partition::run(&args),
         Command::Trace(args) => trace::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }

@@ -13,7 +13,7 @@
 //! is found within 10⁶ states.
 //! With rays passing through empty cells, each frame also gets the bounds
 //! of ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the A*
-//! optimum where found within 2·10⁵ states, same-frame peeling, and the
+//! optimum where found within 2·10⁴ states, same-frame peeling, and the
 //! *headroom captured* `(max-work − cell-tree) / (max-work − best bound)`.
 //! Then residency above one cell at 3°: capacities 1, 2 and 4 under
 //! max-work, max-work preferring resident cells and the cell-tree

@@ -15,11 +15,12 @@
 //! `Σ maxGen` and as any integral matching. It does not hold for
 //! residencies above one cell.
 //!
-//! A pair whose projection is too large to solve exactly within the
-//! state budget counts `w_ij = 0` — the bound stays a bound, only weaker —
+//! Each projection is solved by [`optimum_by_dominance`] (few states where
+//! only two cells interleave). A pair whose projection is too large to
+//! solve exactly within the state budget counts `w_ij = 0` — the bound stays a bound, only weaker —
 //! and the figures say how many pairs that was.
 
-use crate::celltree::{optimal_fetches, CellTree};
+use crate::celltree::CellTree;
 use pathfinding::kuhn_munkres::kuhn_munkres;
 use pathfinding::matrix::Matrix;
 use serde::Serialize;
@@ -49,7 +50,7 @@ pub fn pairwise_bound(tree: &CellTree, max_states: usize) -> PairwiseBound {
         for b in a + 1..n {
             pairs += 1;
             let (i, j) = (cells[a], cells[b]);
-            let Some(opt) = optimal_fetches(&tree.project(&[i, j]), max_states) else {
+            let Some(opt) = optimum_by_dominance(&tree.project(&[i, j]), max_states) else {
                 continue;
             };
             solved += 1;
@@ -75,6 +76,61 @@ pub fn pairwise_bound(tree: &CellTree, max_states: usize) -> PairwiseBound {
     }
 }
 
+/// The fewest fetches any schedule needs for `tree` at a residency of one
+/// cell, by breadth-first search over schedules where a state (the set of
+/// nodes done) is dropped when another state of the same length holds all
+/// its nodes: a step processes every ready node of its cell, so more done
+/// never finishes later. Exact, and fast where few cells interleave — as
+/// in a two-cell projection, whose frontier stays small. `None` past
+/// `max_states` states in one frontier.
+pub fn optimum_by_dominance(tree: &CellTree, max_states: usize) -> Option<u64> {
+    let n = tree.len() + 1;
+    let words = n.div_ceil(64);
+    let done = |s: &[u64], i: usize| s[i / 64] >> (i % 64) & 1 == 1;
+    let mut cells: Vec<u32> = (1..n).map(|i| tree.node(i as u32).0).collect();
+    cells.sort_unstable();
+    cells.dedup();
+    let mut start = vec![0u64; words];
+    start[0] |= 1; // the root
+    let full = |s: &[u64]| (0..n).all(|i| done(s, i));
+    let mut frontier = vec![start];
+    for depth in 0.. {
+        if frontier.iter().any(|s| full(s)) {
+            return Some(depth);
+        }
+        let mut next: Vec<Vec<u64>> = Vec::new();
+        for s in &frontier {
+            for &c in &cells {
+                let mut t = s.clone();
+                let mut moved = false;
+                for i in 1..n {
+                    let (cell, parent, _, _) = tree.node(i as u32);
+                    if cell == c && !done(s, i) && done(s, parent as usize) {
+                        t[i / 64] |= 1 << (i % 64);
+                        moved = true;
+                    }
+                }
+                if moved {
+                    next.push(t);
+                }
+            }
+        }
+        next.sort();
+        next.dedup();
+        let subset = |a: &[u64], b: &[u64]| a.iter().zip(b).all(|(x, y)| x & !y == 0);
+        let kept: Vec<Vec<u64>> = next
+            .iter()
+            .filter(|a| !next.iter().any(|b| b != *a && subset(a, b)))
+            .cloned()
+            .collect();
+        if kept.is_empty() || kept.len() > max_states {
+            return None;
+        }
+        frontier = kept;
+    }
+    None
+}
+
 /// The *headroom captured* by a scheduler (ALGORITHMS.md §14):
 /// `(max-work − scheduler) / (max-work − best lower bound)`; `None` when
 /// max-work already meets the bound (no headroom to capture).
@@ -86,6 +142,7 @@ pub fn headroom_captured(max_work: f64, scheduler: f64, bound: f64) -> Option<f6
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::celltree::optimal_fetches;
     use crate::schedule::{simulate, MaxWork, Peeled};
 
     #[test]
@@ -192,6 +249,9 @@ mod tests {
             let Some(opt) = optimal_fetches(&t, 100_000) else {
                 continue;
             };
+            if let Some(d) = optimum_by_dominance(&t, 2_000) {
+                assert_eq!(d, opt, "dominance search vs A* on {paths:?}");
+            }
             assert!(
                 b.fetches <= opt && opt <= peel.fetches,
                 "{b:?} {opt} {peel:?} {paths:?}"

@@ -75,7 +75,7 @@ pub struct OrbitOptions {
 
 impl OrbitOptions {
     /// The state budget used when none is given.
-    pub const DEFAULT_STATES: usize = 200_000;
+    pub const DEFAULT_STATES: usize = 20_000;
 }
 
 fn bounds_row(

@@ -1,0 +1,255 @@
+//! The ray caster's knobs (bricked renderer, the frame path of `render`):
+//! step, early termination, filter, gradient mode, transfer-function table,
+//! brick size and device budget (passes), on the built-in demo volume,
+//! shaded, against a converged reference (step ⅛ voxel, every knob exact).
+
+use super::{Point, Section, Sizes};
+use anyhow::{Context, Result};
+use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, Gradient};
+use flexblock_partition::{procedural, BrickSource, VolumeBricks};
+use flexblock_raytrace::{
+    Camera, Filter, Image, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
+};
+use glam::Vec3;
+use std::sync::Arc;
+
+/// One configuration: every knob's value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Config {
+    /// Step in voxels of the smallest spacing.
+    step: f32,
+    ert: f32,
+    filter: Filter,
+    gradient: Gradient,
+    table: Option<u32>,
+    brick: u32,
+    /// Device budget as a fraction of what the frame would upload.
+    budget: Option<f32>,
+}
+
+const DEFAULT: Config = Config {
+    step: 0.5,
+    ert: 0.99,
+    filter: Filter::Exact,
+    gradient: Gradient::Exact,
+    table: None,
+    brick: 64,
+    budget: None,
+};
+
+/// The configurations tried: each knob alone off its default.
+fn configs() -> Vec<(&'static str, String, Config)> {
+    let mut v = Vec::new();
+    for step in [0.25f32, 0.5, 1.0, 2.0] {
+        v.push(("step", format!("{step} voxel"), Config { step, ..DEFAULT }));
+    }
+    for ert in [0.9f32, 0.95, 1.0] {
+        v.push((
+            "early termination",
+            format!("α ≥ {ert}"),
+            Config { ert, ..DEFAULT },
+        ));
+    }
+    v.push((
+        "filter",
+        "hardware".into(),
+        Config {
+            filter: Filter::Hardware,
+            ..DEFAULT
+        },
+    ));
+    for (name, gradient) in [
+        ("filtered", Gradient::Filtered),
+        ("precomputed", Gradient::Precomputed),
+    ] {
+        v.push((
+            "gradient",
+            name.into(),
+            Config {
+                gradient,
+                ..DEFAULT
+            },
+        ));
+    }
+    for t in [256u32, 1024, 4096] {
+        v.push((
+            "TF table",
+            format!("{t} entries"),
+            Config {
+                table: Some(t),
+                ..DEFAULT
+            },
+        ));
+    }
+    for brick in [16u32, 32] {
+        v.push((
+            "brick size",
+            format!("{brick}³"),
+            Config { brick, ..DEFAULT },
+        ));
+    }
+    // With 16³ bricks, so that even a small volume spans many slots; compare
+    // with the 16³ point, which has no budget.
+    for f in [0.5f32, 0.25] {
+        v.push((
+            "device budget",
+            format!("{f} of the data, 16³"),
+            Config {
+                budget: Some(f),
+                brick: 16,
+                ..DEFAULT
+            },
+        ));
+    }
+    v
+}
+
+/// Renders `cfg`: the last frame's image, the median frame ms of the timed
+/// frames, its passes, and the bytes the first (cold) frame uploaded.
+#[allow(clippy::too_many_arguments)]
+fn render(
+    device: &Device,
+    volume: &flexblock_partition::Volume,
+    geo: VolumeGeometry,
+    tf: &TransferFunction,
+    camera: Camera,
+    size: u32,
+    cfg: Config,
+    frames: usize,
+    data_bytes: u64,
+) -> Result<(Image, f64, usize, u64)> {
+    let src: Arc<dyn BrickSource> = Arc::new(VolumeBricks::new(volume, cfg.brick, "demo".into())?);
+    let mut s = RaycastSettings::for_spacing(geo.min_spacing());
+    s.step = cfg.step * geo.min_spacing();
+    s.ert_threshold = cfg.ert;
+    s.shading = Some(Phong::default());
+    s.filter = cfg.filter;
+    let frame = Frame {
+        camera,
+        tf,
+        settings: s,
+        width: size,
+        height: size,
+    };
+    let opts = BrickOptions {
+        gradient: cfg.gradient,
+        tf_table: cfg.table,
+        device_memory: cfg
+            .budget
+            .map(|f| (data_bytes as f64 * f64::from(f)) as u64),
+        ..BrickOptions::default()
+    };
+    let mut r = BrickRenderer::new(device, src, geo, opts)?;
+    let mut ms = Vec::new();
+    let mut last = None;
+    let mut uploaded = 0;
+    for i in 0..=frames {
+        let (img, st) = r.render(device, &frame)?;
+        if i == 0 {
+            uploaded = st.bytes_uploaded;
+        }
+        if i > 0 || frames == 0 {
+            ms.push(st.frame_ms);
+        }
+        last = Some((img.image, st));
+    }
+    r.destroy(device)?;
+    let (img, st) = last.context("no frame")?;
+    ms.sort_by(f64::total_cmp);
+    Ok((img, ms[ms.len() / 2], st.passes, uploaded))
+}
+
+/// Measures the section; returns it and the device's name.
+pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
+    let device = Device::new(&DeviceOptions::from_env())?;
+    let (side, size) = if sizes.quick { (128, 96) } else { (256, 384) };
+    let volume = procedural::demo(side);
+    let geo = VolumeGeometry::centered(volume.dims, volume.spacing);
+    let (lo, hi) = volume.value_range().unwrap_or((0.0, 255.0));
+    let tf = TransferFunction::preset("default", lo, hi)?;
+    let camera = Camera::orbit(
+        Vec3::ZERO,
+        1.3 * geo.diagonal(),
+        30.0,
+        20.0,
+        Projection::Perspective { fovy_deg: 40.0 },
+    );
+    let reference_cfg = Config {
+        step: 0.125,
+        ert: 1.0,
+        ..DEFAULT
+    };
+    let (reference, ..) = render(
+        &device,
+        &volume,
+        geo,
+        &tf,
+        camera,
+        size,
+        reference_cfg,
+        0,
+        0,
+    )?;
+    // What a frame with 16³ bricks uploads cold: the budget knob's 100%.
+    let small = Config {
+        brick: 16,
+        ..DEFAULT
+    };
+    let (_, _, _, pool) = render(&device, &volume, geo, &tf, camera, size, small, 0, 0)?;
+    let mut points = Vec::new();
+    let mut add = |knob: &str, value: String, cfg: Config| -> Result<()> {
+        let (img, ms, passes, _) = render(
+            &device,
+            &volume,
+            geo,
+            &tf,
+            camera,
+            size,
+            cfg,
+            sizes.frames,
+            pool,
+        )?;
+        let (rmse, _) = img.compare(&reference)?;
+        points.push(Point {
+            knob: knob.into(),
+            value,
+            time: ms,
+            error: rmse,
+            default: cfg == DEFAULT,
+            pareto: false,
+            extra: serde_json::json!({ "passes": passes }),
+        });
+        Ok(())
+    };
+    add("defaults", "all".into(), DEFAULT)?;
+    for (knob, value, cfg) in configs() {
+        if cfg != DEFAULT {
+            add(knob, value, cfg)?;
+        }
+    }
+    let messages = device.validation_messages();
+    if !messages.is_empty() {
+        anyhow::bail!(
+            "{} validation message(s): {}",
+            messages.len(),
+            messages.join("\n")
+        );
+    }
+    let name = device.info().name.clone();
+    device.wait_idle()?;
+    Ok((
+        Section {
+            name: "raycast".into(),
+            title: format!("Ray casting: error vs frame time ({size}², demo {side}³, shaded)"),
+            time_desc: "frame ms (median)".into(),
+            error_desc: "RMSE vs converged reference".into(),
+            reference: "step ⅛ voxel, no early termination, exact filter, gradients and transfer function".into(),
+            meaning: "Each knob alone off the defaults: points left of the defaults are faster, \
+                      points below more accurate; the front is what no other setting beats on both. \
+                      A budget below the data makes more passes: the same image, more time."
+                .into(),
+            points,
+        },
+        name,
+    ))
+}

@@ -10,10 +10,10 @@
 //! A slab is also closed when it reaches `slab_max` slices.
 
 use crate::blocks::BlockBuilder;
+use crate::grow::{label_slice, Labels as SlabLabels};
 use crate::store::Rect;
 use crate::Blocks;
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 
 /// One slab's projection.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -136,53 +136,83 @@ impl SlabBuilder {
         let foot: Vec<bool> = self.counts.iter().map(|&c| c > 0).collect();
         let a = regions(&foot, self.nx, self.ny);
         let b = regions(mask, self.nx, self.ny);
-        let mut pairs = std::collections::HashSet::new();
-        for i in 0..mask.len() {
-            if a[i] != 0 && b[i] != 0 {
-                pairs.insert((a[i], b[i]));
+        // Distinct (footprint region, slice region) overlaps: consecutive
+        // voxels mostly repeat a pair, so only changes are collected.
+        let mut pairs: Vec<(u32, u32)> = Vec::new();
+        for (&f, &s) in a.iter().zip(&b) {
+            if f != 0 && s != 0 && pairs.last() != Some(&(f, s)) {
+                pairs.push((f, s));
             }
         }
-        let mut per_foot: HashMap<u32, u32> = HashMap::new();
-        let mut per_slice: HashMap<u32, u32> = HashMap::new();
+        pairs.sort_unstable();
+        pairs.dedup();
+        let most = |n: usize| vec![0u32; n + 1];
+        let mut per_foot = most(a.iter().copied().max().unwrap_or(0) as usize);
+        let mut per_slice = most(b.iter().copied().max().unwrap_or(0) as usize);
         for &(f, s) in &pairs {
-            *per_foot.entry(f).or_default() += 1;
-            *per_slice.entry(s).or_default() += 1;
+            per_foot[f as usize] += 1;
+            per_slice[s as usize] += 1;
         }
-        per_foot.values().any(|&n| n >= 2) || per_slice.values().any(|&n| n >= 2)
+        per_foot.iter().any(|&n| n >= 2) || per_slice.iter().any(|&n| n >= 2)
     }
 }
 
-/// 8-connected region labels (0 = background).
+/// 8-connected region labels (0 = background), numbered in order of first
+/// appearance in scan order (run-based, see [`crate::grow`]'s labelling).
 pub(crate) fn regions(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
-    let mut label = vec![0u32; mask.len()];
-    let mut next = 0;
-    let mut stack = Vec::new();
-    for s in 0..mask.len() {
-        if !mask[s] || label[s] != 0 {
-            continue;
-        }
-        next += 1;
-        label[s] = next;
-        stack.push(s);
-        while let Some(i) = stack.pop() {
-            let (x, y) = (i % nx, i / nx);
-            for yy in y.saturating_sub(1)..(y + 2).min(ny) {
-                for xx in x.saturating_sub(1)..(x + 2).min(nx) {
-                    let j = yy * nx + xx;
-                    if mask[j] && label[j] == 0 {
-                        label[j] = next;
-                        stack.push(j);
-                    }
-                }
-            }
-        }
-    }
-    label
+    let mut out = SlabLabels::default();
+    label_slice(mask, nx, ny, &mut out);
+    out.labels
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The flood fill `regions` replaced, as an oracle.
+    fn regions_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
+        let mut label = vec![0u32; mask.len()];
+        let mut next = 0;
+        let mut stack = Vec::new();
+        for s in 0..mask.len() {
+            if !mask[s] || label[s] != 0 {
+                continue;
+            }
+            next += 1;
+            label[s] = next;
+            stack.push(s);
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % nx, i / nx);
+                for yy in y.saturating_sub(1)..(y + 2).min(ny) {
+                    for xx in x.saturating_sub(1)..(x + 2).min(nx) {
+                        let j = yy * nx + xx;
+                        if mask[j] && label[j] == 0 {
+                            label[j] = next;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+        }
+        label
+    }
+
+    #[test]
+    fn run_regions_equal_the_flood_fill() {
+        let mut st = 0xfeed_beef_u64;
+        let mut rnd = move |n: u64| {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            st % n
+        };
+        for _ in 0..500 {
+            let (nx, ny) = (1 + rnd(20) as usize, 1 + rnd(20) as usize);
+            let density = 1 + rnd(99);
+            let mask: Vec<bool> = (0..nx * ny).map(|_| rnd(100) < density).collect();
+            assert_eq!(regions(&mask, nx, ny), regions_by_flood(&mask, nx, ny));
+        }
+    }
 
     fn slice(nx: usize, on: &[(usize, usize)]) -> Vec<bool> {
         let mut m = vec![false; nx * nx];

@@ -14,7 +14,38 @@ pub(crate) struct SlabLabels {
     pub count: u32,
 }
 
+/// A run of qualifying voxels in one row: `x0..x1`, provisional label.
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    x0: u32,
+    x1: u32,
+    label: u32,
+}
+
+/// Runs of one slice, by row: row `y` holds `runs[rows[y]..rows[y + 1]]`,
+/// sorted by `x0` (and so by `x1`, runs being disjoint).
+#[derive(Debug, Default)]
+struct SliceRuns {
+    runs: Vec<Run>,
+    rows: Vec<usize>,
+}
+
+impl SliceRuns {
+    fn row(&self, y: usize) -> &[Run] {
+        &self.runs[self.rows[y]..self.rows[y + 1]]
+    }
+}
+
 /// Labels the qualifying voxels (`bits[i]`) of a slab.
+///
+/// Run-based: each row's runs of qualifying voxels get one provisional
+/// label, joined (union-find over labels) with the runs they touch in the
+/// row before and in the slice before — overlapping x ranges for
+/// 6-connectivity; ranges widened by one voxel and the three nearest rows
+/// of the slice before for 26 — so the work goes with the runs, not the
+/// voxels and their 3 or 13 neighbours. Only two slices of runs are held.
+/// The result is the same function of the bits as a voxel-by-voxel scan
+/// (tested against one).
 pub(crate) fn label_slab(
     bits: &[bool],
     dims: [usize; 3],
@@ -25,59 +56,100 @@ pub(crate) fn label_slab(
     let n = nx * ny * nz;
     out.labels.clear();
     out.labels.resize(n, 0);
-    // Provisional labels with a union-find over labels (not voxels).
+    let wide = u32::from(conn == Connectivity::TwentySix);
     let mut parent: Vec<u32> = vec![0];
-    let offsets = backward_offsets(conn);
+    let mut prev = SliceRuns::default();
+    let mut cur = SliceRuns::default();
     for z in 0..nz {
+        cur.runs.clear();
+        cur.rows.clear();
+        cur.rows.push(0);
         for y in 0..ny {
-            for x in 0..nx {
-                let i = (z * ny + y) * nx + x;
-                if !bits[i] {
+            let base = (z * ny + y) * nx;
+            let row = &bits[base..base + nx];
+            let row_start = cur.runs.len();
+            let mut x = 0;
+            while x < nx {
+                if !row[x] {
+                    x += 1;
                     continue;
                 }
+                let x0 = x;
+                while x < nx && row[x] {
+                    x += 1;
+                }
+                let (lo, hi) = ((x0 as u32).saturating_sub(wide), x as u32 + wide);
                 let mut best = 0u32;
-                for &(dx, dy, dz) in offsets {
-                    let (xx, yy, zz) = (x as isize + dx, y as isize + dy, z as isize + dz);
-                    if xx < 0 || yy < 0 || zz < 0 || xx >= nx as isize || yy >= ny as isize {
-                        continue;
+                let mut join = |runs: &[Run], parent: &mut Vec<u32>| {
+                    let first = runs.partition_point(|r| r.x1 <= lo);
+                    for r in runs[first..].iter().take_while(|r| r.x0 < hi) {
+                        let root = find(parent, r.label);
+                        if best == 0 {
+                            best = root;
+                        } else if root != best {
+                            let (a, b) = (best.min(root), best.max(root));
+                            parent[b as usize] = a;
+                            best = a;
+                        }
                     }
-                    let j = (zz as usize * ny + yy as usize) * nx + xx as usize;
-                    let l = out.labels[j];
-                    if l == 0 {
-                        continue;
-                    }
-                    let r = find(&mut parent, l);
-                    if best == 0 {
-                        best = r;
-                    } else if r != best {
-                        let (a, b) = (best.min(r), best.max(r));
-                        parent[b as usize] = a;
-                        best = a;
+                };
+                // The row before in this slice (its runs are complete).
+                if y > 0 {
+                    let before = &cur.runs[cur.rows[y - 1]..row_start];
+                    join(before, &mut parent);
+                }
+                // The slice before: the same row, or the three nearest.
+                if z > 0 {
+                    let (y0, y1) = if wide == 1 {
+                        (y.saturating_sub(1), (y + 1).min(ny - 1))
+                    } else {
+                        (y, y)
+                    };
+                    for yy in y0..=y1 {
+                        join(prev.row(yy), &mut parent);
                     }
                 }
                 if best == 0 {
                     best = parent.len() as u32;
                     parent.push(best);
                 }
-                out.labels[i] = best;
+                cur.runs.push(Run {
+                    x0: x0 as u32,
+                    x1: x as u32,
+                    label: best,
+                });
+                out.labels[base + x0..base + x].fill(best);
             }
+            cur.rows.push(cur.runs.len());
         }
+        std::mem::swap(&mut prev, &mut cur);
     }
     // Final labels in order of first appearance of each root.
     let mut remap = vec![0u32; parent.len()];
     let mut next = 0u32;
+    let (mut last, mut last_final) = (0u32, 0u32);
     for l in out.labels.iter_mut() {
         if *l == 0 {
             continue;
         }
-        let r = find(&mut parent, *l) as usize;
-        if remap[r] == 0 {
-            next += 1;
-            remap[r] = next;
+        if *l != last {
+            last = *l;
+            let r = find(&mut parent, *l) as usize;
+            if remap[r] == 0 {
+                next += 1;
+                remap[r] = next;
+            }
+            last_final = remap[r];
         }
-        *l = remap[r];
+        *l = last_final;
     }
     out.count = next;
+}
+
+/// The 8-connected regions of one `nx × ny` slice, labelled 1..=n in
+/// order of first appearance (a one-slice slab at 26-connectivity).
+pub(crate) fn label_slice(mask: &[bool], nx: usize, ny: usize, out: &mut SlabLabels) {
+    label_slab(mask, [nx, ny, 1], Connectivity::TwentySix, out);
 }
 
 fn find(parent: &mut [u32], mut l: u32) -> u32 {
@@ -90,6 +162,7 @@ fn find(parent: &mut [u32], mut l: u32) -> u32 {
 }
 
 /// Neighbours already visited in scan order.
+#[cfg(test)]
 fn backward_offsets(conn: Connectivity) -> &'static [(isize, isize, isize)] {
     const SIX: [(isize, isize, isize); 3] = [(-1, 0, 0), (0, -1, 0), (0, 0, -1)];
     const TWENTY_SIX: [(isize, isize, isize); 13] = [
@@ -116,6 +189,89 @@ fn backward_offsets(conn: Connectivity) -> &'static [(isize, isize, isize)] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The voxel-by-voxel scan the run-based labelling replaced: each
+    /// qualifying voxel joins its 3 or 13 already-visited neighbours.
+    fn label_by_voxels(bits: &[bool], dims: [usize; 3], conn: Connectivity) -> (Vec<u32>, u32) {
+        let [nx, ny, nz] = dims;
+        let mut labels = vec![0u32; nx * ny * nz];
+        let mut parent: Vec<u32> = vec![0];
+        let offsets = backward_offsets(conn);
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let i = (z * ny + y) * nx + x;
+                    if !bits[i] {
+                        continue;
+                    }
+                    let mut best = 0u32;
+                    for &(dx, dy, dz) in offsets {
+                        let (xx, yy, zz) = (x as isize + dx, y as isize + dy, z as isize + dz);
+                        if xx < 0 || yy < 0 || zz < 0 || xx >= nx as isize || yy >= ny as isize {
+                            continue;
+                        }
+                        let l = labels[(zz as usize * ny + yy as usize) * nx + xx as usize];
+                        if l == 0 {
+                            continue;
+                        }
+                        let r = find(&mut parent, l);
+                        if best == 0 {
+                            best = r;
+                        } else if r != best {
+                            let (a, b) = (best.min(r), best.max(r));
+                            parent[b as usize] = a;
+                            best = a;
+                        }
+                    }
+                    if best == 0 {
+                        best = parent.len() as u32;
+                        parent.push(best);
+                    }
+                    labels[i] = best;
+                }
+            }
+        }
+        let mut remap = vec![0u32; parent.len()];
+        let mut next = 0u32;
+        for l in labels.iter_mut().filter(|l| **l != 0) {
+            let r = find(&mut parent, *l) as usize;
+            if remap[r] == 0 {
+                next += 1;
+                remap[r] = next;
+            }
+            *l = remap[r];
+        }
+        (labels, next)
+    }
+
+    #[test]
+    fn runs_label_exactly_as_the_voxel_scan() {
+        let mut s = 0x1234_5678_9abc_def0_u64;
+        let mut rnd = move |n: u64| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s % n
+        };
+        let mut out = SlabLabels::default();
+        for round in 0..600 {
+            let dims = [
+                1 + rnd(13) as usize,
+                1 + rnd(9) as usize,
+                1 + rnd(7) as usize,
+            ];
+            let n = dims.iter().product::<usize>();
+            // Densities from sparse specks to nearly full.
+            let density = 1 + rnd(99);
+            let bits: Vec<bool> = (0..n).map(|_| rnd(100) < density).collect();
+            for conn in [Connectivity::Six, Connectivity::TwentySix] {
+                label_slab(&bits, dims, conn, &mut out);
+                let (want, count) = label_by_voxels(&bits, dims, conn);
+                assert_eq!(out.labels, want, "round {round} {dims:?} {conn:?}");
+                assert_eq!(out.count, count, "round {round}");
+            }
+        }
+    }
 
     #[test]
     fn labels_in_first_appearance_order() {

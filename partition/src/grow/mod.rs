@@ -15,6 +15,8 @@
 mod labels;
 mod temp;
 
+pub(crate) use labels::{label_slice, SlabLabels as Labels};
+
 use crate::{Error, Result, SliceSource, VoxelData};
 use labels::{label_slab, SlabLabels};
 use std::collections::HashSet;
@@ -92,9 +94,12 @@ pub struct GrowReport {
 }
 
 /// Bytes of memory one slab of `slab` slices of `x × y` needs while
-/// labelled (bits, labels and worst-case label table).
+/// labelled: bits, labels and the worst-case label table per voxel, and the
+/// runs of the two slices the labelling holds (at most one 12-byte run per
+/// two voxels of a row).
 pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
-    u64::from(x) * u64::from(y) * u64::from(slab) * 9
+    let area = u64::from(x) * u64::from(y);
+    area * u64::from(slab) * 9 + 2 * u64::from(x.div_ceil(2)) * u64::from(y) * 12
 }
 
 /// Pass 1's hook: slice `z` as read, and its qualify bits.

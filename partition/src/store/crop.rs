@@ -103,40 +103,36 @@ pub fn crop_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
     rects
 }
 
-/// Bounding rectangles of the 8-connected regions of `mask`.
+/// Bounding rectangles of the 8-connected regions of `mask`, in order of
+/// each region's first voxel in scan order (one run-based labelling).
 fn region_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
-    let mut seen = vec![false; mask.len()];
-    let mut rects = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..mask.len() {
-        if !mask[start] || seen[start] {
-            continue;
-        }
-        seen[start] = true;
-        stack.push(start);
-        let mut r = Rect {
-            x0: u32::MAX,
-            y0: u32::MAX,
-            x1: 0,
-            y1: 0,
-        };
-        while let Some(i) = stack.pop() {
-            let (x, y) = (i % nx, i / nx);
-            r.x0 = r.x0.min(x as u32);
-            r.y0 = r.y0.min(y as u32);
-            r.x1 = r.x1.max(x as u32 + 1);
-            r.y1 = r.y1.max(y as u32 + 1);
-            for yy in y.saturating_sub(1)..(y + 2).min(ny) {
-                for xx in x.saturating_sub(1)..(x + 2).min(nx) {
-                    let j = yy * nx + xx;
-                    if mask[j] && !seen[j] {
-                        seen[j] = true;
-                        stack.push(j);
-                    }
-                }
+    let mut out = crate::grow::Labels::default();
+    crate::grow::label_slice(mask, nx, ny, &mut out);
+    let empty = Rect {
+        x0: u32::MAX,
+        y0: u32::MAX,
+        x1: 0,
+        y1: 0,
+    };
+    let mut rects = vec![empty; out.count as usize];
+    for (y, row) in out.labels.chunks_exact(nx.max(1)).enumerate().take(ny) {
+        let mut x = 0;
+        while x < row.len() {
+            let l = row[x];
+            if l == 0 {
+                x += 1;
+                continue;
             }
+            let x0 = x;
+            while x < row.len() && row[x] == l {
+                x += 1;
+            }
+            let r = &mut rects[l as usize - 1];
+            r.x0 = r.x0.min(x0 as u32);
+            r.x1 = r.x1.max(x as u32);
+            r.y0 = r.y0.min(y as u32);
+            r.y1 = r.y1.max(y as u32 + 1);
         }
-        rects.push(r);
     }
     rects
 }
@@ -144,6 +140,61 @@ fn region_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The flood fill `region_rects` replaced, as an oracle.
+    fn rects_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
+        let mut seen = vec![false; mask.len()];
+        let mut rects = Vec::new();
+        let mut stack = Vec::new();
+        for start in 0..mask.len() {
+            if !mask[start] || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push(start);
+            let mut r = Rect {
+                x0: u32::MAX,
+                y0: u32::MAX,
+                x1: 0,
+                y1: 0,
+            };
+            while let Some(i) = stack.pop() {
+                let (x, y) = (i % nx, i / nx);
+                r.x0 = r.x0.min(x as u32);
+                r.y0 = r.y0.min(y as u32);
+                r.x1 = r.x1.max(x as u32 + 1);
+                r.y1 = r.y1.max(y as u32 + 1);
+                for yy in y.saturating_sub(1)..(y + 2).min(ny) {
+                    for xx in x.saturating_sub(1)..(x + 2).min(nx) {
+                        let j = yy * nx + xx;
+                        if mask[j] && !seen[j] {
+                            seen[j] = true;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+            rects.push(r);
+        }
+        rects
+    }
+
+    #[test]
+    fn region_rects_equal_the_flood_fill() {
+        let mut st = 0x0dd_ba11_u64;
+        let mut rnd = move |n: u64| {
+            st ^= st << 13;
+            st ^= st >> 7;
+            st ^= st << 17;
+            st % n
+        };
+        for _ in 0..500 {
+            let (nx, ny) = (1 + rnd(24) as usize, 1 + rnd(24) as usize);
+            let density = 1 + rnd(99);
+            let mask: Vec<bool> = (0..nx * ny).map(|_| rnd(100) < density).collect();
+            assert_eq!(region_rects(&mask, nx, ny), rects_by_flood(&mask, nx, ny));
+        }
+    }
 
     fn grid(rows: &[&str]) -> (Vec<bool>, usize, usize) {
         let nx = rows[0].len();

@@ -116,37 +116,52 @@ impl BlockBuilder {
         self.areas.push(mask.iter().filter(|&&m| m).count() as u64);
         let (nx, ny) = (self.nx, self.ny);
         let mut cur = vec![NONE; mask.len()];
+        // By runs of a row: a run takes the label of the voxel above its
+        // first voxel (or a new one) and joins every label above it and
+        // in the previous slice — the 6-connected scan, voxel for voxel,
+        // with repeated neighbours skipped and the run's box and count
+        // added at once.
         for y in 0..ny {
-            for x in 0..nx {
-                let i = y * nx + x;
-                if !mask[i] {
+            let row = y * nx;
+            let mut x = 0;
+            while x < nx {
+                if !mask[row + x] {
+                    x += 1;
                     continue;
                 }
-                let mut l = NONE;
-                for j in [(x > 0).then(|| i - 1), (y > 0).then(|| i - nx)]
-                    .into_iter()
-                    .flatten()
-                {
-                    if cur[j] != NONE {
-                        if l == NONE {
-                            l = cur[j];
-                        } else {
-                            self.union(l, cur[j]);
-                        }
-                    }
+                let x0 = x;
+                while x < nx && mask[row + x] {
+                    x += 1;
                 }
+                let up = |c: &[u32], i: usize| if y > 0 { c[i - nx] } else { NONE };
+                let mut l = up(&cur, row + x0);
                 if l == NONE {
                     l = self.parent.len() as u32;
                     self.parent.push(l);
                     self.bbox.push(Box3::EMPTY);
                     self.count.push(0);
                 }
-                cur[i] = l;
+                let (mut last_up, mut last_prev) = (NONE, NONE);
+                for i in row + x0..row + x {
+                    cur[i] = l;
+                    let a = up(&cur, i);
+                    if a != NONE && a != last_up {
+                        self.union(l, a);
+                        last_up = a;
+                    }
+                }
                 let r = self.find(l) as usize;
-                self.bbox[r].include([x as u32, y as u32, z]);
-                self.count[r] += 1;
-                if !self.first_z && self.prev[i] != NONE {
-                    self.union(l, self.prev[i]);
+                self.bbox[r].include([x0 as u32, y as u32, z]);
+                self.bbox[r].include([x as u32 - 1, y as u32, z]);
+                self.count[r] += (x - x0) as u64;
+                if !self.first_z {
+                    for i in row + x0..row + x {
+                        let p = self.prev[i];
+                        if p != NONE && p != last_prev {
+                            self.union(l, p);
+                            last_prev = p;
+                        }
+                    }
                 }
             }
         }

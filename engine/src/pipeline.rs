@@ -95,6 +95,17 @@ impl ComputePipeline {
         set: vk::DescriptorSet,
         groups: [u32; 3],
     ) {
+        self.bind(device, cmd, set);
+        // SAFETY: recording into `cmd` with this pipeline bound.
+        unsafe {
+            device
+                .raw
+                .cmd_dispatch(cmd, groups[0], groups[1], groups[2])
+        };
+    }
+
+    /// Records binding this pipeline and `set`.
+    fn bind(&self, device: &Device, cmd: vk::CommandBuffer, set: vk::DescriptorSet) {
         let d = &device.raw;
         // SAFETY: recording into `cmd`; the pipeline and set are live until
         // the submission completes (the callers' contract).
@@ -108,7 +119,6 @@ impl ComputePipeline {
                 &[set],
                 &[],
             );
-            d.cmd_dispatch(cmd, groups[0], groups[1], groups[2]);
         }
     }
 
@@ -122,21 +132,10 @@ impl ComputePipeline {
         args: vk::Buffer,
         offset: u64,
     ) {
-        let d = &device.raw;
+        self.bind(device, cmd, set);
         // SAFETY: as for `dispatch`; `args` holds a VkDispatchIndirectCommand
         // at `offset`, made visible to indirect reads by the caller.
-        unsafe {
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.raw);
-            d.cmd_bind_descriptor_sets(
-                cmd,
-                vk::PipelineBindPoint::COMPUTE,
-                self.layout,
-                0,
-                &[set],
-                &[],
-            );
-            d.cmd_dispatch_indirect(cmd, args, offset);
-        }
+        unsafe { device.raw.cmd_dispatch_indirect(cmd, args, offset) };
     }
 
     /// Destroys the pipeline; the caller guarantees no pending work uses it.

@@ -169,34 +169,6 @@ pub(crate) fn regions(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
 mod tests {
     use super::*;
 
-    /// The flood fill `regions` replaced, as an oracle.
-    fn regions_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
-        let mut label = vec![0u32; mask.len()];
-        let mut next = 0;
-        let mut stack = Vec::new();
-        for s in 0..mask.len() {
-            if !mask[s] || label[s] != 0 {
-                continue;
-            }
-            next += 1;
-            label[s] = next;
-            stack.push(s);
-            while let Some(i) = stack.pop() {
-                let (x, y) = (i % nx, i / nx);
-                for yy in y.saturating_sub(1)..(y + 2).min(ny) {
-                    for xx in x.saturating_sub(1)..(x + 2).min(nx) {
-                        let j = yy * nx + xx;
-                        if mask[j] && label[j] == 0 {
-                            label[j] = next;
-                            stack.push(j);
-                        }
-                    }
-                }
-            }
-        }
-        label
-    }
-
     #[test]
     fn run_regions_equal_the_flood_fill() {
         let mut st = 0xfeed_beef_u64;
@@ -210,7 +182,10 @@ mod tests {
             let (nx, ny) = (1 + rnd(20) as usize, 1 + rnd(20) as usize);
             let density = 1 + rnd(99);
             let mask: Vec<bool> = (0..nx * ny).map(|_| rnd(100) < density).collect();
-            assert_eq!(regions(&mask, nx, ny), regions_by_flood(&mask, nx, ny));
+            assert_eq!(
+                regions(&mask, nx, ny),
+                crate::test_data::regions_by_flood(&mask, nx, ny)
+            );
         }
     }
 

@@ -51,3 +51,33 @@ impl XorShift {
         (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
 }
+
+/// 8-connected region labels of one slice by flood fill, numbered in
+/// order of first appearance: the oracle for the run-based labelling
+/// (`sps::regions`, the crop rectangles).
+pub(crate) fn regions_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
+    let mut label = vec![0u32; mask.len()];
+    let mut next = 0;
+    let mut stack = Vec::new();
+    for s in 0..mask.len() {
+        if !mask[s] || label[s] != 0 {
+            continue;
+        }
+        next += 1;
+        label[s] = next;
+        stack.push(s);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % nx, i / nx);
+            for yy in y.saturating_sub(1)..(y + 2).min(ny) {
+                for xx in x.saturating_sub(1)..(x + 2).min(nx) {
+                    let j = yy * nx + xx;
+                    if mask[j] && label[j] == 0 {
+                        label[j] = next;
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+    }
+    label
+}

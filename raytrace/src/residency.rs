@@ -40,24 +40,50 @@ impl Replay {
     }
 }
 
+/// The cells resident under least-recently-used eviction — what the
+/// tracers (CPU and GPU) keep while they process picks.
+#[derive(Clone, Debug, Default)]
+pub struct Lru {
+    capacity: usize,
+    /// Least recently used first.
+    resident: Vec<u32>,
+}
+
+impl Lru {
+    /// Room for `capacity` cells (at least one).
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            capacity: capacity.max(1),
+            resident: Vec::new(),
+        }
+    }
+
+    /// Makes `cell` resident and most recently used; true when that is a
+    /// fetch (it was not resident; the least recently used may go).
+    pub fn touch(&mut self, cell: u32) -> bool {
+        if let Some(i) = self.resident.iter().position(|&x| x == cell) {
+            self.resident.remove(i);
+            self.resident.push(cell);
+            return false;
+        }
+        if self.resident.len() == self.capacity {
+            self.resident.remove(0);
+        }
+        self.resident.push(cell);
+        true
+    }
+
+    /// The resident cells, least recently used first.
+    pub fn resident(&self) -> &[u32] {
+        &self.resident
+    }
+}
+
 /// Fetches of `picks` with `capacity` cells, evicting the least recently
 /// used (what the tracers do).
 pub fn lru_fetches(picks: &[u32], capacity: usize) -> u64 {
-    let capacity = capacity.max(1);
-    let mut resident: Vec<u32> = Vec::new(); // least recently used first
-    let mut fetches = 0;
-    for &c in picks {
-        if let Some(i) = resident.iter().position(|&x| x == c) {
-            resident.remove(i);
-        } else {
-            fetches += 1;
-            if resident.len() == capacity {
-                resident.remove(0);
-            }
-        }
-        resident.push(c);
-    }
-    fetches
+    let mut lru = Lru::new(capacity);
+    picks.iter().filter(|&&c| lru.touch(c)).count() as u64
 }
 
 /// Fetches of `picks` with `capacity` cells, evicting the cell whose next

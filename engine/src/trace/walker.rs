@@ -33,6 +33,7 @@ use crate::pipeline::{pool_with_sets, ComputePipeline};
 use crate::sync;
 use ash::vk;
 use flexblock_raytrace::cells::{CellGrid, Place};
+use flexblock_raytrace::residency::Lru;
 use flexblock_raytrace::schedule::Scheduler;
 use flexblock_raytrace::tracer::TraceRay;
 use flexblock_shaders::trace::consts::{
@@ -291,22 +292,13 @@ impl GpuWalker {
             Ok((lens, control))
         };
         let (mut lens, mut control) = batch(params)?;
-        let mut resident: Vec<u32> = Vec::new(); // least recently used first
+        let mut lru = Lru::new(options.capacity);
         let (mut picks, mut fetches) = (Vec::new(), 0u64);
-        let capacity = options.capacity.max(1);
-        while let Some(c) = scheduler.next_cell(&lens, &resident) {
+        while let Some(c) = scheduler.next_cell(&lens, lru.resident()) {
             if lens.get(c as usize).is_none_or(|&l| l == 0) {
                 continue; // a scheduler may name an empty cell: skipped
             }
-            if let Some(i) = resident.iter().position(|&x| x == c) {
-                resident.remove(i);
-            } else {
-                fetches += 1;
-                if resident.len() == capacity {
-                    resident.remove(0);
-                }
-            }
-            resident.push(c);
+            fetches += u64::from(lru.touch(c));
             picks.push(c);
             params.cell = c;
             while lens[c as usize] > 0 {

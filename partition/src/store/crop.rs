@@ -141,40 +141,27 @@ fn region_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
 mod tests {
     use super::*;
 
-    /// The flood fill `region_rects` replaced, as an oracle.
+    /// The flood fill `region_rects` replaced, as an oracle: each flood
+    /// label's bounding rectangle, in label order.
     fn rects_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
-        let mut seen = vec![false; mask.len()];
-        let mut rects = Vec::new();
-        let mut stack = Vec::new();
-        for start in 0..mask.len() {
-            if !mask[start] || seen[start] {
-                continue;
-            }
-            seen[start] = true;
-            stack.push(start);
-            let mut r = Rect {
+        let labels = crate::test_data::regions_by_flood(mask, nx, ny);
+        let n = labels.iter().copied().max().unwrap_or(0) as usize;
+        let mut rects = vec![
+            Rect {
                 x0: u32::MAX,
                 y0: u32::MAX,
                 x1: 0,
                 y1: 0,
             };
-            while let Some(i) = stack.pop() {
-                let (x, y) = (i % nx, i / nx);
-                r.x0 = r.x0.min(x as u32);
-                r.y0 = r.y0.min(y as u32);
-                r.x1 = r.x1.max(x as u32 + 1);
-                r.y1 = r.y1.max(y as u32 + 1);
-                for yy in y.saturating_sub(1)..(y + 2).min(ny) {
-                    for xx in x.saturating_sub(1)..(x + 2).min(nx) {
-                        let j = yy * nx + xx;
-                        if mask[j] && !seen[j] {
-                            seen[j] = true;
-                            stack.push(j);
-                        }
-                    }
-                }
-            }
-            rects.push(r);
+            n
+        ];
+        for (i, &l) in labels.iter().enumerate().filter(|(_, &l)| l != 0) {
+            let (x, y) = ((i % nx) as u32, (i / nx) as u32);
+            let r = &mut rects[l as usize - 1];
+            r.x0 = r.x0.min(x);
+            r.y0 = r.y0.min(y);
+            r.x1 = r.x1.max(x + 1);
+            r.y1 = r.y1.max(y + 1);
         }
         rects
     }

@@ -7,7 +7,8 @@
 //! ray that leaves a cell, meets a mirror and comes back is served in the
 //! same residency — and keeps its cell-tree node (only a change of cell
 //! makes a new node). Loading a cell that is not resident is a fetch;
-//! with a capacity above one cell the least recently used cell is evicted.
+//! with a capacity above one cell the least recently used cell is evicted
+//! ([`Lru`]).
 //!
 //! Rays in one batch run in parallel (rayon); their outputs are merged in
 //! batch order, so a frame is deterministic for a given scheduler.
@@ -16,6 +17,7 @@ use super::kernel::{advance, Out, Tally};
 use super::ray::{RayCounts, RayKind, TraceRay};
 use crate::cells::{CellGrid, Place};
 use crate::celltree::{CellTree, ROOT};
+use crate::residency::Lru;
 use crate::schedule::Scheduler;
 use crate::world::World;
 use crate::{Camera, Image, Result};
@@ -172,28 +174,19 @@ impl<'w> QueueTracer<'w> {
             }
         }
         st.merge(vec![first]);
-        let capacity = self.options.capacity.max(1);
-        let mut resident: Vec<u32> = Vec::new(); // least recently used first
+        let mut lru = Lru::new(self.options.capacity);
         let (mut fetches, mut processed) = (0u64, 0u64);
         let mut picks = Vec::new();
         loop {
             self.drain_outside(&mut st);
             let lens: Vec<usize> = st.queues.iter().map(Vec::len).collect();
-            let Some(c) = scheduler.next_cell(&lens, &resident) else {
+            let Some(c) = scheduler.next_cell(&lens, lru.resident()) else {
                 break;
             };
             if st.queues[c as usize].is_empty() {
                 continue; // a scheduler may name an empty cell: skipped
             }
-            if let Some(i) = resident.iter().position(|&x| x == c) {
-                resident.remove(i);
-            } else {
-                fetches += 1;
-                if resident.len() == capacity {
-                    resident.remove(0);
-                }
-            }
-            resident.push(c);
+            fetches += u64::from(lru.touch(c));
             processed += 1;
             picks.push(c);
             while !st.queues[c as usize].is_empty() {

@@ -68,6 +68,9 @@ layout(std430, set = 0, binding = 11) buffer Control {
     uint walked;     // ray steps taken
 };
 layout(std430, set = 0, binding = 12) buffer Args { uvec4 walk_args; uvec4 scatter_args; };
+// Fixed paths (the PATHS variant of the walk): each ray's cells in order.
+layout(std430, set = 0, binding = 13) readonly buffer Paths { uint path_cell[]; };
+layout(std430, set = 0, binding = 14) buffer PathPos { uvec4 path_of[]; }; // start, length, position
 
 // --- The cell walk (a port of CellGrid::step; `precise` keeps the
 // arithmetic unfused, as on the CPU) -------------------------------------

@@ -3,13 +3,16 @@
 // of the cell walk; a ray entering another cell is tagged with the
 // cell-tree node of that cell and leaves an exit record for the scatter
 // stage; a ray leaving the volume box finishes. START places the eye rays
-// in their first cells instead (tagged with the root's child).
+// in their first cells instead (tagged with the root's child). PATHS moves
+// each ray to the next cell of a given path instead of stepping through
+// the grid (paths may revisit cells: the cell-tree's generations).
 #version 460
 #include "trace_common.glsl"
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const bool START = false;
+layout(constant_id = 1) const bool PATHS = false;
 
 void main() {
     uint stride = gl_NumWorkGroups.x * GROUP;
@@ -29,11 +32,18 @@ void main() {
     for (uint i = gl_GlobalInvocationID.x; i < n; i += stride) {
         uint page = page_of[c * p.max_pages + i / p.page_size];
         uint s = page_slot[page * p.page_size + i % p.page_size];
-        RayWalk r = walk[s];
-        float t_exit;
-        vec3 next;
-        uint entered = cell_step(c, r.at.xyz, r.at.w, r.dir.xyz, t_exit, next);
-        walk[s].at = vec4(next, t_exit);
+        uint entered;
+        if (PATHS) {
+            uvec4 path = path_of[s];
+            entered = path.z + 1u < path.y ? path_cell[path.x + path.z + 1u] : OUTSIDE;
+            path_of[s].z = path.z + 1u;
+        } else {
+            RayWalk r = walk[s];
+            float t_exit;
+            vec3 next;
+            entered = cell_step(c, r.at.xyz, r.at.w, r.dir.xyz, t_exit, next);
+            walk[s].at = vec4(next, t_exit);
+        }
         atomicAdd(walked, 1u);
         if (entered == OUTSIDE) {
             place[s] = OUTSIDE;

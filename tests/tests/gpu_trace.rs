@@ -240,3 +240,77 @@ fn overflowing_pages_or_the_tree_hash_is_an_error_not_a_lost_ray() {
     let e = gpu_walk(&w, g, &cam, &mut MaxWork, tiny_tree).expect_err("tree overflow");
     assert!(e.contains("cell-tree hash"), "{e}");
 }
+
+/// Random fixed paths over a few cells, coming back to cells (so the
+/// cell-tree has generations above 1), walked on the GPU: fetches and
+/// picks as the path simulation gives them, the canonical tree as
+/// `record_path` builds it — under max-work and the tree's own peeling.
+#[test]
+fn fixed_paths_that_revisit_cells_give_the_simulated_fetches_and_tree() {
+    use flexblock_raytrace::celltree::CellTree;
+    use flexblock_raytrace::schedule::simulate;
+    let mut s = 0x5151_2023_u64;
+    let mut rnd = move |n: u64| {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s % n
+    };
+    let gpu = gpu();
+    let walker = GpuWalker::new(&gpu.device).expect("walker");
+    let mut deep = 0;
+    for round in 0..24 {
+        let cells = 2 + rnd(6) as u32;
+        let paths: Vec<Vec<u32>> = (0..1 + rnd(300))
+            .map(|_| {
+                let mut p = vec![rnd(u64::from(cells)) as u32];
+                for _ in 0..rnd(9) {
+                    let mut c = rnd(u64::from(cells)) as u32;
+                    if Some(&c) == p.last() {
+                        c = (c + 1) % cells;
+                    }
+                    p.push(c);
+                }
+                p
+            })
+            .collect();
+        let mut tree = CellTree::new();
+        for p in &paths {
+            tree.record_path(p);
+        }
+        deep += usize::from(tree.max_generations().values().any(|&g| g > 1));
+        let want = CanonicalTree::of_cpu(&tree);
+        let peel = tree.peel().schedule;
+        let runs: [(&str, Box<dyn Fn() -> Box<dyn Scheduler>>); 2] = [
+            ("max-work", Box::new(|| Box::new(MaxWork))),
+            ("peeled", Box::new(|| Box::new(Peeled::new(peel.clone())))),
+        ];
+        for (name, make) in &runs {
+            let sim = simulate(&paths, cells as usize, make().as_mut());
+            let options = WalkOptions {
+                page_size: 1 + rnd(8) as u32,
+                ..Default::default()
+            };
+            let f = walker
+                .walk_paths(&gpu.device, cells, &paths, make().as_mut(), options)
+                .expect("walk");
+            let what = format!(
+                "round {round}, {name}, {cells} cells, {} paths",
+                paths.len()
+            );
+            assert_eq!(f.fetches, sim.fetches, "{what}: fetches");
+            assert_eq!(f.picks.len() as u64, sim.steps, "{what}: cells processed");
+            assert_eq!(f.created, paths.len() as u64, "{what}");
+            assert_eq!(f.finished, f.created, "{what}: every ray finished");
+            assert!(
+                f.tree == want,
+                "{what}: trees differ: {:?}",
+                f.tree.differences(&want, 6)
+            );
+        }
+    }
+    gpu.device.wait_idle().expect("idle");
+    walker.destroy(&gpu.device);
+    gpu.assert_no_validation_messages();
+    assert!(deep >= 12, "only {deep} rounds had generations above 1");
+}

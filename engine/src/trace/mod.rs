@@ -8,9 +8,11 @@
 //! kernel* ([`walker`]): rays walking the cell grid under host scheduling
 //! from queue lengths read back after each batch, with indirect dispatches
 //! sized by queue length — the frame loop of the wavefront tracer with a
-//! march stage that takes no samples, which contract (a) of §14 checks
-//! exactly (same picks, fetches, canonical tree and ray counts as the CPU
-//! tracer). Sampling, shading and spawning stages come next.
+//! march stage that takes no samples: rays step through the cell grid, or
+//! follow given paths of cells (which may come back to a cell). Contract
+//! (a) of §14 checks both exactly: the same picks, fetches, canonical tree
+//! and ray counts as the CPU tracer, and as the path simulation. Sampling,
+//! shading and spawning stages come next.
 
 pub mod rays;
 pub mod tree;

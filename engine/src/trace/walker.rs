@@ -43,9 +43,11 @@ use flexblock_shaders::trace::consts::{
 use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
 use std::time::Instant;
 
-/// Storage buffers bound by every stage (bindings 0‥12 of
+/// Storage buffers bound by every stage (bindings 0‥14 of
 /// `glsl/trace_common.glsl`).
-const BINDINGS: usize = 13;
+const BINDINGS: usize = 15;
+/// Pipelines, each with its own descriptor set.
+const STAGES: usize = 7;
 /// Bytes of the `Queues` block: lengths, pages and incoming counts.
 const QUEUES_BYTES: u64 = 3 * MAX_CELLS as u64 * 4;
 
@@ -99,6 +101,7 @@ pub struct WalkFrame {
 pub struct GpuWalker {
     start: ComputePipeline,
     walk: ComputePipeline,
+    walk_paths: ComputePipeline,
     args_walk: ComputePipeline,
     admin: ComputePipeline,
     scatter: ComputePipeline,
@@ -116,6 +119,20 @@ impl Buffers {
     }
 }
 
+/// What one frame walks: rays, the grid, and fixed paths if any.
+struct Job {
+    streams: RayStreams,
+    /// Rays that start outside every cell (finished at once).
+    outside: u64,
+    lo: [f32; 4],
+    hi: [f32; 4],
+    n: [u32; 3],
+    /// Most cells a ray may enter (sizes the cell-tree hash).
+    longest: u32,
+    /// Cells of all paths back to back, and each ray's (start, length).
+    paths: Option<(Vec<u32>, Vec<[u32; 4]>)>,
+}
+
 impl GpuWalker {
     /// Builds the stages; needs 64-bit buffer atomics (the cell-tree hash).
     pub fn new(device: &Device) -> Result<Self> {
@@ -130,8 +147,15 @@ impl GpuWalker {
             ComputePipeline::new(device, name, TRACE_QUEUE_SPV, &ty, &[mode])
         };
         Ok(Self {
-            start: ComputePipeline::new(device, "trace-start", TRACE_WALK_SPV, &ty, &[1])?,
-            walk: ComputePipeline::new(device, "trace-walk", TRACE_WALK_SPV, &ty, &[0])?,
+            start: ComputePipeline::new(device, "trace-start", TRACE_WALK_SPV, &ty, &[1, 0])?,
+            walk: ComputePipeline::new(device, "trace-walk", TRACE_WALK_SPV, &ty, &[0, 0])?,
+            walk_paths: ComputePipeline::new(
+                device,
+                "trace-walk-paths",
+                TRACE_WALK_SPV,
+                &ty,
+                &[0, 1],
+            )?,
             args_walk: q("trace-args-walk", ARGS_WALK)?,
             admin: q("trace-admin", ADMIN)?,
             scatter: q("trace-scatter", SCATTER)?,
@@ -139,7 +163,7 @@ impl GpuWalker {
         })
     }
 
-    fn pipelines(&self) -> [&ComputePipeline; 6] {
+    fn pipelines(&self) -> [&ComputePipeline; STAGES] {
         [
             &self.start,
             &self.walk,
@@ -147,6 +171,7 @@ impl GpuWalker {
             &self.admin,
             &self.scatter,
             &self.args_scatter,
+            &self.walk_paths,
         ]
     }
 
@@ -160,34 +185,102 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
     ) -> Result<WalkFrame> {
+        let job = Job {
+            streams: RayStreams::pack(rays),
+            outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
+            lo: grid.bounds.lo.extend(0.0).to_array(),
+            hi: grid.bounds.hi.extend(0.0).to_array(),
+            n: grid.n,
+            longest: grid.n.iter().sum::<u32>() + 1,
+            paths: None,
+        };
+        self.execute(device, job, scheduler, options)
+    }
+
+    /// Walks one ray along each of `paths` (cell ids among `cells`, no
+    /// cell twice in a row; a path may come back to a cell), picking cells
+    /// with `scheduler` — the fixed-path kernel of contract (a), whose
+    /// picks, fetches and cell-tree follow from the paths alone
+    /// ([`flexblock_raytrace::schedule::simulate`] and
+    /// [`flexblock_raytrace::celltree::CellTree::record_path`]).
+    pub fn walk_paths(
+        &self,
+        device: &Device,
+        cells: u32,
+        paths: &[Vec<u32>],
+        scheduler: &mut dyn Scheduler,
+        options: WalkOptions,
+    ) -> Result<WalkFrame> {
+        if let Some(bad) = paths.iter().flatten().find(|&&c| c >= cells) {
+            return Err(Error::Unsupported(format!(
+                "path cell {bad} of {cells} cells"
+            )));
+        }
+        let mut streams = RayStreams::default();
+        let (mut flat, mut spans) = (Vec::new(), Vec::new());
+        let mut outside = 0;
+        for p in paths {
+            let Some(&first) = p.first() else {
+                outside += 1; // nowhere to go: finished at once
+                continue;
+            };
+            spans.push([flat.len() as u32, p.len() as u32, 0, 0]);
+            flat.extend_from_slice(p);
+            streams.walk.push(Default::default());
+            streams.ids.push(flexblock_shaders::trace::RayIds {
+                a: [ROOT, 0, 0, u32::MAX],
+                b: [0; 4],
+            });
+            streams.origin.push(Default::default());
+            streams.shade.push(Default::default());
+            streams.place.push(first);
+        }
+        let job = Job {
+            streams,
+            outside,
+            lo: [0.0; 4],
+            hi: [1.0; 4],
+            n: [cells, 1, 1],
+            longest: paths.iter().map(|p| p.len() as u32).max().unwrap_or(1),
+            paths: Some((flat, spans)),
+        };
+        let mut frame = self.execute(device, job, scheduler, options)?;
+        frame.created += outside;
+        Ok(frame)
+    }
+
+    fn execute(
+        &self,
+        device: &Device,
+        job: Job,
+        scheduler: &mut dyn Scheduler,
+        options: WalkOptions,
+    ) -> Result<WalkFrame> {
         let clock = Instant::now();
-        let cells = grid.len();
+        let cells = job.n.iter().product::<u32>() as usize;
         if cells > MAX_CELLS as usize {
             return Err(Error::Unsupported(format!(
                 "{cells} cells: the GPU tracer holds at most {MAX_CELLS}"
             )));
         }
-        let streams = RayStreams::pack(rays);
-        let outside = rays.iter().filter(|r| r.0 == Place::Outside).count() as u64;
-        let n = streams.len() as u32;
+        let n = job.streams.len() as u32;
         let page = options.page_size.max(1);
         let max_pages = options
             .max_pages
             .unwrap_or(n.div_ceil(page) + cells as u32 + 1)
             .max(1);
-        let walk_max = grid.n.iter().sum::<u32>() + 1;
         let tree_capacity = options
             .tree_capacity
             .unwrap_or(
-                (4 * u64::from(n) * u64::from(walk_max))
+                (4 * u64::from(n) * u64::from(job.longest))
                     .clamp(4096, 1 << 24)
                     .next_power_of_two() as u32,
             )
             .next_power_of_two();
         let params = TraceParams {
-            lo: grid.bounds.lo.extend(0.0).to_array(),
-            hi: grid.bounds.hi.extend(0.0).to_array(),
-            n: [grid.n[0], grid.n[1], grid.n[2], cells as u32],
+            lo: job.lo,
+            hi: job.hi,
+            n: [job.n[0], job.n[1], job.n[2], cells as u32],
             cell: ROOT,
             rays: n,
             page_size: page,
@@ -196,15 +289,25 @@ impl GpuWalker {
             exit_capacity: n.max(1),
             pad: [0; 2],
         };
-        let buffers = self.buffers(device, &streams, &params)?;
-        let result = self.run(device, &buffers, streams, params, scheduler, options, cells);
+        let fixed = job.paths.is_some();
+        let buffers = self.buffers(device, &job.streams, &params, job.paths.as_ref())?;
+        let result = self.run(
+            device,
+            &buffers,
+            job.streams,
+            params,
+            scheduler,
+            options,
+            cells,
+            fixed,
+        );
         let last = device.last_submission();
         for b in buffers.all {
             device.release_buffer_after(b, last);
         }
         let mut frame = result?;
         frame.created = u64::from(n);
-        frame.finished += outside;
+        frame.finished += job.outside;
         frame.seconds = clock.elapsed().as_secs_f64();
         Ok(frame)
     }
@@ -219,10 +322,11 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
         cells: usize,
+        fixed: bool,
     ) -> Result<WalkFrame> {
         let sizes = [vk::DescriptorPoolSize::default()
             .ty(vk::DescriptorType::STORAGE_BUFFER)
-            .descriptor_count((BINDINGS * 6) as u32)];
+            .descriptor_count((BINDINGS * STAGES) as u32)];
         let layouts: Vec<_> = self.pipelines().iter().map(|p| p.set_layout).collect();
         let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
         let out = (|| {
@@ -241,6 +345,7 @@ impl GpuWalker {
                 scheduler,
                 options,
                 cells,
+                fixed,
             );
             device.release_buffer_after(readback, device.last_submission());
             result
@@ -261,6 +366,7 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
         cells: usize,
+        fixed: bool,
     ) -> Result<WalkFrame> {
         let mut batches = 0u32;
         let mut batch = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
@@ -274,6 +380,7 @@ impl GpuWalker {
                     readback,
                     params.cell == ROOT,
                     params.rays,
+                    fixed,
                 );
                 Ok(())
             })?;
@@ -330,6 +437,7 @@ impl GpuWalker {
         readback: &Buffer,
         start: bool,
         rays: u32,
+        fixed: bool,
     ) {
         let d = &device.raw;
         let args = b.raw(12);
@@ -359,7 +467,12 @@ impl GpuWalker {
         } else {
             self.args_walk.dispatch(device, cmd, sets[2], [1, 1, 1]);
             sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
-            self.walk.dispatch_indirect(device, cmd, sets[1], args, 0);
+            if fixed {
+                self.walk_paths
+                    .dispatch_indirect(device, cmd, sets[6], args, 0);
+            } else {
+                self.walk.dispatch_indirect(device, cmd, sets[1], args, 0);
+            }
         }
         // Exit records and incoming counts, then pages for them.
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
@@ -444,7 +557,13 @@ impl GpuWalker {
 
     /// The frame's buffers in binding order, with the rays and the free
     /// page stack uploaded.
-    fn buffers(&self, device: &Device, s: &RayStreams, p: &TraceParams) -> Result<Buffers> {
+    fn buffers(
+        &self,
+        device: &Device,
+        s: &RayStreams,
+        p: &TraceParams,
+        paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,
+    ) -> Result<Buffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
         let n = s.len().max(1) as u64;
         let cap = u64::from(p.tree_capacity);
@@ -464,6 +583,11 @@ impl GpuWalker {
             ("trace exits", 16 + u64::from(p.exit_capacity) * 8),
             ("trace control", 16),
             ("trace args", 32),
+            (
+                "trace paths",
+                paths.map_or(4, |x| x.0.len().max(1) as u64 * 4),
+            ),
+            ("trace path positions", n * 16),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {
@@ -482,7 +606,13 @@ impl GpuWalker {
             device.upload_buffer(&mut all[3], bytemuck::cast_slice(&s.place))?;
             let mut free: Vec<u32> = vec![p.max_pages, 0, 0, 0];
             free.extend(0..p.max_pages);
-            device.upload_buffer(&mut all[9], bytemuck::cast_slice(&free))
+            device.upload_buffer(&mut all[9], bytemuck::cast_slice(&free))?;
+            let (cells, spans) = match paths {
+                Some((c, sp)) => (c.clone(), sp.clone()),
+                None => (vec![0], vec![[0u32; 4]; s.len().max(1)]),
+            };
+            device.upload_buffer(&mut all[13], bytemuck::cast_slice(&cells))?;
+            device.upload_buffer(&mut all[14], bytemuck::cast_slice(&spans))
         })();
         match made {
             Ok(()) => Ok(Buffers { all }),
@@ -528,6 +658,7 @@ impl GpuWalker {
         for p in [
             self.start,
             self.walk,
+            self.walk_paths,
             self.args_walk,
             self.admin,
             self.scatter,

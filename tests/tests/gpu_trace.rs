@@ -281,11 +281,15 @@ fn fixed_paths_that_revisit_cells_give_the_simulated_fetches_and_tree() {
         deep += usize::from(tree.max_generations().values().any(|&g| g > 1));
         let want = CanonicalTree::of_cpu(&tree);
         let peel = tree.peel().schedule;
-        let runs: [(&str, Box<dyn Fn() -> Box<dyn Scheduler>>); 2] = [
-            ("max-work", Box::new(|| Box::new(MaxWork))),
-            ("peeled", Box::new(|| Box::new(Peeled::new(peel.clone())))),
-        ];
-        for (name, make) in &runs {
+        let make = |peeled: bool| -> Box<dyn Scheduler> {
+            if peeled {
+                Box::new(Peeled::new(peel.clone()))
+            } else {
+                Box::new(MaxWork)
+            }
+        };
+        for (name, peeled) in [("max-work", false), ("peeled", true)] {
+            let make = || make(peeled);
             let sim = simulate(&paths, cells as usize, make().as_mut());
             let options = WalkOptions {
                 page_size: 1 + rnd(8) as u32,

@@ -1,7 +1,9 @@
 //! The ray caster's knobs (bricked renderer, the frame path of `render`):
 //! step, early termination, filter, gradient mode, transfer-function table,
 //! brick size and device budget (passes), on the built-in demo volume,
-//! shaded, against a converged reference (step ⅛ voxel, every knob exact).
+//! shaded, from `flexblock render`'s defaults (automatic gradients, a
+//! 4096-entry TF table), against a converged reference (step ⅛ voxel,
+//! every knob exact).
 
 use super::{Point, Section, Sizes};
 use anyhow::{Context, Result};
@@ -27,12 +29,13 @@ struct Config {
     budget: Option<f32>,
 }
 
+/// `flexblock render`'s defaults (and `prep`'s brick size).
 const DEFAULT: Config = Config {
     step: 0.5,
     ert: 0.99,
     filter: Filter::Exact,
-    gradient: Gradient::Exact,
-    table: None,
+    gradient: Gradient::Auto,
+    table: Some(4096),
     brick: 64,
     budget: None,
 };
@@ -59,6 +62,7 @@ fn configs() -> Vec<(&'static str, String, Config)> {
         },
     ));
     for (name, gradient) in [
+        ("exact", Gradient::Exact),
         ("filtered", Gradient::Filtered),
         ("precomputed", Gradient::Precomputed),
     ] {
@@ -71,12 +75,12 @@ fn configs() -> Vec<(&'static str, String, Config)> {
             },
         ));
     }
-    for t in [256u32, 1024, 4096] {
+    for t in [Some(256u32), Some(1024), None] {
         v.push((
             "TF table",
-            format!("{t} entries"),
+            t.map_or("exact".into(), |t| format!("{t} entries")),
             Config {
-                table: Some(t),
+                table: t,
                 ..DEFAULT
             },
         ));
@@ -177,6 +181,8 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
     let reference_cfg = Config {
         step: 0.125,
         ert: 1.0,
+        gradient: Gradient::Exact,
+        table: None,
         ..DEFAULT
     };
     let (reference, ..) = render(

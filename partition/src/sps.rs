@@ -171,17 +171,7 @@ mod tests {
 
     #[test]
     fn run_regions_equal_the_flood_fill() {
-        let mut st = 0xfeed_beef_u64;
-        let mut rnd = move |n: u64| {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
-            st % n
-        };
-        for _ in 0..500 {
-            let (nx, ny) = (1 + rnd(20) as usize, 1 + rnd(20) as usize);
-            let density = 1 + rnd(99);
-            let mask: Vec<bool> = (0..nx * ny).map(|_| rnd(100) < density).collect();
+        for (mask, nx, ny) in crate::test_data::random_masks(0xfeed_beef, 500, 20) {
             assert_eq!(
                 regions(&mask, nx, ny),
                 crate::test_data::regions_by_flood(&mask, nx, ny)

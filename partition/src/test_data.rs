@@ -81,3 +81,23 @@ pub(crate) fn regions_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> 
     }
     label
 }
+
+/// `count` random slice masks of up to `side × side` voxels, of densities
+/// from sparse specks to nearly full, from a fixed seed: `(mask, nx, ny)`.
+pub(crate) fn random_masks(seed: u64, count: usize, side: u64) -> Vec<(Vec<bool>, usize, usize)> {
+    let mut st = seed | 1;
+    let mut rnd = move |n: u64| {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        st % n
+    };
+    (0..count)
+        .map(|_| {
+            let (nx, ny) = (1 + rnd(side) as usize, 1 + rnd(side) as usize);
+            let density = 1 + rnd(99);
+            let mask = (0..nx * ny).map(|_| rnd(100) < density).collect();
+            (mask, nx, ny)
+        })
+        .collect()
+}

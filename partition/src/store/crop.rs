@@ -168,17 +168,7 @@ mod tests {
 
     #[test]
     fn region_rects_equal_the_flood_fill() {
-        let mut st = 0x0dd_ba11_u64;
-        let mut rnd = move |n: u64| {
-            st ^= st << 13;
-            st ^= st >> 7;
-            st ^= st << 17;
-            st % n
-        };
-        for _ in 0..500 {
-            let (nx, ny) = (1 + rnd(24) as usize, 1 + rnd(24) as usize);
-            let density = 1 + rnd(99);
-            let mask: Vec<bool> = (0..nx * ny).map(|_| rnd(100) < density).collect();
+        for (mask, nx, ny) in crate::test_data::random_masks(0x0dd_ba11, 500, 24) {
             assert_eq!(region_rects(&mask, nx, ny), rects_by_flood(&mask, nx, ny));
         }
     }

@@ -85,8 +85,7 @@ impl Section {
     }
 }
 
-/// The knobs' settings as shared by the sections: the default of each,
-/// and the values tried.
+/// How big a run the sections make (`--quick` or full).
 pub(crate) struct Sizes {
     pub quick: bool,
     /// Timed frames per configuration (after one warm-up).

@@ -108,59 +108,77 @@ fn configs() -> Vec<(&'static str, String, Config)> {
     v
 }
 
-/// Renders `cfg`: the last frame's image, the median frame ms of the timed
-/// frames, its passes, and the bytes the first (cold) frame uploaded.
-#[allow(clippy::too_many_arguments)]
-fn render(
-    device: &Device,
-    volume: &flexblock_partition::Volume,
+/// What every configuration renders: the device, volume, view and size.
+struct Bench<'a> {
+    device: &'a Device,
+    volume: &'a flexblock_partition::Volume,
     geo: VolumeGeometry,
-    tf: &TransferFunction,
+    tf: &'a TransferFunction,
     camera: Camera,
     size: u32,
-    cfg: Config,
-    frames: usize,
-    data_bytes: u64,
-) -> Result<(Image, f64, usize, u64)> {
-    let src: Arc<dyn BrickSource> = Arc::new(VolumeBricks::new(volume, cfg.brick, "demo".into())?);
-    let mut s = RaycastSettings::for_spacing(geo.min_spacing());
-    s.step = cfg.step * geo.min_spacing();
-    s.ert_threshold = cfg.ert;
-    s.shading = Some(Phong::default());
-    s.filter = cfg.filter;
-    let frame = Frame {
-        camera,
-        tf,
-        settings: s,
-        width: size,
-        height: size,
-    };
-    let opts = BrickOptions {
-        gradient: cfg.gradient,
-        tf_table: cfg.table,
-        device_memory: cfg
-            .budget
-            .map(|f| (data_bytes as f64 * f64::from(f)) as u64),
-        ..BrickOptions::default()
-    };
-    let mut r = BrickRenderer::new(device, src, geo, opts)?;
-    let mut ms = Vec::new();
-    let mut last = None;
-    let mut uploaded = 0;
-    for i in 0..=frames {
-        let (img, st) = r.render(device, &frame)?;
-        if i == 0 {
-            uploaded = st.bytes_uploaded;
+}
+
+/// One configuration's result: the last frame's image, the median frame
+/// ms of the timed frames, its passes, and the bytes the first (cold)
+/// frame uploaded.
+struct Rendered {
+    image: Image,
+    ms: f64,
+    passes: usize,
+    uploaded: u64,
+}
+
+impl Bench<'_> {
+    /// Renders `cfg` for one warm-up and `frames` timed frames (none: the
+    /// one frame is timed); a budget is a fraction of `data_bytes`.
+    fn render(&self, cfg: Config, frames: usize, data_bytes: u64) -> Result<Rendered> {
+        let (device, geo) = (self.device, self.geo);
+        let src: Arc<dyn BrickSource> =
+            Arc::new(VolumeBricks::new(self.volume, cfg.brick, "demo".into())?);
+        let mut s = RaycastSettings::for_spacing(geo.min_spacing());
+        s.step = cfg.step * geo.min_spacing();
+        s.ert_threshold = cfg.ert;
+        s.shading = Some(Phong::default());
+        s.filter = cfg.filter;
+        let frame = Frame {
+            camera: self.camera,
+            tf: self.tf,
+            settings: s,
+            width: self.size,
+            height: self.size,
+        };
+        let opts = BrickOptions {
+            gradient: cfg.gradient,
+            tf_table: cfg.table,
+            device_memory: cfg
+                .budget
+                .map(|f| (data_bytes as f64 * f64::from(f)) as u64),
+            ..BrickOptions::default()
+        };
+        let mut r = BrickRenderer::new(device, src, geo, opts)?;
+        let mut ms = Vec::new();
+        let mut last = None;
+        let mut uploaded = 0;
+        for i in 0..=frames {
+            let (img, st) = r.render(device, &frame)?;
+            if i == 0 {
+                uploaded = st.bytes_uploaded;
+            }
+            if i > 0 || frames == 0 {
+                ms.push(st.frame_ms);
+            }
+            last = Some((img.image, st));
         }
-        if i > 0 || frames == 0 {
-            ms.push(st.frame_ms);
-        }
-        last = Some((img.image, st));
+        r.destroy(device)?;
+        let (image, st) = last.context("no frame")?;
+        ms.sort_by(f64::total_cmp);
+        Ok(Rendered {
+            image,
+            ms: ms[ms.len() / 2],
+            passes: st.passes,
+            uploaded,
+        })
     }
-    r.destroy(device)?;
-    let (img, st) = last.context("no frame")?;
-    ms.sort_by(f64::total_cmp);
-    Ok((img, ms[ms.len() / 2], st.passes, uploaded))
 }
 
 /// Measures the section; returns it and the device's name.
@@ -178,6 +196,14 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
         20.0,
         Projection::Perspective { fovy_deg: 40.0 },
     );
+    let bench = Bench {
+        device: &device,
+        volume: &volume,
+        geo,
+        tf: &tf,
+        camera,
+        size,
+    };
     let reference_cfg = Config {
         step: 0.125,
         ert: 1.0,
@@ -185,36 +211,21 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
         table: None,
         ..DEFAULT
     };
-    let (reference, ..) = render(
-        &device,
-        &volume,
-        geo,
-        &tf,
-        camera,
-        size,
-        reference_cfg,
-        0,
-        0,
-    )?;
+    let reference = bench.render(reference_cfg, 0, 0)?.image;
     // What a frame with 16³ bricks uploads cold: the budget knob's 100%.
     let small = Config {
         brick: 16,
         ..DEFAULT
     };
-    let (_, _, _, pool) = render(&device, &volume, geo, &tf, camera, size, small, 0, 0)?;
+    let pool = bench.render(small, 0, 0)?.uploaded;
     let mut points = Vec::new();
     let mut add = |knob: &str, value: String, cfg: Config| -> Result<()> {
-        let (img, ms, passes, _) = render(
-            &device,
-            &volume,
-            geo,
-            &tf,
-            camera,
-            size,
-            cfg,
-            sizes.frames,
-            pool,
-        )?;
+        let Rendered {
+            image: img,
+            ms,
+            passes,
+            ..
+        } = bench.render(cfg, sizes.frames, pool)?;
         let (rmse, _) = img.compare(&reference)?;
         points.push(Point {
             knob: knob.into(),

@@ -298,7 +298,6 @@ impl GpuWalker {
             params,
             scheduler,
             options,
-            cells,
             fixed,
         );
         let last = device.last_submission();
@@ -321,7 +320,6 @@ impl GpuWalker {
         mut params: TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
-        cells: usize,
         fixed: bool,
     ) -> Result<WalkFrame> {
         let sizes = [vk::DescriptorPoolSize::default()
@@ -344,7 +342,6 @@ impl GpuWalker {
                 &mut params,
                 scheduler,
                 options,
-                cells,
                 fixed,
             );
             device.release_buffer_after(readback, device.last_submission());
@@ -365,23 +362,14 @@ impl GpuWalker {
         params: &mut TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
-        cells: usize,
         fixed: bool,
     ) -> Result<WalkFrame> {
+        let cells = params.n[3] as usize;
         let mut batches = 0u32;
         let mut batch = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
             let sub = device.submit("trace batch", |cmd| {
-                self.record(
-                    device,
-                    cmd,
-                    b,
-                    sets,
-                    readback,
-                    params.cell == ROOT,
-                    params.rays,
-                    fixed,
-                );
+                self.record(device, cmd, b, sets, readback, params, fixed);
                 Ok(())
             })?;
             device.wait(sub)?;
@@ -426,7 +414,8 @@ impl GpuWalker {
         })
     }
 
-    /// Records one batch: the start batch (`start`) or the resident cell's.
+    /// Records one batch: the start batch (`params.cell` is ROOT) or the
+    /// resident cell's.
     #[allow(clippy::too_many_arguments)]
     fn record(
         &self,
@@ -435,10 +424,10 @@ impl GpuWalker {
         b: &Buffers,
         sets: &[vk::DescriptorSet],
         readback: &Buffer,
-        start: bool,
-        rays: u32,
+        params: &TraceParams,
         fixed: bool,
     ) {
+        let start = params.cell == ROOT;
         let d = &device.raw;
         let args = b.raw(12);
         // SAFETY (all blocks below): recording into `cmd`; every buffer is
@@ -462,7 +451,7 @@ impl GpuWalker {
         }
         sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
         if start {
-            let groups = rays.div_ceil(GROUP).clamp(1, 65_535);
+            let groups = params.rays.div_ceil(GROUP).clamp(1, 65_535);
             self.start.dispatch(device, cmd, sets[0], [groups, 1, 1]);
         } else {
             self.args_walk.dispatch(device, cmd, sets[2], [1, 1, 1]);

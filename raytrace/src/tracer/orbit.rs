@@ -82,6 +82,7 @@ fn bounds_row(
     tracer: &QueueTracer,
     camera: &crate::Camera,
     mw: &Frame,
+    own_schedule: &[u32],
     shown_fetches: u64,
     states: usize,
 ) -> Result<BoundsRow> {
@@ -92,7 +93,7 @@ fn bounds_row(
     };
     let pair = pairwise_bound(&mw.tree, states);
     let optimum = optimal_fetches(&mw.tree, states);
-    let same = tracer.trace(camera, &mut Peeled::new(mw.tree.peel().schedule))?;
+    let same = tracer.trace(camera, &mut Peeled::new(own_schedule.to_vec()))?;
     let best = optimum.unwrap_or(pair.fetches).max(pair.fetches);
     let captured = |f: u64| headroom_captured(mw.fetches as f64, f as f64, best as f64);
     Ok(BoundsRow {
@@ -158,6 +159,7 @@ pub fn trace_orbit(
                     tracer,
                     &camera,
                     &mw,
+                    schedule.as_deref().unwrap_or_default(),
                     shown.fetches,
                     options.max_states,
                 )?)

@@ -12,6 +12,7 @@ mod render;
 mod render_nodes;
 mod report;
 mod trace;
+mod view;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -80,6 +81,22 @@ enum Command {
     ///   flexblock bench --output out/bench --sections raycast,dp
     #[command(verbatim_doc_comment)]
     Bench(bench::BenchArgs),
+    /// Open a window on a store or a volume: the same frames as `render`
+    /// (same arguments, same camera), with mouse orbit / pan / zoom, keys
+    /// for every quality knob, and progressive refinement (coarse while
+    /// moving, full quality once input is quiet).
+    ///
+    /// Mouse: left drag orbit, right (or shift+left) drag pan, wheel zoom.
+    /// Keys: 0-4 transfer functions, [ ] step, e early termination,
+    /// s shading, f filter, g gradients, p screenshot to EXR, r reset,
+    /// h help, q quit.
+    ///
+    /// Examples:
+    ///   flexblock view
+    ///   flexblock view --store ch2.store --shading --size 800x800
+    ///   xvfb-run -a flexblock view --script shot:out/view.png,quit
+    #[command(verbatim_doc_comment)]
+    View(view::ViewArgs),
 }
 
 fn main() {
@@ -111,5 +128,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Partition(args) => partition::run(&args),
         Command::Trace(args) => trace::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::View(args) => view::run(&args),
     }
 }

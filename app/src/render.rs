@@ -390,6 +390,15 @@ impl Setup {
 
 /// Checks the arguments, opens the source and the device.
 fn setup(args: &RenderArgs) -> Result<Setup> {
+    setup_with(args, Device::new)
+}
+
+/// Like `setup`, with the device made by `open` from the options the
+/// arguments and environment give (the viewer's has a window surface).
+pub(crate) fn setup_with(
+    args: &RenderArgs,
+    open: impl FnOnce(&DeviceOptions) -> flexblock_engine::Result<Device>,
+) -> Result<Setup> {
     let output = checked_output(&args.output)?;
     if args.frames == 0 {
         bail!("--frames must be at least 1");
@@ -413,7 +422,7 @@ fn setup(args: &RenderArgs) -> Result<Setup> {
     if args.device.is_some() {
         options.device.clone_from(&args.device);
     }
-    let device = Device::new(&options)?;
+    let device = open(&options)?;
     let brick_options = BrickOptions {
         device_memory: args.device_memory,
         host_memory: args.memory / 4,
@@ -591,17 +600,26 @@ fn checked_output(path: &Path) -> Result<PathBuf> {
 
 /// The transfer function: a file, or a preset over --tf-range or the value
 /// range the brick metadata records (no scan of the data).
-fn transfer_function(args: &RenderArgs, range: Option<(f32, f32)>) -> Result<TransferFunction> {
-    let (lo, hi) = match args.tf_range {
-        Some(r) => r,
-        None => range.filter(|(lo, hi)| lo < hi).unwrap_or((0.0, 1.0)),
-    };
+pub(crate) fn transfer_function(
+    args: &RenderArgs,
+    range: Option<(f32, f32)>,
+) -> Result<TransferFunction> {
+    let (lo, hi) = preset_range(args, range);
     if TransferFunction::is_file_spec(&args.tf) || Path::new(&args.tf).is_file() {
         return Ok(TransferFunction::load_in(Path::new(&args.tf), || {
             Ok((lo, hi))
         })?);
     }
     Ok(TransferFunction::preset(&args.tf, lo, hi)?)
+}
+
+/// The data range presets span: `--tf-range`, else the source's value
+/// range, else 0..1.
+pub(crate) fn preset_range(args: &RenderArgs, range: Option<(f32, f32)>) -> (f32, f32) {
+    match args.tf_range {
+        Some(r) => r,
+        None => range.filter(|(lo, hi)| lo < hi).unwrap_or((0.0, 1.0)),
+    }
 }
 
 /// The camera of frame `i`, orbited by `extra_deg` of azimuth.

@@ -11,6 +11,7 @@ use crate::error::{Error, Result, VkContext};
 use crate::memory::{Buffer, GpuImage};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use raw_window_handle::{RawDisplayHandle, RawWindowHandle};
 use std::ffi::{c_char, CStr, CString};
 use std::mem::ManuallyDrop;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -95,6 +96,14 @@ pub struct DeviceInfo {
     pub int64_atomics: bool,
 }
 
+/// Binary semaphores a submission waits on (with the stages that wait)
+/// and signals, beside the device's timeline.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SubmitSync<'a> {
+    pub wait: &'a [(vk::Semaphore, vk::PipelineStageFlags)],
+    pub signal: &'a [vk::Semaphore],
+}
+
 /// A submitted batch of work, identified by the timeline value it signals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Submission(pub u64);
@@ -124,6 +133,21 @@ pub struct Device {
     deferred: Mutex<Vec<(u64, Deferred)>>,
     info: DeviceInfo,
     pub(crate) force_staging: bool,
+    surface: Option<Surface>,
+}
+
+/// Where validation messages go: the messenger (when validation is on)
+/// and the log it fills.
+struct DebugSink {
+    messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    messages: Arc<MessageLog>,
+    validation: bool,
+}
+
+/// A window's surface and the instance functions that query it.
+pub(crate) struct Surface {
+    pub(crate) loader: ash::khr::surface::Instance,
+    pub(crate) raw: vk::SurfaceKHR,
 }
 
 impl std::fmt::Debug for Device {
@@ -145,6 +169,25 @@ struct Candidate {
 impl Device {
     /// Creates the instance and device described by `options`.
     pub fn new(options: &DeviceOptions) -> Result<Self> {
+        Self::create(options, None)
+    }
+
+    /// Like [`Device::new`], for a window: the instance also enables the
+    /// surface extensions the window system needs, a surface is created for
+    /// `window`, the chosen queue family can present to it, and the device
+    /// enables `VK_KHR_swapchain` (see `present::Swapchain`).
+    pub fn for_window(
+        options: &DeviceOptions,
+        display: RawDisplayHandle,
+        window: RawWindowHandle,
+    ) -> Result<Self> {
+        Self::create(options, Some((display, window)))
+    }
+
+    fn create(
+        options: &DeviceOptions,
+        window: Option<(RawDisplayHandle, RawWindowHandle)>,
+    ) -> Result<Self> {
         // SAFETY: loading the system Vulkan loader; it stays loaded in `_entry`.
         let entry = unsafe { ash::Entry::load()? };
         let validation = match options.validation {
@@ -164,8 +207,13 @@ impl Device {
                 present
             }
         };
+        let surface_exts: &[*const c_char] = match window {
+            Some((display, _)) => ash_window::enumerate_required_extensions(display)
+                .vk("vkEnumerateInstanceExtensionProperties (surface extensions)")?,
+            None => &[],
+        };
         let messages = Arc::new(MessageLog::default());
-        let instance = create_instance(&entry, validation, &messages)?;
+        let instance = create_instance(&entry, validation, &messages, surface_exts)?;
         let messenger = if validation {
             let du = ash::ext::debug_utils::Instance::new(&entry, &instance);
             let info = messenger_info(&messages);
@@ -176,39 +224,74 @@ impl Device {
         } else {
             None
         };
-        let chosen = match choose_physical(&instance, options.device.as_deref()) {
+        // SAFETY: on failure, nothing but the messenger and the surface was
+        // created from the instance.
+        let teardown = |surface: Option<&Surface>| unsafe {
+            if let Some(s) = surface {
+                s.loader.destroy_surface(s.raw, None);
+            }
+            if let Some((du, m)) = &messenger {
+                du.destroy_debug_utils_messenger(*m, None);
+            }
+            instance.destroy_instance(None);
+        };
+        let surface = match window {
+            None => None,
+            Some((display, handle)) => {
+                // SAFETY: the handles come from a live window that outlives
+                // the device (the viewer drops the device first).
+                match unsafe {
+                    ash_window::create_surface(&entry, &instance, display, handle, None)
+                } {
+                    Ok(raw) => Some(Surface {
+                        loader: ash::khr::surface::Instance::new(&entry, &instance),
+                        raw,
+                    }),
+                    Err(e) => {
+                        teardown(None);
+                        return Err(Error::Vk {
+                            call: "vkCreate*SurfaceKHR",
+                            result: e,
+                        });
+                    }
+                }
+            }
+        };
+        let chosen = match choose_physical(&instance, options.device.as_deref(), surface.as_ref()) {
             Ok(c) => c,
             Err(e) => {
-                // SAFETY: nothing was created from the instance but the messenger.
-                unsafe {
-                    if let Some((du, m)) = &messenger {
-                        du.destroy_debug_utils_messenger(*m, None);
-                    }
-                    instance.destroy_instance(None);
-                }
+                teardown(surface.as_ref());
                 return Err(e);
             }
+        };
+        let debug = DebugSink {
+            messenger,
+            messages,
+            validation,
         };
         Self::finish(
             entry,
             instance,
-            messenger,
-            messages,
+            debug,
             chosen,
-            validation,
             options.force_staging,
+            surface,
         )
     }
 
     fn finish(
         entry: ash::Entry,
         instance: ash::Instance,
-        messenger: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
-        messages: Arc<MessageLog>,
+        debug: DebugSink,
         c: Candidate,
-        validation: bool,
         force_staging: bool,
+        surface: Option<Surface>,
     ) -> Result<Self> {
+        let DebugSink {
+            messenger,
+            messages,
+            validation,
+        } = debug;
         // SAFETY: `c.physical` came from this instance.
         let props = unsafe { instance.get_physical_device_properties(c.physical) };
         let families = unsafe { instance.get_physical_device_queue_family_properties(c.physical) };
@@ -228,8 +311,14 @@ impl Device {
         let mut v12 = vk::PhysicalDeviceVulkan12Features::default()
             .timeline_semaphore(true)
             .shader_buffer_int64_atomics(int64_atomics);
+        let device_exts: Vec<*const c_char> = if surface.is_some() {
+            vec![ash::khr::swapchain::NAME.as_ptr()]
+        } else {
+            vec![]
+        };
         let info = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_info)
+            .enabled_extension_names(&device_exts)
             .enabled_features(&core)
             .push_next(&mut v12);
         // SAFETY: valid physical device and create info.
@@ -326,7 +415,13 @@ impl Device {
             deferred: Mutex::new(Vec::new()),
             info,
             force_staging,
+            surface,
         })
+    }
+
+    /// The window surface, for a device made by [`Device::for_window`].
+    pub(crate) fn surface(&self) -> Option<&Surface> {
+        self.surface.as_ref()
     }
 
     /// The queue family all work is submitted to.
@@ -378,6 +473,17 @@ impl Device {
         name: &str,
         record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
     ) -> Result<Submission> {
+        self.submit_synced(name, SubmitSync::default(), record)
+    }
+
+    /// Like [`Device::submit`], also waiting on and signalling the binary
+    /// semaphores of `sync` (a swapchain's acquire and present semaphores).
+    pub fn submit_synced(
+        &self,
+        name: &str,
+        sync: SubmitSync<'_>,
+        record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+    ) -> Result<Submission> {
         let cmd = {
             let pool = self.command_pool.lock().unwrap_or_else(|p| p.into_inner());
             let info = vk::CommandBufferAllocateInfo::default()
@@ -400,13 +506,22 @@ impl Device {
         }
         let mut submitted = self.submitted.lock().unwrap_or_else(|p| p.into_inner());
         let value = *submitted + 1;
-        let values = [value];
-        let mut timeline_info =
-            vk::TimelineSemaphoreSubmitInfo::default().signal_semaphore_values(&values);
+        // Binary semaphores take no value, but the counts must match.
+        let mut signals = vec![self.timeline];
+        signals.extend_from_slice(sync.signal);
+        let mut values = vec![0; signals.len()];
+        values[0] = value;
+        let waits: Vec<vk::Semaphore> = sync.wait.iter().map(|w| w.0).collect();
+        let stages: Vec<vk::PipelineStageFlags> = sync.wait.iter().map(|w| w.1).collect();
+        let wait_values = vec![0; waits.len()];
+        let mut timeline_info = vk::TimelineSemaphoreSubmitInfo::default()
+            .signal_semaphore_values(&values)
+            .wait_semaphore_values(&wait_values);
         let cmds = [cmd];
-        let signals = [self.timeline];
         let submit = vk::SubmitInfo::default()
             .command_buffers(&cmds)
+            .wait_semaphores(&waits)
+            .wait_dst_stage_mask(&stages)
             .signal_semaphores(&signals)
             .push_next(&mut timeline_info);
         // SAFETY: recorded command buffer; the queue is synchronised by `submitted`'s lock.
@@ -424,6 +539,18 @@ impl Device {
         drop(submitted);
         self.defer(Deferred::Commands(cmd), Submission(value));
         Ok(Submission(value))
+    }
+
+    /// Queues a present on the device's queue (synchronised with
+    /// submissions); `Ok(true)` when the swapchain is suboptimal.
+    pub(crate) fn queue_present(
+        &self,
+        loader: &ash::khr::swapchain::Device,
+        info: &vk::PresentInfoKHR<'_>,
+    ) -> std::result::Result<bool, vk::Result> {
+        let _queue = self.submitted.lock().unwrap_or_else(|p| p.into_inner());
+        // SAFETY: the queue is externally synchronised by the lock.
+        unsafe { loader.queue_present(self.queue, info) }
     }
 
     /// Blocks until `s` has finished on the GPU, then releases what waited
@@ -539,6 +666,9 @@ impl Drop for Device {
             }
             drop(allocator);
             self.raw.destroy_device(None);
+            if let Some(s) = self.surface.take() {
+                s.loader.destroy_surface(s.raw, None);
+            }
             if let Some((du, m)) = self.messenger.take() {
                 du.destroy_debug_utils_messenger(m, None);
             }
@@ -576,6 +706,7 @@ fn create_instance(
     entry: &ash::Entry,
     validation: bool,
     messages: &Arc<MessageLog>,
+    surface_exts: &[*const c_char],
 ) -> Result<ash::Instance> {
     let app = vk::ApplicationInfo::default()
         .application_name(c"flexblock")
@@ -586,7 +717,7 @@ fn create_instance(
     } else {
         vec![]
     };
-    let exts: Vec<*const c_char> = if validation {
+    let mut exts: Vec<*const c_char> = if validation {
         vec![
             ash::ext::debug_utils::NAME.as_ptr(),
             ash::ext::validation_features::NAME.as_ptr(),
@@ -594,6 +725,7 @@ fn create_instance(
     } else {
         vec![]
     };
+    exts.extend_from_slice(surface_exts);
     // Messages during instance creation and destruction go to the same log.
     let mut during = messenger_info(messages);
     // Synchronization validation sees hazards within and (with the layer's
@@ -612,7 +744,11 @@ fn create_instance(
     unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")
 }
 
-fn choose_physical(instance: &ash::Instance, want: Option<&str>) -> Result<Candidate> {
+fn choose_physical(
+    instance: &ash::Instance,
+    want: Option<&str>,
+    surface: Option<&Surface>,
+) -> Result<Candidate> {
     // SAFETY: plain enumeration on a live instance.
     let physicals =
         unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
@@ -624,9 +760,18 @@ fn choose_physical(instance: &ash::Instance, want: Option<&str>) -> Result<Candi
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|_| "unnamed device".into());
         let families = unsafe { instance.get_physical_device_queue_family_properties(p) };
-        let family = families
-            .iter()
-            .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE));
+        // A compute family; for a window, one that can also present.
+        let family = (0..families.len()).find(|&i| {
+            families[i].queue_flags.contains(vk::QueueFlags::COMPUTE)
+                && surface.is_none_or(|s| {
+                    // SAFETY: plain query; `i` is a family of `p`.
+                    unsafe {
+                        s.loader
+                            .get_physical_device_surface_support(p, i as u32, s.raw)
+                    }
+                    .unwrap_or(false)
+                })
+        });
         let mut v12 = vk::PhysicalDeviceVulkan12Features::default();
         let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut v12);
         unsafe { instance.get_physical_device_features2(p, &mut f2) };
@@ -639,7 +784,7 @@ fn choose_physical(instance: &ash::Instance, want: Option<&str>) -> Result<Candi
                 family: f as u32,
                 api: props.api_version,
             }),
-            _ => log::info!("skipping Vulkan device {name}: needs Vulkan 1.2 with timeline semaphores and a compute queue"),
+            _ => log::info!("skipping Vulkan device {name}: needs Vulkan 1.2 with timeline semaphores and a compute queue{}", if surface.is_some() { " that can present to the window" } else { "" }),
         }
     }
     let listed: Vec<(String, vk::PhysicalDeviceType)> = candidates

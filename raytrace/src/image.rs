@@ -126,6 +126,24 @@ impl Image {
     /// Writes an 8-bit RGB PNG preview: the premultiplied colour composited
     /// over `background`, clamped, sRGB-encoded.
     pub fn write_png(&self, path: &Path, background: [f32; 3]) -> Result<()> {
+        let bytes = self.to_rgb8(background);
+        atomic_write(path, |tmp| {
+            image::save_buffer_with_format(
+                tmp,
+                &bytes,
+                self.width,
+                self.height,
+                image::ColorType::Rgb8,
+                image::ImageFormat::Png,
+            )
+            .map_err(|e| Error::file(tmp, e))
+        })
+    }
+
+    /// The PNG preview's texels, row-major RGB: the premultiplied colour
+    /// composited over `background`, clamped, sRGB-encoded (the viewer
+    /// shows the same bytes).
+    pub fn to_rgb8(&self, background: [f32; 3]) -> Vec<u8> {
         let mut bytes = Vec::with_capacity(self.pixels.len() * 3);
         for p in &self.pixels {
             let a = if p[3].is_finite() {
@@ -138,17 +156,7 @@ impl Image {
                 bytes.push(to_srgb8(v));
             }
         }
-        atomic_write(path, |tmp| {
-            image::save_buffer_with_format(
-                tmp,
-                &bytes,
-                self.width,
-                self.height,
-                image::ColorType::Rgb8,
-                image::ImageFormat::Png,
-            )
-            .map_err(|e| Error::file(tmp, e))
-        })
+        bytes
     }
 
     /// Writes `exr_path` and a PNG preview beside it (same stem), both or

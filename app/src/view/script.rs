@@ -1,0 +1,118 @@
+//! `view --script`: steps run one after another, each once the window has
+//! settled, so that tests and demos drive the real window without a user
+//! (Xvfb has no window manager and nobody to move the mouse).
+
+use super::camera::Gesture;
+use anyhow::{bail, Context, Result};
+use std::path::PathBuf;
+
+/// One scripted step.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Step {
+    /// Write the presented swapchain image (copied before present) as PNG.
+    Shot(PathBuf),
+    /// Ask the window system for a new inner size; the next step waits
+    /// until the window has it and has settled again.
+    Resize(u32, u32),
+    /// A synthetic mouse gesture.
+    Gesture(Gesture),
+    /// A key press, by name (see `controls::action_for`).
+    Key(String),
+    /// Keep the settled window open this long (for an outside screenshot).
+    Hold(std::time::Duration),
+    Quit,
+}
+
+/// Parses `shot:PATH.png,resize:WxH,drag:DX:DY,pan:DX:DY,zoom:N,key:K,hold:SECONDS,quit`.
+pub fn parse(text: &str) -> Result<Vec<Step>> {
+    let num = |s: &str, what: &str| -> Result<f32> {
+        let v: f32 = s
+            .parse()
+            .with_context(|| format!("--script: `{s}` is not a number ({what})"))?;
+        if !v.is_finite() {
+            bail!("--script: {what} must be finite");
+        }
+        Ok(v)
+    };
+    let mut steps = Vec::new();
+    for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (name, rest) = item.split_once(':').unwrap_or((item, ""));
+        let parts: Vec<&str> = rest.split(':').collect();
+        let step = match (name, parts.as_slice()) {
+            ("shot", [p]) if !p.is_empty() => {
+                if !p.to_lowercase().ends_with(".png") {
+                    bail!("--script: shot:{p}: the screenshot must be a .png file");
+                }
+                Step::Shot(PathBuf::from(p))
+            }
+            ("resize", [s]) => {
+                let (w, h) = crate::render::size_parser(s)
+                    .map_err(|e| anyhow::anyhow!("--script: resize:{s}: {e}"))?;
+                Step::Resize(w, h)
+            }
+            ("drag", [dx, dy]) => Step::Gesture(Gesture::Orbit {
+                dx: num(dx, "drag dx")?,
+                dy: num(dy, "drag dy")?,
+            }),
+            ("pan", [dx, dy]) => Step::Gesture(Gesture::Pan {
+                dx: num(dx, "pan dx")?,
+                dy: num(dy, "pan dy")?,
+            }),
+            ("zoom", [n]) => Step::Gesture(Gesture::Zoom {
+                notches: num(n, "zoom notches")?,
+            }),
+            ("key", [k]) if super::controls::action_for(k).is_some() => Step::Key(k.to_string()),
+            ("key", [k]) => {
+                bail!("--script: key:{k}: not a viewer key (see `flexblock view --help`)")
+            }
+            ("hold", [t]) => {
+                let secs = num(t, "hold seconds")?;
+                if !(0.0..=3600.0).contains(&secs) {
+                    bail!("--script: hold:{t}: between 0 and 3600 seconds");
+                }
+                Step::Hold(std::time::Duration::from_secs_f32(secs))
+            }
+            ("quit", [""]) => Step::Quit,
+            _ => bail!(
+                "--script: `{item}` is not a step (shot:PATH.png, resize:WxH, drag:DX:DY, \
+                 pan:DX:DY, zoom:N, key:K, hold:SECONDS, quit)"
+            ),
+        };
+        steps.push(step);
+    }
+    Ok(steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steps_parse_and_mistakes_are_named() {
+        let s = parse("shot:a.png, resize:320x240,drag:10:-5,zoom:2,key:s,hold:0.5,quit")
+            .expect("parses");
+        assert_eq!(
+            s,
+            vec![
+                Step::Shot("a.png".into()),
+                Step::Resize(320, 240),
+                Step::Gesture(Gesture::Orbit { dx: 10.0, dy: -5.0 }),
+                Step::Gesture(Gesture::Zoom { notches: 2.0 }),
+                Step::Key("s".into()),
+                Step::Hold(std::time::Duration::from_millis(500)),
+                Step::Quit
+            ]
+        );
+        for bad in [
+            "shot:a.exr",
+            "resize:0x5",
+            "drag:1",
+            "key:x",
+            "jump",
+            "zoom:nan",
+        ] {
+            let e = parse(bad).expect_err(bad).to_string();
+            assert!(e.contains("--script"), "{bad}: {e}");
+        }
+    }
+}

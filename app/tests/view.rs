@@ -1,0 +1,150 @@
+//! The viewer in a real window under Xvfb, as a subprocess (winit allows
+//! one event loop per process, and parallel `xvfb-run -a` calls race, so
+//! these tests run one at a time): the settled swapchain image, copied
+//! before present, equals `flexblock render`'s PNG for the same camera
+//! (≤ 1 LSB per channel) before and after a resize and a drag, and the
+//! window closes with zero validation messages.
+
+use std::path::Path;
+use std::process::Command;
+use std::sync::Mutex;
+
+static ONE_WINDOW_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn flexblock() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_flexblock"));
+    c.env("FLEXBLOCK_VALIDATION", "1");
+    c
+}
+
+fn rgb(path: &Path) -> image::RgbImage {
+    image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8()
+}
+
+/// Renders offscreen with `extra` arguments and returns the PNG.
+fn render(dir: &Path, name: &str, extra: &[&str]) -> image::RgbImage {
+    let exr = dir.join(format!("{name}.exr"));
+    let out = flexblock()
+        .arg("render")
+        .args(extra)
+        .arg("-o")
+        .arg(&exr)
+        .output()
+        .expect("run render");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    rgb(&exr.with_extension("png"))
+}
+
+fn max_lsb(a: &image::RgbImage, b: &image::RgbImage) -> u8 {
+    assert_eq!(a.dimensions(), b.dimensions());
+    a.as_raw()
+        .iter()
+        .zip(b.as_raw())
+        .map(|(x, y)| x.abs_diff(*y))
+        .max()
+        .unwrap_or(0)
+}
+
+#[test]
+fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let runtime = d.join("xdg");
+    std::fs::create_dir_all(&runtime).expect("runtime dir");
+    let common = ["--shading", "--demo-size", "64"];
+    let script = format!(
+        "shot:{a},resize:200x150,shot:{b},drag:40:12,shot:{c},quit",
+        a = d.join("a.png").display(),
+        b = d.join("b.png").display(),
+        c = d.join("c.png").display()
+    );
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 640x480x24"])
+        .arg(env!("CARGO_BIN_EXE_flexblock"))
+        .arg("view")
+        .args(common)
+        .args(["--size", "160x128", "--json", "--script", &script])
+        .env("FLEXBLOCK_VALIDATION", "1")
+        .env("XDG_RUNTIME_DIR", &runtime)
+        .output()
+        .expect("xvfb-run (scripts/setup.sh installs xvfb)");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "viewer failed:\n{stderr}\n{stdout}");
+    let closed: serde_json::Value = stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["event"] == "closed")
+        .unwrap_or_else(|| panic!("no closed event:\n{stdout}\n{stderr}"));
+    assert_eq!(closed["validation"], true, "{closed}");
+    assert_eq!(closed["validation_messages"], 0, "{stderr}");
+    assert!(
+        stdout.lines().any(|l| l.contains("\"event\":\"settled\"")),
+        "{stdout}"
+    );
+
+    let a = rgb(&d.join("a.png"));
+    assert_eq!(a.dimensions(), (160, 128));
+    let want = render(d, "ra", &[&common[..], &["--size", "160x128"]].concat());
+    assert!(max_lsb(&a, &want) <= 1, "first view differs from render");
+    assert!(
+        a.pixels().any(|p| p.0 != [0, 0, 0]),
+        "the view shows the volume"
+    );
+
+    let b = rgb(&d.join("b.png"));
+    assert_eq!(b.dimensions(), (200, 150), "resized window");
+    let want = render(d, "rb", &[&common[..], &["--size", "200x150"]].concat());
+    assert!(max_lsb(&b, &want) <= 1, "resized view differs from render");
+
+    // 0.25° per pixel: a drag of (40, 12) orbits by -10° azimuth, +3° elevation.
+    let c = rgb(&d.join("c.png"));
+    let want = render(
+        d,
+        "rc",
+        &[
+            &common[..],
+            &["--size", "200x150", "--azimuth", "20", "--elevation", "23"],
+        ]
+        .concat(),
+    );
+    assert!(max_lsb(&c, &want) <= 1, "dragged view differs from render");
+    assert!(max_lsb(&b, &c) > 1, "the drag changed the view");
+}
+
+#[test]
+fn without_a_display_the_viewer_says_how_to_get_one() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let out = flexblock()
+        .args(["view", "--script", "quit"])
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("run view");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("xvfb-run"), "{err}");
+}
+
+#[test]
+fn a_bad_script_is_refused_before_any_window_opens() {
+    let out = flexblock()
+        .args(["view", "--script", "shot:a.exr"])
+        .env_remove("DISPLAY")
+        .output()
+        .expect("run view");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--script") && err.contains(".png"), "{err}");
+}

@@ -440,6 +440,7 @@ pub(crate) fn setup_with(
             ColourOpacityArg::Luminance => ColourOpacity::Luminance,
             ColourOpacityArg::Alpha => ColourOpacity::Alpha,
         },
+        upload_cap: None,
     };
     Ok(Setup {
         output,

@@ -2,8 +2,9 @@
 //! one event loop per process, and parallel `xvfb-run -a` calls race, so
 //! these tests run one at a time): the settled swapchain image, copied
 //! before present, equals `flexblock render`'s PNG for the same camera
-//! (≤ 1 LSB per channel) before and after a resize and a drag, and the
-//! window closes with zero validation messages.
+//! (≤ 1 LSB per channel) before and after a resize and a drag, bricks
+//! stream in over several frames first, and the window closes with zero
+//! validation messages.
 
 use std::path::Path;
 use std::process::Command;
@@ -60,7 +61,9 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     let d = dir.path();
     let runtime = d.join("xdg");
     std::fs::create_dir_all(&runtime).expect("runtime dir");
-    let common = ["--shading", "--demo-size", "64"];
+    // 16³ bricks, at most 3 new per frame: the first view streams in over
+    // several frames before it settles.
+    let common = ["--shading", "--demo-size", "64", "--brick", "16"];
     let script = format!(
         "shot:{a},resize:200x150,shot:{b},drag:40:12,shot:{c},quit",
         a = d.join("a.png").display(),
@@ -72,7 +75,8 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
         .arg(env!("CARGO_BIN_EXE_flexblock"))
         .arg("view")
         .args(common)
-        .args(["--size", "160x128", "--json", "--script", &script])
+        .args(["--size", "160x128", "--stream-per-frame", "3", "--json"])
+        .args(["--script", &script])
         .env("FLEXBLOCK_VALIDATION", "1")
         .env("XDG_RUNTIME_DIR", &runtime)
         .output()
@@ -90,6 +94,14 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     assert!(
         stdout.lines().any(|l| l.contains("\"event\":\"settled\"")),
         "{stdout}"
+    );
+    let streaming = stdout
+        .lines()
+        .filter(|l| l.contains("\"quality\":\"streaming\""))
+        .count();
+    assert!(
+        streaming >= 2,
+        "bricks arrived over several frames:\n{stdout}"
     );
 
     let a = rgb(&d.join("a.png"));

@@ -48,6 +48,12 @@ pub struct ViewArgs {
     /// hold:SECONDS (keep the window open), quit. E.g. --script shot:out/a.png,drag:100:0,shot:out/b.png,quit
     #[arg(long, value_name = "STEPS")]
     pub script: Option<String>,
+
+    /// New bricks streamed per frame when the pool holds the view (the
+    /// rest arrive over the next frames, front first, so the window never
+    /// waits for all of them); 0 streams everything each frame needs.
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    pub stream_per_frame: usize,
 }
 
 /// Runs `flexblock view`.
@@ -106,7 +112,7 @@ impl ApplicationHandler for App<'_> {
         if self.viewer.is_some() {
             return;
         }
-        match Viewer::open(el, &self.args.render) {
+        match Viewer::open(el, self.args) {
             Ok(v) => self.viewer = Some(v),
             Err(e) => self.fail(el, e),
         }
@@ -212,7 +218,8 @@ struct Viewer {
 }
 
 impl Viewer {
-    fn open(el: &ActiveEventLoop, args: &RenderArgs) -> Result<Self> {
+    fn open(el: &ActiveEventLoop, view: &ViewArgs) -> Result<Self> {
+        let args = &view.render;
         let attrs = Window::default_attributes()
             .with_title("flexblock")
             .with_inner_size(PhysicalSize::new(args.size.0, args.size.1));
@@ -222,7 +229,9 @@ impl Viewer {
             .context("window display handle")?
             .as_raw();
         let handle = window.window_handle().context("window handle")?.as_raw();
-        let setup = render::setup_with(args, |o| Device::for_window(o, display, handle))?;
+        let mut setup = render::setup_with(args, |o| Device::for_window(o, display, handle))?;
+        setup.brick_options.upload_cap =
+            (view.stream_per_frame > 0).then_some(view.stream_per_frame);
         let renderer = BrickRenderer::new(
             &setup.device,
             Arc::clone(&setup.source),
@@ -485,7 +494,7 @@ impl Viewer {
             return Ok(());
         };
         self.frames += 1;
-        self.refine.presented(q);
+        self.refine.presented(q, stats.tiles_deferred == 0);
         if q == Quality::Full {
             self.last_full = Some(image);
         }
@@ -598,10 +607,15 @@ impl Viewer {
         let state = match (q, settled) {
             (Quality::Coarse, _) => "coarse",
             (Quality::Full, true) => "settled",
+            (Quality::Full, false) if s.tiles_deferred > 0 => "streaming",
             (Quality::Full, false) => "full",
         };
+        let streaming = match s.tiles_deferred {
+            0 => String::new(),
+            n => format!(", {n} bricks to come"),
+        };
         self.window.set_title(&format!(
-            "flexblock: {:.1} ms, {} passes, {} uploads, {} samples, {state} | {}",
+            "flexblock: {:.1} ms, {} passes, {} uploads{streaming}, {} samples, {state} | {}",
             s.frame_ms,
             s.passes,
             s.uploaded,

@@ -1,9 +1,10 @@
 //! Progressive refinement: while the camera or the settings keep changing,
 //! draw coarse frames (half the pixels per side, twice the step); once
 //! nothing has changed for [`QUIET`], draw one frame at full quality and
-//! then nothing more. That last state is *settled* (every brick the view
-//! needs was streamed by its frame and refinement is done); tests and
-//! scripts wait for it. Time is passed in, so tests need no clock.
+//! then nothing more. Bricks not yet streamed (at most a few new ones per
+//! frame, so streaming never stalls the window) keep full-quality frames
+//! coming until one is complete. That last state is *settled* (streaming
+//! done, refinement finished); tests and scripts wait for it. Time is passed in, so tests need no clock.
 
 use std::time::{Duration, Instant};
 
@@ -85,10 +86,12 @@ impl Refinement {
         }
     }
 
-    /// A frame of quality `q` was presented.
-    pub fn presented(&mut self, q: Quality) {
+    /// A frame of quality `q` was presented; `complete` unless bricks it
+    /// needed were deferred to later frames (then full-quality frames go
+    /// on until one is complete).
+    pub fn presented(&mut self, q: Quality, complete: bool) {
         self.unshown = false;
-        if q == Quality::Full {
+        if q == Quality::Full && complete {
             self.unrefined = false;
         }
     }
@@ -109,7 +112,7 @@ mod tests {
         let mut r = Refinement::default();
         assert!(!r.settled());
         assert_eq!(r.next(t), Next::Draw(Quality::Full));
-        r.presented(Quality::Full);
+        r.presented(Quality::Full, true);
         assert!(r.settled());
         assert_eq!(r.next(t), Next::Idle);
     }
@@ -118,13 +121,13 @@ mod tests {
     fn moving_draws_coarse_frames_then_one_full_frame_after_quiet() {
         let t0 = Instant::now();
         let mut r = Refinement::default();
-        r.presented(Quality::Full);
+        r.presented(Quality::Full, true);
         // A drag: every event is shown coarse at once.
         for i in 0..5 {
             let t = t0 + Duration::from_millis(20 * i);
             r.changed(t);
             assert_eq!(r.next(t), Next::Draw(Quality::Coarse));
-            r.presented(Quality::Coarse);
+            r.presented(Quality::Coarse, true);
             assert!(!r.settled());
         }
         let last = t0 + Duration::from_millis(80);
@@ -133,7 +136,7 @@ mod tests {
         assert_eq!(r.next(soon), Next::WaitUntil(last + QUIET));
         // Quiet: the full frame, then settled.
         assert_eq!(r.next(last + QUIET), Next::Draw(Quality::Full));
-        r.presented(Quality::Full);
+        r.presented(Quality::Full, true);
         assert!(r.settled());
         assert_eq!(r.next(last + QUIET * 10), Next::Idle);
     }
@@ -142,11 +145,28 @@ mod tests {
     fn a_change_after_quiet_goes_straight_to_full_quality() {
         let t0 = Instant::now();
         let mut r = Refinement::default();
-        r.presented(Quality::Full);
+        r.presented(Quality::Full, true);
         r.changed(t0);
         // Asked only after the quiet time (a slow frame, a key press long
         // ago): no coarse frame first.
         assert_eq!(r.next(t0 + QUIET * 2), Next::Draw(Quality::Full));
+    }
+
+    #[test]
+    fn streaming_keeps_drawing_full_frames_until_one_is_complete() {
+        let t0 = Instant::now();
+        let mut r = Refinement::default();
+        r.presented(Quality::Full, false);
+        assert!(!r.settled());
+        assert_eq!(r.next(t0), Next::Draw(Quality::Full));
+        r.presented(Quality::Full, false);
+        assert_eq!(r.next(t0), Next::Draw(Quality::Full));
+        r.presented(Quality::Full, true);
+        assert!(r.settled());
+        // While moving, incomplete coarse frames do not hold refinement up.
+        r.changed(t0);
+        r.presented(Quality::Coarse, false);
+        assert_eq!(r.next(t0), Next::WaitUntil(t0 + QUIET));
     }
 
     #[test]

@@ -54,6 +54,11 @@ pub struct BrickOptions {
     /// rays early (set the early-termination threshold to 1 for frames
     /// that agree).
     pub alternate: bool,
+    /// At most this many new bricks per frame when the pool holds the
+    /// view (the rest come in later frames, see `FrameStats::tiles_deferred`);
+    /// `None` streams every brick a frame needs before it finishes. The
+    /// viewer sets it so streaming never stalls the window.
+    pub upload_cap: Option<usize>,
 }
 
 impl Default for BrickOptions {
@@ -67,6 +72,7 @@ impl Default for BrickOptions {
             tf_table: None,
             colour_opacity: ColourOpacity::Luminance,
             alternate: false,
+            upload_cap: None,
         }
     }
 }
@@ -82,6 +88,9 @@ pub struct FrameStats {
     pub tiles_constant: usize,
     /// Tiles sampled from bricks this frame.
     pub tiles_bricked: usize,
+    /// Tiles with data this frame skipped because `upload_cap` new bricks
+    /// were already streamed (the image is incomplete until this is 0).
+    pub tiles_deferred: usize,
     pub uploaded: usize,
     /// Batches left out because no live ray reached their screen
     /// rectangle two passes before (bricks behind opaque matter), and the

@@ -470,12 +470,20 @@ impl BrickRenderer {
         // bricks the previous one ended with (still resident).
         let reverse = self.options.alternate && self.frames % 2 == 1;
         self.frames += 1;
-        let plan = FramePlan::new(classes, &self.layout, view, self.pool.capacity(), reverse);
+        let mut plan = FramePlan::new(classes, &self.layout, view, self.pool.capacity(), reverse);
+        let deferred = match self.options.upload_cap {
+            Some(cap) => {
+                let residency = &self.pool.residency;
+                plan.defer_uploads(cap, |t| residency.slot_of(t).is_some())
+            }
+            None => 0,
+        };
         let (skipped, constant) = plan.counts();
         let mut stats = FrameStats {
             tiles_total: self.layout.tile_count(),
             tiles_with_data: ranges.data_tiles().len(),
-            tiles_skipped: skipped,
+            tiles_skipped: skipped - deferred,
+            tiles_deferred: deferred,
             tiles_constant: constant,
             tiles_visible: visible.iter().filter(|&&v| v).count(),
             tiles_bricked: plan.order.len(),

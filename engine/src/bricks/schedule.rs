@@ -338,6 +338,39 @@ impl FramePlan {
         }
     }
 
+    /// Streams at most `cap` new bricks this frame: when every tile to
+    /// upload fits the pool at once (one batch), the tiles past the first
+    /// `cap` not `resident` (in visibility order) are skipped this frame
+    /// and come in later frames, front first. A plan of several batches
+    /// is kept whole (its bricks cycle through the pool, so deferring
+    /// would never finish). Returns the tiles deferred.
+    pub fn defer_uploads(&mut self, cap: usize, resident: impl Fn(usize) -> bool) -> usize {
+        if self.batches.len() > 1 {
+            return 0;
+        }
+        let mut new = 0;
+        let mut deferred = 0;
+        let classes = &mut self.classes;
+        self.order.retain(|&t| {
+            if resident(t) {
+                return true;
+            }
+            new += 1;
+            if new <= cap {
+                return true;
+            }
+            classes[t] = TileClass::Skip;
+            deferred += 1;
+            false
+        });
+        self.batches = if self.order.is_empty() {
+            Vec::new()
+        } else {
+            vec![0..self.order.len()]
+        };
+        deferred
+    }
+
     /// Tiles skipped and sampled as constants.
     pub fn counts(&self) -> (usize, usize) {
         let skip = self
@@ -391,6 +424,64 @@ mod tests {
         *seed ^= *seed >> 7;
         *seed ^= *seed << 17;
         (*seed >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    #[test]
+    fn deferred_uploads_come_front_first_over_frames_and_only_when_the_pool_holds_the_view() {
+        use flexblock_partition::VoxelType;
+        let layout = BrickLayout::new([32, 32, 32], VoxelType::U8, [1.0; 3], 8).expect("layout");
+        let n = layout.tile_count();
+        // Every other tile has data.
+        let classes: Vec<TileClass> = (0..n)
+            .map(|i| {
+                if i % 2 == 0 {
+                    TileClass::Upload
+                } else {
+                    TileClass::Skip
+                }
+            })
+            .collect();
+        let want = classes.iter().filter(|c| **c == TileClass::Upload).count();
+        let view = Viewpoint::Direction(Vec3::new(0.3, -0.5, 0.8));
+        let full = FramePlan::new(classes.clone(), &layout, view, n, false);
+        // Frames with a cap of 5: resident tiles stay, at most 5 new ones.
+        let mut resident = std::collections::HashSet::new();
+        let mut frames = 0;
+        loop {
+            let mut p = FramePlan::new(classes.clone(), &layout, view, n, false);
+            let deferred = p.defer_uploads(5, |t| resident.contains(&t));
+            let new: Vec<usize> = p
+                .order
+                .iter()
+                .copied()
+                .filter(|t| !resident.contains(t))
+                .collect();
+            assert!(new.len() <= 5);
+            assert_eq!(p.order.len() + deferred, want);
+            // The kept tiles keep visibility order; the new ones are the
+            // frontmost not yet resident.
+            let pos = |t: usize| full.order.iter().position(|&u| u == t).expect("in plan");
+            assert!(p.order.windows(2).all(|w| pos(w[0]) < pos(w[1])));
+            let first_missing: Vec<usize> = full
+                .order
+                .iter()
+                .copied()
+                .filter(|t| !resident.contains(t))
+                .take(5)
+                .collect();
+            assert_eq!(new, first_missing);
+            assert_eq!(p.batches.len(), usize::from(!p.order.is_empty()));
+            resident.extend(new);
+            frames += 1;
+            if deferred == 0 {
+                break;
+            }
+        }
+        assert_eq!(frames, want.div_ceil(5));
+        // A view that needs several batches is never deferred.
+        let mut p = FramePlan::new(classes, &layout, view, 4, false);
+        assert_eq!(p.defer_uploads(1, |_| false), 0);
+        assert_eq!(p.order.len(), want);
     }
 
     #[test]

@@ -363,11 +363,10 @@ impl FramePlan {
             deferred += 1;
             false
         });
-        self.batches = if self.order.is_empty() {
-            Vec::new()
-        } else {
-            vec![0..self.order.len()]
-        };
+        self.batches.clear();
+        if !self.order.is_empty() {
+            self.batches.push(0..self.order.len());
+        }
         deferred
     }
 

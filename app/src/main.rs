@@ -88,12 +88,13 @@ enum Command {
     ///
     /// Mouse: left drag orbit, right (or shift+left) drag pan, wheel zoom.
     /// Keys: 0-4 transfer functions, [ ] step, e early termination,
-    /// s shading, f filter, g gradients, p screenshot to EXR, r reset,
-    /// h help, q quit.
+    /// s shading, f filter, g gradients, t ray cast / ray trace (the CPU
+    /// queue tracer of `trace`), p screenshot to EXR, r reset, h help, q quit.
     ///
     /// Examples:
     ///   flexblock view
     ///   flexblock view --store ch2.store --shading --size 800x800
+    ///   flexblock view --scene assets/scenes/lake.toml
     ///   xvfb-run -a flexblock view --script shot:out/view.png,quit
     #[command(verbatim_doc_comment)]
     View(view::ViewArgs),

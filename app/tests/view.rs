@@ -59,8 +59,6 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
         .unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let runtime = d.join("xdg");
-    std::fs::create_dir_all(&runtime).expect("runtime dir");
     // 16³ bricks, at most 3 new per frame: the first view streams in over
     // several frames before it settles.
     let common = ["--shading", "--demo-size", "64", "--brick", "16"];
@@ -70,38 +68,20 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
         b = d.join("b.png").display(),
         c = d.join("c.png").display()
     );
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 640x480x24"])
-        .arg(env!("CARGO_BIN_EXE_flexblock"))
-        .arg("view")
-        .args(common)
-        .args(["--size", "160x128", "--stream-per-frame", "3", "--json"])
-        .args(["--script", &script])
-        .env("FLEXBLOCK_VALIDATION", "1")
-        .env("XDG_RUNTIME_DIR", &runtime)
-        .output()
-        .expect("xvfb-run (scripts/setup.sh installs xvfb)");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "viewer failed:\n{stderr}\n{stdout}");
-    let closed: serde_json::Value = stdout
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .find(|v| v["event"] == "closed")
-        .unwrap_or_else(|| panic!("no closed event:\n{stdout}\n{stderr}"));
-    assert_eq!(closed["validation"], true, "{closed}");
-    assert_eq!(closed["validation_messages"], 0, "{stderr}");
-    assert!(
-        stdout.lines().any(|l| l.contains("\"event\":\"settled\"")),
-        "{stdout}"
-    );
-    let streaming = stdout
-        .lines()
-        .filter(|l| l.contains("\"quality\":\"streaming\""))
-        .count();
+    let extra = [
+        "--size",
+        "160x128",
+        "--stream-per-frame",
+        "3",
+        "--script",
+        &script,
+    ];
+    let lines = view(d, &[&common[..], &extra[..]].concat());
+    assert!(lines.iter().any(|v| v["event"] == "settled"));
+    let streaming = lines.iter().filter(|v| v["quality"] == "streaming").count();
     assert!(
         streaming >= 2,
-        "bricks arrived over several frames:\n{stdout}"
+        "bricks arrived over several frames: {streaming} streaming frames"
     );
 
     let a = rgb(&d.join("a.png"));
@@ -131,6 +111,106 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     );
     assert!(max_lsb(&c, &want) <= 1, "dragged view differs from render");
     assert!(max_lsb(&b, &c) > 1, "the drag changed the view");
+}
+
+/// Runs the viewer under Xvfb with `args`; returns its JSON lines after
+/// checking it closed with zero validation messages.
+fn view(dir: &Path, args: &[&str]) -> Vec<serde_json::Value> {
+    let runtime = dir.join("xdg");
+    std::fs::create_dir_all(&runtime).expect("runtime dir");
+    let out = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 640x480x24"])
+        .arg(env!("CARGO_BIN_EXE_flexblock"))
+        .arg("view")
+        .args(args)
+        .arg("--json")
+        .env("FLEXBLOCK_VALIDATION", "1")
+        .env("XDG_RUNTIME_DIR", &runtime)
+        .output()
+        .expect("xvfb-run (scripts/setup.sh installs xvfb)");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "viewer failed:\n{stderr}\n{stdout}");
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let closed = lines
+        .iter()
+        .find(|v| v["event"] == "closed")
+        .unwrap_or_else(|| panic!("no closed event:\n{stdout}\n{stderr}"));
+    assert_eq!(closed["validation"], true, "{closed}");
+    assert_eq!(closed["validation_messages"], 0, "{stderr}");
+    lines
+}
+
+#[test]
+fn ray_tracing_in_the_window_equals_trace_and_the_ray_caster() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    // A scene: the window shows `flexblock trace`'s first frame.
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
+    let shot = d.join("lake.png");
+    let script = format!("shot:{},quit", shot.display());
+    let lines = view(
+        d,
+        &["--scene", scene, "--size", "96x80", "--script", &script],
+    );
+    assert!(lines
+        .iter()
+        .any(|v| v["mode"] == "trace" && v["stats"]["shadow_rays"].as_u64() > Some(0)));
+    let out = flexblock()
+        .args(["trace", scene, "--size", "96x80", "--output"])
+        .arg(d.join("trace"))
+        .output()
+        .expect("run trace");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let want = rgb(&d.join("trace/lake/frame_000.png"));
+    assert!(
+        max_lsb(&rgb(&shot), &want) <= 1,
+        "the window differs from trace"
+    );
+
+    // `t` on a volume: the CPU tracer over the same data, TF and camera
+    // gives the ray caster's image (two independent integrators).
+    let (cast, traced) = (d.join("cast.png"), d.join("traced.png"));
+    let script = format!(
+        "shot:{},key:t,shot:{},quit",
+        cast.display(),
+        traced.display()
+    );
+    let lines = view(
+        d,
+        &[
+            "--shading",
+            "--demo-size",
+            "64",
+            "--size",
+            "120x96",
+            "--script",
+            &script,
+        ],
+    );
+    let settled_mode = |m: &str| {
+        lines
+            .iter()
+            .any(|v| v["event"] == "settled" && v["mode"] == m)
+    };
+    assert!(settled_mode("cast") && settled_mode("trace"));
+    let (a, b) = (rgb(&cast), rgb(&traced));
+    assert!(a.pixels().any(|p| p.0 != [0, 0, 0]));
+    assert!(
+        max_lsb(&a, &b) <= 2,
+        "ray traced and ray cast differ by {}",
+        max_lsb(&a, &b)
+    );
 }
 
 #[test]

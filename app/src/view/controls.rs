@@ -63,6 +63,8 @@ pub enum Effect {
     Redraw,
     /// Rebuild the renderer, then draw again.
     Rebuild,
+    /// Switch between ray casting and ray tracing.
+    ToggleMode,
     Screenshot,
     ResetCamera,
     Help,
@@ -146,13 +148,7 @@ impl ViewSettings {
                 };
                 return Effect::Rebuild;
             }
-            Action::ToggleRayTrace => {
-                return Effect::Refused(
-                    "ray tracing in the window needs the GPU tracer's shading stages, \
-                     which are not built yet (issue #11); `flexblock trace SCENE` traces on the CPU"
-                        .into(),
-                )
-            }
+            Action::ToggleRayTrace => return Effect::ToggleMode,
             Action::Screenshot => return Effect::Screenshot,
             Action::ResetCamera => return Effect::ResetCamera,
             Action::Help => return Effect::Help,

@@ -10,23 +10,27 @@
 
 mod camera;
 mod controls;
+mod display;
 mod refine;
 mod script;
+mod trace;
 
 use crate::render::{self, RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
 use camera::{Gesture, OrbitCamera};
 use clap::Args;
 use controls::{Action, Effect, TfChoice, ViewSettings};
-use flexblock_engine::present::{self, Presented, Swapchain, TexelOrder, FRAMES_IN_FLIGHT};
-use flexblock_engine::{BrickRenderer, Buffer, BufferDesc, Device, Frame, FrameStats};
-use flexblock_raytrace::{Image, Phong, TransferFunction};
+use flexblock_engine::present::{Presented, Swapchain};
+use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats};
+use flexblock_partition::BrickSource;
+use flexblock_raytrace::{Image, Phong, RaycastSettings, TransferFunction, VolumeGeometry};
 use refine::{Next, Quality, Refinement};
 use script::Step;
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
+use trace::{Look, TraceStats, TraceView};
 use winit::application::ApplicationHandler;
 use winit::dpi::PhysicalSize;
 use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
@@ -54,6 +58,11 @@ pub struct ViewArgs {
     /// waits for all of them); 0 streams everything each frame needs.
     #[arg(long, value_name = "N", default_value_t = 8)]
     pub stream_per_frame: usize,
+
+    /// Ray trace a scene file (as `flexblock trace`, on the CPU) instead of
+    /// ray casting a volume; `t` on a volume ray traces it as a scene.
+    #[arg(long, value_name = "SCENE.toml")]
+    pub scene: Option<PathBuf>,
 }
 
 /// Runs `flexblock view`.
@@ -188,22 +197,91 @@ struct Mouse {
     shift: bool,
 }
 
+/// The ray caster: `render`'s setup, less the device.
+struct Cast {
+    source: Arc<dyn BrickSource>,
+    geometry: VolumeGeometry,
+    given_tf: TransferFunction,
+    settings: RaycastSettings,
+    brick_options: BrickOptions,
+    renderer: Option<BrickRenderer>,
+    preset_range: (f32, f32),
+}
+
+/// Which integrator draws the window.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Mode {
+    Cast,
+    Trace,
+}
+
+/// What a frame did, for the title and the JSON lines.
+enum Stats {
+    Cast(Box<FrameStats>),
+    Trace(TraceStats),
+}
+
+impl Stats {
+    /// Bricks still to stream (ray tracing streams nothing).
+    fn deferred(&self) -> usize {
+        match self {
+            Stats::Cast(s) => s.tiles_deferred,
+            Stats::Trace(_) => 0,
+        }
+    }
+
+    fn title(&self) -> String {
+        match self {
+            Stats::Cast(s) => {
+                let streaming = match s.tiles_deferred {
+                    0 => String::new(),
+                    n => format!(", {n} bricks to come"),
+                };
+                format!(
+                    "ray cast {:.1} ms, {} passes, {} uploads{streaming}, {} samples",
+                    s.frame_ms, s.passes, s.uploaded, s.samples
+                )
+            }
+            Stats::Trace(s) => format!(
+                "ray traced (CPU) {:.1} ms, {} rays ({} shadow, {} reflection, {} refraction), {} fetches",
+                s.frame_ms, s.rays, s.shadow_rays, s.reflection_rays, s.refraction_rays, s.fetches
+            ),
+        }
+    }
+
+    fn frame_ms(&self) -> f64 {
+        match self {
+            Stats::Cast(s) => s.frame_ms,
+            Stats::Trace(s) => s.frame_ms,
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        match self {
+            Stats::Cast(s) => serde_json::json!(s),
+            Stats::Trace(s) => serde_json::json!(s),
+        }
+    }
+}
+
 /// The window and everything it renders with.
 struct Viewer {
-    setup: Setup,
-    renderer: Option<BrickRenderer>,
+    device: Device,
+    cast: Option<Cast>,
+    trace: Option<TraceView>,
+    /// The look the traced volume scene was built with (`None`: a scene
+    /// file, whose look is its own).
+    traced_look: Option<Look>,
+    mode: Mode,
     swapchain: Option<Swapchain>,
-    /// Per frame in flight: sRGB texels for the swapchain image.
-    staging: [Option<Buffer>; FRAMES_IN_FLIGHT],
+    staging: display::Staging,
     camera: OrbitCamera,
     settings: ViewSettings,
     /// The settings of the last frame that rendered.
     good: ViewSettings,
-    given_tf: TransferFunction,
-    preset_range: (f32, f32),
     refine: Refinement,
     mouse: Mouse,
-    /// A screenshot to take on the next settled frame.
+    /// A screenshot to take when the settled image is next presented.
     shot: Option<PathBuf>,
     /// A size asked for by the script, not yet reached.
     awaiting: Option<(u32, u32)>,
@@ -229,50 +307,87 @@ impl Viewer {
             .context("window display handle")?
             .as_raw();
         let handle = window.window_handle().context("window handle")?.as_raw();
-        let mut setup = render::setup_with(args, |o| Device::for_window(o, display, handle))?;
-        setup.brick_options.upload_cap =
-            (view.stream_per_frame > 0).then_some(view.stream_per_frame);
-        let renderer = BrickRenderer::new(
-            &setup.device,
-            Arc::clone(&setup.source),
-            setup.geometry,
-            setup.brick_options,
-        )?;
-        let swapchain = Swapchain::new(&setup.device)?;
-        let geometry = setup.geometry;
-        let orbit = args.eye.is_none().then(|| {
-            (
-                args.azimuth,
-                args.elevation,
-                args.distance * geometry.diagonal(),
-            )
-        });
-        let camera = OrbitCamera::new(
-            render::camera(args, &geometry, 0.0),
-            orbit,
-            geometry.diagonal(),
-        );
+        let (device, cast, trace, camera) = match &view.scene {
+            Some(scene) => {
+                let mut options = DeviceOptions::from_env();
+                if args.device.is_some() {
+                    options.device.clone_from(&args.device);
+                }
+                let device = Device::for_window(&options, display, handle)?;
+                let trace = TraceView::load(scene)?;
+                let camera = OrbitCamera::new(trace.camera(), None, trace.diagonal());
+                (device, None, Some(trace), camera)
+            }
+            None => {
+                let setup = render::setup_with(args, |o| Device::for_window(o, display, handle))?;
+                let Setup {
+                    source,
+                    geometry,
+                    tf,
+                    settings,
+                    device,
+                    mut brick_options,
+                    ..
+                } = setup;
+                brick_options.upload_cap =
+                    (view.stream_per_frame > 0).then_some(view.stream_per_frame);
+                let renderer =
+                    BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
+                let orbit = args.eye.is_none().then(|| {
+                    (
+                        args.azimuth,
+                        args.elevation,
+                        args.distance * geometry.diagonal(),
+                    )
+                });
+                let camera = OrbitCamera::new(
+                    render::camera(args, &geometry, 0.0),
+                    orbit,
+                    geometry.diagonal(),
+                );
+                let preset_range = render::preset_range(args, source.ranges().value_range());
+                let cast = Cast {
+                    source,
+                    geometry,
+                    given_tf: tf,
+                    settings,
+                    brick_options,
+                    renderer: Some(renderer),
+                    preset_range,
+                };
+                (device, Some(cast), None, camera)
+            }
+        };
+        let swapchain = Swapchain::new(&device)?;
         let settings = ViewSettings {
             tf: TfChoice::Given,
             step_voxels: args.step,
             ert: args.ert,
             ert_on: args.ert,
             shading: args.shading,
-            filter: setup.settings.filter,
-            gradient: setup.brick_options.gradient,
+            filter: cast
+                .as_ref()
+                .map_or(flexblock_raytrace::Filter::Exact, |c| c.settings.filter),
+            gradient: cast.as_ref().map_or(flexblock_engine::Gradient::Auto, |c| {
+                c.brick_options.gradient
+            }),
         };
-        let preset_range = render::preset_range(args, setup.source.ranges().value_range());
         eprintln!("{}", controls::HELP);
         Ok(Self {
-            given_tf: setup.tf.clone(),
-            setup,
-            renderer: Some(renderer),
+            device,
+            mode: if cast.is_some() {
+                Mode::Cast
+            } else {
+                Mode::Trace
+            },
+            cast,
+            trace,
+            traced_look: None,
             swapchain: Some(swapchain),
-            staging: Default::default(),
+            staging: display::Staging::default(),
             camera,
             good: settings.clone(),
             settings,
-            preset_range,
             refine: Refinement::default(),
             mouse: Mouse::default(),
             shot: None,
@@ -376,6 +491,17 @@ impl Viewer {
                 self.rebuild()?;
                 self.changed();
             }
+            Effect::ToggleMode => match (self.mode, self.cast.is_some()) {
+                (_, false) => log::warn!("a scene file is only ray traced"),
+                (Mode::Cast, true) => {
+                    self.mode = Mode::Trace;
+                    self.changed();
+                }
+                (Mode::Trace, true) => {
+                    self.mode = Mode::Cast;
+                    self.changed();
+                }
+            },
             Effect::Screenshot => self.save_exr(args)?,
             Effect::ResetCamera => {
                 self.camera.reset();
@@ -388,18 +514,20 @@ impl Viewer {
         Ok(false)
     }
 
-    /// A new renderer for the gradient mode in the settings.
+    /// A new ray caster for the gradient mode in the settings.
     fn rebuild(&mut self) -> Result<()> {
-        let device = &self.setup.device;
-        if let Some(old) = self.renderer.take() {
-            old.destroy(device)?;
+        let Some(cast) = self.cast.as_mut() else {
+            return Ok(());
+        };
+        if let Some(old) = cast.renderer.take() {
+            old.destroy(&self.device)?;
         }
-        let mut options = self.setup.brick_options;
+        let mut options = cast.brick_options;
         options.gradient = self.settings.gradient;
-        self.renderer = Some(BrickRenderer::new(
-            device,
-            Arc::clone(&self.setup.source),
-            self.setup.geometry,
+        cast.renderer = Some(BrickRenderer::new(
+            &self.device,
+            Arc::clone(&cast.source),
+            cast.geometry,
             options,
         )?);
         Ok(())
@@ -411,13 +539,13 @@ impl Viewer {
             return Ok(());
         };
         self.exr_shots += 1;
-        let path = args.output.with_file_name(format!(
-            "{}-view-{}.exr",
-            args.output
-                .file_stem()
-                .map_or("render".into(), |s| s.to_string_lossy()),
-            self.exr_shots
-        ));
+        let stem = args
+            .output
+            .file_stem()
+            .map_or("render".into(), |s| s.to_string_lossy());
+        let path = args
+            .output
+            .with_file_name(format!("{stem}-view-{}.exr", self.exr_shots));
         let png = image
             .save(&path, args.background.to_array())
             .with_context(|| format!("writing {}", path.display()))?;
@@ -453,16 +581,6 @@ impl Viewer {
         Ok(false)
     }
 
-    /// The transfer function the settings choose.
-    fn tf(&self) -> Result<TransferFunction> {
-        Ok(match self.settings.tf {
-            TfChoice::Given => self.given_tf.clone(),
-            TfChoice::Preset(p) => {
-                TransferFunction::preset(p, self.preset_range.0, self.preset_range.1)?
-            }
-        })
-    }
-
     fn redraw(&mut self, args: &RenderArgs) -> Result<()> {
         let window = self.window_size();
         if window.0 == 0 || window.1 == 0 {
@@ -474,7 +592,7 @@ impl Viewer {
             // image again, nothing is rendered.
             return self.represent(args);
         };
-        let (image, stats) = match self.render(q, window) {
+        let (image, stats) = match self.render(args, q, window) {
             Ok(r) => r,
             Err(e) if self.settings != self.good => {
                 log::warn!("{e:#}; going back to the previous settings");
@@ -485,21 +603,41 @@ impl Viewer {
             Err(e) => return Err(e),
         };
         self.good = self.settings.clone();
-        let texels = image.to_rgb8(args.background.to_array());
         let shot = (q == Quality::Full).then(|| self.shot.take()).flatten();
-        let presented = self.present(&image, &texels, shot.as_ref())?;
-        let Presented::Shown(_) = presented else {
+        let presented = self.show(args, &image, shot.as_deref())?;
+        if presented == Presented::Skipped {
             // Out of date or minimised: keep the screenshot for the next try.
             self.shot = shot.or(self.shot.take());
             return Ok(());
-        };
+        }
         self.frames += 1;
-        self.refine.presented(q, stats.tiles_deferred == 0);
+        self.refine.presented(q, stats.deferred() == 0);
         if q == Quality::Full {
             self.last_full = Some(image);
         }
         self.report(args, q, window, &stats);
         Ok(())
+    }
+
+    fn show(
+        &mut self,
+        args: &RenderArgs,
+        image: &Image,
+        shot: Option<&std::path::Path>,
+    ) -> Result<Presented> {
+        let Some(swapchain) = self.swapchain.as_mut() else {
+            bail!("no swapchain");
+        };
+        let window = self.window.inner_size();
+        display::show(
+            &self.device,
+            swapchain,
+            &mut self.staging,
+            (window.width, window.height),
+            image,
+            args.background.to_array(),
+            shot,
+        )
     }
 
     /// Presents the last full-quality image again (taking a pending
@@ -508,9 +646,8 @@ impl Viewer {
         let Some(image) = self.last_full.take() else {
             return Ok(());
         };
-        let texels = image.to_rgb8(args.background.to_array());
         let shot = self.shot.take();
-        let presented = self.present(&image, &texels, shot.as_ref());
+        let presented = self.show(args, &image, shot.as_deref());
         self.last_full = Some(image);
         if presented? == Presented::Skipped {
             self.shot = shot;
@@ -519,12 +656,36 @@ impl Viewer {
         Ok(())
     }
 
-    fn render(&mut self, q: Quality, window: (u32, u32)) -> Result<(Image, FrameStats)> {
-        let tf = self.tf()?;
-        let (w, h) = q.size(window);
-        let mut settings = self.setup.settings;
-        let min_spacing = self.setup.geometry.min_spacing();
-        settings.step = self.settings.step_voxels * min_spacing;
+    fn render(
+        &mut self,
+        args: &RenderArgs,
+        q: Quality,
+        window: (u32, u32),
+    ) -> Result<(Image, Stats)> {
+        let size = q.size(window);
+        match self.mode {
+            Mode::Cast => self.cast(q, size),
+            Mode::Trace => self.trace(args, size),
+        }
+    }
+
+    /// The transfer function the settings choose.
+    fn tf(&self, cast: &Cast) -> Result<TransferFunction> {
+        Ok(match self.settings.tf {
+            TfChoice::Given => cast.given_tf.clone(),
+            TfChoice::Preset(p) => {
+                TransferFunction::preset(p, cast.preset_range.0, cast.preset_range.1)?
+            }
+        })
+    }
+
+    fn cast(&mut self, q: Quality, (w, h): (u32, u32)) -> Result<(Image, Stats)> {
+        let Some(cast) = self.cast.as_ref() else {
+            bail!("nothing to ray cast");
+        };
+        let tf = self.tf(cast)?;
+        let mut settings = cast.settings;
+        settings.step = self.settings.step_voxels * cast.geometry.min_spacing();
         if q == Quality::Coarse {
             settings.step *= refine::COARSE_STEP;
         }
@@ -538,119 +699,87 @@ impl Viewer {
             width: w,
             height: h,
         };
-        let Some(r) = self.renderer.as_mut() else {
+        let Some(r) = self.cast.as_mut().and_then(|c| c.renderer.as_mut()) else {
             bail!("no renderer");
         };
-        let (rendered, stats) = r.render(&self.setup.device, &frame)?;
-        Ok((rendered.image, stats))
+        let (rendered, stats) = r.render(&self.device, &frame)?;
+        Ok((rendered.image, Stats::Cast(Box::new(stats))))
     }
 
-    /// Copies `texels` (RGB of `image`'s size) into a swapchain image,
-    /// scaled to it by nearest pixel, and presents it; with `shot`, also
-    /// copies the image back before present and writes it as PNG.
-    fn present(&mut self, image: &Image, rgb: &[u8], shot: Option<&PathBuf>) -> Result<Presented> {
-        let device = &self.setup.device;
-        let Some(swapchain) = self.swapchain.as_mut() else {
-            bail!("no swapchain");
-        };
-        let staging = &mut self.staging;
-        let window = self.window.inner_size();
-        let readback: std::cell::RefCell<Option<(Buffer, u32, u32, TexelOrder)>> =
-            Default::default();
-        let read = |cmd, t: &present::Target| -> flexblock_engine::Result<()> {
-            let size = u64::from(t.extent.width) * u64::from(t.extent.height) * 4;
-            let buf = device.create_buffer("screenshot", BufferDesc::readback(size))?;
-            present::read_texels(device, cmd, t, &buf);
-            *readback.borrow_mut() = Some((buf, t.extent.width, t.extent.height, t.order));
-            Ok(())
-        };
-        let presented = swapchain.frame(
-            device,
-            (window.width, window.height),
-            |cmd, t| {
-                let size = u64::from(t.extent.width) * u64::from(t.extent.height) * 4;
-                let slot = &mut staging[t.slot];
-                if slot.as_ref().is_none_or(|b| b.desc.size != size) {
-                    if let Some(old) = slot.take() {
-                        device.release_buffer_after(old, device.last_submission());
-                    }
-                    *slot =
-                        Some(device.create_buffer("swapchain texels", BufferDesc::staging(size))?);
-                }
-                let Some(buf) = slot.as_mut() else {
-                    return Err(flexblock_engine::Error::Unsupported("no staging".into()));
-                };
-                let Some(bytes) = buf.allocation.mapped_slice_mut() else {
-                    return Err(flexblock_engine::Error::Unsupported(
-                        "staging buffer is not mapped".into(),
-                    ));
-                };
-                fill_texels(bytes, (image.width, image.height), rgb, t);
-                present::copy_texels(device, cmd, buf, t);
-                Ok(())
-            },
-            shot.is_some().then_some(&read as &dyn Fn(_, &_) -> _),
-        )?;
-        if let (Presented::Shown(sub), Some(path), Some((buf, w, h, order))) =
-            (presented, shot, readback.into_inner())
-        {
-            device.wait(sub)?;
-            let result = write_shot(&buf, w, h, order, path);
-            device.destroy_buffer(buf);
-            result?;
+    fn trace(&mut self, args: &RenderArgs, size: (u32, u32)) -> Result<(Image, Stats)> {
+        // A volume's scene follows the keys: rebuilt when its look changed.
+        if let Some(cast) = &self.cast {
+            let look = Look {
+                tf: match self.settings.tf {
+                    TfChoice::Given => args.tf.clone(),
+                    TfChoice::Preset(p) => p.to_string(),
+                },
+                tf_range: cast.preset_range,
+                shading: self.settings.shading,
+                ert: self.settings.ert,
+                step: self.settings.step_voxels * cast.geometry.min_spacing(),
+            };
+            if self.trace.is_none() || self.traced_look.as_ref() != Some(&look) {
+                self.trace = Some(TraceView::of_volume(args, &look, &self.camera.camera())?);
+                self.traced_look = Some(look);
+            }
         }
-        Ok(presented)
+        let camera = self.camera.camera();
+        let Some(t) = self.trace.as_mut() else {
+            bail!("nothing to ray trace");
+        };
+        let (image, stats) = t.render(&camera, size)?;
+        Ok((image, Stats::Trace(stats)))
     }
 
-    fn report(&self, args: &RenderArgs, q: Quality, window: (u32, u32), s: &FrameStats) {
+    fn report(&self, args: &RenderArgs, q: Quality, window: (u32, u32), s: &Stats) {
         let settled = self.refine.settled();
         let state = match (q, settled) {
             (Quality::Coarse, _) => "coarse",
             (Quality::Full, true) => "settled",
-            (Quality::Full, false) if s.tiles_deferred > 0 => "streaming",
+            (Quality::Full, false) if s.deferred() > 0 => "streaming",
             (Quality::Full, false) => "full",
         };
-        let streaming = match s.tiles_deferred {
-            0 => String::new(),
-            n => format!(", {n} bricks to come"),
+        let what = match (&self.trace, self.mode) {
+            (Some(t), Mode::Trace) => format!(" | {}", t.name),
+            _ => String::new(),
         };
         self.window.set_title(&format!(
-            "flexblock: {:.1} ms, {} passes, {} uploads{streaming}, {} samples, {state} | {}",
-            s.frame_ms,
-            s.passes,
-            s.uploaded,
-            s.samples,
+            "flexblock: {}, {state} | {}{what}",
+            s.title(),
             self.settings.describe()
         ));
         if args.json {
             let line = serde_json::json!({
                 "event": if settled { "settled" } else { "frame" },
                 "frame": self.frames,
+                "mode": match self.mode { Mode::Cast => "cast", Mode::Trace => "trace" },
                 "quality": state,
                 "window": [window.0, window.1],
                 "camera": self.camera.camera().describe(),
-                "stats": s,
-                "validation_messages": self.setup.device.validation_messages().len(),
+                "stats": s.json(),
+                "validation_messages": self.device.validation_messages().len(),
             });
             crate::emit(&line.to_string());
         } else if settled {
             eprintln!(
-                "settled: frame {} at {}x{}, {:.1} ms, {} passes, {} uploaded",
-                self.frames, window.0, window.1, s.frame_ms, s.passes, s.uploaded
+                "settled: frame {} at {}x{}, {:.1} ms",
+                self.frames,
+                window.0,
+                window.1,
+                s.frame_ms()
             );
         }
     }
 
     /// Releases the GPU side (before the window) and prints the summary.
     fn close(mut self, json: bool) -> Result<()> {
-        let device = &self.setup.device;
+        let device = &self.device;
         device.wait_idle()?;
-        if let Some(r) = self.renderer.take() {
+        if let Some(r) = self.cast.as_mut().and_then(|c| c.renderer.take()) {
             r.destroy(device)?;
         }
-        for b in self.staging.iter_mut().filter_map(Option::take) {
-            device.destroy_buffer(b);
-        }
+        self.staging.destroy(device);
         if let Some(s) = self.swapchain.take() {
             s.destroy(device)?;
         }
@@ -669,88 +798,5 @@ impl Viewer {
             log::warn!("validation: {m}");
         }
         Ok(())
-    }
-}
-
-/// Fills a swapchain staging buffer from `rgb` (an image of `src` pixels),
-/// scaled by nearest pixel to the target's extent, in its texel order.
-fn fill_texels(bytes: &mut [u8], src: (u32, u32), rgb: &[u8], t: &present::Target) {
-    let (tw, th) = (t.extent.width as usize, t.extent.height as usize);
-    let (sw, sh) = (src.0 as usize, src.1 as usize);
-    for y in 0..th {
-        let sy = (y * sh / th).min(sh - 1);
-        for x in 0..tw {
-            let sx = (x * sw / tw).min(sw - 1);
-            let s = &rgb[(sy * sw + sx) * 3..][..3];
-            let d = &mut bytes[(y * tw + x) * 4..][..4];
-            match t.order {
-                TexelOrder::Rgba => d.copy_from_slice(&[s[0], s[1], s[2], 255]),
-                TexelOrder::Bgra => d.copy_from_slice(&[s[2], s[1], s[0], 255]),
-            }
-        }
-    }
-}
-
-fn write_shot(buf: &Buffer, w: u32, h: u32, order: TexelOrder, path: &PathBuf) -> Result<()> {
-    let Some(bytes) = buf.allocation.mapped_slice() else {
-        bail!("screenshot buffer is not mapped");
-    };
-    let mut rgb = Vec::with_capacity((w * h * 3) as usize);
-    for p in bytes[..(w * h * 4) as usize].chunks_exact(4) {
-        match order {
-            TexelOrder::Rgba => rgb.extend_from_slice(&p[..3]),
-            TexelOrder::Bgra => rgb.extend_from_slice(&[p[2], p[1], p[0]]),
-        }
-    }
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    image::save_buffer_with_format(
-        path,
-        &rgb,
-        w,
-        h,
-        image::ColorType::Rgb8,
-        image::ImageFormat::Png,
-    )
-    .with_context(|| format!("writing {}", path.display()))?;
-    eprintln!(
-        "wrote {} ({w}x{h}, the swapchain image before present)",
-        path.display()
-    );
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use flexblock_engine::ash::vk;
-
-    #[test]
-    fn texels_scale_by_nearest_pixel_in_the_swapchain_order() {
-        // A 2×1 image (red, blue) onto a 4×2 BGRA target.
-        let rgb = [255, 0, 0, 0, 0, 255];
-        let t = present::Target {
-            image: vk::Image::null(),
-            extent: vk::Extent2D {
-                width: 4,
-                height: 2,
-            },
-            order: TexelOrder::Bgra,
-            slot: 0,
-        };
-        let mut out = vec![0u8; 4 * 2 * 4];
-        fill_texels(&mut out, (2, 1), &rgb, &t);
-        let px = |i: usize| &out[i * 4..i * 4 + 4];
-        assert_eq!(px(0), [0, 0, 255, 255]);
-        assert_eq!(px(1), [0, 0, 255, 255]);
-        assert_eq!(px(2), [255, 0, 0, 255]);
-        assert_eq!(px(7), [255, 0, 0, 255]);
-        let t = present::Target {
-            order: TexelOrder::Rgba,
-            ..t
-        };
-        fill_texels(&mut out, (2, 1), &rgb, &t);
-        assert_eq!(&out[..4], [255, 0, 0, 255]);
     }
 }

@@ -43,7 +43,7 @@ pub struct RenderArgs {
     pub memory: u64,
 
     /// Brick side for a VOLUME bricked in memory (a store keeps its own).
-    #[arg(long, value_name = "N", default_value_t = 64)]
+    #[arg(long, value_name = "N", default_value_t = 32)]
     pub brick: u32,
 
     /// Render N frames in one process, the camera orbiting by --orbit-deg

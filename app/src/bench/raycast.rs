@@ -36,7 +36,7 @@ const DEFAULT: Config = Config {
     filter: Filter::Exact,
     gradient: Gradient::Auto,
     table: Some(4096),
-    brick: 64,
+    brick: 32,
     budget: None,
 };
 
@@ -85,7 +85,7 @@ fn configs() -> Vec<(&'static str, String, Config)> {
             },
         ));
     }
-    for brick in [16u32, 32] {
+    for brick in [16u32, 64] {
         v.push((
             "brick size",
             format!("{brick}³"),

@@ -229,6 +229,7 @@ pub fn prep(
             Some(p) => Some(MaskExport::create(p, dims, source.spacing())?),
             None => None,
         },
+        regions: Default::default(),
     };
     let total = dims[2];
     let slice_bytes = area * bpv;
@@ -319,6 +320,7 @@ pub fn prep(
         slabs,
         bricks,
         export,
+        ..
     } = sink;
     let (slabs, blocks) = slabs.finish_with_blocks();
     let mut writer = writer;
@@ -370,12 +372,19 @@ struct Sink {
     slabs: SlabBuilder,
     bricks: BrickBuilder,
     export: Option<MaskExport>,
+    /// The current slice's regions (reused).
+    regions: crate::grow::Labels,
 }
 
 impl Sink {
     fn add(&mut self, z: u32, values: &VoxelData, mask: &[bool]) -> Result<()> {
-        self.writer.add_slice(z, values, mask)?;
-        self.slabs.push(z, mask);
+        // One labelling of the slice's regions serves cropping and the
+        // slab projections.
+        let (nx, ny) = self.slabs.slice_dims();
+        crate::grow::label_slice(mask, nx, ny, &mut self.regions);
+        self.writer
+            .add_slice_labelled(z, values, mask, &self.regions)?;
+        self.slabs.push_labelled(z, mask, &self.regions);
         self.bricks.push(z, mask);
         if let Some(e) = &mut self.export {
             e.write(mask)?;

@@ -77,9 +77,22 @@ impl SlabBuilder {
         }
     }
 
+    /// Slice size `(nx, ny)`.
+    pub(crate) fn slice_dims(&self) -> (usize, usize) {
+        (self.nx, self.ny)
+    }
+
     /// Adds mask slice `z` (slices must come in order, each once).
     pub fn push(&mut self, z: u32, mask: &[bool]) {
-        if self.len >= self.slab_min && self.splits_or_merges(mask) {
+        let mut regions = SlabLabels::default();
+        label_slice(mask, self.nx, self.ny, &mut regions);
+        self.push_labelled(z, mask, &regions);
+    }
+
+    /// [`SlabBuilder::push`] with the slice's 8-connected regions
+    /// (`label_slice`) already computed.
+    pub(crate) fn push_labelled(&mut self, z: u32, mask: &[bool], regions: &SlabLabels) {
+        if self.len >= self.slab_min && self.splits_or_merges(&regions.labels) {
             self.cuts_by_event += 1;
             self.close(z);
         }
@@ -132,14 +145,15 @@ impl SlabBuilder {
         self.len = 0;
     }
 
-    fn splits_or_merges(&self, mask: &[bool]) -> bool {
+    /// Whether the slice of region labels `b` splits or merges the
+    /// footprint's regions.
+    fn splits_or_merges(&self, b: &[u32]) -> bool {
         let foot: Vec<bool> = self.counts.iter().map(|&c| c > 0).collect();
         let a = regions(&foot, self.nx, self.ny);
-        let b = regions(mask, self.nx, self.ny);
         // Distinct (footprint region, slice region) overlaps: consecutive
         // voxels mostly repeat a pair, so only changes are collected.
         let mut pairs: Vec<(u32, u32)> = Vec::new();
-        for (&f, &s) in a.iter().zip(&b) {
+        for (&f, &s) in a.iter().zip(b) {
             if f != 0 && s != 0 && pairs.last() != Some(&(f, s)) {
                 pairs.push((f, s));
             }

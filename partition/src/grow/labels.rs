@@ -7,11 +7,24 @@
 
 use super::Connectivity;
 
-/// Labels of a slab of `dims = [X, Y, T]` voxels.
+/// Labels of a slab of `dims = [X, Y, T]` voxels, per voxel and as runs.
 #[derive(Debug, Default)]
 pub(crate) struct SlabLabels {
     pub labels: Vec<u32>,
     pub count: u32,
+    /// The runs of qualifying voxels of each row, in scan order, with
+    /// their final labels (consumers that need boxes or counts per label
+    /// read these instead of every voxel).
+    pub runs: Vec<LabelRun>,
+}
+
+/// A run of voxels `start..start + len` (linear indices, within one row)
+/// of one label.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct LabelRun {
+    pub start: usize,
+    pub len: u32,
+    pub label: u32,
 }
 
 /// A run of qualifying voxels in one row: `x0..x1`, provisional label.
@@ -56,6 +69,7 @@ pub(crate) fn label_slab(
     let n = nx * ny * nz;
     out.labels.clear();
     out.labels.resize(n, 0);
+    out.runs.clear();
     let wide = u32::from(conn == Connectivity::TwentySix);
     let mut parent: Vec<u32> = vec![0];
     let mut prev = SliceRuns::default();
@@ -118,30 +132,28 @@ pub(crate) fn label_slab(
                     x1: x as u32,
                     label: best,
                 });
-                out.labels[base + x0..base + x].fill(best);
+                out.runs.push(LabelRun {
+                    start: base + x0,
+                    len: (x - x0) as u32,
+                    label: best,
+                });
             }
             cur.rows.push(cur.runs.len());
         }
         std::mem::swap(&mut prev, &mut cur);
     }
-    // Final labels in order of first appearance of each root.
+    // Final labels in order of first appearance of each root: runs are in
+    // scan order, so a root's first run holds its first voxel.
     let mut remap = vec![0u32; parent.len()];
     let mut next = 0u32;
-    let (mut last, mut last_final) = (0u32, 0u32);
-    for l in out.labels.iter_mut() {
-        if *l == 0 {
-            continue;
+    for run in &mut out.runs {
+        let r = find(&mut parent, run.label) as usize;
+        if remap[r] == 0 {
+            next += 1;
+            remap[r] = next;
         }
-        if *l != last {
-            last = *l;
-            let r = find(&mut parent, *l) as usize;
-            if remap[r] == 0 {
-                next += 1;
-                remap[r] = next;
-            }
-            last_final = remap[r];
-        }
-        *l = last_final;
+        run.label = remap[r];
+        out.labels[run.start..run.start + run.len as usize].fill(run.label);
     }
     out.count = next;
 }
@@ -269,6 +281,22 @@ mod tests {
                 let (want, count) = label_by_voxels(&bits, dims, conn);
                 assert_eq!(out.labels, want, "round {round} {dims:?} {conn:?}");
                 assert_eq!(out.count, count, "round {round}");
+                // The runs are the maximal runs of each row, in scan order,
+                // with the voxels' labels.
+                let mut from_runs = vec![0u32; n];
+                let mut last_end = 0;
+                for r in &out.runs {
+                    assert!(r.len > 0 && r.start >= last_end);
+                    let x = r.start % dims[0];
+                    assert!(x + r.len as usize <= dims[0], "a run stays in its row");
+                    let end = r.start + r.len as usize;
+                    let before = (x > 0).then(|| bits[r.start - 1]);
+                    let after = (!end.is_multiple_of(dims[0])).then(|| bits[end]);
+                    assert!(before != Some(true) && after != Some(true), "maximal run");
+                    from_runs[r.start..end].fill(r.label);
+                    last_end = end;
+                }
+                assert_eq!(from_runs, want, "runs cover the labels");
             }
         }
     }

@@ -76,7 +76,15 @@ impl Rect {
 
 /// The rectangles to store for a slice of `nx × ny` with `mask`.
 pub fn crop_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
-    let mut rects = region_rects(mask, nx, ny);
+    let mut regions = crate::grow::Labels::default();
+    crate::grow::label_slice(mask, nx, ny, &mut regions);
+    crop_rects_of(&regions, nx)
+}
+
+/// [`crop_rects`] from the slice's 8-connected regions (`label_slice`),
+/// when the caller has labelled it already.
+pub(crate) fn crop_rects_of(regions: &crate::grow::Labels, nx: usize) -> Vec<Rect> {
+    let mut rects = region_rects(regions, nx);
     if rects.len() > MAX_REGIONS {
         let all = rects.iter().skip(1).fold(rects[0], |a, r| a.union(r));
         return vec![all];
@@ -103,36 +111,24 @@ pub fn crop_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
     rects
 }
 
-/// Bounding rectangles of the 8-connected regions of `mask`, in order of
-/// each region's first voxel in scan order (one run-based labelling).
-fn region_rects(mask: &[bool], nx: usize, ny: usize) -> Vec<Rect> {
-    let mut out = crate::grow::Labels::default();
-    crate::grow::label_slice(mask, nx, ny, &mut out);
+/// Bounding rectangles of a slice's 8-connected regions, in order of each
+/// region's first voxel in scan order, from the labelling's runs.
+fn region_rects(regions: &crate::grow::Labels, nx: usize) -> Vec<Rect> {
     let empty = Rect {
         x0: u32::MAX,
         y0: u32::MAX,
         x1: 0,
         y1: 0,
     };
-    let mut rects = vec![empty; out.count as usize];
-    for (y, row) in out.labels.chunks_exact(nx.max(1)).enumerate().take(ny) {
-        let mut x = 0;
-        while x < row.len() {
-            let l = row[x];
-            if l == 0 {
-                x += 1;
-                continue;
-            }
-            let x0 = x;
-            while x < row.len() && row[x] == l {
-                x += 1;
-            }
-            let r = &mut rects[l as usize - 1];
-            r.x0 = r.x0.min(x0 as u32);
-            r.x1 = r.x1.max(x as u32);
-            r.y0 = r.y0.min(y as u32);
-            r.y1 = r.y1.max(y as u32 + 1);
-        }
+    let mut rects = vec![empty; regions.count as usize];
+    let nx = nx.max(1);
+    for run in &regions.runs {
+        let (y, x0) = ((run.start / nx) as u32, (run.start % nx) as u32);
+        let r = &mut rects[run.label as usize - 1];
+        r.x0 = r.x0.min(x0);
+        r.x1 = r.x1.max(x0 + run.len);
+        r.y0 = r.y0.min(y);
+        r.y1 = r.y1.max(y + 1);
     }
     rects
 }
@@ -169,7 +165,9 @@ mod tests {
     #[test]
     fn region_rects_equal_the_flood_fill() {
         for (mask, nx, ny) in crate::test_data::random_masks(0x0dd_ba11, 500, 24) {
-            assert_eq!(region_rects(&mask, nx, ny), rects_by_flood(&mask, nx, ny));
+            let mut regions = crate::grow::Labels::default();
+            crate::grow::label_slice(&mask, nx, ny, &mut regions);
+            assert_eq!(region_rects(&regions, nx), rects_by_flood(&mask, nx, ny));
         }
     }
 

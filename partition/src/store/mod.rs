@@ -20,6 +20,7 @@ mod reader;
 mod writer;
 
 pub use bricks::StoreBricks;
+pub(crate) use crop::crop_rects_of;
 pub use crop::{crop_rects, Rect, MAX_REGIONS};
 pub use manifest::{
     BrickRecord, Manifest, Piece, RangesEntry, SlabEntry, StoreStats, FORMAT, MIN_VERSION, VERSION,

@@ -1,7 +1,7 @@
 //! Writing a store: pieces as slices arrive, slabs and bricks at the end,
 //! the manifest last.
 
-use super::{crop_rects, Manifest, Piece, SlabEntry, StoreStats, FORMAT, VERSION};
+use super::{crop_rects_of, Manifest, Piece, SlabEntry, StoreStats, FORMAT, VERSION};
 use crate::{BaseBrick, Error, Result, SlabProjection, VoxelData, VoxelType};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -103,9 +103,25 @@ impl StoreWriter {
     /// outside the mask are stored as 0, and the mask bits are kept.
     pub fn add_slice(&mut self, z: u32, values: &VoxelData, mask: &[bool]) -> Result<()> {
         let [nx, ny, _] = self.manifest.dims;
+        let mut regions = crate::grow::Labels::default();
+        crate::grow::label_slice(mask, nx as usize, ny as usize, &mut regions);
+        self.add_slice_labelled(z, values, mask, &regions)
+    }
+
+    /// [`StoreWriter::add_slice`] with the mask's 8-connected regions
+    /// (`label_slice`) already computed (prep labels each slice once for
+    /// cropping and slab projections).
+    pub(crate) fn add_slice_labelled(
+        &mut self,
+        z: u32,
+        values: &VoxelData,
+        mask: &[bool],
+        regions: &crate::grow::Labels,
+    ) -> Result<()> {
+        let [nx, _, _] = self.manifest.dims;
         let bpv = self.manifest.voxel.bytes();
         let bytes = values.to_le_bytes();
-        for rect in crop_rects(mask, nx as usize, ny as usize) {
+        for rect in crop_rects_of(regions, nx as usize) {
             if self
                 .fail_after
                 .is_some_and(|n| self.manifest.pieces.len() >= n)

@@ -82,6 +82,17 @@ pub(crate) fn label_slab(
             let base = (z * ny + y) * nx;
             let row = &bits[base..base + nx];
             let row_start = cur.runs.len();
+            // Neighbour rows: the row before in this slice (its runs are
+            // complete), and the same row or the three nearest of the slice
+            // before. Each keeps a cursor: runs of this row come in rising
+            // x, so the first neighbour run a run can touch only moves right.
+            let above = if y > 0 { cur.rows[y - 1] } else { row_start };
+            let (y0, y1) = match (z > 0, wide == 1) {
+                (false, _) => (1, 0),
+                (true, true) => (y.saturating_sub(1), (y + 1).min(ny - 1)),
+                (true, false) => (y, y),
+            };
+            let mut cursors = [0usize; 4];
             let mut x = 0;
             while x < nx {
                 if !row[x] {
@@ -94,9 +105,11 @@ pub(crate) fn label_slab(
                 }
                 let (lo, hi) = ((x0 as u32).saturating_sub(wide), x as u32 + wide);
                 let mut best = 0u32;
-                let mut join = |runs: &[Run], parent: &mut Vec<u32>| {
-                    let first = runs.partition_point(|r| r.x1 <= lo);
-                    for r in runs[first..].iter().take_while(|r| r.x0 < hi) {
+                let mut join = |runs: &[Run], at: &mut usize, parent: &mut Vec<u32>| {
+                    while *at < runs.len() && runs[*at].x1 <= lo {
+                        *at += 1;
+                    }
+                    for r in runs[*at..].iter().take_while(|r| r.x0 < hi) {
                         let root = find(parent, r.label);
                         if best == 0 {
                             best = root;
@@ -107,21 +120,10 @@ pub(crate) fn label_slab(
                         }
                     }
                 };
-                // The row before in this slice (its runs are complete).
-                if y > 0 {
-                    let before = &cur.runs[cur.rows[y - 1]..row_start];
-                    join(before, &mut parent);
-                }
-                // The slice before: the same row, or the three nearest.
-                if z > 0 {
-                    let (y0, y1) = if wide == 1 {
-                        (y.saturating_sub(1), (y + 1).min(ny - 1))
-                    } else {
-                        (y, y)
-                    };
-                    for yy in y0..=y1 {
-                        join(prev.row(yy), &mut parent);
-                    }
+                let [c0, rest @ ..] = &mut cursors;
+                join(&cur.runs[above..row_start], c0, &mut parent);
+                for (yy, at) in (y0..=y1).zip(rest.iter_mut()) {
+                    join(prev.row(yy), at, &mut parent);
                 }
                 if best == 0 {
                     best = parent.len() as u32;

@@ -149,9 +149,11 @@ pub struct PrepReport {
 
 /// Memory `prep` needs beyond region growing's slabs, for slices of
 /// `area` voxels of `bpv` bytes: slice buffers, projection counts and
-/// labels, and I/O buffers.
+/// labels, the slices in flight to the sink thread, and I/O buffers.
 pub fn fixed_memory(area: u64, bpv: u64) -> u64 {
-    area * (4 * bpv + 4 + 8 + 2) + (8 << 20)
+    // Slices, counts and labels; the slice's labelled runs (16 bytes per
+    // two voxels at most); the slices in flight to the sink thread.
+    area * (4 * bpv + 4 + 8 + 2) + area * 8 + PIPELINE as u64 * area * (1 + bpv) + (8 << 20)
 }
 
 /// Runs `prep` on `source`; returns the report and the store's manifest.
@@ -221,7 +223,7 @@ pub fn prep(
     if let Some(n) = params.fail_after_pieces {
         writer.inject_failure_after(n);
     }
-    let mut sink = Sink {
+    let sink = Sink {
         writer,
         slabs: SlabBuilder::new(dims[0], dims[1], params.slab_min, params.slab_max),
         bricks: BrickBuilder::new(dims[0], dims[1], params.brick_size),
@@ -233,88 +235,105 @@ pub fn prep(
     };
     let total = dims[2];
     let slice_bytes = area * bpv;
-    let grow_report = match segmentation {
-        Segmentation::Mask {
-            source: mut mask_src,
-            labels,
-        } => {
-            if mask_src.dims() != dims {
-                return Err(Error::Invalid(format!(
-                    "{}: mask is {:?}, the volume {:?}",
-                    mask_src.describe(),
-                    mask_src.dims(),
-                    dims
-                )));
-            }
-            for z in 0..dims[2] {
-                check_cancel(cancel)?;
-                let values = source.read_slice(z)?;
-                let m = mask_src.read_slice(z)?;
-                let mask: Vec<bool> = (0..area as usize)
-                    .map(|i| labels.contains(qualify_value(&m, i)))
-                    .collect();
-                sink.add(z, &values, &mask)?;
-                progress(Progress {
-                    phase: "prep",
-                    done: z + 1,
-                    total,
-                    bytes: u64::from(z + 1) * slice_bytes,
-                });
-            }
-            None
-        }
-        Segmentation::Grow(g) => {
-            let temp = TempDir::new(&params.temp_dir, "prep")?;
-            temp.check_free_space(u64::from(dims[2]) * slice_bytes)?;
-            // Both hooks report progress and share the stash (pass 1 writes
-            // it, pass 2 reads it back); they never run at the same time.
-            let stash = std::cell::RefCell::new(Stash::create(temp.path(), voxel)?);
-            let progress = std::cell::RefCell::new(progress);
-            let mut reader: Option<StashReader> = None;
-            let report = grow_with(
-                source,
-                &g,
-                cancel,
-                GrowHooks {
-                    read: &mut |z, values, bits| {
-                        stash.borrow_mut().write(values, bits, dims[0])?;
-                        let p = Progress {
-                            phase: "read + label",
+    // The sink runs on its own thread, fed in slice order (see `Feed`).
+    let (grow_report, sink) = std::thread::scope(|scope| -> Result<_> {
+        match segmentation {
+            Segmentation::Mask {
+                source: mut mask_src,
+                labels,
+            } => {
+                if mask_src.dims() != dims {
+                    return Err(Error::Invalid(format!(
+                        "{}: mask is {:?}, the volume {:?}",
+                        mask_src.describe(),
+                        mask_src.dims(),
+                        dims
+                    )));
+                }
+                let feed = Feed::spawn(scope, sink, None);
+                let mut run = || -> Result<()> {
+                    for z in 0..dims[2] {
+                        check_cancel(cancel)?;
+                        let values = source.read_slice(z)?;
+                        let m = mask_src.read_slice(z)?;
+                        let mask: Vec<bool> = (0..area as usize)
+                            .map(|i| labels.contains(qualify_value(&m, i)))
+                            .collect();
+                        feed.send(z, Some(values), mask)?;
+                        progress(Progress {
+                            phase: "prep",
                             done: z + 1,
                             total,
                             bytes: u64::from(z + 1) * slice_bytes,
-                        };
-                        (progress.borrow_mut())(p);
-                        Ok(())
-                    },
-                    emit: &mut |z, mask| {
-                        if reader.is_none() {
-                            reader = Some(
-                                stash
+                        });
+                    }
+                    Ok(())
+                };
+                let ran = run();
+                let ((), sink) = feed.finish(ran)?;
+                Ok((None, sink))
+            }
+            Segmentation::Grow(g) => {
+                let temp = TempDir::new(&params.temp_dir, "prep")?;
+                temp.check_free_space(u64::from(dims[2]) * slice_bytes)?;
+                // Both hooks report progress and share the stash (pass 1
+                // writes it, pass 2's sink thread reads it back); they
+                // never run at the same time.
+                let stash = std::cell::RefCell::new(Stash::create(temp.path(), voxel)?);
+                let progress = std::cell::RefCell::new(progress);
+                let mut waiting = Some(sink);
+                let mut feed: Option<Feed<'_>> = None;
+                let report = grow_with(
+                    source,
+                    &g,
+                    cancel,
+                    GrowHooks {
+                        read: &mut |z, values, bits| {
+                            stash.borrow_mut().write(values, bits, dims[0])?;
+                            let p = Progress {
+                                phase: "read + label",
+                                done: z + 1,
+                                total,
+                                bytes: u64::from(z + 1) * slice_bytes,
+                            };
+                            (progress.borrow_mut())(p);
+                            Ok(())
+                        },
+                        emit: &mut |z, mask| {
+                            if feed.is_none() {
+                                let reader = stash
                                     .borrow_mut()
-                                    .finish_and_read(dims[0], dims[1], voxel)?,
-                            );
-                        }
-                        let Some(r) = reader.as_mut() else {
-                            return Ok(());
-                        };
-                        sink.add(z, &r.next()?, mask)?;
-                        let p = Progress {
-                            phase: "mask + store",
-                            done: z + 1,
-                            total,
-                            bytes: u64::from(total) * slice_bytes,
-                        };
-                        (progress.borrow_mut())(p);
-                        Ok(())
+                                    .finish_and_read(dims[0], dims[1], voxel)?;
+                                if let Some(sink) = waiting.take() {
+                                    feed = Some(Feed::spawn(scope, sink, Some(reader)));
+                                }
+                            }
+                            if let Some(f) = &feed {
+                                f.send(z, None, mask.to_vec())?;
+                            }
+                            let p = Progress {
+                                phase: "mask + store",
+                                done: z + 1,
+                                total,
+                                bytes: u64::from(total) * slice_bytes,
+                            };
+                            (progress.borrow_mut())(p);
+                            Ok(())
+                        },
                     },
-                },
-            )?;
-            drop(reader);
-            temp.remove()?;
-            Some(report)
+                );
+                let (report, sink) = match (feed, waiting) {
+                    (Some(f), _) => f.finish(report)?,
+                    (None, Some(sink)) => (report?, sink),
+                    (None, None) => {
+                        return Err(Error::Invalid("prep lost its store writer".into()))
+                    }
+                };
+                temp.remove()?;
+                Ok((Some(report), sink))
+            }
         }
-    };
+    })?;
     let Sink {
         writer,
         slabs,
@@ -390,6 +409,80 @@ impl Sink {
             e.write(mask)?;
         }
         Ok(())
+    }
+}
+
+/// Mask slices in flight to the sink at most (each holds its mask and
+/// values; counted in [`fixed_memory`]).
+pub const PIPELINE: usize = 4;
+
+/// A job for the sink thread: slice `z`'s mask, and its values (or `None`:
+/// read them from the stash).
+struct Job {
+    z: u32,
+    values: Option<VoxelData>,
+    mask: Vec<bool>,
+}
+
+/// The sink on its own thread, fed mask slices in z order through a
+/// bounded channel: storing a slice (cropping, slab projections, bricks,
+/// blocks, writing) overlaps reading, masking and region growing of the
+/// next ones on a second core.
+struct Feed<'scope> {
+    tx: std::sync::mpsc::SyncSender<Job>,
+    worker: std::thread::ScopedJoinHandle<'scope, Result<Sink>>,
+    /// A send found the sink gone (it failed; `finish` returns its error).
+    stopped: std::cell::Cell<bool>,
+}
+
+impl<'scope> Feed<'scope> {
+    fn spawn<'env>(
+        scope: &'scope std::thread::Scope<'scope, 'env>,
+        mut sink: Sink,
+        mut stash: Option<StashReader>,
+    ) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(PIPELINE);
+        let worker = scope.spawn(move || -> Result<Sink> {
+            for job in rx {
+                let values = match (job.values, stash.as_mut()) {
+                    (Some(v), _) => v,
+                    (None, Some(r)) => r.next()?,
+                    (None, None) => {
+                        return Err(Error::Invalid("a slice came without values".into()))
+                    }
+                };
+                sink.add(job.z, &values, &job.mask)?;
+            }
+            Ok(sink)
+        });
+        Self {
+            tx,
+            worker,
+            stopped: std::cell::Cell::new(false),
+        }
+    }
+
+    fn send(&self, z: u32, values: Option<VoxelData>, mask: Vec<bool>) -> Result<()> {
+        self.tx.send(Job { z, values, mask }).map_err(|_| {
+            self.stopped.set(true);
+            Error::Invalid("the store writer stopped".into())
+        })
+    }
+
+    /// Waits for the sink to store every slice sent. Returns `ran` (what
+    /// fed it) with the sink, or the first error: the sink's when it
+    /// stopped the feeding, else `ran`'s.
+    fn finish<T>(self, ran: Result<T>) -> Result<(T, Sink)> {
+        drop(self.tx);
+        let stored = self
+            .worker
+            .join()
+            .unwrap_or_else(|_| Err(Error::Invalid("the store writer panicked".into())));
+        match (ran, stored) {
+            (Err(_), Err(e)) if self.stopped.get() => Err(e),
+            (Err(e), _) => Err(e),
+            (Ok(t), stored) => Ok((t, stored?)),
+        }
     }
 }
 

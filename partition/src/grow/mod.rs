@@ -94,12 +94,14 @@ pub struct GrowReport {
 }
 
 /// Bytes of memory one slab of `slab` slices of `x × y` needs while
-/// labelled: bits, labels and the worst-case label table per voxel, and the
-/// runs of the two slices the labelling holds (at most one 12-byte run per
-/// two voxels of a row).
+/// labelled: bits, labels and the worst-case label table per voxel, the
+/// labelled runs of the whole slab (at most one 16-byte run per two voxels
+/// of a row) and the working runs of the two slices the labelling holds
+/// (12 bytes each).
 pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
     let area = u64::from(x) * u64::from(y);
-    area * u64::from(slab) * 9 + 2 * u64::from(x.div_ceil(2)) * u64::from(y) * 12
+    let runs = u64::from(x.div_ceil(2)) * u64::from(y);
+    area * u64::from(slab) * 9 + runs * u64::from(slab) * 16 + 2 * runs * 12
 }
 
 /// Pass 1's hook: slice `z` as read, and its qualify bits.

@@ -51,6 +51,8 @@ pub struct SlabBuilder {
     slab_min: u32,
     slab_max: u32,
     counts: Vec<u32>,
+    /// `counts > 0`: the open slab's footprint.
+    foot: Vec<bool>,
     z0: u32,
     len: u32,
     done: Vec<SlabProjection>,
@@ -69,6 +71,7 @@ impl SlabBuilder {
             slab_min,
             slab_max: slab_max.max(slab_min),
             counts: vec![0; nx as usize * ny as usize],
+            foot: vec![false; nx as usize * ny as usize],
             z0: 0,
             len: 0,
             done: Vec::new(),
@@ -92,15 +95,18 @@ impl SlabBuilder {
     /// [`SlabBuilder::push`] with the slice's 8-connected regions
     /// (`label_slice`) already computed.
     pub(crate) fn push_labelled(&mut self, z: u32, mask: &[bool], regions: &SlabLabels) {
-        if self.len >= self.slab_min && self.splits_or_merges(&regions.labels) {
+        if self.len >= self.slab_min && self.splits_or_merges(regions) {
             self.cuts_by_event += 1;
             self.close(z);
         }
         if self.len == 0 {
             self.z0 = z;
         }
-        for (c, &m) in self.counts.iter_mut().zip(mask) {
-            *c += u32::from(m);
+        // The mask is exactly its runs.
+        for r in &regions.runs {
+            let span = r.start..r.start + r.len as usize;
+            self.counts[span.clone()].iter_mut().for_each(|c| *c += 1);
+            self.foot[span].fill(true);
         }
         self.blocks.push(z, mask);
         self.len += 1;
@@ -142,27 +148,31 @@ impl SlabBuilder {
         });
         self.blocks.close_slab();
         self.counts.iter_mut().for_each(|c| *c = 0);
+        self.foot.fill(false);
         self.len = 0;
     }
 
-    /// Whether the slice of region labels `b` splits or merges the
-    /// footprint's regions.
-    fn splits_or_merges(&self, b: &[u32]) -> bool {
-        let foot: Vec<bool> = self.counts.iter().map(|&c| c > 0).collect();
-        let a = regions(&foot, self.nx, self.ny);
-        // Distinct (footprint region, slice region) overlaps: consecutive
-        // voxels mostly repeat a pair, so only changes are collected.
+    /// Whether the slice (its regions) splits or merges the footprint's
+    /// regions: some footprint region meets two slice regions, or some
+    /// slice region two footprint regions.
+    fn splits_or_merges(&self, slice: &SlabLabels) -> bool {
+        let mut foot = SlabLabels::default();
+        label_slice(&self.foot, self.nx, self.ny, &mut foot);
+        // Distinct (footprint region, slice region) overlaps, over the
+        // slice's runs: consecutive voxels mostly repeat a pair, so only
+        // changes are collected.
         let mut pairs: Vec<(u32, u32)> = Vec::new();
-        for (&f, &s) in a.iter().zip(b) {
-            if f != 0 && s != 0 && pairs.last() != Some(&(f, s)) {
-                pairs.push((f, s));
+        for r in &slice.runs {
+            for &f in &foot.labels[r.start..r.start + r.len as usize] {
+                if f != 0 && pairs.last() != Some(&(f, r.label)) {
+                    pairs.push((f, r.label));
+                }
             }
         }
         pairs.sort_unstable();
         pairs.dedup();
-        let most = |n: usize| vec![0u32; n + 1];
-        let mut per_foot = most(a.iter().copied().max().unwrap_or(0) as usize);
-        let mut per_slice = most(b.iter().copied().max().unwrap_or(0) as usize);
+        let mut per_foot = vec![0u32; foot.count as usize + 1];
+        let mut per_slice = vec![0u32; slice.count as usize + 1];
         for &(f, s) in &pairs {
             per_foot[f as usize] += 1;
             per_slice[s as usize] += 1;
@@ -171,17 +181,17 @@ impl SlabBuilder {
     }
 }
 
-/// 8-connected region labels (0 = background), numbered in order of first
-/// appearance in scan order (run-based, see [`crate::grow`]'s labelling).
-pub(crate) fn regions(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
-    let mut out = SlabLabels::default();
-    label_slice(mask, nx, ny, &mut out);
-    out.labels
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 8-connected region labels (0 = background), numbered in order of first
+    /// appearance in scan order (run-based, see [`crate::grow`]'s labelling).
+    fn regions(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
+        let mut out = SlabLabels::default();
+        label_slice(mask, nx, ny, &mut out);
+        out.labels
+    }
 
     #[test]
     fn run_regions_equal_the_flood_fill() {

@@ -9,7 +9,7 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 /// A volume readable slice by slice (z is the slice axis, x fastest).
-pub trait SliceSource: std::fmt::Debug {
+pub trait SliceSource: std::fmt::Debug + Send {
     /// Voxel counts `[X, Y, Z]`.
     fn dims(&self) -> [u32; 3];
     /// Type of the voxels [`SliceSource::read_slice`] yields.

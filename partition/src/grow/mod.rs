@@ -104,6 +104,9 @@ pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
     area * u64::from(slab) * 9 + runs * u64::from(slab) * 16 + 2 * runs * 12
 }
 
+/// Slices read and qualified ahead of labelling in pass 1.
+pub const AHEAD: usize = 4;
+
 /// Pass 1's hook: slice `z` as read, and its qualify bits.
 pub type ReadHook<'a> = &'a mut dyn FnMut(u32, &VoxelData, &[bool]) -> Result<()>;
 
@@ -151,19 +154,88 @@ pub fn grow_with(
     let needed = (u64::from(dims[0]) * u64::from(dims[1])).div_ceil(8) * u64::from(dims[2]);
     temp.check_free_space(needed)?;
     let mut g = Grower::new(dims, params, temp)?;
-    for z in 0..dims[2] {
-        if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
-            return Err(Error::Invalid(
-                "interrupted: temporary files removed".into(),
-            ));
-        }
-        let slice = source.read_slice(z)?;
-        let bits = g.qualify(&slice, z)?;
-        (hooks.read)(z, &slice, &bits)?;
-        g.push_slice(z, bits)?;
-    }
+    // Reading and qualifying run on their own thread, up to `AHEAD`
+    // slices ahead of labelling (each slice, values and bits, is counted
+    // in `prep::fixed_memory`'s slices in flight).
+    let stop = AtomicBool::new(false);
+    let stop_ref = &stop;
+    std::thread::scope(|scope| -> Result<()> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(u32, VoxelData, Vec<bool>)>>(AHEAD);
+        scope.spawn(move || {
+            for z in 0..dims[2] {
+                if stop_ref.load(Ordering::Relaxed) {
+                    return;
+                }
+                let read = source.read_slice(z).and_then(|slice| {
+                    qualify(params, dims, &slice, z).map(|bits| (z, slice, bits))
+                });
+                let failed = read.is_err();
+                if tx.send(read).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        let mut run = || -> Result<()> {
+            for read in rx.iter() {
+                if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                    return Err(Error::Invalid(
+                        "interrupted: temporary files removed".into(),
+                    ));
+                }
+                let (z, slice, bits) = read?;
+                (hooks.read)(z, &slice, &bits)?;
+                g.push_slice(z, bits)?;
+            }
+            Ok(())
+        };
+        let result = run();
+        // On an error, the reader stops at its next slice (and its send
+        // fails once the receiver is gone).
+        stop_ref.store(true, Ordering::Relaxed);
+        drop(rx);
+        result
+    })?;
     g.finish_pass1()?;
     g.pass2(cancel, hooks.emit)
+}
+
+/// Slice `z`'s qualify bits (`true`: in the threshold range); a seed
+/// outside the range is an error naming it.
+fn qualify(params: &GrowParams, dims: [u32; 3], slice: &VoxelData, z: u32) -> Result<Vec<bool>> {
+    let (lo, hi) = (params.lo, params.hi);
+    let bits: Vec<bool> = match slice {
+        // 8-bit scalars: one table lookup per voxel (the same test,
+        // decided once per value).
+        VoxelData::U8(v) => {
+            let table: [bool; 256] = std::array::from_fn(|x| {
+                let x = x as f64;
+                lo <= x && x <= hi
+            });
+            v.iter().map(|&x| table[x as usize]).collect()
+        }
+        _ => (0..dims[0] as usize * dims[1] as usize)
+            .map(|i| {
+                let v = channel_value(slice, i, params.channel);
+                lo <= v && v <= hi
+            })
+            .collect(),
+    };
+    for s in params.seeds.iter().filter(|s| s[2] == z) {
+        let i = s[1] as usize * dims[0] as usize + s[0] as usize;
+        if !bits[i] {
+            return Err(Error::Parse {
+                field: "seed",
+                value: format!("{},{},{}", s[0], s[1], s[2]),
+                reason: format!(
+                    "its value {} is outside the threshold range [{}, {}]",
+                    channel_value(slice, i, params.channel),
+                    lo,
+                    hi
+                ),
+            });
+        }
+    }
+    Ok(bits)
 }
 
 fn check_params(p: &GrowParams, dims: [u32; 3]) -> Result<()> {
@@ -312,43 +384,6 @@ impl<'p> Grower<'p> {
 
     fn area(&self) -> usize {
         self.dims[0] as usize * self.dims[1] as usize
-    }
-
-    fn qualify(&self, slice: &VoxelData, z: u32) -> Result<Vec<bool>> {
-        let (lo, hi) = (self.params.lo, self.params.hi);
-        let bits: Vec<bool> = match slice {
-            // 8-bit scalars: one table lookup per voxel (the same test,
-            // decided once per value).
-            VoxelData::U8(v) => {
-                let table: [bool; 256] = std::array::from_fn(|x| {
-                    let x = x as f64;
-                    lo <= x && x <= hi
-                });
-                v.iter().map(|&x| table[x as usize]).collect()
-            }
-            _ => (0..self.area())
-                .map(|i| {
-                    let v = channel_value(slice, i, self.params.channel);
-                    lo <= v && v <= hi
-                })
-                .collect(),
-        };
-        for s in self.params.seeds.iter().filter(|s| s[2] == z) {
-            let i = s[1] as usize * self.dims[0] as usize + s[0] as usize;
-            if !bits[i] {
-                return Err(Error::Parse {
-                    field: "seed",
-                    value: format!("{},{},{}", s[0], s[1], s[2]),
-                    reason: format!(
-                        "its value {} is outside the threshold range [{}, {}]",
-                        channel_value(slice, i, self.params.channel),
-                        lo,
-                        hi
-                    ),
-                });
-            }
-        }
-        Ok(bits)
     }
 
     fn push_slice(&mut self, z: u32, bits: Vec<bool>) -> Result<()> {

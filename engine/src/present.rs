@@ -408,13 +408,7 @@ impl Swapchain {
 /// Records a copy of `bytes` of 8-bit texels (tightly packed rows of
 /// `target.extent.width`) into the target image.
 pub fn copy_texels(device: &Device, cmd: vk::CommandBuffer, from: &Buffer, target: &Target) {
-    let region = vk::BufferImageCopy::default()
-        .image_subresource(color_layers())
-        .image_extent(vk::Extent3D {
-            width: target.extent.width,
-            height: target.extent.height,
-            depth: 1,
-        });
+    let region = whole_image(target);
     // SAFETY: `from` holds width·height·4 bytes; the image is in
     // TRANSFER_DST_OPTIMAL (see `Swapchain::frame`).
     unsafe {
@@ -431,13 +425,7 @@ pub fn copy_texels(device: &Device, cmd: vk::CommandBuffer, from: &Buffer, targe
 /// Records a copy of the target image (in `TRANSFER_SRC_OPTIMAL`) into
 /// `to`, tightly packed 8-bit texels in the target's order.
 pub fn read_texels(device: &Device, cmd: vk::CommandBuffer, target: &Target, to: &Buffer) {
-    let region = vk::BufferImageCopy::default()
-        .image_subresource(color_layers())
-        .image_extent(vk::Extent3D {
-            width: target.extent.width,
-            height: target.extent.height,
-            depth: 1,
-        });
+    let region = whole_image(target);
     // SAFETY: `to` holds width·height·4 bytes.
     unsafe {
         device.raw.cmd_copy_image_to_buffer(
@@ -448,6 +436,17 @@ pub fn read_texels(device: &Device, cmd: vk::CommandBuffer, target: &Target, to:
             &[region],
         )
     };
+}
+
+/// A copy of the whole target image to or from tightly packed texels.
+fn whole_image(target: &Target) -> vk::BufferImageCopy {
+    vk::BufferImageCopy::default()
+        .image_subresource(color_layers())
+        .image_extent(vk::Extent3D {
+            width: target.extent.width,
+            height: target.extent.height,
+            depth: 1,
+        })
 }
 
 type State = (vk::ImageLayout, vk::PipelineStageFlags, vk::AccessFlags);

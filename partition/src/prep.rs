@@ -88,13 +88,13 @@ pub struct PrepParams {
 }
 
 impl PrepParams {
-    /// Parameters with the CLI's defaults: 64³ bricks, slabs of 8 to 64
+    /// Parameters with the CLI's defaults: 32³ bricks, slabs of 8 to 64
     /// slices, no memory budget, no mask export.
     pub fn new(out: PathBuf, segmentation: Segmentation, temp_dir: PathBuf) -> Self {
         Self {
             out,
             segmentation,
-            brick_size: 64,
+            brick_size: 32,
             slab_min: 8,
             slab_max: 64,
             memory: None,

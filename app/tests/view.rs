@@ -63,10 +63,11 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     // several frames before it settles.
     let common = ["--shading", "--demo-size", "64", "--brick", "16"];
     let script = format!(
-        "shot:{a},resize:200x150,shot:{b},drag:40:12,shot:{c},quit",
+        "shot:{a},resize:200x150,shot:{b},drag:40:12,shot:{c},key:s,key:[,shot:{e},quit",
         a = d.join("a.png").display(),
         b = d.join("b.png").display(),
-        c = d.join("c.png").display()
+        c = d.join("c.png").display(),
+        e = d.join("e.png").display()
     );
     let extra = [
         "--size",
@@ -111,6 +112,29 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     );
     assert!(max_lsb(&c, &want) <= 1, "dragged view differs from render");
     assert!(max_lsb(&b, &c) > 1, "the drag changed the view");
+
+    // Keys turn render's knobs: `s` shading off, `[` half the step.
+    let e = rgb(&d.join("e.png"));
+    let unshaded = [
+        "--demo-size",
+        "64",
+        "--brick",
+        "16",
+        "--size",
+        "200x150",
+        "--azimuth",
+        "20",
+        "--elevation",
+        "23",
+        "--step",
+        "0.25",
+    ];
+    let want = render(d, "re", &unshaded);
+    assert!(
+        max_lsb(&e, &want) <= 1,
+        "keys s and [ differ from render's flags"
+    );
+    assert!(max_lsb(&c, &e) > 1, "the keys changed the view");
 }
 
 /// Runs the viewer under Xvfb with `args`; returns its JSON lines after

@@ -7,7 +7,7 @@
 //!
 //! What is drawn is copied, not rendered, into the image: lavapipe cannot
 //! store to `B8G8R8A8_SRGB`, so the caller fills a buffer with
-//! sRGB-encoded 8-bit texels in [`Swapchain::texel_order`] and the copy
+//! sRGB-encoded 8-bit texels in the target's [`TexelOrder`] and the copy
 //! leaves the bytes as they are (for a `_SRGB` format the presentation
 //! engine reads them as sRGB-encoded, which they are; for `_UNORM` it shows
 //! them as is). A zero-sized (minimised) window has no swapchain: frames

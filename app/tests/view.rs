@@ -63,13 +63,17 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     // several frames before it settles.
     let common = ["--shading", "--demo-size", "64", "--brick", "16"];
     let script = format!(
-        "shot:{a},resize:200x150,shot:{b},drag:40:12,shot:{c},key:s,key:[,shot:{e},quit",
+        "shot:{a},resize:200x150,shot:{b},drag:40:12,shot:{c},key:s,key:[,shot:{e},key:p,quit",
         a = d.join("a.png").display(),
         b = d.join("b.png").display(),
         c = d.join("c.png").display(),
         e = d.join("e.png").display()
     );
+    let exr = d.join("v.exr");
+    let exr_arg = exr.display().to_string();
     let extra = [
+        "--output",
+        &exr_arg,
         "--size",
         "160x128",
         "--stream-per-frame",
@@ -135,6 +139,13 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
         "keys s and [ differ from render's flags"
     );
     assert!(max_lsb(&c, &e) > 1, "the keys changed the view");
+    // `p` saves the settled frame as EXR + PNG beside --output.
+    let saved = rgb(&d.join("v-view-1.png"));
+    assert!(d.join("v-view-1.exr").is_file());
+    assert!(
+        max_lsb(&saved, &e) <= 1,
+        "the EXR screenshot is the window's image"
+    );
 }
 
 /// Runs the viewer under Xvfb with `args`; returns its JSON lines after
@@ -142,8 +153,9 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
 fn view(dir: &Path, args: &[&str]) -> Vec<serde_json::Value> {
     let runtime = dir.join("xdg");
     std::fs::create_dir_all(&runtime).expect("runtime dir");
-    let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 640x480x24"])
+    // A viewer that stops reacting fails the test instead of hanging it.
+    let out = Command::new("timeout")
+        .args(["180", "xvfb-run", "-a", "-s", "-screen 0 640x480x24"])
         .arg(env!("CARGO_BIN_EXE_flexblock"))
         .arg("view")
         .args(args)

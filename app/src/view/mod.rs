@@ -176,6 +176,13 @@ impl ApplicationHandler for App<'_> {
                         self.close();
                         el.exit();
                     }
+                    // A step that changes nothing (a screenshot to EXR, a
+                    // refused key) wakes nothing: look at the next one soon.
+                    Ok(false) if !self.script.is_empty() => {
+                        el.set_control_flow(ControlFlow::WaitUntil(
+                            Instant::now() + std::time::Duration::from_millis(10),
+                        ));
+                    }
                     Ok(false) => {}
                     Err(e) => self.fail(el, e),
                 }

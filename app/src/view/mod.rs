@@ -11,15 +11,16 @@
 mod camera;
 mod controls;
 mod display;
+mod events;
 mod refine;
 mod script;
 mod trace;
 
 use crate::render::{self, RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
-use camera::{Gesture, OrbitCamera};
+use camera::OrbitCamera;
 use clap::Args;
-use controls::{Action, Effect, TfChoice, ViewSettings};
+use controls::{TfChoice, ViewSettings};
 use flexblock_engine::present::{Presented, Swapchain};
 use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats};
 use flexblock_partition::BrickSource;
@@ -33,9 +34,8 @@ use std::time::Instant;
 use trace::{Look, TraceStats, TraceView};
 use winit::application::ApplicationHandler;
 use winit::dpi::PhysicalSize;
-use winit::event::{ElementState, MouseButton, MouseScrollDelta, WindowEvent};
+use winit::event::WindowEvent;
 use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
-use winit::keyboard::{Key, NamedKey};
 use winit::raw_window_handle::{HasDisplayHandle, HasWindowHandle};
 use winit::window::{Window, WindowId};
 
@@ -425,167 +425,6 @@ impl Viewer {
     fn changed(&mut self) {
         self.refine.changed(Instant::now());
         self.window.request_redraw();
-    }
-
-    /// Handles an input event; true when the user asked to quit.
-    fn input(&mut self, args: &RenderArgs, event: WindowEvent) -> Result<bool> {
-        match event {
-            WindowEvent::Resized(_) => {
-                if let Some(s) = self.swapchain.as_mut() {
-                    s.invalidate();
-                }
-                self.changed();
-            }
-            WindowEvent::ModifiersChanged(m) => self.mouse.shift = m.state().shift_key(),
-            WindowEvent::MouseInput { state, button, .. } => {
-                let down = state == ElementState::Pressed;
-                match button {
-                    MouseButton::Left => self.mouse.left = down,
-                    MouseButton::Right => self.mouse.right = down,
-                    _ => {}
-                }
-            }
-            WindowEvent::CursorMoved { position, .. } => {
-                let now = (position.x, position.y);
-                if let Some(at) = self.mouse.at {
-                    let (dx, dy) = ((now.0 - at.0) as f32, (now.1 - at.1) as f32);
-                    let g = if self.mouse.right || (self.mouse.left && self.mouse.shift) {
-                        Some(Gesture::Pan { dx, dy })
-                    } else if self.mouse.left {
-                        Some(Gesture::Orbit { dx, dy })
-                    } else {
-                        None
-                    };
-                    if let Some(g) = g {
-                        self.gesture(g);
-                    }
-                }
-                self.mouse.at = Some(now);
-            }
-            WindowEvent::MouseWheel { delta, .. } => {
-                let notches = match delta {
-                    MouseScrollDelta::LineDelta(_, y) => y,
-                    MouseScrollDelta::PixelDelta(p) => (p.y / 40.0) as f32,
-                };
-                self.gesture(Gesture::Zoom { notches });
-            }
-            WindowEvent::KeyboardInput { event, .. } if event.state == ElementState::Pressed => {
-                let name = match &event.logical_key {
-                    Key::Character(c) => c.to_string(),
-                    Key::Named(NamedKey::Escape) => "Escape".to_string(),
-                    _ => return Ok(false),
-                };
-                if let Some(a) = controls::action_for(&name) {
-                    return self.act(args, a);
-                }
-            }
-            _ => {}
-        }
-        Ok(false)
-    }
-
-    fn gesture(&mut self, g: Gesture) {
-        let h = self.window_size().1;
-        self.camera.apply(g, h);
-        self.changed();
-    }
-
-    /// Runs a key's action; true to quit.
-    fn act(&mut self, args: &RenderArgs, a: Action) -> Result<bool> {
-        match self.settings.apply(a) {
-            Effect::Redraw => self.changed(),
-            Effect::Rebuild => {
-                self.rebuild()?;
-                self.changed();
-            }
-            Effect::ToggleMode => match (self.mode, self.cast.is_some()) {
-                (_, false) => log::warn!("a scene file is only ray traced"),
-                (Mode::Cast, true) => {
-                    self.mode = Mode::Trace;
-                    self.changed();
-                }
-                (Mode::Trace, true) => {
-                    self.mode = Mode::Cast;
-                    self.changed();
-                }
-            },
-            Effect::Screenshot => self.save_exr(args)?,
-            Effect::ResetCamera => {
-                self.camera.reset();
-                self.changed();
-            }
-            Effect::Help => eprintln!("{}", controls::HELP),
-            Effect::Quit => return Ok(true),
-            Effect::Refused(why) => log::warn!("{why}"),
-        }
-        Ok(false)
-    }
-
-    /// A new ray caster for the gradient mode in the settings.
-    fn rebuild(&mut self) -> Result<()> {
-        let Some(cast) = self.cast.as_mut() else {
-            return Ok(());
-        };
-        if let Some(old) = cast.renderer.take() {
-            old.destroy(&self.device)?;
-        }
-        let mut options = cast.brick_options;
-        options.gradient = self.settings.gradient;
-        cast.renderer = Some(BrickRenderer::new(
-            &self.device,
-            Arc::clone(&cast.source),
-            cast.geometry,
-            options,
-        )?);
-        Ok(())
-    }
-
-    fn save_exr(&mut self, args: &RenderArgs) -> Result<()> {
-        let Some(image) = &self.last_full else {
-            log::warn!("no full-quality frame yet to save");
-            return Ok(());
-        };
-        self.exr_shots += 1;
-        let stem = args
-            .output
-            .file_stem()
-            .map_or("render".into(), |s| s.to_string_lossy());
-        let path = args
-            .output
-            .with_file_name(format!("{stem}-view-{}.exr", self.exr_shots));
-        let png = image
-            .save(&path, args.background.to_array())
-            .with_context(|| format!("writing {}", path.display()))?;
-        eprintln!("wrote {} and {}", path.display(), png.display());
-        Ok(())
-    }
-
-    /// Runs a script step; true to quit.
-    fn step(&mut self, args: &RenderArgs, step: Step) -> Result<bool> {
-        match step {
-            Step::Shot(p) => {
-                // Present the settled view once more, copied before present.
-                self.shot = Some(p);
-                self.window.request_redraw();
-            }
-            Step::Resize(w, h) => {
-                self.awaiting = Some((w, h));
-                if let Some(now) = self.window.request_inner_size(PhysicalSize::new(w, h)) {
-                    if (now.width, now.height) == (w, h) {
-                        self.changed();
-                    }
-                }
-            }
-            Step::Gesture(g) => self.gesture(g),
-            Step::Key(k) => {
-                if let Some(a) = controls::action_for(&k) {
-                    return self.act(args, a);
-                }
-            }
-            Step::Hold(d) => self.hold_until = Some(Instant::now() + d),
-            Step::Quit => return Ok(true),
-        }
-        Ok(false)
     }
 
     fn redraw(&mut self, args: &RenderArgs) -> Result<()> {

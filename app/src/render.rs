@@ -418,11 +418,7 @@ pub(crate) fn setup_with(
     };
     settings.validate().context("--step / --ert")?;
 
-    let mut options = DeviceOptions::from_env();
-    if args.device.is_some() {
-        options.device.clone_from(&args.device);
-    }
-    let device = open(&options)?;
+    let device = open(&device_options(args))?;
     let brick_options = BrickOptions {
         device_memory: args.device_memory,
         host_memory: args.memory / 4,
@@ -612,6 +608,16 @@ pub(crate) fn transfer_function(
         })?);
     }
     Ok(TransferFunction::preset(&args.tf, lo, hi)?)
+}
+
+/// The device options: the environment's, `--device` overriding
+/// `FLEXBLOCK_DEVICE`.
+pub(crate) fn device_options(args: &RenderArgs) -> DeviceOptions {
+    let mut options = DeviceOptions::from_env();
+    if args.device.is_some() {
+        options.device.clone_from(&args.device);
+    }
+    options
 }
 
 /// The data range presets span: `--tf-range`, else the source's value

@@ -53,6 +53,8 @@ pub struct SlabBuilder {
     counts: Vec<u32>,
     /// `counts > 0`: the open slab's footprint.
     foot: Vec<bool>,
+    /// The footprint's regions (reused between slices).
+    foot_regions: SlabLabels,
     z0: u32,
     len: u32,
     done: Vec<SlabProjection>,
@@ -72,6 +74,7 @@ impl SlabBuilder {
             slab_max: slab_max.max(slab_min),
             counts: vec![0; nx as usize * ny as usize],
             foot: vec![false; nx as usize * ny as usize],
+            foot_regions: SlabLabels::default(),
             z0: 0,
             len: 0,
             done: Vec::new(),
@@ -155,9 +158,9 @@ impl SlabBuilder {
     /// Whether the slice (its regions) splits or merges the footprint's
     /// regions: some footprint region meets two slice regions, or some
     /// slice region two footprint regions.
-    fn splits_or_merges(&self, slice: &SlabLabels) -> bool {
-        let mut foot = SlabLabels::default();
-        label_slice(&self.foot, self.nx, self.ny, &mut foot);
+    fn splits_or_merges(&mut self, slice: &SlabLabels) -> bool {
+        label_slice(&self.foot, self.nx, self.ny, &mut self.foot_regions);
+        let foot = &self.foot_regions;
         // Distinct (footprint region, slice region) overlaps, over the
         // slice's runs: consecutive voxels mostly repeat a pair, so only
         // changes are collected.

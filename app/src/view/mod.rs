@@ -22,7 +22,7 @@ use camera::OrbitCamera;
 use clap::Args;
 use controls::{TfChoice, ViewSettings};
 use flexblock_engine::present::{Presented, Swapchain};
-use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, FrameStats};
+use flexblock_engine::{BrickOptions, BrickRenderer, Device, Frame, FrameStats};
 use flexblock_partition::BrickSource;
 use flexblock_raytrace::{Image, Phong, RaycastSettings, TransferFunction, VolumeGeometry};
 use refine::{Next, Quality, Refinement};
@@ -316,11 +316,7 @@ impl Viewer {
         let handle = window.window_handle().context("window handle")?.as_raw();
         let (device, cast, trace, camera) = match &view.scene {
             Some(scene) => {
-                let mut options = DeviceOptions::from_env();
-                if args.device.is_some() {
-                    options.device.clone_from(&args.device);
-                }
-                let device = Device::for_window(&options, display, handle)?;
+                let device = Device::for_window(&render::device_options(args), display, handle)?;
                 let trace = TraceView::load(scene)?;
                 let camera = OrbitCamera::new(trace.camera(), None, trace.diagonal());
                 (device, None, Some(trace), camera)

@@ -1,0 +1,121 @@
+//! The MPI transport (cargo feature `mpi`): rsmpi over OpenMPI, the only
+//! code in flexblock that links MPI. `MPI_Init` runs only when the process
+//! was launched by `mpirun` ([`crate::launched_by_mpirun`]), so the same
+//! binary still runs alone.
+//!
+//! MPI's default error handler aborts the job on a communication error,
+//! so the calls here do not return MPI errors; what can fail is the size of
+//! a message (MPI counts are `i32`). A rank that fails calls
+//! [`MpiTransport::abort`], and [`MpiTransport::abort_on_panic`] makes a
+//! panic do the same: the job ends instead of leaving its peers blocked in
+//! a receive.
+
+use crate::error::{Error, Result};
+use crate::transport::Transport;
+use mpi::point_to_point::{Destination, Source};
+use mpi::topology::{Communicator, SimpleCommunicator};
+
+/// `MPI_COMM_WORLD` as a [`Transport`]; finalizes MPI when dropped.
+pub struct MpiTransport {
+    world: SimpleCommunicator,
+    rank: usize,
+    size: usize,
+    _universe: mpi::environment::Universe,
+}
+
+impl std::fmt::Debug for MpiTransport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "MpiTransport {{ rank: {}, size: {} }}", self.rank, self.size)
+    }
+}
+
+impl MpiTransport {
+    /// Initializes MPI when this process was launched by `mpirun`
+    /// (`None` otherwise, or when MPI was already initialized).
+    pub fn from_launcher() -> Option<Self> {
+        if !crate::launched_by_mpirun() {
+            return None;
+        }
+        let universe = mpi::initialize()?;
+        let world = universe.world();
+        let (rank, size) = (world.rank() as usize, world.size() as usize);
+        Some(Self {
+            world,
+            rank,
+            size,
+            _universe: universe,
+        })
+    }
+
+    /// Ends the whole job with `code` after printing `message` as this
+    /// rank's error (`MPI_Abort`).
+    pub fn abort(&self, code: i32, message: &str) -> ! {
+        eprintln!("rank {} of {}: error: {message}", self.rank, self.size);
+        self.world.abort(code)
+    }
+
+    /// From now on a panic on any thread prints this rank and the panic,
+    /// then aborts the job (exit code 70).
+    pub fn abort_on_panic(&self) {
+        let (rank, size) = (self.rank, self.size);
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            eprintln!("rank {rank} of {size}: panicked");
+            previous(info);
+            SimpleCommunicator::world().abort(70);
+        }));
+    }
+
+    fn count(&self, data: &[u8]) -> Result<()> {
+        if data.len() > i32::MAX as usize {
+            return Err(Error::Mpi {
+                rank: self.rank,
+                reason: format!("a message of {} bytes is over MPI's 2 GiB count", data.len()),
+            });
+        }
+        Ok(())
+    }
+
+    fn peer(&self, r: usize) -> Result<mpi::topology::Process<'_>> {
+        if r >= self.size {
+            return Err(Error::Invalid(format!(
+                "rank {}: no rank {r} among {}",
+                self.rank, self.size
+            )));
+        }
+        Ok(self.world.process_at_rank(r as i32))
+    }
+}
+
+impl Transport for MpiTransport {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.size
+    }
+    fn send(&self, to: usize, tag: u32, data: &[u8]) -> Result<()> {
+        self.count(data)?;
+        self.peer(to)?.send_with_tag(data, tag as i32);
+        Ok(())
+    }
+    fn recv(&self, from: usize, tag: u32) -> Result<Vec<u8>> {
+        let (data, _) = self.peer(from)?.receive_vec_with_tag::<u8>(tag as i32);
+        Ok(data)
+    }
+    fn sendrecv(&self, to: usize, data: &[u8], from: usize, tag: u32) -> Result<Vec<u8>> {
+        self.count(data)?;
+        let (dest, src) = (self.peer(to)?, self.peer(from)?);
+        let tag = tag as i32;
+        let (len, _) = mpi::point_to_point::send_receive_with_tags::<u64, _, u64, _>(
+            &(data.len() as u64),
+            &dest,
+            tag,
+            &src,
+            tag,
+        );
+        let mut buf = vec![0u8; usize::try_from(len).unwrap_or(usize::MAX).min(i32::MAX as usize)];
+        mpi::point_to_point::send_receive_into_with_tags(data, &dest, tag, &mut buf[..], &src, tag);
+        Ok(buf)
+    }
+}

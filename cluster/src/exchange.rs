@@ -151,7 +151,10 @@ pub fn composite(
             )));
         }
         if mine.insert(v, p).is_some() {
-            return Err(Error::Invalid(format!("rank {}: image {v} given twice", t.rank())));
+            return Err(Error::Invalid(format!(
+                "rank {}: image {v} given twice",
+                t.rank()
+            )));
         }
     }
     for (v, &o) in job.owners.iter().enumerate() {
@@ -236,7 +239,14 @@ impl<'a> Exchanger<'a> {
             for r in 0..n {
                 let piece = p.crop(band(r));
                 if area(piece.rect) > 0 {
-                    out.push((r as usize, Msg { from: v as u32, to: r, piece }));
+                    out.push((
+                        r as usize,
+                        Msg {
+                            from: v as u32,
+                            to: r,
+                            piece,
+                        },
+                    ));
                 }
             }
         }
@@ -266,16 +276,27 @@ impl<'a> Exchanger<'a> {
         let frame = self.frame();
         if m <= 1 || m.is_power_of_two() {
             let act = (0..m).collect();
-            return Ok((act, mine.into_iter().map(|(v, p)| (v, (frame, p))).collect()));
+            return Ok((
+                act,
+                mine.into_iter().map(|(v, p)| (v, (frame, p))).collect(),
+            ));
         }
         let e = m - (1 << (usize::BITS - 1 - m.leading_zeros()));
         let owners = &self.job.owners;
-        let links: BTreeSet<(usize, usize)> = (0..e).map(|i| (owners[2 * i + 1], owners[2 * i])).collect();
+        let links: BTreeSet<(usize, usize)> =
+            (0..e).map(|i| (owners[2 * i + 1], owners[2 * i])).collect();
         let mut out = Vec::new();
         for i in 0..e {
             if let Some(p) = mine.remove(&(2 * i + 1)) {
                 let to = owners[2 * i];
-                out.push((to, Msg { from: (2 * i + 1) as u32, to: (2 * i) as u32, piece: p }));
+                out.push((
+                    to,
+                    Msg {
+                        from: (2 * i + 1) as u32,
+                        to: (2 * i) as u32,
+                        piece: p,
+                    },
+                ));
             }
         }
         let got = self.route(out, &links)?;
@@ -284,7 +305,9 @@ impl<'a> Exchanger<'a> {
             let b = self.blend(&[&front, &msg.piece]);
             mine.insert(msg.to as usize, b);
         }
-        let act: Vec<usize> = (0..m - e).map(|j| if j < e { 2 * j } else { j + e }).collect();
+        let act: Vec<usize> = (0..m - e)
+            .map(|j| if j < e { 2 * j } else { j + e })
+            .collect();
         let held = mine.into_iter().map(|(v, p)| (v, (frame, p))).collect();
         Ok((act, held))
     }
@@ -325,7 +348,9 @@ impl<'a> Exchanger<'a> {
             let mut out = Vec::new();
             let mut kept = HashMap::new();
             for (j, &v) in act.iter().enumerate() {
-                let Some((region, piece)) = held.remove(&v) else { continue };
+                let Some((region, piece)) = held.remove(&v) else {
+                    continue;
+                };
                 let (d, base) = group(j);
                 for m in 0..k {
                     let part = strip(region, k as u32, m as u32);
@@ -334,7 +359,14 @@ impl<'a> Exchanger<'a> {
                         kept.insert(j, (part, p));
                     } else if area(p.rect) > 0 {
                         let to = base + m * stride;
-                        out.push((owners[act[to]], Msg { from: j as u32, to: to as u32, piece: p }));
+                        out.push((
+                            owners[act[to]],
+                            Msg {
+                                from: j as u32,
+                                to: to as u32,
+                                piece: p,
+                            },
+                        ));
                     }
                 }
             }
@@ -344,7 +376,11 @@ impl<'a> Exchanger<'a> {
             }
             for (j, (part, own)) in kept {
                 let mut mine = got.remove(&j).unwrap_or_default();
-                mine.push(Msg { from: j as u32, to: j as u32, piece: own });
+                mine.push(Msg {
+                    from: j as u32,
+                    to: j as u32,
+                    piece: own,
+                });
                 mine.sort_by_key(|m| m.from);
                 let pieces: Vec<&Piece> = mine.iter().map(|m| &m.piece).collect();
                 let b = self.blend(&pieces);
@@ -362,7 +398,16 @@ impl<'a> Exchanger<'a> {
         let out = finals
             .into_iter()
             .filter(|(_, p)| area(p.rect) > 0)
-            .map(|(_, piece)| (0, Msg { from: 0, to: 0, piece }))
+            .map(|(_, piece)| {
+                (
+                    0,
+                    Msg {
+                        from: 0,
+                        to: 0,
+                        piece,
+                    },
+                )
+            })
             .collect();
         let got = self.route(out, &links)?;
         if self.t.rank() != 0 {

@@ -16,17 +16,22 @@ mod piece;
 mod transport;
 mod wire;
 
+#[cfg(feature = "mpi")]
+pub use crate::mpi::MpiTransport;
 pub use error::{Error, Result};
 pub use exchange::{composite, radix_factors, Composition, Exchange, ExchangeStats};
 pub use piece::{area, intersect, strip, Piece, Rect};
 pub use transport::{all_gather, all_sum, broadcast, gather, ThreadTransport, Transport};
-#[cfg(feature = "mpi")]
-pub use crate::mpi::MpiTransport;
 
 /// True when this process was started by an MPI launcher (`mpirun`,
 /// `mpiexec`, `srun` with PMI): the environment names its rank.
 pub fn launched_by_mpirun() -> bool {
-    ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS"]
-        .iter()
-        .any(|v| std::env::var_os(v).is_some())
+    [
+        "OMPI_COMM_WORLD_SIZE",
+        "PMI_SIZE",
+        "PMIX_RANK",
+        "MPI_LOCALNRANKS",
+    ]
+    .iter()
+    .any(|v| std::env::var_os(v).is_some())
 }

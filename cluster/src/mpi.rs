@@ -25,7 +25,11 @@ pub struct MpiTransport {
 
 impl std::fmt::Debug for MpiTransport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "MpiTransport {{ rank: {}, size: {} }}", self.rank, self.size)
+        write!(
+            f,
+            "MpiTransport {{ rank: {}, size: {} }}",
+            self.rank, self.size
+        )
     }
 }
 
@@ -70,7 +74,10 @@ impl MpiTransport {
         if data.len() > i32::MAX as usize {
             return Err(Error::Mpi {
                 rank: self.rank,
-                reason: format!("a message of {} bytes is over MPI's 2 GiB count", data.len()),
+                reason: format!(
+                    "a message of {} bytes is over MPI's 2 GiB count",
+                    data.len()
+                ),
             });
         }
         Ok(())
@@ -114,7 +121,12 @@ impl Transport for MpiTransport {
             &src,
             tag,
         );
-        let mut buf = vec![0u8; usize::try_from(len).unwrap_or(usize::MAX).min(i32::MAX as usize)];
+        let mut buf = vec![
+            0u8;
+            usize::try_from(len)
+                .unwrap_or(usize::MAX)
+                .min(i32::MAX as usize)
+        ];
         mpi::point_to_point::send_receive_into_with_tags(data, &dest, tag, &mut buf[..], &src, tag);
         Ok(buf)
     }

@@ -173,7 +173,11 @@ impl Piece {
         let raw = r.bytes(n.checked_mul(16)?)?;
         let pixels = raw
             .chunks_exact(16)
-            .map(|p| std::array::from_fn(|c| f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]])))
+            .map(|p| {
+                std::array::from_fn(|c| {
+                    f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]])
+                })
+            })
             .collect();
         Some(Piece { rect, pixels })
     }
@@ -232,6 +236,8 @@ mod tests {
         let got = Piece::decode(&mut Reader::new(&bytes), [0, 0, 10, 10]);
         assert_eq!(got.as_ref(), Some(&p));
         assert!(Piece::decode(&mut Reader::new(&bytes), [0, 0, 4, 10]).is_none());
-        assert!(Piece::decode(&mut Reader::new(&bytes[..bytes.len() - 1]), [0, 0, 10, 10]).is_none());
+        assert!(
+            Piece::decode(&mut Reader::new(&bytes[..bytes.len() - 1]), [0, 0, 10, 10]).is_none()
+        );
     }
 }

@@ -205,7 +205,11 @@ fn decode_parts(bytes: &[u8], rank: usize) -> Result<Vec<Vec<u8>>> {
     let mut out = Vec::new();
     for _ in 0..n {
         let len = r.u64().ok_or_else(|| bad("no part length"))?;
-        out.push(r.bytes(len).ok_or_else(|| bad("a part runs past the message"))?.to_vec());
+        out.push(
+            r.bytes(len)
+                .ok_or_else(|| bad("a part runs past the message"))?
+                .to_vec(),
+        );
     }
     Ok(out)
 }

@@ -8,9 +8,13 @@ use proptest::prelude::*;
 
 /// A deterministic image over a random rectangle of a `w × h` frame.
 fn image(seed: u64, w: u32, h: u32) -> Piece {
-    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     let mut next = move || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 33) as u32
     };
     let (a, b) = (next() % (w + 1), next() % (w + 1));
@@ -56,9 +60,15 @@ fn rmse(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
 }
 
 fn check(ranks: usize, owners: Vec<usize>, seed: u64, (w, h): (u32, u32), method: Exchange) {
-    let images: Vec<Piece> = (0..owners.len()).map(|v| image(seed + v as u64, w, h)).collect();
+    let images: Vec<Piece> = (0..owners.len())
+        .map(|v| image(seed + v as u64, w, h))
+        .collect();
     let expected = chain(&images, w, h);
-    let job = Composition { width: w, height: h, owners: owners.clone() };
+    let job = Composition {
+        width: w,
+        height: h,
+        owners: owners.clone(),
+    };
     let out = ThreadTransport::run(ranks, |t| {
         let own = owners
             .iter()
@@ -77,7 +87,10 @@ fn check(ranks: usize, owners: Vec<usize>, seed: u64, (w, h): (u32, u32), method
     let got = &frames[0];
     assert_eq!(got.rect, [0, 0, w, h]);
     let e = rmse(&got.pixels, &expected);
-    assert!(e < 1e-6, "{method:?} over {ranks} ranks, owners {owners:?}: RMSE {e}");
+    assert!(
+        e < 1e-6,
+        "{method:?} over {ranks} ranks, owners {owners:?}: RMSE {e}"
+    );
 }
 
 #[test]

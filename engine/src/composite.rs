@@ -326,6 +326,81 @@ impl Compositor {
         Ok((image, stats))
     }
 
+    /// Reads `layers` (written by earlier submissions that made them
+    /// readable to compute) back to the host in one submission: each one's
+    /// rectangle and its pixels, row by row. The layers are released after
+    /// the work. For node images that leave this device (an MPI rank's).
+    pub fn read_back(
+        &mut self,
+        device: &Device,
+        layers: Vec<Layer>,
+    ) -> Result<Vec<([u32; 4], Vec<[f32; 4]>)>> {
+        let sizes: Vec<u64> = layers.iter().map(|l| area(l.rect) * 16).collect();
+        let total: u64 = sizes.iter().sum();
+        let readback =
+            device.create_buffer("node image readback", BufferDesc::readback(total.max(16)))?;
+        let sub = device.submit("node image readback", |cmd| {
+            let mut at = 0u64;
+            for (l, &size) in layers.iter().zip(&sizes) {
+                if size == 0 {
+                    continue;
+                }
+                sync::general_image(
+                    device,
+                    cmd,
+                    l.image.raw,
+                    sync::COMPUTE_RW,
+                    sync::TRANSFER_READ,
+                );
+                let copy = vk::BufferImageCopy::default()
+                    .buffer_offset(at)
+                    .image_subresource(color_layers())
+                    .image_extent(vk::Extent3D {
+                        width: l.rect[2] - l.rect[0],
+                        height: l.rect[3] - l.rect[1],
+                        depth: 1,
+                    });
+                // SAFETY: recording; the buffer holds every image at its offset.
+                unsafe {
+                    device.raw.cmd_copy_image_to_buffer(
+                        cmd,
+                        l.image.raw,
+                        vk::ImageLayout::GENERAL,
+                        readback.raw,
+                        &[copy],
+                    )
+                };
+                at += size;
+            }
+            sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
+            Ok(())
+        });
+        let waited = sub.and_then(|s| device.wait(s));
+        let last = device.last_submission();
+        let rects: Vec<[u32; 4]> = layers.iter().map(|l| l.rect).collect();
+        for l in layers {
+            device.release_image_after(l.image, last);
+        }
+        let out = waited.and_then(|()| {
+            let src = readback
+                .allocation
+                .mapped_slice()
+                .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
+            let mut at = 0usize;
+            Ok(rects
+                .iter()
+                .zip(&sizes)
+                .map(|(&r, &size)| {
+                    let px: &[[f32; 4]] = bytemuck::cast_slice(&src[at..at + size as usize]);
+                    at += size as usize;
+                    (r, px.to_vec())
+                })
+                .collect())
+        });
+        device.release_buffer_after(readback, last);
+        out
+    }
+
     /// One descriptor set per step.
     fn sets(
         &self,

@@ -42,7 +42,7 @@ pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Validation};
 pub use error::{Error, Result};
 pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
-pub use nodes::{NodeFrameStats, NodeRenderer, NodeStats, RunStats};
+pub use nodes::{NodeFrameStats, NodeRenderer, NodeStats, OwnImages, RunImage, RunStats};
 pub use pipeline::ComputePipeline;
 pub use profiler::{PassTime, Profiler};
 pub use raycast::{RaycastFrame, RaycastPass};

@@ -601,3 +601,138 @@ fn brick_grouping_renders_orthographic_views_and_refuses_perspective() {
     many.destroy(d).expect("destroy");
     g.assert_no_validation_messages();
 }
+
+/// Each node as its own process would be (ALGORITHMS.md §15): a one-node
+/// renderer per node renders only its runs and reads them back; the
+/// images are exchanged over the thread transport by every exchange; the
+/// frame on rank 0 equals the in-process chain composite, for 1–8 nodes
+/// (powers of two and not), nodes holding several runs, both projections.
+#[test]
+fn nodes_as_ranks_exchange_to_the_in_process_chain() {
+    use flexblock_cluster::{composite, Composition, Exchange, Piece, ThreadTransport, Transport};
+    let v = procedural::demo(40);
+    let tf = tf_soft();
+    let mut seed = 0x51ed_2701_a3c4_9b1du64;
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 16, "ranks".into()).expect("bricks"));
+    let g = gpu();
+    let d = &g.device;
+    let per_node = options(d, src.as_ref(), 3);
+    let mut several_runs = false;
+    for (cells, nodes) in [
+        (1usize, 1u32),
+        (3, 2),
+        (5, 3),
+        (6, 4),
+        (7, 5),
+        (8, 6),
+        (9, 7),
+        (11, 8),
+    ] {
+        let tree = random_tree(v.dims, cells, nodes, &mut seed);
+        let total = BrickOptions {
+            device_memory: per_node.device_memory.map(|b| b * u64::from(nodes)),
+            host_memory: per_node.host_memory * u64::from(nodes),
+            ..per_node
+        };
+        let mut chain = NodeRenderer::new(
+            d,
+            Arc::clone(&src),
+            geo,
+            total,
+            tree.clone(),
+            CompositeMethod::Chain,
+        )
+        .expect("nodes");
+        let mut ranks: Vec<NodeRenderer> = (0..nodes)
+            .map(|n| {
+                NodeRenderer::for_node(d, Arc::clone(&src), geo, per_node, tree.clone(), n)
+                    .expect("one node")
+            })
+            .collect();
+        assert!(
+            ranks[0]
+                .render(
+                    d,
+                    &frame_of(&tf, Projection::Orthographic { height: 70.0 }, 0.0)
+                )
+                .is_err(),
+            "a one-node renderer refuses to render every node"
+        );
+        for (i, projection) in [
+            Projection::Perspective { fovy_deg: 45.0 },
+            Projection::Orthographic { height: 70.0 },
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let frame = frame_of(&tf, projection, 360.0 * unit(&mut seed));
+            let (reference, stats) = chain.render(d, &frame).expect("chain");
+            let own: Vec<_> = ranks
+                .iter_mut()
+                .map(|r| r.render_own(d, &frame).expect("own runs"))
+                .collect();
+            let owners: Vec<usize> = own[0].owners.iter().map(|&o| o as usize).collect();
+            assert!(
+                own.iter().all(|o| o.owners == own[0].owners),
+                "same runs on every node"
+            );
+            assert_eq!(
+                own.iter().map(|o| o.images.len()).sum::<usize>(),
+                stats.images,
+                "as many images as the in-process render"
+            );
+            several_runs |=
+                (0..nodes as usize).any(|n| owners.iter().filter(|&&o| o == n).count() > 1);
+            let job = Composition {
+                width: frame.width,
+                height: frame.height,
+                owners,
+            };
+            for method in Exchange::ALL {
+                let out = ThreadTransport::run(nodes as usize, |t| {
+                    let mine = own[t.rank()]
+                        .images
+                        .iter()
+                        .map(|im| {
+                            let p = Piece::new(im.rect, im.pixels.clone()).expect("piece");
+                            (im.run, p)
+                        })
+                        .collect();
+                    composite(t, &job, mine, method).expect("exchange").0
+                });
+                let frame_piece = out
+                    .into_iter()
+                    .next()
+                    .expect("rank 0")
+                    .expect("no panic")
+                    .expect("rank 0 has the frame");
+                let image = Image {
+                    width: frame.width,
+                    height: frame.height,
+                    pixels: frame_piece.pixels,
+                    metadata: Default::default(),
+                };
+                let name = format!("ranks-{nodes}-{i}-{}", method.name());
+                assert_images_close(&name, &image, &reference.image, EXACT, 1e-5);
+            }
+        }
+        for r in ranks {
+            r.destroy(d).expect("destroy");
+        }
+        chain.destroy(d).expect("destroy");
+    }
+    assert!(several_runs, "some node sent more than one image");
+    g.assert_no_validation_messages();
+}
+
+fn frame_of<'a>(tf: &'a TransferFunction, projection: Projection, azimuth: f32) -> Frame<'a> {
+    Frame {
+        camera: Camera::orbit(Vec3::ZERO, 78.0, azimuth, 23.0, projection),
+        tf,
+        settings: settings(true, 1.0),
+        width: 44,
+        height: 36,
+    }
+}

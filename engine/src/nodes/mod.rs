@@ -16,6 +16,11 @@
 //! their measured GPU times, never measured. When the budget split over
 //! the nodes leaves each fewer than a few slots, the nodes take turns on
 //! one pool of the whole budget instead (said in the stats).
+//!
+//! Across processes each rank is one node ([`NodeRenderer::for_node`]):
+//! it renders only its own runs ([`NodeRenderer::render_own`]) on its own
+//! device and reads their images back for the exchange between ranks; the
+//! runs and their order are the same on every rank.
 
 use crate::bricks::{BrickOptions, BrickRenderer, FrameStats, Overlap, Region};
 use crate::composite::{CompositeMethod, Compositor, Layer};
@@ -56,14 +61,40 @@ impl From<FlexBlockTree> for Partition {
     }
 }
 
+/// One node image on the host: run `run` of the frame's order, premultiplied
+/// RGBA over frame pixels `rect`, row by row.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunImage {
+    pub run: usize,
+    pub rect: [u32; 4],
+    pub pixels: Vec<[f32; 4]>,
+}
+
+/// What one node of a frame rendered ([`NodeRenderer::render_own`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct OwnImages {
+    /// The node of every run of the frame, front to back.
+    pub owners: Vec<u32>,
+    /// This node's images, in run order.
+    pub images: Vec<RunImage>,
+    /// This node's work (`images` counts its images).
+    pub stats: NodeStats,
+    /// Its runs that showed something.
+    pub runs: Vec<RunStats>,
+    /// Host time to read the images back, ms.
+    pub read_back_ms: f64,
+}
+
 /// Renders frames of one brick source over a partition's render nodes.
 #[derive(Debug)]
 pub struct NodeRenderer {
     partition: Partition,
     /// The octant of the last grouping frame and each coarse brick's node.
     last_octant: Option<(usize, Vec<u32>)>,
-    /// One per node, or one that every node takes turns on.
+    /// One per node, or one that every node takes turns on, or only the
+    /// node `only`'s.
     renderers: Vec<BrickRenderer>,
+    only: Option<u32>,
     count: usize,
     turns: bool,
     compositor: Compositor,
@@ -85,7 +116,49 @@ impl NodeRenderer {
         partition: impl Into<Partition>,
         method: CompositeMethod,
     ) -> Result<Self> {
-        let partition = partition.into();
+        Self::build(
+            device,
+            source,
+            geometry,
+            options,
+            partition.into(),
+            method,
+            None,
+        )
+    }
+
+    /// Only node `node`'s renderer, for a process that is that one node
+    /// (an MPI rank): it renders its runs with [`Self::render_own`];
+    /// `options.device_memory` is this device's budget, all of it for the
+    /// node.
+    pub fn for_node(
+        device: &Device,
+        source: Arc<dyn BrickSource>,
+        geometry: VolumeGeometry,
+        options: BrickOptions,
+        partition: impl Into<Partition>,
+        node: u32,
+    ) -> Result<Self> {
+        Self::build(
+            device,
+            source,
+            geometry,
+            options,
+            partition.into(),
+            CompositeMethod::Chain,
+            Some(node),
+        )
+    }
+
+    fn build(
+        device: &Device,
+        source: Arc<dyn BrickSource>,
+        geometry: VolumeGeometry,
+        options: BrickOptions,
+        partition: Partition,
+        method: CompositeMethod,
+        only: Option<u32>,
+    ) -> Result<Self> {
         let layout = *source.layout();
         let count = match &partition {
             Partition::Tree(tree) => {
@@ -117,19 +190,26 @@ impl NodeRenderer {
                     .max(1)
             }
         };
+        if let Some(k) = only.filter(|&k| k as usize >= count) {
+            return Err(Error::Unsupported(format!(
+                "render node {k} does not exist: the partition has {count} nodes"
+            )));
+        }
         let total = options
             .device_memory
             .unwrap_or(device.info().device_local_heap / 2);
+        // A node alone on its device has all of it.
+        let share = if only.is_some() { 1 } else { count as u64 };
         let per_node = BrickOptions {
-            device_memory: Some(total / count as u64),
-            host_memory: (options.host_memory / count as u64).max(1),
+            device_memory: Some(total / share),
+            host_memory: (options.host_memory / share).max(1),
             ..options
         };
         // Shares below a few slots: the nodes take turns on one pool of
         // the whole budget (one renderer renders every node's runs).
         let format = crate::conv::brick_format(layout.voxel);
         let floor = crate::bricks::BrickPool::budget_for(device, &layout, format, MIN_SLOTS)?;
-        let turns = total / (count as u64) < floor && count > 1;
+        let turns = total / share < floor && share > 1;
         // A node's region: its tree cells; a grouping's change per octant.
         let regions: Vec<Option<Region>> = (0..count as u32)
             .map(|n| match &partition {
@@ -152,6 +232,8 @@ impl NodeRenderer {
                 },
                 vec![None],
             )
+        } else if let Some(k) = only {
+            (per_node, vec![regions[k as usize].as_ref()])
         } else {
             (per_node, regions.iter().map(Option::as_ref).collect())
         };
@@ -206,6 +288,7 @@ impl NodeRenderer {
             partition,
             last_octant: None,
             renderers,
+            only,
             count,
             turns,
             compositor: Compositor::new(device)?,
@@ -228,7 +311,15 @@ impl NodeRenderer {
 
     /// The renderer of node `n` (its pool, its gradient mode).
     pub fn node(&self, n: usize) -> Option<&BrickRenderer> {
-        self.renderers.get(if self.turns { 0 } else { n })
+        match self.only {
+            Some(k) => (k as usize == n).then(|| &self.renderers[0]),
+            None => self.renderers.get(if self.turns { 0 } else { n }),
+        }
+    }
+
+    /// The one node this renderer renders (from [`Self::for_node`]).
+    pub fn only(&self) -> Option<u32> {
+        self.only
     }
 
     /// How node images are combined from now on.
@@ -327,16 +418,12 @@ impl NodeRenderer {
         Ok(moved)
     }
 
-    /// Renders `frame`: every node its runs, then the composite.
-    pub fn render(
-        &mut self,
-        device: &Device,
-        frame: &Frame<'_>,
-    ) -> Result<(Rendered, NodeFrameStats)> {
-        let start = Instant::now();
-        let cells = self.cells(frame)?;
+    /// The runs of `frame`, front to back: consecutive cells of one node
+    /// (node, cell indices, boxes); each run is one node image.
+    #[allow(clippy::type_complexity)]
+    pub fn runs(&self, frame: &Frame<'_>) -> Result<Vec<(u32, Vec<u32>, Vec<Box3>)>> {
         let mut runs: Vec<(u32, Vec<u32>, Vec<Box3>)> = Vec::new();
-        for &(node, b, c) in &cells {
+        for (node, b, c) in self.cells(frame)? {
             match runs.last_mut() {
                 Some((n, cs, boxes)) if *n == node => {
                     if cs.last() != Some(&c) {
@@ -347,6 +434,23 @@ impl NodeRenderer {
                 _ => runs.push((node, vec![c], vec![b])),
             }
         }
+        Ok(runs)
+    }
+
+    /// Renders `frame`: every node its runs, then the composite.
+    pub fn render(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+    ) -> Result<(Rendered, NodeFrameStats)> {
+        if let Some(k) = self.only {
+            return Err(Error::Unsupported(format!(
+                "this renderer is render node {k} alone: it renders its own runs (render_own)"
+            )));
+        }
+        let start = Instant::now();
+        let cells = self.cells(frame)?;
+        let runs = self.runs(frame)?;
         let layout = *self.renderers[0].layout();
         let record = (layout.record_voxels() * layout.voxel.bytes()) as u64;
         let reassigned_bytes = self.reassigned(frame, record)?;
@@ -408,10 +512,101 @@ impl NodeRenderer {
         stats.parallel_gpu_ms = node_gpu.iter().copied().fold(0.0, f64::max)
             + stats.composite.critical_ms.unwrap_or(0.0);
         stats.frame_ms = start.elapsed().as_secs_f64() * 1e3;
+        let mut rendered = self.frame_image(
+            device,
+            frame,
+            image,
+            samples,
+            (stats.frame_ms, stats.serial_gpu_ms),
+            stats.images,
+        );
+        rendered.image.metadata.set(
+            "parallel_gpu_ms_computed",
+            format!("{:.3}", stats.parallel_gpu_ms),
+        );
+        Ok((rendered, stats))
+    }
+
+    /// This node's share of `frame` (a renderer from [`Self::for_node`]):
+    /// the frame's runs in order, and the images of this node's runs read
+    /// back to the host. A run that shows nothing has no image.
+    pub fn render_own(&mut self, device: &Device, frame: &Frame<'_>) -> Result<OwnImages> {
+        let Some(me) = self.only else {
+            return Err(Error::Unsupported(
+                "render_own needs a renderer of one node (NodeRenderer::for_node)".into(),
+            ));
+        };
+        let runs = self.runs(frame)?;
+        let mut out = OwnImages {
+            owners: runs.iter().map(|r| r.0).collect(),
+            ..Default::default()
+        };
+        let mut seen = std::collections::HashSet::new();
+        for (node, cells, _) in &runs {
+            if *node == me {
+                out.stats.cells += cells.iter().filter(|&&c| seen.insert(c)).count();
+            }
+        }
+        let mut layers = Vec::new();
+        let mut which = Vec::new();
+        let rendered = (|| -> Result<()> {
+            for (i, (node, cells, boxes)) in runs.into_iter().enumerate() {
+                if node != me {
+                    continue;
+                }
+                let t = Instant::now();
+                let r = self.renderers[0].render_region(device, frame, &Region::new(boxes)?)?;
+                out.stats.wall_ms += t.elapsed().as_secs_f64() * 1e3;
+                let Some(img) = r else { continue };
+                add(&mut out.stats, &img.stats);
+                out.runs.push(RunStats {
+                    node,
+                    cells,
+                    gpu_ms: img.stats.gpu_ms.unwrap_or(0.0),
+                    pixels: u64::from(img.rect[2] - img.rect[0])
+                        * u64::from(img.rect[3] - img.rect[1]),
+                });
+                which.push(i);
+                layers.push(Layer {
+                    image: img.image,
+                    rect: img.rect,
+                });
+            }
+            Ok(())
+        })();
+        if let Err(e) = rendered {
+            let last = device.last_submission();
+            for l in layers {
+                device.release_image_after(l.image, last);
+            }
+            return Err(e);
+        }
+        let t = Instant::now();
+        let images = self.compositor.read_back(device, layers)?;
+        out.read_back_ms = t.elapsed().as_secs_f64() * 1e3;
+        out.images = which
+            .into_iter()
+            .zip(images)
+            .map(|(run, (rect, pixels))| RunImage { run, rect, pixels })
+            .collect();
+        Ok(out)
+    }
+
+    /// A composited frame with the metadata every node frame carries:
+    /// `(wall, GPU)` ms, the node images composited.
+    pub fn frame_image(
+        &self,
+        device: &Device,
+        frame: &Frame<'_>,
+        image: flexblock_raytrace::Image,
+        samples: u64,
+        (wall_ms, gpu_ms): (f64, f64),
+        images: usize,
+    ) -> Rendered {
         let mut rendered = Rendered {
             image,
-            gpu_ms: Some(stats.serial_gpu_ms),
-            wall_ms: stats.frame_ms,
+            gpu_ms: Some(gpu_ms),
+            wall_ms,
             samples,
         };
         fill_metadata(
@@ -419,8 +614,8 @@ impl NodeRenderer {
             device,
             frame,
             samples,
-            stats.frame_ms,
-            Some(stats.serial_gpu_ms),
+            wall_ms,
+            Some(gpu_ms),
         );
         rendered
             .image
@@ -436,13 +631,9 @@ impl NodeRenderer {
                     }
                 },
             )
-            .set("node_images", stats.images)
-            .set("composite", format!("{:?}", self.method).to_lowercase())
-            .set(
-                "parallel_gpu_ms_computed",
-                format!("{:.3}", stats.parallel_gpu_ms),
-            );
-        Ok((rendered, stats))
+            .set("node_images", images)
+            .set("composite", format!("{:?}", self.method).to_lowercase());
+        rendered
     }
 
     /// Destroys every node's resources after all submitted work.

@@ -4,7 +4,9 @@
 #
 #   Vulkan loader + lavapipe (CPU Vulkan), Khronos validation layer,
 #   shaderc/glslang static libraries (linked by .cargo/config.toml), SPIR-V
-#   tools, Xvfb for windowed tests, a TTF font for benchmark plots, pkg-config.
+#   tools, Xvfb for windowed tests, a TTF font for benchmark plots, pkg-config,
+#   OpenMPI and libclang (the `mpi` feature: rsmpi's bindings are generated
+#   by bindgen at build time).
 set -euo pipefail
 
 PACKAGES=(
@@ -12,6 +14,7 @@ PACKAGES=(
   libshaderc-dev glslang-dev spirv-tools
   xvfb libxkbcommon-x11-0 fonts-dejavu-core
   pkg-config
+  libopenmpi-dev openmpi-bin libclang-dev
 )
 
 missing=()

@@ -3,13 +3,17 @@
 
 mod bench;
 mod calibrate;
+mod exchange;
 mod info;
 mod input;
 mod mosaic;
 mod partition;
 mod prep;
+mod ranks;
 mod render;
 mod render_nodes;
+#[cfg(feature = "mpi")]
+mod render_ranks;
 mod report;
 mod trace;
 mod view;
@@ -33,6 +37,7 @@ use clap::{Parser, Subcommand};
 ///   flexblock info ch2.nii.gz
 ///   flexblock prep ch2.nii.gz --out ch2.store --threshold 60:255 --seed 90,108,90 --memory 256M
 ///   flexblock prep frog.vti --out frog.store --mask frog.vti --labels 1-29
+///   mpirun -n 4 --bind-to none flexblock render --store ch2.store   (built with --features mpi)
 #[derive(Parser, Debug)]
 #[command(name = "flexblock", version, about, long_about, verbatim_doc_comment)]
 struct Cli {
@@ -98,13 +103,30 @@ enum Command {
     ///   xvfb-run -a flexblock view --script shot:out/view.png,quit
     #[command(verbatim_doc_comment)]
     View(view::ViewArgs),
+    /// Measure the image exchanges between ranks (direct send, binary swap,
+    /// radix-k) against rank count and image size; under mpirun the ranks
+    /// are MPI processes, otherwise threads (--threads N).
+    ///
+    /// Examples:
+    ///   flexblock exchange --threads 4 --sizes 512
+    ///   mpirun -n 4 --bind-to none flexblock exchange --check --json
+    #[command(verbatim_doc_comment)]
+    Exchange(exchange::ExchangeArgs),
 }
 
 fn main() {
-    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info"))
+    // Under mpirun only rank 0 says what it is doing; every rank warns.
+    let level = match flexblock_cluster::launcher_rank() {
+        Some(r) if r > 0 => "warn",
+        _ => "info",
+    };
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(level))
         .format_target(false)
         .init();
     let cli = Cli::parse();
+    if flexblock_cluster::launched_by_mpirun() {
+        std::process::exit(ranks::main(cli.command));
+    }
     if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
@@ -130,5 +152,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Trace(args) => trace::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::View(args) => view::run(&args),
+        Command::Exchange(args) => exchange::run(&args),
     }
 }

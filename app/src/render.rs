@@ -219,9 +219,35 @@ pub struct RenderArgs {
     #[arg(long, value_enum, default_value_t = CompositeArg::Chain)]
     pub composite: CompositeArg,
 
+    /// Under `mpirun` (a binary built with `--features mpi`): how the
+    /// ranks — one render node each — combine their node images into the
+    /// frame on rank 0: `direct` (direct send over bands of rows), `swap`
+    /// (binary swap with ordered blend) or `radix` (radix-k). Several,
+    /// comma-separated, exchange the same frame by each and write
+    /// OUTPUT-<exchange>.exr for each (they agree to rounding).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "swap")]
+    pub exchange: Vec<ExchangeArg>,
+
     /// Print a machine-readable summary on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ExchangeArg {
+    Direct,
+    Swap,
+    Radix,
+}
+
+impl From<ExchangeArg> for flexblock_cluster::Exchange {
+    fn from(e: ExchangeArg) -> Self {
+        match e {
+            ExchangeArg::Direct => Self::Direct,
+            ExchangeArg::Swap => Self::Swap,
+            ExchangeArg::Radix => Self::Radix,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -389,7 +415,7 @@ impl Setup {
 }
 
 /// Checks the arguments, opens the source and the device.
-fn setup(args: &RenderArgs) -> Result<Setup> {
+pub(crate) fn setup(args: &RenderArgs) -> Result<Setup> {
     setup_with(args, Device::new)
 }
 

@@ -18,8 +18,9 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// The partition to render: a file, or `--method` over the store.
-fn partition(args: &RenderArgs, brick: u32) -> Result<Partition> {
+/// The partition to render for `nodes` render nodes (default 1): a file,
+/// or `--method` over the store.
+pub(crate) fn partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> Result<Partition> {
     if let Some(file) = &args.partition {
         let text =
             std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
@@ -41,12 +42,12 @@ fn partition(args: &RenderArgs, brick: u32) -> Result<Partition> {
         } else {
             bail!("{name}: neither a flex-block tree nor a brick grouping (write one with `flexblock partition`)");
         };
-        if let Some(n) = args.nodes.filter(|&n| n != have) {
+        if let Some(n) = nodes.filter(|&n| n != have) {
             bail!("{name}: the partition has {have} render nodes, --nodes says {n}");
         }
         return Ok(p);
     }
-    let nodes = args.nodes.unwrap_or(1);
+    let nodes = nodes.unwrap_or(1);
     let dir = store_dir(args)?;
     let store = Store::open(dir).with_context(|| format!("opening store {}", dir.display()))?;
     let input = PartitionInput::from_store(&store)?;
@@ -103,7 +104,7 @@ fn store_dir(args: &RenderArgs) -> Result<&Path> {
 /// Runs a render over nodes.
 pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
     let (source, device) = (&setup.source, &setup.device);
-    let tree = partition(args, source.layout().tile)?;
+    let tree = partition(args, source.layout().tile, args.nodes)?;
     let method = match args.composite {
         CompositeArg::Chain => CompositeMethod::Chain,
         CompositeArg::Tree => CompositeMethod::Tree,

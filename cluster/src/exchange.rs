@@ -69,7 +69,7 @@ pub struct Composition {
 }
 
 /// What one exchange cost on this rank.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ExchangeStats {
     /// Bytes this rank sent to other ranks (headers included).
     pub bytes_sent: u64,

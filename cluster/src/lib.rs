@@ -13,6 +13,7 @@ mod exchange;
 #[cfg(feature = "mpi")]
 mod mpi;
 mod piece;
+pub mod testing;
 mod transport;
 mod wire;
 
@@ -34,4 +35,12 @@ pub fn launched_by_mpirun() -> bool {
     ]
     .iter()
     .any(|v| std::env::var_os(v).is_some())
+}
+
+/// This process's rank as its MPI launcher set it in the environment
+/// (`None` when not launched by one), readable before MPI starts.
+pub fn launcher_rank() -> Option<usize> {
+    ["OMPI_COMM_WORLD_RANK", "PMI_RANK", "PMIX_RANK"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok()?.parse().ok())
 }

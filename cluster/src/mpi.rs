@@ -113,21 +113,16 @@ impl Transport for MpiTransport {
     fn sendrecv(&self, to: usize, data: &[u8], from: usize, tag: u32) -> Result<Vec<u8>> {
         self.count(data)?;
         let (dest, src) = (self.peer(to)?, self.peer(from)?);
-        let tag = tag as i32;
-        let (len, _) = mpi::point_to_point::send_receive_with_tags::<u64, _, u64, _>(
-            &(data.len() as u64),
-            &dest,
-            tag,
-            &src,
-            tag,
-        );
-        let mut buf = vec![
-            0u8;
-            usize::try_from(len)
-                .unwrap_or(usize::MAX)
-                .min(i32::MAX as usize)
-        ];
-        mpi::point_to_point::send_receive_into_with_tags(data, &dest, tag, &mut buf[..], &src, tag);
-        Ok(buf)
+        // One message each way, exactly what a plain `send` or `recv` on
+        // the other side expects: post the send, receive, then complete
+        // the send (no size message of its own, which a peer's plain
+        // receive would take for the data).
+        let data = mpi::request::scope(|scope| {
+            let sent = dest.immediate_send_with_tag(scope, data, tag as i32);
+            let (got, _) = src.receive_vec_with_tag::<u8>(tag as i32);
+            sent.wait();
+            got
+        });
+        Ok(data)
     }
 }

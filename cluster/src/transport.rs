@@ -35,9 +35,12 @@ pub trait Transport {
 #[derive(Debug)]
 pub struct ThreadTransport {
     rank: usize,
-    to: Vec<Sender<(u32, Vec<u8>)>>,
-    from: Vec<Receiver<(u32, Vec<u8>)>>,
+    to: Vec<Sender<Message>>,
+    from: Vec<Receiver<Message>>,
 }
+
+/// A tagged message in a thread transport's channel.
+type Message = (u32, Vec<u8>);
 
 impl ThreadTransport {
     /// Runs `work` on `n` ranks, each a scoped thread with its own
@@ -48,9 +51,8 @@ impl ThreadTransport {
         n: usize,
         work: impl Fn(&ThreadTransport) -> R + Sync,
     ) -> Vec<std::thread::Result<R>> {
-        let mut senders: Vec<Vec<Sender<(u32, Vec<u8>)>>> = (0..n).map(|_| Vec::new()).collect();
-        let mut receivers: Vec<Vec<Receiver<(u32, Vec<u8>)>>> =
-            (0..n).map(|_| Vec::new()).collect();
+        let mut senders: Vec<Vec<Sender<Message>>> = (0..n).map(|_| Vec::new()).collect();
+        let mut receivers: Vec<Vec<Receiver<Message>>> = (0..n).map(|_| Vec::new()).collect();
         for from in senders.iter_mut() {
             for to in receivers.iter_mut() {
                 let (s, r) = channel();

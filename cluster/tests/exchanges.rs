@@ -1,67 +1,15 @@
 //! Every exchange over the thread transport equals a serial front-to-back
-//! chain of the same images (computed here on dense frames, not with the
+//! chain of the same images (`testing::chain`: dense frames, not the
 //! crate's pieces), for 1–8 ranks, ranks holding several images, images
 //! in any rank order, and image counts that are not powers of two.
 
+use flexblock_cluster::testing::{chain, image, rmse};
 use flexblock_cluster::{composite, Composition, Exchange, Piece, ThreadTransport};
 use proptest::prelude::*;
 
-/// A deterministic image over a random rectangle of a `w × h` frame.
-fn image(seed: u64, w: u32, h: u32) -> Piece {
-    let mut s = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    let mut next = move || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 33) as u32
-    };
-    let (a, b) = (next() % (w + 1), next() % (w + 1));
-    let (c, d) = (next() % (h + 1), next() % (h + 1));
-    let rect = [a.min(b), c.min(d), a.max(b), c.max(d)];
-    let n = ((rect[2] - rect[0]) * (rect[3] - rect[1])) as usize;
-    let pixels = (0..n)
-        .map(|_| {
-            let alpha = (next() % 1001) as f32 / 1000.0;
-            let mut c = |_: u32| alpha * (next() % 1001) as f32 / 1000.0;
-            [c(0), c(1), c(2), alpha]
-        })
-        .collect();
-    Piece::new(rect, pixels).expect("valid piece")
-}
-
-/// The oracle: a dense accumulator, `acc += (1 − acc.a) · image`.
-fn chain(images: &[Piece], w: u32, h: u32) -> Vec<[f32; 4]> {
-    let mut acc = vec![[0.0f32; 4]; (w * h) as usize];
-    for p in images {
-        let pw = p.rect[2] - p.rect[0];
-        for y in p.rect[1]..p.rect[3] {
-            for x in p.rect[0]..p.rect[2] {
-                let s = p.pixels[((y - p.rect[1]) * pw + (x - p.rect[0])) as usize];
-                let a = &mut acc[(y * w + x) as usize];
-                let t = 1.0 - a[3];
-                for c in 0..4 {
-                    a[c] += t * s[c];
-                }
-            }
-        }
-    }
-    acc
-}
-
-fn rmse(a: &[[f32; 4]], b: &[[f32; 4]]) -> f64 {
-    let s: f64 = a
-        .iter()
-        .zip(b)
-        .flat_map(|(p, q)| (0..4).map(move |c| f64::from(p[c] - q[c]).powi(2)))
-        .sum();
-    (s / (a.len() * 4).max(1) as f64).sqrt()
-}
-
 fn check(ranks: usize, owners: Vec<usize>, seed: u64, (w, h): (u32, u32), method: Exchange) {
     let images: Vec<Piece> = (0..owners.len())
-        .map(|v| image(seed + v as u64, w, h))
+        .map(|v| image(seed + v as u64, w, h, false))
         .collect();
     let expected = chain(&images, w, h);
     let job = Composition {

@@ -51,6 +51,10 @@ pub struct Layer {
     pub rect: [u32; 4],
 }
 
+/// A layer read back to the host: its rectangle and its pixels, row by
+/// row.
+pub type HostLayer = ([u32; 4], Vec<[f32; 4]>);
+
 /// What one composite cost.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct CompositeStats {
@@ -330,11 +334,7 @@ impl Compositor {
     /// readable to compute) back to the host in one submission: each one's
     /// rectangle and its pixels, row by row. The layers are released after
     /// the work. For node images that leave this device (an MPI rank's).
-    pub fn read_back(
-        &mut self,
-        device: &Device,
-        layers: Vec<Layer>,
-    ) -> Result<Vec<([u32; 4], Vec<[f32; 4]>)>> {
+    pub fn read_back(&mut self, device: &Device, layers: Vec<Layer>) -> Result<Vec<HostLayer>> {
         let sizes: Vec<u64> = layers.iter().map(|l| area(l.rect) * 16).collect();
         let total: u64 = sizes.iter().sum();
         let readback =

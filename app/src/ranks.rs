@@ -1,0 +1,53 @@
+//! Running under `mpirun`: the same `flexblock` binary, built with the
+//! `mpi` feature, becomes one rank of a job (ALGORITHMS.md §15). A rank
+//! that fails prints its rank and error and aborts the whole job
+//! (`MPI_Abort`, also from a panic), so the job ends instead of leaving
+//! the other ranks waiting. Commands that make no sense per rank say so.
+
+use crate::Command;
+#[cfg(feature = "mpi")]
+use anyhow::{bail, Result};
+#[cfg(feature = "mpi")]
+use flexblock_cluster::Transport;
+
+/// Runs `command` as this process's rank; returns the exit code.
+#[cfg(feature = "mpi")]
+pub fn main(command: Command) -> i32 {
+    let Some(t) = flexblock_cluster::MpiTransport::from_launcher() else {
+        eprintln!("error: launched by mpirun, but MPI could not be initialised");
+        return 1;
+    };
+    t.abort_on_panic();
+    match run(command, &t) {
+        Ok(()) => 0,
+        Err(e) => t.abort(1, &format!("{e:#}")),
+    }
+}
+
+/// Without the `mpi` feature a rank cannot talk to the others: say how to
+/// build one that can.
+#[cfg(not(feature = "mpi"))]
+pub fn main(_command: Command) -> i32 {
+    eprintln!(
+        "error: launched by mpirun, but this flexblock was built without MPI: build it with `cargo build --release --features mpi` (needs libopenmpi-dev, openmpi-bin and libclang-dev; `scripts/setup.sh` installs them)"
+    );
+    1
+}
+
+/// The commands that run across ranks.
+#[cfg(feature = "mpi")]
+pub fn run(command: Command, t: &dyn Transport) -> Result<()> {
+    match command {
+        Command::Render(args) => crate::render_ranks::run(&args, t),
+        Command::Exchange(args) => crate::exchange::run_on(&args, t),
+        other => {
+            let name = format!("{other:?}");
+            let name = name
+                .split('(')
+                .next()
+                .unwrap_or("this command")
+                .to_lowercase();
+            bail!("`flexblock {name}` does not run across ranks: run it without mpirun (render and exchange do)")
+        }
+    }
+}

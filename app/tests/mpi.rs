@@ -1,0 +1,226 @@
+//! Across processes under `mpirun` (ALGORITHMS.md §15), built only with
+//! the `mpi` feature (the README's test command builds it, and fails if
+//! OpenMPI is missing): ranks as render nodes write the EXR of the
+//! in-process `--nodes N` render by every exchange, for 2, 3 and 4 ranks,
+//! several partitioners, orthographic and perspective; the exchange check
+//! passes on real ranks; a rank that fails ends the job with its error.
+//!
+//! One `timeout`-wrapped `mpirun` per case; every exchange runs in it.
+#![cfg(feature = "mpi")]
+
+mod common;
+
+use common::{flexblock, stderr};
+use flexblock_raytrace::Image;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+/// Wall-clock bound of one mpirun (a hang fails the test, never blocks it).
+const LIMIT_S: u64 = 240;
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf8")
+}
+
+/// `mpirun -n N flexblock ARGS`, with this machine's recipe: every rank
+/// may use every core, one lavapipe and rayon thread each.
+fn mpirun(n: usize, args: &[&str]) -> Output {
+    mpirun_mpmd(&[(n, args)])
+}
+
+/// `mpirun -n N1 flexblock A1 : -n N2 flexblock A2 …`
+fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
+    let mut c = Command::new("timeout");
+    c.arg(LIMIT_S.to_string()).arg("mpirun").args([
+        "--allow-run-as-root",
+        "--oversubscribe",
+        "--bind-to",
+        "none",
+        "-x",
+        "LP_NUM_THREADS=1",
+        "-x",
+        "RAYON_NUM_THREADS=1",
+        "-x",
+        "FLEXBLOCK_VALIDATION",
+    ]);
+    for (i, (n, args)) in parts.iter().enumerate() {
+        if i > 0 {
+            c.arg(":");
+        }
+        c.arg("-n")
+            .arg(n.to_string())
+            .arg(env!("CARGO_BIN_EXE_flexblock"))
+            .args(*args);
+    }
+    c.env(
+        "FLEXBLOCK_VALIDATION",
+        std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
+    )
+    .output()
+    .expect("mpirun runs (OpenMPI installed: scripts/setup.sh)")
+}
+
+fn demo_store(dir: &Path) -> PathBuf {
+    let store = dir.join("demo.store");
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "48",
+        "--brick",
+        "16",
+        "--nonzero",
+        "--out",
+        s(&store),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    store
+}
+
+fn view<'a>(store: &'a Path, out: &'a Path, projection: &'a str) -> Vec<&'a str> {
+    vec![
+        "render",
+        "--store",
+        s(store),
+        "--ert",
+        "1",
+        "--size",
+        "40x36",
+        "--shading",
+        "--gradient",
+        "exact",
+        "--azimuth",
+        "37",
+        "--elevation",
+        "-25",
+        "--projection",
+        projection,
+        "--device-memory",
+        "512K",
+        "-o",
+        s(out),
+    ]
+}
+
+fn rmse(a: &Path, b: &Path) -> f64 {
+    let a = Image::read_exr(a).expect("read");
+    let b = Image::read_exr(b).expect("read");
+    a.compare(&b).expect("same size").0
+}
+
+#[test]
+fn ranks_render_the_in_process_nodes_image_by_every_exchange() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let mut cases = Vec::new();
+    for n in [2usize, 3, 4] {
+        cases.push((n, "slab-kd", "orthographic"));
+        cases.push((n, "slab-kd", "perspective"));
+        cases.push((
+            n,
+            if n.is_power_of_two() { "kd" } else { "grid" },
+            "perspective",
+        ));
+    }
+    for (n, method, projection) in cases {
+        let tag = format!("{method}-{n}-{projection}");
+        let reference = dir.path().join(format!("{tag}-nodes.exr"));
+        let mut args = view(&store, &reference, projection);
+        let ns = n.to_string();
+        args.extend(["--nodes", &ns, "--method", method]);
+        let o = flexblock(&args);
+        assert!(o.status.success(), "{tag} in process: {}", stderr(&o));
+        let out = dir.path().join(format!("{tag}-ranks.exr"));
+        let mut args = view(&store, &out, projection);
+        args.extend(["--method", method, "--exchange", "direct,swap,radix"]);
+        let t = Instant::now();
+        let o = mpirun(n, &args);
+        let err = stderr(&o);
+        assert!(o.status.success(), "{tag} under mpirun: {err}");
+        println!("{tag}: mpirun {:.1} s", t.elapsed().as_secs_f64());
+        assert!(
+            err.contains("swap KiB") && err.contains("blend ms"),
+            "{err}"
+        );
+        for exchange in ["direct", "swap", "radix"] {
+            let got = dir.path().join(format!("{tag}-ranks-{exchange}.exr"));
+            let e = rmse(&got, &reference);
+            println!("{tag} {exchange}: RMSE {e:.3e}");
+            assert!(
+                e < 1e-6,
+                "{tag} {exchange}: RMSE {e:.3e} against --nodes {n}"
+            );
+            let meta = Image::read_exr(&got).expect("read").metadata;
+            assert_eq!(meta.get("ranks"), Some(ns.as_str()));
+            assert_eq!(meta.get("exchange"), Some(exchange));
+        }
+    }
+}
+
+#[test]
+fn the_exchange_check_passes_on_real_ranks() {
+    for n in [2usize, 3, 4, 5] {
+        let o = mpirun(
+            n,
+            &[
+                "exchange",
+                "--check",
+                "--sizes",
+                "64,97",
+                "--images-per-rank",
+                "2",
+                "--sparse",
+                "--repeats",
+                "1",
+                "--json",
+            ],
+        );
+        assert!(o.status.success(), "{n} ranks: {}", stderr(&o));
+        let text = String::from_utf8_lossy(&o.stdout);
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("json line"))
+            .collect();
+        assert_eq!(lines.len(), 6, "{text}");
+        for l in &lines {
+            assert_eq!(l["ranks"], n);
+            assert!(l["rmse_vs_chain"].as_f64().expect("checked") < 1e-6, "{l}");
+        }
+    }
+}
+
+#[test]
+fn a_rank_with_a_missing_store_ends_the_job_with_its_error() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let out = dir.path().join("x.exr");
+    let missing = dir.path().join("no-such.store");
+    let good = view(&store, &out, "perspective");
+    let bad = view(&missing, &out, "perspective");
+    let t = Instant::now();
+    let o = mpirun_mpmd(&[(1, &good), (1, &bad)]);
+    let took = t.elapsed();
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert_ne!(
+        o.status.code(),
+        Some(124),
+        "the job hung until timeout: {err}"
+    );
+    assert!(took < Duration::from_secs(LIMIT_S), "{took:?}");
+    assert!(
+        err.contains("rank 1 of 2") && err.contains("no-such.store"),
+        "the failing rank and path are named: {err}"
+    );
+}
+
+#[test]
+fn a_command_that_does_not_run_across_ranks_says_so() {
+    let o = mpirun(2, &["info"]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("does not run across ranks"),
+        "{}",
+        stderr(&o)
+    );
+}

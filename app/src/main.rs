@@ -16,6 +16,8 @@ mod render_nodes;
 mod render_ranks;
 mod report;
 mod trace;
+#[cfg(feature = "mpi")]
+mod trace_ranks;
 mod view;
 
 use anyhow::Result;

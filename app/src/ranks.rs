@@ -40,6 +40,7 @@ pub fn run(command: Command, t: &dyn Transport) -> Result<()> {
     match command {
         Command::Render(args) => crate::render_ranks::run(&args, t),
         Command::Exchange(args) => crate::exchange::run_on(&args, t),
+        Command::Trace(args) => crate::trace_ranks::run(&args, t),
         other => {
             let name = format!("{other:?}");
             let name = name
@@ -47,7 +48,7 @@ pub fn run(command: Command, t: &dyn Transport) -> Result<()> {
                 .next()
                 .unwrap_or("this command")
                 .to_lowercase();
-            bail!("`flexblock {name}` does not run across ranks: run it without mpirun (render and exchange do)")
+            bail!("`flexblock {name}` does not run across ranks: run it without mpirun (render, trace and exchange do)")
         }
     }
 }

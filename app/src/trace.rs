@@ -98,8 +98,9 @@ fn cells_parser(s: &str) -> Result<[u32; 3], String> {
     }
 }
 
-/// Runs `flexblock trace`.
-pub fn run(args: &TraceArgs) -> Result<()> {
+/// The scene's world as the arguments adjust it, its name, the frames'
+/// output directory (created) and the orbit's degrees per frame.
+pub(crate) fn load(args: &TraceArgs) -> Result<(World, String, PathBuf, f32)> {
     let mut world = World::load(&args.scene)?;
     if let Some((w, h)) = args.size {
         world.scene.image.width = w;
@@ -110,8 +111,6 @@ pub fn run(args: &TraceArgs) -> Result<()> {
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let cells = args.cells;
-    let grid = CellGrid::new(world.bounds, cells);
     let deg = args
         .orbit_deg
         .unwrap_or(world.scene.camera.orbit_deg_per_frame);
@@ -121,6 +120,14 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
     let out_dir = args.output.join(&name);
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    Ok((world, name, out_dir, deg))
+}
+
+/// Runs `flexblock trace`.
+pub fn run(args: &TraceArgs) -> Result<()> {
+    let (world, name, out_dir, deg) = load(args)?;
+    let cells = args.cells;
+    let grid = CellGrid::new(world.bounds, cells);
     let options = TraceOptions {
         capacity: args.capacity,
         ..Default::default()

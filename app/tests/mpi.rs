@@ -224,3 +224,59 @@ fn a_command_that_does_not_run_across_ranks_says_so() {
         stderr(&o)
     );
 }
+
+/// `trace` across 2 and 4 ranks: the single-process image (to the
+/// rounding of the ranks' sum) and exactly its ray counts by type.
+#[test]
+fn ranks_trace_the_single_process_image_and_counts() {
+    let dir = tempfile::tempdir().expect("dir");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    for scene in ["tunnel", "lake"] {
+        let file = root.join(format!("{scene}.toml"));
+        let one = dir.path().join("one");
+        let args = |out: &Path| {
+            vec![
+                "trace".to_string(),
+                s(&file).to_string(),
+                "--size".into(),
+                "48x40".into(),
+                "--cells".into(),
+                "2".into(),
+                "--json".into(),
+                "--output".into(),
+                s(out).to_string(),
+            ]
+        };
+        let a = args(&one);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let o = flexblock(&a);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let single: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON line");
+        for n in [2usize, 4] {
+            let out = dir.path().join(format!("ranks-{n}"));
+            let a = args(&out);
+            let a: Vec<&str> = a.iter().map(String::as_str).collect();
+            let o = mpirun(n, &a);
+            assert!(o.status.success(), "{scene} on {n} ranks: {}", stderr(&o));
+            let ranked: serde_json::Value =
+                serde_json::from_slice(&o.stdout).expect("one JSON line");
+            assert_eq!(
+                ranked["rays"], single["rays"],
+                "{scene} on {n} ranks: ray counts"
+            );
+            assert!(
+                ranked["rounds"].as_u64().expect("rounds") > 1,
+                "rays crossed ranks"
+            );
+            let e = rmse(
+                &out.join(scene).join("frame_000.exr"),
+                &one.join(scene).join("frame_000.exr"),
+            );
+            println!(
+                "{scene} on {n} ranks: RMSE {e:.3e}, {} rounds",
+                ranked["rounds"]
+            );
+            assert!(e < 1e-6, "{scene} on {n} ranks: RMSE {e:.3e}");
+        }
+    }
+}

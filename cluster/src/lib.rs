@@ -4,7 +4,7 @@
 //! messages. On it sit the ordered image exchanges ([`composite`] by
 //! [`Exchange::Direct`], [`Exchange::Swap`] or [`Exchange::Radix`]), which
 //! leave the front-to-back composite of every rank's node images on rank 0,
-//! and the bulk-synchronous ray forwarding of [`rays`]. [`ThreadTransport`]
+//! and the bulk-synchronous ray forwarding of [`forward_rounds`]. [`ThreadTransport`]
 //! runs ranks as threads (the tests' transport); the `mpi` feature adds
 //! `MpiTransport` over rsmpi / OpenMPI, the only code that links MPI.
 
@@ -13,6 +13,7 @@ mod exchange;
 #[cfg(feature = "mpi")]
 mod mpi;
 mod piece;
+mod rays;
 pub mod testing;
 mod transport;
 mod wire;
@@ -22,6 +23,7 @@ pub use crate::mpi::MpiTransport;
 pub use error::{Error, Result};
 pub use exchange::{composite, radix_factors, Composition, Exchange, ExchangeStats};
 pub use piece::{area, intersect, strip, Piece, Rect};
+pub use rays::{all_to_all, forward_rounds, ForwardStats, RoundOut};
 pub use transport::{all_gather, all_sum, broadcast, gather, ThreadTransport, Transport};
 
 /// True when this process was started by an MPI launcher (`mpirun`,

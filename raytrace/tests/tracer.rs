@@ -667,3 +667,82 @@ material = 0
     assert_eq!(kids[0].0, RayKind::Reflection);
     assert!((kids[0].1 - 0.7).abs() < 1e-6, "{kids:?}");
 }
+
+/// A frame traced as 1–5 ranks' parts (rays routed between them by hand,
+/// through the wire encoding, in bulk-synchronous rounds) has the
+/// single-process ray counts and ids, and its summed image equals the
+/// single-process image to the rounding of the sum.
+#[test]
+fn parts_over_ranks_trace_the_single_process_frame() {
+    use flexblock_raytrace::tracer::{cell_owner, decode_rays, encode_rays};
+    let w = world(MIXED);
+    let cam = w.camera(0, 0.0);
+    let g = grid(&w, 2);
+    let t = QueueTracer::new(&w, g, audit());
+    let single = t.trace(&cam, &mut MaxWork).expect("single");
+    let ids = conserved(&single);
+    let pixels = (single.image.width * single.image.height) as usize;
+    for ranks in 1..=5usize {
+        let mut parts: Vec<_> = (0..ranks)
+            .map(|r| t.part(&cam, r, ranks).expect("part"))
+            .collect();
+        let mut inbox: Vec<Vec<u8>> = vec![Vec::new(); ranks];
+        let mut rounds = 0;
+        loop {
+            rounds += 1;
+            assert!(rounds < 100, "rounds do not end");
+            let mut next: Vec<Vec<u8>> = vec![Vec::new(); ranks];
+            for (r, part) in parts.iter_mut().enumerate() {
+                let incoming = decode_rays(&inbox[r], pixels as u32).expect("decode");
+                assert!(incoming
+                    .iter()
+                    .all(|&(c, _)| cell_owner(c, g.len(), ranks) == r));
+                let out = part.run(&t, &mut MaxWork, incoming).expect("run");
+                for (c, ray) in out {
+                    let to = cell_owner(c, g.len(), ranks);
+                    assert_ne!(to, r, "a ray for one's own cell is queued, not sent");
+                    encode_rays(&[(c, ray)], &mut next[to]);
+                }
+            }
+            inbox = next;
+            let (mut created, mut finished) = (RayCounts::default(), RayCounts::default());
+            for p in &parts {
+                let (c, f) = p.counts();
+                created.merge(&c);
+                finished.merge(&f);
+            }
+            if created == finished {
+                assert!(
+                    inbox.iter().all(Vec::is_empty),
+                    "no ray in flight at the end"
+                );
+                break;
+            }
+        }
+        let mut image = vec![[0.0f32; 4]; pixels];
+        let (mut created, mut all_ids) = (RayCounts::default(), Vec::new());
+        for p in parts {
+            let f = p.finish(&t, &cam, &MaxWork);
+            created.merge(&f.created);
+            all_ids.extend(f.audit.expect("audit").0);
+            for (a, b) in image.iter_mut().zip(&f.image.pixels) {
+                for c in 0..4 {
+                    a[c] += b[c];
+                }
+            }
+        }
+        assert_eq!(created, single.created, "{ranks} ranks: ray counts");
+        all_ids.sort_unstable();
+        assert_eq!(all_ids, ids, "{ranks} ranks: the same rays");
+        let max = image
+            .iter()
+            .zip(&single.image.pixels)
+            .flat_map(|(a, b)| (0..4).map(move |c| (a[c] - b[c]).abs()))
+            .fold(0.0f32, f32::max);
+        assert!(max < 1e-5, "{ranks} ranks: max pixel difference {max}");
+        assert!(
+            ranks == 1 || rounds > 1,
+            "{ranks} ranks: rays crossed ranks"
+        );
+    }
+}

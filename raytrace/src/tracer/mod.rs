@@ -7,11 +7,13 @@
 
 pub mod kernel;
 pub mod orbit;
+mod part;
 mod queues;
 mod ray;
 mod recursive;
 pub mod skip;
 
+pub use part::{cell_owner, decode_rays, encode_rays, Part, RAY_BYTES};
 pub use queues::{eye_ray, Frame, QueueTracer, TraceOptions};
 pub use ray::{child_id, RayCounts, RayKind, TraceRay, SHADOW_MIN_TRANSMITTANCE};
 pub use recursive::trace_recursive;

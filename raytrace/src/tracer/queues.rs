@@ -81,16 +81,41 @@ pub struct QueueTracer<'w> {
     pub size: (u32, u32),
 }
 
-struct State {
+/// A frame in progress: queues, tallies, residency. A whole frame's, or
+/// one rank's share of a frame traced across ranks (see [`Part`]).
+pub(super) struct State {
     queues: Vec<Vec<TraceRay>>,
     outside: Vec<TraceRay>,
     tally: Tally,
     tree: CellTree,
     tree_seconds: f64,
     build_tree: bool,
+    /// Cells this rank owns (`None`: all); a ray entering another cell
+    /// goes to `outbox` instead of a queue.
+    owned: Option<Vec<bool>>,
+    pub(super) outbox: Vec<(u32, TraceRay)>,
+    lru: Lru,
+    fetches: u64,
+    processed: u64,
+    picks: Vec<u32>,
+    start: Instant,
 }
 
 impl State {
+    fn owns(&self, c: u32) -> bool {
+        self.owned.as_ref().is_none_or(|o| o[c as usize])
+    }
+
+    /// Queues a ray that entered owned cell `c` on another rank.
+    pub(super) fn receive(&mut self, c: u32, r: TraceRay) {
+        self.queues[c as usize].push(r);
+    }
+
+    /// Rays created and finished so far.
+    pub(super) fn counts(&self) -> (&RayCounts, &RayCounts) {
+        (&self.tally.created, &self.tally.finished)
+    }
+
     /// Takes a batch's output in: deposits, counts, and each ray that goes
     /// on into the queue of its place, with its cell-tree tag.
     fn merge(&mut self, outs: Vec<Out>) {
@@ -110,6 +135,7 @@ impl State {
             }
             for (place, r) in next {
                 match place {
+                    Place::Cell(c) if !self.owns(c) => self.outbox.push((c, r)),
                     Place::Cell(c) => self.queues[c as usize].push(r),
                     Place::Outside => self.outside.push(r),
                 }
@@ -153,6 +179,19 @@ impl<'w> QueueTracer<'w> {
 
     /// Traces one frame seen by `camera`, picking cells with `scheduler`.
     pub fn trace(&self, camera: &Camera, scheduler: &mut dyn Scheduler) -> Result<Frame> {
+        let mut st = self.begin(camera, None, &|_| true)?;
+        self.work(&mut st, scheduler);
+        Ok(self.finish(st, camera, scheduler))
+    }
+
+    /// A frame's state with the eye rays of the pixels `mine` accepts
+    /// queued (in the cells of `owned`, or every cell when `None`).
+    pub(super) fn begin(
+        &self,
+        camera: &Camera,
+        owned: Option<Vec<bool>>,
+        mine: &dyn Fn(u32) -> bool,
+    ) -> Result<State> {
         let start = Instant::now();
         let (w, h) = self.size;
         let gen = camera.rays(w, h)?;
@@ -162,40 +201,58 @@ impl<'w> QueueTracer<'w> {
             tally: Tally::new((w * h) as usize, self.options.audit),
             tree: CellTree::new(),
             tree_seconds: 0.0,
-            build_tree: self.options.build_tree,
+            build_tree: self.options.build_tree && owned.is_none(),
+            owned,
+            outbox: Vec::new(),
+            lru: Lru::new(self.options.capacity),
+            fetches: 0,
+            processed: 0,
+            picks: Vec::new(),
+            start,
         };
         let mut first = Out::new(self.options.audit);
         for y in 0..h {
             for x in 0..w {
                 let pixel = y * w + x;
+                if !mine(pixel) {
+                    continue;
+                }
                 let (place, r) = eye_ray(self.world, &self.grid, gen.ray(x, y), pixel);
                 first.created(&r);
                 first.next.push((place, r));
             }
         }
         st.merge(vec![first]);
-        let mut lru = Lru::new(self.options.capacity);
-        let (mut fetches, mut processed) = (0u64, 0u64);
-        let mut picks = Vec::new();
+        Ok(st)
+    }
+
+    /// Runs every queued ray (and all they spawn) to its end or out of the
+    /// owned cells, picking cells with `scheduler`.
+    pub(super) fn work(&self, st: &mut State, scheduler: &mut dyn Scheduler) {
         loop {
-            self.drain_outside(&mut st);
+            self.drain_outside(st);
             let lens: Vec<usize> = st.queues.iter().map(Vec::len).collect();
-            let Some(c) = scheduler.next_cell(&lens, lru.resident()) else {
+            let Some(c) = scheduler.next_cell(&lens, st.lru.resident()) else {
                 break;
             };
             if st.queues[c as usize].is_empty() {
                 continue; // a scheduler may name an empty cell: skipped
             }
-            fetches += u64::from(lru.touch(c));
-            processed += 1;
-            picks.push(c);
+            st.fetches += u64::from(st.lru.touch(c));
+            st.processed += 1;
+            st.picks.push(c);
             while !st.queues[c as usize].is_empty() {
                 let batch = std::mem::take(&mut st.queues[c as usize]);
                 let outs = self.run(batch, Place::Cell(c));
                 st.merge(outs);
-                self.drain_outside(&mut st);
+                self.drain_outside(st);
             }
         }
+    }
+
+    /// The frame `st` traced.
+    pub(super) fn finish(&self, st: State, camera: &Camera, scheduler: &dyn Scheduler) -> Frame {
+        let (w, h) = self.size;
         let mut image = Image::new(w, h);
         image.pixels = st.tally.pixels;
         let m = &mut image.metadata;
@@ -207,19 +264,19 @@ impl<'w> QueueTracer<'w> {
             format!("{}x{}x{}", self.grid.n[0], self.grid.n[1], self.grid.n[2]),
         );
         m.set("step", self.world.step);
-        Ok(Frame {
+        Frame {
             image,
             created: st.tally.created,
             finished: st.tally.finished,
-            fetches,
-            cells_processed: processed,
-            picks,
+            fetches: st.fetches,
+            cells_processed: st.processed,
+            picks: st.picks,
             leftover_picks: scheduler.leftover_picks(),
             tree: st.tree,
             tree_seconds: st.tree_seconds,
-            seconds: start.elapsed().as_secs_f64(),
+            seconds: st.start.elapsed().as_secs_f64(),
             audit: st.tally.audit,
-        })
+        }
     }
 }
 

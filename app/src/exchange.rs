@@ -63,6 +63,7 @@ pub fn run(args: &ExchangeArgs) -> Result<()> {
     if args.threads == 0 {
         bail!("--threads must be at least 1");
     }
+    crate::alloc::keep_large_buffers();
     let results = ThreadTransport::run(args.threads, |t| {
         run_on(args, t).map_err(|e| format!("{e:#}"))
     });

@@ -1,6 +1,7 @@
 //! `flexblock`: the command-line front end. It parses arguments, shows
 //! progress and wires the library crates together; no algorithm lives here.
 
+mod alloc;
 mod bench;
 mod calibrate;
 mod exchange;

@@ -13,6 +13,7 @@ use flexblock_cluster::Transport;
 /// Runs `command` as this process's rank; returns the exit code.
 #[cfg(feature = "mpi")]
 pub fn main(command: Command) -> i32 {
+    crate::alloc::keep_large_buffers();
     let Some(t) = flexblock_cluster::MpiTransport::from_launcher() else {
         eprintln!("error: launched by mpirun, but MPI could not be initialised");
         return 1;

@@ -209,18 +209,12 @@ impl<'a> Exchanger<'a> {
         [0, 0, self.job.width, self.job.height]
     }
 
-    /// Blends `pieces` (front to back) over `region`, timing it.
-    fn blend(&mut self, pieces: &[&Piece]) -> Piece {
+    /// Blends `pieces` (front to back), timing it.
+    fn blend(&mut self, pieces: Vec<Piece>) -> Piece {
         let t = Instant::now();
         let mut acc = Piece::empty();
         for p in pieces {
-            if area(p.rect) > 0 {
-                acc = if area(acc.rect) == 0 {
-                    (*p).clone()
-                } else {
-                    Piece::over(&acc, p)
-                };
-            }
+            acc = Piece::over_owned(acc, p);
         }
         self.stats.composite_ms += t.elapsed().as_secs_f64() * 1e3;
         acc
@@ -258,9 +252,9 @@ impl<'a> Exchanger<'a> {
             .collect();
         let mut got = self.route(out, &links)?;
         got.sort_by_key(|m| m.from);
-        let pieces: Vec<&Piece> = got.iter().map(|m| &m.piece).collect();
+        let pieces: Vec<Piece> = got.into_iter().map(|m| m.piece).collect();
         let me = self.t.rank() as u32;
-        let acc = self.blend(&pieces);
+        let acc = self.blend(pieces);
         Ok(vec![(band(me), acc)])
     }
 
@@ -302,7 +296,7 @@ impl<'a> Exchanger<'a> {
         let got = self.route(out, &links)?;
         for msg in got {
             let front = mine.remove(&(msg.to as usize)).unwrap_or_default();
-            let b = self.blend(&[&front, &msg.piece]);
+            let b = self.blend(vec![front, msg.piece]);
             mine.insert(msg.to as usize, b);
         }
         let act: Vec<usize> = (0..m - e)
@@ -382,8 +376,8 @@ impl<'a> Exchanger<'a> {
                     piece: own,
                 });
                 mine.sort_by_key(|m| m.from);
-                let pieces: Vec<&Piece> = mine.iter().map(|m| &m.piece).collect();
-                let b = self.blend(&pieces);
+                let pieces: Vec<Piece> = mine.into_iter().map(|m| m.piece).collect();
+                let b = self.blend(pieces);
                 held.insert(act[j], (part, b));
             }
             stride *= k;
@@ -432,7 +426,8 @@ impl<'a> Exchanger<'a> {
         let tag = self.tag;
         self.tag += 1;
         self.stats.rounds += 1;
-        let mut batches: Vec<Vec<u8>> = vec![Vec::new(); n];
+        // Each batch: a count (patched at the end), then its pieces.
+        let mut batches: Vec<Vec<u8>> = vec![0u32.to_le_bytes().to_vec(); n];
         let mut counts = vec![0u32; n];
         let mut got = Vec::new();
         for (to, msg) in out {
@@ -458,8 +453,8 @@ impl<'a> Exchanger<'a> {
             let recv = links.contains(&(from, me));
             let mut body = Vec::new();
             if send {
-                body = counts[to].to_le_bytes().to_vec();
-                body.append(&mut batches[to]);
+                body = std::mem::take(&mut batches[to]);
+                body[..4].copy_from_slice(&counts[to].to_le_bytes());
                 self.stats.bytes_sent += body.len() as u64;
                 self.stats.messages += 1;
             }

@@ -110,6 +110,36 @@ impl Piece {
         out
     }
 
+    /// `front` over `back` like [`Piece::over`], blending in place when
+    /// one rectangle holds the other (no new buffer).
+    pub fn over_owned(front: Piece, mut back: Piece) -> Piece {
+        if area(back.rect) == 0 {
+            return front;
+        }
+        if area(front.rect) == 0 {
+            return back;
+        }
+        if intersect(front.rect, back.rect) == back.rect {
+            // The back lies inside the front: blend it behind.
+            let mut front = front;
+            front.blend_back(&back);
+            return front;
+        }
+        if intersect(front.rect, back.rect) == front.rect {
+            back.blend_front(&front);
+            return back;
+        }
+        Piece::over(&front, &back)
+    }
+
+    /// Blends `back` behind this piece's pixels where they overlap.
+    fn blend_back(&mut self, back: &Piece) {
+        self.each_overlap(back, |dst, b| {
+            let t = 1.0 - dst[3];
+            *dst = std::array::from_fn(|c| dst[c] + t * b[c]);
+        });
+    }
+
     /// A transparent piece over `rect`.
     pub fn transparent(rect: Rect) -> Self {
         Self {
@@ -149,14 +179,17 @@ impl Piece {
         16 + 16 * self.pixels.len() as u64
     }
 
-    /// Appends the piece to a message.
+    /// Appends the piece to a message (little-endian; on a little-endian
+    /// host the pixels are copied as they lie in memory).
     pub(crate) fn encode(&self, out: &mut Vec<u8>) {
         for v in self.rect {
             out.extend_from_slice(&v.to_le_bytes());
         }
-        out.reserve(self.pixels.len() * 16);
-        for p in &self.pixels {
-            for c in p {
+        if cfg!(target_endian = "little") {
+            out.extend_from_slice(bytemuck::cast_slice(&self.pixels));
+        } else {
+            out.reserve(self.pixels.len() * 16);
+            for c in self.pixels.iter().flatten() {
                 out.extend_from_slice(&c.to_le_bytes());
             }
         }
@@ -171,14 +204,14 @@ impl Piece {
         }
         let n = area(rect);
         let raw = r.bytes(n.checked_mul(16)?)?;
-        let pixels = raw
-            .chunks_exact(16)
-            .map(|p| {
-                std::array::from_fn(|c| {
-                    f32::from_le_bytes([p[4 * c], p[4 * c + 1], p[4 * c + 2], p[4 * c + 3]])
-                })
-            })
-            .collect();
+        let mut pixels: Vec<[f32; 4]> = vec![[0.0; 4]; n as usize];
+        // A copy of the bytes (the message need not be aligned for f32).
+        bytemuck::cast_slice_mut::<[f32; 4], u8>(&mut pixels).copy_from_slice(raw);
+        if cfg!(target_endian = "big") {
+            for c in pixels.iter_mut().flatten() {
+                *c = f32::from_bits(c.to_bits().swap_bytes());
+            }
+        }
         Some(Piece { rect, pixels })
     }
 }

@@ -9,7 +9,7 @@ use crate::render::ExchangeArg;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use flexblock_cluster::testing::{chain, image, rmse};
-use flexblock_cluster::{broadcast, composite, gather, Composition, Exchange, ExchangeStats};
+use flexblock_cluster::{barrier, composite, gather, Composition, Exchange, ExchangeStats};
 use flexblock_cluster::{Piece, ThreadTransport, Transport};
 
 /// Options of `flexblock exchange`.
@@ -127,7 +127,7 @@ pub fn run_on(args: &ExchangeArgs, t: &dyn Transport) -> Result<()> {
             let mut error = None;
             for rep in 0..=args.repeats {
                 // Start together: nobody's clock runs while a peer is late.
-                broadcast(t, 0, &[])?;
+                barrier(t)?;
                 let (frame, stats) = composite(t, &job, own.clone(), method)?;
                 if let (Some(f), Some(r), 0) = (&frame, &reference, rep) {
                     error = Some(rmse(&f.pixels, r));

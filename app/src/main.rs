@@ -4,6 +4,7 @@
 mod alloc;
 mod bench;
 mod calibrate;
+mod compare;
 mod exchange;
 mod info;
 mod input;
@@ -115,6 +116,13 @@ enum Command {
     ///   mpirun -n 4 --bind-to none flexblock exchange --check --json
     #[command(verbatim_doc_comment)]
     Exchange(exchange::ExchangeArgs),
+    /// Compare two EXR renders: RMSE and largest absolute difference
+    /// (`--max-rmse E` fails above E).
+    ///
+    /// Example:
+    ///   flexblock compare out/ch2-ranks.exr out/ch2-nodes.exr --max-rmse 1e-6
+    #[command(verbatim_doc_comment)]
+    Compare(compare::CompareArgs),
 }
 
 fn main() {
@@ -156,5 +164,6 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench::run(&args),
         Command::View(args) => view::run(&args),
         Command::Exchange(args) => exchange::run(&args),
+        Command::Compare(args) => compare::run(&args),
     }
 }

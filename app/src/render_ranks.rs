@@ -9,7 +9,7 @@
 
 use crate::render::{RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
-use flexblock_cluster::{all_gather, Piece, Transport};
+use flexblock_cluster::{all_gather, barrier, Piece, Transport};
 use flexblock_cluster::{broadcast, composite, gather, Composition, Exchange, ExchangeStats};
 use flexblock_engine::nodes::Partition;
 use flexblock_engine::{BrickOptions, Frame, Gradient, NodeRenderer, OwnImages};
@@ -89,7 +89,7 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
             // Wait for the slowest rank here, so that exchange times are
             // the exchange's and not a peer's rendering.
             let t0 = Instant::now();
-            broadcast(t, 0, &[])?;
+            barrier(t)?;
             report.wait_ms = t0.elapsed().as_secs_f64() * 1e3;
             let mut frames = Vec::new();
             for &m in &methods {

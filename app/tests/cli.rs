@@ -681,3 +681,35 @@ fn render_reads_paraview_colormap_presets() {
         "{e}"
     );
 }
+
+#[test]
+fn compare_reports_the_difference_and_fails_over_its_bound() {
+    let dir = tempfile::tempdir().expect("dir");
+    let p = |n: &str| dir.path().join(n).to_str().expect("utf8").to_string();
+    for (name, az) in [("a.exr", "0"), ("b.exr", "0"), ("c.exr", "40")] {
+        let o = flexblock(&["render", "--size", "24x20", "--azimuth", az, "-o", &p(name)]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let same = flexblock(&["compare", &p("a.exr"), &p("b.exr"), "--max-rmse", "1e-9"]);
+    assert!(same.status.success(), "{}", stderr(&same));
+    assert!(String::from_utf8_lossy(&same.stdout).contains("RMSE 0.000e0"));
+    let differ = flexblock(&[
+        "compare",
+        &p("a.exr"),
+        &p("c.exr"),
+        "--max-rmse",
+        "1e-6",
+        "--difference",
+        &p("d.exr"),
+    ]);
+    assert!(!differ.status.success());
+    assert!(stderr(&differ).contains("c.exr") && stderr(&differ).contains("bound"));
+    assert!(dir.path().join("d.exr").is_file());
+    let missing = flexblock(&["compare", &p("a.exr"), &p("none.exr")]);
+    assert!(!missing.status.success());
+    assert!(
+        stderr(&missing).contains("none.exr"),
+        "{}",
+        stderr(&missing)
+    );
+}

@@ -24,7 +24,7 @@ pub use error::{Error, Result};
 pub use exchange::{composite, radix_factors, Composition, Exchange, ExchangeStats};
 pub use piece::{area, intersect, strip, Piece, Rect};
 pub use rays::{all_to_all, forward_rounds, ForwardStats, RoundOut};
-pub use transport::{all_gather, all_sum, broadcast, gather, ThreadTransport, Transport};
+pub use transport::{all_gather, all_sum, barrier, broadcast, gather, ThreadTransport, Transport};
 
 /// True when this process was started by an MPI launcher (`mpirun`,
 /// `mpiexec`, `srun` with PMI): the environment names its rank.

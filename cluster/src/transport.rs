@@ -140,6 +140,13 @@ pub fn broadcast(t: &dyn Transport, root: usize, data: &[u8]) -> Result<Vec<u8>>
     }
 }
 
+/// Returns on every rank only once every rank has called it (a gather to
+/// rank 0 and a broadcast back).
+pub fn barrier(t: &dyn Transport) -> Result<()> {
+    gather(t, 0, &[])?;
+    broadcast(t, 0, &[]).map(|_| ())
+}
+
 /// Every rank's `data`, in rank order, on `root` (`None` elsewhere).
 pub fn gather(t: &dyn Transport, root: usize, data: &[u8]) -> Result<Option<Vec<Vec<u8>>>> {
     if t.rank() != root {
@@ -227,6 +234,7 @@ mod tests {
                 let b = broadcast(t, n - 1, &[7, n as u8]).expect("broadcast");
                 let all = all_gather(t, &[t.rank() as u8; 3]).expect("all_gather");
                 let s = all_sum(t, &[1, t.rank() as u64]).expect("all_sum");
+                barrier(t).expect("barrier");
                 (b, all, s)
             });
             for r in out {

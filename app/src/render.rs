@@ -224,7 +224,7 @@ pub struct RenderArgs {
     /// frame on rank 0: `direct` (direct send over bands of rows), `swap`
     /// (binary swap with ordered blend) or `radix` (radix-k). Several,
     /// comma-separated, exchange the same frame by each and write
-    /// OUTPUT-<exchange>.exr for each (they agree to rounding).
+    /// OUTPUT-direct.exr, OUTPUT-swap.exr, … (they agree to rounding).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "swap")]
     pub exchange: Vec<ExchangeArg>,
 

@@ -10,18 +10,14 @@
 
 mod common;
 
-use common::{flexblock, stderr};
+use common::{demo_store, flexblock, rmse, s, stderr};
 use flexblock_raytrace::Image;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 /// Wall-clock bound of one mpirun (a hang fails the test, never blocks it).
 const LIMIT_S: u64 = 240;
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8")
-}
 
 /// `mpirun -n N flexblock ARGS`, with this machine's recipe: every rank
 /// may use every core, one lavapipe and rayon thread each.
@@ -61,22 +57,6 @@ fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
     .expect("mpirun runs (OpenMPI installed: scripts/setup.sh)")
 }
 
-fn demo_store(dir: &Path) -> PathBuf {
-    let store = dir.join("demo.store");
-    let o = flexblock(&[
-        "prep",
-        "--demo-size",
-        "48",
-        "--brick",
-        "16",
-        "--nonzero",
-        "--out",
-        s(&store),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    store
-}
-
 fn view<'a>(store: &'a Path, out: &'a Path, projection: &'a str) -> Vec<&'a str> {
     vec![
         "render",
@@ -100,12 +80,6 @@ fn view<'a>(store: &'a Path, out: &'a Path, projection: &'a str) -> Vec<&'a str>
         "-o",
         s(out),
     ]
-}
-
-fn rmse(a: &Path, b: &Path) -> f64 {
-    let a = Image::read_exr(a).expect("read");
-    let b = Image::read_exr(b).expect("read");
-    a.compare(&b).expect("same size").0
 }
 
 #[test]

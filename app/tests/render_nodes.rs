@@ -6,29 +6,8 @@
 
 mod common;
 
-use common::{flexblock, stderr};
-use flexblock_raytrace::Image;
-use std::path::{Path, PathBuf};
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8")
-}
-
-fn demo_store(dir: &Path) -> PathBuf {
-    let store = dir.join("demo.store");
-    let o = flexblock(&[
-        "prep",
-        "--demo-size",
-        "48",
-        "--brick",
-        "16",
-        "--nonzero",
-        "--out",
-        s(&store),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    store
-}
+use common::{demo_store, flexblock, rmse, s, stderr};
+use std::path::Path;
 
 fn render(store: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -51,12 +30,6 @@ fn render(store: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     ];
     args.extend_from_slice(extra);
     flexblock(&args)
-}
-
-fn rmse(a: &Path, b: &Path) -> f64 {
-    let a = Image::read_exr(a).expect("read");
-    let b = Image::read_exr(b).expect("read");
-    a.compare(&b).expect("same size").0
 }
 
 #[test]

@@ -6,12 +6,8 @@
 use std::path::Path;
 mod common;
 
-use common::{flexblock, stderr};
+use common::{demo_store, flexblock, s, stderr};
 use std::process::Output;
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf8")
-}
 
 fn frame_lines(o: &Output) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(&o.stdout)
@@ -24,18 +20,7 @@ fn frame_lines(o: &Output) -> Vec<serde_json::Value> {
 #[test]
 fn store_renders_in_several_passes_and_a_v1_store_renders_the_same() {
     let dir = tempfile::tempdir().expect("dir");
-    let store = dir.path().join("demo.store");
-    let o = flexblock(&[
-        "prep",
-        "--demo-size",
-        "48",
-        "--brick",
-        "16",
-        "--nonzero",
-        "--out",
-        s(&store),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let store = demo_store(dir.path());
     let render = |out: &Path| {
         flexblock(&[
             "render",

@@ -19,3 +19,36 @@ pub fn flexblock(args: &[&str]) -> Output {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// A path as the `&str` an argument list takes.
+#[allow(dead_code)] // not every test binary uses every helper
+pub fn s(p: &std::path::Path) -> &str {
+    p.to_str().expect("utf8 path")
+}
+
+/// `prep`s the demo volume (48³, bricks of 16, nonzero voxels) into
+/// `dir/demo.store`.
+#[allow(dead_code)]
+pub fn demo_store(dir: &std::path::Path) -> std::path::PathBuf {
+    let store = dir.join("demo.store");
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "48",
+        "--brick",
+        "16",
+        "--nonzero",
+        "--out",
+        s(&store),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    store
+}
+
+/// RMSE between two EXR files of the same size.
+#[allow(dead_code)]
+pub fn rmse(a: &std::path::Path, b: &std::path::Path) -> f64 {
+    let a = flexblock_raytrace::Image::read_exr(a).expect("read");
+    let b = flexblock_raytrace::Image::read_exr(b).expect("read");
+    a.compare(&b).expect("same size").0
+}

@@ -228,20 +228,10 @@ impl<'a> Exchanger<'a> {
             let at = |i: u32| (h * u64::from(i) / u64::from(n)) as u32;
             [0, at(r), self.job.width, at(r + 1)]
         };
-        let mut out = Vec::new();
+        let mut out = Outbox::new(self.t.rank(), n as usize);
         for (&v, p) in &mine {
             for r in 0..n {
-                let piece = p.crop(band(r));
-                if area(piece.rect) > 0 {
-                    out.push((
-                        r as usize,
-                        Msg {
-                            from: v as u32,
-                            to: r,
-                            piece,
-                        },
-                    ));
-                }
+                out.crop(r as usize, (v as u32, r), p, band(r));
             }
         }
         let links: BTreeSet<(usize, usize)> = self
@@ -279,18 +269,10 @@ impl<'a> Exchanger<'a> {
         let owners = &self.job.owners;
         let links: BTreeSet<(usize, usize)> =
             (0..e).map(|i| (owners[2 * i + 1], owners[2 * i])).collect();
-        let mut out = Vec::new();
+        let mut out = Outbox::new(self.t.rank(), self.t.size());
         for i in 0..e {
             if let Some(p) = mine.remove(&(2 * i + 1)) {
-                let to = owners[2 * i];
-                out.push((
-                    to,
-                    Msg {
-                        from: (2 * i + 1) as u32,
-                        to: (2 * i) as u32,
-                        piece: p,
-                    },
-                ));
+                out.piece(owners[2 * i], ((2 * i + 1) as u32, (2 * i) as u32), p);
             }
         }
         let got = self.route(out, &links)?;
@@ -339,7 +321,7 @@ impl<'a> Exchanger<'a> {
                     links.insert((owners[act[j]], owners[act[base + m * stride]]));
                 }
             }
-            let mut out = Vec::new();
+            let mut out = Outbox::new(self.t.rank(), self.t.size());
             let mut kept = HashMap::new();
             for (j, &v) in act.iter().enumerate() {
                 let Some((region, piece)) = held.remove(&v) else {
@@ -348,19 +330,11 @@ impl<'a> Exchanger<'a> {
                 let (d, base) = group(j);
                 for m in 0..k {
                     let part = strip(region, k as u32, m as u32);
-                    let p = piece.crop(part);
                     if m == d {
-                        kept.insert(j, (part, p));
-                    } else if area(p.rect) > 0 {
+                        kept.insert(j, (part, piece.crop(part)));
+                    } else {
                         let to = base + m * stride;
-                        out.push((
-                            owners[act[to]],
-                            Msg {
-                                from: j as u32,
-                                to: to as u32,
-                                piece: p,
-                            },
-                        ));
+                        out.crop(owners[act[to]], (j as u32, to as u32), &piece, part);
                     }
                 }
             }
@@ -389,20 +363,10 @@ impl<'a> Exchanger<'a> {
     fn gather(&mut self, finals: Vec<(Rect, Piece)>) -> Result<Option<Piece>> {
         let frame = self.frame();
         let links: BTreeSet<(usize, usize)> = (1..self.t.size()).map(|r| (r, 0)).collect();
-        let out = finals
-            .into_iter()
-            .filter(|(_, p)| area(p.rect) > 0)
-            .map(|(_, piece)| {
-                (
-                    0,
-                    Msg {
-                        from: 0,
-                        to: 0,
-                        piece,
-                    },
-                )
-            })
-            .collect();
+        let mut out = Outbox::new(self.t.rank(), self.t.size());
+        for (_, piece) in finals {
+            out.piece(0, (0, 0), piece);
+        }
         let got = self.route(out, &links)?;
         if self.t.rank() != 0 {
             return Ok(None);
@@ -417,34 +381,21 @@ impl<'a> Exchanger<'a> {
     /// Delivers one round's messages: local ones directly, the others as
     /// one batch per destination rank in ring steps over the rank pairs in
     /// `links` (which every rank computes alike).
-    fn route(
-        &mut self,
-        out: Vec<(usize, Msg)>,
-        links: &BTreeSet<(usize, usize)>,
-    ) -> Result<Vec<Msg>> {
+    fn route(&mut self, out: Outbox, links: &BTreeSet<(usize, usize)>) -> Result<Vec<Msg>> {
         let (t, me, n) = (self.t, self.t.rank(), self.t.size());
         let tag = self.tag;
         self.tag += 1;
         self.stats.rounds += 1;
-        // Each batch: a count (patched at the end), then its pieces.
-        let mut batches: Vec<Vec<u8>> = vec![0u32.to_le_bytes().to_vec(); n];
-        let mut counts = vec![0u32; n];
-        let mut got = Vec::new();
-        for (to, msg) in out {
-            if to == me {
-                got.push(msg);
-                continue;
-            }
-            if !links.contains(&(me, to)) {
-                return Err(Error::Invalid(format!(
-                    "rank {me}: a piece for rank {to} outside this round's links"
-                )));
-            }
-            let b = &mut batches[to];
-            b.extend_from_slice(&msg.from.to_le_bytes());
-            b.extend_from_slice(&msg.to.to_le_bytes());
-            msg.piece.encode(b);
-            counts[to] += 1;
+        let Outbox {
+            mut batches,
+            counts,
+            local: mut got,
+            ..
+        } = out;
+        if let Some(to) = (0..n).find(|&r| counts[r] > 0 && !links.contains(&(me, r))) {
+            return Err(Error::Invalid(format!(
+                "rank {me}: a piece for rank {to} outside this round's links"
+            )));
         }
         let frame = self.frame();
         for s in 1..n {
@@ -477,6 +428,60 @@ impl<'a> Exchanger<'a> {
             }
         }
         Ok(got)
+    }
+}
+
+/// One round's outgoing pieces: those for this rank as pieces, the others
+/// encoded straight into one batch per rank (a count, patched when sent,
+/// then `from`, `to` and the piece for each).
+struct Outbox {
+    me: usize,
+    batches: Vec<Vec<u8>>,
+    counts: Vec<u32>,
+    local: Vec<Msg>,
+}
+
+impl Outbox {
+    fn new(me: usize, ranks: usize) -> Self {
+        Self {
+            me,
+            batches: vec![0u32.to_le_bytes().to_vec(); ranks],
+            counts: vec![0; ranks],
+            local: Vec::new(),
+        }
+    }
+
+    /// The part of `src` inside `rect`, from image `from` to image (or
+    /// band) `to` on rank `rank`; nothing when that part is empty.
+    fn crop(&mut self, rank: usize, (from, to): (u32, u32), src: &Piece, rect: Rect) {
+        if rank == self.me {
+            let piece = src.crop(rect);
+            if area(piece.rect) > 0 {
+                self.local.push(Msg { from, to, piece });
+            }
+            return;
+        }
+        let b = &mut self.batches[rank];
+        let at = b.len();
+        b.extend_from_slice(&from.to_le_bytes());
+        b.extend_from_slice(&to.to_le_bytes());
+        if src.encode_crop(rect, b) {
+            self.counts[rank] += 1;
+        } else {
+            b.truncate(at);
+        }
+    }
+
+    /// All of `piece` (nothing when it is empty).
+    fn piece(&mut self, rank: usize, (from, to): (u32, u32), piece: Piece) {
+        if rank == self.me {
+            if area(piece.rect) > 0 {
+                self.local.push(Msg { from, to, piece });
+            }
+            return;
+        }
+        let rect = piece.rect;
+        self.crop(rank, (from, to), &piece, rect);
     }
 }
 

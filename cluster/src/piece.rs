@@ -179,20 +179,32 @@ impl Piece {
         16 + 16 * self.pixels.len() as u64
     }
 
-    /// Appends the piece to a message (little-endian; on a little-endian
-    /// host the pixels are copied as they lie in memory).
-    pub(crate) fn encode(&self, out: &mut Vec<u8>) {
-        for v in self.rect {
+    /// Appends the part of this piece inside `r` to a message: its
+    /// rectangle, then its pixels little-endian (on a little-endian host,
+    /// row by row as they lie in memory), with no cropped copy in between;
+    /// false (nothing written) when that part is empty.
+    pub(crate) fn encode_crop(&self, r: Rect, out: &mut Vec<u8>) -> bool {
+        let c = intersect(self.rect, r);
+        if area(c) == 0 {
+            return false;
+        }
+        for v in c {
             out.extend_from_slice(&v.to_le_bytes());
         }
-        if cfg!(target_endian = "little") {
-            out.extend_from_slice(bytemuck::cast_slice(&self.pixels));
-        } else {
-            out.reserve(self.pixels.len() * 16);
-            for c in self.pixels.iter().flatten() {
-                out.extend_from_slice(&c.to_le_bytes());
+        let w = self.width();
+        out.reserve(area(c) as usize * 16);
+        for y in c[1]..c[3] {
+            let a = (y - self.rect[1]) as usize * w + (c[0] - self.rect[0]) as usize;
+            let row = &self.pixels[a..a + (c[2] - c[0]) as usize];
+            if cfg!(target_endian = "little") {
+                out.extend_from_slice(bytemuck::cast_slice(row));
+            } else {
+                for v in row.iter().flatten() {
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
             }
         }
+        true
     }
 
     /// Reads a piece from a message; `None` when it is short or its
@@ -264,10 +276,17 @@ mod tests {
     fn encode_decode_round_trips_and_rejects_garbage() {
         let p = piece([2, 3, 5, 9], 1);
         let mut bytes = Vec::new();
-        p.encode(&mut bytes);
+        assert!(p.encode_crop(p.rect, &mut bytes));
         assert_eq!(bytes.len() as u64, p.wire_bytes());
         let got = Piece::decode(&mut Reader::new(&bytes), [0, 0, 10, 10]);
         assert_eq!(got.as_ref(), Some(&p));
+        let mut cropped = Vec::new();
+        assert!(p.encode_crop([3, 4, 9, 7], &mut cropped));
+        let mut expected = Vec::new();
+        let c = p.crop([3, 4, 9, 7]);
+        assert!(c.encode_crop(c.rect, &mut expected));
+        assert_eq!(cropped, expected);
+        assert!(!p.encode_crop([6, 0, 9, 9], &mut cropped));
         assert!(Piece::decode(&mut Reader::new(&bytes), [0, 0, 4, 10]).is_none());
         assert!(
             Piece::decode(&mut Reader::new(&bytes[..bytes.len() - 1]), [0, 0, 10, 10]).is_none()

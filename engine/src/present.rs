@@ -362,7 +362,19 @@ impl Swapchain {
                 ),
             );
             Ok(())
-        })?;
+        });
+        let sub = match sub {
+            Ok(sub) => sub,
+            Err(e) => {
+                // Nothing was submitted: the acquire semaphore is still
+                // signalled and the image still ours. Hand both back (a
+                // submission that waits on the semaphore and moves the
+                // image to PRESENT_SRC, then a present), so the slot can
+                // acquire again; the error is the record's.
+                self.give_back(device, slot_index, index, rendered);
+                return Err(e);
+            }
+        };
         self.slots[slot_index].last = sub;
         self.next = (self.next + 1) % self.slots.len();
         let swapchains = [self.raw];
@@ -383,6 +395,52 @@ impl Swapchain {
             }
         }
         Ok(Presented::Shown(sub))
+    }
+
+    /// After a frame whose recording failed: consumes slot `slot`'s
+    /// acquire semaphore and presents image `index` unchanged, so neither
+    /// stays pending. Best effort: if this fails too the swapchain is
+    /// marked stale and recreated on the next frame.
+    fn give_back(&mut self, device: &Device, slot: usize, index: u32, rendered: vk::Semaphore) {
+        let image = self.images[index as usize];
+        let waits = [(self.slots[slot].acquired, vk::PipelineStageFlags::TRANSFER)];
+        let signals = [rendered];
+        let sync = SubmitSync {
+            wait: &waits,
+            signal: &signals,
+        };
+        let sub = device.submit_synced("present frame (record failed)", sync, |cmd| {
+            barrier(
+                device,
+                cmd,
+                image,
+                (
+                    vk::ImageLayout::UNDEFINED,
+                    vk::PipelineStageFlags::TRANSFER,
+                    vk::AccessFlags::empty(),
+                ),
+                (
+                    vk::ImageLayout::PRESENT_SRC_KHR,
+                    vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                    vk::AccessFlags::empty(),
+                ),
+            );
+            Ok(())
+        });
+        let Ok(sub) = sub else {
+            self.stale = true;
+            return;
+        };
+        self.slots[slot].last = sub;
+        self.next = (self.next + 1) % self.slots.len();
+        let (swapchains, indices, present_waits) = ([self.raw], [index], [rendered]);
+        let info = vk::PresentInfoKHR::default()
+            .wait_semaphores(&present_waits)
+            .swapchains(&swapchains)
+            .image_indices(&indices);
+        if !matches!(device.queue_present(&self.loader, &info), Ok(false)) {
+            self.stale = true;
+        }
     }
 
     /// Destroys the swapchain and its semaphores once the GPU is idle.

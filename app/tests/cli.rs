@@ -713,3 +713,35 @@ fn compare_reports_the_difference_and_fails_over_its_bound() {
         stderr(&missing)
     );
 }
+
+#[test]
+fn exchange_over_threads_checks_every_method_against_the_chain() {
+    let o = flexblock(&[
+        "exchange",
+        "--threads",
+        "3",
+        "--sizes",
+        "32,45",
+        "--images-per-rank",
+        "2",
+        "--sparse",
+        "--repeats",
+        "1",
+        "--check",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    assert_eq!(lines.len(), 6, "two sizes x three exchanges: {text}");
+    for l in &lines {
+        assert_eq!(l["ranks"], 3);
+        assert_eq!(l["images"], 6);
+        assert!(l["rmse_vs_chain"].as_f64().expect("checked") < 1e-6, "{l}");
+    }
+    let bad = flexblock(&["exchange", "--threads", "0"]);
+    assert!(!bad.status.success() && stderr(&bad).contains("--threads"));
+}

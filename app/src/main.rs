@@ -125,6 +125,23 @@ enum Command {
     Compare(compare::CompareArgs),
 }
 
+impl Command {
+    /// The subcommand's name on the command line.
+    fn name(&self) -> &'static str {
+        match self {
+            Command::Render(_) => "render",
+            Command::Prep(_) => "prep",
+            Command::Info(_) => "info",
+            Command::Partition(_) => "partition",
+            Command::Trace(_) => "trace",
+            Command::Bench(_) => "bench",
+            Command::View(_) => "view",
+            Command::Exchange(_) => "exchange",
+            Command::Compare(_) => "compare",
+        }
+    }
+}
+
 fn main() {
     // Under mpirun only rank 0 says what it is doing; every rank warns.
     let level = match flexblock_cluster::launcher_rank() {

@@ -28,9 +28,10 @@ pub fn main(command: Command) -> i32 {
 /// Without the `mpi` feature a rank cannot talk to the others: say how to
 /// build one that can.
 #[cfg(not(feature = "mpi"))]
-pub fn main(_command: Command) -> i32 {
+pub fn main(command: Command) -> i32 {
     eprintln!(
-        "error: launched by mpirun, but this flexblock was built without MPI: build it with `cargo build --release --features mpi` (needs libopenmpi-dev, openmpi-bin and libclang-dev; `scripts/setup.sh` installs them)"
+        "error: `flexblock {}` was launched by mpirun, but this flexblock was built without MPI: build it with `cargo build --release --features mpi` (needs libopenmpi-dev, openmpi-bin and libclang-dev; `scripts/setup.sh` installs them)",
+        command.name()
     );
     1
 }
@@ -42,14 +43,9 @@ pub fn run(command: Command, t: &dyn Transport) -> Result<()> {
         Command::Render(args) => crate::render_ranks::run(&args, t),
         Command::Exchange(args) => crate::exchange::run_on(&args, t),
         Command::Trace(args) => crate::trace_ranks::run(&args, t),
-        other => {
-            let name = format!("{other:?}");
-            let name = name
-                .split('(')
-                .next()
-                .unwrap_or("this command")
-                .to_lowercase();
-            bail!("`flexblock {name}` does not run across ranks: run it without mpirun (render, trace and exchange do)")
-        }
+        other => bail!(
+            "`flexblock {}` does not run across ranks: run it without mpirun (render, trace and exchange do)",
+            other.name()
+        ),
     }
 }

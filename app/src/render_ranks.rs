@@ -9,7 +9,7 @@
 
 use crate::render::{RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
-use flexblock_cluster::{all_gather, barrier, Piece, Transport};
+use flexblock_cluster::{all_gather, Piece, Transport};
 use flexblock_cluster::{broadcast, composite, gather, Composition, Exchange, ExchangeStats};
 use flexblock_engine::nodes::Partition;
 use flexblock_engine::{BrickOptions, Frame, Gradient, NodeRenderer, OwnImages};
@@ -86,10 +86,12 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
                 owners: own.owners.iter().map(|&o| o as usize).collect(),
             };
             let mut report = report_of(rank, &own, render_ms);
-            // Wait for the slowest rank here, so that exchange times are
-            // the exchange's and not a peer's rendering.
+            // Every rank derived the frame's runs from the same partition
+            // and camera; check that they agree before exchanging by them.
+            // This also waits for the slowest rank, so that exchange times
+            // are the exchange's and not a peer's rendering.
             let t0 = Instant::now();
-            barrier(t)?;
+            agree_on_runs(t, &own.owners)?;
             report.wait_ms = t0.elapsed().as_secs_f64() * 1e3;
             let mut frames = Vec::new();
             for &m in &methods {
@@ -202,6 +204,23 @@ fn agreed_partition(args: &RenderArgs, setup: &Setup, t: &dyn Transport) -> Resu
             side,
         },
     })
+}
+
+/// Fails on every rank unless all ranks list the same node for every run
+/// of the frame (ranks on different hardware could order cells on a tie
+/// differently; exchanging by different orders would garble the frame).
+fn agree_on_runs(t: &dyn Transport, owners: &[u32]) -> Result<()> {
+    let mine: Vec<u8> = owners.iter().flat_map(|o| o.to_le_bytes()).collect();
+    let all = all_gather(t, &mine)?;
+    if let Some(r) = all.iter().position(|o| *o != all[0]) {
+        let runs = |b: &[u8]| b.len() / 4;
+        bail!(
+            "ranks disagree on the frame's runs: rank 0 has {} runs, rank {r} has {} (or other owners); the partition and camera are the same, so the ranks order cells differently",
+            runs(&all[0]),
+            runs(&all[r])
+        );
+    }
+    Ok(())
 }
 
 /// This rank's node renderer; every rank uses the same gradients (exact

@@ -43,6 +43,8 @@ struct RankReport {
     read_back_ms: f64,
     /// Waiting for the slowest rank before the exchanges.
     wait_ms: f64,
+    /// Validation-layer messages on this rank's device so far.
+    validation_messages: usize,
     /// Per exchange, in `--exchange` order.
     exchanges: Vec<ExchangeStats>,
 }
@@ -100,6 +102,7 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
                 frames.extend(image.map(|p| (m, p)));
             }
             let frame_ms = start.elapsed().as_secs_f64() * 1e3;
+            report.validation_messages = device.validation_messages().len();
             let all = gather(t, 0, &serde_json::to_vec(&report)?)?;
             let Some(all) = all else { continue };
             let reports = all
@@ -159,13 +162,19 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
             "exchanges": methods.iter().map(|m| m.name()).collect::<Vec<_>>(),
             "output": written.iter().map(|w| &w.0).collect::<Vec<_>>(),
             "device": device.info().name,
-            "validation_messages": device.validation_messages().len(),
+            "validation_messages": reports.iter().map(|r| r.validation_messages).sum::<usize>(),
             "last_frame": {"frame_ms": frame_ms, "ranks": reports},
         });
         crate::emit(&serde_json::to_string(&summary)?);
         return Ok(());
     }
     print_table(&reports, &methods);
+    for r in reports.iter().filter(|r| r.validation_messages > 0) {
+        eprintln!(
+            "warning: rank {} had {} validation message(s) (its stderr shows them)",
+            r.rank, r.validation_messages
+        );
+    }
     for (exr, png) in &written {
         eprintln!(
             "wrote {} and {} ({}x{}, {n} ranks by {made_by}, on {})",
@@ -268,6 +277,7 @@ fn report_of(rank: usize, own: &OwnImages, render_ms: f64) -> RankReport {
         render_ms,
         read_back_ms: own.read_back_ms,
         wait_ms: 0.0,
+        validation_messages: 0,
         exchanges: Vec::new(),
     }
 }

@@ -106,16 +106,35 @@ fn ranks_render_the_in_process_nodes_image_by_every_exchange() {
         assert!(o.status.success(), "{tag} in process: {}", stderr(&o));
         let out = dir.path().join(format!("{tag}-ranks.exr"));
         let mut args = view(&store, &out, projection);
+        // The table on stderr for one case, the JSON summary for the rest.
+        let json = !(n == 2 && projection == "orthographic");
         args.extend(["--method", method, "--exchange", "direct,swap,radix"]);
+        if json {
+            args.push("--json");
+        }
         let t = Instant::now();
         let o = mpirun(n, &args);
         let err = stderr(&o);
         assert!(o.status.success(), "{tag} under mpirun: {err}");
         println!("{tag}: mpirun {:.1} s", t.elapsed().as_secs_f64());
-        assert!(
-            err.contains("swap KiB") && err.contains("blend ms"),
-            "{err}"
-        );
+        assert!(!err.contains("validation message"), "{err}");
+        if json {
+            let text = String::from_utf8_lossy(&o.stdout);
+            let line = text.lines().last().expect("a summary line");
+            let summary: serde_json::Value = serde_json::from_str(line).expect("json");
+            assert_eq!(summary["ranks"], n, "{text}");
+            assert_eq!(summary["validation_messages"], 0, "on every rank: {err}");
+            let ranks = summary["last_frame"]["ranks"].as_array().expect("per rank");
+            assert_eq!(ranks.len(), n);
+            for r in ranks {
+                assert_eq!(r["exchanges"].as_array().map(Vec::len), Some(3), "{r}");
+            }
+        } else {
+            assert!(
+                err.contains("swap KiB") && err.contains("blend ms"),
+                "{err}"
+            );
+        }
         for exchange in ["direct", "swap", "radix"] {
             let got = dir.path().join(format!("{tag}-ranks-{exchange}.exr"));
             let e = rmse(&got, &reference);

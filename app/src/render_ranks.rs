@@ -72,6 +72,15 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
         }
     };
     let mut nodes = renderer(&setup, partition, t)?;
+    // Fault injection for the failure test: FLEXBLOCK_PANIC_RANK=R makes
+    // rank R panic here, while the others wait in the first frame.
+    if std::env::var("FLEXBLOCK_PANIC_RANK")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        == Some(rank)
+    {
+        panic!("FLEXBLOCK_PANIC_RANK={rank}: rank {rank} panics on purpose");
+    }
     let device = &setup.device;
     let mut last = None;
     let result = (|| -> Result<()> {

@@ -25,8 +25,21 @@ fn mpirun(n: usize, args: &[&str]) -> Output {
     mpirun_mpmd(&[(n, args)])
 }
 
-/// `mpirun -n N1 flexblock A1 : -n N2 flexblock A2 …`
-fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
+/// `mpirun -x NAME=VALUE … -n N flexblock ARGS`: leading `-x` pairs in
+/// `args` go to mpirun.
+fn mpirun_with(n: usize, args: &[&str]) -> Output {
+    let split = args.chunks(2).take_while(|c| c[0] == "-x").count() * 2;
+    let (env, rest) = args.split_at(split);
+    let mut c = launcher(env);
+    c.arg("-n")
+        .arg(n.to_string())
+        .arg(env!("CARGO_BIN_EXE_flexblock"))
+        .args(rest);
+    c.output().expect("mpirun runs")
+}
+
+/// `timeout LIMIT mpirun` with this machine's recipe and `extra` options.
+fn launcher(extra: &[&str]) -> Command {
     let mut c = Command::new("timeout");
     c.arg(LIMIT_S.to_string()).arg("mpirun").args([
         "--allow-run-as-root",
@@ -40,6 +53,16 @@ fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
         "-x",
         "FLEXBLOCK_VALIDATION",
     ]);
+    c.args(extra).env(
+        "FLEXBLOCK_VALIDATION",
+        std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
+    );
+    c
+}
+
+/// `mpirun -n N1 flexblock A1 : -n N2 flexblock A2 …`
+fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
+    let mut c = launcher(&[]);
     for (i, (n, args)) in parts.iter().enumerate() {
         if i > 0 {
             c.arg(":");
@@ -49,12 +72,8 @@ fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
             .arg(env!("CARGO_BIN_EXE_flexblock"))
             .args(*args);
     }
-    c.env(
-        "FLEXBLOCK_VALIDATION",
-        std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
-    )
-    .output()
-    .expect("mpirun runs (OpenMPI installed: scripts/setup.sh)")
+    c.output()
+        .expect("mpirun runs (OpenMPI installed: scripts/setup.sh)")
 }
 
 fn view<'a>(store: &'a Path, out: &'a Path, projection: &'a str) -> Vec<&'a str> {
@@ -205,6 +224,30 @@ fn a_rank_with_a_missing_store_ends_the_job_with_its_error() {
         err.contains("rank 1 of 2") && err.contains("no-such.store"),
         "the failing rank and path are named: {err}"
     );
+}
+
+#[test]
+fn a_rank_that_panics_ends_the_job_naming_itself() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let out = dir.path().join("x.exr");
+    let mut args = vec!["-x", "FLEXBLOCK_PANIC_RANK=2"];
+    args.extend(view(&store, &out, "perspective"));
+    let t = Instant::now();
+    let o = mpirun_with(3, &args);
+    let err = stderr(&o);
+    assert!(!o.status.success(), "{err}");
+    assert_ne!(
+        o.status.code(),
+        Some(124),
+        "the job hung until timeout: {err}"
+    );
+    assert!(t.elapsed() < Duration::from_secs(LIMIT_S));
+    assert!(
+        err.contains("rank 2 of 3: panicked") && err.contains("panics on purpose"),
+        "the panicking rank is named: {err}"
+    );
+    assert!(!out.exists(), "no frame was written");
 }
 
 #[test]

@@ -377,11 +377,16 @@ impl Swapchain {
         };
         self.slots[slot_index].last = sub;
         self.next = (self.next + 1) % self.slots.len();
-        let swapchains = [self.raw];
-        let indices = [index];
-        let present_waits = [rendered];
+        self.present(device, index, rendered)?;
+        Ok(Presented::Shown(sub))
+    }
+
+    /// Presents image `index` once `rendered` is signalled; an out-of-date
+    /// or suboptimal swapchain is marked for recreation.
+    fn present(&mut self, device: &Device, index: u32, rendered: vk::Semaphore) -> Result<()> {
+        let (swapchains, indices, waits) = ([self.raw], [index], [rendered]);
         let info = vk::PresentInfoKHR::default()
-            .wait_semaphores(&present_waits)
+            .wait_semaphores(&waits)
             .swapchains(&swapchains)
             .image_indices(&indices);
         match device.queue_present(&self.loader, &info) {
@@ -394,7 +399,7 @@ impl Swapchain {
                 })
             }
         }
-        Ok(Presented::Shown(sub))
+        Ok(())
     }
 
     /// After a frame whose recording failed: consumes slot `slot`'s
@@ -433,12 +438,7 @@ impl Swapchain {
         };
         self.slots[slot].last = sub;
         self.next = (self.next + 1) % self.slots.len();
-        let (swapchains, indices, present_waits) = ([self.raw], [index], [rendered]);
-        let info = vk::PresentInfoKHR::default()
-            .wait_semaphores(&present_waits)
-            .swapchains(&swapchains)
-            .image_indices(&indices);
-        if !matches!(device.queue_present(&self.loader, &info), Ok(false)) {
+        if self.present(device, index, rendered).is_err() {
             self.stale = true;
         }
     }

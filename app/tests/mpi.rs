@@ -10,7 +10,7 @@
 
 mod common;
 
-use common::{demo_store, flexblock, rmse, s, stderr};
+use common::{demo_store, flexblock, rmse, s, stderr, view_args};
 use flexblock_raytrace::Image;
 use std::path::Path;
 use std::process::{Command, Output};
@@ -77,28 +77,9 @@ fn mpirun_mpmd(parts: &[(usize, &[&str])]) -> Output {
 }
 
 fn view<'a>(store: &'a Path, out: &'a Path, projection: &'a str) -> Vec<&'a str> {
-    vec![
-        "render",
-        "--store",
-        s(store),
-        "--ert",
-        "1",
-        "--size",
-        "40x36",
-        "--shading",
-        "--gradient",
-        "exact",
-        "--azimuth",
-        "37",
-        "--elevation",
-        "-25",
-        "--projection",
-        projection,
-        "--device-memory",
-        "512K",
-        "-o",
-        s(out),
-    ]
+    let mut args = view_args(store, out);
+    args.extend(["--projection", projection, "--device-memory", "512K"]);
+    args
 }
 
 #[test]
@@ -201,6 +182,24 @@ fn the_exchange_check_passes_on_real_ranks() {
     }
 }
 
+/// Asserts the job started at `t` failed on its own, not by the timeout;
+/// returns its stderr.
+fn ended_in_failure(o: &Output, t: Instant) -> String {
+    let err = stderr(o);
+    assert!(!o.status.success(), "{err}");
+    assert_ne!(
+        o.status.code(),
+        Some(124),
+        "the job hung until timeout: {err}"
+    );
+    assert!(
+        t.elapsed() < Duration::from_secs(LIMIT_S),
+        "{:?}",
+        t.elapsed()
+    );
+    err
+}
+
 #[test]
 fn a_rank_with_a_missing_store_ends_the_job_with_its_error() {
     let dir = tempfile::tempdir().expect("dir");
@@ -211,15 +210,7 @@ fn a_rank_with_a_missing_store_ends_the_job_with_its_error() {
     let bad = view(&missing, &out, "perspective");
     let t = Instant::now();
     let o = mpirun_mpmd(&[(1, &good), (1, &bad)]);
-    let took = t.elapsed();
-    let err = stderr(&o);
-    assert!(!o.status.success(), "{err}");
-    assert_ne!(
-        o.status.code(),
-        Some(124),
-        "the job hung until timeout: {err}"
-    );
-    assert!(took < Duration::from_secs(LIMIT_S), "{took:?}");
+    let err = ended_in_failure(&o, t);
     assert!(
         err.contains("rank 1 of 2") && err.contains("no-such.store"),
         "the failing rank and path are named: {err}"
@@ -235,14 +226,7 @@ fn a_rank_that_panics_ends_the_job_naming_itself() {
     args.extend(view(&store, &out, "perspective"));
     let t = Instant::now();
     let o = mpirun_with(3, &args);
-    let err = stderr(&o);
-    assert!(!o.status.success(), "{err}");
-    assert_ne!(
-        o.status.code(),
-        Some(124),
-        "the job hung until timeout: {err}"
-    );
-    assert!(t.elapsed() < Duration::from_secs(LIMIT_S));
+    let err = ended_in_failure(&o, t);
     assert!(
         err.contains("rank 2 of 3: panicked") && err.contains("panics on purpose"),
         "the panicking rank is named: {err}"

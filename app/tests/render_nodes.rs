@@ -6,28 +6,11 @@
 
 mod common;
 
-use common::{demo_store, flexblock, rmse, s, stderr};
+use common::{demo_store, flexblock, rmse, s, stderr, view_args};
 use std::path::Path;
 
 fn render(store: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec![
-        "render",
-        "--store",
-        s(store),
-        "--ert",
-        "1",
-        "--size",
-        "40x36",
-        "--shading",
-        "--gradient",
-        "exact",
-        "--azimuth",
-        "37",
-        "--elevation",
-        "-25",
-        "-o",
-        s(out),
-    ];
+    let mut args = view_args(store, out);
     args.extend_from_slice(extra);
     flexblock(&args)
 }

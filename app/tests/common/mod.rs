@@ -52,3 +52,27 @@ pub fn rmse(a: &std::path::Path, b: &std::path::Path) -> f64 {
     let b = flexblock_raytrace::Image::read_exr(b).expect("read");
     a.compare(&b).expect("same size").0
 }
+
+/// `render` of `store` into `out` with the CLI tests' view: 40×36, shaded,
+/// exact gradients, early termination off, azimuth 37°, elevation −25°.
+#[allow(dead_code)]
+pub fn view_args<'a>(store: &'a std::path::Path, out: &'a std::path::Path) -> Vec<&'a str> {
+    vec![
+        "render",
+        "--store",
+        s(store),
+        "--ert",
+        "1",
+        "--size",
+        "40x36",
+        "--shading",
+        "--gradient",
+        "exact",
+        "--azimuth",
+        "37",
+        "--elevation",
+        "-25",
+        "-o",
+        s(out),
+    ]
+}

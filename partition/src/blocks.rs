@@ -53,7 +53,13 @@ pub(crate) struct BlockBuilder {
     parent: Vec<u32>,
     bbox: Vec<Box3>,
     count: Vec<u64>,
+    /// Labels of the previous slice's voxels (NONE: not in the mask) and
+    /// its runs as `start..end` index ranges.
     prev: Vec<u32>,
+    prev_runs: Vec<(usize, usize)>,
+    /// The buffer of two slices back, NONE except at `spare_runs`.
+    spare: Vec<u32>,
+    spare_runs: Vec<(usize, usize)>,
     first_slice: Vec<u32>,
     first_z: bool,
     /// z of the open slab's first slice.
@@ -81,6 +87,9 @@ impl BlockBuilder {
             bbox: Vec::new(),
             count: Vec::new(),
             prev: vec![NONE; nx as usize * ny as usize],
+            prev_runs: Vec::new(),
+            spare: Vec::new(),
+            spare_runs: Vec::new(),
             first_slice: Vec::new(),
             first_z: true,
             z0: 0,
@@ -111,65 +120,81 @@ impl BlockBuilder {
         }
     }
 
-    /// Adds slice `z` of the open slab.
+    /// Adds slice `z` of the open slab (the tests' form; prep gives runs).
+    #[cfg(test)]
     pub fn push(&mut self, z: u32, mask: &[bool]) {
-        self.areas.push(mask.iter().filter(|&&m| m).count() as u64);
+        let nx = self.nx;
+        let mut runs = Vec::new();
+        for y in 0..self.ny {
+            let row = y * nx;
+            crate::grow::for_runs(&mask[row..row + nx], |a, b| runs.push((row + a, row + b)));
+        }
+        self.push_runs(z, runs);
+    }
+
+    /// [`BlockBuilder::push`] of a slice given as its runs: the maximal
+    /// runs `start..end` (linear indices, each within one row) of its
+    /// voxels, in scan order.
+    pub(crate) fn push_runs(&mut self, z: u32, runs: Vec<(usize, usize)>) {
         let (nx, ny) = (self.nx, self.ny);
-        let mut cur = vec![NONE; mask.len()];
+        // The slice's labels go into the spare buffer (two slices old),
+        // reset where its runs were: no per-slice pass over empty space.
+        let mut cur = std::mem::take(&mut self.spare);
+        if cur.len() == nx * ny {
+            for &(a, b) in &self.spare_runs {
+                cur[a..b].fill(NONE);
+            }
+        } else {
+            cur = vec![NONE; nx * ny];
+        }
+        let mut area = 0u64;
         // By runs of a row: a run takes the label of the voxel above its
         // first voxel (or a new one) and joins every label above it and
         // in the previous slice — the 6-connected scan, voxel for voxel,
         // with repeated neighbours skipped and the run's box and count
         // added at once.
-        for y in 0..ny {
-            let row = y * nx;
-            let mut x = 0;
-            while x < nx {
-                if !mask[row + x] {
-                    x += 1;
-                    continue;
+        for &(a, b) in &runs {
+            let y = a / nx;
+            let (x0, x) = (a - y * nx, b - y * nx);
+            area += (b - a) as u64;
+            let up = |c: &[u32], i: usize| if y > 0 { c[i - nx] } else { NONE };
+            let mut l = up(&cur, a);
+            if l == NONE {
+                l = self.parent.len() as u32;
+                self.parent.push(l);
+                self.bbox.push(Box3::EMPTY);
+                self.count.push(0);
+            }
+            let (mut last_up, mut last_prev) = (NONE, NONE);
+            for i in a..b {
+                cur[i] = l;
+                let u = up(&cur, i);
+                if u != NONE && u != last_up {
+                    self.union(l, u);
+                    last_up = u;
                 }
-                let x0 = x;
-                while x < nx && mask[row + x] {
-                    x += 1;
-                }
-                let up = |c: &[u32], i: usize| if y > 0 { c[i - nx] } else { NONE };
-                let mut l = up(&cur, row + x0);
-                if l == NONE {
-                    l = self.parent.len() as u32;
-                    self.parent.push(l);
-                    self.bbox.push(Box3::EMPTY);
-                    self.count.push(0);
-                }
-                let (mut last_up, mut last_prev) = (NONE, NONE);
-                for i in row + x0..row + x {
-                    cur[i] = l;
-                    let a = up(&cur, i);
-                    if a != NONE && a != last_up {
-                        self.union(l, a);
-                        last_up = a;
-                    }
-                }
-                let r = self.find(l) as usize;
-                self.bbox[r].include([x0 as u32, y as u32, z]);
-                self.bbox[r].include([x as u32 - 1, y as u32, z]);
-                self.count[r] += (x - x0) as u64;
-                if !self.first_z {
-                    for i in row + x0..row + x {
-                        let p = self.prev[i];
-                        if p != NONE && p != last_prev {
-                            self.union(l, p);
-                            last_prev = p;
-                        }
+            }
+            let r = self.find(l) as usize;
+            self.bbox[r].include([x0 as u32, y as u32, z]);
+            self.bbox[r].include([x as u32 - 1, y as u32, z]);
+            self.count[r] += (x - x0) as u64;
+            if !self.first_z {
+                for i in a..b {
+                    let p = self.prev[i];
+                    if p != NONE && p != last_prev {
+                        self.union(l, p);
+                        last_prev = p;
                     }
                 }
             }
         }
+        self.areas.push(area);
         if self.first_z {
             self.first_slice = cur.clone();
             self.z0 = z;
         }
-        self.prev = cur;
+        self.spare = std::mem::replace(&mut self.prev, cur);
+        self.spare_runs = std::mem::replace(&mut self.prev_runs, runs);
         self.first_z = false;
     }
 

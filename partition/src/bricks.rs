@@ -45,17 +45,36 @@ impl BrickBuilder {
 
     /// Adds mask slice `z`.
     pub fn push(&mut self, z: u32, mask: &[bool]) {
+        let nx = self.nx as usize;
+        let mut runs = Vec::new();
+        for y in 0..self.ny as usize {
+            let row = y * nx;
+            crate::grow::for_runs(&mask[row..row + nx], |a, b| runs.push((row + a, row + b)));
+        }
+        self.push_runs(z, &runs);
+    }
+
+    /// [`BrickBuilder::push`] of a slice given as its runs `start..end`
+    /// (linear indices, each within one row). Each run is cut at tile
+    /// boundaries: a piece adds its two ends to its tile's box and its
+    /// length to the count.
+    pub(crate) fn push_runs(&mut self, z: u32, runs: &[(usize, usize)]) {
         if z / self.size != self.layer {
             self.flush();
             self.layer = z / self.size;
         }
-        for y in 0..self.ny {
-            let row = &mask[(y * self.nx) as usize..((y + 1) * self.nx) as usize];
-            for (x, _) in row.iter().enumerate().filter(|(_, &m)| m) {
-                let x = x as u32;
-                let t = ((y / self.size) * self.tiles[0] + x / self.size) as usize;
-                self.acc[t].0.include([x, y, z]);
-                self.acc[t].1 += 1;
+        let (size, nx) = (self.size, self.nx as usize);
+        for &(start, end) in runs {
+            let y = (start / nx) as u32;
+            let tile_row = ((y / size) * self.tiles[0]) as usize;
+            let (mut a, x1) = ((start % nx) as u32, (end - start + start % nx) as u32);
+            while a < x1 {
+                let b = ((a / size + 1) * size).min(x1);
+                let t = &mut self.acc[tile_row + (a / size) as usize];
+                t.0.include([a, y, z]);
+                t.0.include([b - 1, y, z]);
+                t.1 += u64::from(b - a);
+                a = b;
             }
         }
     }

@@ -5,7 +5,9 @@
 //! stashes each slice's candidate voxels (cropped to the qualifying
 //! rectangle) in a temporary file that pass 2 combines with the final mask.
 
-use crate::grow::{grow_with, qualify_value, GrowHooks, GrowParams, GrowReport, TempDir};
+use crate::grow::{
+    grow_with, qualify_value, GrowHooks, GrowParams, GrowReport, SliceBits, TempDir,
+};
 use crate::store::{Manifest, Rect, StoreWriter};
 use crate::{BrickBuilder, Error, Result, SlabBuilder, SliceSource, VoxelData};
 use std::fs::File;
@@ -232,6 +234,7 @@ pub fn prep(
             None => None,
         },
         regions: Default::default(),
+        spans: Vec::new(),
     };
     let total = dims[2];
     let slice_bytes = area * bpv;
@@ -256,9 +259,9 @@ pub fn prep(
                         check_cancel(cancel)?;
                         let values = source.read_slice(z)?;
                         let m = mask_src.read_slice(z)?;
-                        let mask: Vec<bool> = (0..area as usize)
-                            .map(|i| labels.contains(qualify_value(&m, i)))
-                            .collect();
+                        let mask = SliceBits::from_fn(dims[0] as usize, dims[1] as usize, |i| {
+                            labels.contains(qualify_value(&m, i))
+                        });
                         feed.send(z, Some(values), mask)?;
                         progress(Progress {
                             phase: "prep",
@@ -289,7 +292,7 @@ pub fn prep(
                     cancel,
                     GrowHooks {
                         read: &mut |z, values, bits| {
-                            stash.borrow_mut().write(values, bits, dims[0])?;
+                            stash.borrow_mut().write(values, bits)?;
                             let p = Progress {
                                 phase: "read + label",
                                 done: z + 1,
@@ -309,7 +312,7 @@ pub fn prep(
                                 }
                             }
                             if let Some(f) = &feed {
-                                f.send(z, None, mask.to_vec())?;
+                                f.send(z, None, mask.clone())?;
                             }
                             let p = Progress {
                                 phase: "mask + store",
@@ -391,20 +394,21 @@ struct Sink {
     slabs: SlabBuilder,
     bricks: BrickBuilder,
     export: Option<MaskExport>,
-    /// The current slice's regions (reused).
+    /// The current slice's regions and their runs' spans (reused).
     regions: crate::grow::Labels,
+    spans: Vec<(usize, usize)>,
 }
 
 impl Sink {
-    fn add(&mut self, z: u32, values: &VoxelData, mask: &[bool]) -> Result<()> {
-        // One labelling of the slice's regions serves cropping and the
-        // slab projections.
-        let (nx, ny) = self.slabs.slice_dims();
-        crate::grow::label_slice(mask, nx, ny, &mut self.regions);
-        self.writer
-            .add_slice_labelled(z, values, mask, &self.regions)?;
-        self.slabs.push_labelled(z, mask, &self.regions);
-        self.bricks.push(z, mask);
+    fn add(&mut self, z: u32, values: &VoxelData, mask: &SliceBits) -> Result<()> {
+        // One labelling of the slice's regions serves cropping, the slab
+        // projections, blocks and bricks: all of them work on its runs.
+        crate::grow::label_slice_bits(mask, &mut self.regions);
+        self.writer.add_slice_labelled(z, values, &self.regions)?;
+        self.slabs.push_labelled(z, &self.regions);
+        self.spans.clear();
+        self.spans.extend(self.regions.spans());
+        self.bricks.push_runs(z, &self.spans);
         if let Some(e) = &mut self.export {
             e.write(mask)?;
         }
@@ -421,7 +425,7 @@ pub const PIPELINE: usize = 4;
 struct Job {
     z: u32,
     values: Option<VoxelData>,
-    mask: Vec<bool>,
+    mask: SliceBits,
 }
 
 /// The sink on its own thread, fed mask slices in z order through a
@@ -462,7 +466,7 @@ impl<'scope> Feed<'scope> {
         }
     }
 
-    fn send(&self, z: u32, values: Option<VoxelData>, mask: Vec<bool>) -> Result<()> {
+    fn send(&self, z: u32, values: Option<VoxelData>, mask: SliceBits) -> Result<()> {
         self.tx.send(Job { z, values, mask }).map_err(|_| {
             self.stopped.set(true);
             Error::Invalid("the store writer stopped".into())
@@ -505,28 +509,23 @@ impl Stash {
         })
     }
 
-    fn write(&mut self, values: &VoxelData, bits: &[bool], nx: u32) -> Result<()> {
-        let nx = nx as usize;
-        let r = Rect::bounding(bits.iter().copied(), nx);
-        let r = r.unwrap_or(Rect {
-            x0: 0,
-            y0: 0,
-            x1: 0,
-            y1: 0,
-        });
-        let bytes = values.to_le_bytes();
-        let mut buf = Vec::with_capacity(16 + r.area() as usize * self.bpv);
-        for v in [r.x0, r.y0, r.x1, r.y1] {
-            buf.extend_from_slice(&v.to_le_bytes());
+    fn write(&mut self, values: &VoxelData, bits: &SliceBits) -> Result<()> {
+        let nx = bits.nx;
+        let [x0, y0, x1, y1] = bits.bounding().unwrap_or([0; 4]);
+        let r = Rect { x0, y0, x1, y1 };
+        let bytes = values.le_bytes();
+        let mut head = [0u8; 16];
+        for (i, v) in [r.x0, r.y0, r.x1, r.y1].into_iter().enumerate() {
+            head[4 * i..4 * i + 4].copy_from_slice(&v.to_le_bytes());
         }
+        let io = |e| Error::io(&self.path, e);
+        self.out.write_all(&head).map_err(io)?;
         for y in r.y0..r.y1 {
             let a = (y as usize * nx + r.x0 as usize) * self.bpv;
             let b = (y as usize * nx + r.x1 as usize) * self.bpv;
-            buf.extend_from_slice(&bytes[a..b]);
+            self.out.write_all(&bytes[a..b]).map_err(io)?;
         }
-        self.out
-            .write_all(&buf)
-            .map_err(|e| Error::io(&self.path, e))
+        Ok(())
     }
 
     fn finish_and_read(
@@ -624,8 +623,8 @@ impl MaskExport {
             out,
         })
     }
-    fn write(&mut self, mask: &[bool]) -> Result<()> {
-        let bytes: Vec<u8> = mask.iter().map(|&b| u8::from(b)).collect();
+    fn write(&mut self, mask: &SliceBits) -> Result<()> {
+        let bytes: Vec<u8> = mask.to_bools().into_iter().map(u8::from).collect();
         self.out
             .write_all(&bytes)
             .map_err(|e| Error::io(&self.dst, e))

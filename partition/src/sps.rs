@@ -83,21 +83,16 @@ impl SlabBuilder {
         }
     }
 
-    /// Slice size `(nx, ny)`.
-    pub(crate) fn slice_dims(&self) -> (usize, usize) {
-        (self.nx, self.ny)
-    }
-
     /// Adds mask slice `z` (slices must come in order, each once).
     pub fn push(&mut self, z: u32, mask: &[bool]) {
         let mut regions = SlabLabels::default();
         label_slice(mask, self.nx, self.ny, &mut regions);
-        self.push_labelled(z, mask, &regions);
+        self.push_labelled(z, &regions);
     }
 
     /// [`SlabBuilder::push`] with the slice's 8-connected regions
     /// (`label_slice`) already computed.
-    pub(crate) fn push_labelled(&mut self, z: u32, mask: &[bool], regions: &SlabLabels) {
+    pub(crate) fn push_labelled(&mut self, z: u32, regions: &SlabLabels) {
         if self.len >= self.slab_min && self.splits_or_merges(regions) {
             self.cuts_by_event += 1;
             self.close(z);
@@ -111,7 +106,7 @@ impl SlabBuilder {
             self.counts[span.clone()].iter_mut().for_each(|c| *c += 1);
             self.foot[span].fill(true);
         }
-        self.blocks.push(z, mask);
+        self.blocks.push_runs(z, regions.spans().collect());
         self.len += 1;
         if self.len == self.slab_max {
             self.close(z + 1);
@@ -164,11 +159,18 @@ impl SlabBuilder {
         // Distinct (footprint region, slice region) overlaps, over the
         // slice's runs: consecutive voxels mostly repeat a pair, so only
         // changes are collected.
+        // Both run lists are in scan order and disjoint: a merge walk
+        // visits each overlapping pair of runs.
         let mut pairs: Vec<(u32, u32)> = Vec::new();
+        let end = |r: &crate::grow::LabelRun| r.start + r.len as usize;
+        let mut j = 0;
         for r in &slice.runs {
-            for &f in &foot.labels[r.start..r.start + r.len as usize] {
-                if f != 0 && pairs.last() != Some(&(f, r.label)) {
-                    pairs.push((f, r.label));
+            while j < foot.runs.len() && end(&foot.runs[j]) <= r.start {
+                j += 1;
+            }
+            for f in foot.runs[j..].iter().take_while(|f| f.start < end(r)) {
+                if pairs.last() != Some(&(f.label, r.label)) {
+                    pairs.push((f.label, r.label));
                 }
             }
         }
@@ -193,7 +195,7 @@ mod tests {
     fn regions(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> {
         let mut out = SlabLabels::default();
         label_slice(mask, nx, ny, &mut out);
-        out.labels
+        out.dense(nx * ny)
     }
 
     #[test]

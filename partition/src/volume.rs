@@ -72,6 +72,23 @@ impl VoxelData {
         Ok(())
     }
 
+    /// The values as little-endian bytes (the byte order of stores),
+    /// borrowed where the host is little-endian or the type is bytes.
+    pub fn le_bytes(&self) -> std::borrow::Cow<'_, [u8]> {
+        use std::borrow::Cow;
+        match self {
+            VoxelData::U8(x) | VoxelData::Rgb8(x) | VoxelData::Rgba8(x) => Cow::Borrowed(x),
+            #[cfg(target_endian = "little")]
+            VoxelData::U16(x) => Cow::Borrowed(bytemuck::cast_slice(x)),
+            #[cfg(target_endian = "little")]
+            VoxelData::I16(x) => Cow::Borrowed(bytemuck::cast_slice(x)),
+            #[cfg(target_endian = "little")]
+            VoxelData::F32(x) => Cow::Borrowed(bytemuck::cast_slice(x)),
+            #[cfg(target_endian = "big")]
+            _ => Cow::Owned(self.to_le_bytes()),
+        }
+    }
+
     /// The values as little-endian bytes (the byte order of stores).
     pub fn to_le_bytes(&self) -> Vec<u8> {
         match self {

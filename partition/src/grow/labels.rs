@@ -5,17 +5,64 @@
 //! are numbered 1..=n in order of each component's first voxel in scan
 //! order (x fastest, then y, then z); 0 is background.
 
+use super::bits::{for_bit_runs, SliceBits};
 use super::Connectivity;
 
-/// Labels of a slab of `dims = [X, Y, T]` voxels, per voxel and as runs.
+/// Labels of a slab of `dims = [X, Y, T]` voxels, as runs: the voxels of
+/// a label are exactly its runs (no per-voxel array is kept, so labelling
+/// costs in proportion to the runs, not the voxels).
 #[derive(Debug, Default)]
 pub(crate) struct SlabLabels {
-    pub labels: Vec<u32>,
     pub count: u32,
     /// The runs of qualifying voxels of each row, in scan order, with
     /// their final labels (consumers that need boxes or counts per label
     /// read these instead of every voxel).
     pub runs: Vec<LabelRun>,
+}
+
+impl SlabLabels {
+    /// The label of voxel `i` (linear index in the slab; 0: background).
+    pub fn label_at(&self, i: usize) -> u32 {
+        let k = self.runs.partition_point(|r| r.start + r.len as usize <= i);
+        match self.runs.get(k) {
+            Some(r) if r.start <= i => r.label,
+            _ => 0,
+        }
+    }
+
+    /// The runs that start in `a..b` (with `a` and `b` at row starts, the
+    /// runs inside those rows: runs never cross a row).
+    pub fn runs_in(&self, a: usize, b: usize) -> &[LabelRun] {
+        let lo = self.runs.partition_point(|r| r.start < a);
+        let hi = self.runs.partition_point(|r| r.start < b);
+        &self.runs[lo..hi]
+    }
+
+    /// The labels of voxels `a..b` (row starts), one per voxel, written
+    /// into `out` (resized), each mapped through `f` (0 stays 0).
+    pub fn dense_into(&self, a: usize, b: usize, out: &mut Vec<u32>, f: impl Fn(u32) -> u32) {
+        out.clear();
+        out.resize(b - a, 0);
+        for r in self.runs_in(a, b) {
+            let s = r.start - a;
+            out[s..s + r.len as usize].fill(f(r.label));
+        }
+    }
+
+    /// The runs as `start..end` index ranges, in scan order.
+    pub fn spans(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.runs
+            .iter()
+            .map(|r| (r.start, r.start + r.len as usize))
+    }
+
+    /// The labels of the first `n` voxels, one per voxel.
+    #[cfg(test)]
+    pub fn dense(&self, n: usize) -> Vec<u32> {
+        let mut out = Vec::new();
+        self.dense_into(0, n, &mut out, |l| l);
+        out
+    }
 }
 
 /// A run of voxels `start..start + len` (linear indices, within one row)
@@ -65,10 +112,38 @@ pub(crate) fn label_slab(
     conn: Connectivity,
     out: &mut SlabLabels,
 ) {
+    let [nx, ny, _] = dims;
+    label_rows(dims, conn, out, |z, y, f| {
+        let base = (z * ny + y) * nx;
+        for_runs(&bits[base..base + nx], f);
+    });
+}
+
+/// [`label_slab`] of packed bits: slice `z` is `words[z * ny * wpr..]` in
+/// the row layout of [`SliceBits`].
+pub(crate) fn label_slab_bits(
+    words: &[u64],
+    dims: [usize; 3],
+    conn: Connectivity,
+    out: &mut SlabLabels,
+) {
+    let [nx, ny, _] = dims;
+    let wpr = SliceBits::wpr(nx);
+    label_rows(dims, conn, out, |z, y, f| {
+        let base = (z * ny + y) * wpr;
+        for_bit_runs(&words[base..base + wpr], nx, f);
+    });
+}
+
+/// The labelling over rows whose runs `rows(z, y, f)` hands to `f` in
+/// rising x.
+fn label_rows(
+    dims: [usize; 3],
+    conn: Connectivity,
+    out: &mut SlabLabels,
+    mut rows: impl FnMut(usize, usize, &mut dyn FnMut(usize, usize)),
+) {
     let [nx, ny, nz] = dims;
-    let n = nx * ny * nz;
-    out.labels.clear();
-    out.labels.resize(n, 0);
     out.runs.clear();
     let wide = u32::from(conn == Connectivity::TwentySix);
     let mut parent: Vec<u32> = vec![0];
@@ -80,7 +155,6 @@ pub(crate) fn label_slab(
         cur.rows.push(0);
         for y in 0..ny {
             let base = (z * ny + y) * nx;
-            let row = &bits[base..base + nx];
             let row_start = cur.runs.len();
             // Neighbour rows: the row before in this slice (its runs are
             // complete), and the same row or the three nearest of the slice
@@ -93,16 +167,7 @@ pub(crate) fn label_slab(
                 (true, false) => (y, y),
             };
             let mut cursors = [0usize; 4];
-            let mut x = 0;
-            while x < nx {
-                if !row[x] {
-                    x += 1;
-                    continue;
-                }
-                let x0 = x;
-                while x < nx && row[x] {
-                    x += 1;
-                }
+            rows(z, y, &mut |x0, x| {
                 let (lo, hi) = ((x0 as u32).saturating_sub(wide), x as u32 + wide);
                 let mut best = 0u32;
                 let mut join = |runs: &[Run], at: &mut usize, parent: &mut Vec<u32>| {
@@ -139,7 +204,7 @@ pub(crate) fn label_slab(
                     len: (x - x0) as u32,
                     label: best,
                 });
-            }
+            });
             cur.rows.push(cur.runs.len());
         }
         std::mem::swap(&mut prev, &mut cur);
@@ -155,7 +220,6 @@ pub(crate) fn label_slab(
             remap[r] = next;
         }
         run.label = remap[r];
-        out.labels[run.start..run.start + run.len as usize].fill(run.label);
     }
     out.count = next;
 }
@@ -164,6 +228,55 @@ pub(crate) fn label_slab(
 /// order of first appearance (a one-slice slab at 26-connectivity).
 pub(crate) fn label_slice(mask: &[bool], nx: usize, ny: usize, out: &mut SlabLabels) {
     label_slab(mask, [nx, ny, 1], Connectivity::TwentySix, out);
+}
+
+/// [`label_slice`] of a packed mask slice.
+pub(crate) fn label_slice_bits(mask: &SliceBits, out: &mut SlabLabels) {
+    label_slab_bits(
+        &mask.words,
+        [mask.nx, mask.ny, 1],
+        Connectivity::TwentySix,
+        out,
+    );
+}
+
+/// Calls `f(x0, x1)` for every maximal run `x0..x1` of `true` in `row`,
+/// in rising x. Eight voxels are looked at per step: a word of all-false
+/// (or, inside a run, all-true) bytes is passed at once, and a mixed word's
+/// first change is found from its trailing zeros, so sparse rows cost in
+/// proportion to their words and runs.
+pub(crate) fn for_runs(row: &[bool], mut f: impl FnMut(usize, usize)) {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    let bytes: &[u8] = bytemuck::cast_slice(row);
+    let n = bytes.len();
+    let word = |x: usize| {
+        let mut w = [0u8; 8];
+        w.copy_from_slice(&bytes[x..x + 8]);
+        u64::from_le_bytes(w)
+    };
+    // The first x ≥ `x` whose byte differs from `fill` (0 or 1).
+    let scan = |mut x: usize, fill: u64| -> usize {
+        while x + 8 <= n {
+            let d = word(x) ^ (fill * ONES);
+            if d != 0 {
+                return x + (d.trailing_zeros() / 8) as usize;
+            }
+            x += 8;
+        }
+        while x < n && u64::from(bytes[x]) == fill {
+            x += 1;
+        }
+        x
+    };
+    let mut x = 0;
+    loop {
+        let x0 = scan(x, 0);
+        if x0 >= n {
+            return;
+        }
+        x = scan(x0, 1);
+        f(x0, x);
+    }
 }
 
 fn find(parent: &mut [u32], mut l: u32) -> u32 {
@@ -281,7 +394,10 @@ mod tests {
             for conn in [Connectivity::Six, Connectivity::TwentySix] {
                 label_slab(&bits, dims, conn, &mut out);
                 let (want, count) = label_by_voxels(&bits, dims, conn);
-                assert_eq!(out.labels, want, "round {round} {dims:?} {conn:?}");
+                assert_eq!(out.dense(n), want, "round {round} {dims:?} {conn:?}");
+                for (i, &l) in want.iter().enumerate() {
+                    assert_eq!(out.label_at(i), l, "label_at({i})");
+                }
                 assert_eq!(out.count, count, "round {round}");
                 // The runs are the maximal runs of each row, in scan order,
                 // with the voxels' labels.
@@ -304,6 +420,47 @@ mod tests {
     }
 
     #[test]
+    fn runs_of_a_row_by_words_equal_a_voxel_scan() {
+        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut rnd = move |n: u64| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s % n
+        };
+        for _ in 0..2000 {
+            let n = rnd(70) as usize;
+            // Long runs of either value (the word steps) and specks.
+            let p = 1 + rnd(99);
+            let mut on = rnd(2) == 0;
+            let row: Vec<bool> = (0..n)
+                .map(|_| {
+                    if rnd(100) < p.min(100 - p).max(3) {
+                        on = !on;
+                    }
+                    on
+                })
+                .collect();
+            let mut want = Vec::new();
+            let mut x = 0;
+            while x < n {
+                if row[x] {
+                    let x0 = x;
+                    while x < n && row[x] {
+                        x += 1;
+                    }
+                    want.push((x0, x));
+                } else {
+                    x += 1;
+                }
+            }
+            let mut got = Vec::new();
+            for_runs(&row, |a, b| got.push((a, b)));
+            assert_eq!(got, want, "{row:?}");
+        }
+    }
+
+    #[test]
     fn labels_in_first_appearance_order() {
         // Two components in a 4x1x1 row and a diagonal pair in 2x2x1.
         let mut out = SlabLabels::default();
@@ -313,7 +470,7 @@ mod tests {
             Connectivity::Six,
             &mut out,
         );
-        assert_eq!(out.labels, vec![1, 0, 2, 2]);
+        assert_eq!(out.dense(4), vec![1, 0, 2, 2]);
         assert_eq!(out.count, 2);
         let diag = [true, false, false, true];
         label_slab(&diag, [2, 2, 1], Connectivity::Six, &mut out);
@@ -335,6 +492,10 @@ mod tests {
         let mut out = SlabLabels::default();
         label_slab(&bits, [nx, ny, 1], Connectivity::Six, &mut out);
         assert_eq!(out.count, 1);
-        assert!(out.labels.iter().zip(&bits).all(|(&l, &b)| (l == 1) == b));
+        assert!(out
+            .dense(nx * ny)
+            .iter()
+            .zip(&bits)
+            .all(|(&l, &b)| (l == 1) == b));
     }
 }

@@ -12,13 +12,15 @@
 //! split and merge events between slabs. Memory: a slab's bits and labels
 //! plus tables proportional to the components that touch slab faces.
 
+mod bits;
 mod labels;
 mod temp;
 
-pub(crate) use labels::{label_slice, SlabLabels as Labels};
+pub(crate) use labels::{for_runs, label_slice, label_slice_bits, LabelRun, SlabLabels as Labels};
 
 use crate::{Error, Result, SliceSource, VoxelData};
-use labels::{label_slab, SlabLabels};
+pub use bits::SliceBits;
+use labels::{label_slab_bits, SlabLabels};
 use std::collections::HashSet;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -108,17 +110,17 @@ pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
 pub const AHEAD: usize = 4;
 
 /// Pass 1's hook: slice `z` as read, and its qualify bits.
-pub type ReadHook<'a> = &'a mut dyn FnMut(u32, &VoxelData, &[bool]) -> Result<()>;
+pub type ReadHook<'a> = &'a mut dyn FnMut(u32, &VoxelData, &SliceBits) -> Result<()>;
 
 /// What a caller sees of pass 1 (each slice as read, with its qualify
-/// bits) and of pass 2 (each mask slice, in z order, `true` = in a region).
+/// bits) and of pass 2 (each mask slice, in z order, on = in a region).
 #[allow(missing_debug_implementations, reason = "holds closures")]
 pub struct GrowHooks<'a> {
     /// Called once per slice in pass 1, before region growing uses it: the
     /// only time raw data is read.
     pub read: ReadHook<'a>,
     /// Called once per slice in pass 2 with the final mask.
-    pub emit: &'a mut dyn FnMut(u32, &[bool]) -> Result<()>,
+    pub emit: &'a mut dyn FnMut(u32, &SliceBits) -> Result<()>,
 }
 
 /// Grows the seeded regions of `source` and hands each mask slice, in z
@@ -136,7 +138,7 @@ pub fn grow(
         cancel,
         GrowHooks {
             read: &mut |_, _, _| Ok(()),
-            emit,
+            emit: &mut |z, mask| emit(z, &mask.to_bools()),
         },
     )
 }
@@ -151,7 +153,8 @@ pub fn grow_with(
     let dims = source.dims();
     check_params(params, dims)?;
     let temp = TempDir::new(&params.temp_dir, "grow")?;
-    let needed = (u64::from(dims[0]) * u64::from(dims[1])).div_ceil(8) * u64::from(dims[2]);
+    let needed =
+        SliceBits::wpr(dims[0] as usize) as u64 * 8 * u64::from(dims[1]) * u64::from(dims[2]);
     temp.check_free_space(needed)?;
     let mut g = Grower::new(dims, params, temp)?;
     // Reading and qualifying run on their own thread, up to `AHEAD`
@@ -160,7 +163,7 @@ pub fn grow_with(
     let stop = AtomicBool::new(false);
     let stop_ref = &stop;
     std::thread::scope(|scope| -> Result<()> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(u32, VoxelData, Vec<bool>)>>(AHEAD);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(u32, VoxelData, SliceBits)>>(AHEAD);
         scope.spawn(move || {
             for z in 0..dims[2] {
                 if stop_ref.load(Ordering::Relaxed) {
@@ -201,28 +204,25 @@ pub fn grow_with(
 
 /// Slice `z`'s qualify bits (`true`: in the threshold range); a seed
 /// outside the range is an error naming it.
-fn qualify(params: &GrowParams, dims: [u32; 3], slice: &VoxelData, z: u32) -> Result<Vec<bool>> {
+fn qualify(params: &GrowParams, dims: [u32; 3], slice: &VoxelData, z: u32) -> Result<SliceBits> {
     let (lo, hi) = (params.lo, params.hi);
-    let bits: Vec<bool> = match slice {
-        // 8-bit scalars: one table lookup per voxel (the same test,
-        // decided once per value).
-        VoxelData::U8(v) => {
-            let table: [bool; 256] = std::array::from_fn(|x| {
-                let x = x as f64;
-                lo <= x && x <= hi
-            });
-            v.iter().map(|&x| table[x as usize]).collect()
-        }
-        _ => (0..dims[0] as usize * dims[1] as usize)
-            .map(|i| {
-                let v = channel_value(slice, i, params.channel);
-                lo <= v && v <= hi
-            })
-            .collect(),
+    let (nx, ny) = (dims[0] as usize, dims[1] as usize);
+    let bits = match slice {
+        // 8-bit scalars: the values that qualify are one integer range
+        // (the same test on integers), checked by one wrapping compare
+        // per voxel, which vectorizes.
+        VoxelData::U8(v) => match u8_range(lo, hi) {
+            Some((a, span)) => SliceBits::from_bytes(nx, ny, v, |x| x.wrapping_sub(a) <= span),
+            None => SliceBits::from_fn(nx, ny, |_| false),
+        },
+        _ => SliceBits::from_fn(nx, ny, |i| {
+            let v = channel_value(slice, i, params.channel);
+            lo <= v && v <= hi
+        }),
     };
     for s in params.seeds.iter().filter(|s| s[2] == z) {
         let i = s[1] as usize * dims[0] as usize + s[0] as usize;
-        if !bits[i] {
+        if !bits.get(i) {
             return Err(Error::Parse {
                 field: "seed",
                 value: format!("{},{},{}", s[0], s[1], s[2]),
@@ -236,6 +236,14 @@ fn qualify(params: &GrowParams, dims: [u32; 3], slice: &VoxelData, z: u32) -> Re
         }
     }
     Ok(bits)
+}
+
+/// The u8 values `x` with `lo ≤ x ≤ hi` as `(first, last − first)`, or
+/// `None` when there are none.
+fn u8_range(lo: f64, hi: f64) -> Option<(u8, u8)> {
+    let a = lo.ceil().max(0.0);
+    let b = hi.floor().min(255.0);
+    (a <= b).then(|| (a as u8, (b - a) as u8))
 }
 
 fn check_params(p: &GrowParams, dims: [u32; 3]) -> Result<()> {
@@ -354,7 +362,8 @@ struct Grower<'p> {
     params: &'p GrowParams,
     temp: TempDir,
     writer: temp::BitWriter,
-    bits: Vec<bool>,
+    /// The open slab's packed bits, slice after slice.
+    bits: Vec<u64>,
     zs: Vec<u32>,
     labels: SlabLabels,
     faces: Faces,
@@ -386,15 +395,15 @@ impl<'p> Grower<'p> {
         self.dims[0] as usize * self.dims[1] as usize
     }
 
-    fn push_slice(&mut self, z: u32, bits: Vec<bool>) -> Result<()> {
-        if !bits.contains(&true) {
+    fn push_slice(&mut self, z: u32, bits: SliceBits) -> Result<()> {
+        if !bits.any() {
             self.report.empty_slices += 1;
             if self.params.empty == EmptySlices::Bridge {
                 return Ok(());
             }
         }
-        self.writer.write(&bits)?;
-        self.bits.extend_from_slice(&bits);
+        self.writer.write(&bits.words)?;
+        self.bits.extend_from_slice(&bits.words);
         self.zs.push(z);
         if self.zs.len() == self.params.slab as usize {
             self.close_slab();
@@ -408,9 +417,10 @@ impl<'p> Grower<'p> {
         }
         let t = self.zs.len();
         let dims = [self.dims[0] as usize, self.dims[1] as usize, t];
-        label_slab(&self.bits, dims, self.params.connectivity, &mut self.labels);
+        label_slab_bits(&self.bits, dims, self.params.connectivity, &mut self.labels);
         let face_base = self.faces.parent.len() as u32;
         let gids = face_ids(&self.labels, dims, face_base);
+        let conn = self.params.connectivity;
         for _ in 0..gids.count {
             self.faces.add();
         }
@@ -420,18 +430,18 @@ impl<'p> Grower<'p> {
         for s in &self.params.seeds {
             if let Some(k) = self.zs.iter().position(|&z| z == s[2]) {
                 let i = k * area + s[1] as usize * dims[0] + s[0] as usize;
-                if let Some(g) = gids.of(self.labels.labels[i]) {
+                if let Some(g) = gids.of(self.labels.label_at(i)) {
                     self.faces.seed(g);
                 }
             }
         }
         // Union across the face shared with the previous slab.
         if !self.prev_last.is_empty() {
-            for y in 0..dims[1] {
-                for x in 0..dims[0] {
-                    let l = self.labels.labels[y * dims[0] + x];
-                    let Some(g) = gids.of(l) else { continue };
-                    for_each_across(dims, x, y, self.params.connectivity, |j| {
+            // The first slice's voxels are its runs, in scan order.
+            for r in self.labels.runs_in(0, area) {
+                let Some(g) = gids.of(r.label) else { continue };
+                for i in r.start..r.start + r.len as usize {
+                    for_each_across(dims, i % dims[0], i / dims[0], conn, |j| {
                         let p = self.prev_last[j];
                         if p != 0 && self.faces.union(g, p - 1) {
                             self.report.face_unions += 1;
@@ -441,10 +451,10 @@ impl<'p> Grower<'p> {
             }
         }
         let last = (t - 1) * area;
-        self.prev_last = self.labels.labels[last..last + area]
-            .iter()
-            .map(|&l| gids.of(l).map_or(0, |g| g + 1))
-            .collect();
+        self.labels
+            .dense_into(last, last + area, &mut self.prev_last, |l| {
+                gids.of(l).map_or(0, |g| g + 1)
+            });
         self.report.components += u64::from(self.labels.count);
         self.report.face_components += u64::from(gids.count);
         self.slabs.push(SlabRecord {
@@ -464,15 +474,17 @@ impl<'p> Grower<'p> {
     fn pass2(
         mut self,
         cancel: Option<&AtomicBool>,
-        emit: &mut dyn FnMut(u32, &[bool]) -> Result<()>,
+        emit: &mut dyn FnMut(u32, &SliceBits) -> Result<()>,
     ) -> Result<GrowReport> {
-        let mut reader = self.temp.reader("qualify.bits", self.area())?;
+        let words = SliceBits::wpr(self.dims[0] as usize) * self.dims[1] as usize;
+        let mut reader = self.temp.reader("qualify.bits", words)?;
         let area = self.area();
-        let empty = vec![false; area];
+        let (nx, ny) = (self.dims[0] as usize, self.dims[1] as usize);
+        let empty = SliceBits::empty(nx, ny);
         let mut next_z = 0u32;
         let mut prev_mask_labels: Vec<u32> = Vec::new();
         let slabs = std::mem::take(&mut self.slabs);
-        let mut mask = Vec::new();
+        let mut mask = SliceBits::empty(nx, ny);
         for slab in &slabs {
             if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
                 return Err(Error::Invalid(
@@ -485,7 +497,7 @@ impl<'p> Grower<'p> {
             for _ in 0..t {
                 self.bits.extend_from_slice(reader.read()?);
             }
-            label_slab(&self.bits, dims, self.params.connectivity, &mut self.labels);
+            label_slab_bits(&self.bits, dims, self.params.connectivity, &mut self.labels);
             let gids = face_ids(&self.labels, dims, slab.face_base);
             let mut in_mask = vec![false; self.labels.count as usize + 1];
             for l in 1..=self.labels.count {
@@ -495,14 +507,15 @@ impl<'p> Grower<'p> {
             }
             for s in &self.params.seeds {
                 if let Some(k) = slab.zs.iter().position(|&z| z == s[2]) {
-                    let l = self.labels.labels[k * area + s[1] as usize * dims[0] + s[0] as usize];
+                    let l = self
+                        .labels
+                        .label_at(k * area + s[1] as usize * dims[0] + s[0] as usize);
                     in_mask[l as usize] = true;
                 }
             }
-            let first: Vec<u32> = self.labels.labels[..area]
-                .iter()
-                .map(|&l| if in_mask[l as usize] { l } else { 0 })
-                .collect();
+            let masked = |l: u32| if in_mask[l as usize] { l } else { 0 };
+            let mut first = Vec::new();
+            self.labels.dense_into(0, area, &mut first, masked);
             if !prev_mask_labels.is_empty() {
                 let (s, m) = split_merge(&prev_mask_labels, &first, dims, self.params.connectivity);
                 self.report.splits += s;
@@ -513,21 +526,21 @@ impl<'p> Grower<'p> {
                     emit(next_z, &empty)?;
                     next_z += 1;
                 }
-                mask.clear();
-                mask.extend(
-                    self.labels.labels[k * area..(k + 1) * area]
-                        .iter()
-                        .map(|&l| in_mask[l as usize]),
-                );
-                self.report.mask_voxels += mask.iter().filter(|&&b| b).count() as u64;
+                // The mask slice is its runs in a region.
+                mask.words.fill(0);
+                for r in self.labels.runs_in(k * area, (k + 1) * area) {
+                    if in_mask[r.label as usize] {
+                        let s = r.start - k * area;
+                        mask.set_range(s / nx, s % nx, s % nx + r.len as usize);
+                        self.report.mask_voxels += u64::from(r.len);
+                    }
+                }
                 emit(z, &mask)?;
                 next_z = z + 1;
             }
             let last = (t - 1) * area;
-            prev_mask_labels = self.labels.labels[last..last + area]
-                .iter()
-                .map(|&l| if in_mask[l as usize] { l } else { 0 })
-                .collect();
+            self.labels
+                .dense_into(last, last + area, &mut prev_mask_labels, masked);
         }
         while next_z < self.dims[2] {
             emit(next_z, &empty)?;
@@ -559,11 +572,12 @@ fn face_ids(labels: &SlabLabels, dims: [usize; 3], base: u32) -> FaceIds {
     let area = dims[0] * dims[1];
     let mut is_face = vec![false; labels.count as usize + 1];
     let last = (dims[2] - 1) * area;
-    for &l in labels.labels[..area]
+    for r in labels
+        .runs_in(0, area)
         .iter()
-        .chain(&labels.labels[last..last + area])
+        .chain(labels.runs_in(last, last + area))
     {
-        is_face[l as usize] = true;
+        is_face[r.label as usize] = true;
     }
     let mut rank = vec![0u32; labels.count as usize + 1];
     let mut count = 0;

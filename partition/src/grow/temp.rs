@@ -51,18 +51,17 @@ impl TempDir {
             out: BufWriter::with_capacity(1 << 20, f),
             path,
             bytes: 0,
-            packed: Vec::new(),
         })
     }
 
-    pub(crate) fn reader(&self, name: &str, area: usize) -> Result<BitReader> {
+    /// Reads back slices of `words` words each.
+    pub(crate) fn reader(&self, name: &str, words: usize) -> Result<BitReader> {
         let path = self.path().join(name);
         let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
         Ok(BitReader {
             input: BufReader::with_capacity(1 << 20, f),
             path,
-            packed: vec![0; area.div_ceil(8)],
-            bits: vec![false; area],
+            words: vec![0; words],
         })
     }
 
@@ -83,26 +82,21 @@ impl Drop for TempDir {
     }
 }
 
-/// Writes slices of bits, 8 per byte.
+/// Writes slices of packed bits (`SliceBits` words, in this host's byte
+/// order: the file is read back by the same process).
 pub(crate) struct BitWriter {
     out: BufWriter<File>,
     path: PathBuf,
     bytes: u64,
-    packed: Vec<u8>,
 }
 
 impl BitWriter {
-    pub fn write(&mut self, bits: &[bool]) -> Result<()> {
-        self.packed.clear();
-        self.packed.extend(bits.chunks(8).map(|c| {
-            c.iter()
-                .enumerate()
-                .fold(0u8, |b, (i, &on)| b | (u8::from(on) << i))
-        }));
+    pub fn write(&mut self, words: &[u64]) -> Result<()> {
+        let bytes: &[u8] = bytemuck::cast_slice(words);
         self.out
-            .write_all(&self.packed)
+            .write_all(bytes)
             .map_err(|e| Error::io(&self.path, e))?;
-        self.bytes += self.packed.len() as u64;
+        self.bytes += bytes.len() as u64;
         Ok(())
     }
 
@@ -117,18 +111,14 @@ impl BitWriter {
 pub(crate) struct BitReader {
     input: BufReader<File>,
     path: PathBuf,
-    packed: Vec<u8>,
-    bits: Vec<bool>,
+    words: Vec<u64>,
 }
 
 impl BitReader {
-    pub fn read(&mut self) -> Result<&[bool]> {
+    pub fn read(&mut self) -> Result<&[u64]> {
         self.input
-            .read_exact(&mut self.packed)
+            .read_exact(bytemuck::cast_slice_mut(&mut self.words))
             .map_err(|e| Error::io(&self.path, e))?;
-        for (i, b) in self.bits.iter_mut().enumerate() {
-            *b = self.packed[i / 8] >> (i % 8) & 1 == 1;
-        }
-        Ok(&self.bits)
+        Ok(&self.words)
     }
 }

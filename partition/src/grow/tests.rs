@@ -582,3 +582,34 @@ fn multichannel_grows_on_the_chosen_channel() {
         (0.2126f64 * 150.0 + 0.7152 * 200.0).round()
     );
 }
+
+#[test]
+fn u8_qualify_range_is_the_threshold_test() {
+    let edges = [
+        f64::NEG_INFINITY,
+        -3.0,
+        -0.5,
+        0.0,
+        0.25,
+        1.0,
+        59.5,
+        60.0,
+        127.999,
+        200.0,
+        254.5,
+        255.0,
+        255.5,
+        300.0,
+        f64::INFINITY,
+    ];
+    for &lo in &edges {
+        for &hi in &edges {
+            let range = super::u8_range(lo, hi);
+            for x in 0..=255u8 {
+                let want = lo <= f64::from(x) && f64::from(x) <= hi;
+                let got = range.is_some_and(|(a, span)| x.wrapping_sub(a) <= span);
+                assert_eq!(got, want, "{x} in [{lo}, {hi}]");
+            }
+        }
+    }
+}

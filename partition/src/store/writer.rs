@@ -105,22 +105,21 @@ impl StoreWriter {
         let [nx, ny, _] = self.manifest.dims;
         let mut regions = crate::grow::Labels::default();
         crate::grow::label_slice(mask, nx as usize, ny as usize, &mut regions);
-        self.add_slice_labelled(z, values, mask, &regions)
+        self.add_slice_labelled(z, values, &regions)
     }
 
     /// [`StoreWriter::add_slice`] with the mask's 8-connected regions
     /// (`label_slice`) already computed (prep labels each slice once for
-    /// cropping and slab projections).
+    /// cropping and slab projections): the mask is the regions' runs.
     pub(crate) fn add_slice_labelled(
         &mut self,
         z: u32,
         values: &VoxelData,
-        mask: &[bool],
         regions: &crate::grow::Labels,
     ) -> Result<()> {
         let [nx, _, _] = self.manifest.dims;
         let bpv = self.manifest.voxel.bytes();
-        let bytes = values.to_le_bytes();
+        let bytes = values.le_bytes();
         for rect in crop_rects_of(regions, nx as usize) {
             if self
                 .fail_after
@@ -132,24 +131,29 @@ impl StoreWriter {
                     self.manifest.pieces.len()
                 )));
             }
+            // The piece: the rectangle's values (0 outside the mask), then
+            // one bit per voxel, filled from the mask's runs in each row.
             let area = rect.area() as usize;
-            let mut buf = Vec::with_capacity(area * bpv + area.div_ceil(8));
-            let mut bits = vec![0u8; area.div_ceil(8)];
-            let mut k = 0;
+            let w = (rect.x1 - rect.x0) as usize;
+            let mut buf = vec![0u8; area * bpv + area.div_ceil(8)];
+            let (vals, bits) = buf.split_at_mut(area * bpv);
             for y in rect.y0..rect.y1 {
-                for x in rect.x0..rect.x1 {
-                    let i = (y * nx + x) as usize;
-                    if mask[i] {
-                        buf.extend_from_slice(&bytes[i * bpv..(i + 1) * bpv]);
-                        bits[k / 8] |= 1 << (k % 8);
-                        self.manifest.stats.nonempty_voxels += 1;
-                    } else {
-                        buf.extend(std::iter::repeat_n(0u8, bpv));
+                let row = (y * nx) as usize;
+                for r in regions.runs_in(row, row + nx as usize) {
+                    let a = (r.start - row).max(rect.x0 as usize);
+                    let b = (r.start - row + r.len as usize).min(rect.x1 as usize);
+                    if a >= b {
+                        continue;
                     }
-                    k += 1;
+                    let k0 = (y - rect.y0) as usize * w + (a - rect.x0 as usize);
+                    vals[k0 * bpv..(k0 + b - a) * bpv]
+                        .copy_from_slice(&bytes[(row + a) * bpv..(row + b) * bpv]);
+                    for k in k0..k0 + b - a {
+                        bits[k / 8] |= 1 << (k % 8);
+                    }
+                    self.manifest.stats.nonempty_voxels += (b - a) as u64;
                 }
             }
-            buf.extend_from_slice(&bits);
             let path = self.dir.join(self.manifest.file("pieces.bin"));
             self.pieces
                 .write_all(&buf)

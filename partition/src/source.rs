@@ -18,6 +18,13 @@ pub trait SliceSource: std::fmt::Debug + Send {
     fn spacing(&self) -> [f32; 3];
     /// Slice `z` as `X × Y` voxels in host byte order.
     fn read_slice(&mut self, z: u32) -> Result<VoxelData>;
+    /// [`SliceSource::read_slice`] into `out`, reusing its allocation where
+    /// the source can (streaming readers call this with the same buffer
+    /// slice after slice).
+    fn read_slice_into(&mut self, z: u32, out: &mut VoxelData) -> Result<()> {
+        *out = self.read_slice(z)?;
+        Ok(())
+    }
     /// Where the data comes from, for messages.
     fn describe(&self) -> String;
 }
@@ -149,6 +156,29 @@ impl SliceSource for RawSource {
             .and_then(|_| self.file.read_exact(&mut self.buf))
             .map_err(|e| Error::io(&self.path, e))?;
         Ok(decode(&self.buf, self.layout.voxel, self.layout.endian))
+    }
+
+    /// Reads the file's bytes straight into `out` (no staging copy), then
+    /// swaps them in place if the file's byte order is not the host's.
+    fn read_slice_into(&mut self, z: u32, out: &mut VoxelData) -> Result<()> {
+        crate::source::check_slice(z, self.layout.dims[2])?;
+        let n = self.layout.slice_bytes();
+        let at = self.layout.offset + u64::from(z) * n;
+        let voxels = n as usize / self.layout.voxel.bytes();
+        let bytes = out.reuse_as(self.layout.voxel, voxels);
+        self.file
+            .seek(SeekFrom::Start(at))
+            .and_then(|_| self.file.read_exact(bytes))
+            .map_err(|e| Error::io(&self.path, e))?;
+        let host = if cfg!(target_endian = "big") {
+            Endian::Big
+        } else {
+            Endian::Little
+        };
+        if self.layout.endian != host {
+            out.swap_bytes();
+        }
+        Ok(())
     }
 }
 

@@ -72,6 +72,47 @@ impl VoxelData {
         Ok(())
     }
 
+    /// Makes this `n` voxels of type `t` (contents unspecified, the
+    /// allocation kept when the type is the same) and returns their bytes
+    /// to be written in place.
+    pub fn reuse_as(&mut self, t: VoxelType, n: usize) -> &mut [u8] {
+        fn sized<T: Copy + Default>(v: &mut Vec<T>, n: usize) -> &mut Vec<T> {
+            v.resize(n, T::default());
+            v
+        }
+        let same = self.voxel_type() == t;
+        if !same {
+            *self = match t {
+                VoxelType::U8 => VoxelData::U8(Vec::new()),
+                VoxelType::U16 => VoxelData::U16(Vec::new()),
+                VoxelType::I16 => VoxelData::I16(Vec::new()),
+                VoxelType::F32 => VoxelData::F32(Vec::new()),
+                VoxelType::Rgb8 => VoxelData::Rgb8(Vec::new()),
+                VoxelType::Rgba8 => VoxelData::Rgba8(Vec::new()),
+            };
+        }
+        match self {
+            VoxelData::U8(v) => sized(v, n),
+            VoxelData::Rgb8(v) => sized(v, n * 3),
+            VoxelData::Rgba8(v) => sized(v, n * 4),
+            VoxelData::U16(v) => bytemuck::cast_slice_mut(sized(v, n).as_mut_slice()),
+            VoxelData::I16(v) => bytemuck::cast_slice_mut(sized(v, n).as_mut_slice()),
+            VoxelData::F32(v) => bytemuck::cast_slice_mut(sized(v, n).as_mut_slice()),
+        }
+    }
+
+    /// Reverses the bytes of every multi-byte value (a byte-order change).
+    pub fn swap_bytes(&mut self) {
+        match self {
+            VoxelData::U16(v) => v.iter_mut().for_each(|x| *x = x.swap_bytes()),
+            VoxelData::I16(v) => v.iter_mut().for_each(|x| *x = x.swap_bytes()),
+            VoxelData::F32(v) => v
+                .iter_mut()
+                .for_each(|x| *x = f32::from_bits(x.to_bits().swap_bytes())),
+            _ => {}
+        }
+    }
+
     /// The values as little-endian bytes (the byte order of stores),
     /// borrowed where the host is little-endian or the type is bytes.
     pub fn le_bytes(&self) -> std::borrow::Cow<'_, [u8]> {

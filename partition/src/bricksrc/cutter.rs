@@ -52,6 +52,22 @@ pub(crate) fn voxel_value(t: VoxelType, b: &[u8]) -> f32 {
     }
 }
 
+/// Adds the values of a row of voxel bytes to `r`. For u8 the row's
+/// minimum and maximum bytes are the same range as every value added (the
+/// map to f32 is monotone), found by a loop the compiler vectorizes.
+fn include_row(r: &mut Range, t: VoxelType, row: &[u8]) {
+    if t == VoxelType::U8 {
+        if let (Some(&lo), Some(&hi)) = (row.iter().min(), row.iter().max()) {
+            r.include(f32::from(lo));
+            r.include(f32::from(hi));
+        }
+        return;
+    }
+    for v in row.chunks_exact(t.bytes()) {
+        r.include(voxel_value(t, v));
+    }
+}
+
 /// Block ranges of the payload of tile `t` from its record.
 pub(crate) fn record_ranges(layout: &BrickLayout, t: [u32; 3], record: &[u8]) -> Vec<Range> {
     let bpt = layout.blocks_per_tile();
@@ -67,10 +83,10 @@ pub(crate) fn record_ranges(layout: &BrickLayout, t: [u32; 3], record: &[u8]) ->
                 for z in lo[2]..(lo[2] + BLOCK).min(tb.size()[2]) {
                     for y in lo[1]..(lo[1] + BLOCK).min(tb.size()[1]) {
                         let row = ((z + APRON) as usize * side + (y + APRON) as usize) * side;
-                        for x in lo[0]..(lo[0] + BLOCK).min(tb.size()[0]) {
-                            let i = (row + (x + APRON) as usize) * bpv;
-                            r.include(voxel_value(layout.voxel, &record[i..i + bpv]));
-                        }
+                        let x1 = (lo[0] + BLOCK).min(tb.size()[0]).max(lo[0]);
+                        let a = (row + (lo[0] + APRON) as usize) * bpv;
+                        let b = (row + (x1 + APRON) as usize) * bpv;
+                        include_row(&mut r, layout.voxel, &record[a..b]);
                     }
                 }
                 out.push(r);
@@ -83,11 +99,13 @@ pub(crate) fn record_ranges(layout: &BrickLayout, t: [u32; 3], record: &[u8]) ->
 /// Cuts the records of the tiles marked in `wanted` (per tile index), in
 /// tile order (z layer, then y, then x), from slices that `read_slice`
 /// yields as little-endian bytes. Each slice is read at most once: it stays
-/// in a window until no later tile layer's apron needs it.
+/// in a window until no later tile layer's apron needs it. `read_slice(z,
+/// spare)` may fill `spare`, a buffer of a slice the window let go (so
+/// reading allocates, and faults in, no fresh memory per slice).
 pub fn cut_layers<'a>(
     layout: &BrickLayout,
     wanted: &[bool],
-    mut read_slice: impl FnMut(u32) -> Result<Cow<'a, [u8]>>,
+    mut read_slice: impl FnMut(u32, Vec<u8>) -> Result<Cow<'a, [u8]>>,
     mut emit: impl FnMut(CutBrick<'_>) -> Result<()>,
 ) -> Result<()> {
     let n = layout.tiles();
@@ -95,6 +113,7 @@ pub fn cut_layers<'a>(
     let [nx, _, nz] = layout.dims;
     let bpv = layout.voxel.bytes();
     let mut window: BTreeMap<u32, Cow<'a, [u8]>> = BTreeMap::new();
+    let mut spare: Vec<Vec<u8>> = Vec::new();
     let mut record = vec![0u8; layout.record_bytes()];
     for tz in 0..n[2] {
         let tiles: Vec<[u32; 3]> = (0..n[1])
@@ -103,13 +122,17 @@ pub fn cut_layers<'a>(
             .collect();
         let z0 = (tz * p).saturating_sub(APRON);
         let z1 = ((tz + 1) * p + APRON).min(nz);
-        window.retain(|&z, _| z >= z0);
+        while let Some(e) = window.first_entry().filter(|e| *e.key() < z0) {
+            if let Cow::Owned(buf) = e.remove() {
+                spare.push(buf);
+            }
+        }
         if tiles.is_empty() {
             continue;
         }
         for z in z0..z1 {
             if let std::collections::btree_map::Entry::Vacant(e) = window.entry(z) {
-                e.insert(read_slice(z)?);
+                e.insert(read_slice(z, spare.pop().unwrap_or_default())?);
             }
         }
         for t in tiles {

@@ -53,7 +53,7 @@ impl VolumeBricks {
         cut_layers(
             &layout,
             &vec![true; layout.tile_count()],
-            |z| {
+            |z, _| {
                 Ok(std::borrow::Cow::Borrowed(
                     &bytes[z as usize * slice..(z as usize + 1) * slice],
                 ))

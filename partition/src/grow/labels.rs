@@ -40,6 +40,7 @@ impl SlabLabels {
 
     /// The labels of voxels `a..b` (row starts), one per voxel, written
     /// into `out` (resized), each mapped through `f` (0 stays 0).
+    #[cfg(test)]
     pub fn dense_into(&self, a: usize, b: usize, out: &mut Vec<u32>, f: impl Fn(u32) -> u32) {
         out.clear();
         out.resize(b - a, 0);

@@ -164,14 +164,20 @@ pub fn grow_with(
     let stop_ref = &stop;
     std::thread::scope(|scope| -> Result<()> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Result<(u32, VoxelData, SliceBits)>>(AHEAD);
+        // Slices the labeller is done with come back to be read into again
+        // (no allocation, no fresh pages per slice).
+        let (back_tx, back_rx) = std::sync::mpsc::channel::<VoxelData>();
         scope.spawn(move || {
             for z in 0..dims[2] {
                 if stop_ref.load(Ordering::Relaxed) {
                     return;
                 }
-                let read = source.read_slice(z).and_then(|slice| {
-                    qualify(params, dims, &slice, z).map(|bits| (z, slice, bits))
-                });
+                let mut slice = back_rx
+                    .try_recv()
+                    .unwrap_or_else(|_| VoxelData::U8(Vec::new()));
+                let read = source
+                    .read_slice_into(z, &mut slice)
+                    .and_then(|()| qualify(params, dims, &slice, z).map(|bits| (z, slice, bits)));
                 let failed = read.is_err();
                 if tx.send(read).is_err() || failed {
                     return;
@@ -188,6 +194,8 @@ pub fn grow_with(
                 let (z, slice, bits) = read?;
                 (hooks.read)(z, &slice, &bits)?;
                 g.push_slice(z, bits)?;
+                // The reader may have finished: a slice not taken back is dropped.
+                let _ = back_tx.send(slice);
             }
             Ok(())
         };
@@ -243,7 +251,7 @@ fn qualify(params: &GrowParams, dims: [u32; 3], slice: &VoxelData, z: u32) -> Re
 fn u8_range(lo: f64, hi: f64) -> Option<(u8, u8)> {
     let a = lo.ceil().max(0.0);
     let b = hi.floor().min(255.0);
-    (a <= b).then(|| (a as u8, (b - a) as u8))
+    (a <= b).then_some((a as u8, (b - a) as u8))
 }
 
 fn check_params(p: &GrowParams, dims: [u32; 3]) -> Result<()> {
@@ -367,8 +375,9 @@ struct Grower<'p> {
     zs: Vec<u32>,
     labels: SlabLabels,
     faces: Faces,
-    /// Global id + 1 of each voxel of the previous slab's last slice (0: none).
-    prev_last: Vec<u32>,
+    /// The runs of the previous slab's last slice, labelled with their
+    /// global face-component ids.
+    prev_last: Vec<LabelRun>,
     slabs: Vec<SlabRecord>,
     report: GrowReport,
 }
@@ -435,26 +444,17 @@ impl<'p> Grower<'p> {
                 }
             }
         }
-        // Union across the face shared with the previous slab.
-        if !self.prev_last.is_empty() {
-            // The first slice's voxels are its runs, in scan order.
-            for r in self.labels.runs_in(0, area) {
-                let Some(g) = gids.of(r.label) else { continue };
-                for i in r.start..r.start + r.len as usize {
-                    for_each_across(dims, i % dims[0], i / dims[0], conn, |j| {
-                        let p = self.prev_last[j];
-                        if p != 0 && self.faces.union(g, p - 1) {
-                            self.report.face_unions += 1;
-                        }
-                    });
-                }
+        // Union across the face shared with the previous slab: every pair
+        // of runs touching across it (the union's result does not depend
+        // on the order, nor does the count of unions that joined sets).
+        let first = slice_runs(self.labels.runs_in(0, area), 0, |l| gids.of(l));
+        across_pairs(&self.prev_last, &first, dims, conn, |p, g| {
+            if self.faces.union(g, p) {
+                self.report.face_unions += 1;
             }
-        }
+        });
         let last = (t - 1) * area;
-        self.labels
-            .dense_into(last, last + area, &mut self.prev_last, |l| {
-                gids.of(l).map_or(0, |g| g + 1)
-            });
+        self.prev_last = slice_runs(self.labels.runs_in(last, last + area), last, |l| gids.of(l));
         self.report.components += u64::from(self.labels.count);
         self.report.face_components += u64::from(gids.count);
         self.slabs.push(SlabRecord {
@@ -482,7 +482,7 @@ impl<'p> Grower<'p> {
         let (nx, ny) = (self.dims[0] as usize, self.dims[1] as usize);
         let empty = SliceBits::empty(nx, ny);
         let mut next_z = 0u32;
-        let mut prev_mask_labels: Vec<u32> = Vec::new();
+        let mut prev_mask: Vec<LabelRun> = Vec::new();
         let slabs = std::mem::take(&mut self.slabs);
         let mut mask = SliceBits::empty(nx, ny);
         for slab in &slabs {
@@ -513,14 +513,11 @@ impl<'p> Grower<'p> {
                     in_mask[l as usize] = true;
                 }
             }
-            let masked = |l: u32| if in_mask[l as usize] { l } else { 0 };
-            let mut first = Vec::new();
-            self.labels.dense_into(0, area, &mut first, masked);
-            if !prev_mask_labels.is_empty() {
-                let (s, m) = split_merge(&prev_mask_labels, &first, dims, self.params.connectivity);
-                self.report.splits += s;
-                self.report.merges += m;
-            }
+            let masked = |l: u32| in_mask[l as usize].then_some(l);
+            let first = slice_runs(self.labels.runs_in(0, area), 0, masked);
+            let (s, m) = split_merge(&prev_mask, &first, dims, self.params.connectivity);
+            self.report.splits += s;
+            self.report.merges += m;
             for (k, &z) in slab.zs.iter().enumerate() {
                 while next_z < z {
                     emit(next_z, &empty)?;
@@ -539,8 +536,7 @@ impl<'p> Grower<'p> {
                 next_z = z + 1;
             }
             let last = (t - 1) * area;
-            self.labels
-                .dense_into(last, last + area, &mut prev_mask_labels, masked);
+            prev_mask = slice_runs(self.labels.runs_in(last, last + area), last, masked);
         }
         while next_z < self.dims[2] {
             emit(next_z, &empty)?;
@@ -590,43 +586,61 @@ fn face_ids(labels: &SlabLabels, dims: [usize; 3], base: u32) -> FaceIds {
     FaceIds { rank, base, count }
 }
 
-/// Calls `f` with the index (in a slice) of every voxel of the adjacent slice
-/// that neighbours `(x, y)` across the face.
-fn for_each_across(
+/// `runs` of the slice starting at index `base`, made relative to it and
+/// relabelled by `label` (runs it maps to `None` are left out).
+fn slice_runs(runs: &[LabelRun], base: usize, label: impl Fn(u32) -> Option<u32>) -> Vec<LabelRun> {
+    runs.iter()
+        .filter_map(|r| {
+            label(r.label).map(|l| LabelRun {
+                start: r.start - base,
+                len: r.len,
+                label: l,
+            })
+        })
+        .collect()
+}
+
+/// Calls `f(p, c)` for every pair of a run `p` of the slice before and a
+/// run `c` of the slice after a face (both slice-relative, in scan order)
+/// with voxels that are neighbours across it: the same voxel (6-connected)
+/// or one of the nine nearest (26). A pair may be reported more than once.
+fn across_pairs(
+    prev: &[LabelRun],
+    cur: &[LabelRun],
     dims: [usize; 3],
-    x: usize,
-    y: usize,
     conn: Connectivity,
-    mut f: impl FnMut(usize),
+    mut f: impl FnMut(u32, u32),
 ) {
-    match conn {
-        Connectivity::Six => f(y * dims[0] + x),
-        Connectivity::TwentySix => {
-            for yy in y.saturating_sub(1)..(y + 2).min(dims[1]) {
-                for xx in x.saturating_sub(1)..(x + 2).min(dims[0]) {
-                    f(yy * dims[0] + xx);
-                }
+    if prev.is_empty() {
+        return;
+    }
+    let [nx, ny, _] = dims;
+    let wide = usize::from(conn == Connectivity::TwentySix);
+    for c in cur {
+        let (y, x0) = (c.start / nx, c.start % nx);
+        let x1 = x0 + c.len as usize;
+        let (lo, hi) = (x0.saturating_sub(wide), (x1 + wide).min(nx));
+        for yy in y.saturating_sub(wide)..(y + wide + 1).min(ny) {
+            let (a, b) = (yy * nx + lo, yy * nx + hi);
+            let k = prev.partition_point(|p| p.start + p.len as usize <= a);
+            for p in prev[k..].iter().take_while(|p| p.start < b) {
+                f(p.label, c.label);
             }
         }
     }
 }
 
-/// Split and merge counts between two adjacent slices' region labels.
-fn split_merge(prev: &[u32], cur: &[u32], dims: [usize; 3], conn: Connectivity) -> (u64, u64) {
+/// Split and merge counts between two adjacent slices' region runs.
+fn split_merge(
+    prev: &[LabelRun],
+    cur: &[LabelRun],
+    dims: [usize; 3],
+    conn: Connectivity,
+) -> (u64, u64) {
     let mut pairs = HashSet::new();
-    for y in 0..dims[1] {
-        for x in 0..dims[0] {
-            let c = cur[y * dims[0] + x];
-            if c == 0 {
-                continue;
-            }
-            for_each_across(dims, x, y, conn, |j| {
-                if prev[j] != 0 {
-                    pairs.insert((prev[j], c));
-                }
-            });
-        }
-    }
+    across_pairs(prev, cur, dims, conn, |p, c| {
+        pairs.insert((p, c));
+    });
     let mut from_prev = std::collections::HashMap::<u32, u32>::new();
     let mut into_cur = std::collections::HashMap::<u32, u32>::new();
     for &(p, c) in &pairs {

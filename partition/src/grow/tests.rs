@@ -613,3 +613,67 @@ fn u8_qualify_range_is_the_threshold_test() {
         }
     }
 }
+
+/// Runs of a random slice, each its own label (1, 2, …), slice-relative.
+fn random_runs(r: &mut impl FnMut(u64) -> u64, nx: usize, ny: usize) -> Vec<LabelRun> {
+    let density = 1 + r(99);
+    let bits: Vec<bool> = (0..nx * ny).map(|_| r(100) < density).collect();
+    let mut runs = Vec::new();
+    for y in 0..ny {
+        labels::for_runs(&bits[y * nx..(y + 1) * nx], |a, b| {
+            let label = runs.len() as u32 + 1;
+            runs.push(LabelRun {
+                start: y * nx + a,
+                len: (b - a) as u32,
+                label,
+            });
+        });
+    }
+    runs
+}
+
+#[test]
+fn run_pairs_across_a_face_equal_the_voxel_neighbours() {
+    let mut s = 0x0bad_cafe_u64;
+    let mut r = move |n: u64| {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s % n
+    };
+    for _ in 0..400 {
+        let (nx, ny) = (1 + r(20) as usize, 1 + r(12) as usize);
+        let (prev, cur) = (random_runs(&mut r, nx, ny), random_runs(&mut r, nx, ny));
+        let dense = |runs: &[LabelRun]| {
+            let mut d = vec![0u32; nx * ny];
+            for run in runs {
+                d[run.start..run.start + run.len as usize].fill(run.label);
+            }
+            d
+        };
+        let (p, c) = (dense(&prev), dense(&cur));
+        for conn in [Connectivity::Six, Connectivity::TwentySix] {
+            let w = usize::from(conn == Connectivity::TwentySix);
+            let mut want = HashSet::new();
+            for y in 0..ny {
+                for x in 0..nx {
+                    if c[y * nx + x] == 0 {
+                        continue;
+                    }
+                    for yy in y.saturating_sub(w)..(y + w + 1).min(ny) {
+                        for xx in x.saturating_sub(w)..(x + w + 1).min(nx) {
+                            if p[yy * nx + xx] != 0 {
+                                want.insert((p[yy * nx + xx], c[y * nx + x]));
+                            }
+                        }
+                    }
+                }
+            }
+            let mut got = HashSet::new();
+            across_pairs(&prev, &cur, [nx, ny, 2], conn, |a, b| {
+                got.insert((a, b));
+            });
+            assert_eq!(got, want, "{nx}x{ny} {conn:?}");
+        }
+    }
+}

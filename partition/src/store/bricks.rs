@@ -41,7 +41,11 @@ pub(super) fn write_records(store: &Store, manifest: &mut Manifest) -> Result<()
     cut_layers(
         &layout,
         &data_tiles(&layout, &manifest.bricks),
-        |z| store.read_slice_bytes(z).map(std::borrow::Cow::Owned),
+        |z, buf| {
+            store
+                .read_slice_bytes_into(z, buf)
+                .map(std::borrow::Cow::Owned)
+        },
         |b| {
             out.write_all(b.record).map_err(|e| Error::io(&path, e))?;
             records.push(BrickRecord {
@@ -353,7 +357,11 @@ fn v1_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
     cut_layers(
         layout,
         &data_tiles(layout, &store.manifest.bricks),
-        |z| store.read_slice_bytes(z).map(std::borrow::Cow::Owned),
+        |z, buf| {
+            store
+                .read_slice_bytes_into(z, buf)
+                .map(std::borrow::Cow::Owned)
+        },
         |b| ranges.insert(b.tile, b.ranges),
     )?;
     let mut bytes = CACHE_MAGIC.to_vec();

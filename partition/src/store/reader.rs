@@ -168,19 +168,31 @@ impl Store {
     /// Slice `z` rebuilt from its pieces: values (0 outside the region) and
     /// the mask.
     pub fn read_slice(&self, z: u32) -> Result<(VoxelData, Vec<bool>)> {
-        let (bytes, mask) = self.read_slice_parts(z, true)?;
+        let (bytes, mask) = self.read_slice_parts(z, true, Vec::new())?;
         Ok((decode(&bytes, self.manifest.voxel, Endian::Little), mask))
     }
 
     /// Slice `z`'s values as little-endian bytes (0 outside the region).
     pub fn read_slice_bytes(&self, z: u32) -> Result<Vec<u8>> {
-        Ok(self.read_slice_parts(z, false)?.0)
+        Ok(self.read_slice_parts(z, false, Vec::new())?.0)
     }
 
-    fn read_slice_parts(&self, z: u32, with_mask: bool) -> Result<(Vec<u8>, Vec<bool>)> {
+    /// [`Store::read_slice_bytes`] into `buf`'s allocation (reused when it
+    /// is large enough).
+    pub fn read_slice_bytes_into(&self, z: u32, buf: Vec<u8>) -> Result<Vec<u8>> {
+        Ok(self.read_slice_parts(z, false, buf)?.0)
+    }
+
+    fn read_slice_parts(
+        &self,
+        z: u32,
+        with_mask: bool,
+        mut bytes: Vec<u8>,
+    ) -> Result<(Vec<u8>, Vec<bool>)> {
         let [nx, ny, _] = self.manifest.dims;
         let bpv = self.manifest.voxel.bytes();
-        let mut bytes = vec![0u8; nx as usize * ny as usize * bpv];
+        bytes.clear();
+        bytes.resize(nx as usize * ny as usize * bpv, 0);
         let mut mask = vec![
             false;
             if with_mask {

@@ -96,14 +96,16 @@ pub struct GrowReport {
 }
 
 /// Bytes of memory one slab of `slab` slices of `x × y` needs while
-/// labelled: bits, labels and the worst-case label table per voxel, the
-/// labelled runs of the whole slab (at most one 16-byte run per two voxels
-/// of a row) and the working runs of the two slices the labelling holds
-/// (12 bytes each).
+/// labelled, at worst (one run per two voxels of a row, every run its own
+/// provisional label): the packed bits (one bit per voxel, rows in whole
+/// words), and per run of the slab its 16-byte labelled run plus 14 bytes
+/// of label tables (union-find parent, final-label map, face ranks and
+/// flags, pass 2's in-mask flag), and the 12-byte working runs of the two
+/// slices the labelling holds.
 pub fn slab_memory(x: u32, y: u32, slab: u32) -> u64 {
-    let area = u64::from(x) * u64::from(y);
+    let bits = bits::SliceBits::wpr(x as usize) as u64 * 8 * u64::from(y);
     let runs = u64::from(x.div_ceil(2)) * u64::from(y);
-    area * u64::from(slab) * 9 + runs * u64::from(slab) * 16 + 2 * runs * 12
+    (bits + runs * 30) * u64::from(slab) + 2 * runs * 12
 }
 
 /// Slices read and qualified ahead of labelling in pass 1.

@@ -60,12 +60,13 @@ pub(crate) struct BlockBuilder {
     /// The buffer of two slices back, NONE except at `spare_runs`.
     spare: Vec<u32>,
     spare_runs: Vec<(usize, usize)>,
-    first_slice: Vec<u32>,
+    /// The open slab's first slice as runs `(start, end, label)`.
+    first_runs: Vec<(usize, usize, u32)>,
     first_z: bool,
     /// z of the open slab's first slice.
     z0: u32,
-    /// Block index of each voxel of the previous slab's last slice (u32::MAX: none).
-    prev_last_blocks: Vec<u32>,
+    /// The previous slab's last slice as runs `(start, end, block)`.
+    prev_last_blocks: Vec<(usize, usize, u32)>,
     areas: Vec<u64>,
     /// Per active group: its index in `out.groups`, and its last block.
     active: Vec<(usize, usize)>,
@@ -90,7 +91,7 @@ impl BlockBuilder {
             prev_runs: Vec::new(),
             spare: Vec::new(),
             spare_runs: Vec::new(),
-            first_slice: Vec::new(),
+            first_runs: Vec::new(),
             first_z: true,
             z0: 0,
             prev_last_blocks: Vec::new(),
@@ -190,7 +191,8 @@ impl BlockBuilder {
         }
         self.areas.push(area);
         if self.first_z {
-            self.first_slice = cur.clone();
+            // Every voxel of a run has the run's label.
+            self.first_runs = runs.iter().map(|&(a, b)| (a, b, cur[a])).collect();
             self.z0 = z;
         }
         self.spare = std::mem::replace(&mut self.prev, cur);
@@ -247,25 +249,31 @@ impl BlockBuilder {
         for l in 0..self.parent.len() as u32 {
             resolve(self, l);
         }
-        let first: Vec<u32> = std::mem::take(&mut self.first_slice)
+        // The first and last slices' runs with their blocks.
+        let first: Vec<(usize, usize, u32)> = std::mem::take(&mut self.first_runs)
             .into_iter()
-            .map(|l| resolve(self, l))
+            .map(|(a, b, l)| (a, b, resolve(self, l)))
             .collect();
-        let last: Vec<u32> = std::mem::take(&mut self.prev)
+        let last: Vec<(usize, usize, u32)> = std::mem::take(&mut self.prev_runs)
             .into_iter()
-            .map(|l| resolve(self, l))
+            .map(|(a, b)| (a, b, resolve(self, self.prev[a])))
             .collect();
-        // Blocks touching across the face to the previous slab.
+        // Blocks touching across the face to the previous slab: runs of
+        // its last slice and this slab's first that share a voxel (both
+        // lists in scan order, so one merge walk).
         let (mut old_to_new, mut new_to_old): (
             HashMap<u32, HashSet<u32>>,
             HashMap<u32, HashSet<u32>>,
         ) = Default::default();
-        if !self.prev_last_blocks.is_empty() {
-            for (&o, &n) in self.prev_last_blocks.iter().zip(&first) {
-                if o != NONE && n != NONE {
-                    old_to_new.entry(o).or_default().insert(n);
-                    new_to_old.entry(n).or_default().insert(o);
-                }
+        let mut k = 0;
+        for &(a, b, n) in &first {
+            let olds = &self.prev_last_blocks;
+            while k < olds.len() && olds[k].1 <= a {
+                k += 1;
+            }
+            for &(_, _, o) in olds[k..].iter().take_while(|o| o.0 < b) {
+                old_to_new.entry(o).or_default().insert(n);
+                new_to_old.entry(n).or_default().insert(o);
             }
         }
         let z0 = self.z0 as usize;
@@ -304,8 +312,11 @@ impl BlockBuilder {
             };
             self.active.push((g, b));
         }
+        // The next slab starts afresh: the last slice's labels are reset.
+        for &(a, b, _) in &last {
+            self.prev[a..b].fill(NONE);
+        }
         self.prev_last_blocks = last;
-        self.prev = vec![NONE; self.nx * self.ny];
         self.parent.clear();
         self.bbox.clear();
         self.count.clear();

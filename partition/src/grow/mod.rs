@@ -9,7 +9,9 @@
 //! helices) join. The 1-bit qualify mask of each slab goes to a temporary
 //! file. Pass 2 reads those bits back slab by slab, relabels them with the
 //! same deterministic labelling, and emits the mask slice by slice, with
-//! split and merge events between slabs. Memory: a slab's bits and labels
+//! split and merge events between slabs. Qualify bits are packed 64 to a
+//! word and labelling works on runs (`bits.rs`, `labels.rs`), so empty
+//! space costs a compare per 64 voxels. Memory: a slab's bits and runs
 //! plus tables proportional to the components that touch slab faces.
 
 mod bits;

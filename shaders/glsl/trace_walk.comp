@@ -5,14 +5,19 @@
 // stage; a ray leaving the volume box finishes. START places the eye rays
 // in their first cells instead (tagged with the root's child). PATHS moves
 // each ray to the next cell of a given path instead of stepping through
-// the grid (paths may revisit cells: the cell-tree's generations).
+// the grid (paths may revisit cells: the cell-tree's generations). VOLUME
+// takes the ray's volume samples in the cell before it moves on
+// (trace_volume.glsl); a ray that becomes opaque enough finishes there.
 #version 460
 #include "trace_common.glsl"
+#include "trace_volume.glsl"
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const bool START = false;
 layout(constant_id = 1) const bool PATHS = false;
+layout(constant_id = 2) const bool VOLUME = false;
+layout(constant_id = 3) const bool SHADING = false;
 
 void main() {
     uint stride = gl_NumWorkGroups.x * GROUP;
@@ -43,6 +48,14 @@ void main() {
             vec3 next;
             entered = cell_step(c, r.at.xyz, r.at.w, r.dir.xyz, t_exit, next);
             walk[s].at = vec4(next, t_exit);
+            if (VOLUME) {
+                // The samples before the ray leaves the cell (or the box);
+                // the scene has no surfaces, so t_end is never reached.
+                float seg = entered == OUTSIDE ? r.dir.w : min(t_exit, r.dir.w);
+                if (march_volume(s, seg, SHADING)) {
+                    entered = OUTSIDE;
+                }
+            }
         }
         atomicAdd(walked, 1u);
         if (entered == OUTSIDE) {

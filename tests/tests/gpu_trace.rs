@@ -11,8 +11,15 @@
 //! faces, edges and the box's faces, and for eyes inside a cell, on a face
 //! and on the corner where all cells meet. Overflow of each device
 //! structure is an error, not a lost ray.
+//!
+//! The march stage (the walk taking a volume's samples cell by cell) is
+//! held to the CPU tracer's image (RMSE < 1e-4) and its picks and fetches,
+//! shaded and unshaded, with early termination, for rays across cells and
+//! along cell faces.
 
-use flexblock_engine::trace::{CanonicalTree, GpuWalker, WalkFrame, WalkOptions};
+use flexblock_engine::trace::{
+    finish_marched, CanonicalTree, GpuWalker, VolumeJob, WalkFrame, WalkOptions,
+};
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
 use flexblock_raytrace::schedule::{MaxWork, Peeled, Scheduler};
@@ -317,4 +324,135 @@ fn fixed_paths_that_revisit_cells_give_the_simulated_fetches_and_tree() {
     walker.destroy(&gpu.device);
     gpu.assert_no_validation_messages();
     assert!(deep >= 12, "only {deep} rounds had generations above 1");
+}
+
+/// The demo volume seen through transfer function `tf`, `shading` as
+/// asked, with every empty-space shortcut off on the CPU side (the GPU
+/// march takes every sample).
+fn march_world(size: u32, tf: &str, shading: bool) -> World {
+    let text = format!(
+        "[image]\nwidth = {size}\nheight = {size}\n[camera]\neye = [30, 20, 40]\ntarget = [0, 0, 0]\n\
+         [[volumes]]\nsource = \"procedural:demo:32\"\ntransfer_function = \"{tf}\"\nshading = {shading}\n"
+    );
+    let scene = SceneFile::parse(&text, "march.toml").expect("scene");
+    let mut w = World::build(&scene, Path::new(".")).expect("world");
+    w.pass_empty_cells = false;
+    w.skip_empty = false;
+    w
+}
+
+/// Marches the CPU's placed eye rays on the GPU and deposits them: the
+/// frame, and the image (missed rays finished on the host as the CPU's
+/// outside region finishes them).
+fn gpu_march(
+    w: &World,
+    g: &CellGrid,
+    camera: &Camera,
+    s: &mut dyn Scheduler,
+) -> (WalkFrame, Vec<[f32; 4]>) {
+    let (width, height) = w.image_size();
+    let gen = camera.rays(width, height).expect("rays");
+    let mut rays = Vec::new();
+    let mut pixels = vec![[0.0f32; 4]; (width * height) as usize];
+    let add = |out: &Out, pixels: &mut Vec<[f32; 4]>| {
+        for &(p, d) in &out.deposits {
+            for c in 0..4 {
+                pixels[p as usize][c] += d[c];
+            }
+        }
+    };
+    for y in 0..height {
+        for x in 0..width {
+            let (place, r) = eye_ray(w, g, gen.ray(x, y), y * width + x);
+            if place != Place::Outside {
+                rays.push((place, r));
+                continue;
+            }
+            let mut out = Out::new(false);
+            advance(w, g, r, Place::Outside, &mut out);
+            match out.next.pop() {
+                Some(placed) => rays.push(placed),
+                None => add(&out, &mut pixels),
+            }
+        }
+    }
+    let gpu = gpu();
+    let walker = GpuWalker::new(&gpu.device).expect("walker");
+    let f = walker
+        .march(&gpu.device, w, g, &rays, s, WalkOptions::default())
+        .expect("GPU march");
+    gpu.device.wait_idle().expect("idle");
+    walker.destroy(&gpu.device);
+    gpu.assert_no_validation_messages();
+    add(&finish_marched(w, &f.rays), &mut pixels);
+    (f, pixels)
+}
+
+#[test]
+fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
+    // A perspective view across the cells, and an orthographic one whose
+    // rays run along the cell faces x = 0 and y = 0; a faint transfer
+    // function, and one opaque enough that most rays terminate early.
+    let cases = [
+        (
+            perspective(Vec3::new(30.0, 20.0, 40.0), Vec3::ZERO),
+            "default",
+        ),
+        (perspective(Vec3::new(30.0, 20.0, 40.0), Vec3::ZERO), "ramp"),
+        (ortho(Vec3::new(0.0, 0.0, 40.0), 34.0), "ramp"),
+    ];
+    let mut unshaded: Vec<[f32; 4]> = Vec::new();
+    for ((camera, tf), shading) in cases.iter().flat_map(|c| [(c, false), (c, true)]) {
+        let camera = *camera;
+        let w = march_world(33, tf, shading);
+        let g = CellGrid::new(w.bounds, [2, 2, 2]);
+        let c = cpu(&w, g, &camera, &mut MaxWork, 1);
+        let (f, pixels) = gpu_march(&w, &g, &camera, &mut MaxWork);
+        let n = pixels.len() as f64 * 4.0;
+        let (mut sq, mut max, mut lit) = (0.0f64, 0.0f32, 0);
+        for (a, b) in pixels.iter().zip(&c.image.pixels) {
+            assert!(a.iter().all(|v| v.is_finite()), "no NaN");
+            lit += usize::from(b[3] > 0.05);
+            for k in 0..4 {
+                let d = a[k] - b[k];
+                sq += f64::from(d * d);
+                max = max.max(d.abs());
+            }
+        }
+        let rmse = (sq / n).sqrt();
+        let case = format!("{tf}, shading {shading}, {:?}", camera.projection);
+        println!(
+            "{case}: RMSE {rmse:.3e}, max {max:.3e}, {lit} lit pixels, picks {:?} / CPU {:?}",
+            f.picks, c.picks
+        );
+        assert!(lit > 25, "{case}: the volume is visible ({lit} pixels)");
+        assert!(rmse < 1e-4, "{case}: RMSE {rmse}");
+        assert_eq!(f.created, f.finished, "{case}: every ray finished");
+        assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");
+        assert_eq!(f.fetches, c.fetches, "{case}: the CPU's fetches");
+        // Shading is on where asked: the shaded image is another image.
+        if shading {
+            let d = pixels
+                .iter()
+                .zip(&unshaded)
+                .map(|(a, b)| (a[0] - b[0]).abs())
+                .fold(0.0, f32::max);
+            assert!(d > 0.05, "{case}: shading changes the image (max {d})");
+        } else {
+            unshaded = pixels;
+        }
+    }
+}
+
+#[test]
+fn worlds_the_march_cannot_trace_yet_are_refused_by_name() {
+    let text = "[image]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
+                [[materials]]\ndiffuse = [1, 1, 1]\n\
+                [[volumes]]\nsource = \"procedural:demo:16\"\niso_surface = 0.5\n";
+    let scene = SceneFile::parse(text, "iso.toml").expect("scene");
+    let w = World::build(&scene, Path::new(".")).expect("world");
+    let e = VolumeJob::of(&w)
+        .expect_err("iso-surfaces refused")
+        .to_string();
+    assert!(e.contains("iso-surfaces"), "{e}");
 }

@@ -11,12 +11,16 @@
 //! march stage that takes no samples: rays step through the cell grid, or
 //! follow given paths of cells (which may come back to a cell). Contract
 //! (a) of §14 checks both exactly: the same picks, fetches, canonical tree
-//! and ray counts as the CPU tracer, and as the path simulation. Sampling,
-//! shading and spawning stages come next.
+//! and ray counts as the CPU tracer, and as the path simulation. The march
+//! stage's first sampling variant ([`volume`]) composites the samples of
+//! one volume cell by cell, as the CPU tracer does; shading of surfaces and
+//! spawning of secondary rays come next.
 
 pub mod rays;
 pub mod tree;
+pub mod volume;
 pub mod walker;
 
 pub use tree::CanonicalTree;
+pub use volume::{finish_marched, VolumeJob};
 pub use walker::{GpuWalker, WalkFrame, WalkOptions};

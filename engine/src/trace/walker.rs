@@ -26,6 +26,7 @@
 
 use super::rays::RayStreams;
 use super::tree::CanonicalTree;
+use super::volume::VolumeJob;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
@@ -36,6 +37,7 @@ use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::residency::Lru;
 use flexblock_raytrace::schedule::Scheduler;
 use flexblock_raytrace::tracer::TraceRay;
+use flexblock_raytrace::world::World;
 use flexblock_shaders::trace::consts::{
     ADMIN, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, OVERFLOW_EXITS, OVERFLOW_PAGES,
     OVERFLOW_TREE, ROOT, SCATTER,
@@ -44,10 +46,10 @@ use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
 use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
-/// `glsl/trace_common.glsl`).
-const BINDINGS: usize = 15;
+/// `glsl/trace_common.glsl`, 15‥19 of `glsl/trace_volume.glsl`).
+const BINDINGS: usize = 20;
 /// Pipelines, each with its own descriptor set.
-const STAGES: usize = 7;
+const STAGES: usize = 9;
 /// Bytes of the `Queues` block: lengths, pages and incoming counts.
 const QUEUES_BYTES: u64 = 3 * MAX_CELLS as u64 * 4;
 
@@ -106,6 +108,9 @@ pub struct GpuWalker {
     admin: ComputePipeline,
     scatter: ComputePipeline,
     args_scatter: ComputePipeline,
+    /// The walk taking the volume's samples, unshaded and shaded.
+    march: ComputePipeline,
+    march_shaded: ComputePipeline,
 }
 
 /// The device buffers of one frame, in binding order.
@@ -131,6 +136,8 @@ struct Job {
     longest: u32,
     /// Cells of all paths back to back, and each ray's (start, length).
     paths: Option<(Vec<u32>, Vec<[u32; 4]>)>,
+    /// The volume the march samples, if any.
+    volume: Option<VolumeJob>,
 }
 
 impl GpuWalker {
@@ -160,6 +167,14 @@ impl GpuWalker {
             admin: q("trace-admin", ADMIN)?,
             scatter: q("trace-scatter", SCATTER)?,
             args_scatter: q("trace-args-scatter", ARGS_SCATTER)?,
+            march: ComputePipeline::new(device, "trace-march", TRACE_WALK_SPV, &ty, &[0, 0, 1, 0])?,
+            march_shaded: ComputePipeline::new(
+                device,
+                "trace-march-shaded",
+                TRACE_WALK_SPV,
+                &ty,
+                &[0, 0, 1, 1],
+            )?,
         })
     }
 
@@ -172,6 +187,8 @@ impl GpuWalker {
             &self.scatter,
             &self.args_scatter,
             &self.walk_paths,
+            &self.march,
+            &self.march_shaded,
         ]
     }
 
@@ -193,6 +210,34 @@ impl GpuWalker {
             n: grid.n,
             longest: grid.n.iter().sum::<u32>() + 1,
             paths: None,
+            volume: None,
+        };
+        self.execute(device, job, scheduler, options)
+    }
+
+    /// Marches `rays` (each in the place it starts) through `world`'s
+    /// volume over `grid`, cell by cell as the CPU tracer does, picking
+    /// cells with `scheduler`; the frame's rays hold what each gathered
+    /// ([`super::finish_marched`] deposits them). Worlds the stage cannot
+    /// trace yet are an error ([`VolumeJob::of`]).
+    pub fn march(
+        &self,
+        device: &Device,
+        world: &World,
+        grid: &CellGrid,
+        rays: &[(Place, TraceRay)],
+        scheduler: &mut dyn Scheduler,
+        options: WalkOptions,
+    ) -> Result<WalkFrame> {
+        let job = Job {
+            streams: RayStreams::pack(rays),
+            outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
+            lo: grid.bounds.lo.extend(0.0).to_array(),
+            hi: grid.bounds.hi.extend(0.0).to_array(),
+            n: grid.n,
+            longest: grid.n.iter().sum::<u32>() + 1,
+            paths: None,
+            volume: Some(VolumeJob::of(world)?),
         };
         self.execute(device, job, scheduler, options)
     }
@@ -243,6 +288,7 @@ impl GpuWalker {
             n: [cells, 1, 1],
             longest: paths.iter().map(|p| p.len() as u32).max().unwrap_or(1),
             paths: Some((flat, spans)),
+            volume: None,
         };
         let mut frame = self.execute(device, job, scheduler, options)?;
         frame.created += outside;
@@ -289,8 +335,18 @@ impl GpuWalker {
             exit_capacity: n.max(1),
             pad: [0; 2],
         };
-        let fixed = job.paths.is_some();
-        let buffers = self.buffers(device, &job.streams, &params, job.paths.as_ref())?;
+        let variant = match (&job.paths, &job.volume) {
+            (Some(_), _) => Walk::Paths,
+            (None, Some(v)) => Walk::March { shaded: v.shading },
+            (None, None) => Walk::Grid,
+        };
+        let buffers = self.buffers(
+            device,
+            &job.streams,
+            &params,
+            job.paths.as_ref(),
+            job.volume.as_ref(),
+        )?;
         let result = self.run(
             device,
             &buffers,
@@ -298,7 +354,7 @@ impl GpuWalker {
             params,
             scheduler,
             options,
-            fixed,
+            variant,
         );
         let last = device.last_submission();
         for b in buffers.all {
@@ -320,7 +376,7 @@ impl GpuWalker {
         mut params: TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
-        fixed: bool,
+        variant: Walk,
     ) -> Result<WalkFrame> {
         let sizes = [vk::DescriptorPoolSize::default()
             .ty(vk::DescriptorType::STORAGE_BUFFER)
@@ -342,7 +398,7 @@ impl GpuWalker {
                 &mut params,
                 scheduler,
                 options,
-                fixed,
+                variant,
             );
             device.release_buffer_after(readback, device.last_submission());
             result
@@ -362,14 +418,14 @@ impl GpuWalker {
         params: &mut TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
-        fixed: bool,
+        variant: Walk,
     ) -> Result<WalkFrame> {
         let cells = params.n[3] as usize;
         let mut batches = 0u32;
         let mut batch = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
             let sub = device.submit("trace batch", |cmd| {
-                self.record(device, cmd, b, sets, readback, params, fixed);
+                self.record(device, cmd, b, sets, readback, params, variant);
                 Ok(())
             })?;
             device.wait(sub)?;
@@ -400,7 +456,7 @@ impl GpuWalker {
                 (lens, control) = batch(params)?;
             }
         }
-        let tree = self.read_back(device, b, &mut streams, params)?;
+        let tree = self.read_back(device, b, &mut streams, params, variant)?;
         Ok(WalkFrame {
             picks,
             fetches,
@@ -425,7 +481,7 @@ impl GpuWalker {
         sets: &[vk::DescriptorSet],
         readback: &Buffer,
         params: &TraceParams,
-        fixed: bool,
+        variant: Walk,
     ) {
         let start = params.cell == ROOT;
         let d = &device.raw;
@@ -456,12 +512,13 @@ impl GpuWalker {
         } else {
             self.args_walk.dispatch(device, cmd, sets[2], [1, 1, 1]);
             sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
-            if fixed {
-                self.walk_paths
-                    .dispatch_indirect(device, cmd, sets[6], args, 0);
-            } else {
-                self.walk.dispatch_indirect(device, cmd, sets[1], args, 0);
-            }
+            let (pipeline, set) = match variant {
+                Walk::Grid => (&self.walk, sets[1]),
+                Walk::Paths => (&self.walk_paths, sets[6]),
+                Walk::March { shaded: false } => (&self.march, sets[7]),
+                Walk::March { shaded: true } => (&self.march_shaded, sets[8]),
+            };
+            pipeline.dispatch_indirect(device, cmd, set, args, 0);
         }
         // Exit records and incoming counts, then pages for them.
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
@@ -490,16 +547,21 @@ impl GpuWalker {
         b: &Buffers,
         streams: &mut RayStreams,
         params: &TraceParams,
+        variant: Walk,
     ) -> Result<CanonicalTree> {
         let cap = params.tree_capacity as u64;
         let n = streams.len() as u64;
-        let parts = [
+        let mut parts = vec![
             (4usize, cap * 8),
             (5, cap * 16),
             (1, n * 32),
             (2, n * 32),
             (3, n * 4),
         ];
+        let marched = matches!(variant, Walk::March { .. });
+        if marched {
+            parts.extend([(15, n * 32), (16, n * 64)]);
+        }
         let mut out = Vec::new();
         for &(binding, size) in &parts {
             out.push((
@@ -535,6 +597,10 @@ impl GpuWalker {
             streams.walk = bytemuck::cast_slice(&bytes(2)?[..(n * 32) as usize]).to_vec();
             streams.ids = bytemuck::cast_slice(&bytes(3)?[..(n * 32) as usize]).to_vec();
             streams.place = bytemuck::cast_slice(&bytes(4)?[..(n * 4) as usize]).to_vec();
+            if marched {
+                streams.origin = bytemuck::cast_slice(&bytes(5)?[..(n * 32) as usize]).to_vec();
+                streams.shade = bytemuck::cast_slice(&bytes(6)?[..(n * 64) as usize]).to_vec();
+            }
             Ok(tree)
         });
         let last = device.last_submission();
@@ -552,6 +618,7 @@ impl GpuWalker {
         s: &RayStreams,
         p: &TraceParams,
         paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,
+        volume: Option<&VolumeJob>,
     ) -> Result<Buffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
         let n = s.len().max(1) as u64;
@@ -577,6 +644,17 @@ impl GpuWalker {
                 paths.map_or(4, |x| x.0.len().max(1) as u64 * 4),
             ),
             ("trace path positions", n * 16),
+            ("trace ray origins", n * 32),
+            ("trace ray shading", n * 64),
+            ("trace volume params", 176),
+            (
+                "trace transfer function",
+                volume.map_or(32, |v| v.points.len().max(1) as u64 * 32),
+            ),
+            (
+                "trace volume values",
+                volume.map_or(4, |v| v.values.len().max(1) as u64 * 4),
+            ),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {
@@ -601,7 +679,15 @@ impl GpuWalker {
                 None => (vec![0], vec![[0u32; 4]; s.len().max(1)]),
             };
             device.upload_buffer(&mut all[13], bytemuck::cast_slice(&cells))?;
-            device.upload_buffer(&mut all[14], bytemuck::cast_slice(&spans))
+            device.upload_buffer(&mut all[14], bytemuck::cast_slice(&spans))?;
+            if let Some(v) = volume {
+                device.upload_buffer(&mut all[15], bytemuck::cast_slice(&s.origin))?;
+                device.upload_buffer(&mut all[16], bytemuck::cast_slice(&s.shade))?;
+                device.upload_buffer(&mut all[17], bytemuck::bytes_of(&v.params))?;
+                device.upload_buffer(&mut all[18], bytemuck::cast_slice(&v.points))?;
+                device.upload_buffer(&mut all[19], bytemuck::cast_slice(&v.values))?;
+            }
+            Ok(())
         })();
         match made {
             Ok(()) => Ok(Buffers { all }),
@@ -652,10 +738,23 @@ impl GpuWalker {
             self.admin,
             self.scatter,
             self.args_scatter,
+            self.march,
+            self.march_shaded,
         ] {
             p.destroy(device);
         }
     }
+}
+
+/// Which walk a frame's resident cells run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Walk {
+    /// One step of the cell walk per batch, no samples.
+    Grid,
+    /// The next cell of each ray's fixed path.
+    Paths,
+    /// The volume's samples in the cell, then the step.
+    March { shaded: bool },
 }
 
 /// Writes the batch's parameters into the mapped parameter buffer.

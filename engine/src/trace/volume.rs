@@ -1,0 +1,93 @@
+//! The volume the GPU tracer's march stage samples (ALGORITHMS.md §14):
+//! what of a [`World`] goes to the device for `trace_volume.glsl`, which
+//! worlds the stage can trace yet, and the finishing of the marched rays.
+//!
+//! The stage covers scenes of one volume without iso-surfaces, volume
+//! shadows or geometry: eye rays march their samples cell by cell on the
+//! GPU, and each ray's end (early termination or leaving the box) is
+//! deposited on the host by the CPU tracer's own `finish`, in ray order.
+//! Iso-surfaces, surfaces, shadow / reflection / refraction rays and a GPU
+//! deposit stage come next; a world that needs them is refused, naming
+//! what, rather than traced wrongly.
+
+use crate::error::{Error, Result};
+use crate::raycast::tf_points;
+use flexblock_raytrace::tracer::kernel::{finish, Out};
+use flexblock_raytrace::world::World;
+use flexblock_shaders::{RaycastParams, TfPoint};
+
+use super::rays::RayStreams;
+
+/// The device copy of a world's volume for the march stage.
+#[derive(Clone, Debug)]
+pub struct VolumeJob {
+    pub params: RaycastParams,
+    pub points: Vec<TfPoint>,
+    pub values: Vec<f32>,
+    /// Samples are shaded (the volume's settings ask for it).
+    pub shading: bool,
+}
+
+impl VolumeJob {
+    /// The march stage's view of `world`, or why it cannot trace it yet.
+    pub fn of(world: &World) -> Result<Self> {
+        let no = |what: &str| {
+            Err(Error::Unsupported(format!(
+                "the GPU tracer does not trace {what} yet (the CPU tracer does)"
+            )))
+        };
+        let [v] = world.volumes.as_slice() else {
+            return no(&format!("{} volumes (one only)", world.volumes.len()));
+        };
+        if !world.objects.is_empty() {
+            return no("geometry");
+        }
+        if v.iso.is_some() {
+            return no("iso-surfaces");
+        }
+        if v.volume_shadows {
+            return no("volume shadows");
+        }
+        let geo = v.data.geometry();
+        let s = &v.settings;
+        let phong = s.shading.unwrap_or_default();
+        let v4 = |a: glam::Vec3, w: f32| [a.x, a.y, a.z, w];
+        let params = RaycastParams {
+            eye: [0.0; 4],
+            forward: [0.0, 0.0, 0.0, world.step],
+            right: [0.0, 0.0, 0.0, s.step / s.step_ref],
+            up: [0.0, 0.0, 0.0, s.ert_threshold],
+            box_lo: v4(v.bounds.lo, 1.0),
+            box_hi: v4(v.bounds.hi, 0.0),
+            origin: v4(geo.origin, 0.0),
+            spacing: v4(geo.spacing, phong.min_gradient),
+            phong: [phong.ka, phong.kd, phong.ks, phong.shininess],
+            dims: [
+                geo.dims[0],
+                geo.dims[1],
+                geo.dims[2],
+                v.tf.points.len() as u32,
+            ],
+            image: [0; 4],
+        };
+        Ok(Self {
+            params,
+            points: tf_points(&v.tf),
+            values: v.data.values().to_vec(),
+            shading: s.shading.is_some(),
+        })
+    }
+}
+
+/// What the marched rays add to the image: each ray's end as the CPU
+/// tracer's `finish` makes it (opaque enough: no background; otherwise it
+/// left the box: the background behind what it gathered), in ray order.
+pub fn finish_marched(world: &World, rays: &RayStreams) -> Out {
+    let mut out = Out::new(false);
+    for i in 0..rays.len() {
+        let (_, r) = rays.unpack(i);
+        let escaped = r.alpha < r.alpha_stop;
+        finish(world, &r, escaped, false, &mut out);
+    }
+    out
+}

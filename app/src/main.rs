@@ -18,6 +18,7 @@ mod render_nodes;
 mod render_ranks;
 mod report;
 mod trace;
+mod trace_gpu;
 #[cfg(feature = "mpi")]
 mod trace_ranks;
 mod view;

@@ -87,6 +87,20 @@ pub struct TraceArgs {
     /// within it counts no excess (the bound stays a bound, only weaker).
     #[arg(long, value_name = "N", default_value_t = OrbitOptions::DEFAULT_STATES)]
     pub states: usize,
+
+    /// Trace on the GPU (the tracer's march stage: scenes of one volume
+    /// without geometry, iso-surfaces or volume shadows so far; others are
+    /// refused, naming what). Max-work scheduling; FLEXBLOCK_DEVICE picks
+    /// the device.
+    #[arg(long)]
+    pub gpu: bool,
+
+    /// With --gpu: also trace each frame with the CPU queue tracer and
+    /// print RMSE, largest difference and whether picks and fetches agree
+    /// (they do with --no-pass: the GPU march does not yet pass rays
+    /// through empty cells, so by default the CPU picks fewer cells).
+    #[arg(long, requires = "gpu")]
+    pub compare_cpu: bool,
 }
 
 /// `N` (N×N×N cells) or `NXxNYxNZ` (as `--dims` is parsed).
@@ -125,6 +139,9 @@ pub(crate) fn load(args: &TraceArgs) -> Result<(World, String, PathBuf, f32)> {
 
 /// Runs `flexblock trace`.
 pub fn run(args: &TraceArgs) -> Result<()> {
+    if args.gpu {
+        return crate::trace_gpu::run(args);
+    }
     let (world, name, out_dir, deg) = load(args)?;
     let cells = args.cells;
     let grid = CellGrid::new(world.bounds, cells);

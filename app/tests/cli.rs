@@ -745,3 +745,56 @@ fn exchange_over_threads_checks_every_method_against_the_chain() {
     let bad = flexblock(&["exchange", "--threads", "0"]);
     assert!(!bad.status.success() && stderr(&bad).contains("--threads"));
 }
+
+#[test]
+fn trace_gpu_marches_a_volume_scene_as_the_cpu_tracer_and_refuses_what_it_cannot_yet() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let scene = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/scenes/demo-volume.toml"
+    );
+    let out = dir.path().join("frames");
+    let o = flexblock(&[
+        "trace",
+        scene,
+        "--gpu",
+        "--compare-cpu",
+        "--no-pass",
+        "--no-skip",
+        "--frames",
+        "2",
+        "--size",
+        "40x32",
+        "--json",
+        "--output",
+        &out.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for (i, line) in stdout.lines().enumerate() {
+        let r: serde_json::Value = serde_json::from_str(line).expect("a JSON object per line");
+        assert_eq!(r["frame"], i);
+        assert_eq!(r["eye_rays"].as_u64(), Some(40 * 32), "{r}");
+        assert!(r["cpu"]["rmse"].as_f64().expect("rmse") < 1e-4, "{r}");
+        assert_eq!(r["cpu"]["picks_and_fetches_equal"], true, "{r}");
+        let exr = out.join(format!("demo-volume/frame_{i:03}.exr"));
+        let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR reads back");
+        assert_eq!(img.metadata.get("tracer"), Some("gpu march"));
+    }
+    assert_eq!(stdout.lines().count(), 2);
+    // A scene with geometry and two volumes is refused, naming why.
+    let lake = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
+    let o = flexblock(&[
+        "trace",
+        lake,
+        "--gpu",
+        "--output",
+        &out.display().to_string(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("lake.toml") && stderr(&o).contains("2 volumes"),
+        "{}",
+        stderr(&o)
+    );
+}

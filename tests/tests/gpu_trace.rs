@@ -18,7 +18,7 @@
 //! along cell faces.
 
 use flexblock_engine::trace::{
-    finish_marched, CanonicalTree, GpuWalker, VolumeJob, WalkFrame, WalkOptions,
+    trace_frame, CanonicalTree, GpuWalker, VolumeJob, WalkFrame, WalkOptions,
 };
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
@@ -341,53 +341,6 @@ fn march_world(size: u32, tf: &str, shading: bool) -> World {
     w
 }
 
-/// Marches the CPU's placed eye rays on the GPU and deposits them: the
-/// frame, and the image (missed rays finished on the host as the CPU's
-/// outside region finishes them).
-fn gpu_march(
-    w: &World,
-    g: &CellGrid,
-    camera: &Camera,
-    s: &mut dyn Scheduler,
-) -> (WalkFrame, Vec<[f32; 4]>) {
-    let (width, height) = w.image_size();
-    let gen = camera.rays(width, height).expect("rays");
-    let mut rays = Vec::new();
-    let mut pixels = vec![[0.0f32; 4]; (width * height) as usize];
-    let add = |out: &Out, pixels: &mut Vec<[f32; 4]>| {
-        for &(p, d) in &out.deposits {
-            for c in 0..4 {
-                pixels[p as usize][c] += d[c];
-            }
-        }
-    };
-    for y in 0..height {
-        for x in 0..width {
-            let (place, r) = eye_ray(w, g, gen.ray(x, y), y * width + x);
-            if place != Place::Outside {
-                rays.push((place, r));
-                continue;
-            }
-            let mut out = Out::new(false);
-            advance(w, g, r, Place::Outside, &mut out);
-            match out.next.pop() {
-                Some(placed) => rays.push(placed),
-                None => add(&out, &mut pixels),
-            }
-        }
-    }
-    let gpu = gpu();
-    let walker = GpuWalker::new(&gpu.device).expect("walker");
-    let f = walker
-        .march(&gpu.device, w, g, &rays, s, WalkOptions::default())
-        .expect("GPU march");
-    gpu.device.wait_idle().expect("idle");
-    walker.destroy(&gpu.device);
-    gpu.assert_no_validation_messages();
-    add(&finish_marched(w, &f.rays), &mut pixels);
-    (f, pixels)
-}
-
 #[test]
 fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
     // A perspective view across the cells, and an orthographic one whose
@@ -407,7 +360,22 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
         let w = march_world(33, tf, shading);
         let g = CellGrid::new(w.bounds, [2, 2, 2]);
         let c = cpu(&w, g, &camera, &mut MaxWork, 1);
-        let (f, pixels) = gpu_march(&w, &g, &camera, &mut MaxWork);
+        let gpu = gpu();
+        let walker = GpuWalker::new(&gpu.device).expect("walker");
+        let traced = trace_frame(
+            &walker,
+            &gpu.device,
+            &w,
+            &g,
+            &camera,
+            &mut MaxWork,
+            WalkOptions::default(),
+        )
+        .expect("GPU trace");
+        gpu.device.wait_idle().expect("idle");
+        walker.destroy(&gpu.device);
+        gpu.assert_no_validation_messages();
+        let (f, pixels) = (traced.walk, traced.image.pixels);
         let n = pixels.len() as f64 * 4.0;
         let (mut sq, mut max, mut lit) = (0.0f64, 0.0f32, 0);
         for (a, b) in pixels.iter().zip(&c.image.pixels) {
@@ -428,6 +396,11 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
         assert!(lit > 25, "{case}: the volume is visible ({lit} pixels)");
         assert!(rmse < 1e-4, "{case}: RMSE {rmse}");
         assert_eq!(f.created, f.finished, "{case}: every ray finished");
+        assert_eq!(
+            f.created + traced.missed,
+            c.created.total(),
+            "{case}: the CPU's rays"
+        );
         assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");
         assert_eq!(f.fetches, c.fetches, "{case}: the CPU's fetches");
         // Shading is on where asked: the shaded image is another image.

@@ -16,11 +16,13 @@
 //! one volume cell by cell, as the CPU tracer does; shading of surfaces and
 //! spawning of secondary rays come next.
 
+pub mod frame;
 pub mod rays;
 pub mod tree;
 pub mod volume;
 pub mod walker;
 
+pub use frame::{trace_frame, GpuTraced};
 pub use tree::CanonicalTree;
 pub use volume::{finish_marched, VolumeJob};
 pub use walker::{GpuWalker, WalkFrame, WalkOptions};

@@ -18,13 +18,12 @@
 //! along cell faces.
 
 use flexblock_engine::trace::{
-    trace_frame, CanonicalTree, GpuWalker, VolumeJob, WalkFrame, WalkOptions,
+    placed_eye_rays, trace_frame, CanonicalTree, GpuWalker, VolumeJob, WalkFrame, WalkOptions,
 };
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
 use flexblock_raytrace::schedule::{MaxWork, Peeled, Scheduler};
-use flexblock_raytrace::tracer::kernel::{advance, Out};
-use flexblock_raytrace::tracer::{eye_ray, Frame, QueueTracer, TraceOptions, TraceRay};
+use flexblock_raytrace::tracer::{Frame, QueueTracer, TraceOptions, TraceRay};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Projection};
 use flexblock_tests::gpu;
@@ -43,28 +42,10 @@ fn walk_world(size: u32) -> World {
     w
 }
 
-/// The CPU tracer's eye rays for `camera`, each moved into the first cell
-/// it enters (as the CPU's outside region does); those that miss the box
-/// finish there and are not walked.
-fn placed_eye_rays(w: &World, g: &CellGrid, camera: &Camera) -> (Vec<(Place, TraceRay)>, u64) {
-    let (width, height) = w.image_size();
-    let gen = camera.rays(width, height).expect("rays");
-    let (mut rays, mut missed) = (Vec::new(), 0);
-    for y in 0..height {
-        for x in 0..width {
-            let (place, r) = eye_ray(w, g, gen.ray(x, y), y * width + x);
-            if place != Place::Outside {
-                rays.push((place, r));
-                continue;
-            }
-            let mut out = Out::new(false);
-            advance(w, g, r, Place::Outside, &mut out);
-            match out.next.pop() {
-                Some(placed) => rays.push(placed),
-                None => missed += 1,
-            }
-        }
-    }
+/// The CPU tracer's eye rays for `camera` in their first cells, and how
+/// many missed the box.
+fn placed(w: &World, g: &CellGrid, camera: &Camera) -> (Vec<(Place, TraceRay)>, u64) {
+    let (rays, missed, _) = placed_eye_rays(w, g, camera).expect("eye rays");
     (rays, missed)
 }
 
@@ -85,7 +66,7 @@ fn gpu_walk(
     s: &mut dyn Scheduler,
     options: WalkOptions,
 ) -> Result<WalkFrame, String> {
-    let (rays, missed) = placed_eye_rays(w, &g, camera);
+    let (rays, missed) = placed(w, &g, camera);
     let gpu = gpu();
     let walker = GpuWalker::new(&gpu.device).expect("walker");
     let f = walker.walk(&gpu.device, &g, &rays, s, options);

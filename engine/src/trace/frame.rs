@@ -10,8 +10,8 @@ use crate::device::Device;
 use crate::error::Result;
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::schedule::Scheduler;
-use flexblock_raytrace::tracer::eye_ray;
 use flexblock_raytrace::tracer::kernel::{advance, Out};
+use flexblock_raytrace::tracer::{eye_ray, TraceRay};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Image};
 
@@ -37,8 +37,33 @@ pub fn trace_frame(
     options: WalkOptions,
 ) -> Result<GpuTraced> {
     let (width, height) = world.image_size();
-    let gen = camera.rays(width, height)?;
     let mut image = Image::new(width, height);
+    let (rays, missed, at_once) = placed_eye_rays(world, grid, camera)?;
+    let walk = walker.march(device, world, grid, &rays, scheduler, options)?;
+    let marched = finish_marched(world, &walk.rays);
+    for (pixel, d) in at_once.deposits.into_iter().chain(marched.deposits) {
+        let px = &mut image.pixels[pixel as usize];
+        for c in 0..4 {
+            px[c] += d[c];
+        }
+    }
+    Ok(GpuTraced {
+        image,
+        walk,
+        missed,
+    })
+}
+
+/// Eye rays in the places they start, the count of those that missed the
+/// box, and what the missed ones deposited.
+pub type PlacedRays = (Vec<(Place, TraceRay)>, u64, Out);
+
+/// The CPU tracer's eye rays for `camera`, each moved into the first cell
+/// it enters (as the CPU's outside region does); those that miss the box
+/// finish there: their count and their deposits.
+pub fn placed_eye_rays(world: &World, grid: &CellGrid, camera: &Camera) -> Result<PlacedRays> {
+    let (width, height) = world.image_size();
+    let gen = camera.rays(width, height)?;
     let mut rays = Vec::new();
     let mut missed = 0;
     let mut at_once = Out::new(false);
@@ -60,17 +85,5 @@ pub fn trace_frame(
             }
         }
     }
-    let walk = walker.march(device, world, grid, &rays, scheduler, options)?;
-    let marched = finish_marched(world, &walk.rays);
-    for (pixel, d) in at_once.deposits.into_iter().chain(marched.deposits) {
-        let px = &mut image.pixels[pixel as usize];
-        for c in 0..4 {
-            px[c] += d[c];
-        }
-    }
-    Ok(GpuTraced {
-        image,
-        walk,
-        missed,
-    })
+    Ok((rays, missed, at_once))
 }

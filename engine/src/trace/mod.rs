@@ -22,7 +22,7 @@ pub mod tree;
 pub mod volume;
 pub mod walker;
 
-pub use frame::{trace_frame, GpuTraced};
+pub use frame::{placed_eye_rays, trace_frame, GpuTraced};
 pub use tree::CanonicalTree;
 pub use volume::{finish_marched, VolumeJob};
 pub use walker::{GpuWalker, WalkFrame, WalkOptions};

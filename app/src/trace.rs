@@ -88,17 +88,16 @@ pub struct TraceArgs {
     #[arg(long, value_name = "N", default_value_t = OrbitOptions::DEFAULT_STATES)]
     pub states: usize,
 
-    /// Trace on the GPU (the tracer's march stage: scenes of one volume
-    /// without geometry, iso-surfaces or volume shadows so far; others are
-    /// refused, naming what). Max-work scheduling; FLEXBLOCK_DEVICE picks
-    /// the device.
+    /// Trace on the GPU (the tracer's march stage, with the CPU tracer's
+    /// empty-space skipping: scenes of one volume without geometry,
+    /// iso-surfaces or volume shadows so far; others are refused, naming
+    /// what). Max-work scheduling; FLEXBLOCK_DEVICE picks the device.
     #[arg(long)]
     pub gpu: bool,
 
     /// With --gpu: also trace each frame with the CPU queue tracer and
     /// print RMSE, largest difference and whether picks and fetches agree
-    /// (they do with --no-pass: the GPU march does not yet pass rays
-    /// through empty cells, so by default the CPU picks fewer cells).
+    /// (--no-skip and --no-pass apply to both tracers).
     #[arg(long, requires = "gpu")]
     pub compare_cpu: bool,
 }

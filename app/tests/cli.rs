@@ -759,8 +759,6 @@ fn trace_gpu_marches_a_volume_scene_as_the_cpu_tracer_and_refuses_what_it_cannot
         scene,
         "--gpu",
         "--compare-cpu",
-        "--no-pass",
-        "--no-skip",
         "--frames",
         "2",
         "--size",

@@ -12,10 +12,17 @@
 layout(std430, set = 0, binding = 15) buffer RayOrigins { RayOrigin origin_of[]; };
 layout(std430, set = 0, binding = 16) buffer RayShades { RayShade shade_of[]; };
 // The volume: box (box_lo/hi), voxel placement, step (forward.w), opacity
-// exponent (right.w), shading and the transfer function's size.
+// exponent (right.w), shading and the transfer function's size; image.xyz:
+// its 8³ blocks per axis (0: none), image.w: SKIP_EMPTY | PASS_EMPTY.
 layout(std430, set = 0, binding = 17) readonly buffer VolumeParams { RaycastParams vp; };
 layout(std430, set = 0, binding = 18) readonly buffer TfPoints { TfPoint points[]; };
 layout(std430, set = 0, binding = 19) readonly buffer Values { float values[]; };
+// Per 8³ block (x fastest): 1 when no sample in it can be visible.
+layout(std430, set = 0, binding = 20) readonly buffer Blocks { uint block_empty[]; };
+
+const uint SKIP_EMPTY = 1u; // jump over empty blocks while marching
+const uint PASS_EMPTY = 2u; // pass through cells whose samples are all empty
+const uint BLOCK = 8u;
 
 // raycast_common.glsl reads its parameters as `p`, which is the tracer's
 // here: its functions are compiled against the volume's instead.
@@ -52,12 +59,118 @@ vec3 gradient(vec3 u) {
     return central_gradient(u);
 }
 
-// The closed volume box grown by 10⁻⁵ of its size (kernel::inside).
+// The volume box grown by 10⁻⁵ of its size (kernel::tolerant).
+void tolerant_box(out vec3 lo, out vec3 hi) {
+    vec3 e = vp.box_hi.xyz - vp.box_lo.xyz;
+    precise float tol = 1e-5 * max(max(e.x, e.y), e.z);
+    precise vec3 l = vp.box_lo.xyz - tol;
+    precise vec3 h = vp.box_hi.xyz + tol;
+    lo = l;
+    hi = h;
+}
+
+// The closed tolerant box holds q (kernel::inside).
 bool in_volume(vec3 q) {
-    vec3 lo = vp.box_lo.xyz, hi = vp.box_hi.xyz;
-    vec3 e = hi - lo;
-    float tol = 1e-5 * max(max(e.x, e.y), e.z);
-    return all(greaterThanEqual(q, lo - tol)) && all(lessThanEqual(q, hi + tol));
+    vec3 lo, hi;
+    tolerant_box(lo, hi);
+    return all(greaterThanEqual(q, lo)) && all(lessThanEqual(q, hi));
+}
+
+// The parameter of sample k (ray::sample_t).
+float sample_at(uint64_t k) {
+    precise float t = float(k) * vp.forward.w;
+    return t;
+}
+
+// The first sample index ≥ from whose parameter is ≥ t (ray::
+// first_sample_from): an estimate, then exact steps to the unique answer.
+uint64_t first_sample_from(uint64_t from, float t) {
+    if (isnan(t) || sample_at(from) >= t) {
+        return from;
+    }
+    uint64_t k = max(uint64_t(max(ceil(t / vp.forward.w), 0.0)), from);
+    while (k > from && sample_at(k - 1ul) >= t) {
+        k -= 1ul;
+    }
+    while (sample_at(k) < t) {
+        k += 1ul;
+    }
+    return k;
+}
+
+// Aabb::clip: the parameters where the ray meets the closed box.
+bool box_clip(vec3 lo, vec3 hi, vec3 o, vec3 d, out float t0, out float t1) {
+    t0 = -1.0 / 0.0;
+    t1 = 1.0 / 0.0;
+    for (uint a = 0u; a < 3u; a++) {
+        if (d[a] == 0.0) {
+            if (o[a] < lo[a] || o[a] > hi[a]) {
+                return false;
+            }
+        } else {
+            precise float ta = (lo[a] - o[a]) / d[a];
+            precise float tb = (hi[a] - o[a]) / d[a];
+            t0 = max(t0, min(ta, tb));
+            t1 = min(t1, max(ta, tb));
+        }
+    }
+    return t0 <= t1;
+}
+
+// EmptyBlocks::empty_until: when q lies in an empty block, where the ray
+// leaves that block.
+bool empty_until(vec3 o, vec3 d, vec3 q, out float t_exit) {
+    t_exit = 1.0 / 0.0;
+    uvec3 n = vp.image.xyz;
+    if (n.x == 0u) {
+        return false;
+    }
+    precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
+    uvec3 b;
+    for (uint a = 0u; a < 3u; a++) {
+        b[a] = min(uint(max(u[a], 0.0) / float(BLOCK)), n[a] - 1u);
+    }
+    if (block_empty[(b.z * n.y + b.y) * n.x + b.x] == 0u) {
+        return false;
+    }
+    for (uint a = 0u; a < 3u; a++) {
+        if (d[a] == 0.0) {
+            continue;
+        }
+        float face;
+        if (d[a] > 0.0) {
+            face = b[a] + 1u == n[a] ? float(vp.dims[a]) - 0.5 : float((b[a] + 1u) * BLOCK);
+        } else {
+            face = b[a] == 0u ? -0.5 : float(b[a] * BLOCK);
+        }
+        precise float w = vp.origin[a] + face * vp.spacing[a];
+        precise float te = (w - o[a]) / d[a];
+        t_exit = min(t_exit, te);
+    }
+    return true;
+}
+
+// skip::empty_run for the one volume: when the sample at t (point q) can
+// add nothing, the parameter up to which samples stay empty.
+bool empty_run(vec3 o, vec3 d, float t, vec3 q, out float run) {
+    precise float margin = 1e-4 * abs(t) + 1e-3 * vp.forward.w;
+    run = 1.0 / 0.0;
+    if (in_volume(q)) {
+        float te;
+        if (!empty_until(o, d, q, te)) {
+            return false;
+        }
+        run = min(run, te);
+    } else {
+        vec3 lo, hi;
+        tolerant_box(lo, hi);
+        float t0, t1;
+        if (box_clip(lo, hi, o, d, t0, t1) && t0 > t && t0 <= t1) {
+            precise float before = t0 - margin;
+            run = min(run, before);
+        }
+    }
+    return true;
 }
 
 // Takes ray s's samples with k·Δs < end; true when it became opaque
@@ -72,13 +185,15 @@ bool march_volume(uint s, float end, bool shading) {
     uint64_t k = uint64_t(ids[s].b.z) | (uint64_t(ids[s].b.w) << 32);
     float step = vp.forward.w;
     bool done = false;
+    bool skip = (vp.image.w & SKIP_EMPTY) != 0u;
     for (;;) {
-        precise float t = float(k) * step;
+        float t = sample_at(k);
         if (t >= end) {
             break;
         }
         k += 1ul;
         precise vec3 q = org + t * dir;
+        bool visible = false;
         if (in_volume(q)) {
             precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
             float v = sample_volume(u);
@@ -86,6 +201,7 @@ bool march_volume(uint s, float end, bool shading) {
                 vec4 c = transfer(v);
                 float a = step_alpha(c.a);
                 if (a > 0.0) {
+                    visible = true;
                     vec3 rgb = shading ? shade(c.rgb, u, dir) : c.rgb;
                     precise float w = (1.0 - alpha) * a;
                     precise vec3 e = w * rgb;
@@ -98,11 +214,64 @@ bool march_volume(uint s, float end, bool shading) {
             done = true;
             break;
         }
+        // Nothing visible here: jump past the empty blocks ahead.
+        float run;
+        if (skip && !visible && empty_run(org, dir, t, q, run)) {
+            k = first_sample_from(k, min(run, end));
+        }
     }
     origin_of[s].ends.y = alpha;
     shade_of[s].color.xyz = color;
     ids[s].b.zw = uvec2(uint(k), uint(k >> 32));
     return done;
+}
+
+// skip::pass_empty: a ray entering cell c with no work there (every
+// sample of its segment empty, not opaque enough to stop) goes straight on;
+// repeats until a place with work or the outside. Updates the ray's walk
+// and next sample; returns the place it goes to.
+uint pass_empty(uint s, uint c) {
+    if ((vp.image.w & PASS_EMPTY) == 0u) {
+        return c;
+    }
+    vec3 org = origin_of[s].origin.xyz;
+    vec3 dir = walk[s].dir.xyz;
+    float box_out = walk[s].dir.w;
+    float t_end = origin_of[s].ends.x;
+    float alpha = origin_of[s].ends.y;
+    float stop = origin_of[s].ends.z;
+    uint64_t k0 = uint64_t(ids[s].b.z) | (uint64_t(ids[s].b.w) << 32);
+    while (c != OUTSIDE) {
+        vec4 at = walk[s].at;
+        float t_exit;
+        vec3 next;
+        uint after = cell_step(c, at.xyz, at.w, dir, t_exit, next);
+        float seg = after == OUTSIDE ? box_out : min(t_exit, box_out);
+        if (t_end <= seg) {
+            return c;
+        }
+        uint64_t k = k0;
+        for (;;) {
+            float t = sample_at(k);
+            if (t >= seg) {
+                break;
+            }
+            if (alpha >= stop) {
+                return c; // the march would stop here
+            }
+            precise vec3 q = org + t * dir;
+            float run;
+            if (!empty_run(org, dir, t, q, run)) {
+                return c;
+            }
+            k = first_sample_from(k + 1ul, min(run, seg));
+        }
+        k0 = k;
+        ids[s].b.zw = uvec2(uint(k), uint(k >> 32));
+        walk[s].at = vec4(next, t_exit);
+        c = after;
+    }
+    return c;
 }
 
 #endif

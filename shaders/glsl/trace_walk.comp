@@ -54,6 +54,8 @@ void main() {
                 float seg = entered == OUTSIDE ? r.dir.w : min(t_exit, r.dir.w);
                 if (march_volume(s, seg, SHADING)) {
                     entered = OUTSIDE;
+                } else if (entered != OUTSIDE) {
+                    entered = pass_empty(s, entered);
                 }
             }
         }

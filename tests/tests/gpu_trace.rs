@@ -308,17 +308,17 @@ fn fixed_paths_that_revisit_cells_give_the_simulated_fetches_and_tree() {
 }
 
 /// The demo volume seen through transfer function `tf`, `shading` as
-/// asked, with every empty-space shortcut off on the CPU side (the GPU
-/// march takes every sample).
-fn march_world(size: u32, tf: &str, shading: bool) -> World {
+/// asked, and empty-space skipping (blocks while marching, and passing
+/// through cells with only empty samples) on or off.
+fn march_world(size: u32, tf: &str, shading: bool, skip: bool) -> World {
     let text = format!(
         "[image]\nwidth = {size}\nheight = {size}\n[camera]\neye = [30, 20, 40]\ntarget = [0, 0, 0]\n\
          [[volumes]]\nsource = \"procedural:demo:32\"\ntransfer_function = \"{tf}\"\nshading = {shading}\n"
     );
     let scene = SceneFile::parse(&text, "march.toml").expect("scene");
     let mut w = World::build(&scene, Path::new(".")).expect("world");
-    w.pass_empty_cells = false;
-    w.skip_empty = false;
+    w.pass_empty_cells = skip;
+    w.skip_empty = skip;
     w
 }
 
@@ -336,9 +336,13 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
         (ortho(Vec3::new(0.0, 0.0, 40.0), 34.0), "ramp"),
     ];
     let mut unshaded: Vec<[f32; 4]> = Vec::new();
-    for ((camera, tf), shading) in cases.iter().flat_map(|c| [(c, false), (c, true)]) {
+    let runs = cases
+        .iter()
+        .flat_map(|c| [(c, false), (c, true)])
+        .flat_map(|c| [(c, false), (c, true)]);
+    for (((camera, tf), shading), skip) in runs {
         let camera = *camera;
-        let w = march_world(33, tf, shading);
+        let w = march_world(33, tf, shading, skip);
         let g = CellGrid::new(w.bounds, [2, 2, 2]);
         let c = cpu(&w, g, &camera, &mut MaxWork, 1);
         let gpu = gpu();
@@ -369,7 +373,10 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
             }
         }
         let rmse = (sq / n).sqrt();
-        let case = format!("{tf}, shading {shading}, {:?}", camera.projection);
+        let case = format!(
+            "{tf}, shading {shading}, skip {skip}, {:?}",
+            camera.projection
+        );
         println!(
             "{case}: RMSE {rmse:.3e}, max {max:.3e}, {lit} lit pixels, picks {:?} / CPU {:?}",
             f.picks, c.picks
@@ -392,7 +399,7 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
                 .map(|(a, b)| (a[0] - b[0]).abs())
                 .fold(0.0, f32::max);
             assert!(d > 0.05, "{case}: shading changes the image (max {d})");
-        } else {
+        } else if !skip {
             unshaded = pixels;
         }
     }

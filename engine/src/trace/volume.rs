@@ -4,7 +4,9 @@
 //!
 //! The stage covers scenes of one volume without iso-surfaces, volume
 //! shadows or geometry: eye rays march their samples cell by cell on the
-//! GPU, and each ray's end (early termination or leaving the box) is
+//! GPU — jumping over the CPU tracer's empty 8³ blocks and passing through
+//! cells where all their samples are empty, as the world asks — and each
+//! ray's end (early termination or leaving the box) is
 //! deposited on the host by the CPU tracer's own `finish`, in ray order.
 //! Iso-surfaces, surfaces, shadow / reflection / refraction rays and a GPU
 //! deposit stage come next; a world that needs them is refused, naming
@@ -24,9 +26,16 @@ pub struct VolumeJob {
     pub params: RaycastParams,
     pub points: Vec<TfPoint>,
     pub values: Vec<f32>,
+    /// Per 8³ block, 1 when no sample in it can be visible (the CPU
+    /// tracer's empty blocks).
+    pub blocks: Vec<u32>,
     /// Samples are shaded (the volume's settings ask for it).
     pub shading: bool,
 }
+
+/// `RaycastParams::image.w` flags of `glsl/trace_volume.glsl`.
+const SKIP_EMPTY: u32 = 1;
+const PASS_EMPTY: u32 = 2;
 
 impl VolumeJob {
     /// The march stage's view of `world`, or why it cannot trace it yet.
@@ -52,6 +61,19 @@ impl VolumeJob {
         let s = &v.settings;
         let phong = s.shading.unwrap_or_default();
         let v4 = |a: glam::Vec3, w: f32| [a.x, a.y, a.z, w];
+        // Empty-space skipping as the world asks, on the same blocks.
+        let (n, empty) = v.blocks.grid();
+        let n = if empty.is_empty() { [0; 3] } else { n };
+        let flags = if world.skip_empty {
+            SKIP_EMPTY
+                | if world.pass_empty_cells {
+                    PASS_EMPTY
+                } else {
+                    0
+                }
+        } else {
+            0
+        };
         let params = RaycastParams {
             eye: [0.0; 4],
             forward: [0.0, 0.0, 0.0, world.step],
@@ -68,12 +90,13 @@ impl VolumeJob {
                 geo.dims[2],
                 v.tf.points.len() as u32,
             ],
-            image: [0; 4],
+            image: [n[0], n[1], n[2], flags],
         };
         Ok(Self {
             params,
             points: tf_points(&v.tf),
             values: v.data.values().to_vec(),
+            blocks: empty.iter().map(|&e| u32::from(e)).collect(),
             shading: s.shading.is_some(),
         })
     }

@@ -46,8 +46,8 @@ use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
 use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
-/// `glsl/trace_common.glsl`, 15‥19 of `glsl/trace_volume.glsl`).
-const BINDINGS: usize = 20;
+/// `glsl/trace_common.glsl`, 15‥20 of `glsl/trace_volume.glsl`).
+const BINDINGS: usize = 21;
 /// Pipelines, each with its own descriptor set.
 const STAGES: usize = 9;
 /// Bytes of the `Queues` block: lengths, pages and incoming counts.
@@ -655,6 +655,10 @@ impl GpuWalker {
                 "trace volume values",
                 volume.map_or(4, |v| v.values.len().max(1) as u64 * 4),
             ),
+            (
+                "trace empty blocks",
+                volume.map_or(4, |v| v.blocks.len().max(1) as u64 * 4),
+            ),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {
@@ -686,6 +690,9 @@ impl GpuWalker {
                 device.upload_buffer(&mut all[17], bytemuck::bytes_of(&v.params))?;
                 device.upload_buffer(&mut all[18], bytemuck::cast_slice(&v.points))?;
                 device.upload_buffer(&mut all[19], bytemuck::cast_slice(&v.values))?;
+                if !v.blocks.is_empty() {
+                    device.upload_buffer(&mut all[20], bytemuck::cast_slice(&v.blocks))?;
+                }
             }
             Ok(())
         })();

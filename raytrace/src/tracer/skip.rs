@@ -63,6 +63,12 @@ impl EmptyBlocks {
         Self { n, empty }
     }
 
+    /// Blocks per axis and, x fastest, whether each is empty (no blocks:
+    /// skipping is off for the volume).
+    pub fn grid(&self) -> ([u32; 3], &[bool]) {
+        (self.n, &self.empty)
+    }
+
     /// When world point `p` lies in an empty block of `v`: the parameter
     /// where `ray` leaves that block.
     pub fn empty_until(&self, v: &SceneVolume, ray: &Ray, p: Vec3) -> Option<f32> {

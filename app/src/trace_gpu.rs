@@ -1,19 +1,23 @@
 //! `flexblock trace SCENE --gpu`: the frames of the orbit traced by the GPU
 //! tracer's march stage (scenes of one volume without geometry,
-//! iso-surfaces or volume shadows; others are refused naming what), under
-//! max-work scheduling. Per frame: the eye rays, the rays that missed the
-//! box, ray steps, cells picked, fetches, batches and seconds, and an EXR.
-//! `--compare-cpu` traces the same frame with the CPU queue tracer and
-//! prints the contract's figures: RMSE and largest difference of the
-//! images, and whether picks and fetches agree.
+//! iso-surfaces or volume shadows; others are refused naming what). As on
+//! the CPU, each frame is traced under max-work and — from the second frame
+//! — under cell-tree scheduling: the previous frame's cell-tree, built on
+//! the GPU, peeled on the host. Per frame: the eye rays, the rays that
+//! missed the box, ray steps, the cell-tree's nodes, fetches under both
+//! schedulers and the lower bound, and seconds; an EXR of the frame
+//! (cell-tree scheduled where there is one). `--compare-cpu` traces the
+//! same frame with the CPU queue tracer and prints the contract's figures:
+//! RMSE and largest difference of the images, and whether the max-work
+//! picks and fetches and the cell-trees agree.
 
 use crate::emit;
 use crate::trace::{load, TraceArgs};
 use anyhow::{bail, Context, Result};
-use flexblock_engine::trace::{trace_frame, GpuWalker, VolumeJob, WalkOptions};
+use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuWalker, VolumeJob, WalkOptions};
 use flexblock_engine::{Device, DeviceOptions};
 use flexblock_raytrace::cells::CellGrid;
-use flexblock_raytrace::schedule::MaxWork;
+use flexblock_raytrace::schedule::{MaxWork, Peeled};
 use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
 use serde_json::json;
 
@@ -62,8 +66,8 @@ fn frames(
     );
     if !args.json {
         let mut head = format!(
-            "{:>5} {:>8} {:>7} {:>9} {:>6} {:>7} {:>7} {:>7}",
-            "frame", "eye", "missed", "steps", "picks", "fetches", "batches", "gpu s"
+            "{:>5} {:>8} {:>7} {:>9} {:>6} {:>8} {:>9} {:>6} {:>7}",
+            "frame", "eye", "missed", "steps", "nodes", "max-work", "cell-tree", "bound", "gpu s"
         );
         if args.compare_cpu {
             head += &format!(
@@ -76,36 +80,64 @@ fn frames(
         }
         emit(&head);
     }
+    let mut schedule: Option<Vec<u32>> = None;
     for f in 0..args.frames {
         let camera = world.camera(f, deg);
         let t = trace_frame(walker, device, world, grid, &camera, &mut MaxWork, options)?;
+        let tree = t.walk.tree.to_cell_tree();
+        let bound = tree.fetch_bound();
+        // The previous frame's tree, peeled, schedules this one.
+        let ct = match schedule.replace(tree.peel().schedule) {
+            Some(s) => Some(trace_frame(
+                walker,
+                device,
+                world,
+                grid,
+                &camera,
+                &mut Peeled::new(s),
+                options,
+            )?),
+            None => None,
+        };
+        let shown = ct.as_ref().unwrap_or(&t);
         let eye = t.walk.created + t.missed;
         let path = out_dir.join(format!("frame_{f:03}.exr"));
-        let mut image = t.image.clone();
+        let mut image = shown.image.clone();
         image
             .metadata
             .set("scene", args.scene.display())
             .set("frame", f)
             .set("tracer", "gpu march")
             .set("device", &device.info().name)
-            .set("scheduler", "max-work")
-            .set("fetches", t.walk.fetches)
+            .set(
+                "scheduler",
+                if ct.is_some() {
+                    "cell-tree"
+                } else {
+                    "max-work"
+                },
+            )
+            .set("fetches", shown.walk.fetches)
             .set("rays", eye);
         image.save(&path, [0.0; 3])?;
+        let ct_fetches = ct.as_ref().map(|c| c.walk.fetches);
         let mut row = json!({
             "frame": f, "eye_rays": eye, "missed": t.missed, "steps": t.walk.steps,
-            "picks": t.walk.picks.len(), "fetches": t.walk.fetches, "batches": t.walk.batches,
+            "cell_tree_nodes": t.walk.tree.len(), "picks": t.walk.picks.len(),
+            "fetches_max_work": t.walk.fetches, "fetches_cell_tree": ct_fetches,
+            "fetch_bound": bound, "batches": t.walk.batches,
             "gpu_seconds": t.walk.seconds, "image": path.display().to_string(),
         });
         let mut text = format!(
-            "{:>5} {:>8} {:>7} {:>9} {:>6} {:>7} {:>7} {:>7.3}",
+            "{:>5} {:>8} {:>7} {:>9} {:>6} {:>8} {:>9} {:>6} {:>7.3}",
             f,
             eye,
             t.missed,
             t.walk.steps,
-            t.walk.picks.len(),
+            t.walk.tree.len(),
             t.walk.fetches,
-            t.walk.batches,
+            ct_fetches.map_or("-".into(), |x| x.to_string()),
+            bound,
             t.walk.seconds
         );
         if args.compare_cpu {
@@ -116,16 +148,18 @@ fn frames(
             let c = QueueTracer::new(world, *grid, opts).trace(&camera, &mut MaxWork)?;
             let (rmse, max) = t.image.compare(&c.image)?;
             let same = c.picks == t.walk.picks && c.fetches == t.walk.fetches;
+            let same_tree = CanonicalTree::of_cpu(&c.tree) == t.walk.tree;
             row["cpu"] = json!({
                 "seconds": c.seconds, "rmse": rmse, "max_abs": max, "fetches": c.fetches,
-                "picks_and_fetches_equal": same, "rays": c.created.total(),
+                "picks_and_fetches_equal": same, "cell_tree_equal": same_tree,
+                "rays": c.created.total(),
             });
             text += &format!(
                 " {:>7.3} {:>10.3e} {:>10.3e} {:>5} {:>6.1}x",
                 c.seconds,
                 rmse,
                 max,
-                if same { "yes" } else { "no" },
+                if same && same_tree { "yes" } else { "no" },
                 c.seconds / t.walk.seconds.max(1e-9)
             );
         }

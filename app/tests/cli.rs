@@ -775,6 +775,13 @@ fn trace_gpu_marches_a_volume_scene_as_the_cpu_tracer_and_refuses_what_it_cannot
         assert_eq!(r["eye_rays"].as_u64(), Some(40 * 32), "{r}");
         assert!(r["cpu"]["rmse"].as_f64().expect("rmse") < 1e-4, "{r}");
         assert_eq!(r["cpu"]["picks_and_fetches_equal"], true, "{r}");
+        assert_eq!(r["cpu"]["cell_tree_equal"], true, "{r}");
+        // From the second frame, the previous GPU tree's schedule, never
+        // below the bound.
+        match r["fetches_cell_tree"].as_u64() {
+            Some(ct) => assert!(i > 0 && ct >= r["fetch_bound"].as_u64().expect("bound")),
+            None => assert_eq!(i, 0, "{r}"),
+        }
         let exr = out.join(format!("demo-volume/frame_{i:03}.exr"));
         let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR reads back");
         assert_eq!(img.metadata.get("tracer"), Some("gpu march"));

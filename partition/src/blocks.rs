@@ -124,13 +124,7 @@ impl BlockBuilder {
     /// Adds slice `z` of the open slab (the tests' form; prep gives runs).
     #[cfg(test)]
     pub fn push(&mut self, z: u32, mask: &[bool]) {
-        let nx = self.nx;
-        let mut runs = Vec::new();
-        for y in 0..self.ny {
-            let row = y * nx;
-            crate::grow::for_runs(&mask[row..row + nx], |a, b| runs.push((row + a, row + b)));
-        }
-        self.push_runs(z, runs);
+        self.push_runs(z, crate::grow::mask_spans(mask, self.nx));
     }
 
     /// [`BlockBuilder::push`] of a slice given as its runs: the maximal

@@ -20,7 +20,6 @@ pub struct BaseBrick {
 pub struct BrickBuilder {
     size: u32,
     nx: u32,
-    ny: u32,
     tiles: [u32; 2],
     layer: u32,
     acc: Vec<(Box3, u64)>,
@@ -35,7 +34,6 @@ impl BrickBuilder {
         Self {
             size,
             nx,
-            ny,
             tiles,
             layer: 0,
             acc: vec![(Box3::EMPTY, 0); (tiles[0] * tiles[1]) as usize],
@@ -45,13 +43,7 @@ impl BrickBuilder {
 
     /// Adds mask slice `z`.
     pub fn push(&mut self, z: u32, mask: &[bool]) {
-        let nx = self.nx as usize;
-        let mut runs = Vec::new();
-        for y in 0..self.ny as usize {
-            let row = y * nx;
-            crate::grow::for_runs(&mask[row..row + nx], |a, b| runs.push((row + a, row + b)));
-        }
-        self.push_runs(z, &runs);
+        self.push_runs(z, &crate::grow::mask_spans(mask, self.nx as usize));
     }
 
     /// [`BrickBuilder::push`] of a slice given as its runs `start..end`

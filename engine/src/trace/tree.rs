@@ -64,6 +64,33 @@ impl CanonicalTree {
         Ok(CanonicalTree(out))
     }
 
+    /// The tree as the CPU tracer's [`CellTree`], so that the host can
+    /// peel the GPU's tree into the next frame's schedule: each node is
+    /// entered once per ray from its parent (paths come in prefix order, a
+    /// parent before its children). Generations follow from the paths;
+    /// peeling depends only on cells, generations, leaves and rays, not on
+    /// node ids, so it gives the schedule the CPU's tree gives.
+    pub fn to_cell_tree(&self) -> CellTree {
+        let mut tree = CellTree::new();
+        let mut ids: BTreeMap<&[u32], NodeId> = BTreeMap::new();
+        for (path, &(rays, _)) in &self.0 {
+            let Some((&cell, up)) = path.split_last() else {
+                continue;
+            };
+            let parent = if up.is_empty() {
+                CPU_ROOT
+            } else {
+                ids.get(up).copied().unwrap_or(CPU_ROOT)
+            };
+            let mut id = parent;
+            for _ in 0..rays.max(1) {
+                id = tree.enter(parent, cell);
+            }
+            ids.insert(path, id);
+        }
+        tree
+    }
+
     /// Nodes other than the root.
     pub fn len(&self) -> usize {
         self.0.len()
@@ -119,5 +146,37 @@ mod tests {
         nodes[0][3] = 2;
         let gpu = CanonicalTree::of_gpu(&nodes, &used).expect("tree");
         assert_eq!(gpu.differences(&cpu, 5).len(), 1);
+    }
+
+    #[test]
+    fn a_canonical_tree_rebuilt_peels_as_the_tree_it_came_from() {
+        let mut s = 0x1357_9bdf_u64;
+        let mut rnd = move |n: u64| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s % n
+        };
+        for _ in 0..200 {
+            let mut t = CellTree::new();
+            for _ in 0..1 + rnd(30) {
+                // A ray's cells: a walk over 4 cells, never one twice in a row.
+                let mut path = vec![rnd(4) as u32];
+                for _ in 0..rnd(6) {
+                    let last = path[path.len() - 1];
+                    path.push((last + 1 + rnd(3) as u32) % 4);
+                }
+                t.record_path(&path);
+            }
+            let canon = CanonicalTree::of_cpu(&t);
+            let rebuilt = canon.to_cell_tree();
+            assert_eq!(
+                CanonicalTree::of_cpu(&rebuilt),
+                canon,
+                "rays and generations"
+            );
+            assert_eq!(rebuilt.peel(), t.peel(), "the same schedule");
+            assert_eq!(rebuilt.fetch_bound(), t.fetch_bound());
+        }
     }
 }

@@ -211,7 +211,9 @@ mod tests {
             let wpr = SliceBits::wpr(nx);
             for y in 0..ny {
                 let (mut a, mut b) = (Vec::new(), Vec::new());
-                super::super::for_runs(&bools[y * nx..(y + 1) * nx], |x0, x1| a.push((x0, x1)));
+                super::super::labels::for_runs(&bools[y * nx..(y + 1) * nx], |x0, x1| {
+                    a.push((x0, x1))
+                });
                 for_bit_runs(&bits.words[y * wpr..(y + 1) * wpr], nx, |x0, x1| {
                     b.push((x0, x1))
                 });

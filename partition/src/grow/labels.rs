@@ -231,6 +231,17 @@ pub(crate) fn label_slice(mask: &[bool], nx: usize, ny: usize, out: &mut SlabLab
     label_slab(mask, [nx, ny, 1], Connectivity::TwentySix, out);
 }
 
+/// The maximal runs `start..end` (linear indices, each within one row) of
+/// a row-major `nx`-wide mask, in scan order.
+pub(crate) fn mask_spans(mask: &[bool], nx: usize) -> Vec<(usize, usize)> {
+    let mut spans = Vec::new();
+    for (y, row) in mask.chunks(nx.max(1)).enumerate() {
+        let base = y * nx;
+        for_runs(row, |a, b| spans.push((base + a, base + b)));
+    }
+    spans
+}
+
 /// [`label_slice`] of a packed mask slice.
 pub(crate) fn label_slice_bits(mask: &SliceBits, out: &mut SlabLabels) {
     label_slab_bits(

@@ -18,7 +18,9 @@ mod bits;
 mod labels;
 mod temp;
 
-pub(crate) use labels::{for_runs, label_slice, label_slice_bits, LabelRun, SlabLabels as Labels};
+pub(crate) use labels::{
+    label_slice, label_slice_bits, mask_spans, LabelRun, SlabLabels as Labels,
+};
 
 use crate::{Error, Result, SliceSource, VoxelData};
 pub use bits::SliceBits;

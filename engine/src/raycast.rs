@@ -375,16 +375,36 @@ pub(crate) fn frame_params(
     height: u32,
 ) -> Result<RaycastParams> {
     let g = camera.rays(width, height)?;
+    let mut p = volume_params(geo, [format.scale, format.bias], tf, s);
+    let v3 = |v: glam::Vec3, w: f32| [v.x, v.y, v.z, w];
+    p.eye = v3(g.eye, if g.perspective { 1.0 } else { 0.0 });
+    p.forward = v3(g.forward, p.forward[3]);
+    p.right = v3(g.right, p.right[3]);
+    p.up = v3(g.up, p.up[3]);
+    p.image = [width, height, 0, 0];
+    Ok(p)
+}
+
+/// The parameters that describe the volume (box, voxel placement, texel
+/// `scale` and `bias`), its transfer function's size and the sample
+/// settings (step, opacity exponent, termination, shading), with no camera
+/// or image: what the ray casters' frames and the GPU tracer's march share.
+pub(crate) fn volume_params(
+    geo: &flexblock_raytrace::VolumeGeometry,
+    [scale, bias]: [f32; 2],
+    tf: &TransferFunction,
+    s: &RaycastSettings,
+) -> RaycastParams {
     let b = geo.bounds();
     let v4 = |v: glam::Vec3, w: f32| [v.x, v.y, v.z, w];
     let phong = s.shading.unwrap_or_default();
-    Ok(RaycastParams {
-        eye: v4(g.eye, if g.perspective { 1.0 } else { 0.0 }),
-        forward: v4(g.forward, s.step),
-        right: v4(g.right, s.step / s.step_ref),
-        up: v4(g.up, s.ert_threshold),
-        box_lo: v4(b.lo, format.scale),
-        box_hi: v4(b.hi, format.bias),
+    RaycastParams {
+        eye: [0.0; 4],
+        forward: [0.0, 0.0, 0.0, s.step],
+        right: [0.0, 0.0, 0.0, s.step / s.step_ref],
+        up: [0.0, 0.0, 0.0, s.ert_threshold],
+        box_lo: v4(b.lo, scale),
+        box_hi: v4(b.hi, bias),
         origin: v4(geo.origin, 0.0),
         spacing: v4(geo.spacing, phong.min_gradient),
         phong: [phong.ka, phong.kd, phong.ks, phong.shininess],
@@ -394,8 +414,8 @@ pub(crate) fn frame_params(
             geo.dims[2],
             tf.points.len() as u32,
         ],
-        image: [width, height, 0, 0],
-    })
+        image: [0; 4],
+    }
 }
 
 fn descriptor_set(

@@ -5,6 +5,17 @@
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
+/// A seeded xorshift generator: `rnd(n)` is uniform-ish in `0..n`.
+pub(crate) fn xorshift(seed: u64) -> impl FnMut(u64) -> u64 {
+    let mut st = seed | 1;
+    move |n: u64| {
+        st ^= st << 13;
+        st ^= st >> 7;
+        st ^= st << 17;
+        st % n
+    }
+}
+
 /// Path of `name` in the data cache, fetching it first if needed.
 pub fn real_data(name: &str) -> PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
@@ -85,13 +96,7 @@ pub(crate) fn regions_by_flood(mask: &[bool], nx: usize, ny: usize) -> Vec<u32> 
 /// `count` random slice masks of up to `side × side` voxels, of densities
 /// from sparse specks to nearly full, from a fixed seed: `(mask, nx, ny)`.
 pub(crate) fn random_masks(seed: u64, count: usize, side: u64) -> Vec<(Vec<bool>, usize, usize)> {
-    let mut st = seed | 1;
-    let mut rnd = move |n: u64| {
-        st ^= st << 13;
-        st ^= st >> 7;
-        st ^= st << 17;
-        st % n
-    };
+    let mut rnd = xorshift(seed);
     (0..count)
         .map(|_| {
             let (nx, ny) = (1 + rnd(side) as usize, 1 + rnd(side) as usize);

@@ -13,7 +13,7 @@
 //! what, rather than traced wrongly.
 
 use crate::error::{Error, Result};
-use crate::raycast::tf_points;
+use crate::raycast::{tf_points, volume_params};
 use flexblock_raytrace::tracer::kernel::{finish, Out};
 use flexblock_raytrace::world::World;
 use flexblock_shaders::{RaycastParams, TfPoint};
@@ -57,10 +57,7 @@ impl VolumeJob {
         if v.volume_shadows {
             return no("volume shadows");
         }
-        let geo = v.data.geometry();
         let s = &v.settings;
-        let phong = s.shading.unwrap_or_default();
-        let v4 = |a: glam::Vec3, w: f32| [a.x, a.y, a.z, w];
         // Empty-space skipping as the world asks, on the same blocks.
         let (n, empty) = v.blocks.grid();
         let n = if empty.is_empty() { [0; 3] } else { n };
@@ -74,24 +71,11 @@ impl VolumeJob {
         } else {
             0
         };
-        let params = RaycastParams {
-            eye: [0.0; 4],
-            forward: [0.0, 0.0, 0.0, world.step],
-            right: [0.0, 0.0, 0.0, s.step / s.step_ref],
-            up: [0.0, 0.0, 0.0, s.ert_threshold],
-            box_lo: v4(v.bounds.lo, 1.0),
-            box_hi: v4(v.bounds.hi, 0.0),
-            origin: v4(geo.origin, 0.0),
-            spacing: v4(geo.spacing, phong.min_gradient),
-            phong: [phong.ka, phong.kd, phong.ks, phong.shininess],
-            dims: [
-                geo.dims[0],
-                geo.dims[1],
-                geo.dims[2],
-                v.tf.points.len() as u32,
-            ],
-            image: [n[0], n[1], n[2], flags],
-        };
+        // The ray casters' volume fields (the box is the volume's bounds,
+        // values are in data units); the samples lie at k·Δs of the world.
+        let mut params = volume_params(v.data.geometry(), [1.0, 0.0], &v.tf, s);
+        params.forward[3] = world.step;
+        params.image = [n[0], n[1], n[2], flags];
         Ok(Self {
             params,
             points: tf_points(&v.tf),

@@ -168,18 +168,9 @@ pub fn for_bit_runs(row: &[u64], n: usize, mut f: impl FnMut(usize, usize)) {
 mod tests {
     use super::*;
 
-    fn rnd(mut s: u64) -> impl FnMut(u64) -> u64 {
-        move |n| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s % n
-        }
-    }
-
     #[test]
     fn bit_runs_bounding_and_packing_equal_the_bool_view() {
-        let mut r = rnd(0x2545_f491_4f6c_dd1d);
+        let mut r = crate::test_data::xorshift(0x2545_f491_4f6c_dd1d);
         for _ in 0..800 {
             let (nx, ny) = (1 + r(150) as usize, 1 + r(5) as usize);
             let p = 1 + r(99);

@@ -385,13 +385,7 @@ mod tests {
 
     #[test]
     fn runs_label_exactly_as_the_voxel_scan() {
-        let mut s = 0x1234_5678_9abc_def0_u64;
-        let mut rnd = move |n: u64| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s % n
-        };
+        let mut rnd = crate::test_data::xorshift(0x1234_5678_9abc_def0);
         let mut out = SlabLabels::default();
         for round in 0..600 {
             let dims = [
@@ -433,13 +427,7 @@ mod tests {
 
     #[test]
     fn runs_of_a_row_by_words_equal_a_voxel_scan() {
-        let mut s = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut rnd = move |n: u64| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s % n
-        };
+        let mut rnd = crate::test_data::xorshift(0x9e37_79b9_7f4a_7c15);
         for _ in 0..2000 {
             let n = rnd(70) as usize;
             // Long runs of either value (the word steps) and specks.

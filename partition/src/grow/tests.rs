@@ -634,13 +634,7 @@ fn random_runs(r: &mut impl FnMut(u64) -> u64, nx: usize, ny: usize) -> Vec<Labe
 
 #[test]
 fn run_pairs_across_a_face_equal_the_voxel_neighbours() {
-    let mut s = 0x0bad_cafe_u64;
-    let mut r = move |n: u64| {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        s % n
-    };
+    let mut r = crate::test_data::xorshift(0x0bad_cafe);
     for _ in 0..400 {
         let (nx, ny) = (1 + r(20) as usize, 1 + r(12) as usize);
         let (prev, cur) = (random_runs(&mut r, nx, ny), random_runs(&mut r, nx, ny));

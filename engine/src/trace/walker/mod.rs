@@ -132,6 +132,23 @@ struct Job {
     volume: Option<VolumeJob>,
 }
 
+impl Job {
+    /// `rays` (each in the place it starts) walking `grid`, sampling
+    /// `volume` if given.
+    fn grid(grid: &CellGrid, rays: &[(Place, TraceRay)], volume: Option<VolumeJob>) -> Self {
+        Job {
+            streams: RayStreams::pack(rays),
+            outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
+            lo: grid.bounds.lo.extend(0.0).to_array(),
+            hi: grid.bounds.hi.extend(0.0).to_array(),
+            n: grid.n,
+            longest: grid.n.iter().sum::<u32>() + 1,
+            paths: None,
+            volume,
+        }
+    }
+}
+
 impl GpuWalker {
     /// Builds the stages; needs 64-bit buffer atomics (the cell-tree hash).
     pub fn new(device: &Device) -> Result<Self> {
@@ -194,17 +211,7 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
     ) -> Result<WalkFrame> {
-        let job = Job {
-            streams: RayStreams::pack(rays),
-            outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
-            lo: grid.bounds.lo.extend(0.0).to_array(),
-            hi: grid.bounds.hi.extend(0.0).to_array(),
-            n: grid.n,
-            longest: grid.n.iter().sum::<u32>() + 1,
-            paths: None,
-            volume: None,
-        };
-        self.execute(device, job, scheduler, options)
+        self.execute(device, Job::grid(grid, rays, None), scheduler, options)
     }
 
     /// Marches `rays` (each in the place it starts) through `world`'s
@@ -221,16 +228,7 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
     ) -> Result<WalkFrame> {
-        let job = Job {
-            streams: RayStreams::pack(rays),
-            outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
-            lo: grid.bounds.lo.extend(0.0).to_array(),
-            hi: grid.bounds.hi.extend(0.0).to_array(),
-            n: grid.n,
-            longest: grid.n.iter().sum::<u32>() + 1,
-            paths: None,
-            volume: Some(VolumeJob::of(world)?),
-        };
+        let job = Job::grid(grid, rays, Some(VolumeJob::of(world)?));
         self.execute(device, job, scheduler, options)
     }
 

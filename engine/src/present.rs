@@ -308,13 +308,7 @@ impl Swapchain {
             slot: slot_index,
         };
         let rendered = self.rendered[index as usize];
-        let waits = [(slot.acquired, vk::PipelineStageFlags::TRANSFER)];
-        let signals = [rendered];
-        let sync = SubmitSync {
-            wait: &waits,
-            signal: &signals,
-        };
-        let sub = device.submit_synced("present frame", sync, |cmd| {
+        let sub = after_acquire(device, "present frame", slot.acquired, rendered, |cmd| {
             // After the acquire (its wait is at the transfer stage), before
             // the copies; the old contents are discarded.
             barrier(
@@ -408,30 +402,31 @@ impl Swapchain {
     /// marked stale and recreated on the next frame.
     fn give_back(&mut self, device: &Device, slot: usize, index: u32, rendered: vk::Semaphore) {
         let image = self.images[index as usize];
-        let waits = [(self.slots[slot].acquired, vk::PipelineStageFlags::TRANSFER)];
-        let signals = [rendered];
-        let sync = SubmitSync {
-            wait: &waits,
-            signal: &signals,
-        };
-        let sub = device.submit_synced("present frame (record failed)", sync, |cmd| {
-            barrier(
-                device,
-                cmd,
-                image,
-                (
-                    vk::ImageLayout::UNDEFINED,
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::empty(),
-                ),
-                (
-                    vk::ImageLayout::PRESENT_SRC_KHR,
-                    vk::PipelineStageFlags::BOTTOM_OF_PIPE,
-                    vk::AccessFlags::empty(),
-                ),
-            );
-            Ok(())
-        });
+        let acquired = self.slots[slot].acquired;
+        let sub = after_acquire(
+            device,
+            "present frame (record failed)",
+            acquired,
+            rendered,
+            |cmd| {
+                barrier(
+                    device,
+                    cmd,
+                    image,
+                    (
+                        vk::ImageLayout::UNDEFINED,
+                        vk::PipelineStageFlags::TRANSFER,
+                        vk::AccessFlags::empty(),
+                    ),
+                    (
+                        vk::ImageLayout::PRESENT_SRC_KHR,
+                        vk::PipelineStageFlags::BOTTOM_OF_PIPE,
+                        vk::AccessFlags::empty(),
+                    ),
+                );
+                Ok(())
+            },
+        );
         let Ok(sub) = sub else {
             self.stale = true;
             return;
@@ -508,6 +503,25 @@ fn whole_image(target: &Target) -> vk::BufferImageCopy {
 }
 
 type State = (vk::ImageLayout, vk::PipelineStageFlags, vk::AccessFlags);
+
+/// Submits `record` waiting for the swapchain image's acquire semaphore
+/// (at the transfer stage, where its first use is) and signalling
+/// `rendered`, which the present waits for.
+fn after_acquire(
+    device: &Device,
+    name: &str,
+    acquired: vk::Semaphore,
+    rendered: vk::Semaphore,
+    record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+) -> Result<Submission> {
+    let waits = [(acquired, vk::PipelineStageFlags::TRANSFER)];
+    let signals = [rendered];
+    let sync = SubmitSync {
+        wait: &waits,
+        signal: &signals,
+    };
+    device.submit_synced(name, sync, record)
+}
 
 fn barrier(device: &Device, cmd: vk::CommandBuffer, image: vk::Image, from: State, to: State) {
     let b = vk::ImageMemoryBarrier::default()

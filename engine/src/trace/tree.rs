@@ -123,6 +123,7 @@ impl CanonicalTree {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn a_gpu_table_in_any_slot_order_equals_the_cpu_tree() {
@@ -148,35 +149,33 @@ mod tests {
         assert_eq!(gpu.differences(&cpu, 5).len(), 1);
     }
 
-    #[test]
-    fn a_canonical_tree_rebuilt_peels_as_the_tree_it_came_from() {
-        let mut s = 0x1357_9bdf_u64;
-        let mut rnd = move |n: u64| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s % n
-        };
-        for _ in 0..200 {
+    /// A ray's cells: a walk over 4 cells, never one twice in a row.
+    fn ray_path() -> impl Strategy<Value = Vec<u32>> {
+        (0..4u32, proptest::collection::vec(1..4u32, 0..6)).prop_map(|(first, steps)| {
+            let mut path = vec![first];
+            for s in steps {
+                let last = path[path.len() - 1];
+                path.push((last + s) % 4);
+            }
+            path
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+        #[test]
+        fn a_canonical_tree_rebuilt_peels_as_the_tree_it_came_from(
+            paths in proptest::collection::vec(ray_path(), 1..31)
+        ) {
             let mut t = CellTree::new();
-            for _ in 0..1 + rnd(30) {
-                // A ray's cells: a walk over 4 cells, never one twice in a row.
-                let mut path = vec![rnd(4) as u32];
-                for _ in 0..rnd(6) {
-                    let last = path[path.len() - 1];
-                    path.push((last + 1 + rnd(3) as u32) % 4);
-                }
-                t.record_path(&path);
+            for p in &paths {
+                t.record_path(p);
             }
             let canon = CanonicalTree::of_cpu(&t);
             let rebuilt = canon.to_cell_tree();
-            assert_eq!(
-                CanonicalTree::of_cpu(&rebuilt),
-                canon,
-                "rays and generations"
-            );
-            assert_eq!(rebuilt.peel(), t.peel(), "the same schedule");
-            assert_eq!(rebuilt.fetch_bound(), t.fetch_bound());
+            prop_assert_eq!(CanonicalTree::of_cpu(&rebuilt), canon, "rays and generations");
+            prop_assert_eq!(rebuilt.peel(), t.peel(), "the same schedule");
+            prop_assert_eq!(rebuilt.fetch_bound(), t.fetch_bound());
         }
     }
 }

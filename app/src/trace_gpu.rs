@@ -1,20 +1,21 @@
 //! `flexblock trace SCENE --gpu`: the frames of the orbit traced by the GPU
-//! tracer's march stage (scenes of one volume without geometry,
-//! iso-surfaces or volume shadows; others are refused naming what). As on
-//! the CPU, each frame is traced under max-work and — from the second frame
-//! — under cell-tree scheduling: the previous frame's cell-tree, built on
-//! the GPU, peeled on the host. Per frame: the eye rays, the rays that
-//! missed the box, ray steps, the cell-tree's nodes, fetches under both
-//! schedulers and the lower bound, and seconds; an EXR of the frame
-//! (cell-tree scheduled where there is one). `--compare-cpu` traces the
-//! same frame with the CPU queue tracer and prints the contract's figures:
-//! RMSE and largest difference of the images, and whether the max-work
-//! picks and fetches and the cell-trees agree.
+//! tracer (volumes, geometry, shadow / reflection / refraction rays; worlds
+//! with iso-surfaces or volume shadows are refused naming what). As on the
+//! CPU, each frame is traced under max-work and — from the second frame —
+//! under cell-tree scheduling: the previous frame's cell-tree, built on the
+//! GPU, peeled on the host. Per frame: rays created per kind, the
+//! cell-tree's nodes, fetches under both schedulers and the lower bound,
+//! and seconds; the JSON adds the shader variant (the stages compiled in)
+//! and the ray slots used. An EXR of the frame (cell-tree scheduled where
+//! there is one). `--compare-cpu` traces the same frame with the CPU queue
+//! tracer and prints the contract's figures: RMSE and largest difference
+//! of the images, whether the ray counts per kind, the max-work picks and
+//! fetches and the cell-trees agree.
 
 use crate::emit;
 use crate::trace::{load, TraceArgs};
 use anyhow::{bail, Context, Result};
-use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuWalker, VolumeJob, WalkOptions};
+use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuWalker, SceneJob, WalkOptions};
 use flexblock_engine::{Device, DeviceOptions};
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::schedule::{MaxWork, Peeled};
@@ -27,7 +28,7 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         bail!("--bounds and --report are measured on the CPU tracer: drop --gpu for them");
     }
     let (world, _, out_dir, deg) = load(args)?;
-    VolumeJob::of(&world).with_context(|| format!("{}: --gpu", args.scene.display()))?;
+    SceneJob::of(&world).with_context(|| format!("{}: --gpu", args.scene.display()))?;
     let grid = CellGrid::new(world.bounds, args.cells);
     let device = Device::new(&DeviceOptions::from_env())?;
     let walker = GpuWalker::new(&device)?;
@@ -56,7 +57,7 @@ fn frames(
     };
     let (w, h) = world.image_size();
     eprintln!(
-        "{}: {w}x{h} image on {} (GPU march stage), {}x{}x{} cells, capacity {}, {deg}° per frame",
+        "{}: {w}x{h} image on {} (GPU tracer), {}x{}x{} cells, capacity {}, {deg}° per frame",
         args.scene.display(),
         device.info().name,
         args.cells[0],
@@ -66,8 +67,17 @@ fn frames(
     );
     if !args.json {
         let mut head = format!(
-            "{:>5} {:>8} {:>7} {:>9} {:>6} {:>8} {:>9} {:>6} {:>7}",
-            "frame", "eye", "missed", "steps", "nodes", "max-work", "cell-tree", "bound", "gpu s"
+            "{:>5} {:>8} {:>8} {:>8} {:>8} {:>6} {:>8} {:>9} {:>6} {:>7}",
+            "frame",
+            "eye",
+            "shadow",
+            "reflect",
+            "refract",
+            "nodes",
+            "max-work",
+            "cell-tree",
+            "bound",
+            "gpu s"
         );
         if args.compare_cpu {
             head += &format!(
@@ -100,14 +110,21 @@ fn frames(
             None => None,
         };
         let shown = ct.as_ref().unwrap_or(&t);
-        let eye = t.walk.created + t.missed;
+        let rays = t.walk.created_kinds;
         let path = out_dir.join(format!("frame_{f:03}.exr"));
         let mut image = shown.image.clone();
         image
             .metadata
             .set("scene", args.scene.display())
             .set("frame", f)
-            .set("tracer", "gpu march")
+            .set("tracer", "gpu")
+            .set(
+                "gpu_stages",
+                t.walk
+                    .variant
+                    .map(|v| v.names().join(","))
+                    .unwrap_or_default(),
+            )
             .set("device", &device.info().name)
             .set(
                 "scheduler",
@@ -118,22 +135,25 @@ fn frames(
                 },
             )
             .set("fetches", shown.walk.fetches)
-            .set("rays", eye);
+            .set("rays", rays.total());
         image.save(&path, [0.0; 3])?;
         let ct_fetches = ct.as_ref().map(|c| c.walk.fetches);
         let mut row = json!({
-            "frame": f, "eye_rays": eye, "missed": t.missed, "steps": t.walk.steps,
+            "frame": f, "rays": rays, "finished": t.walk.finished_kinds, "steps": t.walk.steps,
+            "gpu_stages": t.walk.variant.map(|v| v.names()),
+            "ray_slots_used": t.walk.ray_slots.0, "ray_slots": t.walk.ray_slots.1,
             "cell_tree_nodes": t.walk.tree.len(), "picks": t.walk.picks.len(),
             "fetches_max_work": t.walk.fetches, "fetches_cell_tree": ct_fetches,
             "fetch_bound": bound, "batches": t.walk.batches,
             "gpu_seconds": t.walk.seconds, "image": path.display().to_string(),
         });
         let mut text = format!(
-            "{:>5} {:>8} {:>7} {:>9} {:>6} {:>8} {:>9} {:>6} {:>7.3}",
+            "{:>5} {:>8} {:>8} {:>8} {:>8} {:>6} {:>8} {:>9} {:>6} {:>7.3}",
             f,
-            eye,
-            t.missed,
-            t.walk.steps,
+            rays.eye,
+            rays.shadow,
+            rays.reflection,
+            rays.refraction,
             t.walk.tree.len(),
             t.walk.fetches,
             ct_fetches.map_or("-".into(), |x| x.to_string()),
@@ -147,12 +167,14 @@ fn frames(
             };
             let c = QueueTracer::new(world, *grid, opts).trace(&camera, &mut MaxWork)?;
             let (rmse, max) = t.image.compare(&c.image)?;
-            let same = c.picks == t.walk.picks && c.fetches == t.walk.fetches;
+            let same = c.picks == t.walk.picks
+                && c.fetches == t.walk.fetches
+                && c.created == t.walk.created_kinds;
             let same_tree = CanonicalTree::of_cpu(&c.tree) == t.walk.tree;
             row["cpu"] = json!({
                 "seconds": c.seconds, "rmse": rmse, "max_abs": max, "fetches": c.fetches,
                 "picks_and_fetches_equal": same, "cell_tree_equal": same_tree,
-                "rays": c.created.total(),
+                "rays": c.created,
             });
             text += &format!(
                 " {:>7.3} {:>10.3e} {:>10.3e} {:>5} {:>6.1}x",

@@ -1,13 +1,19 @@
 // Shared by the ray-cast passes (whole-volume oracle and bricked): the
 // math of ALGORITHMS.md §9 that must be identical in both, so that
 // bricked = single texture on the exact path. The including shader
-// declares `p` (RaycastParams), `points[]` (TfPoint) and defines
+// declares `p` (RaycastParams), `points[]` (TfPoint, or TF_POINT) and defines
 // `sample_volume` and `gradient` (`central_gradient` on the exact path).
 #ifndef RAYCAST_COMMON_GLSL
 #define RAYCAST_COMMON_GLSL
 
 float sample_volume(vec3 u);
 vec3 gradient(vec3 u);
+
+// Transfer-function point i; an includer holding several functions in one
+// buffer defines its own.
+#ifndef TF_POINT
+#define TF_POINT(i) points[i]
+#endif
 
 // a*(1-t) + b*t, spelled out so that no driver's mix() formula can
 // overflow for large finite values (the CPU reference uses the same).
@@ -19,18 +25,18 @@ float lerp(float a, float b, float t) {
 // exceeds v; ends clamp; NaN is transparent (checked by the caller).
 vec4 transfer(float v) {
     uint n = p.dims.w;
-    if (v < points[0].value.x) {
-        return points[0].rgba;
+    if (v < TF_POINT(0u).value.x) {
+        return TF_POINT(0u).rgba;
     }
     for (uint i = 1u; i < n; ++i) {
-        if (v < points[i].value.x) {
-            TfPoint a = points[i - 1u];
-            TfPoint b = points[i];
+        if (v < TF_POINT(i).value.x) {
+            TfPoint a = TF_POINT(i - 1u);
+            TfPoint b = TF_POINT(i);
             float t = (v - a.value.x) / (b.value.x - a.value.x);
             return a.rgba + t * (b.rgba - a.rgba);
         }
     }
-    return points[n - 1u].rgba;
+    return TF_POINT(n - 1u).rgba;
 }
 
 // Central differences of the reconstructed field, data units per world unit.

@@ -49,7 +49,8 @@ void main() {
             memoryBarrierBuffer();
             barrier();
         }
-        for (uint n = lid; n < p.n.w; n += GROUP) {
+        // Every cell, and the outside region's queue after them.
+        for (uint n = lid; n <= p.n.w; n += GROUP) {
             uint want = (queue_len[n] + incoming[n] + p.page_size - 1u) / p.page_size;
             uint have = queue_pages[n];
             if (want <= have) {

@@ -1,21 +1,22 @@
 // The GPU tracer's volume samples (ALGORITHMS.md §14): the march of one
 // ray through its samples k·Δs inside a resident cell, compositing front to
-// back as the CPU tracer's kernel::march does for a scene of one volume
-// without iso-surfaces or volume shadows. Classification, shading and the
-// opacity correction are raycast_common.glsl's, so the tracer and the ray
-// casters compute the same samples. Included by trace_walk.comp after
-// trace_common.glsl.
+// back over every volume whose box holds the sample, in volume order, as
+// the CPU tracer's kernel::march does (shadow rays only attenuate: no
+// colour, no shading). Classification, shading and the opacity correction
+// are raycast_common.glsl's, so the tracer and the ray casters compute the
+// same samples. Iso-surfaces and volume shadows are not here yet (the host
+// refuses such worlds). Included by trace_walk.comp after trace_scene.glsl.
 #ifndef TRACE_VOLUME_GLSL
 #define TRACE_VOLUME_GLSL
 #include "raycast_params.glsl"
 
-layout(std430, set = 0, binding = 15) buffer RayOrigins { RayOrigin origin_of[]; };
-layout(std430, set = 0, binding = 16) buffer RayShades { RayShade shade_of[]; };
-// The volume: box (box_lo/hi), voxel placement, step (forward.w), opacity
+// Per volume: box (box_lo/hi), voxel placement, step (forward.w), opacity
 // exponent (right.w), shading and the transfer function's size; image.xyz:
-// its 8³ blocks per axis (0: none), image.w: SKIP_EMPTY | PASS_EMPTY.
-layout(std430, set = 0, binding = 17) readonly buffer VolumeParams { RaycastParams vp; };
-layout(std430, set = 0, binding = 18) readonly buffer TfPoints { TfPoint points[]; };
+// its 8³ blocks per axis (0: none), image.w: SKIP_EMPTY | PASS_EMPTY (the
+// same for all). TF points, values and blocks of all volumes back to back
+// (VolumeSpan gives each volume's first).
+layout(std430, set = 0, binding = 17) readonly buffer VolumeParams { RaycastParams vols[]; };
+layout(std430, set = 0, binding = 18) readonly buffer TfPoints { TfPoint tf_all[]; };
 layout(std430, set = 0, binding = 19) readonly buffer Values { float values[]; };
 // Per 8³ block (x fastest): 1 when no sample in it can be visible.
 layout(std430, set = 0, binding = 20) readonly buffer Blocks { uint block_empty[]; };
@@ -23,15 +24,19 @@ layout(std430, set = 0, binding = 20) readonly buffer Blocks { uint block_empty[
 const uint SKIP_EMPTY = 1u; // jump over empty blocks while marching
 const uint PASS_EMPTY = 2u; // pass through cells whose samples are all empty
 const uint BLOCK = 8u;
+const uint MARCH_REACHED = 0u;    // every sample before the end taken
+const uint MARCH_TERMINATED = 1u; // opaque enough: early termination
 
-// raycast_common.glsl reads its parameters as `p`, which is the tracer's
-// here: its functions are compiled against the volume's instead.
+// The volume the functions below read (raycast_common.glsl's `p`, too).
+uint cv = 0u;
+#define vp vols[cv]
+#define TF_POINT(i) tf_all[span[cv].off.x + (i)]
 #define p vp
 #include "raycast_common.glsl"
 #undef p
 
 float value_at(uint x, uint y, uint z) {
-    return values[(z * vp.dims.y + y) * vp.dims.x + x];
+    return values[span[cv].off.y + (z * vp.dims.y + y) * vp.dims.x + x];
 }
 
 // Exact trilinear value at voxel coordinates u, clamped to the grid of
@@ -78,7 +83,7 @@ bool in_volume(vec3 q) {
 
 // The parameter of sample k (ray::sample_t).
 float sample_at(uint64_t k) {
-    precise float t = float(k) * vp.forward.w;
+    precise float t = float(k) * sh.misc.z;
     return t;
 }
 
@@ -88,7 +93,7 @@ uint64_t first_sample_from(uint64_t from, float t) {
     if (isnan(t) || sample_at(from) >= t) {
         return from;
     }
-    uint64_t k = max(uint64_t(max(ceil(t / vp.forward.w), 0.0)), from);
+    uint64_t k = max(uint64_t(max(ceil(t / sh.misc.z), 0.0)), from);
     while (k > from && sample_at(k - 1ul) >= t) {
         k -= 1ul;
     }
@@ -130,7 +135,7 @@ bool empty_until(vec3 o, vec3 d, vec3 q, out float t_exit) {
     for (uint a = 0u; a < 3u; a++) {
         b[a] = min(uint(max(u[a], 0.0) / float(BLOCK)), n[a] - 1u);
     }
-    if (block_empty[(b.z * n.y + b.y) * n.x + b.x] == 0u) {
+    if (block_empty[span[cv].off.z + (b.z * n.y + b.y) * n.x + b.x] == 0u) {
         return false;
     }
     for (uint a = 0u; a < 3u; a++) {
@@ -150,42 +155,46 @@ bool empty_until(vec3 o, vec3 d, vec3 q, out float t_exit) {
     return true;
 }
 
-// skip::empty_run for the one volume: when the sample at t (point q) can
-// add nothing, the parameter up to which samples stay empty.
+// skip::empty_run: when every volume holding the sample at t (point q)
+// is in an empty block there, the parameter up to which samples stay
+// empty — the nearest block exit, or a little before another volume's box
+// begins.
 bool empty_run(vec3 o, vec3 d, float t, vec3 q, out float run) {
-    precise float margin = 1e-4 * abs(t) + 1e-3 * vp.forward.w;
+    precise float margin = 1e-4 * abs(t) + 1e-3 * sh.misc.z;
     run = 1.0 / 0.0;
-    if (in_volume(q)) {
-        float te;
-        if (!empty_until(o, d, q, te)) {
-            return false;
-        }
-        run = min(run, te);
-    } else {
-        vec3 lo, hi;
-        tolerant_box(lo, hi);
-        float t0, t1;
-        if (box_clip(lo, hi, o, d, t0, t1) && t0 > t && t0 <= t1) {
-            precise float before = t0 - margin;
-            run = min(run, before);
+    for (cv = 0u; cv < sh.counts.z; cv++) {
+        if (in_volume(q)) {
+            float te;
+            if (!empty_until(o, d, q, te)) {
+                return false;
+            }
+            run = min(run, te);
+        } else {
+            vec3 lo, hi;
+            tolerant_box(lo, hi);
+            float t0, t1;
+            if (box_clip(lo, hi, o, d, t0, t1) && t0 > t && t0 <= t1) {
+                precise float before = t0 - margin;
+                run = min(run, before);
+            }
         }
     }
     return true;
 }
 
-// Takes ray s's samples with k·Δs < end; true when it became opaque
-// enough (early termination: the ray is done).
-bool march_volume(uint s, float end, bool shading) {
+// Takes ray s's samples with k·Δs < end (kernel::march); returns
+// MARCH_TERMINATED when it became opaque enough.
+uint march_volume(uint s, float end) {
     RayOrigin o = origin_of[s];
     vec3 org = o.origin.xyz;
     vec3 dir = walk[s].dir.xyz;
     float alpha = o.ends.y;
     float stop = o.ends.z;
     vec3 color = shade_of[s].color.xyz;
+    bool shadow = ray_kind(s) == KIND_SHADOW;
     uint64_t k = uint64_t(ids[s].b.z) | (uint64_t(ids[s].b.w) << 32);
-    float step = vp.forward.w;
-    bool done = false;
-    bool skip = (vp.image.w & SKIP_EMPTY) != 0u;
+    uint result = MARCH_REACHED;
+    bool skip = (vols[0].image.w & SKIP_EMPTY) != 0u;
     for (;;) {
         float t = sample_at(k);
         if (t >= end) {
@@ -194,24 +203,31 @@ bool march_volume(uint s, float end, bool shading) {
         k += 1ul;
         precise vec3 q = org + t * dir;
         bool visible = false;
-        if (in_volume(q)) {
+        for (cv = 0u; cv < sh.counts.z; cv++) {
+            if (!in_volume(q)) {
+                continue;
+            }
             precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
             float v = sample_volume(u);
-            if (!isnan(v)) {
-                vec4 c = transfer(v);
-                float a = step_alpha(c.a);
-                if (a > 0.0) {
-                    visible = true;
-                    vec3 rgb = shading ? shade(c.rgb, u, dir) : c.rgb;
-                    precise float w = (1.0 - alpha) * a;
-                    precise vec3 e = w * rgb;
-                    color += e;
-                    alpha += w;
-                }
+            if (isnan(v)) {
+                continue;
             }
+            vec4 c = transfer(v);
+            float a = step_alpha(c.a);
+            if (a <= 0.0) {
+                continue;
+            }
+            visible = true;
+            precise float w = (1.0 - alpha) * a;
+            if (!shadow) {
+                vec3 rgb = SHADING && span[cv].off.w != 0u ? shade(c.rgb, u, dir) : c.rgb;
+                precise vec3 e = w * rgb;
+                color += e;
+            }
+            alpha += w;
         }
         if (alpha >= stop) {
-            done = true;
+            result = MARCH_TERMINATED;
             break;
         }
         // Nothing visible here: jump past the empty blocks ahead.
@@ -223,7 +239,7 @@ bool march_volume(uint s, float end, bool shading) {
     origin_of[s].ends.y = alpha;
     shade_of[s].color.xyz = color;
     ids[s].b.zw = uvec2(uint(k), uint(k >> 32));
-    return done;
+    return result;
 }
 
 // skip::pass_empty: a ray entering cell c with no work there (every
@@ -231,7 +247,7 @@ bool march_volume(uint s, float end, bool shading) {
 // repeats until a place with work or the outside. Updates the ray's walk
 // and next sample; returns the place it goes to.
 uint pass_empty(uint s, uint c) {
-    if ((vp.image.w & PASS_EMPTY) == 0u) {
+    if ((vols[0].image.w & PASS_EMPTY) == 0u || sh.counts.z == 0u) {
         return c;
     }
     vec3 org = origin_of[s].origin.xyz;

@@ -28,6 +28,10 @@ pub mod consts {
     pub const OVERFLOW_PAGES: u32 = 1;
     pub const OVERFLOW_EXITS: u32 = 2;
     pub const OVERFLOW_TREE: u32 = 4;
+    pub const OVERFLOW_RAYS: u32 = 8;
+    pub const OVERFLOW_DEPOSITS: u32 = 16;
+    /// Most volumes in one traced scene (`glsl/trace_scene.glsl`).
+    pub const MAX_VOLUMES: usize = 4;
 }
 
 /// Host mirror of `TraceParams`.
@@ -84,6 +88,65 @@ pub struct RayShade {
     pub prev: [f32; 4],
 }
 
+/// Host mirror of `SceneHeader` (`glsl/trace_scene.glsl`): background
+/// (`w`: ambient); throughput cut-off, scene extent, step; object, light
+/// and volume counts and the depth limit; the outside queue's index, ray
+/// slots and deposit records.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SceneHeader {
+    pub background: [f32; 4],
+    pub misc: [f32; 4],
+    pub counts: [u32; 4],
+    pub slots: [u32; 4],
+}
+
+/// Host mirror of `VolumeSpan`: where a volume's TF points, values and
+/// blocks start in the shared buffers, and whether it is shaded.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct VolumeSpan {
+    pub off: [u32; 4],
+}
+
+/// Host mirror of `SceneObject`: three shape vectors and (kind, material,
+/// two-sided).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SceneObject {
+    pub a: [f32; 4],
+    pub b: [f32; 4],
+    pub c: [f32; 4],
+    pub info: [u32; 4],
+}
+
+/// Host mirror of `SceneMaterial`: diffuse (`w`: specular); shininess,
+/// reflect, transmit, ior.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SceneMaterial {
+    pub diffuse: [f32; 4],
+    pub k: [f32; 4],
+}
+
+/// Host mirror of `SceneLight`: position (`w` = 1) or direction (`w` =
+/// 0); colour (`w`: casts shadows).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SceneLight {
+    pub at: [f32; 4],
+    pub color: [f32; 4],
+}
+
+/// Host mirror of `Deposit`: (pixel, ray id lo, hi, ordinal) and the
+/// colour added.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct Deposit {
+    pub key: [u32; 4],
+    pub rgba: [f32; 4],
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,5 +195,44 @@ mod tests {
         assert_eq!(size_of::<RayOrigin>(), 32);
         assert_eq!(size_of::<RayShade>(), 64);
         assert_eq!(offset_of!(RayShade, prev), 48);
+    }
+
+    #[test]
+    fn scene_records_match_spirv() {
+        let o = |v: &[usize]| v.iter().map(|&x| x as u32).collect::<Vec<_>>();
+        assert_eq!(
+            offsets("SceneHeader"),
+            o(&[
+                offset_of!(SceneHeader, background),
+                offset_of!(SceneHeader, misc),
+                offset_of!(SceneHeader, counts),
+                offset_of!(SceneHeader, slots)
+            ])
+        );
+        assert_eq!(offsets("VolumeSpan"), o(&[offset_of!(VolumeSpan, off)]));
+        assert_eq!(
+            offsets("SceneObject"),
+            o(&[
+                offset_of!(SceneObject, a),
+                offset_of!(SceneObject, b),
+                offset_of!(SceneObject, c),
+                offset_of!(SceneObject, info)
+            ])
+        );
+        assert_eq!(
+            offsets("SceneMaterial"),
+            o(&[
+                offset_of!(SceneMaterial, diffuse),
+                offset_of!(SceneMaterial, k)
+            ])
+        );
+        assert_eq!(
+            offsets("SceneLight"),
+            o(&[offset_of!(SceneLight, at), offset_of!(SceneLight, color)])
+        );
+        assert_eq!(
+            offsets("Deposit"),
+            o(&[offset_of!(Deposit, key), offset_of!(Deposit, rgba)])
+        );
     }
 }

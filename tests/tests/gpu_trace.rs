@@ -18,7 +18,7 @@
 //! along cell faces.
 
 use flexblock_engine::trace::{
-    placed_eye_rays, trace_frame, CanonicalTree, GpuWalker, VolumeJob, WalkFrame, WalkOptions,
+    placed_eye_rays, trace_frame, CanonicalTree, GpuWalker, SceneJob, WalkFrame, WalkOptions,
 };
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
@@ -384,11 +384,7 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
         assert!(lit > 25, "{case}: the volume is visible ({lit} pixels)");
         assert!(rmse < 1e-4, "{case}: RMSE {rmse}");
         assert_eq!(f.created, f.finished, "{case}: every ray finished");
-        assert_eq!(
-            f.created + traced.missed,
-            c.created.total(),
-            "{case}: the CPU's rays"
-        );
+        assert_eq!(f.created_kinds, c.created, "{case}: the CPU's rays");
         assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");
         assert_eq!(f.fetches, c.fetches, "{case}: the CPU's fetches");
         // Shading is on where asked: the shaded image is another image.
@@ -412,7 +408,7 @@ fn worlds_the_march_cannot_trace_yet_are_refused_by_name() {
                 [[volumes]]\nsource = \"procedural:demo:16\"\niso_surface = 0.5\n";
     let scene = SceneFile::parse(text, "iso.toml").expect("scene");
     let w = World::build(&scene, Path::new(".")).expect("world");
-    let e = VolumeJob::of(&w)
+    let e = SceneJob::of(&w)
         .expect_err("iso-surfaces refused")
         .to_string();
     assert!(e.contains("iso-surfaces"), "{e}");

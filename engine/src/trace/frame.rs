@@ -1,10 +1,12 @@
-//! One GPU-traced frame of a volume scene, end to end: the CPU tracer's
-//! eye rays placed in their first cells (rays that miss the box finish
-//! where the CPU's outside region finishes them), the march stage over the
-//! cells under a scheduler, and every ray's end deposited in ray order
-//! into the image — what `flexblock trace --gpu` renders per frame.
+//! One GPU-traced frame, end to end: the CPU tracer's eye rays, each in
+//! the place it starts (a cell, or the outside region), traced on the GPU
+//! under a scheduler — samples, surfaces, and the shadow, reflection and
+//! refraction rays they spawn — and the deposit records every finished
+//! ray left reduced into the image in a fixed order (by pixel, then ray
+//! id, then the ray's own order), so a frame's image does not depend on
+//! the order the GPU's invocations ran in. What `flexblock trace --gpu`
+//! renders per frame.
 
-use super::volume::finish_marched;
 use super::walker::{GpuWalker, WalkFrame, WalkOptions};
 use crate::device::Device;
 use crate::error::Result;
@@ -14,19 +16,18 @@ use flexblock_raytrace::tracer::kernel::{advance, Out};
 use flexblock_raytrace::tracer::{eye_ray, TraceRay};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Image};
+use flexblock_shaders::trace::Deposit;
 
 /// A frame the GPU traced.
 #[derive(Debug)]
 pub struct GpuTraced {
     pub image: Image,
-    /// The march: picks, fetches, ray steps, batches, time.
+    /// The trace: picks, fetches, ray counts, batches, time.
     pub walk: WalkFrame,
-    /// Eye rays that missed the volume box (finished on the host).
-    pub missed: u64,
 }
 
 /// Traces `world` seen by `camera` on the GPU over `grid` (see the module
-/// note); worlds the march stage cannot trace yet are an error naming why.
+/// note); worlds the GPU cannot trace yet are an error naming why.
 pub fn trace_frame(
     walker: &GpuWalker,
     device: &Device,
@@ -37,21 +38,37 @@ pub fn trace_frame(
     options: WalkOptions,
 ) -> Result<GpuTraced> {
     let (width, height) = world.image_size();
-    let mut image = Image::new(width, height);
-    let (rays, missed, at_once) = placed_eye_rays(world, grid, camera)?;
-    let walk = walker.march(device, world, grid, &rays, scheduler, options)?;
-    let marched = finish_marched(world, &walk.rays);
-    for (pixel, d) in at_once.deposits.into_iter().chain(marched.deposits) {
-        let px = &mut image.pixels[pixel as usize];
-        for c in 0..4 {
-            px[c] += d[c];
+    let gen = camera.rays(width, height)?;
+    let mut rays = Vec::with_capacity((width * height) as usize);
+    for y in 0..height {
+        for x in 0..width {
+            rays.push(eye_ray(world, grid, gen.ray(x, y), y * width + x));
         }
     }
-    Ok(GpuTraced {
-        image,
-        walk,
-        missed,
-    })
+    let walk = walker.march(device, world, grid, &rays, scheduler, options)?;
+    let mut image = Image::new(width, height);
+    reduce_deposits(&walk.deposits, &mut image.pixels);
+    Ok(GpuTraced { image, walk })
+}
+
+/// Adds `deposits` into `pixels` in a fixed order: by pixel, ray id, then
+/// the ray's own ordinal.
+pub fn reduce_deposits(deposits: &[Deposit], pixels: &mut [[f32; 4]]) {
+    let key = |d: &Deposit| {
+        (
+            d.key[0],
+            u64::from(d.key[1]) | u64::from(d.key[2]) << 32,
+            d.key[3],
+        )
+    };
+    let mut order: Vec<&Deposit> = deposits.iter().collect();
+    order.sort_unstable_by_key(|d| key(d));
+    for d in order {
+        let px = &mut pixels[d.key[0] as usize];
+        for (p, v) in px.iter_mut().zip(d.rgba) {
+            *p += v;
+        }
+    }
 }
 
 /// Eye rays in the places they start, the count of those that missed the

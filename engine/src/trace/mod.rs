@@ -12,17 +12,20 @@
 //! follow given paths of cells (which may come back to a cell). Contract
 //! (a) of §14 checks both exactly: the same picks, fetches, canonical tree
 //! and ray counts as the CPU tracer, and as the path simulation. The march
-//! stage's first sampling variant ([`volume`]) composites the samples of
-//! one volume cell by cell, as the CPU tracer does; shading of surfaces and
-//! spawning of secondary rays come next.
+//! stage proper ([`scene`] says what of a world it traces) runs the CPU
+//! tracer's kernel on the GPU: volume samples composited cell by cell,
+//! surfaces shaded, shadow, reflection and refraction rays spawned into
+//! free ray slots, the outside region drained after every batch, and every
+//! finished ray's deposit reduced on the host in a fixed order
+//! ([`frame`]). Iso-surfaces and volume shadows come next.
 
 pub mod frame;
 pub mod rays;
+pub mod scene;
 pub mod tree;
-pub mod volume;
 pub mod walker;
 
-pub use frame::{placed_eye_rays, trace_frame, GpuTraced};
+pub use frame::{placed_eye_rays, reduce_deposits, trace_frame, GpuTraced};
+pub use scene::{SceneJob, Variant};
 pub use tree::CanonicalTree;
-pub use volume::{finish_marched, VolumeJob};
 pub use walker::{GpuWalker, WalkFrame, WalkOptions};

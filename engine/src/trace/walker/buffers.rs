@@ -1,7 +1,8 @@
 //! The walker's device buffers, one per binding of the stages, in binding
-//! order: created with the frame's rays and volume uploaded, bound to every
-//! stage's set, and read back (the cell-tree and the rays' final state);
-//! the per-batch parameters and the overflow flags' errors.
+//! order: created with the frame's rays and scene uploaded, bound to every
+//! stage's set, and read back (the cell-tree; traced frames: ray counts per
+//! kind and the deposit records); the per-batch parameters and the
+//! overflow flags' errors.
 
 use super::{Walk, BINDINGS, QUEUES_BYTES};
 use crate::device::Device;
@@ -9,15 +10,40 @@ use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
 use crate::sync;
 use crate::trace::rays::RayStreams;
+use crate::trace::scene::SceneJob;
 use crate::trace::tree::CanonicalTree;
-use crate::trace::volume::VolumeJob;
 use ash::vk;
-use flexblock_shaders::trace::consts::{OVERFLOW_EXITS, OVERFLOW_PAGES, OVERFLOW_TREE};
-use flexblock_shaders::trace::TraceParams;
+use flexblock_raytrace::tracer::RayCounts;
+use flexblock_shaders::trace::consts::{
+    OVERFLOW_DEPOSITS, OVERFLOW_EXITS, OVERFLOW_PAGES, OVERFLOW_RAYS, OVERFLOW_TREE,
+};
+use flexblock_shaders::trace::{Deposit, SceneHeader, TraceParams, VolumeSpan};
 
 /// The device buffers of one frame, in binding order.
 pub(super) struct Buffers {
     pub(super) all: Vec<Buffer>,
+    /// Ray slots the ray streams hold.
+    pub(super) slots: u32,
+}
+
+/// What a traced frame's rays did: counts per kind, deposits, slots used.
+pub(super) struct Traced {
+    pub(super) created: RayCounts,
+    pub(super) finished: RayCounts,
+    pub(super) deposits: Vec<Deposit>,
+    pub(super) slots_used: u32,
+}
+
+/// Bytes of the `Tally` block: the next ray slot and per-kind counts.
+const TALLY_BYTES: u64 = 48;
+
+fn counts(k: &[u32]) -> RayCounts {
+    RayCounts {
+        eye: u64::from(k[0]),
+        shadow: u64::from(k[1]),
+        reflection: u64::from(k[2]),
+        refraction: u64::from(k[3]),
+    }
 }
 
 impl Buffers {
@@ -33,11 +59,13 @@ impl Buffers {
         device: &Device,
         s: &RayStreams,
         p: &TraceParams,
+        slots: u32,
         paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,
-        volume: Option<&VolumeJob>,
+        scene: Option<&SceneJob>,
     ) -> Result<Buffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
-        let n = s.len().max(1) as u64;
+        let n = u64::from(slots.max(1));
+        let deposits = scene.map_or(1, |sc| u64::from(sc.header.slots[2]).max(1));
         let cap = u64::from(p.tree_capacity);
         let pages = u64::from(p.max_pages);
         let cells = u64::from(p.n[3]);
@@ -49,7 +77,8 @@ impl Buffers {
             ("trace tree keys", cap * 8),
             ("trace tree nodes", cap * 16),
             ("trace queues", QUEUES_BYTES),
-            ("trace page table", cells * pages * 4),
+            // The cells' page tables, then the outside region's.
+            ("trace page table", (cells + 1) * pages * 4),
             ("trace pages", pages * u64::from(p.page_size) * 4),
             ("trace free pages", 16 + pages * 4),
             ("trace exits", 16 + u64::from(p.exit_capacity) * 8),
@@ -62,19 +91,40 @@ impl Buffers {
             ("trace path positions", n * 16),
             ("trace ray origins", n * 32),
             ("trace ray shading", n * 64),
-            ("trace volume params", 176),
+            (
+                "trace volume params",
+                scene.map_or(176, |v| v.params.len().max(1) as u64 * 176),
+            ),
             (
                 "trace transfer function",
-                volume.map_or(32, |v| v.points.len().max(1) as u64 * 32),
+                scene.map_or(32, |v| v.points.len().max(1) as u64 * 32),
             ),
             (
                 "trace volume values",
-                volume.map_or(4, |v| v.values.len().max(1) as u64 * 4),
+                scene.map_or(4, |v| v.values.len().max(1) as u64 * 4),
             ),
             (
                 "trace empty blocks",
-                volume.map_or(4, |v| v.blocks.len().max(1) as u64 * 4),
+                scene.map_or(4, |v| v.blocks.len().max(1) as u64 * 4),
             ),
+            (
+                "trace scene",
+                (std::mem::size_of::<SceneHeader>() + 4 * std::mem::size_of::<VolumeSpan>()) as u64,
+            ),
+            (
+                "trace objects",
+                scene.map_or(64, |v| v.objects.len().max(1) as u64 * 64),
+            ),
+            (
+                "trace materials",
+                scene.map_or(32, |v| v.materials.len().max(1) as u64 * 32),
+            ),
+            (
+                "trace lights",
+                scene.map_or(32, |v| v.lights.len().max(1) as u64 * 32),
+            ),
+            ("trace deposits", 16 + deposits * 32),
+            ("trace tally", TALLY_BYTES),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {
@@ -100,20 +150,37 @@ impl Buffers {
             };
             device.upload_buffer(&mut all[13], bytemuck::cast_slice(&cells))?;
             device.upload_buffer(&mut all[14], bytemuck::cast_slice(&spans))?;
-            if let Some(v) = volume {
+            if let Some(v) = scene {
                 device.upload_buffer(&mut all[15], bytemuck::cast_slice(&s.origin))?;
                 device.upload_buffer(&mut all[16], bytemuck::cast_slice(&s.shade))?;
-                device.upload_buffer(&mut all[17], bytemuck::bytes_of(&v.params))?;
-                device.upload_buffer(&mut all[18], bytemuck::cast_slice(&v.points))?;
-                device.upload_buffer(&mut all[19], bytemuck::cast_slice(&v.values))?;
-                if !v.blocks.is_empty() {
-                    device.upload_buffer(&mut all[20], bytemuck::cast_slice(&v.blocks))?;
+                device.upload_buffer(&mut all[17], bytemuck::cast_slice(&v.params))?;
+                let uploads: [(usize, &[u8]); 5] = [
+                    (18, bytemuck::cast_slice(&v.points)),
+                    (19, bytemuck::cast_slice(&v.values)),
+                    (20, bytemuck::cast_slice(&v.blocks)),
+                    (22, bytemuck::cast_slice(&v.objects)),
+                    (23, bytemuck::cast_slice(&v.materials)),
+                ];
+                for (binding, bytes) in uploads {
+                    if !bytes.is_empty() {
+                        device.upload_buffer(&mut all[binding], bytes)?;
+                    }
                 }
+                if !v.lights.is_empty() {
+                    device.upload_buffer(&mut all[24], bytemuck::cast_slice(&v.lights))?;
+                }
+                let mut info = bytemuck::bytes_of(&v.header).to_vec();
+                info.extend_from_slice(bytemuck::cast_slice(&v.spans));
+                device.upload_buffer(&mut all[21], &info)?;
+                // The next free ray slot follows the eye rays; counts zero.
+                let mut tally = [0u32; TALLY_BYTES as usize / 4];
+                tally[0] = s.len() as u32;
+                device.upload_buffer(&mut all[26], bytemuck::cast_slice(&tally))?;
             }
             Ok(())
         })();
         match made {
-            Ok(()) => Ok(Buffers { all }),
+            Ok(()) => Ok(Buffers { all, slots }),
             Err(e) => {
                 let last = device.last_submission();
                 for b in all {
@@ -151,26 +218,19 @@ impl Buffers {
         unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
     }
 
-    /// Reads the cell-tree and the rays' final walk state back.
+    /// Reads the cell-tree back and, for a traced frame, the ray counts
+    /// per kind and the deposit records.
     pub(super) fn read_back(
         &self,
         device: &Device,
-        streams: &mut RayStreams,
         params: &TraceParams,
         variant: Walk,
-    ) -> Result<CanonicalTree> {
-        let cap = params.tree_capacity as u64;
-        let n = streams.len() as u64;
-        let mut parts = vec![
-            (4usize, cap * 8),
-            (5, cap * 16),
-            (1, n * 32),
-            (2, n * 32),
-            (3, n * 4),
-        ];
-        let marched = matches!(variant, Walk::March { .. });
-        if marched {
-            parts.extend([(15, n * 32), (16, n * 64)]);
+    ) -> Result<(CanonicalTree, Option<Traced>)> {
+        let cap = u64::from(params.tree_capacity);
+        let mut parts = vec![(4usize, cap * 8), (5, cap * 16)];
+        let traced = matches!(variant, Walk::March(_));
+        if traced {
+            parts.extend([(26, TALLY_BYTES), (25, self.all[25].desc.size)]);
         }
         let mut out = Vec::new();
         for &(binding, size) in &parts {
@@ -204,14 +264,24 @@ impl Buffers {
             let nodes: &[[u32; 4]] = bytemuck::cast_slice(&bytes(1)?[..(cap * 16) as usize]);
             let used: Vec<bool> = keys.iter().map(|&k| k != u64::MAX).collect();
             let tree = CanonicalTree::of_gpu(nodes, &used).map_err(Error::Unsupported)?;
-            streams.walk = bytemuck::cast_slice(&bytes(2)?[..(n * 32) as usize]).to_vec();
-            streams.ids = bytemuck::cast_slice(&bytes(3)?[..(n * 32) as usize]).to_vec();
-            streams.place = bytemuck::cast_slice(&bytes(4)?[..(n * 4) as usize]).to_vec();
-            if marched {
-                streams.origin = bytemuck::cast_slice(&bytes(5)?[..(n * 32) as usize]).to_vec();
-                streams.shade = bytemuck::cast_slice(&bytes(6)?[..(n * 64) as usize]).to_vec();
+            if !traced {
+                return Ok((tree, None));
             }
-            Ok(tree)
+            let tally: &[u32] = bytemuck::cast_slice(&bytes(2)?[..TALLY_BYTES as usize]);
+            let records = bytes(3)?;
+            let count = bytemuck::pod_read_unaligned::<u32>(&records[..4]) as usize;
+            let room = (records.len() - 16) / 32;
+            let deposits: &[Deposit] =
+                bytemuck::cast_slice(&records[16..16 + 32 * count.min(room)]);
+            Ok((
+                tree,
+                Some(Traced {
+                    created: counts(&tally[4..8]),
+                    finished: counts(&tally[8..12]),
+                    deposits: deposits.to_vec(),
+                    slots_used: tally[0].min(self.slots),
+                }),
+            ))
         });
         let last = device.last_submission();
         for (_, buf) in out {
@@ -251,6 +321,12 @@ pub(super) fn check_overflow(flags: u32, p: &TraceParams) -> Result<()> {
     }
     if flags & OVERFLOW_EXITS != 0 {
         what.push(format!("the exit records ({})", p.exit_capacity));
+    }
+    if flags & OVERFLOW_RAYS != 0 {
+        what.push("the ray slots (WalkOptions::ray_slots)".to_string());
+    }
+    if flags & OVERFLOW_DEPOSITS != 0 {
+        what.push("the deposit records (two per ray slot)".to_string());
     }
     if flags & OVERFLOW_TREE != 0 {
         what.push(format!(

@@ -19,6 +19,15 @@
 //! 4. *args*, then *scatter* (indirect): exit records appended to queues;
 //! 5. the queue lengths and control words copied for the host.
 //!
+//! The tracer proper ([`GpuWalker::march`]) runs the same loop with the
+//! march stage of the scene's variant (`glsl/trace_walk.comp` with VOLUME
+//! on): rays take their samples, meet surfaces and spawn new rays into
+//! free ray slots, and every ray that finishes leaves a deposit record. As
+//! on the CPU, the outside region's queue (after the cells' queues) is
+//! drained after the start batch and after every cell batch; the
+//! deposits are read back at the end and reduced in a fixed order by the
+//! caller ([`super::frame`]).
+//!
 //! Every dependency between stages has its barrier; no stage waits for
 //! itself; a batch records, [`GpuWalker::walk`] submits. The device
 //! buffers are in `buffers.rs`. Overflow of the
@@ -28,8 +37,8 @@
 mod buffers;
 
 use super::rays::RayStreams;
+use super::scene::{SceneJob, Variant};
 use super::tree::CanonicalTree;
-use super::volume::VolumeJob;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
@@ -40,19 +49,22 @@ use buffers::{check_overflow, write_params, Buffers};
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::residency::Lru;
 use flexblock_raytrace::schedule::Scheduler;
-use flexblock_raytrace::tracer::TraceRay;
+use flexblock_raytrace::tracer::{RayCounts, TraceRay};
 use flexblock_raytrace::world::World;
 use flexblock_shaders::trace::consts::{
     ADMIN, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, ROOT, SCATTER,
 };
-use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
+use flexblock_shaders::trace::{Deposit, TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
-/// `glsl/trace_common.glsl`, 15‥20 of `glsl/trace_volume.glsl`).
-const BINDINGS: usize = 21;
-/// Pipelines, each with its own descriptor set.
-const STAGES: usize = 9;
+/// `glsl/trace_common.glsl`, 15, 16 and 21‥26 of `glsl/trace_scene.glsl`,
+/// 17‥20 of `glsl/trace_volume.glsl`).
+const BINDINGS: usize = 27;
+/// Pipelines, each with its own descriptor set: the seven fixed stages and
+/// the frame's march variant.
+const STAGES: usize = 8;
 /// Bytes of the `Queues` block: lengths, pages and incoming counts.
 const QUEUES_BYTES: u64 = 3 * MAX_CELLS as u64 * 4;
 
@@ -67,8 +79,12 @@ pub struct WalkOptions {
     /// page per cell).
     pub max_pages: Option<u32>,
     /// Cell-tree hash slots, a power of two (default: 4 per ray step any
-    /// ray can take, at least 4096).
+    /// eye ray can take, at least 4096).
     pub tree_capacity: Option<u32>,
+    /// Ray slots of a traced frame, eye rays included (default: room for
+    /// every eye ray to spawn a shadow ray per light and a secondary ray
+    /// at each bounce, at most 2²⁴).
+    pub ray_slots: Option<u32>,
 }
 
 impl Default for WalkOptions {
@@ -78,6 +94,7 @@ impl Default for WalkOptions {
             page_size: 256,
             max_pages: None,
             tree_capacity: None,
+            ray_slots: None,
         }
     }
 }
@@ -88,17 +105,25 @@ pub struct WalkFrame {
     /// Cells processed, in order, and loads of non-resident ones.
     pub picks: Vec<u32>,
     pub fetches: u64,
-    /// Rays given and rays finished (left the box, or never in it).
+    /// Rays given (and, traced, created) and rays finished (left the box,
+    /// or never in it; traced: every finished ray).
     pub created: u64,
     pub finished: u64,
+    /// A traced frame's rays created and finished, per kind.
+    pub created_kinds: RayCounts,
+    pub finished_kinds: RayCounts,
+    /// A traced frame's deposit records, in the order the GPU wrote them.
+    pub deposits: Vec<Deposit>,
+    /// The march variant a traced frame ran.
+    pub variant: Option<Variant>,
+    /// Ray slots a traced frame used, of those it had.
+    pub ray_slots: (u32, u32),
     /// Ray steps the walk took.
     pub steps: u64,
     pub tree: CanonicalTree,
     /// Batches submitted (the start batch included).
     pub batches: u32,
     pub seconds: f64,
-    /// The rays' final state (where each left the box).
-    pub rays: RayStreams,
 }
 
 /// The pipelines of the fixed-path kernel.
@@ -111,9 +136,8 @@ pub struct GpuWalker {
     admin: ComputePipeline,
     scatter: ComputePipeline,
     args_scatter: ComputePipeline,
-    /// The walk taking the volume's samples, unshaded and shaded.
-    march: ComputePipeline,
-    march_shaded: ComputePipeline,
+    /// The march variants built so far (on first use).
+    variants: Mutex<Vec<(Variant, Arc<ComputePipeline>)>>,
 }
 
 /// What one frame walks: rays, the grid, and fixed paths if any.
@@ -128,15 +152,18 @@ struct Job {
     longest: u32,
     /// Cells of all paths back to back, and each ray's (start, length).
     paths: Option<(Vec<u32>, Vec<[u32; 4]>)>,
-    /// The volume the march samples, if any.
-    volume: Option<VolumeJob>,
+    /// The world the march traces, if any.
+    scene: Option<SceneJob>,
+    /// Ray slots (the rays given, or room for those a traced frame spawns).
+    slots: u32,
 }
 
 impl Job {
-    /// `rays` (each in the place it starts) walking `grid`, sampling
-    /// `volume` if given.
-    fn grid(grid: &CellGrid, rays: &[(Place, TraceRay)], volume: Option<VolumeJob>) -> Self {
+    /// `rays` (each in the place it starts) walking `grid`, tracing
+    /// `scene` if given.
+    fn grid(grid: &CellGrid, rays: &[(Place, TraceRay)], scene: Option<SceneJob>) -> Self {
         Job {
+            slots: rays.len() as u32,
             streams: RayStreams::pack(rays),
             outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
             lo: grid.bounds.lo.extend(0.0).to_array(),
@@ -144,7 +171,7 @@ impl Job {
             n: grid.n,
             longest: grid.n.iter().sum::<u32>() + 1,
             paths: None,
-            volume,
+            scene,
         }
     }
 }
@@ -158,47 +185,40 @@ impl GpuWalker {
                 device.info().name
             )));
         }
-        let ty = [vk::DescriptorType::STORAGE_BUFFER; BINDINGS];
         let q = |name: &str, mode: u32| {
-            ComputePipeline::new(device, name, TRACE_QUEUE_SPV, &ty, &[mode])
+            ComputePipeline::new(device, name, TRACE_QUEUE_SPV, &TYPES, &[mode])
+        };
+        let w = |name: &str, consts: &[u32]| {
+            ComputePipeline::new(device, name, TRACE_WALK_SPV, &TYPES, consts)
         };
         Ok(Self {
-            start: ComputePipeline::new(device, "trace-start", TRACE_WALK_SPV, &ty, &[1, 0])?,
-            walk: ComputePipeline::new(device, "trace-walk", TRACE_WALK_SPV, &ty, &[0, 0])?,
-            walk_paths: ComputePipeline::new(
-                device,
-                "trace-walk-paths",
-                TRACE_WALK_SPV,
-                &ty,
-                &[0, 1],
-            )?,
+            start: w("trace-start", &[1, 0])?,
+            walk: w("trace-walk", &[0, 0])?,
+            walk_paths: w("trace-walk-paths", &[0, 1])?,
             args_walk: q("trace-args-walk", ARGS_WALK)?,
             admin: q("trace-admin", ADMIN)?,
             scatter: q("trace-scatter", SCATTER)?,
             args_scatter: q("trace-args-scatter", ARGS_SCATTER)?,
-            march: ComputePipeline::new(device, "trace-march", TRACE_WALK_SPV, &ty, &[0, 0, 1, 0])?,
-            march_shaded: ComputePipeline::new(
-                device,
-                "trace-march-shaded",
-                TRACE_WALK_SPV,
-                &ty,
-                &[0, 0, 1, 1],
-            )?,
+            variants: Mutex::new(Vec::new()),
         })
     }
 
-    fn pipelines(&self) -> [&ComputePipeline; STAGES] {
-        [
-            &self.start,
-            &self.walk,
-            &self.args_walk,
-            &self.admin,
-            &self.scatter,
-            &self.args_scatter,
-            &self.walk_paths,
-            &self.march,
-            &self.march_shaded,
-        ]
+    /// The march pipeline of `variant`, built on first use.
+    fn variant_pipeline(&self, device: &Device, variant: Variant) -> Result<Arc<ComputePipeline>> {
+        let mut built = self.variants.lock().expect("variants lock");
+        if let Some((_, p)) = built.iter().find(|(v, _)| *v == variant) {
+            return Ok(Arc::clone(p));
+        }
+        let name = format!("trace-march[{}]", variant.names().join(","));
+        let p = Arc::new(ComputePipeline::new(
+            device,
+            &name,
+            TRACE_WALK_SPV,
+            &TYPES,
+            &variant.constants(),
+        )?);
+        built.push((variant, Arc::clone(&p)));
+        Ok(p)
     }
 
     /// Walks `rays` (each in the place it starts) over `grid`, picking
@@ -214,11 +234,13 @@ impl GpuWalker {
         self.execute(device, Job::grid(grid, rays, None), scheduler, options)
     }
 
-    /// Marches `rays` (each in the place it starts) through `world`'s
-    /// volume over `grid`, cell by cell as the CPU tracer does, picking
-    /// cells with `scheduler`; the frame's rays hold what each gathered
-    /// ([`super::finish_marched`] deposits them). Worlds the stage cannot
-    /// trace yet are an error ([`VolumeJob::of`]).
+    /// Traces `rays` (eye rays, each in the place it starts, the outside
+    /// region included) through `world` over `grid`, cell by cell as the
+    /// CPU tracer does, picking cells with `scheduler`: samples, surfaces
+    /// and the rays they spawn, all on the GPU. The frame's deposits are
+    /// what every finished ray adds to its pixel ([`super::frame`] reduces
+    /// them). Worlds the GPU cannot trace yet are an error
+    /// ([`SceneJob::of`]).
     pub fn march(
         &self,
         device: &Device,
@@ -228,7 +250,20 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
     ) -> Result<WalkFrame> {
-        let job = Job::grid(grid, rays, Some(VolumeJob::of(world)?));
+        let scene = SceneJob::of(world)?;
+        let mut job = Job::grid(grid, rays, Some(scene));
+        job.slots = options.ray_slots.unwrap_or_else(|| {
+            let per_eye =
+                (2 + world.lights.len() as u64) * (u64::from(world.scene.image.max_depth) + 1);
+            (rays.len() as u64 * per_eye).clamp(1024, 1 << 24) as u32
+        });
+        if (job.slots as usize) < rays.len() {
+            return Err(Error::Unsupported(format!(
+                "{} ray slots for {} eye rays (WalkOptions::ray_slots)",
+                job.slots,
+                rays.len()
+            )));
+        }
         self.execute(device, job, scheduler, options)
     }
 
@@ -271,6 +306,7 @@ impl GpuWalker {
             streams.place.push(first);
         }
         let job = Job {
+            slots: streams.len() as u32,
             streams,
             outside,
             lo: [0.0; 4],
@@ -278,7 +314,7 @@ impl GpuWalker {
             n: [cells, 1, 1],
             longest: paths.iter().map(|p| p.len() as u32).max().unwrap_or(1),
             paths: Some((flat, spans)),
-            volume: None,
+            scene: None,
         };
         let mut frame = self.execute(device, job, scheduler, options)?;
         frame.created += outside;
@@ -288,28 +324,31 @@ impl GpuWalker {
     fn execute(
         &self,
         device: &Device,
-        job: Job,
+        mut job: Job,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
     ) -> Result<WalkFrame> {
         let clock = Instant::now();
         let cells = job.n.iter().product::<u32>() as usize;
-        if cells > MAX_CELLS as usize {
+        // The outside region's queue comes after the cells'.
+        if cells >= MAX_CELLS as usize {
             return Err(Error::Unsupported(format!(
-                "{cells} cells: the GPU tracer holds at most {MAX_CELLS}"
+                "{cells} cells: the GPU tracer holds at most {}",
+                MAX_CELLS - 1
             )));
         }
         let n = job.streams.len() as u32;
+        let slots = job.slots.max(n);
         let page = options.page_size.max(1);
         let max_pages = options
             .max_pages
-            .unwrap_or(n.div_ceil(page) + cells as u32 + 1)
+            .unwrap_or(slots.div_ceil(page) + cells as u32 + 2)
             .max(1);
         let tree_capacity = options
             .tree_capacity
             .unwrap_or(
                 (4 * u64::from(n) * u64::from(job.longest))
-                    .clamp(4096, 1 << 24)
+                    .clamp(4096, 1 << 22)
                     .next_power_of_two() as u32,
             )
             .next_power_of_two();
@@ -322,37 +361,47 @@ impl GpuWalker {
             page_size: page,
             max_pages,
             tree_capacity,
-            exit_capacity: n.max(1),
+            exit_capacity: slots.max(1),
             pad: [0; 2],
         };
-        let variant = match (&job.paths, &job.volume) {
+        let variant = match (&job.paths, &mut job.scene) {
             (Some(_), _) => Walk::Paths,
-            (None, Some(v)) => Walk::March { shaded: v.shading },
+            (None, Some(scene)) => {
+                // Every ray may finish with two deposits (its own and, at a
+                // surface, the direct light).
+                scene.header.slots = [cells as u32, slots, 2 * slots, 0];
+                Walk::March(scene.variant)
+            }
             (None, None) => Walk::Grid,
+        };
+        let extra = match variant {
+            Walk::March(v) => Some(self.variant_pipeline(device, v)?),
+            _ => None,
         };
         let buffers = Buffers::create(
             device,
             &job.streams,
             &params,
+            slots,
             job.paths.as_ref(),
-            job.volume.as_ref(),
+            job.scene.as_ref(),
         )?;
-        let result = self.run(
-            device,
-            &buffers,
-            job.streams,
-            params,
-            scheduler,
-            options,
-            variant,
-        );
+        let extra = extra.as_deref().unwrap_or(&self.walk);
+        let result = self.run(device, &buffers, params, scheduler, options, variant, extra);
         let last = device.last_submission();
         for b in buffers.all {
             device.release_buffer_after(b, last);
         }
         let mut frame = result?;
-        frame.created = u64::from(n);
-        frame.finished += job.outside;
+        if matches!(variant, Walk::March(_)) {
+            // The eye rays were made on the host; the GPU counts the rest.
+            frame.created_kinds.eye += u64::from(n);
+            frame.created = frame.created_kinds.total();
+            frame.finished = frame.finished_kinds.total();
+        } else {
+            frame.created = u64::from(n);
+            frame.finished += job.outside;
+        }
         frame.seconds = clock.elapsed().as_secs_f64();
         Ok(frame)
     }
@@ -362,16 +411,18 @@ impl GpuWalker {
         &self,
         device: &Device,
         b: &Buffers,
-        streams: RayStreams,
         mut params: TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
         variant: Walk,
+        extra: &ComputePipeline,
     ) -> Result<WalkFrame> {
         let sizes = [vk::DescriptorPoolSize::default()
             .ty(vk::DescriptorType::STORAGE_BUFFER)
             .descriptor_count((BINDINGS * STAGES) as u32)];
-        let layouts: Vec<_> = self.pipelines().iter().map(|p| p.set_layout).collect();
+        // The last set serves the frame's march variant.
+        let mut layouts: Vec<_> = self.fixed().iter().map(|p| p.set_layout).collect();
+        layouts.push(extra.set_layout);
         let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
         let out = (|| {
             b.bind(device, &sets);
@@ -384,17 +435,28 @@ impl GpuWalker {
                 b,
                 &sets,
                 &readback,
-                streams,
                 &mut params,
                 scheduler,
                 options,
-                variant,
+                (variant, extra),
             );
             device.release_buffer_after(readback, device.last_submission());
             result
         })();
         device.release_descriptor_pool_after(dpool, device.last_submission());
         out
+    }
+
+    fn fixed(&self) -> [&ComputePipeline; STAGES - 1] {
+        [
+            &self.start,
+            &self.walk,
+            &self.args_walk,
+            &self.admin,
+            &self.scatter,
+            &self.args_scatter,
+            &self.walk_paths,
+        ]
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -404,18 +466,17 @@ impl GpuWalker {
         b: &Buffers,
         sets: &[vk::DescriptorSet],
         readback: &Buffer,
-        mut streams: RayStreams,
         params: &mut TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
-        variant: Walk,
+        (variant, extra): (Walk, &ComputePipeline),
     ) -> Result<WalkFrame> {
         let cells = params.n[3] as usize;
         let mut batches = 0u32;
-        let mut batch = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
+        let mut one = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
             let sub = device.submit("trace batch", |cmd| {
-                self.record(device, cmd, b, sets, readback, params, variant);
+                self.record(device, cmd, b, sets, readback, params, variant, extra);
                 Ok(())
             })?;
             device.wait(sub)?;
@@ -425,18 +486,31 @@ impl GpuWalker {
                 .mapped_slice()
                 .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
             let words: &[u32] = bytemuck::cast_slice(&bytes[..(QUEUES_BYTES + 16) as usize]);
-            let lens = words[..cells].iter().map(|&l| l as usize).collect();
+            // The cells' queue lengths, then the outside region's.
+            let lens = words[..=cells].iter().map(|&l| l as usize).collect();
             let control: [u32; 4] = words[3 * MAX_CELLS as usize..][..4]
                 .try_into()
                 .expect("four words");
             check_overflow(control[0], params)?;
             Ok((lens, control))
         };
+        // A batch, then the outside region drained, as the CPU tracer does
+        // (walks never queue rays there).
+        let mut batch = |params: &mut TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
+            let (mut lens, mut control) = one(params)?;
+            let cell = params.cell;
+            while lens[cells] > 0 {
+                params.cell = cells as u32;
+                (lens, control) = one(params)?;
+            }
+            params.cell = cell;
+            Ok((lens, control))
+        };
         let (mut lens, mut control) = batch(params)?;
         let mut lru = Lru::new(options.capacity);
         let (mut picks, mut fetches) = (Vec::new(), 0u64);
-        while let Some(c) = scheduler.next_cell(&lens, lru.resident()) {
-            if lens.get(c as usize).is_none_or(|&l| l == 0) {
+        while let Some(c) = scheduler.next_cell(&lens[..cells], lru.resident()) {
+            if lens.get(c as usize).is_none_or(|&l| l == 0) || c as usize >= cells {
                 continue; // a scheduler may name an empty cell: skipped
             }
             fetches += u64::from(lru.touch(c));
@@ -446,22 +520,34 @@ impl GpuWalker {
                 (lens, control) = batch(params)?;
             }
         }
-        let tree = b.read_back(device, &mut streams, params, variant)?;
-        Ok(WalkFrame {
+        let (tree, traced) = b.read_back(device, params, variant)?;
+        let mut frame = WalkFrame {
             picks,
             fetches,
             created: 0,
             finished: u64::from(control[1]),
+            created_kinds: RayCounts::default(),
+            finished_kinds: RayCounts::default(),
+            deposits: Vec::new(),
+            variant: None,
+            ray_slots: (0, 0),
             steps: u64::from(control[3]),
             tree,
             batches,
             seconds: 0.0,
-            rays: streams,
-        })
+        };
+        if let (Some(t), Walk::March(v)) = (traced, variant) {
+            frame.created_kinds = t.created;
+            frame.finished_kinds = t.finished;
+            frame.deposits = t.deposits;
+            frame.variant = Some(v);
+            frame.ray_slots = (t.slots_used, b.slots);
+        }
+        Ok(frame)
     }
 
-    /// Records one batch: the start batch (`params.cell` is ROOT) or the
-    /// resident cell's.
+    /// Records one batch: the start batch (`params.cell` is ROOT), the
+    /// resident cell's, or (traced frames) the outside region's.
     #[allow(clippy::too_many_arguments)]
     fn record(
         &self,
@@ -472,6 +558,7 @@ impl GpuWalker {
         readback: &Buffer,
         params: &TraceParams,
         variant: Walk,
+        extra: &ComputePipeline,
     ) {
         let start = params.cell == ROOT;
         let d = &device.raw;
@@ -484,7 +571,7 @@ impl GpuWalker {
         unsafe {
             if start {
                 d.cmd_fill_buffer(cmd, b.raw(4), 0, vk::WHOLE_SIZE, u32::MAX); // empty keys
-                for binding in [5, 6, 11] {
+                for binding in [5, 6, 11, 25] {
                     d.cmd_fill_buffer(cmd, b.raw(binding), 0, vk::WHOLE_SIZE, 0);
                 }
             }
@@ -497,18 +584,26 @@ impl GpuWalker {
         }
         sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
         if start {
-            let groups = params.rays.div_ceil(GROUP).clamp(1, 65_535);
-            self.start.dispatch(device, cmd, sets[0], [groups, 1, 1]);
+            match variant {
+                Walk::March(_) => {
+                    let groups = params.rays.div_ceil(GROUP).clamp(1, 65_535);
+                    extra.dispatch(device, cmd, sets[7], [groups, 1, 1]);
+                }
+                _ => {
+                    let groups = params.rays.div_ceil(GROUP).clamp(1, 65_535);
+                    self.start.dispatch(device, cmd, sets[0], [groups, 1, 1]);
+                }
+            }
         } else {
             self.args_walk.dispatch(device, cmd, sets[2], [1, 1, 1]);
             sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
-            let (pipeline, set) = match variant {
-                Walk::Grid => (&self.walk, sets[1]),
-                Walk::Paths => (&self.walk_paths, sets[6]),
-                Walk::March { shaded: false } => (&self.march, sets[7]),
-                Walk::March { shaded: true } => (&self.march_shaded, sets[8]),
-            };
-            pipeline.dispatch_indirect(device, cmd, set, args, 0);
+            match variant {
+                Walk::Grid => self.walk.dispatch_indirect(device, cmd, sets[1], args, 0),
+                Walk::Paths => self
+                    .walk_paths
+                    .dispatch_indirect(device, cmd, sets[6], args, 0),
+                Walk::March(_) => extra.dispatch_indirect(device, cmd, sets[7], args, 0),
+            }
         }
         // Exit records and incoming counts, then pages for them.
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
@@ -540,13 +635,20 @@ impl GpuWalker {
             self.admin,
             self.scatter,
             self.args_scatter,
-            self.march,
-            self.march_shaded,
         ] {
             p.destroy(device);
         }
+        for (_, p) in self.variants.into_inner().expect("variants lock") {
+            // Frames hold their variant only while they run.
+            if let Ok(p) = Arc::try_unwrap(p) {
+                p.destroy(device);
+            }
+        }
     }
 }
+
+/// The storage-buffer bindings of every stage's set.
+const TYPES: [vk::DescriptorType; BINDINGS] = [vk::DescriptorType::STORAGE_BUFFER; BINDINGS];
 
 /// Which walk a frame's resident cells run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -555,6 +657,6 @@ enum Walk {
     Grid,
     /// The next cell of each ray's fixed path.
     Paths,
-    /// The volume's samples in the cell, then the step.
-    March { shaded: bool },
+    /// The tracer's march stage of this variant.
+    March(Variant),
 }

@@ -1,0 +1,121 @@
+// The GPU tracer's scene (ALGORITHMS.md §14): what a World holds besides
+// its volumes — image settings, primitives, materials, lights — and the
+// frame's outputs: ray slots handed to new rays, rays created and finished
+// per kind, and deposit records (reduced on the host in a fixed order).
+// Host mirrors in shaders/src/trace.rs. Included after trace_common.glsl.
+#ifndef TRACE_SCENE_GLSL
+#define TRACE_SCENE_GLSL
+
+const uint MAX_VOLUMES = 4u;
+const uint KIND_EYE = 0u;
+const uint KIND_SHADOW = 1u;
+const uint KIND_REFLECTION = 2u;
+const uint KIND_REFRACTION = 3u;
+const uint NO_HIT = 0xffffffffu;
+// Overflow bits beyond trace_common.glsl's three.
+const uint OVERFLOW_RAYS = 8u;
+const uint OVERFLOW_DEPOSITS = 16u;
+
+struct SceneHeader {
+    vec4 background; // xyz: background colour; w: ambient
+    vec4 misc;       // x: throughput cut-off, y: scene extent, z: step, w: unused
+    uvec4 counts;    // x: objects, y: lights, z: volumes, w: max depth
+    uvec4 slots;     // x: the outside queue (= cells), y: ray slots, z: deposit records, w: unused
+};
+struct VolumeSpan {
+    uvec4 off;       // x: first TF point, y: first value, z: first block, w: shaded (1/0)
+};
+struct SceneObject {
+    vec4 a;          // plane: point; rectangle: corner; sphere: centre (w: radius); box: min
+    vec4 b;          // plane: normal; rectangle: edge u; box: max
+    vec4 c;          // rectangle: edge v
+    uvec4 info;      // x: kind (0 plane, 1 rectangle, 2 sphere, 3 box), y: material, z: two-sided
+};
+struct SceneMaterial {
+    vec4 diffuse;    // xyz: diffuse colour; w: specular
+    vec4 k;          // shininess, reflect, transmit, ior
+};
+struct SceneLight {
+    vec4 at;         // xyz: position (w = 1, point) or direction it shines (w = 0)
+    vec4 color;      // xyz: colour; w: casts shadows (1/0)
+};
+struct Deposit {
+    uvec4 key;       // pixel, ray id (lo, hi), ordinal within the ray
+    vec4 rgba;
+};
+
+layout(std430, set = 0, binding = 15) buffer RayOrigins { RayOrigin origin_of[]; };
+layout(std430, set = 0, binding = 16) buffer RayShades { RayShade shade_of[]; };
+layout(std430, set = 0, binding = 21) readonly buffer SceneInfo {
+    SceneHeader sh;
+    VolumeSpan span[MAX_VOLUMES];
+};
+layout(std430, set = 0, binding = 22) readonly buffer Objects { SceneObject objects[]; };
+layout(std430, set = 0, binding = 23) readonly buffer Materials { SceneMaterial materials[]; };
+layout(std430, set = 0, binding = 24) readonly buffer Lights { SceneLight lights[]; };
+layout(std430, set = 0, binding = 25) buffer Deposits { uint dep_count; uint dep_pad[3]; Deposit dep[]; };
+layout(std430, set = 0, binding = 26) buffer Tally {
+    uint ray_next;   // the next free ray slot
+    uint tally_pad[3];
+    uint created_k[4];
+    uint finished_k[4];
+};
+
+uint64_t ray_id(uint s) {
+    return uint64_t(ids[s].b.x) | (uint64_t(ids[s].b.y) << 32);
+}
+
+uint ray_kind(uint s) {
+    return ids[s].a.z & 0xffu;
+}
+
+uint ray_depth(uint s) {
+    return (ids[s].a.z >> 8) & 0xffu;
+}
+
+// The id of child k of a ray with id `parent` (ray::child_id, splitmix64).
+uint64_t child_id(uint64_t parent, uint64_t k) {
+    uint64_t z = parent ^ ((k + 1ul) * 0x9e3779b97f4a7c15UL);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9UL;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebUL;
+    return z ^ (z >> 31);
+}
+
+// Appends what ray `id` adds to `pixel` (ordinal: which of its deposits).
+void deposit(uint pixel, uint64_t id, uint ordinal, vec4 rgba) {
+    uint i = atomicAdd(dep_count, 1u);
+    if (i >= sh.slots.z) {
+        atomicOr(overflow, OVERFLOW_DEPOSITS);
+        return;
+    }
+    dep[i].key = uvec4(pixel, uint(id), uint(id >> 32), ordinal);
+    dep[i].rgba = rgba;
+}
+
+// The ray in slot s is done (kernel::finish): what it carries goes to its
+// pixel — a shadow ray its contribution if it escaped, other rays their
+// gathered colour and, escaped, the background behind it.
+void finish_ray(uint s, bool escaped, bool surface) {
+    uint kind = ray_kind(s);
+    atomicAdd(finished_k[kind], 1u);
+    float alpha = origin_of[s].ends.y;
+    precise float transmit = 1.0 - alpha;
+    vec3 w = shade_of[s].weight.xyz;
+    vec3 rgb;
+    if (kind == KIND_SHADOW) {
+        rgb = escaped ? w * transmit : vec3(0.0);
+    } else {
+        precise vec3 c = w * shade_of[s].color.xyz;
+        if (escaped) {
+            precise vec3 b = w * transmit;
+            c += b * sh.background.xyz;
+        }
+        rgb = c;
+    }
+    float a = kind == KIND_EYE ? (surface ? 1.0 : alpha) : 0.0;
+    if (rgb != vec3(0.0) || a != 0.0) {
+        deposit(ids[s].a.y, ray_id(s), 0u, vec4(rgb, a));
+    }
+}
+
+#endif

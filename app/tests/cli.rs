@@ -747,58 +747,89 @@ fn exchange_over_threads_checks_every_method_against_the_chain() {
 }
 
 #[test]
-fn trace_gpu_marches_a_volume_scene_as_the_cpu_tracer_and_refuses_what_it_cannot_yet() {
+fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_what_it_cannot_yet() {
     let dir = tempfile::tempdir().expect("tmp");
-    let scene = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../assets/scenes/demo-volume.toml"
-    );
     let out = dir.path().join("frames");
-    let o = flexblock(&[
-        "trace",
-        scene,
-        "--gpu",
-        "--compare-cpu",
-        "--frames",
-        "2",
-        "--size",
-        "40x32",
-        "--json",
-        "--output",
-        &out.display().to_string(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    for (i, line) in stdout.lines().enumerate() {
-        let r: serde_json::Value = serde_json::from_str(line).expect("a JSON object per line");
-        assert_eq!(r["frame"], i);
-        assert_eq!(r["eye_rays"].as_u64(), Some(40 * 32), "{r}");
-        assert!(r["cpu"]["rmse"].as_f64().expect("rmse") < 1e-4, "{r}");
-        assert_eq!(r["cpu"]["picks_and_fetches_equal"], true, "{r}");
-        assert_eq!(r["cpu"]["cell_tree_equal"], true, "{r}");
-        // From the second frame, the previous GPU tree's schedule, never
-        // below the bound.
-        match r["fetches_cell_tree"].as_u64() {
-            Some(ct) => assert!(i > 0 && ct >= r["fetch_bound"].as_u64().expect("bound")),
-            None => assert_eq!(i, 0, "{r}"),
+    // A volume-only scene over two frames (the second scheduled by the
+    // first's GPU-built cell-tree), and the lake: two volumes, a plane and
+    // a sphere, a shadow-casting sun and mirrors.
+    for (name, frames, stages) in [
+        ("demo-volume", 2, vec!["march", "shading"]),
+        (
+            "lake",
+            1,
+            vec![
+                "march",
+                "shading",
+                "surfaces",
+                "shadow-rays",
+                "reflection-rays",
+            ],
+        ),
+    ] {
+        let scene = format!(
+            "{}/../assets/scenes/{name}.toml",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let o = flexblock(&[
+            "trace",
+            &scene,
+            "--gpu",
+            "--compare-cpu",
+            "--frames",
+            &frames.to_string(),
+            "--size",
+            "40x32",
+            "--json",
+            "--output",
+            &out.display().to_string(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        for (i, line) in stdout.lines().enumerate() {
+            let r: serde_json::Value = serde_json::from_str(line).expect("a JSON object per line");
+            assert_eq!(r["frame"], i);
+            assert_eq!(r["rays"]["eye"].as_u64(), Some(40 * 32), "{r}");
+            assert_eq!(
+                r["rays"], r["cpu"]["rays"],
+                "{name}: the CPU's rays per kind"
+            );
+            assert_eq!(r["rays"], r["finished"], "{name}: every ray finished");
+            assert!(r["cpu"]["rmse"].as_f64().expect("rmse") < 1e-4, "{r}");
+            assert_eq!(r["cpu"]["picks_and_fetches_equal"], true, "{r}");
+            assert_eq!(r["cpu"]["cell_tree_equal"], true, "{r}");
+            assert_eq!(r["gpu_stages"], serde_json::json!(stages), "{r}");
+            // From the second frame, the previous GPU tree's schedule,
+            // never below the bound.
+            match r["fetches_cell_tree"].as_u64() {
+                Some(ct) => assert!(i > 0 && ct >= r["fetch_bound"].as_u64().expect("bound")),
+                None => assert_eq!(i, 0, "{r}"),
+            }
+            let exr = out.join(format!("{name}/frame_{i:03}.exr"));
+            let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR reads back");
+            assert_eq!(img.metadata.get("tracer"), Some("gpu"));
         }
-        let exr = out.join(format!("demo-volume/frame_{i:03}.exr"));
-        let img = flexblock_raytrace::Image::read_exr(&exr).expect("EXR reads back");
-        assert_eq!(img.metadata.get("tracer"), Some("gpu march"));
+        assert_eq!(stdout.lines().count(), frames);
     }
-    assert_eq!(stdout.lines().count(), 2);
-    // A scene with geometry and two volumes is refused, naming why.
-    let lake = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
+    // A scene with an iso-surface is refused, naming the file and why.
+    let iso = dir.path().join("iso.toml");
+    std::fs::write(
+        &iso,
+        "[image]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
+         [[materials]]\ndiffuse = [1, 1, 1]\n\
+         [[volumes]]\nsource = \"procedural:demo:16\"\niso_surface = 0.5\n",
+    )
+    .expect("write scene");
     let o = flexblock(&[
         "trace",
-        lake,
+        &iso.display().to_string(),
         "--gpu",
         "--output",
         &out.display().to_string(),
     ]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("lake.toml") && stderr(&o).contains("2 volumes"),
+        stderr(&o).contains("iso.toml") && stderr(&o).contains("iso-surfaces"),
         "{}",
         stderr(&o)
     );

@@ -1,0 +1,398 @@
+//! The GPU tracer on scenes with geometry and secondary rays against the
+//! CPU queue tracer (ALGORITHMS.md §14, contract (b)), on lavapipe with
+//! validation on: the three asset scenes and the mixed test scene (its
+//! iso-surface left out: the GPU does not trace iso-surfaces yet) with the
+//! CPU's eye rays, under max-work and under the CPU frame's peeled
+//! schedule. Rays created per kind may differ by at most `max(4,
+//! 1e-4·N)`; where they are equal, picks, fetches and the canonical
+//! cell-tree must be too; RMSE < 1e-4. Effects: the shader variant has
+//! exactly the stages the scene calls for, and kinds left out make zero
+//! rays. Hard cases: parallel mirrors at depth 1, 3 and 7, total internal
+//! reflection inside a glass sphere, eyes inside a cell, on a face, an edge
+//! and the corner where all cells meet, rays along cell faces; no NaN; too
+//! few ray slots is an error, not a lost ray.
+
+use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuTraced, GpuWalker, WalkOptions};
+use flexblock_raytrace::cells::CellGrid;
+use flexblock_raytrace::scene::SceneFile;
+use flexblock_raytrace::schedule::{MaxWork, Peeled, Scheduler};
+use flexblock_raytrace::tracer::{Frame, QueueTracer, RayCounts, TraceOptions};
+use flexblock_raytrace::world::World;
+use flexblock_raytrace::{Camera, Projection};
+use flexblock_tests::gpu;
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+
+fn assets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes")
+}
+
+/// A scene file of `assets/scenes`, at `size`² (the MRI head's data
+/// fetched first, as the real-data tests do).
+fn asset_world(name: &str, size: u32) -> World {
+    if name == "head-mirrors" {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let out = std::process::Command::new("bash")
+            .arg(root.join("scripts/fetch-data.sh"))
+            .output()
+            .expect("run scripts/fetch-data.sh");
+        assert!(out.status.success(), "fetch-data.sh failed");
+    }
+    let path = assets().join(format!("{name}.toml"));
+    let mut w = World::load(&path).expect("scene");
+    w.scene.image.width = size;
+    w.scene.image.height = size;
+    w
+}
+
+fn world(text: &str) -> World {
+    let s = SceneFile::parse(text, "test.toml").expect("scene");
+    World::build(&s, Path::new(".")).expect("world")
+}
+
+/// The mixed scene of the CPU tracer's tests without its iso-surface: two
+/// volumes before a mirror over a reflecting floor, a glass sphere, a
+/// diffuse box, a shadow-casting point light and a dim directional light.
+const MIXED: &str = r#"
+[image]
+width = 40
+height = 32
+max_depth = 4
+[camera]
+eye = [30, 14, 52]
+target = [0, 0, 0]
+fov_deg = 45
+[[volumes]]
+source = "procedural:demo:24"
+shading = true
+[[volumes]]
+source = "procedural:cloud:16:7"
+center = [6, 4, -2]
+[[materials]]
+diffuse = [0.8, 0.8, 0.9]
+reflect = 0.7
+[[materials]]
+diffuse = [0.9, 0.5, 0.3]
+specular = 0.4
+transmit = 0.6
+reflect = 0.1
+ior = 1.45
+[[materials]]
+diffuse = [0.3, 0.6, 0.3]
+[[objects]]
+kind = "rectangle"
+corner = [-20, -20, -16]
+edge_u = [40, 0, 0]
+edge_v = [0, 40, 0]
+material = 0
+[[objects]]
+kind = "plane"
+point = [0, -14, 0]
+normal = [0, 1, 0]
+material = 0
+[[objects]]
+kind = "sphere"
+center = [-4, 2, 6]
+radius = 5
+material = 1
+[[objects]]
+kind = "box"
+min = [8, -13, 4]
+max = [12, -9, 8]
+material = 2
+[[lights]]
+kind = "point"
+position = [20, 40, 30]
+[[lights]]
+kind = "directional"
+direction = [-1, -2, -0.5]
+color = [0.3, 0.3, 0.4]
+"#;
+
+fn cpu(w: &World, g: CellGrid, camera: &Camera, s: &mut dyn Scheduler) -> Frame {
+    QueueTracer::new(w, g, TraceOptions::default())
+        .trace(camera, s)
+        .expect("CPU trace")
+}
+
+/// Traces on the GPU with one walker per test (its pipelines and the
+/// variants it builds are reused across the test's frames).
+fn gpu_trace(
+    w: &World,
+    g: &CellGrid,
+    camera: &Camera,
+    s: &mut dyn Scheduler,
+    options: WalkOptions,
+) -> flexblock_engine::Result<GpuTraced> {
+    WALKER.with(|cell| {
+        let gpu = gpu();
+        let mut slot = cell.borrow_mut();
+        let walker = match slot.as_ref() {
+            Some(w) => w,
+            None => slot.insert(GpuWalker::new(&gpu.device).expect("walker")),
+        };
+        let t = trace_frame(walker, &gpu.device, w, g, camera, s, options);
+        gpu.device.wait_idle().expect("idle");
+        gpu.assert_no_validation_messages();
+        t
+    })
+}
+
+thread_local! {
+    /// The test thread's walker (each test runs on its own thread; the
+    /// walker's pipelines live until the process ends).
+    static WALKER: std::cell::RefCell<Option<GpuWalker>> = const { std::cell::RefCell::new(None) };
+}
+
+fn kinds(c: &RayCounts) -> [u64; 4] {
+    [c.eye, c.shadow, c.reflection, c.refraction]
+}
+
+/// Contract (b) between a GPU and a CPU frame of the same rays and
+/// schedule; returns the RMSE.
+fn agree(case: &str, t: &GpuTraced, c: &Frame) -> f64 {
+    let f = &t.walk;
+    let (rmse, max) = t.image.compare(&c.image).expect("compare");
+    println!(
+        "{case}: RMSE {rmse:.3e}, max {max:.3e}, rays {:?} / CPU {:?}, fetches {} / {}",
+        kinds(&f.created_kinds),
+        kinds(&c.created),
+        f.fetches,
+        c.fetches
+    );
+    assert!(
+        t.image.pixels.iter().flatten().all(|v| v.is_finite()),
+        "{case}: no NaN"
+    );
+    assert!(rmse < 1e-4, "{case}: RMSE {rmse}");
+    let lit = c.image.pixels.iter().filter(|p| p[3] > 0.0).count();
+    assert!(lit > 0, "{case}: something is seen");
+    assert_eq!(
+        f.created_kinds, f.finished_kinds,
+        "{case}: every ray finished"
+    );
+    let (g, k) = (kinds(&f.created_kinds), kinds(&c.created));
+    for i in 0..4 {
+        let margin = 4u64.max(k[i] / 10_000);
+        assert!(
+            g[i].abs_diff(k[i]) <= margin,
+            "{case}: rays of kind {i}: {} vs CPU {}",
+            g[i],
+            k[i]
+        );
+    }
+    if g == k {
+        assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");
+        assert_eq!(f.fetches, c.fetches, "{case}: the CPU's fetches");
+        let want = CanonicalTree::of_cpu(&c.tree);
+        assert!(
+            f.tree == want,
+            "{case}: cell-trees differ: {:?}",
+            f.tree.differences(&want, 6)
+        );
+    }
+    rmse
+}
+
+#[test]
+fn the_three_scenes_and_the_mixed_scene_trace_as_on_the_cpu() {
+    let mut cases: Vec<(String, World)> = ["lake", "tunnel", "head-mirrors"]
+        .iter()
+        .map(|n| (n.to_string(), asset_world(n, 40)))
+        .collect();
+    cases.push(("mixed".into(), world(MIXED)));
+    for (name, w) in &cases {
+        let g = CellGrid::new(w.bounds, [2, 2, 2]);
+        let camera = w.camera(1, 3.0);
+        let c = cpu(w, g, &camera, &mut MaxWork);
+        let t = gpu_trace(w, &g, &camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+        agree(&format!("{name}, max-work"), &t, &c);
+        // The CPU frame's cell-tree, peeled, replayed on both.
+        let schedule = c.tree.peel().schedule;
+        let cp = cpu(w, g, &camera, &mut Peeled::new(schedule.clone()));
+        let tp = gpu_trace(
+            w,
+            &g,
+            &camera,
+            &mut Peeled::new(schedule),
+            WalkOptions::default(),
+        )
+        .expect("GPU");
+        agree(&format!("{name}, cell-tree"), &tp, &cp);
+        // The variant holds exactly the stages the scene calls for, and
+        // kinds it leaves out make no rays.
+        let v = t.walk.variant.expect("a traced frame's variant");
+        let e = w.effects;
+        assert_eq!(
+            (v.shadows, v.reflection, v.refraction),
+            (e.shadows, e.reflection, e.refraction),
+            "{name}: {v:?} for {e:?}"
+        );
+        let r = t.walk.created_kinds;
+        assert!(v.shadows || r.shadow == 0, "{name}");
+        assert!(v.reflection || r.reflection == 0, "{name}");
+        assert!(v.refraction || r.refraction == 0, "{name}");
+    }
+}
+
+#[test]
+fn lights_that_cast_no_shadows_compile_the_shadow_stage_out() {
+    let text = MIXED.replace(
+        "position = [20, 40, 30]\n",
+        "position = [20, 40, 30]\ncast_shadows = false\n",
+    );
+    let text = text.replace(
+        "color = [0.3, 0.3, 0.4]\n",
+        "color = [0.3, 0.3, 0.4]\ncast_shadows = false\n",
+    );
+    let w = world(&text);
+    assert!(!w.effects.shadows && w.effects.reflection && w.effects.refraction);
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let camera = w.camera(0, 0.0);
+    let c = cpu(&w, g, &camera, &mut MaxWork);
+    let t = gpu_trace(&w, &g, &camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+    agree("mixed, no shadow-casting light", &t, &c);
+    let v = t.walk.variant.expect("variant");
+    assert!(!v.shadows && v.reflection && v.refraction, "{v:?}");
+    assert_eq!(t.walk.created_kinds.shadow, 0);
+    assert!(t.walk.created_kinds.refraction > 0 && t.walk.created_kinds.reflection > 0);
+}
+
+#[test]
+fn parallel_mirrors_stop_at_the_depth_limit_on_the_gpu() {
+    for depth in [1u32, 3, 7] {
+        let w = world(&format!(
+            r#"
+[image]
+width = 3
+height = 3
+max_depth = {depth}
+throughput_cutoff = 0.0
+[camera]
+eye = [0, 0, 0]
+target = [0, 0, -1]
+fov_deg = 1
+[[volumes]]
+source = "procedural:cloud:8:3"
+center = [0, 0, -4]
+[[materials]]
+reflect = 0.9
+[[objects]]
+kind = "plane"
+point = [0, 0, -10]
+normal = [0, 0, 1]
+material = 0
+[[objects]]
+kind = "plane"
+point = [0, 0, 10]
+normal = [0, 0, -1]
+material = 0
+"#
+        ));
+        let g = CellGrid::new(w.bounds, [2, 2, 2]);
+        let camera = w.camera(0, 0.0);
+        let c = cpu(&w, g, &camera, &mut MaxWork);
+        let t = gpu_trace(&w, &g, &camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+        agree(&format!("mirrors, depth {depth}"), &t, &c);
+        assert_eq!(t.walk.created_kinds.reflection, 9 * u64::from(depth));
+    }
+}
+
+#[test]
+fn total_internal_reflection_inside_a_glass_sphere() {
+    // The eye inside a glass sphere, off centre: rays meeting the inside
+    // beyond the critical angle reflect totally (no refraction ray).
+    let w = world(
+        r#"
+[image]
+width = 24
+height = 24
+max_depth = 3
+throughput_cutoff = 0.0
+[camera]
+eye = [0, -0.8, 0]
+target = [1, -0.5, 0]
+fov_deg = 90
+[[volumes]]
+source = "procedural:cloud:8:3"
+center = [6, 0, 0]
+[[materials]]
+reflect = 0.1
+transmit = 0.6
+ior = 1.5
+[[objects]]
+kind = "sphere"
+center = [0, 0, 0]
+radius = 1
+material = 0
+"#,
+    );
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let camera = w.camera(0, 0.0);
+    let c = cpu(&w, g, &camera, &mut MaxWork);
+    let t = gpu_trace(&w, &g, &camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+    agree("glass sphere, from inside", &t, &c);
+    let r = t.walk.created_kinds;
+    // Every eye ray meets the sphere; fewer refract than reflect.
+    assert!(r.refraction > 0 && r.refraction < r.reflection, "{r:?}");
+}
+
+#[test]
+fn eyes_on_cell_boundaries_and_rays_along_cell_faces() {
+    let w = world(MIXED);
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    // The demo volume is 24³ about the origin: cell planes at −12, 0, 12.
+    let mut cameras: Vec<(String, Camera)> = [
+        [-5.0, 3.0, 4.0],
+        [0.0, 3.0, 4.0],
+        [0.0, 0.0, 4.0],
+        [0.0, 0.0, 0.0],
+    ]
+    .iter()
+    .map(|&eye| {
+        (
+            format!("eye {eye:?}"),
+            Camera {
+                eye: eye.into(),
+                target: Vec3::new(1.0, 2.0, -3.0),
+                up: Vec3::Y,
+                projection: Projection::Perspective { fovy_deg: 70.0 },
+            },
+        )
+    })
+    .collect();
+    // Orthographic, straight down the z axis: the middle rays run along
+    // the cell faces x = 0 and y = 0.
+    cameras.push((
+        "along faces".into(),
+        Camera {
+            eye: Vec3::new(0.0, 0.0, 60.0),
+            target: Vec3::ZERO,
+            up: Vec3::Y,
+            projection: Projection::Orthographic { height: 30.0 },
+        },
+    ));
+    for (case, camera) in &cameras {
+        let c = cpu(&w, g, camera, &mut MaxWork);
+        let t = gpu_trace(&w, &g, camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+        agree(case, &t, &c);
+    }
+}
+
+#[test]
+fn too_few_ray_slots_is_an_error_naming_them() {
+    let w = world(MIXED);
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let camera = w.camera(0, 0.0);
+    let options = WalkOptions {
+        ray_slots: Some(40 * 32 + 16),
+        ..Default::default()
+    };
+    let e = gpu_trace(&w, &g, &camera, &mut MaxWork, options)
+        .expect_err("the frame spawns more rays than that")
+        .to_string();
+    assert!(
+        e.contains("ray slots") && e.contains("no ray was dropped"),
+        "{e}"
+    );
+}

@@ -811,13 +811,14 @@ fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_what_it_cannot_yet(
         }
         assert_eq!(stdout.lines().count(), frames);
     }
-    // A scene with an iso-surface is refused, naming the file and why.
-    let iso = dir.path().join("iso.toml");
+    // A scene with volume shadows is refused, naming the file and why.
+    let iso = dir.path().join("shadowed.toml");
     std::fs::write(
         &iso,
         "[image]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
          [[materials]]\ndiffuse = [1, 1, 1]\n\
-         [[volumes]]\nsource = \"procedural:demo:16\"\niso_surface = 0.5\n",
+         [[lights]]\nkind = \"point\"\nposition = [0, 40, 0]\n\
+         [[volumes]]\nsource = \"procedural:demo:16\"\nvolume_shadows = true\n",
     )
     .expect("write scene");
     let o = flexblock(&[
@@ -829,7 +830,7 @@ fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_what_it_cannot_yet(
     ]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("iso.toml") && stderr(&o).contains("iso-surfaces"),
+        stderr(&o).contains("shadowed.toml") && stderr(&o).contains("volume shadows"),
         "{}",
         stderr(&o)
     );

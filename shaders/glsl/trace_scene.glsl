@@ -24,6 +24,7 @@ struct SceneHeader {
 };
 struct VolumeSpan {
     uvec4 off;       // x: first TF point, y: first value, z: first block, w: shaded (1/0)
+    vec4 iso;        // x: iso-surface value, y: its material, z: 1 when declared
 };
 struct SceneObject {
     vec4 a;          // plane: point; rectangle: corner; sphere: centre (w: radius); box: min

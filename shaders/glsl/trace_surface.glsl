@@ -259,14 +259,34 @@ void route(uint s, uint c) {
     push_exit(s, c);
 }
 
+// What a ray's step in a place came to (see trace_walk.comp's main).
+const uint STEP_DONE = 0u;    // finished
+const uint STEP_MOVES = 1u;   // goes on to another place
+const uint STEP_SURFACE = 2u; // ends on a surface: shaded, spawning
+
+// A surface point: where, the unit normal facing the incoming ray, the
+// material, and the indices of refraction either side.
+struct Surface {
+    vec3 q;
+    vec3 n;
+    uint m;
+    float n1;
+    float n2;
+};
+
+// No child: the end of a chain of spawned rays.
+const uint NO_CHILD = 0xffffffffu;
+
 // TraceRay::new for a ray spawned from slot `parent` (its pixel and
 // cell-tree tag): a ray slot, the volume interval, the nearest surface
-// (shadow rays: the light), the early-termination threshold, the first
-// sample and the place it starts in (passing through cells with no work),
-// where it is queued. A shadow ray whose light is hidden by opaque
-// geometry (`geo` = 0) is created and finished at once, with no slot.
+// (shadow rays: the light), the early-termination threshold and the first
+// sample. Its starting place goes in place[] and the slot is linked into
+// the parent's chain of children (path_of[].x, which the tracer's march
+// does not otherwise use) for main to queue it. A shadow ray whose light
+// is hidden by opaque geometry (`geo` = 0) is created and finished at
+// once, with no slot.
 void spawn(uint parent, vec3 o, vec3 d, uint kind, uint depth, uint64_t id, vec3 weight,
-           float light_dist, float geo) {
+           float light_dist, float geo, inout uint chain) {
     atomicAdd(created_k[kind], 1u);
     if (kind == KIND_SHADOW && geo <= 0.0) {
         atomicAdd(finished_k[kind], 1u);
@@ -298,6 +318,7 @@ void spawn(uint parent, vec3 o, vec3 d, uint kind, uint depth, uint64_t id, vec3
     Hit h;
     uint hit = NO_HIT;
     float t_end = light_dist;
+    h.n = vec3(0.0);
     if (kind != KIND_SHADOW) {
         hit = nearest_hit(o, d, h);
         t_end = h.t;
@@ -320,51 +341,67 @@ void spawn(uint parent, vec3 o, vec3 d, uint kind, uint depth, uint64_t id, vec3
     ids[s].b = uvec4(uint(id), uint(id >> 32), uint(k0), uint(k0 >> 32));
     origin_of[s].origin = vec4(o, box_in);
     origin_of[s].ends = vec4(t_end, 0.0, stop, 0.0);
-    float nan = uintBitsToFloat(0x7fc00000u);
     shade_of[s].color = vec4(0.0);
     shade_of[s].weight = vec4(weight * geo, 0.0);
-    shade_of[s].normal = vec4(kind == KIND_SHADOW ? vec3(0.0) : h.n, 0.0);
-    shade_of[s].prev = vec4(nan);
-    route(s, pass_empty(s, place_at));
+    shade_of[s].normal = vec4(h.n, 0.0);
+    shade_of[s].prev = vec4(uintBitsToFloat(0x7fc00000u));
+    place[s] = place_at;
+    path_of[s].x = chain;
+    chain = s;
 }
 
-// kernel::shade: the ray in slot s ends on a surface at q (unit normal n
-// facing it, material m, indices n1 → n2): it finishes, and spawns shadow
-// rays towards shadow-casting lights, a refraction ray (or, on total
-// internal reflection, a stronger reflection) and a reflection ray, within
-// the depth limit and above the throughput cut-off, as the effects allow.
-void shade_surface(uint s, vec3 q, vec3 n, uint m, float n1, float n2) {
+// kernel::shade: the ray in slot s ends on surface sf: it finishes, and
+// spawns (in this order, as the CPU does) shadow rays towards
+// shadow-casting lights, a refraction ray (or, on total internal
+// reflection, a stronger reflection) and a reflection ray, within the
+// depth limit and above the throughput cut-off, as the effects allow.
+// One spawn site in a loop over the candidates (lights, then refraction,
+// then reflection) keeps the inlined shader small. Returns the chain of
+// children.
+uint shade_surface(uint s, Surface sf) {
     finish_ray(s, false, true);
-    SceneMaterial mat = materials[m];
+    SceneMaterial mat = materials[sf.m];
     vec3 d = walk[s].dir.xyz;
+    vec3 n = sf.n;
     uint depth = ray_depth(s);
     uint64_t id = ray_id(s);
     precise vec3 w = shade_of[s].weight.xyz * (1.0 - origin_of[s].ends.y);
-    float reflect_k = mat.k.y;
-    float transmit_k = mat.k.z;
-    float local = max(1.0 - reflect_k - transmit_k, 0.0);
+    float local = max(1.0 - mat.k.y - mat.k.z, 0.0);
     vec3 diffuse = mat.diffuse.xyz;
-    float ambient = sh.background.w;
-    precise vec3 direct = w * local * ambient * diffuse;
+    precise vec3 direct = w * local * sh.background.w * diffuse;
+    vec3 w_reflect = w * mat.k.y;
+    uint lights_n = local > 0.0 ? sh.counts.y : 0u;
+    uint chain = NO_CHILD;
     uint64_t k = 0ul;
-    if (local > 0.0) {
-        for (uint j = 0u; j < sh.counts.y; j++) {
+    for (uint j = 0u; j < lights_n + 2u; j++) {
+        if (j == lights_n) {
+            if (direct != vec3(0.0)) {
+                deposit(ids[s].a.y, id, 1u, vec4(direct, 0.0));
+            }
+            if (depth >= sh.counts.w) {
+                break;
+            }
+        }
+        bool make = false;
+        vec3 o, dir, cw;
+        uint kind;
+        float dist = 0.0;
+        float geo = 1.0;
+        if (j < lights_n) {
             SceneLight light = lights[j];
-            vec3 l;
-            float dist;
             if (light.at.w > 0.5) {
-                vec3 e = light.at.xyz - q;
+                vec3 e = light.at.xyz - sf.q;
                 dist = length(e);
-                l = e / dist;
+                dir = e / dist;
             } else {
-                l = -normalize(light.at.xyz);
+                dir = -normalize(light.at.xyz);
                 dist = 1.0 / 0.0;
             }
-            float ndl = dot(n, l);
+            float ndl = dot(n, dir);
             if (ndl <= 0.0) {
                 continue;
             }
-            vec3 hv = l - d;
+            vec3 hv = dir - d;
             float hl = length(hv);
             hv = hl > 0.0 ? hv / hl : vec3(0.0);
             float spec = mat.diffuse.w * pow(max(dot(n, hv), 0.0), mat.k.x);
@@ -376,86 +413,120 @@ void shade_surface(uint s, vec3 q, vec3 n, uint m, float n1, float n2) {
                 direct += c;
                 continue;
             }
-            if (SHADOWS) {
-                vec3 o = leave_origin(q, n, l);
-                float to_light = isinf(dist) ? dist : length(q + l * dist - o);
-                float geo = transmission(o, l, to_light);
-                spawn(s, o, l, KIND_SHADOW, depth, child_id(id, k), c, to_light, geo);
-                k += 1ul;
+            o = leave_origin(sf.q, n, dir);
+            dist = isinf(dist) ? dist : length(sf.q + dir * dist - o);
+            geo = transmission(o, dir, dist);
+            kind = KIND_SHADOW;
+            cw = c;
+            make = true;
+        } else if (j == lights_n) {
+            if (!(REFRACTION && mat.k.z > 0.0)) {
+                continue;
             }
-        }
-    }
-    if (direct != vec3(0.0)) {
-        deposit(ids[s].a.y, id, 1u, vec4(direct, 0.0));
-    }
-    if (depth >= sh.counts.w) {
-        return;
-    }
-    vec3 w_reflect = w * reflect_k;
-    if (REFRACTION && transmit_k > 0.0) {
-        float eta = n1 / n2;
-        float cos_i = clamp(-dot(d, n), -1.0, 1.0);
-        float sin2_t = eta * eta * (1.0 - cos_i * cos_i);
-        if (sin2_t > 1.0) {
-            w_reflect += w * transmit_k; // total internal reflection
+            float eta = sf.n1 / sf.n2;
+            float cos_i = clamp(-dot(d, n), -1.0, 1.0);
+            float sin2_t = eta * eta * (1.0 - cos_i * cos_i);
+            if (sin2_t > 1.0) {
+                w_reflect += w * mat.k.z; // total internal reflection
+                continue;
+            }
+            cw = w * mat.k.z;
+            if (max(max(cw.x, cw.y), cw.z) < sh.misc.x) {
+                continue;
+            }
+            float cos_t = sqrt(1.0 - sin2_t);
+            dir = normalize(eta * d + (eta * cos_i - cos_t) * n);
+            kind = KIND_REFRACTION;
+            make = true;
         } else {
-            vec3 wt = w * transmit_k;
-            if (max(max(wt.x, wt.y), wt.z) >= sh.misc.x) {
-                float cos_t = sqrt(1.0 - sin2_t);
-                vec3 t = normalize(eta * d + (eta * cos_i - cos_t) * n);
-                vec3 o = leave_origin(q, n, t);
-                spawn(s, o, t, KIND_REFRACTION, depth + 1u, child_id(id, k), wt, 0.0, 1.0);
-                k += 1ul;
+            float wr = max(max(w_reflect.x, w_reflect.y), w_reflect.z);
+            if (!(REFLECTION && wr > 0.0 && wr >= sh.misc.x)) {
+                continue;
             }
+            dir = d - 2.0 * dot(d, n) * n;
+            cw = w_reflect;
+            kind = KIND_REFLECTION;
+            make = true;
+        }
+        if (make) {
+            if (kind != KIND_SHADOW) {
+                o = leave_origin(sf.q, n, dir);
+            }
+            uint child_depth = kind == KIND_SHADOW ? depth : depth + 1u;
+            spawn(s, o, dir, kind, child_depth, child_id(id, k), cw, dist, geo, chain);
+            k += 1ul;
         }
     }
-    float wr = max(max(w_reflect.x, w_reflect.y), w_reflect.z);
-    if (REFLECTION && wr > 0.0 && wr >= sh.misc.x) {
-        vec3 rd = d - 2.0 * dot(d, n) * n;
-        vec3 o = leave_origin(q, n, rd);
-        spawn(s, o, rd, KIND_REFLECTION, depth + 1u, child_id(id, k), w_reflect, 0.0, 1.0);
-    }
+    return chain;
 }
 
 // kernel::settle after a stretch of marching that took every sample
 // before the end (`reached`: the ray's t_end lies within it): at the
-// surface it shades; a shadow ray at its light, or a ray with no surface,
-// escapes. Returns true when the ray is done.
-bool settle_reached(uint s, bool reached) {
+// surface it is to be shaded (STEP_SURFACE, sf set); a shadow ray at its
+// light, or a ray with no surface, escapes (STEP_DONE). STEP_MOVES when
+// the end is not reached.
+uint settle_reached(uint s, bool reached, out Surface sf) {
     if (!reached) {
-        return false;
+        return STEP_MOVES;
     }
     uint hit = ids[s].a.w;
     if (ray_kind(s) == KIND_SHADOW || hit == NO_HIT) {
         finish_ray(s, true, false);
-        return true;
+        return STEP_DONE;
     }
-    if (SURFACES) {
-        SceneObject ob = objects[hit];
-        vec3 o = origin_of[s].origin.xyz;
-        vec3 d = walk[s].dir.xyz;
-        precise vec3 q = o + origin_of[s].ends.x * d;
-        float ior = materials[ob.info.y].k.w;
-        float n1 = 1.0;
-        float n2 = 1.0;
-        if (ob.info.x >= 2u) {
-            bool inside = object_contains(hit, o);
-            n1 = inside ? ior : 1.0;
-            n2 = inside ? 1.0 : ior;
-        }
-        shade_surface(s, q, shade_of[s].normal.xyz, ob.info.y, n1, n2);
+    SceneObject ob = objects[hit];
+    vec3 o = origin_of[s].origin.xyz;
+    vec3 d = walk[s].dir.xyz;
+    precise vec3 q = o + origin_of[s].ends.x * d;
+    float ior = materials[ob.info.y].k.w;
+    sf.q = q;
+    sf.n = shade_of[s].normal.xyz;
+    sf.m = ob.info.y;
+    sf.n1 = 1.0;
+    sf.n2 = 1.0;
+    if (ob.info.x >= 2u) {
+        bool inside = object_contains(hit, o);
+        sf.n1 = inside ? ior : 1.0;
+        sf.n2 = inside ? 1.0 : ior;
     }
-    return true;
+    return STEP_SURFACE;
+}
+
+// kernel::settle at an iso-surface crossing: the normal from the
+// volume's gradient, turned to face the ray (none: against the ray), the
+// declared material, and the medium changing as the value rises or falls.
+Surface iso_surface(uint s, IsoCrossing iso) {
+    vec3 o = origin_of[s].origin.xyz;
+    vec3 d = walk[s].dir.xyz;
+    precise vec3 q = o + iso.t * d;
+    cv = iso.vol;
+    precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
+    vec3 g = gradient(u);
+    float len = length(g);
+    Surface sf;
+    if (len > 0.0 && !isinf(len) && !isnan(len)) {
+        vec3 n = g * (1.0 / len);
+        sf.n = dot(n, d) > 0.0 ? -n : n;
+    } else {
+        sf.n = -d;
+    }
+    sf.q = q;
+    sf.m = uint(span[iso.vol].iso.y);
+    float ior = materials[sf.m].k.w;
+    sf.n1 = iso.entering ? 1.0 : ior;
+    sf.n2 = iso.entering ? ior : 1.0;
+    return sf;
 }
 
 // kernel::advance in the outside region: a ray that has not been in the
-// box and reaches it before its end enters it (queued in the first cell
-// with work); otherwise it settles — its surface, its light, or away.
-void advance_outside(uint s) {
+// box and reaches it before its end enters it (STEP_MOVES, `next` its
+// first cell); otherwise it settles — its surface, its light, or away.
+uint advance_outside(uint s, out uint next, out Surface sf) {
     vec3 o = origin_of[s].origin.xyz;
     vec3 d = walk[s].dir.xyz;
     float t_end = origin_of[s].ends.x;
     bool entered = (ids[s].a.z >> 16 & 1u) != 0u;
+    next = OUTSIDE;
     if (!entered && origin_of[s].origin.w < t_end) {
         ids[s].a.z |= 1u << 16;
         float t0, t1;
@@ -464,14 +535,17 @@ void advance_outside(uint s) {
             uint c = grid_place(q, d);
             if (c != OUTSIDE) {
                 walk[s].at = vec4(q, t0);
-                route(s, pass_empty(s, c));
-                return;
+                next = c;
+                return STEP_MOVES;
             }
         }
     }
-    if (!settle_reached(s, !isinf(t_end))) {
+    uint step = settle_reached(s, !isinf(t_end), sf);
+    if (step == STEP_MOVES) {
         finish_ray(s, true, false);
+        return STEP_DONE;
     }
+    return step;
 }
 
 #endif

@@ -4,8 +4,10 @@
 // the CPU tracer's kernel::march does (shadow rays only attenuate: no
 // colour, no shading). Classification, shading and the opacity correction
 // are raycast_common.glsl's, so the tracer and the ray casters compute the
-// same samples. Iso-surfaces and volume shadows are not here yet (the host
-// refuses such worlds). Included by trace_walk.comp after trace_scene.glsl.
+// same samples. A ray other than a shadow ray stops at a declared
+// iso-surface crossing (the last sample value per volume is in the ray
+// record). Volume shadows are not here yet (the host refuses such worlds).
+// Included by trace_walk.comp after trace_scene.glsl.
 #ifndef TRACE_VOLUME_GLSL
 #define TRACE_VOLUME_GLSL
 #include "raycast_params.glsl"
@@ -26,6 +28,15 @@ const uint PASS_EMPTY = 2u; // pass through cells whose samples are all empty
 const uint BLOCK = 8u;
 const uint MARCH_REACHED = 0u;    // every sample before the end taken
 const uint MARCH_TERMINATED = 1u; // opaque enough: early termination
+const uint MARCH_ISO = 2u;        // crossed a declared iso-surface
+
+// Where a march stopped at an iso-surface: volume, parameter, and whether
+// the value rises along the ray there.
+struct IsoCrossing {
+    uint vol;
+    float t;
+    bool entering;
+};
 
 // The volume the functions below read (raycast_common.glsl's `p`, too).
 uint cv = 0u;
@@ -162,7 +173,7 @@ bool empty_until(vec3 o, vec3 d, vec3 q, out float t_exit) {
 bool empty_run(vec3 o, vec3 d, float t, vec3 q, out float run) {
     precise float margin = 1e-4 * abs(t) + 1e-3 * sh.misc.z;
     run = 1.0 / 0.0;
-    for (cv = 0u; cv < sh.counts.z; cv++) {
+    for (cv = 0u; cv < VOLUMES; cv++) {
         if (in_volume(q)) {
             float te;
             if (!empty_until(o, d, q, te)) {
@@ -182,19 +193,36 @@ bool empty_run(vec3 o, vec3 d, float t, vec3 q, out float run) {
     return true;
 }
 
+// The last sample values of the iso-surface volumes after samples up to
+// (not including) index k were skipped: as if the last one was taken
+// (skip::skip_empty).
+void skipped_to(vec3 org, vec3 dir, uint64_t k, inout vec4 prev) {
+    precise vec3 q = org + sample_at(k - 1ul) * dir;
+    for (cv = 0u; cv < VOLUMES; cv++) {
+        if (ISO && span[cv].iso.z != 0.0) {
+            precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
+            prev[cv] = in_volume(q) ? sample_volume(u) : uintBitsToFloat(0x7fc00000u);
+        }
+    }
+}
+
 // Takes ray s's samples with k·Δs < end (kernel::march); returns
-// MARCH_TERMINATED when it became opaque enough.
-uint march_volume(uint s, float end) {
+// MARCH_TERMINATED when it became opaque enough, MARCH_ISO (and where)
+// when it crossed an iso-surface.
+uint march_volume(uint s, float end, out IsoCrossing iso) {
     RayOrigin o = origin_of[s];
     vec3 org = o.origin.xyz;
     vec3 dir = walk[s].dir.xyz;
     float alpha = o.ends.y;
     float stop = o.ends.z;
     vec3 color = shade_of[s].color.xyz;
+    vec4 prev = shade_of[s].prev;
     bool shadow = ray_kind(s) == KIND_SHADOW;
+    float nan = uintBitsToFloat(0x7fc00000u);
     uint64_t k = uint64_t(ids[s].b.z) | (uint64_t(ids[s].b.w) << 32);
     uint result = MARCH_REACHED;
     bool skip = (vols[0].image.w & SKIP_EMPTY) != 0u;
+    float step = sh.misc.z;
     for (;;) {
         float t = sample_at(k);
         if (t >= end) {
@@ -203,14 +231,31 @@ uint march_volume(uint s, float end) {
         k += 1ul;
         precise vec3 q = org + t * dir;
         bool visible = false;
-        for (cv = 0u; cv < sh.counts.z; cv++) {
+        for (cv = 0u; cv < VOLUMES; cv++) {
             if (!in_volume(q)) {
+                prev[cv] = nan;
                 continue;
             }
             precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
             float v = sample_volume(u);
             if (isnan(v)) {
+                prev[cv] = nan;
                 continue;
+            }
+            if (ISO && !shadow && span[cv].iso.z != 0.0) {
+                float before = prev[cv];
+                float level = span[cv].iso.x;
+                prev[cv] = v;
+                if (!isnan(before) && (before < level) != (v < level)) {
+                    float f = clamp((level - before) / (v - before), 0.0, 1.0);
+                    precise float back = t - step;
+                    precise float at = back + f * step;
+                    iso.vol = cv;
+                    iso.t = at;
+                    iso.entering = v > before;
+                    result = MARCH_ISO;
+                    break;
+                }
             }
             vec4 c = transfer(v);
             float a = step_alpha(c.a);
@@ -226,6 +271,9 @@ uint march_volume(uint s, float end) {
             }
             alpha += w;
         }
+        if (result == MARCH_ISO) {
+            break;
+        }
         if (alpha >= stop) {
             result = MARCH_TERMINATED;
             break;
@@ -233,11 +281,16 @@ uint march_volume(uint s, float end) {
         // Nothing visible here: jump past the empty blocks ahead.
         float run;
         if (skip && !visible && empty_run(org, dir, t, q, run)) {
-            k = first_sample_from(k, min(run, end));
+            uint64_t next = first_sample_from(k, min(run, end));
+            if (ISO && next != k && !shadow) {
+                skipped_to(org, dir, next, prev);
+            }
+            k = next;
         }
     }
     origin_of[s].ends.y = alpha;
     shade_of[s].color.xyz = color;
+    shade_of[s].prev = prev;
     ids[s].b.zw = uvec2(uint(k), uint(k >> 32));
     return result;
 }
@@ -247,7 +300,7 @@ uint march_volume(uint s, float end) {
 // repeats until a place with work or the outside. Updates the ray's walk
 // and next sample; returns the place it goes to.
 uint pass_empty(uint s, uint c) {
-    if ((vols[0].image.w & PASS_EMPTY) == 0u || sh.counts.z == 0u) {
+    if ((vols[0].image.w & PASS_EMPTY) == 0u || VOLUMES == 0u) {
         return c;
     }
     vec3 org = origin_of[s].origin.xyz;

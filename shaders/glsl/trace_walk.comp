@@ -29,29 +29,82 @@ layout(constant_id = 4) const bool SURFACES = false;
 layout(constant_id = 5) const bool SHADOWS = false;
 layout(constant_id = 6) const bool REFLECTION = false;
 layout(constant_id = 7) const bool REFRACTION = false;
+// The scene's volume count (a constant, so the loops over volumes unroll
+// and one volume's parameters are read from a fixed place) and whether
+// any declares an iso-surface.
+layout(constant_id = 8) const uint VOLUMES = 1u;
+layout(constant_id = 9) const bool ISO = false;
 
 #include "trace_scene.glsl"
 #include "trace_volume.glsl"
 #include "trace_surface.glsl"
 
-// kernel::advance in resident cell c.
-void advance_cell(uint s, uint c) {
+// kernel::advance in resident cell c: STEP_MOVES with the next place,
+// STEP_SURFACE with the surface to shade, or STEP_DONE.
+uint advance_cell(uint s, uint c, out uint next_place, out Surface sf) {
     RayWalk r = walk[s];
     float t_exit;
     vec3 next;
-    uint entered = cell_step(c, r.at.xyz, r.at.w, r.dir.xyz, t_exit, next);
-    float seg = entered == OUTSIDE ? r.dir.w : min(t_exit, r.dir.w);
+    next_place = cell_step(c, r.at.xyz, r.at.w, r.dir.xyz, t_exit, next);
+    float seg = next_place == OUTSIDE ? r.dir.w : min(t_exit, r.dir.w);
     float t_end = origin_of[s].ends.x;
     bool reached = t_end <= seg;
-    if (march_volume(s, min(seg, t_end)) == MARCH_TERMINATED) {
+    IsoCrossing iso;
+    uint marched = march_volume(s, min(seg, t_end), iso);
+    if (marched == MARCH_TERMINATED) {
         finish_ray(s, false, false);
-        return;
+        return STEP_DONE;
     }
-    if (settle_reached(s, reached)) {
-        return;
+    if (ISO && marched == MARCH_ISO) {
+        sf = iso_surface(s, iso);
+        return STEP_SURFACE;
     }
-    walk[s].at = vec4(next, t_exit);
-    route(s, pass_empty(s, entered));
+    uint step = settle_reached(s, reached, sf);
+    if (step == STEP_MOVES) {
+        walk[s].at = vec4(next, t_exit);
+    }
+    return step;
+}
+
+// One ray of the resident place's queue (the tracer proper): its step
+// there, the shading at its surface if it ends on one, then the queuing of
+// the ray itself (if it goes on) and of every ray it spawned, each passing
+// through cells with no work first. One call site per stage keeps the
+// inlined shader small.
+void trace_one(uint s, uint c) {
+    uint next = OUTSIDE;
+    Surface sf;
+    uint step = STEP_MOVES;
+    if (c != sh.slots.x) {
+        step = advance_cell(s, c, next, sf);
+    }
+    // The ray's next place: passing through cells with no work, and in
+    // the outside region (or leaving the box for it) what the outside
+    // region's batch would do to it — a ray that has been in the box only
+    // settles there, and settling depends on nothing but the ray — so no
+    // extra batch is needed for it. At most: enter, pass through, settle.
+    for (uint round = 0u; round < 2u && step == STEP_MOVES; round++) {
+        if (next == OUTSIDE) {
+            step = advance_outside(s, next, sf);
+        }
+        if (step == STEP_MOVES) {
+            next = pass_empty(s, next);
+            if (next != OUTSIDE) {
+                break;
+            }
+        }
+    }
+    uint chain = NO_CHILD;
+    if (SURFACES && step == STEP_SURFACE) {
+        chain = shade_surface(s, sf);
+    }
+    if (step == STEP_MOVES) {
+        route(s, next);
+    }
+    // The rays it spawned, each passing through cells with no work first.
+    for (uint x = chain; x != NO_CHILD; x = path_of[x].x) {
+        route(x, pass_empty(x, place[x]));
+    }
 }
 
 void main() {
@@ -80,11 +133,7 @@ void main() {
         uint s = page_slot[page * p.page_size + i % p.page_size];
         atomicAdd(walked, 1u);
         if (VOLUME) {
-            if (c == sh.slots.x) {
-                advance_outside(s);
-            } else {
-                advance_cell(s, c);
-            }
+            trace_one(s, c);
             continue;
         }
         uint entered;

@@ -102,11 +102,13 @@ pub struct SceneHeader {
 }
 
 /// Host mirror of `VolumeSpan`: where a volume's TF points, values and
-/// blocks start in the shared buffers, and whether it is shaded.
+/// blocks start in the shared buffers, and whether it is shaded; its
+/// iso-surface (value, material, 1 when declared).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct VolumeSpan {
     pub off: [u32; 4],
+    pub iso: [f32; 4],
 }
 
 /// Host mirror of `SceneObject`: three shape vectors and (kind, material,
@@ -209,7 +211,10 @@ mod tests {
                 offset_of!(SceneHeader, slots)
             ])
         );
-        assert_eq!(offsets("VolumeSpan"), o(&[offset_of!(VolumeSpan, off)]));
+        assert_eq!(
+            offsets("VolumeSpan"),
+            o(&[offset_of!(VolumeSpan, off), offset_of!(VolumeSpan, iso)])
+        );
         assert_eq!(
             offsets("SceneObject"),
             o(&[

@@ -405,11 +405,12 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
 fn worlds_the_march_cannot_trace_yet_are_refused_by_name() {
     let text = "[image]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
                 [[materials]]\ndiffuse = [1, 1, 1]\n\
-                [[volumes]]\nsource = \"procedural:demo:16\"\niso_surface = 0.5\n";
+                [[lights]]\nkind = \"point\"\nposition = [0, 40, 0]\n\
+                [[volumes]]\nsource = \"procedural:demo:16\"\nvolume_shadows = true\n";
     let scene = SceneFile::parse(text, "iso.toml").expect("scene");
     let w = World::build(&scene, Path::new(".")).expect("world");
     let e = SceneJob::of(&w)
-        .expect_err("iso-surfaces refused")
+        .expect_err("volume shadows refused")
         .to_string();
-    assert!(e.contains("iso-surfaces"), "{e}");
+    assert!(e.contains("volume shadows"), "{e}");
 }

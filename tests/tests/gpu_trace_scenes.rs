@@ -1,8 +1,8 @@
 //! The GPU tracer on scenes with geometry and secondary rays against the
 //! CPU queue tracer (ALGORITHMS.md §14, contract (b)), on lavapipe with
-//! validation on: the three asset scenes and the mixed test scene (its
-//! iso-surface left out: the GPU does not trace iso-surfaces yet) with the
-//! CPU's eye rays, under max-work and under the CPU frame's peeled
+//! validation on: the three asset scenes and the mixed test scene (two
+//! volumes, one with a glass iso-surface, four kinds of primitive, two
+//! lights) with the CPU's eye rays, under max-work and under the CPU frame's peeled
 //! schedule. Rays created per kind may differ by at most `max(4,
 //! 1e-4·N)`; where they are equal, picks, fetches and the canonical
 //! cell-tree must be too; RMSE < 1e-4. Effects: the shader variant has
@@ -22,6 +22,7 @@ use flexblock_raytrace::{Camera, Projection};
 use flexblock_tests::gpu;
 use glam::Vec3;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
 
 fn assets() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes")
@@ -50,9 +51,10 @@ fn world(text: &str) -> World {
     World::build(&s, Path::new(".")).expect("world")
 }
 
-/// The mixed scene of the CPU tracer's tests without its iso-surface: two
-/// volumes before a mirror over a reflecting floor, a glass sphere, a
-/// diffuse box, a shadow-casting point light and a dim directional light.
+/// The mixed scene of the CPU tracer's tests: two volumes (one with a
+/// glass iso-surface) before a mirror over a reflecting floor, a glass
+/// sphere, a diffuse box, a shadow-casting point light and a dim
+/// directional light.
 const MIXED: &str = r#"
 [image]
 width = 40
@@ -68,6 +70,8 @@ shading = true
 [[volumes]]
 source = "procedural:cloud:16:7"
 center = [6, 4, -2]
+iso_surface = 90
+iso_material = 1
 [[materials]]
 diffuse = [0.8, 0.8, 0.9]
 reflect = 0.7
@@ -115,8 +119,9 @@ fn cpu(w: &World, g: CellGrid, camera: &Camera, s: &mut dyn Scheduler) -> Frame 
         .expect("CPU trace")
 }
 
-/// Traces on the GPU with one walker per test (its pipelines and the
-/// variants it builds are reused across the test's frames).
+/// Traces on the GPU with one walker for the whole test binary: its
+/// pipelines, and each shader variant it builds (slow to build under the
+/// validation layer), serve every test.
 fn gpu_trace(
     w: &World,
     g: &CellGrid,
@@ -124,24 +129,17 @@ fn gpu_trace(
     s: &mut dyn Scheduler,
     options: WalkOptions,
 ) -> flexblock_engine::Result<GpuTraced> {
-    WALKER.with(|cell| {
-        let gpu = gpu();
-        let mut slot = cell.borrow_mut();
-        let walker = match slot.as_ref() {
-            Some(w) => w,
-            None => slot.insert(GpuWalker::new(&gpu.device).expect("walker")),
-        };
-        let t = trace_frame(walker, &gpu.device, w, g, camera, s, options);
-        gpu.device.wait_idle().expect("idle");
-        gpu.assert_no_validation_messages();
-        t
-    })
-}
-
-thread_local! {
-    /// The test thread's walker (each test runs on its own thread; the
-    /// walker's pipelines live until the process ends).
-    static WALKER: std::cell::RefCell<Option<GpuWalker>> = const { std::cell::RefCell::new(None) };
+    static WALKER: OnceLock<Mutex<Option<GpuWalker>>> = OnceLock::new();
+    let gpu = gpu();
+    let mut slot = WALKER
+        .get_or_init(|| Mutex::new(None))
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let walker = slot.get_or_insert_with(|| GpuWalker::new(&gpu.device).expect("walker"));
+    let t = trace_frame(walker, &gpu.device, w, g, camera, s, options);
+    gpu.device.wait_idle().expect("idle");
+    gpu.assert_no_validation_messages();
+    t
 }
 
 fn kinds(c: &RayCounts) -> [u64; 4] {

@@ -6,9 +6,9 @@
 //! trace yet.
 //!
 //! Traced on the GPU: up to four volumes (shaded or not, with the CPU
-//! tracer's empty-space skipping), planes, rectangles, spheres and boxes,
-//! point and directional lights, shadow, reflection and refraction rays.
-//! Not yet: iso-surfaces and volume shadows — a world that needs them is
+//! tracer's empty-space skipping, iso-surfaces), planes, rectangles,
+//! spheres and boxes, point and directional lights, shadow, reflection and
+//! refraction rays. Not yet: volume shadows — a world that needs them is
 //! refused, naming what, rather than traced wrongly.
 
 use crate::error::{Error, Result};
@@ -20,22 +20,26 @@ use flexblock_shaders::trace::{SceneHeader, SceneLight, SceneMaterial, SceneObje
 use flexblock_shaders::{RaycastParams, TfPoint};
 
 /// Which stages a scene's march pipeline compiles in (specialization
-/// constants 3‥7 of `glsl/trace_walk.comp`).
+/// constants 3‥9 of `glsl/trace_walk.comp`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
 pub struct Variant {
     /// Some volume shades its samples.
     pub shading: bool,
-    /// The scene has primitives.
+    /// The scene has primitives or iso-surfaces.
     pub surfaces: bool,
     pub shadows: bool,
     pub reflection: bool,
     pub refraction: bool,
+    /// Volumes in the scene (0‥4).
+    pub volumes: u32,
+    /// Some volume declares an iso-surface.
+    pub iso: bool,
 }
 
 impl Variant {
     /// The specialization constants of the march: START, PATHS, VOLUME,
     /// then the stages.
-    pub fn constants(&self) -> [u32; 8] {
+    pub fn constants(&self) -> [u32; 10] {
         let b = u32::from;
         [
             0,
@@ -46,6 +50,8 @@ impl Variant {
             b(self.shadows),
             b(self.reflection),
             b(self.refraction),
+            self.volumes,
+            b(self.iso),
         ]
     }
 
@@ -54,6 +60,7 @@ impl Variant {
         [
             (true, "march"),
             (self.shading, "shading"),
+            (self.iso, "iso-surfaces"),
             (self.surfaces, "surfaces"),
             (self.shadows, "shadow-rays"),
             (self.reflection, "reflection-rays"),
@@ -105,15 +112,15 @@ impl SceneJob {
                 world.volumes.len()
             ));
         }
-        if world.volumes.iter().any(|v| v.iso.is_some()) {
-            return no("iso-surfaces");
-        }
         if world.volumes.iter().any(|v| v.volume_shadows) {
             return no("volume shadows");
         }
+        // Passing through empty cells is off with iso-surfaces (their
+        // crossings need the values), as on the CPU.
+        let any_iso = world.volumes.iter().any(|v| v.iso.is_some());
         let flags = if world.skip_empty {
             SKIP_EMPTY
-                | if world.pass_empty_cells {
+                | if world.pass_empty_cells && !any_iso {
                     PASS_EMPTY
                 } else {
                     0
@@ -150,6 +157,9 @@ impl SceneJob {
                 job.blocks.len() as u32,
                 u32::from(shaded),
             ];
+            if let Some((value, material)) = v.iso {
+                job.spans[i].iso = [value, material as f32, 1.0, 0.0];
+            }
             job.variant.shading |= shaded;
             job.params.push(params);
             job.points.extend(tf_points(&v.tf));
@@ -225,7 +235,9 @@ impl SceneJob {
             slots: [0; 4],
         };
         let e = world.effects;
-        job.variant.surfaces = !world.objects.is_empty();
+        job.variant.surfaces = !world.objects.is_empty() || any_iso;
+        job.variant.volumes = world.volumes.len() as u32;
+        job.variant.iso = any_iso;
         job.variant.shadows = e.shadows && job.variant.surfaces;
         job.variant.reflection = e.reflection && job.variant.surfaces;
         job.variant.refraction = e.refraction && job.variant.surfaces;

@@ -81,9 +81,10 @@ pub struct WalkOptions {
     /// Cell-tree hash slots, a power of two (default: 4 per ray step any
     /// eye ray can take, at least 4096).
     pub tree_capacity: Option<u32>,
-    /// Ray slots of a traced frame, eye rays included (default: room for
-    /// every eye ray to spawn a shadow ray per light and a secondary ray
-    /// at each bounce, at most 2²⁴).
+    /// Ray slots of a traced frame, eye rays included (default: the eye
+    /// rays where the scene spawns no others, else room for every eye ray
+    /// to spawn a shadow ray per light and a secondary ray at each bounce;
+    /// at most 2²⁴).
     pub ray_slots: Option<u32>,
 }
 
@@ -253,8 +254,12 @@ impl GpuWalker {
         let scene = SceneJob::of(world)?;
         let mut job = Job::grid(grid, rays, Some(scene));
         job.slots = options.ray_slots.unwrap_or_else(|| {
-            let per_eye =
-                (2 + world.lights.len() as u64) * (u64::from(world.scene.image.max_depth) + 1);
+            // A scene of eye rays only spawns none.
+            let per_eye = if world.effects.eye_rays_only() {
+                1
+            } else {
+                (2 + world.lights.len() as u64) * (u64::from(world.scene.image.max_depth) + 1)
+            };
             (rays.len() as u64 * per_eye).clamp(1024, 1 << 24) as u32
         });
         if (job.slots as usize) < rays.len() {

@@ -747,7 +747,7 @@ fn exchange_over_threads_checks_every_method_against_the_chain() {
 }
 
 #[test]
-fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_what_it_cannot_yet() {
+fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_too_many_cells() {
     let dir = tempfile::tempdir().expect("tmp");
     let out = dir.path().join("frames");
     // A volume-only scene over two frames (the second scheduled by the
@@ -811,27 +811,22 @@ fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_what_it_cannot_yet(
         }
         assert_eq!(stdout.lines().count(), frames);
     }
-    // A scene with volume shadows is refused, naming the file and why.
-    let iso = dir.path().join("shadowed.toml");
-    std::fs::write(
-        &iso,
-        "[image]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
-         [[materials]]\ndiffuse = [1, 1, 1]\n\
-         [[lights]]\nkind = \"point\"\nposition = [0, 40, 0]\n\
-         [[volumes]]\nsource = \"procedural:demo:16\"\nvolume_shadows = true\n",
-    )
-    .expect("write scene");
+    // More cells than the GPU holds is refused, naming the limit.
+    let demo = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/scenes/demo-volume.toml"
+    );
     let o = flexblock(&[
         "trace",
-        &iso.display().to_string(),
+        demo,
         "--gpu",
+        "--cells",
+        "8",
+        "--size",
+        "8x8",
         "--output",
         &out.display().to_string(),
     ]);
     assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("shadowed.toml") && stderr(&o).contains("volume shadows"),
-        "{}",
-        stderr(&o)
-    );
+    assert!(stderr(&o).contains("at most 511"), "{}", stderr(&o));
 }

@@ -67,7 +67,7 @@ layout(std430, set = 0, binding = 11) buffer Control {
     uint tree_nodes; // nodes created
     uint walked;     // ray steps taken
 };
-layout(std430, set = 0, binding = 12) buffer Args { uvec4 walk_args; uvec4 scatter_args; };
+layout(std430, set = 0, binding = 12) buffer Args { uvec4 walk_args; uvec4 scatter_args; uvec4 newray_args; };
 // Fixed paths (the PATHS variant of the walk): each ray's cells in order.
 layout(std430, set = 0, binding = 13) readonly buffer Paths { uint path_cell[]; };
 layout(std430, set = 0, binding = 14) buffer PathPos { uvec4 path_of[]; }; // start, length, position

@@ -1,13 +1,15 @@
 // The GPU tracer's queue stages (ALGORITHMS.md §14): paged per-cell queues
 // over a pool of fixed-size pages, with no locks and no spinning.
-//   ARGS_WALK / ARGS_SCATTER (one invocation): indirect dispatch sizes from
-//     the resident cell's queue length / the exit-record count;
+//   ARGS_WALK / ARGS_SCATTER / ARGS_NEWRAY (one invocation): indirect
+//     dispatch sizes from the resident cell's queue length / the
+//     exit-record count / the shadow requests of the batch;
 //   ADMIN (one workgroup): the processed cell's pages go back to the free
 //     stack, then every cell receiving rays gets the pages it needs (an
 //     explicit overflow flag when the pool is exhausted, never a lost ray);
 //   SCATTER: each exit record is appended to its cell's queue.
 #version 460
 #include "trace_common.glsl"
+#include "trace_scene.glsl"
 
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
@@ -16,6 +18,7 @@ const uint ARGS_WALK = 0u;
 const uint ADMIN = 1u;
 const uint SCATTER = 2u;
 const uint ARGS_SCATTER = 3u;
+const uint ARGS_NEWRAY = 4u;
 
 uvec4 groups_for(uint n) {
     return uvec4(clamp((n + GROUP - 1u) / GROUP, 1u, 65535u), 1u, 1u, 0u);
@@ -30,6 +33,10 @@ void main() {
     } else if (MODE == ARGS_SCATTER) {
         if (gl_GlobalInvocationID.x == 0u) {
             scatter_args = groups_for(min(exit_count, p.exit_capacity));
+        }
+    } else if (MODE == ARGS_NEWRAY) {
+        if (gl_GlobalInvocationID.x == 0u) {
+            newray_args = groups_for(min(req_count, sh.slots.w));
         }
     } else if (MODE == ADMIN) {
         uint c = p.cell;

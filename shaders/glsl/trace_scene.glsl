@@ -18,13 +18,13 @@ const uint OVERFLOW_DEPOSITS = 16u;
 
 struct SceneHeader {
     vec4 background; // xyz: background colour; w: ambient
-    vec4 misc;       // x: throughput cut-off, y: scene extent, z: step, w: unused
+    vec4 misc;       // x: throughput cut-off, y: scene extent, z: step, w: shadow requests per sample
     uvec4 counts;    // x: objects, y: lights, z: volumes, w: max depth
-    uvec4 slots;     // x: the outside queue (= cells), y: ray slots, z: deposit records, w: unused
+    uvec4 slots;     // x: the outside queue (= cells), y: ray slots, z: deposit records, w: shadow requests per wave
 };
 struct VolumeSpan {
     uvec4 off;       // x: first TF point, y: first value, z: first block, w: shaded (1/0)
-    vec4 iso;        // x: iso-surface value, y: its material, z: 1 when declared
+    vec4 iso;        // x: iso-surface value, y: its material, z: 1 when declared, w: 1 with volume shadows
 };
 struct SceneObject {
     vec4 a;          // plane: point; rectangle: corner; sphere: centre (w: radius); box: min
@@ -39,6 +39,15 @@ struct SceneMaterial {
 struct SceneLight {
     vec4 at;         // xyz: position (w = 1, point) or direction it shines (w = 0)
     vec4 color;      // xyz: colour; w: casts shadows (1/0)
+};
+// A shadow ray a volume sample asks for (volume shadows): made by the
+// new-ray stage after the march, so a batch makes at most one wave of them.
+struct ShadowRequest {
+    vec4 origin;     // xyz: the sample; w: distance to the light
+    vec4 dir;        // xyz: towards the light
+    vec4 weight;     // xyz: the contribution it carries
+    uvec4 a;         // ray id (lo, hi), cell-tree tag, pixel
+    uvec4 b;         // x: depth, y: 1 when asked for (0: an unused reservation)
 };
 struct Deposit {
     uvec4 key;       // pixel, ray id (lo, hi), ordinal within the ray
@@ -55,6 +64,7 @@ layout(std430, set = 0, binding = 22) readonly buffer Objects { SceneObject obje
 layout(std430, set = 0, binding = 23) readonly buffer Materials { SceneMaterial materials[]; };
 layout(std430, set = 0, binding = 24) readonly buffer Lights { SceneLight lights[]; };
 layout(std430, set = 0, binding = 25) buffer Deposits { uint dep_count; uint dep_pad[3]; Deposit dep[]; };
+layout(std430, set = 0, binding = 27) buffer Requests { uint req_count; uint req_pad[3]; ShadowRequest req[]; };
 layout(std430, set = 0, binding = 26) buffer Tally {
     uint ray_next;   // the next free ray slot
     uint tally_pad[3];

@@ -263,6 +263,7 @@ void route(uint s, uint c) {
 const uint STEP_DONE = 0u;    // finished
 const uint STEP_MOVES = 1u;   // goes on to another place
 const uint STEP_SURFACE = 2u; // ends on a surface: shaded, spawning
+const uint STEP_WAVE = 3u;    // stays in its cell for the next batch (the wave was full)
 
 // A surface point: where, the unit normal facing the incoming ray, the
 // material, and the indices of refraction either side.
@@ -277,16 +278,16 @@ struct Surface {
 // No child: the end of a chain of spawned rays.
 const uint NO_CHILD = 0xffffffffu;
 
-// TraceRay::new for a ray spawned from slot `parent` (its pixel and
-// cell-tree tag): a ray slot, the volume interval, the nearest surface
+// TraceRay::new for a ray spawned for `pixel` with cell-tree tag `tag`
+// (its parent's): a ray slot, the volume interval, the nearest surface
 // (shadow rays: the light), the early-termination threshold and the first
 // sample. Its starting place goes in place[] and the slot is linked into
-// the parent's chain of children (path_of[].x, which the tracer's march
+// a chain of new rays (path_of[].x, which the tracer's march
 // does not otherwise use) for main to queue it. A shadow ray whose light
 // is hidden by opaque geometry (`geo` = 0) is created and finished at
 // once, with no slot.
-void spawn(uint parent, vec3 o, vec3 d, uint kind, uint depth, uint64_t id, vec3 weight,
-           float light_dist, float geo, inout uint chain) {
+void spawn(uint tag, uint pixel, vec3 o, vec3 d, uint kind, uint depth, uint64_t id,
+           vec3 weight, float light_dist, float geo, inout uint chain) {
     atomicAdd(created_k[kind], 1u);
     if (kind == KIND_SHADOW && geo <= 0.0) {
         atomicAdd(finished_k[kind], 1u);
@@ -337,7 +338,7 @@ void spawn(uint parent, vec3 o, vec3 d, uint kind, uint depth, uint64_t id, vec3
     walk[s].at = vec4(o, 0.0);
     walk[s].dir = vec4(d, box_out);
     uint flags = kind | (depth << 8) | (entered ? 1u << 16 : 0u);
-    ids[s].a = uvec4(ids[parent].a.x, ids[parent].a.y, flags, hit);
+    ids[s].a = uvec4(tag, pixel, flags, hit);
     ids[s].b = uvec4(uint(id), uint(id >> 32), uint(k0), uint(k0 >> 32));
     origin_of[s].origin = vec4(o, box_in);
     origin_of[s].ends = vec4(t_end, 0.0, stop, 0.0);
@@ -453,7 +454,8 @@ uint shade_surface(uint s, Surface sf) {
                 o = leave_origin(sf.q, n, dir);
             }
             uint child_depth = kind == KIND_SHADOW ? depth : depth + 1u;
-            spawn(s, o, dir, kind, child_depth, child_id(id, k), cw, dist, geo, chain);
+            spawn(ids[s].a.x, ids[s].a.y, o, dir, kind, child_depth, child_id(id, k), cw, dist,
+                  geo, chain);
             k += 1ul;
         }
     }

@@ -6,8 +6,12 @@
 // are raycast_common.glsl's, so the tracer and the ray casters compute the
 // same samples. A ray other than a shadow ray stops at a declared
 // iso-surface crossing (the last sample value per volume is in the ray
-// record). Volume shadows are not here yet (the host refuses such worlds).
-// Included by trace_walk.comp after trace_scene.glsl.
+// record). In a volume with volume shadows a visible sample keeps only its
+// ambient share and asks for a shadow ray per shadow-casting light
+// (kernel::sample_shadows), in request slots reserved before the sample;
+// when the batch's wave of requests is full the ray stops before the
+// sample and resumes in the next batch. Included by trace_walk.comp after
+// trace_scene.glsl.
 #ifndef TRACE_VOLUME_GLSL
 #define TRACE_VOLUME_GLSL
 #include "raycast_params.glsl"
@@ -29,6 +33,9 @@ const uint BLOCK = 8u;
 const uint MARCH_REACHED = 0u;    // every sample before the end taken
 const uint MARCH_TERMINATED = 1u; // opaque enough: early termination
 const uint MARCH_ISO = 2u;        // crossed a declared iso-surface
+const uint MARCH_WAVE = 3u;       // stopped before a sample: the wave of shadow requests is full
+// Sets volume-sample shadow rays' ids apart (kernel::VOLUME_SHADOW_SALT).
+const uint64_t VOLUME_SHADOW_SALT = 0x8000000000000000UL;
 
 // Where a march stopped at an iso-surface: volume, parameter, and whether
 // the value rises along the ray there.
@@ -206,6 +213,53 @@ void skipped_to(vec3 org, vec3 dir, uint64_t k, inout vec4 prev) {
     }
 }
 
+// kernel::sample_shadows: the light of a visible sample (colour
+// `emitted`, the ray in slot s, the sample index k after it) with volume
+// shadows — split per channel in proportion to the ambient term and each
+// light's colour; the ambient share (and that of lights casting no
+// shadow) stays on the ray, each shadow-casting light's share is asked
+// for as a shadow ray from the sample, in the request slots from `base`.
+void sample_shadows(uint s, vec3 q, vec3 emitted, uint64_t k, uint base, inout uint used,
+                    inout vec3 color) {
+    vec3 ambient = vec3(sh.background.w);
+    vec3 total = ambient;
+    for (uint j = 0u; j < sh.counts.y; j++) {
+        total += lights[j].color.xyz;
+    }
+    bvec3 dark = lessThanEqual(total, vec3(0.0));
+    vec3 split = mix(emitted / total, vec3(0.0), dark);
+    color += mix(split * ambient, emitted, dark);
+    vec3 weight = shade_of[s].weight.xyz;
+    uint64_t sid = child_id(ray_id(s), VOLUME_SHADOW_SALT | k);
+    for (uint j = 0u; j < sh.counts.y; j++) {
+        SceneLight light = lights[j];
+        vec3 share = split * light.color.xyz;
+        vec3 contrib = weight * share;
+        if (light.color.w < 0.5 || max(max(contrib.x, contrib.y), contrib.z) <= 0.0) {
+            color += share;
+            continue;
+        }
+        vec3 l;
+        float dist;
+        if (light.at.w > 0.5) {
+            vec3 e = light.at.xyz - q;
+            dist = length(e);
+            l = e / dist;
+        } else {
+            l = -normalize(light.at.xyz);
+            dist = 1.0 / 0.0;
+        }
+        uint i = base + used;
+        used += 1u;
+        uint64_t id = child_id(sid, uint64_t(j));
+        req[i].origin = vec4(q, dist);
+        req[i].dir = vec4(l, 0.0);
+        req[i].weight = vec4(contrib, 0.0);
+        req[i].a = uvec4(uint(id), uint(id >> 32), ids[s].a.x, ids[s].a.y);
+        req[i].b = uvec4(ray_depth(s), 1u, 0u, 0u);
+    }
+}
+
 // Takes ray s's samples with k·Δs < end (kernel::march); returns
 // MARCH_TERMINATED when it became opaque enough, MARCH_ISO (and where)
 // when it crossed an iso-surface.
@@ -228,8 +282,30 @@ uint march_volume(uint s, float end, out IsoCrossing iso) {
         if (t >= end) {
             break;
         }
-        k += 1ul;
         precise vec3 q = org + t * dir;
+        // Request slots for the shadow rays this sample may ask for,
+        // reserved before any of its light is taken.
+        uint base = 0u;
+        uint used = 0u;
+        uint reserved = 0u;
+        if (VSHADOWS && !shadow) {
+            bool lit = false;
+            for (cv = 0u; cv < VOLUMES; cv++) {
+                lit = lit || (span[cv].iso.w != 0.0 && in_volume(q));
+            }
+            if (lit) {
+                reserved = uint(sh.misc.w);
+                base = atomicAdd(req_count, reserved);
+                if (base + reserved > sh.slots.w) {
+                    for (uint i = base; i < min(base + reserved, sh.slots.w); i++) {
+                        req[i].b.y = 0u;
+                    }
+                    result = MARCH_WAVE;
+                    break;
+                }
+            }
+        }
+        k += 1ul;
         bool visible = false;
         for (cv = 0u; cv < VOLUMES; cv++) {
             if (!in_volume(q)) {
@@ -267,9 +343,17 @@ uint march_volume(uint s, float end, out IsoCrossing iso) {
             if (!shadow) {
                 vec3 rgb = SHADING && span[cv].off.w != 0u ? shade(c.rgb, u, dir) : c.rgb;
                 precise vec3 e = w * rgb;
-                color += e;
+                if (VSHADOWS && span[cv].iso.w != 0.0) {
+                    sample_shadows(s, q, e, k, base, used, color);
+                } else {
+                    color += e;
+                }
             }
             alpha += w;
+        }
+        // Reserved request slots left unused.
+        for (uint i = used; i < reserved; i++) {
+            req[base + i].b.y = 0u;
         }
         if (result == MARCH_ISO) {
             break;

@@ -34,6 +34,10 @@ layout(constant_id = 7) const bool REFRACTION = false;
 // any declares an iso-surface.
 layout(constant_id = 8) const uint VOLUMES = 1u;
 layout(constant_id = 9) const bool ISO = false;
+// Volume shadows: the march asks for shadow rays, and the NEWRAY variant
+// (the new-ray stage, dispatched after the march) makes them.
+layout(constant_id = 10) const bool VSHADOWS = false;
+layout(constant_id = 11) const bool NEWRAY = false;
 
 #include "trace_scene.glsl"
 #include "trace_volume.glsl"
@@ -54,6 +58,9 @@ uint advance_cell(uint s, uint c, out uint next_place, out Surface sf) {
     if (marched == MARCH_TERMINATED) {
         finish_ray(s, false, false);
         return STEP_DONE;
+    }
+    if (VSHADOWS && marched == MARCH_WAVE) {
+        return STEP_WAVE;
     }
     if (ISO && marched == MARCH_ISO) {
         sf = iso_surface(s, iso);
@@ -101,14 +108,47 @@ void trace_one(uint s, uint c) {
     if (step == STEP_MOVES) {
         route(s, next);
     }
+    if (VSHADOWS && step == STEP_WAVE) {
+        push_exit(s, c); // its cell again: no new cell-tree node
+    }
     // The rays it spawned, each passing through cells with no work first.
     for (uint x = chain; x != NO_CHILD; x = path_of[x].x) {
         route(x, pass_empty(x, place[x]));
     }
 }
 
+// The new-ray stage: the shadow rays this batch's volume samples asked
+// for, made (TraceRay::new; light hidden by opaque geometry: finished at
+// once) and queued. A shadow ray from a sample starts one step on: the
+// sample it comes from is not in its own way.
+void new_rays(uint i) {
+    ShadowRequest rq = req[i];
+    if (rq.b.y == 0u) {
+        return;
+    }
+    vec3 o = rq.origin.xyz;
+    vec3 l = rq.dir.xyz;
+    float geo = transmission(o, l, rq.origin.w);
+    uint chain = NO_CHILD;
+    uint64_t id = uint64_t(rq.a.x) | (uint64_t(rq.a.y) << 32);
+    spawn(rq.a.z, rq.a.w, o, l, KIND_SHADOW, rq.b.x, id, rq.weight.xyz, rq.origin.w, geo, chain);
+    if (chain != NO_CHILD) {
+        if (ids[chain].b.z == 0u && ids[chain].b.w == 0u) {
+            ids[chain].b.z = 1u;
+        }
+        route(chain, pass_empty(chain, place[chain]));
+    }
+}
+
 void main() {
     uint stride = gl_NumWorkGroups.x * GROUP;
+    if (NEWRAY) {
+        uint n = min(req_count, sh.slots.w);
+        for (uint i = gl_GlobalInvocationID.x; i < n; i += stride) {
+            new_rays(i);
+        }
+        return;
+    }
     if (VOLUME && p.cell == ROOT) {
         for (uint s = gl_GlobalInvocationID.x; s < p.rays; s += stride) {
             route(s, place[s]);

@@ -24,6 +24,7 @@ pub mod consts {
     pub const ADMIN: u32 = 1;
     pub const SCATTER: u32 = 2;
     pub const ARGS_SCATTER: u32 = 3;
+    pub const ARGS_NEWRAY: u32 = 4;
     /// Bits of `Control::overflow`.
     pub const OVERFLOW_PAGES: u32 = 1;
     pub const OVERFLOW_EXITS: u32 = 2;
@@ -140,6 +141,17 @@ pub struct SceneLight {
     pub color: [f32; 4],
 }
 
+/// Host mirror of `ShadowRequest`: a shadow ray a volume sample asks for.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ShadowRequest {
+    pub origin: [f32; 4],
+    pub dir: [f32; 4],
+    pub weight: [f32; 4],
+    pub a: [u32; 4],
+    pub b: [u32; 4],
+}
+
 /// Host mirror of `Deposit`: (pixel, ray id lo, hi, ordinal) and the
 /// colour added.
 #[repr(C)]
@@ -235,6 +247,8 @@ mod tests {
             offsets("SceneLight"),
             o(&[offset_of!(SceneLight, at), offset_of!(SceneLight, color)])
         );
+        assert_eq!(offsets("ShadowRequest"), o(&[0, 16, 32, 48, 64]));
+        assert_eq!(std::mem::size_of::<ShadowRequest>(), 80);
         assert_eq!(
             offsets("Deposit"),
             o(&[offset_of!(Deposit, key), offset_of!(Deposit, rgba)])

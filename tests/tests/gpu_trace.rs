@@ -18,7 +18,7 @@
 //! along cell faces.
 
 use flexblock_engine::trace::{
-    placed_eye_rays, trace_frame, CanonicalTree, GpuWalker, SceneJob, WalkFrame, WalkOptions,
+    placed_eye_rays, trace_frame, CanonicalTree, GpuWalker, WalkFrame, WalkOptions,
 };
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
@@ -402,15 +402,24 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
 }
 
 #[test]
-fn worlds_the_march_cannot_trace_yet_are_refused_by_name() {
-    let text = "[image]\nwidth = 8\nheight = 8\n[camera]\neye = [0, 0, 40]\ntarget = [0, 0, 0]\n\
-                [[materials]]\ndiffuse = [1, 1, 1]\n\
-                [[lights]]\nkind = \"point\"\nposition = [0, 40, 0]\n\
-                [[volumes]]\nsource = \"procedural:demo:16\"\nvolume_shadows = true\n";
-    let scene = SceneFile::parse(text, "iso.toml").expect("scene");
-    let w = World::build(&scene, Path::new(".")).expect("world");
-    let e = SceneJob::of(&w)
-        .expect_err("volume shadows refused")
-        .to_string();
-    assert!(e.contains("volume shadows"), "{e}");
+fn a_grid_of_more_cells_than_the_gpu_holds_is_refused_by_name() {
+    let w = march_world(8, "default", false, true);
+    let g = CellGrid::new(w.bounds, [8, 8, 8]);
+    let camera = perspective(Vec3::new(30.0, 20.0, 40.0), Vec3::ZERO);
+    let gpu = gpu();
+    let walker = GpuWalker::new(&gpu.device).expect("walker");
+    let e = trace_frame(
+        &walker,
+        &gpu.device,
+        &w,
+        &g,
+        &camera,
+        &mut MaxWork,
+        WalkOptions::default(),
+    )
+    .expect_err("512 cells refused")
+    .to_string();
+    gpu.device.wait_idle().expect("idle");
+    walker.destroy(&gpu.device);
+    assert!(e.contains("512 cells") && e.contains("at most 511"), "{e}");
 }

@@ -9,8 +9,9 @@
 //! exactly the stages the scene calls for, and kinds left out make zero
 //! rays. Hard cases: parallel mirrors at depth 1, 3 and 7, total internal
 //! reflection inside a glass sphere, eyes inside a cell, on a face, an edge
-//! and the corner where all cells meet, rays along cell faces; no NaN; too
-//! few ray slots is an error, not a lost ray.
+//! and the corner where all cells meet, rays along cell faces; volume
+//! shadows (attenuated by the volume and by geometry) in waves of any size;
+//! no NaN; too few ray slots is an error, not a lost ray.
 
 use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuTraced, GpuWalker, WalkOptions};
 use flexblock_raytrace::cells::CellGrid;
@@ -393,4 +394,67 @@ fn too_few_ray_slots_is_an_error_naming_them() {
         e.contains("ray slots") && e.contains("no ray was dropped"),
         "{e}"
     );
+}
+
+/// A cloud with volume shadows lit from above by a point light, with an
+/// opaque slab that can hang between them (the CPU tracer's test scene).
+fn cloud_scene(slab: bool, casts: bool) -> World {
+    let mut text = format!(
+        r#"
+[image]
+width = 32
+height = 32
+ambient = 0.2
+[camera]
+eye = [0, 0, 40]
+target = [0, 0, 0]
+[[volumes]]
+source = "procedural:cloud:16:5"
+transfer_function = "ramp"
+volume_shadows = true
+[[materials]]
+diffuse = [0.5, 0.5, 0.5]
+[[lights]]
+kind = "point"
+position = [0, 60, 0]
+cast_shadows = {casts}
+"#
+    );
+    if slab {
+        text.push_str(
+            "[[objects]]\nkind = \"box\"\nmin = [-20, 30, -20]\nmax = [20, 31, 20]\nmaterial = 0\n",
+        );
+    }
+    world(&text)
+}
+
+#[test]
+fn volume_shadows_in_waves_of_any_size() {
+    for (slab, casts) in [(false, true), (true, true), (false, false)] {
+        let w = cloud_scene(slab, casts);
+        let g = CellGrid::new(w.bounds, [2, 2, 2]);
+        let camera = w.camera(0, 0.0);
+        let c = cpu(&w, g, &camera, &mut MaxWork);
+        let mut batches = Vec::new();
+        // The default wave, and waves of 64 and 8 shadow requests per batch.
+        for wave in [None, Some(64), Some(8)] {
+            let options = WalkOptions {
+                wave,
+                ..Default::default()
+            };
+            let t = gpu_trace(&w, &g, &camera, &mut MaxWork, options).expect("GPU");
+            let case = format!("cloud, slab {slab}, casts {casts}, wave {wave:?}");
+            agree(&case, &t, &c);
+            let v = t.walk.variant.expect("variant");
+            assert_eq!(v.volume_shadows, casts, "{case}");
+            batches.push(t.walk.batches);
+        }
+        if casts && !slab {
+            assert!(c.created.shadow > 100, "shadow rays from the samples");
+            assert!(
+                batches[2] > batches[1] && batches[1] > batches[0],
+                "smaller waves take more batches: {batches:?}"
+            );
+        }
+    }
 }

@@ -8,8 +8,8 @@
 //! Traced on the GPU: up to four volumes (shaded or not, with the CPU
 //! tracer's empty-space skipping, iso-surfaces), planes, rectangles,
 //! spheres and boxes, point and directional lights, shadow, reflection and
-//! refraction rays. Not yet: volume shadows — a world that needs them is
-//! refused, naming what, rather than traced wrongly.
+//! refraction rays, volume shadows (their shadow rays made by the new-ray
+//! stage in bounded waves).
 
 use crate::error::{Error, Result};
 use crate::raycast::{tf_points, volume_params};
@@ -20,7 +20,7 @@ use flexblock_shaders::trace::{SceneHeader, SceneLight, SceneMaterial, SceneObje
 use flexblock_shaders::{RaycastParams, TfPoint};
 
 /// Which stages a scene's march pipeline compiles in (specialization
-/// constants 3‥9 of `glsl/trace_walk.comp`).
+/// constants 3‥10 of `glsl/trace_walk.comp`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize)]
 pub struct Variant {
     /// Some volume shades its samples.
@@ -34,12 +34,14 @@ pub struct Variant {
     pub volumes: u32,
     /// Some volume declares an iso-surface.
     pub iso: bool,
+    /// Some volume's samples send shadow rays (and the new-ray stage runs).
+    pub volume_shadows: bool,
 }
 
 impl Variant {
     /// The specialization constants of the march: START, PATHS, VOLUME,
     /// then the stages.
-    pub fn constants(&self) -> [u32; 10] {
+    pub fn constants(&self) -> [u32; 12] {
         let b = u32::from;
         [
             0,
@@ -52,7 +54,16 @@ impl Variant {
             b(self.refraction),
             self.volumes,
             b(self.iso),
+            b(self.volume_shadows),
+            0,
         ]
+    }
+
+    /// The specialization constants of the variant's new-ray stage.
+    pub fn new_ray_constants(&self) -> [u32; 12] {
+        let mut c = self.constants();
+        c[11] = 1;
+        c
     }
 
     /// Names of the stages compiled in, for reports.
@@ -65,6 +76,7 @@ impl Variant {
             (self.shadows, "shadow-rays"),
             (self.reflection, "reflection-rays"),
             (self.refraction, "refraction-rays"),
+            (self.volume_shadows, "volume-shadow-rays"),
         ]
         .into_iter()
         .filter_map(|(on, n)| on.then_some(n))
@@ -112,9 +124,6 @@ impl SceneJob {
                 world.volumes.len()
             ));
         }
-        if world.volumes.iter().any(|v| v.volume_shadows) {
-            return no("volume shadows");
-        }
         // Passing through empty cells is off with iso-surfaces (their
         // crossings need the values), as on the CPU.
         let any_iso = world.volumes.iter().any(|v| v.iso.is_some());
@@ -160,6 +169,7 @@ impl SceneJob {
             if let Some((value, material)) = v.iso {
                 job.spans[i].iso = [value, material as f32, 1.0, 0.0];
             }
+            job.spans[i].iso[3] = f32::from(u8::from(v.volume_shadows));
             job.variant.shading |= shaded;
             job.params.push(params);
             job.points.extend(tf_points(&v.tf));
@@ -221,11 +231,21 @@ impl SceneJob {
                 color: v4(l.color(), if l.casts_shadows() { 1.0 } else { 0.0 }),
             });
         }
+        // Shadow requests a sample may make: one per shadow-casting light
+        // per volume with volume shadows.
+        let casting = world.lights.iter().filter(|l| l.casts_shadows()).count();
+        let shadowed = world.volumes.iter().filter(|v| v.volume_shadows).count();
+        let requests = casting * shadowed;
         let img = &world.scene.image;
         let b = img.background;
         job.header = SceneHeader {
             background: [b[0], b[1], b[2], img.ambient],
-            misc: [img.throughput_cutoff, world.extent, world.step, 0.0],
+            misc: [
+                img.throughput_cutoff,
+                world.extent,
+                world.step,
+                requests as f32,
+            ],
             counts: [
                 job.objects.len() as u32,
                 job.lights.len() as u32,
@@ -238,6 +258,7 @@ impl SceneJob {
         job.variant.surfaces = !world.objects.is_empty() || any_iso;
         job.variant.volumes = world.volumes.len() as u32;
         job.variant.iso = any_iso;
+        job.variant.volume_shadows = requests > 0;
         job.variant.shadows = e.shadows && job.variant.surfaces;
         job.variant.reflection = e.reflection && job.variant.surfaces;
         job.variant.refraction = e.refraction && job.variant.surfaces;

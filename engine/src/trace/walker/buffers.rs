@@ -83,7 +83,7 @@ impl Buffers {
             ("trace free pages", 16 + pages * 4),
             ("trace exits", 16 + u64::from(p.exit_capacity) * 8),
             ("trace control", 16),
-            ("trace args", 32),
+            ("trace args", 48),
             (
                 "trace paths",
                 paths.map_or(4, |x| x.0.len().max(1) as u64 * 4),
@@ -125,6 +125,10 @@ impl Buffers {
             ),
             ("trace deposits", 16 + deposits * 32),
             ("trace tally", TALLY_BYTES),
+            (
+                "trace shadow requests",
+                16 + scene.map_or(1, |v| u64::from(v.header.slots[3]).max(1)) * 80,
+            ),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {

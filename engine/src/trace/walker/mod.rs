@@ -52,19 +52,21 @@ use flexblock_raytrace::schedule::Scheduler;
 use flexblock_raytrace::tracer::{RayCounts, TraceRay};
 use flexblock_raytrace::world::World;
 use flexblock_shaders::trace::consts::{
-    ADMIN, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, ROOT, SCATTER,
+    ADMIN, ARGS_NEWRAY, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, ROOT, SCATTER,
 };
 use flexblock_shaders::trace::{Deposit, TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
-/// `glsl/trace_common.glsl`, 15, 16 and 21‥26 of `glsl/trace_scene.glsl`,
+/// `glsl/trace_common.glsl`, 15, 16 and 21‥27 of `glsl/trace_scene.glsl`,
 /// 17‥20 of `glsl/trace_volume.glsl`).
-const BINDINGS: usize = 27;
-/// Pipelines, each with its own descriptor set: the seven fixed stages and
-/// the frame's march variant.
-const STAGES: usize = 8;
+const BINDINGS: usize = 28;
+/// Pipelines, each with its own descriptor set: the eight fixed stages,
+/// the frame's march variant and its new-ray stage.
+const STAGES: usize = 10;
+/// Shadow requests per batch (one wave of volume-sample shadow rays).
+const WAVE: u32 = 1 << 16;
 /// Bytes of the `Queues` block: lengths, pages and incoming counts.
 const QUEUES_BYTES: u64 = 3 * MAX_CELLS as u64 * 4;
 
@@ -84,8 +86,12 @@ pub struct WalkOptions {
     /// Ray slots of a traced frame, eye rays included (default: the eye
     /// rays where the scene spawns no others, else room for every eye ray
     /// to spawn a shadow ray per light and a secondary ray at each bounce;
-    /// at most 2²⁴).
+    /// at most 2²²).
     pub ray_slots: Option<u32>,
+    /// Shadow rays volume samples may ask for per batch (one wave; default
+    /// 2¹⁶): a ray whose sample would exceed it stops there and resumes
+    /// in the cell's next batch.
+    pub wave: Option<u32>,
 }
 
 impl Default for WalkOptions {
@@ -96,6 +102,7 @@ impl Default for WalkOptions {
             max_pages: None,
             tree_capacity: None,
             ray_slots: None,
+            wave: None,
         }
     }
 }
@@ -137,8 +144,10 @@ pub struct GpuWalker {
     admin: ComputePipeline,
     scatter: ComputePipeline,
     args_scatter: ComputePipeline,
-    /// The march variants built so far (on first use).
-    variants: Mutex<Vec<(Variant, Arc<ComputePipeline>)>>,
+    args_newray: ComputePipeline,
+    /// The march variants (and new-ray stages: `true`) built so far, on
+    /// first use.
+    variants: Mutex<Vec<Built>>,
 }
 
 /// What one frame walks: rays, the grid, and fixed paths if any.
@@ -200,25 +209,37 @@ impl GpuWalker {
             admin: q("trace-admin", ADMIN)?,
             scatter: q("trace-scatter", SCATTER)?,
             args_scatter: q("trace-args-scatter", ARGS_SCATTER)?,
+            args_newray: q("trace-args-newray", ARGS_NEWRAY)?,
             variants: Mutex::new(Vec::new()),
         })
     }
 
-    /// The march pipeline of `variant`, built on first use.
-    fn variant_pipeline(&self, device: &Device, variant: Variant) -> Result<Arc<ComputePipeline>> {
+    /// The march pipeline of `variant` (or its new-ray stage), built on
+    /// first use.
+    fn variant_pipeline(
+        &self,
+        device: &Device,
+        variant: Variant,
+        new_rays: bool,
+    ) -> Result<Arc<ComputePipeline>> {
         let mut built = self.variants.lock().expect("variants lock");
-        if let Some((_, p)) = built.iter().find(|(v, _)| *v == variant) {
+        if let Some((_, p)) = built.iter().find(|(v, _)| *v == (variant, new_rays)) {
             return Ok(Arc::clone(p));
         }
-        let name = format!("trace-march[{}]", variant.names().join(","));
+        let (stage, constants) = if new_rays {
+            ("new-rays", variant.new_ray_constants())
+        } else {
+            ("march", variant.constants())
+        };
+        let name = format!("trace-{stage}[{}]", variant.names().join(","));
         let p = Arc::new(ComputePipeline::new(
             device,
             &name,
             TRACE_WALK_SPV,
             &TYPES,
-            &variant.constants(),
+            &constants,
         )?);
-        built.push((variant, Arc::clone(&p)));
+        built.push(((variant, new_rays), Arc::clone(&p)));
         Ok(p)
     }
 
@@ -254,13 +275,22 @@ impl GpuWalker {
         let scene = SceneJob::of(world)?;
         let mut job = Job::grid(grid, rays, Some(scene));
         job.slots = options.ray_slots.unwrap_or_else(|| {
-            // A scene of eye rays only spawns none.
+            // A scene of eye rays only spawns none; volume shadows ask for
+            // a shadow ray per light at every sample along the box.
+            let lights = world.lights.len() as u64;
             let per_eye = if world.effects.eye_rays_only() {
                 1
             } else {
-                (2 + world.lights.len() as u64) * (u64::from(world.scene.image.max_depth) + 1)
+                (2 + lights) * (u64::from(world.scene.image.max_depth) + 1)
             };
-            (rays.len() as u64 * per_eye).clamp(1024, 1 << 24) as u32
+            let per_eye = if world.effects.volume_shadows {
+                let b = world.bounds;
+                let samples = ((b.hi - b.lo).length() / world.step).ceil() as u64;
+                per_eye + lights * samples.min(4096)
+            } else {
+                per_eye
+            };
+            (rays.len() as u64 * per_eye).clamp(1024, 1 << 22) as u32
         });
         if (job.slots as usize) < rays.len() {
             return Err(Error::Unsupported(format!(
@@ -374,13 +404,21 @@ impl GpuWalker {
             (None, Some(scene)) => {
                 // Every ray may finish with two deposits (its own and, at a
                 // surface, the direct light).
-                scene.header.slots = [cells as u32, slots, 2 * slots, 0];
+                let wave = options.wave.unwrap_or(WAVE).clamp(1, slots);
+                // A sample's requests must fit in a wave, or no ray could
+                // move on.
+                let wave = wave.max(scene.header.misc[3] as u32);
+                scene.header.slots = [cells as u32, slots, 2 * slots, wave];
                 Walk::March(scene.variant)
             }
             (None, None) => Walk::Grid,
         };
         let extra = match variant {
-            Walk::March(v) => Some(self.variant_pipeline(device, v)?),
+            Walk::March(v) => Some(self.variant_pipeline(device, v, false)?),
+            _ => None,
+        };
+        let new_rays = match variant {
+            Walk::March(v) if v.volume_shadows => Some(self.variant_pipeline(device, v, true)?),
             _ => None,
         };
         let buffers = Buffers::create(
@@ -392,7 +430,10 @@ impl GpuWalker {
             job.scene.as_ref(),
         )?;
         let extra = extra.as_deref().unwrap_or(&self.walk);
-        let result = self.run(device, &buffers, params, scheduler, options, variant, extra);
+        let stages = (extra, new_rays.as_deref().unwrap_or(&self.walk));
+        let result = self.run(
+            device, &buffers, params, scheduler, options, variant, stages,
+        );
         let last = device.last_submission();
         for b in buffers.all {
             device.release_buffer_after(b, last);
@@ -420,14 +461,14 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
         variant: Walk,
-        extra: &ComputePipeline,
+        stages: (&ComputePipeline, &ComputePipeline),
     ) -> Result<WalkFrame> {
         let sizes = [vk::DescriptorPoolSize::default()
             .ty(vk::DescriptorType::STORAGE_BUFFER)
             .descriptor_count((BINDINGS * STAGES) as u32)];
-        // The last set serves the frame's march variant.
+        // The last sets serve the frame's march variant and new-ray stage.
         let mut layouts: Vec<_> = self.fixed().iter().map(|p| p.set_layout).collect();
-        layouts.push(extra.set_layout);
+        layouts.extend([stages.0.set_layout, stages.1.set_layout]);
         let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
         let out = (|| {
             b.bind(device, &sets);
@@ -443,7 +484,7 @@ impl GpuWalker {
                 &mut params,
                 scheduler,
                 options,
-                (variant, extra),
+                (variant, stages),
             );
             device.release_buffer_after(readback, device.last_submission());
             result
@@ -452,7 +493,7 @@ impl GpuWalker {
         out
     }
 
-    fn fixed(&self) -> [&ComputePipeline; STAGES - 1] {
+    fn fixed(&self) -> [&ComputePipeline; STAGES - 2] {
         [
             &self.start,
             &self.walk,
@@ -461,6 +502,7 @@ impl GpuWalker {
             &self.scatter,
             &self.args_scatter,
             &self.walk_paths,
+            &self.args_newray,
         ]
     }
 
@@ -474,14 +516,14 @@ impl GpuWalker {
         params: &mut TraceParams,
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
-        (variant, extra): (Walk, &ComputePipeline),
+        (variant, stages): (Walk, (&ComputePipeline, &ComputePipeline)),
     ) -> Result<WalkFrame> {
         let cells = params.n[3] as usize;
         let mut batches = 0u32;
         let mut one = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
             let sub = device.submit("trace batch", |cmd| {
-                self.record(device, cmd, b, sets, readback, params, variant, extra);
+                self.record(device, cmd, b, sets, readback, params, variant, stages);
                 Ok(())
             })?;
             device.wait(sub)?;
@@ -563,7 +605,7 @@ impl GpuWalker {
         readback: &Buffer,
         params: &TraceParams,
         variant: Walk,
-        extra: &ComputePipeline,
+        (extra, new_rays): (&ComputePipeline, &ComputePipeline),
     ) {
         let start = params.cell == ROOT;
         let d = &device.raw;
@@ -581,6 +623,7 @@ impl GpuWalker {
                 }
             }
             d.cmd_fill_buffer(cmd, b.raw(10), 0, 16, 0); // exit count
+            d.cmd_fill_buffer(cmd, b.raw(27), 0, 16, 0); // shadow requests
             if !start {
                 // Incoming counts (the start batch cleared all queues).
                 let cells = u64::from(MAX_CELLS) * 4;
@@ -592,7 +635,7 @@ impl GpuWalker {
             match variant {
                 Walk::March(_) => {
                     let groups = params.rays.div_ceil(GROUP).clamp(1, 65_535);
-                    extra.dispatch(device, cmd, sets[7], [groups, 1, 1]);
+                    extra.dispatch(device, cmd, sets[8], [groups, 1, 1]);
                 }
                 _ => {
                     let groups = params.rays.div_ceil(GROUP).clamp(1, 65_535);
@@ -607,8 +650,15 @@ impl GpuWalker {
                 Walk::Paths => self
                     .walk_paths
                     .dispatch_indirect(device, cmd, sets[6], args, 0),
-                Walk::March(_) => extra.dispatch_indirect(device, cmd, sets[7], args, 0),
+                Walk::March(_) => extra.dispatch_indirect(device, cmd, sets[8], args, 0),
             }
+        }
+        if matches!(variant, Walk::March(v) if v.volume_shadows) {
+            // The wave of shadow rays the march asked for.
+            sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
+            self.args_newray.dispatch(device, cmd, sets[7], [1, 1, 1]);
+            sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
+            new_rays.dispatch_indirect(device, cmd, sets[9], args, 32);
         }
         // Exit records and incoming counts, then pages for them.
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
@@ -640,6 +690,7 @@ impl GpuWalker {
             self.admin,
             self.scatter,
             self.args_scatter,
+            self.args_newray,
         ] {
             p.destroy(device);
         }
@@ -651,6 +702,9 @@ impl GpuWalker {
         }
     }
 }
+
+/// A variant's pipeline: (variant, new-ray stage) and the pipeline.
+type Built = ((Variant, bool), Arc<ComputePipeline>);
 
 /// The storage-buffer bindings of every stage's set.
 const TYPES: [vk::DescriptorType; BINDINGS] = [vk::DescriptorType::STORAGE_BUFFER; BINDINGS];

@@ -76,44 +76,59 @@ uint advance_cell(uint s, uint c, out uint next_place, out Surface sf) {
 // One ray of the resident place's queue (the tracer proper): its step
 // there, the shading at its surface if it ends on one, then the queuing of
 // the ray itself (if it goes on) and of every ray it spawned, each passing
-// through cells with no work first. One call site per stage keeps the
-// inlined shader small.
+// through cells with no work first. A ray in the outside region (or
+// leaving the box for it) is not queued there: what the outside region's
+// batch would do to it — enter the box, or settle at its surface, light or
+// away, spawning — is done here at once (it depends on nothing but the
+// ray), so mirrors outside the box cost no extra batches. One call site per
+// stage keeps the inlined shader small: the rays to handle are a stack
+// linked through path_of[].x.
 void trace_one(uint s, uint c) {
-    uint next = OUTSIDE;
-    Surface sf;
-    uint step = STEP_MOVES;
-    if (c != sh.slots.x) {
-        step = advance_cell(s, c, next, sf);
-    }
-    // The ray's next place: passing through cells with no work, and in
-    // the outside region (or leaving the box for it) what the outside
-    // region's batch would do to it — a ray that has been in the box only
-    // settles there, and settling depends on nothing but the ray — so no
-    // extra batch is needed for it. At most: enter, pass through, settle.
-    for (uint round = 0u; round < 2u && step == STEP_MOVES; round++) {
-        if (next == OUTSIDE) {
-            step = advance_outside(s, next, sf);
+    uint x = s;
+    uint todo = NO_CHILD;
+    for (;;) {
+        uint next = OUTSIDE;
+        Surface sf;
+        uint step = STEP_MOVES;
+        if (x != s) {
+            next = place[x]; // a ray spawned here: where it starts
+        } else if (c != sh.slots.x) {
+            step = advance_cell(x, c, next, sf);
         }
-        if (step == STEP_MOVES) {
-            next = pass_empty(s, next);
-            if (next != OUTSIDE) {
-                break;
+        // At most: pass through cells, enter from outside, pass through
+        // again, settle.
+        for (uint round = 0u; round < 3u && step == STEP_MOVES; round++) {
+            if (next == OUTSIDE) {
+                step = advance_outside(x, next, sf);
+            }
+            if (step == STEP_MOVES) {
+                next = pass_empty(x, next);
+                if (next != OUTSIDE) {
+                    break;
+                }
             }
         }
-    }
-    uint chain = NO_CHILD;
-    if (SURFACES && step == STEP_SURFACE) {
-        chain = shade_surface(s, sf);
-    }
-    if (step == STEP_MOVES) {
-        route(s, next);
-    }
-    if (VSHADOWS && step == STEP_WAVE) {
-        push_exit(s, c); // its cell again: no new cell-tree node
-    }
-    // The rays it spawned, each passing through cells with no work first.
-    for (uint x = chain; x != NO_CHILD; x = path_of[x].x) {
-        route(x, pass_empty(x, place[x]));
+        if (step == STEP_MOVES) {
+            route(x, next);
+        }
+        if (VSHADOWS && step == STEP_WAVE) {
+            push_exit(x, c); // its cell again: no new cell-tree node
+        }
+        if (SURFACES && step == STEP_SURFACE) {
+            // Its children go on the stack.
+            uint chain = shade_surface(x, sf);
+            for (uint y = chain; y != NO_CHILD;) {
+                uint after = path_of[y].x;
+                path_of[y].x = todo;
+                todo = y;
+                y = after;
+            }
+        }
+        if (todo == NO_CHILD) {
+            return;
+        }
+        x = todo;
+        todo = path_of[x].x;
     }
 }
 

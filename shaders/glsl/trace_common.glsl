@@ -21,8 +21,8 @@ struct TraceParams {
     uint max_pages;   // pages in the pool (and the page-table stride)
     uint tree_capacity; // cell-tree hash slots (a power of two)
     uint exit_capacity;
-    uint pad0;
-    uint pad1;
+    uint free_head;   // traced frames: where the free ray slots start in their ring
+    uint free_avail;  // and how many were free when the batch began
 };
 
 // The ray record, one stream per group of fields (each 16-byte aligned),

@@ -65,6 +65,11 @@ layout(std430, set = 0, binding = 23) readonly buffer Materials { SceneMaterial 
 layout(std430, set = 0, binding = 24) readonly buffer Lights { SceneLight lights[]; };
 layout(std430, set = 0, binding = 25) buffer Deposits { uint dep_count; uint dep_pad[3]; Deposit dep[]; };
 layout(std430, set = 0, binding = 27) buffer Requests { uint req_count; uint req_pad[3]; ShadowRequest req[]; };
+// Ray slots of finished rays, in a ring the host keeps the ends of: a
+// batch takes slots freed by earlier batches (from free_head, at most
+// free_avail) and appends those it frees after them, so no slot is reused
+// in the batch that freed it.
+layout(std430, set = 0, binding = 28) buffer FreeSlots { uint freed; uint taken; uint fs_pad[2]; uint ring[]; };
 layout(std430, set = 0, binding = 26) buffer Tally {
     uint ray_next;   // the next free ray slot
     uint tally_pad[3];
@@ -103,6 +108,28 @@ void deposit(uint pixel, uint64_t id, uint ordinal, vec4 rgba) {
     dep[i].rgba = rgba;
 }
 
+// A slot for a new ray: one freed by an earlier batch, else a fresh one
+// (NO_SLOT when there is none: the overflow flag says so).
+const uint NO_SLOT = 0xffffffffu;
+uint take_slot() {
+    uint i = atomicAdd(taken, 1u);
+    if (i < p.free_avail) {
+        return ring[(p.free_head + i) % sh.slots.y];
+    }
+    uint s = atomicAdd(ray_next, 1u);
+    if (s >= sh.slots.y) {
+        atomicOr(overflow, OVERFLOW_RAYS);
+        return NO_SLOT;
+    }
+    return s;
+}
+
+// Slot s is free again from the next batch on.
+void release_slot(uint s) {
+    uint j = atomicAdd(freed, 1u);
+    ring[(p.free_head + p.free_avail + j) % sh.slots.y] = s;
+}
+
 // The ray in slot s is done (kernel::finish): what it carries goes to its
 // pixel — a shadow ray its contribution if it escaped, other rays their
 // gathered colour and, escaped, the background behind it.
@@ -127,6 +154,7 @@ void finish_ray(uint s, bool escaped, bool surface) {
     if (rgb != vec3(0.0) || a != 0.0) {
         deposit(ids[s].a.y, ray_id(s), 0u, vec4(rgb, a));
     }
+    release_slot(s);
 }
 
 #endif

@@ -293,9 +293,8 @@ void spawn(uint tag, uint pixel, vec3 o, vec3 d, uint kind, uint depth, uint64_t
         atomicAdd(finished_k[kind], 1u);
         return;
     }
-    uint s = atomicAdd(ray_next, 1u);
-    if (s >= sh.slots.y) {
-        atomicOr(overflow, OVERFLOW_RAYS);
+    uint s = take_slot();
+    if (s == NO_SLOT) {
         return;
     }
     uint place_at = grid_place(o, d);

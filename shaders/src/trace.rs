@@ -48,7 +48,10 @@ pub struct TraceParams {
     pub max_pages: u32,
     pub tree_capacity: u32,
     pub exit_capacity: u32,
-    pub pad: [u32; 2],
+    /// Traced frames: where the free ray slots start in their ring, and
+    /// how many there were when the batch began.
+    pub free_head: u32,
+    pub free_avail: u32,
 }
 
 /// Host mirror of `RayWalk`: where the walk is (`at`, `w`: `t_at`) and
@@ -185,8 +188,8 @@ mod tests {
             offset_of!(TraceParams, max_pages),
             offset_of!(TraceParams, tree_capacity),
             offset_of!(TraceParams, exit_capacity),
-            offset_of!(TraceParams, pad),
-            offset_of!(TraceParams, pad) + 4,
+            offset_of!(TraceParams, free_head),
+            offset_of!(TraceParams, free_avail),
         ];
         let host: Vec<u32> = host.iter().map(|&o| o as u32).collect();
         assert_eq!(offsets("TraceParams"), host);

@@ -11,7 +11,8 @@
 //! reflection inside a glass sphere, eyes inside a cell, on a face, an edge
 //! and the corner where all cells meet, rays along cell faces; volume
 //! shadows (attenuated by the volume and by geometry) in waves of any size;
-//! no NaN; too few ray slots is an error, not a lost ray.
+//! no NaN; finished rays' slots are reused; too few ray slots is an error,
+//! not a lost ray.
 
 use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuTraced, GpuWalker, WalkOptions};
 use flexblock_raytrace::cells::CellGrid;
@@ -457,4 +458,28 @@ fn volume_shadows_in_waves_of_any_size() {
             );
         }
     }
+}
+
+#[test]
+fn finished_rays_give_their_slots_to_new_ones() {
+    // The mixed scene makes five times as many rays as it has eye rays;
+    // with slots for three times the eye rays it needs the freed ones.
+    let w = world(MIXED);
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let camera = w.camera(0, 0.0);
+    let c = cpu(&w, g, &camera, &mut MaxWork);
+    let slots = 3 * 40 * 32;
+    let options = WalkOptions {
+        ray_slots: Some(slots),
+        ..Default::default()
+    };
+    let t = gpu_trace(&w, &g, &camera, &mut MaxWork, options).expect("GPU");
+    agree("mixed, few ray slots", &t, &c);
+    let (used, had) = t.walk.ray_slots;
+    assert_eq!(had, slots);
+    assert!(
+        used <= slots && t.walk.created > u64::from(slots),
+        "{used} of {had}, {} rays",
+        t.walk.created
+    );
 }

@@ -129,6 +129,7 @@ impl Buffers {
                 "trace shadow requests",
                 16 + scene.map_or(1, |v| u64::from(v.header.slots[3]).max(1)) * 80,
             ),
+            ("trace free ray slots", 16 + n * 4),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {

@@ -59,12 +59,15 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
-/// `glsl/trace_common.glsl`, 15, 16 and 21‥27 of `glsl/trace_scene.glsl`,
+/// `glsl/trace_common.glsl`, 15, 16 and 21‥28 of `glsl/trace_scene.glsl`,
 /// 17‥20 of `glsl/trace_volume.glsl`).
-const BINDINGS: usize = 28;
+const BINDINGS: usize = 29;
 /// Pipelines, each with its own descriptor set: the eight fixed stages,
 /// the frame's march variant and its new-ray stage.
 const STAGES: usize = 10;
+/// Bytes read back after each batch: queue lengths, pages and incoming
+/// counts, the control words, the free-slot counters.
+const READBACK_BYTES: u64 = QUEUES_BYTES + 32;
 /// Shadow requests per batch (one wave of volume-sample shadow rays).
 const WAVE: u32 = 1 << 16;
 /// Bytes of the `Queues` block: lengths, pages and incoming counts.
@@ -397,7 +400,8 @@ impl GpuWalker {
             max_pages,
             tree_capacity,
             exit_capacity: slots.max(1),
-            pad: [0; 2],
+            free_head: 0,
+            free_avail: 0,
         };
         let variant = match (&job.paths, &mut job.scene) {
             (Some(_), _) => Walk::Paths,
@@ -472,10 +476,8 @@ impl GpuWalker {
         let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
         let out = (|| {
             b.bind(device, &sets);
-            let readback = device.create_buffer(
-                "trace queue readback",
-                BufferDesc::readback(QUEUES_BYTES + 16),
-            )?;
+            let readback = device
+                .create_buffer("trace queue readback", BufferDesc::readback(READBACK_BYTES))?;
             let result = self.frame(
                 device,
                 b,
@@ -520,7 +522,7 @@ impl GpuWalker {
     ) -> Result<WalkFrame> {
         let cells = params.n[3] as usize;
         let mut batches = 0u32;
-        let mut one = |params: &TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
+        let mut one = |params: &mut TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
             let sub = device.submit("trace batch", |cmd| {
                 self.record(device, cmd, b, sets, readback, params, variant, stages);
@@ -532,13 +534,25 @@ impl GpuWalker {
                 .allocation
                 .mapped_slice()
                 .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
-            let words: &[u32] = bytemuck::cast_slice(&bytes[..(QUEUES_BYTES + 16) as usize]);
+            let words: &[u32] = bytemuck::cast_slice(&bytes[..READBACK_BYTES as usize]);
             // The cells' queue lengths, then the outside region's.
             let lens = words[..=cells].iter().map(|&l| l as usize).collect();
             let control: [u32; 4] = words[3 * MAX_CELLS as usize..][..4]
                 .try_into()
                 .expect("four words");
             check_overflow(control[0], params)?;
+            // The free ray slots' ring: those taken leave its head, those
+            // freed join its tail.
+            let (freed, taken) = (
+                words[3 * MAX_CELLS as usize + 4],
+                words[3 * MAX_CELLS as usize + 5],
+            );
+            let taken = taken.min(params.free_avail);
+            if b.slots > 0 {
+                params.free_head =
+                    ((u64::from(params.free_head) + u64::from(taken)) % u64::from(b.slots)) as u32;
+            }
+            params.free_avail = params.free_avail - taken + freed;
             Ok((lens, control))
         };
         // A batch, then the outside region drained, as the CPU tracer does
@@ -624,6 +638,7 @@ impl GpuWalker {
             }
             d.cmd_fill_buffer(cmd, b.raw(10), 0, 16, 0); // exit count
             d.cmd_fill_buffer(cmd, b.raw(27), 0, 16, 0); // shadow requests
+            d.cmd_fill_buffer(cmd, b.raw(28), 0, 16, 0); // slots freed and taken
             if !start {
                 // Incoming counts (the start batch cleared all queues).
                 let cells = u64::from(MAX_CELLS) * 4;
@@ -672,10 +687,14 @@ impl GpuWalker {
         let copies = [
             vk::BufferCopy::default().size(u64::from(MAX_CELLS) * 4),
             vk::BufferCopy::default().dst_offset(QUEUES_BYTES).size(16),
+            vk::BufferCopy::default()
+                .dst_offset(QUEUES_BYTES + 16)
+                .size(16),
         ];
         unsafe {
             d.cmd_copy_buffer(cmd, b.raw(6), readback.raw, &copies[..1]);
-            d.cmd_copy_buffer(cmd, b.raw(11), readback.raw, &copies[1..]);
+            d.cmd_copy_buffer(cmd, b.raw(11), readback.raw, &copies[1..2]);
+            d.cmd_copy_buffer(cmd, b.raw(28), readback.raw, &copies[2..]);
         }
         sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
     }

@@ -77,7 +77,9 @@ pub type PlacedRays = (Vec<(Place, TraceRay)>, u64, Out);
 
 /// The CPU tracer's eye rays for `camera`, each moved into the first cell
 /// it enters (as the CPU's outside region does); those that miss the box
-/// finish there: their count and their deposits.
+/// finish there: their count and their deposits. What the fixed-path
+/// kernel ([`GpuWalker::walk`]) walks; [`trace_frame`] hands the GPU the
+/// eye rays as they start instead.
 pub fn placed_eye_rays(world: &World, grid: &CellGrid, camera: &Camera) -> Result<PlacedRays> {
     let (width, height) = world.image_size();
     let gen = camera.rays(width, height)?;

@@ -14,10 +14,12 @@
 //! and ray counts as the CPU tracer, and as the path simulation. The march
 //! stage proper ([`scene`] says what of a world it traces) runs the CPU
 //! tracer's kernel on the GPU: volume samples composited cell by cell,
-//! surfaces shaded, shadow, reflection and refraction rays spawned into
-//! free ray slots, the outside region drained after every batch, and every
-//! finished ray's deposit reduced on the host in a fixed order
-//! ([`frame`]). Iso-surfaces and volume shadows come next.
+//! iso-surfaces and geometry shaded, shadow, reflection and refraction rays
+//! spawned into recycled ray slots, volume-sample shadow rays made by a
+//! new-ray stage in bounded waves, the outside region drained in the
+//! invocation, and every finished ray's deposit reduced on the host in a
+//! fixed order ([`frame`]). The volumes are whole device buffers: cells do
+//! not stream through the brick pool yet.
 
 pub mod frame;
 pub mod rays;

@@ -10,7 +10,8 @@
 //! against. [`celltree`] and [`schedule`] hold the cell-tree, its peeling
 //! and the fetch schedulers of §10, [`bounds`] and [`residency`] the lower
 //! bounds and residency replays of §14; [`scene`] parses scene files, [`world`]
-//! builds them, and [`tracer`] traces them with per-cell ray queues.
+//! builds them, and [`tracer`] traces them with per-cell ray queues;
+//! [`test_scenes`] are the scenes both tracers' tests trace.
 
 pub mod bounds;
 mod camera;
@@ -26,6 +27,7 @@ pub mod scene;
 pub mod schedule;
 mod settings;
 pub mod surfaces;
+pub mod test_scenes;
 pub mod tracer;
 mod transfer;
 pub mod world;

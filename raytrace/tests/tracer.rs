@@ -5,6 +5,7 @@
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::scene::SceneFile;
 use flexblock_raytrace::schedule::{MaxWork, MaxWorkResident, Peeled, RandomOrder};
+use flexblock_raytrace::test_scenes::{cloud, parallel_mirrors, GLASS_SPHERE, MIXED};
 use flexblock_raytrace::tracer::{trace_recursive, Frame, QueueTracer, RayCounts, TraceOptions};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Projection};
@@ -39,67 +40,6 @@ fn conserved(f: &Frame) -> Vec<u64> {
     assert_eq!(n as u64, f.created.total());
     c
 }
-
-/// Two volumes (one with a glass iso-surface) in front of a mirror over a
-/// reflecting floor, a glass sphere, a diffuse box, a shadow-casting point light and a dim
-/// directional light.
-const MIXED: &str = r#"
-[image]
-width = 40
-height = 32
-max_depth = 4
-[camera]
-eye = [30, 14, 52]
-target = [0, 0, 0]
-fov_deg = 45
-[[volumes]]
-source = "procedural:demo:24"
-shading = true
-[[volumes]]
-source = "procedural:cloud:16:7"
-center = [6, 4, -2]
-iso_surface = 90
-iso_material = 1
-[[materials]]
-diffuse = [0.8, 0.8, 0.9]
-reflect = 0.7
-[[materials]]
-diffuse = [0.9, 0.5, 0.3]
-specular = 0.4
-transmit = 0.6
-reflect = 0.1
-ior = 1.45
-[[materials]]
-diffuse = [0.3, 0.6, 0.3]
-[[objects]]
-kind = "rectangle"
-corner = [-20, -20, -16]
-edge_u = [40, 0, 0]
-edge_v = [0, 40, 0]
-material = 0
-[[objects]]
-kind = "plane"
-point = [0, -14, 0]
-normal = [0, 1, 0]
-material = 0
-[[objects]]
-kind = "sphere"
-center = [-4, 2, 6]
-radius = 5
-material = 1
-[[objects]]
-kind = "box"
-min = [8, -13, 4]
-max = [12, -9, 8]
-material = 2
-[[lights]]
-kind = "point"
-position = [20, 40, 30]
-[[lights]]
-kind = "directional"
-direction = [-1, -2, -0.5]
-color = [0.3, 0.3, 0.4]
-"#;
 
 /// MIXED without its iso-surface: rays pass through cells where they see
 /// nothing (which iso-surfaces turn off).
@@ -293,34 +233,7 @@ fn parallel_mirrors_stop_at_the_depth_limit() {
     // Two facing mirrors, the eye between them looking straight at one:
     // every ray bounces exactly max_depth times.
     for depth in [1u32, 3, 7] {
-        let w = world(&format!(
-            r#"
-[image]
-width = 3
-height = 3
-max_depth = {depth}
-throughput_cutoff = 0.0
-[camera]
-eye = [0, 0, 0]
-target = [0, 0, -1]
-fov_deg = 1
-[[volumes]]
-source = "procedural:cloud:8:3"
-center = [0, 0, -4]
-[[materials]]
-reflect = 0.9
-[[objects]]
-kind = "plane"
-point = [0, 0, -10]
-normal = [0, 0, 1]
-material = 0
-[[objects]]
-kind = "plane"
-point = [0, 0, 10]
-normal = [0, 0, -1]
-material = 0
-"#
-        ));
+        let w = world(&parallel_mirrors(depth));
         let f = QueueTracer::new(&w, grid(&w, 2), audit())
             .trace(&w.camera(0, 0.0), &mut MaxWork)
             .expect("trace");
@@ -366,33 +279,7 @@ fn camera_inside_a_cell_and_on_cell_boundaries() {
 /// A cloud lit from above by a point light, with an opaque slab that can
 /// hang between them; the camera sees the cloud, not the slab.
 fn cloud_scene(volume_shadows: bool, slab: bool, casts: bool) -> World {
-    let mut text = format!(
-        r#"
-[image]
-width = 32
-height = 32
-ambient = 0.2
-[camera]
-eye = [0, 0, 40]
-target = [0, 0, 0]
-[[volumes]]
-source = "procedural:cloud:16:5"
-transfer_function = "ramp"
-volume_shadows = {volume_shadows}
-[[materials]]
-diffuse = [0.5, 0.5, 0.5]
-[[lights]]
-kind = "point"
-position = [0, 60, 0]
-cast_shadows = {casts}
-"#
-    );
-    if slab {
-        text.push_str(
-            "[[objects]]\nkind = \"box\"\nmin = [-20, 30, -20]\nmax = [20, 31, 20]\nmaterial = 0\n",
-        );
-    }
-    world(&text)
+    world(&cloud(volume_shadows, slab, casts))
 }
 
 #[test]
@@ -611,27 +498,10 @@ fn surfaces_never_create_energy_and_total_internal_reflection_keeps_it() {
     use flexblock_raytrace::Ray;
     use glam::Vec3;
     // A glass sphere (reflect 0.1, transmit 0.6, ior 1.5) and nothing else.
-    let w = world(
-        r#"
-[image]
-width = 4
-height = 4
-max_depth = 8
-throughput_cutoff = 0.0
-[camera]
-eye = [0, 0, 10]
-target = [0, 0, 0]
-[[materials]]
-reflect = 0.1
-transmit = 0.6
-ior = 1.5
-[[objects]]
-kind = "sphere"
-center = [0, 0, 0]
-radius = 1
-material = 0
-"#,
-    );
+    let w = world(&format!(
+        "[image]\nwidth = 4\nheight = 4\nmax_depth = 8\nthroughput_cutoff = 0.0\n\
+         [camera]\neye = [0, 0, 10]\ntarget = [0, 0, 0]\n{GLASS_SPHERE}"
+    ));
     let g = grid(&w, 2);
     let children = |ray: Ray| {
         let (_, r) = TraceRay::new(&w, &g, ray, RayKind::Eye, 0, 0, 1, Vec3::ONE, 0.0);

@@ -18,7 +18,7 @@
 //! along cell faces.
 
 use flexblock_engine::trace::{
-    placed_eye_rays, trace_frame, CanonicalTree, GpuWalker, WalkFrame, WalkOptions,
+    placed_eye_rays, trace_frame, CanonicalTree, GpuTraced, GpuWalker, WalkFrame, WalkOptions,
 };
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
@@ -345,21 +345,7 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
         let w = march_world(33, tf, shading, skip);
         let g = CellGrid::new(w.bounds, [2, 2, 2]);
         let c = cpu(&w, g, &camera, &mut MaxWork, 1);
-        let gpu = gpu();
-        let walker = GpuWalker::new(&gpu.device).expect("walker");
-        let traced = trace_frame(
-            &walker,
-            &gpu.device,
-            &w,
-            &g,
-            &camera,
-            &mut MaxWork,
-            WalkOptions::default(),
-        )
-        .expect("GPU trace");
-        gpu.device.wait_idle().expect("idle");
-        walker.destroy(&gpu.device);
-        gpu.assert_no_validation_messages();
+        let traced = gpu_frame(&w, &g, &camera).expect("GPU trace");
         let (f, pixels) = (traced.walk, traced.image.pixels);
         let n = pixels.len() as f64 * 4.0;
         let (mut sq, mut max, mut lit) = (0.0f64, 0.0f32, 0);
@@ -401,25 +387,32 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
     }
 }
 
+/// `w` traced on the GPU under max-work (validation messages fail).
+fn gpu_frame(w: &World, g: &CellGrid, camera: &Camera) -> flexblock_engine::Result<GpuTraced> {
+    let gpu = gpu();
+    let walker = GpuWalker::new(&gpu.device).expect("walker");
+    let traced = trace_frame(
+        &walker,
+        &gpu.device,
+        w,
+        g,
+        camera,
+        &mut MaxWork,
+        WalkOptions::default(),
+    );
+    gpu.device.wait_idle().expect("idle");
+    walker.destroy(&gpu.device);
+    gpu.assert_no_validation_messages();
+    traced
+}
+
 #[test]
 fn a_grid_of_more_cells_than_the_gpu_holds_is_refused_by_name() {
     let w = march_world(8, "default", false, true);
     let g = CellGrid::new(w.bounds, [8, 8, 8]);
     let camera = perspective(Vec3::new(30.0, 20.0, 40.0), Vec3::ZERO);
-    let gpu = gpu();
-    let walker = GpuWalker::new(&gpu.device).expect("walker");
-    let e = trace_frame(
-        &walker,
-        &gpu.device,
-        &w,
-        &g,
-        &camera,
-        &mut MaxWork,
-        WalkOptions::default(),
-    )
-    .expect_err("512 cells refused")
-    .to_string();
-    gpu.device.wait_idle().expect("idle");
-    walker.destroy(&gpu.device);
+    let e = gpu_frame(&w, &g, &camera)
+        .expect_err("512 cells refused")
+        .to_string();
     assert!(e.contains("512 cells") && e.contains("at most 511"), "{e}");
 }

@@ -18,6 +18,7 @@ use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuTraced, GpuWalker, 
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::scene::SceneFile;
 use flexblock_raytrace::schedule::{MaxWork, Peeled, Scheduler};
+use flexblock_raytrace::test_scenes::{cloud, parallel_mirrors, GLASS_SPHERE, MIXED};
 use flexblock_raytrace::tracer::{Frame, QueueTracer, RayCounts, TraceOptions};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Projection};
@@ -52,68 +53,6 @@ fn world(text: &str) -> World {
     let s = SceneFile::parse(text, "test.toml").expect("scene");
     World::build(&s, Path::new(".")).expect("world")
 }
-
-/// The mixed scene of the CPU tracer's tests: two volumes (one with a
-/// glass iso-surface) before a mirror over a reflecting floor, a glass
-/// sphere, a diffuse box, a shadow-casting point light and a dim
-/// directional light.
-const MIXED: &str = r#"
-[image]
-width = 40
-height = 32
-max_depth = 4
-[camera]
-eye = [30, 14, 52]
-target = [0, 0, 0]
-fov_deg = 45
-[[volumes]]
-source = "procedural:demo:24"
-shading = true
-[[volumes]]
-source = "procedural:cloud:16:7"
-center = [6, 4, -2]
-iso_surface = 90
-iso_material = 1
-[[materials]]
-diffuse = [0.8, 0.8, 0.9]
-reflect = 0.7
-[[materials]]
-diffuse = [0.9, 0.5, 0.3]
-specular = 0.4
-transmit = 0.6
-reflect = 0.1
-ior = 1.45
-[[materials]]
-diffuse = [0.3, 0.6, 0.3]
-[[objects]]
-kind = "rectangle"
-corner = [-20, -20, -16]
-edge_u = [40, 0, 0]
-edge_v = [0, 40, 0]
-material = 0
-[[objects]]
-kind = "plane"
-point = [0, -14, 0]
-normal = [0, 1, 0]
-material = 0
-[[objects]]
-kind = "sphere"
-center = [-4, 2, 6]
-radius = 5
-material = 1
-[[objects]]
-kind = "box"
-min = [8, -13, 4]
-max = [12, -9, 8]
-material = 2
-[[lights]]
-kind = "point"
-position = [20, 40, 30]
-[[lights]]
-kind = "directional"
-direction = [-1, -2, -0.5]
-color = [0.3, 0.3, 0.4]
-"#;
 
 fn cpu(w: &World, g: CellGrid, camera: &Camera, s: &mut dyn Scheduler) -> Frame {
     QueueTracer::new(w, g, TraceOptions::default())
@@ -261,34 +200,7 @@ fn lights_that_cast_no_shadows_compile_the_shadow_stage_out() {
 #[test]
 fn parallel_mirrors_stop_at_the_depth_limit_on_the_gpu() {
     for depth in [1u32, 3, 7] {
-        let w = world(&format!(
-            r#"
-[image]
-width = 3
-height = 3
-max_depth = {depth}
-throughput_cutoff = 0.0
-[camera]
-eye = [0, 0, 0]
-target = [0, 0, -1]
-fov_deg = 1
-[[volumes]]
-source = "procedural:cloud:8:3"
-center = [0, 0, -4]
-[[materials]]
-reflect = 0.9
-[[objects]]
-kind = "plane"
-point = [0, 0, -10]
-normal = [0, 0, 1]
-material = 0
-[[objects]]
-kind = "plane"
-point = [0, 0, 10]
-normal = [0, 0, -1]
-material = 0
-"#
-        ));
+        let w = world(&parallel_mirrors(depth));
         let g = CellGrid::new(w.bounds, [2, 2, 2]);
         let camera = w.camera(0, 0.0);
         let c = cpu(&w, g, &camera, &mut MaxWork);
@@ -302,7 +214,7 @@ material = 0
 fn total_internal_reflection_inside_a_glass_sphere() {
     // The eye inside a glass sphere, off centre: rays meeting the inside
     // beyond the critical angle reflect totally (no refraction ray).
-    let w = world(
+    let w = world(&format!(
         r#"
 [image]
 width = 24
@@ -316,17 +228,8 @@ fov_deg = 90
 [[volumes]]
 source = "procedural:cloud:8:3"
 center = [6, 0, 0]
-[[materials]]
-reflect = 0.1
-transmit = 0.6
-ior = 1.5
-[[objects]]
-kind = "sphere"
-center = [0, 0, 0]
-radius = 1
-material = 0
-"#,
-    );
+{GLASS_SPHERE}"#
+    ));
     let g = CellGrid::new(w.bounds, [2, 2, 2]);
     let camera = w.camera(0, 0.0);
     let c = cpu(&w, g, &camera, &mut MaxWork);
@@ -397,36 +300,10 @@ fn too_few_ray_slots_is_an_error_naming_them() {
     );
 }
 
-/// A cloud with volume shadows lit from above by a point light, with an
-/// opaque slab that can hang between them (the CPU tracer's test scene).
+/// The CPU tracer's cloud with volume shadows, lit from above, with an
+/// opaque slab that can hang between it and the light.
 fn cloud_scene(slab: bool, casts: bool) -> World {
-    let mut text = format!(
-        r#"
-[image]
-width = 32
-height = 32
-ambient = 0.2
-[camera]
-eye = [0, 0, 40]
-target = [0, 0, 0]
-[[volumes]]
-source = "procedural:cloud:16:5"
-transfer_function = "ramp"
-volume_shadows = true
-[[materials]]
-diffuse = [0.5, 0.5, 0.5]
-[[lights]]
-kind = "point"
-position = [0, 60, 0]
-cast_shadows = {casts}
-"#
-    );
-    if slab {
-        text.push_str(
-            "[[objects]]\nkind = \"box\"\nmin = [-20, 30, -20]\nmax = [20, 31, 20]\nmaterial = 0\n",
-        );
-    }
-    world(&text)
+    world(&cloud(true, slab, casts))
 }
 
 #[test]

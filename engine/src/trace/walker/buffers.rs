@@ -66,6 +66,10 @@ impl Buffers {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
         let n = u64::from(slots.max(1));
         let deposits = scene.map_or(1, |sc| u64::from(sc.header.slots[2]).max(1));
+        // Bytes of a scene array of `len` records of `bytes` (one at least).
+        let of = |len: fn(&SceneJob) -> usize, bytes: u64| {
+            scene.map_or(bytes, |v| len(v).max(1) as u64 * bytes)
+        };
         let cap = u64::from(p.tree_capacity);
         let pages = u64::from(p.max_pages);
         let cells = u64::from(p.n[3]);
@@ -91,38 +95,17 @@ impl Buffers {
             ("trace path positions", n * 16),
             ("trace ray origins", n * 32),
             ("trace ray shading", n * 64),
-            (
-                "trace volume params",
-                scene.map_or(176, |v| v.params.len().max(1) as u64 * 176),
-            ),
-            (
-                "trace transfer function",
-                scene.map_or(32, |v| v.points.len().max(1) as u64 * 32),
-            ),
-            (
-                "trace volume values",
-                scene.map_or(4, |v| v.values.len().max(1) as u64 * 4),
-            ),
-            (
-                "trace empty blocks",
-                scene.map_or(4, |v| v.blocks.len().max(1) as u64 * 4),
-            ),
+            ("trace volume params", of(|v| v.params.len(), 176)),
+            ("trace transfer function", of(|v| v.points.len(), 32)),
+            ("trace volume values", of(|v| v.values.len(), 4)),
+            ("trace empty blocks", of(|v| v.blocks.len(), 4)),
             (
                 "trace scene",
                 (std::mem::size_of::<SceneHeader>() + 4 * std::mem::size_of::<VolumeSpan>()) as u64,
             ),
-            (
-                "trace objects",
-                scene.map_or(64, |v| v.objects.len().max(1) as u64 * 64),
-            ),
-            (
-                "trace materials",
-                scene.map_or(32, |v| v.materials.len().max(1) as u64 * 32),
-            ),
-            (
-                "trace lights",
-                scene.map_or(32, |v| v.lights.len().max(1) as u64 * 32),
-            ),
+            ("trace objects", of(|v| v.objects.len(), 64)),
+            ("trace materials", of(|v| v.materials.len(), 32)),
+            ("trace lights", of(|v| v.lights.len(), 32)),
             ("trace deposits", 16 + deposits * 32),
             ("trace tally", TALLY_BYTES),
             (

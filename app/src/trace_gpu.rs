@@ -142,6 +142,7 @@ fn frames(
             "frame": f, "rays": rays, "finished": t.walk.finished_kinds, "steps": t.walk.steps,
             "gpu_stages": t.walk.variant.map(|v| v.names()),
             "ray_slots_used": t.walk.ray_slots.0, "ray_slots": t.walk.ray_slots.1,
+            "cell_bytes_uploaded": t.walk.uploaded_bytes, "cell_pool_misses": t.walk.pool_misses,
             "cell_tree_nodes": t.walk.tree.len(), "picks": t.walk.picks.len(),
             "fetches_max_work": t.walk.fetches, "fetches_cell_tree": ct_fetches,
             "fetch_bound": bound, "batches": t.walk.batches,

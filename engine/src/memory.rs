@@ -305,9 +305,16 @@ impl Device {
     /// mapped (and staging is not forced), else through a staging buffer
     /// and a copy, waited for.
     pub fn upload_buffer(&self, buffer: &mut Buffer, bytes: &[u8]) -> Result<()> {
-        if bytes.len() as u64 > buffer.desc.size {
+        self.upload_buffer_at(buffer, 0, bytes)
+    }
+
+    /// Writes `bytes` into `buffer` from byte `offset`, as
+    /// [`upload_buffer`](Self::upload_buffer) does. The caller guarantees
+    /// no GPU work in flight touches those bytes.
+    pub fn upload_buffer_at(&self, buffer: &mut Buffer, offset: u64, bytes: &[u8]) -> Result<()> {
+        if offset + bytes.len() as u64 > buffer.desc.size {
             return Err(Error::Unsupported(format!(
-                "upload of {} bytes into a buffer of {}",
+                "upload of {} bytes at {offset} into a buffer of {}",
                 bytes.len(),
                 buffer.desc.size
             )));
@@ -315,14 +322,15 @@ impl Device {
         let direct = !self.force_staging || buffer.desc.location != MemoryLocation::GpuOnly;
         if direct {
             if let Some(dst) = buffer.allocation.mapped_slice_mut() {
-                dst[..bytes.len()].copy_from_slice(bytes);
+                let at = offset as usize;
+                dst[at..at + bytes.len()].copy_from_slice(bytes);
                 return Ok(());
             }
         }
         let staging = self.staging_with(bytes)?;
         let (src, dst, size) = (staging.raw, buffer.raw, bytes.len() as u64);
         let sub = self.submit("upload buffer", |cmd| {
-            let region = vk::BufferCopy::default().size(size);
+            let region = vk::BufferCopy::default().dst_offset(offset).size(size);
             // SAFETY: both buffers are live and large enough.
             unsafe { self.raw.cmd_copy_buffer(cmd, src, dst, &[region]) };
             Ok(())

@@ -23,7 +23,11 @@
 // (VolumeSpan gives each volume's first).
 layout(std430, set = 0, binding = 17) readonly buffer VolumeParams { RaycastParams vols[]; };
 layout(std430, set = 0, binding = 18) readonly buffer TfPoints { TfPoint tf_all[]; };
+// The cell pool: per volume, K slots each holding one cell's region of
+// voxels (trace/cells.rs); `resident` says where the resident cell's
+// region of each volume is: first voxel and slot offset, then its size.
 layout(std430, set = 0, binding = 19) readonly buffer Values { float values[]; };
+layout(std430, set = 0, binding = 29) readonly buffer Resident { uvec4 resident[2 * MAX_VOLUMES]; };
 // Per 8³ block (x fastest): 1 when no sample in it can be visible.
 layout(std430, set = 0, binding = 20) readonly buffer Blocks { uint block_empty[]; };
 
@@ -53,8 +57,17 @@ uint cv = 0u;
 #include "raycast_common.glsl"
 #undef p
 
+// Voxel (x, y, z) of volume cv, from the resident cell's region (a read
+// outside it is counted and reads 0).
 float value_at(uint x, uint y, uint z) {
-    return values[span[cv].off.y + (z * vp.dims.y + y) * vp.dims.x + x];
+    uvec4 o = resident[2u * cv];
+    uvec3 n = resident[2u * cv + 1u].xyz;
+    uvec3 l = uvec3(x, y, z) - o.xyz; // below the region: wraps above it
+    if (any(greaterThanEqual(l, n))) {
+        atomicAdd(pool_misses, 1u);
+        return 0.0;
+    }
+    return values[span[cv].off.y + o.w + (l.z * n.y + l.y) * n.x + l.x];
 }
 
 // Exact trilinear value at voxel coordinates u, clamped to the grid of

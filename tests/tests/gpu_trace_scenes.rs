@@ -110,6 +110,10 @@ fn agree(case: &str, t: &GpuTraced, c: &Frame) -> f64 {
         f.created_kinds, f.finished_kinds,
         "{case}: every ray finished"
     );
+    assert_eq!(
+        f.pool_misses, 0,
+        "{case}: every voxel read from the resident cell"
+    );
     let (g, k) = (kinds(&f.created_kinds), kinds(&c.created));
     for i in 0..4 {
         let margin = 4u64.max(k[i] / 10_000);
@@ -359,4 +363,41 @@ fn finished_rays_give_their_slots_to_new_ones() {
         "{used} of {had}, {} rays",
         t.walk.created
     );
+}
+
+#[test]
+fn cells_reach_the_device_when_fetched_and_only_then() {
+    // The head behind its mirrors at 1, 2 and 4 resident cells: the CPU's
+    // fetches under each; every fetch copies the cell's voxels in (so
+    // fewer fetches copy fewer bytes), and every voxel the march reads
+    // comes from the resident cell (pool_misses, checked by agree).
+    let w = asset_world("head-mirrors", 32);
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let camera = w.camera(0, 0.0);
+    let mut seen = Vec::new();
+    for k in [1usize, 2, 4] {
+        let c = QueueTracer::new(
+            &w,
+            g,
+            TraceOptions {
+                capacity: k,
+                ..Default::default()
+            },
+        )
+        .trace(&camera, &mut MaxWork)
+        .expect("CPU trace");
+        let options = WalkOptions {
+            capacity: k,
+            ..Default::default()
+        };
+        let t = gpu_trace(&w, &g, &camera, &mut MaxWork, options).expect("GPU");
+        agree(&format!("head-mirrors, {k} resident"), &t, &c);
+        assert!(t.walk.uploaded_bytes > 0);
+        seen.push((t.walk.fetches, t.walk.uploaded_bytes));
+    }
+    println!("(fetches, bytes uploaded) at 1, 2, 4 cells: {seen:?}");
+    for w in seen.windows(2) {
+        assert!(w[1].0 <= w[0].0 && w[1].1 <= w[0].1, "{seen:?}");
+    }
+    assert!(seen[2].0 < seen[0].0, "residency saves fetches: {seen:?}");
 }

@@ -18,9 +18,11 @@
 //! spawned into recycled ray slots, volume-sample shadow rays made by a
 //! new-ray stage in bounded waves, the outside region drained in the
 //! invocation, and every finished ray's deposit reduced on the host in a
-//! fixed order ([`frame`]). The volumes are whole device buffers: cells do
-//! not stream through the brick pool yet.
+//! fixed order ([`frame`]). The volumes reach the device cell by cell: a
+//! pool of `K` cell slots, a cell's voxels copied in when it is fetched
+//! ([`cells`]).
 
+pub mod cells;
 pub mod frame;
 pub mod rays;
 pub mod scene;

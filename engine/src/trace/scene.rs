@@ -89,7 +89,9 @@ impl Variant {
 pub struct SceneJob {
     /// One per volume (a zeroed one when there is none).
     pub params: Vec<RaycastParams>,
-    /// Every volume's TF points, values and 8³ empty blocks, back to back.
+    /// Every volume's TF points, values and 8³ empty blocks, back to back
+    /// (the values stay on the host: cells are copied to the device pool
+    /// when fetched).
     pub points: Vec<TfPoint>,
     pub values: Vec<f32>,
     pub blocks: Vec<u32>,
@@ -100,6 +102,8 @@ pub struct SceneJob {
     pub materials: Vec<SceneMaterial>,
     pub lights: Vec<SceneLight>,
     pub variant: Variant,
+    /// Per volume: where its values start in `values`, and its dims.
+    pub volume_values: Vec<(usize, [u32; 3])>,
 }
 
 /// `RaycastParams::image.w` flags of `glsl/trace_volume.glsl`.
@@ -148,6 +152,7 @@ impl SceneJob {
             materials: Vec::new(),
             lights: Vec::new(),
             variant: Variant::default(),
+            volume_values: Vec::new(),
         };
         for (i, v) in world.volumes.iter().enumerate() {
             let s = &v.settings;
@@ -171,6 +176,8 @@ impl SceneJob {
             }
             job.spans[i].iso[3] = f32::from(u8::from(v.volume_shadows));
             job.variant.shading |= shaded;
+            job.volume_values
+                .push((job.values.len(), v.data.geometry().dims));
             job.params.push(params);
             job.points.extend(tf_points(&v.tf));
             job.values.extend_from_slice(v.data.values());

@@ -32,7 +32,11 @@ pub(super) struct Traced {
     pub(super) finished: RayCounts,
     pub(super) deposits: Vec<Deposit>,
     pub(super) slots_used: u32,
+    pub(super) pool_misses: u32,
 }
+
+/// Bytes of the `Resident` block: two `uvec4` per volume.
+pub(super) const RESIDENT_BYTES: u64 = 2 * 4 * 16;
 
 /// Bytes of the `Tally` block: the next ray slot and per-kind counts.
 const TALLY_BYTES: u64 = 48;
@@ -62,6 +66,7 @@ impl Buffers {
         slots: u32,
         paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,
         scene: Option<&SceneJob>,
+        pool_floats: u64,
     ) -> Result<Buffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
         let n = u64::from(slots.max(1));
@@ -97,7 +102,7 @@ impl Buffers {
             ("trace ray shading", n * 64),
             ("trace volume params", of(|v| v.params.len(), 176)),
             ("trace transfer function", of(|v| v.points.len(), 32)),
-            ("trace volume values", of(|v| v.values.len(), 4)),
+            ("trace cell pool", pool_floats.max(1) * 4),
             ("trace empty blocks", of(|v| v.blocks.len(), 4)),
             (
                 "trace scene",
@@ -113,12 +118,13 @@ impl Buffers {
                 16 + scene.map_or(1, |v| u64::from(v.header.slots[3]).max(1)) * 80,
             ),
             ("trace free ray slots", 16 + n * 4),
+            ("trace resident cell", RESIDENT_BYTES),
         ];
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {
             for (i, &(name, size)) in sizes.iter().enumerate() {
                 let desc = match i {
-                    0 => BufferDesc::host_to_gpu(size, vk::BufferUsageFlags::STORAGE_BUFFER),
+                    0 | 29 => BufferDesc::host_to_gpu(size, vk::BufferUsageFlags::STORAGE_BUFFER),
                     12 => {
                         BufferDesc::gpu_only(size, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)
                     }
@@ -142,9 +148,8 @@ impl Buffers {
                 device.upload_buffer(&mut all[15], bytemuck::cast_slice(&s.origin))?;
                 device.upload_buffer(&mut all[16], bytemuck::cast_slice(&s.shade))?;
                 device.upload_buffer(&mut all[17], bytemuck::cast_slice(&v.params))?;
-                let uploads: [(usize, &[u8]); 5] = [
+                let uploads: [(usize, &[u8]); 4] = [
                     (18, bytemuck::cast_slice(&v.points)),
-                    (19, bytemuck::cast_slice(&v.values)),
                     (20, bytemuck::cast_slice(&v.blocks)),
                     (22, bytemuck::cast_slice(&v.objects)),
                     (23, bytemuck::cast_slice(&v.materials)),
@@ -268,6 +273,7 @@ impl Buffers {
                     finished: counts(&tally[8..12]),
                     deposits: deposits.to_vec(),
                     slots_used: tally[0].min(self.slots),
+                    pool_misses: tally[1],
                 }),
             ))
         });
@@ -281,13 +287,54 @@ impl Buffers {
 
 /// Writes the batch's parameters into the mapped parameter buffer.
 pub(super) fn write_params(buf: &Buffer, p: &TraceParams) -> Result<()> {
+    write_mapped(buf, bytemuck::bytes_of(p))
+}
+
+/// Copies `bytes` to `dst` from byte `offset` through a staging buffer,
+/// waited for (the caller guarantees no GPU work in flight touches them).
+pub(super) fn upload_at(device: &Device, dst: vk::Buffer, offset: u64, bytes: &[u8]) -> Result<()> {
+    if bytes.is_empty() {
+        return Ok(());
+    }
+    let mut staging = device.create_buffer(
+        "trace cell staging",
+        BufferDesc::staging(bytes.len() as u64),
+    )?;
+    let copied = match staging.allocation.mapped_slice_mut() {
+        Some(m) => {
+            m[..bytes.len()].copy_from_slice(bytes);
+            Ok(())
+        }
+        None => Err(Error::Unsupported(
+            "staging memory is not host-visible".into(),
+        )),
+    };
+    let result = copied.and_then(|()| {
+        let sub = device.submit("trace cell upload", |cmd| {
+            sync::memory(device, cmd, sync::PREVIOUS_FRAME, sync::TRANSFER_WRITE);
+            let region = vk::BufferCopy::default()
+                .dst_offset(offset)
+                .size(bytes.len() as u64);
+            // SAFETY: recording; both buffers are live and large enough.
+            unsafe { device.raw.cmd_copy_buffer(cmd, staging.raw, dst, &[region]) };
+            Ok(())
+        })?;
+        device.wait(sub)
+    });
+    device.release_buffer_after(staging, device.last_submission());
+    result
+}
+
+/// Writes `bytes` at the start of a mapped host-to-GPU buffer.
+pub(super) fn write_mapped(buf: &Buffer, bytes: &[u8]) -> Result<()> {
     let ptr = buf
         .allocation
         .mapped_ptr()
         .ok_or_else(|| Error::Unsupported("host-to-GPU memory is not host-visible".into()))?;
-    let bytes = bytemuck::bytes_of(p);
     if (bytes.len() as u64) > buf.desc.size {
-        return Err(Error::Unsupported("trace params buffer too small".into()));
+        return Err(Error::Unsupported(
+            "trace host-to-GPU buffer too small".into(),
+        ));
     }
     // SAFETY: a live host-visible (coherent) mapping of at least
     // `bytes.len()` bytes, and no GPU work in flight reads it: every batch

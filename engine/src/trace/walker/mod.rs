@@ -36,6 +36,7 @@
 
 mod buffers;
 
+use super::cells::{gather, CellRegions, Slots};
 use super::rays::RayStreams;
 use super::scene::{SceneJob, Variant};
 use super::tree::CanonicalTree;
@@ -45,7 +46,7 @@ use crate::memory::{Buffer, BufferDesc};
 use crate::pipeline::{pool_with_sets, ComputePipeline};
 use crate::sync;
 use ash::vk;
-use buffers::{check_overflow, write_params, Buffers};
+use buffers::{check_overflow, upload_at, write_mapped, write_params, Buffers};
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::residency::Lru;
 use flexblock_raytrace::schedule::Scheduler;
@@ -60,8 +61,8 @@ use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
 /// `glsl/trace_common.glsl`, 15, 16 and 21‥28 of `glsl/trace_scene.glsl`,
-/// 17‥20 of `glsl/trace_volume.glsl`).
-const BINDINGS: usize = 29;
+/// 17‥20 and 29 of `glsl/trace_volume.glsl`).
+const BINDINGS: usize = 30;
 /// Pipelines, each with its own descriptor set: the eight fixed stages,
 /// the frame's march variant and its new-ray stage.
 const STAGES: usize = 10;
@@ -129,6 +130,10 @@ pub struct WalkFrame {
     pub variant: Option<Variant>,
     /// Ray slots a traced frame used, of those it had.
     pub ray_slots: (u32, u32),
+    /// Bytes of cell regions copied into the device pool (traced frames),
+    /// and voxel reads outside the resident cell's region (must be 0).
+    pub uploaded_bytes: u64,
+    pub pool_misses: u64,
     /// Ray steps the walk took.
     pub steps: u64,
     pub tree: CanonicalTree,
@@ -169,6 +174,8 @@ struct Job {
     scene: Option<SceneJob>,
     /// Ray slots (the rays given, or room for those a traced frame spawns).
     slots: u32,
+    /// Each cell's voxel regions (traced frames).
+    regions: Option<CellRegions>,
 }
 
 impl Job {
@@ -177,6 +184,7 @@ impl Job {
     fn grid(grid: &CellGrid, rays: &[(Place, TraceRay)], scene: Option<SceneJob>) -> Self {
         Job {
             slots: rays.len() as u32,
+            regions: None,
             streams: RayStreams::pack(rays),
             outside: rays.iter().filter(|r| r.0 == Place::Outside).count() as u64,
             lo: grid.bounds.lo.extend(0.0).to_array(),
@@ -277,6 +285,7 @@ impl GpuWalker {
     ) -> Result<WalkFrame> {
         let scene = SceneJob::of(world)?;
         let mut job = Job::grid(grid, rays, Some(scene));
+        job.regions = Some(CellRegions::of(world, grid));
         job.slots = options.ray_slots.unwrap_or_else(|| {
             // A scene of eye rays only spawns none; volume shadows ask for
             // a shadow ray per light at every sample along the box.
@@ -345,6 +354,7 @@ impl GpuWalker {
         }
         let job = Job {
             slots: streams.len() as u32,
+            regions: None,
             streams,
             outside,
             lo: [0.0; 4],
@@ -425,6 +435,25 @@ impl GpuWalker {
             Walk::March(v) if v.volume_shadows => Some(self.variant_pipeline(device, v, true)?),
             _ => None,
         };
+        // The cell pool: per volume, `K` slots of its largest region.
+        let k = options.capacity.max(1) as u64;
+        let mut pool = None;
+        if let (Some(scene), Some(regions)) = (&mut job.scene, &job.regions) {
+            let mut bases = Vec::new();
+            let mut floats = 0u64;
+            for (v, &voxels) in regions.slot_voxels.iter().enumerate() {
+                scene.spans[v].off[1] = floats as u32;
+                bases.push(floats);
+                floats += k * voxels;
+            }
+            if floats > u64::from(u32::MAX) {
+                return Err(Error::Unsupported(format!(
+                    "a cell pool of {floats} voxels: use more cells or a smaller capacity"
+                )));
+            }
+            pool = Some((bases, floats));
+        }
+        let pool_floats = pool.as_ref().map_or(1, |p| p.1);
         let buffers = Buffers::create(
             device,
             &job.streams,
@@ -432,11 +461,21 @@ impl GpuWalker {
             slots,
             job.paths.as_ref(),
             job.scene.as_ref(),
+            pool_floats,
         )?;
+        let pool = match (&job.scene, &job.regions, pool) {
+            (Some(scene), Some(regions), Some((bases, _))) => Some(Pool {
+                scene,
+                regions,
+                bases,
+                slots: Slots::new(options.capacity),
+            }),
+            _ => None,
+        };
         let extra = extra.as_deref().unwrap_or(&self.walk);
         let stages = (extra, new_rays.as_deref().unwrap_or(&self.walk));
         let result = self.run(
-            device, &buffers, params, scheduler, options, variant, stages,
+            device, &buffers, params, scheduler, options, variant, stages, pool,
         );
         let last = device.last_submission();
         for b in buffers.all {
@@ -466,6 +505,7 @@ impl GpuWalker {
         options: WalkOptions,
         variant: Walk,
         stages: (&ComputePipeline, &ComputePipeline),
+        pool: Option<Pool>,
     ) -> Result<WalkFrame> {
         let sizes = [vk::DescriptorPoolSize::default()
             .ty(vk::DescriptorType::STORAGE_BUFFER)
@@ -487,6 +527,7 @@ impl GpuWalker {
                 scheduler,
                 options,
                 (variant, stages),
+                pool,
             );
             device.release_buffer_after(readback, device.last_submission());
             result
@@ -519,8 +560,10 @@ impl GpuWalker {
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
         (variant, stages): (Walk, (&ComputePipeline, &ComputePipeline)),
+        mut pool: Option<Pool>,
     ) -> Result<WalkFrame> {
         let cells = params.n[3] as usize;
+        let mut uploaded = 0u64;
         let mut batches = 0u32;
         let mut one = |params: &mut TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
@@ -574,9 +617,13 @@ impl GpuWalker {
             if lens.get(c as usize).is_none_or(|&l| l == 0) || c as usize >= cells {
                 continue; // a scheduler may name an empty cell: skipped
             }
-            fetches += u64::from(lru.touch(c));
+            let fetched = lru.touch(c);
+            fetches += u64::from(fetched);
             picks.push(c);
             params.cell = c;
+            if let Some(pool) = &mut pool {
+                uploaded += pool.make_resident(device, b, c, lru.resident(), fetched)?;
+            }
             while lens[c as usize] > 0 {
                 (lens, control) = batch(params)?;
             }
@@ -592,6 +639,8 @@ impl GpuWalker {
             deposits: Vec::new(),
             variant: None,
             ray_slots: (0, 0),
+            uploaded_bytes: uploaded,
+            pool_misses: 0,
             steps: u64::from(control[3]),
             tree,
             batches,
@@ -603,6 +652,7 @@ impl GpuWalker {
             frame.deposits = t.deposits;
             frame.variant = Some(v);
             frame.ray_slots = (t.slots_used, b.slots);
+            frame.pool_misses = u64::from(t.pool_misses);
         }
         Ok(frame)
     }
@@ -719,6 +769,50 @@ impl GpuWalker {
                 p.destroy(device);
             }
         }
+    }
+}
+
+/// A traced frame's cell pool: the scene's values and regions, where each
+/// volume's slots start in the pool, and which cell each slot holds.
+struct Pool<'a> {
+    scene: &'a SceneJob,
+    regions: &'a CellRegions,
+    bases: Vec<u64>,
+    slots: Slots,
+}
+
+impl Pool<'_> {
+    /// Makes cell `c` the resident one for the batches to come: its
+    /// regions copied into a slot when it was fetched (`fetched`, as the
+    /// LRU counted it; `resident` its resident set), and the table the
+    /// march reads voxels through pointed at them. Returns bytes copied.
+    fn make_resident(
+        &mut self,
+        device: &Device,
+        b: &Buffers,
+        c: u32,
+        resident: &[u32],
+        fetched: bool,
+    ) -> Result<u64> {
+        let (slot, load) = self.slots.place(c, resident);
+        debug_assert_eq!(load, fetched, "slots follow the LRU");
+        let mut table = [[0u32; 4]; 8];
+        let mut bytes = 0;
+        for (v, &(origin, size)) in self.regions.regions[c as usize].iter().enumerate() {
+            let stride = self.regions.slot_voxels[v];
+            let at = slot as u64 * stride;
+            if load {
+                let (start, dims) = self.scene.volume_values[v];
+                let voxels = gather(&self.scene.values[start..], dims, (origin, size));
+                let offset = (self.bases[v] + at) * 4;
+                upload_at(device, b.raw(19), offset, bytemuck::cast_slice(&voxels))?;
+                bytes += voxels.len() as u64 * 4;
+            }
+            table[2 * v] = [origin[0], origin[1], origin[2], at as u32];
+            table[2 * v + 1] = [size[0], size[1], size[2], 0];
+        }
+        write_mapped(&b.all[29], bytemuck::cast_slice(&table))?;
+        Ok(bytes)
     }
 }
 

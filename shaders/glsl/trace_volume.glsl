@@ -57,21 +57,10 @@ uint cv = 0u;
 #include "raycast_common.glsl"
 #undef p
 
-// Voxel (x, y, z) of volume cv, from the resident cell's region (a read
-// outside it is counted and reads 0).
-float value_at(uint x, uint y, uint z) {
-    uvec4 o = resident[2u * cv];
-    uvec3 n = resident[2u * cv + 1u].xyz;
-    uvec3 l = uvec3(x, y, z) - o.xyz; // below the region: wraps above it
-    if (any(greaterThanEqual(l, n))) {
-        atomicAdd(pool_misses, 1u);
-        return 0.0;
-    }
-    return values[span[cv].off.y + o.w + (l.z * n.y + l.y) * n.x + l.x];
-}
-
 // Exact trilinear value at voxel coordinates u, clamped to the grid of
-// voxel centres (a port of Reference::sample).
+// voxel centres (a port of Reference::sample), read from the resident
+// cell's region of volume cv: its 2×2×2 voxels are checked against the
+// region once (a read outside it is counted and reads 0).
 float sample_volume(vec3 u) {
     uvec3 i0, i1;
     vec3 f;
@@ -84,10 +73,27 @@ float sample_volume(vec3 u) {
         precise float fr = c - fl;
         f[a] = fr;
     }
-    float c00 = lerp(value_at(i0.x, i0.y, i0.z), value_at(i1.x, i0.y, i0.z), f.x);
-    float c10 = lerp(value_at(i0.x, i1.y, i0.z), value_at(i1.x, i1.y, i0.z), f.x);
-    float c01 = lerp(value_at(i0.x, i0.y, i1.z), value_at(i1.x, i0.y, i1.z), f.x);
-    float c11 = lerp(value_at(i0.x, i1.y, i1.z), value_at(i1.x, i1.y, i1.z), f.x);
+    uvec4 o = resident[2u * cv];
+    uvec3 n = resident[2u * cv + 1u].xyz;
+    uvec3 l0 = i0 - o.xyz; // below the region: wraps above it
+    uvec3 l1 = i1 - o.xyz;
+    if (any(greaterThanEqual(l0, n)) || any(greaterThanEqual(l1, n))) {
+        atomicAdd(pool_misses, 1u);
+        return 0.0;
+    }
+    uint base = span[cv].off.y + o.w;
+    uint sy = n.x;
+    uint sz = n.x * n.y;
+    uint x0 = l0.x;
+    uint x1 = l1.x;
+    uint r00 = base + l0.z * sz + l0.y * sy;
+    uint r10 = base + l0.z * sz + l1.y * sy;
+    uint r01 = base + l1.z * sz + l0.y * sy;
+    uint r11 = base + l1.z * sz + l1.y * sy;
+    float c00 = lerp(values[r00 + x0], values[r00 + x1], f.x);
+    float c10 = lerp(values[r10 + x0], values[r10 + x1], f.x);
+    float c01 = lerp(values[r01 + x0], values[r01 + x1], f.x);
+    float c11 = lerp(values[r11 + x0], values[r11 + x1], f.x);
     return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
 }
 

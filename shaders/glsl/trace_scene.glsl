@@ -72,7 +72,7 @@ layout(std430, set = 0, binding = 27) buffer Requests { uint req_count; uint req
 layout(std430, set = 0, binding = 28) buffer FreeSlots { uint freed; uint taken; uint fs_pad[2]; uint ring[]; };
 layout(std430, set = 0, binding = 26) buffer Tally {
     uint ray_next;   // the next fresh ray slot
-    uint pool_misses; // voxel reads outside the resident cell's region (must stay 0)
+    uint pool_misses; // ray steps that read outside the resident cell's region (must stay 0)
     uint tally_pad[2];
     uint created_k[4];
     uint finished_k[4];

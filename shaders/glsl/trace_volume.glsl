@@ -51,6 +51,8 @@ struct IsoCrossing {
 
 // The volume the functions below read (raycast_common.glsl's `p`, too).
 uint cv = 0u;
+// A voxel outside the resident cell's region was read (must never be).
+bool missed = false;
 #define vp vols[cv]
 #define TF_POINT(i) tf_all[span[cv].off.x + (i)]
 #define p vp
@@ -60,7 +62,7 @@ uint cv = 0u;
 // Exact trilinear value at voxel coordinates u, clamped to the grid of
 // voxel centres (a port of Reference::sample), read from the resident
 // cell's region of volume cv: its 2×2×2 voxels are checked against the
-// region once (a read outside it is counted and reads 0).
+// region once.
 float sample_volume(vec3 u) {
     uvec3 i0, i1;
     vec3 f;
@@ -77,10 +79,11 @@ float sample_volume(vec3 u) {
     uvec3 n = resident[2u * cv + 1u].xyz;
     uvec3 l0 = i0 - o.xyz; // below the region: wraps above it
     uvec3 l1 = i1 - o.xyz;
-    if (any(greaterThanEqual(l0, n)) || any(greaterThanEqual(l1, n))) {
-        atomicAdd(pool_misses, 1u);
-        return 0.0;
-    }
+    // Outside the region: noted (trace_one counts it once per ray step)
+    // and read clamped into it, without a branch on the hot path.
+    missed = missed || any(greaterThanEqual(l0, n)) || any(greaterThanEqual(l1, n));
+    l0 = min(l0, n - 1u);
+    l1 = min(l1, n - 1u);
     uint base = span[cv].off.y + o.w;
     uint sy = n.x;
     uint sz = n.x * n.y;

@@ -84,16 +84,23 @@ uint advance_cell(uint s, uint c, out uint next_place, out Surface sf) {
 // stage keeps the inlined shader small: the rays to handle are a stack
 // linked through path_of[].x.
 void trace_one(uint s, uint c) {
+    uint next = OUTSIDE;
+    Surface sf;
+    uint step = STEP_MOVES;
+    // The march, outside the loop below (which only enters, settles and
+    // queues rays): a smaller loop body for the compiler.
+    if (c != sh.slots.x) {
+        step = advance_cell(s, c, next, sf);
+    }
+    if (missed) {
+        atomicAdd(pool_misses, 1u);
+    }
     uint x = s;
     uint todo = NO_CHILD;
     for (;;) {
-        uint next = OUTSIDE;
-        Surface sf;
-        uint step = STEP_MOVES;
         if (x != s) {
             next = place[x]; // a ray spawned here: where it starts
-        } else if (c != sh.slots.x) {
-            step = advance_cell(x, c, next, sf);
+            step = STEP_MOVES;
         }
         // At most: pass through cells, enter from outside, pass through
         // again, settle.

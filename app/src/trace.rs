@@ -88,10 +88,14 @@ pub struct TraceArgs {
     #[arg(long, value_name = "N", default_value_t = OrbitOptions::DEFAULT_STATES)]
     pub states: usize,
 
-    /// Trace on the GPU (the tracer's march stage, with the CPU tracer's
-    /// empty-space skipping: scenes of one volume without geometry,
-    /// iso-surfaces or volume shadows so far; others are refused, naming
-    /// what). Max-work scheduling; FLEXBLOCK_DEVICE picks the device.
+    /// Trace on the GPU: the CPU tracer's kernel in device queues — up to
+    /// four volumes with empty-space skipping and iso-surfaces, geometry,
+    /// shadow, reflection and refraction rays, volume shadows in bounded
+    /// waves; only the stages the scene calls for are compiled in
+    /// (`gpu_stages` in --json). Cells are copied to the device when
+    /// fetched, --capacity of them resident. Each frame under max-work and,
+    /// from the second, under the previous frame's GPU-built cell-tree;
+    /// FLEXBLOCK_DEVICE picks the device.
     #[arg(long)]
     pub gpu: bool,
 

@@ -327,14 +327,39 @@ impl Device {
                 return Ok(());
             }
         }
+        self.copy_through_staging(buffer.raw, offset, bytes)
+    }
+
+    /// Copies `bytes` into `dst` from byte `offset` through a staging
+    /// buffer, after all earlier work on the queue, and waits for the copy
+    /// (for device-local buffers, and for buffers held where only their
+    /// handle is at hand). The caller guarantees `dst` is large enough.
+    pub fn copy_through_staging(&self, dst: vk::Buffer, offset: u64, bytes: &[u8]) -> Result<()> {
+        if bytes.is_empty() {
+            return Ok(());
+        }
         let staging = self.staging_with(bytes)?;
-        let (src, dst, size) = (staging.raw, buffer.raw, bytes.len() as u64);
+        let (src, size) = (staging.raw, bytes.len() as u64);
         let sub = self.submit("upload buffer", |cmd| {
+            // Earlier batches' reads of `dst` before it is overwritten.
+            crate::sync::memory(
+                self,
+                cmd,
+                crate::sync::PREVIOUS_FRAME,
+                crate::sync::TRANSFER_WRITE,
+            );
             let region = vk::BufferCopy::default().dst_offset(offset).size(size);
             // SAFETY: both buffers are live and large enough.
             unsafe { self.raw.cmd_copy_buffer(cmd, src, dst, &[region]) };
             Ok(())
-        })?;
+        });
+        let sub = match sub {
+            Ok(sub) => sub,
+            Err(e) => {
+                self.destroy_buffer(staging);
+                return Err(e);
+            }
+        };
         self.release_buffer_after(staging, sub);
         self.wait(sub)
     }

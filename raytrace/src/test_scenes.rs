@@ -95,30 +95,35 @@ material = 0
     )
 }
 
-/// A cloud lit from above by a point light, with an opaque slab that can
-/// hang between them; the camera sees the cloud, not the slab.
-pub fn cloud(volume_shadows: bool, slab: bool, casts: bool) -> String {
-    let mut text = format!(
+/// A 16³ cloud seen from +z, ambient 0.2, under transfer function `tf`,
+/// volume shadows as asked: the image, camera and volume of the volume-
+/// shadow scenes; lights (and objects) follow.
+pub fn cloud_volume(size: u32, tf: &str, volume_shadows: bool) -> String {
+    format!(
         r#"
 [image]
-width = 32
-height = 32
+width = {size}
+height = {size}
 ambient = 0.2
 [camera]
 eye = [0, 0, 40]
 target = [0, 0, 0]
 [[volumes]]
 source = "procedural:cloud:16:5"
-transfer_function = "ramp"
+transfer_function = "{tf}"
 volume_shadows = {volume_shadows}
-[[materials]]
-diffuse = [0.5, 0.5, 0.5]
-[[lights]]
-kind = "point"
-position = [0, 60, 0]
-cast_shadows = {casts}
 "#
-    );
+    )
+}
+
+/// A cloud lit from above by a point light, with an opaque slab that can
+/// hang between them; the camera sees the cloud, not the slab.
+pub fn cloud(volume_shadows: bool, slab: bool, casts: bool) -> String {
+    let mut text = cloud_volume(32, "ramp", volume_shadows);
+    text.push_str(&format!(
+        "[[materials]]\ndiffuse = [0.5, 0.5, 0.5]\n\
+         [[lights]]\nkind = \"point\"\nposition = [0, 60, 0]\ncast_shadows = {casts}\n"
+    ));
     if slab {
         text.push_str(
             "[[objects]]\nkind = \"box\"\nmin = [-20, 30, -20]\nmax = [20, 31, 20]\nmaterial = 0\n",

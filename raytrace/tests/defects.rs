@@ -5,6 +5,7 @@
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::scene::SceneFile;
 use flexblock_raytrace::schedule::MaxWork;
+use flexblock_raytrace::test_scenes::cloud_volume;
 use flexblock_raytrace::tracer::kernel::{march, Out};
 use flexblock_raytrace::tracer::{eye_ray, Frame, QueueTracer, RayKind, TraceOptions};
 use flexblock_raytrace::world::World;
@@ -91,21 +92,7 @@ fn faint_cloud(dir: &Path, shadows: bool, lights: usize) -> World {
         r#"{"name": "faint", "points": [{"value": 0, "rgba": [1, 1, 1, 0]}, {"value": 255, "rgba": [1, 0.8, 0.6, 0.0005]}]}"#,
     )
     .expect("tf");
-    let mut text = format!(
-        r#"
-[image]
-width = 16
-height = 16
-ambient = 0.2
-[camera]
-eye = [0, 0, 40]
-target = [0, 0, 0]
-[[volumes]]
-source = "procedural:cloud:16:5"
-transfer_function = "faint.json"
-volume_shadows = {shadows}
-"#
-    );
+    let mut text = cloud_volume(16, "faint.json", shadows);
     for i in 0..lights {
         let a = i as f32 * 0.7;
         text.push_str(&format!(

@@ -290,41 +290,6 @@ pub(super) fn write_params(buf: &Buffer, p: &TraceParams) -> Result<()> {
     write_mapped(buf, bytemuck::bytes_of(p))
 }
 
-/// Copies `bytes` to `dst` from byte `offset` through a staging buffer,
-/// waited for (the caller guarantees no GPU work in flight touches them).
-pub(super) fn upload_at(device: &Device, dst: vk::Buffer, offset: u64, bytes: &[u8]) -> Result<()> {
-    if bytes.is_empty() {
-        return Ok(());
-    }
-    let mut staging = device.create_buffer(
-        "trace cell staging",
-        BufferDesc::staging(bytes.len() as u64),
-    )?;
-    let copied = match staging.allocation.mapped_slice_mut() {
-        Some(m) => {
-            m[..bytes.len()].copy_from_slice(bytes);
-            Ok(())
-        }
-        None => Err(Error::Unsupported(
-            "staging memory is not host-visible".into(),
-        )),
-    };
-    let result = copied.and_then(|()| {
-        let sub = device.submit("trace cell upload", |cmd| {
-            sync::memory(device, cmd, sync::PREVIOUS_FRAME, sync::TRANSFER_WRITE);
-            let region = vk::BufferCopy::default()
-                .dst_offset(offset)
-                .size(bytes.len() as u64);
-            // SAFETY: recording; both buffers are live and large enough.
-            unsafe { device.raw.cmd_copy_buffer(cmd, staging.raw, dst, &[region]) };
-            Ok(())
-        })?;
-        device.wait(sub)
-    });
-    device.release_buffer_after(staging, device.last_submission());
-    result
-}
-
 /// Writes `bytes` at the start of a mapped host-to-GPU buffer.
 pub(super) fn write_mapped(buf: &Buffer, bytes: &[u8]) -> Result<()> {
     let ptr = buf

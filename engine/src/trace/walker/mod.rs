@@ -46,7 +46,7 @@ use crate::memory::{Buffer, BufferDesc};
 use crate::pipeline::{pool_with_sets, ComputePipeline};
 use crate::sync;
 use ash::vk;
-use buffers::{check_overflow, upload_at, write_mapped, write_params, Buffers};
+use buffers::{check_overflow, write_mapped, write_params, Buffers};
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::residency::Lru;
 use flexblock_raytrace::schedule::Scheduler;
@@ -805,7 +805,7 @@ impl Pool<'_> {
                 let (start, dims) = self.scene.volume_values[v];
                 let voxels = gather(&self.scene.values[start..], dims, (origin, size));
                 let offset = (self.bases[v] + at) * 4;
-                upload_at(device, b.raw(19), offset, bytemuck::cast_slice(&voxels))?;
+                device.copy_through_staging(b.raw(19), offset, bytemuck::cast_slice(&voxels))?;
                 bytes += voxels.len() as u64 * 4;
             }
             table[2 * v] = [origin[0], origin[1], origin[2], at as u32];

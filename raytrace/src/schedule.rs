@@ -16,6 +16,12 @@ pub trait Scheduler {
     fn leftover_picks(&self) -> u32 {
         0
     }
+    /// The cell this scheduler expects to name next, for reading its data
+    /// ahead: a guess (it may be skipped when its queue is empty), `None`
+    /// when the next pick depends on queues not yet known.
+    fn upcoming(&self) -> Option<u32> {
+        None
+    }
 }
 
 /// Max-work: the longest queue; ties to the lowest cell id.
@@ -85,6 +91,9 @@ impl Scheduler for Peeled {
     }
     fn leftover_picks(&self) -> u32 {
         self.leftovers
+    }
+    fn upcoming(&self) -> Option<u32> {
+        self.schedule.get(self.pos).copied()
     }
 }
 
@@ -173,5 +182,17 @@ mod tests {
         );
         assert_eq!(MaxWorkResident.next_cell(&[0, 0], &[1]), None);
         assert_eq!(MaxWork.next_cell(&queues, &[1]), Some(0));
+    }
+
+    #[test]
+    fn a_peeled_schedule_names_the_cell_it_will_pick_next() {
+        let mut p = Peeled::new(vec![2, 0, 1]);
+        assert_eq!(p.upcoming(), Some(2));
+        assert_eq!(p.next_cell(&[1, 1, 1], &[]), Some(2));
+        assert_eq!(p.upcoming(), Some(0));
+        // 0 has no work: skipped, and the guess moves past it.
+        assert_eq!(p.next_cell(&[0, 1, 0], &[2]), Some(1));
+        assert_eq!(p.upcoming(), None);
+        assert_eq!(MaxWork.upcoming(), None);
     }
 }

@@ -10,10 +10,11 @@ use crate::tracer::skip::EmptyBlocks;
 use crate::{Aabb, Camera, Error, Phong, Projection, Ray, RaycastSettings, Result};
 use crate::{TransferFunction, VolumeGeometry};
 use flexblock_partition::formats::open_source_with;
-use flexblock_partition::store::Store;
-use flexblock_partition::{procedural, RawLayout, Volume};
+use flexblock_partition::store::{Store, StoreBricks};
+use flexblock_partition::{procedural, BrickSource, RawLayout, Volume, VolumeBricks, VoxelData};
 use glam::{Quat, Vec3};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 /// Most volumes in one scene (ray state keeps one iso-surface sample each).
 pub const MAX_VOLUMES: usize = 4;
@@ -36,6 +37,39 @@ pub struct SceneVolume {
     /// Its empty blocks, for empty-space skipping.
     pub blocks: EmptyBlocks,
     pub bounds: Aabb,
+    /// The store directory the volume was read from, if it came from one.
+    pub store: Option<PathBuf>,
+    bricks: OnceLock<Arc<dyn BrickSource>>,
+}
+
+/// Tile side of the bricks a volume that is not a store is cut into for
+/// [`SceneVolume::bricks`].
+pub const VALUE_TILE: u32 = 32;
+
+impl SceneVolume {
+    /// The volume as bricks, for tracers that fetch cells rather than hold
+    /// the volume (the GPU tracer): a store's own bricks, read from disk as
+    /// they are asked for; any other volume's values cut on the fly into
+    /// tiles of [`VALUE_TILE`] (a copy of them). Built on first use.
+    pub fn bricks(&self) -> Result<Arc<dyn BrickSource>> {
+        if let Some(b) = self.bricks.get() {
+            return Ok(Arc::clone(b));
+        }
+        let made: Arc<dyn BrickSource> = match &self.store {
+            Some(dir) => Arc::new(StoreBricks::open(dir)?),
+            None => {
+                let g = self.data.geometry();
+                let values = VoxelData::F32(self.data.values().to_vec());
+                let vol = Volume::new(g.dims, g.spacing.to_array(), values)?;
+                Arc::new(VolumeBricks::from_volume(
+                    vol,
+                    VALUE_TILE,
+                    self.name.clone(),
+                )?)
+            }
+        };
+        Ok(Arc::clone(self.bricks.get_or_init(|| made)))
+    }
 }
 
 /// A geometric primitive.
@@ -450,6 +484,10 @@ fn place_volume(
         iso: spec.iso(),
         volume_shadows: spec.volume_shadows,
         blocks: EmptyBlocks::default(),
+        store: Some(base.join(&spec.source)).filter(|p| {
+            !spec.source.starts_with("procedural:") && p.join("manifest.json").is_file()
+        }),
+        bricks: OnceLock::new(),
     };
     v.blocks = EmptyBlocks::new(&v);
     Ok(v)

@@ -401,3 +401,76 @@ fn cells_reach_the_device_when_fetched_and_only_then() {
     }
     assert!(seen[2].0 < seen[0].0, "residency saves fetches: {seen:?}");
 }
+
+/// A store `prep` writes of the demo volume (masked by "non-zero", so the
+/// stored voxels are the volume's, cropped to its data), in `dir`, and a
+/// scene of it.
+fn store_scene(dir: &Path) -> (PathBuf, World) {
+    use flexblock_partition::prep::{prep, PrepParams, Segmentation};
+    use flexblock_partition::{procedural, OwnedSlices};
+    let v = procedural::demo(40);
+    let store = dir.join("demo.store");
+    let mut p = PrepParams::new(store.clone(), Segmentation::nonzero(v.clone()), dir.into());
+    p.brick_size = 8;
+    prep(&mut OwnedSlices(v), p, None, &mut |_| {}).expect("prep");
+    let text = "[image]\nwidth = 40\nheight = 40\n[camera]\neye = [10, 25, 70]\n\
+                target = [0, 0, 0]\nfov_deg = 40\n[[lights]]\nkind = \"point\"\n\
+                position = [0, 2, 2]\n[[volumes]]\nsource = \"demo.store\"\nshading = true\n\
+                transfer_function = \"default\"\n";
+    let s = SceneFile::parse(text, "store.toml").expect("scene");
+    (store, World::build(&s, dir).expect("world"))
+}
+
+#[test]
+fn cells_are_read_from_the_store_s_bricks() {
+    // The GPU's cells come from the store's brick records on disk (the
+    // CPU tracer holds the volume whole): the contract holds, only tiles
+    // with data are read, and a record corrupted on disk after the scene
+    // was loaded is reported when its cell is first fetched, naming it.
+    let dir = tempfile::tempdir().expect("dir");
+    let (store, w) = store_scene(dir.path());
+    // Built now, traced only once the store is damaged.
+    let late = World::build(&w.scene, dir.path()).expect("world");
+    assert_eq!(w.volumes[0].store.as_deref(), Some(store.as_path()));
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let camera = w.camera(0, 0.0);
+    let c = cpu(&w, g, &camera, &mut MaxWork);
+    let t = gpu_trace(&w, &g, &camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+    agree("demo store", &t, &c);
+    let b = w.volumes[0].bricks().expect("bricks");
+    let tiles = b.layout().tile_count() as u64;
+    let with_data = b.ranges().data_tiles().len() as u64;
+    println!(
+        "{} fetches read {} bricks ({with_data} of {tiles} tiles hold data), waited {:.4} s",
+        t.walk.fetches, t.walk.bricks_read, t.walk.brick_wait_s
+    );
+    assert!(with_data < tiles, "the demo volume has empty tiles");
+    assert!(t.walk.bricks_read > 0 && t.walk.bricks_read <= t.walk.fetches * with_data);
+
+    // A cell-tree schedule names the cells it will fetch, so their bricks
+    // are read ahead: the same image and bricks.
+    let mut peeled = Peeled::new(c.picks.clone());
+    let ahead = gpu_trace(&w, &g, &camera, &mut peeled, WalkOptions::default()).expect("GPU");
+    assert_eq!(ahead.image.pixels, t.image.pixels);
+    assert_eq!(ahead.walk.bricks_read, t.walk.bricks_read);
+
+    let m = flexblock_partition::store::Store::open_manifest(&store).expect("manifest");
+    let r = m.manifest.records[m.manifest.records.len() / 2].clone();
+    let path = store.join("bricks.bin");
+    let mut bytes = std::fs::read(&path).expect("read");
+    bytes[r.offset as usize + 7] ^= 0x55;
+    std::fs::write(&path, bytes).expect("write");
+    assert!(
+        World::build(&w.scene, dir.path()).is_err(),
+        "loading the whole store verifies every record"
+    );
+    // A world loaded before the damage opens the store's bricks when first
+    // traced: the damage is found on the first read of that record.
+    let err = gpu_trace(&late, &g, &camera, &mut MaxWork, WalkOptions::default())
+        .expect_err("a corrupted brick")
+        .to_string();
+    assert!(
+        err.contains("bricks.bin") && err.contains("brick record"),
+        "{err}"
+    );
+}

@@ -13,11 +13,13 @@
 
 use crate::error::{Error, Result};
 use crate::raycast::{tf_points, volume_params};
+use flexblock_partition::BrickSource;
 use flexblock_raytrace::scene::LightSpec;
 use flexblock_raytrace::world::{Shape, World};
 use flexblock_shaders::trace::consts::MAX_VOLUMES;
 use flexblock_shaders::trace::{SceneHeader, SceneLight, SceneMaterial, SceneObject, VolumeSpan};
 use flexblock_shaders::{RaycastParams, TfPoint};
+use std::sync::Arc;
 
 /// Which stages a scene's march pipeline compiles in (specialization
 /// constants 3‥10 of `glsl/trace_walk.comp`).
@@ -89,11 +91,8 @@ impl Variant {
 pub struct SceneJob {
     /// One per volume (a zeroed one when there is none).
     pub params: Vec<RaycastParams>,
-    /// Every volume's TF points, values and 8³ empty blocks, back to back
-    /// (the values stay on the host: cells are copied to the device pool
-    /// when fetched).
+    /// Every volume's TF points and 8³ empty blocks, back to back.
     pub points: Vec<TfPoint>,
-    pub values: Vec<f32>,
     pub blocks: Vec<u32>,
     /// The header without the frame's slot counts, and each volume's span.
     pub header: SceneHeader,
@@ -102,8 +101,9 @@ pub struct SceneJob {
     pub materials: Vec<SceneMaterial>,
     pub lights: Vec<SceneLight>,
     pub variant: Variant,
-    /// Per volume: where its values start in `values`, and its dims.
-    pub volume_values: Vec<(usize, [u32; 3])>,
+    /// Per volume, its bricks: the device pool's cells are read from them
+    /// when fetched ([`super::cells::CellBricks`]).
+    pub sources: Vec<Arc<dyn BrickSource>>,
 }
 
 /// `RaycastParams::image.w` flags of `glsl/trace_volume.glsl`.
@@ -144,7 +144,6 @@ impl SceneJob {
         let mut job = SceneJob {
             params: Vec::new(),
             points: Vec::new(),
-            values: Vec::new(),
             blocks: Vec::new(),
             header: SceneHeader::default(),
             spans: [VolumeSpan::default(); MAX_VOLUMES],
@@ -152,7 +151,7 @@ impl SceneJob {
             materials: Vec::new(),
             lights: Vec::new(),
             variant: Variant::default(),
-            volume_values: Vec::new(),
+            sources: Vec::new(),
         };
         for (i, v) in world.volumes.iter().enumerate() {
             let s = &v.settings;
@@ -167,7 +166,7 @@ impl SceneJob {
             let shaded = s.shading.is_some();
             job.spans[i].off = [
                 job.points.len() as u32,
-                job.values.len() as u32,
+                0, // where the volume's pool slots start: set per frame
                 job.blocks.len() as u32,
                 u32::from(shaded),
             ];
@@ -176,11 +175,9 @@ impl SceneJob {
             }
             job.spans[i].iso[3] = f32::from(u8::from(v.volume_shadows));
             job.variant.shading |= shaded;
-            job.volume_values
-                .push((job.values.len(), v.data.geometry().dims));
+            job.sources.push(v.bricks()?);
             job.params.push(params);
             job.points.extend(tf_points(&v.tf));
-            job.values.extend_from_slice(v.data.values());
             job.blocks.extend(empty.iter().map(|&e| u32::from(e)));
         }
         if job.params.is_empty() {

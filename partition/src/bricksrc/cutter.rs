@@ -40,7 +40,7 @@ pub fn data_tiles(layout: &BrickLayout, bricks: &[BaseBrick]) -> Vec<bool> {
 
 /// The scalar value rendering sees for voxel bytes `b` of type `t` (NaN for
 /// non-finite `f32`; luminance for colour).
-pub(crate) fn voxel_value(t: VoxelType, b: &[u8]) -> f32 {
+pub fn voxel_value(t: VoxelType, b: &[u8]) -> f32 {
     match t {
         VoxelType::U8 => f32::from(b[0]),
         VoxelType::U16 => f32::from(u16::from_le_bytes([b[0], b[1]])),

@@ -36,7 +36,7 @@
 
 mod buffers;
 
-use super::cells::{gather, CellRegions, Slots};
+use super::cells::{CellBricks, CellRegions, Slots};
 use super::rays::RayStreams;
 use super::scene::{SceneJob, Variant};
 use super::tree::CanonicalTree;
@@ -96,6 +96,9 @@ pub struct WalkOptions {
     /// 2¹⁶): a ray whose sample would exceed it stops there and resumes
     /// in the cell's next batch.
     pub wave: Option<u32>,
+    /// Host memory per volume for brick records read ahead of the cells
+    /// that need them (default 256 MiB).
+    pub host_memory: u64,
 }
 
 impl Default for WalkOptions {
@@ -107,6 +110,7 @@ impl Default for WalkOptions {
             tree_capacity: None,
             ray_slots: None,
             wave: None,
+            host_memory: 256 << 20,
         }
     }
 }
@@ -134,6 +138,10 @@ pub struct WalkFrame {
     /// and voxel reads outside the resident cell's region (must be 0).
     pub uploaded_bytes: u64,
     pub pool_misses: u64,
+    /// Brick records read for the cells fetched, and seconds the frame
+    /// waited for them (reads ahead of need hide the rest).
+    pub bricks_read: u64,
+    pub brick_wait_s: f64,
     /// Ray steps the walk took.
     pub steps: u64,
     pub tree: CanonicalTree,
@@ -465,6 +473,7 @@ impl GpuWalker {
         )?;
         let pool = match (&job.scene, &job.regions, pool) {
             (Some(scene), Some(regions), Some((bases, _))) => Some(Pool {
+                bricks: CellBricks::new(&scene.sources, regions, options.host_memory),
                 scene,
                 regions,
                 bases,
@@ -623,6 +632,11 @@ impl GpuWalker {
             params.cell = c;
             if let Some(pool) = &mut pool {
                 uploaded += pool.make_resident(device, b, c, lru.resident(), fetched)?;
+                if let Some(n) = scheduler.upcoming() {
+                    if !lru.resident().contains(&n) {
+                        pool.read_ahead(n);
+                    }
+                }
             }
             while lens[c as usize] > 0 {
                 (lens, control) = batch(params)?;
@@ -641,6 +655,8 @@ impl GpuWalker {
             ray_slots: (0, 0),
             uploaded_bytes: uploaded,
             pool_misses: 0,
+            bricks_read: pool.as_ref().map_or(0, |p| p.bricks.bricks_read),
+            brick_wait_s: pool.as_ref().map_or(0.0, |p| p.bricks.wait_s),
             steps: u64::from(control[3]),
             tree,
             batches,
@@ -772,11 +788,12 @@ impl GpuWalker {
     }
 }
 
-/// A traced frame's cell pool: the scene's values and regions, where each
+/// A traced frame's cell pool: the scene's bricks and regions, where each
 /// volume's slots start in the pool, and which cell each slot holds.
 struct Pool<'a> {
     scene: &'a SceneJob,
     regions: &'a CellRegions,
+    bricks: CellBricks,
     bases: Vec<u64>,
     slots: Slots,
 }
@@ -802,8 +819,7 @@ impl Pool<'_> {
             let stride = self.regions.slot_voxels[v];
             let at = slot as u64 * stride;
             if load {
-                let (start, dims) = self.scene.volume_values[v];
-                let voxels = gather(&self.scene.values[start..], dims, (origin, size));
+                let voxels = self.bricks.region(&self.scene.sources, v, (origin, size))?;
                 let offset = (self.bases[v] + at) * 4;
                 device.copy_through_staging(b.raw(19), offset, bytemuck::cast_slice(&voxels))?;
                 bytes += voxels.len() as u64 * 4;
@@ -813,6 +829,14 @@ impl Pool<'_> {
         }
         write_mapped(&b.all[29], bytemuck::cast_slice(&table))?;
         Ok(bytes)
+    }
+
+    /// Starts reading cell `c`'s bricks, which the scheduler expects to
+    /// fetch next, while the GPU works on the resident cell.
+    fn read_ahead(&mut self, c: u32) {
+        if let Some(regions) = self.regions.regions.get(c as usize) {
+            self.bricks.read_ahead(&self.scene.sources, regions);
+        }
     }
 }
 

@@ -1,7 +1,10 @@
 // The GPU tracer's scene (ALGORITHMS.md §14): what a World holds besides
 // its volumes — image settings, primitives, materials, lights — and the
 // frame's outputs: ray slots handed to new rays, rays created and finished
-// per kind, and deposit records (reduced on the host in a fixed order).
+// per kind, and the image every finished ray deposits into: per pixel and
+// channel a 64-bit fixed-point sum (2^-32 units), added by atomics. Integer
+// addition is associative, so the image does not depend on the order the
+// invocations ran in, with no records to sort.
 // Host mirrors in shaders/src/trace.rs. Included after trace_common.glsl.
 #ifndef TRACE_SCENE_GLSL
 #define TRACE_SCENE_GLSL
@@ -20,7 +23,7 @@ struct SceneHeader {
     vec4 background; // xyz: background colour; w: ambient
     vec4 misc;       // x: throughput cut-off, y: scene extent, z: step, w: shadow requests per sample
     uvec4 counts;    // x: objects, y: lights, z: volumes, w: max depth
-    uvec4 slots;     // x: the outside queue (= cells), y: ray slots, z: deposit records, w: shadow requests per wave
+    uvec4 slots;     // x: the outside queue (= cells), y: ray slots, z: pixels, w: shadow requests per wave
 };
 struct VolumeSpan {
     uvec4 off;       // x: first TF point, y: first value, z: first block, w: shaded (1/0)
@@ -49,10 +52,6 @@ struct ShadowRequest {
     uvec4 a;         // ray id (lo, hi), cell-tree tag, pixel
     uvec4 b;         // x: depth, y: 1 when asked for (0: an unused reservation)
 };
-struct Deposit {
-    uvec4 key;       // pixel, ray id (lo, hi), ordinal within the ray
-    vec4 rgba;
-};
 
 layout(std430, set = 0, binding = 15) buffer RayOrigins { RayOrigin origin_of[]; };
 layout(std430, set = 0, binding = 16) buffer RayShades { RayShade shade_of[]; };
@@ -63,7 +62,7 @@ layout(std430, set = 0, binding = 21) readonly buffer SceneInfo {
 layout(std430, set = 0, binding = 22) readonly buffer Objects { SceneObject objects[]; };
 layout(std430, set = 0, binding = 23) readonly buffer Materials { SceneMaterial materials[]; };
 layout(std430, set = 0, binding = 24) readonly buffer Lights { SceneLight lights[]; };
-layout(std430, set = 0, binding = 25) buffer Deposits { uint dep_count; uint dep_pad[3]; Deposit dep[]; };
+layout(std430, set = 0, binding = 25) buffer Accumulated { int64_t acc[]; };
 layout(std430, set = 0, binding = 27) buffer Requests { uint req_count; uint req_pad[3]; ShadowRequest req[]; };
 // Ray slots of finished rays, in a ring the host keeps the ends of: a
 // batch takes slots freed by earlier batches (from free_head, at most
@@ -98,15 +97,26 @@ uint64_t child_id(uint64_t parent, uint64_t k) {
     return z ^ (z >> 31);
 }
 
-// Appends what ray `id` adds to `pixel` (ordinal: which of its deposits).
-void deposit(uint pixel, uint64_t id, uint ordinal, vec4 rgba) {
-    uint i = atomicAdd(dep_count, 1u);
-    if (i >= sh.slots.z) {
+// One in 2^32 of a channel: a deposit loses less than this to rounding.
+const float FIXED_ONE = 4294967296.0;
+
+// Adds what a ray deposits to `pixel`; a pixel outside the image or a
+// value that is not finite (a bug either way) raises OVERFLOW_DEPOSITS.
+void deposit(uint pixel, vec4 rgba) {
+    if (pixel >= sh.slots.z) {
         atomicOr(overflow, OVERFLOW_DEPOSITS);
         return;
     }
-    dep[i].key = uvec4(pixel, uint(id), uint(id >> 32), ordinal);
-    dep[i].rgba = rgba;
+    if (any(isnan(rgba)) || any(greaterThan(abs(rgba), vec4(1e9)))) {
+        atomicOr(overflow, OVERFLOW_DEPOSITS);
+        return;
+    }
+    for (uint c = 0u; c < 4u; c++) {
+        int64_t v = int64_t(rgba[c] * FIXED_ONE);
+        if (v != 0l) {
+            atomicAdd(acc[4u * pixel + c], v);
+        }
+    }
 }
 
 // A slot for a new ray: one freed by an earlier batch, else a fresh one
@@ -153,7 +163,7 @@ void finish_ray(uint s, bool escaped, bool surface) {
     }
     float a = kind == KIND_EYE ? (surface ? 1.0 : alpha) : 0.0;
     if (rgb != vec3(0.0) || a != 0.0) {
-        deposit(ids[s].a.y, ray_id(s), 0u, vec4(rgb, a));
+        deposit(ids[s].a.y, vec4(rgb, a));
     }
     release_slot(s);
 }

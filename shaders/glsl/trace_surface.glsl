@@ -376,7 +376,7 @@ uint shade_surface(uint s, Surface sf) {
     for (uint j = 0u; j < lights_n + 2u; j++) {
         if (j == lights_n) {
             if (direct != vec3(0.0)) {
-                deposit(ids[s].a.y, id, 1u, vec4(direct, 0.0));
+                deposit(ids[s].a.y, vec4(direct, 0.0));
             }
             if (depth >= sh.counts.w) {
                 break;

@@ -15,7 +15,7 @@
 // to the next place with work. The batch of the outside region
 // (p.cell = the outside queue) enters rays into the grid or settles them;
 // the start batch queues every eye ray where it starts, the outside region
-// included. Every finished ray leaves a deposit record.
+// included. Every finished ray adds what it carries into its pixel.
 #version 460
 #include "trace_common.glsl"
 

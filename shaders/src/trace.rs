@@ -33,6 +33,9 @@ pub mod consts {
     pub const OVERFLOW_DEPOSITS: u32 = 16;
     /// Most volumes in one traced scene (`glsl/trace_scene.glsl`).
     pub const MAX_VOLUMES: usize = 4;
+    /// The traced image's fixed-point unit: a channel's sum is an `i64`
+    /// count of 2⁻³² (`FIXED_ONE` in `glsl/trace_scene.glsl`).
+    pub const FIXED_ONE: f64 = 4294967296.0;
 }
 
 /// Host mirror of `TraceParams`.
@@ -95,7 +98,7 @@ pub struct RayShade {
 /// Host mirror of `SceneHeader` (`glsl/trace_scene.glsl`): background
 /// (`w`: ambient); throughput cut-off, scene extent, step; object, light
 /// and volume counts and the depth limit; the outside queue's index, ray
-/// slots and deposit records.
+/// slots, pixels and shadow requests per wave.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct SceneHeader {
@@ -153,15 +156,6 @@ pub struct ShadowRequest {
     pub weight: [f32; 4],
     pub a: [u32; 4],
     pub b: [u32; 4],
-}
-
-/// Host mirror of `Deposit`: (pixel, ray id lo, hi, ordinal) and the
-/// colour added.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct Deposit {
-    pub key: [u32; 4],
-    pub rgba: [f32; 4],
 }
 
 #[cfg(test)]
@@ -252,9 +246,5 @@ mod tests {
         );
         assert_eq!(offsets("ShadowRequest"), o(&[0, 16, 32, 48, 64]));
         assert_eq!(std::mem::size_of::<ShadowRequest>(), 80);
-        assert_eq!(
-            offsets("Deposit"),
-            o(&[offset_of!(Deposit, key), offset_of!(Deposit, rgba)])
-        );
     }
 }

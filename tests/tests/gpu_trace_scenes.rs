@@ -162,6 +162,12 @@ fn the_three_scenes_and_the_mixed_scene_trace_as_on_the_cpu() {
         )
         .expect("GPU");
         agree(&format!("{name}, cell-tree"), &tp, &cp);
+        // Each ray's deposits are the same under any schedule, and the GPU
+        // sums them in fixed point: the images are equal to the bit.
+        assert!(
+            tp.image.pixels == t.image.pixels,
+            "{name}: the image depends on the schedule"
+        );
         // The variant holds exactly the stages the scene calls for, and
         // kinds it leaves out make no rays.
         let v = t.walk.variant.expect("a traced frame's variant");

@@ -1,11 +1,10 @@
 //! One GPU-traced frame, end to end: the CPU tracer's eye rays, each in
 //! the place it starts (a cell, or the outside region), traced on the GPU
 //! under a scheduler — samples, surfaces, and the shadow, reflection and
-//! refraction rays they spawn — and the deposit records every finished
-//! ray left reduced into the image in a fixed order (by pixel, then ray
-//! id, then the ray's own order), so a frame's image does not depend on
-//! the order the GPU's invocations ran in. What `flexblock trace --gpu`
-//! renders per frame.
+//! refraction rays they spawn — each finished ray adding what it carries
+//! into its pixel on the GPU, in fixed point, so a frame's image does not
+//! depend on the order the GPU's invocations ran in. What `flexblock trace
+//! --gpu` renders per frame.
 
 use super::walker::{GpuWalker, WalkFrame, WalkOptions};
 use crate::device::Device;
@@ -16,7 +15,6 @@ use flexblock_raytrace::tracer::kernel::{advance, Out};
 use flexblock_raytrace::tracer::{eye_ray, TraceRay};
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::{Camera, Image};
-use flexblock_shaders::trace::Deposit;
 
 /// A frame the GPU traced.
 #[derive(Debug)]
@@ -45,30 +43,10 @@ pub fn trace_frame(
             rays.push(eye_ray(world, grid, gen.ray(x, y), y * width + x));
         }
     }
-    let walk = walker.march(device, world, grid, &rays, scheduler, options)?;
+    let mut walk = walker.march(device, world, grid, &rays, scheduler, options)?;
     let mut image = Image::new(width, height);
-    reduce_deposits(&walk.deposits, &mut image.pixels);
+    image.pixels = std::mem::take(&mut walk.pixels);
     Ok(GpuTraced { image, walk })
-}
-
-/// Adds `deposits` into `pixels` in a fixed order: by pixel, ray id, then
-/// the ray's own ordinal.
-pub fn reduce_deposits(deposits: &[Deposit], pixels: &mut [[f32; 4]]) {
-    let key = |d: &Deposit| {
-        (
-            d.key[0],
-            u64::from(d.key[1]) | u64::from(d.key[2]) << 32,
-            d.key[3],
-        )
-    };
-    let mut order: Vec<&Deposit> = deposits.iter().collect();
-    order.sort_unstable_by_key(|d| key(d));
-    for d in order {
-        let px = &mut pixels[d.key[0] as usize];
-        for (p, v) in px.iter_mut().zip(d.rgba) {
-            *p += v;
-        }
-    }
 }
 
 /// Eye rays in the places they start, the count of those that missed the

@@ -17,8 +17,8 @@
 //! iso-surfaces and geometry shaded, shadow, reflection and refraction rays
 //! spawned into recycled ray slots, volume-sample shadow rays made by a
 //! new-ray stage in bounded waves, the outside region drained in the
-//! invocation, and every finished ray's deposit reduced on the host in a
-//! fixed order ([`frame`]). The volumes reach the device cell by cell: a
+//! invocation, and every finished ray's deposit added into its pixel on the
+//! GPU in fixed point, independent of invocation order ([`frame`]). The volumes reach the device cell by cell: a
 //! pool of `K` cell slots, a cell's voxels copied in when it is fetched
 //! ([`cells`]).
 
@@ -29,7 +29,7 @@ pub mod scene;
 pub mod tree;
 pub mod walker;
 
-pub use frame::{placed_eye_rays, reduce_deposits, trace_frame, GpuTraced};
+pub use frame::{placed_eye_rays, trace_frame, GpuTraced};
 pub use scene::{SceneJob, Variant};
 pub use tree::CanonicalTree;
 pub use walker::{GpuWalker, WalkFrame, WalkOptions};

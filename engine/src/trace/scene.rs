@@ -256,7 +256,8 @@ impl SceneJob {
                 world.volumes.len() as u32,
                 img.max_depth,
             ],
-            slots: [0; 4],
+            // The frame sets the rest.
+            slots: [0, 0, world.image_size().0 * world.image_size().1, 0],
         };
         let e = world.effects;
         job.variant.surfaces = !world.objects.is_empty() || any_iso;

@@ -1,7 +1,7 @@
 //! The walker's device buffers, one per binding of the stages, in binding
 //! order: created with the frame's rays and scene uploaded, bound to every
 //! stage's set, and read back (the cell-tree; traced frames: ray counts per
-//! kind and the deposit records); the per-batch parameters and the
+//! kind and the image); the per-batch parameters and the
 //! overflow flags' errors.
 
 use super::{Walk, BINDINGS, QUEUES_BYTES};
@@ -15,9 +15,9 @@ use crate::trace::tree::CanonicalTree;
 use ash::vk;
 use flexblock_raytrace::tracer::RayCounts;
 use flexblock_shaders::trace::consts::{
-    OVERFLOW_DEPOSITS, OVERFLOW_EXITS, OVERFLOW_PAGES, OVERFLOW_RAYS, OVERFLOW_TREE,
+    FIXED_ONE, OVERFLOW_DEPOSITS, OVERFLOW_EXITS, OVERFLOW_PAGES, OVERFLOW_RAYS, OVERFLOW_TREE,
 };
-use flexblock_shaders::trace::{Deposit, SceneHeader, TraceParams, VolumeSpan};
+use flexblock_shaders::trace::{SceneHeader, TraceParams, VolumeSpan};
 
 /// The device buffers of one frame, in binding order.
 pub(super) struct Buffers {
@@ -26,11 +26,11 @@ pub(super) struct Buffers {
     pub(super) slots: u32,
 }
 
-/// What a traced frame's rays did: counts per kind, deposits, slots used.
+/// What a traced frame's rays did: counts per kind, the image, slots used.
 pub(super) struct Traced {
     pub(super) created: RayCounts,
     pub(super) finished: RayCounts,
-    pub(super) deposits: Vec<Deposit>,
+    pub(super) pixels: Vec<[f32; 4]>,
     pub(super) slots_used: u32,
     pub(super) pool_misses: u32,
 }
@@ -70,7 +70,7 @@ impl Buffers {
     ) -> Result<Buffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
         let n = u64::from(slots.max(1));
-        let deposits = scene.map_or(1, |sc| u64::from(sc.header.slots[2]).max(1));
+        let pixels = scene.map_or(1, |sc| u64::from(sc.header.slots[2]).max(1));
         // Bytes of a scene array of `len` records of `bytes` (one at least).
         let of = |len: fn(&SceneJob) -> usize, bytes: u64| {
             scene.map_or(bytes, |v| len(v).max(1) as u64 * bytes)
@@ -111,7 +111,7 @@ impl Buffers {
             ("trace objects", of(|v| v.objects.len(), 64)),
             ("trace materials", of(|v| v.materials.len(), 32)),
             ("trace lights", of(|v| v.lights.len(), 32)),
-            ("trace deposits", 16 + deposits * 32),
+            ("trace image", pixels * 4 * 8),
             ("trace tally", TALLY_BYTES),
             (
                 "trace shadow requests",
@@ -212,7 +212,7 @@ impl Buffers {
     }
 
     /// Reads the cell-tree back and, for a traced frame, the ray counts
-    /// per kind and the deposit records.
+    /// per kind and the image.
     pub(super) fn read_back(
         &self,
         device: &Device,
@@ -261,17 +261,17 @@ impl Buffers {
                 return Ok((tree, None));
             }
             let tally: &[u32] = bytemuck::cast_slice(&bytes(2)?[..TALLY_BYTES as usize]);
-            let records = bytes(3)?;
-            let count = bytemuck::pod_read_unaligned::<u32>(&records[..4]) as usize;
-            let room = (records.len() - 16) / 32;
-            let deposits: &[Deposit] =
-                bytemuck::cast_slice(&records[16..16 + 32 * count.min(room)]);
+            let sums: &[i64] = bytemuck::cast_slice(bytes(3)?);
+            let pixels = sums
+                .chunks_exact(4)
+                .map(|p| std::array::from_fn(|c| (p[c] as f64 / FIXED_ONE) as f32))
+                .collect();
             Ok((
                 tree,
                 Some(Traced {
                     created: counts(&tally[4..8]),
                     finished: counts(&tally[8..12]),
-                    deposits: deposits.to_vec(),
+                    pixels,
                     slots_used: tally[0].min(self.slots),
                     pool_misses: tally[1],
                 }),
@@ -326,7 +326,7 @@ pub(super) fn check_overflow(flags: u32, p: &TraceParams) -> Result<()> {
         what.push("the ray slots (WalkOptions::ray_slots)".to_string());
     }
     if flags & OVERFLOW_DEPOSITS != 0 {
-        what.push("the deposit records (two per ray slot)".to_string());
+        what.push("a deposit outside the image or not finite (a bug)".to_string());
     }
     if flags & OVERFLOW_TREE != 0 {
         what.push(format!(

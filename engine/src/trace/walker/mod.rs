@@ -22,11 +22,12 @@
 //! The tracer proper ([`GpuWalker::march`]) runs the same loop with the
 //! march stage of the scene's variant (`glsl/trace_walk.comp` with VOLUME
 //! on): rays take their samples, meet surfaces and spawn new rays into
-//! free ray slots, and every ray that finishes leaves a deposit record. As
-//! on the CPU, the outside region's queue (after the cells' queues) is
-//! drained after the start batch and after every cell batch; the
-//! deposits are read back at the end and reduced in a fixed order by the
-//! caller ([`super::frame`]).
+//! free ray slots, and every ray that finishes adds what it carries into
+//! its pixel (a 64-bit fixed-point sum per channel, by integer atomics, so
+//! the image does not depend on the order invocations ran in). As on the
+//! CPU, the outside region's queue (after the cells' queues) is drained
+//! after the start batch and after every cell batch; the image is read
+//! back at the end.
 //!
 //! Every dependency between stages has its barrier; no stage waits for
 //! itself; a batch records, [`GpuWalker::walk`] submits. The device
@@ -55,7 +56,7 @@ use flexblock_raytrace::world::World;
 use flexblock_shaders::trace::consts::{
     ADMIN, ARGS_NEWRAY, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, ROOT, SCATTER,
 };
-use flexblock_shaders::trace::{Deposit, TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
+use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -128,8 +129,8 @@ pub struct WalkFrame {
     /// A traced frame's rays created and finished, per kind.
     pub created_kinds: RayCounts,
     pub finished_kinds: RayCounts,
-    /// A traced frame's deposit records, in the order the GPU wrote them.
-    pub deposits: Vec<Deposit>,
+    /// A traced frame's image: what its rays deposited, per pixel.
+    pub pixels: Vec<[f32; 4]>,
     /// The march variant a traced frame ran.
     pub variant: Option<Variant>,
     /// Ray slots a traced frame used, of those it had.
@@ -278,9 +279,8 @@ impl GpuWalker {
     /// Traces `rays` (eye rays, each in the place it starts, the outside
     /// region included) through `world` over `grid`, cell by cell as the
     /// CPU tracer does, picking cells with `scheduler`: samples, surfaces
-    /// and the rays they spawn, all on the GPU. The frame's deposits are
-    /// what every finished ray adds to its pixel ([`super::frame`] reduces
-    /// them). Worlds the GPU cannot trace yet are an error
+    /// and the rays they spawn, all on the GPU, into the frame's
+    /// `pixels`. Worlds the GPU cannot trace yet are an error
     /// ([`SceneJob::of`]).
     pub fn march(
         &self,
@@ -424,13 +424,12 @@ impl GpuWalker {
         let variant = match (&job.paths, &mut job.scene) {
             (Some(_), _) => Walk::Paths,
             (None, Some(scene)) => {
-                // Every ray may finish with two deposits (its own and, at a
-                // surface, the direct light).
                 let wave = options.wave.unwrap_or(WAVE).clamp(1, slots);
                 // A sample's requests must fit in a wave, or no ray could
                 // move on.
                 let wave = wave.max(scene.header.misc[3] as u32);
-                scene.header.slots = [cells as u32, slots, 2 * slots, wave];
+                let pixels = scene.header.slots[2];
+                scene.header.slots = [cells as u32, slots, pixels, wave];
                 Walk::March(scene.variant)
             }
             (None, None) => Walk::Grid,
@@ -650,7 +649,7 @@ impl GpuWalker {
             finished: u64::from(control[1]),
             created_kinds: RayCounts::default(),
             finished_kinds: RayCounts::default(),
-            deposits: Vec::new(),
+            pixels: Vec::new(),
             variant: None,
             ray_slots: (0, 0),
             uploaded_bytes: uploaded,
@@ -665,7 +664,7 @@ impl GpuWalker {
         if let (Some(t), Walk::March(v)) = (traced, variant) {
             frame.created_kinds = t.created;
             frame.finished_kinds = t.finished;
-            frame.deposits = t.deposits;
+            frame.pixels = t.pixels;
             frame.variant = Some(v);
             frame.ray_slots = (t.slots_used, b.slots);
             frame.pool_misses = u64::from(t.pool_misses);

@@ -19,6 +19,7 @@ use flexblock_engine::trace::{trace_frame, CanonicalTree, GpuWalker, SceneJob, W
 use flexblock_engine::{Device, DeviceOptions};
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::schedule::{MaxWork, Peeled};
+use flexblock_raytrace::search::{beam_width, plan};
 use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
 use serde_json::json;
 
@@ -96,8 +97,8 @@ fn frames(
         let t = trace_frame(walker, device, world, grid, &camera, &mut MaxWork, options)?;
         let tree = t.walk.tree.to_cell_tree();
         let bound = tree.fetch_bound();
-        // The previous frame's tree, peeled, schedules this one.
-        let ct = match schedule.replace(tree.peel().schedule) {
+        // The previous frame's tree, planned, schedules this one.
+        let ct = match schedule.replace(plan(&tree, beam_width(&tree)).schedule) {
             Some(s) => Some(trace_frame(
                 walker,
                 device,

@@ -4,17 +4,17 @@
 //! 1/8 and 1/27 of the volume), with rays passing through cells where they
 //! see nothing (the default) and queued in every cell they cross (the
 //! original model), orbits of 30 frames at 3° and 12°: mean
-//! fetches under max-work, under cell-tree scheduling and the bound, the
+//! fetches under max-work, under cell-tree scheduling (the previous frame's
+//! tree planned: peeled, or beam-searched where shorter) and the bound, the
 //! cell-tree size against the ray count, and rays per second. Then the cost
 //! of building the cell-tree: frame 0 traced with and without it (median
-//! of 7), and the direct recursive tracer's speed for comparison. For
-//! 2×2×2 cells at 3°, the true optimum per frame (A* over the cell-tree,
-//! `celltree::optimal_fetches`) for trees of at most 150 nodes, where it
-//! is found within 10⁶ states.
+//! of 7), and the direct recursive tracer's speed for comparison.
 //! With rays passing through empty cells, each frame also gets the bounds
 //! of ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the A*
-//! optimum where found within 2·10⁴ states, same-frame peeling, and the
-//! *headroom captured* `(max-work − cell-tree) / (max-work − best bound)`.
+//! optimum where found (within 2·10⁴ states, 10⁶ for trees of at most 150
+//! nodes), the same-frame schedule, and the *headroom captured*
+//! `(max-work − cell-tree) / (max-work − best bound)`; for 2×2×2 cells at
+//! 3°, the optimum against the schedulers on the frames where it was found.
 //! Then residency above one cell at 3°: capacities 1, 2 and 4 under
 //! max-work, max-work preferring resident cells and the cell-tree
 //! schedule, and each run's picks replayed under LRU and Belady:
@@ -23,9 +23,9 @@
 
 use flexblock_benches::{median, out_dir};
 use flexblock_raytrace::cells::CellGrid;
-use flexblock_raytrace::celltree::optimal_fetches;
 use flexblock_raytrace::residency::Replay;
 use flexblock_raytrace::schedule::{MaxWork, MaxWorkResident, Peeled, Scheduler};
+use flexblock_raytrace::search::{beam_width, plan};
 use flexblock_raytrace::tracer::orbit::{trace_orbit, FrameRow, OrbitOptions, Summary};
 use flexblock_raytrace::tracer::{trace_recursive, QueueTracer, TraceOptions};
 use flexblock_raytrace::world::World;
@@ -90,14 +90,10 @@ fn main() {
                 bounds: pass,
                 ..Default::default()
             };
-            let rows = trace_orbit(&tracer, frames, deg, orbit, |row, frame| {
+            // Small trees' optima come with the bounds (orbit::SMALL_TREE).
+            let rows = trace_orbit(&tracer, frames, deg, orbit, |row, _| {
                 if exact && row.frame > 0 {
-                    let small = frame.tree.len() <= 150;
-                    optimum.push(
-                        small
-                            .then(|| optimal_fetches(&frame.tree, 1_000_000))
-                            .flatten(),
-                    );
+                    optimum.push(row.bounds.as_ref().and_then(|b| b.optimum));
                 }
                 Ok(())
             })
@@ -124,11 +120,16 @@ fn main() {
             if let (Some(best), Some(pair)) = (s.mean_best_bound, s.mean_pairwise_bound) {
                 let h = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
                 println!(
-                    "  §14: pairwise bound {pair:.1}, best bound {best:.1}, same-frame peeling {:.1}; \
-                     headroom captured {} (same-frame {})",
+                    "  §14: pairwise bound {pair:.1}, best bound {best:.1}, same-frame {:.1}; \
+                     headroom captured {} (same-frame {}); on the own tree: plan {:.1}, \
+                     peeling {:.1}, searched {:.0}% of frames, {:.3} s to plan",
                     s.mean_fetches_same_frame.unwrap_or(0.0),
                     h(s.headroom_captured),
                     h(s.headroom_same_frame),
+                    s.mean_planned_fetches,
+                    s.mean_peeled_fetches,
+                    100.0 * s.searched_share,
+                    s.mean_plan_seconds,
                 );
             }
             if exact && optimum.iter().all(Option::is_none) {
@@ -261,19 +262,15 @@ fn residency_runs(root: &std::path::Path, frames: u32, quick: bool) -> Vec<serde
                             "max-work-resident" => Box::new(MaxWorkResident),
                             _ => {
                                 let s = schedule.take().unwrap_or_else(|| {
-                                    tracer
-                                        .trace(&prev, &mut MaxWork)
-                                        .expect("trace")
-                                        .tree
-                                        .peel()
-                                        .schedule
+                                    let t = tracer.trace(&prev, &mut MaxWork).expect("trace");
+                                    plan(&t.tree, beam_width(&t.tree)).schedule
                                 });
                                 Box::new(Peeled::new(s))
                             }
                         };
                         let fr = tracer.trace(&cam, sched.as_mut()).expect("trace");
                         if name == "cell-tree" {
-                            schedule = Some(fr.tree.peel().schedule);
+                            schedule = Some(plan(&fr.tree, beam_width(&fr.tree)).schedule);
                         }
                         let r = Replay::of(&fr.picks, k);
                         f += fr.fetches;

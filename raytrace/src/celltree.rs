@@ -25,6 +25,8 @@ struct Node {
     children: Vec<NodeId>,
     rays: u64,
     generation: u32,
+    /// The nearest ancestor of the same cell (`ROOT` when none).
+    same: NodeId,
 }
 
 /// A cell-tree.
@@ -58,6 +60,7 @@ impl CellTree {
                 children: Vec::new(),
                 rays: 0,
                 generation: 0,
+                same: ROOT,
             }],
         }
     }
@@ -78,12 +81,14 @@ impl CellTree {
                     .filter(|&a| self.nodes[a as usize].cell == cell)
                     .count() as u32;
                 let id = self.nodes.len() as NodeId;
+                let same = self.nearest_of(from, cell);
                 self.nodes.push(Node {
                     cell,
                     parent: from,
                     children: Vec::new(),
                     rays: 0,
                     generation,
+                    same,
                 });
                 self.nodes[from as usize].children.push(id);
                 id
@@ -99,6 +104,13 @@ impl CellTree {
         for &c in cells {
             tag = self.enter(tag, c);
         }
+    }
+
+    /// The nearest of `n` and its ancestors in `cell` (`ROOT` when none).
+    fn nearest_of(&self, n: NodeId, cell: u32) -> NodeId {
+        self.ancestors(n)
+            .find(|&a| self.nodes[a as usize].cell == cell)
+            .unwrap_or(ROOT)
     }
 
     /// `n` and its ancestors up to, not including, the root.
@@ -170,17 +182,58 @@ impl CellTree {
                 continue;
             }
             let id = out.nodes.len() as NodeId;
+            let same = out.nearest_of(up, x.cell);
             out.nodes.push(Node {
                 cell: x.cell,
                 parent: up,
                 children: Vec::new(),
                 rays: x.rays,
                 generation: x.generation,
+                same,
             });
             out.nodes[up as usize].children.push(id);
             map[i] = id;
         }
         out
+    }
+
+    /// The nodes not in `done` (a bit per node, the root's included)
+    /// whose parent is, by cell: what one fetch of that cell processes.
+    pub(crate) fn ready_by_cell(&self, done: &[u64]) -> BTreeMap<u32, Vec<usize>> {
+        let is = |i: usize| done[i / 64] >> (i % 64) & 1 == 1;
+        let mut ready: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+        for i in 1..self.nodes.len() {
+            if !is(i) && is(self.nodes[i].parent as usize) {
+                ready.entry(self.nodes[i].cell).or_default().push(i);
+            }
+        }
+        ready
+    }
+
+    /// A lower bound on the fetches the nodes not in `done` still need:
+    /// over cells, the most not-yet-processed nodes of that cell on one
+    /// path (as `Σ maxGen` for the whole tree). `done` is closed towards
+    /// the root (a node is processed only after its parent), so a node's
+    /// nodes of its own cell still to come above it are those of its
+    /// nearest same-cell ancestor, if that one is still to come.
+    pub(crate) fn remaining_bound(&self, done: &[u64]) -> u64 {
+        let is = |i: usize| done[i / 64] >> (i % 64) & 1 == 1;
+        let n = self.nodes.len();
+        // Remaining generation per node, top-down (parents come first).
+        let mut rgen = vec![0u32; n];
+        let cells = self.nodes[1..].iter().map(|x| x.cell as usize + 1).max();
+        let mut best = vec![0u32; cells.unwrap_or(0)];
+        for i in 1..n {
+            if is(i) {
+                continue;
+            }
+            let x = &self.nodes[i];
+            let up = x.same as usize;
+            rgen[i] = if up != 0 && !is(up) { rgen[up] + 1 } else { 1 };
+            let b = &mut best[x.cell as usize];
+            *b = (*b).max(rgen[i]);
+        }
+        best.iter().map(|&g| u64::from(g)).sum()
     }
 
     /// Peels the tree into a schedule, back to front. While nodes remain:
@@ -276,31 +329,7 @@ pub fn optimal_fetches(tree: &CellTree, max_states: usize) -> Option<u64> {
     use std::collections::{BinaryHeap, HashMap};
     let n = tree.nodes.len();
     let words = n.div_ceil(64);
-    let done = |s: &[u64], i: usize| s[i / 64] >> (i % 64) & 1 == 1;
-    let heuristic = |s: &[u64]| -> u64 {
-        // Remaining generation per node, top-down (parents come first).
-        let mut rgen = vec![0u32; n];
-        let mut best: BTreeMap<u32, u32> = BTreeMap::new();
-        for i in 1..n {
-            if done(s, i) {
-                continue;
-            }
-            let x = &tree.nodes[i];
-            let mut g = 1;
-            let mut a = x.parent as usize;
-            while a != 0 && !done(s, a) {
-                if tree.nodes[a].cell == x.cell {
-                    g = rgen[a] + 1;
-                    break;
-                }
-                a = tree.nodes[a].parent as usize;
-            }
-            rgen[i] = g;
-            let e = best.entry(x.cell).or_insert(0);
-            *e = (*e).max(g);
-        }
-        best.values().map(|&g| u64::from(g)).sum()
-    };
+    let heuristic = |s: &[u64]| tree.remaining_bound(s);
     let mut start = vec![0u64; words];
     start[0] |= 1; // the root
     let mut seen: HashMap<Vec<u64>, u64> = HashMap::new();
@@ -311,13 +340,7 @@ pub fn optimal_fetches(tree: &CellTree, max_states: usize) -> Option<u64> {
         if seen.get(&state).is_some_and(|&c| c < cost) {
             continue;
         }
-        // Ready nodes by cell.
-        let mut ready: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
-        for i in 1..n {
-            if !done(&state, i) && done(&state, tree.nodes[i].parent as usize) {
-                ready.entry(tree.nodes[i].cell).or_default().push(i);
-            }
-        }
+        let ready = tree.ready_by_cell(&state);
         if ready.is_empty() {
             return Some(cost);
         }

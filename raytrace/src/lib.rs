@@ -25,6 +25,7 @@ pub mod paraview;
 pub mod residency;
 pub mod scene;
 pub mod schedule;
+pub mod search;
 mod settings;
 pub mod surfaces;
 pub mod test_scenes;

@@ -1,6 +1,8 @@
 //! Frame sequences over a camera orbit (ALGORITHMS.md §10): every frame is
-//! traced under max-work and under the schedule peeled from the previous
-//! frame's cell-tree (frame 0: max-work), and its figures are gathered —
+//! traced under max-work and under the schedule planned from the previous
+//! frame's cell-tree ([`crate::search::plan`]: peeled, or searched where
+//! that is shorter on the tree; frame 0: max-work), and its figures are
+//! gathered —
 //! rays by type, cell-tree size, fetches under both schedulers and the
 //! lower bound; with [`OrbitOptions::bounds`], also the pairwise bound, the
 //! exact optimum where A* finds it, same-frame peeling and the headroom
@@ -10,6 +12,7 @@ use super::{trace_recursive, Frame, QueueTracer, RayCounts};
 use crate::bounds::{headroom_captured, pairwise_bound};
 use crate::celltree::optimal_fetches;
 use crate::schedule::{MaxWork, Peeled};
+use crate::search::{beam_width, plan};
 use crate::Result;
 use serde::Serialize;
 
@@ -27,6 +30,13 @@ pub struct FrameRow {
     /// Peels of this frame's tree (its schedule serves the next frame).
     pub completion_peels: u32,
     pub split_peels: u32,
+    /// The next frame's schedule replayed on this frame's tree: fetches
+    /// of the plan and of the peeled schedule, whether the searched
+    /// schedule was kept, and seconds spent planning.
+    pub planned_fetches: u64,
+    pub peeled_fetches: u64,
+    pub searched: bool,
+    pub plan_seconds: f64,
     /// Max-work picks after the previous frame's schedule ran out.
     pub leftover_picks: u32,
     /// Largest pixel difference between the two schedules' images.
@@ -52,12 +62,12 @@ pub struct BoundsRow {
     /// The fewest fetches of any schedule (A*), when found within the
     /// state budget.
     pub optimum: Option<u64>,
-    /// Fetches following this frame's own peeled tree (no lag).
+    /// Fetches following this frame's own planned schedule (no lag).
     pub fetches_same_frame: u64,
     /// The best lower bound known: the optimum, else the pairwise bound.
     pub best_bound: u64,
     /// `(max-work − cell-tree) / (max-work − best bound)`, for the
-    /// previous-frame schedule and for same-frame peeling.
+    /// previous-frame schedule and for the same-frame one.
     pub headroom_captured: Option<f64>,
     pub headroom_same_frame: Option<f64>,
 }
@@ -78,6 +88,11 @@ impl OrbitOptions {
     pub const DEFAULT_STATES: usize = 20_000;
 }
 
+/// Trees of at most this many nodes get at least [`SMALL_TREE_STATES`]
+/// states for the optimum.
+pub const SMALL_TREE: usize = 150;
+pub const SMALL_TREE_STATES: usize = 1_000_000;
+
 fn bounds_row(
     tracer: &QueueTracer,
     camera: &crate::Camera,
@@ -92,7 +107,14 @@ fn bounds_row(
         states
     };
     let pair = pairwise_bound(&mw.tree, states);
-    let optimum = optimal_fetches(&mw.tree, states);
+    // Small trees get a larger budget for the optimum (under a second
+    // here), so their best bound is the optimum itself.
+    let a_star = if mw.tree.len() <= SMALL_TREE {
+        states.max(SMALL_TREE_STATES)
+    } else {
+        states
+    };
+    let optimum = optimal_fetches(&mw.tree, a_star);
     let same = tracer.trace(camera, &mut Peeled::new(own_schedule.to_vec()))?;
     let best = optimum.unwrap_or(pair.fetches).max(pair.fetches);
     let captured = |f: u64| headroom_captured(mw.fetches as f64, f as f64, best as f64);
@@ -126,8 +148,11 @@ pub fn trace_orbit(
             Some(s) => Some(tracer.trace(&camera, &mut Peeled::new(s))?),
             None => None,
         };
-        let peel = mw.tree.peel();
-        schedule = Some(peel.schedule);
+        let clock = std::time::Instant::now();
+        let planned = plan(&mw.tree, beam_width(&mw.tree));
+        let plan_seconds = clock.elapsed().as_secs_f64();
+        let peel = &planned.peeling;
+        schedule = Some(planned.schedule.clone());
         let shown = ct.as_ref().unwrap_or(&mw);
         let schedule_max_diff = match &ct {
             Some(c) => c.image.compare(&mw.image)?.1,
@@ -149,6 +174,10 @@ pub fn trace_orbit(
             fetch_bound: mw.tree.fetch_bound(),
             completion_peels: peel.completion_peels,
             split_peels: peel.split_peels,
+            planned_fetches: planned.fetches,
+            peeled_fetches: planned.peeled_fetches,
+            searched: planned.searched,
+            plan_seconds,
             leftover_picks: shown.leftover_picks,
             schedule_max_diff,
             recursive_max_diff,
@@ -194,6 +223,13 @@ pub struct Summary {
     pub tree_time_share: f64,
     pub mean_split_peels: f64,
     pub mean_completion_peels: f64,
+    /// The next frame's schedule replayed on its own tree: the plan's
+    /// fetches and the peeled schedule's, the share of frames whose plan
+    /// is the searched schedule, and seconds spent planning per frame.
+    pub mean_planned_fetches: f64,
+    pub mean_peeled_fetches: f64,
+    pub searched_share: f64,
+    pub mean_plan_seconds: f64,
     pub mean_leftover_picks: f64,
     /// With bounds: means of the pairwise and best bounds, same-frame
     /// fetches, and the headroom captured, as a ratio of means
@@ -236,6 +272,10 @@ impl Summary {
             tree_time_share: tree / seconds.max(1e-9),
             mean_split_peels: mean(&|r| f64::from(r.split_peels)),
             mean_completion_peels: mean(&|r| f64::from(r.completion_peels)),
+            mean_planned_fetches: mean(&|r| r.planned_fetches as f64),
+            mean_peeled_fetches: mean(&|r| r.peeled_fetches as f64),
+            searched_share: mean(&|r| f64::from(u8::from(r.searched))),
+            mean_plan_seconds: mean(&|r| r.plan_seconds),
             mean_leftover_picks: mean(&|r| f64::from(r.leftover_picks)),
             mean_pairwise_bound: None,
             mean_best_bound: None,

@@ -1,0 +1,235 @@
+//! Next-frame schedules searched on a cell-tree (ALGORITHMS.md §14, beyond
+//! the original): peeling is one heuristic order of the tree's nodes, and
+//! on some trees max-work beats it. A beam search over the tree's states —
+//! which nodes are processed, one fetch per step, ranked by the A*
+//! heuristic's lower bound on what is left — often finds shorter
+//! schedules; [`plan`] keeps whichever of the peeled and the searched
+//! schedule costs fewer fetches *on the tree itself* (replayed as
+//! [`crate::schedule::Peeled`] replays a schedule), so it is never worse
+//! than peeling on the frame it came from.
+
+use crate::celltree::{CellTree, Peeling};
+use std::collections::HashSet;
+
+/// Widest beam [`beam_width`] gives, and the node-beam product it keeps
+/// to (the search's time grows with both): trees of up to 1000 nodes get
+/// 16, the head behind its mirrors at 3³ cells (about 3000 nodes) 5, about
+/// 0.07 s a frame on this machine against 0.23 s at 16 and a 0.85 s trace.
+pub const BEAM: usize = 16;
+const BEAM_WORK: usize = 16_000;
+
+/// The beam width [`plan`] is given for `tree` by the tracers.
+pub fn beam_width(tree: &CellTree) -> usize {
+    (BEAM_WORK / tree.len().max(1)).clamp(2, BEAM)
+}
+
+/// A next-frame schedule and where it came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Plan {
+    pub schedule: Vec<u32>,
+    /// Fetches of `schedule` replayed on the tree it was made from, and of
+    /// the peeled schedule.
+    pub fetches: u64,
+    pub peeled_fetches: u64,
+    /// True when the searched schedule was kept (it was shorter).
+    pub searched: bool,
+    /// How the peeled schedule was made.
+    pub peeling: Peeling,
+}
+
+/// The tree's states: a bit per node (the root's first), set once its rays
+/// are processed.
+type Done = Vec<u64>;
+
+fn start(tree: &CellTree) -> Done {
+    let mut d = vec![0u64; (tree.len() + 1).div_ceil(64)];
+    d[0] |= 1;
+    d
+}
+
+fn mark(d: &mut Done, nodes: &[usize]) {
+    for &i in nodes {
+        d[i / 64] |= 1 << (i % 64);
+    }
+}
+
+/// Fetches `schedule` costs on `tree`'s rays at a residency of one cell,
+/// replayed as [`crate::schedule::Peeled`] does: a cell with no node ready
+/// is skipped; once the schedule is used up, the cell with the most rays
+/// ready goes next (max-work). Returns (fetches, picks after the schedule).
+pub fn replay(tree: &CellTree, schedule: &[u32]) -> (u64, u32) {
+    let mut done = start(tree);
+    let (mut fetches, mut leftovers) = (0u64, 0u32);
+    for &c in schedule {
+        if let Some(nodes) = tree.ready_by_cell(&done).get(&c) {
+            mark(&mut done, nodes);
+            fetches += 1;
+        }
+    }
+    loop {
+        let ready = tree.ready_by_cell(&done);
+        let rays =
+            |nodes: &Vec<usize>| -> u64 { nodes.iter().map(|&i| tree.node(i as u32).2).sum() };
+        // The most rays, ties to the lowest cell.
+        let Some((_, nodes)) = ready.iter().rev().max_by(|a, b| rays(a.1).cmp(&rays(b.1))) else {
+            return (fetches, leftovers);
+        };
+        mark(&mut done, nodes);
+        fetches += 1;
+        leftovers += 1;
+    }
+}
+
+/// A schedule for all of `tree`'s nodes by beam search of `width`: from
+/// the start, every state of the beam is advanced by each cell with ready
+/// nodes; the `width` new states with the lowest remaining bound (then the
+/// most rays processed, then the earliest found) make the next beam; the
+/// first state with nothing left ends the search. Every state of a beam has
+/// taken as many fetches as there are steps, so that state's schedule is the
+/// shortest the beam found.
+pub fn beam_schedule(tree: &CellTree, width: usize) -> Vec<u32> {
+    let mut beam: Vec<(Done, Vec<u32>, u64)> = vec![(start(tree), Vec::new(), 0)];
+    loop {
+        let mut next: Vec<(u64, u64, Done, Vec<u32>)> = Vec::new();
+        let mut seen: HashSet<Done> = HashSet::new();
+        for (done, schedule, rays) in &beam {
+            let ready = tree.ready_by_cell(done);
+            if ready.is_empty() {
+                return schedule.clone();
+            }
+            for (&cell, nodes) in &ready {
+                let mut d = done.clone();
+                mark(&mut d, nodes);
+                if !seen.insert(d.clone()) {
+                    continue;
+                }
+                let r = rays + nodes.iter().map(|&i| tree.node(i as u32).2).sum::<u64>();
+                let mut s = schedule.clone();
+                s.push(cell);
+                next.push((tree.remaining_bound(&d), r, d, s));
+            }
+        }
+        // Stable: equal ranks keep the order they were found in.
+        next.sort_by(|a, b| a.0.cmp(&b.0).then(b.1.cmp(&a.1)));
+        next.truncate(width.max(1));
+        beam = next.into_iter().map(|(_, r, d, s)| (d, s, r)).collect();
+    }
+}
+
+/// The next frame's schedule from this frame's `tree`: the peeled one, or
+/// the beam-searched one (width `width`) when that replays on the tree in
+/// fewer fetches.
+pub fn plan(tree: &CellTree, width: usize) -> Plan {
+    let peeling = tree.peel();
+    let peeled_fetches = replay(tree, &peeling.schedule).0;
+    let searched = beam_schedule(tree, width);
+    let searched_fetches = replay(tree, &searched).0;
+    if searched_fetches < peeled_fetches {
+        Plan {
+            schedule: searched,
+            fetches: searched_fetches,
+            peeled_fetches,
+            searched: true,
+            peeling,
+        }
+    } else {
+        Plan {
+            schedule: peeling.schedule.clone(),
+            fetches: peeled_fetches,
+            peeled_fetches,
+            searched: false,
+            peeling,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::celltree::optimal_fetches;
+    use crate::schedule::{simulate, Peeled};
+
+    fn random_paths(rnd: &mut impl FnMut(u64) -> u64, cells: u32, most: u64) -> Vec<Vec<u32>> {
+        (0..1 + rnd(24))
+            .map(|_| {
+                let mut p = vec![rnd(u64::from(cells)) as u32];
+                for _ in 0..rnd(most) {
+                    let mut c = rnd(u64::from(cells)) as u32;
+                    if Some(&c) == p.last() {
+                        c = (c + 1) % cells;
+                    }
+                    p.push(c);
+                }
+                p
+            })
+            .collect()
+    }
+
+    #[test]
+    fn replaying_on_the_tree_counts_what_the_rays_would_fetch() {
+        // The simulation of the rays themselves is the oracle.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move |n: u64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state % n
+        };
+        for _ in 0..300 {
+            let cells = 2 + rnd(5) as u32;
+            let paths = random_paths(&mut rnd, cells, 7);
+            let mut t = CellTree::new();
+            for p in &paths {
+                t.record_path(p);
+            }
+            // Any order of cells, part of a schedule or none.
+            let order: Vec<u32> = (0..rnd(12)).map(|_| rnd(u64::from(cells)) as u32).collect();
+            let sim = simulate(&paths, cells as usize, &mut Peeled::new(order.clone()));
+            assert_eq!(
+                replay(&t, &order),
+                (sim.fetches, sim.leftover_picks),
+                "{paths:?} under {order:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn plans_are_never_worse_than_peeling_and_meet_the_optimum_on_small_trees() {
+        let mut state = 0x0123_4567_89ab_cdefu64;
+        let mut rnd = move |n: u64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state % n
+        };
+        let (mut better, mut optimal, mut peel_optimal, mut solved) = (0, 0, 0, 0);
+        for _ in 0..300 {
+            let cells = 2 + rnd(5) as u32;
+            let paths = random_paths(&mut rnd, cells, 7);
+            let mut t = CellTree::new();
+            for p in &paths {
+                t.record_path(p);
+            }
+            let p = plan(&t, BEAM);
+            let peel = simulate(&paths, cells as usize, &mut Peeled::new(t.peel().schedule));
+            let ran = simulate(&paths, cells as usize, &mut Peeled::new(p.schedule.clone()));
+            assert_eq!(ran.fetches, p.fetches, "the plan's own count");
+            assert_eq!(ran.leftover_picks, 0, "a plan covers its own tree");
+            assert!(p.fetches <= peel.fetches && p.peeled_fetches == peel.fetches);
+            assert!(p.fetches >= t.fetch_bound());
+            better += usize::from(p.fetches < peel.fetches);
+            if let Some(opt) = optimal_fetches(&t, 100_000) {
+                solved += 1;
+                assert!(opt <= p.fetches);
+                optimal += usize::from(opt == p.fetches);
+                peel_optimal += usize::from(opt == peel.fetches);
+            }
+        }
+        println!(
+            "plans shorter than peeling: {better} of 300; optimal: plans {optimal}, \
+             peeling {peel_optimal} of {solved} solved by A*"
+        );
+        assert!(better > 0, "the search finds shorter schedules somewhere");
+        assert!(optimal * 10 >= solved * 9, "{optimal} of {solved} optimal");
+    }
+}

@@ -327,16 +327,25 @@ impl Device {
                 return Ok(());
             }
         }
-        self.copy_through_staging(buffer.raw, offset, bytes)
+        let sub = self.copy_through_staging(buffer.raw, offset, bytes)?;
+        self.wait(sub)
     }
 
-    /// Copies `bytes` into `dst` from byte `offset` through a staging
-    /// buffer, after all earlier work on the queue, and waits for the copy
-    /// (for device-local buffers, and for buffers held where only their
-    /// handle is at hand). The caller guarantees `dst` is large enough.
-    pub fn copy_through_staging(&self, dst: vk::Buffer, offset: u64, bytes: &[u8]) -> Result<()> {
+    /// Submits a copy of `bytes` into `dst` from byte `offset` through a
+    /// staging buffer (freed once the copy completes), after all earlier
+    /// work on the queue (for device-local buffers, and for buffers held
+    /// where only their handle is at hand), and returns without waiting:
+    /// later work on the queue that begins with a barrier from
+    /// [`crate::sync::PREVIOUS_FRAME`] sees the bytes. The caller
+    /// guarantees `dst` is large enough.
+    pub fn copy_through_staging(
+        &self,
+        dst: vk::Buffer,
+        offset: u64,
+        bytes: &[u8],
+    ) -> Result<Submission> {
         if bytes.is_empty() {
-            return Ok(());
+            return Ok(self.last_submission());
         }
         let staging = self.staging_with(bytes)?;
         let (src, size) = (staging.raw, bytes.len() as u64);
@@ -361,7 +370,7 @@ impl Device {
             }
         };
         self.release_buffer_after(staging, sub);
-        self.wait(sub)
+        Ok(sub)
     }
 
     /// Fills a whole image (all texels, tightly packed) from `bytes` and

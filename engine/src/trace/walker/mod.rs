@@ -820,6 +820,8 @@ impl Pool<'_> {
             if load {
                 let voxels = self.bricks.region(&self.scene.sources, v, (origin, size))?;
                 let offset = (self.bases[v] + at) * 4;
+                // Not waited for: the cell's next batch follows on the
+                // queue and begins with a barrier from all earlier work.
                 device.copy_through_staging(b.raw(19), offset, bytemuck::cast_slice(&voxels))?;
                 bytes += voxels.len() as u64 * 4;
             }

@@ -144,6 +144,7 @@ mod tests {
     use super::*;
     use crate::celltree::optimal_fetches;
     use crate::schedule::{simulate, MaxWork, Peeled};
+    use crate::test_paths::{random_paths, xorshift};
 
     #[test]
     fn crossing_paths_need_more_than_sum_max_gen() {
@@ -170,22 +171,6 @@ mod tests {
         assert_eq!(b.fetches, 5);
         let opt = optimal_fetches(&t, 100_000).expect("small");
         assert!(opt >= b.fetches, "optimum {opt} below the bound");
-    }
-
-    fn random_paths(rnd: &mut impl FnMut(u64) -> u64, cells: u32, max_len: u64) -> Vec<Vec<u32>> {
-        (0..1 + rnd(12))
-            .map(|_| {
-                let mut p = vec![rnd(u64::from(cells)) as u32];
-                for _ in 0..rnd(max_len) {
-                    let mut c = rnd(u64::from(cells)) as u32;
-                    if Some(&c) == p.last() {
-                        c = (c + 1) % cells;
-                    }
-                    p.push(c);
-                }
-                p
-            })
-            .collect()
     }
 
     /// The fewest fetches over every schedule of length ≤ `limit` (no cell
@@ -217,13 +202,7 @@ mod tests {
 
     #[test]
     fn the_bounds_are_ordered_and_a_star_is_the_brute_force_optimum() {
-        let mut state = 0x2545_f491_4f6c_dd1d_u64;
-        let mut rnd = move |n: u64| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state % n
-        };
+        let mut rnd = xorshift(0x2545_f491_4f6c_dd1d);
         let (mut brute, mut stronger) = (0, 0);
         for round in 0..400 {
             let tiny = round % 2 == 0;
@@ -232,7 +211,7 @@ mod tests {
             } else {
                 2 + rnd(5) as u32
             };
-            let paths = random_paths(&mut rnd, cells, if tiny { 4 } else { 7 });
+            let paths = random_paths(&mut rnd, cells, 12, if tiny { 4 } else { 7 });
             let mut t = CellTree::new();
             for p in &paths {
                 t.record_path(p);

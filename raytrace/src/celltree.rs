@@ -366,6 +366,7 @@ pub fn optimal_fetches(tree: &CellTree, max_states: usize) -> Option<u64> {
 mod tests {
     use super::*;
     use crate::schedule::{simulate, MaxWork, Peeled};
+    use crate::test_paths::{random_paths, xorshift};
 
     const A: u32 = 0;
     const B: u32 = 1;
@@ -429,29 +430,11 @@ mod tests {
 
     #[test]
     fn peeled_schedules_are_feasible_bounded_and_need_no_leftovers() {
-        let mut state = 0x0123_4567_89ab_cdefu64;
-        let mut rnd = move |n: u64| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state % n
-        };
+        let mut rnd = xorshift(0x0123_4567_89ab_cdef);
         let mut solved = 0;
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
-            let paths: Vec<Vec<u32>> = (0..1 + rnd(30))
-                .map(|_| {
-                    let mut p = vec![rnd(u64::from(cells)) as u32];
-                    for _ in 0..rnd(8) {
-                        let mut c = rnd(u64::from(cells)) as u32;
-                        if Some(&c) == p.last() {
-                            c = (c + 1) % cells;
-                        }
-                        p.push(c);
-                    }
-                    p
-                })
-                .collect();
+            let paths = random_paths(&mut rnd, cells, 30, 8);
             let mut t = CellTree::new();
             for p in &paths {
                 t.record_path(p);

@@ -28,6 +28,8 @@ pub mod schedule;
 pub mod search;
 mod settings;
 pub mod surfaces;
+#[cfg(test)]
+mod test_paths;
 pub mod test_scenes;
 pub mod tracer;
 mod transfer;

@@ -148,36 +148,15 @@ mod tests {
     use super::*;
     use crate::celltree::optimal_fetches;
     use crate::schedule::{simulate, Peeled};
-
-    fn random_paths(rnd: &mut impl FnMut(u64) -> u64, cells: u32, most: u64) -> Vec<Vec<u32>> {
-        (0..1 + rnd(24))
-            .map(|_| {
-                let mut p = vec![rnd(u64::from(cells)) as u32];
-                for _ in 0..rnd(most) {
-                    let mut c = rnd(u64::from(cells)) as u32;
-                    if Some(&c) == p.last() {
-                        c = (c + 1) % cells;
-                    }
-                    p.push(c);
-                }
-                p
-            })
-            .collect()
-    }
+    use crate::test_paths::{random_paths, xorshift};
 
     #[test]
     fn replaying_on_the_tree_counts_what_the_rays_would_fetch() {
         // The simulation of the rays themselves is the oracle.
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = move |n: u64| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state % n
-        };
+        let mut rnd = xorshift(0x9e37_79b9_7f4a_7c15);
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
-            let paths = random_paths(&mut rnd, cells, 7);
+            let paths = random_paths(&mut rnd, cells, 24, 7);
             let mut t = CellTree::new();
             for p in &paths {
                 t.record_path(p);
@@ -195,17 +174,11 @@ mod tests {
 
     #[test]
     fn plans_are_never_worse_than_peeling_and_meet_the_optimum_on_small_trees() {
-        let mut state = 0x0123_4567_89ab_cdefu64;
-        let mut rnd = move |n: u64| {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state % n
-        };
+        let mut rnd = xorshift(0x0123_4567_89ab_cdef);
         let (mut better, mut optimal, mut peel_optimal, mut solved) = (0, 0, 0, 0);
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
-            let paths = random_paths(&mut rnd, cells, 7);
+            let paths = random_paths(&mut rnd, cells, 24, 7);
             let mut t = CellTree::new();
             for p in &paths {
                 t.record_path(p);

@@ -144,7 +144,7 @@ mod tests {
     use super::*;
     use crate::celltree::optimal_fetches;
     use crate::schedule::{simulate, MaxWork, Peeled};
-    use crate::test_paths::{random_paths, xorshift};
+    use crate::test_paths::{random_paths, tree_of, xorshift};
 
     #[test]
     fn crossing_paths_need_more_than_sum_max_gen() {
@@ -212,10 +212,7 @@ mod tests {
                 2 + rnd(5) as u32
             };
             let paths = random_paths(&mut rnd, cells, 12, if tiny { 4 } else { 7 });
-            let mut t = CellTree::new();
-            for p in &paths {
-                t.record_path(p);
-            }
+            let t = tree_of(&paths);
             let b = pairwise_bound(&t, 100_000);
             let peel = simulate(&paths, cells as usize, &mut Peeled::new(t.peel().schedule));
             let mw = simulate(&paths, cells as usize, &mut MaxWork).fetches;

@@ -366,7 +366,7 @@ pub fn optimal_fetches(tree: &CellTree, max_states: usize) -> Option<u64> {
 mod tests {
     use super::*;
     use crate::schedule::{simulate, MaxWork, Peeled};
-    use crate::test_paths::{random_paths, xorshift};
+    use crate::test_paths::{random_paths, tree_of, xorshift};
 
     const A: u32 = 0;
     const B: u32 = 1;
@@ -435,10 +435,7 @@ mod tests {
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
             let paths = random_paths(&mut rnd, cells, 30, 8);
-            let mut t = CellTree::new();
-            for p in &paths {
-                t.record_path(p);
-            }
+            let t = tree_of(&paths);
             let bound = t.fetch_bound();
             let peel = t.peel();
             assert!(peel.schedule.len() as u64 >= bound);

@@ -148,7 +148,7 @@ mod tests {
     use super::*;
     use crate::celltree::optimal_fetches;
     use crate::schedule::{simulate, Peeled};
-    use crate::test_paths::{random_paths, xorshift};
+    use crate::test_paths::{random_paths, tree_of, xorshift};
 
     #[test]
     fn replaying_on_the_tree_counts_what_the_rays_would_fetch() {
@@ -157,10 +157,7 @@ mod tests {
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
             let paths = random_paths(&mut rnd, cells, 24, 7);
-            let mut t = CellTree::new();
-            for p in &paths {
-                t.record_path(p);
-            }
+            let t = tree_of(&paths);
             // Any order of cells, part of a schedule or none.
             let order: Vec<u32> = (0..rnd(12)).map(|_| rnd(u64::from(cells)) as u32).collect();
             let sim = simulate(&paths, cells as usize, &mut Peeled::new(order.clone()));
@@ -179,10 +176,7 @@ mod tests {
         for _ in 0..300 {
             let cells = 2 + rnd(5) as u32;
             let paths = random_paths(&mut rnd, cells, 24, 7);
-            let mut t = CellTree::new();
-            for p in &paths {
-                t.record_path(p);
-            }
+            let t = tree_of(&paths);
             let p = plan(&t, BEAM);
             let peel = simulate(&paths, cells as usize, &mut Peeled::new(t.peel().schedule));
             let ran = simulate(&paths, cells as usize, &mut Peeled::new(p.schedule.clone()));

@@ -34,3 +34,12 @@ pub fn random_paths(
         })
         .collect()
 }
+
+/// The cell-tree of `paths`, each recorded from the root.
+pub fn tree_of(paths: &[Vec<u32>]) -> crate::celltree::CellTree {
+    let mut t = crate::celltree::CellTree::new();
+    for p in paths {
+        t.record_path(p);
+    }
+    t
+}

@@ -72,8 +72,9 @@ enum Command {
     /// Ray trace a scene on the CPU with per-cell ray queues, over a camera
     /// orbit, and compare max-work and cell-tree fetch scheduling.
     ///
-    /// Each frame is traced under max-work and under the schedule peeled from
-    /// the previous frame's cell-tree; the table gives rays by type, cell-tree
+    /// Each frame is traced under max-work and under the schedule planned
+    /// from the previous frame's cell-tree (peeled, or beam-searched over the
+    /// tree where that is shorter); the table gives rays by type, cell-tree
     /// nodes, both schedulers' fetches and the lower bound Σ maxGen.
     ///
     /// Examples:

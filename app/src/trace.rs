@@ -1,7 +1,7 @@
 //! `flexblock trace SCENE --frames F`: ray traces a scene with per-cell ray
 //! queues over a camera orbit, and reports per frame the rays by type, the
 //! cell-tree size and the fetches under max-work, under cell-tree
-//! scheduling (the previous frame's tree, peeled) and the lower bound.
+//! scheduling (the previous frame's tree, planned) and the lower bound.
 
 use crate::emit;
 use crate::report::{plot_lines, Line, Plot};
@@ -76,8 +76,9 @@ pub struct TraceArgs {
 
     /// Also compute, per frame, the stronger lower bounds and schedules of
     /// ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the true
-    /// optimum where an A* search finds it within --states, the fetches of
-    /// same-frame peeling, and the share of max-work's excess over the best
+    /// optimum where an A* search finds it within --states (at least 10⁶
+    /// for trees of at most 150 nodes), the fetches of the same-frame
+    /// schedule, and the share of max-work's excess over the best
     /// bound that cell-tree scheduling saves (headroom captured). Costs one
     /// more trace per frame and the searches.
     #[arg(long)]
@@ -272,7 +273,7 @@ fn bounds_line(b: &flexblock_raytrace::tracer::orbit::BoundsRow) -> String {
     let opt = b.optimum.map_or("not found".into(), |o| o.to_string());
     let h = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
     format!(
-        "      bounds: pairwise {} ({}/{} pairs solved), optimum {opt}, same-frame peeling {}; \
+        "      bounds: pairwise {} ({}/{} pairs solved), optimum {opt}, same-frame {}; \
          headroom captured {} (same-frame {})",
         b.pairwise_bound,
         b.pairs_solved,

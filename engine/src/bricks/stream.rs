@@ -164,6 +164,24 @@ impl Readers {
         }
     }
 
+    /// Gives back the buffers of records read but not taken that are not
+    /// among `tiles` (a read ahead that guessed wrong), and issues the
+    /// next reads with them. Records still being read are kept.
+    pub fn discard_except(&mut self, tiles: &[usize]) {
+        let stale: Vec<usize> = self
+            .pending
+            .iter()
+            .filter(|(t, r)| r.is_some() && !tiles.contains(t))
+            .map(|(&t, _)| t)
+            .collect();
+        for t in stale {
+            if let Some(Some(buf)) = self.pending.remove(&t) {
+                self.spare.push(buf);
+            }
+        }
+        self.issue();
+    }
+
     /// Returns a buffer from [`Readers::take`] and issues the next reads.
     pub fn recycle(&mut self, buf: Vec<u8>) {
         self.spare.push(buf);

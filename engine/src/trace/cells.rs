@@ -120,15 +120,17 @@ impl CellBricks {
     }
 
     /// Starts reading the bricks of `regions` (one per volume), to be
-    /// taken by the next [`CellBricks::region`] calls.
+    /// taken by the next [`CellBricks::region`] calls; records an earlier
+    /// read ahead left untaken are given back unless these need them.
     pub fn read_ahead(&mut self, sources: &[Arc<dyn BrickSource>], regions: &[Region]) {
         for ((r, src), &region) in self.readers.iter_mut().zip(sources).zip(regions) {
             let layout = src.layout();
-            r.want(
-                tiles_of(src.as_ref(), region)
-                    .into_iter()
-                    .map(|t| layout.tile_index(t)),
-            );
+            let tiles: Vec<usize> = tiles_of(src.as_ref(), region)
+                .into_iter()
+                .map(|t| layout.tile_index(t))
+                .collect();
+            r.discard_except(&tiles);
+            r.want(tiles);
         }
     }
 

@@ -98,7 +98,7 @@ fn frames(
         let tree = t.walk.tree.to_cell_tree();
         let bound = tree.fetch_bound();
         // The previous frame's tree, planned, schedules this one.
-        let ct = match schedule.replace(plan(&tree, beam_width(&tree)).schedule) {
+        let ct = match schedule.replace(plan(&tree, beam_width(&tree), args.capacity).schedule) {
             Some(s) => Some(trace_frame(
                 walker,
                 device,

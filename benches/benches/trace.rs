@@ -263,14 +263,14 @@ fn residency_runs(root: &std::path::Path, frames: u32, quick: bool) -> Vec<serde
                             _ => {
                                 let s = schedule.take().unwrap_or_else(|| {
                                     let t = tracer.trace(&prev, &mut MaxWork).expect("trace");
-                                    plan(&t.tree, beam_width(&t.tree)).schedule
+                                    plan(&t.tree, beam_width(&t.tree), k).schedule
                                 });
                                 Box::new(Peeled::new(s))
                             }
                         };
                         let fr = tracer.trace(&cam, sched.as_mut()).expect("trace");
                         if name == "cell-tree" {
-                            schedule = Some(plan(&fr.tree, beam_width(&fr.tree)).schedule);
+                            schedule = Some(plan(&fr.tree, beam_width(&fr.tree), k).schedule);
                         }
                         let r = Replay::of(&fr.picks, k);
                         f += fr.fetches;

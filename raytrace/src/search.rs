@@ -5,10 +5,12 @@
 //! heuristic's lower bound on what is left — often finds shorter
 //! schedules; [`plan`] keeps whichever of the peeled and the searched
 //! schedule costs fewer fetches *on the tree itself* (replayed as
-//! [`crate::schedule::Peeled`] replays a schedule), so it is never worse
-//! than peeling on the frame it came from.
+//! [`crate::schedule::Peeled`] replays a schedule, at the tracer's
+//! residency), so it is never worse than peeling on the frame it came
+//! from. The search itself counts fetches at a residency of one cell.
 
 use crate::celltree::{CellTree, Peeling};
+use crate::residency::lru_fetches;
 use std::collections::HashSet;
 
 /// Widest beam [`beam_width`] gives, and the node-beam product it keeps
@@ -28,7 +30,7 @@ pub fn beam_width(tree: &CellTree) -> usize {
 pub struct Plan {
     pub schedule: Vec<u32>,
     /// Fetches of `schedule` replayed on the tree it was made from, and of
-    /// the peeled schedule.
+    /// the peeled schedule, at the residency planned for.
     pub fetches: u64,
     pub peeled_fetches: u64,
     /// True when the searched schedule was kept (it was shorter).
@@ -53,17 +55,32 @@ fn mark(d: &mut Done, nodes: &[usize]) {
     }
 }
 
-/// Fetches `schedule` costs on `tree`'s rays at a residency of one cell,
-/// replayed as [`crate::schedule::Peeled`] does: a cell with no node ready
-/// is skipped; once the schedule is used up, the cell with the most rays
-/// ready goes next (max-work). Returns (fetches, picks after the schedule).
-pub fn replay(tree: &CellTree, schedule: &[u32]) -> (u64, u32) {
+/// A schedule replayed on a tree: the cells processed, in order, and how
+/// many of them came after the schedule ran out.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Replayed {
+    pub picks: Vec<u32>,
+    pub leftovers: u32,
+}
+
+impl Replayed {
+    /// Fetches of the picks with `capacity` cells resident (LRU, as the
+    /// tracers keep them).
+    pub fn fetches(&self, capacity: usize) -> u64 {
+        lru_fetches(&self.picks, capacity)
+    }
+}
+
+/// `schedule` replayed on `tree`'s rays as [`crate::schedule::Peeled`]
+/// replays it: a cell with no node ready is skipped; once the schedule is
+/// used up, the cell with the most rays ready goes next (max-work).
+pub fn replay(tree: &CellTree, schedule: &[u32]) -> Replayed {
     let mut done = start(tree);
-    let (mut fetches, mut leftovers) = (0u64, 0u32);
+    let (mut picks, mut leftovers) = (Vec::new(), 0u32);
     for &c in schedule {
         if let Some(nodes) = tree.ready_by_cell(&done).get(&c) {
             mark(&mut done, nodes);
-            fetches += 1;
+            picks.push(c);
         }
     }
     loop {
@@ -71,11 +88,11 @@ pub fn replay(tree: &CellTree, schedule: &[u32]) -> (u64, u32) {
         let rays =
             |nodes: &Vec<usize>| -> u64 { nodes.iter().map(|&i| tree.node(i as u32).2).sum() };
         // The most rays, ties to the lowest cell.
-        let Some((_, nodes)) = ready.iter().rev().max_by(|a, b| rays(a.1).cmp(&rays(b.1))) else {
-            return (fetches, leftovers);
+        let Some((&c, nodes)) = ready.iter().rev().max_by(|a, b| rays(a.1).cmp(&rays(b.1))) else {
+            return Replayed { picks, leftovers };
         };
         mark(&mut done, nodes);
-        fetches += 1;
+        picks.push(c);
         leftovers += 1;
     }
 }
@@ -116,14 +133,14 @@ pub fn beam_schedule(tree: &CellTree, width: usize) -> Vec<u32> {
     }
 }
 
-/// The next frame's schedule from this frame's `tree`: the peeled one, or
-/// the beam-searched one (width `width`) when that replays on the tree in
-/// fewer fetches.
-pub fn plan(tree: &CellTree, width: usize) -> Plan {
+/// The next frame's schedule from this frame's `tree` for a tracer that
+/// keeps `capacity` cells resident: the peeled one, or the beam-searched
+/// one (width `width`) when that replays on the tree in fewer fetches.
+pub fn plan(tree: &CellTree, width: usize, capacity: usize) -> Plan {
     let peeling = tree.peel();
-    let peeled_fetches = replay(tree, &peeling.schedule).0;
+    let peeled_fetches = replay(tree, &peeling.schedule).fetches(capacity);
     let searched = beam_schedule(tree, width);
-    let searched_fetches = replay(tree, &searched).0;
+    let searched_fetches = replay(tree, &searched).fetches(capacity);
     if searched_fetches < peeled_fetches {
         Plan {
             schedule: searched,
@@ -147,8 +164,62 @@ pub fn plan(tree: &CellTree, width: usize) -> Plan {
 mod tests {
     use super::*;
     use crate::celltree::optimal_fetches;
+    use crate::residency::lru_fetches;
     use crate::schedule::{simulate, Peeled};
     use crate::test_paths::{random_paths, tree_of, xorshift};
+
+    /// The cells rays on `paths` are processed in under `order` then
+    /// max-work, simulated ray by ray (queues of rays, not tree nodes).
+    fn ray_picks(paths: &[Vec<u32>], cells: u32, order: &[u32]) -> Vec<u32> {
+        let mut pos = vec![0usize; paths.len()];
+        let mut queues: Vec<Vec<usize>> = vec![Vec::new(); cells as usize];
+        for (r, p) in paths.iter().enumerate() {
+            queues[p[0] as usize].push(r);
+        }
+        let mut picks = Vec::new();
+        let mut next = order.iter();
+        loop {
+            let c = match next.by_ref().find(|&&c| !queues[c as usize].is_empty()) {
+                Some(&c) => c,
+                None => {
+                    // Max-work: the longest queue, ties to the lowest cell.
+                    let (c, q) = queues
+                        .iter()
+                        .enumerate()
+                        .max_by(|a, b| a.1.len().cmp(&b.1.len()).then(b.0.cmp(&a.0)))
+                        .expect("cells");
+                    if q.is_empty() {
+                        return picks;
+                    }
+                    c as u32
+                }
+            };
+            picks.push(c);
+            for r in std::mem::take(&mut queues[c as usize]) {
+                pos[r] += 1;
+                if let Some(&n) = paths[r].get(pos[r]) {
+                    queues[n as usize].push(r);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn plans_at_more_resident_cells_are_never_worse_than_peeling_there() {
+        let mut rnd = xorshift(0x5851_f42d_4c95_7f2d);
+        for _ in 0..200 {
+            let cells = 3 + rnd(6) as u32;
+            let paths = random_paths(&mut rnd, cells, 24, 9);
+            let t = tree_of(&paths);
+            for k in [2usize, 4] {
+                let p = plan(&t, BEAM, k);
+                let peeled = lru_fetches(&ray_picks(&paths, cells, &t.peel().schedule), k);
+                let planned = lru_fetches(&ray_picks(&paths, cells, &p.schedule), k);
+                assert_eq!((planned, peeled), (p.fetches, p.peeled_fetches));
+                assert!(planned <= peeled, "K = {k}: {planned} > {peeled}");
+            }
+        }
+    }
 
     #[test]
     fn replaying_on_the_tree_counts_what_the_rays_would_fetch() {
@@ -161,11 +232,13 @@ mod tests {
             // Any order of cells, part of a schedule or none.
             let order: Vec<u32> = (0..rnd(12)).map(|_| rnd(u64::from(cells)) as u32).collect();
             let sim = simulate(&paths, cells as usize, &mut Peeled::new(order.clone()));
+            let r = replay(&t, &order);
             assert_eq!(
-                replay(&t, &order),
+                (r.fetches(1), r.leftovers),
                 (sim.fetches, sim.leftover_picks),
                 "{paths:?} under {order:?}"
             );
+            assert_eq!(r.picks, ray_picks(&paths, cells, &order), "{paths:?}");
         }
     }
 
@@ -177,7 +250,7 @@ mod tests {
             let cells = 2 + rnd(5) as u32;
             let paths = random_paths(&mut rnd, cells, 24, 7);
             let t = tree_of(&paths);
-            let p = plan(&t, BEAM);
+            let p = plan(&t, BEAM, 1);
             let peel = simulate(&paths, cells as usize, &mut Peeled::new(t.peel().schedule));
             let ran = simulate(&paths, cells as usize, &mut Peeled::new(p.schedule.clone()));
             assert_eq!(ran.fetches, p.fetches, "the plan's own count");

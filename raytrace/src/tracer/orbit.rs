@@ -149,7 +149,7 @@ pub fn trace_orbit(
             None => None,
         };
         let clock = std::time::Instant::now();
-        let planned = plan(&mw.tree, beam_width(&mw.tree));
+        let planned = plan(&mw.tree, beam_width(&mw.tree), tracer.options.capacity);
         let plan_seconds = clock.elapsed().as_secs_f64();
         let peel = &planned.peeling;
         schedule = Some(planned.schedule.clone());

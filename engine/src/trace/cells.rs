@@ -23,7 +23,7 @@
 
 use crate::bricks::stream::Readers;
 use crate::error::Result;
-use flexblock_partition::bricksrc::{voxel_value, APRON as BRICK_APRON};
+use flexblock_partition::bricksrc::{voxel_values, APRON as BRICK_APRON};
 use flexblock_partition::BrickSource;
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::world::World;
@@ -164,9 +164,7 @@ impl CellBricks {
                     let from = ((at(2, z) * side + at(1, y)) * side + at(0, lo[0])) * bytes;
                     let row = &record[from..from + (hi[0] - lo[0]) as usize * bytes];
                     let to = (((z - o[2]) * s[1] + (y - o[1])) * s[0] + (lo[0] - o[0])) as usize;
-                    for (d, v) in out[to..].iter_mut().zip(row.chunks_exact(bytes)) {
-                        *d = voxel_value(layout.voxel, v);
-                    }
+                    voxel_values(layout.voxel, row, &mut out[to..]);
                 }
             }
             readers.recycle(record);

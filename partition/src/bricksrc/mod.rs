@@ -15,7 +15,7 @@ mod cutter;
 mod ranges;
 mod volume;
 
-pub use cutter::{cut_layers, data_tiles, voxel_value, CutBrick};
+pub use cutter::{cut_layers, data_tiles, voxel_value, voxel_values, CutBrick};
 pub use ranges::{BlockRanges, Range};
 pub use volume::VolumeBricks;
 

@@ -199,3 +199,28 @@ fn corrupted_record_is_named_on_first_read() {
         .to_string();
     assert!(err.contains("brick record 3"), "{err}");
 }
+
+#[test]
+fn row_values_are_the_voxel_values() {
+    // Every byte pattern class: small and large integers, negative i16,
+    // and f32 NaN / ±Inf (sanitized to NaN), compared bit for bit.
+    let mut bytes: Vec<u8> = (0..=255u8).collect();
+    bytes.extend_from_slice(&f32::INFINITY.to_le_bytes());
+    bytes.extend_from_slice(&f32::NEG_INFINITY.to_le_bytes());
+    bytes.extend_from_slice(&f32::NAN.to_le_bytes());
+    bytes.extend_from_slice(&(-3.5f32).to_le_bytes());
+    for t in VoxelType::ALL {
+        let n = bytes.len() / t.bytes();
+        let row = &bytes[..n * t.bytes()];
+        let mut out = vec![0.0f32; n + 3];
+        super::voxel_values(t, row, &mut out);
+        for (i, v) in row.chunks_exact(t.bytes()).enumerate() {
+            assert_eq!(
+                out[i].to_bits(),
+                super::voxel_value(t, v).to_bits(),
+                "{t} voxel {i}"
+            );
+        }
+        assert_eq!(out[n..], [0.0; 3], "{t}: nothing written past the row");
+    }
+}

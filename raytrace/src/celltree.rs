@@ -33,6 +33,8 @@ struct Node {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CellTree {
     nodes: Vec<Node>,
+    /// One more than the largest cell id of any node (0 for the root alone).
+    cells: usize,
 }
 
 impl Default for CellTree {
@@ -62,6 +64,7 @@ impl CellTree {
                 generation: 0,
                 same: ROOT,
             }],
+            cells: 0,
         }
     }
 
@@ -90,6 +93,7 @@ impl CellTree {
                     generation,
                     same,
                 });
+                self.cells = self.cells.max(cell as usize + 1);
                 self.nodes[from as usize].children.push(id);
                 id
             }
@@ -191,6 +195,7 @@ impl CellTree {
                 generation: x.generation,
                 same,
             });
+            out.cells = out.cells.max(x.cell as usize + 1);
             out.nodes[up as usize].children.push(id);
             map[i] = id;
         }
@@ -221,8 +226,7 @@ impl CellTree {
         let n = self.nodes.len();
         // Remaining generation per node, top-down (parents come first).
         let mut rgen = vec![0u32; n];
-        let cells = self.nodes[1..].iter().map(|x| x.cell as usize + 1).max();
-        let mut best = vec![0u32; cells.unwrap_or(0)];
+        let mut best = vec![0u32; self.cells];
         for i in 1..n {
             if is(i) {
                 continue;

@@ -234,6 +234,47 @@ uint skip_box(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
     return jump(k, uo, ud, lo, hi);
 }
 
+// Samples the tile being sampled at u and composites the sample into acc
+// (front to back, or under when REVERSE); true when the ray is opaque.
+bool composite(vec3 u, vec3 d, inout vec4 acc) {
+    vec4 data = vec4(0.0);
+    float v;
+    if (COLOUR != COLOUR_SCALAR) {
+        data = sample_colour(u);
+        v = luminance(data);
+    } else {
+        v = sample_volume(u);
+    }
+    if (isnan(v)) {
+        return false;
+    }
+    vec4 c = classify(v);
+    if (COLOUR != COLOUR_SCALAR) {
+        // Colour from the data; opacity from the TF or the alpha channel.
+        c.rgb = data.rgb;
+        if (COLOUR == COLOUR_ALPHA) {
+            c.a = step_alpha(data.a);
+        }
+    }
+    float alpha = c.a;
+    if (alpha <= 0.0) {
+        return false;
+    }
+    vec3 rgb = c.rgb;
+    if (SHADING) {
+        rgb = shade(rgb, u, d);
+    }
+    if (REVERSE) {
+        acc.rgb = alpha * rgb + (1.0 - alpha) * acc.rgb;
+        acc.a = alpha + (1.0 - alpha) * acc.a;
+        return false;
+    }
+    float w = (1.0 - acc.a) * alpha;
+    acc.rgb += w * rgb;
+    acc.a += w;
+    return acc.a >= p.up.w;
+}
+
 void main() {
     uvec2 px = rect.xy + gl_GlobalInvocationID.xy;
     if (px.x >= rect.z || px.y >= rect.w) {
@@ -338,44 +379,43 @@ void main() {
                 continue;
             }
         }
-        k = step_from(k);
-        samples += 1u;
-        vec4 data = vec4(0.0);
-        float v;
-        if (COLOUR != COLOUR_SCALAR) {
-            data = sample_colour(u);
-            v = luminance(data);
-        } else {
-            v = sample_volume(u);
+        // A run of samples in this tile (and this 8^3 block when blocks are
+        // skipped): later samples of the run need no lookup, only the exact
+        // comparisons that decide their tile and block (the same ones as
+        // above, so a run ends exactly where the lookup would change).
+        bool single = (e.x & PAGE_CUT) != 0u;
+        vec3 tlo = mix(vec3(tile) * side, vec3(-1.0 / 0.0), equal(tile, ivec3(0)));
+        vec3 thi = mix(vec3(tile + 1) * side, vec3(1.0 / 0.0), equal(tile, last_tile));
+        vec3 blo = vec3(-1.0 / 0.0);
+        vec3 bhi = vec3(1.0 / 0.0);
+        if (BLOCK_SKIP && !g_constant) {
+            ivec3 b = ivec3(floor(clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0))) / int(BLOCK);
+            blo = vec3(b * int(BLOCK));
+            bhi = blo + float(BLOCK);
         }
-        if (isnan(v)) {
-            continue;
-        }
-        vec4 c = classify(v);
-        if (COLOUR != COLOUR_SCALAR) {
-            // Colour from the data; opacity from the TF or the alpha channel.
-            c.rgb = data.rgb;
-            if (COLOUR == COLOUR_ALPHA) {
-                c.a = step_alpha(data.a);
+        bool finished = false;
+        for (;;) {
+            k = step_from(k);
+            samples += 1u;
+            if (composite(u, d, acc)) {
+                finished = true;
+                break;
+            }
+            if (single || (REVERSE ? (k == RAY_DONE || k < k_first) : k >= cap)) {
+                break;
+            }
+            t = float(k) * ds;
+            if (t >= t_exit) {
+                break;
+            }
+            u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
+            vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
+            if (any(lessThan(u + 0.5, tlo)) || any(greaterThanEqual(u + 0.5, thi))
+                || any(lessThan(c, blo)) || any(greaterThanEqual(c, bhi))) {
+                break;
             }
         }
-        float alpha = c.a;
-        if (alpha <= 0.0) {
-            continue;
-        }
-        vec3 rgb = c.rgb;
-        if (SHADING) {
-            rgb = shade(rgb, u, d);
-        }
-        if (REVERSE) {
-            acc.rgb = alpha * rgb + (1.0 - alpha) * acc.rgb;
-            acc.a = alpha + (1.0 - alpha) * acc.a;
-            continue;
-        }
-        float w = (1.0 - acc.a) * alpha;
-        acc.rgb += w * rgb;
-        acc.a += w;
-        if (acc.a >= p.up.w) {
+        if (finished) {
             break;
         }
     }

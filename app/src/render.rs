@@ -7,6 +7,7 @@ use crate::input::InputArgs;
 use crate::prep::size_parser as bytes_parser;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
+use flexblock_engine::bricks::FRAMES_IN_FLIGHT;
 use flexblock_engine::{
     BrickOptions, BrickRenderer, ColourOpacity, Device, DeviceOptions, Frame, FrameStats, Gradient,
     Rendered,
@@ -489,18 +490,33 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         setup.geometry,
         setup.brick_options,
     )?;
+    // Frame i + 1 is planned and submitted before frame i is read back, so
+    // the host's work on one frame overlaps the GPU's on the other.
     let mut last = None;
-    for i in 0..args.frames {
-        let frame = setup.frame(args, i);
-        let (rendered, stats) = match renderer.render(device, &frame) {
-            Ok(r) => r,
-            Err(e) => {
-                let _ = renderer.destroy(device);
-                return Err(e.into());
+    let mut in_flight = std::collections::VecDeque::new();
+    for i in 0..=args.frames {
+        let step = (|| -> flexblock_engine::Result<()> {
+            if i < args.frames {
+                let frame = setup.frame(args, i);
+                let pending = renderer.submit(device, &frame)?;
+                in_flight.push_back((i, frame, pending));
             }
-        };
-        report_frame(args, i, &frame, &stats, device);
-        last = Some((rendered, stats, frame.camera));
+            if in_flight.len() == FRAMES_IN_FLIGHT || i == args.frames {
+                while let Some((j, frame, pending)) = in_flight.pop_front() {
+                    let (rendered, stats) = renderer.finish(device, &frame, pending)?;
+                    report_frame(args, j, &frame, &stats, device);
+                    last = Some((rendered, stats, frame.camera));
+                    if i < args.frames {
+                        break;
+                    }
+                }
+            }
+            Ok(())
+        })();
+        if let Err(e) = step {
+            let _ = renderer.destroy(device);
+            return Err(e.into());
+        }
     }
     renderer.destroy(device)?;
     let Some((mut rendered, stats, camera)) = last else {

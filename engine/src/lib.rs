@@ -36,7 +36,9 @@ pub mod sync;
 pub mod trace;
 mod volume;
 
-pub use bricks::{BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient};
+pub use bricks::{
+    BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient, PendingFrame,
+};
 pub use composite::{CompositeMethod, CompositeStats, Compositor, Layer};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Validation};

@@ -5,7 +5,7 @@
 //! between submissions — uploads into slots an earlier pass sampled, the
 //! next frame's clear after this frame's readback — must be barriered.
 
-use flexblock_engine::{BrickOptions, BrickPool, Frame};
+use flexblock_engine::{BrickOptions, BrickPool, BrickRenderer, Frame};
 use flexblock_partition::{procedural, BrickSource, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
@@ -63,5 +63,83 @@ fn multipass_orbit_is_clean_under_queue_submit_validation() {
         assert!(stats.passes > 3, "several passes: {}", stats.passes);
         let (single, _) = g.render_single(&v, geo, f);
         assert_images_close(&format!("submit-sync-{i}"), &img, &single, 1e-6, 1e-6);
+    }
+}
+
+#[test]
+fn frames_in_flight_are_clean_under_queue_submit_validation() {
+    // As above: set before any thread of this binary creates the instance.
+    std::env::set_var(
+        "VK_LAYER_ENABLES",
+        "VK_VALIDATION_FEATURE_ENABLE_SYNCHRONIZATION_VALIDATION_EXT:VALIDATION_CHECK_ENABLE_SYNCHRONIZATION_VALIDATION_QUEUE_SUBMIT",
+    );
+    let v = procedural::demo(32);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
+    let mut s = RaycastSettings::for_spacing(1.0);
+    s.shading = Some(Phong::default());
+    let frame = |i: usize, size: u32| Frame {
+        camera: Camera::orbit(
+            Vec3::ZERO,
+            60.0,
+            35.0 * i as f32,
+            20.0,
+            Projection::Perspective { fovy_deg: 45.0 },
+        ),
+        tf: &tf,
+        settings: s,
+        width: size,
+        height: size,
+    };
+    let frames: Vec<Frame<'_>> = (0..4).map(|i| frame(i, 32)).collect();
+    let format = flexblock_engine::conv::voxel_format(v.data.voxel_type()).expect("scalar");
+    let mut g = gpu();
+    let budget = BrickPool::budget_for(&g.device, src.layout(), format, 3).expect("budget");
+    let options = BrickOptions {
+        device_memory: Some(budget),
+        host_memory: 4 * src.layout().record_bytes() as u64,
+        skipping: true,
+        readers: 2,
+        ..BrickOptions::default()
+    };
+    let device = &g.device;
+    let mut r = BrickRenderer::new(device, src, geo, options).expect("renderer");
+    // Two frames pending at a time: frame i + 1 is planned, uploaded and
+    // submitted before frame i is read back.
+    let mut pending = std::collections::VecDeque::new();
+    let mut out = Vec::new();
+    for f in &frames {
+        if pending.len() == 1 {
+            // Refused before planning: the pool and readers are untouched,
+            // so the frames after it still match the oracle.
+            let err = r.submit(device, &frame(0, 16)).expect_err("a new size");
+            assert!(err.to_string().contains("another size"), "{err}");
+        }
+        pending.push_back(r.submit(device, f).expect("submit"));
+        if pending.len() == 2 {
+            let err = r.submit(device, f).expect_err("a third pending frame");
+            assert!(err.to_string().contains("already pending"), "{err}");
+            let first = pending.pop_front().expect("pending");
+            out.push(r.finish(device, &frames[out.len()], first).expect("finish"));
+        }
+    }
+    while let Some(p) = pending.pop_front() {
+        out.push(r.finish(device, &frames[out.len()], p).expect("finish"));
+    }
+    r.destroy(device).expect("destroy");
+    g.assert_no_validation_messages();
+    for (i, (f, (rendered, stats))) in frames.iter().zip(out).enumerate() {
+        assert!(stats.passes > 3, "several passes: {}", stats.passes);
+        assert_eq!(stats.earlier_pass_hits, 0);
+        let (single, _) = g.render_single(&v, geo, f);
+        assert_images_close(
+            &format!("in-flight-{i}"),
+            &rendered.image,
+            &single,
+            1e-6,
+            1e-6,
+        );
     }
 }

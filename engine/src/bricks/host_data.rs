@@ -71,9 +71,12 @@ impl BrickRenderer {
             frame.width,
             frame.height,
         )?;
-        write_mapped(&mut self.host.params, bytemuck::bytes_of(&params))?;
         write_mapped(
-            &mut self.host.tf,
+            &mut self.slots[self.cur].params,
+            bytemuck::bytes_of(&params),
+        )?;
+        write_mapped(
+            &mut self.slots[self.cur].tf,
             bytemuck::cast_slice(&tf_points(frame.tf)),
         )?;
         let ranges = self.source.ranges();
@@ -106,15 +109,18 @@ impl BrickRenderer {
                 0.0,
             ],
         };
-        write_mapped(&mut self.host.bricks, bytemuck::bytes_of(&bp))?;
+        write_mapped(&mut self.slots[self.cur].bricks, bytemuck::bytes_of(&bp))?;
         if let Some(t) = table {
             grow(
                 device,
-                &mut self.host.table,
+                &mut self.slots[self.cur].table,
                 t.entries.len() as u64 * 16,
                 "transfer-function table",
             )?;
-            write_mapped(&mut self.host.table, bytemuck::cast_slice(&t.entries))?;
+            write_mapped(
+                &mut self.slots[self.cur].table,
+                bytemuck::cast_slice(&t.entries),
+            )?;
         }
         if self.pool.gradients.is_some() {
             let bytes: u64 = grad_lists
@@ -124,12 +130,11 @@ impl BrickRenderer {
                 .unwrap_or(0);
             grow(
                 device,
-                &mut self.host.grad_slots,
+                &mut self.slots[self.cur].grad_slots,
                 bytes.max(4),
                 "gradient slot lists",
             )?;
-            let mem = self
-                .host
+            let mem = self.slots[self.cur]
                 .grad_slots
                 .allocation
                 .mapped_slice_mut()
@@ -156,28 +161,36 @@ impl BrickRenderer {
         );
         grow(
             device,
-            &mut self.host.bits,
+            &mut self.slots[self.cur].bits,
             bits.len() as u64 * 4,
             "block skip bits",
         )?;
-        write_mapped(&mut self.host.bits, bytemuck::cast_slice(&bits))?;
+        write_mapped(&mut self.slots[self.cur].bits, bytemuck::cast_slice(&bits))?;
 
         // One page table per pass (+ the final pass), each after a header
         // holding the pass's screen rectangle.
         let macro_bits = macro_skip_bits(&self.layout, &plan.classes);
         grow(
             device,
-            &mut self.host.macro_bits,
+            &mut self.slots[self.cur].macro_bits,
             macro_bits.len() as u64 * 4,
             "macro skip bits",
         )?;
-        write_mapped(&mut self.host.macro_bits, bytemuck::cast_slice(&macro_bits))?;
+        write_mapped(
+            &mut self.slots[self.cur].macro_bits,
+            bytemuck::cast_slice(&macro_bits),
+        )?;
         // Liveness bitmaps, one region per pass, zeroed (the previous frame,
         // which last wrote them, has completed).
         let (live_stride, _) = Self::live_layout((frame.width, frame.height));
         let live_bytes = live_stride * (plan.batches.len() as u64 + 1);
-        grow(device, &mut self.host.live, live_bytes, "liveness bitmaps")?;
-        self.host
+        grow(
+            device,
+            &mut self.slots[self.cur].live,
+            live_bytes,
+            "liveness bitmaps",
+        )?;
+        self.slots[self.cur]
             .live
             .allocation
             .mapped_slice_mut()
@@ -191,16 +204,19 @@ impl BrickRenderer {
         words.extend(boxes);
         grow(
             device,
-            &mut self.host.region,
+            &mut self.slots[self.cur].region,
             words.len() as u64 * 16,
             "render region",
         )?;
-        write_mapped(&mut self.host.region, bytemuck::cast_slice(&words))?;
+        write_mapped(
+            &mut self.slots[self.cur].region,
+            bytemuck::cast_slice(&words),
+        )?;
         let stride = self.page_stride();
         let passes = plan.batches.len() + 1;
         grow(
             device,
-            &mut self.host.pages,
+            &mut self.slots[self.cur].pages,
             stride * passes as u64,
             "page tables",
         )?;
@@ -222,8 +238,7 @@ impl BrickRenderer {
                 TileClass::Upload => [page::LATER << 28, 0],
             })
             .collect();
-        let mem = self
-            .host
+        let mem = self.slots[self.cur]
             .pages
             .allocation
             .mapped_slice_mut()

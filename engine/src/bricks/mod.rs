@@ -19,5 +19,5 @@ pub mod stream;
 pub use options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 pub use pool::{BrickPool, Residency};
 pub use region::{Overlap, Region};
-pub use renderer::{BrickRenderer, RegionImage};
+pub use renderer::{BrickRenderer, PendingFrame, RegionImage, FRAMES_IN_FLIGHT};
 pub use schedule::{FramePlan, TileClass, Viewpoint};

@@ -92,6 +92,9 @@ pub struct FrameStats {
     /// were already streamed (the image is incomplete until this is 0).
     pub tiles_deferred: usize,
     pub uploaded: usize,
+    /// Host time `submit` waited for the frame two frames back to release
+    /// its frame-in-flight buffers (0 while frames are finished in time).
+    pub frame_wait_ms: f64,
     /// Batches left out because no live ray reached their screen
     /// rectangle two passes before (bricks behind opaque matter), and the
     /// uploads that saved.

@@ -11,7 +11,7 @@ use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::color_layers;
 use crate::profiler::Profiler;
-use crate::renderer::{Frame, Rendered};
+use crate::renderer::Rendered;
 use crate::sync;
 use ash::vk;
 use flexblock_raytrace::Image;
@@ -61,7 +61,7 @@ impl BrickRenderer {
         let atlas = self.pool.atlas.raw;
         let pipeline = self.pass.get(variant)?;
         // Clear the accumulation (0), resume (not started) and counters.
-        let profiler = &mut self.profiler;
+        let profiler = &mut self.profilers[self.cur];
         device.submit("bricked frame start", |cmd| {
             if let Some(p) = profiler.as_mut() {
                 p.reset(device, cmd);
@@ -179,8 +179,8 @@ impl BrickRenderer {
                 stats.stage_ms += stage_start.elapsed().as_secs_f64() * 1e3 - waited;
                 let dispatch = chunks.peek().is_none();
                 let staging = self.ring.buffer.raw;
-                let profiler = &mut self.profiler;
-                let (pass, pool, host) = (&self.pass, &self.pool, &self.host);
+                let profiler = &mut self.profilers[self.cur];
+                let (pass, pool, host) = (&self.pass, &self.pool, &self.slots[self.cur]);
                 let name = if dispatch {
                     "bricked pass"
                 } else {
@@ -312,7 +312,7 @@ impl BrickRenderer {
             }
         }
         // Read back the accumulation and the counters.
-        let (readback, (w, h)) = (t.readback.raw, t.size);
+        let (readback, (w, h)) = (t.readback[self.cur].raw, t.size);
         device.submit("bricked readback", |cmd| {
             sync::general_image(device, cmd, accum, sync::COMPUTE_RW, sync::TRANSFER_READ);
             sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
@@ -410,10 +410,11 @@ impl BrickRenderer {
             return Ok(false);
         };
         let (stride, words) = Self::live_layout(t.size);
-        let mem =
-            self.host.live.allocation.mapped_slice().ok_or_else(|| {
-                Error::Unsupported("liveness bitmaps are not host-visible".into())
-            })?;
+        let mem = self.slots[self.cur]
+            .live
+            .allocation
+            .mapped_slice()
+            .ok_or_else(|| Error::Unsupported("liveness bitmaps are not host-visible".into()))?;
         let at = region * stride as usize;
         let bits: &[u32] = bytemuck::cast_slice(&mem[at..at + words as usize * 4]);
         let cells_x = t.size.0.div_ceil(LIVE_CELL);
@@ -430,19 +431,18 @@ impl BrickRenderer {
         Ok(true)
     }
 
+    /// The image and counters frame-in-flight `slot` copied back.
     pub(super) fn read_back(
         &self,
-        device: &Device,
-        frame: &Frame<'_>,
+        slot: usize,
+        (width, height): (u32, u32),
         start: Instant,
         pixels: bool,
     ) -> Result<(Rendered, u64, u32)> {
-        let _ = device;
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("bricked targets missing".into()));
         };
-        let bytes = t
-            .readback
+        let bytes = t.readback[slot]
             .allocation
             .mapped_slice()
             .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
@@ -456,8 +456,8 @@ impl BrickRenderer {
         let counters: &[u32] = bytemuck::cast_slice(&bytes[n * 16..n * 16 + 16 + h as usize * 4]);
         let samples = counters[4..].iter().map(|&c| u64::from(c)).sum();
         let image = Image {
-            width: frame.width,
-            height: frame.height,
+            width,
+            height,
             pixels,
             metadata: Default::default(),
         };

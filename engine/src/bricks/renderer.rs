@@ -32,18 +32,25 @@ use flexblock_shaders::BrickParams;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// Per-size targets: accumulation and resume images, counters, readback.
+/// Frames a renderer keeps in flight: `submit` writes the host buffers of
+/// one slot while the GPU may still run the frame of the other.
+pub const FRAMES_IN_FLIGHT: usize = 2;
+
+/// Per-size targets: accumulation and resume images and counters (shared
+/// by the frames in flight, ordered on the GPU), and one readback buffer
+/// per frame in flight (the host reads one while the next frame copies
+/// into the other).
 #[derive(Debug)]
 pub(super) struct Targets {
     pub(super) size: (u32, u32),
     pub(super) accum: GpuImage,
     pub(super) resume: GpuImage,
     pub(super) counters: Buffer,
-    pub(super) readback: Buffer,
+    pub(super) readback: Vec<Buffer>,
 }
 
-/// Host-written per-frame buffers, reused once the frame that last read
-/// them has completed (asserted on the timeline).
+/// Host-written buffers of one frame in flight, reused once the frame that
+/// last read them has completed (waited for on the timeline).
 #[derive(Debug)]
 pub(super) struct HostBuffers {
     pub(super) params: Buffer,
@@ -78,7 +85,28 @@ pub struct RegionImage {
 enum Output {
     Image(Rendered, FrameStats),
     Region(RegionImage),
-    Nothing,
+}
+
+/// A frame submitted by [`BrickRenderer::submit`], not yet read back: pass
+/// it to [`BrickRenderer::finish`]. Up to [`FRAMES_IN_FLIGHT`] may be
+/// pending; finish them in submission order.
+#[must_use = "a submitted frame is read back by BrickRenderer::finish"]
+#[derive(Debug)]
+pub struct PendingFrame {
+    slot: usize,
+    size: (u32, u32),
+    start: Instant,
+    last: Submission,
+    stats: FrameStats,
+    /// A region render's image (else the whole image is read back).
+    out: Option<(GpuImage, [u32; 4])>,
+}
+
+impl PendingFrame {
+    /// The frame's last submission (its readback).
+    pub fn submission(&self) -> Submission {
+        self.last
+    }
 }
 
 /// Renders frames of one brick source.
@@ -94,8 +122,13 @@ pub struct BrickRenderer {
     pub(super) readers: Readers,
     pub(super) pass: BrickedPass,
     pub(super) targets: Option<Targets>,
-    pub(super) host: HostBuffers,
-    pub(super) profiler: Option<Profiler>,
+    /// Host buffers and GPU timers, one of each per frame in flight; frame
+    /// `frames` uses slot `cur`.
+    pub(super) slots: Vec<HostBuffers>,
+    pub(super) profilers: Vec<Option<Profiler>>,
+    pub(super) cur: usize,
+    /// Frames submitted and not yet finished.
+    pub(super) pending: usize,
     /// Frames rendered (alternation runs odd frames back to front).
     pub(super) frames: u64,
 }
@@ -188,59 +221,68 @@ impl BrickRenderer {
         let host_buf = |name: &str, size: u64, usage| {
             device.create_buffer(name, BufferDesc::host_to_gpu(size, usage))
         };
-        let host = HostBuffers {
-            params: host_buf(
-                "bricked params",
-                std::mem::size_of::<flexblock_shaders::RaycastParams>() as u64,
-                vk::BufferUsageFlags::UNIFORM_BUFFER,
-            )?,
-            bricks: host_buf(
-                "brick params",
-                std::mem::size_of::<BrickParams>() as u64,
-                vk::BufferUsageFlags::UNIFORM_BUFFER,
-            )?,
-            tf: host_buf(
-                "bricked transfer function",
-                (flexblock_raytrace::MAX_CONTROL_POINTS
-                    * std::mem::size_of::<flexblock_shaders::TfPoint>()) as u64,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
-            pages: host_buf("page tables", 1 << 16, vk::BufferUsageFlags::STORAGE_BUFFER)?,
-            bits: host_buf(
-                "block skip bits",
-                1 << 12,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
-            table: host_buf(
-                "transfer-function table",
-                1 << 12,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
-            macro_bits: host_buf(
-                "macro skip bits",
-                1 << 12,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
-            live: device.create_buffer(
-                "liveness bitmaps",
-                BufferDesc {
-                    size: 1 << 12,
-                    usage: vk::BufferUsageFlags::STORAGE_BUFFER,
-                    location: gpu_allocator::MemoryLocation::GpuToCpu,
-                },
-            )?,
-            grad_slots: host_buf(
-                "gradient slot lists",
-                1 << 12,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
-            region: host_buf(
-                "render region",
-                1 << 10,
-                vk::BufferUsageFlags::STORAGE_BUFFER,
-            )?,
-            last_use: Submission(0),
+        let new_slot = || -> Result<HostBuffers> {
+            Ok(HostBuffers {
+                params: host_buf(
+                    "bricked params",
+                    std::mem::size_of::<flexblock_shaders::RaycastParams>() as u64,
+                    vk::BufferUsageFlags::UNIFORM_BUFFER,
+                )?,
+                bricks: host_buf(
+                    "brick params",
+                    std::mem::size_of::<BrickParams>() as u64,
+                    vk::BufferUsageFlags::UNIFORM_BUFFER,
+                )?,
+                tf: host_buf(
+                    "bricked transfer function",
+                    (flexblock_raytrace::MAX_CONTROL_POINTS
+                        * std::mem::size_of::<flexblock_shaders::TfPoint>())
+                        as u64,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                )?,
+                pages: host_buf("page tables", 1 << 16, vk::BufferUsageFlags::STORAGE_BUFFER)?,
+                bits: host_buf(
+                    "block skip bits",
+                    1 << 12,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                )?,
+                table: host_buf(
+                    "transfer-function table",
+                    1 << 12,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                )?,
+                macro_bits: host_buf(
+                    "macro skip bits",
+                    1 << 12,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                )?,
+                live: device.create_buffer(
+                    "liveness bitmaps",
+                    BufferDesc {
+                        size: 1 << 12,
+                        usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                        location: gpu_allocator::MemoryLocation::GpuToCpu,
+                    },
+                )?,
+                grad_slots: host_buf(
+                    "gradient slot lists",
+                    1 << 12,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                )?,
+                region: host_buf(
+                    "render region",
+                    1 << 10,
+                    vk::BufferUsageFlags::STORAGE_BUFFER,
+                )?,
+                last_use: Submission(0),
+            })
         };
+        let slots = (0..FRAMES_IN_FLIGHT)
+            .map(|_| new_slot())
+            .collect::<Result<Vec<_>>>()?;
+        let profilers = (0..FRAMES_IN_FLIGHT)
+            .map(|_| Profiler::new(device, PROFILED_PASSES))
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             source,
             layout,
@@ -252,8 +294,10 @@ impl BrickRenderer {
             readers,
             pass: BrickedPass::new(device)?,
             targets: None,
-            host,
-            profiler: Profiler::new(device, PROFILED_PASSES)?,
+            slots,
+            profilers,
+            cur: 0,
+            pending: 0,
             frames: 0,
         })
     }
@@ -331,12 +375,19 @@ impl BrickRenderer {
         if self.targets.as_ref().is_some_and(|t| t.size == (w, h)) {
             return Ok(());
         }
+        if self.pending > 0 {
+            return Err(Error::Unsupported(
+                "the image size changed while frames are pending".into(),
+            ));
+        }
         if let Some(old) = self.targets.take() {
             let after = device.last_submission();
             device.release_image_after(old.accum, after);
             device.release_image_after(old.resume, after);
             device.release_buffer_after(old.counters, after);
-            device.release_buffer_after(old.readback, after);
+            for b in old.readback {
+                device.release_buffer_after(b, after);
+            }
         }
         let max = device.info().max_image_dimension_2d;
         if w > max || h > max {
@@ -361,10 +412,14 @@ impl BrickRenderer {
                 vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC,
             ),
         )?;
-        let readback = device.create_buffer(
-            "bricked readback",
-            BufferDesc::readback(u64::from(w) * u64::from(h) * 16 + 16 + u64::from(h) * 4),
-        )?;
+        let readback = (0..FRAMES_IN_FLIGHT)
+            .map(|_| {
+                device.create_buffer(
+                    "bricked readback",
+                    BufferDesc::readback(u64::from(w) * u64::from(h) * 16 + 16 + u64::from(h) * 4),
+                )
+            })
+            .collect::<Result<Vec<_>>>()?;
         self.targets = Some(Targets {
             size: (w, h),
             accum,
@@ -375,9 +430,40 @@ impl BrickRenderer {
         Ok(())
     }
 
-    /// Renders `frame` in as many passes as the pool needs.
+    /// Renders `frame` in as many passes as the pool needs and waits for
+    /// its image (`submit`, then `finish`).
     pub fn render(&mut self, device: &Device, frame: &Frame<'_>) -> Result<(Rendered, FrameStats)> {
-        match self.render_to(device, frame, None)? {
+        let pending = self.submit(device, frame)?;
+        self.finish(device, frame, pending)
+    }
+
+    /// Plans, records and submits `frame` without waiting for it: the next
+    /// frame can be planned and submitted while the GPU renders this one.
+    /// The host waits only when every frame-in-flight slot is taken by an
+    /// unfinished earlier frame (`FrameStats::frame_wait_ms`).
+    pub fn submit(&mut self, device: &Device, frame: &Frame<'_>) -> Result<PendingFrame> {
+        if self.pending >= FRAMES_IN_FLIGHT {
+            return Err(Error::Unsupported(format!(
+                "{FRAMES_IN_FLIGHT} frames are already pending: finish one first"
+            )));
+        }
+        match self.submit_to(device, frame, None)? {
+            Some(p) => Ok(p),
+            None => Err(Error::Unsupported(
+                "a whole-volume render produced no image".into(),
+            )),
+        }
+    }
+
+    /// Waits for a frame from [`Self::submit`] and reads its image back;
+    /// `frame` is the one it was submitted with (for the image's metadata).
+    pub fn finish(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        pending: PendingFrame,
+    ) -> Result<(Rendered, FrameStats)> {
+        match self.finish_to(device, frame, pending)? {
             Output::Image(rendered, stats) => Ok((rendered, stats)),
             _ => Err(Error::Unsupported(
                 "a whole-volume render produced no image".into(),
@@ -395,21 +481,25 @@ impl BrickRenderer {
         frame: &Frame<'_>,
         region: &Region,
     ) -> Result<Option<RegionImage>> {
-        match self.render_to(device, frame, Some(region))? {
+        let Some(pending) = self.submit_to(device, frame, Some(region))? else {
+            return Ok(None);
+        };
+        match self.finish_to(device, frame, pending)? {
             Output::Region(image) => Ok(Some(image)),
-            Output::Nothing => Ok(None),
             Output::Image(..) => Err(Error::Unsupported(
                 "a region render read its image back".into(),
             )),
         }
     }
 
-    fn render_to(
+    /// Plans and submits a frame (of `region` only, when given); `None`
+    /// when the region projects off screen.
+    fn submit_to(
         &mut self,
         device: &Device,
         frame: &Frame<'_>,
         region: Option<&Region>,
-    ) -> Result<Output> {
+    ) -> Result<Option<PendingFrame>> {
         let start = Instant::now();
         let s = &frame.settings;
         s.validate()?;
@@ -424,6 +514,14 @@ impl BrickRenderer {
             )));
         }
         let (w, h) = (frame.width, frame.height);
+        // Checked before anything is planned or assigned: a refused frame
+        // leaves the pool and the readers as they were.
+        if self.pending > 0 && self.targets.as_ref().is_some_and(|t| t.size != (w, h)) {
+            return Err(Error::Unsupported(format!(
+                "a {w}x{h} frame was submitted while {} frame(s) of another size are pending: finish them first",
+                self.pending
+            )));
+        }
         let rays = frame.camera.rays(w, h)?;
         let ranges = self.source.ranges();
         let table = self
@@ -455,7 +553,7 @@ impl BrickRenderer {
         if let Some(r) = region {
             region_rect = r.screen_rect(&self.geometry, &rays);
             if region_rect[2] <= region_rect[0] || region_rect[3] <= region_rect[1] {
-                return Ok(Output::Nothing);
+                return Ok(None);
             }
             for (i, c) in classes.iter_mut().enumerate() {
                 match r.overlap(&self.layout, self.layout.tile_at(i)) {
@@ -530,9 +628,14 @@ impl BrickRenderer {
                 .collect::<Vec<_>>(),
         );
 
-        // Host-written buffers: the previous frame must be done with them.
-        if device.completed()? < self.host.last_use.0 {
-            device.wait(self.host.last_use)?;
+        // Host-written buffers: this slot's earlier frame (two frames back)
+        // must be done with them.
+        self.cur = (self.cur + 1) % FRAMES_IN_FLIGHT;
+        let last_use = self.slots[self.cur].last_use;
+        if device.completed()? < last_use.0 {
+            let t = Instant::now();
+            device.wait(last_use)?;
+            stats.frame_wait_ms = t.elapsed().as_secs_f64() * 1e3;
         }
         // Each pass's screen rectangle and gradient slot list, computed once
         // for the host buffers and the recording.
@@ -572,20 +675,20 @@ impl BrickRenderer {
         };
         let page_stride = self.page_stride();
         let bindings = Bindings {
-            params: &self.host.params,
+            params: &self.slots[self.cur].params,
             atlas: &self.pool.atlas,
-            tf: &self.host.tf,
+            tf: &self.slots[self.cur].tf,
             accum: &t.accum,
             resume: &t.resume,
             counters: &t.counters,
-            bricks: &self.host.bricks,
-            pages: &self.host.pages,
+            bricks: &self.slots[self.cur].bricks,
+            pages: &self.slots[self.cur].pages,
             page_stride,
-            block_bits: &self.host.bits,
+            block_bits: &self.slots[self.cur].bits,
             gradients: self.pool.gradients.as_ref().unwrap_or(&self.pool.atlas),
-            tf_table: &self.host.table,
-            macro_bits: &self.host.macro_bits,
-            region: &self.host.region,
+            tf_table: &self.slots[self.cur].table,
+            macro_bits: &self.slots[self.cur].macro_bits,
+            region: &self.slots[self.cur].region,
         };
         let pipeline = self.pass.get(variant)?;
         let (dpool, sets) = self
@@ -616,7 +719,7 @@ impl BrickRenderer {
             stats.uploaded as u64 * (self.layout.record_voxels() * self.format.bytes) as u64;
         let last = device.last_submission();
         device.release_descriptor_pool_after(dpool, last);
-        self.host.last_use = last;
+        self.slots[self.cur].last_use = last;
         let sub = match result {
             Ok(s) => s,
             Err(e) => {
@@ -626,11 +729,39 @@ impl BrickRenderer {
                 return Err(e);
             }
         };
+        self.pending += 1;
+        Ok(Some(PendingFrame {
+            slot: self.cur,
+            size: (w, h),
+            start,
+            last: sub,
+            stats,
+            out: out.map(|i| (i, region_rect)),
+        }))
+    }
+
+    /// Waits for `pending` and reads back its image (or hands over its
+    /// region image) with its figures.
+    fn finish_to(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        pending: PendingFrame,
+    ) -> Result<Output> {
+        let PendingFrame {
+            slot,
+            size,
+            start,
+            last: sub,
+            mut stats,
+            out,
+        } = pending;
+        self.pending = self.pending.saturating_sub(1);
         device.wait(sub)?;
-        let (rendered, samples, earlier) = self.read_back(device, frame, start, out.is_none())?;
+        let (rendered, samples, earlier) = self.read_back(slot, size, start, out.is_none())?;
         stats.samples = samples;
         stats.earlier_pass_hits = earlier;
-        if let Some(p) = &self.profiler {
+        if let Some(p) = &self.profilers[slot] {
             let times = p.read(device)?;
             let of = |name: &'static str| -> Vec<f64> {
                 times
@@ -659,12 +790,8 @@ impl BrickRenderer {
         };
         self.readers.read_s = 0.0;
         self.readers.read_bytes = 0;
-        if let Some(image) = out {
-            return Ok(Output::Region(RegionImage {
-                image,
-                rect: region_rect,
-                stats,
-            }));
+        if let Some((image, rect)) = out {
+            return Ok(Output::Region(RegionImage { image, rect, stats }));
         }
         let mut rendered = rendered;
         rendered.gpu_ms = stats.gpu_ms;
@@ -703,28 +830,31 @@ impl BrickRenderer {
         self.pass.destroy(device);
         self.pool.release(device);
         self.ring.release(device);
-        let h = self.host;
-        for b in [
-            h.params,
-            h.bricks,
-            h.tf,
-            h.pages,
-            h.bits,
-            h.table,
-            h.grad_slots,
-            h.live,
-            h.macro_bits,
-            h.region,
-        ] {
-            device.destroy_buffer(b);
+        for h in self.slots {
+            for b in [
+                h.params,
+                h.bricks,
+                h.tf,
+                h.pages,
+                h.bits,
+                h.table,
+                h.grad_slots,
+                h.live,
+                h.macro_bits,
+                h.region,
+            ] {
+                device.destroy_buffer(b);
+            }
         }
         if let Some(t) = self.targets {
             device.destroy_image(t.accum);
             device.destroy_image(t.resume);
             device.destroy_buffer(t.counters);
-            device.destroy_buffer(t.readback);
+            for b in t.readback {
+                device.destroy_buffer(b);
+            }
         }
-        if let Some(p) = self.profiler {
+        for p in self.profilers.into_iter().flatten() {
             p.destroy(device);
         }
         device.collect_garbage();

@@ -192,6 +192,16 @@ pub struct RenderArgs {
     #[arg(long, value_name = "NAME")]
     pub device: Option<String>,
 
+    /// Where brick uploads are submitted (also FLEXBLOCK_UPLOAD_QUEUE):
+    /// `auto`, a transfer-only queue where the device has one (copies
+    /// overlap ray casting on a discrete GPU), else inline; `inline`, in the
+    /// compute queue's submissions before each pass; `separate`, the upload
+    /// lane even without a transfer-only queue (on the compute queue, with
+    /// its own timeline and semaphores: the discrete-GPU protocol, checkable
+    /// on any device). `--json` says which ran (`upload_lane`)
+    #[arg(long, value_name = "auto|inline|separate")]
+    pub upload_queue: Option<flexblock_engine::UploadQueue>,
+
     /// Render with N render nodes (ALGORITHMS.md §13): the store is
     /// partitioned by --method, each node renders the cells it is given
     /// with its own pool (--device-memory and --memory are split evenly),
@@ -658,6 +668,9 @@ pub(crate) fn device_options(args: &RenderArgs) -> DeviceOptions {
     let mut options = DeviceOptions::from_env();
     if args.device.is_some() {
         options.device.clone_from(&args.device);
+    }
+    if let Some(q) = args.upload_queue {
+        options.upload_queue = q;
     }
     options
 }

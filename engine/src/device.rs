@@ -8,6 +8,7 @@
 
 use crate::debug::{self, MessageLog};
 use crate::error::{Error, Result, VkContext};
+use crate::lane::{UploadLane, UploadQueue};
 use crate::memory::{Buffer, GpuImage};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
@@ -37,6 +38,8 @@ pub struct DeviceOptions {
     /// Upload through staging buffers even where device memory is
     /// host-visible (exercises the discrete-GPU path on unified memory).
     pub force_staging: bool,
+    /// Where brick uploads are submitted (see [`crate::lane`]).
+    pub upload_queue: UploadQueue,
 }
 
 impl DeviceOptions {
@@ -56,6 +59,10 @@ impl DeviceOptions {
                 .ok()
                 .filter(|s| !s.is_empty()),
             force_staging: std::env::var("FLEXBLOCK_FORCE_STAGING").is_ok_and(|v| v == "1"),
+            upload_queue: std::env::var("FLEXBLOCK_UPLOAD_QUEUE")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_default(),
         }
     }
 
@@ -102,6 +109,12 @@ pub struct DeviceInfo {
 pub struct SubmitSync<'a> {
     pub wait: &'a [(vk::Semaphore, vk::PipelineStageFlags)],
     pub signal: &'a [vk::Semaphore],
+    /// Wait, at the compute stage, for every upload-lane submission not
+    /// waited for yet (the copies a pass samples, and all before them).
+    pub after_uploads: bool,
+    /// Signal a semaphore the upload lane waits for before overwriting
+    /// what this submission reads (a pass sampling the atlas).
+    pub signal_for_uploads: bool,
 }
 
 /// A submitted batch of work, identified by the timeline value it signals.
@@ -128,8 +141,9 @@ pub struct Device {
     queue_family: u32,
     allocator: ManuallyDrop<Mutex<Allocator>>,
     command_pool: Mutex<vk::CommandPool>,
-    timeline: vk::Semaphore,
+    pub(crate) timeline: vk::Semaphore,
     submitted: Mutex<u64>,
+    pub(crate) lane: Option<UploadLane>,
     deferred: Mutex<Vec<(u64, Deferred)>>,
     info: DeviceInfo,
     pub(crate) force_staging: bool,
@@ -274,7 +288,7 @@ impl Device {
             instance,
             debug,
             chosen,
-            options.force_staging,
+            (options.force_staging, options.upload_queue),
             surface,
         )
     }
@@ -284,7 +298,7 @@ impl Device {
         instance: ash::Instance,
         debug: DebugSink,
         c: Candidate,
-        force_staging: bool,
+        (force_staging, upload_queue): (bool, UploadQueue),
         surface: Option<Surface>,
     ) -> Result<Self> {
         let DebugSink {
@@ -296,9 +310,22 @@ impl Device {
         let props = unsafe { instance.get_physical_device_properties(c.physical) };
         let families = unsafe { instance.get_physical_device_queue_family_properties(c.physical) };
         let priorities = [1.0f32];
-        let queue_info = [vk::DeviceQueueCreateInfo::default()
+        let transfer_family = match upload_queue {
+            UploadQueue::Inline => None,
+            UploadQueue::Auto | UploadQueue::Separate => {
+                crate::lane::transfer_only_family(&families)
+            }
+        };
+        let mut queue_info = vec![vk::DeviceQueueCreateInfo::default()
             .queue_family_index(c.family)
             .queue_priorities(&priorities)];
+        if let Some(f) = transfer_family {
+            queue_info.push(
+                vk::DeviceQueueCreateInfo::default()
+                    .queue_family_index(f)
+                    .queue_priorities(&priorities),
+            );
+        }
         // 64-bit integers and buffer atomics, where offered: the GPU
         // tracer's wait-free cell-tree hash needs one 64-bit CAS per insert.
         let mut have12 = vk::PhysicalDeviceVulkan12Features::default();
@@ -325,6 +352,38 @@ impl Device {
         let raw =
             unsafe { instance.create_device(c.physical, &info, None) }.vk("vkCreateDevice")?;
         let queue = unsafe { raw.get_device_queue(c.family, 0) };
+        let lane = match (transfer_family, upload_queue) {
+            (Some(f), _) => Some(UploadLane::new(
+                &raw,
+                unsafe { raw.get_device_queue(f, 0) },
+                f,
+                true,
+                families[f as usize].min_image_transfer_granularity,
+            )?),
+            (None, UploadQueue::Separate) => Some(UploadLane::new(
+                &raw,
+                queue,
+                c.family,
+                false,
+                vk::Extent3D {
+                    width: 1,
+                    height: 1,
+                    depth: 1,
+                },
+            )?),
+            (None, _) => None,
+        };
+        if let Some(l) = &lane {
+            log::info!(
+                "brick uploads on {} (queue family {})",
+                if l.dedicated {
+                    "a transfer-only queue"
+                } else {
+                    "the compute queue's upload lane"
+                },
+                l.family
+            );
+        }
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.clone(),
             device: raw.clone(),
@@ -412,6 +471,7 @@ impl Device {
             command_pool: Mutex::new(command_pool),
             timeline,
             submitted: Mutex::new(0),
+            lane,
             deferred: Mutex::new(Vec::new()),
             info,
             force_staging,
@@ -509,11 +569,31 @@ impl Device {
         // Binary semaphores take no value, but the counts must match.
         let mut signals = vec![self.timeline];
         signals.extend_from_slice(sync.signal);
+        let for_lane = match (&self.lane, sync.signal_for_uploads) {
+            (Some(lane), true) => match lane.binary(&self.raw) {
+                Ok(s) => Some(s),
+                Err(e) => {
+                    self.free_commands(cmd);
+                    return Err(e);
+                }
+            },
+            _ => None,
+        };
+        signals.extend(for_lane);
         let mut values = vec![0; signals.len()];
         values[0] = value;
-        let waits: Vec<vk::Semaphore> = sync.wait.iter().map(|w| w.0).collect();
-        let stages: Vec<vk::PipelineStageFlags> = sync.wait.iter().map(|w| w.1).collect();
-        let wait_values = vec![0; waits.len()];
+        let mut waits: Vec<vk::Semaphore> = sync.wait.iter().map(|w| w.0).collect();
+        let mut stages: Vec<vk::PipelineStageFlags> = sync.wait.iter().map(|w| w.1).collect();
+        let mut wait_values = vec![0; waits.len()];
+        let lane_waits = match (&self.lane, sync.after_uploads) {
+            (Some(lane), true) => lane.take_signalled(),
+            _ => Vec::new(),
+        };
+        for &s in &lane_waits {
+            waits.push(s);
+            stages.push(vk::PipelineStageFlags::COMPUTE_SHADER);
+            wait_values.push(0);
+        }
         let mut timeline_info = vk::TimelineSemaphoreSubmitInfo::default()
             .signal_semaphore_values(&values)
             .wait_semaphore_values(&wait_values);
@@ -530,15 +610,32 @@ impl Device {
                 .queue_submit(self.queue, &[submit], vk::Fence::null())
         } {
             self.free_commands(cmd);
+            if let Some(lane) = &self.lane {
+                lane.untake(lane_waits);
+                if let Some(s) = for_lane {
+                    lane.give_back(s);
+                }
+            }
             return Err(Error::Vk {
                 call: "vkQueueSubmit",
                 result: e,
             });
         }
         *submitted = value;
+        if let Some(lane) = &self.lane {
+            lane.waited_by(lane_waits, value);
+            if let Some(s) = for_lane {
+                lane.pass_signalled(value, s);
+            }
+        }
         drop(submitted);
         self.defer(Deferred::Commands(cmd), Submission(value));
         Ok(Submission(value))
+    }
+
+    /// The compute queue's lock (held by every submit to it).
+    pub(crate) fn queue_lock(&self) -> MutexGuard<'_, u64> {
+        self.submitted.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// Queues a present on the device's queue (synchronised with
@@ -606,7 +703,13 @@ impl Device {
 
     /// Frees every deferred resource whose submission has completed.
     pub fn collect_garbage(&self) {
+        if let Some(lane) = &self.lane {
+            lane.collect(&self.raw, self.upload_completed().unwrap_or(0));
+        }
         let done = self.completed().unwrap_or(0);
+        if let Some(lane) = &self.lane {
+            lane.recycle(done);
+        }
         let ready: Vec<Deferred> = {
             let mut d = self.deferred.lock().unwrap_or_else(|p| p.into_inner());
             let (ready, keep): (Vec<_>, Vec<_>) = d.drain(..).partition(|(v, _)| *v <= done);
@@ -657,6 +760,9 @@ impl Drop for Device {
                 self.destroy(r);
             }
             self.raw.destroy_semaphore(self.timeline, None);
+            if let Some(mut lane) = self.lane.take() {
+                lane.destroy(&self.raw);
+            }
             if let Ok(pool) = self.command_pool.get_mut() {
                 self.raw.destroy_command_pool(*pool, None);
             }

@@ -205,8 +205,28 @@ impl Device {
     /// Creates an image (optimal tiling) and its view, named `name`. Fails
     /// with a clear message when the format lacks what `desc.usage` needs.
     pub fn create_image(&self, name: &str, desc: ImageDesc) -> Result<GpuImage> {
+        self.create_image_in(name, desc, &[])
+    }
+
+    /// Like [`Device::create_image`], shared (`CONCURRENT`) between the
+    /// compute queue's family and the upload lane's where the lane is a
+    /// queue of another family (the brick atlas: uploads write some slots
+    /// while passes sample others); exclusive otherwise.
+    pub fn create_image_for_uploads(&self, name: &str, desc: ImageDesc) -> Result<GpuImage> {
+        match self.upload_lane().filter(|l| l.dedicated()) {
+            Some(l) => self.create_image_in(name, desc, &[self.queue_family(), l.family()]),
+            None => self.create_image(name, desc),
+        }
+    }
+
+    fn create_image_in(&self, name: &str, desc: ImageDesc, families: &[u32]) -> Result<GpuImage> {
         self.check_format(desc.format, desc.usage, name)?;
-        let info = desc.create_info();
+        let mut info = desc.create_info();
+        if families.len() > 1 {
+            info = info
+                .sharing_mode(vk::SharingMode::CONCURRENT)
+                .queue_family_indices(families);
+        }
         // SAFETY: valid create info.
         let raw = unsafe { self.raw.create_image(&info, None) }.vk("vkCreateImage")?;
         let requirements = unsafe { self.raw.get_image_memory_requirements(raw) };

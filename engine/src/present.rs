@@ -519,6 +519,8 @@ fn after_acquire(
     let sync = SubmitSync {
         wait: &waits,
         signal: &signals,
+        after_uploads: false,
+        signal_for_uploads: false,
     };
     device.submit_synced(name, sync, record)
 }

@@ -5,7 +5,9 @@
 //! between submissions — uploads into slots an earlier pass sampled, the
 //! next frame's clear after this frame's readback — must be barriered.
 
-use flexblock_engine::{BrickOptions, BrickPool, BrickRenderer, Frame};
+use flexblock_engine::{
+    BrickOptions, BrickPool, BrickRenderer, Device, DeviceOptions, Frame, UploadQueue,
+};
 use flexblock_partition::{procedural, BrickSource, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
@@ -141,5 +143,99 @@ fn frames_in_flight_are_clean_under_queue_submit_validation() {
             1e-6,
             1e-6,
         );
+    }
+}
+
+#[test]
+fn upload_lane_is_clean_under_queue_submit_validation() {
+    // As above: set before any thread of this binary creates an instance.
+    std::env::set_var(
+        "VK_LAYER_ENABLES",
+        "VK_VALIDATION_FEATURE_ENABLE_SYNCHRONIZATION_VALIDATION_EXT:VALIDATION_CHECK_ENABLE_SYNCHRONIZATION_VALIDATION_QUEUE_SUBMIT",
+    );
+    let v = procedural::demo(32);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
+    let mut s = RaycastSettings::for_spacing(1.0);
+    s.shading = Some(Phong::default());
+    let frames: Vec<Frame<'_>> = (0..4)
+        .map(|i| Frame {
+            camera: Camera::orbit(
+                Vec3::ZERO,
+                60.0,
+                10.0 + 30.0 * i as f32,
+                -15.0,
+                Projection::Perspective { fovy_deg: 45.0 },
+            ),
+            tf: &tf,
+            settings: s,
+            width: 32,
+            height: 32,
+        })
+        .collect();
+    let mut g = gpu();
+    // A device of its own whose uploads go to the lane: lavapipe has no
+    // transfer-only family, so the lane runs on the compute queue with its
+    // own timeline, semaphore waits both ways and transfer-stage barriers.
+    let device = Device::new(&DeviceOptions {
+        upload_queue: UploadQueue::Separate,
+        ..DeviceOptions::for_tests()
+    })
+    .expect("device with an upload lane");
+    assert!(device.info().validation, "validation must be on");
+    let format = flexblock_engine::conv::voxel_format(v.data.voxel_type()).expect("scalar");
+    // 3 slots (uploads evict what the pass before sampled) and 12 (bricks
+    // stay resident across frames, so later frames hit slots uploaded by
+    // earlier frames' lane submissions).
+    for slots in [3, 12] {
+        let budget = BrickPool::budget_for(&device, src.layout(), format, slots).expect("budget");
+        let options = BrickOptions {
+            device_memory: Some(budget),
+            host_memory: 4 * src.layout().record_bytes() as u64,
+            skipping: true,
+            readers: 2,
+            ..BrickOptions::default()
+        };
+        let mut r = BrickRenderer::new(&device, Arc::clone(&src), geo, options).expect("renderer");
+        assert!(r.uses_upload_lane(&device));
+        let mut pending = std::collections::VecDeque::new();
+        let mut out = Vec::new();
+        for f in &frames {
+            pending.push_back(r.submit(&device, f).expect("submit"));
+            if pending.len() == 2 {
+                let p = pending.pop_front().expect("pending");
+                out.push(r.finish(&device, &frames[out.len()], p).expect("finish"));
+            }
+        }
+        while let Some(p) = pending.pop_front() {
+            out.push(r.finish(&device, &frames[out.len()], p).expect("finish"));
+        }
+        r.destroy(&device).expect("destroy");
+        let msgs = device.take_validation_messages();
+        assert!(
+            msgs.is_empty(),
+            "{} messages:\n{}",
+            msgs.len(),
+            msgs.join("\n")
+        );
+        let hits: usize = out.iter().map(|(_, st)| st.resident_hits).sum();
+        for (i, (f, (rendered, stats))) in frames.iter().zip(out).enumerate() {
+            assert!(stats.upload_lane);
+            assert!(stats.uploaded > 0 || i > 0, "frame 0 uploads");
+            assert_eq!(stats.earlier_pass_hits, 0);
+            let (single, _) = g.render_single(&v, geo, f);
+            assert_images_close(
+                &format!("lane-{slots}-{i}"),
+                &rendered.image,
+                &single,
+                1e-6,
+                1e-6,
+            );
+        }
+        if slots == 12 {
+            assert!(hits > 0, "{slots} slots: some bricks stay resident");
+        }
     }
 }

@@ -95,6 +95,10 @@ pub struct FrameStats {
     /// Host time `submit` waited for the frame two frames back to release
     /// its frame-in-flight buffers (0 while frames are finished in time).
     pub frame_wait_ms: f64,
+    /// The uploads went to the upload lane (`UploadQueue`), not inline in
+    /// the passes' submissions; their GPU time is then not measured
+    /// (`upload_gpu_ms` is 0).
+    pub upload_lane: bool,
     /// Batches left out because no live ray reached their screen
     /// rectangle two passes before (bricks behind opaque matter), and the
     /// uploads that saved.

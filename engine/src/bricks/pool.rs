@@ -7,7 +7,7 @@
 //! scan, on which LRU never hits).
 
 use crate::conv::VoxelFormat;
-use crate::device::Device;
+use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::{GpuImage, ImageDesc};
 use ash::vk;
@@ -141,6 +141,9 @@ pub struct BrickPool {
     pub side: u32,
     pub format: VoxelFormat,
     pub residency: Residency,
+    /// Per slot: the submission that last sampled it (or laid the atlas
+    /// out), which an upload lane's copy into the slot waits for.
+    pub read_by: Vec<Submission>,
     /// Bytes of device memory the atlas holds.
     pub bytes: u64,
 }
@@ -237,7 +240,7 @@ impl BrickPool {
             }
             most = (n * limit / size).min(n - 1);
         };
-        let atlas = device.create_image("brick pool atlas", desc(grid))?;
+        let atlas = device.create_image_for_uploads("brick pool atlas", desc(grid))?;
         let grads = match gradients {
             true => match device.create_image("gradient atlas", grad_desc(grid)) {
                 Ok(g) => Some(g),
@@ -263,8 +266,8 @@ impl BrickPool {
             }
             Ok(())
         });
-        match sub.and_then(|s| device.wait(s)) {
-            Ok(()) => {}
+        let laid_out = match sub.and_then(|s| device.wait(s).map(|()| s)) {
+            Ok(s) => s,
             Err(e) => {
                 device.destroy_image(atlas);
                 if let Some(g) = grads {
@@ -272,7 +275,7 @@ impl BrickPool {
                 }
                 return Err(e);
             }
-        }
+        };
         Ok(Self {
             atlas,
             gradients: grads,
@@ -280,6 +283,7 @@ impl BrickPool {
             side,
             format,
             residency: Residency::new(capacity),
+            read_by: vec![laid_out; capacity],
             bytes,
         })
     }

@@ -114,6 +114,7 @@ impl BrickRenderer {
         })?;
         let side = self.pool.side;
         let last_pass = sets.len() - 1;
+        let lane = self.uses_upload_lane(device);
         // Per pass: its last submission, and which liveness region holds
         // the rays' state after it (a left-out pass changes nothing).
         let mut pass_sub: Vec<Submission> = Vec::with_capacity(sets.len());
@@ -179,6 +180,42 @@ impl BrickRenderer {
                 stats.stage_ms += stage_start.elapsed().as_secs_f64() * 1e3 - waited;
                 let dispatch = chunks.peek().is_none();
                 let staging = self.ring.buffer.raw;
+                if lane && !copies.is_empty() {
+                    // The copies overwrite slots that earlier passes (or
+                    // frames) sampled: wait for the last of them.
+                    let after = group
+                        .iter()
+                        .map(|&(_, slot)| self.pool.read_by[slot as usize])
+                        .max()
+                        .unwrap_or(Submission(0));
+                    let up = device.submit_upload("brick uploads (lane)", after, |cmd| {
+                        // Earlier lane copies (other slots, or this slot
+                        // before a pass that has since been waited for).
+                        sync::general_image(
+                            device,
+                            cmd,
+                            atlas,
+                            sync::TRANSFER_WRITE,
+                            sync::TRANSFER_WRITE,
+                        );
+                        // SAFETY: staging holds the converted records at the offsets.
+                        unsafe {
+                            device.raw.cmd_copy_buffer_to_image(
+                                cmd,
+                                staging,
+                                atlas,
+                                vk::ImageLayout::GENERAL,
+                                &copies,
+                            )
+                        };
+                        Ok(())
+                    })?;
+                    self.ring.submitted_upload(up);
+                    copies.clear();
+                    if !dispatch {
+                        continue;
+                    }
+                }
                 let profiler = &mut self.profilers[self.cur];
                 let (pass, pool, host) = (&self.pass, &self.pool, &self.slots[self.cur]);
                 let name = if dispatch {
@@ -186,7 +223,15 @@ impl BrickRenderer {
                 } else {
                     "brick uploads"
                 };
-                let sub = device.submit(name, |cmd| {
+                // On the lane, a pass waits for every copy so far: its own
+                // batch's, and those of earlier passes and frames that
+                // uploaded the bricks it finds resident.
+                let sync = crate::device::SubmitSync {
+                    after_uploads: lane,
+                    signal_for_uploads: lane && dispatch,
+                    ..Default::default()
+                };
+                let sub = device.submit_synced(name, sync, |cmd| {
                     if !copies.is_empty() {
                         Profiler::scoped(profiler, device, cmd, "uploads", || {
                             // Earlier passes sampled these slots: their reads
@@ -302,9 +347,16 @@ impl BrickRenderer {
                     }
                     Ok(())
                 })?;
-                self.ring.submitted(sub);
+                if !lane {
+                    self.ring.submitted(sub);
+                }
                 first = false;
                 if dispatch {
+                    if let Some(a) = assignments.get(p) {
+                        for &(_, slot) in &a.slots {
+                            self.pool.read_by[slot as usize] = sub;
+                        }
+                    }
                     pass_sub.push(sub);
                     live_after.push((p < last_pass).then_some(p));
                     break;

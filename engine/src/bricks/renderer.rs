@@ -345,6 +345,14 @@ impl BrickRenderer {
             .collect()
     }
 
+    /// True when this renderer's uploads go to the device's upload lane:
+    /// it has one, and its copy granularity allows whole slots.
+    pub fn uses_upload_lane(&self, device: &Device) -> bool {
+        device
+            .upload_lane()
+            .is_some_and(|l| l.copies_slots_of(self.pool.side))
+    }
+
     /// Forgets every resident brick: the next frame streams all it needs
     /// (benchmarks measure streaming this way, pipelines already built).
     pub fn clear_pool(&mut self) {
@@ -591,6 +599,7 @@ impl BrickRenderer {
             gradient: self.options.gradient,
             tf_table: self.options.tf_table.unwrap_or(0),
             back_to_front: reverse,
+            upload_lane: self.uses_upload_lane(device),
             ..Default::default()
         };
 

@@ -10,6 +10,7 @@
 use crate::conv::VoxelFormat;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
+use crate::lane::UploadSubmission;
 use crate::memory::{Buffer, BufferDesc};
 use flexblock_partition::{sanitize_f32, BrickSource, VoxelType};
 use std::collections::{HashMap, VecDeque};
@@ -241,13 +242,21 @@ pub fn to_texels(voxel: VoxelType, format: &VoxelFormat, src: &[u8], dst: &mut [
     Ok(())
 }
 
+/// The submission that last copied from a staging chunk: on the compute
+/// queue's timeline, or on the upload lane's.
+#[derive(Clone, Copy, Debug)]
+enum CopiedBy {
+    Main(Submission),
+    Lane(UploadSubmission),
+}
+
 /// A ring of slot-sized chunks in one persistent host-visible buffer.
 #[derive(Debug)]
 pub struct StagingRing {
     pub buffer: Buffer,
     chunk: u64,
     /// Per chunk: the submission that last copied from it.
-    busy_until: Vec<u64>,
+    busy_until: Vec<CopiedBy>,
     next: usize,
     /// Chunks handed out since the last [`StagingRing::submitted`].
     open: Vec<usize>,
@@ -271,7 +280,7 @@ impl StagingRing {
         Ok(Self {
             buffer,
             chunk,
-            busy_until: vec![0; chunks],
+            busy_until: vec![CopiedBy::Main(Submission(0)); chunks],
             next: 0,
             open: Vec::new(),
             wait_s: 0.0,
@@ -300,16 +309,26 @@ impl StagingRing {
         let i = self.next;
         self.next = (self.next + 1) % self.chunks();
         let until = self.busy_until[i];
-        if device.completed()? < until {
+        let done = |device: &Device| -> Result<(u64, u64, &'static str)> {
+            Ok(match until {
+                CopiedBy::Main(s) => (device.completed()?, s.0, "the compute timeline"),
+                CopiedBy::Lane(s) => (device.upload_completed()?, s.0, "the upload lane"),
+            })
+        };
+        let (reached, needed, _) = done(device)?;
+        if reached < needed {
             let t = Instant::now();
-            device.wait(Submission(until))?;
+            match until {
+                CopiedBy::Main(s) => device.wait(s)?,
+                CopiedBy::Lane(s) => device.wait_upload(s)?,
+            }
             self.wait_s += t.elapsed().as_secs_f64();
         }
         // The host-side check the validation layer cannot make.
-        let done = device.completed()?;
-        if done < until {
+        let (reached, needed, timeline) = done(device)?;
+        if reached < needed {
             return Err(Error::Unsupported(format!(
-                "staging chunk {i} reused at timeline {done} before its copy ({until}) completed"
+                "staging chunk {i} reused at {reached} on {timeline} before its copy ({needed}) completed"
             )));
         }
         self.open.push(i);
@@ -330,7 +349,15 @@ impl StagingRing {
     /// Marks the chunks handed out since the last call as read by `sub`.
     pub fn submitted(&mut self, sub: Submission) {
         for i in self.open.drain(..) {
-            self.busy_until[i] = sub.0;
+            self.busy_until[i] = CopiedBy::Main(sub);
+        }
+    }
+
+    /// Marks the chunks handed out since the last call as read by upload
+    /// lane submission `sub`.
+    pub fn submitted_upload(&mut self, sub: UploadSubmission) {
+        for i in self.open.drain(..) {
+            self.busy_until[i] = CopiedBy::Lane(sub);
         }
     }
 

@@ -1,0 +1,518 @@
+//! The upload lane: brick copies submitted apart from the compute work, on
+//! their own timeline, so that a discrete GPU's copy engine streams bricks
+//! while its compute units ray cast.
+//!
+//! Where the device has a transfer-only queue family, the lane is a queue
+//! of that family, and the brick atlas is created shared (`CONCURRENT`)
+//! between the two families: uploads write slots while passes sample
+//! others, so an exclusive atlas would need an ownership transfer of the
+//! whole image around every batch, and would serialize the two queues.
+//! Where it has none (lavapipe: one family, one queue), the lane can still
+//! run on the compute queue itself (`UploadQueue::Separate`): the same
+//! protocol — its own timeline, a wait for the passes that last read the
+//! slots it overwrites, the passes' wait for its copies, transfer-stage
+//! barriers only — then runs under the validation layer on any device.
+//!
+//! Both directions use binary semaphores, which the validation layer here
+//! (1.3.239) models in its queue-submit synchronization check, where it
+//! does not model timeline ones (that came with layers 1.3.296): so the
+//! dependencies the frames rely on are the ones it checks. A pass waits
+//! for every lane submission not yet waited for (one semaphore each). A
+//! lane submission waits for the pass that last sampled the slots it
+//! overwrites: every pass signals one semaphore, and the lane waits for
+//! that pass's and all earlier ones not yet waited (passes complete in
+//! order, so those cost no extra wait). The timelines serve host waits.
+
+use crate::device::Device;
+use crate::error::{Result, VkContext};
+use ash::vk;
+use std::sync::Mutex;
+
+/// Where brick uploads are submitted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum UploadQueue {
+    /// A transfer-only queue where the device has one, else inline.
+    #[default]
+    Auto,
+    /// In the compute queue's own submissions, before each pass.
+    Inline,
+    /// On the upload lane: the transfer-only queue where there is one,
+    /// else the compute queue with the lane's own timeline.
+    Separate,
+}
+
+impl std::str::FromStr for UploadQueue {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "auto" => Ok(Self::Auto),
+            "inline" => Ok(Self::Inline),
+            "separate" => Ok(Self::Separate),
+            other => Err(format!(
+                "upload queue must be auto, inline or separate, not {other:?}"
+            )),
+        }
+    }
+}
+
+/// A submission on the upload lane, by the value its timeline reaches.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord)]
+pub struct UploadSubmission(pub u64);
+
+/// The lane's queue, command pool and timeline.
+#[derive(Debug)]
+pub struct UploadLane {
+    pub(crate) queue: vk::Queue,
+    pub(crate) family: u32,
+    /// A queue of its own family (else the compute queue itself).
+    pub(crate) dedicated: bool,
+    /// The family's copy granularity (texels; (1,1,1) on the compute queue).
+    pub(crate) granularity: [u32; 3],
+    pool: Mutex<vk::CommandPool>,
+    pub(crate) timeline: vk::Semaphore,
+    pub(crate) submitted: Mutex<u64>,
+    deferred: Mutex<Vec<(u64, vk::CommandBuffer)>>,
+    /// Binary semaphores: unused; signalled by a lane submission and not
+    /// yet waited; waited by the compute submission of that value.
+    free: Mutex<Vec<vk::Semaphore>>,
+    signalled: Mutex<Vec<vk::Semaphore>>,
+    waited: Mutex<Vec<(u64, vk::Semaphore)>>,
+    /// Binary semaphores signalled by compute submissions (by value) for
+    /// the lane, not yet waited; waited by the lane submission of a value.
+    pass_signalled: Mutex<Vec<(u64, vk::Semaphore)>>,
+    lane_waited: Mutex<Vec<(u64, vk::Semaphore)>>,
+}
+
+/// The transfer-only family of `families`, if any: transfer without
+/// graphics or compute.
+pub(crate) fn transfer_only_family(families: &[vk::QueueFamilyProperties]) -> Option<u32> {
+    families
+        .iter()
+        .position(|f| {
+            f.queue_count > 0
+                && f.queue_flags.contains(vk::QueueFlags::TRANSFER)
+                && !f
+                    .queue_flags
+                    .intersects(vk::QueueFlags::GRAPHICS | vk::QueueFlags::COMPUTE)
+        })
+        .map(|i| i as u32)
+}
+
+impl UploadLane {
+    /// The lane on `queue` of `family` (`dedicated`: not the compute queue).
+    pub(crate) fn new(
+        raw: &ash::Device,
+        queue: vk::Queue,
+        family: u32,
+        dedicated: bool,
+        granularity: vk::Extent3D,
+    ) -> Result<Self> {
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(family)
+            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+        // SAFETY: valid device and create info.
+        let pool =
+            unsafe { raw.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let mut type_info = vk::SemaphoreTypeCreateInfo::default()
+            .semaphore_type(vk::SemaphoreType::TIMELINE)
+            .initial_value(0);
+        let sem_info = vk::SemaphoreCreateInfo::default().push_next(&mut type_info);
+        // SAFETY: valid device and create info.
+        let timeline = match unsafe { raw.create_semaphore(&sem_info, None) } {
+            Ok(t) => t,
+            Err(e) => {
+                unsafe { raw.destroy_command_pool(pool, None) };
+                return Err(crate::error::Error::Vk {
+                    call: "vkCreateSemaphore",
+                    result: e,
+                });
+            }
+        };
+        Ok(Self {
+            queue,
+            family,
+            dedicated,
+            granularity: [granularity.width, granularity.height, granularity.depth],
+            pool: Mutex::new(pool),
+            timeline,
+            submitted: Mutex::new(0),
+            deferred: Mutex::new(Vec::new()),
+            free: Mutex::new(Vec::new()),
+            signalled: Mutex::new(Vec::new()),
+            waited: Mutex::new(Vec::new()),
+            pass_signalled: Mutex::new(Vec::new()),
+            lane_waited: Mutex::new(Vec::new()),
+        })
+    }
+
+    /// True when whole slots of side `side` at multiples of `side` can be
+    /// copied on this queue (its image transfer granularity divides them;
+    /// a granularity of 0 allows whole images only).
+    pub fn copies_slots_of(&self, side: u32) -> bool {
+        self.granularity.iter().all(|&g| g != 0 && side.is_multiple_of(g))
+    }
+
+    /// A queue of its own transfer-only family (else the compute queue).
+    pub fn dedicated(&self) -> bool {
+        self.dedicated
+    }
+
+    /// The queue family the lane submits to.
+    pub fn family(&self) -> u32 {
+        self.family
+    }
+
+    pub(crate) fn allocate(&self, raw: &ash::Device) -> Result<vk::CommandBuffer> {
+        let pool = self.pool.lock().unwrap_or_else(|p| p.into_inner());
+        let info = vk::CommandBufferAllocateInfo::default()
+            .command_pool(*pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
+        // SAFETY: valid pool, externally synchronised by the mutex.
+        Ok(unsafe { raw.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0])
+    }
+
+    pub(crate) fn free(&self, raw: &ash::Device, cmd: vk::CommandBuffer) {
+        let pool = self.pool.lock().unwrap_or_else(|p| p.into_inner());
+        // SAFETY: the command buffer is not pending.
+        unsafe { raw.free_command_buffers(*pool, &[cmd]) };
+    }
+
+    pub(crate) fn defer(&self, cmd: vk::CommandBuffer, value: u64) {
+        self.deferred
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((value, cmd));
+    }
+
+    /// A binary semaphore to signal (unsignalled and unused).
+    pub(crate) fn binary(&self, raw: &ash::Device) -> Result<vk::Semaphore> {
+        if let Some(s) = self.free.lock().unwrap_or_else(|p| p.into_inner()).pop() {
+            return Ok(s);
+        }
+        // SAFETY: valid device; a plain binary semaphore.
+        unsafe { raw.create_semaphore(&vk::SemaphoreCreateInfo::default(), None) }
+            .vk("vkCreateSemaphore")
+    }
+
+    /// The semaphores of every lane submission not yet waited for, handed
+    /// to the compute submission that will wait for them.
+    pub(crate) fn take_signalled(&self) -> Vec<vk::Semaphore> {
+        std::mem::take(&mut *self.signalled.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+
+    /// `sems` were waited by compute submission `value`: reusable once it
+    /// completes.
+    pub(crate) fn waited_by(&self, sems: Vec<vk::Semaphore>, value: u64) {
+        self.waited
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .extend(sems.into_iter().map(|s| (value, s)));
+    }
+
+    /// `sems` were taken for a compute submission that failed: still
+    /// signalled, they go back to be waited by the next one.
+    pub(crate) fn untake(&self, sems: Vec<vk::Semaphore>) {
+        self.signalled
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .extend(sems);
+    }
+
+    /// Returns an unused semaphore (a submission that would have signalled
+    /// it failed).
+    pub(crate) fn give_back(&self, s: vk::Semaphore) {
+        self.free.lock().unwrap_or_else(|p| p.into_inner()).push(s);
+    }
+
+    /// Compute submission `value` signalled `s` for the lane.
+    pub(crate) fn pass_signalled(&self, value: u64, s: vk::Semaphore) {
+        self.pass_signalled
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((value, s));
+    }
+
+    /// Recycles what completed lane submissions (the lane at `done`)
+    /// waited for.
+    fn recycle_lane(&self, done: u64) {
+        let ready: Vec<vk::Semaphore> = {
+            let mut w = self.lane_waited.lock().unwrap_or_else(|p| p.into_inner());
+            let (ready, keep): (Vec<_>, Vec<_>) = w.drain(..).partition(|(v, _)| *v <= done);
+            *w = keep;
+            ready.into_iter().map(|(_, s)| s).collect()
+        };
+        self.free
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .extend(ready);
+    }
+
+    /// Returns the semaphores waited by completed compute submissions
+    /// (the compute timeline at `done`) to the free list.
+    pub(crate) fn recycle(&self, done: u64) {
+        let ready: Vec<vk::Semaphore> = {
+            let mut w = self.waited.lock().unwrap_or_else(|p| p.into_inner());
+            let (ready, keep): (Vec<_>, Vec<_>) = w.drain(..).partition(|(v, _)| *v <= done);
+            *w = keep;
+            ready.into_iter().map(|(_, s)| s).collect()
+        };
+        self.free
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .extend(ready);
+    }
+
+    /// Frees the command buffers of completed lane submissions.
+    pub(crate) fn collect(&self, raw: &ash::Device, done: u64) {
+        self.recycle_lane(done);
+        let ready: Vec<vk::CommandBuffer> = {
+            let mut d = self.deferred.lock().unwrap_or_else(|p| p.into_inner());
+            let (ready, keep): (Vec<_>, Vec<_>) = d.drain(..).partition(|(v, _)| *v <= done);
+            *d = keep;
+            ready.into_iter().map(|(_, c)| c).collect()
+        };
+        for c in ready {
+            self.free(raw, c);
+        }
+    }
+
+    /// Destroys the lane's objects (the device must be idle).
+    pub(crate) fn destroy(&mut self, raw: &ash::Device) {
+        let leftover = std::mem::take(self.deferred.get_mut().unwrap_or_else(|p| p.into_inner()));
+        for (_, c) in leftover {
+            self.free(raw, c);
+        }
+        let mut binaries = std::mem::take(self.free.get_mut().unwrap_or_else(|p| p.into_inner()));
+        binaries.extend(std::mem::take(
+            self.signalled.get_mut().unwrap_or_else(|p| p.into_inner()),
+        ));
+        for list in [
+            &mut self.waited,
+            &mut self.pass_signalled,
+            &mut self.lane_waited,
+        ] {
+            binaries.extend(
+                std::mem::take(list.get_mut().unwrap_or_else(|p| p.into_inner()))
+                    .into_iter()
+                    .map(|(_, s)| s),
+            );
+        }
+        // SAFETY: idle device; nothing uses the pool or the semaphores.
+        unsafe {
+            for s in binaries {
+                raw.destroy_semaphore(s, None);
+            }
+            raw.destroy_semaphore(self.timeline, None);
+            if let Ok(pool) = self.pool.get_mut() {
+                raw.destroy_command_pool(*pool, None);
+            }
+        }
+    }
+}
+
+impl Device {
+    /// The upload lane, when the device was made with one.
+    pub fn upload_lane(&self) -> Option<&UploadLane> {
+        self.lane.as_ref()
+    }
+
+    /// Records `record` and submits it on the upload lane, after main
+    /// submission `after` (the passes that last read what it overwrites)
+    /// at the transfer stage. Only transfer-stage commands and barriers may
+    /// be recorded (the lane may be a transfer-only queue).
+    pub fn submit_upload(
+        &self,
+        name: &str,
+        after: crate::device::Submission,
+        record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+    ) -> Result<UploadSubmission> {
+        let Some(lane) = self.lane.as_ref() else {
+            return Err(crate::error::Error::Unsupported(
+                "this device has no upload lane".into(),
+            ));
+        };
+        let signal = lane.binary(&self.raw)?;
+        let cmd = match lane.allocate(&self.raw) {
+            Ok(c) => c,
+            Err(e) => {
+                lane.free
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(signal);
+                return Err(e);
+            }
+        };
+        self.set_name(cmd, name);
+        let begin = vk::CommandBufferBeginInfo::default()
+            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+        // SAFETY: a fresh command buffer of the lane's pool.
+        let recorded = unsafe { self.raw.begin_command_buffer(cmd, &begin) }
+            .vk("vkBeginCommandBuffer")
+            .and_then(|()| record(cmd))
+            .and_then(|()| unsafe { self.raw.end_command_buffer(cmd) }.vk("vkEndCommandBuffer"));
+        if let Err(e) = recorded {
+            lane.free(&self.raw, cmd);
+            lane.free
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(signal);
+            return Err(e);
+        }
+        // On the compute queue, the queue's own lock serialises submits.
+        let _queue = (!lane.dedicated).then(|| self.queue_lock());
+        let mut submitted = lane.submitted.lock().unwrap_or_else(|p| p.into_inner());
+        let value = *submitted + 1;
+        // The passes up to `after` that signalled for the lane.
+        let passes: Vec<vk::Semaphore> = {
+            let mut p = lane
+                .pass_signalled
+                .lock()
+                .unwrap_or_else(|p| p.into_inner());
+            let (now, later): (Vec<_>, Vec<_>) = p.drain(..).partition(|(v, _)| *v <= after.0);
+            *p = later;
+            now.into_iter().map(|(_, s)| s).collect()
+        };
+        // The timeline wait covers a pass that signalled nothing for the
+        // lane (the atlas's layout, or a submission before the lane's
+        // first use); value 0 needs no wait.
+        let mut waits: Vec<vk::Semaphore> =
+            (after.0 > 0).then_some(self.timeline).into_iter().collect();
+        let mut wait_values: Vec<u64> = (after.0 > 0).then_some(after.0).into_iter().collect();
+        waits.extend(&passes);
+        wait_values.resize(waits.len(), 0);
+        let stages = vec![vk::PipelineStageFlags::TRANSFER; waits.len()];
+        let signals = [lane.timeline, signal];
+        let values = [value, 0];
+        let mut timeline_info = vk::TimelineSemaphoreSubmitInfo::default()
+            .wait_semaphore_values(&wait_values)
+            .signal_semaphore_values(&values);
+        let cmds = [cmd];
+        let submit = vk::SubmitInfo::default()
+            .command_buffers(&cmds)
+            .wait_semaphores(&waits)
+            .wait_dst_stage_mask(&stages)
+            .signal_semaphores(&signals)
+            .push_next(&mut timeline_info);
+        // SAFETY: recorded command buffer; the queue is externally
+        // synchronised (the lane's lock, and the compute queue's when shared).
+        if let Err(e) = unsafe {
+            self.raw
+                .queue_submit(lane.queue, &[submit], vk::Fence::null())
+        } {
+            lane.free(&self.raw, cmd);
+            lane.free
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(signal);
+            // Still signalled: the next lane submission waits for them.
+            let mut p = lane
+                .pass_signalled
+                .lock()
+                .unwrap_or_else(|p| p.into_inner());
+            p.extend(passes.into_iter().map(|s| (after.0, s)));
+            return Err(crate::error::Error::Vk {
+                call: "vkQueueSubmit",
+                result: e,
+            });
+        }
+        *submitted = value;
+        lane.lane_waited
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .extend(passes.into_iter().map(|s| (value, s)));
+        lane.signalled
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(signal);
+        lane.defer(cmd, value);
+        Ok(UploadSubmission(value))
+    }
+
+    /// The last lane value the GPU has completed (0 without a lane).
+    pub fn upload_completed(&self) -> Result<u64> {
+        match &self.lane {
+            // SAFETY: our own timeline semaphore.
+            Some(l) => unsafe { self.raw.get_semaphore_counter_value(l.timeline) }
+                .vk("vkGetSemaphoreCounterValue"),
+            None => Ok(0),
+        }
+    }
+
+    /// Blocks until lane submission `s` has finished.
+    pub fn wait_upload(&self, s: UploadSubmission) -> Result<()> {
+        let Some(lane) = self.lane.as_ref() else {
+            return Ok(());
+        };
+        let sems = [lane.timeline];
+        let values = [s.0];
+        let info = vk::SemaphoreWaitInfo::default()
+            .semaphores(&sems)
+            .values(&values);
+        // SAFETY: waiting on our own timeline semaphore.
+        unsafe { self.raw.wait_semaphores(&info, u64::MAX) }.vk("vkWaitSemaphores")?;
+        lane.collect(&self.raw, s.0);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn family(flags: vk::QueueFlags, count: u32) -> vk::QueueFamilyProperties {
+        vk::QueueFamilyProperties {
+            queue_flags: flags,
+            queue_count: count,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_transfer_only_family_is_found_and_compute_families_are_not_taken_for_it() {
+        let gc = vk::QueueFlags::GRAPHICS | vk::QueueFlags::COMPUTE | vk::QueueFlags::TRANSFER;
+        let c = vk::QueueFlags::COMPUTE | vk::QueueFlags::TRANSFER;
+        let t = vk::QueueFlags::TRANSFER | vk::QueueFlags::SPARSE_BINDING;
+        // lavapipe: one family that does everything.
+        assert_eq!(transfer_only_family(&[family(gc, 1)]), None);
+        // A discrete GPU: graphics+compute, async compute, copy engines.
+        assert_eq!(
+            transfer_only_family(&[family(gc, 16), family(c, 8), family(t, 2)]),
+            Some(2)
+        );
+        // A family without queues is not one.
+        assert_eq!(transfer_only_family(&[family(gc, 1), family(t, 0)]), None);
+    }
+
+    #[test]
+    fn slot_copies_need_a_granularity_that_divides_the_slot() {
+        let lane = |g: [u32; 3]| UploadLane {
+            queue: vk::Queue::null(),
+            family: 0,
+            dedicated: true,
+            granularity: g,
+            pool: Mutex::new(vk::CommandPool::null()),
+            timeline: vk::Semaphore::null(),
+            submitted: Mutex::new(0),
+            deferred: Mutex::new(Vec::new()),
+            free: Mutex::new(Vec::new()),
+            signalled: Mutex::new(Vec::new()),
+            waited: Mutex::new(Vec::new()),
+            pass_signalled: Mutex::new(Vec::new()),
+            lane_waited: Mutex::new(Vec::new()),
+        };
+        assert!(lane([1, 1, 1]).copies_slots_of(36));
+        assert!(lane([4, 4, 4]).copies_slots_of(36));
+        assert!(!lane([16, 16, 8]).copies_slots_of(36));
+        // 0: whole images only.
+        assert!(!lane([0, 0, 0]).copies_slots_of(36));
+    }
+
+    #[test]
+    fn upload_queue_names_parse() {
+        assert_eq!("auto".parse(), Ok(UploadQueue::Auto));
+        assert_eq!("inline".parse(), Ok(UploadQueue::Inline));
+        assert_eq!("separate".parse(), Ok(UploadQueue::Separate));
+        assert!("transfer".parse::<UploadQueue>().is_err());
+    }
+}

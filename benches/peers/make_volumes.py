@@ -7,8 +7,13 @@ benchmark helper, not a test; PyPI numpy installed by hand):
   noisy 384^3 u8: 30 % of voxels set at random (millions of tiny
         components) plus a solid ball holding the seed at the centre.
 
+and, for the out-of-core render benchmark (issue #9):
+
+  blobs N^3 u8 (`blobs N`, e.g. 2048 for 8 GiB): four soft blobs of
+        different sizes in empty space, values 40..250 rising inwards.
+
 Each is written slice by slice as RAW with a JSON sidecar RAW.json.
-Usage: python3 benches/peers/make_volumes.py DIR
+Usage: python3 benches/peers/make_volumes.py DIR [blobs N]
 """
 import json
 import os
@@ -46,9 +51,29 @@ def noisy(n=384):
         yield s
 
 
+def blobs(n):
+    """Slices of four blobs: centre (fractions of n) and radius (of n)."""
+    spec = [((0.30, 0.35, 0.30), 0.16), ((0.68, 0.62, 0.40), 0.12),
+            ((0.45, 0.70, 0.72), 0.10), ((0.72, 0.30, 0.70), 0.07)]
+    y, x = np.mgrid[0:n, 0:n].astype(np.float32)
+    for z in range(n):
+        s = np.zeros((n, n), np.float32)
+        for (cx, cy, cz), r in spec:
+            dz2 = (z - cz * n) ** 2
+            if dz2 >= (r * n) ** 2:
+                continue
+            d = np.sqrt((x - cx * n) ** 2 + (y - cy * n) ** 2 + dz2) / (r * n)
+            s = np.maximum(s, np.where(d < 1.0, 40.0 + 210.0 * (1.0 - d), 0.0))
+        yield s
+
+
 def main():
     d = sys.argv[1]
     os.makedirs(d, exist_ok=True)
+    if len(sys.argv) > 2 and sys.argv[2] == "blobs":
+        n = int(sys.argv[3])
+        write(os.path.join(d, f"blobs{n}.raw"), [n, n, n], blobs(n))
+        return
     write(os.path.join(d, "deep.raw"), [256, 256, 16384], deep())
     write(os.path.join(d, "noisy.raw"), [384, 384, 384], noisy())
 

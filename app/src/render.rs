@@ -595,7 +595,8 @@ pub(crate) fn report_frame(
         crate::emit(&line.to_string());
     } else if args.frames > 1 {
         eprintln!(
-            "frame {i:>3}: {:>8.2} ms, GPU {:>8.2} ms, {} passes, {} uploaded ({:.1} MiB), {} hits, {} skipped / {} constant / {} bricked tiles",
+            "frame {i:>3}: {:>8.2} ms (latency {:.2} ms), GPU {:>8.2} ms, {} passes, {} uploaded ({:.1} MiB), {} hits, {} skipped / {} constant / {} bricked tiles",
+            s.interval_ms,
             s.frame_ms,
             s.gpu_ms.unwrap_or(0.0),
             s.passes,

@@ -11,7 +11,8 @@ issue #9 in fractions of the data range, VTK's ResetCamera view (30 degrees,
 bounding sphere filling the view) reproduced for flexblock. Frame time =
 wall time of a steady-state frame with the image on the host: the median of
 the frames after the first. flexblock is run as `flexblock render --frames N
---json` (frame_ms per frame: record, passes, readback) at its defaults and on
+--json` (interval_ms per frame: from the previous image on the host to
+this one, with recording, passes and readback) at its defaults and on
 the exact path (--no-skip).
 
 Usage: benches/peers/vtk_side_by_side.py [--frames 6] [--flexblock target/release/flexblock]
@@ -112,7 +113,10 @@ def flexblock_frames(exe, args, a, spacing, distance, frames, extra):
             raise SystemExit(f"flexblock failed: {out.stderr}")
         lines = [json.loads(l) for l in out.stdout.splitlines()]
         stats = [l["stats"] for l in lines if "frame" in l]
-    return [s["frame_ms"] for s in stats], stats[-1]
+    # Frames are pipelined (frame i + 1 is submitted before frame i is read
+    # back): the steady-state frame time is the interval between images on
+    # the host, not one frame's submit-to-host latency.
+    return [s.get("interval_ms", s["frame_ms"]) for s in stats], stats[-1]
 
 
 def main():

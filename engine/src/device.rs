@@ -553,14 +553,7 @@ impl Device {
             // SAFETY: valid pool, externally synchronised by the mutex.
             unsafe { self.raw.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0]
         };
-        self.set_name(cmd, name);
-        let begin = vk::CommandBufferBeginInfo::default()
-            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
-        let recorded = unsafe { self.raw.begin_command_buffer(cmd, &begin) }
-            .vk("vkBeginCommandBuffer")
-            .and_then(|()| record(cmd))
-            .and_then(|()| unsafe { self.raw.end_command_buffer(cmd) }.vk("vkEndCommandBuffer"));
-        if let Err(e) = recorded {
+        if let Err(e) = self.record_once(cmd, name, record) {
             self.free_commands(cmd);
             return Err(e);
         }
@@ -582,33 +575,21 @@ impl Device {
         signals.extend(for_lane);
         let mut values = vec![0; signals.len()];
         values[0] = value;
-        let mut waits: Vec<vk::Semaphore> = sync.wait.iter().map(|w| w.0).collect();
-        let mut stages: Vec<vk::PipelineStageFlags> = sync.wait.iter().map(|w| w.1).collect();
-        let mut wait_values = vec![0; waits.len()];
+        let mut waits: Vec<(vk::Semaphore, u64, vk::PipelineStageFlags)> =
+            sync.wait.iter().map(|w| (w.0, 0, w.1)).collect();
         let lane_waits = match (&self.lane, sync.after_uploads) {
             (Some(lane), true) => lane.take_signalled(),
             _ => Vec::new(),
         };
-        for &s in &lane_waits {
-            waits.push(s);
-            stages.push(vk::PipelineStageFlags::COMPUTE_SHADER);
-            wait_values.push(0);
-        }
-        let mut timeline_info = vk::TimelineSemaphoreSubmitInfo::default()
-            .signal_semaphore_values(&values)
-            .wait_semaphore_values(&wait_values);
-        let cmds = [cmd];
-        let submit = vk::SubmitInfo::default()
-            .command_buffers(&cmds)
-            .wait_semaphores(&waits)
-            .wait_dst_stage_mask(&stages)
-            .signal_semaphores(&signals)
-            .push_next(&mut timeline_info);
-        // SAFETY: recorded command buffer; the queue is synchronised by `submitted`'s lock.
-        if let Err(e) = unsafe {
-            self.raw
-                .queue_submit(self.queue, &[submit], vk::Fence::null())
-        } {
+        waits.extend(
+            lane_waits
+                .iter()
+                .map(|&s| (s, 0, vk::PipelineStageFlags::COMPUTE_SHADER)),
+        );
+        // SAFETY: the queue is synchronised by `submitted`'s lock.
+        if let Err(e) =
+            unsafe { self.queue_submit_one(self.queue, cmd, &waits, (&signals, &values)) }
+        {
             self.free_commands(cmd);
             if let Some(lane) = &self.lane {
                 lane.untake(lane_waits);
@@ -631,6 +612,53 @@ impl Device {
         drop(submitted);
         self.defer(Deferred::Commands(cmd), Submission(value));
         Ok(Submission(value))
+    }
+
+    /// Begins `cmd` (one-time submit), names it, records into it and ends it.
+    pub(crate) fn record_once(
+        &self,
+        cmd: vk::CommandBuffer,
+        name: &str,
+        record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+    ) -> Result<()> {
+        self.set_name(cmd, name);
+        let begin = vk::CommandBufferBeginInfo::default()
+            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+        // SAFETY: a fresh primary command buffer of one of our pools.
+        unsafe { self.raw.begin_command_buffer(cmd, &begin) }
+            .vk("vkBeginCommandBuffer")
+            .and_then(|()| record(cmd))
+            .and_then(|()| unsafe { self.raw.end_command_buffer(cmd) }.vk("vkEndCommandBuffer"))
+    }
+
+    /// Submits recorded `cmd` to `queue`, waiting for `waits` (semaphore,
+    /// timeline value or 0 for a binary one, stage) and signalling
+    /// `signals` with `values` (0 for binary ones).
+    ///
+    /// # Safety
+    /// `queue` must be externally synchronised by the caller.
+    pub(crate) unsafe fn queue_submit_one(
+        &self,
+        queue: vk::Queue,
+        cmd: vk::CommandBuffer,
+        waits: &[(vk::Semaphore, u64, vk::PipelineStageFlags)],
+        (signals, values): (&[vk::Semaphore], &[u64]),
+    ) -> std::result::Result<(), vk::Result> {
+        let sems: Vec<vk::Semaphore> = waits.iter().map(|w| w.0).collect();
+        let wait_values: Vec<u64> = waits.iter().map(|w| w.1).collect();
+        let stages: Vec<vk::PipelineStageFlags> = waits.iter().map(|w| w.2).collect();
+        let mut timeline_info = vk::TimelineSemaphoreSubmitInfo::default()
+            .signal_semaphore_values(values)
+            .wait_semaphore_values(&wait_values);
+        let cmds = [cmd];
+        let submit = vk::SubmitInfo::default()
+            .command_buffers(&cmds)
+            .wait_semaphores(&sems)
+            .wait_dst_stage_mask(&stages)
+            .signal_semaphores(signals)
+            .push_next(&mut timeline_info);
+        // SAFETY: recorded command buffer; the caller synchronises `queue`.
+        unsafe { self.raw.queue_submit(queue, &[submit], vk::Fence::null()) }
     }
 
     /// The compute queue's lock (held by every submit to it).

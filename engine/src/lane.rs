@@ -98,6 +98,14 @@ pub(crate) fn transfer_only_family(families: &[vk::QueueFamilyProperties]) -> Op
         .map(|i| i as u32)
 }
 
+/// Removes and returns the items of `list` whose value is at most `done`.
+fn take_done<T>(list: &Mutex<Vec<(u64, T)>>, done: u64) -> Vec<T> {
+    let mut l = list.lock().unwrap_or_else(|p| p.into_inner());
+    let (ready, keep): (Vec<_>, Vec<_>) = l.drain(..).partition(|(v, _)| *v <= done);
+    *l = keep;
+    ready.into_iter().map(|(_, t)| t).collect()
+}
+
 impl UploadLane {
     /// The lane on `queue` of `family` (`dedicated`: not the compute queue).
     pub(crate) fn new(
@@ -149,7 +157,9 @@ impl UploadLane {
     /// copied on this queue (its image transfer granularity divides them;
     /// a granularity of 0 allows whole images only).
     pub fn copies_slots_of(&self, side: u32) -> bool {
-        self.granularity.iter().all(|&g| g != 0 && side.is_multiple_of(g))
+        self.granularity
+            .iter()
+            .all(|&g| g != 0 && side.is_multiple_of(g))
     }
 
     /// A queue of its own transfer-only family (else the compute queue).
@@ -236,12 +246,7 @@ impl UploadLane {
     /// Recycles what completed lane submissions (the lane at `done`)
     /// waited for.
     fn recycle_lane(&self, done: u64) {
-        let ready: Vec<vk::Semaphore> = {
-            let mut w = self.lane_waited.lock().unwrap_or_else(|p| p.into_inner());
-            let (ready, keep): (Vec<_>, Vec<_>) = w.drain(..).partition(|(v, _)| *v <= done);
-            *w = keep;
-            ready.into_iter().map(|(_, s)| s).collect()
-        };
+        let ready = take_done(&self.lane_waited, done);
         self.free
             .lock()
             .unwrap_or_else(|p| p.into_inner())
@@ -251,12 +256,7 @@ impl UploadLane {
     /// Returns the semaphores waited by completed compute submissions
     /// (the compute timeline at `done`) to the free list.
     pub(crate) fn recycle(&self, done: u64) {
-        let ready: Vec<vk::Semaphore> = {
-            let mut w = self.waited.lock().unwrap_or_else(|p| p.into_inner());
-            let (ready, keep): (Vec<_>, Vec<_>) = w.drain(..).partition(|(v, _)| *v <= done);
-            *w = keep;
-            ready.into_iter().map(|(_, s)| s).collect()
-        };
+        let ready = take_done(&self.waited, done);
         self.free
             .lock()
             .unwrap_or_else(|p| p.into_inner())
@@ -266,13 +266,7 @@ impl UploadLane {
     /// Frees the command buffers of completed lane submissions.
     pub(crate) fn collect(&self, raw: &ash::Device, done: u64) {
         self.recycle_lane(done);
-        let ready: Vec<vk::CommandBuffer> = {
-            let mut d = self.deferred.lock().unwrap_or_else(|p| p.into_inner());
-            let (ready, keep): (Vec<_>, Vec<_>) = d.drain(..).partition(|(v, _)| *v <= done);
-            *d = keep;
-            ready.into_iter().map(|(_, c)| c).collect()
-        };
-        for c in ready {
+        for c in take_done(&self.deferred, done) {
             self.free(raw, c);
         }
     }
@@ -336,27 +330,13 @@ impl Device {
         let cmd = match lane.allocate(&self.raw) {
             Ok(c) => c,
             Err(e) => {
-                lane.free
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .push(signal);
+                lane.give_back(signal);
                 return Err(e);
             }
         };
-        self.set_name(cmd, name);
-        let begin = vk::CommandBufferBeginInfo::default()
-            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
-        // SAFETY: a fresh command buffer of the lane's pool.
-        let recorded = unsafe { self.raw.begin_command_buffer(cmd, &begin) }
-            .vk("vkBeginCommandBuffer")
-            .and_then(|()| record(cmd))
-            .and_then(|()| unsafe { self.raw.end_command_buffer(cmd) }.vk("vkEndCommandBuffer"));
-        if let Err(e) = recorded {
+        if let Err(e) = self.record_once(cmd, name, record) {
             lane.free(&self.raw, cmd);
-            lane.free
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .push(signal);
+            lane.give_back(signal);
             return Err(e);
         }
         // On the compute queue, the queue's own lock serialises submits.
@@ -364,47 +344,25 @@ impl Device {
         let mut submitted = lane.submitted.lock().unwrap_or_else(|p| p.into_inner());
         let value = *submitted + 1;
         // The passes up to `after` that signalled for the lane.
-        let passes: Vec<vk::Semaphore> = {
-            let mut p = lane
-                .pass_signalled
-                .lock()
-                .unwrap_or_else(|p| p.into_inner());
-            let (now, later): (Vec<_>, Vec<_>) = p.drain(..).partition(|(v, _)| *v <= after.0);
-            *p = later;
-            now.into_iter().map(|(_, s)| s).collect()
-        };
+        let passes = take_done(&lane.pass_signalled, after.0);
         // The timeline wait covers a pass that signalled nothing for the
         // lane (the atlas's layout, or a submission before the lane's
         // first use); value 0 needs no wait.
-        let mut waits: Vec<vk::Semaphore> =
-            (after.0 > 0).then_some(self.timeline).into_iter().collect();
-        let mut wait_values: Vec<u64> = (after.0 > 0).then_some(after.0).into_iter().collect();
-        waits.extend(&passes);
-        wait_values.resize(waits.len(), 0);
-        let stages = vec![vk::PipelineStageFlags::TRANSFER; waits.len()];
+        let stage = vk::PipelineStageFlags::TRANSFER;
+        let mut waits: Vec<(vk::Semaphore, u64, vk::PipelineStageFlags)> = (after.0 > 0)
+            .then_some((self.timeline, after.0, stage))
+            .into_iter()
+            .collect();
+        waits.extend(passes.iter().map(|&s| (s, 0, stage)));
         let signals = [lane.timeline, signal];
         let values = [value, 0];
-        let mut timeline_info = vk::TimelineSemaphoreSubmitInfo::default()
-            .wait_semaphore_values(&wait_values)
-            .signal_semaphore_values(&values);
-        let cmds = [cmd];
-        let submit = vk::SubmitInfo::default()
-            .command_buffers(&cmds)
-            .wait_semaphores(&waits)
-            .wait_dst_stage_mask(&stages)
-            .signal_semaphores(&signals)
-            .push_next(&mut timeline_info);
-        // SAFETY: recorded command buffer; the queue is externally
-        // synchronised (the lane's lock, and the compute queue's when shared).
-        if let Err(e) = unsafe {
-            self.raw
-                .queue_submit(lane.queue, &[submit], vk::Fence::null())
-        } {
+        // SAFETY: the queue is externally synchronised (the lane's lock,
+        // and the compute queue's when the lane shares it).
+        if let Err(e) =
+            unsafe { self.queue_submit_one(lane.queue, cmd, &waits, (&signals, &values)) }
+        {
             lane.free(&self.raw, cmd);
-            lane.free
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .push(signal);
+            lane.give_back(signal);
             // Still signalled: the next lane submission waits for them.
             let mut p = lane
                 .pass_signalled

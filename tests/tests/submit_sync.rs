@@ -1,217 +1,207 @@
-//! One multipass orbit with the validation layer's QueueSubmit
+//! Multipass orbits with the validation layer's QueueSubmit
 //! synchronization check on as well (an alpha feature of layers 1.3.239,
 //! enabled through `VK_LAYER_ENABLES` before the device exists; its own
 //! test binary, so no other test's device shares the setting): hazards
 //! between submissions — uploads into slots an earlier pass sampled, the
-//! next frame's clear after this frame's readback — must be barriered.
+//! next frame's clear after this frame's readback, two frames in flight,
+//! uploads on a lane of their own — must be synchronized.
 
 use flexblock_engine::{
-    BrickOptions, BrickPool, BrickRenderer, Device, DeviceOptions, Frame, UploadQueue,
+    BrickOptions, BrickPool, BrickRenderer, Device, DeviceOptions, Frame, FrameStats, Rendered,
+    UploadQueue,
 };
-use flexblock_partition::{procedural, BrickSource, VolumeBricks};
+use flexblock_partition::{procedural, BrickSource, Volume, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
 };
-use flexblock_tests::{assert_images_close, gpu};
+use flexblock_tests::{assert_images_close, gpu, Gpu};
 use glam::Vec3;
+use std::collections::VecDeque;
 use std::sync::Arc;
 
-#[test]
-fn multipass_orbit_is_clean_under_queue_submit_validation() {
-    // SAFETY of the process environment: set before any thread of this
-    // test binary creates the Vulkan instance.
+/// The demo volume in 8³ bricks, its TF and shaded settings, with the
+/// QueueSubmit check enabled (before any thread of this binary creates an
+/// instance: every test calls this first).
+struct Setup {
+    volume: Volume,
+    geometry: VolumeGeometry,
+    source: Arc<dyn BrickSource>,
+    tf: TransferFunction,
+    settings: RaycastSettings,
+}
+
+fn setup() -> Setup {
     std::env::set_var(
         "VK_LAYER_ENABLES",
         "VK_VALIDATION_FEATURE_ENABLE_SYNCHRONIZATION_VALIDATION_EXT:VALIDATION_CHECK_ENABLE_SYNCHRONIZATION_VALIDATION_QUEUE_SUBMIT",
     );
-    let v = procedural::demo(32);
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
-    let src: Arc<dyn BrickSource> =
-        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let volume = procedural::demo(32);
+    let geometry = VolumeGeometry::centered(volume.dims, volume.spacing);
+    let source: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&volume, 8, "demo".into()).expect("bricks"));
     let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
-    let mut s = RaycastSettings::for_spacing(1.0);
-    s.shading = Some(Phong::default());
-    let frames: Vec<Frame<'_>> = (0..3)
-        .map(|i| Frame {
-            camera: Camera::orbit(
-                Vec3::ZERO,
-                60.0,
-                20.0 + 40.0 * i as f32,
-                25.0,
-                Projection::Perspective { fovy_deg: 45.0 },
-            ),
-            tf: &tf,
-            settings: s,
-            width: 32,
-            height: 32,
-        })
-        .collect();
-    let format = flexblock_engine::conv::voxel_format(v.data.voxel_type()).expect("scalar");
-    let budget = BrickPool::budget_for(&gpu().device, src.layout(), format, 3).expect("budget");
-    let options = BrickOptions {
-        device_memory: Some(budget),
-        host_memory: 4 * src.layout().record_bytes() as u64,
-        skipping: true,
-        readers: 2,
-        ..BrickOptions::default()
-    };
-    let mut g = gpu();
-    assert!(
-        g.device.info().validation,
-        "validation must be on for this test"
-    );
-    let out = g.render_bricked(src, geo, &frames, options);
-    for (i, (f, (img, stats))) in frames.iter().zip(out).enumerate() {
-        assert!(stats.passes > 3, "several passes: {}", stats.passes);
-        let (single, _) = g.render_single(&v, geo, f);
-        assert_images_close(&format!("submit-sync-{i}"), &img, &single, 1e-6, 1e-6);
+    let mut settings = RaycastSettings::for_spacing(1.0);
+    settings.shading = Some(Phong::default());
+    Setup {
+        volume,
+        geometry,
+        source,
+        tf,
+        settings,
     }
 }
 
-#[test]
-fn frames_in_flight_are_clean_under_queue_submit_validation() {
-    // As above: set before any thread of this binary creates the instance.
-    std::env::set_var(
-        "VK_LAYER_ENABLES",
-        "VK_VALIDATION_FEATURE_ENABLE_SYNCHRONIZATION_VALIDATION_EXT:VALIDATION_CHECK_ENABLE_SYNCHRONIZATION_VALIDATION_QUEUE_SUBMIT",
-    );
-    let v = procedural::demo(32);
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
-    let src: Arc<dyn BrickSource> =
-        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
-    let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
-    let mut s = RaycastSettings::for_spacing(1.0);
-    s.shading = Some(Phong::default());
-    let frame = |i: usize, size: u32| Frame {
-        camera: Camera::orbit(
-            Vec3::ZERO,
-            60.0,
-            35.0 * i as f32,
-            20.0,
-            Projection::Perspective { fovy_deg: 45.0 },
-        ),
-        tf: &tf,
-        settings: s,
-        width: size,
-        height: size,
-    };
-    let frames: Vec<Frame<'_>> = (0..4).map(|i| frame(i, 32)).collect();
-    let format = flexblock_engine::conv::voxel_format(v.data.voxel_type()).expect("scalar");
-    let mut g = gpu();
-    let budget = BrickPool::budget_for(&g.device, src.layout(), format, 3).expect("budget");
-    let options = BrickOptions {
-        device_memory: Some(budget),
-        host_memory: 4 * src.layout().record_bytes() as u64,
-        skipping: true,
-        readers: 2,
-        ..BrickOptions::default()
-    };
-    let device = &g.device;
-    let mut r = BrickRenderer::new(device, src, geo, options).expect("renderer");
-    // Two frames pending at a time: frame i + 1 is planned, uploaded and
-    // submitted before frame i is read back.
-    let mut pending = std::collections::VecDeque::new();
-    let mut out = Vec::new();
-    for f in &frames {
-        if pending.len() == 1 {
-            // Refused before planning: the pool and readers are untouched,
-            // so the frames after it still match the oracle.
-            let err = r.submit(device, &frame(0, 16)).expect_err("a new size");
-            assert!(err.to_string().contains("another size"), "{err}");
+impl Setup {
+    /// A perspective orbit frame at `azimuth`, `elevation` degrees.
+    fn frame(&self, azimuth: f32, elevation: f32, size: u32) -> Frame<'_> {
+        Frame {
+            camera: Camera::orbit(
+                Vec3::ZERO,
+                60.0,
+                azimuth,
+                elevation,
+                Projection::Perspective { fovy_deg: 45.0 },
+            ),
+            tf: &self.tf,
+            settings: self.settings,
+            width: size,
+            height: size,
         }
+    }
+
+    /// Options for a pool of `slots` slots on `device`.
+    fn options(&self, device: &Device, slots: u32) -> BrickOptions {
+        let format =
+            flexblock_engine::conv::voxel_format(self.volume.data.voxel_type()).expect("scalar");
+        let budget =
+            BrickPool::budget_for(device, self.source.layout(), format, slots).expect("budget");
+        BrickOptions {
+            device_memory: Some(budget),
+            host_memory: 4 * self.source.layout().record_bytes() as u64,
+            skipping: true,
+            readers: 2,
+            ..BrickOptions::default()
+        }
+    }
+
+    /// Checks every frame against the single-texture oracle (and that no
+    /// ray met an earlier pass).
+    fn check(&self, g: &mut Gpu, name: &str, frames: &[Frame<'_>], out: &[(Rendered, FrameStats)]) {
+        for (i, (f, (rendered, stats))) in frames.iter().zip(out).enumerate() {
+            assert!(stats.passes > 3, "several passes: {}", stats.passes);
+            assert_eq!(stats.earlier_pass_hits, 0);
+            let (single, _) = g.render_single(&self.volume, self.geometry, f);
+            let label = format!("{name}-{i}");
+            assert_images_close(&label, &rendered.image, &single, 1e-6, 1e-6);
+        }
+    }
+}
+
+/// Renders `frames` with two in flight: frame i + 1 is submitted before
+/// frame i is read back.
+fn pipelined(
+    r: &mut BrickRenderer,
+    device: &Device,
+    frames: &[Frame<'_>],
+) -> Vec<(Rendered, FrameStats)> {
+    let mut pending = VecDeque::new();
+    let mut out = Vec::new();
+    for f in frames {
         pending.push_back(r.submit(device, f).expect("submit"));
         if pending.len() == 2 {
-            let err = r.submit(device, f).expect_err("a third pending frame");
-            assert!(err.to_string().contains("already pending"), "{err}");
-            let first = pending.pop_front().expect("pending");
-            out.push(r.finish(device, &frames[out.len()], first).expect("finish"));
+            let p = pending.pop_front().expect("pending");
+            out.push(r.finish(device, &frames[out.len()], p).expect("finish"));
         }
     }
     while let Some(p) = pending.pop_front() {
         out.push(r.finish(device, &frames[out.len()], p).expect("finish"));
     }
+    out
+}
+
+#[test]
+fn multipass_orbit_is_clean_under_queue_submit_validation() {
+    let s = setup();
+    let frames: Vec<Frame<'_>> = (0..3)
+        .map(|i| s.frame(20.0 + 40.0 * i as f32, 25.0, 32))
+        .collect();
+    let mut g = gpu();
+    assert!(
+        g.device.info().validation,
+        "validation must be on for this test"
+    );
+    let options = s.options(&g.device, 3);
+    let out: Vec<(Rendered, FrameStats)> = {
+        let device = &g.device;
+        let mut r = BrickRenderer::new(device, Arc::clone(&s.source), s.geometry, options)
+            .expect("renderer");
+        let out = frames
+            .iter()
+            .map(|f| r.render(device, f).expect("render"))
+            .collect();
+        r.destroy(device).expect("destroy");
+        out
+    };
+    g.assert_no_validation_messages();
+    s.check(&mut g, "submit-sync", &frames, &out);
+}
+
+#[test]
+fn frames_in_flight_are_clean_under_queue_submit_validation() {
+    let s = setup();
+    let frames: Vec<Frame<'_>> = (0..4).map(|i| s.frame(35.0 * i as f32, 20.0, 32)).collect();
+    let mut g = gpu();
+    let options = s.options(&g.device, 3);
+    let device = &g.device;
+    let mut r =
+        BrickRenderer::new(device, Arc::clone(&s.source), s.geometry, options).expect("renderer");
+    // Refused before planning: the pool and readers are untouched, so the
+    // frames after it still match the oracle.
+    let first = r.submit(device, &frames[0]).expect("submit");
+    let err = r
+        .submit(device, &s.frame(0.0, 20.0, 16))
+        .expect_err("a new size");
+    assert!(err.to_string().contains("another size"), "{err}");
+    let second = r.submit(device, &frames[1]).expect("submit");
+    let err = r
+        .submit(device, &frames[2])
+        .expect_err("a third pending frame");
+    assert!(err.to_string().contains("already pending"), "{err}");
+    let mut out = vec![
+        r.finish(device, &frames[0], first).expect("finish"),
+        r.finish(device, &frames[1], second).expect("finish"),
+    ];
+    out.extend(pipelined(&mut r, device, &frames[2..]));
     r.destroy(device).expect("destroy");
     g.assert_no_validation_messages();
-    for (i, (f, (rendered, stats))) in frames.iter().zip(out).enumerate() {
-        assert!(stats.passes > 3, "several passes: {}", stats.passes);
-        assert_eq!(stats.earlier_pass_hits, 0);
-        let (single, _) = g.render_single(&v, geo, f);
-        assert_images_close(
-            &format!("in-flight-{i}"),
-            &rendered.image,
-            &single,
-            1e-6,
-            1e-6,
-        );
-    }
+    s.check(&mut g, "in-flight", &frames, &out);
 }
 
 #[test]
 fn upload_lane_is_clean_under_queue_submit_validation() {
-    // As above: set before any thread of this binary creates an instance.
-    std::env::set_var(
-        "VK_LAYER_ENABLES",
-        "VK_VALIDATION_FEATURE_ENABLE_SYNCHRONIZATION_VALIDATION_EXT:VALIDATION_CHECK_ENABLE_SYNCHRONIZATION_VALIDATION_QUEUE_SUBMIT",
-    );
-    let v = procedural::demo(32);
-    let geo = VolumeGeometry::centered(v.dims, v.spacing);
-    let src: Arc<dyn BrickSource> =
-        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
-    let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
-    let mut s = RaycastSettings::for_spacing(1.0);
-    s.shading = Some(Phong::default());
+    let s = setup();
     let frames: Vec<Frame<'_>> = (0..4)
-        .map(|i| Frame {
-            camera: Camera::orbit(
-                Vec3::ZERO,
-                60.0,
-                10.0 + 30.0 * i as f32,
-                -15.0,
-                Projection::Perspective { fovy_deg: 45.0 },
-            ),
-            tf: &tf,
-            settings: s,
-            width: 32,
-            height: 32,
-        })
+        .map(|i| s.frame(10.0 + 30.0 * i as f32, -15.0, 32))
         .collect();
     let mut g = gpu();
     // A device of its own whose uploads go to the lane: lavapipe has no
     // transfer-only family, so the lane runs on the compute queue with its
-    // own timeline, semaphore waits both ways and transfer-stage barriers.
+    // own timeline, semaphores both ways and transfer-stage barriers.
     let device = Device::new(&DeviceOptions {
         upload_queue: UploadQueue::Separate,
         ..DeviceOptions::for_tests()
     })
     .expect("device with an upload lane");
     assert!(device.info().validation, "validation must be on");
-    let format = flexblock_engine::conv::voxel_format(v.data.voxel_type()).expect("scalar");
     // 3 slots (uploads evict what the pass before sampled) and 12 (bricks
-    // stay resident across frames, so later frames hit slots uploaded by
-    // earlier frames' lane submissions).
+    // stay resident across frames, so later frames sample slots that
+    // earlier frames' lane submissions filled).
     for slots in [3, 12] {
-        let budget = BrickPool::budget_for(&device, src.layout(), format, slots).expect("budget");
-        let options = BrickOptions {
-            device_memory: Some(budget),
-            host_memory: 4 * src.layout().record_bytes() as u64,
-            skipping: true,
-            readers: 2,
-            ..BrickOptions::default()
-        };
-        let mut r = BrickRenderer::new(&device, Arc::clone(&src), geo, options).expect("renderer");
+        let options = s.options(&device, slots);
+        let mut r = BrickRenderer::new(&device, Arc::clone(&s.source), s.geometry, options)
+            .expect("renderer");
         assert!(r.uses_upload_lane(&device));
-        let mut pending = std::collections::VecDeque::new();
-        let mut out = Vec::new();
-        for f in &frames {
-            pending.push_back(r.submit(&device, f).expect("submit"));
-            if pending.len() == 2 {
-                let p = pending.pop_front().expect("pending");
-                out.push(r.finish(&device, &frames[out.len()], p).expect("finish"));
-            }
-        }
-        while let Some(p) = pending.pop_front() {
-            out.push(r.finish(&device, &frames[out.len()], p).expect("finish"));
-        }
+        let out = pipelined(&mut r, &device, &frames);
         r.destroy(&device).expect("destroy");
         let msgs = device.take_validation_messages();
         assert!(
@@ -220,22 +210,12 @@ fn upload_lane_is_clean_under_queue_submit_validation() {
             msgs.len(),
             msgs.join("\n")
         );
-        let hits: usize = out.iter().map(|(_, st)| st.resident_hits).sum();
-        for (i, (f, (rendered, stats))) in frames.iter().zip(out).enumerate() {
-            assert!(stats.upload_lane);
-            assert!(stats.uploaded > 0 || i > 0, "frame 0 uploads");
-            assert_eq!(stats.earlier_pass_hits, 0);
-            let (single, _) = g.render_single(&v, geo, f);
-            assert_images_close(
-                &format!("lane-{slots}-{i}"),
-                &rendered.image,
-                &single,
-                1e-6,
-                1e-6,
-            );
-        }
+        assert!(out.iter().all(|(_, st)| st.upload_lane));
+        assert!(out[0].1.uploaded > 0, "frame 0 uploads");
         if slots == 12 {
+            let hits: usize = out.iter().map(|(_, st)| st.resident_hits).sum();
             assert!(hits > 0, "{slots} slots: some bricks stay resident");
         }
+        s.check(&mut g, &format!("lane-{slots}"), &frames, &out);
     }
 }

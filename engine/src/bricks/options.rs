@@ -118,7 +118,15 @@ pub struct FrameStats {
     pub gradient_gpu_ms: f64,
     /// All of the frame's GPU time (ray casts, copies, gradients, liveness).
     pub gpu_ms: Option<f64>,
+    /// Wall time from `submit` to the image on the host (the frame's
+    /// latency: with frames pipelined it includes the GPU finishing the
+    /// frame before it).
     pub frame_ms: f64,
+    /// Wall time from the later of this frame's `submit` and the previous
+    /// frame's image on the host, to this frame's image on the host: the
+    /// steady-state frame time of an orbit (equal to `frame_ms` when frames
+    /// are not pipelined).
+    pub interval_ms: f64,
     /// Host time reading records (summed over reader threads).
     pub read_ms: f64,
     /// Host time waiting for records and converting them into staging

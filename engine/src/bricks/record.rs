@@ -35,6 +35,25 @@ pub(super) struct FrameWork<'a> {
     pub into: Option<(vk::Image, [u32; 4])>,
 }
 
+/// Records the copies of staged bricks into their atlas slots, after
+/// `earlier` (what last touched those slots on this queue).
+fn record_copies(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    (staging, atlas): (vk::Buffer, vk::Image),
+    copies: &[vk::BufferImageCopy],
+    earlier: sync::Scope,
+) {
+    sync::general_image(device, cmd, atlas, earlier, sync::TRANSFER_WRITE);
+    // SAFETY: recording; staging holds the converted records at the
+    // copies' offsets, and the slots lie inside the atlas.
+    unsafe {
+        device
+            .raw
+            .cmd_copy_buffer_to_image(cmd, staging, atlas, vk::ImageLayout::GENERAL, copies)
+    };
+}
+
 impl BrickRenderer {
     /// Records and submits every pass; returns the last submission.
     pub(super) fn record_passes(
@@ -189,25 +208,10 @@ impl BrickRenderer {
                         .max()
                         .unwrap_or(Submission(0));
                     let up = device.submit_upload("brick uploads (lane)", after, |cmd| {
-                        // Earlier lane copies (other slots, or this slot
-                        // before a pass that has since been waited for).
-                        sync::general_image(
-                            device,
-                            cmd,
-                            atlas,
-                            sync::TRANSFER_WRITE,
-                            sync::TRANSFER_WRITE,
-                        );
-                        // SAFETY: staging holds the converted records at the offsets.
-                        unsafe {
-                            device.raw.cmd_copy_buffer_to_image(
-                                cmd,
-                                staging,
-                                atlas,
-                                vk::ImageLayout::GENERAL,
-                                &copies,
-                            )
-                        };
+                        // After earlier lane copies (other slots, or this
+                        // slot before a pass that has since been waited for).
+                        let earlier = sync::TRANSFER_WRITE;
+                        record_copies(device, cmd, (staging, atlas), &copies, earlier);
                         Ok(())
                     })?;
                     self.ring.submitted_upload(up);
@@ -236,23 +240,8 @@ impl BrickRenderer {
                         Profiler::scoped(profiler, device, cmd, "uploads", || {
                             // Earlier passes sampled these slots: their reads
                             // finish before the copies overwrite them.
-                            sync::general_image(
-                                device,
-                                cmd,
-                                atlas,
-                                sync::COMPUTE_READ,
-                                sync::TRANSFER_WRITE,
-                            );
-                            // SAFETY: staging holds the converted records at the offsets.
-                            unsafe {
-                                device.raw.cmd_copy_buffer_to_image(
-                                    cmd,
-                                    staging,
-                                    atlas,
-                                    vk::ImageLayout::GENERAL,
-                                    &copies,
-                                )
-                            };
+                            let earlier = sync::COMPUTE_READ;
+                            record_copies(device, cmd, (staging, atlas), &copies, earlier);
                             sync::general_image(
                                 device,
                                 cmd,

@@ -131,6 +131,8 @@ pub struct BrickRenderer {
     pub(super) pending: usize,
     /// Frames rendered (alternation runs odd frames back to front).
     pub(super) frames: u64,
+    /// When the last frame's image reached the host.
+    pub(super) last_finish: Option<Instant>,
 }
 
 const PROFILED_PASSES: u32 = 512;
@@ -299,6 +301,7 @@ impl BrickRenderer {
             cur: 0,
             pending: 0,
             frames: 0,
+            last_finish: None,
         })
     }
 
@@ -784,7 +787,11 @@ impl BrickRenderer {
             stats.gradient_gpu_ms = of("gradients").iter().fold(0.0, |a, b| a + b);
             stats.gpu_ms = Some(times.iter().map(|t| t.ms).sum());
         }
-        stats.frame_ms = start.elapsed().as_secs_f64() * 1e3;
+        let now = Instant::now();
+        stats.frame_ms = (now - start).as_secs_f64() * 1e3;
+        let from = self.last_finish.filter(|&t| t > start).unwrap_or(start);
+        stats.interval_ms = (now - from).as_secs_f64() * 1e3;
+        self.last_finish = Some(now);
         let read_bytes = self.readers.read_bytes;
         stats.read_ms = self.readers.read_s * 1e3;
         stats.read_gbps = if self.readers.read_s > 0.0 {

@@ -127,6 +127,10 @@ pub struct FrameStats {
     /// steady-state frame time of an orbit (equal to `frame_ms` when frames
     /// are not pipelined).
     pub interval_ms: f64,
+    /// Wall time `submit` took: planning, host buffers, reading and
+    /// staging bricks, recording (and any wait for staging or the GPU two
+    /// passes back, counted again in `staging_wait_ms`).
+    pub submit_ms: f64,
     /// Host time reading records (summed over reader threads).
     pub read_ms: f64,
     /// Host time waiting for records and converting them into staging

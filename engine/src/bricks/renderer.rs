@@ -742,6 +742,7 @@ impl BrickRenderer {
             }
         };
         self.pending += 1;
+        stats.submit_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(Some(PendingFrame {
             slot: self.cur,
             size: (w, h),

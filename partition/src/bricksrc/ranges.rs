@@ -63,6 +63,23 @@ pub struct BlockRanges {
     first: Vec<u32>,
     blocks: Vec<Range>,
     data: Vec<[u32; 3]>,
+    /// Grown ranges, computed on first use (they do not depend on the
+    /// frame, and a renderer asks for every bricked block's each frame).
+    grown: Grown,
+}
+
+/// The grown-range cache: per block of a data tile (indexed as `blocks`)
+/// and per tile. Not part of the ranges' identity.
+#[derive(Clone, Debug, Default)]
+struct Grown {
+    blocks: std::sync::OnceLock<Vec<Range>>,
+    tiles: std::sync::OnceLock<Vec<Range>>,
+}
+
+impl PartialEq for Grown {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 const NONE: u32 = u32::MAX;
@@ -75,6 +92,7 @@ impl BlockRanges {
             layout,
             blocks: Vec::new(),
             data: Vec::new(),
+            grown: Grown::default(),
         }
     }
 
@@ -97,6 +115,7 @@ impl BlockRanges {
             .map_err(|_| Error::Invalid("too many blocks for the range table".into()))?;
         self.blocks.extend_from_slice(ranges);
         self.data.push(t);
+        self.grown = Grown::default();
         Ok(())
     }
 
@@ -150,16 +169,45 @@ impl BlockRanges {
     /// Grown range of global block `b`: every value a sample whose lower
     /// interpolation corner lies in `b` can take.
     pub fn grown_block(&self, b: [u32; 3]) -> Range {
-        self.grown(b, b)
+        let bpt = self.layout.blocks_per_tile();
+        let f = self.first[self.layout.tile_index(b.map(|v| v / bpt))];
+        if f == NONE {
+            return self.grown(b, b);
+        }
+        let cache = self.grown.blocks.get_or_init(|| {
+            let mut all = Vec::with_capacity(self.blocks.len());
+            for t in &self.data {
+                for z in 0..bpt {
+                    for y in 0..bpt {
+                        for x in 0..bpt {
+                            let l = [x, y, z];
+                            let b = std::array::from_fn(|a| t[a] * bpt + l[a]);
+                            all.push(self.grown(b, b));
+                        }
+                    }
+                }
+            }
+            all
+        });
+        let l = b.map(|v| v % bpt);
+        cache[f as usize + ((l[2] * bpt + l[1]) * bpt + l[0]) as usize]
     }
 
     /// Grown range of tile `t`: every value a sample owned by `t` can take.
     pub fn grown_tile(&self, t: [u32; 3]) -> Range {
-        let bpt = self.layout.blocks_per_tile();
-        let g = self.block_grid();
-        let lo = t.map(|v| v * bpt);
-        let hi: [u32; 3] = std::array::from_fn(|a| ((t[a] + 1) * bpt).min(g[a]) - 1);
-        self.grown(lo, hi)
+        let cache = self.grown.tiles.get_or_init(|| {
+            (0..self.layout.tile_count())
+                .map(|i| {
+                    let t = self.layout.tile_at(i);
+                    let bpt = self.layout.blocks_per_tile();
+                    let g = self.block_grid();
+                    let lo = t.map(|v| v * bpt);
+                    let hi: [u32; 3] = std::array::from_fn(|a| ((t[a] + 1) * bpt).min(g[a]) - 1);
+                    self.grown(lo, hi)
+                })
+                .collect()
+        });
+        cache[self.layout.tile_index(t)]
     }
 
     /// Smallest and largest finite value in the volume.

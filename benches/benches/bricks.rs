@@ -241,10 +241,12 @@ fn sequential_read_gbps(path: &std::path::Path) -> f64 {
 fn streaming_row(s: &FrameStats, warm: &FrameStats, seq: f64) -> Value {
     // Streaming time: reads (two threads, summed, so /2), staging, and
     // the GPU's buffer→atlas copies; what the frame could not hide is its
-    // time beyond the same frame with every brick already resident.
+    // time beyond the same frame with every brick already resident, less
+    // the gradient precomputation of the uploaded bricks (not streaming:
+    // with precomputed gradients a cold frame also computes them).
     let host_ms = s.read_ms / 2.0 + s.stage_ms;
     let streaming_ms = host_ms + s.upload_gpu_ms;
-    let exposed = (s.frame_ms - warm.frame_ms).max(0.0);
+    let exposed = (s.frame_ms - warm.frame_ms - s.gradient_gpu_ms).max(0.0);
     json!({
         "bytes": s.bytes_uploaded, "uploaded": s.uploaded, "read_gbps_per_thread": s.read_gbps,
         "staging_gbps": if s.stage_ms > 0.0 { s.bytes_uploaded as f64 / (s.stage_ms * 1e-3) / 1e9 } else { 0.0 },
@@ -252,6 +254,7 @@ fn streaming_row(s: &FrameStats, warm: &FrameStats, seq: f64) -> Value {
         "upload_gpu_ms": s.upload_gpu_ms, "streaming_ms": streaming_ms,
         "sequential_read_gbps": seq, "host_streaming_ms": host_ms, "frame_ms": s.frame_ms,
         "gpu_ms": s.gpu_ms, "warm_frame_ms": warm.frame_ms, "exposed_ms": exposed,
+        "gradient_gpu_ms": s.gradient_gpu_ms,
         "hidden_share": if streaming_ms > 0.0 { (1.0 - exposed / streaming_ms).clamp(0.0, 1.0) } else { 1.0 },
     })
 }

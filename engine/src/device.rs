@@ -117,6 +117,10 @@ pub struct SubmitSync<'a> {
     pub signal_for_uploads: bool,
 }
 
+/// Pass semaphores signalled for the upload lane that stay pending, at
+/// most (older ones are waited by the compute queue itself).
+const STALE_PASS_SIGNALS: usize = 8;
+
 /// A submitted batch of work, identified by the timeline value it signals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Submission(pub u64);
@@ -577,10 +581,16 @@ impl Device {
         values[0] = value;
         let mut waits: Vec<(vk::Semaphore, u64, vk::PipelineStageFlags)> =
             sync.wait.iter().map(|w| (w.0, 0, w.1)).collect();
-        let lane_waits = match (&self.lane, sync.after_uploads) {
+        let mut lane_waits = match (&self.lane, sync.after_uploads) {
             (Some(lane), true) => lane.take_signalled(),
             _ => Vec::new(),
         };
+        let stale = match (&self.lane, for_lane) {
+            (Some(lane), Some(_)) => lane.take_stale_pass_signals(STALE_PASS_SIGNALS - 1),
+            _ => Vec::new(),
+        };
+        let signalled_by_lane = lane_waits.len();
+        lane_waits.extend(&stale);
         waits.extend(
             lane_waits
                 .iter()
@@ -592,7 +602,9 @@ impl Device {
         {
             self.free_commands(cmd);
             if let Some(lane) = &self.lane {
+                let stale = lane_waits.split_off(signalled_by_lane);
                 lane.untake(lane_waits);
+                lane.untake_stale(stale);
                 if let Some(s) = for_lane {
                     lane.give_back(s);
                 }

@@ -167,6 +167,15 @@ impl UploadLane {
         self.dedicated
     }
 
+    /// Semaphores passes signalled for the lane that no submission has
+    /// waited for yet (bounded; for tests and diagnostics).
+    pub fn pending_pass_signals(&self) -> usize {
+        self.pass_signalled
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .len()
+    }
+
     /// The queue family the lane submits to.
     pub fn family(&self) -> u32 {
         self.family
@@ -233,6 +242,30 @@ impl UploadLane {
     /// it failed).
     pub(crate) fn give_back(&self, s: vk::Semaphore) {
         self.free.lock().unwrap_or_else(|p| p.into_inner()).push(s);
+    }
+
+    /// Pass semaphores no lane submission waited for, beyond the newest
+    /// `keep`: the compute queue waits for them itself (their signals are
+    /// earlier on that queue, so this costs nothing), which bounds them when
+    /// frames upload nothing; a later lane copy behind such a pass relies on
+    /// its timeline wait.
+    pub(crate) fn take_stale_pass_signals(&self, keep: usize) -> Vec<vk::Semaphore> {
+        let mut p = self
+            .pass_signalled
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let n = p.len().saturating_sub(keep);
+        p.drain(..n).map(|(_, s)| s).collect()
+    }
+
+    /// `sems` (from `take_stale_pass_signals`) were not waited after all.
+    pub(crate) fn untake_stale(&self, sems: Vec<vk::Semaphore>) {
+        let mut p = self
+            .pass_signalled
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let back: Vec<(u64, vk::Semaphore)> = sems.into_iter().map(|s| (0, s)).collect();
+        p.splice(0..0, back);
     }
 
     /// Compute submission `value` signalled `s` for the lane.

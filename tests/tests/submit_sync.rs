@@ -84,11 +84,17 @@ impl Setup {
         }
     }
 
-    /// Checks every frame against the single-texture oracle (and that no
-    /// ray met an earlier pass).
-    fn check(&self, g: &mut Gpu, name: &str, frames: &[Frame<'_>], out: &[(Rendered, FrameStats)]) {
+    /// Checks every frame against the single-texture oracle, that it ran
+    /// in more than `passes` passes, and that no ray met an earlier pass.
+    fn check(
+        &self,
+        g: &mut Gpu,
+        (name, passes): (&str, usize),
+        frames: &[Frame<'_>],
+        out: &[(Rendered, FrameStats)],
+    ) {
         for (i, (f, (rendered, stats))) in frames.iter().zip(out).enumerate() {
-            assert!(stats.passes > 3, "several passes: {}", stats.passes);
+            assert!(stats.passes > passes, "passes: {}", stats.passes);
             assert_eq!(stats.earlier_pass_hits, 0);
             let (single, _) = g.render_single(&self.volume, self.geometry, f);
             let label = format!("{name}-{i}");
@@ -143,7 +149,7 @@ fn multipass_orbit_is_clean_under_queue_submit_validation() {
         out
     };
     g.assert_no_validation_messages();
-    s.check(&mut g, "submit-sync", &frames, &out);
+    s.check(&mut g, ("submit-sync", 3), &frames, &out);
 }
 
 #[test]
@@ -174,7 +180,7 @@ fn frames_in_flight_are_clean_under_queue_submit_validation() {
     out.extend(pipelined(&mut r, device, &frames[2..]));
     r.destroy(device).expect("destroy");
     g.assert_no_validation_messages();
-    s.check(&mut g, "in-flight", &frames, &out);
+    s.check(&mut g, ("in-flight", 3), &frames, &out);
 }
 
 #[test]
@@ -193,15 +199,18 @@ fn upload_lane_is_clean_under_queue_submit_validation() {
     })
     .expect("device with an upload lane");
     assert!(device.info().validation, "validation must be on");
-    // 3 slots (uploads evict what the pass before sampled) and 12 (bricks
+    // 3 slots (uploads evict what the pass before sampled), 12 (bricks
     // stay resident across frames, so later frames sample slots that
-    // earlier frames' lane submissions filled).
-    for slots in [3, 12] {
+    // earlier frames' lane submissions filled), and room for every brick
+    // over 8 frames of one view (nothing uploads after the first: the
+    // semaphores passes signal for the lane must not pile up).
+    let still: Vec<Frame<'_>> = (0..8).map(|_| s.frame(10.0, -15.0, 32)).collect();
+    for (slots, frames) in [(3, &frames), (12, &frames), (80, &still)] {
         let options = s.options(&device, slots);
         let mut r = BrickRenderer::new(&device, Arc::clone(&s.source), s.geometry, options)
             .expect("renderer");
         assert!(r.uses_upload_lane(&device));
-        let out = pipelined(&mut r, &device, &frames);
+        let out = pipelined(&mut r, &device, frames);
         r.destroy(&device).expect("destroy");
         let msgs = device.take_validation_messages();
         assert!(
@@ -211,11 +220,14 @@ fn upload_lane_is_clean_under_queue_submit_validation() {
             msgs.join("\n")
         );
         assert!(out.iter().all(|(_, st)| st.upload_lane));
+        let lane = device.upload_lane().expect("lane");
+        assert!(lane.pending_pass_signals() <= 8, "bounded pass semaphores");
         assert!(out[0].1.uploaded > 0, "frame 0 uploads");
-        if slots == 12 {
+        if slots >= 12 {
             let hits: usize = out.iter().map(|(_, st)| st.resident_hits).sum();
             assert!(hits > 0, "{slots} slots: some bricks stay resident");
         }
-        s.check(&mut g, &format!("lane-{slots}"), &frames, &out);
+        let passes = if slots < 64 { 3 } else { 1 };
+        s.check(&mut g, (&format!("lane-{slots}"), passes), frames, &out);
     }
 }

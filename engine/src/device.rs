@@ -400,16 +400,8 @@ impl Device {
             name: "allocator".into(),
             source,
         })?;
-        let pool_info = vk::CommandPoolCreateInfo::default()
-            .queue_family_index(c.family)
-            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
-        let command_pool =
-            unsafe { raw.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
-        let mut type_info = vk::SemaphoreTypeCreateInfo::default()
-            .semaphore_type(vk::SemaphoreType::TIMELINE)
-            .initial_value(0);
-        let sem_info = vk::SemaphoreCreateInfo::default().push_next(&mut type_info);
-        let timeline = unsafe { raw.create_semaphore(&sem_info, None) }.vk("vkCreateSemaphore")?;
+        let command_pool = create_command_pool(&raw, c.family)?;
+        let timeline = create_timeline(&raw)?;
         let debug_device = validation.then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
         let l = &props.limits;
         let mut m3 = vk::PhysicalDeviceMaintenance3Properties::default();
@@ -548,15 +540,7 @@ impl Device {
         sync: SubmitSync<'_>,
         record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
     ) -> Result<Submission> {
-        let cmd = {
-            let pool = self.command_pool.lock().unwrap_or_else(|p| p.into_inner());
-            let info = vk::CommandBufferAllocateInfo::default()
-                .command_pool(*pool)
-                .level(vk::CommandBufferLevel::PRIMARY)
-                .command_buffer_count(1);
-            // SAFETY: valid pool, externally synchronised by the mutex.
-            unsafe { self.raw.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0]
-        };
+        let cmd = allocate_primary(&self.raw, &self.command_pool)?;
         if let Err(e) = self.record_once(cmd, name, record) {
             self.free_commands(cmd);
             return Err(e);
@@ -888,6 +872,39 @@ fn create_instance(
     }
     // SAFETY: valid create info; pointers live until the call returns.
     unsafe { entry.create_instance(&info, None) }.vk("vkCreateInstance")
+}
+
+/// A command pool of `family` whose buffers can be reset one by one.
+pub(crate) fn create_command_pool(raw: &ash::Device, family: u32) -> Result<vk::CommandPool> {
+    let info = vk::CommandPoolCreateInfo::default()
+        .queue_family_index(family)
+        .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+    // SAFETY: valid device and create info.
+    unsafe { raw.create_command_pool(&info, None) }.vk("vkCreateCommandPool")
+}
+
+/// A timeline semaphore at value 0.
+pub(crate) fn create_timeline(raw: &ash::Device) -> Result<vk::Semaphore> {
+    let mut type_info = vk::SemaphoreTypeCreateInfo::default()
+        .semaphore_type(vk::SemaphoreType::TIMELINE)
+        .initial_value(0);
+    let info = vk::SemaphoreCreateInfo::default().push_next(&mut type_info);
+    // SAFETY: valid device and create info.
+    unsafe { raw.create_semaphore(&info, None) }.vk("vkCreateSemaphore")
+}
+
+/// One primary command buffer from `pool` (the mutex synchronises it).
+pub(crate) fn allocate_primary(
+    raw: &ash::Device,
+    pool: &Mutex<vk::CommandPool>,
+) -> Result<vk::CommandBuffer> {
+    let pool = pool.lock().unwrap_or_else(|p| p.into_inner());
+    let info = vk::CommandBufferAllocateInfo::default()
+        .command_pool(*pool)
+        .level(vk::CommandBufferLevel::PRIMARY)
+        .command_buffer_count(1);
+    // SAFETY: valid pool, externally synchronised by the mutex.
+    Ok(unsafe { raw.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0])
 }
 
 fn choose_physical(

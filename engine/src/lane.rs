@@ -98,6 +98,15 @@ pub(crate) fn transfer_only_family(families: &[vk::QueueFamilyProperties]) -> Op
         .map(|i| i as u32)
 }
 
+/// True when a queue family copying with image transfer `granularity` can
+/// copy whole slots of side `side` at multiples of `side` (0: whole images
+/// only).
+fn granularity_allows(granularity: [u32; 3], side: u32) -> bool {
+    granularity
+        .iter()
+        .all(|&g| g != 0 && side.is_multiple_of(g))
+}
+
 /// Removes and returns the items of `list` whose value is at most `done`.
 fn take_done<T>(list: &Mutex<Vec<(u64, T)>>, done: u64) -> Vec<T> {
     let mut l = list.lock().unwrap_or_else(|p| p.into_inner());
@@ -115,27 +124,11 @@ impl UploadLane {
         dedicated: bool,
         granularity: vk::Extent3D,
     ) -> Result<Self> {
-        let pool_info = vk::CommandPoolCreateInfo::default()
-            .queue_family_index(family)
-            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
-        // SAFETY: valid device and create info.
-        let pool =
-            unsafe { raw.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
-        let mut type_info = vk::SemaphoreTypeCreateInfo::default()
-            .semaphore_type(vk::SemaphoreType::TIMELINE)
-            .initial_value(0);
-        let sem_info = vk::SemaphoreCreateInfo::default().push_next(&mut type_info);
-        // SAFETY: valid device and create info.
-        let timeline = match unsafe { raw.create_semaphore(&sem_info, None) } {
-            Ok(t) => t,
-            Err(e) => {
-                unsafe { raw.destroy_command_pool(pool, None) };
-                return Err(crate::error::Error::Vk {
-                    call: "vkCreateSemaphore",
-                    result: e,
-                });
-            }
-        };
+        let pool = crate::device::create_command_pool(raw, family)?;
+        let timeline = crate::device::create_timeline(raw).inspect_err(|_| {
+            // SAFETY: the pool is new and unused.
+            unsafe { raw.destroy_command_pool(pool, None) }
+        })?;
         Ok(Self {
             queue,
             family,
@@ -157,9 +150,7 @@ impl UploadLane {
     /// copied on this queue (its image transfer granularity divides them;
     /// a granularity of 0 allows whole images only).
     pub fn copies_slots_of(&self, side: u32) -> bool {
-        self.granularity
-            .iter()
-            .all(|&g| g != 0 && side.is_multiple_of(g))
+        granularity_allows(self.granularity, side)
     }
 
     /// A queue of its own transfer-only family (else the compute queue).
@@ -182,13 +173,7 @@ impl UploadLane {
     }
 
     pub(crate) fn allocate(&self, raw: &ash::Device) -> Result<vk::CommandBuffer> {
-        let pool = self.pool.lock().unwrap_or_else(|p| p.into_inner());
-        let info = vk::CommandBufferAllocateInfo::default()
-            .command_pool(*pool)
-            .level(vk::CommandBufferLevel::PRIMARY)
-            .command_buffer_count(1);
-        // SAFETY: valid pool, externally synchronised by the mutex.
-        Ok(unsafe { raw.allocate_command_buffers(&info) }.vk("vkAllocateCommandBuffers")?[0])
+        crate::device::allocate_primary(raw, &self.pool)
     }
 
     pub(crate) fn free(&self, raw: &ash::Device, cmd: vk::CommandBuffer) {
@@ -477,26 +462,11 @@ mod tests {
 
     #[test]
     fn slot_copies_need_a_granularity_that_divides_the_slot() {
-        let lane = |g: [u32; 3]| UploadLane {
-            queue: vk::Queue::null(),
-            family: 0,
-            dedicated: true,
-            granularity: g,
-            pool: Mutex::new(vk::CommandPool::null()),
-            timeline: vk::Semaphore::null(),
-            submitted: Mutex::new(0),
-            deferred: Mutex::new(Vec::new()),
-            free: Mutex::new(Vec::new()),
-            signalled: Mutex::new(Vec::new()),
-            waited: Mutex::new(Vec::new()),
-            pass_signalled: Mutex::new(Vec::new()),
-            lane_waited: Mutex::new(Vec::new()),
-        };
-        assert!(lane([1, 1, 1]).copies_slots_of(36));
-        assert!(lane([4, 4, 4]).copies_slots_of(36));
-        assert!(!lane([16, 16, 8]).copies_slots_of(36));
+        assert!(granularity_allows([1, 1, 1], 36));
+        assert!(granularity_allows([4, 4, 4], 36));
+        assert!(!granularity_allows([16, 16, 8], 36));
         // 0: whole images only.
-        assert!(!lane([0, 0, 0]).copies_slots_of(36));
+        assert!(!granularity_allows([0, 0, 0], 36));
     }
 
     #[test]

@@ -6,11 +6,12 @@
 //! next frame's clear after this frame's readback, two frames in flight,
 //! uploads on a lane of their own — must be synchronized.
 
+use flexblock_engine::bricks::Region;
 use flexblock_engine::{
     BrickOptions, BrickPool, BrickRenderer, Device, DeviceOptions, Frame, FrameStats, Rendered,
     UploadQueue,
 };
-use flexblock_partition::{procedural, BrickSource, Volume, VolumeBricks};
+use flexblock_partition::{procedural, Box3, BrickSource, Volume, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
 };
@@ -172,6 +173,12 @@ fn frames_in_flight_are_clean_under_queue_submit_validation() {
     let err = r
         .submit(device, &frames[2])
         .expect_err("a third pending frame");
+    assert!(err.to_string().contains("already pending"), "{err}");
+    // A region render would take the oldest pending frame's slot.
+    let region = Region::new(vec![Box3::new([0, 0, 0], [16, 32, 32])]).expect("region");
+    let err = r
+        .render_region(device, &frames[2], &region)
+        .expect_err("a region render while two frames are pending");
     assert!(err.to_string().contains("already pending"), "{err}");
     let mut out = vec![
         r.finish(device, &frames[0], first).expect("finish"),

@@ -386,11 +386,6 @@ impl BrickRenderer {
         if self.targets.as_ref().is_some_and(|t| t.size == (w, h)) {
             return Ok(());
         }
-        if self.pending > 0 {
-            return Err(Error::Unsupported(
-                "the image size changed while frames are pending".into(),
-            ));
-        }
         if let Some(old) = self.targets.take() {
             let after = device.last_submission();
             device.release_image_after(old.accum, after);
@@ -453,11 +448,6 @@ impl BrickRenderer {
     /// The host waits only when every frame-in-flight slot is taken by an
     /// unfinished earlier frame (`FrameStats::frame_wait_ms`).
     pub fn submit(&mut self, device: &Device, frame: &Frame<'_>) -> Result<PendingFrame> {
-        if self.pending >= FRAMES_IN_FLIGHT {
-            return Err(Error::Unsupported(format!(
-                "{FRAMES_IN_FLIGHT} frames are already pending: finish one first"
-            )));
-        }
         match self.submit_to(device, frame, None)? {
             Some(p) => Ok(p),
             None => Err(Error::Unsupported(
@@ -526,7 +516,13 @@ impl BrickRenderer {
         }
         let (w, h) = (frame.width, frame.height);
         // Checked before anything is planned or assigned: a refused frame
-        // leaves the pool and the readers as they were.
+        // leaves the pool and the readers as they were. A region render
+        // takes a frame-in-flight slot too (its readback and timers).
+        if self.pending >= FRAMES_IN_FLIGHT {
+            return Err(Error::Unsupported(format!(
+                "{FRAMES_IN_FLIGHT} frames are already pending: finish one first"
+            )));
+        }
         if self.pending > 0 && self.targets.as_ref().is_some_and(|t| t.size != (w, h)) {
             return Err(Error::Unsupported(format!(
                 "a {w}x{h} frame was submitted while {} frame(s) of another size are pending: finish them first",

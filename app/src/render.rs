@@ -7,7 +7,6 @@ use crate::input::InputArgs;
 use crate::prep::size_parser as bytes_parser;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use flexblock_engine::bricks::FRAMES_IN_FLIGHT;
 use flexblock_engine::{
     BrickOptions, BrickRenderer, ColourOpacity, Device, DeviceOptions, Frame, FrameStats, Gradient,
     Rendered,
@@ -502,31 +501,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     )?;
     // Frame i + 1 is planned and submitted before frame i is read back, so
     // the host's work on one frame overlaps the GPU's on the other.
+    let frames: Vec<Frame<'_>> = (0..args.frames).map(|i| setup.frame(args, i)).collect();
     let mut last = None;
-    let mut in_flight = std::collections::VecDeque::new();
-    for i in 0..=args.frames {
-        let step = (|| -> flexblock_engine::Result<()> {
-            if i < args.frames {
-                let frame = setup.frame(args, i);
-                let pending = renderer.submit(device, &frame)?;
-                in_flight.push_back((i, frame, pending));
-            }
-            if in_flight.len() == FRAMES_IN_FLIGHT || i == args.frames {
-                while let Some((j, frame, pending)) = in_flight.pop_front() {
-                    let (rendered, stats) = renderer.finish(device, &frame, pending)?;
-                    report_frame(args, j, &frame, &stats, device);
-                    last = Some((rendered, stats, frame.camera));
-                    if i < args.frames {
-                        break;
-                    }
-                }
-            }
-            Ok(())
-        })();
-        if let Err(e) = step {
-            let _ = renderer.destroy(device);
-            return Err(e.into());
-        }
+    let result = renderer.render_pipelined(device, &frames, |j, rendered, stats| {
+        report_frame(args, j as u32, &frames[j], &stats, device);
+        last = Some((rendered, stats, frames[j].camera));
+        Ok(())
+    });
+    if let Err(e) = result {
+        let _ = renderer.destroy(device);
+        return Err(e.into());
     }
     renderer.destroy(device)?;
     let Some((mut rendered, stats, camera)) = last else {

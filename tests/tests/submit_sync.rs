@@ -17,7 +17,6 @@ use flexblock_raytrace::{
 };
 use flexblock_tests::{assert_images_close, gpu, Gpu};
 use glam::Vec3;
-use std::collections::VecDeque;
 use std::sync::Arc;
 
 /// The demo volume in 8³ bricks, its TF and shaded settings, with the
@@ -104,25 +103,19 @@ impl Setup {
     }
 }
 
-/// Renders `frames` with two in flight: frame i + 1 is submitted before
-/// frame i is read back.
+/// Renders `frames` with two in flight (`BrickRenderer::render_pipelined`).
 fn pipelined(
     r: &mut BrickRenderer,
     device: &Device,
     frames: &[Frame<'_>],
 ) -> Vec<(Rendered, FrameStats)> {
-    let mut pending = VecDeque::new();
     let mut out = Vec::new();
-    for f in frames {
-        pending.push_back(r.submit(device, f).expect("submit"));
-        if pending.len() == 2 {
-            let p = pending.pop_front().expect("pending");
-            out.push(r.finish(device, &frames[out.len()], p).expect("finish"));
-        }
-    }
-    while let Some(p) = pending.pop_front() {
-        out.push(r.finish(device, &frames[out.len()], p).expect("finish"));
-    }
+    r.render_pipelined(device, frames, |i, rendered, stats| {
+        assert_eq!(i, out.len(), "frames reach the host in order");
+        out.push((rendered, stats));
+        Ok(())
+    })
+    .expect("pipelined frames");
     out
 }
 

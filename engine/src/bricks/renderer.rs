@@ -443,6 +443,36 @@ impl BrickRenderer {
         self.finish(device, frame, pending)
     }
 
+    /// Renders `frames` in order, two in flight (frame i + 1 is planned
+    /// and submitted before frame i is read back), handing each frame's
+    /// index, image and figures to `each` as the image reaches the host.
+    pub fn render_pipelined(
+        &mut self,
+        device: &Device,
+        frames: &[Frame<'_>],
+        mut each: impl FnMut(usize, Rendered, FrameStats) -> Result<()>,
+    ) -> Result<()> {
+        let mut pending = std::collections::VecDeque::with_capacity(FRAMES_IN_FLIGHT);
+        let mut done = 0;
+        for f in frames {
+            if pending.len() == FRAMES_IN_FLIGHT {
+                let p = pending
+                    .pop_front()
+                    .ok_or_else(|| Error::Unsupported("no pending frame to finish".into()))?;
+                let (rendered, stats) = self.finish(device, &frames[done], p)?;
+                each(done, rendered, stats)?;
+                done += 1;
+            }
+            pending.push_back(self.submit(device, f)?);
+        }
+        for p in pending {
+            let (rendered, stats) = self.finish(device, &frames[done], p)?;
+            each(done, rendered, stats)?;
+            done += 1;
+        }
+        Ok(())
+    }
+
     /// Plans, records and submits `frame` without waiting for it: the next
     /// frame can be planned and submitted while the GPU renders this one.
     /// The host waits only when every frame-in-flight slot is taken by an

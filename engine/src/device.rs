@@ -8,14 +8,15 @@
 
 use crate::debug::{self, MessageLog};
 use crate::error::{Error, Result, VkContext};
-use crate::lane::{UploadLane, UploadQueue};
 use crate::memory::{Buffer, GpuImage};
+use crate::queues::{transfer_only_family, UploadQueue, UploadQueueInfo};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
 use raw_window_handle::{RawDisplayHandle, RawWindowHandle};
+use std::any::Any;
 use std::ffi::{c_char, CStr, CString};
 use std::mem::ManuallyDrop;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
@@ -38,7 +39,7 @@ pub struct DeviceOptions {
     /// Upload through staging buffers even where device memory is
     /// host-visible (exercises the discrete-GPU path on unified memory).
     pub force_staging: bool,
-    /// Where brick uploads are submitted (see [`crate::lane`]).
+    /// Where brick uploads are submitted (see [`UploadQueue`]).
     pub upload_queue: UploadQueue,
 }
 
@@ -109,17 +110,29 @@ pub struct DeviceInfo {
 pub struct SubmitSync<'a> {
     pub wait: &'a [(vk::Semaphore, vk::PipelineStageFlags)],
     pub signal: &'a [vk::Semaphore],
-    /// Wait, at the compute stage, for every upload-lane submission not
-    /// waited for yet (the copies a pass samples, and all before them).
-    pub after_uploads: bool,
-    /// Signal a semaphore the upload lane waits for before overwriting
-    /// what this submission reads (a pass sampling the atlas).
-    pub signal_for_uploads: bool,
+    /// More semaphores, chosen while the queue is held (the upload lane's).
+    pub(crate) hook: Option<&'a dyn SubmitHook>,
 }
 
-/// Pass semaphores signalled for the upload lane that stay pending, at
-/// most (older ones are waited by the compute queue itself).
-const STALE_PASS_SIGNALS: usize = 8;
+/// Semaphores a module adds to a compute submission: [`SubmitHook::take`]
+/// picks them while the queue's lock is held, so they are in queue order,
+/// and exactly one of [`SubmitHook::submitted`] or [`SubmitHook::failed`]
+/// follows, still under the lock.
+pub(crate) trait SubmitHook: std::fmt::Debug {
+    fn take(&self, raw: &ash::Device) -> Result<HookSemaphores>;
+    fn submitted(&self, taken: HookSemaphores, value: u64);
+    fn failed(&self, taken: HookSemaphores);
+}
+
+/// What a [`SubmitHook`] took: binary semaphores to wait for (at the
+/// compute stage) and to signal.
+#[derive(Debug, Default)]
+pub(crate) struct HookSemaphores {
+    pub wait: Vec<vk::Semaphore>,
+    /// How many of `wait` came first in some order the hook keeps.
+    pub split: usize,
+    pub signal: Option<vk::Semaphore>,
+}
 
 /// A submitted batch of work, identified by the timeline value it signals.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -147,7 +160,11 @@ pub struct Device {
     command_pool: Mutex<vk::CommandPool>,
     pub(crate) timeline: vk::Semaphore,
     submitted: Mutex<u64>,
-    pub(crate) lane: Option<UploadLane>,
+    /// The queue opened for uploads, if any.
+    pub(crate) upload_queue: Option<UploadQueueInfo>,
+    /// State that a module built on the device keeps for it (the upload
+    /// lane's), made on first use and dropped before the device.
+    attached: OnceLock<Box<dyn Any + Send + Sync>>,
     deferred: Mutex<Vec<(u64, Deferred)>>,
     info: DeviceInfo,
     pub(crate) force_staging: bool,
@@ -316,9 +333,7 @@ impl Device {
         let priorities = [1.0f32];
         let transfer_family = match upload_queue {
             UploadQueue::Inline => None,
-            UploadQueue::Auto | UploadQueue::Separate => {
-                crate::lane::transfer_only_family(&families)
-            }
+            UploadQueue::Auto | UploadQueue::Separate => transfer_only_family(&families),
         };
         let mut queue_info = vec![vk::DeviceQueueCreateInfo::default()
             .queue_family_index(c.family)
@@ -330,64 +345,27 @@ impl Device {
                     .queue_priorities(&priorities),
             );
         }
-        // 64-bit integers and buffer atomics, where offered: the GPU
-        // tracer's wait-free cell-tree hash needs one 64-bit CAS per insert.
-        let mut have12 = vk::PhysicalDeviceVulkan12Features::default();
-        let mut have = vk::PhysicalDeviceFeatures2::default().push_next(&mut have12);
-        // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
-        unsafe { instance.get_physical_device_features2(c.physical, &mut have) };
-        let int64_atomics = have.features.shader_int64 == vk::TRUE
-            && have12.shader_buffer_int64_atomics == vk::TRUE;
-        let core = vk::PhysicalDeviceFeatures::default().shader_int64(int64_atomics);
-        let mut v12 = vk::PhysicalDeviceVulkan12Features::default()
-            .timeline_semaphore(true)
-            .shader_buffer_int64_atomics(int64_atomics);
-        let device_exts: Vec<*const c_char> = if surface.is_some() {
-            vec![ash::khr::swapchain::NAME.as_ptr()]
-        } else {
-            vec![]
-        };
-        let info = vk::DeviceCreateInfo::default()
-            .queue_create_infos(&queue_info)
-            .enabled_extension_names(&device_exts)
-            .enabled_features(&core)
-            .push_next(&mut v12);
-        // SAFETY: valid physical device and create info.
-        let raw =
-            unsafe { instance.create_device(c.physical, &info, None) }.vk("vkCreateDevice")?;
+        let (raw, int64_atomics) =
+            create_logical(&instance, c.physical, &queue_info, surface.is_some())?;
         let queue = unsafe { raw.get_device_queue(c.family, 0) };
-        let lane = match (transfer_family, upload_queue) {
-            (Some(f), _) => Some(UploadLane::new(
-                &raw,
-                unsafe { raw.get_device_queue(f, 0) },
-                f,
-                true,
-                families[f as usize].min_image_transfer_granularity,
-            )?),
-            (None, UploadQueue::Separate) => Some(UploadLane::new(
-                &raw,
-                queue,
-                c.family,
-                false,
-                vk::Extent3D {
-                    width: 1,
-                    height: 1,
-                    depth: 1,
+        let upload_queue = match (transfer_family, upload_queue) {
+            (Some(f), _) => Some(UploadQueueInfo {
+                queue: unsafe { raw.get_device_queue(f, 0) },
+                family: f,
+                dedicated: true,
+                granularity: {
+                    let g = families[f as usize].min_image_transfer_granularity;
+                    [g.width, g.height, g.depth]
                 },
-            )?),
+            }),
+            (None, UploadQueue::Separate) => Some(UploadQueueInfo {
+                queue,
+                family: c.family,
+                dedicated: false,
+                granularity: [1, 1, 1],
+            }),
             (None, _) => None,
         };
-        if let Some(l) = &lane {
-            log::info!(
-                "brick uploads on {} (queue family {})",
-                if l.dedicated {
-                    "a transfer-only queue"
-                } else {
-                    "the compute queue's upload lane"
-                },
-                l.family
-            );
-        }
         let allocator = Allocator::new(&AllocatorCreateDesc {
             instance: instance.clone(),
             device: raw.clone(),
@@ -403,47 +381,13 @@ impl Device {
         let command_pool = create_command_pool(&raw, c.family)?;
         let timeline = create_timeline(&raw)?;
         let debug_device = validation.then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
-        let l = &props.limits;
-        let mut m3 = vk::PhysicalDeviceMaintenance3Properties::default();
-        let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut m3);
-        // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
-        unsafe { instance.get_physical_device_properties2(c.physical, &mut p2) };
-        let max_allocation = m3.max_memory_allocation_size;
-        let mem = unsafe { instance.get_physical_device_memory_properties(c.physical) };
-        let heaps = &mem.memory_heaps[..mem.memory_heap_count as usize];
-        let device_local_heap = heaps
-            .iter()
-            .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
-            .map(|h| h.size)
-            .max()
-            .unwrap_or(0);
-        let unified_memory = mem.memory_types[..mem.memory_type_count as usize]
-            .iter()
-            .any(|t| {
-                t.property_flags.contains(
-                    vk::MemoryPropertyFlags::DEVICE_LOCAL | vk::MemoryPropertyFlags::HOST_VISIBLE,
-                ) && heaps[t.heap_index as usize].size == device_local_heap
-            });
-        let info = DeviceInfo {
-            name: c.name,
-            kind: crate::conv::device_type_name(c.kind),
-            api_version: (
-                vk::api_version_major(c.api),
-                vk::api_version_minor(c.api),
-                vk::api_version_patch(c.api),
-            ),
-            timestamp_period: l.timestamp_period,
-            timestamp_valid_bits: families[c.family as usize].timestamp_valid_bits,
-            max_image_dimension_3d: l.max_image_dimension3_d,
-            max_image_dimension_2d: l.max_image_dimension2_d,
-            max_storage_buffer_range: l.max_storage_buffer_range,
-            min_storage_buffer_offset_alignment: l.min_storage_buffer_offset_alignment,
-            max_allocation,
-            device_local_heap,
-            unified_memory,
-            validation,
-            int64_atomics,
-        };
+        let info = device_info(
+            &instance,
+            &c,
+            &props,
+            &families,
+            (validation, int64_atomics),
+        );
         log::info!(
             "vulkan device: {} ({}, Vulkan {}.{}.{}){}",
             info.name,
@@ -467,7 +411,8 @@ impl Device {
             command_pool: Mutex::new(command_pool),
             timeline,
             submitted: Mutex::new(0),
-            lane,
+            upload_queue,
+            attached: OnceLock::new(),
             deferred: Mutex::new(Vec::new()),
             info,
             force_staging,
@@ -548,50 +493,33 @@ impl Device {
         let mut submitted = self.submitted.lock().unwrap_or_else(|p| p.into_inner());
         let value = *submitted + 1;
         // Binary semaphores take no value, but the counts must match.
+        let taken = match sync.hook.map(|h| h.take(&self.raw)).transpose() {
+            Ok(t) => t,
+            Err(e) => {
+                self.free_commands(cmd);
+                return Err(e);
+            }
+        };
+        // Binary semaphores take no value, but the counts must match.
         let mut signals = vec![self.timeline];
         signals.extend_from_slice(sync.signal);
-        let for_lane = match (&self.lane, sync.signal_for_uploads) {
-            (Some(lane), true) => match lane.binary(&self.raw) {
-                Ok(s) => Some(s),
-                Err(e) => {
-                    self.free_commands(cmd);
-                    return Err(e);
-                }
-            },
-            _ => None,
-        };
-        signals.extend(for_lane);
+        signals.extend(taken.as_ref().and_then(|t| t.signal));
         let mut values = vec![0; signals.len()];
         values[0] = value;
         let mut waits: Vec<(vk::Semaphore, u64, vk::PipelineStageFlags)> =
             sync.wait.iter().map(|w| (w.0, 0, w.1)).collect();
-        let mut lane_waits = match (&self.lane, sync.after_uploads) {
-            (Some(lane), true) => lane.take_signalled(),
-            _ => Vec::new(),
-        };
-        let stale = match (&self.lane, for_lane) {
-            (Some(lane), Some(_)) => lane.take_stale_pass_signals(STALE_PASS_SIGNALS - 1),
-            _ => Vec::new(),
-        };
-        let signalled_by_lane = lane_waits.len();
-        lane_waits.extend(&stale);
-        waits.extend(
-            lane_waits
+        waits.extend(taken.iter().flat_map(|t| {
+            t.wait
                 .iter()
-                .map(|&s| (s, 0, vk::PipelineStageFlags::COMPUTE_SHADER)),
-        );
+                .map(|&s| (s, 0, vk::PipelineStageFlags::COMPUTE_SHADER))
+        }));
         // SAFETY: the queue is synchronised by `submitted`'s lock.
         if let Err(e) =
             unsafe { self.queue_submit_one(self.queue, cmd, &waits, (&signals, &values)) }
         {
             self.free_commands(cmd);
-            if let Some(lane) = &self.lane {
-                let stale = lane_waits.split_off(signalled_by_lane);
-                lane.untake(lane_waits);
-                lane.untake_stale(stale);
-                if let Some(s) = for_lane {
-                    lane.give_back(s);
-                }
+            if let (Some(h), Some(t)) = (sync.hook, taken) {
+                h.failed(t);
             }
             return Err(Error::Vk {
                 call: "vkQueueSubmit",
@@ -599,11 +527,8 @@ impl Device {
             });
         }
         *submitted = value;
-        if let Some(lane) = &self.lane {
-            lane.waited_by(lane_waits, value);
-            if let Some(s) = for_lane {
-                lane.pass_signalled(value, s);
-            }
+        if let (Some(h), Some(t)) = (sync.hook, taken) {
+            h.submitted(t, value);
         }
         drop(submitted);
         self.defer(Deferred::Commands(cmd), Submission(value));
@@ -717,6 +642,24 @@ impl Device {
         Submission(*self.submitted.lock().unwrap_or_else(|p| p.into_inner()))
     }
 
+    /// The state of type `T` a module keeps for this device, made by
+    /// `init` on first use. One type per device: asking for another type
+    /// than the one attached is an error.
+    pub(crate) fn attached<T: Any + Send + Sync>(
+        &self,
+        init: impl FnOnce(&Self) -> Result<T>,
+    ) -> Result<&T> {
+        if self.attached.get().is_none() {
+            let state = init(self)?;
+            // A racing first use may have attached first; it wins.
+            let _ = self.attached.set(Box::new(state));
+        }
+        self.attached
+            .get()
+            .and_then(|b| b.downcast_ref::<T>())
+            .ok_or_else(|| Error::Unsupported("device state of another kind attached".into()))
+    }
+
     fn defer(&self, what: Deferred, after: Submission) {
         self.deferred
             .lock()
@@ -727,13 +670,7 @@ impl Device {
 
     /// Frees every deferred resource whose submission has completed.
     pub fn collect_garbage(&self) {
-        if let Some(lane) = &self.lane {
-            lane.collect(&self.raw, self.upload_completed().unwrap_or(0));
-        }
         let done = self.completed().unwrap_or(0);
-        if let Some(lane) = &self.lane {
-            lane.recycle(done);
-        }
         let ready: Vec<Deferred> = {
             let mut d = self.deferred.lock().unwrap_or_else(|p| p.into_inner());
             let (ready, keep): (Vec<_>, Vec<_>) = d.drain(..).partition(|(v, _)| *v <= done);
@@ -784,9 +721,8 @@ impl Drop for Device {
                 self.destroy(r);
             }
             self.raw.destroy_semaphore(self.timeline, None);
-            if let Some(mut lane) = self.lane.take() {
-                lane.destroy(&self.raw);
-            }
+            // What modules attached releases its objects on drop.
+            drop(self.attached.take());
             if let Ok(pool) = self.command_pool.get_mut() {
                 self.raw.destroy_command_pool(*pool, None);
             }
@@ -804,6 +740,92 @@ impl Drop for Device {
             }
             self.instance.destroy_instance(None);
         }
+    }
+}
+
+/// Creates the logical device with `queues`, timeline semaphores, 64-bit
+/// integer atomics where offered (the GPU tracer's wait-free cell-tree
+/// hash needs one 64-bit CAS per insert) and, for a window, the swapchain
+/// extension; returns it and whether those atomics are on.
+fn create_logical(
+    instance: &ash::Instance,
+    physical: vk::PhysicalDevice,
+    queues: &[vk::DeviceQueueCreateInfo<'_>],
+    window: bool,
+) -> Result<(ash::Device, bool)> {
+    let mut have12 = vk::PhysicalDeviceVulkan12Features::default();
+    let mut have = vk::PhysicalDeviceFeatures2::default().push_next(&mut have12);
+    // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
+    unsafe { instance.get_physical_device_features2(physical, &mut have) };
+    let int64_atomics =
+        have.features.shader_int64 == vk::TRUE && have12.shader_buffer_int64_atomics == vk::TRUE;
+    let core = vk::PhysicalDeviceFeatures::default().shader_int64(int64_atomics);
+    let mut v12 = vk::PhysicalDeviceVulkan12Features::default()
+        .timeline_semaphore(true)
+        .shader_buffer_int64_atomics(int64_atomics);
+    let device_exts: Vec<*const c_char> = if window {
+        vec![ash::khr::swapchain::NAME.as_ptr()]
+    } else {
+        vec![]
+    };
+    let info = vk::DeviceCreateInfo::default()
+        .queue_create_infos(queues)
+        .enabled_extension_names(&device_exts)
+        .enabled_features(&core)
+        .push_next(&mut v12);
+    // SAFETY: valid physical device and create info.
+    let raw = unsafe { instance.create_device(physical, &info, None) }.vk("vkCreateDevice")?;
+    Ok((raw, int64_atomics))
+}
+
+/// What physical device `c` is and can do.
+fn device_info(
+    instance: &ash::Instance,
+    c: &Candidate,
+    props: &vk::PhysicalDeviceProperties,
+    families: &[vk::QueueFamilyProperties],
+    (validation, int64_atomics): (bool, bool),
+) -> DeviceInfo {
+    let l = &props.limits;
+    let mut m3 = vk::PhysicalDeviceMaintenance3Properties::default();
+    let mut p2 = vk::PhysicalDeviceProperties2::default().push_next(&mut m3);
+    // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
+    unsafe { instance.get_physical_device_properties2(c.physical, &mut p2) };
+    let max_allocation = m3.max_memory_allocation_size;
+    let mem = unsafe { instance.get_physical_device_memory_properties(c.physical) };
+    let heaps = &mem.memory_heaps[..mem.memory_heap_count as usize];
+    let device_local_heap = heaps
+        .iter()
+        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .max()
+        .unwrap_or(0);
+    let unified_memory = mem.memory_types[..mem.memory_type_count as usize]
+        .iter()
+        .any(|t| {
+            t.property_flags.contains(
+                vk::MemoryPropertyFlags::DEVICE_LOCAL | vk::MemoryPropertyFlags::HOST_VISIBLE,
+            ) && heaps[t.heap_index as usize].size == device_local_heap
+        });
+    DeviceInfo {
+        name: c.name.clone(),
+        kind: crate::conv::device_type_name(c.kind),
+        api_version: (
+            vk::api_version_major(c.api),
+            vk::api_version_minor(c.api),
+            vk::api_version_patch(c.api),
+        ),
+        timestamp_period: l.timestamp_period,
+        timestamp_valid_bits: families[c.family as usize].timestamp_valid_bits,
+        max_image_dimension_3d: l.max_image_dimension3_d,
+        max_image_dimension_2d: l.max_image_dimension2_d,
+        max_storage_buffer_range: l.max_storage_buffer_range,
+        min_storage_buffer_offset_alignment: l.min_storage_buffer_offset_alignment,
+        max_allocation,
+        device_local_heap,
+        unified_memory,
+        validation,
+        int64_atomics,
     }
 }
 

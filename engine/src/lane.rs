@@ -23,45 +23,26 @@
 //! that pass's and all earlier ones not yet waited (passes complete in
 //! order, so those cost no extra wait). The timelines serve host waits.
 
-use crate::device::Device;
-use crate::error::{Result, VkContext};
+use crate::device::{Device, HookSemaphores, Submission, SubmitHook, SubmitSync};
+use crate::error::{Error, Result, VkContext};
+use crate::memory::{GpuImage, ImageDesc};
+use crate::queues::UploadQueueInfo;
 use ash::vk;
 use std::sync::Mutex;
 
-/// Where brick uploads are submitted.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum UploadQueue {
-    /// A transfer-only queue where the device has one, else inline.
-    #[default]
-    Auto,
-    /// In the compute queue's own submissions, before each pass.
-    Inline,
-    /// On the upload lane: the transfer-only queue where there is one,
-    /// else the compute queue with the lane's own timeline.
-    Separate,
-}
-
-impl std::str::FromStr for UploadQueue {
-    type Err = String;
-    fn from_str(s: &str) -> std::result::Result<Self, String> {
-        match s {
-            "auto" => Ok(Self::Auto),
-            "inline" => Ok(Self::Inline),
-            "separate" => Ok(Self::Separate),
-            other => Err(format!(
-                "upload queue must be auto, inline or separate, not {other:?}"
-            )),
-        }
-    }
-}
+/// Pass semaphores signalled for the upload lane that stay pending, at
+/// most (older ones are waited by the compute queue itself).
+const STALE_PASS_SIGNALS: usize = 8;
 
 /// A submission on the upload lane, by the value its timeline reaches.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord)]
 pub struct UploadSubmission(pub u64);
 
-/// The lane's queue, command pool and timeline.
-#[derive(Debug)]
+/// The lane's queue, command pool and timeline, attached to the device
+/// that opened the queue (see `Device::upload_lane`).
 pub struct UploadLane {
+    /// The device's function table, to release the lane's objects on drop.
+    raw: ash::Device,
     pub(crate) queue: vk::Queue,
     pub(crate) family: u32,
     /// A queue of its own family (else the compute queue itself).
@@ -83,21 +64,6 @@ pub struct UploadLane {
     lane_waited: Mutex<Vec<(u64, vk::Semaphore)>>,
 }
 
-/// The transfer-only family of `families`, if any: transfer without
-/// graphics or compute.
-pub(crate) fn transfer_only_family(families: &[vk::QueueFamilyProperties]) -> Option<u32> {
-    families
-        .iter()
-        .position(|f| {
-            f.queue_count > 0
-                && f.queue_flags.contains(vk::QueueFlags::TRANSFER)
-                && !f
-                    .queue_flags
-                    .intersects(vk::QueueFlags::GRAPHICS | vk::QueueFlags::COMPUTE)
-        })
-        .map(|i| i as u32)
-}
-
 /// True when a queue family copying with image transfer `granularity` can
 /// copy whole slots of side `side` at multiples of `side` (0: whole images
 /// only).
@@ -116,24 +82,28 @@ fn take_done<T>(list: &Mutex<Vec<(u64, T)>>, done: u64) -> Vec<T> {
 }
 
 impl UploadLane {
-    /// The lane on `queue` of `family` (`dedicated`: not the compute queue).
-    pub(crate) fn new(
-        raw: &ash::Device,
-        queue: vk::Queue,
-        family: u32,
-        dedicated: bool,
-        granularity: vk::Extent3D,
-    ) -> Result<Self> {
-        let pool = crate::device::create_command_pool(raw, family)?;
+    /// The lane on the upload queue `q` of device `raw`.
+    fn new(raw: &ash::Device, q: UploadQueueInfo) -> Result<Self> {
+        let pool = crate::device::create_command_pool(raw, q.family)?;
         let timeline = crate::device::create_timeline(raw).inspect_err(|_| {
             // SAFETY: the pool is new and unused.
             unsafe { raw.destroy_command_pool(pool, None) }
         })?;
+        log::info!(
+            "brick uploads on {} (queue family {})",
+            if q.dedicated {
+                "a transfer-only queue"
+            } else {
+                "the compute queue's upload lane"
+            },
+            q.family
+        );
         Ok(Self {
-            queue,
-            family,
-            dedicated,
-            granularity: [granularity.width, granularity.height, granularity.depth],
+            raw: raw.clone(),
+            queue: q.queue,
+            family: q.family,
+            dedicated: q.dedicated,
+            granularity: q.granularity,
             pool: Mutex::new(pool),
             timeline,
             submitted: Mutex::new(0),
@@ -288,9 +258,14 @@ impl UploadLane {
             self.free(raw, c);
         }
     }
+}
 
-    /// Destroys the lane's objects (the device must be idle).
-    pub(crate) fn destroy(&mut self, raw: &ash::Device) {
+impl Drop for UploadLane {
+    /// Destroys the lane's objects (the device is idle: it drops what is
+    /// attached to it after waiting for the GPU).
+    fn drop(&mut self) {
+        let raw = self.raw.clone();
+        let raw = &raw;
         let leftover = std::mem::take(self.deferred.get_mut().unwrap_or_else(|p| p.into_inner()));
         for (_, c) in leftover {
             self.free(raw, c);
@@ -323,10 +298,114 @@ impl UploadLane {
     }
 }
 
+impl std::fmt::Debug for UploadLane {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("UploadLane")
+            .field("family", &self.family)
+            .field("dedicated", &self.dedicated)
+            .field("granularity", &self.granularity)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A pass's share of the lane protocol, added to its compute submission
+/// while the queue is held (see `SubmitHook`).
+#[derive(Debug)]
+struct PassHook<'a> {
+    lane: &'a UploadLane,
+    /// Wait for every lane submission not waited for yet.
+    after_uploads: bool,
+    /// Signal a semaphore the lane waits for before overwriting what the
+    /// pass reads.
+    signal_for_uploads: bool,
+}
+
+impl SubmitHook for PassHook<'_> {
+    fn take(&self, raw: &ash::Device) -> Result<HookSemaphores> {
+        let signal = match self.signal_for_uploads {
+            true => Some(self.lane.binary(raw)?),
+            false => None,
+        };
+        let mut wait = match self.after_uploads {
+            true => self.lane.take_signalled(),
+            false => Vec::new(),
+        };
+        let split = wait.len();
+        if signal.is_some() {
+            wait.extend(self.lane.take_stale_pass_signals(STALE_PASS_SIGNALS - 1));
+        }
+        Ok(HookSemaphores {
+            wait,
+            split,
+            signal,
+        })
+    }
+
+    fn submitted(&self, taken: HookSemaphores, value: u64) {
+        self.lane.waited_by(taken.wait, value);
+        if let Some(s) = taken.signal {
+            self.lane.pass_signalled(value, s);
+        }
+    }
+
+    fn failed(&self, mut taken: HookSemaphores) {
+        let stale = taken.wait.split_off(taken.split);
+        self.lane.untake(taken.wait);
+        self.lane.untake_stale(stale);
+        if let Some(s) = taken.signal {
+            self.lane.give_back(s);
+        }
+    }
+}
+
 impl Device {
-    /// The upload lane, when the device was made with one.
+    /// The upload lane, when the device opened an upload queue (made on
+    /// first use; a lane that cannot be made is logged, and uploads stay
+    /// inline).
     pub fn upload_lane(&self) -> Option<&UploadLane> {
-        self.lane.as_ref()
+        let q = self.upload_queue?;
+        self.attached(|d| UploadLane::new(&d.raw, q))
+            .inspect_err(|e| log::warn!("no upload lane: {e}"))
+            .ok()
+    }
+
+    /// Submits a pass (see [`Device::submit_synced`]) that takes part in
+    /// the lane's protocol: with `after_uploads` it waits, at the compute
+    /// stage, for every lane submission not waited for yet (the copies it
+    /// samples, and all before them); with `signal_for_uploads` it signals
+    /// a semaphore the lane waits for before overwriting what it reads. A
+    /// device without a lane submits it plainly.
+    pub fn submit_pass(
+        &self,
+        name: &str,
+        (after_uploads, signal_for_uploads): (bool, bool),
+        record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+    ) -> Result<Submission> {
+        let lane = self.upload_lane();
+        if let Some(l) = lane {
+            l.recycle(self.completed()?);
+        }
+        let hook = lane.map(|lane| PassHook {
+            lane,
+            after_uploads,
+            signal_for_uploads,
+        });
+        let sync = SubmitSync {
+            hook: hook.as_ref().map(|h| h as &dyn SubmitHook),
+            ..Default::default()
+        };
+        self.submit_synced(name, sync, record)
+    }
+
+    /// Like [`Device::create_image`], shared (`CONCURRENT`) between the
+    /// compute queue's family and the upload lane's where the lane is a
+    /// queue of another family (the brick atlas: uploads write some slots
+    /// while passes sample others); exclusive otherwise.
+    pub fn create_image_for_uploads(&self, name: &str, desc: ImageDesc) -> Result<GpuImage> {
+        match self.upload_lane().filter(|l| l.dedicated()) {
+            Some(l) => self.create_image_in(name, desc, &[self.queue_family(), l.family()]),
+            None => self.create_image(name, desc),
+        }
     }
 
     /// Records `record` and submits it on the upload lane, after main
@@ -336,14 +415,14 @@ impl Device {
     pub fn submit_upload(
         &self,
         name: &str,
-        after: crate::device::Submission,
+        after: Submission,
         record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
     ) -> Result<UploadSubmission> {
-        let Some(lane) = self.lane.as_ref() else {
-            return Err(crate::error::Error::Unsupported(
-                "this device has no upload lane".into(),
-            ));
+        let Some(lane) = self.upload_lane() else {
+            return Err(Error::Unsupported("this device has no upload lane".into()));
         };
+        lane.collect(&self.raw, self.upload_completed()?);
+        lane.recycle(self.completed()?);
         let signal = lane.binary(&self.raw)?;
         let cmd = match lane.allocate(&self.raw) {
             Ok(c) => c,
@@ -387,7 +466,7 @@ impl Device {
                 .lock()
                 .unwrap_or_else(|p| p.into_inner());
             p.extend(passes.into_iter().map(|s| (after.0, s)));
-            return Err(crate::error::Error::Vk {
+            return Err(Error::Vk {
                 call: "vkQueueSubmit",
                 result: e,
             });
@@ -407,7 +486,7 @@ impl Device {
 
     /// The last lane value the GPU has completed (0 without a lane).
     pub fn upload_completed(&self) -> Result<u64> {
-        match &self.lane {
+        match self.upload_lane() {
             // SAFETY: our own timeline semaphore.
             Some(l) => unsafe { self.raw.get_semaphore_counter_value(l.timeline) }
                 .vk("vkGetSemaphoreCounterValue"),
@@ -417,7 +496,7 @@ impl Device {
 
     /// Blocks until lane submission `s` has finished.
     pub fn wait_upload(&self, s: UploadSubmission) -> Result<()> {
-        let Some(lane) = self.lane.as_ref() else {
+        let Some(lane) = self.upload_lane() else {
             return Ok(());
         };
         let sems = [lane.timeline];
@@ -436,30 +515,6 @@ impl Device {
 mod tests {
     use super::*;
 
-    fn family(flags: vk::QueueFlags, count: u32) -> vk::QueueFamilyProperties {
-        vk::QueueFamilyProperties {
-            queue_flags: flags,
-            queue_count: count,
-            ..Default::default()
-        }
-    }
-
-    #[test]
-    fn the_transfer_only_family_is_found_and_compute_families_are_not_taken_for_it() {
-        let gc = vk::QueueFlags::GRAPHICS | vk::QueueFlags::COMPUTE | vk::QueueFlags::TRANSFER;
-        let c = vk::QueueFlags::COMPUTE | vk::QueueFlags::TRANSFER;
-        let t = vk::QueueFlags::TRANSFER | vk::QueueFlags::SPARSE_BINDING;
-        // lavapipe: one family that does everything.
-        assert_eq!(transfer_only_family(&[family(gc, 1)]), None);
-        // A discrete GPU: graphics+compute, async compute, copy engines.
-        assert_eq!(
-            transfer_only_family(&[family(gc, 16), family(c, 8), family(t, 2)]),
-            Some(2)
-        );
-        // A family without queues is not one.
-        assert_eq!(transfer_only_family(&[family(gc, 1), family(t, 0)]), None);
-    }
-
     #[test]
     fn slot_copies_need_a_granularity_that_divides_the_slot() {
         assert!(granularity_allows([1, 1, 1], 36));
@@ -467,13 +522,5 @@ mod tests {
         assert!(!granularity_allows([16, 16, 8], 36));
         // 0: whole images only.
         assert!(!granularity_allows([0, 0, 0], 36));
-    }
-
-    #[test]
-    fn upload_queue_names_parse() {
-        assert_eq!("auto".parse(), Ok(UploadQueue::Auto));
-        assert_eq!("inline".parse(), Ok(UploadQueue::Inline));
-        assert_eq!("separate".parse(), Ok(UploadQueue::Separate));
-        assert!("transfer".parse::<UploadQueue>().is_err());
     }
 }

@@ -15,6 +15,8 @@
 //! `ash` and `gpu_allocator` are re-exported so every crate uses the same
 //! versions.
 
+#![warn(clippy::too_many_lines)]
+
 pub use ash;
 pub use gpu_allocator;
 
@@ -31,6 +33,7 @@ pub mod nodes;
 mod pipeline;
 pub mod present;
 mod profiler;
+mod queues;
 mod raycast;
 mod renderer;
 pub mod sync;
@@ -44,11 +47,12 @@ pub use composite::{CompositeMethod, CompositeStats, Compositor, Layer};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Validation};
 pub use error::{Error, Result};
-pub use lane::{UploadQueue, UploadSubmission};
+pub use lane::{UploadLane, UploadSubmission};
 pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
 pub use nodes::{NodeFrameStats, NodeRenderer, NodeStats, OwnImages, RunImage, RunStats};
 pub use pipeline::ComputePipeline;
 pub use profiler::{PassTime, Profiler};
+pub use queues::UploadQueue;
 pub use raycast::{RaycastFrame, RaycastPass};
 pub use renderer::{Frame, Rendered, Renderer};
 pub use volume::GpuVolume;

@@ -208,18 +208,12 @@ impl Device {
         self.create_image_in(name, desc, &[])
     }
 
-    /// Like [`Device::create_image`], shared (`CONCURRENT`) between the
-    /// compute queue's family and the upload lane's where the lane is a
-    /// queue of another family (the brick atlas: uploads write some slots
-    /// while passes sample others); exclusive otherwise.
-    pub fn create_image_for_uploads(&self, name: &str, desc: ImageDesc) -> Result<GpuImage> {
-        match self.upload_lane().filter(|l| l.dedicated()) {
-            Some(l) => self.create_image_in(name, desc, &[self.queue_family(), l.family()]),
-            None => self.create_image(name, desc),
-        }
-    }
-
-    fn create_image_in(&self, name: &str, desc: ImageDesc, families: &[u32]) -> Result<GpuImage> {
+    pub(crate) fn create_image_in(
+        &self,
+        name: &str,
+        desc: ImageDesc,
+        families: &[u32],
+    ) -> Result<GpuImage> {
         self.check_format(desc.format, desc.usage, name)?;
         let mut info = desc.create_info();
         if families.len() > 1 {

@@ -519,8 +519,7 @@ fn after_acquire(
     let sync = SubmitSync {
         wait: &waits,
         signal: &signals,
-        after_uploads: false,
-        signal_for_uploads: false,
+        ..Default::default()
     };
     device.submit_synced(name, sync, record)
 }

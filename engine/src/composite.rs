@@ -108,76 +108,11 @@ impl Compositor {
         method: CompositeMethod,
     ) -> Result<(Image, CompositeStats)> {
         let mut stats = CompositeStats::default();
-        let mut made: Vec<GpuImage> = Vec::new();
-        let mut steps: Vec<Step> = Vec::new();
-        let full = [0, 0, width, height];
-        // The image holding the result and its rectangle.
-        let (result_raw, result_rect);
-        match method {
-            CompositeMethod::Chain => {
-                let acc = device.create_image(
-                    "composite accumulator",
-                    ImageDesc::storage_rgba32f(width, height),
-                )?;
-                for l in &layers {
-                    steps.push(Step {
-                        area: l.rect,
-                        front: (acc.view, full),
-                        back: (l.image.view, l.rect),
-                        dst: (acc.view, full),
-                        in_place: true,
-                        level: steps.len(),
-                    });
-                }
-                (result_raw, result_rect) = (acc.raw, full);
-                made.push(acc);
-            }
-            CompositeMethod::Tree => {
-                let mut level: Vec<(vk::ImageView, vk::Image, [u32; 4])> = layers
-                    .iter()
-                    .map(|l| (l.image.view, l.image.raw, l.rect))
-                    .collect();
-                let mut depth = 0;
-                while level.len() > 1 {
-                    let mut next = Vec::with_capacity(level.len().div_ceil(2));
-                    for pair in level.chunks(2) {
-                        let [a, b] = pair else {
-                            next.push(pair[0]);
-                            continue;
-                        };
-                        let rect = union(a.2, b.2);
-                        let out = device.create_image(
-                            "composite level image",
-                            ImageDesc::storage_rgba32f(rect[2] - rect[0], rect[3] - rect[1]),
-                        )?;
-                        steps.push(Step {
-                            area: rect,
-                            front: (a.0, a.2),
-                            back: (b.0, b.2),
-                            dst: (out.view, rect),
-                            in_place: false,
-                            level: depth,
-                        });
-                        next.push((out.view, out.raw, rect));
-                        made.push(out);
-                    }
-                    level = next;
-                    depth += 1;
-                }
-                match level.first() {
-                    Some(&(_, r, rect)) => (result_raw, result_rect) = (r, rect),
-                    None => {
-                        // Nothing on screen: a transparent frame.
-                        let acc = device.create_image(
-                            "composite accumulator",
-                            ImageDesc::storage_rgba32f(width, height),
-                        )?;
-                        (result_raw, result_rect) = (acc.raw, full);
-                        made.push(acc);
-                    }
-                }
-            }
-        }
+        let Planned {
+            steps,
+            made,
+            result: (result_raw, result_rect),
+        } = plan(device, &layers, (width, height), method)?;
         stats.steps = steps.len();
         stats.pixels = steps.iter().map(|s| area(s.area)).sum();
         let (rw, rh) = (
@@ -213,26 +148,7 @@ impl Compositor {
                 if let Some(p) = profiler.as_mut() {
                     p.reset(device, cmd);
                 }
-                if let Some(acc) = chain_acc {
-                    // A new accumulator, cleared to transparent.
-                    sync::discard_to_general(device, cmd, acc, sync::NONE, sync::TRANSFER_WRITE);
-                    let zero = vk::ClearColorValue { float32: [0.0; 4] };
-                    // SAFETY: recording; the image is in GENERAL and live.
-                    unsafe {
-                        device.raw.cmd_clear_color_image(
-                            cmd,
-                            acc,
-                            vk::ImageLayout::GENERAL,
-                            &zero,
-                            &[crate::memory::color_range()],
-                        )
-                    };
-                    sync::general_image(device, cmd, acc, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
-                }
-                for img in made.iter().filter(|i| Some(i.raw) != chain_acc) {
-                    // New level images: written by their step.
-                    sync::discard_to_general(device, cmd, img.raw, sync::NONE, sync::COMPUTE_RW);
-                }
+                prepare_images(device, cmd, chain_acc, &made);
                 let mut prev_level = usize::MAX;
                 for (s, &set) in steps.iter().zip(&sets) {
                     if s.level != prev_level && prev_level != usize::MAX {
@@ -253,34 +169,7 @@ impl Compositor {
                         );
                     });
                 }
-                sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
-                sync::general_image(
-                    device,
-                    cmd,
-                    result_raw,
-                    sync::COMPUTE_RW,
-                    sync::TRANSFER_READ,
-                );
-                if rw > 0 && rh > 0 {
-                    let copy = vk::BufferImageCopy::default()
-                        .image_subresource(color_layers())
-                        .image_extent(vk::Extent3D {
-                            width: rw,
-                            height: rh,
-                            depth: 1,
-                        });
-                    // SAFETY: recording; the buffer holds the whole image.
-                    unsafe {
-                        device.raw.cmd_copy_image_to_buffer(
-                            cmd,
-                            result_raw,
-                            vk::ImageLayout::GENERAL,
-                            readback.raw,
-                            &[copy],
-                        )
-                    };
-                }
-                sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
+                copy_result(device, cmd, result_raw, readback.raw, (rw, rh));
                 Ok(())
             })?;
             device.wait(sub)?;
@@ -302,19 +191,9 @@ impl Compositor {
             }
         };
         device.release_descriptor_pool_after(dpool, last);
-        // The result's rectangle into a frame-sized image.
-        let mut image = Image::new(width, height);
-        let src = readback
-            .allocation
-            .mapped_slice()
-            .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
-        let px: &[[f32; 4]] = bytemuck::cast_slice(&src[..rw as usize * rh as usize * 16]);
-        for y in 0..rh as usize {
-            let row = &px[y * rw as usize..(y + 1) * rw as usize];
-            let at = (result_rect[1] as usize + y) * width as usize + result_rect[0] as usize;
-            image.pixels[at..at + rw as usize].copy_from_slice(row);
-        }
+        let image = into_frame(&readback, result_rect, (width, height));
         device.release_buffer_after(readback, last);
+        let image = image?;
         if let Some(p) = &self.profiler {
             let times = p.read(device)?;
             stats.gpu_ms = Some(times.iter().map(|t| t.ms).sum());
@@ -479,4 +358,185 @@ fn union(a: [u32; 4], b: [u32; 4]) -> [u32; 4] {
         a[2].max(b[2]),
         a[3].max(b[3]),
     ]
+}
+
+/// A composite's steps, the images it makes, and the image holding the
+/// result with its rectangle.
+struct Planned {
+    steps: Vec<Step>,
+    made: Vec<GpuImage>,
+    result: (vk::Image, [u32; 4]),
+}
+
+/// The steps compositing `layers` (front to back) into a `width × height`
+/// frame by `method`: one in-place step per layer into an accumulator
+/// (chain), or pairs level by level into images of their union (tree).
+fn plan(
+    device: &Device,
+    layers: &[Layer],
+    (width, height): (u32, u32),
+    method: CompositeMethod,
+) -> Result<Planned> {
+    let mut made: Vec<GpuImage> = Vec::new();
+    let mut steps: Vec<Step> = Vec::new();
+    let full = [0, 0, width, height];
+    // The image holding the result and its rectangle.
+    let (result_raw, result_rect);
+    match method {
+        CompositeMethod::Chain => {
+            let acc = device.create_image(
+                "composite accumulator",
+                ImageDesc::storage_rgba32f(width, height),
+            )?;
+            for l in layers {
+                steps.push(Step {
+                    area: l.rect,
+                    front: (acc.view, full),
+                    back: (l.image.view, l.rect),
+                    dst: (acc.view, full),
+                    in_place: true,
+                    level: steps.len(),
+                });
+            }
+            (result_raw, result_rect) = (acc.raw, full);
+            made.push(acc);
+        }
+        CompositeMethod::Tree => {
+            let mut level: Vec<(vk::ImageView, vk::Image, [u32; 4])> = layers
+                .iter()
+                .map(|l| (l.image.view, l.image.raw, l.rect))
+                .collect();
+            let mut depth = 0;
+            while level.len() > 1 {
+                let mut next = Vec::with_capacity(level.len().div_ceil(2));
+                for pair in level.chunks(2) {
+                    let [a, b] = pair else {
+                        next.push(pair[0]);
+                        continue;
+                    };
+                    let rect = union(a.2, b.2);
+                    let out = device.create_image(
+                        "composite level image",
+                        ImageDesc::storage_rgba32f(rect[2] - rect[0], rect[3] - rect[1]),
+                    )?;
+                    steps.push(Step {
+                        area: rect,
+                        front: (a.0, a.2),
+                        back: (b.0, b.2),
+                        dst: (out.view, rect),
+                        in_place: false,
+                        level: depth,
+                    });
+                    next.push((out.view, out.raw, rect));
+                    made.push(out);
+                }
+                level = next;
+                depth += 1;
+            }
+            match level.first() {
+                Some(&(_, r, rect)) => (result_raw, result_rect) = (r, rect),
+                None => {
+                    // Nothing on screen: a transparent frame.
+                    let acc = device.create_image(
+                        "composite accumulator",
+                        ImageDesc::storage_rgba32f(width, height),
+                    )?;
+                    (result_raw, result_rect) = (acc.raw, full);
+                    made.push(acc);
+                }
+            }
+        }
+    }
+    Ok(Planned {
+        steps,
+        made,
+        result: (result_raw, result_rect),
+    })
+}
+
+/// The result's rectangle `rect` (read back into `readback`) placed in a
+/// transparent `width × height` image.
+fn into_frame(readback: &Buffer, rect: [u32; 4], (width, height): (u32, u32)) -> Result<Image> {
+    let (rw, rh) = (rect[2] - rect[0], rect[3] - rect[1]);
+    let mut image = Image::new(width, height);
+    let src = readback
+        .allocation
+        .mapped_slice()
+        .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
+    let px: &[[f32; 4]] = bytemuck::cast_slice(&src[..rw as usize * rh as usize * 16]);
+    for y in 0..rh as usize {
+        let row = &px[y * rw as usize..(y + 1) * rw as usize];
+        let at = (rect[1] as usize + y) * width as usize + rect[0] as usize;
+        image.pixels[at..at + rw as usize].copy_from_slice(row);
+    }
+    Ok(image)
+}
+
+/// Lays out the images a composite makes: the chain's accumulator
+/// `chain_acc`, cleared to transparent, and the tree's level images, each
+/// written by its step.
+fn prepare_images(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    chain_acc: Option<vk::Image>,
+    made: &[GpuImage],
+) {
+    if let Some(acc) = chain_acc {
+        // A new accumulator, cleared to transparent.
+        sync::discard_to_general(device, cmd, acc, sync::NONE, sync::TRANSFER_WRITE);
+        let zero = vk::ClearColorValue { float32: [0.0; 4] };
+        // SAFETY: recording; the image is in GENERAL and live.
+        unsafe {
+            device.raw.cmd_clear_color_image(
+                cmd,
+                acc,
+                vk::ImageLayout::GENERAL,
+                &zero,
+                &[crate::memory::color_range()],
+            )
+        };
+        sync::general_image(device, cmd, acc, sync::TRANSFER_WRITE, sync::COMPUTE_RW);
+    }
+    for img in made.iter().filter(|i| Some(i.raw) != chain_acc) {
+        // New level images: written by their step.
+        sync::discard_to_general(device, cmd, img.raw, sync::NONE, sync::COMPUTE_RW);
+    }
+}
+
+/// Copies the result image (`rw × rh`) into `readback`, visible to the host.
+fn copy_result(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    result_raw: vk::Image,
+    readback: vk::Buffer,
+    (rw, rh): (u32, u32),
+) {
+    sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
+    sync::general_image(
+        device,
+        cmd,
+        result_raw,
+        sync::COMPUTE_RW,
+        sync::TRANSFER_READ,
+    );
+    if rw > 0 && rh > 0 {
+        let copy = vk::BufferImageCopy::default()
+            .image_subresource(color_layers())
+            .image_extent(vk::Extent3D {
+                width: rw,
+                height: rh,
+                depth: 1,
+            });
+        // SAFETY: recording; the buffer holds the whole image.
+        unsafe {
+            device.raw.cmd_copy_image_to_buffer(
+                cmd,
+                result_raw,
+                vk::ImageLayout::GENERAL,
+                readback,
+                &[copy],
+            )
+        };
+    }
+    sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
 }

@@ -236,52 +236,7 @@ impl RaycastPass {
                     [width.div_ceil(GROUP), height.div_ceil(GROUP), 1],
                 );
             });
-            device.transition(
-                cmd,
-                t.image.raw,
-                vk::ImageLayout::GENERAL,
-                vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-            );
-            device.memory_barrier(
-                cmd,
-                (
-                    vk::PipelineStageFlags::COMPUTE_SHADER,
-                    vk::AccessFlags::SHADER_WRITE,
-                ),
-                (
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::TRANSFER_READ,
-                ),
-            );
-            let region = vk::BufferImageCopy::default()
-                .image_subresource(color_layers())
-                .image_extent(vk::Extent3D {
-                    width,
-                    height,
-                    depth: 1,
-                });
-            let pixel_bytes = u64::from(width) * u64::from(height) * 16;
-            let counts = vk::BufferCopy::default()
-                .dst_offset(pixel_bytes)
-                .size(u64::from(height) * 4);
-            unsafe {
-                d.cmd_copy_image_to_buffer(
-                    cmd,
-                    t.image.raw,
-                    vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
-                    t.readback.raw,
-                    &[region],
-                );
-                d.cmd_copy_buffer(cmd, t.counters.raw, t.readback.raw, &[counts]);
-            }
-            device.memory_barrier(
-                cmd,
-                (
-                    vk::PipelineStageFlags::TRANSFER,
-                    vk::AccessFlags::TRANSFER_WRITE,
-                ),
-                (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
-            );
+            record_readback(device, cmd, t, (width, height));
             Ok(())
         });
         let sub = match sub {
@@ -474,4 +429,62 @@ fn descriptor_set(
     ];
     unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
     Ok((pool, set))
+}
+
+/// Records the copy of the image and the counters of targets `t` into
+/// their readback buffer, visible to the host.
+fn record_readback(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    t: &Targets,
+    (width, height): (u32, u32),
+) {
+    let d = &device.raw;
+    device.transition(
+        cmd,
+        t.image.raw,
+        vk::ImageLayout::GENERAL,
+        vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+    );
+    device.memory_barrier(
+        cmd,
+        (
+            vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::AccessFlags::SHADER_WRITE,
+        ),
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ,
+        ),
+    );
+    let region = vk::BufferImageCopy::default()
+        .image_subresource(color_layers())
+        .image_extent(vk::Extent3D {
+            width,
+            height,
+            depth: 1,
+        });
+    let pixel_bytes = u64::from(width) * u64::from(height) * 16;
+    let counts = vk::BufferCopy::default()
+        .dst_offset(pixel_bytes)
+        .size(u64::from(height) * 4);
+    // SAFETY: recording; the readback buffer holds the image and counters.
+    unsafe {
+        d.cmd_copy_image_to_buffer(
+            cmd,
+            t.image.raw,
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            t.readback.raw,
+            &[region],
+        );
+        d.cmd_copy_buffer(cmd, t.counters.raw, t.readback.raw, &[counts]);
+    }
+    device.memory_barrier(
+        cmd,
+        (
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_WRITE,
+        ),
+        (vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ),
+    );
 }

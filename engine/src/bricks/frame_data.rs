@@ -1,227 +1,280 @@
-//! The host-written data of one frame: parameters, the transfer-function
-//! table, block skip bits, one page table per pass with its screen
-//! rectangle, and the gradient slot lists. Written only after the previous
-//! frame that read them has completed (checked on the timeline).
+//! The host-written buffers of one frame in flight ([`FrameBuffers`]):
+//! parameters, the transfer function and its table, block and macro skip
+//! bits, one page table per pass with its screen rectangle, the liveness
+//! bitmaps the GPU writes back, the gradient slot lists and the render
+//! region. A frame's buffers are written only after the earlier frame that
+//! read them has completed (`last_use`, checked on the timeline).
 
-use super::region::Region;
-use super::renderer::BrickRenderer;
-use super::schedule::{
-    block_skip_bits, macro_skip_bits, Classifier, FramePlan, TfTable, TileClass,
-};
-use super::screen::{box_rect, intersect, tile_world_box, union};
-use crate::device::Device;
+use super::planner::PlannedFrame;
+use super::pool::BrickPool;
+use super::schedule::{block_skip_bits, macro_skip_bits, Classifier, TfTable, TileClass};
+use crate::conv::VoxelFormat;
+use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
 use crate::raycast::{frame_params, tf_points, write_mapped};
 use crate::renderer::Frame;
-use flexblock_shaders::{page, BrickParams};
+use ash::vk;
+use flexblock_partition::{BlockRanges, BrickLayout};
+use flexblock_raytrace::VolumeGeometry;
+use flexblock_shaders::{page, BrickParams, LIVE_CELL};
 
-impl BrickRenderer {
-    pub(super) fn page_stride(&self) -> u64 {
-        let bytes = 16 + self.layout.tile_count() as u64 * 8;
-        bytes.next_multiple_of(256)
+/// Host-written buffers of one frame in flight.
+#[derive(Debug)]
+pub(super) struct FrameBuffers {
+    pub(super) params: Buffer,
+    pub(super) bricks: Buffer,
+    pub(super) tf: Buffer,
+    pub(super) pages: Buffer,
+    pub(super) bits: Buffer,
+    pub(super) table: Buffer,
+    /// One bit per macro cell of skipped tiles.
+    pub(super) macro_bits: Buffer,
+    /// Per pass, one bit per 16×16-pixel cell holding a live ray after it
+    /// (written by the GPU, read by the host two passes later).
+    pub(super) live: Buffer,
+    /// Per pass, the slots whose gradients to compute (aligned lists).
+    pub(super) grad_slots: Buffer,
+    /// The render's region boxes (a count, then `lo, hi` pairs).
+    pub(super) region: Buffer,
+    /// The last submission that read these buffers.
+    pub(super) last_use: Submission,
+}
+
+/// What a frame's buffers are written from: the frame, the volume, the
+/// pool and the frame's plan.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct FrameData<'a> {
+    pub frame: &'a Frame<'a>,
+    pub geometry: &'a VolumeGeometry,
+    pub layout: &'a BrickLayout,
+    pub format: &'a VoxelFormat,
+    pub ranges: &'a BlockRanges,
+    pub pool: &'a BrickPool,
+    pub table: Option<&'a TfTable>,
+    pub block_skipping: bool,
+    pub planned: &'a PlannedFrame<'a>,
+}
+
+/// Bytes of one pass's page table: a header (the pass's screen
+/// rectangle), then one entry per tile, aligned for a buffer binding.
+pub(super) fn page_stride(layout: &BrickLayout) -> u64 {
+    let bytes = 16 + layout.tile_count() as u64 * 8;
+    bytes.next_multiple_of(256)
+}
+
+/// Bytes per pass and words of one liveness bitmap for an image of `size`.
+pub(super) fn live_layout(size: (u32, u32)) -> (u64, u64) {
+    let cells = u64::from(size.0.div_ceil(LIVE_CELL)) * u64::from(size.1.div_ceil(LIVE_CELL));
+    let words = cells.div_ceil(32);
+    ((words * 4).next_multiple_of(256), words)
+}
+
+impl FrameBuffers {
+    /// Buffers of the smallest sizes; `write` grows them as frames need.
+    pub(super) fn new(device: &Device) -> Result<Self> {
+        let host = |name: &str, size: u64, usage| {
+            device.create_buffer(name, BufferDesc::host_to_gpu(size, usage))
+        };
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        let uniform = vk::BufferUsageFlags::UNIFORM_BUFFER;
+        let tf_bytes = flexblock_raytrace::MAX_CONTROL_POINTS
+            * std::mem::size_of::<flexblock_shaders::TfPoint>();
+        Ok(Self {
+            params: host(
+                "bricked params",
+                std::mem::size_of::<flexblock_shaders::RaycastParams>() as u64,
+                uniform,
+            )?,
+            bricks: host(
+                "brick params",
+                std::mem::size_of::<BrickParams>() as u64,
+                uniform,
+            )?,
+            tf: host("bricked transfer function", tf_bytes as u64, storage)?,
+            pages: host("page tables", 1 << 16, storage)?,
+            bits: host("block skip bits", 1 << 12, storage)?,
+            table: host("transfer-function table", 1 << 12, storage)?,
+            macro_bits: host("macro skip bits", 1 << 12, storage)?,
+            live: device.create_buffer(
+                "liveness bitmaps",
+                BufferDesc {
+                    size: 1 << 12,
+                    usage: storage,
+                    location: gpu_allocator::MemoryLocation::GpuToCpu,
+                },
+            )?,
+            grad_slots: host("gradient slot lists", 1 << 12, storage)?,
+            region: host("render region", 1 << 10, storage)?,
+            last_use: Submission(0),
+        })
     }
 
-    /// Screen rectangle of each batch within `within` (the image, or a
-    /// region's rectangle), then `within` itself (the final pass).
-    pub(super) fn pass_rects(
-        &self,
-        plan: &FramePlan,
-        rays: &flexblock_raytrace::RayGenerator,
-        within: [u32; 4],
-    ) -> Vec<[u32; 4]> {
-        let mut rects: Vec<[u32; 4]> = plan
-            .batches
-            .iter()
-            .map(|r| {
-                plan.order[r.clone()].iter().fold([0; 4], |acc, &t| {
-                    let (lo, hi) =
-                        tile_world_box(&self.layout, &self.geometry, self.layout.tile_at(t));
-                    union(acc, box_rect(rays, lo, hi))
-                })
-            })
-            .map(|r| intersect(r, within))
-            .collect();
-        rects.push(within);
-        rects
+    /// Destroys the buffers (the device is idle).
+    pub(super) fn destroy(self, device: &Device) {
+        for b in [
+            self.params,
+            self.bricks,
+            self.tf,
+            self.pages,
+            self.bits,
+            self.table,
+            self.grad_slots,
+            self.live,
+            self.macro_bits,
+            self.region,
+        ] {
+            device.destroy_buffer(b);
+        }
     }
 
-    #[allow(
-        clippy::too_many_arguments,
-        reason = "the pieces of one frame's host data"
-    )]
-    pub(super) fn write_frame_buffers(
-        &mut self,
-        device: &Device,
-        frame: &Frame<'_>,
-        plan: &FramePlan,
-        assignments: &[super::pool::Assignment],
-        batch_of: &[usize],
-        rects: &[[u32; 4]],
-        grad_lists: &[(u64, Vec<u32>)],
-        table: Option<&TfTable>,
-        (cut, region): (&[bool], Option<&Region>),
-    ) -> Result<()> {
+    /// Writes every buffer of the frame `d` describes.
+    pub(super) fn write(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        self.write_params(d)?;
+        self.write_tables(device, d)?;
+        self.write_skip_bits(device, d)?;
+        self.clear_liveness(device, d)?;
+        self.write_region(device, d)?;
+        self.write_pages(device, d)
+    }
+
+    /// The ray-cast parameters, the transfer function and the brick
+    /// parameters (tile and atlas grids, blocks, the TF table's mapping).
+    fn write_params(&mut self, d: &FrameData<'_>) -> Result<()> {
+        let f = d.frame;
         let params = frame_params(
-            &self.geometry,
-            &self.format,
-            &frame.camera,
-            frame.tf,
-            &frame.settings,
-            frame.width,
-            frame.height,
+            d.geometry,
+            d.format,
+            &f.camera,
+            f.tf,
+            &f.settings,
+            f.width,
+            f.height,
         )?;
-        write_mapped(
-            &mut self.slots[self.cur].params,
-            bytemuck::bytes_of(&params),
-        )?;
-        write_mapped(
-            &mut self.slots[self.cur].tf,
-            bytemuck::cast_slice(&tf_points(frame.tf)),
-        )?;
-        let ranges = self.source.ranges();
-        let g = ranges.block_grid();
-        let extent = self.pool.grid.map(|v| (v * self.pool.side) as f32);
+        write_mapped(&mut self.params, bytemuck::bytes_of(&params))?;
+        write_mapped(&mut self.tf, bytemuck::cast_slice(&tf_points(f.tf)))?;
+        let (tiles, g, pool) = (d.layout.tiles(), d.ranges.block_grid(), d.pool);
+        let extent = pool.grid.map(|v| (v * pool.side) as f32);
+        let entries = d.table.map_or(0, |t| t.entries.len() as u32);
         let bp = BrickParams {
-            tiles: [
-                self.layout.tiles()[0],
-                self.layout.tiles()[1],
-                self.layout.tiles()[2],
-                self.layout.tile,
-            ],
-            atlas: [
-                self.pool.grid[0],
-                self.pool.grid[1],
-                self.pool.grid[2],
-                self.pool.side,
-            ],
-            blocks: [
-                g[0],
-                g[1],
-                g[2],
-                table.map_or(0, |t| t.entries.len() as u32),
-            ],
+            tiles: [tiles[0], tiles[1], tiles[2], d.layout.tile],
+            atlas: [pool.grid[0], pool.grid[1], pool.grid[2], pool.side],
+            blocks: [g[0], g[1], g[2], entries],
             extent: [extent[0], extent[1], extent[2], 0.0],
             table: [
-                table.map_or(0.0, |t| t.v0),
-                table.map_or(0.0, |t| t.per_unit),
+                d.table.map_or(0.0, |t| t.v0),
+                d.table.map_or(0.0, |t| t.per_unit),
                 0.0,
                 0.0,
             ],
         };
-        write_mapped(&mut self.slots[self.cur].bricks, bytemuck::bytes_of(&bp))?;
-        if let Some(t) = table {
-            grow(
-                device,
-                &mut self.slots[self.cur].table,
-                t.entries.len() as u64 * 16,
-                "transfer-function table",
-            )?;
-            write_mapped(
-                &mut self.slots[self.cur].table,
-                bytemuck::cast_slice(&t.entries),
-            )?;
+        write_mapped(&mut self.bricks, bytemuck::bytes_of(&bp))
+    }
+
+    /// The TF table's entries and the passes' gradient slot lists.
+    fn write_tables(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        if let Some(t) = d.table {
+            let bytes = t.entries.len() as u64 * 16;
+            grow(device, &mut self.table, bytes, "transfer-function table")?;
+            write_mapped(&mut self.table, bytemuck::cast_slice(&t.entries))?;
         }
-        if self.pool.gradients.is_some() {
-            let bytes: u64 = grad_lists
-                .iter()
-                .map(|(o, l)| o + l.len() as u64 * 4)
-                .max()
-                .unwrap_or(0);
-            grow(
-                device,
-                &mut self.slots[self.cur].grad_slots,
-                bytes.max(4),
-                "gradient slot lists",
-            )?;
-            let mem = self.slots[self.cur]
-                .grad_slots
-                .allocation
-                .mapped_slice_mut()
-                .ok_or_else(|| {
-                    Error::Unsupported("gradient slot lists are not host-visible".into())
-                })?;
-            for (off, list) in grad_lists {
-                let at = *off as usize;
-                mem[at..at + list.len() * 4].copy_from_slice(bytemuck::cast_slice(list));
-            }
+        if d.pool.gradients.is_none() {
+            return Ok(());
         }
-        let classifier = match table {
-            Some(t) => Classifier::Table(t),
-            None => Classifier::Exact(frame.tf),
-        };
-        let bits = block_skip_bits(
-            ranges,
-            classifier,
-            if self.block_skipping() {
-                &plan.order
-            } else {
-                &[]
-            },
-        );
+        let lists = &d.planned.grad_lists;
+        let bytes: u64 = lists
+            .iter()
+            .map(|(o, l)| o + l.len() as u64 * 4)
+            .max()
+            .unwrap_or(0);
         grow(
             device,
-            &mut self.slots[self.cur].bits,
+            &mut self.grad_slots,
+            bytes.max(4),
+            "gradient slot lists",
+        )?;
+        let mem = self
+            .grad_slots
+            .allocation
+            .mapped_slice_mut()
+            .ok_or_else(|| Error::Unsupported("gradient slot lists are not host-visible".into()))?;
+        for (off, list) in lists {
+            let at = *off as usize;
+            mem[at..at + list.len() * 4].copy_from_slice(bytemuck::cast_slice(list));
+        }
+        Ok(())
+    }
+
+    /// Block skip bits of the bricked tiles, macro skip bits of skipped ones.
+    fn write_skip_bits(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        let classifier = match d.table {
+            Some(t) => Classifier::Table(t),
+            None => Classifier::Exact(d.frame.tf),
+        };
+        let plan = &d.planned.plan;
+        let order: &[usize] = if d.block_skipping { &plan.order } else { &[] };
+        let bits = block_skip_bits(d.ranges, classifier, order);
+        grow(
+            device,
+            &mut self.bits,
             bits.len() as u64 * 4,
             "block skip bits",
         )?;
-        write_mapped(&mut self.slots[self.cur].bits, bytemuck::cast_slice(&bits))?;
+        write_mapped(&mut self.bits, bytemuck::cast_slice(&bits))?;
+        let macro_bits = macro_skip_bits(d.layout, &plan.classes);
+        let bytes = macro_bits.len() as u64 * 4;
+        grow(device, &mut self.macro_bits, bytes, "macro skip bits")?;
+        write_mapped(&mut self.macro_bits, bytemuck::cast_slice(&macro_bits))
+    }
 
-        // One page table per pass (+ the final pass), each after a header
-        // holding the pass's screen rectangle.
-        let macro_bits = macro_skip_bits(&self.layout, &plan.classes);
-        grow(
-            device,
-            &mut self.slots[self.cur].macro_bits,
-            macro_bits.len() as u64 * 4,
-            "macro skip bits",
-        )?;
-        write_mapped(
-            &mut self.slots[self.cur].macro_bits,
-            bytemuck::cast_slice(&macro_bits),
-        )?;
-        // Liveness bitmaps, one region per pass, zeroed (the previous frame,
-        // which last wrote them, has completed).
-        let (live_stride, _) = Self::live_layout((frame.width, frame.height));
-        let live_bytes = live_stride * (plan.batches.len() as u64 + 1);
-        grow(
-            device,
-            &mut self.slots[self.cur].live,
-            live_bytes,
-            "liveness bitmaps",
-        )?;
-        self.slots[self.cur]
-            .live
+    /// Liveness bitmaps, one region per pass, zeroed (the previous frame,
+    /// which last wrote them, has completed).
+    fn clear_liveness(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        let (stride, _) = live_layout((d.frame.width, d.frame.height));
+        let bytes = stride * (d.planned.plan.batches.len() as u64 + 1);
+        grow(device, &mut self.live, bytes, "liveness bitmaps")?;
+        self.live
             .allocation
             .mapped_slice_mut()
             .ok_or_else(|| Error::Unsupported("liveness bitmaps are not host-visible".into()))?
-            [..live_bytes as usize]
+            [..bytes as usize]
             .fill(0);
-        // The region's boxes (none: no tile is cut, so none is read).
-        let boxes = region.map_or(Vec::new(), |r| r.gpu_boxes(self.layout.dims));
+        Ok(())
+    }
+
+    /// The region's boxes (none: no tile is cut, so none is read).
+    fn write_region(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        let boxes = d
+            .planned
+            .region
+            .map_or(Vec::new(), |r| r.gpu_boxes(d.layout.dims));
         let mut words: Vec<[f32; 4]> = vec![[0.0; 4]];
         words[0][0] = f32::from_bits(boxes.len() as u32 / 2);
         words.extend(boxes);
         grow(
             device,
-            &mut self.slots[self.cur].region,
+            &mut self.region,
             words.len() as u64 * 16,
             "render region",
         )?;
-        write_mapped(
-            &mut self.slots[self.cur].region,
-            bytemuck::cast_slice(&words),
-        )?;
-        let stride = self.page_stride();
+        write_mapped(&mut self.region, bytemuck::cast_slice(&words))
+    }
+
+    /// One page table per pass (+ the final pass), each after a header
+    /// holding the pass's screen rectangle.
+    fn write_pages(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        let (planned, format) = (d.planned, d.format);
+        let plan = &planned.plan;
+        let stride = page_stride(d.layout);
         let passes = plan.batches.len() + 1;
         grow(
             device,
-            &mut self.slots[self.cur].pages,
+            &mut self.pages,
             stride * passes as u64,
             "page tables",
         )?;
-        let mut slot_of = vec![0u32; self.layout.tile_count()];
-        for a in assignments {
+        let mut slot_of = vec![0u32; d.layout.tile_count()];
+        for a in &planned.assignments {
             for &(t, s) in &a.slots {
                 slot_of[t] = s;
             }
@@ -233,24 +286,24 @@ impl BrickRenderer {
                 TileClass::Skip => [page::SKIP << 28, 0],
                 TileClass::Constant(v) => [
                     page::CONSTANT << 28,
-                    ((v - self.format.bias) / self.format.scale).to_bits(),
+                    ((v - format.bias) / format.scale).to_bits(),
                 ],
                 TileClass::Upload => [page::LATER << 28, 0],
             })
             .collect();
-        let mem = self.slots[self.cur]
+        let mem = self
             .pages
             .allocation
             .mapped_slice_mut()
             .ok_or_else(|| Error::Unsupported("page tables are not host-visible".into()))?;
-        for (p, header) in rects.iter().enumerate().take(passes) {
+        for (p, header) in planned.rects.iter().enumerate().take(passes) {
             let at = p * stride as usize;
             mem[at..at + 16].copy_from_slice(bytemuck::cast_slice(header));
             let table: &mut [[u32; 2]] =
                 bytemuck::cast_slice_mut(&mut mem[at + 16..at + 16 + base.len() * 8]);
             table.copy_from_slice(&base);
             for &t in &plan.order {
-                let b = batch_of[t];
+                let b = planned.batch_of[t];
                 table[t][0] = if b < p {
                     page::EARLIER << 28
                 } else if b == p {
@@ -259,36 +312,47 @@ impl BrickRenderer {
                     page::LATER << 28
                 };
             }
-            for (entry, _) in table.iter_mut().zip(cut).filter(|(_, &c)| c) {
+            for (entry, _) in table.iter_mut().zip(&planned.cut).filter(|(_, &c)| c) {
                 entry[0] |= page::CUT;
             }
         }
         Ok(())
     }
 
-    /// Per pass: the byte offset (aligned for a storage-buffer binding) and
-    /// the slots of the bricks it uploads.
-    pub(super) fn gradient_lists(
+    /// True when liveness bitmap `region` of an image of `size` (written
+    /// by a pass that has completed) has no live ray in a cell that `rect`
+    /// touches.
+    pub(super) fn no_live_ray(
         &self,
-        assignments: &[super::pool::Assignment],
-    ) -> Vec<(u64, Vec<u32>)> {
-        let align = 256u64;
-        let mut at = 0u64;
-        assignments
-            .iter()
-            .map(|a| {
-                let list: Vec<u32> = a.uploads.iter().map(|&(_, s)| s).collect();
-                let off = at;
-                at = (at + list.len() as u64 * 4).next_multiple_of(align);
-                (off, list)
-            })
-            .collect()
+        size: (u32, u32),
+        rect: [u32; 4],
+        region: usize,
+    ) -> Result<bool> {
+        let (stride, words) = live_layout(size);
+        let mem =
+            self.live.allocation.mapped_slice().ok_or_else(|| {
+                Error::Unsupported("liveness bitmaps are not host-visible".into())
+            })?;
+        let at = region * stride as usize;
+        let bits: &[u32] = bytemuck::cast_slice(&mem[at..at + words as usize * 4]);
+        let cells_x = size.0.div_ceil(LIVE_CELL);
+        let (x0, y0) = (rect[0] / LIVE_CELL, rect[1] / LIVE_CELL);
+        let (x1, y1) = (rect[2].div_ceil(LIVE_CELL), rect[3].div_ceil(LIVE_CELL));
+        for cy in y0..y1 {
+            for cx in x0..x1 {
+                let c = (cy * cells_x + cx) as usize;
+                if bits[c / 32] >> (c % 32) & 1 == 1 {
+                    return Ok(false);
+                }
+            }
+        }
+        Ok(true)
     }
 }
 
 /// Replaces host-visible `buffer` by a larger one when it holds fewer than
 /// `size` bytes (the old one is released after the last submission).
-pub(super) fn grow(device: &Device, buffer: &mut Buffer, size: u64, name: &str) -> Result<()> {
+fn grow(device: &Device, buffer: &mut Buffer, size: u64, name: &str) -> Result<()> {
     if buffer.desc.size >= size {
         return Ok(());
     }

@@ -5,9 +5,10 @@
 //! ring, the bricked ray-cast [`pass`], and the [`BrickRenderer`] that
 //! drives one multipass frame.
 
-mod host_data;
+mod frame_data;
 mod options;
 pub mod pass;
+mod planner;
 pub mod pool;
 mod record;
 pub mod region;
@@ -15,6 +16,7 @@ mod renderer;
 pub mod schedule;
 mod screen;
 pub mod stream;
+mod targets;
 
 pub use options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 pub use pool::{BrickPool, Residency};

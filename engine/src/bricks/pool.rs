@@ -114,6 +114,39 @@ impl Residency {
         Ok(out)
     }
 
+    /// Slots for every batch of `plan` (over `tiles` tiles), in order, by
+    /// Belady over the rest of this frame and the next, predicted to repeat
+    /// this one (or, `alternate`, to run the other way); and each tile's
+    /// batch (`usize::MAX`: none).
+    pub fn assign_plan(
+        &mut self,
+        plan: &super::schedule::FramePlan,
+        tiles: usize,
+        alternate: bool,
+    ) -> Result<(Vec<Assignment>, Vec<usize>)> {
+        let mut pos = vec![u64::MAX; tiles];
+        for (i, &t) in plan.order.iter().enumerate() {
+            pos[t] = i as u64;
+        }
+        let n = plan.order.len() as u64;
+        let mut batch_of = vec![usize::MAX; tiles];
+        let mut assignments = Vec::with_capacity(plan.batches.len());
+        for (b, range) in plan.batches.iter().enumerate() {
+            let batch = &plan.order[range.clone()];
+            batch.iter().for_each(|&t| batch_of[t] = b);
+            let end = range.end as u64;
+            assignments.push(self.assign(batch, |t| match pos[t] {
+                u64::MAX => u64::MAX,
+                p if p >= end => p,
+                // Used: next in the next frame, which runs the other way
+                // when frames alternate.
+                p if alternate => n + (n - 1 - p),
+                p => n + p,
+            })?);
+        }
+        Ok((assignments, batch_of))
+    }
+
     /// Forgets `tile` (its slot becomes free): its upload was left out.
     pub fn forget(&mut self, tile: usize) {
         if let Some(s) = self.of_tile.remove(&tile) {

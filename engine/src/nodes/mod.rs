@@ -160,36 +160,7 @@ impl NodeRenderer {
         only: Option<u32>,
     ) -> Result<Self> {
         let layout = *source.layout();
-        let count = match &partition {
-            Partition::Tree(tree) => {
-                if tree.bounds != Box3::from_dims(layout.dims) {
-                    return Err(Error::Unsupported(format!(
-                        "the partition covers {:?} but the volume is {:?} voxels: it was made for another store",
-                        tree.bounds.hi, layout.dims
-                    )));
-                }
-                tree.cells
-                    .iter()
-                    .map(|c| c.node as usize + 1)
-                    .max()
-                    .unwrap_or(1)
-            }
-            Partition::Grouping { grouping, side } => {
-                if *side == 0 || side % layout.tile != 0 {
-                    return Err(Error::Unsupported(format!(
-                        "coarse bricks of {side} voxels are not whole tiles of {}",
-                        layout.tile
-                    )));
-                }
-                grouping
-                    .octants
-                    .iter()
-                    .map(Vec::len)
-                    .max()
-                    .unwrap_or(1)
-                    .max(1)
-            }
-        };
+        let count = node_count(&partition, &layout)?;
         if let Some(k) = only.filter(|&k| k as usize >= count) {
             return Err(Error::Unsupported(format!(
                 "render node {k} does not exist: the partition has {count} nodes"
@@ -270,20 +241,7 @@ impl NodeRenderer {
                 )?);
             }
         }
-        let record = (layout.record_voxels() * layout.voxel.bytes()) as u64;
-        let duplicated_bytes = source
-            .ranges()
-            .data_tiles()
-            .iter()
-            .map(|&t| {
-                let k = regions
-                    .iter()
-                    .flatten()
-                    .filter(|r| r.overlap(&layout, t) != Overlap::Outside)
-                    .count() as u64;
-                k.saturating_sub(1) * record
-            })
-            .sum();
+        let duplicated_bytes = duplicated_bytes(source.as_ref(), &regions);
         Ok(Self {
             partition,
             last_octant: None,
@@ -654,4 +612,60 @@ fn add(n: &mut NodeStats, s: &FrameStats) {
     n.uploaded += s.uploaded;
     n.bytes_uploaded += s.bytes_uploaded;
     n.samples += s.samples;
+}
+
+/// The number of render nodes `partition` names, checked against the
+/// volume's `layout` (a tree made for these dimensions, a grouping of
+/// whole tiles).
+fn node_count(partition: &Partition, layout: &flexblock_partition::BrickLayout) -> Result<usize> {
+    Ok(match partition {
+        Partition::Tree(tree) => {
+            if tree.bounds != Box3::from_dims(layout.dims) {
+                return Err(Error::Unsupported(format!(
+                    "the partition covers {:?} but the volume is {:?} voxels: it was made for another store",
+                    tree.bounds.hi, layout.dims
+                )));
+            }
+            tree.cells
+                .iter()
+                .map(|c| c.node as usize + 1)
+                .max()
+                .unwrap_or(1)
+        }
+        Partition::Grouping { grouping, side } => {
+            if *side == 0 || side % layout.tile != 0 {
+                return Err(Error::Unsupported(format!(
+                    "coarse bricks of {side} voxels are not whole tiles of {}",
+                    layout.tile
+                )));
+            }
+            grouping
+                .octants
+                .iter()
+                .map(Vec::len)
+                .max()
+                .unwrap_or(1)
+                .max(1)
+        }
+    })
+}
+
+/// Bytes of bricks that more than one of `regions` meets: uploaded once
+/// per node that meets them.
+fn duplicated_bytes(source: &dyn BrickSource, regions: &[Option<Region>]) -> u64 {
+    let layout = source.layout();
+    let record = (layout.record_voxels() * layout.voxel.bytes()) as u64;
+    source
+        .ranges()
+        .data_tiles()
+        .iter()
+        .map(|&t| {
+            let k = regions
+                .iter()
+                .flatten()
+                .filter(|r| r.overlap(layout, t) != Overlap::Outside)
+                .count() as u64;
+            k.saturating_sub(1) * record
+        })
+        .sum()
 }

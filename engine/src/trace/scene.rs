@@ -183,40 +183,7 @@ impl SceneJob {
         if job.params.is_empty() {
             job.params.push(RaycastParams::default());
         }
-        for o in &world.objects {
-            let material = o.material as u32;
-            job.objects.push(match o.shape {
-                Shape::Plane { point, normal } => SceneObject {
-                    a: v4(point, 0.0),
-                    b: v4(normal, 0.0),
-                    c: [0.0; 4],
-                    info: [0, material, 0, 0],
-                },
-                Shape::Rectangle {
-                    corner,
-                    u,
-                    v,
-                    two_sided,
-                } => SceneObject {
-                    a: v4(corner, 0.0),
-                    b: v4(u, 0.0),
-                    c: v4(v, 0.0),
-                    info: [1, material, u32::from(two_sided), 0],
-                },
-                Shape::Sphere { center, radius } => SceneObject {
-                    a: v4(center, radius),
-                    b: [0.0; 4],
-                    c: [0.0; 4],
-                    info: [2, material, 0, 0],
-                },
-                Shape::Box { min, max } => SceneObject {
-                    a: v4(min, 0.0),
-                    b: v4(max, 0.0),
-                    c: [0.0; 4],
-                    info: [3, material, 0, 0],
-                },
-            });
-        }
+        job.objects.extend(world.objects.iter().map(scene_object));
         for m in &world.scene.materials {
             job.materials.push(SceneMaterial {
                 diffuse: [m.diffuse[0], m.diffuse[1], m.diffuse[2], m.specular],
@@ -268,5 +235,42 @@ impl SceneJob {
         job.variant.reflection = e.reflection && job.variant.surfaces;
         job.variant.refraction = e.refraction && job.variant.surfaces;
         Ok(job)
+    }
+}
+
+/// An object as the GPU tracer reads it: `info[0]` names the shape
+/// (0 plane, 1 rectangle, 2 sphere, 3 box), `info[1]` its material.
+fn scene_object(o: &flexblock_raytrace::world::Object) -> SceneObject {
+    let material = o.material as u32;
+    match o.shape {
+        Shape::Plane { point, normal } => SceneObject {
+            a: v4(point, 0.0),
+            b: v4(normal, 0.0),
+            c: [0.0; 4],
+            info: [0, material, 0, 0],
+        },
+        Shape::Rectangle {
+            corner,
+            u,
+            v,
+            two_sided,
+        } => SceneObject {
+            a: v4(corner, 0.0),
+            b: v4(u, 0.0),
+            c: v4(v, 0.0),
+            info: [1, material, u32::from(two_sided), 0],
+        },
+        Shape::Sphere { center, radius } => SceneObject {
+            a: v4(center, radius),
+            b: [0.0; 4],
+            c: [0.0; 4],
+            info: [2, material, 0, 0],
+        },
+        Shape::Box { min, max } => SceneObject {
+            a: v4(min, 0.0),
+            b: v4(max, 0.0),
+            c: [0.0; 4],
+            info: [3, material, 0, 0],
+        },
     }
 }

@@ -5,7 +5,7 @@ use crate::input::InputArgs;
 use anyhow::Result;
 use clap::Args;
 use flexblock_partition::grow::qualify_value;
-use flexblock_partition::store::Store;
+use flexblock_partition::store::{Manifest, Store};
 
 /// Options of `flexblock info`.
 #[derive(Args, Debug)]
@@ -86,6 +86,54 @@ fn print_histogram(s: &Stats) {
     }
 }
 
+/// Each level of a store: dimensions, brick records and their bytes
+/// (level 0 first).
+fn levels(m: &Manifest) -> Vec<(u32, [u32; 3], usize, u64)> {
+    let record = |dims: [u32; 3]| {
+        flexblock_partition::BrickLayout::new(dims, m.voxel, m.spacing, m.brick_size)
+            .map_or(0, |l| l.record_bytes() as u64)
+    };
+    std::iter::once((0, m.dims, m.records.len()))
+        .chain(m.levels.iter().map(|l| (l.level, l.dims, l.records.len())))
+        .map(|(l, d, n)| (l, d, n, n as u64 * record(d)))
+        .collect()
+}
+
+fn levels_json(m: &Manifest) -> serde_json::Value {
+    levels(m)
+        .into_iter()
+        .map(|(level, dims, records, bytes)| {
+            serde_json::json!({"level": level, "dims": dims, "records": records, "bytes": bytes})
+        })
+        .collect()
+}
+
+fn print_levels(m: &Manifest) {
+    if m.levels.is_empty() {
+        eprintln!("levels       full resolution only (prep writes levels unless `--levels 0`)");
+        return;
+    }
+    for (l, d, n, bytes) in levels(m) {
+        eprintln!(
+            "level {l:<6} {}x{}x{}, {n} brick records, {:.1} MiB",
+            d[0],
+            d[1],
+            d[2],
+            bytes as f64 / 1048576.0
+        );
+    }
+    if let Some(h) = &m.histogram {
+        let peak = h.bins.iter().copied().max().unwrap_or(0);
+        eprintln!(
+            "histogram    {} bins over {} .. {} (fullest bin {peak} voxels, {} non-finite)",
+            h.bins.len(),
+            h.min,
+            h.max,
+            h.non_finite
+        );
+    }
+}
+
 /// Runs `flexblock info`.
 pub fn run(args: &InfoArgs) -> Result<()> {
     // A directory is a store when it holds store files (else a volume:
@@ -112,6 +160,8 @@ pub fn run(args: &InfoArgs) -> Result<()> {
                     "nonempty_fraction": m.stats.nonempty_voxels as f64 / voxels as f64,
                     "input_bytes": m.stats.input_bytes, "stored_bytes": m.stats.stored_bytes,
                     "pieces": m.pieces.len(), "slabs": m.slabs.len(), "bricks": m.bricks.len(), "brick_size": m.brick_size,
+                    "version": m.version, "levels": levels_json(m),
+                    "value_histogram": m.histogram,
                     "min": stats.min, "max": stats.max, "histogram": stats.counts,
                 }))?
             );
@@ -139,6 +189,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
             m.stats.stored_bytes, m.stats.input_bytes
         );
         eprintln!("bricks       {} of {}³", m.bricks.len(), m.brick_size);
+        print_levels(m);
         eprintln!(
             "stored values {} .. {} (outside the region: 0)",
             stats.min, stats.max

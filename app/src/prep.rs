@@ -82,6 +82,13 @@ pub struct PrepArgs {
     #[arg(long, value_name = "N", default_value_t = 32)]
     pub brick: u32,
 
+    /// Pyramid levels to write above full resolution, each half the
+    /// resolution of the one below (`render --lod N` renders level N).
+    /// Default: up to the first level that fits in one brick; 0 writes
+    /// full resolution only.
+    #[arg(long, value_name = "N")]
+    pub levels: Option<u32>,
+
     /// Shortest slab of slab-projection slices (cuts at splits/merges only
     /// after this many slices).
     #[arg(long, value_name = "N", default_value_t = 8)]
@@ -237,6 +244,7 @@ pub fn run(args: &PrepArgs) -> Result<()> {
         fail_after_pieces: std::env::var("FLEXBLOCK_INJECT_STORE_FAILURE_AFTER")
             .ok()
             .and_then(|v| v.parse().ok()),
+        levels: args.levels,
     };
     let bar = indicatif::ProgressBar::new(u64::from(dims[2]));
     bar.set_style(

@@ -830,3 +830,64 @@ fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_too_many_cells() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("at most 511"), "{}", stderr(&o));
 }
+
+/// A deep volume (128×128×2048 u8, 32 MiB) preps with every pyramid level
+/// within a `--memory` smaller than the volume: the child's own peak RSS
+/// (VmHWM) stays under it, and `info` verifies and lists the levels.
+#[test]
+fn prep_with_levels_stays_within_memory_on_a_deep_volume() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (nx, ny, nz) = (128usize, 128usize, 2048usize);
+    let mut bytes = vec![0u8; nx * ny * nz];
+    for (i, b) in bytes.iter_mut().enumerate() {
+        let (x, y, z) = (i % nx, i / nx % ny, i / (nx * ny));
+        // A shell of varying thickness, empty elsewhere.
+        let r = ((x as f32 - 64.0).powi(2) + (y as f32 - 64.0).powi(2)).sqrt();
+        let edge = 40.0 + 10.0 * (z as f32 / 97.0).sin();
+        if (r - edge).abs() < 6.0 {
+            *b = 60 + (z % 150) as u8;
+        }
+    }
+    let raw = dir.path().join("deep.raw");
+    std::fs::write(&raw, &bytes).expect("write raw");
+    let store = dir.path().join("deep.store");
+    let o = flexblock(&[
+        "prep",
+        raw.to_str().expect("utf8"),
+        "--dims",
+        "128x128x2048",
+        "--voxel",
+        "u8",
+        "--out",
+        store.to_str().expect("utf8"),
+        "--threshold",
+        "1:255",
+        "--seed",
+        "104,64,0",
+        "--memory",
+        "24M",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    // 2048 → 32 slices at level 6, the first level within one 32³ brick.
+    assert_eq!(j["levels"], 6, "{j}");
+    let peak = j["peak_rss_bytes"].as_u64().expect("peak RSS");
+    assert!(peak < 24 << 20, "peak RSS {peak} over --memory 24M");
+    let o = flexblock(&["info", store.to_str().expect("utf8"), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(j["verified"], true);
+    let levels = j["levels"].as_array().expect("levels");
+    assert_eq!(levels.len(), 7, "levels 0..6: {j}");
+    assert_eq!(levels[6]["dims"], serde_json::json!([2, 2, 32]));
+    let h = &j["value_histogram"];
+    assert_eq!(h["bins"].as_array().map(Vec::len), Some(4096));
+    let counted: u64 = h["bins"]
+        .as_array()
+        .expect("bins")
+        .iter()
+        .map(|b| b.as_u64().expect("count"))
+        .sum();
+    assert_eq!(Some(counted), j["nonempty_voxels"].as_u64());
+}

@@ -101,6 +101,7 @@ fn child_prep(n: u32, nz: u32, file: &Path) {
         temp_dir: dir,
         export_mask: None,
         fail_after_pieces: None,
+        levels: None,
     };
     let (r, _) = prep(&mut src, params, None, &mut |_| {}).expect("prep");
     println!(

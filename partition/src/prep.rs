@@ -87,6 +87,9 @@ pub struct PrepParams {
     pub export_mask: Option<PathBuf>,
     /// Crash-test hook: fail after this many stored pieces.
     pub fail_after_pieces: Option<usize>,
+    /// Pyramid levels above level 0 (`None`: up to the first level that
+    /// fits in one tile).
+    pub levels: Option<u32>,
 }
 
 impl PrepParams {
@@ -103,6 +106,7 @@ impl PrepParams {
             temp_dir,
             export_mask: None,
             fail_after_pieces: None,
+            levels: None,
         }
     }
 }
@@ -142,6 +146,8 @@ pub struct PrepReport {
     pub bricks: usize,
     pub blocks: usize,
     pub block_groups: usize,
+    /// Pyramid levels written above level 0.
+    pub levels: usize,
     pub grow: Option<GrowReport>,
     /// Slices per region-growing slab actually used.
     pub grow_slab: Option<u32>,
@@ -171,6 +177,13 @@ pub fn prep(
     let area = u64::from(dims[0]) * u64::from(dims[1]);
     let bpv = voxel.bytes() as u64;
     let fixed = fixed_memory(area, bpv);
+    if let Some(l) = params.levels.filter(|&l| l > crate::store::MAX_LEVELS) {
+        return Err(Error::Parse {
+            field: "levels",
+            value: l.to_string(),
+            reason: format!("at most {}", crate::store::MAX_LEVELS),
+        });
+    }
     let mut segmentation = params.segmentation;
     let mut grow_slab = None;
     if let Some(budget) = params.memory {
@@ -178,14 +191,19 @@ pub fn prep(
             return Err(too_little(budget, fixed, "the slice buffers alone"));
         }
         // Brick records are cut after the pieces, one tile layer of slices
-        // (side + 2·apron) at a time, when the other buffers are gone.
-        let cut =
-            u64::from(params.brick_size + 2 * crate::bricksrc::APRON) * area * bpv + (8 << 20);
+        // (side + 2·apron) at a time, when the other buffers are gone,
+        // while the pyramid's levels are summed from the same slices.
+        let levels = params
+            .levels
+            .unwrap_or_else(|| crate::store::auto_levels(dims, params.brick_size));
+        let cut = u64::from(params.brick_size + 2 * crate::bricksrc::APRON) * area * bpv
+            + crate::store::downsampler_memory(dims, voxel, levels)
+            + (8 << 20);
         if budget < cut {
             return Err(too_little(
                 budget,
                 cut,
-                "one tile layer of slices for the brick records",
+                "one tile layer of slices for the brick records and the pyramid's sums",
             ));
         }
         if let Segmentation::Grow(g) = &mut segmentation {
@@ -224,6 +242,9 @@ pub fn prep(
     )?;
     if let Some(n) = params.fail_after_pieces {
         writer.inject_failure_after(n);
+    }
+    if let Some(l) = params.levels {
+        writer.set_levels(l)?;
     }
     let sink = Sink {
         writer,
@@ -365,6 +386,7 @@ pub fn prep(
         bricks: manifest.bricks.len(),
         blocks: manifest.blocks.blocks.len(),
         block_groups: manifest.blocks.groups.len(),
+        levels: manifest.levels.len(),
         grow: grow_report,
         grow_slab,
         memory_budget: params.memory,

@@ -203,3 +203,159 @@ pub mod volumes {
 pub fn failure_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-failures")
 }
+
+/// The pyramid's brute force (each level the mean of its 2×2×2 children
+/// of the level below that exist and are finite, NaN when none is,
+/// rounded half to even), written apart from the store's downsampler, and
+/// random stores to check it on.
+pub mod pyramid {
+    use flexblock_partition::store::{Store, StoreWriter};
+    use flexblock_partition::{BrickBuilder, SlabBuilder, VoxelData, VoxelType};
+
+    fn xorshift(s: &mut u64) -> u64 {
+        *s ^= *s << 13;
+        *s ^= *s >> 7;
+        *s ^= *s << 17;
+        *s
+    }
+
+    /// Random little-endian voxel bytes of `t` (f32: some NaN and ±∞).
+    pub fn random_voxels(t: VoxelType, n: usize, seed: u64) -> Vec<u8> {
+        let mut s = seed | 1;
+        let mut out = Vec::with_capacity(n * t.bytes());
+        for _ in 0..n {
+            let r = xorshift(&mut s);
+            match t {
+                VoxelType::U8 => out.push(r as u8),
+                VoxelType::U16 => out.extend_from_slice(&(r as u16).to_le_bytes()),
+                VoxelType::I16 => out.extend_from_slice(&(r as i16).to_le_bytes()),
+                VoxelType::F32 => {
+                    let v = match r % 23 {
+                        0 => f32::NAN,
+                        1 => f32::INFINITY,
+                        2 => f32::NEG_INFINITY,
+                        _ => (r >> 20) as f32 / 4096.0 - 300.0,
+                    };
+                    out.extend_from_slice(&v.to_le_bytes());
+                }
+                VoxelType::Rgb8 => out.extend_from_slice(&r.to_le_bytes()[..3]),
+                VoxelType::Rgba8 => out.extend_from_slice(&r.to_le_bytes()[..4]),
+            }
+        }
+        out
+    }
+
+    /// Channel `c` of voxel bytes `b` of `t`, as f64 (`None`: not finite).
+    fn channel(t: VoxelType, b: &[u8], c: usize) -> Option<f64> {
+        let v = match t {
+            VoxelType::U8 | VoxelType::Rgb8 | VoxelType::Rgba8 => f64::from(b[c]),
+            VoxelType::U16 => f64::from(u16::from_le_bytes([b[0], b[1]])),
+            VoxelType::I16 => f64::from(i16::from_le_bytes([b[0], b[1]])),
+            VoxelType::F32 => f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+        };
+        v.is_finite().then_some(v)
+    }
+
+    /// One level of the brute force: `dims` voxels of `t` halved.
+    pub fn halve(t: VoxelType, dims: [u32; 3], v: &[u8]) -> ([u32; 3], Vec<u8>) {
+        let h = dims.map(|d| d.div_ceil(2));
+        let (bpv, ch) = (t.bytes(), t.channels());
+        let mut out = vec![0u8; (h[0] * h[1] * h[2]) as usize * bpv];
+        for z in 0..h[2] {
+            for y in 0..h[1] {
+                for x in 0..h[0] {
+                    let o = ((z * h[1] + y) * h[0] + x) as usize * bpv;
+                    for c in 0..ch {
+                        let (mut sum, mut n) = (0.0f64, 0u32);
+                        for dz in 0..2 {
+                            for dy in 0..2 {
+                                for dx in 0..2 {
+                                    let p = [2 * x + dx, 2 * y + dy, 2 * z + dz];
+                                    if (0..3).any(|a| p[a] >= dims[a]) {
+                                        continue;
+                                    }
+                                    let i =
+                                        ((p[2] * dims[1] + p[1]) * dims[0] + p[0]) as usize * bpv;
+                                    if let Some(f) = channel(t, &v[i..i + bpv], c) {
+                                        sum += f;
+                                        n += 1;
+                                    }
+                                }
+                            }
+                        }
+                        let mean = if n == 0 { f64::NAN } else { sum / f64::from(n) };
+                        let r = mean.round_ties_even();
+                        let cb = bpv / ch;
+                        let dst = &mut out[o + c * cb..o + (c + 1) * cb];
+                        match t {
+                            VoxelType::U8 | VoxelType::Rgb8 | VoxelType::Rgba8 => dst[0] = r as u8,
+                            VoxelType::U16 => dst.copy_from_slice(&(r as u16).to_le_bytes()),
+                            VoxelType::I16 => dst.copy_from_slice(&(r as i16).to_le_bytes()),
+                            VoxelType::F32 => dst.copy_from_slice(&(mean as f32).to_le_bytes()),
+                        }
+                    }
+                }
+            }
+        }
+        (h, out)
+    }
+
+    /// Writes a store of random `t` voxels of `dims` (mask: every third
+    /// voxel off when `masked`; `levels`: the writer's default when
+    /// `None`), as prep does; returns its level-0 voxel bytes as the store
+    /// serves them (0 outside the mask).
+    pub fn store_of(
+        dir: &std::path::Path,
+        t: VoxelType,
+        dims: [u32; 3],
+        masked: bool,
+        seed: u64,
+        levels: Option<u32>,
+    ) -> Vec<u8> {
+        let n = (dims[0] * dims[1] * dims[2]) as usize;
+        let bytes = random_voxels(t, n, seed);
+        let mask: Vec<bool> = (0..n)
+            .map(|i| !masked || (i * 7 + i / 5) % 3 != 0)
+            .collect();
+        write_store(dir, t, dims, &bytes, &mask, levels)
+    }
+
+    /// Writes `bytes` (voxels of `t`, `dims`) with `mask` as a store of 8³
+    /// bricks through the streaming builders, as prep does; returns its
+    /// level-0 voxel bytes as the store serves them (0 outside the mask).
+    pub fn write_store(
+        dir: &std::path::Path,
+        t: VoxelType,
+        dims: [u32; 3],
+        bytes: &[u8],
+        mask: &[bool],
+        levels: Option<u32>,
+    ) -> Vec<u8> {
+        let [nx, ny, nz] = dims;
+        let area = (nx * ny) as usize;
+        let mut w = StoreWriter::create(dir, dims, t, [1.0; 3], "test".into(), "mask".into(), 8)
+            .expect("create");
+        if let Some(l) = levels {
+            w.set_levels(l).expect("levels");
+        }
+        let mut slabs = SlabBuilder::new(nx, ny, 2, 6);
+        let mut bricks = BrickBuilder::new(nx, ny, 8);
+        let bpv = t.bytes();
+        for z in 0..nz as usize {
+            let s = &bytes[z * area * bpv..(z + 1) * area * bpv];
+            let mut values = VoxelData::with_capacity(t, area);
+            values.reuse_as(t, area).copy_from_slice(s);
+            let m = &mask[z * area..(z + 1) * area];
+            w.add_slice(z as u32, &values, m).expect("slice");
+            slabs.push(z as u32, m);
+            bricks.push(z as u32, m);
+        }
+        let (slabs, blocks) = slabs.finish_with_blocks();
+        w.set_blocks(blocks);
+        w.finish(&slabs, bricks.finish()).expect("finish");
+        let store = Store::open(dir).expect("open");
+        (0..nz)
+            .flat_map(|z| store.read_slice_bytes(z).expect("slice"))
+            .collect()
+    }
+}

@@ -285,11 +285,18 @@ fn store_seed(dir: &Path) -> (Vec<(&'static str, Vec<u8>)>, Vec<u8>) {
         &mut |_| {},
     )
     .expect("prep");
+    // Every data file (level 0's and the pyramid's), so that mutated
+    // manifests reach the level entries too.
     let mut extra = Vec::new();
-    for f in ["pieces.bin", "sps.bin", "bricks.bin", "ranges.bin"] {
-        if let Ok(b) = std::fs::read(out.join(f)) {
-            extra.push((leak(format!("store/{f}")), b));
-        }
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .expect("store")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".bin"))
+        .collect();
+    names.sort();
+    for f in names {
+        let b = std::fs::read(out.join(&f)).expect("data file");
+        extra.push((leak(format!("store/{f}")), b));
     }
     let manifest = std::fs::read(out.join("manifest.json")).expect("manifest");
     (extra, manifest)

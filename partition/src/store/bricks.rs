@@ -9,9 +9,13 @@
 //! Rendering opens a store without reading its data; each record's (or, in
 //! version 1, each piece's) checksum is verified when it is first read.
 
-use super::{BrickRecord, Manifest, RangesEntry, Store};
-use crate::bricksrc::{cut_layers, data_tiles, fill_record, BlockRanges, BrickLayout, BrickSource};
-use crate::{Error, Result};
+use super::manifest::level_file;
+use super::pyramid::{level_spacing, read_scratch_slice, Downsampler, LevelSlices};
+use super::{BrickRecord, Histogram, LevelEntry, Manifest, RangesEntry, Store, HISTOGRAM_BINS};
+use crate::bricksrc::{
+    cut_layers, data_tiles, fill_record, voxel_values, BlockRanges, BrickLayout, BrickSource,
+};
+use crate::{BaseBrick, Box3, Error, Result};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::os::unix::fs::FileExt;
@@ -24,68 +28,282 @@ pub(super) fn layout_of(m: &Manifest) -> Result<BrickLayout> {
 }
 
 /// Writes `bricks.bin` and `ranges.bin` for the store in `dir` whose pieces
-/// are complete, and records them in `manifest` (synced before return).
+/// are complete, and the pyramid's `levels` levels above them (each
+/// `bricks.L<l>.bin`, `ranges.L<l>.bin`), all from one pass over the
+/// pieces; records them and the histogram of the region's values, whose
+/// finite extremes are `extremes`, in `manifest` (synced before return).
 /// Stores whose brick size is not a multiple of 8 get no records.
-pub(super) fn write_records(store: &Store, manifest: &mut Manifest) -> Result<()> {
+pub(super) fn write_records(
+    store: &Store,
+    manifest: &mut Manifest,
+    levels: u32,
+    extremes: Option<(f32, f32)>,
+) -> Result<()> {
     let Ok(layout) = layout_of(manifest) else {
         return Ok(());
     };
-    let path = store.dir().join(manifest.file("bricks.bin"));
+    let dir = store.dir();
+    let scratch = |l: u32| dir.join(manifest.file(&level_file("levels.tmp", l)));
+    // Every level's scratch slices go when this returns, whatever happens.
+    let _scratch = ScratchFiles((1..=levels).map(scratch).collect());
+    let mut down = Downsampler::new(manifest.dims, manifest.voxel, levels, scratch)?;
+    let mut hist = extremes.map(|(min, max)| Histogram {
+        min,
+        max,
+        bins: vec![0; HISTOGRAM_BINS],
+        non_finite: 0,
+    });
+    // Every slice reaches the downsampler and the histogram in z order,
+    // also those of tile layers whose records are all 0 (cut_layers reads
+    // the others, in increasing z).
+    let mut feed = SliceFeed {
+        store,
+        next: 0,
+        down: &mut down,
+        hist: hist.as_mut(),
+    };
+    let wanted = data_tiles(&layout, &manifest.bricks);
+    let files = (manifest.file("bricks.bin"), manifest.file("ranges.bin"));
+    let (records, ranges) = write_bricks(dir, files, &layout, &wanted, |z, buf| {
+        feed.read(z, buf).map(std::borrow::Cow::Owned)
+    })?;
+    let mut spare = Vec::new();
+    for z in feed.next..manifest.dims[2] {
+        spare = feed.read(z, spare)?;
+    }
+    manifest.records = records;
+    manifest.ranges = Some(ranges);
+    manifest.histogram = hist;
+    manifest.levels = Vec::new();
+    for level in down.finish()? {
+        let entry = write_level(store, manifest, &layout, &level)?;
+        remove_scratch(&level.path)?;
+        manifest.levels.push(entry);
+    }
+    Ok(())
+}
+
+/// Scratch files removed on drop (what is already gone is fine).
+struct ScratchFiles(Vec<PathBuf>);
+
+impl Drop for ScratchFiles {
+    fn drop(&mut self) {
+        for p in &self.0 {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Level-0 slices read in increasing z, each handed to the downsampler
+/// and the histogram once, those skipped over read on the way.
+struct SliceFeed<'a> {
+    store: &'a Store,
+    next: u32,
+    down: &'a mut Downsampler,
+    hist: Option<&'a mut Histogram>,
+}
+
+impl SliceFeed<'_> {
+    /// Slice `z` (into `buf`'s allocation), after every slice before it.
+    fn read(&mut self, z: u32, mut buf: Vec<u8>) -> Result<Vec<u8>> {
+        while self.next < z {
+            buf = self.one(self.next, buf)?;
+        }
+        self.one(z, buf)
+    }
+
+    fn one(&mut self, z: u32, buf: Vec<u8>) -> Result<Vec<u8>> {
+        let voxel = self.store.manifest.voxel;
+        let hist = &mut self.hist;
+        let slice = self.store.read_slice_with(z, buf, &mut |vals, bits| {
+            if let Some(h) = hist.as_deref_mut() {
+                add_to_histogram(h, voxel, vals, bits);
+            }
+        })?;
+        self.down.push(z, &slice)?;
+        self.next = z + 1;
+        Ok(slice)
+    }
+}
+
+/// Adds a piece's values inside its mask (`bits`, one per voxel) to `h`.
+fn add_to_histogram(h: &mut Histogram, voxel: crate::VoxelType, vals: &[u8], bits: &[u8]) {
+    let bpv = voxel.bytes();
+    let mut row = [0f32; 256];
+    for (c, chunk) in vals.chunks(256 * bpv).enumerate() {
+        let n = chunk.len() / bpv;
+        voxel_values(voxel, chunk, &mut row[..n]);
+        for (k, &v) in row[..n].iter().enumerate() {
+            let i = c * 256 + k;
+            if bits[i / 8] >> (i % 8) & 1 == 0 {
+                continue;
+            }
+            if v.is_finite() {
+                let b = h.bin_of(v);
+                h.bins[b] += 1;
+            } else {
+                h.non_finite += 1;
+            }
+        }
+    }
+}
+
+/// Cuts level `level`'s bricks from its scratch slices into its files.
+fn write_level(
+    store: &Store,
+    manifest: &Manifest,
+    base: &BrickLayout,
+    level: &LevelSlices,
+) -> Result<LevelEntry> {
+    let layout = BrickLayout::new(
+        level.dims,
+        base.voxel,
+        level_spacing(base.spacing, level.level),
+        base.tile,
+    )?;
+    let bricks = level_bricks(&manifest.bricks, level.level);
+    let wanted = data_tiles(&layout, &bricks);
+    let f = File::open(&level.path).map_err(|e| Error::io(&level.path, e))?;
+    let slice_bytes = level.dims[0] as usize * level.dims[1] as usize * base.voxel.bytes();
+    let files = (
+        manifest.file(&level_file("bricks.bin", level.level)),
+        manifest.file(&level_file("ranges.bin", level.level)),
+    );
+    let (records, ranges) = write_bricks(store.dir(), files, &layout, &wanted, |z, buf| {
+        read_scratch_slice(&f, &level.path, z, slice_bytes, buf).map(std::borrow::Cow::Owned)
+    })?;
+    Ok(LevelEntry {
+        level: level.level,
+        dims: level.dims,
+        records,
+        ranges,
+    })
+}
+
+/// The base bricks' tight boxes at level `l`: a level-`l` voxel can hold
+/// data only where one of its level-0 voxels does.
+pub(crate) fn level_bricks(bricks: &[BaseBrick], l: u32) -> Vec<BaseBrick> {
+    bricks
+        .iter()
+        .filter(|b| !b.bbox.is_empty())
+        .map(|b| {
+            // Only the box matters to `data_tiles`.
+            let mut b = *b;
+            b.bbox = Box3::new(
+                b.bbox.lo.map(|v| v >> l),
+                b.bbox.hi.map(|v| ((v - 1) >> l) + 1),
+            );
+            b
+        })
+        .collect()
+}
+
+fn remove_scratch(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
+        _ => Ok(()),
+    }
+}
+
+/// Cuts the records of the `wanted` tiles of `layout` from the slices
+/// `read_slice` yields and writes them and their block ranges to `files`
+/// (bricks, ranges) in `dir`, synced; returns what the manifest lists.
+fn write_bricks<'a>(
+    dir: &Path,
+    (bricks, ranges_file): (String, String),
+    layout: &BrickLayout,
+    wanted: &[bool],
+    read_slice: impl FnMut(u32, Vec<u8>) -> Result<std::borrow::Cow<'a, [u8]>>,
+) -> Result<(Vec<BrickRecord>, RangesEntry)> {
+    let path = dir.join(bricks);
     let mut out = BufWriter::with_capacity(
         1 << 20,
         File::create(&path).map_err(|e| Error::io(&path, e))?,
     );
-    let mut ranges = BlockRanges::new(layout);
+    let mut ranges = BlockRanges::new(*layout);
     let mut records = Vec::new();
     let mut offset = 0u64;
-    cut_layers(
-        &layout,
-        &data_tiles(&layout, &manifest.bricks),
-        |z, buf| {
-            store
-                .read_slice_bytes_into(z, buf)
-                .map(std::borrow::Cow::Owned)
-        },
-        |b| {
-            out.write_all(b.record).map_err(|e| Error::io(&path, e))?;
-            records.push(BrickRecord {
-                tile: b.tile,
-                offset,
-                crc32: crc32fast::hash(b.record),
-            });
-            offset += b.record.len() as u64;
-            ranges.insert(b.tile, b.ranges)
-        },
-    )?;
+    cut_layers(layout, wanted, read_slice, |b| {
+        out.write_all(b.record).map_err(|e| Error::io(&path, e))?;
+        records.push(BrickRecord {
+            tile: b.tile,
+            offset,
+            crc32: crc32fast::hash(b.record),
+        });
+        offset += b.record.len() as u64;
+        ranges.insert(b.tile, b.ranges)
+    })?;
     out.flush().map_err(|e| Error::io(&path, e))?;
     out.get_ref().sync_all().map_err(|e| Error::io(&path, e))?;
     let bytes = ranges.to_bytes();
-    let rpath = store.dir().join(manifest.file("ranges.bin"));
+    let rpath = dir.join(ranges_file);
     let mut f = File::create(&rpath).map_err(|e| Error::io(&rpath, e))?;
     f.write_all(&bytes)
         .and_then(|()| f.sync_all())
         .map_err(|e| Error::io(&rpath, e))?;
-    manifest.records = records;
-    manifest.ranges = Some(RangesEntry {
-        len: bytes.len() as u64,
-        crc32: crc32fast::hash(&bytes),
-    });
+    Ok((
+        records,
+        RangesEntry {
+            len: bytes.len() as u64,
+            crc32: crc32fast::hash(&bytes),
+        },
+    ))
+}
+
+/// Checks `bricks.bin` and `ranges.bin` (version 2), and every level's
+/// (version 3), against the manifest.
+pub(super) fn verify_records(store: &Store) -> Result<()> {
+    let m = &store.manifest;
+    // Level 0 has no records in version 1 (or without a renderable brick
+    // size); the pyramid's levels are checked regardless.
+    let first = u32::from(m.records.is_empty());
+    for level in first..=m.levels.len() as u32 {
+        let (layout, records, _) = level_of(store, level)?;
+        let bricks = StoreBricks::records_file(store, &layout, level, records)?;
+        let mut buf = vec![0u8; layout.record_bytes()];
+        for (i, r) in records.iter().enumerate() {
+            read_record(&bricks, r, i, &mut buf)?;
+        }
+        read_ranges(store, &layout, level)?;
+    }
     Ok(())
 }
 
-/// Checks `bricks.bin` and `ranges.bin` against the manifest (version 2).
-pub(super) fn verify_records(store: &Store) -> Result<()> {
+/// Level `level` of `store`: its layout, brick records and ranges entry.
+fn level_of(
+    store: &Store,
+    level: u32,
+) -> Result<(BrickLayout, &[BrickRecord], Option<&RangesEntry>)> {
     let m = &store.manifest;
-    if m.records.is_empty() {
-        return Ok(());
+    let base = layout_of(m)?;
+    if level == 0 {
+        return Ok((base, &m.records, m.ranges.as_ref()));
     }
-    let layout = layout_of(m)?;
-    let bricks = StoreBricks::records_file(store, &layout)?;
-    let mut buf = vec![0u8; layout.record_bytes()];
-    for (i, r) in m.records.iter().enumerate() {
-        read_record(&bricks, r, i, &mut buf)?;
+    let Some(e) = m.levels.get(level as usize - 1) else {
+        return Err(Error::Invalid(format!(
+            "{}: the store has no level {level} (it has levels 0 to {}); prep writes levels up to one brick by default (`flexblock prep … --levels N`; `flexblock pyramid` will add them to an existing store)",
+            store.dir().display(),
+            m.levels.len(),
+        )));
+    };
+    let mpath = store.dir().join("manifest.json");
+    if e.level != level || e.dims != super::level_dims(m.dims, level) {
+        return Err(Error::Invalid(format!(
+            "{}: level entry {} is level {} of {:?} voxels; level {level} of this store is {:?}",
+            mpath.display(),
+            level - 1,
+            e.level,
+            e.dims,
+            super::level_dims(m.dims, level)
+        )));
     }
-    read_ranges(store, &layout).map(|_| ())
+    let layout = BrickLayout::new(
+        e.dims,
+        m.voxel,
+        level_spacing(m.spacing, level),
+        m.brick_size,
+    )?;
+    Ok((layout, &e.records, Some(&e.ranges)))
 }
 
 fn read_record(f: &(File, PathBuf), r: &BrickRecord, i: usize, buf: &mut [u8]) -> Result<()> {
@@ -102,10 +320,10 @@ fn read_record(f: &(File, PathBuf), r: &BrickRecord, i: usize, buf: &mut [u8]) -
     Ok(())
 }
 
-fn read_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
-    let m = &store.manifest;
-    let path = store.file("ranges.bin");
-    let entry = m.ranges.as_ref().ok_or_else(|| {
+fn read_ranges(store: &Store, layout: &BrickLayout, level: u32) -> Result<BlockRanges> {
+    let (_, records, entry) = level_of(store, level)?;
+    let path = store.file(&level_file("ranges.bin", level));
+    let entry = entry.ok_or_else(|| {
         Error::Invalid(format!(
             "{}: manifest lists no block ranges",
             path.display()
@@ -122,7 +340,7 @@ fn read_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
             entry.crc32
         )));
     }
-    let tiles: Vec<[u32; 3]> = m.records.iter().map(|r| r.tile).collect();
+    let tiles: Vec<[u32; 3]> = records.iter().map(|r| r.tile).collect();
     BlockRanges::from_bytes(*layout, &tiles, &bytes)
         .map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))
 }
@@ -131,6 +349,8 @@ fn read_ranges(store: &Store, layout: &BrickLayout) -> Result<BlockRanges> {
 #[derive(Debug)]
 pub struct StoreBricks {
     store: Store,
+    /// The pyramid level served (0: full resolution).
+    level: u32,
     layout: BrickLayout,
     ranges: BlockRanges,
     kind: Kind,
@@ -158,7 +378,32 @@ impl StoreBricks {
     /// from `ranges.cache`, computed now (one pass over the pieces) when
     /// missing or stale.
     pub fn open(dir: &Path) -> Result<Self> {
+        Self::open_level(dir, 0)
+    }
+
+    /// Opens pyramid level `level` of the store in `dir` (0: as
+    /// [`StoreBricks::open`]); a level the store lacks is an error naming
+    /// `flexblock pyramid`. Its layout has the level's dimensions and
+    /// spacing (voxel `i` centred at `(i + ½)·2^level − ½` level-0 voxels).
+    pub fn open_level(dir: &Path, level: u32) -> Result<Self> {
         let store = Store::open_manifest(dir)?;
+        if level > 0 {
+            let (layout, records, _) = level_of(&store, level)?;
+            let file = Self::records_file(&store, &layout, level, records)?;
+            let (by_tile, verified) = index_records(dir, &layout, records)?;
+            let ranges = read_ranges(&store, &layout, level)?;
+            return Ok(Self {
+                store,
+                level,
+                layout,
+                ranges,
+                kind: Kind::Records {
+                    file,
+                    by_tile,
+                    verified,
+                },
+            });
+        }
         let m = &store.manifest;
         let layout = layout_of(m).map_err(|e| {
             Error::Invalid(format!(
@@ -168,22 +413,10 @@ impl StoreBricks {
             ))
         })?;
         let (ranges, kind) = if m.version >= 2 && m.ranges.is_some() {
-            let file = Self::records_file(&store, &layout)?;
-            let mut by_tile = vec![u32::MAX; layout.tile_count()];
-            for (i, r) in m.records.iter().enumerate() {
-                if (0..3).any(|a| r.tile[a] >= layout.tiles()[a]) {
-                    return Err(Error::Invalid(format!(
-                        "{}: brick record {i}: tile {:?} outside the grid {:?}",
-                        dir.join("manifest.json").display(),
-                        r.tile,
-                        layout.tiles()
-                    )));
-                }
-                by_tile[layout.tile_index(r.tile)] = i as u32;
-            }
-            let verified = m.records.iter().map(|_| AtomicBool::new(false)).collect();
+            let file = Self::records_file(&store, &layout, 0, &m.records)?;
+            let (by_tile, verified) = index_records(dir, &layout, &m.records)?;
             (
-                read_ranges(&store, &layout)?,
+                read_ranges(&store, &layout, 0)?,
                 Kind::Records {
                     file,
                     by_tile,
@@ -223,21 +456,27 @@ impl StoreBricks {
         };
         Ok(Self {
             store,
+            level: 0,
             layout,
             ranges,
             kind,
         })
     }
 
-    fn records_file(store: &Store, layout: &BrickLayout) -> Result<(File, PathBuf)> {
-        let path = store.file("bricks.bin");
+    fn records_file(
+        store: &Store,
+        layout: &BrickLayout,
+        level: u32,
+        records: &[BrickRecord],
+    ) -> Result<(File, PathBuf)> {
+        let path = store.file(&level_file("bricks.bin", level));
         let f = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let size = f.metadata().map_err(|e| Error::io(&path, e))?.len();
-        let need = store.manifest.records.len() as u64 * layout.record_bytes() as u64;
+        let need = records.len() as u64 * layout.record_bytes() as u64;
         if size != need {
             return Err(Error::FileSize {
                 path,
-                what: format!("{} brick records", store.manifest.records.len()),
+                what: format!("{} brick records", records.len()),
                 expected: need,
                 actual: size,
             });
@@ -254,6 +493,42 @@ impl StoreBricks {
     pub fn has_records(&self) -> bool {
         matches!(self.kind, Kind::Records { .. })
     }
+
+    /// The pyramid level served.
+    pub fn level(&self) -> u32 {
+        self.level
+    }
+
+    /// The records of the level served.
+    fn records(&self) -> &[BrickRecord] {
+        match self.level {
+            0 => &self.store.manifest.records,
+            l => &self.store.manifest.levels[l as usize - 1].records,
+        }
+    }
+}
+
+/// Per tile of `layout`, the index of its record (`u32::MAX`: none), and
+/// a first-read flag per record; a record outside the grid is an error.
+fn index_records(
+    dir: &Path,
+    layout: &BrickLayout,
+    records: &[BrickRecord],
+) -> Result<(Vec<u32>, Vec<AtomicBool>)> {
+    let mut by_tile = vec![u32::MAX; layout.tile_count()];
+    for (i, r) in records.iter().enumerate() {
+        if (0..3).any(|a| r.tile[a] >= layout.tiles()[a]) {
+            return Err(Error::Invalid(format!(
+                "{}: brick record {i}: tile {:?} outside the grid {:?}",
+                dir.join("manifest.json").display(),
+                r.tile,
+                layout.tiles()
+            )));
+        }
+        by_tile[layout.tile_index(r.tile)] = i as u32;
+    }
+    let verified = records.iter().map(|_| AtomicBool::new(false)).collect();
+    Ok((by_tile, verified))
 }
 
 impl BrickSource for StoreBricks {
@@ -278,7 +553,7 @@ impl BrickSource for StoreBricks {
                     out.fill(0);
                     return Ok(());
                 }
-                let r = &self.store.manifest.records[i as usize];
+                let r = &self.records()[i as usize];
                 if verified[i as usize].load(Ordering::Acquire) {
                     return file
                         .0
@@ -330,11 +605,18 @@ impl BrickSource for StoreBricks {
     }
 
     fn describe(&self) -> String {
-        format!(
-            "store {} (version {})",
-            self.store.dir().display(),
-            self.store.manifest.version
-        )
+        match self.level {
+            0 => format!(
+                "store {} (version {})",
+                self.store.dir().display(),
+                self.store.manifest.version
+            ),
+            l => format!(
+                "store {} (version {}, level {l})",
+                self.store.dir().display(),
+                self.store.manifest.version
+            ),
+        }
     }
 }
 

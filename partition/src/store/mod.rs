@@ -16,6 +16,7 @@
 mod bricks;
 mod crop;
 mod manifest;
+mod pyramid;
 mod reader;
 mod writer;
 
@@ -23,11 +24,13 @@ pub use bricks::StoreBricks;
 pub(crate) use crop::crop_rects_of;
 pub use crop::{crop_rects, Rect, MAX_REGIONS};
 pub use manifest::{
-    BrickRecord, Manifest, Piece, RangesEntry, SlabEntry, StoreStats, FORMAT, MIN_VERSION, VERSION,
+    BrickRecord, Histogram, LevelEntry, Manifest, Piece, RangesEntry, SlabEntry, StoreStats,
+    FORMAT, HISTOGRAM_BINS, MIN_VERSION, VERSION,
 };
+pub use pyramid::{auto_levels, downsampler_memory, level_dims, level_spacing};
 pub use reader::Store;
 pub(crate) use writer::sync_dir;
-pub use writer::StoreWriter;
+pub use writer::{StoreWriter, MAX_LEVELS};
 
 #[cfg(test)]
 mod tests;

@@ -8,6 +8,9 @@ use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
+/// What sees each piece of a slice read: its values and mask bits.
+pub(crate) type PieceVisitor<'a> = dyn FnMut(&[u8], &[u8]) + 'a;
+
 /// An opened, verified store.
 #[derive(Debug)]
 pub struct Store {
@@ -168,19 +171,30 @@ impl Store {
     /// Slice `z` rebuilt from its pieces: values (0 outside the region) and
     /// the mask.
     pub fn read_slice(&self, z: u32) -> Result<(VoxelData, Vec<bool>)> {
-        let (bytes, mask) = self.read_slice_parts(z, true, Vec::new())?;
+        let (bytes, mask) = self.read_slice_parts(z, true, Vec::new(), None)?;
         Ok((decode(&bytes, self.manifest.voxel, Endian::Little), mask))
     }
 
     /// Slice `z`'s values as little-endian bytes (0 outside the region).
     pub fn read_slice_bytes(&self, z: u32) -> Result<Vec<u8>> {
-        Ok(self.read_slice_parts(z, false, Vec::new())?.0)
+        Ok(self.read_slice_parts(z, false, Vec::new(), None)?.0)
     }
 
     /// [`Store::read_slice_bytes`] into `buf`'s allocation (reused when it
     /// is large enough).
     pub fn read_slice_bytes_into(&self, z: u32, buf: Vec<u8>) -> Result<Vec<u8>> {
-        Ok(self.read_slice_parts(z, false, buf)?.0)
+        Ok(self.read_slice_parts(z, false, buf, None)?.0)
+    }
+
+    /// [`Store::read_slice_bytes_into`], handing each piece's values and
+    /// mask bits (one per voxel of its rectangle) to `on_piece` as well.
+    pub(crate) fn read_slice_with(
+        &self,
+        z: u32,
+        buf: Vec<u8>,
+        on_piece: &mut dyn FnMut(&[u8], &[u8]),
+    ) -> Result<Vec<u8>> {
+        Ok(self.read_slice_parts(z, false, buf, Some(on_piece))?.0)
     }
 
     fn read_slice_parts(
@@ -188,6 +202,7 @@ impl Store {
         z: u32,
         with_mask: bool,
         mut bytes: Vec<u8>,
+        mut on_piece: Option<&mut PieceVisitor<'_>>,
     ) -> Result<(Vec<u8>, Vec<bool>)> {
         let [nx, ny, _] = self.manifest.dims;
         let bpv = self.manifest.voxel.bytes();
@@ -212,6 +227,9 @@ impl Store {
             let r = p.rect;
             let (w, area) = ((r.x1 - r.x0) as usize, r.area() as usize);
             let (vals, bits) = buf.split_at(area * bpv);
+            if let Some(f) = on_piece.as_mut() {
+                f(vals, bits);
+            }
             for (k, y) in (r.y0..r.y1).enumerate() {
                 let at = (y as usize * nx as usize + r.x0 as usize) * bpv;
                 bytes[at..at + w * bpv].copy_from_slice(&vals[k * w * bpv..(k + 1) * w * bpv]);
@@ -297,6 +315,13 @@ fn validate(dir: &Path, m: &Manifest) -> Result<()> {
                 "slab {i}: its projection is past the end of sps.bin ({sps_len} bytes)"
             )));
         }
+    }
+    if m.levels.len() > super::MAX_LEVELS as usize {
+        return Err(bad(format!(
+            "{} pyramid levels (at most {})",
+            m.levels.len(),
+            super::MAX_LEVELS
+        )));
     }
     let tiles = d.map(|v| v.div_ceil(m.brick_size));
     for (i, b) in m.bricks.iter().enumerate() {

@@ -18,9 +18,14 @@ pub struct StoreWriter {
     fail_after: Option<usize>,
     /// The generation of the complete store this run replaces, if any.
     replaces: Option<u32>,
+    /// Pyramid levels above level 0 (`None`: up to one tile, see
+    /// `auto_levels`).
+    levels: Option<u32>,
+    /// The finite extremes of the region's values so far.
+    extremes: crate::bricksrc::Range,
 }
 
-/// The data files of a store generation.
+/// The data files of a store generation (level files: see `data_files`).
 const DATA_FILES: [&str; 5] = [
     "pieces.bin",
     "sps.bin",
@@ -28,6 +33,20 @@ const DATA_FILES: [&str; 5] = [
     "ranges.bin",
     "ranges.cache",
 ];
+
+/// Levels a store can have at most (a side of 2^32 voxels halves to one
+/// 8-voxel tile in 29; voxel coordinates shift by the level, so it stays
+/// below 32).
+pub const MAX_LEVELS: u32 = 31;
+
+/// Every data file name a store generation may hold: [`DATA_FILES`], and
+/// each level's bricks, ranges and scratch slices.
+fn data_files() -> impl Iterator<Item = String> {
+    let levels = (1..=MAX_LEVELS).flat_map(|l| {
+        ["bricks.bin", "ranges.bin", "levels.tmp"].map(|b| super::manifest::level_file(b, l))
+    });
+    DATA_FILES.iter().map(|s| s.to_string()).chain(levels)
+}
 
 impl StoreWriter {
     /// Starts a store in `dir` (created if missing). A complete store
@@ -55,8 +74,8 @@ impl StoreWriter {
             remove_if_present(&dir.join("manifest.json"))?;
         }
         // Files of this generation left by an interrupted run are replaced.
-        for base in DATA_FILES {
-            remove_if_present(&dir.join(super::manifest::file_of(base, generation)))?;
+        for base in data_files() {
+            remove_if_present(&dir.join(super::manifest::file_of(&base, generation)))?;
         }
         sync_dir(dir)?;
         let path = dir.join(super::manifest::file_of("pieces.bin", generation));
@@ -86,9 +105,13 @@ impl StoreWriter {
                 blocks: Default::default(),
                 records: Vec::new(),
                 ranges: None,
+                levels: Vec::new(),
+                histogram: None,
             },
             fail_after: None,
             replaces,
+            levels: None,
+            extremes: crate::bricksrc::Range::EMPTY,
         })
     }
 
@@ -97,6 +120,20 @@ impl StoreWriter {
     /// `FLEXBLOCK_INJECT_STORE_FAILURE_AFTER`).
     pub fn inject_failure_after(&mut self, pieces: usize) {
         self.fail_after = Some(pieces);
+    }
+
+    /// Asks for `levels` pyramid levels above level 0 instead of the
+    /// default (up to the first level that fits in one tile).
+    pub fn set_levels(&mut self, levels: u32) -> Result<()> {
+        if levels > MAX_LEVELS {
+            return Err(Error::Parse {
+                field: "levels",
+                value: levels.to_string(),
+                reason: format!("at most {MAX_LEVELS}"),
+            });
+        }
+        self.levels = Some(levels);
+        Ok(())
     }
 
     /// Crops slice `z` by the store's rule and appends its pieces: values
@@ -146,8 +183,9 @@ impl StoreWriter {
                         continue;
                     }
                     let k0 = (y - rect.y0) as usize * w + (a - rect.x0 as usize);
-                    vals[k0 * bpv..(k0 + b - a) * bpv]
-                        .copy_from_slice(&bytes[(row + a) * bpv..(row + b) * bpv]);
+                    let run = &bytes[(row + a) * bpv..(row + b) * bpv];
+                    vals[k0 * bpv..(k0 + b - a) * bpv].copy_from_slice(run);
+                    include_run(&mut self.extremes, self.manifest.voxel, run);
                     for k in k0..k0 + b - a {
                         bits[k / 8] |= 1 << (k % 8);
                     }
@@ -211,7 +249,12 @@ impl StoreWriter {
         self.manifest.bricks = bricks;
         self.manifest.stats.stored_bytes = self.offset;
         let partial = super::Store::from_parts(&self.dir, self.manifest.clone());
-        super::bricks::write_records(&partial, &mut self.manifest)?;
+        let m = &self.manifest;
+        let levels = self
+            .levels
+            .unwrap_or_else(|| super::auto_levels(m.dims, m.brick_size));
+        let extremes = (!self.extremes.is_empty()).then_some((self.extremes.lo, self.extremes.hi));
+        super::bricks::write_records(&partial, &mut self.manifest, levels, extremes)?;
         let text =
             serde_json::to_string(&self.manifest).map_err(|e| Error::Invalid(e.to_string()))?;
         let tmp = self.dir.join("manifest.json.tmp");
@@ -227,8 +270,8 @@ impl StoreWriter {
         std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
         sync_dir(&self.dir)?;
         if let Some(old) = self.replaces.filter(|&g| g != self.manifest.generation) {
-            for base in DATA_FILES {
-                remove_if_present(&self.dir.join(super::manifest::file_of(base, old)))?;
+            for base in data_files() {
+                remove_if_present(&self.dir.join(super::manifest::file_of(&base, old)))?;
             }
             sync_dir(&self.dir)?;
         }
@@ -247,4 +290,18 @@ pub(crate) fn sync_dir(dir: &Path) -> Result<()> {
     File::open(dir)
         .and_then(|d| d.sync_all())
         .map_err(|e| Error::io(dir, e))
+}
+
+/// Widens `r` by the finite values rendering sees in a run of voxel bytes.
+fn include_run(r: &mut crate::bricksrc::Range, voxel: VoxelType, run: &[u8]) {
+    let mut vals = [0f32; 256];
+    for chunk in run.chunks(256 * voxel.bytes()) {
+        let n = chunk.len() / voxel.bytes();
+        crate::bricksrc::voxel_values(voxel, chunk, &mut vals[..n]);
+        for &v in &vals[..n] {
+            if v.is_finite() {
+                r.include(v);
+            }
+        }
+    }
 }

@@ -359,14 +359,18 @@ impl SubmitHook for PassHook<'_> {
 }
 
 impl Device {
-    /// The upload lane, when the device opened an upload queue (made on
-    /// first use; a lane that cannot be made is logged, and uploads stay
-    /// inline).
+    /// The upload lane, when the device opened an upload queue. It is made
+    /// on first use, once: a lane that cannot be made is logged then, and
+    /// uploads stay inline for the device's life (so the atlas's sharing
+    /// and the uploads agree).
     pub fn upload_lane(&self) -> Option<&UploadLane> {
         let q = self.upload_queue?;
-        self.attached(|d| UploadLane::new(&d.raw, q))
-            .inspect_err(|e| log::warn!("no upload lane: {e}"))
-            .ok()
+        let made = self.attached(|d| {
+            Ok(UploadLane::new(&d.raw, q)
+                .inspect_err(|e| log::warn!("no upload lane, uploads stay inline: {e}"))
+                .ok())
+        });
+        made.ok().and_then(Option::as_ref)
     }
 
     /// Submits a pass (see [`Device::submit_synced`]) that takes part in

@@ -126,6 +126,13 @@ pub struct RenderArgs {
     #[arg(long, value_name = "VOXELS", default_value_t = 0.5)]
     pub step: f32,
 
+    /// Render every sample from pyramid level N of a store (`prep` writes
+    /// the levels; `info STORE` lists them): 2^N-times coarser voxels,
+    /// samples 2^N times farther apart with opacity corrected for the
+    /// step, about 8^N times less data. 0 is full resolution.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub lod: u32,
+
     /// Transfer function: a preset (default, ramp, opaque, transparent)
     /// spread over --tf-range, or a JSON file
     /// {"name": .., "points": [{"value": v, "rgba": [r, g, b, a]}, ..]}
@@ -345,9 +352,16 @@ fn range_parser(s: &str) -> Result<(f32, f32), String> {
     Ok((lo, hi))
 }
 
-/// The brick source for the arguments: a store, or the input volume
-/// bricked in memory when its claimed size fits `--memory`.
-fn brick_source(args: &RenderArgs) -> Result<Arc<dyn BrickSource>> {
+/// What `render` reads: the bricks of the level rendered, the
+/// full-resolution dimensions, and the full-resolution value range (the
+/// default range of the transfer-function presets, the same at every
+/// level).
+type Source = (Arc<dyn BrickSource>, [u32; 3], Option<(f32, f32)>);
+
+/// The brick source for the arguments — a store (at level `--lod`), or
+/// the input volume bricked in memory when its claimed size fits
+/// `--memory`.
+fn brick_source(args: &RenderArgs) -> Result<Source> {
     let store = args.store.clone().or_else(|| {
         args.input
             .input
@@ -355,9 +369,24 @@ fn brick_source(args: &RenderArgs) -> Result<Arc<dyn BrickSource>> {
             .filter(|p| p.is_dir() && p.join("manifest.json").is_file())
     });
     if let Some(dir) = store {
-        let s =
-            StoreBricks::open(&dir).with_context(|| format!("opening store {}", dir.display()))?;
-        return Ok(Arc::new(s));
+        let s = StoreBricks::open_level(&dir, args.lod)
+            .with_context(|| format!("opening store {}", dir.display()))?;
+        let full = s.manifest().dims;
+        let range = match args.lod {
+            0 => s.ranges().value_range(),
+            _ => StoreBricks::open(&dir)
+                .with_context(|| format!("opening store {}", dir.display()))?
+                .ranges()
+                .value_range(),
+        };
+        return Ok((Arc::new(s), full, range));
+    }
+    if args.lod > 0 {
+        bail!(
+            "--lod {} renders a pyramid level of a store; prepare one first (`flexblock prep {} --out STORE`) and render it with --store STORE",
+            args.lod,
+            args.input.describe()
+        );
     }
     let mut src = args.input.open()?;
     let d = src.dims();
@@ -380,18 +409,23 @@ fn brick_source(args: &RenderArgs) -> Result<Arc<dyn BrickSource>> {
     }
     let volume = flexblock_partition::Volume::load(src.as_mut())
         .with_context(|| format!("reading {}", args.input.describe()))?;
-    Ok(Arc::new(VolumeBricks::new(
-        &volume,
-        args.brick,
-        args.input.describe(),
-    )?))
+    let full = volume.dims;
+    let bricks = VolumeBricks::new(&volume, args.brick, args.input.describe())?;
+    let range = bricks.ranges().value_range();
+    Ok((Arc::new(bricks), full, range))
 }
 
 /// What every render sets up before its first frame.
 pub(crate) struct Setup {
     pub output: PathBuf,
     pub source: Arc<dyn BrickSource>,
+    /// The grid of the level rendered (`--lod`).
     pub geometry: VolumeGeometry,
+    /// The full-resolution grid, which places the camera (so every level
+    /// renders the same view).
+    pub view_geometry: VolumeGeometry,
+    /// The full-resolution value range (the presets' default range).
+    pub value_range: Option<(f32, f32)>,
     pub tf: TransferFunction,
     pub settings: RaycastSettings,
     pub device: Device,
@@ -402,7 +436,7 @@ impl Setup {
     /// Frame `i` of the arguments' orbit.
     pub(crate) fn frame(&self, args: &RenderArgs, i: u32) -> Frame<'_> {
         Frame {
-            camera: camera(args, &self.geometry, i as f32 * args.orbit_deg),
+            camera: camera(args, &self.view_geometry, i as f32 * args.orbit_deg),
             tf: &self.tf,
             settings: self.settings,
             width: args.size.0,
@@ -416,7 +450,8 @@ impl Setup {
         rendered
             .image
             .metadata
-            .set("volume", self.source.describe());
+            .set("volume", self.source.describe())
+            .set("level", args.lod);
         rendered
             .image
             .save(&self.output, args.background.to_array())
@@ -439,13 +474,14 @@ pub(crate) fn setup_with(
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let source = brick_source(args)?;
-    let layout = *source.layout();
-    let geometry = VolumeGeometry::centered(layout.dims, layout.spacing);
-    let tf = transfer_function(args, source.ranges().value_range())?;
-    let min_spacing = geometry.min_spacing();
+    let (source, full, range) = brick_source(args)?;
+    let (view_geometry, geometry) = geometries(args.lod, source.layout(), full);
+    let tf = transfer_function(args, range)?;
+    let min_spacing = view_geometry.min_spacing();
     let mut settings = RaycastSettings::for_spacing(min_spacing);
-    settings.step = args.step * min_spacing;
+    // Level N samples 2^N times farther apart; opacity is corrected
+    // against the full-resolution reference step.
+    settings.step = args.step * min_spacing * (1u64 << args.lod) as f32;
     settings.ert_threshold = args.ert;
     settings.shading = args.shading.then(Phong::default);
     settings.filter = match args.filter {
@@ -478,11 +514,25 @@ pub(crate) fn setup_with(
         output,
         source,
         geometry,
+        view_geometry,
+        value_range: range,
         tf,
         settings,
         device,
         brick_options,
     })
+}
+
+/// The full-resolution grid (`full` voxels) and the grid of level
+/// `level` (the source's `layout`), both placed as level 0 is: centred.
+fn geometries(
+    level: u32,
+    layout: &flexblock_partition::BrickLayout,
+    full: [u32; 3],
+) -> (VolumeGeometry, VolumeGeometry) {
+    let f = (1u64 << level) as f32;
+    let base = VolumeGeometry::centered(full, layout.spacing.map(|s| s / f));
+    (base, base.coarser(level, layout.dims))
 }
 
 /// Runs `flexblock render`.
@@ -572,6 +622,7 @@ pub(crate) fn report_frame(
     if args.json {
         let line = serde_json::json!({
             "frame": i,
+            "level": args.lod,
             "camera": frame.camera.describe(),
             "stats": s,
             "validation_messages": device.validation_messages().len(),

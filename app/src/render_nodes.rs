@@ -19,8 +19,21 @@ use std::sync::Arc;
 use std::time::Instant;
 
 /// The partition to render for `nodes` render nodes (default 1): a file,
-/// or `--method` over the store.
+/// or `--method` over the store; at `--lod N` the full-resolution
+/// partition coarsened to level N (a tree; brick groupings render level 0
+/// only).
 pub(crate) fn partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> Result<Partition> {
+    let p = full_partition(args, brick, nodes)?;
+    match (args.lod, p) {
+        (0, p) => Ok(p),
+        (l, Partition::Tree(t)) => Ok(Partition::Tree(t.coarsened(l)?)),
+        (l, Partition::Grouping { .. }) => bail!(
+            "brick groupings render full resolution only; --lod {l} needs a tree partition (--method kd, slab-kd, grid, grid-3d or walls)"
+        ),
+    }
+}
+
+fn full_partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> Result<Partition> {
     if let Some(file) = &args.partition {
         let text =
             std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;

@@ -116,3 +116,54 @@ fn volume_larger_than_memory_names_prep_and_device_memory_below_a_slot_names_the
     assert!(e.contains("--device-memory") && e.contains("slot"), "{e}");
     assert!(!out.exists());
 }
+
+/// `render --lod N` from the levels `prep` wrote: the JSON of every frame
+/// and the EXR name the level; a coarser level samples less and uploads
+/// less; `--nodes 3` at a level equals one node; a level the store lacks
+/// is an error naming the levels there are and `prep --levels`.
+#[test]
+fn render_lod_renders_a_level_and_names_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = common::demo_store(dir.path());
+    let run = |lod: &str, extra: &[&str], out: &Path| {
+        let mut a = common::view_args(&store, out);
+        a.extend_from_slice(&["--lod", lod, "--exact", "--device-memory", "64K", "--json"]);
+        a.extend_from_slice(extra);
+        flexblock(&a)
+    };
+    let mut samples = Vec::new();
+    for lod in ["0", "1", "2"] {
+        let out = dir.path().join(format!("lod{lod}.exr"));
+        let o = run(lod, &[], &out);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let frames = frame_lines(&o);
+        assert_eq!(frames[0]["level"].as_u64(), lod.parse().ok());
+        assert_eq!(frames[0]["validation_messages"], 0);
+        let st = &frames[0]["stats"];
+        samples.push((
+            st["samples"].as_u64().expect("samples"),
+            st["bytes_uploaded"].as_u64().expect("bytes"),
+        ));
+        let img = flexblock_raytrace::Image::read_exr(&out).expect("EXR");
+        assert_eq!(img.metadata.get("level"), Some(lod), "{:?}", img.metadata);
+        assert!(img.pixels.iter().any(|p| p[3] > 0.05), "level {lod} draws");
+    }
+    for w in samples.windows(2) {
+        assert!(
+            w[1].0 < w[0].0 && w[1].1 < w[0].1,
+            "coarser is cheaper: {samples:?}"
+        );
+    }
+    let nodes = dir.path().join("nodes.exr");
+    let o = run("1", &["--nodes", "3"], &nodes);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r = common::rmse(&nodes, &dir.path().join("lod1.exr"));
+    assert!(r <= 1e-6, "three nodes at level 1 vs one: RMSE {r}");
+    let o = run("9", &[], &dir.path().join("x.exr"));
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("no level 9") && stderr(&o).contains("--levels"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -104,11 +104,46 @@ impl VolumeGeometry {
     pub fn min_spacing(&self) -> f32 {
         self.spacing.min_element()
     }
+
+    /// The grid of pyramid level `level` of this one, `dims` voxels: each
+    /// voxel `2^level` of these wide, voxel `i` centred at
+    /// `(i + ½)·2^level − ½` of this grid's voxels. Its box starts where
+    /// this one's does and ends at or past it.
+    pub fn coarser(&self, level: u32, dims: [u32; 3]) -> Self {
+        let f = (1u64 << level) as f32;
+        Self {
+            dims,
+            spacing: self.spacing * f,
+            origin: self.origin + (0.5 * f - 0.5) * self.spacing,
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_coarser_grid_centres_voxel_i_at_i_plus_half_times_two_to_the_level_minus_half() {
+        let g = VolumeGeometry::centered([41, 37, 35], [0.5, 1.0, 2.0]);
+        for level in 0..4u32 {
+            let dims = [41u32, 37, 35].map(|d| d.div_ceil(1 << level));
+            let c = g.coarser(level, dims);
+            let f = (1u32 << level) as f32;
+            for i in [0u32, 1, 5] {
+                let world = c.origin + Vec3::splat(i as f32) * c.spacing;
+                let u = g.to_voxel(world);
+                let want = (i as f32 + 0.5) * f - 0.5;
+                assert!(
+                    (u - Vec3::splat(want)).abs().max_element() < 1e-4,
+                    "{level} {i}: {u}"
+                );
+            }
+            // The box starts where the full-resolution one does.
+            assert!((c.bounds().lo - g.bounds().lo).abs().max_element() < 1e-4);
+            assert!((c.bounds().hi - g.bounds().hi).min_element() > -1e-4);
+        }
+    }
 
     #[test]
     fn clip_handles_zero_components_and_faces() {

@@ -1,6 +1,7 @@
 //! The ray caster's knobs (bricked renderer, the frame path of `render`):
 //! step, early termination, filter, gradient mode, transfer-function table,
-//! brick size and device budget (passes), on the built-in demo volume,
+//! brick size, device budget (passes) and the pyramid level rendered
+//! (`render --lod`, from a store of the volume), on the built-in demo volume,
 //! shaded, from `flexblock render`'s defaults (automatic gradients, a
 //! 4096-entry TF table), against a converged reference (step ⅛ voxel,
 //! every knob exact).
@@ -8,6 +9,8 @@
 use super::{Point, Section, Sizes};
 use anyhow::{Context, Result};
 use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, Gradient};
+use flexblock_partition::prep::{prep, PrepParams, Segmentation};
+use flexblock_partition::store::StoreBricks;
 use flexblock_partition::{procedural, BrickSource, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Filter, Image, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
@@ -27,6 +30,8 @@ struct Config {
     brick: u32,
     /// Device budget as a fraction of what the frame would upload.
     budget: Option<f32>,
+    /// The pyramid level rendered (`render --lod`; above 0 from a store).
+    level: u32,
 }
 
 /// `flexblock render`'s defaults (and `prep`'s brick size).
@@ -38,10 +43,12 @@ const DEFAULT: Config = Config {
     table: Some(4096),
     brick: 32,
     budget: None,
+    level: 0,
 };
 
-/// The configurations tried: each knob alone off its default.
-fn configs() -> Vec<(&'static str, String, Config)> {
+/// The configurations tried: each knob alone off its default (levels 1
+/// to `levels` of the store's pyramid).
+fn configs(levels: u32) -> Vec<(&'static str, String, Config)> {
     let mut v = Vec::new();
     for step in [0.25f32, 0.5, 1.0, 2.0] {
         v.push(("step", format!("{step} voxel"), Config { step, ..DEFAULT }));
@@ -105,6 +112,13 @@ fn configs() -> Vec<(&'static str, String, Config)> {
             },
         ));
     }
+    for level in 1..=levels {
+        v.push((
+            "level (--lod)",
+            format!("level {level}"),
+            Config { level, ..DEFAULT },
+        ));
+    }
     v
 }
 
@@ -116,6 +130,8 @@ struct Bench<'a> {
     tf: &'a TransferFunction,
     camera: Camera,
     size: u32,
+    /// A store of the volume with its pyramid (for the level knob).
+    store: &'a std::path::Path,
 }
 
 /// One configuration's result: the last frame's image, the median frame
@@ -132,11 +148,17 @@ impl Bench<'_> {
     /// Renders `cfg` for one warm-up and `frames` timed frames (none: the
     /// one frame is timed); a budget is a fraction of `data_bytes`.
     fn render(&self, cfg: Config, frames: usize, data_bytes: u64) -> Result<Rendered> {
-        let (device, geo) = (self.device, self.geo);
-        let src: Arc<dyn BrickSource> =
-            Arc::new(VolumeBricks::new(self.volume, cfg.brick, "demo".into())?);
-        let mut s = RaycastSettings::for_spacing(geo.min_spacing());
-        s.step = cfg.step * geo.min_spacing();
+        let device = self.device;
+        let (src, geo): (Arc<dyn BrickSource>, VolumeGeometry) = if cfg.level == 0 {
+            let v = VolumeBricks::new(self.volume, cfg.brick, "demo".into())?;
+            (Arc::new(v), self.geo)
+        } else {
+            let level = StoreBricks::open_level(self.store, cfg.level)?;
+            let geo = self.geo.coarser(cfg.level, level.layout().dims);
+            (Arc::new(level), geo)
+        };
+        let mut s = RaycastSettings::for_spacing(self.geo.min_spacing());
+        s.step = cfg.step * self.geo.min_spacing() * (1u32 << cfg.level) as f32;
         s.ert_threshold = cfg.ert;
         s.shading = Some(Phong::default());
         s.filter = cfg.filter;
@@ -188,6 +210,7 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
     let volume = procedural::demo(side);
     let geo = VolumeGeometry::centered(volume.dims, volume.spacing);
     let (lo, hi) = volume.value_range().unwrap_or((0.0, 255.0));
+    let levels = flexblock_partition::store::auto_levels(volume.dims, DEFAULT.brick);
     let tf = TransferFunction::preset("default", lo, hi)?;
     let camera = Camera::orbit(
         Vec3::ZERO,
@@ -196,6 +219,21 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
         20.0,
         Projection::Perspective { fovy_deg: 40.0 },
     );
+    let store = tempfile::tempdir()?;
+    let tmp = store.path().join("tmp");
+    std::fs::create_dir(&tmp)?;
+    let params = PrepParams::new(
+        store.path().join("demo.store"),
+        Segmentation::nonzero(volume.clone()),
+        tmp,
+    );
+    prep(
+        &mut flexblock_partition::OwnedSlices(volume.clone()),
+        params,
+        None,
+        &mut |_| {},
+    )?;
+    let store_dir = store.path().join("demo.store");
     let bench = Bench {
         device: &device,
         volume: &volume,
@@ -203,6 +241,7 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
         tf: &tf,
         camera,
         size,
+        store: &store_dir,
     };
     let reference_cfg = Config {
         step: 0.125,
@@ -239,7 +278,7 @@ pub fn run(sizes: &Sizes) -> Result<(Section, String)> {
         Ok(())
     };
     add("defaults", "all".into(), DEFAULT)?;
-    for (knob, value, cfg) in configs() {
+    for (knob, value, cfg) in configs(levels) {
         if cfg != DEFAULT {
             add(knob, value, cfg)?;
         }

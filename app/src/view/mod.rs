@@ -326,6 +326,8 @@ impl Viewer {
                 let Setup {
                     source,
                     geometry,
+                    view_geometry,
+                    value_range,
                     tf,
                     settings,
                     device,
@@ -340,15 +342,17 @@ impl Viewer {
                     (
                         args.azimuth,
                         args.elevation,
-                        args.distance * geometry.diagonal(),
+                        args.distance * view_geometry.diagonal(),
                     )
                 });
+                // Placed by the full-resolution grid, as `render` places it
+                // at every `--lod`.
                 let camera = OrbitCamera::new(
-                    render::camera(args, &geometry, 0.0),
+                    render::camera(args, &view_geometry, 0.0),
                     orbit,
-                    geometry.diagonal(),
+                    view_geometry.diagonal(),
                 );
-                let preset_range = render::preset_range(args, source.ranges().value_range());
+                let preset_range = render::preset_range(args, value_range);
                 let cast = Cast {
                     source,
                     geometry,

@@ -187,7 +187,7 @@ impl NodeRenderer {
                 Partition::Tree(tree) => Region::new(
                     tree.cells
                         .iter()
-                        .filter(|c| c.node == n)
+                        .filter(|c| c.node == n && !c.bounds.is_empty())
                         .map(|c| c.bounds)
                         .collect(),
                 )
@@ -301,8 +301,10 @@ impl NodeRenderer {
                 } else {
                     tree.order_orthographic(d)
                 };
+                // A cell coarsened to nothing (a pyramid level) holds no sample.
                 Ok(order
                     .into_iter()
+                    .filter(|&c| !tree.cells[c as usize].bounds.is_empty())
                     .map(|c| {
                         (
                             tree.cells[c as usize].node,

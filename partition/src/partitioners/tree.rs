@@ -123,6 +123,41 @@ impl TreeBuilder {
 }
 
 impl FlexBlockTree {
+    /// The same partition of pyramid level `level`, whose voxel `i` covers
+    /// level-0 voxels `[i·2^level, (i+1)·2^level)`: every bound and cut `x`
+    /// becomes `⌈x / 2^level⌉` (monotone, so cells still tile the volume
+    /// and neighbours still share their faces). Cells that shrink to
+    /// nothing stay in the tree, empty; a node left with no voxel is an
+    /// error.
+    pub fn coarsened(&self, level: u32) -> Result<Self> {
+        let f = |x: u32| ((u64::from(x) + (1u64 << level) - 1) >> level) as u32;
+        let fb = |b: Box3| Box3::new(b.lo.map(f), b.hi.map(f));
+        let mut t = self.clone();
+        t.bounds = fb(t.bounds);
+        for n in &mut t.nodes {
+            if let TreeNode::Inner { cut, .. } = n {
+                *cut = f(*cut);
+            }
+        }
+        for c in &mut t.cells {
+            c.bounds = fb(c.bounds);
+            // A flex-block's data box grows to the level voxels it meets.
+            for b in &mut c.blocks {
+                b.bbox = Box3::new(b.bbox.lo.map(|v| v >> level), b.bbox.hi.map(f));
+            }
+        }
+        let nodes = t.cells.iter().map(|c| c.node + 1).max().unwrap_or(0);
+        for n in 0..nodes {
+            if !t.cells.iter().any(|c| c.node == n && !c.bounds.is_empty()) {
+                return Err(Error::Invalid(format!(
+                    "render node {n} has no voxels at level {level} ({:?} voxels): use fewer nodes or a finer level",
+                    t.bounds.hi
+                )));
+            }
+        }
+        Ok(t)
+    }
+
     /// Checks the structure: every node reached once, cuts strictly inside
     /// their boxes, each leaf's box equal to the box its splits give (so
     /// the leaves tile `bounds`), flex-blocks inside their cells.

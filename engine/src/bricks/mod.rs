@@ -5,6 +5,7 @@
 //! ring, the bricked ray-cast [`pass`], and the [`BrickRenderer`] that
 //! drives one multipass frame.
 
+mod descriptors;
 mod frame_data;
 mod options;
 pub mod pass;
@@ -18,6 +19,7 @@ mod screen;
 pub mod stream;
 mod targets;
 
+pub use descriptors::PoolUsage;
 pub use options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 pub use pool::{BrickPool, Residency};
 pub use region::{Overlap, Region};

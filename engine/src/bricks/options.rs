@@ -152,4 +152,7 @@ pub struct FrameStats {
     pub back_to_front: bool,
     /// Rays that met a tile of an earlier pass (must be 0).
     pub earlier_pass_hits: u32,
+    /// The frame's descriptor pools: what each holds and what the frame
+    /// took (sized from the frame's plan, so one pool that fits).
+    pub descriptor_pools: Vec<super::descriptors::PoolUsage>,
 }

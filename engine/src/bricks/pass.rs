@@ -4,8 +4,9 @@
 //! page table), and recording one dispatch over a screen rectangle. It
 //! records; the frame submits.
 
+use super::descriptors::FramePools;
 use crate::device::Device;
-use crate::error::{Error, Result, VkContext};
+use crate::error::{Error, Result};
 use crate::memory::{Buffer, GpuImage};
 use crate::pipeline::ComputePipeline;
 use ash::vk;
@@ -157,33 +158,18 @@ impl BrickedPass {
             .ok_or_else(|| Error::Unsupported("bricked pipeline missing after creation".into()))
     }
 
-    /// A descriptor pool with one set per pass (`passes`) for `b`. The
-    /// caller releases the pool after the frame's last submission.
-    pub fn descriptor_sets(
+    /// One set per pass (`passes`) for `b`, from the frame's `pools`.
+    pub(super) fn descriptor_sets(
         &self,
         device: &Device,
         pipeline: &ComputePipeline,
         b: &Bindings<'_>,
+        pools: &mut FramePools,
         passes: usize,
-    ) -> Result<(vk::DescriptorPool, Vec<vk::DescriptorSet>)> {
-        let n = passes as u32;
-        let count =
-            |ty: vk::DescriptorType| BINDINGS.iter().filter(|&&t| t == ty).count() as u32 * n;
-        let sizes: Vec<vk::DescriptorPoolSize> = [
-            vk::DescriptorType::UNIFORM_BUFFER,
-            vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-            vk::DescriptorType::STORAGE_BUFFER,
-            vk::DescriptorType::STORAGE_IMAGE,
-        ]
-        .into_iter()
-        .map(|ty| {
-            vk::DescriptorPoolSize::default()
-                .ty(ty)
-                .descriptor_count(count(ty))
-        })
-        .collect();
-        let layouts = vec![pipeline.set_layout; passes];
-        let (pool, sets) = crate::pipeline::pool_with_sets(device, &sizes, &layouts)?;
+    ) -> Result<Vec<vk::DescriptorSet>> {
+        let sets = (0..passes)
+            .map(|_| pools.allocate(device, pipeline.set_layout, &BINDINGS))
+            .collect::<Result<Vec<_>>>()?;
         let buf = |b: &Buffer| {
             [vk::DescriptorBufferInfo::default()
                 .buffer(b.raw)
@@ -240,7 +226,7 @@ impl BrickedPass {
             // SAFETY: every resource is live; the sets are not in use.
             unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
         }
-        Ok((pool, sets))
+        Ok(sets)
     }
 
     /// Records one dispatch of `pipeline` with `set` over the pixels of
@@ -266,7 +252,7 @@ impl BrickedPass {
     /// in `slots` (at `offset`, bytes): reads `atlas`, writes `gradients`.
     /// The caller orders the uploads before and the ray cast after it.
     #[allow(clippy::too_many_arguments, reason = "one dispatch's resources")]
-    pub fn record_gradients(
+    pub(super) fn record_gradients(
         &self,
         device: &Device,
         cmd: vk::CommandBuffer,
@@ -277,7 +263,7 @@ impl BrickedPass {
         offset: u64,
         count: u32,
         side: u32,
-        pool: vk::DescriptorPool,
+        pools: &mut FramePools,
     ) -> Result<()> {
         if count == 0 {
             return Ok(());
@@ -287,7 +273,7 @@ impl BrickedPass {
                 "gradient pipeline missing after creation".into(),
             ));
         };
-        let set = one_set(device, pool, pipeline)?;
+        let set = pools.allocate(device, pipeline.set_layout, &GRADIENT_BINDINGS)?;
         let ubo = [vk::DescriptorBufferInfo::default()
             .buffer(bricks.raw)
             .range(vk::WHOLE_SIZE)];
@@ -324,7 +310,7 @@ impl BrickedPass {
     /// Records the liveness pass over `resume` (`width × height`) into the
     /// `words` of `live` at `offset` (bytes), zeroed by the host.
     #[allow(clippy::too_many_arguments, reason = "one dispatch's resources")]
-    pub fn record_liveness(
+    pub(super) fn record_liveness(
         &self,
         device: &Device,
         cmd: vk::CommandBuffer,
@@ -333,12 +319,12 @@ impl BrickedPass {
         offset: u64,
         words: u64,
         (width, height): (u32, u32),
-        pool: vk::DescriptorPool,
+        pools: &mut FramePools,
     ) -> Result<()> {
         let Some(pipeline) = self.liveness.as_ref() else {
             return Err(Error::Unsupported("liveness pipeline missing".into()));
         };
-        let set = one_set(device, pool, pipeline)?;
+        let set = pools.allocate(device, pipeline.set_layout, &LIVENESS_BINDINGS)?;
         let image = [vk::DescriptorImageInfo::default()
             .image_view(resume.view)
             .image_layout(vk::ImageLayout::GENERAL)];
@@ -381,18 +367,15 @@ impl BrickedPass {
     }
 }
 
-/// One descriptor set of `pipeline`'s layout from the frame's `pool`.
-fn one_set(
-    device: &Device,
-    pool: vk::DescriptorPool,
-    pipeline: &ComputePipeline,
-) -> Result<vk::DescriptorSet> {
-    let layouts = [pipeline.set_layout];
-    let alloc = vk::DescriptorSetAllocateInfo::default()
-        .descriptor_pool(pool)
-        .set_layouts(&layouts);
-    // SAFETY: the pool was sized for one set of each pass kind per pass.
-    let sets =
-        unsafe { device.raw.allocate_descriptor_sets(&alloc) }.vk("vkAllocateDescriptorSets")?;
-    Ok(sets[0])
+/// What a frame of `passes` passes, `gradient_passes` of which compute
+/// gradients, takes: per layout (its bindings), the sets.
+pub(super) fn set_plan(
+    passes: usize,
+    gradient_passes: usize,
+) -> [(&'static [vk::DescriptorType], u32); 3] {
+    [
+        (&BINDINGS, passes as u32),
+        (&LIVENESS_BINDINGS, passes.saturating_sub(1) as u32),
+        (&GRADIENT_BINDINGS, gradient_passes as u32),
+    ]
 }

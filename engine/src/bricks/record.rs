@@ -6,6 +6,7 @@
 //! command buffer; [`BrickRenderer::submit_step`] is the one place a frame
 //! submits. Every barrier names its hazard.
 
+use super::descriptors::FramePools;
 use super::frame_data::{live_layout, FrameBuffers};
 use super::options::FrameStats;
 use super::pass::{BrickedPass, Variant};
@@ -34,7 +35,9 @@ pub(super) struct FrameWork<'a> {
     pub rects: &'a [[u32; 4]],
     /// Each pass's gradient slot list and its offset (see `PlannedFrame`).
     pub grad_lists: &'a [(u64, Vec<u32>)],
-    pub pool: vk::DescriptorPool,
+    /// The frame's descriptor pools (liveness and gradient sets are taken
+    /// as their passes record).
+    pub pools: &'a std::cell::RefCell<FramePools>,
     /// A region render: the image its rectangle of the accumulation is
     /// copied into (instead of reading the whole image back).
     pub into: Option<(vk::Image, [u32; 4])>,
@@ -442,7 +445,7 @@ impl Recorder<'_> {
         // Earlier passes sampled the slots being rewritten; the ray cast
         // reads the result.
         sync::general_image(device, cmd, grads.raw, sync::COMPUTE_READ, sync::COMPUTE_RW);
-        let (pass, dpool) = (self.pass, self.work.pool);
+        let (pass, pools) = (self.pass, self.work.pools);
         Profiler::scoped(self.profiler, device, cmd, "gradients", || {
             pass.record_gradients(
                 device,
@@ -454,7 +457,7 @@ impl Recorder<'_> {
                 *off,
                 list.len() as u32,
                 pool.side,
-                dpool,
+                &mut pools.borrow_mut(),
             )
         })?;
         sync::general_image(device, cmd, grads.raw, sync::COMPUTE_RW, sync::COMPUTE_READ);
@@ -473,7 +476,7 @@ impl Recorder<'_> {
             sync::COMPUTE_RW,
             sync::COMPUTE_READ,
         );
-        let (pass, host, dpool) = (self.pass, self.host, self.work.pool);
+        let (pass, host, pools) = (self.pass, self.host, self.work.pools);
         Profiler::scoped(self.profiler, device, cmd, "liveness", || {
             pass.record_liveness(
                 device,
@@ -483,7 +486,7 @@ impl Recorder<'_> {
                 p as u64 * live_stride,
                 live_words,
                 t.size,
-                dpool,
+                &mut pools.borrow_mut(),
             )
         })?;
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::HOST_READ);

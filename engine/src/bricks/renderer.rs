@@ -12,9 +12,10 @@
 //! constant tiles. All work goes to one queue in submission order; each
 //! pass's barriers order it after exactly what it reads.
 
+use super::descriptors::FramePools;
 use super::frame_data::{page_stride, FrameBuffers, FrameData};
 use super::options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
-use super::pass::{Bindings, BrickedPass, Variant};
+use super::pass::{set_plan, Bindings, BrickedPass, Variant};
 use super::planner::PlannedFrame;
 use super::pool::BrickPool;
 use super::record::FrameWork;
@@ -367,7 +368,23 @@ impl BrickRenderer {
         let variant = self.variant(frame, &planned);
         self.pass.ensure(device, variant)?;
         let passes = planned.plan.batches.len() + 1;
-        let (dpool, sets) = self.descriptor_sets(device, variant, passes)?;
+        let gradient_passes = match self.pool.gradients {
+            Some(_) => planned
+                .grad_lists
+                .iter()
+                .filter(|(_, l)| !l.is_empty())
+                .count(),
+            None => 0,
+        };
+        let mut pools = FramePools::new(device, &set_plan(passes, gradient_passes))?;
+        let sets = match self.descriptor_sets(device, variant, passes, &mut pools) {
+            Ok(s) => s,
+            Err(e) => {
+                pools.release_after(device, device.last_submission());
+                return Err(e);
+            }
+        };
+        let pools = std::cell::RefCell::new(pools);
         let rect = planned.region_rect;
         let out = match region {
             Some(_) => Some(device.create_image(
@@ -383,14 +400,16 @@ impl BrickRenderer {
             sets: &sets,
             rects: &planned.rects,
             grad_lists: &planned.grad_lists,
-            pool: dpool,
+            pools: &pools,
         };
         let mut stats = std::mem::take(&mut planned.stats);
         let result = self.record_passes(device, &work, &mut stats);
         stats.uploaded -= stats.uploads_left_out;
         stats.bytes_uploaded = stats.uploaded as u64 * self.record_texel_bytes();
         let last = device.last_submission();
-        device.release_descriptor_pool_after(dpool, last);
+        let pools = pools.into_inner();
+        stats.descriptor_pools = pools.usage();
+        pools.release_after(device, last);
         self.slots[self.cur].last_use = last;
         let sub = match result {
             Ok(s) => s,
@@ -436,7 +455,8 @@ impl BrickRenderer {
         device: &Device,
         variant: Variant,
         passes: usize,
-    ) -> Result<(ash::vk::DescriptorPool, Vec<ash::vk::DescriptorSet>)> {
+        pools: &mut FramePools,
+    ) -> Result<Vec<ash::vk::DescriptorSet>> {
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported(
                 "bricked targets missing after creation".into(),
@@ -461,7 +481,7 @@ impl BrickRenderer {
         };
         let pipeline = self.pass.get(variant)?;
         self.pass
-            .descriptor_sets(device, pipeline, &bindings, passes)
+            .descriptor_sets(device, pipeline, &bindings, pools, passes)
     }
 
     /// Waits for `pending` and reads back its image (or hands over its

@@ -110,7 +110,7 @@ fn levels_json(m: &Manifest) -> serde_json::Value {
 
 fn print_levels(m: &Manifest) {
     if m.levels.is_empty() {
-        eprintln!("levels       full resolution only (prep writes levels unless `--levels 0`)");
+        eprintln!("levels       full resolution only (`flexblock pyramid` adds levels)");
         return;
     }
     for (l, d, n, bytes) in levels(m) {

@@ -11,6 +11,7 @@ mod input;
 mod mosaic;
 mod partition;
 mod prep;
+mod pyramid;
 mod ranks;
 mod render;
 mod render_nodes;
@@ -65,6 +66,14 @@ enum Command {
     /// Preprocess out of core: segment (threshold + seeds, or a mask), crop,
     /// and write a cropped-slice store with slab projections and bricks.
     Prep(prep::PrepArgs),
+    /// Add the multi-resolution levels to a store (or write them anew with
+    /// another --levels), crash-safely, as a re-run of prep publishes.
+    ///
+    /// Examples:
+    ///   flexblock pyramid ch2.store
+    ///   flexblock pyramid big.store --levels 3 --json
+    #[command(verbatim_doc_comment)]
+    Pyramid(pyramid::PyramidArgs),
     /// Describe a volume (range, histogram) or verify and describe a store.
     Info(info::InfoArgs),
     /// Partition a store for N render nodes and compare partitioners.
@@ -133,6 +142,7 @@ impl Command {
         match self {
             Command::Render(_) => "render",
             Command::Prep(_) => "prep",
+            Command::Pyramid(_) => "pyramid",
             Command::Info(_) => "info",
             Command::Partition(_) => "partition",
             Command::Trace(_) => "trace",
@@ -177,6 +187,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Render(args) => render::run(&args),
         Command::Prep(args) => prep::run(&args),
+        Command::Pyramid(args) => pyramid::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Partition(args) => partition::run(&args),
         Command::Trace(args) => trace::run(&args),

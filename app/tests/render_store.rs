@@ -120,7 +120,7 @@ fn volume_larger_than_memory_names_prep_and_device_memory_below_a_slot_names_the
 /// `render --lod N` from the levels `prep` wrote: the JSON of every frame
 /// and the EXR name the level; a coarser level samples less and uploads
 /// less; `--nodes 3` at a level equals one node; a level the store lacks
-/// is an error naming the levels there are and `prep --levels`.
+/// is an error naming the levels there are and `flexblock pyramid`.
 #[test]
 fn render_lod_renders_a_level_and_names_it() {
     let dir = tempfile::tempdir().expect("dir");
@@ -162,7 +162,7 @@ fn render_lod_renders_a_level_and_names_it() {
     let o = run("9", &[], &dir.path().join("x.exr"));
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("no level 9") && stderr(&o).contains("--levels"),
+        stderr(&o).contains("no level 9") && stderr(&o).contains("flexblock pyramid"),
         "{}",
         stderr(&o)
     );

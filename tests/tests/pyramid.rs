@@ -100,12 +100,12 @@ fn sparse_regions_keep_every_level_tile_that_holds_data() {
 }
 
 #[test]
-fn a_missing_level_names_the_levels_there_are_and_how_to_write_more() {
+fn a_missing_level_names_the_levels_there_are_and_flexblock_pyramid() {
     let dir = tempfile::tempdir().expect("dir");
     store_of(dir.path(), VoxelType::U8, [9, 9, 9], false, 5, None);
     let e = StoreBricks::open_level(dir.path(), 3).expect_err("no level 3");
     assert!(
-        e.to_string().contains("levels 0 to 1") && e.to_string().contains("--levels"),
+        e.to_string().contains("levels 0 to 1") && e.to_string().contains("flexblock pyramid"),
         "{e}"
     );
 }

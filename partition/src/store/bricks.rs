@@ -39,6 +39,31 @@ pub(super) fn write_records(
     levels: u32,
     extremes: Option<(f32, f32)>,
 ) -> Result<()> {
+    pyramid_pass(store, manifest, levels, extremes, true)
+}
+
+/// Writes the pyramid's `levels` levels and the histogram (over
+/// `extremes`) of the store whose level 0 is complete, from one pass over
+/// its pieces; records them in `manifest`.
+pub(super) fn write_levels(
+    store: &Store,
+    manifest: &mut Manifest,
+    levels: u32,
+    extremes: Option<(f32, f32)>,
+) -> Result<()> {
+    pyramid_pass(store, manifest, levels, extremes, false)
+}
+
+/// One pass over the pieces of `store` in z order: level 0's records cut
+/// (`cut_level0`), the pyramid's levels summed and cut, the histogram
+/// binned.
+fn pyramid_pass(
+    store: &Store,
+    manifest: &mut Manifest,
+    levels: u32,
+    extremes: Option<(f32, f32)>,
+    cut_level0: bool,
+) -> Result<()> {
     let Ok(layout) = layout_of(manifest) else {
         return Ok(());
     };
@@ -62,25 +87,52 @@ pub(super) fn write_records(
         down: &mut down,
         hist: hist.as_mut(),
     };
-    let wanted = data_tiles(&layout, &manifest.bricks);
-    let files = (manifest.file("bricks.bin"), manifest.file("ranges.bin"));
-    let (records, ranges) = write_bricks(dir, files, &layout, &wanted, |z, buf| {
-        feed.read(z, buf).map(std::borrow::Cow::Owned)
-    })?;
+    if cut_level0 {
+        let wanted = data_tiles(&layout, &manifest.bricks);
+        let files = (manifest.file("bricks.bin"), manifest.file("ranges.bin"));
+        let (records, ranges) = write_bricks(dir, files, &layout, &wanted, |z, buf| {
+            feed.read(z, buf).map(std::borrow::Cow::Owned)
+        })?;
+        manifest.records = records;
+        manifest.ranges = Some(ranges);
+    }
     let mut spare = Vec::new();
     for z in feed.next..manifest.dims[2] {
         spare = feed.read(z, spare)?;
     }
-    manifest.records = records;
-    manifest.ranges = Some(ranges);
     manifest.histogram = hist;
     manifest.levels = Vec::new();
     for level in down.finish()? {
         let entry = write_level(store, manifest, &layout, &level)?;
-        remove_scratch(&level.path)?;
+        super::writer::remove_if_present(&level.path)?;
         manifest.levels.push(entry);
     }
     Ok(())
+}
+
+/// The finite extremes of the region's values in `store` (one pass over
+/// its pieces; `None` when the region holds no finite value).
+pub(super) fn region_extremes(store: &Store) -> Result<Option<(f32, f32)>> {
+    let voxel = store.manifest.voxel;
+    let bpv = voxel.bytes();
+    let mut r = crate::bricksrc::Range::EMPTY;
+    let mut vals = [0f32; 256];
+    let mut buf = Vec::new();
+    for z in 0..store.manifest.dims[2] {
+        buf = store.read_slice_with(z, buf, &mut |piece, bits| {
+            for (c, chunk) in piece.chunks(256 * bpv).enumerate() {
+                let n = chunk.len() / bpv;
+                voxel_values(voxel, chunk, &mut vals[..n]);
+                for (k, &v) in vals[..n].iter().enumerate() {
+                    let i = c * 256 + k;
+                    if bits[i / 8] >> (i % 8) & 1 == 1 && v.is_finite() {
+                        r.include(v);
+                    }
+                }
+            }
+        })?;
+    }
+    Ok((!r.is_empty()).then_some((r.lo, r.hi)))
 }
 
 /// Scratch files removed on drop (what is already gone is fine).
@@ -198,13 +250,6 @@ pub(crate) fn level_bricks(bricks: &[BaseBrick], l: u32) -> Vec<BaseBrick> {
         .collect()
 }
 
-fn remove_scratch(path: &Path) -> Result<()> {
-    match std::fs::remove_file(path) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
-        _ => Ok(()),
-    }
-}
-
 /// Cuts the records of the `wanted` tiles of `layout` from the slices
 /// `read_slice` yields and writes them and their block ranges to `files`
 /// (bricks, ranges) in `dir`, synced; returns what the manifest lists.
@@ -281,9 +326,10 @@ fn level_of(
     }
     let Some(e) = m.levels.get(level as usize - 1) else {
         return Err(Error::Invalid(format!(
-            "{}: the store has no level {level} (it has levels 0 to {}); prep writes levels up to one brick by default (`flexblock prep … --levels N`; `flexblock pyramid` will add them to an existing store)",
+            "{}: the store has no level {level} (it has levels 0 to {}); add levels with `flexblock pyramid {} --levels {level}`",
             store.dir().display(),
             m.levels.len(),
+            store.dir().display(),
         )));
     };
     let mpath = store.dir().join("manifest.json");

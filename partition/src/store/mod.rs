@@ -15,20 +15,24 @@
 
 mod bricks;
 mod crop;
+mod lock;
 mod manifest;
 mod pyramid;
 mod reader;
+mod relevel;
 mod writer;
 
 pub use bricks::StoreBricks;
 pub(crate) use crop::crop_rects_of;
 pub use crop::{crop_rects, Rect, MAX_REGIONS};
+pub use lock::StoreLock;
 pub use manifest::{
     BrickRecord, Histogram, LevelEntry, Manifest, Piece, RangesEntry, SlabEntry, StoreStats,
     FORMAT, HISTOGRAM_BINS, MIN_VERSION, VERSION,
 };
 pub use pyramid::{auto_levels, downsampler_memory, level_dims, level_spacing};
 pub use reader::Store;
+pub use relevel::add_levels;
 pub(crate) use writer::sync_dir;
 pub use writer::{StoreWriter, MAX_LEVELS};
 

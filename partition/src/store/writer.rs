@@ -23,6 +23,8 @@ pub struct StoreWriter {
     levels: Option<u32>,
     /// The finite extremes of the region's values so far.
     extremes: crate::bricksrc::Range,
+    /// Held until the store is published.
+    _lock: super::StoreLock,
 }
 
 /// The data files of a store generation (level files: see `data_files`).
@@ -41,7 +43,7 @@ pub const MAX_LEVELS: u32 = 31;
 
 /// Every data file name a store generation may hold: [`DATA_FILES`], and
 /// each level's bricks, ranges and scratch slices.
-fn data_files() -> impl Iterator<Item = String> {
+pub(super) fn data_files() -> impl Iterator<Item = String> {
     let levels = (1..=MAX_LEVELS).flat_map(|l| {
         ["bricks.bin", "ranges.bin", "levels.tmp"].map(|b| super::manifest::level_file(b, l))
     });
@@ -53,9 +55,10 @@ impl StoreWriter {
     /// already there stays untouched and valid: this run writes the other
     /// generation's data files beside it, and [`StoreWriter::finish`]
     /// publishes them by replacing the manifest atomically, then removes
-    /// the old files. Otherwise (nothing there, or an interrupted run) any
-    /// manifest is deleted first, so the directory never opens as complete
-    /// until `finish` succeeds.
+    /// the old files. Nothing there, or an interrupted first run (no
+    /// manifest), is written from scratch; a manifest that cannot be read
+    /// stops the run and is left as it is. The store's lock is held from
+    /// here until the writer is dropped: a second writer fails at once.
     pub fn create(
         dir: &Path,
         dims: [u32; 3],
@@ -65,14 +68,9 @@ impl StoreWriter {
         segmentation: String,
         brick_size: u32,
     ) -> Result<Self> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        let replaces = super::Store::open_manifest(dir)
-            .ok()
-            .map(|s| s.manifest.generation);
+        let lock = super::StoreLock::acquire(dir)?;
+        let replaces = replaced_generation(dir)?;
         let generation = replaces.map_or(0, |g| u32::from(g == 0));
-        if replaces.is_none() {
-            remove_if_present(&dir.join("manifest.json"))?;
-        }
         // Files of this generation left by an interrupted run are replaced.
         for base in data_files() {
             remove_if_present(&dir.join(super::manifest::file_of(&base, generation)))?;
@@ -112,6 +110,7 @@ impl StoreWriter {
             replaces,
             levels: None,
             extremes: crate::bricksrc::Range::EMPTY,
+            _lock: lock,
         })
     }
 
@@ -255,31 +254,59 @@ impl StoreWriter {
             .unwrap_or_else(|| super::auto_levels(m.dims, m.brick_size));
         let extremes = (!self.extremes.is_empty()).then_some((self.extremes.lo, self.extremes.hi));
         super::bricks::write_records(&partial, &mut self.manifest, levels, extremes)?;
-        let text =
-            serde_json::to_string(&self.manifest).map_err(|e| Error::Invalid(e.to_string()))?;
-        let tmp = self.dir.join("manifest.json.tmp");
-        let dst = self.dir.join("manifest.json");
-        {
-            let mut f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-            f.write_all(text.as_bytes())
-                .map_err(|e| Error::io(&tmp, e))?;
-            f.sync_all().map_err(|e| Error::io(&tmp, e))?;
-        }
-        // The switch: before this rename the old store (if any) opens,
-        // after it the new one; both are complete on disk.
-        std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
-        sync_dir(&self.dir)?;
-        if let Some(old) = self.replaces.filter(|&g| g != self.manifest.generation) {
-            for base in data_files() {
-                remove_if_present(&self.dir.join(super::manifest::file_of(&base, old)))?;
-            }
-            sync_dir(&self.dir)?;
-        }
+        publish(&self.dir, &self.manifest, self.replaces)?;
         Ok(self.manifest)
     }
 }
 
-fn remove_if_present(path: &Path) -> Result<()> {
+/// Publishes `manifest`, whose data files are complete and synced, in
+/// `dir` by atomic rename, then removes the files of generation `replaces`
+/// (the store it replaced, if any).
+pub(super) fn publish(dir: &Path, manifest: &Manifest, replaces: Option<u32>) -> Result<()> {
+    let text = serde_json::to_string(manifest).map_err(|e| Error::Invalid(e.to_string()))?;
+    let tmp = dir.join("manifest.json.tmp");
+    let dst = dir.join("manifest.json");
+    {
+        let mut f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        f.write_all(text.as_bytes())
+            .map_err(|e| Error::io(&tmp, e))?;
+        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
+    }
+    // The switch: before this rename the old store (if any) opens, after
+    // it the new one; both are complete on disk.
+    std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
+    sync_dir(dir)?;
+    if let Some(old) = replaces.filter(|&g| g != manifest.generation) {
+        for base in data_files() {
+            remove_if_present(&dir.join(super::manifest::file_of(&base, old)))?;
+        }
+        sync_dir(dir)?;
+    }
+    Ok(())
+}
+
+/// The generation of the complete store in `dir` a run replaces: `None`
+/// when there is none (no manifest: nothing there, or an interrupted first
+/// run). A manifest that is there but cannot be read (damaged, a newer
+/// version, an I/O error) stops the run: the store is left as it is.
+fn replaced_generation(dir: &Path) -> Result<Option<u32>> {
+    let mpath = dir.join("manifest.json");
+    match std::fs::metadata(&mpath) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(Error::io(&mpath, e)),
+        Ok(_) => {}
+    }
+    match super::Store::open_manifest(dir) {
+        Ok(s) => Ok(Some(s.manifest.generation)),
+        Err(e) => Err(Error::Invalid(format!(
+            "{}: a store is there whose manifest cannot be read ({e}); it is left as it is: write to another directory, or move it away first",
+            dir.display()
+        ))),
+    }
+}
+
+/// Removes `path` unless it is already gone.
+pub(super) fn remove_if_present(path: &Path) -> Result<()> {
     match std::fs::remove_file(path) {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
         _ => Ok(()),

@@ -1,0 +1,221 @@
+//! `flexblock pyramid` and the store's lock: the levels added to a store
+//! prepped without them are the levels prep writes; a real `kill -9` at
+//! points spread over a pyramid run leaves a store that verifies, the old
+//! one (no levels) or the complete new one, and a re-run completes it; a
+//! second writer on a locked store fails at once naming the lock; a store
+//! whose manifest cannot be read is left as it is.
+
+mod common;
+
+use common::{flexblock, s, stderr};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn prep(out: &Path, levels: Option<&str>) {
+    prep_sized(out, "160", levels);
+}
+
+fn prep_sized(out: &Path, size: &str, levels: Option<&str>) {
+    let mut a = vec![
+        "prep",
+        "--demo-size",
+        size,
+        "--nonzero",
+        "--brick",
+        "16",
+        "--out",
+        s(out),
+    ];
+    if let Some(l) = levels {
+        a.extend_from_slice(&["--levels", l]);
+    }
+    let o = flexblock(&a);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+fn manifest(store: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(store.join("manifest.json")).expect("manifest"))
+        .expect("json")
+}
+
+/// `flexblock info STORE` (full verification): its JSON, or its stderr.
+fn info(store: &Path) -> Result<serde_json::Value, String> {
+    let o = flexblock(&["info", s(store), "--json"]);
+    if o.status.success() {
+        Ok(serde_json::from_slice(&o.stdout).expect("json"))
+    } else {
+        Err(stderr(&o))
+    }
+}
+
+#[test]
+fn pyramid_adds_the_levels_prep_writes() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (with, without) = (
+        dir.path().join("with.store"),
+        dir.path().join("without.store"),
+    );
+    prep(&with, None);
+    prep(&without, Some("0"));
+    assert_eq!(manifest(&without)["levels"], serde_json::json!([]));
+    let o = flexblock(&["pyramid", s(&without), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (manifest(&with), manifest(&without));
+    assert!(
+        a["levels"].as_array().is_some_and(|l| l.len() == 4),
+        "{}",
+        a["levels"]
+    );
+    // The same levels, record for record (checksums included), and the
+    // same histogram.
+    assert_eq!(a["levels"], b["levels"]);
+    assert_eq!(a["histogram"], b["histogram"]);
+    assert_eq!(
+        info(&without).expect("verifies")["levels"]
+            .as_array()
+            .map(Vec::len),
+        Some(5)
+    );
+    // And away again.
+    let o = flexblock(&["pyramid", s(&without), "--levels", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(manifest(&without)["levels"], serde_json::json!([]));
+    info(&without).expect("verifies");
+    let leftovers: Vec<String> = std::fs::read_dir(&without)
+        .expect("ls")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".L") || n.ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+/// Runs `pyramid` and kills it (SIGKILL) after `after`; true when it was
+/// killed before finishing.
+fn pyramid_killed_after(store: &Path, after: Duration) -> bool {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(["pyramid", s(store)])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn pyramid");
+    std::thread::sleep(after);
+    let killed = matches!(child.try_wait(), Ok(None));
+    if killed {
+        child.kill().expect("kill -9");
+    }
+    child.wait().expect("wait");
+    killed
+}
+
+#[test]
+fn kill_9_during_pyramid_leaves_the_old_store_or_the_complete_new_one() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("s.store");
+    prep_sized(&store, "256", Some("0"));
+    // How long a whole run takes here (then back to no levels).
+    let t = Instant::now();
+    let o = flexblock(&["pyramid", s(&store)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let full = t.elapsed();
+    let all = manifest(&store)["levels"].as_array().map_or(0, Vec::len);
+    assert_eq!(all, 4);
+    let points = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 0.95];
+    let mut killed = 0;
+    for f in points {
+        let o = flexblock(&["pyramid", s(&store), "--levels", "0"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        if pyramid_killed_after(&store, full.mul_f64(f)) {
+            killed += 1;
+        }
+        let j = info(&store).unwrap_or_else(|e| {
+            panic!(
+                "pyramid killed at {:.0}% of its run: the store does not verify: {e}",
+                f * 100.0
+            )
+        });
+        let levels = j["levels"].as_array().map_or(0, Vec::len);
+        assert!(
+            levels == 1 || levels == all + 1,
+            "levels 0 only or all: {levels}"
+        );
+    }
+    assert!(
+        killed >= points.len() / 2,
+        "only {killed} runs were killed before finishing"
+    );
+    let o = flexblock(&["pyramid", s(&store)]);
+    assert!(o.status.success(), "a re-run completes it: {}", stderr(&o));
+    info(&store).expect("verifies");
+}
+
+#[test]
+fn a_second_writer_fails_at_once_naming_the_lock() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("s.store");
+    prep(&store, Some("0"));
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(store.join(".lock"))
+        .expect("lock file");
+    fs4::FileExt::try_lock(&lock).expect("lock");
+    for args in [
+        vec!["prep", "--demo-size", "32", "--nonzero", "--out", s(&store)],
+        vec!["pyramid", s(&store)],
+    ] {
+        let t = Instant::now();
+        let o = flexblock(&args);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            t.elapsed() < Duration::from_secs(1),
+            "at once: {:?}",
+            t.elapsed()
+        );
+        assert!(
+            stderr(&o).contains(".lock") && stderr(&o).contains("locked"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    drop(lock);
+    info(&store).expect("the store is untouched");
+}
+
+#[test]
+fn a_store_whose_manifest_cannot_be_read_is_left_as_it_is() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("s.store");
+    prep(&store, Some("0"));
+    let mpath = store.join("manifest.json");
+    let mut m = manifest(&store);
+    m["version"] = 99.into();
+    std::fs::write(&mpath, serde_json::to_vec(&m).expect("json")).expect("write");
+    let before: Vec<(String, Vec<u8>)> = {
+        let mut v: Vec<_> = std::fs::read_dir(&store)
+            .expect("ls")
+            .map(|e| e.expect("entry").path())
+            .filter(|p| p.file_name().is_some_and(|n| n != ".lock"))
+            .map(|p| (p.display().to_string(), std::fs::read(&p).expect("read")))
+            .collect();
+        v.sort();
+        v
+    };
+    let o = flexblock(&["prep", "--demo-size", "32", "--nonzero", "--out", s(&store)]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("cannot be read") && stderr(&o).contains("left as it is"),
+        "{}",
+        stderr(&o)
+    );
+    let after: Vec<(String, Vec<u8>)> = {
+        let mut v: Vec<_> = std::fs::read_dir(&store)
+            .expect("ls")
+            .map(|e| e.expect("entry").path())
+            .filter(|p| p.file_name().is_some_and(|n| n != ".lock"))
+            .map(|p| (p.display().to_string(), std::fs::read(&p).expect("read")))
+            .collect();
+        v.sort();
+        v
+    };
+    assert!(before == after, "the store's files changed");
+}

@@ -23,8 +23,14 @@ use std::time::Instant;
 /// partition coarsened to level N (a tree; brick groupings render level 0
 /// only).
 pub(crate) fn partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> Result<Partition> {
-    let p = full_partition(args, brick, nodes)?;
-    match (args.lod, p) {
+    at_level(args.lod, full_partition(args, brick, nodes)?)
+}
+
+/// Full-resolution partition `p` at pyramid level `lod` (ranks agree on
+/// the full-resolution one and coarsen it each: a coarsened tree keeps
+/// cells that vanish, which a tree read from JSON may not).
+pub(crate) fn at_level(lod: u32, p: Partition) -> Result<Partition> {
+    match (lod, p) {
         (0, p) => Ok(p),
         (l, Partition::Tree(t)) => Ok(Partition::Tree(t.coarsened(l)?)),
         (l, Partition::Grouping { .. }) => bail!(
@@ -33,7 +39,13 @@ pub(crate) fn partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> 
     }
 }
 
-fn full_partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> Result<Partition> {
+/// The full-resolution partition for `nodes` render nodes: a file, or
+/// `--method` over the store.
+pub(crate) fn full_partition(
+    args: &RenderArgs,
+    brick: u32,
+    nodes: Option<usize>,
+) -> Result<Partition> {
     if let Some(file) = &args.partition {
         let text =
             std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;

@@ -146,7 +146,8 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
                     .set("ranks", n)
                     .set("exchange", m.name())
                     .set("partition", &made_by)
-                    .set("volume", setup.source.describe());
+                    .set("volume", setup.source.describe())
+                    .set("level", args.lod);
                 let path = output_for(&setup.output, *m, methods.len() > 1);
                 let png = rendered
                     .image
@@ -197,10 +198,11 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
     Ok(())
 }
 
-/// Rank 0's partition, on every rank.
+/// Rank 0's full-resolution partition, on every rank, at `--lod`.
 fn agreed_partition(args: &RenderArgs, setup: &Setup, t: &dyn Transport) -> Result<Partition> {
     let wire = if t.rank() == 0 {
-        let p = crate::render_nodes::partition(args, setup.source.layout().tile, Some(t.size()))?;
+        let tile = setup.source.layout().tile;
+        let p = crate::render_nodes::full_partition(args, tile, Some(t.size()))?;
         let w = match &p {
             Partition::Tree(tree) => WirePartition::Tree(tree.to_json()?),
             Partition::Grouping { grouping, side } => WirePartition::Grouping {
@@ -215,13 +217,14 @@ fn agreed_partition(args: &RenderArgs, setup: &Setup, t: &dyn Transport) -> Resu
     let got = broadcast(t, 0, &wire)?;
     let w: WirePartition = serde_json::from_slice(&got).context("the partition from rank 0")?;
     let name = "the partition from rank 0";
-    Ok(match w {
+    let full = match w {
         WirePartition::Tree(json) => Partition::Tree(FlexBlockTree::from_json(&json, name)?),
         WirePartition::Grouping { json, side } => Partition::Grouping {
             grouping: GroupedPartition::from_json(&json, name)?,
             side,
         },
-    })
+    };
+    crate::render_nodes::at_level(args.lod, full)
 }
 
 /// Fails on every rank unless all ranks list the same node for every run

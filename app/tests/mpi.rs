@@ -300,3 +300,34 @@ fn ranks_trace_the_single_process_image_and_counts() {
         }
     }
 }
+
+/// `--lod 1` across 3 ranks: each rank renders its cells of the coarsened
+/// partition from level 1 of the shared store; rank 0's EXR is the
+/// one-process, one-node level-1 render (early termination off).
+#[test]
+fn ranks_at_a_pyramid_level_render_the_one_process_level_image() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let reference = dir.path().join("lod1.exr");
+    let mut args = view(&store, &reference, "perspective");
+    args.extend(["--lod", "1"]);
+    let o = flexblock(&args);
+    assert!(o.status.success(), "one process: {}", stderr(&o));
+    let out = dir.path().join("lod1-ranks.exr");
+    let mut args = view(&store, &out, "perspective");
+    args.extend(["--lod", "1", "--method", "slab-kd", "--exchange", "swap"]);
+    let o = mpirun(3, &args);
+    let err = stderr(&o);
+    assert!(o.status.success(), "under mpirun: {err}");
+    assert!(!err.contains("validation message"), "{err}");
+    let got = if out.exists() {
+        out.clone()
+    } else {
+        dir.path().join("lod1-ranks-swap.exr")
+    };
+    let e = rmse(&got, &reference);
+    println!("lod 1, 3 ranks: RMSE {e:.3e}");
+    assert!(e < 1e-6, "RMSE {e:.3e} against one process");
+    let meta = Image::read_exr(&got).expect("read").metadata;
+    assert_eq!(meta.get("level"), Some("1"), "{meta:?}");
+}

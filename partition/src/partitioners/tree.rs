@@ -141,9 +141,14 @@ impl FlexBlockTree {
         }
         for c in &mut t.cells {
             c.bounds = fb(c.bounds);
-            // A flex-block's data box grows to the level voxels it meets.
+            // A flex-block's data box grows to the level voxels it meets,
+            // within its cell.
+            let cell = c.bounds;
             for b in &mut c.blocks {
-                b.bbox = Box3::new(b.bbox.lo.map(|v| v >> level), b.bbox.hi.map(f));
+                let lo: [u32; 3] = std::array::from_fn(|k| (b.bbox.lo[k] >> level).max(cell.lo[k]));
+                let hi: [u32; 3] =
+                    std::array::from_fn(|k| f(b.bbox.hi[k]).min(cell.hi[k]).max(lo[k]));
+                b.bbox = Box3::new(lo, hi);
             }
         }
         let nodes = t.cells.iter().map(|c| c.node + 1).max().unwrap_or(0);

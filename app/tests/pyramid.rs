@@ -219,3 +219,40 @@ fn a_store_whose_manifest_cannot_be_read_is_left_as_it_is() {
     };
     assert!(before == after, "the store's files changed");
 }
+
+/// A version-2 store (level 0 only, no histogram) still opens and renders
+/// at full resolution; a level is an error naming `flexblock pyramid`,
+/// which upgrades it to version 3 with its levels.
+#[test]
+fn a_version_2_store_renders_and_pyramid_upgrades_it() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("s.store");
+    prep(&store, Some("0"));
+    let mut m = manifest(&store);
+    m["version"] = 2.into();
+    let obj = m.as_object_mut().expect("object");
+    obj.remove("levels");
+    obj.remove("histogram");
+    std::fs::write(
+        store.join("manifest.json"),
+        serde_json::to_vec(&m).expect("json"),
+    )
+    .expect("write");
+    let out = dir.path().join("v2.exr");
+    let mut args = common::view_args(&store, &out);
+    let o = flexblock(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    args.extend(["--lod", "1"]);
+    let o = flexblock(&args);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("flexblock pyramid"), "{}", stderr(&o));
+    let o = flexblock(&["pyramid", s(&store)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = manifest(&store);
+    assert_eq!(m["version"], 3);
+    assert!(m["histogram"]["bins"]
+        .as_array()
+        .is_some_and(|b| b.len() == 4096));
+    let o = flexblock(&args);
+    assert!(o.status.success(), "--lod 1 after pyramid: {}", stderr(&o));
+}

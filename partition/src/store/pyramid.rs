@@ -33,7 +33,8 @@ pub fn level_dims(dims: [u32; 3], level: u32) -> [u32; 3] {
 /// every side fits in one tile of side `tile` (0 when level 0 does).
 pub fn auto_levels(dims: [u32; 3], tile: u32) -> u32 {
     let mut l = 0;
-    while level_dims(dims, l).iter().any(|&d| d > tile) {
+    // Bounded for any tile (0 included): a side of 2^32 halves to 1 in 32.
+    while l < super::MAX_LEVELS && level_dims(dims, l).iter().any(|&d| d > tile) {
         l += 1;
     }
     l

@@ -136,11 +136,11 @@ fn print_levels(m: &Manifest) {
 
 /// Runs `flexblock info`.
 pub fn run(args: &InfoArgs) -> Result<()> {
-    // A directory is a store when it holds store files (else a volume:
-    // an image stack, raw slices or a DICOM series).
+    // A directory is a store when it holds store files or a store's lock
+    // (else a volume: an image stack, raw slices or a DICOM series).
     let is_store = |p: &std::path::Path| {
         p.is_dir()
-            && ["manifest.json", "pieces.bin", "pieces.1.bin"]
+            && ["manifest.json", "pieces.bin", "pieces.1.bin", ".lock"]
                 .iter()
                 .any(|f| p.join(f).exists())
     };

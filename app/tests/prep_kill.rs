@@ -9,7 +9,6 @@ mod common;
 
 use common::{flexblock, stderr};
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn prep_args(out: &Path, brick: &str) -> Vec<String> {
@@ -30,20 +29,8 @@ fn prep_args(out: &Path, brick: &str) -> Vec<String> {
 /// Runs prep and kills it (SIGKILL) after `after`; true when it was killed
 /// before finishing.
 fn prep_killed_after(out: &Path, brick: &str, after: Duration) -> bool {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args(prep_args(out, brick))
-        .env("FLEXBLOCK_VALIDATION", "0")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn prep");
-    std::thread::sleep(after);
-    let killed = matches!(child.try_wait(), Ok(None));
-    if killed {
-        child.kill().expect("kill -9");
-    }
-    child.wait().expect("wait");
-    killed
+    let args = prep_args(out, brick);
+    common::killed_after(&args.iter().map(String::as_str).collect::<Vec<_>>(), after)
 }
 
 /// `flexblock info STORE` (full verification): Ok, or its stderr.

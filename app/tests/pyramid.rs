@@ -9,7 +9,6 @@ mod common;
 
 use common::{flexblock, s, stderr};
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn prep(out: &Path, levels: Option<&str>) {
@@ -90,24 +89,6 @@ fn pyramid_adds_the_levels_prep_writes() {
     assert!(leftovers.is_empty(), "{leftovers:?}");
 }
 
-/// Runs `pyramid` and kills it (SIGKILL) after `after`; true when it was
-/// killed before finishing.
-fn pyramid_killed_after(store: &Path, after: Duration) -> bool {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args(["pyramid", s(store)])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn pyramid");
-    std::thread::sleep(after);
-    let killed = matches!(child.try_wait(), Ok(None));
-    if killed {
-        child.kill().expect("kill -9");
-    }
-    child.wait().expect("wait");
-    killed
-}
-
 #[test]
 fn kill_9_during_pyramid_leaves_the_old_store_or_the_complete_new_one() {
     let dir = tempfile::tempdir().expect("dir");
@@ -125,7 +106,7 @@ fn kill_9_during_pyramid_leaves_the_old_store_or_the_complete_new_one() {
     for f in points {
         let o = flexblock(&["pyramid", s(&store), "--levels", "0"]);
         assert!(o.status.success(), "{}", stderr(&o));
-        if pyramid_killed_after(&store, full.mul_f64(f)) {
+        if common::killed_after(&["pyramid", s(&store)], full.mul_f64(f)) {
             killed += 1;
         }
         let j = info(&store).unwrap_or_else(|e| {
@@ -181,6 +162,18 @@ fn a_second_writer_fails_at_once_naming_the_lock() {
     info(&store).expect("the store is untouched");
 }
 
+/// Every file of `store` but its lock, by name, with its bytes.
+fn files_of(store: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(store)
+        .expect("ls")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.file_name().is_some_and(|n| n != ".lock"))
+        .map(|p| (p.display().to_string(), std::fs::read(&p).expect("read")))
+        .collect();
+    v.sort();
+    v
+}
+
 #[test]
 fn a_store_whose_manifest_cannot_be_read_is_left_as_it_is() {
     let dir = tempfile::tempdir().expect("dir");
@@ -190,16 +183,7 @@ fn a_store_whose_manifest_cannot_be_read_is_left_as_it_is() {
     let mut m = manifest(&store);
     m["version"] = 99.into();
     std::fs::write(&mpath, serde_json::to_vec(&m).expect("json")).expect("write");
-    let before: Vec<(String, Vec<u8>)> = {
-        let mut v: Vec<_> = std::fs::read_dir(&store)
-            .expect("ls")
-            .map(|e| e.expect("entry").path())
-            .filter(|p| p.file_name().is_some_and(|n| n != ".lock"))
-            .map(|p| (p.display().to_string(), std::fs::read(&p).expect("read")))
-            .collect();
-        v.sort();
-        v
-    };
+    let before = files_of(&store);
     let o = flexblock(&["prep", "--demo-size", "32", "--nonzero", "--out", s(&store)]);
     assert!(!o.status.success());
     assert!(
@@ -207,16 +191,7 @@ fn a_store_whose_manifest_cannot_be_read_is_left_as_it_is() {
         "{}",
         stderr(&o)
     );
-    let after: Vec<(String, Vec<u8>)> = {
-        let mut v: Vec<_> = std::fs::read_dir(&store)
-            .expect("ls")
-            .map(|e| e.expect("entry").path())
-            .filter(|p| p.file_name().is_some_and(|n| n != ".lock"))
-            .map(|p| (p.display().to_string(), std::fs::read(&p).expect("read")))
-            .collect();
-        v.sort();
-        v
-    };
+    let after = files_of(&store);
     assert!(before == after, "the store's files changed");
 }
 

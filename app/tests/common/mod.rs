@@ -76,3 +76,23 @@ pub fn view_args<'a>(store: &'a std::path::Path, out: &'a std::path::Path) -> Ve
         s(out),
     ]
 }
+
+/// Runs `flexblock` with `args` (validation off, output dropped) and kills
+/// it with SIGKILL after `after`; true when it was killed before finishing.
+#[allow(dead_code)]
+pub fn killed_after(args: &[&str], after: std::time::Duration) -> bool {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(args)
+        .env("FLEXBLOCK_VALIDATION", "0")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn flexblock");
+    std::thread::sleep(after);
+    let killed = matches!(child.try_wait(), Ok(None));
+    if killed {
+        child.kill().expect("kill -9");
+    }
+    child.wait().expect("wait");
+    killed
+}

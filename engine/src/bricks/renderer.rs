@@ -1,5 +1,5 @@
-//! The brick renderer: one multipass frame from bricks (ALGORITHMS.md
-//! §12). It owns the parts and drives a frame through them: the planner
+//! The brick renderer: one multipass frame from bricks, out of core. It
+//! owns the parts and drives a frame through them: the planner
 //! (`planner.rs`: classes under the TF, tiles out of view dropped,
 //! visibility order, one batch per pool-full, pool slots for every batch
 //! by Belady over this frame and the next), the readers that read bricks

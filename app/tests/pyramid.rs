@@ -3,12 +3,14 @@
 //! points spread over a pyramid run leaves a store that verifies, the old
 //! one (no levels) or the complete new one, and a re-run completes it; a
 //! second writer on a locked store fails at once naming the lock; a store
-//! whose manifest cannot be read is left as it is.
+//! whose manifest cannot be read is left as it is; a render keeps the
+//! store it opened while a re-run publishes another.
 
 mod common;
 
 use common::{flexblock, s, stderr};
 use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn prep(out: &Path, levels: Option<&str>) {
@@ -230,4 +232,73 @@ fn a_version_2_store_renders_and_pyramid_upgrades_it() {
         .is_some_and(|b| b.len() == 4096));
     let o = flexblock(&args);
     assert!(o.status.success(), "--lod 1 after pyramid: {}", stderr(&o));
+}
+
+/// A `render` that opened a store keeps rendering that store while a
+/// re-run of `prep` publishes another one into the same directory: its
+/// open record files outlive their names, so every frame is the old
+/// store's (the last written, compared bit for bit with a render of the
+/// old store made before).
+#[test]
+fn a_render_keeps_its_store_while_a_re_run_publishes() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("s.store");
+    prep_sized(&store, "96", Some("0"));
+    let render = |out: &Path, frames: &str| -> Vec<String> {
+        let mut a: Vec<String> = common::view_args(&store, out)
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        a.extend(["--frames", frames, "--orbit-deg", "0"].map(String::from));
+        a
+    };
+    let before = dir.path().join("before.exr");
+    let args = render(&before, "1");
+    let o = flexblock(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let during = dir.path().join("during.exr");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(render(&during, "80"))
+        .env("FLEXBLOCK_VALIDATION", "0")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn render");
+    std::thread::sleep(Duration::from_millis(700));
+    // Another store into the same directory: another volume and brick size.
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "80",
+        "--nonzero",
+        "--brick",
+        "32",
+        "--out",
+        s(&store),
+    ]);
+    let republished_while_rendering = matches!(child.try_wait(), Ok(None));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = child.wait_with_output().expect("render");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        republished_while_rendering,
+        "the re-run finished after the render"
+    );
+    let r = common::rmse(&during, &before);
+    assert_eq!(r, 0.0, "the render's last frame is the old store's");
+    assert_eq!(
+        manifest(&store)["brick_size"],
+        32,
+        "the new store is published"
+    );
+    // … and it renders otherwise, so the comparison above tells them apart.
+    let after = dir.path().join("after.exr");
+    let args = render(&after, "1");
+    let o = flexblock(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(common::rmse(&after, &before) > 1e-3);
 }

@@ -130,6 +130,13 @@ fn kill_9_during_pyramid_leaves_the_old_store_or_the_complete_new_one() {
     let o = flexblock(&["pyramid", s(&store)]);
     assert!(o.status.success(), "a re-run completes it: {}", stderr(&o));
     info(&store).expect("verifies");
+    // The killed runs' scratch slices and unpublished manifests are gone.
+    let stale: Vec<String> = std::fs::read_dir(&store)
+        .expect("ls")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
+    assert!(stale.is_empty(), "{stale:?}");
 }
 
 #[test]

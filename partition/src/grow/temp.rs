@@ -15,8 +15,11 @@ pub struct TempDir {
 }
 
 impl TempDir {
-    /// Creates `BASE/flexblock-PURPOSE-PID-N`.
+    /// Creates `BASE/flexblock-PURPOSE-PID-N`, first removing the
+    /// directories of that name whose process is gone (a killed run's
+    /// stash, which no drop removed).
     pub fn new(base: &Path, purpose: &str) -> Result<Self> {
+        remove_stale(base, purpose);
         static N: AtomicU32 = AtomicU32::new(0);
         let n = N.fetch_add(1, Ordering::Relaxed);
         let path = base.join(format!("flexblock-{purpose}-{}-{n}", std::process::id()));
@@ -74,6 +77,38 @@ impl TempDir {
     }
 }
 
+/// Removes the `flexblock-PURPOSE-PID-N` directories in `base` whose
+/// process no longer runs, leaving every other (a live run's, or one this
+/// cannot tell about: without `/proc` nothing is removed).
+fn remove_stale(base: &Path, purpose: &str) {
+    let prefix = format!("flexblock-{purpose}-");
+    let Ok(entries) = std::fs::read_dir(base) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = name
+            .strip_prefix(&prefix)
+            .and_then(|rest| rest.split_once('-'))
+            .and_then(|(pid, n)| n.parse::<u32>().ok().and(pid.parse::<u32>().ok()))
+        else {
+            continue;
+        };
+        if pid != std::process::id() && gone(pid) {
+            log::info!(
+                "removing {}: left by a run that is gone",
+                e.path().display()
+            );
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
+/// True when process `pid` is known not to run (Linux `/proc`).
+fn gone(pid: u32) -> bool {
+    Path::new("/proc/self").exists() && !Path::new(&format!("/proc/{pid}")).exists()
+}
+
 impl Drop for TempDir {
     fn drop(&mut self) {
         if let Some(p) = self.path.take() {
@@ -120,5 +155,28 @@ impl BitReader {
             .read_exact(bytemuck::cast_slice_mut(&mut self.words))
             .map_err(|e| Error::io(&self.path, e))?;
         Ok(&self.words)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_killed_run_s_stash_goes_and_a_live_one_s_stays() {
+        let base = tempfile::tempdir().expect("dir");
+        // No process has a pid above the kernel's limit (2^22); pid 1 runs.
+        let dead = base.path().join("flexblock-prep-4194999-0");
+        let live = base.path().join("flexblock-prep-1-0");
+        let other = base.path().join("flexblock-grow-4194999-0");
+        for d in [&dead, &live, &other] {
+            std::fs::create_dir_all(d).expect("dir");
+            std::fs::write(d.join("slices.bits"), b"x").expect("file");
+        }
+        let t = TempDir::new(base.path(), "prep").expect("temp");
+        assert!(!dead.exists(), "the killed run's stash is removed");
+        assert!(live.exists(), "a live process's stash stays");
+        assert!(other.exists(), "another purpose's stays");
+        t.remove().expect("remove");
     }
 }

@@ -7,7 +7,7 @@
 //! the old generation's files go. A run killed at any point leaves the old
 //! store or the complete new one.
 
-use super::writer::{data_files, publish, remove_if_present, sync_dir};
+use super::writer::{publish, remove_leftovers, sync_dir};
 use super::{Manifest, Store, StoreLock, MAX_LEVELS, VERSION};
 use crate::{Error, Result};
 use std::path::Path;
@@ -38,10 +38,8 @@ pub fn add_levels(dir: &Path, levels: Option<u32>) -> Result<Manifest> {
         });
     }
     let generation = u32::from(m.generation == 0);
-    // Files of the new generation left by an interrupted run are replaced.
-    for base in data_files() {
-        remove_if_present(&dir.join(super::manifest::file_of(&base, generation)))?;
-    }
+    // What an interrupted run left for the new generation goes.
+    remove_leftovers(dir, generation)?;
     let mut manifest = m.clone();
     manifest.generation = generation;
     manifest.version = VERSION;

@@ -71,10 +71,7 @@ impl StoreWriter {
         let lock = super::StoreLock::acquire(dir)?;
         let replaces = replaced_generation(dir)?;
         let generation = replaces.map_or(0, |g| u32::from(g == 0));
-        // Files of this generation left by an interrupted run are replaced.
-        for base in data_files() {
-            remove_if_present(&dir.join(super::manifest::file_of(&base, generation)))?;
-        }
+        remove_leftovers(dir, generation)?;
         sync_dir(dir)?;
         let path = dir.join(super::manifest::file_of("pieces.bin", generation));
         let f = File::create(&path).map_err(|e| Error::io(&path, e))?;
@@ -257,6 +254,15 @@ impl StoreWriter {
         publish(&self.dir, &self.manifest, self.replaces)?;
         Ok(self.manifest)
     }
+}
+
+/// Removes what an interrupted run left for generation `generation`: its
+/// data files (they are written anew) and an unpublished manifest.
+pub(super) fn remove_leftovers(dir: &Path, generation: u32) -> Result<()> {
+    for base in data_files() {
+        remove_if_present(&dir.join(super::manifest::file_of(&base, generation)))?;
+    }
+    remove_if_present(&dir.join("manifest.json.tmp"))
 }
 
 /// Publishes `manifest`, whose data files are complete and synced, in

@@ -309,3 +309,69 @@ fn a_render_keeps_its_store_while_a_re_run_publishes() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(common::rmse(&after, &before) > 1e-3);
 }
+
+/// A disk that fills up during a re-run of `prep`: with
+/// `FLEXBLOCK_FAIL_WRITE_AFTER=N` the N-th store write and every one after
+/// it fail with ENOSPC. For every N up to the run's writes the old store
+/// stays byte-identical and verifies; past them the run succeeds.
+#[test]
+fn a_disk_full_at_any_write_leaves_the_old_store_as_it_was() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("s.store");
+    let prep_args = |size: &str| {
+        vec![
+            "prep",
+            "--demo-size",
+            size,
+            "--nonzero",
+            "--brick",
+            "8",
+            "--out",
+            s(&store),
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>()
+    };
+    let o = flexblock(
+        &prep_args("24")
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let old = files_of(&store);
+    let mut n = 1u32;
+    loop {
+        let o = Command::new(env!("CARGO_BIN_EXE_flexblock"))
+            .args(prep_args("20"))
+            .env("FLEXBLOCK_VALIDATION", "0")
+            .env("FLEXBLOCK_FAIL_WRITE_AFTER", n.to_string())
+            .output()
+            .expect("prep");
+        if o.status.success() {
+            println!("prep got through at write {n}");
+            break;
+        }
+        assert!(
+            stderr(&o).contains("No space left"),
+            "write {n}: {}",
+            stderr(&o)
+        );
+        assert!(
+            files_of(&store) == old,
+            "write {n} failed and the old store changed"
+        );
+        if n % 16 == 1 {
+            info(&store).unwrap_or_else(|e| panic!("write {n}: {e}"));
+        }
+        n += 1;
+        assert!(n < 5000, "the run never got through");
+    }
+    assert!(n > 20, "a run of only {n} writes");
+    assert!(
+        files_of(&store) != old,
+        "the run that got through published"
+    );
+    info(&store).expect("the new store verifies");
+}

@@ -11,6 +11,7 @@
 
 use super::manifest::level_file;
 use super::pyramid::{level_spacing, read_scratch_slice, Downsampler, LevelSlices};
+use super::writer::store_write;
 use super::{BrickRecord, Histogram, LevelEntry, Manifest, RangesEntry, Store, HISTOGRAM_BINS};
 use crate::bricksrc::{
     cut_layers, data_tiles, fill_record, voxel_values, BlockRanges, BrickLayout, BrickSource,
@@ -269,7 +270,7 @@ fn write_bricks<'a>(
     let mut records = Vec::new();
     let mut offset = 0u64;
     cut_layers(layout, wanted, read_slice, |b| {
-        out.write_all(b.record).map_err(|e| Error::io(&path, e))?;
+        store_write(&mut out, &path, b.record)?;
         records.push(BrickRecord {
             tile: b.tile,
             offset,
@@ -283,9 +284,8 @@ fn write_bricks<'a>(
     let bytes = ranges.to_bytes();
     let rpath = dir.join(ranges_file);
     let mut f = File::create(&rpath).map_err(|e| Error::io(&rpath, e))?;
-    f.write_all(&bytes)
-        .and_then(|()| f.sync_all())
-        .map_err(|e| Error::io(&rpath, e))?;
+    store_write(&mut f, &rpath, &bytes)?;
+    f.sync_all().map_err(|e| Error::io(&rpath, e))?;
     Ok((
         records,
         RangesEntry {

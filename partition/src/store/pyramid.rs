@@ -15,7 +15,7 @@
 
 use crate::{Error, Result, VoxelType};
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 /// Dimensions of level `level` of a volume of `dims` voxels.
@@ -219,10 +219,7 @@ impl Downsampler {
         }
         level.sum.fill(0.0);
         level.count.fill(0);
-        level
-            .out
-            .write_all(&level.slice)
-            .map_err(|e| Error::io(&level.path, e))?;
+        super::writer::store_write(&mut level.out, &level.path, &level.slice)?;
         level.written += 1;
         let done = std::mem::take(&mut level.slice);
         let r = self.push_into(i + 1, z / 2, &done);

@@ -7,7 +7,7 @@
 //! the old generation's files go. A run killed at any point leaves the old
 //! store or the complete new one.
 
-use super::writer::{publish, remove_leftovers, sync_dir};
+use super::writer::{publish, remove_leftovers, sync_dir, Unpublished};
 use super::{Manifest, Store, StoreLock, MAX_LEVELS, VERSION};
 use crate::{Error, Result};
 use std::path::Path;
@@ -38,8 +38,10 @@ pub fn add_levels(dir: &Path, levels: Option<u32>) -> Result<Manifest> {
         });
     }
     let generation = u32::from(m.generation == 0);
-    // What an interrupted run left for the new generation goes.
+    // What an interrupted run left for the new generation goes, and what
+    // this run writes goes too unless it publishes.
     remove_leftovers(dir, generation)?;
+    let mut unpublished = Unpublished::new(dir, generation);
     let mut manifest = m.clone();
     manifest.generation = generation;
     manifest.version = VERSION;
@@ -56,7 +58,7 @@ pub fn add_levels(dir: &Path, levels: Option<u32>) -> Result<Manifest> {
         None => super::bricks::region_extremes(&new)?,
     };
     super::bricks::write_levels(&new, &mut manifest, levels, extremes)?;
-    publish(dir, &manifest, Some(m.generation))?;
+    publish(dir, &manifest, Some(m.generation), &mut unpublished)?;
     Ok(manifest)
 }
 

@@ -23,8 +23,42 @@ pub struct StoreWriter {
     levels: Option<u32>,
     /// The finite extremes of the region's values so far.
     extremes: crate::bricksrc::Range,
+    /// Removes this run's files unless the store is published.
+    unpublished: Unpublished,
     /// Held until the store is published.
     _lock: super::StoreLock,
+}
+
+/// The files of generation `generation` in `dir` that a run is writing:
+/// removed when it is dropped before [`Unpublished::published`], so that a
+/// run that fails (a full disk, a bad slice) leaves only the store that was
+/// there. A killed run's are removed by the next run (`remove_leftovers`).
+#[derive(Debug)]
+pub(super) struct Unpublished {
+    dir: PathBuf,
+    generation: Option<u32>,
+}
+
+impl Unpublished {
+    pub(super) fn new(dir: &Path, generation: u32) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            generation: Some(generation),
+        }
+    }
+
+    /// The run published: its files stay.
+    pub(super) fn published(&mut self) {
+        self.generation = None;
+    }
+}
+
+impl Drop for Unpublished {
+    fn drop(&mut self) {
+        if let Some(g) = self.generation {
+            let _ = remove_leftovers(&self.dir, g);
+        }
+    }
 }
 
 /// The data files of a store generation (level files: see `data_files`).
@@ -107,6 +141,7 @@ impl StoreWriter {
             replaces,
             levels: None,
             extremes: crate::bricksrc::Range::EMPTY,
+            unpublished: Unpublished::new(dir, generation),
             _lock: lock,
         })
     }
@@ -189,9 +224,7 @@ impl StoreWriter {
                 }
             }
             let path = self.dir.join(self.manifest.file("pieces.bin"));
-            self.pieces
-                .write_all(&buf)
-                .map_err(|e| Error::io(&path, e))?;
+            store_write(&mut self.pieces, &path, &buf)?;
             self.manifest.pieces.push(Piece {
                 z,
                 rect,
@@ -227,7 +260,7 @@ impl StoreWriter {
         let mut at = 0u64;
         for s in slabs {
             let bytes: Vec<u8> = s.counts.iter().flat_map(|c| c.to_le_bytes()).collect();
-            sps.write_all(&bytes).map_err(|e| Error::io(&sps_path, e))?;
+            store_write(&mut sps, &sps_path, &bytes)?;
             self.manifest.slabs.push(SlabEntry {
                 z0: s.z0,
                 z1: s.z1,
@@ -251,9 +284,36 @@ impl StoreWriter {
             .unwrap_or_else(|| super::auto_levels(m.dims, m.brick_size));
         let extremes = (!self.extremes.is_empty()).then_some((self.extremes.lo, self.extremes.hi));
         super::bricks::write_records(&partial, &mut self.manifest, levels, extremes)?;
-        publish(&self.dir, &self.manifest, self.replaces)?;
+        publish(
+            &self.dir,
+            &self.manifest,
+            self.replaces,
+            &mut self.unpublished,
+        )?;
         Ok(self.manifest)
     }
+}
+
+/// Writes `bytes` to `out`, a store file at `path`: every write of a
+/// store's data goes through here, so that `FLEXBLOCK_FAIL_WRITE_AFTER=N`
+/// can make the N-th write of the process and all after it fail as a full
+/// disk would (ENOSPC) — the hook of the tests that a run failing at any
+/// write leaves the old store as it was.
+pub(crate) fn store_write(out: &mut impl Write, path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static WRITES: AtomicU64 = AtomicU64::new(0);
+    static FAIL_AT: std::sync::OnceLock<Option<u64>> = std::sync::OnceLock::new();
+    let fail_at = *FAIL_AT.get_or_init(|| {
+        std::env::var("FLEXBLOCK_FAIL_WRITE_AFTER")
+            .ok()
+            .and_then(|v| v.parse().ok())
+    });
+    let n = WRITES.fetch_add(1, Ordering::Relaxed) + 1;
+    if fail_at.is_some_and(|f| n >= f) {
+        const ENOSPC: i32 = 28;
+        return Err(Error::io(path, std::io::Error::from_raw_os_error(ENOSPC)));
+    }
+    out.write_all(bytes).map_err(|e| Error::io(path, e))
 }
 
 /// Removes what an interrupted run left for generation `generation`: its
@@ -268,19 +328,25 @@ pub(super) fn remove_leftovers(dir: &Path, generation: u32) -> Result<()> {
 /// Publishes `manifest`, whose data files are complete and synced, in
 /// `dir` by atomic rename, then removes the files of generation `replaces`
 /// (the store it replaced, if any).
-pub(super) fn publish(dir: &Path, manifest: &Manifest, replaces: Option<u32>) -> Result<()> {
+pub(super) fn publish(
+    dir: &Path,
+    manifest: &Manifest,
+    replaces: Option<u32>,
+    unpublished: &mut Unpublished,
+) -> Result<()> {
     let text = serde_json::to_string(manifest).map_err(|e| Error::Invalid(e.to_string()))?;
     let tmp = dir.join("manifest.json.tmp");
     let dst = dir.join("manifest.json");
     {
         let mut f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        f.write_all(text.as_bytes())
-            .map_err(|e| Error::io(&tmp, e))?;
+        store_write(&mut f, &tmp, text.as_bytes())?;
         f.sync_all().map_err(|e| Error::io(&tmp, e))?;
     }
     // The switch: before this rename the old store (if any) opens, after
     // it the new one; both are complete on disk.
     std::fs::rename(&tmp, &dst).map_err(|e| Error::io(&dst, e))?;
+    // From here the new store is the one that opens: its files stay.
+    unpublished.published();
     sync_dir(dir)?;
     if let Some(old) = replaces.filter(|&g| g != manifest.generation) {
         for base in data_files() {

@@ -83,9 +83,8 @@ fn pyramid_adds_the_levels_prep_writes() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(manifest(&without)["levels"], serde_json::json!([]));
     info(&without).expect("verifies");
-    let leftovers: Vec<String> = std::fs::read_dir(&without)
-        .expect("ls")
-        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+    let leftovers: Vec<String> = names_of(&without)
+        .into_iter()
         .filter(|n| n.contains(".L") || n.ends_with(".tmp"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
@@ -131,9 +130,8 @@ fn kill_9_during_pyramid_leaves_the_old_store_or_the_complete_new_one() {
     assert!(o.status.success(), "a re-run completes it: {}", stderr(&o));
     info(&store).expect("verifies");
     // The killed runs' scratch slices and unpublished manifests are gone.
-    let stale: Vec<String> = std::fs::read_dir(&store)
-        .expect("ls")
-        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+    let stale: Vec<String> = names_of(&store)
+        .into_iter()
         .filter(|n| n.ends_with(".tmp"))
         .collect();
     assert!(stale.is_empty(), "{stale:?}");
@@ -169,6 +167,14 @@ fn a_second_writer_fails_at_once_naming_the_lock() {
     }
     drop(lock);
     info(&store).expect("the store is untouched");
+}
+
+/// The names of the files in `store`.
+fn names_of(store: &Path) -> Vec<String> {
+    std::fs::read_dir(store)
+        .expect("ls")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect()
 }
 
 /// Every file of `store` but its lock, by name, with its bytes.

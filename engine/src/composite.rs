@@ -520,13 +520,7 @@ fn copy_result(
         sync::TRANSFER_READ,
     );
     if rw > 0 && rh > 0 {
-        let copy = vk::BufferImageCopy::default()
-            .image_subresource(color_layers())
-            .image_extent(vk::Extent3D {
-                width: rw,
-                height: rh,
-                depth: 1,
-            });
+        let copy = crate::memory::whole_image_copy(rw, rh);
         // SAFETY: recording; the buffer holds the whole image.
         unsafe {
             device.raw.cmd_copy_image_to_buffer(

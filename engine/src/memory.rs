@@ -541,3 +541,15 @@ pub(crate) fn color_layers() -> vk::ImageSubresourceLayers {
         .aspect_mask(vk::ImageAspectFlags::COLOR)
         .layer_count(1)
 }
+
+/// The copy of a whole `width × height` 2D colour image to the start of a
+/// buffer, tightly packed.
+pub(crate) fn whole_image_copy(width: u32, height: u32) -> vk::BufferImageCopy {
+    vk::BufferImageCopy::default()
+        .image_subresource(color_layers())
+        .image_extent(vk::Extent3D {
+            width,
+            height,
+            depth: 1,
+        })
+}

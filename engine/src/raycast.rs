@@ -5,7 +5,7 @@
 
 use crate::device::Device;
 use crate::error::{Error, Result};
-use crate::memory::{color_layers, Buffer, BufferDesc, GpuImage, ImageDesc};
+use crate::memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
 use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
 use crate::volume::GpuVolume;
@@ -457,13 +457,7 @@ fn record_readback(
             vk::AccessFlags::TRANSFER_READ,
         ),
     );
-    let region = vk::BufferImageCopy::default()
-        .image_subresource(color_layers())
-        .image_extent(vk::Extent3D {
-            width,
-            height,
-            depth: 1,
-        });
+    let region = crate::memory::whole_image_copy(width, height);
     let pixel_bytes = u64::from(width) * u64::from(height) * 16;
     let counts = vk::BufferCopy::default()
         .dst_offset(pixel_bytes)

@@ -115,6 +115,24 @@ impl Gpu {
     }
 }
 
+/// Bytes of device memory that hold `slots` bricks of `source` on
+/// `device`, with room for precomputed gradients (RGBA16F per texel) when
+/// `gradients`: the budget the GPU tests force multipass frames with.
+pub fn slot_budget(
+    device: &flexblock_engine::Device,
+    source: &dyn BrickSource,
+    slots: u32,
+    gradients: bool,
+) -> u64 {
+    let l = source.layout();
+    let format = flexblock_engine::conv::brick_format(l.voxel);
+    let voxels = flexblock_engine::BrickPool::budget_for(device, l, format, slots).expect("budget");
+    match gradients {
+        true => voxels * (format.bytes + 8) as u64 / format.bytes as u64,
+        false => voxels,
+    }
+}
+
 /// Compares `actual` with `expected`: prints RMSE and max absolute error
 /// over all channels, fails (after writing the three images) when either
 /// exceeds its bound, and fails on any NaN.

@@ -11,7 +11,7 @@ use flexblock_raytrace::{
     Camera, ControlPoint, Image, Phong, Projection, RaycastSettings, TransferFunction,
     VolumeGeometry,
 };
-use flexblock_tests::{assert_images_close, gpu};
+use flexblock_tests::{assert_images_close, gpu, slot_budget};
 use glam::Vec3;
 use std::sync::Arc;
 
@@ -36,11 +36,8 @@ fn frame(camera: Camera, tf: &TransferFunction, shading: bool, size: u32) -> Fra
 /// Options with room for `slots` bricks of `source`.
 fn slots(source: &dyn BrickSource, slots: u32) -> BrickOptions {
     let l = source.layout();
-    let format = flexblock_engine::conv::brick_format(l.voxel);
-    let budget =
-        flexblock_engine::BrickPool::budget_for(&gpu().device, l, format, slots).expect("budget");
     BrickOptions {
-        device_memory: Some(budget),
+        device_memory: Some(slot_budget(&gpu().device, source, slots, false)),
         host_memory: 64 * l.record_bytes() as u64,
         skipping: true,
         readers: 2,

@@ -11,7 +11,7 @@ use flexblock_partition::{procedural, Box3, BrickSource, VolumeBricks};
 use flexblock_raytrace::{
     Camera, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
 };
-use flexblock_tests::gpu;
+use flexblock_tests::{gpu, slot_budget};
 use glam::Vec3;
 use std::sync::Arc;
 
@@ -25,14 +25,9 @@ fn multipass_frames_take_every_set_from_one_pool_that_holds_them() {
     let g = gpu();
     let d = &g.device;
     let l = src.layout();
-    let format = flexblock_engine::conv::brick_format(l.voxel);
     let options = BrickOptions {
-        // Six slots of voxels and their precomputed gradients (RGBA16F).
-        device_memory: Some(
-            flexblock_engine::BrickPool::budget_for(d, l, format, 6).expect("budget")
-                * (format.bytes + 8) as u64
-                / format.bytes as u64,
-        ),
+        // Six slots of voxels and their precomputed gradients.
+        device_memory: Some(slot_budget(d, src.as_ref(), 6, true)),
         host_memory: 64 * l.record_bytes() as u64,
         gradient: Gradient::Precomputed,
         ..BrickOptions::default()

@@ -16,7 +16,7 @@ use flexblock_raytrace::{
     Camera, Phong, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
 };
 use flexblock_tests::pyramid::{halve, write_store};
-use flexblock_tests::{assert_images_close, gpu};
+use flexblock_tests::{assert_images_close, gpu, slot_budget};
 use glam::Vec3;
 use std::sync::Arc;
 
@@ -75,12 +75,9 @@ fn frame(tf: &TransferFunction, projection: Projection, azimuth: f32, level: u32
 
 /// Exact options with room for `slots` bricks of `source` on `device`.
 fn exact_slots(device: &Device, source: &dyn BrickSource, slots: u32) -> BrickOptions {
-    let l = source.layout();
-    let format = flexblock_engine::conv::brick_format(l.voxel);
-    let budget = flexblock_engine::BrickPool::budget_for(device, l, format, slots).expect("budget");
     BrickOptions {
-        device_memory: Some(budget),
-        host_memory: 64 * l.record_bytes() as u64,
+        device_memory: Some(slot_budget(device, source, slots, false)),
+        host_memory: 64 * source.layout().record_bytes() as u64,
         gradient: Gradient::Exact,
         ..BrickOptions::default()
     }

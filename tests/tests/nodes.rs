@@ -17,7 +17,7 @@ use flexblock_raytrace::{
     Camera, ControlPoint, Image, Phong, Projection, RaycastSettings, TransferFunction,
     VolumeGeometry,
 };
-use flexblock_tests::{assert_images_close, gpu};
+use flexblock_tests::{assert_images_close, gpu, slot_budget};
 use glam::Vec3;
 use std::sync::Arc;
 
@@ -84,8 +84,7 @@ fn settings(shading: bool, ert: f32) -> RaycastSettings {
 /// Room for `slots` bricks per node (many passes when small).
 fn options(d: &flexblock_engine::Device, source: &dyn BrickSource, slots: u32) -> BrickOptions {
     let l = source.layout();
-    let format = flexblock_engine::conv::brick_format(l.voxel);
-    let budget = flexblock_engine::BrickPool::budget_for(d, l, format, slots).expect("budget");
+    let budget = slot_budget(d, source, slots, false);
     BrickOptions {
         device_memory: Some(budget),
         host_memory: 64 * l.record_bytes() as u64,

@@ -535,13 +535,7 @@ impl Recorder<'_> {
             sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
             return;
         }
-        let region = vk::BufferImageCopy::default()
-            .image_subresource(color_layers())
-            .image_extent(vk::Extent3D {
-                width: w,
-                height: h,
-                depth: 1,
-            });
+        let region = crate::memory::whole_image_copy(w, h);
         // SAFETY: recording; sizes match the targets.
         unsafe {
             device

@@ -139,6 +139,11 @@ fn frames(
             .set("rays", rays.total());
         image.save(&path, [0.0; 3])?;
         let ct_fetches = ct.as_ref().map(|c| c.walk.fetches);
+        // The frame's round trips: every trace it made.
+        let mut host = t.host.clone();
+        if let Some(c) = &ct {
+            host.add(&c.host);
+        }
         let mut row = json!({
             "frame": f, "rays": rays, "finished": t.walk.finished_kinds, "steps": t.walk.steps,
             "gpu_stages": t.walk.variant.map(|v| v.names()),
@@ -150,6 +155,8 @@ fn frames(
             "fetches_max_work": t.walk.fetches, "fetches_cell_tree": ct_fetches,
             "fetch_bound": bound, "batches": t.walk.batches,
             "gpu_seconds": t.walk.seconds, "image": path.display().to_string(),
+            "submissions": host.submissions, "host_waits": host.host_waits,
+            "host_wait_reasons": host.host_wait_reasons, "host_blocked_ms": host.host_blocked_ms,
         });
         let mut text = format!(
             "{:>5} {:>8} {:>8} {:>8} {:>8} {:>6} {:>8} {:>9} {:>6} {:>7.3}",

@@ -10,6 +10,7 @@
 //! its critical path is its slowest step). One submission records every
 //! step with a barrier between dependent ones; the frame waits once.
 
+use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{color_layers, Buffer, BufferDesc, GpuImage, ImageDesc};
@@ -172,7 +173,7 @@ impl Compositor {
                 copy_result(device, cmd, result_raw, readback.raw, (rw, rh));
                 Ok(())
             })?;
-            device.wait(sub)?;
+            device.wait(sub, Wait::Readback)?;
             Ok(dpool)
         })();
         let last = device.last_submission();
@@ -254,7 +255,7 @@ impl Compositor {
             sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
             Ok(())
         });
-        let waited = sub.and_then(|s| device.wait(s));
+        let waited = sub.and_then(|s| device.wait(s, Wait::Readback));
         let last = device.last_submission();
         let rects: Vec<[u32; 4]> = layers.iter().map(|l| l.rect).collect();
         for l in layers {

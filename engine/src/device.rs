@@ -6,6 +6,7 @@
 //! enumeration order; `DeviceOptions::device` (or `FLEXBLOCK_DEVICE`) picks
 //! the first device whose name contains that substring instead.
 
+use crate::counters::{Counters, HostCounters, Wait};
 use crate::debug::{self, MessageLog};
 use crate::error::{Error, Result, VkContext};
 use crate::memory::{Buffer, GpuImage};
@@ -104,6 +105,15 @@ pub struct DeviceInfo {
     pub int64_atomics: bool,
 }
 
+/// What [`Device::block`] waits for.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Until {
+    /// A timeline semaphore reaching a value.
+    Reached(vk::Semaphore, u64),
+    /// Everything submitted to every queue.
+    Idle,
+}
+
 /// Binary semaphores a submission waits on (with the stages that wait)
 /// and signals, beside the device's timeline.
 #[derive(Clone, Copy, Debug, Default)]
@@ -166,6 +176,8 @@ pub struct Device {
     /// lane's), made on first use and dropped before the device.
     attached: OnceLock<Box<dyn Any + Send + Sync>>,
     deferred: Mutex<Vec<(u64, Deferred)>>,
+    /// Submissions and host waits (counted in `queue_submit_one` and `block`).
+    counters: Counters,
     info: DeviceInfo,
     pub(crate) force_staging: bool,
     surface: Option<Surface>,
@@ -414,6 +426,7 @@ impl Device {
             upload_queue,
             attached: OnceLock::new(),
             deferred: Mutex::new(Vec::new()),
+            counters: Counters::default(),
             info,
             force_staging,
             surface,
@@ -578,8 +591,42 @@ impl Device {
             .wait_dst_stage_mask(&stages)
             .signal_semaphores(signals)
             .push_next(&mut timeline_info);
+        self.counters.submitted();
         // SAFETY: recorded command buffer; the caller synchronises `queue`.
         unsafe { self.raw.queue_submit(queue, &[submit], vk::Fence::null()) }
+    }
+
+    /// Blocks the host until `until` is reached, for reason `why`: the one
+    /// place the engine waits on the GPU (counted when it had to block).
+    pub(crate) fn block(&self, until: Until, why: Wait) -> Result<()> {
+        let start = std::time::Instant::now();
+        match until {
+            Until::Reached(sem, value) => {
+                // SAFETY: one of our own timeline semaphores.
+                let reached = unsafe { self.raw.get_semaphore_counter_value(sem) }
+                    .vk("vkGetSemaphoreCounterValue")?;
+                if reached >= value {
+                    return Ok(());
+                }
+                let (sems, values) = ([sem], [value]);
+                let info = vk::SemaphoreWaitInfo::default()
+                    .semaphores(&sems)
+                    .values(&values);
+                // SAFETY: waiting on our own timeline semaphore.
+                unsafe { self.raw.wait_semaphores(&info, u64::MAX) }.vk("vkWaitSemaphores")?;
+            }
+            // SAFETY: the device is live; callers wait for idle only when
+            // no other thread submits.
+            Until::Idle => unsafe { self.raw.device_wait_idle() }.vk("vkDeviceWaitIdle")?,
+        }
+        self.counters.blocked(why, start.elapsed());
+        Ok(())
+    }
+
+    /// Submissions and host waits so far (take two and subtract with
+    /// [`HostCounters::since`] for an interval).
+    pub fn counters(&self) -> HostCounters {
+        self.counters.snapshot()
     }
 
     /// The compute queue's lock (held by every submit to it).
@@ -601,14 +648,8 @@ impl Device {
 
     /// Blocks until `s` has finished on the GPU, then releases what waited
     /// for it.
-    pub fn wait(&self, s: Submission) -> Result<()> {
-        let sems = [self.timeline];
-        let values = [s.0];
-        let info = vk::SemaphoreWaitInfo::default()
-            .semaphores(&sems)
-            .values(&values);
-        // SAFETY: waiting on our own timeline semaphore.
-        unsafe { self.raw.wait_semaphores(&info, u64::MAX) }.vk("vkWaitSemaphores")?;
+    pub fn wait(&self, s: Submission, why: Wait) -> Result<()> {
+        self.block(Until::Reached(self.timeline, s.0), why)?;
         self.collect_garbage();
         Ok(())
     }
@@ -700,7 +741,7 @@ impl Device {
 
     /// Waits until the GPU is idle and frees everything deferred.
     pub fn wait_idle(&self) -> Result<()> {
-        unsafe { self.raw.device_wait_idle() }.vk("vkDeviceWaitIdle")?;
+        self.block(Until::Idle, Wait::Idle)?;
         self.collect_garbage();
         Ok(())
     }
@@ -710,7 +751,7 @@ impl Drop for Device {
     fn drop(&mut self) {
         // SAFETY: teardown in reverse order of creation after the GPU is idle.
         unsafe {
-            let _ = self.raw.device_wait_idle();
+            let _ = self.block(Until::Idle, Wait::Idle);
             self.collect_garbage();
             let leftover: Vec<_> = self
                 .deferred

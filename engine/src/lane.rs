@@ -499,17 +499,11 @@ impl Device {
     }
 
     /// Blocks until lane submission `s` has finished.
-    pub fn wait_upload(&self, s: UploadSubmission) -> Result<()> {
+    pub fn wait_upload(&self, s: UploadSubmission, why: crate::Wait) -> Result<()> {
         let Some(lane) = self.upload_lane() else {
             return Ok(());
         };
-        let sems = [lane.timeline];
-        let values = [s.0];
-        let info = vk::SemaphoreWaitInfo::default()
-            .semaphores(&sems)
-            .values(&values);
-        // SAFETY: waiting on our own timeline semaphore.
-        unsafe { self.raw.wait_semaphores(&info, u64::MAX) }.vk("vkWaitSemaphores")?;
+        self.block(crate::device::Until::Reached(lane.timeline, s.0), why)?;
         lane.collect(&self.raw, s.0);
         Ok(())
     }

@@ -24,6 +24,7 @@ pub mod bricks;
 pub mod composite;
 pub mod conv;
 pub mod cost;
+mod counters;
 mod debug;
 mod device;
 mod error;
@@ -43,6 +44,7 @@ mod volume;
 pub use bricks::{
     BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient, PendingFrame,
 };
+pub use counters::{HostCounters, Wait};
 pub use composite::{CompositeMethod, CompositeStats, Compositor, Layer};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Validation};

@@ -7,6 +7,7 @@
 //! their tiling is opaque. Nothing is destroyed implicitly: release is
 //! explicit, or deferred until a submission completes (see `Device`).
 
+use crate::Wait;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result, VkContext};
 use ash::vk;
@@ -342,7 +343,7 @@ impl Device {
             }
         }
         let sub = self.copy_through_staging(buffer.raw, offset, bytes)?;
-        self.wait(sub)
+        self.wait(sub, Wait::Setup)
     }
 
     /// Submits a copy of `bytes` into `dst` from byte `offset` through a
@@ -426,7 +427,7 @@ impl Device {
             Ok(())
         })?;
         self.release_buffer_after(staging, sub);
-        self.wait(sub)?;
+        self.wait(sub, Wait::Setup)?;
         Ok(sub)
     }
 

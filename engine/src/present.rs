@@ -13,6 +13,7 @@
 //! them as is). A zero-sized (minimised) window has no swapchain: frames
 //! are skipped until it has an area again.
 
+use crate::Wait;
 use crate::device::{Device, Submission, SubmitSync};
 use crate::error::{Error, Result, VkContext};
 use crate::memory::{color_layers, color_range, Buffer};
@@ -279,7 +280,7 @@ impl Swapchain {
         let slot_index = self.next;
         let slot = &self.slots[slot_index];
         // The acquire semaphore is free once the frame that waited on it is.
-        device.wait(slot.last)?;
+        device.wait(slot.last, Wait::Present)?;
         // SAFETY: live swapchain; the semaphore is unsignalled and unwaited.
         let acquired = unsafe {
             self.loader

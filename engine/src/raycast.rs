@@ -3,6 +3,7 @@
 //! selected by specialization constants, so an effect not asked for costs
 //! nothing.
 
+use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
@@ -247,7 +248,7 @@ impl RaycastPass {
             }
         };
         device.release_descriptor_pool_after(pool, sub);
-        device.wait(sub)?;
+        device.wait(sub, Wait::Readback)?;
         let gpu_ms = match &self.profiler {
             Some(p) => p.read(device)?.first().map(|t| t.ms),
             None => None,

@@ -34,7 +34,7 @@ fn staged_uploads_round_trip_and_render() {
             Ok(())
         })
         .expect("submit");
-    device.wait(sub).expect("wait");
+    device.wait(sub, flexblock_engine::Wait::Readback).expect("wait");
     assert_eq!(back.allocation.mapped_slice().expect("mapped"), &data[..]);
     device.destroy_buffer(gpu);
     device.destroy_buffer(back);

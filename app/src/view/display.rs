@@ -73,7 +73,7 @@ pub fn show(
     if let Some((buf, w, h, order)) = readback.into_inner() {
         let result = match (presented, shot) {
             (Presented::Shown(sub), Some(path)) => device
-                .wait(sub)
+                .wait(sub, flexblock_engine::Wait::Readback)
                 .map_err(anyhow::Error::from)
                 .and_then(|()| write_shot(&buf, w, h, order, path)),
             _ => Ok(()),

@@ -433,6 +433,7 @@ impl Viewer {
             // Minimised: no swapchain, nothing to draw until it has an area.
             return Ok(());
         }
+        let counted = self.device.counters();
         let Next::Draw(q) = self.refine.next(Instant::now()) else {
             // Settled (an exposure, or a screenshot): present the settled
             // image again, nothing is rendered.
@@ -461,7 +462,8 @@ impl Viewer {
         if q == Quality::Full {
             self.last_full = Some(image);
         }
-        self.report(args, q, window, &stats);
+        let host = self.device.counters().since(&counted);
+        self.report(args, q, window, &stats, &host);
         Ok(())
     }
 
@@ -578,7 +580,16 @@ impl Viewer {
         Ok((image, Stats::Trace(stats)))
     }
 
-    fn report(&self, args: &RenderArgs, q: Quality, window: (u32, u32), s: &Stats) {
+    /// The frame's line (`--json`) or title; `host` is the whole frame's
+    /// round trips, render and present.
+    fn report(
+        &self,
+        args: &RenderArgs,
+        q: Quality,
+        window: (u32, u32),
+        s: &Stats,
+        host: &flexblock_engine::HostCounters,
+    ) {
         let settled = self.refine.settled();
         let state = match (q, settled) {
             (Quality::Coarse, _) => "coarse",
@@ -604,6 +615,10 @@ impl Viewer {
                 "window": [window.0, window.1],
                 "camera": self.camera.camera().describe(),
                 "stats": s.json(),
+                "submissions": host.submissions,
+                "host_waits": host.host_waits,
+                "host_wait_reasons": host.host_wait_reasons,
+                "host_blocked_ms": host.host_blocked_ms,
                 "validation_messages": self.device.validation_messages().len(),
             });
             crate::emit(&line.to_string());

@@ -77,7 +77,7 @@ impl Default for BrickOptions {
     }
 }
 
-/// What one frame did (ALGORITHMS.md §12's per-frame figures).
+/// What one frame did: its tiles, uploads, passes, times and round trips.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct FrameStats {
     pub tiles_total: usize,
@@ -155,4 +155,8 @@ pub struct FrameStats {
     /// The frame's descriptor pools: what each holds and what the frame
     /// took (sized from the frame's plan, so one pool that fits).
     pub descriptor_pools: Vec<super::descriptors::PoolUsage>,
+    /// The frame's submissions and host waits (in `submit` and `finish`;
+    /// `--json` has them at the top level of `stats`).
+    #[serde(flatten)]
+    pub host: crate::HostCounters,
 }

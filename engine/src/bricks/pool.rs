@@ -6,6 +6,7 @@
 //! frame (a pool smaller than the visible set makes every frame a cyclic
 //! scan, on which LRU never hits).
 
+use crate::Wait;
 use crate::conv::VoxelFormat;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
@@ -299,7 +300,7 @@ impl BrickPool {
             }
             Ok(())
         });
-        let laid_out = match sub.and_then(|s| device.wait(s).map(|()| s)) {
+        let laid_out = match sub.and_then(|s| device.wait(s, Wait::Setup).map(|()| s)) {
             Ok(s) => s,
             Err(e) => {
                 device.destroy_image(atlas);

@@ -14,6 +14,7 @@ use super::pool::{Assignment, BrickPool};
 use super::renderer::BrickRenderer;
 use super::stream::to_texels;
 use super::targets::{counter_bytes, Targets};
+use crate::Wait;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::color_layers;
@@ -185,7 +186,7 @@ impl BrickRenderer {
             // passes back is known.
             if p >= 2 && device.completed()? < pass_sub[p - 2].0 {
                 let t = Instant::now();
-                device.wait(pass_sub[p - 2])?;
+                device.wait(pass_sub[p - 2], Wait::EarlierPass)?;
                 stats.staging_wait_ms += t.elapsed().as_secs_f64() * 1e3;
             }
             if p >= 2

@@ -23,6 +23,7 @@ use super::region::{Overlap, Region};
 use super::schedule::RangeMeaning;
 use super::stream::{Readers, StagingRing};
 use super::targets::Targets;
+use crate::Wait;
 use crate::conv::{brick_format, VoxelFormat};
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
@@ -337,6 +338,7 @@ impl BrickRenderer {
         region: Option<&Region>,
     ) -> Result<Option<PendingFrame>> {
         let start = Instant::now();
+        let counted = device.counters();
         self.check_frame(device, frame)?;
         let Some(mut planned) = self.plan_frame(frame, region)? else {
             return Ok(None);
@@ -348,7 +350,7 @@ impl BrickRenderer {
         let last_use = self.slots[self.cur].last_use;
         if device.completed()? < last_use.0 {
             let t = Instant::now();
-            device.wait(last_use)?;
+            device.wait(last_use, Wait::FrameSlot)?;
             planned.stats.frame_wait_ms = t.elapsed().as_secs_f64() * 1e3;
         }
         let data = FrameData {
@@ -422,6 +424,7 @@ impl BrickRenderer {
         };
         self.pending += 1;
         stats.submit_ms = start.elapsed().as_secs_f64() * 1e3;
+        stats.host = device.counters().since(&counted);
         Ok(Some(PendingFrame {
             slot: self.cur,
             start,
@@ -500,7 +503,8 @@ impl BrickRenderer {
             out,
         } = pending;
         self.pending = self.pending.saturating_sub(1);
-        device.wait(sub)?;
+        let counted = device.counters();
+        device.wait(sub, Wait::Readback)?;
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("bricked targets missing".into()));
         };
@@ -509,6 +513,7 @@ impl BrickRenderer {
         stats.earlier_pass_hits = earlier;
         self.gpu_times(device, slot, &mut stats)?;
         self.host_times(start, &mut stats);
+        stats.host.add(&device.counters().since(&counted));
         if let Some((image, rect)) = out {
             return Ok(Output::Region(RegionImage { image, rect, stats }));
         }

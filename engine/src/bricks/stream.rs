@@ -7,6 +7,7 @@
 //! the timeline — checked on the host, because the validation layer cannot
 //! see host writes.
 
+use crate::Wait;
 use crate::conv::VoxelFormat;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
@@ -319,8 +320,8 @@ impl StagingRing {
         if reached < needed {
             let t = Instant::now();
             match until {
-                CopiedBy::Main(s) => device.wait(s)?,
-                CopiedBy::Lane(s) => device.wait_upload(s)?,
+                CopiedBy::Main(s) => device.wait(s, Wait::Staging)?,
+                CopiedBy::Lane(s) => device.wait_upload(s, Wait::Staging)?,
             }
             self.wait_s += t.elapsed().as_secs_f64();
         }

@@ -409,6 +409,7 @@ impl NodeRenderer {
             )));
         }
         let start = Instant::now();
+        let counted = device.counters();
         let cells = self.cells(frame)?;
         let runs = self.runs(frame)?;
         let layout = *self.renderers[0].layout();
@@ -472,6 +473,7 @@ impl NodeRenderer {
         stats.parallel_gpu_ms = node_gpu.iter().copied().fold(0.0, f64::max)
             + stats.composite.critical_ms.unwrap_or(0.0);
         stats.frame_ms = start.elapsed().as_secs_f64() * 1e3;
+        stats.host = device.counters().since(&counted);
         let mut rendered = self.frame_image(
             device,
             frame,

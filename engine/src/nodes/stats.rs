@@ -45,6 +45,10 @@ pub struct NodeFrameStats {
     /// Brick grouping: bytes of data tiles whose node changed since the
     /// previous frame (the orbit crossed a view octant).
     pub reassigned_bytes: u64,
+    /// The frame's submissions and host waits, every node and the
+    /// compositing together (at the top level of `--json`'s `stats`).
+    #[serde(flatten)]
+    pub host: crate::HostCounters,
 }
 
 /// One node image (a run of a node's cells) of a frame.

@@ -22,6 +22,8 @@ pub struct GpuTraced {
     pub image: Image,
     /// The trace: picks, fetches, ray counts, batches, time.
     pub walk: WalkFrame,
+    /// Its submissions and host waits.
+    pub host: crate::HostCounters,
 }
 
 /// Traces `world` seen by `camera` on the GPU over `grid` (see the module
@@ -35,6 +37,7 @@ pub fn trace_frame(
     scheduler: &mut dyn Scheduler,
     options: WalkOptions,
 ) -> Result<GpuTraced> {
+    let counted = device.counters();
     let (width, height) = world.image_size();
     let gen = camera.rays(width, height)?;
     let mut rays = Vec::with_capacity((width * height) as usize);
@@ -46,7 +49,8 @@ pub fn trace_frame(
     let mut walk = walker.march(device, world, grid, &rays, scheduler, options)?;
     let mut image = Image::new(width, height);
     image.pixels = std::mem::take(&mut walk.pixels);
-    Ok(GpuTraced { image, walk })
+    let host = device.counters().since(&counted);
+    Ok(GpuTraced { image, walk, host })
 }
 
 /// Eye rays in the places they start, the count of those that missed the

@@ -5,6 +5,7 @@
 //! overflow flags' errors.
 
 use super::{Walk, BINDINGS, QUEUES_BYTES};
+use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
@@ -246,7 +247,7 @@ impl Buffers {
             sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
             Ok(())
         });
-        let result = sub.and_then(|s| device.wait(s)).and_then(|()| {
+        let result = sub.and_then(|s| device.wait(s, Wait::Setup)).and_then(|()| {
             let bytes =
                 |i: usize| -> Result<&[u8]> {
                     out[i].1.allocation.mapped_slice().ok_or_else(|| {

@@ -41,6 +41,7 @@ use super::cells::{CellBricks, CellRegions, Slots};
 use super::rays::RayStreams;
 use super::scene::{SceneJob, Variant};
 use super::tree::CanonicalTree;
+use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
@@ -579,7 +580,7 @@ impl GpuWalker {
                 self.record(device, cmd, b, sets, readback, params, variant, stages);
                 Ok(())
             })?;
-            device.wait(sub)?;
+            device.wait(sub, Wait::TraceBatch)?;
             batches += 1;
             let bytes = readback
                 .allocation

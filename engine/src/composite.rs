@@ -10,7 +10,6 @@
 //! its critical path is its slowest step). One submission records every
 //! step with a barrier between dependent ones; the frame waits once.
 
-use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{color_layers, Buffer, BufferDesc, GpuImage, ImageDesc};
@@ -18,6 +17,7 @@ use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
 use crate::raycast::write_mapped;
 use crate::sync;
+use crate::Wait;
 use ash::vk;
 use flexblock_raytrace::Image;
 use flexblock_shaders::COMPOSITE_SPV;

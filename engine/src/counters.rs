@@ -98,10 +98,7 @@ impl HostCounters {
 
     /// Blocking waits for `why`.
     pub fn waits_for(&self, why: Wait) -> u64 {
-        self.host_wait_reasons
-            .get(why.name())
-            .copied()
-            .unwrap_or(0)
+        self.host_wait_reasons.get(why.name()).copied().unwrap_or(0)
     }
 }
 
@@ -117,7 +114,9 @@ impl Counters {
     pub(crate) fn blocked(&self, why: Wait, took: Duration) {
         let mut c = self.lock();
         c.host_waits += 1;
-        *c.host_wait_reasons.entry(why.name().to_string()).or_default() += 1;
+        *c.host_wait_reasons
+            .entry(why.name().to_string())
+            .or_default() += 1;
         c.host_blocked_ms += took.as_secs_f64() * 1e3;
     }
 
@@ -256,7 +255,10 @@ mod one_place {
                 }
             }
         }
-        assert!(outside.is_empty(), "uncounted submits or waits: {outside:#?}");
+        assert!(
+            outside.is_empty(),
+            "uncounted submits or waits: {outside:#?}"
+        );
         // The submit, the semaphore wait and the idle wait themselves.
         assert_eq!(inside, 3, "the counted functions were not found");
     }

@@ -44,8 +44,8 @@ mod volume;
 pub use bricks::{
     BrickOptions, BrickPool, BrickRenderer, ColourOpacity, FrameStats, Gradient, PendingFrame,
 };
-pub use counters::{HostCounters, Wait};
 pub use composite::{CompositeMethod, CompositeStats, Compositor, Layer};
+pub use counters::{HostCounters, Wait};
 pub use debug::MessageCounts;
 pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Validation};
 pub use error::{Error, Result};

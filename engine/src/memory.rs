@@ -7,9 +7,9 @@
 //! their tiling is opaque. Nothing is destroyed implicitly: release is
 //! explicit, or deferred until a submission completes (see `Device`).
 
-use crate::Wait;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result, VkContext};
+use crate::Wait;
 use ash::vk;
 use gpu_allocator::vulkan::{Allocation, AllocationCreateDesc, AllocationScheme};
 use gpu_allocator::MemoryLocation;

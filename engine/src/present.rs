@@ -13,10 +13,10 @@
 //! them as is). A zero-sized (minimised) window has no swapchain: frames
 //! are skipped until it has an area again.
 
-use crate::Wait;
 use crate::device::{Device, Submission, SubmitSync};
 use crate::error::{Error, Result, VkContext};
 use crate::memory::{color_layers, color_range, Buffer};
+use crate::Wait;
 use ash::vk;
 
 /// Frames the host may record ahead of the GPU.

@@ -3,13 +3,13 @@
 //! selected by specialization constants, so an effect not asked for costs
 //! nothing.
 
-use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
 use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
 use crate::volume::GpuVolume;
+use crate::Wait;
 use ash::vk;
 use flexblock_raytrace::{Camera, Filter, RaycastSettings, TransferFunction};
 use flexblock_shaders::{RaycastParams, TfPoint, RAYCAST_SPV};

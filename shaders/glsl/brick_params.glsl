@@ -24,10 +24,12 @@ const uint GRADIENT_EXACT = 0u;       // central differences of the exact trilin
 const uint GRADIENT_FILTERED = 1u;    // central differences of hardware-filtered samples
 const uint GRADIENT_PRECOMPUTED = 2u; // per-voxel central differences, filtered (RGBA16F atlas)
 
-// Page-table entry: x = state << 28 | cut << 27 | slot, y = constant texel
-// (float bits); cut: the tile is cut by a face of the render's region.
+// Page-table entry: x = state << 28 | cut << 27 | slot, y = the pass that
+// samples a resident tile, or a constant tile's texel (float bits); cut:
+// the tile is cut by a face of the render's region. One table serves every
+// pass: a resident tile of another pass reads as PAGE_EARLIER or PAGE_LATER.
 const uint PAGE_SKIP = 0u;      // transparent: jump over the tile
-const uint PAGE_RESIDENT = 1u;  // in the pool, in this pass
+const uint PAGE_RESIDENT = 1u;  // in the pool, sampled in pass y
 const uint PAGE_CONSTANT = 2u;  // one value, no upload
 const uint PAGE_LATER = 3u;     // a later pass: stop and save the ray
 const uint PAGE_EARLIER = 4u;   // an earlier pass: must never be met

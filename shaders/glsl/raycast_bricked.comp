@@ -36,8 +36,11 @@ layout(std430, set = 0, binding = 5) buffer Counters {
     uint row_samples[];
 };
 layout(std140, set = 0, binding = 6) uniform Bricks { BrickParams q; };
+// The pass's header, then (after every pass's header) the frame's one page
+// table, bound at this pass's header: `pages[pass_info.y + tile]`.
 layout(std430, set = 0, binding = 7) readonly buffer Pages {
-    uvec4 rect;  // pixels [rect.xy, rect.zw) this pass runs on
+    uvec4 rect;       // pixels [rect.xy, rect.zw) this pass runs on
+    uvec4 pass_info;  // x: this pass's index, y: the table's first entry
     uvec2 pages[];
 };
 layout(std430, set = 0, binding = 8) readonly buffer BlockSkip { uint block_bits[]; };
@@ -345,8 +348,11 @@ void main() {
             continue;
         }
         uint ti = (uint(tile.z) * q.tiles.y + uint(tile.y)) * q.tiles.x + uint(tile.x);
-        uvec2 e = pages[ti];
+        uvec2 e = pages[pass_info.y + ti];
         uint state = e.x >> 28;
+        if (state == PAGE_RESIDENT && e.y != pass_info.x) {
+            state = e.y > pass_info.x ? PAGE_LATER : PAGE_EARLIER;
+        }
         if (state == PAGE_LATER) {
             done = false;
             break;

@@ -4,6 +4,7 @@
 //! pool sized from the frame's plan, never past its `maxSets` or its
 //! per-type sizes — which the Vulkan spec lets a driver refuse (RADV
 //! does; lavapipe does not, so the count is checked here, not the driver).
+//! Their page tables are one table over the tiles plus a header per pass.
 
 use flexblock_engine::bricks::Region;
 use flexblock_engine::{BrickOptions, BrickRenderer, Frame, Gradient};
@@ -62,6 +63,16 @@ fn multipass_frames_take_every_set_from_one_pool_that_holds_them() {
             let p = pools[0];
             assert!(p.fits(), "sets and descriptors within the pool: {p:?}");
             assert!(st.passes > 3, "several passes: {}", st.passes);
+            // One page table over the tiles, not one per pass.
+            let table = (l.tile_count() * 8) as u64;
+            assert!(
+                st.page_table_bytes >= table
+                    && st.page_table_bytes <= table + 256 * st.passes as u64,
+                "{} bytes of page tables for {} tiles in {} passes",
+                st.page_table_bytes,
+                l.tile_count(),
+                st.passes
+            );
             // Ray-cast sets, and liveness and gradient sets beside them.
             assert!(
                 p.sets as usize > st.passes,

@@ -34,7 +34,9 @@ fn staged_uploads_round_trip_and_render() {
             Ok(())
         })
         .expect("submit");
-    device.wait(sub, flexblock_engine::Wait::Readback).expect("wait");
+    device
+        .wait(sub, flexblock_engine::Wait::Readback)
+        .expect("wait");
     assert_eq!(back.allocation.mapped_slice().expect("mapped"), &data[..]);
     device.destroy_buffer(gpu);
     device.destroy_buffer(back);
@@ -69,4 +71,55 @@ fn staged_uploads_round_trip_and_render() {
     renderer.destroy(&device).expect("destroy");
     let msgs = device.take_validation_messages();
     assert!(msgs.is_empty(), "{msgs:?}");
+}
+
+/// A frame of more scopes than the profiler starts with is timed whole:
+/// 600 scopes from a profiler made for 512 give 600 times, each of a
+/// dispatch-free scope (so 0 ≤ t, and finite).
+#[test]
+fn a_frame_of_600_scopes_gets_600_times() {
+    let g = flexblock_tests::gpu();
+    let device = &g.device;
+    let Some(mut profiler) = flexblock_engine::Profiler::new(device, 512).expect("profiler") else {
+        // No timestamps on this queue: nothing is timed, nothing to count.
+        assert_eq!(device.info().timestamp_valid_bits, 0);
+        return;
+    };
+    let sub = device
+        .submit("600 scopes", |cmd| {
+            profiler.reset(device, cmd);
+            for i in 0..600 {
+                let s = profiler
+                    .begin(device, cmd, &format!("scope {i}"))
+                    .expect("the profiler grows");
+                profiler.end(device, cmd, s);
+            }
+            Ok(())
+        })
+        .expect("submit");
+    device
+        .wait(sub, flexblock_engine::Wait::Readback)
+        .expect("wait");
+    let times = profiler.read(device).expect("times");
+    assert_eq!(times.len(), 600);
+    assert!(profiler.capacity() >= 600);
+    for (i, t) in times.iter().enumerate() {
+        assert_eq!(t.name, format!("scope {i}"));
+        assert!(t.ms.is_finite() && t.ms >= 0.0, "{t:?}");
+    }
+    // The next frame reuses the grown pools.
+    let sub = device
+        .submit("again", |cmd| {
+            profiler.reset(device, cmd);
+            let s = profiler.begin(device, cmd, "one").expect("scope");
+            profiler.end(device, cmd, s);
+            Ok(())
+        })
+        .expect("submit");
+    device
+        .wait(sub, flexblock_engine::Wait::Readback)
+        .expect("wait");
+    assert_eq!(profiler.read(device).expect("times").len(), 1);
+    profiler.destroy(device);
+    g.assert_no_validation_messages();
 }

@@ -39,6 +39,8 @@ pub(super) struct FrameBuffers {
     pub(super) region: Buffer,
     /// The last submission that read these buffers.
     pub(super) last_use: Submission,
+    /// Bytes the last frame wrote into `pages` (headers and table).
+    pub(super) page_bytes_written: u64,
 }
 
 /// What a frame's buffers are written from: the frame, the volume, the
@@ -56,11 +58,31 @@ pub(super) struct FrameData<'a> {
     pub planned: &'a PlannedFrame<'a>,
 }
 
-/// Bytes of one pass's page table: a header (the pass's screen
-/// rectangle), then one entry per tile, aligned for a buffer binding.
-pub(super) fn page_stride(layout: &BrickLayout) -> u64 {
-    let bytes = 16 + layout.tile_count() as u64 * 8;
-    bytes.next_multiple_of(256)
+/// Bytes of one pass's header in the page buffer (its screen rectangle
+/// and its index), aligned for a buffer binding at each header: the
+/// largest `minStorageBufferOffsetAlignment` the spec allows.
+pub(super) const PASS_HEADER: u64 = 256;
+
+/// Bytes of a frame's page buffer for `passes` passes over `tiles` tiles:
+/// every pass's header, then one table of 8-byte entries, O(tiles + passes).
+pub(super) fn page_bytes(tiles: usize, passes: usize) -> u64 {
+    passes as u64 * PASS_HEADER + tiles as u64 * 8
+}
+
+/// Pass `p`'s header: its rectangle, its index and where the table starts,
+/// in entries after the header's own 32 bytes (the shader's `pages[]`).
+fn pass_header(rect: [u32; 4], p: usize, passes: usize) -> [u32; 8] {
+    let table_from_header = (passes - p) as u64 * PASS_HEADER - 32;
+    [
+        rect[0],
+        rect[1],
+        rect[2],
+        rect[3],
+        p as u32,
+        (table_from_header / 8) as u32,
+        0,
+        0,
+    ]
 }
 
 /// Bytes per pass and words of one liveness bitmap for an image of `size`.
@@ -107,6 +129,7 @@ impl FrameBuffers {
             grad_slots: host("gradient slot lists", 1 << 12, storage)?,
             region: host("render region", 1 << 10, storage)?,
             last_use: Submission(0),
+            page_bytes_written: 0,
         })
     }
 
@@ -260,26 +283,27 @@ impl FrameBuffers {
         write_mapped(&mut self.region, bytemuck::cast_slice(&words))
     }
 
-    /// One page table per pass (+ the final pass), each after a header
-    /// holding the pass's screen rectangle.
+    /// Every pass's header (+ the final pass's), then the frame's one page
+    /// table: a tile sampled in batch b is resident "in pass b", and the
+    /// shader reads it as earlier or later in the other passes.
     fn write_pages(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
         let (planned, format) = (d.planned, d.format);
         let plan = &planned.plan;
-        let stride = page_stride(d.layout);
         let passes = plan.batches.len() + 1;
+        let tiles = d.layout.tile_count();
         grow(
             device,
             &mut self.pages,
-            stride * passes as u64,
+            page_bytes(tiles, passes),
             "page tables",
         )?;
-        let mut slot_of = vec![0u32; d.layout.tile_count()];
+        let mut slot_of = vec![0u32; tiles];
         for a in &planned.assignments {
             for &(t, s) in &a.slots {
                 slot_of[t] = s;
             }
         }
-        let base: Vec<[u32; 2]> = plan
+        let mut table: Vec<[u32; 2]> = plan
             .classes
             .iter()
             .map(|c| match *c {
@@ -291,31 +315,28 @@ impl FrameBuffers {
                 TileClass::Upload => [page::LATER << 28, 0],
             })
             .collect();
+        for &t in &plan.order {
+            table[t] = [
+                page::RESIDENT << 28 | slot_of[t],
+                planned.batch_of[t] as u32,
+            ];
+        }
+        for (entry, _) in table.iter_mut().zip(&planned.cut).filter(|(_, &c)| c) {
+            entry[0] |= page::CUT;
+        }
         let mem = self
             .pages
             .allocation
             .mapped_slice_mut()
             .ok_or_else(|| Error::Unsupported("page tables are not host-visible".into()))?;
-        for (p, header) in planned.rects.iter().enumerate().take(passes) {
-            let at = p * stride as usize;
-            mem[at..at + 16].copy_from_slice(bytemuck::cast_slice(header));
-            let table: &mut [[u32; 2]] =
-                bytemuck::cast_slice_mut(&mut mem[at + 16..at + 16 + base.len() * 8]);
-            table.copy_from_slice(&base);
-            for &t in &plan.order {
-                let b = planned.batch_of[t];
-                table[t][0] = if b < p {
-                    page::EARLIER << 28
-                } else if b == p {
-                    page::RESIDENT << 28 | slot_of[t]
-                } else {
-                    page::LATER << 28
-                };
-            }
-            for (entry, _) in table.iter_mut().zip(&planned.cut).filter(|(_, &c)| c) {
-                entry[0] |= page::CUT;
-            }
+        for (p, &rect) in planned.rects.iter().enumerate().take(passes) {
+            let at = p * PASS_HEADER as usize;
+            let header = pass_header(rect, p, passes);
+            mem[at..at + 32].copy_from_slice(bytemuck::cast_slice(&header));
         }
+        let at = passes * PASS_HEADER as usize;
+        mem[at..at + tiles * 8].copy_from_slice(bytemuck::cast_slice(&table));
+        self.page_bytes_written = (at + tiles * 8) as u64;
         Ok(())
     }
 

@@ -155,6 +155,9 @@ pub struct FrameStats {
     /// The frame's descriptor pools: what each holds and what the frame
     /// took (sized from the frame's plan, so one pool that fits).
     pub descriptor_pools: Vec<super::descriptors::PoolUsage>,
+    /// Bytes of page tables the frame wrote: a header per pass and one
+    /// table over the tiles, O(tiles + passes).
+    pub page_table_bytes: u64,
     /// The frame's submissions and host waits (in `submit` and `finish`;
     /// `--json` has them at the top level of `stats`).
     #[serde(flatten)]

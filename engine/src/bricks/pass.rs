@@ -65,9 +65,8 @@ pub struct Bindings<'a> {
     pub resume: &'a GpuImage,
     pub counters: &'a Buffer,
     pub bricks: &'a Buffer,
+    /// Every pass's header, then the frame's page table (`page_bytes`).
     pub pages: &'a Buffer,
-    /// Bytes per pass in `pages` (aligned).
-    pub page_stride: u64,
     pub block_bits: &'a Buffer,
     /// The gradient atlas (or any image when gradients are not precomputed).
     pub gradients: &'a GpuImage,
@@ -200,8 +199,8 @@ impl BrickedPass {
         for (p, &set) in sets.iter().enumerate() {
             let pages = [vk::DescriptorBufferInfo::default()
                 .buffer(b.pages.raw)
-                .offset(p as u64 * b.page_stride)
-                .range(b.page_stride)];
+                .offset(p as u64 * super::frame_data::PASS_HEADER)
+                .range(vk::WHOLE_SIZE)];
             let w = |binding: u32| {
                 vk::WriteDescriptorSet::default()
                     .dst_set(set)

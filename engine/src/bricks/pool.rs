@@ -6,11 +6,11 @@
 //! frame (a pool smaller than the visible set makes every frame a cyclic
 //! scan, on which LRU never hits).
 
-use crate::Wait;
 use crate::conv::VoxelFormat;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::{GpuImage, ImageDesc};
+use crate::Wait;
 use ash::vk;
 use flexblock_partition::BrickLayout;
 use std::collections::HashMap;

@@ -13,7 +13,7 @@
 //! pass's barriers order it after exactly what it reads.
 
 use super::descriptors::FramePools;
-use super::frame_data::{page_stride, FrameBuffers, FrameData};
+use super::frame_data::{FrameBuffers, FrameData};
 use super::options::{BrickOptions, ColourOpacity, FrameStats, Gradient};
 use super::pass::{set_plan, Bindings, BrickedPass, Variant};
 use super::planner::PlannedFrame;
@@ -23,13 +23,13 @@ use super::region::{Overlap, Region};
 use super::schedule::RangeMeaning;
 use super::stream::{Readers, StagingRing};
 use super::targets::Targets;
-use crate::Wait;
 use crate::conv::{brick_format, VoxelFormat};
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::memory::{GpuImage, ImageDesc};
 use crate::profiler::Profiler;
 use crate::renderer::{fill_metadata, Frame, Rendered};
+use crate::Wait;
 use flexblock_partition::{BrickLayout, BrickSource};
 use flexblock_raytrace::{Filter, VolumeGeometry};
 use std::sync::Arc;
@@ -365,6 +365,7 @@ impl BrickRenderer {
             planned: &planned,
         };
         self.slots[self.cur].write(device, &data)?;
+        planned.stats.page_table_bytes = self.slots[self.cur].page_bytes_written;
         let (w, h) = (frame.width, frame.height);
         self.ensure_targets(device, w, h)?;
         let variant = self.variant(frame, &planned);
@@ -475,7 +476,6 @@ impl BrickRenderer {
             counters: &t.counters,
             bricks: &host.bricks,
             pages: &host.pages,
-            page_stride: page_stride(&self.layout),
             block_bits: &host.bits,
             gradients: self.pool.gradients.as_ref().unwrap_or(&self.pool.atlas),
             tf_table: &host.table,

@@ -7,12 +7,12 @@
 //! the timeline — checked on the host, because the validation layer cannot
 //! see host writes.
 
-use crate::Wait;
 use crate::conv::VoxelFormat;
 use crate::device::{Device, Submission};
 use crate::error::{Error, Result};
 use crate::lane::UploadSubmission;
 use crate::memory::{Buffer, BufferDesc};
+use crate::Wait;
 use flexblock_partition::{sanitize_f32, BrickSource, VoxelType};
 use std::collections::{HashMap, VecDeque};
 use std::sync::mpsc::{channel, Receiver, Sender};

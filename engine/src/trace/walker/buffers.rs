@@ -5,7 +5,6 @@
 //! overflow flags' errors.
 
 use super::{Walk, BINDINGS, QUEUES_BYTES};
-use crate::Wait;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::memory::{Buffer, BufferDesc};
@@ -13,6 +12,7 @@ use crate::sync;
 use crate::trace::rays::RayStreams;
 use crate::trace::scene::SceneJob;
 use crate::trace::tree::CanonicalTree;
+use crate::Wait;
 use ash::vk;
 use flexblock_raytrace::tracer::RayCounts;
 use flexblock_shaders::trace::consts::{
@@ -247,37 +247,38 @@ impl Buffers {
             sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
             Ok(())
         });
-        let result = sub.and_then(|s| device.wait(s, Wait::Setup)).and_then(|()| {
-            let bytes =
-                |i: usize| -> Result<&[u8]> {
+        let result = sub
+            .and_then(|s| device.wait(s, Wait::Setup))
+            .and_then(|()| {
+                let bytes = |i: usize| -> Result<&[u8]> {
                     out[i].1.allocation.mapped_slice().ok_or_else(|| {
                         Error::Unsupported("readback memory is not host-visible".into())
                     })
                 };
-            let keys: &[u64] = bytemuck::cast_slice(&bytes(0)?[..(cap * 8) as usize]);
-            let nodes: &[[u32; 4]] = bytemuck::cast_slice(&bytes(1)?[..(cap * 16) as usize]);
-            let used: Vec<bool> = keys.iter().map(|&k| k != u64::MAX).collect();
-            let tree = CanonicalTree::of_gpu(nodes, &used).map_err(Error::Unsupported)?;
-            if !traced {
-                return Ok((tree, None));
-            }
-            let tally: &[u32] = bytemuck::cast_slice(&bytes(2)?[..TALLY_BYTES as usize]);
-            let sums: &[i64] = bytemuck::cast_slice(bytes(3)?);
-            let pixels = sums
-                .chunks_exact(4)
-                .map(|p| std::array::from_fn(|c| (p[c] as f64 / FIXED_ONE) as f32))
-                .collect();
-            Ok((
-                tree,
-                Some(Traced {
-                    created: counts(&tally[4..8]),
-                    finished: counts(&tally[8..12]),
-                    pixels,
-                    slots_used: tally[0].min(self.slots),
-                    pool_misses: tally[1],
-                }),
-            ))
-        });
+                let keys: &[u64] = bytemuck::cast_slice(&bytes(0)?[..(cap * 8) as usize]);
+                let nodes: &[[u32; 4]] = bytemuck::cast_slice(&bytes(1)?[..(cap * 16) as usize]);
+                let used: Vec<bool> = keys.iter().map(|&k| k != u64::MAX).collect();
+                let tree = CanonicalTree::of_gpu(nodes, &used).map_err(Error::Unsupported)?;
+                if !traced {
+                    return Ok((tree, None));
+                }
+                let tally: &[u32] = bytemuck::cast_slice(&bytes(2)?[..TALLY_BYTES as usize]);
+                let sums: &[i64] = bytemuck::cast_slice(bytes(3)?);
+                let pixels = sums
+                    .chunks_exact(4)
+                    .map(|p| std::array::from_fn(|c| (p[c] as f64 / FIXED_ONE) as f32))
+                    .collect();
+                Ok((
+                    tree,
+                    Some(Traced {
+                        created: counts(&tally[4..8]),
+                        finished: counts(&tally[8..12]),
+                        pixels,
+                        slots_used: tally[0].min(self.slots),
+                        pool_misses: tally[1],
+                    }),
+                ))
+            });
         let last = device.last_submission();
         for (_, buf) in out {
             device.release_buffer_after(buf, last);

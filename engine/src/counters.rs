@@ -25,8 +25,6 @@ pub enum Wait {
     FrameSlot,
     /// Staging space: the ring's oldest chunk is still being copied.
     Staging,
-    /// An earlier pass of the same frame (kept for the liveness decision).
-    EarlierPass,
     /// A one-off staged upload or setup submission (buffers, textures,
     /// pool layout) that the caller needs finished.
     Setup,
@@ -45,7 +43,6 @@ impl Wait {
             Self::Readback => "readback",
             Self::FrameSlot => "frame_slot",
             Self::Staging => "staging",
-            Self::EarlierPass => "earlier_pass",
             Self::Setup => "setup",
             Self::TraceBatch => "trace_batch",
             Self::Present => "present",

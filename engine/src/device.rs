@@ -105,6 +105,19 @@ pub struct DeviceInfo {
     pub int64_atomics: bool,
 }
 
+/// A command buffer being recorded by several steps before one
+/// submission ([`Device::begin_recording`]).
+#[derive(Debug)]
+#[must_use]
+pub(crate) struct Recording(vk::CommandBuffer);
+
+impl Recording {
+    /// The command buffer to record into.
+    pub(crate) fn cmd(&self) -> vk::CommandBuffer {
+        self.0
+    }
+}
+
 /// What [`Device::block`] waits for.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Until {
@@ -503,6 +516,58 @@ impl Device {
             self.free_commands(cmd);
             return Err(e);
         }
+        self.submit_ended(cmd, sync)
+    }
+
+    /// Starts commands for one submission that several steps record into
+    /// (a frame's, until it must submit); [`Device::submit_recording`]
+    /// submits them.
+    pub(crate) fn begin_recording(&self, name: &str) -> Result<Recording> {
+        let cmd = allocate_primary(&self.raw, &self.command_pool)?;
+        self.set_name(cmd, name);
+        let begin = vk::CommandBufferBeginInfo::default()
+            .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT);
+        // SAFETY: a fresh primary command buffer of our pool.
+        if let Err(e) = unsafe { self.raw.begin_command_buffer(cmd, &begin) } {
+            self.free_commands(cmd);
+            return Err(Error::Vk {
+                call: "vkBeginCommandBuffer",
+                result: e,
+            });
+        }
+        Ok(Recording(cmd))
+    }
+
+    /// Ends `rec` and submits it with `sync` (as [`Device::submit_synced`]).
+    pub(crate) fn submit_recording(
+        &self,
+        rec: Recording,
+        sync: SubmitSync<'_>,
+    ) -> Result<Submission> {
+        let cmd = rec.0;
+        // SAFETY: a command buffer in the recording state.
+        if let Err(e) = unsafe { self.raw.end_command_buffer(cmd) } {
+            self.free_commands(cmd);
+            return Err(Error::Vk {
+                call: "vkEndCommandBuffer",
+                result: e,
+            });
+        }
+        self.submit_ended(cmd, sync)
+    }
+
+    /// Drops `rec` unsubmitted (its frame failed).
+    pub(crate) fn abandon_recording(&self, rec: Recording) {
+        // SAFETY: never submitted.
+        unsafe {
+            let _ = self.raw.end_command_buffer(rec.0);
+        }
+        self.free_commands(rec.0);
+    }
+
+    /// Submits the recorded (ended) `cmd` on the compute queue after the
+    /// previous submission, signalling the timeline; frees `cmd` when done.
+    fn submit_ended(&self, cmd: vk::CommandBuffer, sync: SubmitSync<'_>) -> Result<Submission> {
         let mut submitted = self.submitted.lock().unwrap_or_else(|p| p.into_inner());
         let value = *submitted + 1;
         // Binary semaphores take no value, but the counts must match.

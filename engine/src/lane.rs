@@ -382,8 +382,22 @@ impl Device {
     pub fn submit_pass(
         &self,
         name: &str,
-        (after_uploads, signal_for_uploads): (bool, bool),
+        flags: (bool, bool),
         record: impl FnOnce(vk::CommandBuffer) -> Result<()>,
+    ) -> Result<Submission> {
+        let rec = self.begin_recording(name)?;
+        if let Err(e) = record(rec.cmd()) {
+            self.abandon_recording(rec);
+            return Err(e);
+        }
+        self.submit_pass_recording(rec, flags)
+    }
+
+    /// Like [`Device::submit_pass`], for commands recorded by several steps.
+    pub(crate) fn submit_pass_recording(
+        &self,
+        rec: crate::device::Recording,
+        (after_uploads, signal_for_uploads): (bool, bool),
     ) -> Result<Submission> {
         let lane = self.upload_lane();
         if let Some(l) = lane {
@@ -398,7 +412,7 @@ impl Device {
             hook: hook.as_ref().map(|h| h as &dyn SubmitHook),
             ..Default::default()
         };
-        self.submit_synced(name, sync, record)
+        self.submit_recording(rec, sync)
     }
 
     /// Like [`Device::create_image`], shared (`CONCURRENT`) between the

@@ -70,7 +70,11 @@ impl Profiler {
         for &pool in &self.pools {
             // SAFETY: recording; the pool is not in use by pending work
             // (the frame that used it was waited for).
-            unsafe { device.raw.cmd_reset_query_pool(cmd, pool, 0, self.chunk * 2) };
+            unsafe {
+                device
+                    .raw
+                    .cmd_reset_query_pool(cmd, pool, 0, self.chunk * 2)
+            };
         }
     }
 
@@ -83,7 +87,11 @@ impl Profiler {
             match query_pool(device, self.chunk) {
                 Ok(pool) => {
                     // SAFETY: recording; a new pool, reset before its use.
-                    unsafe { device.raw.cmd_reset_query_pool(cmd, pool, 0, self.chunk * 2) };
+                    unsafe {
+                        device
+                            .raw
+                            .cmd_reset_query_pool(cmd, pool, 0, self.chunk * 2)
+                    };
                     self.pools.push(pool);
                 }
                 Err(e) => {

@@ -575,10 +575,13 @@ fn colour_volumes_match_the_closed_form() {
     }
 }
 
-/// Bricks behind opaque matter are never uploaded: every ray terminates in
-/// the first tile layer, so batches farther back (decided from the rays'
-/// state two passes before) are left out, and the image still equals the
-/// single texture.
+/// Batches behind opaque matter are not ray cast: every ray terminates in
+/// the first tile layer, so every pass after that layer's but the last
+/// (the constant tiles') is skipped — on the GPU, its indirect dispatch left at
+/// 0 groups by the liveness of the pass before, or by the host, which also
+/// saves its uploads when the rays' state two passes back is already on
+/// the host (never waited for) — and the image still equals the single
+/// texture.
 #[test]
 fn batches_behind_opaque_matter_are_left_out() {
     let v = procedural::from_fn_u8([32, 32, 32], [1.0; 3], |x, y, z| {
@@ -600,14 +603,23 @@ fn batches_behind_opaque_matter_are_left_out() {
         slots(&src, 4),
     );
     let s = &stats[0];
-    assert!(s.batches_left_out > 0, "{s:?}");
-    assert!(s.uploaded + s.uploads_left_out + s.resident_hits == s.tiles_bricked);
+    assert!(s.passes > 3, "{s:?}");
+    // The front layer (16 of the 64 tiles) takes the first batches; every
+    // middle pass after them is skipped.
+    let front = 16usize.div_ceil(s.pool_slots);
     assert!(
-        s.uploaded < s.tiles_bricked / 2,
-        "uploaded {} of {}",
-        s.uploaded,
-        s.tiles_bricked
+        s.batches_left_out + s.batches_skipped_on_gpu >= s.passes - 2 - front,
+        "the middle passes behind the front layer skipped: {s:?}"
     );
+    assert!(s.uploaded + s.uploads_left_out + s.resident_hits == s.tiles_bricked);
+    // The host waited only for staging, a frame slot or the image.
+    for why in s.host.host_wait_reasons.keys() {
+        assert!(
+            ["staging", "frame_slot", "readback", "setup"].contains(&why.as_str()),
+            "{why}: {:?}",
+            s.host
+        );
+    }
 }
 
 /// Alternating frames: odd frames run back to front (composited under, no

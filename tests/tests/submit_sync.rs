@@ -215,7 +215,7 @@ fn upload_lane_is_clean_under_queue_submit_validation() {
         let msgs = device.take_validation_messages();
         assert!(
             msgs.is_empty(),
-            "{} messages:\n{}",
+            "{slots} slots, {} messages:\n{}",
             msgs.len(),
             msgs.join("\n")
         );

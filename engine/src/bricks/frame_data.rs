@@ -33,6 +33,13 @@ pub(super) struct FrameBuffers {
     /// Per pass, one bit per 16×16-pixel cell holding a live ray after it
     /// (written by the GPU, read by the host two passes later).
     pub(super) live: Buffer,
+    /// Per pass, its ray cast's indirect dispatch (x, y, z, pad): the
+    /// first and the last pass's written here, the others 0 until the
+    /// liveness after the pass before finds a live ray in their rectangle.
+    pub(super) dispatch: Buffer,
+    /// Per pass: its dispatch is the GPU's to decide (a middle pass over
+    /// pixels, recorded, not turned on by the host).
+    gpu_decided: Vec<bool>,
     /// Per pass, the slots whose gradients to compute (aligned lists).
     pub(super) grad_slots: Buffer,
     /// The render's region boxes (a count, then `lo, hi` pairs).
@@ -71,8 +78,10 @@ pub(super) fn page_bytes(tiles: usize, passes: usize) -> u64 {
 
 /// Pass `p`'s header: its rectangle, its index and where the table starts,
 /// in entries after the header's own 32 bytes (the shader's `pages[]`).
+/// Its ray cast's workgroups follow (what the liveness shader turns on).
 fn pass_header(rect: [u32; 4], p: usize, passes: usize) -> [u32; 8] {
     let table_from_header = (passes - p) as u64 * PASS_HEADER - 32;
+    let g = super::pass::groups(rect);
     [
         rect[0],
         rect[1],
@@ -80,8 +89,8 @@ fn pass_header(rect: [u32; 4], p: usize, passes: usize) -> [u32; 8] {
         rect[3],
         p as u32,
         (table_from_header / 8) as u32,
-        0,
-        0,
+        g[0],
+        g[1],
     ]
 }
 
@@ -126,6 +135,12 @@ impl FrameBuffers {
                     location: gpu_allocator::MemoryLocation::GpuToCpu,
                 },
             )?,
+            dispatch: host(
+                "indirect ray casts",
+                1 << 10,
+                storage | vk::BufferUsageFlags::INDIRECT_BUFFER,
+            )?,
+            gpu_decided: Vec::new(),
             grad_slots: host("gradient slot lists", 1 << 12, storage)?,
             region: host("render region", 1 << 10, storage)?,
             last_use: Submission(0),
@@ -157,6 +172,7 @@ impl FrameBuffers {
         self.write_tables(device, d)?;
         self.write_skip_bits(device, d)?;
         self.clear_liveness(device, d)?;
+        self.write_dispatch(device, d)?;
         self.write_region(device, d)?;
         self.write_pages(device, d)
     }
@@ -252,6 +268,69 @@ impl FrameBuffers {
 
     /// Liveness bitmaps, one region per pass, zeroed (the previous frame,
     /// which last wrote them, has completed).
+    /// The indirect dispatches: the first and last pass's on, the others
+    /// off until the GPU finds live rays for them.
+    fn write_dispatch(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
+        let rects = &d.planned.rects;
+        grow(
+            device,
+            &mut self.dispatch,
+            rects.len() as u64 * 16,
+            "indirect ray casts",
+        )?;
+        let mem =
+            self.dispatch.allocation.mapped_slice_mut().ok_or_else(|| {
+                Error::Unsupported("indirect ray casts are not host-visible".into())
+            })?;
+        let args: &mut [[u32; 4]] = bytemuck::cast_slice_mut(&mut mem[..rects.len() * 16]);
+        self.gpu_decided.clear();
+        for (p, (a, &r)) in args.iter_mut().zip(rects).enumerate() {
+            let g = super::pass::groups(r);
+            let host = p == 0 || p + 1 == rects.len();
+            *a = match host {
+                true => [g[0], g[1], g[2], 0],
+                false => [0; 4],
+            };
+            self.gpu_decided.push(!host && g[0] * g[1] * g[2] > 0);
+        }
+        Ok(())
+    }
+
+    /// Turns pass `p`'s ray cast on from the host (the pass before it was
+    /// left out, so no liveness dispatch will). Only before the submission
+    /// that holds pass `p`.
+    pub(super) fn dispatch_on(&mut self, p: usize, rect: [u32; 4]) -> Result<()> {
+        let mem =
+            self.dispatch.allocation.mapped_slice_mut().ok_or_else(|| {
+                Error::Unsupported("indirect ray casts are not host-visible".into())
+            })?;
+        let g = super::pass::groups(rect);
+        mem[p * 16..p * 16 + 16].copy_from_slice(bytemuck::cast_slice(&[g[0], g[1], g[2], 0]));
+        self.gpu_decided[p] = false;
+        Ok(())
+    }
+
+    /// Pass `p` was left out by the host (its dispatch is not recorded).
+    pub(super) fn left_out(&mut self, p: usize) {
+        self.gpu_decided[p] = false;
+    }
+
+    /// Passes of the last frame (read once it completed) whose ray cast
+    /// the GPU left off: no live ray reached their rectangle.
+    pub(super) fn skipped_on_gpu(&self) -> Result<usize> {
+        let mem =
+            self.dispatch.allocation.mapped_slice().ok_or_else(|| {
+                Error::Unsupported("indirect ray casts are not host-visible".into())
+            })?;
+        let passes = self.gpu_decided.len();
+        let args: &[[u32; 4]] = bytemuck::cast_slice(&mem[..passes * 16]);
+        Ok(args
+            .iter()
+            .zip(&self.gpu_decided)
+            .filter(|(a, &decided)| decided && a[0] * a[1] * a[2] == 0)
+            .count())
+    }
+
     fn clear_liveness(&mut self, device: &Device, d: &FrameData<'_>) -> Result<()> {
         let (stride, _) = live_layout((d.frame.width, d.frame.height));
         let bytes = stride * (d.planned.plan.batches.len() as u64 + 1);

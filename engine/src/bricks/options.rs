@@ -99,11 +99,15 @@ pub struct FrameStats {
     /// the passes' submissions; their GPU time is then not measured
     /// (`upload_gpu_ms` is 0).
     pub upload_lane: bool,
-    /// Batches left out because no live ray reached their screen
-    /// rectangle two passes before (bricks behind opaque matter), and the
-    /// uploads that saved.
+    /// Batches left out by the host because no live ray reached their
+    /// screen rectangle two passes before (bricks behind opaque matter;
+    /// decided only when those bits were already back, never waited for),
+    /// and the uploads that saved.
     pub batches_left_out: usize,
     pub uploads_left_out: usize,
+    /// Passes whose ray cast the GPU left off (0 groups): the liveness
+    /// after the pass before found no live ray in their rectangle.
+    pub batches_skipped_on_gpu: usize,
     pub evicted: usize,
     pub resident_hits: usize,
     pub bytes_uploaded: u64,

@@ -29,8 +29,22 @@ const BINDINGS: [vk::DescriptorType; 13] = [
     vk::DescriptorType::STORAGE_BUFFER,
 ];
 const GROUP: u32 = 8;
-const LIVENESS_BINDINGS: [vk::DescriptorType; 2] = [
+
+/// The ray-cast workgroups over screen rectangle `rect`.
+pub(super) fn groups(rect: [u32; 4]) -> [u32; 3] {
+    let (w, h) = (
+        rect[2].saturating_sub(rect[0]),
+        rect[3].saturating_sub(rect[1]),
+    );
+    if w == 0 || h == 0 {
+        return [0, 0, 0];
+    }
+    [w.div_ceil(GROUP), h.div_ceil(GROUP), 1]
+}
+const LIVENESS_BINDINGS: [vk::DescriptorType; 4] = [
     vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
 ];
 const GRADIENT_BINDINGS: [vk::DescriptorType; 4] = [
@@ -237,14 +251,23 @@ impl BrickedPass {
         set: vk::DescriptorSet,
         rect: [u32; 4],
     ) {
-        let (w, h) = (
-            rect[2].saturating_sub(rect[0]),
-            rect[3].saturating_sub(rect[1]),
-        );
-        if w == 0 || h == 0 {
+        let [x, y, z] = groups(rect);
+        if x * y * z == 0 {
             return;
         }
-        pipeline.dispatch(device, cmd, set, [w.div_ceil(GROUP), h.div_ceil(GROUP), 1]);
+        pipeline.dispatch(device, cmd, set, [x, y, z]);
+    }
+
+    /// Records a ray cast whose groups the GPU decided (`args` at
+    /// `offset`: [`groups`] of the pass's rectangle, or none).
+    pub(super) fn record_indirect(
+        device: &Device,
+        cmd: vk::CommandBuffer,
+        pipeline: &ComputePipeline,
+        set: vk::DescriptorSet,
+        (args, offset): (&Buffer, u64),
+    ) {
+        pipeline.dispatch_indirect(device, cmd, set, args.raw, offset);
     }
 
     /// Records the gradient precomputation for the `count` slots listed
@@ -318,6 +341,7 @@ impl BrickedPass {
         offset: u64,
         words: u64,
         (width, height): (u32, u32),
+        (next_header, args): ((&Buffer, u64), &Buffer),
         pools: &mut FramePools,
     ) -> Result<()> {
         let Some(pipeline) = self.liveness.as_ref() else {
@@ -331,17 +355,25 @@ impl BrickedPass {
             .buffer(live.raw)
             .offset(offset)
             .range(words * 4)];
+        let header = [vk::DescriptorBufferInfo::default()
+            .buffer(next_header.0.raw)
+            .offset(next_header.1)
+            .range(32)];
+        let args = [vk::DescriptorBufferInfo::default()
+            .buffer(args.raw)
+            .offset(0)
+            .range(vk::WHOLE_SIZE)];
+        let w = |binding: usize| {
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(binding as u32)
+                .descriptor_type(LIVENESS_BINDINGS[binding])
+        };
         let writes = [
-            vk::WriteDescriptorSet::default()
-                .dst_set(set)
-                .dst_binding(0)
-                .descriptor_type(LIVENESS_BINDINGS[0])
-                .image_info(&image),
-            vk::WriteDescriptorSet::default()
-                .dst_set(set)
-                .dst_binding(1)
-                .descriptor_type(LIVENESS_BINDINGS[1])
-                .buffer_info(&buffer),
+            w(0).image_info(&image),
+            w(1).buffer_info(&buffer),
+            w(2).buffer_info(&header),
+            w(3).buffer_info(&args),
         ];
         // SAFETY: live resources of this frame; the set is new.
         unsafe { device.raw.update_descriptor_sets(&writes, &[]) };

@@ -2,25 +2,30 @@
 //! frame's start (targets cleared), per pass the copies of its missing
 //! bricks (inline, or on the upload lane) and its dispatches (gradients of
 //! the new bricks, the ray cast over the batch's screen rectangle, the
-//! liveness of its rays), and the readback. Each step records into one
-//! command buffer; [`BrickRenderer::submit_step`] is the one place a frame
-//! submits. Every barrier names its hazard.
+//! liveness of its rays), and the readback. The steps record into the
+//! frame's open commands, submitted once at the readback — a frame whose
+//! bricks are resident is one submission, its passes ordered by barriers —
+//! or earlier only where the host must get something back: staging
+//! chunks to refill, or slots the lane is to overwrite
+//! ([`BrickRenderer::submit_open`], the one place a frame submits on the
+//! compute queue). The host never waits for a pass of its own frame.
+//! Every barrier names its hazard.
 
 use super::descriptors::FramePools;
-use super::frame_data::{live_layout, FrameBuffers};
+use super::frame_data::{live_layout, FrameBuffers, PASS_HEADER};
 use super::options::FrameStats;
 use super::pass::{BrickedPass, Variant};
 use super::pool::{Assignment, BrickPool};
 use super::renderer::BrickRenderer;
 use super::stream::to_texels;
 use super::targets::{counter_bytes, Targets};
-use crate::device::{Device, Submission};
+use crate::device::{Device, Recording, Submission};
 use crate::error::{Error, Result};
+use crate::lane::UploadSubmission;
 use crate::memory::color_layers;
 use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
 use crate::sync;
-use crate::Wait;
 use ash::vk;
 use flexblock_shaders::page;
 use std::time::Instant;
@@ -44,7 +49,8 @@ pub(super) struct FrameWork<'a> {
     pub into: Option<(vk::Image, [u32; 4])>,
 }
 
-/// One submission of a frame.
+/// One step of a frame, recorded into the frame's open commands (lane
+/// copies excepted: they are their own submission on the upload lane).
 #[derive(Clone, Copy, Debug)]
 pub(super) enum Step<'a> {
     /// Timers reset, accumulation, resume image and counters cleared.
@@ -57,7 +63,7 @@ pub(super) enum Step<'a> {
     },
     /// Pass `p`: staged bricks copied inline (`copies`), then, when
     /// `dispatch`, its gradients, ray cast and liveness; `first` when no
-    /// earlier step of the frame's passes was submitted.
+    /// earlier pass of the frame was recorded.
     Pass {
         p: usize,
         copies: &'a [vk::BufferImageCopy],
@@ -68,22 +74,17 @@ pub(super) enum Step<'a> {
     Readback,
 }
 
-/// Which timeline a step's submission is on.
-#[derive(Clone, Copy, Debug)]
-pub(super) enum Submitted {
-    Compute(Submission),
-    Lane(crate::lane::UploadSubmission),
-}
-
-impl Submitted {
-    fn compute(self) -> Result<Submission> {
-        match self {
-            Self::Compute(s) => Ok(s),
-            Self::Lane(_) => Err(Error::Unsupported(
-                "a compute step was submitted on the upload lane".into(),
-            )),
-        }
-    }
+/// The frame's commands recorded and not yet submitted: a resident frame
+/// is one of these from start to readback; a frame that streams bricks
+/// submits it only when the host must (staging space it needs back, lane
+/// copies that overwrite slots it samples).
+#[derive(Debug, Default)]
+pub(super) struct Open {
+    rec: Option<Recording>,
+    /// Pool slots its passes sample (their `read_by` is set on submit).
+    reads: Vec<u32>,
+    /// It holds a ray cast (the lane then waits for it before overwriting).
+    dispatched: bool,
 }
 
 /// What a step's recording reads: the renderer's parts, borrowed apart so
@@ -101,15 +102,16 @@ struct Recorder<'a> {
 }
 
 impl BrickRenderer {
-    /// Submits `step` of the frame `work` describes: the one place a frame
-    /// submits (the compute queue, or the upload lane for its copies).
-    pub(super) fn submit_step(
+    /// Records `step` of the frame `work` describes into the frame's open
+    /// commands (begun if none); lane copies are submitted on the lane at
+    /// once (returned).
+    fn record_step(
         &mut self,
         device: &Device,
         work: &FrameWork<'_>,
+        open: &mut Open,
         step: Step<'_>,
-    ) -> Result<Submitted> {
-        let lane = self.uses_upload_lane(device);
+    ) -> Result<Option<UploadSubmission>> {
         let Some(targets) = self.targets.as_ref() else {
             return Err(Error::Unsupported("bricked targets missing".into()));
         };
@@ -124,77 +126,106 @@ impl BrickRenderer {
             profiler: &mut self.profilers[self.cur],
             work,
         };
-        match step {
-            Step::Start => device
-                .submit("bricked frame start", |cmd| r.start(cmd))
-                .map(Submitted::Compute),
-            Step::LaneCopies { copies, after } => device
+        if let Step::LaneCopies { copies, after } = step {
+            return device
                 .submit_upload("brick uploads (lane)", after, |cmd| {
                     // After earlier lane copies (other slots, or this slot
                     // before a pass that has since been waited for).
                     r.copies(cmd, copies, sync::TRANSFER_WRITE);
                     Ok(())
                 })
-                .map(Submitted::Lane),
+                .map(Some);
+        }
+        if open.rec.is_none() {
+            open.rec = Some(device.begin_recording("bricked frame")?);
+        }
+        let cmd = open
+            .rec
+            .as_ref()
+            .map_or(vk::CommandBuffer::null(), Recording::cmd);
+        match step {
+            Step::Start => r.start(cmd)?,
             Step::Pass {
                 p,
                 copies,
                 dispatch,
                 first,
             } => {
-                let name = if dispatch {
-                    "bricked pass"
-                } else {
-                    "brick uploads"
-                };
-                // On the lane, a pass waits for every copy so far: its own
-                // batch's, and those of earlier passes and frames that
-                // uploaded the bricks it finds resident.
-                device
-                    .submit_pass(name, (lane, lane && dispatch), |cmd| {
-                        r.pass(cmd, p, copies, dispatch, first)
-                    })
-                    .map(Submitted::Compute)
+                r.pass(cmd, p, copies, dispatch, first)?;
+                if dispatch {
+                    open.dispatched = true;
+                    if let Some(a) = work.assignments.get(p) {
+                        open.reads.extend(a.slots.iter().map(|&(_, slot)| slot));
+                    }
+                }
             }
-            Step::Readback => device
-                .submit("bricked readback", |cmd| {
-                    r.readback(cmd, self.cur);
-                    Ok(())
-                })
-                .map(Submitted::Compute),
+            Step::Readback => r.readback(cmd, self.cur),
+            Step::LaneCopies { .. } => {}
         }
+        Ok(None)
     }
 
-    /// Submits every step of the frame; returns the last submission.
+    /// Submits the frame's open commands, if any: the one place a frame
+    /// submits on the compute queue. On the lane, they wait for every copy
+    /// so far (those of the bricks they sample, and all before them).
+    fn submit_open(&mut self, device: &Device, open: &mut Open) -> Result<Option<Submission>> {
+        let Some(rec) = open.rec.take() else {
+            return Ok(None);
+        };
+        let lane = self.uses_upload_lane(device);
+        let sub = device.submit_pass_recording(rec, (lane, lane && open.dispatched))?;
+        if !lane {
+            self.ring.submitted(sub);
+        }
+        for slot in open.reads.drain(..) {
+            self.pool.read_by[slot as usize] = sub;
+        }
+        open.dispatched = false;
+        Ok(Some(sub))
+    }
+
+    /// Records and submits every step of the frame; returns the last
+    /// submission.
     pub(super) fn record_passes(
         &mut self,
         device: &Device,
         work: &FrameWork<'_>,
         stats: &mut FrameStats,
     ) -> Result<Submission> {
-        self.submit_step(device, work, Step::Start)?;
+        let mut open = Open::default();
+        let result = self.record_frame(device, work, &mut open, stats);
+        if let Some(rec) = open.rec.take() {
+            device.abandon_recording(rec);
+        }
+        result
+    }
+
+    fn record_frame(
+        &mut self,
+        device: &Device,
+        work: &FrameWork<'_>,
+        open: &mut Open,
+        stats: &mut FrameStats,
+    ) -> Result<Submission> {
+        self.record_step(device, work, open, Step::Start)?;
         let last_pass = work.sets.len() - 1;
         let lane = self.uses_upload_lane(device);
-        // Per pass: its last submission, and which liveness region holds
-        // the rays' state after it (a left-out pass changes nothing).
-        let mut pass_sub: Vec<Submission> = Vec::with_capacity(work.sets.len());
+        // Per pass: the submission that holds it (`None` while it is in
+        // the open commands), and which liveness region holds the rays'
+        // state after it (a left-out pass changes nothing).
+        let mut pass_sub: Vec<Option<Submission>> = Vec::with_capacity(work.sets.len());
         let mut live_after: Vec<Option<usize>> = Vec::with_capacity(work.sets.len());
+        let mut recorded = false;
         for p in 0..work.sets.len() {
             let uploads: &[(usize, u32)] = work.assignments.get(p).map_or(&[], |a| &a.uploads);
-            // The host stays at most two passes ahead of the GPU: the GPU
-            // always has the previous pass queued, and the rays' state two
-            // passes back is known.
-            if p >= 2 && device.completed()? < pass_sub[p - 2].0 {
-                let t = Instant::now();
-                device.wait(pass_sub[p - 2], Wait::EarlierPass)?;
-                stats.staging_wait_ms += t.elapsed().as_secs_f64() * 1e3;
-            }
+            // The rays' state two passes back, when the GPU already has it
+            // (nothing waits for it): no ray alive then reaches this
+            // batch's rectangle, so its bricks are neither uploaded nor
+            // sampled.
             if p >= 2
                 && p < last_pass
                 && self.no_live_ray(device, work.rects[p], pass_sub[p - 2], live_after[p - 2])?
             {
-                // No ray alive two passes ago reaches this batch's
-                // rectangle: its bricks are neither uploaded nor sampled.
                 for &(tile, _) in uploads {
                     let record = self.readers.take(tile)?;
                     self.readers.recycle(record);
@@ -202,42 +233,74 @@ impl BrickRenderer {
                 }
                 stats.batches_left_out += 1;
                 stats.uploads_left_out += uploads.len();
+                // No liveness runs after a left-out pass: the next pass's
+                // ray cast is turned on from here (before its submission)
+                // unless the same bits show no live ray for it either.
+                self.slots[self.cur].left_out(p);
+                if let Some(&rect) = work.rects.get(p + 1) {
+                    if !self.no_live_ray(device, rect, pass_sub[p - 2], live_after[p - 2])? {
+                        self.slots[self.cur].dispatch_on(p + 1, rect)?;
+                    }
+                }
                 pass_sub.push(pass_sub[p - 1]);
                 live_after.push(live_after[p - 1]);
                 continue;
             }
-            let sub = self.submit_pass_steps(device, work, p, (uploads, lane), stats)?;
-            if let Some(a) = work.assignments.get(p) {
-                for &(_, slot) in &a.slots {
-                    self.pool.read_by[slot as usize] = sub;
+            let flushed =
+                self.record_pass_steps(device, work, open, (p, !recorded), (uploads, lane), stats)?;
+            recorded = true;
+            // A submission made while recording this pass holds the
+            // earlier passes.
+            if let Some(sub) = flushed {
+                for s in pass_sub.iter_mut().filter(|s| s.is_none()) {
+                    *s = Some(sub);
                 }
             }
-            pass_sub.push(sub);
+            pass_sub.push(None);
             live_after.push((p < last_pass).then_some(p));
         }
-        self.submit_step(device, work, Step::Readback)?.compute()
+        self.record_step(device, work, open, Step::Readback)?;
+        self.submit_open(device, open)?
+            .ok_or_else(|| Error::Unsupported("a frame without commands".into()))
     }
 
-    /// Stages pass `p`'s `uploads` a staging ring's worth at a time and
-    /// submits their copies (on the lane, or inline before the pass's
-    /// dispatch); returns the dispatch's submission.
-    fn submit_pass_steps(
+    /// Stages pass `p`'s `uploads` and records their copies (on the lane,
+    /// or inline before the pass's dispatch) and the pass; submits the
+    /// open commands first only when the staging ring needs chunks they
+    /// copy from, or lane copies overwrite slots they sample. Returns the
+    /// last such submission.
+    fn record_pass_steps(
         &mut self,
         device: &Device,
         work: &FrameWork<'_>,
-        p: usize,
+        open: &mut Open,
+        (p, first): (usize, bool),
         (uploads, lane): (&[(usize, u32)], bool),
         stats: &mut FrameStats,
-    ) -> Result<Submission> {
-        let mut chunks = uploads.chunks(self.ring.chunks()).peekable();
-        let mut first = true;
+    ) -> Result<Option<Submission>> {
+        let mut flushed = None;
+        let mut rest = uploads;
+        let mut first = first;
         loop {
-            let group = chunks.next().unwrap_or(&[]);
+            if !lane && !rest.is_empty() && self.ring.open_chunks() == self.ring.chunks() {
+                // Every chunk holds a copy not submitted yet.
+                flushed = self.submit_open(device, open)?.or(flushed);
+            }
+            let room = match lane {
+                true => self.ring.chunks(),
+                false => self.ring.chunks() - self.ring.open_chunks(),
+            };
+            let (group, next) = rest.split_at(room.min(rest.len()));
+            rest = next;
             let mut copies = self.stage(device, group, stats)?;
-            let dispatch = chunks.peek().is_none();
+            let dispatch = rest.is_empty();
             if lane && !copies.is_empty() {
+                // The open commands go first: the copies wait for the
+                // passes that sampled their slots, and nothing recorded
+                // before them waits for the copies.
+                flushed = self.submit_open(device, open)?.or(flushed);
                 // The copies overwrite slots that earlier passes (or
-                // frames) sampled: wait for the last of them.
+                // frames) sampled: after the last of them.
                 let after = group
                     .iter()
                     .map(|&(_, slot)| self.pool.read_by[slot as usize])
@@ -247,7 +310,7 @@ impl BrickRenderer {
                     copies: &copies,
                     after,
                 };
-                if let Submitted::Lane(up) = self.submit_step(device, work, step)? {
+                if let Some(up) = self.record_step(device, work, open, step)? {
                     self.ring.submitted_upload(up);
                 }
                 copies.clear();
@@ -259,15 +322,12 @@ impl BrickRenderer {
                 p,
                 copies: &copies,
                 dispatch,
-                first: first && p == 0,
+                first,
             };
-            let sub = self.submit_step(device, work, step)?.compute()?;
-            if !lane {
-                self.ring.submitted(sub);
-            }
+            self.record_step(device, work, open, step)?;
             first = false;
             if dispatch {
-                return Ok(sub);
+                return Ok(flushed);
             }
         }
     }
@@ -314,16 +374,16 @@ impl BrickRenderer {
 
     /// True when the liveness bitmap `region` (written by submission
     /// `after`, already complete: nothing waits here) has no live ray in a
-    /// cell that `rect` touches. Unknown (not complete, or no bitmap yet)
-    /// counts as live.
+    /// cell that `rect` touches. Unknown (not submitted or not complete,
+    /// or no bitmap yet) counts as live.
     fn no_live_ray(
         &self,
         device: &Device,
         rect: [u32; 4],
-        after: Submission,
+        after: Option<Submission>,
         region: Option<usize>,
     ) -> Result<bool> {
-        let (Some(region), Some(t)) = (region, self.targets.as_ref()) else {
+        let (Some(region), Some(after), Some(t)) = (region, after, self.targets.as_ref()) else {
             return Ok(false);
         };
         if device.completed()? < after.0 {
@@ -410,7 +470,8 @@ impl Recorder<'_> {
         }
         self.gradients(cmd, p)?;
         if !first {
-            // The previous pass's rays are read and extended.
+            // The previous pass's rays are read and extended, and the
+            // liveness before this pass decided its groups.
             let t = self.targets;
             sync::general_image(device, cmd, t.accum.raw, sync::COMPUTE_RW, sync::COMPUTE_RW);
             sync::general_image(
@@ -420,11 +481,12 @@ impl Recorder<'_> {
                 sync::COMPUTE_RW,
                 sync::COMPUTE_RW,
             );
-            sync::memory(device, cmd, sync::COMPUTE_RW, sync::COMPUTE_RW);
+            sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
         }
-        let (pipeline, set, rect) = (self.pipeline, self.work.sets[p], self.work.rects[p]);
+        let (pipeline, set) = (self.pipeline, self.work.sets[p]);
+        let args = (&self.host.dispatch, p as u64 * 16);
         Profiler::scoped(self.profiler, device, cmd, "raycast pass", || {
-            BrickedPass::record(device, cmd, pipeline, set, rect);
+            BrickedPass::record_indirect(device, cmd, pipeline, set, args);
         });
         if p < self.work.sets.len() - 1 {
             self.liveness(cmd, p)?;
@@ -465,8 +527,9 @@ impl Recorder<'_> {
         Ok(())
     }
 
-    /// Which cells still hold live rays after pass `p`, for the decision
-    /// two passes on.
+    /// Which cells still hold live rays after pass `p`: whether pass
+    /// `p + 1` runs (its indirect dispatch), and the host's decision two
+    /// passes on when the bits are back by then.
     fn liveness(&mut self, cmd: vk::CommandBuffer, p: usize) -> Result<()> {
         let (device, t) = (self.device, self.targets);
         let (live_stride, live_words) = live_layout(t.size);
@@ -478,6 +541,7 @@ impl Recorder<'_> {
             sync::COMPUTE_READ,
         );
         let (pass, host, pools) = (self.pass, self.host, self.work.pools);
+        let next = (&host.pages, (p as u64 + 1) * PASS_HEADER);
         Profiler::scoped(self.profiler, device, cmd, "liveness", || {
             pass.record_liveness(
                 device,
@@ -487,6 +551,7 @@ impl Recorder<'_> {
                 p as u64 * live_stride,
                 live_words,
                 t.size,
+                (next, &host.dispatch),
                 &mut pools.borrow_mut(),
             )
         })?;

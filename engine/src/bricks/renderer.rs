@@ -511,6 +511,7 @@ impl BrickRenderer {
         let (rendered, samples, earlier) = t.read_back(slot, start, out.is_none())?;
         stats.samples = samples;
         stats.earlier_pass_hits = earlier;
+        stats.batches_skipped_on_gpu = self.slots[slot].skipped_on_gpu()?;
         self.gpu_times(device, slot, &mut stats)?;
         self.host_times(start, &mut stats);
         stats.host.add(&device.counters().since(&counted));

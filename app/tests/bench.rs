@@ -97,3 +97,48 @@ fn bench_quick_writes_json_plots_and_report() {
         "{passes:?} vs {default_passes}"
     );
 }
+
+/// `benches/gpu.sh --quick` (the discrete-GPU script, small) runs here on
+/// the test binary: one line per case with the round-trip figures, and the
+/// resident orbit's frames after the first are one submission each with
+/// at most one host wait. Counts only — never timings.
+#[test]
+fn gpu_script_quick_reports_every_case() {
+    let dir = tempfile::tempdir().expect("dir");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../benches/gpu.sh");
+    let o = std::process::Command::new("bash")
+        .args([script, "--quick"])
+        .env("FLEXBLOCK", env!("CARGO_BIN_EXE_flexblock"))
+        .env("OUT", dir.path())
+        .output()
+        .expect("run gpu.sh");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let rows: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    let cases: Vec<&str> = rows.iter().filter_map(|r| r["case"].as_str()).collect();
+    assert_eq!(
+        cases,
+        ["resident", "multipass", "lake", "tunnel", "head-mirrors"]
+    );
+    for r in &rows {
+        for f in ["submissions", "host_waits", "host_blocked_ms", "frame_ms"] {
+            assert!(r[f].as_f64().is_some_and(|v| v >= 0.0), "{f} in {r}");
+        }
+    }
+    let resident = &rows[0];
+    assert_eq!(resident["submissions"], 1, "{resident}");
+    assert!(
+        resident["host_waits"].as_f64().expect("waits") <= 1.0,
+        "{resident}"
+    );
+    let multipass = &rows[1];
+    assert!(
+        multipass["passes"].as_f64().expect("passes") > 2.0,
+        "{multipass}"
+    );
+    let saved = std::fs::read_to_string(dir.path().join("gpu.jsonl")).expect("gpu.jsonl");
+    assert_eq!(saved.lines().count(), 5);
+}

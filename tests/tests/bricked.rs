@@ -5,7 +5,7 @@
 //! and many passes (down to 2 slots); skipping changes no pixel; the
 //! earlier-pass counter stays zero; the pool stays within its budget.
 
-use flexblock_engine::{BrickOptions, Frame, FrameStats};
+use flexblock_engine::{BrickOptions, Frame, FrameStats, Wait};
 use flexblock_partition::{procedural, BrickSource, Volume, VolumeBricks};
 use flexblock_raytrace::{
     Camera, ControlPoint, Image, Phong, Projection, RaycastSettings, TransferFunction,
@@ -138,12 +138,25 @@ fn random_views_equal_single_texture_at_one_two_and_many_passes() {
         "one batch + the final pass"
     );
     // Residency carries over: with the whole volume in the pool, later
-    // frames upload nothing.
+    // frames upload nothing, and each is one submission with at most one
+    // host wait (for its image).
     assert!(
         one[1..].iter().all(|s| s.uploaded == 0),
         "{:?}",
         one.iter().map(|s| s.uploaded).collect::<Vec<_>>()
     );
+    for s in &one[1..] {
+        assert_eq!(s.host.submissions, 1, "a resident frame: {:?}", s.host);
+        assert!(s.host.host_waits <= 1, "{:?}", s.host);
+        assert_eq!(s.host.host_waits, s.host.waits_for(Wait::Readback));
+    }
+    // Streaming frames wait for staging space or the image, never for a
+    // pass of their own.
+    for s in many.iter().chain(&two) {
+        let other =
+            s.host.host_waits - s.host.waits_for(Wait::Staging) - s.host.waits_for(Wait::Readback);
+        assert_eq!(other, 0, "{} passes: {:?}", s.passes, s.host);
+    }
 }
 
 #[test]

@@ -121,6 +121,7 @@ fn cells_parser(s: &str) -> Result<[u32; 3], String> {
 pub(crate) fn load(args: &TraceArgs) -> Result<(World, String, PathBuf, f32)> {
     let mut world = World::load(&args.scene)?;
     if let Some((w, h)) = args.size {
+        flexblock_raytrace::scene::check_image_size(w, h).context("--size")?;
         world.scene.image.width = w;
         world.scene.image.height = h;
     }

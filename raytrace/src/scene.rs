@@ -304,12 +304,7 @@ impl SceneFile {
 
     /// Checks indices and ranges.
     pub fn validate(&self) -> Result<()> {
-        if self.image.width == 0 || self.image.height == 0 {
-            return Err(Error::invalid(
-                "image",
-                "width and height must be at least 1",
-            ));
-        }
+        check_image_size(self.image.width, self.image.height)?;
         for (i, o) in self.objects.iter().enumerate() {
             if o.material() >= self.materials.len() {
                 return Err(Error::invalid(
@@ -407,9 +402,59 @@ impl SceneFile {
     }
 }
 
+/// The largest image side and pixel count a scene may ask for: a frame
+/// holds several f32 RGBA buffers of its pixels (16 bytes each), so
+/// 8192² pixels is already about 1 GiB per buffer.
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+pub const MAX_IMAGE_PIXELS: u64 = 8192 * 8192;
+
+/// A clear error for an image size no frame can hold (instead of an
+/// allocation that aborts the process), or a side of 0.
+pub fn check_image_size(width: u32, height: u32) -> Result<()> {
+    if width == 0 || height == 0 {
+        return Err(Error::invalid(
+            "image",
+            "width and height must be at least 1",
+        ));
+    }
+    if width > MAX_IMAGE_SIDE
+        || height > MAX_IMAGE_SIDE
+        || u64::from(width) * u64::from(height) > MAX_IMAGE_PIXELS
+    {
+        return Err(Error::invalid(
+            "image",
+            format!(
+                "{width}x{height} is too large: at most {MAX_IMAGE_SIDE} pixels a side and {MAX_IMAGE_PIXELS} in all"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A scene asking for a million by a million pixels aborted the
+    /// process on allocation (issue #28): now a clear error naming the
+    /// file and the field.
+    #[test]
+    fn a_huge_image_is_refused_by_name() {
+        let text = BASE
+            .replace("width = 64", "width = 1000000")
+            .replace("height = 48", "height = 1000000");
+        let e = SceneFile::parse(&text, "big.toml")
+            .expect_err("too large")
+            .to_string();
+        assert!(
+            e.contains("big.toml") && e.contains("image") && e.contains("too large"),
+            "{e}"
+        );
+        let ok = BASE
+            .replace("width = 64", "width = 16384")
+            .replace("height = 48", "height = 4096");
+        assert!(SceneFile::parse(&ok, "ok.toml").is_ok());
+    }
 
     const BASE: &str = r#"
         [image]

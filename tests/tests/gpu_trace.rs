@@ -368,7 +368,8 @@ fn a_volume_marched_cell_by_cell_on_the_gpu_gives_the_cpu_tracers_image() {
             f.picks, c.picks
         );
         assert!(lit > 25, "{case}: the volume is visible ({lit} pixels)");
-        assert!(rmse < 1e-4, "{case}: RMSE {rmse}");
+        // The bound the README states.
+        assert!(rmse <= 1.5e-7, "{case}: RMSE {rmse}");
         assert_eq!(f.created, f.finished, "{case}: every ray finished");
         assert_eq!(f.created_kinds, c.created, "{case}: the CPU's rays");
         assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");

@@ -103,7 +103,8 @@ fn agree(case: &str, t: &GpuTraced, c: &Frame) -> f64 {
         t.image.pixels.iter().flatten().all(|v| v.is_finite()),
         "{case}: no NaN"
     );
-    assert!(rmse < 1e-4, "{case}: RMSE {rmse}");
+    // The bound the README states.
+    assert!(rmse <= 1.5e-7, "{case}: RMSE {rmse}");
     let lit = c.image.pixels.iter().filter(|p| p[3] > 0.0).count();
     assert!(lit > 0, "{case}: something is seen");
     assert_eq!(
@@ -114,26 +115,21 @@ fn agree(case: &str, t: &GpuTraced, c: &Frame) -> f64 {
         f.pool_misses, 0,
         "{case}: every voxel read from the resident cell"
     );
+    // The CPU's ray counts per kind, picks, fetches and cell-tree, always
+    // (they were checked only when the counts happened to agree).
     let (g, k) = (kinds(&f.created_kinds), kinds(&c.created));
-    for i in 0..4 {
-        let margin = 4u64.max(k[i] / 10_000);
-        assert!(
-            g[i].abs_diff(k[i]) <= margin,
-            "{case}: rays of kind {i}: {} vs CPU {}",
-            g[i],
-            k[i]
-        );
-    }
-    if g == k {
-        assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");
-        assert_eq!(f.fetches, c.fetches, "{case}: the CPU's fetches");
-        let want = CanonicalTree::of_cpu(&c.tree);
-        assert!(
-            f.tree == want,
-            "{case}: cell-trees differ: {:?}",
-            f.tree.differences(&want, 6)
-        );
-    }
+    assert_eq!(
+        g, k,
+        "{case}: rays per kind (eye, shadow, reflection, refraction)"
+    );
+    assert_eq!(f.picks, c.picks, "{case}: the CPU's picks");
+    assert_eq!(f.fetches, c.fetches, "{case}: the CPU's fetches");
+    let want = CanonicalTree::of_cpu(&c.tree);
+    assert!(
+        f.tree == want,
+        "{case}: cell-trees differ: {:?}",
+        f.tree.differences(&want, 6)
+    );
     rmse
 }
 

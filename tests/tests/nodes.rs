@@ -192,7 +192,31 @@ fn check(
             tstats.images.saturating_sub(1),
             "{tag}: tree, one step per pair"
         );
-        assert!(stats.parallel_gpu_ms <= stats.serial_gpu_ms + 1e-9);
+        // The frame's GPU figures, recomputed from its images' own times
+        // (not from the per-node sums they are made of).
+        let mut per_node = vec![0.0f64; stats.nodes.len()];
+        for r in &stats.runs {
+            per_node[r.node as usize] += r.gpu_ms;
+        }
+        for (n, (node, want)) in stats.nodes.iter().zip(&per_node).enumerate() {
+            assert!(
+                (node.gpu_ms - want).abs() < 1e-9,
+                "{tag}: node {n}'s GPU ms"
+            );
+        }
+        let comp = stats.composite.gpu_ms.unwrap_or(0.0);
+        let serial = stats.runs.iter().map(|r| r.gpu_ms).sum::<f64>() + comp;
+        let slowest = per_node.iter().copied().fold(0.0, f64::max);
+        let parallel = slowest + stats.composite.critical_ms.unwrap_or(0.0);
+        assert!(
+            (stats.serial_gpu_ms - serial).abs() < 1e-9,
+            "{tag}: serial GPU ms"
+        );
+        assert!(
+            (stats.parallel_gpu_ms - parallel).abs() < 1e-9,
+            "{tag}: parallel GPU ms"
+        );
+        assert_eq!(stats.runs.len(), stats.images, "{tag}: one run per image");
         images.push(stats.images);
     }
     one.destroy(d).expect("destroy");

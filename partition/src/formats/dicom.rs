@@ -53,85 +53,120 @@ pub fn is_dicom(path: &Path) -> bool {
         && &b[128..] == b"DICM"
 }
 
-/// Walks the top-level elements of a Part 10 file (the meta group in
-/// explicit VR; the data set in explicit or implicit VR, by `explicit`)
-/// and checks that every defined length fits in the file, before dicom-rs
-/// allocates what a length claims. Stops at an undefined length (a
-/// sequence; its items are dicom-rs's to check).
-fn check_lengths(path: &Path) -> Result<()> {
+/// How the data set after the meta group is encoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Encoding {
+    ExplicitLittle,
+    ImplicitLittle,
+    ExplicitBig,
+}
+
+/// Walks every element of a Part 10 file (the meta group in explicit VR
+/// little endian; the data set as its transfer syntax says), into
+/// sequences and items of undefined length, and checks that every defined
+/// length fits in the file, before dicom-rs allocates what a length
+/// claims. Returns the Pixel Data's defined length, if it has one.
+fn check_lengths(path: &Path) -> Result<Option<u64>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let len = bytes.len();
-    let u16_at = |i: usize| {
-        bytes
-            .get(i..i + 2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]))
-    };
-    let u32_at = |i: usize| {
-        bytes
-            .get(i..i + 4)
-            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    };
     let mut at = 132usize;
-    let mut explicit = true;
-    let mut implicit_after_meta = false;
+    let mut encoding = Encoding::ExplicitLittle;
+    let mut after_meta = Encoding::ExplicitLittle;
+    let mut pixel_data = None;
     while at + 8 <= len {
-        let group = u16_at(at).unwrap_or(0);
-        if group != 0x0002 && implicit_after_meta {
-            explicit = false;
+        let le16 = |i: usize| u16::from_le_bytes([bytes[i], bytes[i + 1]]);
+        if le16(at) != 0x0002 && le16(at) != 0xFFFE {
+            encoding = after_meta;
         }
-        let (value_len, header) = if explicit {
-            let vr = &bytes[at + 4..at + 6];
-            const SHORT: [&[u8; 2]; 21] = [
-                b"AE", b"AS", b"AT", b"CS", b"DA", b"DS", b"DT", b"FL", b"FD", b"IS", b"LO", b"LT",
-                b"PN", b"SH", b"SL", b"SS", b"ST", b"TM", b"UI", b"UL", b"US",
-            ];
-            const LONG: [&[u8; 2]; 13] = [
-                b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"UC", b"UN", b"UR", b"UT", b"SV",
-                b"UV",
-            ];
-            if LONG.iter().any(|l| l.as_slice() == vr) {
-                (u32_at(at + 8), 12)
-            } else if SHORT.iter().any(|l| l.as_slice() == vr) {
-                (u16_at(at + 6).map(u32::from), 8)
-            } else {
-                return Err(bad(
-                    path,
-                    format!(
-                        "element at offset {at} has no valid value representation: a damaged file"
-                    ),
-                ));
-            }
-        } else {
+        let big = encoding == Encoding::ExplicitBig;
+        let u16_at = |i: usize| {
+            bytes.get(i..i + 2).map(|b| match big {
+                true => u16::from_be_bytes([b[0], b[1]]),
+                false => u16::from_le_bytes([b[0], b[1]]),
+            })
+        };
+        let u32_at = |i: usize| {
+            bytes.get(i..i + 4).map(|b| match big {
+                true => u32::from_be_bytes([b[0], b[1], b[2], b[3]]),
+                false => u32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+            })
+        };
+        let (group, element) = (u16_at(at).unwrap_or(0), u16_at(at + 2).unwrap_or(0));
+        let (value_len, header) = if group == 0xFFFE {
+            // Item and delimiters: a tag and a 4-byte length, no VR.
             (u32_at(at + 4), 8)
+        } else if encoding == Encoding::ImplicitLittle {
+            (u32_at(at + 4), 8)
+        } else {
+            value_header(&bytes, at, u16_at, u32_at).ok_or_else(|| {
+                bad(
+                    path,
+                    format!("element ({group:04X},{element:04X}) at offset {at} has no valid value representation: a damaged file"),
+                )
+            })?
         };
         let Some(v) = value_len else { break };
         if v == u32::MAX {
-            break;
+            // Undefined length: its items (or fragments) follow; walk into them.
+            at += header;
+            continue;
         }
-        if group == 0x0002 && u16_at(at + 2) == Some(0x0010) {
-            // Transfer Syntax UID: implicit VR little endian after the meta group.
+        if group == 0x0002 && element == 0x0010 {
             let uid = bytes
                 .get(at + header..at + header + v as usize)
                 .unwrap_or(&[]);
-            implicit_after_meta = uid.strip_suffix(b"\0").unwrap_or(uid) == b"1.2.840.10008.1.2";
+            after_meta = match uid.strip_suffix(b"\0").unwrap_or(uid) {
+                b"1.2.840.10008.1.2" => Encoding::ImplicitLittle,
+                b"1.2.840.10008.1.2.2" => Encoding::ExplicitBig,
+                _ => Encoding::ExplicitLittle,
+            };
         }
         let end = at.saturating_add(header).saturating_add(v as usize);
         if end > len {
             return Err(bad(
                 path,
                 format!(
-                    "element ({group:04X},{:04X}) claims {v} bytes at offset {at}, past the end of the file ({len} bytes)",
-                    u16_at(at + 2).unwrap_or(0)
+                    "element ({group:04X},{element:04X}) claims {v} bytes at offset {at}, past the end of the file ({len} bytes)"
                 ),
             ));
         }
+        if (group, element) == (0x7FE0, 0x0010) {
+            pixel_data = Some(u64::from(v));
+        }
+        // An item of defined length: its elements lie inside what was
+        // just checked; step over it whole.
         at = end;
     }
-    Ok(())
+    Ok(pixel_data)
+}
+
+/// An explicit-VR element's value length and header size, `None` for a
+/// VR that is not one.
+fn value_header(
+    bytes: &[u8],
+    at: usize,
+    u16_at: impl Fn(usize) -> Option<u16>,
+    u32_at: impl Fn(usize) -> Option<u32>,
+) -> Option<(Option<u32>, usize)> {
+    const SHORT: [&[u8; 2]; 21] = [
+        b"AE", b"AS", b"AT", b"CS", b"DA", b"DS", b"DT", b"FL", b"FD", b"IS", b"LO", b"LT", b"PN",
+        b"SH", b"SL", b"SS", b"ST", b"TM", b"UI", b"UL", b"US",
+    ];
+    const LONG: [&[u8; 2]; 13] = [
+        b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"UC", b"UN", b"UR", b"UT", b"SV", b"UV",
+    ];
+    let vr = bytes.get(at + 4..at + 6)?;
+    if LONG.iter().any(|l| l.as_slice() == vr) {
+        Some((u32_at(at + 8), 12))
+    } else if SHORT.iter().any(|l| l.as_slice() == vr) {
+        Some((u16_at(at + 6).map(u32::from), 8))
+    } else {
+        None
+    }
 }
 
 fn header(path: &Path) -> Result<Header> {
-    check_lengths(path)?;
+    let pixel_bytes = check_lengths(path)?;
     let o = OpenFileOptions::new()
         .read_until(tags::PIXEL_DATA)
         .open_file(path)
@@ -171,6 +206,17 @@ fn header(path: &Path) -> Result<Header> {
             path,
             format!("{cols}x{rows}, {bits} bits, {samples} samples, {frames} frames: only single-frame grey 8- or 16-bit slices are read"),
         ));
+    }
+    let need = u64::from(rows) * u64::from(cols) * u64::from(bits / 8);
+    match pixel_bytes {
+        Some(have) if have < need => {
+            return Err(bad(
+                path,
+                format!("{cols}x{rows} pixels of {bits} bits need {need} bytes of Pixel Data, it holds {have}"),
+            ))
+        }
+        None => return Err(bad(path, "no Pixel Data of a defined length")),
+        Some(_) => {}
     }
     let signed = o
         .element(tags::PIXEL_REPRESENTATION)

@@ -158,3 +158,111 @@ fn compressed_syntaxes_and_mixed_slices_are_clear_errors() {
         .to_string();
     assert!(e.contains("differs"), "{e}");
 }
+
+/// Element bytes in explicit VR little endian: tag, VR, length, value.
+fn explicit_le(group: u16, element: u16, vr: &[u8; 2], value: &[u8]) -> Vec<u8> {
+    let mut b = Vec::new();
+    b.extend(group.to_le_bytes());
+    b.extend(element.to_le_bytes());
+    b.extend(vr);
+    b.extend((value.len() as u16).to_le_bytes());
+    b.extend(value);
+    b
+}
+
+/// A typical CT file's shape: an undefined-length sequence (one item of
+/// undefined length holding one element, then the delimiters) before the
+/// Pixel Data, inserted into the file at `path` (returned, not written).
+fn insert_sequence(path: &Path) -> Vec<u8> {
+    let bytes = std::fs::read(path).expect("read");
+    let pixel_tag = [0xE0, 0x7F, 0x10, 0x00];
+    let at = bytes
+        .windows(4)
+        .rposition(|w| w == pixel_tag)
+        .expect("pixel data");
+    let mut seq = Vec::new();
+    // (0008,1140) Referenced Image Sequence, SQ, undefined length.
+    seq.extend([0x08, 0x00, 0x40, 0x11]);
+    seq.extend(b"SQ\0\0");
+    seq.extend(u32::MAX.to_le_bytes());
+    // An item of undefined length.
+    seq.extend([0xFE, 0xFF, 0x00, 0xE0]);
+    seq.extend(u32::MAX.to_le_bytes());
+    seq.extend(explicit_le(
+        0x0008,
+        0x1150,
+        b"UI",
+        b"1.2.840.10008.5.1.4.1.1.2\0",
+    ));
+    // Item delimiter, sequence delimiter.
+    seq.extend([0xFE, 0xFF, 0x0D, 0xE0, 0, 0, 0, 0]);
+    seq.extend([0xFE, 0xFF, 0xDD, 0xE0, 0, 0, 0, 0]);
+    let mut out = bytes[..at].to_vec();
+    out.extend(seq);
+    out.extend(&bytes[at..]);
+    out
+}
+
+/// The pre-check walks into undefined-length sequences (it stopped at the
+/// first, which typical CT files have before Pixel Data), so a Pixel Data
+/// length past the end after one is caught; Rows × Columns must fit the
+/// Pixel Data; an explicit big-endian file is refused by its syntax, not
+/// called damaged (issue #28).
+#[test]
+fn lengths_after_a_sequence_rows_and_big_endian_are_checked() {
+    let dir = tempfile::tempdir().expect("dir");
+    let ts = uids::EXPLICIT_VR_LITTLE_ENDIAN;
+    write_slice(dir.path(), "a.dcm", 0, ("1", "0"), false, ts);
+    let p = dir.path().join("a.dcm");
+    // A valid file with the sequence still reads.
+    std::fs::write(&p, insert_sequence(&p)).expect("write");
+    let mut s = open_source_with(dir.path(), None, [1.0; 3]).expect("a sequence before pixels");
+    assert!(s.read_slice(0).is_ok());
+    // Its Pixel Data claiming 2^31 bytes.
+    let mut bytes = std::fs::read(&p).expect("read");
+    let at = bytes
+        .windows(6)
+        .rposition(|w| w == [0xE0, 0x7F, 0x10, 0x00, b'O', b'W'])
+        .expect("pixel data");
+    bytes[at + 8..at + 12].copy_from_slice(&(1u32 << 31).to_le_bytes());
+    std::fs::write(&p, &bytes).expect("write");
+    let e = open_source_with(dir.path(), None, [1.0; 3])
+        .expect_err("lying length")
+        .to_string();
+    assert!(
+        e.contains("a.dcm") && e.contains("past the end of the file"),
+        "{e}"
+    );
+
+    // Rows patched from 3 to 3000: 4 x 3000 pixels do not fit 24 bytes.
+    let rows = tempfile::tempdir().expect("dir");
+    write_slice(rows.path(), "r.dcm", 0, ("1", "0"), false, ts);
+    let p = rows.path().join("r.dcm");
+    let mut bytes = std::fs::read(&p).expect("read");
+    let tag = [0x28, 0x00, 0x10, 0x00, b'U', b'S', 2, 0];
+    let at = bytes.windows(8).position(|w| w == tag).expect("rows");
+    bytes[at + 8..at + 10].copy_from_slice(&3000u16.to_le_bytes());
+    std::fs::write(&p, &bytes).expect("write");
+    let e = open_source_with(rows.path(), None, [1.0; 3])
+        .expect_err("rows")
+        .to_string();
+    assert!(e.contains("r.dcm") && e.contains("need 24000 bytes"), "{e}");
+
+    let big = tempfile::tempdir().expect("dir");
+    // Explicit VR big endian (retired, still met in old archives).
+    write_slice(
+        big.path(),
+        "b.dcm",
+        0,
+        ("1", "0"),
+        false,
+        "1.2.840.10008.1.2.2",
+    );
+    let e = open_source_with(big.path(), None, [1.0; 3])
+        .expect_err("big endian")
+        .to_string();
+    assert!(
+        e.contains("b.dcm") && e.contains("1.2.840.10008.1.2.2") && !e.contains("damaged"),
+        "{e}"
+    );
+}

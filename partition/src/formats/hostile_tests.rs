@@ -148,10 +148,92 @@ fn vti(dims: [u32; 3], header: &[u32], payload: &[u8]) -> String {
     let enc = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
     let hb: Vec<u8> = header.iter().flat_map(|v| v.to_le_bytes()).collect();
     let e = [dims[0] - 1, dims[1] - 1, dims[2] - 1];
-    format!(
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"0.1\" byte_order=\"LittleEndian\" header_type=\"UInt32\" compressor=\"vtkZLibDataCompressor\">\n<ImageData WholeExtent=\"0 {} 0 {} 0 {}\" Origin=\"0 0 0\" Spacing=\"1 1 1\">\n<Piece Extent=\"0 {} 0 {} 0 {}\"><PointData Scalars=\"v\">\n<DataArray type=\"UInt8\" Name=\"v\" format=\"binary\">\n  {}{}\n</DataArray></PointData></Piece></ImageData></VTKFile>\n",
-        e[0], e[1], e[2], e[0], e[1], e[2], enc(&hb), enc(payload)
+    vti_text(
+        &format!("0 {} 0 {} 0 {}", e[0], e[1], e[2]),
+        "UInt32",
+        &(enc(&hb) + &enc(payload)),
     )
+}
+
+/// Like [`vti`], with a UInt64 block header.
+fn vti64(dims: [u32; 3], header: &[u64], payload: &[u8]) -> String {
+    use base64::Engine;
+    let enc = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
+    let hb: Vec<u8> = header.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let e = [dims[0] - 1, dims[1] - 1, dims[2] - 1];
+    vti_text(
+        &format!("0 {} 0 {} 0 {}", e[0], e[1], e[2]),
+        "UInt64",
+        &(enc(&hb) + &enc(payload)),
+    )
+}
+
+/// A zlib VTI of u8 voxels over `extent` whose data array body is `body`.
+fn vti_text(extent: &str, header_type: &str, body: &str) -> String {
+    format!(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"0.1\" byte_order=\"LittleEndian\" header_type=\"{header_type}\" compressor=\"vtkZLibDataCompressor\">\n<ImageData WholeExtent=\"{extent}\" Origin=\"0 0 0\" Spacing=\"1 1 1\">\n<Piece Extent=\"{extent}\"><PointData Scalars=\"v\">\n<DataArray type=\"UInt8\" Name=\"v\" format=\"binary\">\n  {body}\n</DataArray></PointData></Piece></ImageData></VTKFile>\n"
+    )
+}
+
+/// The crashes a new user met with a few hundred hand-made bytes (issue
+/// #28): a padded base64 block header as the whole body (an index past
+/// its 10 bytes), a UInt64 block length near 2^64 after a block of 1 (an
+/// overflowing bound), extents that overflow or truncate, and a block size
+/// no data could hold. Each is a clear error naming the file.
+#[test]
+fn vti_padded_headers_huge_lengths_and_extents_are_errors_not_panics() {
+    let dir = tempfile::tempdir().expect("dir");
+    let data = zlib(&[5u8; 64]);
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "padded.vti",
+            vti_text("0 3 0 3 0 3", "UInt32", "AAAAAAAAAAAAAA=="),
+            "block header",
+        ),
+        (
+            "near64.vti",
+            vti64([4, 4, 4], &[2, 32, 32, 1, u64::MAX - 1], &data),
+            "block 1 runs past",
+        ),
+        (
+            "extent-overflow.vti",
+            vti_text(
+                &format!("{} {} 0 3 0 3", i64::MIN + 1, i64::MAX),
+                "UInt32",
+                "AAAA",
+            ),
+            "axis 0",
+        ),
+        (
+            "extent-2-32.vti",
+            vti_text("0 4294967295 0 0 0 0", "UInt32", "AAAA"),
+            "axis 0",
+        ),
+        (
+            "extent-words.vti",
+            vti_text("0 3 0 x 0 3", "UInt32", "AAAA"),
+            "not an integer",
+        ),
+        (
+            "huge-block.vti",
+            vti64([4, 4, 4], &[1, 1 << 60, 64, data.len() as u64], &data),
+            "more than the 64 bytes",
+        ),
+        (
+            "huge-extent.vti",
+            vti64(
+                [1 << 20, 1 << 20, 2],
+                &[1, 1 << 41, 0, data.len() as u64],
+                &data,
+            ),
+            "cannot hold",
+        ),
+    ];
+    for (name, text, expected) in cases {
+        let p = write(dir.path(), name, text.as_bytes());
+        let e = first_error(&p);
+        assert!(e.contains(expected), "{name}: {e}");
+    }
 }
 
 fn zlib(bytes: &[u8]) -> Vec<u8> {
@@ -166,16 +248,25 @@ fn vti_zero_blocks_bad_sizes_and_bombs_are_errors_not_panics() {
     let data = zlib(&[5u8; 64]);
     let n = data.len() as u32;
     // Blocks of size 0 (it divided by zero), a last block larger than a
-    // block, sizes whose product overflows.
-    for (name, header) in [
-        ("zero.vti", vec![1, 0, 0, n]),
-        ("last.vti", vec![1, 32, 64, n]),
-        ("overflow.vti", vec![3, u32::MAX, u32::MAX, n, 0, 0]),
+    // block.
+    for (name, header, expected) in [
+        ("zero.vti", vec![1, 0, 0, n], "block sizes must be positive"),
+        ("last.vti", vec![1, 32, 64, n], "the last no larger"),
     ] {
         let p = write(dir.path(), name, vti([4, 4, 4], &header, &data).as_bytes());
         let e = first_error(&p);
-        assert!(e.contains("block"), "{name}: {e}");
+        assert!(e.contains(expected), "{name}: {e}");
     }
+    // Sizes whose product overflows 64 bits (a UInt64 header: with UInt32
+    // sizes the product fits and it is a size mismatch instead).
+    let header = [3, u64::MAX / 2, u64::MAX / 2, data.len() as u64, 0, 0];
+    let p = write(
+        dir.path(),
+        "overflow.vti",
+        vti64([4, 4, 4], &header, &data).as_bytes(),
+    );
+    let e = first_error(&p);
+    assert!(e.contains("block sizes overflow"), "{e}");
     // A block that inflates to 64 MiB where its header says 64 bytes.
     let bomb = zlib(&vec![0u8; 64 << 20]);
     let header = vec![1, 64, 0, bomb.len() as u32];

@@ -74,15 +74,9 @@ impl VtiSource {
             }
         };
         let image = tag(&text, "ImageData").ok_or_else(|| bad("no <ImageData> element".into()))?;
-        let ext: Vec<i64> = attr(image, "WholeExtent")
-            .ok_or_else(|| bad("ImageData has no WholeExtent".into()))?
-            .split_whitespace()
-            .map(|v| v.parse().unwrap_or(-1))
-            .collect();
-        if ext.len() != 6 || (0..3).any(|a| ext[2 * a + 1] < ext[2 * a]) {
-            return Err(bad(format!("WholeExtent {ext:?}")));
-        }
-        let dims = [0, 1, 2].map(|a| (ext[2 * a + 1] - ext[2 * a] + 1) as u32);
+        let whole =
+            attr(image, "WholeExtent").ok_or_else(|| bad("ImageData has no WholeExtent".into()))?;
+        let dims = extent_dims(whole).map_err(|e| bad(format!("WholeExtent \"{whole}\": {e}")))?;
         let mut spacing = [1.0f32; 3];
         if let Some(s) = attr(image, "Spacing") {
             for (o, v) in spacing.iter_mut().zip(s.split_whitespace()) {
@@ -127,8 +121,12 @@ impl VtiSource {
             .ok_or_else(|| bad("unterminated DataArray".into()))?
             + body_start;
         let b64: String = text[body_start..body_end].split_whitespace().collect();
-        let total =
-            u64::from(dims[0]) * u64::from(dims[1]) * u64::from(dims[2]) * voxel.bytes() as u64;
+        let total = u64::from(dims[0])
+            .checked_mul(u64::from(dims[1]))
+            .and_then(|n| n.checked_mul(u64::from(dims[2])))
+            .and_then(|n| n.checked_mul(voxel.bytes() as u64))
+            .filter(|&n| usize::try_from(n).is_ok())
+            .ok_or_else(|| bad(format!("WholeExtent: {dims:?} voxels overflow a size")))?;
         let data = decode_body(&b64, header64, zlib, total).map_err(bad)?;
         Ok(Self {
             path: path.to_path_buf(),
@@ -147,6 +145,38 @@ fn b64(s: &str) -> std::result::Result<Vec<u8>, String> {
         .map_err(|e| format!("bad base64 data: {e}"))
 }
 
+/// Voxel counts per axis of a `WholeExtent` ("x0 x1 y0 y1 z0 z1",
+/// inclusive): each at least 1 and at most `u32::MAX`.
+fn extent_dims(whole: &str) -> std::result::Result<[u32; 3], String> {
+    let ext: Vec<i64> = whole
+        .split_whitespace()
+        .map(|v| v.parse().map_err(|_| format!("`{v}` is not an integer")))
+        .collect::<std::result::Result<_, _>>()?;
+    if ext.len() != 6 {
+        return Err(format!("{} numbers, not 6", ext.len()));
+    }
+    let mut dims = [0u32; 3];
+    for (a, d) in dims.iter_mut().enumerate() {
+        let (lo, hi) = (ext[2 * a], ext[2 * a + 1]);
+        *d = hi
+            .checked_sub(lo)
+            .and_then(|n| n.checked_add(1))
+            .filter(|&n| n >= 1)
+            .and_then(|n| u32::try_from(n).ok())
+            .ok_or_else(|| {
+                format!(
+                    "axis {a} spans {lo}..={hi}: 1 to {} voxels allowed",
+                    u32::MAX
+                )
+            })?;
+    }
+    Ok(dims)
+}
+
+/// Zlib inflates at most about 1032:1: more voxels than the compressed
+/// bytes could hold means a header that lies.
+const MAX_INFLATE: u64 = 1100;
+
 fn decode_body(
     text: &str,
     header64: bool,
@@ -154,14 +184,19 @@ fn decode_body(
     total: u64,
 ) -> std::result::Result<Blocks, String> {
     let w = if header64 { 8 } else { 4 };
-    let word = |b: &[u8], i: usize| -> u64 {
+    let word = |b: &[u8], i: usize| -> std::result::Result<u64, String> {
+        let bytes = i
+            .checked_mul(w)
+            .and_then(|at| b.get(at..at + w))
+            .ok_or_else(|| format!("block header: word {i} is past its {} bytes", b.len()))?;
         let mut v = [0u8; 8];
-        v[..w].copy_from_slice(&b[i * w..(i + 1) * w]);
-        u64::from_le_bytes(v)
+        v[..w].copy_from_slice(bytes);
+        Ok(u64::from_le_bytes(v))
     };
+    let size = |v: u64| usize::try_from(v).map_err(|_| format!("block header: size {v} too large"));
     if !zlib {
         let all = b64(text)?;
-        if all.len() < w || word(&all, 0) != total || all.len() as u64 - (w as u64) < total {
+        if all.len() < w || word(&all, 0)? != total || all.len() as u64 - (w as u64) < total {
             return Err(format!(
                 "uncompressed data holds {} bytes, the extent needs {total}",
                 all.len().saturating_sub(w)
@@ -173,13 +208,15 @@ fn decode_body(
     let first = b64(text
         .get(..4 * (3 * w).div_ceil(3))
         .ok_or("data too short")?)?;
-    let nblocks = word(&first, 0) as usize;
-    let header_bytes = (3 + nblocks) * w;
-    let header_chars = 4 * header_bytes.div_ceil(3);
-    let header = b64(text
-        .get(..header_chars)
-        .ok_or("data too short for its block header")?)?;
-    let (block, last) = (word(&header, 1) as usize, word(&header, 2) as usize);
+    let nblocks = size(word(&first, 0)?)?;
+    let header_chars = nblocks
+        .checked_add(3)
+        .and_then(|n| n.checked_mul(w))
+        .map(|bytes| 4 * bytes.div_ceil(3))
+        .filter(|&chars| chars <= text.len())
+        .ok_or_else(|| format!("data too short for the block header of {nblocks} blocks"))?;
+    let header = b64(&text[..header_chars])?;
+    let (block, last) = (size(word(&header, 1)?)?, size(word(&header, 2)?)?);
     if nblocks > 0 && (block == 0 || last > block) {
         return Err(format!(
             "block header: blocks of {block} bytes, the last of {last}: block sizes must be positive and the last no larger"
@@ -198,16 +235,28 @@ fn decode_body(
             "compressed blocks hold {raw_total} bytes, the extent needs {total}"
         ));
     }
+    if block as u64 > total {
+        return Err(format!(
+            "block header: blocks of {block} bytes, more than the {total} bytes the extent needs"
+        ));
+    }
     let bytes = b64(&text[header_chars..])?;
+    if total > (bytes.len() as u64 + 64).saturating_mul(MAX_INFLATE) {
+        return Err(format!(
+            "{} compressed bytes cannot hold the {total} bytes the extent needs",
+            bytes.len()
+        ));
+    }
     let mut spans = Vec::with_capacity(nblocks);
     let mut at = 0usize;
     for i in 0..nblocks {
-        let len = word(&header, 3 + i) as usize;
-        if at + len > bytes.len() {
-            return Err(format!("block {i} runs past the end of the data"));
-        }
+        let len = size(word(&header, 3 + i)?)?;
+        let end = at
+            .checked_add(len)
+            .filter(|&end| end <= bytes.len())
+            .ok_or_else(|| format!("block {i} runs past the end of the data"))?;
         spans.push((at, len));
-        at += len;
+        at = end;
     }
     Ok(Blocks::Zlib {
         block,
@@ -236,7 +285,9 @@ impl Blocks {
                     let (i, off) = (pos / *block, pos % *block);
                     if cached.as_ref().map(|c| c.0) != Some(i) {
                         let (s, l) = *spans.get(i).ok_or("read past the last block")?;
-                        let mut inflated = Vec::with_capacity(*block);
+                        let mut inflated = Vec::with_capacity(
+                            (*block).min(l.saturating_mul(MAX_INFLATE as usize)),
+                        );
                         // Inflate no more than the block holds (+1 to see
                         // a block that would be longer).
                         flate2::read::ZlibDecoder::new(&bytes[s..s + l])

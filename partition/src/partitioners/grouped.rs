@@ -112,7 +112,50 @@ impl GroupedPartition {
                 g.format, g.version
             )));
         }
+        g.check()
+            .map_err(|e| Error::Invalid(format!("{name}: {e}")))?;
         Ok(g)
+    }
+
+    /// What every use of a grouping relies on: 8 octants (one per view
+    /// octant) of cells that are masks over the coarse bricks (at most 64),
+    /// one tile and one member list per coarse brick, a positive factor.
+    fn check(&self) -> std::result::Result<(), String> {
+        if self.octants.len() != 8 {
+            return Err(format!(
+                "`octants` holds {} cell lists, not 8 (one per view octant)",
+                self.octants.len()
+            ));
+        }
+        if self.factor == 0 {
+            return Err("`factor` is 0".into());
+        }
+        let bricks = self.tiles.len();
+        if bricks > 64 || self.members.len() != bricks {
+            return Err(format!(
+                "{bricks} coarse tiles and {} member lists: one of each per coarse brick, at most 64",
+                self.members.len()
+            ));
+        }
+        let all = if bricks == 64 {
+            u64::MAX
+        } else {
+            (1u64 << bricks) - 1
+        };
+        for (o, cells) in self.octants.iter().enumerate() {
+            if let Some(k) = cells.iter().position(|&m| m & !all != 0) {
+                return Err(format!(
+                    "octant {o}, cell {k}: a mask names coarse bricks past the {bricks} there are"
+                ));
+            }
+        }
+        if self.cost.len() != 8 || self.cost.iter().any(|c| !c.is_finite()) {
+            return Err(format!(
+                "`cost`: {} values, not 8 finite ones",
+                self.cost.len()
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -173,4 +216,49 @@ pub fn node_loads(
         }
     }
     (voxels, bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grouping() -> GroupedPartition {
+        GroupedPartition {
+            format: GROUPING_FORMAT.into(),
+            version: 1,
+            factor: 1,
+            tiles: vec![[0, 0, 0], [1, 0, 0]],
+            members: vec![vec![0], vec![1]],
+            octants: vec![vec![0b01, 0b10]; 8],
+            cost: vec![1.0; 8],
+        }
+    }
+
+    /// A grouping file with fewer than 8 octants panicked at `cells_for`
+    /// (issue #28); it and masks past the coarse bricks are refused at
+    /// load, naming the file.
+    #[test]
+    fn a_grouping_of_fewer_octants_or_stray_masks_is_refused_at_load() {
+        let good = grouping();
+        let text = serde_json::to_string(&good).expect("json");
+        let back = GroupedPartition::from_json(&text, "g.json").expect("a valid grouping loads");
+        assert_eq!(back.cells_for([1.0, -1.0, 1.0]), &[0b01, 0b10]);
+        let mut few = grouping();
+        few.octants.truncate(3);
+        let mut stray = grouping();
+        stray.octants[5][1] = 0b100;
+        let mut unmatched = grouping();
+        unmatched.members.pop();
+        for (g, expected) in [
+            (few, "not 8"),
+            (stray, "octant 5, cell 1"),
+            (unmatched, "member lists"),
+        ] {
+            let text = serde_json::to_string(&g).expect("json");
+            let e = GroupedPartition::from_json(&text, "g.json")
+                .expect_err("refused")
+                .to_string();
+            assert!(e.contains("g.json") && e.contains(expected), "{e}");
+        }
+    }
 }

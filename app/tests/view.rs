@@ -83,6 +83,21 @@ fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
     ];
     let lines = view(d, &[&common[..], &extra[..]].concat());
     assert!(lines.iter().any(|v| v["event"] == "settled"));
+    // The present path reads no image back: a frame's only image readback
+    // is a screenshot of the window (4 bytes a texel), never the frame.
+    let frames: Vec<&serde_json::Value> = lines.iter().filter(|v| v["frame"].is_u64()).collect();
+    for v in &frames {
+        let bytes = v["image_readback_bytes"]
+            .as_u64()
+            .expect("image_readback_bytes");
+        let window = v["window"].as_array().expect("window");
+        let texels = window[0].as_u64().expect("w") * window[1].as_u64().expect("h");
+        assert!(
+            bytes == 0 || bytes == texels * 4,
+            "a frame was read back: {v}"
+        );
+    }
+    assert!(frames.iter().any(|v| v["image_readback_bytes"] == 0));
     let streaming = lines.iter().filter(|v| v["quality"] == "streaming").count();
     assert!(
         streaming >= 2,

@@ -250,6 +250,7 @@ impl Compositor {
                         &[copy],
                     )
                 };
+                device.count_image_readback(size);
                 at += size;
             }
             sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
@@ -532,6 +533,7 @@ fn copy_result(
                 &[copy],
             )
         };
+        device.count_image_readback(u64::from(rw) * u64::from(rh) * 16);
     }
     sync::memory(device, cmd, sync::TRANSFER_WRITE, sync::HOST_READ);
 }

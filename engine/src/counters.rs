@@ -63,6 +63,9 @@ pub struct HostCounters {
     pub host_wait_reasons: BTreeMap<String, u64>,
     /// Wall time the host spent blocked in those waits.
     pub host_blocked_ms: f64,
+    /// Bytes of images copied back to the host (frames, node images,
+    /// screenshots; not the small counter and timing readbacks).
+    pub image_readback_bytes: u64,
 }
 
 impl HostCounters {
@@ -80,6 +83,7 @@ impl HostCounters {
             host_waits: self.host_waits - earlier.host_waits,
             host_wait_reasons: reasons,
             host_blocked_ms: (self.host_blocked_ms - earlier.host_blocked_ms).max(0.0),
+            image_readback_bytes: self.image_readback_bytes - earlier.image_readback_bytes,
         }
     }
 
@@ -91,6 +95,7 @@ impl HostCounters {
             *self.host_wait_reasons.entry(k.clone()).or_default() += v;
         }
         self.host_blocked_ms += other.host_blocked_ms;
+        self.image_readback_bytes += other.image_readback_bytes;
     }
 
     /// Blocking waits for `why`.
@@ -115,6 +120,10 @@ impl Counters {
             .entry(why.name().to_string())
             .or_default() += 1;
         c.host_blocked_ms += took.as_secs_f64() * 1e3;
+    }
+
+    pub(crate) fn read_back(&self, bytes: u64) {
+        self.lock().image_readback_bytes += bytes;
     }
 
     pub(crate) fn snapshot(&self) -> HostCounters {

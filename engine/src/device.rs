@@ -688,6 +688,12 @@ impl Device {
         Ok(())
     }
 
+    /// Counts `bytes` of an image copied back to the host (recorded
+    /// where the copy is, so a present path can be shown to have none).
+    pub fn count_image_readback(&self, bytes: u64) {
+        self.counters.read_back(bytes);
+    }
+
     /// Submissions and host waits so far (take two and subtract with
     /// [`HostCounters::since`] for an interval).
     pub fn counters(&self) -> HostCounters {

@@ -431,6 +431,55 @@ impl Device {
         Ok(sub)
     }
 
+    /// Copies a 2D RGBA32F image (in `GENERAL`, written and made visible
+    /// to compute reads by an earlier submission) back to the host: its
+    /// pixels, row by row. For a frame a user asks to save; the viewer's
+    /// present path never calls it.
+    pub fn download_rgba32f(&self, image: &GpuImage) -> Result<Vec<[f32; 4]>> {
+        let [w, h, _] = image.desc.extent;
+        let bytes = u64::from(w) * u64::from(h) * 16;
+        let buffer = self.create_buffer("image download", BufferDesc::readback(bytes))?;
+        let (src, dst) = (image.raw, buffer.raw);
+        let sub = self.submit("image download", |cmd| {
+            crate::sync::general_image(
+                self,
+                cmd,
+                src,
+                crate::sync::COMPUTE_RW,
+                crate::sync::TRANSFER_READ,
+            );
+            let region = whole_image_copy(w, h);
+            // SAFETY: recording; the buffer holds the whole image.
+            unsafe {
+                self.raw.cmd_copy_image_to_buffer(
+                    cmd,
+                    src,
+                    vk::ImageLayout::GENERAL,
+                    dst,
+                    &[region],
+                )
+            };
+            self.count_image_readback(bytes);
+            crate::sync::memory(
+                self,
+                cmd,
+                crate::sync::TRANSFER_WRITE,
+                crate::sync::HOST_READ,
+            );
+            Ok(())
+        });
+        let result = sub
+            .and_then(|s| self.wait(s, Wait::Readback))
+            .and_then(|()| {
+                let mapped = buffer.allocation.mapped_slice().ok_or_else(|| {
+                    Error::Unsupported("readback memory is not host-visible".into())
+                })?;
+                Ok(bytemuck::cast_slice::<u8, [f32; 4]>(&mapped[..bytes as usize]).to_vec())
+            });
+        self.release_buffer_after(buffer, self.last_submission());
+        result
+    }
+
     fn staging_with(&self, bytes: &[u8]) -> Result<Buffer> {
         let mut staging = self.create_buffer("staging", BufferDesc::staging(bytes.len() as u64))?;
         match staging.allocation.mapped_slice_mut() {

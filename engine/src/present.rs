@@ -480,6 +480,8 @@ pub fn copy_texels(device: &Device, cmd: vk::CommandBuffer, from: &Buffer, targe
 /// `to`, tightly packed 8-bit texels in the target's order.
 pub fn read_texels(device: &Device, cmd: vk::CommandBuffer, target: &Target, to: &Buffer) {
     let region = whole_image(target);
+    device
+        .count_image_readback(u64::from(target.extent.width) * u64::from(target.extent.height) * 4);
     // SAFETY: `to` holds width·height·4 bytes.
     unsafe {
         device.raw.cmd_copy_image_to_buffer(

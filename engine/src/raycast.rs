@@ -473,6 +473,7 @@ fn record_readback(
             &[region],
         );
         d.cmd_copy_buffer(cmd, t.counters.raw, t.readback.raw, &[counts]);
+        device.count_image_readback(pixel_bytes);
     }
     device.memory_barrier(
         cmd,

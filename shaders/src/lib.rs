@@ -27,6 +27,10 @@ pub static LIVENESS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/liven
 /// front-to-back `over` of two rectangle images.
 pub static COMPOSITE_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/composite.comp.spv"));
 
+/// SPIR-V of the present encoding (`glsl/present.comp`): a frame's
+/// RGBA32F image as sRGB-encoded 8-bit texels of a swapchain image.
+pub static PRESENT_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/present.comp.spv"));
+
 /// Pixels per side of a liveness cell.
 pub const LIVE_CELL: u32 = 16;
 

@@ -1,11 +1,14 @@
-//! Getting a frame's image onto the window: encode it with the PNG
-//! writer's formula, scale it to the swapchain image by nearest pixel in a
-//! per-frame-in-flight staging buffer, copy it in, and present; for a
-//! screenshot, copy the image back before present and write it as PNG.
+//! Getting a frame's image onto the window. A ray-cast frame stays on the
+//! GPU: `PresentEncoder` encodes it with the PNG writer's formula, scaled
+//! to the swapchain image by nearest pixel, into the swapchain image (no
+//! readback). A frame made on the host (the CPU tracer's) is encoded here
+//! into a per-frame-in-flight staging buffer and copied in. For a
+//! screenshot, the swapchain image is copied back before present and
+//! written as PNG.
 
 use anyhow::{bail, Context, Result};
 use flexblock_engine::present::{self, Presented, Swapchain, TexelOrder, FRAMES_IN_FLIGHT};
-use flexblock_engine::{Buffer, BufferDesc, Device};
+use flexblock_engine::{Buffer, BufferDesc, Device, GpuImage, PresentEncoder};
 use flexblock_raytrace::Image;
 use std::cell::RefCell;
 use std::path::Path;
@@ -23,17 +26,66 @@ impl Staging {
     }
 }
 
-/// Presents `image` (composited over `background`) to a window of
+/// A frame to show: on the host, or still on the GPU (RGBA32F, `GENERAL`).
+#[derive(Debug)]
+pub enum Shown {
+    Host(Image),
+    Gpu(GpuImage),
+}
+
+impl Shown {
+    /// Releases a GPU frame once the submissions so far (its presents)
+    /// have completed.
+    pub fn release(self, device: &Device) {
+        if let Shown::Gpu(i) = self {
+            device.release_image_after(i, device.last_submission());
+        }
+    }
+
+    /// The frame on the host (a GPU frame is copied back: for saving it,
+    /// never for presenting it).
+    pub fn to_host(&self, device: &Device) -> Result<Image> {
+        match self {
+            Shown::Host(i) => Ok(i.clone()),
+            Shown::Gpu(g) => {
+                let [w, h, _] = g.desc.extent;
+                let mut image = Image::new(w, h);
+                image.pixels = device.download_rgba32f(g)?;
+                Ok(image)
+            }
+        }
+    }
+}
+
+/// What presenting a frame needs beside the frame.
+pub struct Presenter<'a> {
+    pub device: &'a Device,
+    pub swapchain: &'a mut Swapchain,
+    pub staging: &'a mut Staging,
+    pub encoder: &'a mut PresentEncoder,
+}
+
+/// Presents `shown` (composited over `background`) to a window of
 /// `window` pixels; with `shot`, also writes the presented image there.
 pub fn show(
-    device: &Device,
-    swapchain: &mut Swapchain,
-    staging: &mut Staging,
+    p: Presenter<'_>,
     window: (u32, u32),
-    image: &Image,
+    shown: &Shown,
     background: [f32; 3],
     shot: Option<&Path>,
 ) -> Result<Presented> {
+    let Presenter {
+        device,
+        swapchain,
+        staging,
+        encoder,
+    } = p;
+    let image = match shown {
+        Shown::Host(image) => image,
+        Shown::Gpu(gpu) => {
+            return present_gpu(device, (swapchain, encoder), window, gpu, background, shot)
+        }
+    };
     let rgb = image.to_rgb8(background);
     let readback: RefCell<Option<(Buffer, u32, u32, TexelOrder)>> = RefCell::default();
     let read = |cmd, t: &present::Target| -> flexblock_engine::Result<()> {
@@ -70,18 +122,58 @@ pub fn show(
         },
         shot.is_some().then_some(&read as present::ReadBack<'_>),
     )?;
-    if let Some((buf, w, h, order)) = readback.into_inner() {
-        let result = match (presented, shot) {
-            (Presented::Shown(sub), Some(path)) => device
-                .wait(sub, flexblock_engine::Wait::Readback)
-                .map_err(anyhow::Error::from)
-                .and_then(|()| write_shot(&buf, w, h, order, path)),
-            _ => Ok(()),
-        };
-        device.release_buffer_after(buf, device.last_submission());
-        result?;
-    }
+    finish_shot(device, presented, readback.into_inner(), shot)?;
     Ok(presented)
+}
+
+/// Presents a frame still on the GPU: encoded into the swapchain image on
+/// the GPU (no readback of the frame; a screenshot reads the swapchain
+/// image back, as on the host path).
+fn present_gpu(
+    device: &Device,
+    (swapchain, encoder): (&mut Swapchain, &mut PresentEncoder),
+    window: (u32, u32),
+    gpu: &GpuImage,
+    background: [f32; 3],
+    shot: Option<&Path>,
+) -> Result<Presented> {
+    let readback: RefCell<Option<(Buffer, u32, u32, TexelOrder)>> = RefCell::default();
+    let read = |cmd, t: &present::Target| -> flexblock_engine::Result<()> {
+        let size = u64::from(t.extent.width) * u64::from(t.extent.height) * 4;
+        let buf = device.create_buffer("screenshot", BufferDesc::readback(size))?;
+        present::read_texels(device, cmd, t, &buf);
+        *readback.borrow_mut() = Some((buf, t.extent.width, t.extent.height, t.order));
+        Ok(())
+    };
+    let presented = swapchain.frame(
+        device,
+        window,
+        |cmd, t| encoder.record(device, cmd, gpu, t, background),
+        shot.is_some().then_some(&read as present::ReadBack<'_>),
+    )?;
+    finish_shot(device, presented, readback.into_inner(), shot)?;
+    Ok(presented)
+}
+
+/// Writes a screenshot copied back by a presented frame.
+fn finish_shot(
+    device: &Device,
+    presented: Presented,
+    readback: Option<(Buffer, u32, u32, TexelOrder)>,
+    shot: Option<&Path>,
+) -> Result<()> {
+    let Some((buf, w, h, order)) = readback else {
+        return Ok(());
+    };
+    let result = match (presented, shot) {
+        (Presented::Shown(sub), Some(path)) => device
+            .wait(sub, flexblock_engine::Wait::Readback)
+            .map_err(anyhow::Error::from)
+            .and_then(|()| write_shot(&buf, w, h, order, path)),
+        _ => Ok(()),
+    };
+    device.release_buffer_after(buf, device.last_submission());
+    result
 }
 
 /// Fills a swapchain staging buffer from `rgb` (an image of `src` pixels),

@@ -129,10 +129,12 @@ impl Viewer {
     }
 
     pub(super) fn save_exr(&mut self, args: &RenderArgs) -> Result<()> {
-        let Some(image) = &self.last_full else {
+        let Some(shown) = &self.last_full else {
             log::warn!("no full-quality frame yet to save");
             return Ok(());
         };
+        // Copied back on request (the present path never reads it back).
+        let image = shown.to_host(&self.device)?;
         self.exr_shots += 1;
         let stem = args
             .output

@@ -1,9 +1,11 @@
 //! `flexblock view`: a window on the same frame path as `render`. Each
 //! frame is a `BrickRenderer` frame (bricks streamed through the same
-//! bounded pool, residency kept across frames); its image is encoded with
-//! the PNG writer's formula and copied into a swapchain image (lavapipe
-//! cannot store to sRGB swapchain formats). Frames in flight each have
-//! their own staging buffer and acquire semaphore; see `engine::present`.
+//! bounded pool, residency kept across frames) left on the GPU; it is
+//! encoded with the PNG writer's formula into the swapchain image on the
+//! GPU, with no readback (lavapipe cannot store to sRGB swapchain formats,
+//! so the encoding writes 8-bit texels that a copy keeps). The CPU
+//! tracer's frames go up through staging buffers. Frames in flight each
+//! have their own staging and acquire semaphore; see `engine::present`.
 //!
 //! While the camera moves the window shows coarse frames and refines once
 //! input is quiet (`refine`); `--script` drives it for tests and demos.
@@ -21,10 +23,11 @@ use anyhow::{bail, Context, Result};
 use camera::OrbitCamera;
 use clap::Args;
 use controls::{TfChoice, ViewSettings};
+use display::Shown;
 use flexblock_engine::present::{Presented, Swapchain};
-use flexblock_engine::{BrickOptions, BrickRenderer, Device, Frame, FrameStats};
+use flexblock_engine::{BrickOptions, BrickRenderer, Device, Frame, FrameStats, PresentEncoder};
 use flexblock_partition::BrickSource;
-use flexblock_raytrace::{Image, Phong, RaycastSettings, TransferFunction, VolumeGeometry};
+use flexblock_raytrace::{Phong, RaycastSettings, TransferFunction, VolumeGeometry};
 use refine::{Next, Quality, Refinement};
 use script::Step;
 use std::collections::VecDeque;
@@ -294,7 +297,8 @@ struct Viewer {
     awaiting: Option<(u32, u32)>,
     /// The script waits until then (`hold`).
     hold_until: Option<Instant>,
-    last_full: Option<Image>,
+    last_full: Option<Shown>,
+    encoder: PresentEncoder,
     frames: u64,
     exr_shots: u32,
     started: Instant,
@@ -380,6 +384,7 @@ impl Viewer {
             }),
         };
         eprintln!("{}", controls::HELP);
+        let encoder = PresentEncoder::new(&device)?;
         Ok(Self {
             device,
             mode: if cast.is_some() {
@@ -401,6 +406,7 @@ impl Viewer {
             awaiting: None,
             hold_until: None,
             last_full: None,
+            encoder,
             frames: 0,
             exr_shots: 0,
             started: Instant::now(),
@@ -451,16 +457,28 @@ impl Viewer {
         };
         self.good = self.settings.clone();
         let shot = (q == Quality::Full).then(|| self.shot.take()).flatten();
-        let presented = self.show(args, &image, shot.as_deref())?;
+        let presented = self.show(args, &image, shot.as_deref());
+        let presented = match presented {
+            Ok(p) => p,
+            Err(e) => {
+                image.release(&self.device);
+                return Err(e);
+            }
+        };
         if presented == Presented::Skipped {
             // Out of date or minimised: keep the screenshot for the next try.
             self.shot = shot.or(self.shot.take());
+            image.release(&self.device);
             return Ok(());
         }
         self.frames += 1;
         self.refine.presented(q, stats.deferred() == 0);
         if q == Quality::Full {
-            self.last_full = Some(image);
+            if let Some(old) = self.last_full.replace(image) {
+                old.release(&self.device);
+            }
+        } else {
+            image.release(&self.device);
         }
         let host = self.device.counters().since(&counted);
         self.report(args, q, window, &stats, &host);
@@ -470,17 +488,21 @@ impl Viewer {
     fn show(
         &mut self,
         args: &RenderArgs,
-        image: &Image,
+        image: &Shown,
         shot: Option<&std::path::Path>,
     ) -> Result<Presented> {
         let Some(swapchain) = self.swapchain.as_mut() else {
             bail!("no swapchain");
         };
         let window = self.window.inner_size();
-        display::show(
-            &self.device,
+        let presenter = display::Presenter {
+            device: &self.device,
             swapchain,
-            &mut self.staging,
+            staging: &mut self.staging,
+            encoder: &mut self.encoder,
+        };
+        display::show(
+            presenter,
             (window.width, window.height),
             image,
             args.background.to_array(),
@@ -509,7 +531,7 @@ impl Viewer {
         args: &RenderArgs,
         q: Quality,
         window: (u32, u32),
-    ) -> Result<(Image, Stats)> {
+    ) -> Result<(Shown, Stats)> {
         let size = q.size(window);
         match self.mode {
             Mode::Cast => self.cast(q, size),
@@ -527,7 +549,7 @@ impl Viewer {
         })
     }
 
-    fn cast(&mut self, q: Quality, (w, h): (u32, u32)) -> Result<(Image, Stats)> {
+    fn cast(&mut self, q: Quality, (w, h): (u32, u32)) -> Result<(Shown, Stats)> {
         let Some(cast) = self.cast.as_ref() else {
             bail!("nothing to ray cast");
         };
@@ -550,11 +572,12 @@ impl Viewer {
         let Some(r) = self.cast.as_mut().and_then(|c| c.renderer.as_mut()) else {
             bail!("no renderer");
         };
-        let (rendered, stats) = r.render(&self.device, &frame)?;
-        Ok((rendered.image, Stats::Cast(Box::new(stats))))
+        // Left on the GPU: the present path encodes it there.
+        let out = r.render_on_gpu(&self.device, &frame)?;
+        Ok((Shown::Gpu(out.image), Stats::Cast(Box::new(out.stats))))
     }
 
-    fn trace(&mut self, args: &RenderArgs, size: (u32, u32)) -> Result<(Image, Stats)> {
+    fn trace(&mut self, args: &RenderArgs, size: (u32, u32)) -> Result<(Shown, Stats)> {
         // A volume's scene follows the keys: rebuilt when its look changed.
         if let Some(cast) = &self.cast {
             let look = Look {
@@ -577,7 +600,7 @@ impl Viewer {
             bail!("nothing to ray trace");
         };
         let (image, stats) = t.render(&camera, size)?;
-        Ok((image, Stats::Trace(stats)))
+        Ok((Shown::Host(image), Stats::Trace(stats)))
     }
 
     /// The frame's line (`--json`) or title; `host` is the whole frame's
@@ -619,6 +642,7 @@ impl Viewer {
                 "host_waits": host.host_waits,
                 "host_wait_reasons": host.host_wait_reasons,
                 "host_blocked_ms": host.host_blocked_ms,
+                "image_readback_bytes": host.image_readback_bytes,
                 "validation_messages": self.device.validation_messages().len(),
             });
             crate::emit(&line.to_string());
@@ -640,6 +664,10 @@ impl Viewer {
         if let Some(r) = self.cast.as_mut().and_then(|c| c.renderer.take()) {
             r.destroy(device)?;
         }
+        if let Some(s) = self.last_full.take() {
+            s.release(device);
+        }
+        self.encoder.destroy(device);
         self.staging.destroy(device);
         if let Some(s) = self.swapchain.take() {
             s.destroy(device)?;

@@ -602,6 +602,7 @@ impl Recorder<'_> {
             return;
         }
         let region = crate::memory::whole_image_copy(w, h);
+        device.count_image_readback(pixel_bytes);
         // SAFETY: recording; sizes match the targets.
         unsafe {
             device

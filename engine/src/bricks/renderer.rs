@@ -284,7 +284,7 @@ impl BrickRenderer {
     /// The host waits only when every frame-in-flight slot is taken by an
     /// unfinished earlier frame (`FrameStats::frame_wait_ms`).
     pub fn submit(&mut self, device: &Device, frame: &Frame<'_>) -> Result<PendingFrame> {
-        match self.submit_to(device, frame, None)? {
+        match self.submit_to(device, frame, (None, false))? {
             Some(p) => Ok(p),
             None => Err(Error::Unsupported(
                 "a whole-volume render produced no image".into(),
@@ -318,7 +318,7 @@ impl BrickRenderer {
         frame: &Frame<'_>,
         region: &Region,
     ) -> Result<Option<RegionImage>> {
-        let Some(pending) = self.submit_to(device, frame, Some(region))? else {
+        let Some(pending) = self.submit_to(device, frame, (Some(region), false))? else {
             return Ok(None);
         };
         match self.finish_to(device, frame, pending)? {
@@ -329,13 +329,32 @@ impl BrickRenderer {
         }
     }
 
-    /// Plans and submits a frame (of `region` only, when given); `None`
+    /// Renders `frame` into a new image left on the GPU (the whole
+    /// screen: `rect` is `[0, 0, width, height]`), for a caller that shows
+    /// it without a readback (the viewer's present path). Only the frame's
+    /// counters and timings come back to the host.
+    pub fn render_on_gpu(&mut self, device: &Device, frame: &Frame<'_>) -> Result<RegionImage> {
+        let Some(pending) = self.submit_to(device, frame, (None, true))? else {
+            return Err(Error::Unsupported(
+                "a whole-screen render produced no image".into(),
+            ));
+        };
+        match self.finish_to(device, frame, pending)? {
+            Output::Region(image) => Ok(image),
+            Output::Image(..) => Err(Error::Unsupported(
+                "a render on the GPU read its image back".into(),
+            )),
+        }
+    }
+
+    /// Plans and submits a frame (of `region` only, when given; into an
+    /// image left on the GPU when `on_gpu`); `None`
     /// when the region projects off screen.
     fn submit_to(
         &mut self,
         device: &Device,
         frame: &Frame<'_>,
-        region: Option<&Region>,
+        (region, on_gpu): (Option<&Region>, bool),
     ) -> Result<Option<PendingFrame>> {
         let start = Instant::now();
         let counted = device.counters();
@@ -389,12 +408,12 @@ impl BrickRenderer {
         };
         let pools = std::cell::RefCell::new(pools);
         let rect = planned.region_rect;
-        let out = match region {
-            Some(_) => Some(device.create_image(
+        let out = match region.is_some() || on_gpu {
+            true => Some(device.create_image(
                 "region image",
                 ImageDesc::storage_rgba32f(rect[2] - rect[0], rect[3] - rect[1]),
             )?),
-            None => None,
+            false => None,
         };
         let work = FrameWork {
             into: out.as_ref().map(|i| (i.raw, rect)),

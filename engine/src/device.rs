@@ -406,13 +406,16 @@ impl Device {
         let command_pool = create_command_pool(&raw, c.family)?;
         let timeline = create_timeline(&raw)?;
         let debug_device = validation.then(|| ash::ext::debug_utils::Device::new(&instance, &raw));
-        let info = device_info(
+        let mut info = device_info(
             &instance,
             &c,
             &props,
             &families,
             (validation, int64_atomics),
         );
+        if let Some(cap) = crate::memory::allocation_cap()? {
+            info.max_allocation = info.max_allocation.min(cap);
+        }
         log::info!(
             "vulkan device: {} ({}, Vulkan {}.{}.{}){}",
             info.name,

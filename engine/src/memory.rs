@@ -603,3 +603,43 @@ pub(crate) fn whole_image_copy(width: u32, height: u32) -> vk::BufferImageCopy {
             depth: 1,
         })
 }
+
+/// `FLEXBLOCK_MAX_ALLOCATION=SIZE` (bytes, or with a K, M or G suffix):
+/// a lower cap on one allocation than the device's, so that tests on a
+/// small device see the pool split into atlases as a large one would.
+pub(crate) fn allocation_cap() -> Result<Option<u64>> {
+    let Ok(v) = std::env::var("FLEXBLOCK_MAX_ALLOCATION") else {
+        return Ok(None);
+    };
+    parse_size(&v).map(Some).ok_or_else(|| {
+        Error::Unsupported(format!(
+            "FLEXBLOCK_MAX_ALLOCATION=`{v}`: a size in bytes, with an optional K, M or G suffix, of at least 4K"
+        ))
+    })
+}
+
+fn parse_size(v: &str) -> Option<u64> {
+    let v = v.trim();
+    let (digits, shift) = match v.chars().last()?.to_ascii_uppercase() {
+        'K' => (&v[..v.len() - 1], 10),
+        'M' => (&v[..v.len() - 1], 20),
+        'G' => (&v[..v.len() - 1], 30),
+        _ => (v, 0),
+    };
+    let n: u64 = digits.parse().ok()?;
+    n.checked_mul(1 << shift).filter(|&b| b >= 4096)
+}
+
+#[cfg(test)]
+mod size_tests {
+    #[test]
+    fn allocation_caps_parse_with_suffixes() {
+        assert_eq!(super::parse_size("64K"), Some(64 << 10));
+        assert_eq!(super::parse_size("3m"), Some(3 << 20));
+        assert_eq!(super::parse_size("1G"), Some(1 << 30));
+        assert_eq!(super::parse_size("5000"), Some(5000));
+        assert_eq!(super::parse_size("1K"), None);
+        assert_eq!(super::parse_size("lots"), None);
+        assert_eq!(super::parse_size(""), None);
+    }
+}

@@ -35,6 +35,9 @@ const uint PAGE_LATER = 3u;     // a later pass: stop and save the ray
 const uint PAGE_EARLIER = 4u;   // an earlier pass: must never be met
 const uint PAGE_CUT = 1u << 27;
 const uint PAGE_SLOT = PAGE_CUT - 1u;
+// A slot is atlas << PAGE_ATLAS_SHIFT | its slot in that atlas.
+const uint PAGE_ATLAS_SHIFT = 24u;
+const uint PAGE_LOCAL_SLOT = (1u << PAGE_ATLAS_SHIFT) - 1u;
 const uint APRON = 2u;
 // Tiles per side of a macro cell: a macro cell whose tiles are all skipped
 // is jumped over whole.

@@ -24,6 +24,9 @@ layout(constant_id = 5) const uint COLOUR = COLOUR_SCALAR;
 // Back to front (alternate frames): samples from the last to the first,
 // composited under, no early termination.
 layout(constant_id = 6) const bool REVERSE = false;
+// Atlas images the pool holds (1..8), each bound on its own and chosen by
+// a switch on the page entry's atlas bits (no non-uniform indexing).
+layout(constant_id = 7) const uint ATLASES = 1u;
 
 layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
 layout(set = 0, binding = 1) uniform sampler3D atlas;
@@ -78,8 +81,68 @@ bool in_region(vec3 u) {
 // texel of its slot, or its constant value.
 ivec3 g_record_lo;
 ivec3 g_slot_lo;
+uint g_atlas;
 bool g_constant;
 float g_value;
+
+// The pool's further atlases (and their gradient atlases): the same slot
+// grid as `atlas`; unused bindings hold atlas 0.
+layout(set = 0, binding = 13) uniform sampler3D atlas1;
+layout(set = 0, binding = 14) uniform sampler3D atlas2;
+layout(set = 0, binding = 15) uniform sampler3D atlas3;
+layout(set = 0, binding = 16) uniform sampler3D atlas4;
+layout(set = 0, binding = 17) uniform sampler3D atlas5;
+layout(set = 0, binding = 18) uniform sampler3D atlas6;
+layout(set = 0, binding = 19) uniform sampler3D atlas7;
+layout(set = 0, binding = 20) uniform sampler3D gradients1;
+layout(set = 0, binding = 21) uniform sampler3D gradients2;
+layout(set = 0, binding = 22) uniform sampler3D gradients3;
+layout(set = 0, binding = 23) uniform sampler3D gradients4;
+layout(set = 0, binding = 24) uniform sampler3D gradients5;
+layout(set = 0, binding = 25) uniform sampler3D gradients6;
+layout(set = 0, binding = 26) uniform sampler3D gradients7;
+
+// Texel i of the sampled tile's atlas.
+vec4 atlas_fetch(ivec3 i) {
+    switch (ATLASES == 1u ? 0u : g_atlas) {
+    case 1u: return texelFetch(atlas1, i, 0);
+    case 2u: return texelFetch(atlas2, i, 0);
+    case 3u: return texelFetch(atlas3, i, 0);
+    case 4u: return texelFetch(atlas4, i, 0);
+    case 5u: return texelFetch(atlas5, i, 0);
+    case 6u: return texelFetch(atlas6, i, 0);
+    case 7u: return texelFetch(atlas7, i, 0);
+    default: return texelFetch(atlas, i, 0);
+    }
+}
+
+// The sampled tile's atlas filtered at normalised coordinates c.
+vec4 atlas_filter(vec3 c) {
+    switch (ATLASES == 1u ? 0u : g_atlas) {
+    case 1u: return texture(atlas1, c);
+    case 2u: return texture(atlas2, c);
+    case 3u: return texture(atlas3, c);
+    case 4u: return texture(atlas4, c);
+    case 5u: return texture(atlas5, c);
+    case 6u: return texture(atlas6, c);
+    case 7u: return texture(atlas7, c);
+    default: return texture(atlas, c);
+    }
+}
+
+// The sampled tile's gradient atlas filtered at normalised coordinates c.
+vec4 gradient_filter(vec3 c) {
+    switch (ATLASES == 1u ? 0u : g_atlas) {
+    case 1u: return texture(gradients1, c);
+    case 2u: return texture(gradients2, c);
+    case 3u: return texture(gradients3, c);
+    case 4u: return texture(gradients4, c);
+    case 5u: return texture(gradients5, c);
+    case 6u: return texture(gradients6, c);
+    case 7u: return texture(gradients7, c);
+    default: return texture(gradients, c);
+    }
+}
 
 // The texel of the atlas (or gradient atlas) at clamped voxel coordinates c.
 vec3 atlas_coord(vec3 c) {
@@ -91,7 +154,7 @@ vec4 texel4(ivec3 i) {
     if (g_constant) {
         return vec4(0.0);
     }
-    return texelFetch(atlas, g_slot_lo + (i - g_record_lo), 0);
+    return atlas_fetch(g_slot_lo + (i - g_record_lo));
 }
 
 // Data units of a colour: luminance in 0..255, as the brick ranges hold.
@@ -121,7 +184,7 @@ float texel(ivec3 i) {
     if (g_constant) {
         return g_value;
     }
-    return texelFetch(atlas, g_slot_lo + (i - g_record_lo), 0).r * p.box_lo.w + p.box_hi.w;
+    return atlas_fetch(g_slot_lo + (i - g_record_lo)).r * p.box_lo.w + p.box_hi.w;
 }
 
 // The same reconstruction as the whole-volume pass: clamp to the grid of
@@ -133,7 +196,7 @@ float sample_volume(vec3 u) {
     vec3 hi = vec3(p.dims.xyz) - 1.0;
     vec3 c = clamp(u, vec3(0.0), hi);
     if (HW_FILTER && !g_constant) {
-        return texture(atlas, atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
+        return atlas_filter(atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
     }
     vec3 fl = floor(c);
     ivec3 i0 = ivec3(fl);
@@ -151,7 +214,7 @@ float filtered(vec3 u) {
         return g_value;
     }
     vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
-    return texture(atlas, atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
+    return atlas_filter(atlas_coord(c)).r * p.box_lo.w + p.box_hi.w;
 }
 
 vec3 gradient(vec3 u) {
@@ -160,7 +223,7 @@ vec3 gradient(vec3 u) {
             return vec3(0.0);
         }
         vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
-        return texture(gradients, atlas_coord(c)).xyz * p.box_lo.w / p.spacing.xyz;
+        return gradient_filter(atlas_coord(c)).xyz * p.box_lo.w / p.spacing.xyz;
     }
     if (GRADIENT == GRADIENT_FILTERED) {
         vec3 g;
@@ -374,6 +437,8 @@ void main() {
         g_value = uintBitsToFloat(e.y) * p.box_lo.w + p.box_hi.w;
         g_record_lo = tile * int(q.tiles.w) - int(APRON);
         uint slot = e.x & PAGE_SLOT;
+        g_atlas = slot >> PAGE_ATLAS_SHIFT;
+        slot &= PAGE_LOCAL_SLOT;
         uvec3 s = uvec3(slot % q.atlas.x, (slot / q.atlas.x) % q.atlas.y, slot / (q.atlas.x * q.atlas.y));
         g_slot_lo = ivec3(s * q.atlas.w);
         if (BLOCK_SKIP && !g_constant) {

@@ -64,6 +64,8 @@ pub mod page {
     pub const CUT: u32 = 1 << 27;
     /// Largest slot index an entry can hold.
     pub const MAX_SLOT: u32 = CUT - 1;
+    /// A slot in an entry is `atlas << ATLAS_SHIFT | slot in that atlas`.
+    pub const ATLAS_SHIFT: u32 = 24;
     /// Resume-image value of a finished ray.
     pub const RAY_DONE: u32 = u32::MAX;
     /// Resume-image value of a ray not started yet.

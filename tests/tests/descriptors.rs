@@ -87,3 +87,104 @@ fn multipass_frames_take_every_set_from_one_pool_that_holds_them() {
     r.destroy(d).expect("destroy");
     g.assert_no_validation_messages();
 }
+
+/// A pool beyond one allocation: with `FLEXBLOCK_MAX_ALLOCATION` capping
+/// one allocation at a third of the budget, the pool is 3 or more atlases
+/// (each bound on its own, chosen by a switch on the page entry), and a
+/// shaded orbit — several passes and uploads, then resident — renders bit
+/// for bit as with one atlas where samples are fetched (exact gradients
+/// and filtering). Precomputed gradients are filtered by the sampler at
+/// coordinates normalised by the atlas's extent, which rounds differently
+/// for a smaller atlas: those images agree within 1e-5 (Vulkan allows no
+/// unnormalised coordinates on 3D images).
+#[test]
+fn a_pool_split_into_atlases_renders_bit_for_bit_as_one() {
+    let v = procedural::demo(40);
+    let geo = VolumeGeometry::centered(v.dims, v.spacing);
+    let src: Arc<dyn BrickSource> =
+        Arc::new(VolumeBricks::new(&v, 8, "demo".into()).expect("bricks"));
+    let tf = TransferFunction::preset("default", 0.0, 255.0).expect("tf");
+    let mut settings = RaycastSettings::for_spacing(1.0);
+    settings.shading = Some(Phong::default());
+    // Two wide views (several passes each), then a narrow one twice (its
+    // few tiles stay resident: one submission).
+    let frames: Vec<Frame<'_>> = [(20.0f32, 40.0), (25.0, 40.0), (140.0, 2.0), (140.0, 2.0)]
+        .iter()
+        .map(|&(az, fovy_deg)| Frame {
+            camera: Camera::orbit(
+                Vec3::ZERO,
+                75.0,
+                az,
+                20.0,
+                Projection::Perspective { fovy_deg },
+            ),
+            tf: &tf,
+            settings,
+            width: 40,
+            height: 32,
+        })
+        .collect();
+    let render = |d: &flexblock_engine::Device, budget: u64, gradient: Gradient| {
+        let options = BrickOptions {
+            device_memory: Some(budget),
+            host_memory: 64 * src.layout().record_bytes() as u64,
+            gradient,
+            ..BrickOptions::default()
+        };
+        let mut r = BrickRenderer::new(d, Arc::clone(&src), geo, options).expect("renderer");
+        let out: Vec<_> = frames
+            .iter()
+            .map(|f| r.render(d, f).expect("frame"))
+            .collect();
+        r.destroy(d).expect("destroy");
+        out
+    };
+    let modes = [(Gradient::Exact, 0.0f64), (Gradient::Precomputed, 1e-5)];
+    let g = gpu();
+    let budgets =
+        modes.map(|(m, _)| slot_budget(&g.device, src.as_ref(), 24, m == Gradient::Precomputed));
+    let one: Vec<_> = modes
+        .iter()
+        .zip(budgets)
+        .map(|(&(m, _), b)| render(&g.device, b, m))
+        .collect();
+    g.assert_no_validation_messages();
+    drop(g);
+    for ((&(mode, bound), budget), one) in modes.iter().zip(budgets).zip(&one) {
+        std::env::set_var("FLEXBLOCK_MAX_ALLOCATION", (budget / 3).to_string());
+        let split = flexblock_engine::Device::new(&flexblock_engine::DeviceOptions::for_tests());
+        std::env::remove_var("FLEXBLOCK_MAX_ALLOCATION");
+        let split = split.expect("device with capped allocations");
+        let many = render(&split, budget, mode);
+        for (i, ((a, sa), (b, sb))) in one.iter().zip(&many).enumerate() {
+            assert_eq!(
+                sa.pool_atlases, 1,
+                "{mode:?} frame {i}: one atlas without the cap"
+            );
+            assert!(
+                sb.pool_atlases >= 3,
+                "{mode:?} frame {i}: {} atlases",
+                sb.pool_atlases
+            );
+            assert_eq!(sa.earlier_pass_hits + sb.earlier_pass_hits, 0);
+            // (Tiling may fit a slot or two more into one atlas: the
+            // passes can differ, the images may not.)
+            let max = a.image.compare(&b.image).expect("sizes").1;
+            if bound == 0.0 {
+                assert!(
+                    a.image.pixels == b.image.pixels,
+                    "{mode:?} frame {i}: differs by {max}"
+                );
+            } else {
+                assert!(max <= bound, "{mode:?} frame {i}: differs by {max}");
+            }
+        }
+        for (name, out) in [("one atlas", one), ("atlases", &many)] {
+            assert!(out[0].1.passes > 2, "{mode:?}, {name}: a multipass frame");
+            assert_eq!(out[3].1.uploaded, 0, "{mode:?}, {name}: a resident frame");
+            assert_eq!(out[3].1.host.submissions, 1, "{mode:?}, {name}");
+        }
+        let msgs = split.take_validation_messages();
+        assert!(msgs.is_empty(), "{}", msgs.join("\n"));
+    }
+}

@@ -217,7 +217,7 @@ impl FrameBuffers {
             grow(device, &mut self.table, bytes, "transfer-function table")?;
             write_mapped(&mut self.table, bytemuck::cast_slice(&t.entries))?;
         }
-        if d.pool.gradients.is_none() {
+        if d.pool.gradients.is_empty() {
             return Ok(());
         }
         let lists = &d.planned.grad_lists;
@@ -239,7 +239,9 @@ impl FrameBuffers {
             .ok_or_else(|| Error::Unsupported("gradient slot lists are not host-visible".into()))?;
         for (off, list) in lists {
             let at = *off as usize;
-            mem[at..at + list.len() * 4].copy_from_slice(bytemuck::cast_slice(list));
+            // Slots as the gradient pass reads them: atlas and slot in it.
+            let encoded: Vec<u32> = list.iter().map(|&s| d.pool.encoded(s)).collect();
+            mem[at..at + list.len() * 4].copy_from_slice(bytemuck::cast_slice(&encoded));
         }
         Ok(())
     }
@@ -396,7 +398,7 @@ impl FrameBuffers {
             .collect();
         for &t in &plan.order {
             table[t] = [
-                page::RESIDENT << 28 | slot_of[t],
+                page::RESIDENT << 28 | d.pool.encoded(slot_of[t]),
                 planned.batch_of[t] as u32,
             ];
         }

@@ -114,6 +114,9 @@ pub struct FrameStats {
     pub passes: usize,
     pub pool_slots: usize,
     pub pool_bytes: u64,
+    /// Atlas images the pool is split into (one per allocation the device
+    /// allows, up to 8; `FLEXBLOCK_MAX_ALLOCATION` lowers the cap).
+    pub pool_atlases: usize,
     /// GPU time of each ray-cast pass (the last finishes constant tiles).
     pub pass_ms: Vec<f64>,
     /// GPU time of the buffer→atlas copies, all passes.

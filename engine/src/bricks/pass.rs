@@ -13,7 +13,9 @@ use ash::vk;
 use flexblock_shaders::{GRADIENTS_SPV, LIVENESS_SPV, LIVE_CELL, RAYCAST_BRICKED_SPV};
 use std::collections::HashMap;
 
-const BINDINGS: [vk::DescriptorType; 13] = [
+/// Bindings 0..=12, then atlases 1..=7 (13..=19) and their gradient
+/// atlases (20..=26), all combined image samplers.
+const BINDINGS: [vk::DescriptorType; 27] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
     vk::DescriptorType::STORAGE_BUFFER,
@@ -27,6 +29,20 @@ const BINDINGS: [vk::DescriptorType; 13] = [
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
 ];
 const GROUP: u32 = 8;
 
@@ -47,11 +63,27 @@ const LIVENESS_BINDINGS: [vk::DescriptorType; 4] = [
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
 ];
-const GRADIENT_BINDINGS: [vk::DescriptorType; 4] = [
+/// Bindings 0..=3, then atlases 1..=7 (4..=10) and their gradient
+/// atlases (11..=17).
+const GRADIENT_BINDINGS: [vk::DescriptorType; 18] = [
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
     vk::DescriptorType::STORAGE_IMAGE,
     vk::DescriptorType::STORAGE_BUFFER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
+    vk::DescriptorType::STORAGE_IMAGE,
 ];
 
 /// Which compiled variant.
@@ -67,13 +99,18 @@ pub struct Variant {
     pub colour: u32,
     /// Back to front (no early termination).
     pub reverse: bool,
+    /// Atlas images of the pool (1..=8).
+    pub atlases: u32,
 }
 
 /// What one frame's descriptor sets point at.
 #[derive(Debug)]
 pub struct Bindings<'a> {
     pub params: &'a Buffer,
-    pub atlas: &'a GpuImage,
+    /// The pool's atlases (1..=8) and, with precomputed gradients, their
+    /// gradient atlases (else empty).
+    pub atlases: &'a [GpuImage],
+    pub gradient_atlases: &'a [GpuImage],
     pub tf: &'a Buffer,
     pub accum: &'a GpuImage,
     pub resume: &'a GpuImage,
@@ -82,8 +119,6 @@ pub struct Bindings<'a> {
     /// Every pass's header, then the frame's page table (`page_bytes`).
     pub pages: &'a Buffer,
     pub block_bits: &'a Buffer,
-    /// The gradient atlas (or any image when gradients are not precomputed).
-    pub gradients: &'a GpuImage,
     pub tf_table: &'a Buffer,
     pub macro_bits: &'a Buffer,
     /// The render's region boxes.
@@ -131,7 +166,7 @@ impl BrickedPass {
                 "gradients",
                 GRADIENTS_SPV,
                 &GRADIENT_BINDINGS,
-                &[],
+                &[v.atlases],
             )?);
         }
         if let std::collections::hash_map::Entry::Vacant(e) = self.pipelines.entry(v) {
@@ -143,7 +178,8 @@ impl BrickedPass {
                 ["", "+filtered-gradient", "+precomputed-gradient"][v.gradient.min(2) as usize],
                 if v.tf_table { "+tf-table" } else { "" },
             ) + ["", "+colour", "+colour-alpha"][v.colour.min(2) as usize]
-                + if v.reverse { "+back-to-front" } else { "" };
+                + if v.reverse { "+back-to-front" } else { "" }
+                + &format!("+{}-atlases", v.atlases);
             let spec = [
                 u32::from(v.shading),
                 u32::from(v.hw_filter),
@@ -152,6 +188,7 @@ impl BrickedPass {
                 u32::from(v.tf_table),
                 v.colour,
                 u32::from(v.reverse),
+                v.atlases,
             ];
             e.insert(ComputePipeline::new(
                 device,
@@ -203,7 +240,19 @@ impl BrickedPass {
                 .image_view(i.view)
                 .image_layout(vk::ImageLayout::GENERAL)]
         };
-        let (atlas, grads) = (sampled(b.atlas), sampled(b.gradients));
+        // Atlas i (unused bindings: atlas 0), gradient atlas i (without
+        // gradients: atlas 0, never read).
+        let atlas = |i: usize| sampled(b.atlases.get(i).unwrap_or(&b.atlases[0]));
+        let grads = |i: usize| {
+            sampled(
+                b.gradient_atlases
+                    .get(i)
+                    .or(b.gradient_atlases.first())
+                    .unwrap_or(&b.atlases[0]),
+            )
+        };
+        let atlas_infos: Vec<_> = (0..super::pool::MAX_ATLASES).map(atlas).collect();
+        let grad_infos: Vec<_> = (0..super::pool::MAX_ATLASES).map(grads).collect();
         let storage = |i: &GpuImage| {
             [vk::DescriptorImageInfo::default()
                 .image_view(i.view)
@@ -221,9 +270,9 @@ impl BrickedPass {
                     .dst_binding(binding)
                     .descriptor_type(BINDINGS[binding as usize])
             };
-            let writes = [
+            let mut writes = vec![
                 w(0).buffer_info(&params),
-                w(1).image_info(&atlas),
+                w(1).image_info(&atlas_infos[0]),
                 w(2).buffer_info(&tf),
                 w(3).image_info(&accum),
                 w(4).image_info(&resume),
@@ -231,11 +280,15 @@ impl BrickedPass {
                 w(6).buffer_info(&bricks),
                 w(7).buffer_info(&pages),
                 w(8).buffer_info(&bits),
-                w(9).image_info(&grads),
+                w(9).image_info(&grad_infos[0]),
                 w(10).buffer_info(&table),
                 w(11).buffer_info(&macro_bits),
                 w(12).buffer_info(&region),
             ];
+            for i in 1..super::pool::MAX_ATLASES {
+                writes.push(w(12 + i as u32).image_info(&atlas_infos[i]));
+                writes.push(w(19 + i as u32).image_info(&grad_infos[i]));
+            }
             // SAFETY: every resource is live; the sets are not in use.
             unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
         }
@@ -279,8 +332,7 @@ impl BrickedPass {
         device: &Device,
         cmd: vk::CommandBuffer,
         bricks: &Buffer,
-        atlas: &GpuImage,
-        gradients: &GpuImage,
+        (atlases, gradients): (&[GpuImage], &[GpuImage]),
         slots: &Buffer,
         offset: u64,
         count: u32,
@@ -299,13 +351,22 @@ impl BrickedPass {
         let ubo = [vk::DescriptorBufferInfo::default()
             .buffer(bricks.raw)
             .range(vk::WHOLE_SIZE)];
-        let src = [vk::DescriptorImageInfo::default()
-            .sampler(self.linear)
-            .image_view(atlas.view)
-            .image_layout(vk::ImageLayout::GENERAL)];
-        let dst = [vk::DescriptorImageInfo::default()
-            .image_view(gradients.view)
-            .image_layout(vk::ImageLayout::GENERAL)];
+        let n = super::pool::MAX_ATLASES;
+        let src: Vec<_> = (0..n)
+            .map(|i| {
+                [vk::DescriptorImageInfo::default()
+                    .sampler(self.linear)
+                    .image_view(atlases.get(i).unwrap_or(&atlases[0]).view)
+                    .image_layout(vk::ImageLayout::GENERAL)]
+            })
+            .collect();
+        let dst: Vec<_> = (0..n)
+            .map(|i| {
+                [vk::DescriptorImageInfo::default()
+                    .image_view(gradients.get(i).unwrap_or(&gradients[0]).view)
+                    .image_layout(vk::ImageLayout::GENERAL)]
+            })
+            .collect();
         let list = [vk::DescriptorBufferInfo::default()
             .buffer(slots.raw)
             .offset(offset)
@@ -316,12 +377,16 @@ impl BrickedPass {
                 .dst_binding(binding)
                 .descriptor_type(GRADIENT_BINDINGS[binding as usize])
         };
-        let writes = [
+        let mut writes = vec![
             w(0).buffer_info(&ubo),
-            w(1).image_info(&src),
-            w(2).image_info(&dst),
+            w(1).image_info(&src[0]),
+            w(2).image_info(&dst[0]),
             w(3).buffer_info(&list),
         ];
+        for i in 1..n {
+            writes.push(w(3 + i as u32).image_info(&src[i]));
+            writes.push(w(10 + i as u32).image_info(&dst[i]));
+        }
         let groups = side.div_ceil(4);
         // SAFETY: every resource is live for the frame; the set is new.
         unsafe { device.raw.update_descriptor_sets(&writes, &[]) };

@@ -145,6 +145,7 @@ impl BrickRenderer {
             passes: plan.batches.len() + 1,
             pool_slots: self.pool.capacity(),
             pool_bytes: self.pool.bytes,
+            pool_atlases: self.pool.atlases.len(),
             gradient: self.options.gradient,
             tf_table: self.options.tf_table.unwrap_or(0),
             back_to_front: reverse,

@@ -162,14 +162,25 @@ impl Residency {
     }
 }
 
-/// The atlas and its slot grid.
+/// Most atlas images a pool holds: each is bound on its own and chosen
+/// by a switch on a page entry's atlas bits (`page::ATLAS_SHIFT`).
+pub const MAX_ATLASES: usize = 8;
+
+/// Slots of one atlas at most (a page entry's slot-in-atlas bits).
+const MAX_ATLAS_SLOTS: u64 = 1 << flexblock_shaders::page::ATLAS_SHIFT;
+
+/// The atlases and their slot grid. One atlas is capped by the device's
+/// largest allocation (`maxMemoryAllocationSize`, about 4 GiB on many
+/// drivers) and its 3D texture size: a budget beyond it gets further
+/// atlases of the same grid, up to [`MAX_ATLASES`]. Slot `s` lives in
+/// atlas `s / per_atlas` at its slot `s % per_atlas`.
 #[derive(Debug)]
 pub struct BrickPool {
-    pub atlas: GpuImage,
-    /// Per-voxel gradients (RGBA16F, same slot grid) when they are
-    /// precomputed.
-    pub gradients: Option<GpuImage>,
-    /// Slots per axis.
+    pub atlases: Vec<GpuImage>,
+    /// Per-voxel gradients (RGBA16F, same slot grid), one per atlas, when
+    /// they are precomputed (else empty).
+    pub gradients: Vec<GpuImage>,
+    /// Slots per axis of each atlas.
     pub grid: [u32; 3],
     /// Texels per slot side.
     pub side: u32,
@@ -178,7 +189,7 @@ pub struct BrickPool {
     /// Per slot: the submission that last sampled it (or laid the atlas
     /// out), which an upload lane's copy into the slot waits for.
     pub read_by: Vec<Submission>,
-    /// Bytes of device memory the atlas holds.
+    /// Bytes of device memory the atlases hold.
     pub bytes: u64,
 }
 
@@ -208,7 +219,8 @@ impl BrickPool {
         let per_axis = u64::from(max_dim / side.max(1));
         let cap = (budget.min(max_alloc) / slot)
             .min(per_axis.pow(3))
-            .min(most);
+            .min(most)
+            .min(MAX_ATLAS_SLOTS);
         if cap == 0 {
             return Err(Error::Unsupported(format!(
                 "--device-memory {budget} bytes is below one brick slot of {side}³ texels ({slot} bytes){}",
@@ -246,10 +258,11 @@ impl BrickPool {
         };
         let texel_bytes = format.bytes + if gradients { 8 } else { 0 };
         // The driver's tiling may need more than the texels: shrink the
-        // grid until the atlas's real size fits the budget.
+        // grid until one atlas's real size (with its gradient atlas) fits
+        // the budget and one allocation.
         let limit = budget.min(info.max_allocation);
         let mut most = u64::MAX;
-        let grid = loop {
+        let (grid, size) = loop {
             let grid = Self::plan_capped(
                 side,
                 texel_bytes,
@@ -258,39 +271,60 @@ impl BrickPool {
                 info.max_allocation,
                 most,
             )?;
-            let mut size = device.image_memory_size(&desc(grid))?;
-            if gradients {
-                size += device.image_memory_size(&grad_desc(grid))?;
-            }
-            if size <= limit {
-                break grid;
+            let image = device.image_memory_size(&desc(grid))?;
+            let grads = match gradients {
+                true => device.image_memory_size(&grad_desc(grid))?,
+                false => 0,
+            };
+            if image.max(grads) <= limit && image + grads <= budget {
+                break (grid, image + grads);
             }
             let n = grid.iter().map(|&g| u64::from(g)).product::<u64>();
             if n == 1 {
                 return Err(Error::Unsupported(format!(
-                    "--device-memory {budget} bytes is below one brick slot: a {side}³ slot takes {size} bytes on {}",
-                    info.name
+                    "--device-memory {budget} bytes is below one brick slot: a {side}³ slot takes {size} bytes on {name}",
+                    size = image + grads,
+                    name = info.name
                 )));
             }
-            most = (n * limit / size).min(n - 1);
+            most = (n * limit / (image + grads).max(1)).min(n - 1);
         };
-        let atlas = device.create_image_for_uploads("brick pool atlas", desc(grid))?;
-        let grads = match gradients {
-            true => match device.create_image("gradient atlas", grad_desc(grid)) {
-                Ok(g) => Some(g),
-                Err(e) => {
-                    device.destroy_image(atlas);
-                    return Err(e);
+        let count = (budget / size).clamp(1, MAX_ATLASES as u64) as usize;
+        let mut atlases = Vec::with_capacity(count);
+        let mut grads = Vec::new();
+        let made = (|| -> Result<()> {
+            for i in 0..count {
+                atlases.push(
+                    device
+                        .create_image_for_uploads(&format!("brick pool atlas {i}"), desc(grid))?,
+                );
+                if gradients {
+                    grads.push(
+                        device.create_image(&format!("gradient atlas {i}"), grad_desc(grid))?,
+                    );
                 }
-            },
-            false => None,
+            }
+            Ok(())
+        })();
+        let free = |atlases: Vec<GpuImage>, grads: Vec<GpuImage>| {
+            for i in atlases.into_iter().chain(grads) {
+                device.destroy_image(i);
+            }
         };
-        let bytes = atlas.allocation.size() + grads.as_ref().map_or(0, |g| g.allocation.size());
-        let capacity = grid.iter().map(|&g| g as usize).product();
-        // One layout for the atlas's whole life: copies and sampling both
+        if let Err(e) = made {
+            free(atlases, grads);
+            return Err(e);
+        }
+        let bytes = atlases
+            .iter()
+            .chain(&grads)
+            .map(|i| i.allocation.size())
+            .sum();
+        let capacity = count * grid.iter().map(|&g| g as usize).product::<usize>();
+        // One layout for the atlases' whole life: copies and sampling both
         // work in GENERAL, so no per-upload layout transitions are needed.
         let sub = device.submit("brick pool layout", |cmd| {
-            for image in std::iter::once(&atlas).chain(grads.as_ref()) {
+            for image in atlases.iter().chain(&grads) {
                 device.transition(
                     cmd,
                     image.raw,
@@ -303,15 +337,12 @@ impl BrickPool {
         let laid_out = match sub.and_then(|s| device.wait(s, Wait::Setup).map(|()| s)) {
             Ok(s) => s,
             Err(e) => {
-                device.destroy_image(atlas);
-                if let Some(g) = grads {
-                    device.destroy_image(g);
-                }
+                free(atlases, grads);
                 return Err(e);
             }
         };
         Ok(Self {
-            atlas,
+            atlases,
             gradients: grads,
             grid,
             side,
@@ -320,6 +351,23 @@ impl BrickPool {
             read_by: vec![laid_out; capacity],
             bytes,
         })
+    }
+
+    /// Slots in one atlas.
+    pub fn per_atlas(&self) -> u32 {
+        self.grid.iter().product()
+    }
+
+    /// The atlas that holds `slot`.
+    pub fn atlas_of(&self, slot: u32) -> usize {
+        (slot / self.per_atlas()) as usize
+    }
+
+    /// `slot` as a page entry and the gradient pass name it: its atlas in
+    /// the bits from `page::ATLAS_SHIFT` up, its slot in that atlas below.
+    pub fn encoded(&self, slot: u32) -> u32 {
+        let per = self.per_atlas();
+        ((slot / per) << flexblock_shaders::page::ATLAS_SHIFT) | (slot % per)
     }
 
     /// Number of slots.
@@ -345,18 +393,18 @@ impl BrickPool {
         })
     }
 
-    /// Texel origin of `slot` in the atlas.
+    /// Texel origin of `slot` in its atlas ([`Self::atlas_of`]).
     pub fn slot_origin(&self, slot: u32) -> [u32; 3] {
         let [a, b, _] = self.grid;
-        [slot % a, slot / a % b, slot / (a * b)].map(|v| v * self.side)
+        let local = slot % self.per_atlas();
+        [local % a, local / a % b, local / (a * b)].map(|v| v * self.side)
     }
 
     /// Releases the atlas once all submitted work has completed.
     pub fn release(self, device: &Device) {
         let after = device.last_submission();
-        device.release_image_after(self.atlas, after);
-        if let Some(g) = self.gradients {
-            device.release_image_after(g, after);
+        for i in self.atlases.into_iter().chain(self.gradients) {
+            device.release_image_after(i, after);
         }
     }
 }

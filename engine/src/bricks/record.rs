@@ -58,7 +58,7 @@ pub(super) enum Step<'a> {
     /// Staged bricks copied on the upload lane, after `after` (the passes
     /// that last sampled the slots they overwrite).
     LaneCopies {
-        copies: &'a [vk::BufferImageCopy],
+        copies: &'a [SlotCopy],
         after: Submission,
     },
     /// Pass `p`: staged bricks copied inline (`copies`), then, when
@@ -66,7 +66,7 @@ pub(super) enum Step<'a> {
     /// earlier pass of the frame was recorded.
     Pass {
         p: usize,
-        copies: &'a [vk::BufferImageCopy],
+        copies: &'a [SlotCopy],
         dispatch: bool,
         first: bool,
     },
@@ -339,7 +339,7 @@ impl BrickRenderer {
         device: &Device,
         group: &[(usize, u32)],
         stats: &mut FrameStats,
-    ) -> Result<Vec<vk::BufferImageCopy>> {
+    ) -> Result<Vec<SlotCopy>> {
         let stage_start = Instant::now();
         let side = self.pool.side;
         let mut copies = Vec::with_capacity(group.len());
@@ -350,7 +350,8 @@ impl BrickRenderer {
             self.readers.recycle(record);
             r?;
             let o = self.pool.slot_origin(slot);
-            copies.push(
+            copies.push((
+                self.pool.atlas_of(slot),
                 vk::BufferImageCopy::default()
                     .buffer_offset(offset)
                     .image_subresource(color_layers())
@@ -364,7 +365,7 @@ impl BrickRenderer {
                         height: side,
                         depth: side,
                     }),
-            );
+            ));
         }
         let waited = self.ring.take_wait_s() * 1e3;
         stats.staging_wait_ms += waited;
@@ -440,9 +441,8 @@ impl Recorder<'_> {
 
     /// Copies staged bricks into their atlas slots, after `earlier` (what
     /// last touched those slots on this queue).
-    fn copies(&self, cmd: vk::CommandBuffer, copies: &[vk::BufferImageCopy], earlier: sync::Scope) {
-        let to = (self.staging, self.pool.atlas.raw);
-        record_copies(self.device, cmd, to, copies, earlier);
+    fn copies(&self, cmd: vk::CommandBuffer, copies: &[SlotCopy], earlier: sync::Scope) {
+        record_copies(self.device, cmd, (self.staging, self.pool), copies, earlier);
     }
 
     /// Pass `p`: inline `copies`, then (when `dispatch`) gradients of the
@@ -451,18 +451,26 @@ impl Recorder<'_> {
         &mut self,
         cmd: vk::CommandBuffer,
         p: usize,
-        copies: &[vk::BufferImageCopy],
+        copies: &[SlotCopy],
         dispatch: bool,
         first: bool,
     ) -> Result<()> {
         let device = self.device;
         if !copies.is_empty() {
-            let (staging, atlas) = (self.staging, self.pool.atlas.raw);
+            let (staging, pool) = (self.staging, self.pool);
             Profiler::scoped(self.profiler, device, cmd, "uploads", || {
                 // Earlier passes sampled these slots: their reads finish
                 // before the copies overwrite them.
-                record_copies(device, cmd, (staging, atlas), copies, sync::COMPUTE_READ);
-                sync::general_image(device, cmd, atlas, sync::TRANSFER_WRITE, sync::COMPUTE_READ);
+                record_copies(device, cmd, (staging, pool), copies, sync::COMPUTE_READ);
+                for a in &pool.atlases {
+                    sync::general_image(
+                        device,
+                        cmd,
+                        a.raw,
+                        sync::TRANSFER_WRITE,
+                        sync::COMPUTE_READ,
+                    );
+                }
             });
         }
         if !dispatch {
@@ -497,25 +505,24 @@ impl Recorder<'_> {
     /// Gradients of the bricks pass `p` uploaded, when they are precomputed.
     fn gradients(&mut self, cmd: vk::CommandBuffer, p: usize) -> Result<()> {
         let (device, pool, host) = (self.device, self.pool, self.host);
-        let (Some(grads), Some((off, list))) =
-            (pool.gradients.as_ref(), self.work.grad_lists.get(p))
-        else {
+        let Some((off, list)) = self.work.grad_lists.get(p) else {
             return Ok(());
         };
-        if list.is_empty() {
+        if list.is_empty() || pool.gradients.is_empty() {
             return Ok(());
         }
         // Earlier passes sampled the slots being rewritten; the ray cast
         // reads the result.
-        sync::general_image(device, cmd, grads.raw, sync::COMPUTE_READ, sync::COMPUTE_RW);
+        for g in &pool.gradients {
+            sync::general_image(device, cmd, g.raw, sync::COMPUTE_READ, sync::COMPUTE_RW);
+        }
         let (pass, pools) = (self.pass, self.work.pools);
         Profiler::scoped(self.profiler, device, cmd, "gradients", || {
             pass.record_gradients(
                 device,
                 cmd,
                 &host.bricks,
-                &pool.atlas,
-                grads,
+                (&pool.atlases, &pool.gradients),
                 &host.grad_slots,
                 *off,
                 list.len() as u32,
@@ -523,7 +530,9 @@ impl Recorder<'_> {
                 &mut pools.borrow_mut(),
             )
         })?;
-        sync::general_image(device, cmd, grads.raw, sync::COMPUTE_RW, sync::COMPUTE_READ);
+        for g in &pool.gradients {
+            sync::general_image(device, cmd, g.raw, sync::COMPUTE_RW, sync::COMPUTE_READ);
+        }
         Ok(())
     }
 
@@ -621,16 +630,30 @@ impl Recorder<'_> {
 fn record_copies(
     device: &Device,
     cmd: vk::CommandBuffer,
-    (staging, atlas): (vk::Buffer, vk::Image),
-    copies: &[vk::BufferImageCopy],
+    (staging, pool): (vk::Buffer, &BrickPool),
+    copies: &[SlotCopy],
     earlier: sync::Scope,
 ) {
-    sync::general_image(device, cmd, atlas, earlier, sync::TRANSFER_WRITE);
-    // SAFETY: recording; staging holds the converted records at the
-    // copies' offsets, and the slots lie inside the atlas.
-    unsafe {
-        device
-            .raw
-            .cmd_copy_buffer_to_image(cmd, staging, atlas, vk::ImageLayout::GENERAL, copies)
-    };
+    for (a, atlas) in pool.atlases.iter().enumerate() {
+        let mine: Vec<vk::BufferImageCopy> =
+            copies.iter().filter(|c| c.0 == a).map(|c| c.1).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        sync::general_image(device, cmd, atlas.raw, earlier, sync::TRANSFER_WRITE);
+        // SAFETY: recording; staging holds the converted records at the
+        // copies' offsets, and the slots lie inside this atlas.
+        unsafe {
+            device.raw.cmd_copy_buffer_to_image(
+                cmd,
+                staging,
+                atlas.raw,
+                vk::ImageLayout::GENERAL,
+                &mine,
+            )
+        };
+    }
 }
+
+/// A staged brick's copy into its slot, and the atlas that holds the slot.
+pub(super) type SlotCopy = (usize, vk::BufferImageCopy);

@@ -390,13 +390,13 @@ impl BrickRenderer {
         let variant = self.variant(frame, &planned);
         self.pass.ensure(device, variant)?;
         let passes = planned.plan.batches.len() + 1;
-        let gradient_passes = match self.pool.gradients {
-            Some(_) => planned
+        let gradient_passes = match self.pool.gradients.is_empty() {
+            false => planned
                 .grad_lists
                 .iter()
                 .filter(|(_, l)| !l.is_empty())
                 .count(),
-            None => 0,
+            true => 0,
         };
         let mut pools = FramePools::new(device, &set_plan(passes, gradient_passes))?;
         let sets = match self.descriptor_sets(device, variant, passes, &mut pools) {
@@ -468,6 +468,7 @@ impl BrickRenderer {
                 Gradient::Precomputed => flexblock_shaders::gradient::PRECOMPUTED,
             },
             tf_table: planned.table.is_some(),
+            atlases: self.pool.atlases.len() as u32,
         }
     }
 
@@ -488,7 +489,8 @@ impl BrickRenderer {
         let host = &self.slots[self.cur];
         let bindings = Bindings {
             params: &host.params,
-            atlas: &self.pool.atlas,
+            atlases: &self.pool.atlases,
+            gradient_atlases: &self.pool.gradients,
             tf: &host.tf,
             accum: &t.accum,
             resume: &t.resume,
@@ -496,7 +498,6 @@ impl BrickRenderer {
             bricks: &host.bricks,
             pages: &host.pages,
             block_bits: &host.bits,
-            gradients: self.pool.gradients.as_ref().unwrap_or(&self.pool.atlas),
             tf_table: &host.table,
             macro_bits: &host.macro_bits,
             region: &host.region,

@@ -39,7 +39,7 @@ for name in ${SCENES:-demo-volume lake tunnel head-mirrors}; do
     for cells in 2 3; do
         for k in 1 2 4; do
             echo -n "$name: "
-            "$fb" trace "$scene" --gpu --compare-cpu --frames "$frames" --size "$size" \
+            "$fb" trace "$scene" --gpu --compare-cpu --compare-schedulers --frames "$frames" --size "$size" \
                 --cells "$cells" --capacity "$k" --json --output "$tmp" 2>/dev/null |
                 sed 's/^{/{"scene":"'"$name"'","cells":'"$cells"',"capacity":'"$k"',/' |
                 tee -a "$out" | python3 -c "$summary"

@@ -105,6 +105,11 @@ pub struct TraceArgs {
     /// (--no-skip and --no-pass apply to both tracers).
     #[arg(long, requires = "gpu")]
     pub compare_cpu: bool,
+    /// With --gpu: trace every frame under max-work as well as under the
+    /// planned cell-tree schedule (each frame is otherwise traced once),
+    /// filling both fetch columns (`fetches_max_work`, `fetches_cell_tree`).
+    #[arg(long, requires = "gpu")]
+    pub compare_schedulers: bool,
 }
 
 /// `N` (N×N×N cells) or `NXxNYxNZ` (as `--dims` is parsed).

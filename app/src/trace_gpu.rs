@@ -1,9 +1,11 @@
 //! `flexblock trace SCENE --gpu`: the frames of the orbit traced by the GPU
 //! tracer (volumes, geometry, shadow / reflection / refraction rays; worlds
-//! with iso-surfaces or volume shadows are refused naming what). As on the
-//! CPU, each frame is traced under max-work and — from the second frame —
-//! under cell-tree scheduling: the previous frame's cell-tree, built on the
-//! GPU, peeled on the host. Per frame: rays created per kind, the
+//! with iso-surfaces or volume shadows are refused naming what). Each
+//! frame is traced once: under max-work on the first frame, then under
+//! cell-tree scheduling (the previous frame's cell-tree, built on the GPU,
+//! planned on the host). `--compare-schedulers` traces every frame under
+//! both, as the CPU benchmark does (`--compare-cpu` adds the max-work
+//! trace the contract is about). Per frame: rays created per kind, the
 //! cell-tree's nodes, fetches under both schedulers and the lower bound,
 //! and seconds; the JSON adds the shader variant (the stages compiled in)
 //! and the ray slots used. An EXR of the frame (cell-tree scheduled where
@@ -91,26 +93,29 @@ fn frames(
         }
         emit(&head);
     }
+    // Planned from the previous frame's cell-tree: this frame's schedule.
     let mut schedule: Option<Vec<u32>> = None;
     for f in 0..args.frames {
         let camera = world.camera(f, deg);
-        let t = trace_frame(walker, device, world, grid, &camera, &mut MaxWork, options)?;
-        let tree = t.walk.tree.to_cell_tree();
-        let bound = tree.fetch_bound();
-        // The previous frame's tree, planned, schedules this one.
-        let ct = match schedule.replace(plan(&tree, beam_width(&tree), args.capacity).schedule) {
-            Some(s) => Some(trace_frame(
-                walker,
-                device,
-                world,
-                grid,
-                &camera,
-                &mut Peeled::new(s),
-                options,
-            )?),
-            None => None,
+        // Each frame is traced once, under the planned cell-tree schedule
+        // (max-work on the first); max-work as well only to compare.
+        let max_work = (schedule.is_none() || args.compare_schedulers || args.compare_cpu)
+            .then(|| trace_frame(walker, device, world, grid, &camera, &mut MaxWork, options))
+            .transpose()?;
+        let ct = schedule
+            .take()
+            .map(|s| {
+                let mut s = Peeled::new(s);
+                trace_frame(walker, device, world, grid, &camera, &mut s, options)
+            })
+            .transpose()?;
+        let Some(shown) = ct.as_ref().or(max_work.as_ref()) else {
+            bail!("frame {f}: no trace");
         };
-        let shown = ct.as_ref().unwrap_or(&t);
+        let t = shown;
+        let tree = shown.walk.tree.to_cell_tree();
+        let bound = tree.fetch_bound();
+        schedule = Some(plan(&tree, beam_width(&tree), args.capacity).schedule);
         let rays = t.walk.created_kinds;
         let path = out_dir.join(format!("frame_{f:03}.exr"));
         let mut image = shown.image.clone();
@@ -139,10 +144,11 @@ fn frames(
             .set("rays", rays.total());
         image.save(&path, [0.0; 3])?;
         let ct_fetches = ct.as_ref().map(|c| c.walk.fetches);
+        let mw_fetches = max_work.as_ref().map(|m| m.walk.fetches);
         // The frame's round trips: every trace it made.
-        let mut host = t.host.clone();
-        if let Some(c) = &ct {
-            host.add(&c.host);
+        let mut host = flexblock_engine::HostCounters::default();
+        for traced in max_work.iter().chain(&ct) {
+            host.add(&traced.host);
         }
         let mut row = json!({
             "frame": f, "rays": rays, "finished": t.walk.finished_kinds, "steps": t.walk.steps,
@@ -152,7 +158,8 @@ fn frames(
             "cell_bricks_read": t.walk.bricks_read, "cell_brick_wait_s": t.walk.brick_wait_s,
             "cell_tree_brick_wait_s": ct.as_ref().map(|c| c.walk.brick_wait_s),
             "cell_tree_nodes": t.walk.tree.len(), "picks": t.walk.picks.len(),
-            "fetches_max_work": t.walk.fetches, "fetches_cell_tree": ct_fetches,
+            "fetches_max_work": mw_fetches, "fetches_cell_tree": ct_fetches,
+            "scheduler": if ct.is_some() { "cell-tree" } else { "max-work" },
             "fetch_bound": bound, "batches": t.walk.batches,
             "gpu_seconds": t.walk.seconds, "image": path.display().to_string(),
             "submissions": host.submissions, "host_waits": host.host_waits,
@@ -166,12 +173,13 @@ fn frames(
             rays.reflection,
             rays.refraction,
             t.walk.tree.len(),
-            t.walk.fetches,
+            mw_fetches.map_or("-".into(), |x| x.to_string()),
             ct_fetches.map_or("-".into(), |x| x.to_string()),
             bound,
             t.walk.seconds
         );
-        if args.compare_cpu {
+        if let (true, Some(t)) = (args.compare_cpu, max_work.as_ref()) {
+            // The contract is of the max-work trace.
             let opts = TraceOptions {
                 capacity: args.capacity,
                 ..Default::default()

@@ -795,7 +795,8 @@ fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_too_many_cells() {
                 "{name}: the CPU's rays per kind"
             );
             assert_eq!(r["rays"], r["finished"], "{name}: every ray finished");
-            assert!(r["cpu"]["rmse"].as_f64().expect("rmse") < 1e-4, "{r}");
+            // The bound the README states.
+            assert!(r["cpu"]["rmse"].as_f64().expect("rmse") <= 1.5e-7, "{r}");
             assert_eq!(r["cpu"]["picks_and_fetches_equal"], true, "{r}");
             assert_eq!(r["cpu"]["cell_tree_equal"], true, "{r}");
             assert_eq!(r["gpu_stages"], serde_json::json!(stages), "{r}");
@@ -810,6 +811,32 @@ fn trace_gpu_traces_the_scenes_as_the_cpu_tracer_and_refuses_too_many_cells() {
             assert_eq!(img.metadata.get("tracer"), Some("gpu"));
         }
         assert_eq!(stdout.lines().count(), frames);
+    }
+    // Without comparisons each frame is traced once: max-work first, then
+    // the planned cell-tree schedule; --compare-schedulers traces both.
+    let lake = format!("{}/../assets/scenes/lake.toml", env!("CARGO_MANIFEST_DIR"));
+    for (compare, both) in [(None, false), (Some("--compare-schedulers"), true)] {
+        let mut a = vec![
+            "trace", &lake, "--gpu", "--frames", "3", "--size", "24x16", "--json",
+        ];
+        a.extend(compare);
+        let o_dir = out.join(format!("once-{both}"));
+        let o_dir = o_dir.display().to_string();
+        a.extend(["--output", &o_dir]);
+        let o = flexblock(&a);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("JSON"))
+            .collect();
+        assert_eq!(rows.len(), 3);
+        for (i, r) in rows.iter().enumerate() {
+            let sched = if i == 0 { "max-work" } else { "cell-tree" };
+            assert_eq!(r["scheduler"], sched, "{r}");
+            assert_eq!(r["fetches_max_work"].is_u64(), i == 0 || both, "{r}");
+            assert_eq!(r["fetches_cell_tree"].is_u64(), i > 0, "{r}");
+            assert!(r["submissions"].as_u64().expect("submissions") > 0, "{r}");
+        }
     }
     // More cells than the GPU holds is refused, naming the limit.
     let demo = concat!(

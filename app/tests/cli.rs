@@ -918,3 +918,58 @@ fn prep_with_levels_stays_within_memory_on_a_deep_volume() {
         .sum();
     assert_eq!(Some(counted), j["nonempty_voxels"].as_u64());
 }
+
+/// GPU faults end the command with a clear error, never a hang
+/// (`FLEXBLOCK_FAULT` injects them, engine/src/fault.rs): a device lost at
+/// the second frame of an orbit names the lost device, and writes no EXR;
+/// a pool that cannot be allocated names the budget and `--device-memory`.
+#[test]
+fn a_lost_device_and_a_pool_out_of_memory_are_clear_errors() {
+    let dir = tempfile::tempdir().expect("dir");
+    for (fault, expected) in [
+        ("device-lost@1", "the GPU device was lost"),
+        ("oom@pool", "--device-memory"),
+    ] {
+        let out = dir.path().join(format!("{fault}.exr"));
+        let t = std::time::Instant::now();
+        let o = std::process::Command::new("timeout")
+            .arg("120")
+            .arg(env!("CARGO_BIN_EXE_flexblock"))
+            .args([
+                "render",
+                "--demo-size",
+                "32",
+                "--size",
+                "32x24",
+                "--frames",
+                "3",
+            ])
+            .args(["--output", out.to_str().expect("utf8")])
+            .env("FLEXBLOCK_FAULT", fault)
+            .env("FLEXBLOCK_VALIDATION", "0")
+            .output()
+            .expect("run flexblock");
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{fault}: {err}");
+        assert!(t.elapsed().as_secs() < 60, "{fault}: {:?}", t.elapsed());
+        assert!(err.contains(expected), "{fault}: {err}");
+        assert!(!out.exists(), "{fault}: no EXR");
+        // Everything allocated was freed on the way out.
+        assert!(!err.contains("leak detected"), "{fault}: {err}");
+    }
+    // And on a clean run (gpu-allocator reports leaks when the device goes).
+    let out = dir.path().join("clean.exr");
+    let o = flexblock(&[
+        "render",
+        "--demo-size",
+        "32",
+        "--size",
+        "32x24",
+        "--frames",
+        "3",
+        "--output",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("leak detected"), "{}", stderr(&o));
+}

@@ -331,3 +331,25 @@ fn ranks_at_a_pyramid_level_render_the_one_process_level_image() {
     let meta = Image::read_exr(&got).expect("read").metadata;
     assert_eq!(meta.get("level"), Some("1"), "{meta:?}");
 }
+
+/// A rank killed with SIGKILL in the middle of a frame (at its second
+/// pass: `FLEXBLOCK_KILL_RANK=1@1`, the rank killing itself) ends the job
+/// non-zero within 30 s, and no frame is written.
+#[test]
+fn a_rank_killed_mid_frame_ends_the_job_within_30_s() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = demo_store(dir.path());
+    let out = dir.path().join("x.exr");
+    let mut args = vec!["-x", "FLEXBLOCK_KILL_RANK=1@1"];
+    args.extend(view(&store, &out, "perspective"));
+    let t = Instant::now();
+    let o = mpirun_with(3, &args);
+    let err = ended_in_failure(&o, t);
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "{:?}: {err}",
+        t.elapsed()
+    );
+    assert!(err.contains("rank 1 kills itself at pass 1"), "{err}");
+    assert!(!out.exists(), "no frame was written");
+}

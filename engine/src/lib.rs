@@ -29,6 +29,7 @@ mod debug;
 mod device;
 mod encode;
 mod error;
+mod fault;
 pub mod lane;
 mod memory;
 pub mod nodes;

@@ -159,6 +159,7 @@ impl FrameBuffers {
             self.table,
             self.grad_slots,
             self.live,
+            self.dispatch,
             self.macro_bits,
             self.region,
         ] {

@@ -293,6 +293,7 @@ impl BrickPool {
         let mut atlases = Vec::with_capacity(count);
         let mut grads = Vec::new();
         let made = (|| -> Result<()> {
+            crate::fault::at_pool()?;
             for i in 0..count {
                 atlases.push(
                     device
@@ -313,6 +314,12 @@ impl BrickPool {
         };
         if let Err(e) = made {
             free(atlases, grads);
+            if e.is_out_of_memory() {
+                return Err(Error::Unsupported(format!(
+                    "the brick pool: {budget} bytes of device memory (--device-memory) could not be allocated on {} ({e}): lower --device-memory",
+                    info.name
+                )));
+            }
             return Err(e);
         }
         let bytes = atlases

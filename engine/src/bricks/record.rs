@@ -217,6 +217,7 @@ impl BrickRenderer {
         let mut live_after: Vec<Option<usize>> = Vec::with_capacity(work.sets.len());
         let mut recorded = false;
         for p in 0..work.sets.len() {
+            crate::fault::at_pass(p);
             let uploads: &[(usize, u32)] = work.assignments.get(p).map_or(&[], |a| &a.uploads);
             // The rays' state two passes back, when the GPU already has it
             // (nothing waits for it): no ray alive then reaches this

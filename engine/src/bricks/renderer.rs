@@ -358,6 +358,7 @@ impl BrickRenderer {
     ) -> Result<Option<PendingFrame>> {
         let start = Instant::now();
         let counted = device.counters();
+        crate::fault::at_frame(self.frames)?;
         self.check_frame(device, frame)?;
         let Some(mut planned) = self.plan_frame(frame, region)? else {
             return Ok(None);

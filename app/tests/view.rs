@@ -182,7 +182,10 @@ fn view(dir: &Path, args: &[&str]) -> Vec<serde_json::Value> {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "viewer failed:\n{stderr}\n{stdout}");
-    assert!(!stderr.contains("leak detected"), "GPU memory leaked:\n{stderr}");
+    assert!(
+        !stderr.contains("leak detected"),
+        "GPU memory leaked:\n{stderr}"
+    );
     let lines: Vec<serde_json::Value> = stdout
         .lines()
         .filter_map(|l| serde_json::from_str(l).ok())

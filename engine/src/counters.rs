@@ -57,11 +57,12 @@ impl Wait {
 pub struct HostCounters {
     /// `vkQueueSubmit` calls (compute queue and upload lane).
     pub submissions: u64,
-    /// Waits that found the GPU not yet done (the host blocked).
+    /// Points where the host waited for the GPU's results (counted whether
+    /// or not they were already there).
     pub host_waits: u64,
-    /// Reason name → blocking waits for it.
+    /// Reason name → waits for it.
     pub host_wait_reasons: BTreeMap<String, u64>,
-    /// Wall time the host spent blocked in those waits.
+    /// Wall time the host actually spent blocked in those waits.
     pub host_blocked_ms: f64,
     /// Bytes of images copied back to the host (frames, node images,
     /// screenshots; not the small counter and timing readbacks).

@@ -665,17 +665,14 @@ impl Device {
     }
 
     /// Blocks the host until `until` is reached, for reason `why`: the one
-    /// place the engine waits on the GPU (counted when it had to block).
+    /// place the engine waits on the GPU. Every call counts as a host wait
+    /// (a point where the host cannot go on without the GPU's results,
+    /// whether or not they were already there: on lavapipe the work often
+    /// ran inside `vkQueueSubmit`); the time actually blocked is measured.
     pub(crate) fn block(&self, until: Until, why: Wait) -> Result<()> {
         let start = std::time::Instant::now();
         match until {
             Until::Reached(sem, value) => {
-                // SAFETY: one of our own timeline semaphores.
-                let reached = unsafe { self.raw.get_semaphore_counter_value(sem) }
-                    .vk("vkGetSemaphoreCounterValue")?;
-                if reached >= value {
-                    return Ok(());
-                }
                 let (sems, values) = ([sem], [value]);
                 let info = vk::SemaphoreWaitInfo::default()
                     .semaphores(&sems)

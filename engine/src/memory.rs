@@ -323,6 +323,26 @@ impl Device {
         self.upload_buffer_at(buffer, 0, bytes)
     }
 
+    /// Like [`upload_buffer`](Self::upload_buffer) without waiting for a
+    /// staged copy: later work on the queue that begins with a barrier
+    /// from [`crate::sync::PREVIOUS_FRAME`] sees the bytes (the GPU
+    /// tracer's per-frame uploads, ordered before its first batch).
+    pub fn upload_buffer_unwaited(&self, buffer: &mut Buffer, bytes: &[u8]) -> Result<()> {
+        let direct = !self.force_staging || buffer.desc.location != MemoryLocation::GpuOnly;
+        if direct {
+            if let Some(dst) = buffer.allocation.mapped_slice_mut() {
+                dst.get_mut(..bytes.len())
+                    .ok_or_else(|| Error::Unsupported("upload larger than its buffer".into()))?
+                    .copy_from_slice(bytes);
+                return Ok(());
+            }
+        }
+        if bytes.len() as u64 > buffer.desc.size {
+            return Err(Error::Unsupported("upload larger than its buffer".into()));
+        }
+        self.copy_through_staging(buffer.raw, 0, bytes).map(|_| ())
+    }
+
     /// Writes `bytes` into `buffer` from byte `offset`, as
     /// [`upload_buffer`](Self::upload_buffer) does. The caller guarantees
     /// no GPU work in flight touches those bytes.

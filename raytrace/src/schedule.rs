@@ -22,6 +22,13 @@ pub trait Scheduler {
     fn upcoming(&self) -> Option<u32> {
         None
     }
+    /// This scheduler as a plan a device can follow without the host: the
+    /// cells still to name in order (skipping those with empty queues),
+    /// then max-work; `true` when picks past the list count as leftovers.
+    /// `None` for a scheduler only the host can run.
+    fn as_plan(&self) -> Option<(Vec<u32>, bool)> {
+        None
+    }
 }
 
 /// Max-work: the longest queue; ties to the lowest cell id.
@@ -35,6 +42,9 @@ impl Scheduler for MaxWork {
             .enumerate()
             .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))?;
         (q > 0).then_some(i as u32)
+    }
+    fn as_plan(&self) -> Option<(Vec<u32>, bool)> {
+        Some((Vec::new(), false))
     }
 }
 
@@ -94,6 +104,12 @@ impl Scheduler for Peeled {
     }
     fn upcoming(&self) -> Option<u32> {
         self.schedule.get(self.pos).copied()
+    }
+    fn as_plan(&self) -> Option<(Vec<u32>, bool)> {
+        Some((
+            self.schedule[self.pos.min(self.schedule.len())..].to_vec(),
+            true,
+        ))
     }
 }
 

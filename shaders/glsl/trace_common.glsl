@@ -7,6 +7,7 @@
 
 const uint ROOT = 0xffffffffu;    // cell-tree root / "no node"
 const uint OUTSIDE = 0xffffffffu; // the outside region, as a place
+const uint IDLE = 0xfffffffeu;    // no cell: a GPU-scheduled frame is done or halted
 const uint MAX_CELLS = 512u;
 const uint GROUP = 64u;
 const uint64_t EMPTY_KEY = 0xffffffffffffffffUL;

@@ -28,7 +28,9 @@ void main() {
     uint lid = gl_LocalInvocationID.x;
     if (MODE == ARGS_WALK) {
         if (gl_GlobalInvocationID.x == 0u) {
-            walk_args = groups_for(p.cell == ROOT ? p.rays : queue_len[p.cell]);
+            walk_args = p.cell == IDLE
+                ? uvec4(0u, 1u, 1u, 0u)
+                : groups_for(p.cell == ROOT ? p.rays : queue_len[p.cell]);
         }
     } else if (MODE == ARGS_SCATTER) {
         if (gl_GlobalInvocationID.x == 0u) {
@@ -40,7 +42,7 @@ void main() {
         }
     } else if (MODE == ADMIN) {
         uint c = p.cell;
-        if (c != ROOT) {
+        if (c != ROOT && c != IDLE) {
             uint np = queue_pages[c];
             int top = free_top;
             for (uint j = lid; j < np; j += GROUP) {

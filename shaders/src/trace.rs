@@ -9,6 +9,10 @@ pub static TRACE_WALK_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/tra
 pub static TRACE_QUEUE_SPV: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/trace_queue.comp.spv"));
 
+/// SPIR-V of the GPU tracer's scheduler (`glsl/trace_schedule.comp`).
+pub static TRACE_SCHEDULE_SPV: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/trace_schedule.comp.spv"));
+
 /// Constants shared with `glsl/trace_common.glsl`.
 pub mod consts {
     /// The cell-tree root and "no node".

@@ -158,6 +158,24 @@ fn the_three_scenes_and_the_mixed_scene_trace_as_on_the_cpu() {
         )
         .expect("GPU");
         agree(&format!("{name}, cell-tree"), &tp, &cp);
+        // Scheduled on the GPU: the host waits for one submission of
+        // batches and the read-back, plus once per fetched cell whose
+        // voxels it uploads (at most every fetch; none without volumes).
+        for (s, traced) in [("max-work", &t), ("cell-tree", &tp)] {
+            let data_fetches = if w.volumes.is_empty() {
+                0
+            } else {
+                traced.walk.fetches
+            };
+            assert!(
+                traced.host.host_waits <= 2 + data_fetches,
+                "{name}, {s}: {:?} for {} fetches ({} batches)",
+                traced.host,
+                traced.walk.fetches,
+                traced.walk.batches
+            );
+            assert_eq!(traced.host.waits_for(flexblock_engine::Wait::Readback), 0);
+        }
         // Each ray's deposits are the same under any schedule, and the GPU
         // sums them in fixed point: the images are equal to the bit.
         assert!(

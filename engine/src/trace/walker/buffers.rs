@@ -70,62 +70,18 @@ impl Buffers {
         pool_floats: u64,
     ) -> Result<Buffers> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
-        let n = u64::from(slots.max(1));
-        let pixels = scene.map_or(1, |sc| u64::from(sc.header.slots[2]).max(1));
-        // Bytes of a scene array of `len` records of `bytes` (one at least).
-        let of = |len: fn(&SceneJob) -> usize, bytes: u64| {
-            scene.map_or(bytes, |v| len(v).max(1) as u64 * bytes)
-        };
-        let cap = u64::from(p.tree_capacity);
-        let pages = u64::from(p.max_pages);
-        let cells = u64::from(p.n[3]);
-        let sizes: [(&str, u64); BINDINGS] = [
-            ("trace params", 80),
-            ("trace ray walk", n * 32),
-            ("trace ray ids", n * 32),
-            ("trace ray places", n * 4),
-            ("trace tree keys", cap * 8),
-            ("trace tree nodes", cap * 16),
-            ("trace queues", QUEUES_BYTES),
-            // The cells' page tables, then the outside region's.
-            ("trace page table", (cells + 1) * pages * 4),
-            ("trace pages", pages * u64::from(p.page_size) * 4),
-            ("trace free pages", 16 + pages * 4),
-            ("trace exits", 16 + u64::from(p.exit_capacity) * 8),
-            ("trace control", 16),
-            ("trace args", 48),
-            (
-                "trace paths",
-                paths.map_or(4, |x| x.0.len().max(1) as u64 * 4),
-            ),
-            ("trace path positions", n * 16),
-            ("trace ray origins", n * 32),
-            ("trace ray shading", n * 64),
-            ("trace volume params", of(|v| v.params.len(), 176)),
-            ("trace transfer function", of(|v| v.points.len(), 32)),
-            ("trace cell pool", pool_floats.max(1) * 4),
-            ("trace empty blocks", of(|v| v.blocks.len(), 4)),
-            (
-                "trace scene",
-                (std::mem::size_of::<SceneHeader>() + 4 * std::mem::size_of::<VolumeSpan>()) as u64,
-            ),
-            ("trace objects", of(|v| v.objects.len(), 64)),
-            ("trace materials", of(|v| v.materials.len(), 32)),
-            ("trace lights", of(|v| v.lights.len(), 32)),
-            ("trace image", pixels * 4 * 8),
-            ("trace tally", TALLY_BYTES),
-            (
-                "trace shadow requests",
-                16 + scene.map_or(1, |v| u64::from(v.header.slots[3]).max(1)) * 80,
-            ),
-            ("trace free ray slots", 16 + n * 4),
-            ("trace resident cell", RESIDENT_BYTES),
-        ];
+        let sizes = binding_sizes(slots, p, paths, scene, pool_floats);
         let mut all = Vec::with_capacity(BINDINGS);
         let made = (|| -> Result<()> {
             for (i, &(name, size)) in sizes.iter().enumerate() {
                 let desc = match i {
                     0 | 29 => BufferDesc::host_to_gpu(size, vk::BufferUsageFlags::STORAGE_BUFFER),
+                    // Written by both sides between submissions, read by the host.
+                    30 | 31 => BufferDesc {
+                        size,
+                        usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                        location: gpu_allocator::MemoryLocation::GpuToCpu,
+                    },
                     12 => {
                         BufferDesc::gpu_only(size, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)
                     }
@@ -133,22 +89,22 @@ impl Buffers {
                 };
                 all.push(device.create_buffer(name, desc)?);
             }
-            device.upload_buffer(&mut all[1], bytemuck::cast_slice(&s.walk))?;
-            device.upload_buffer(&mut all[2], bytemuck::cast_slice(&s.ids))?;
-            device.upload_buffer(&mut all[3], bytemuck::cast_slice(&s.place))?;
+            device.upload_buffer_unwaited(&mut all[1], bytemuck::cast_slice(&s.walk))?;
+            device.upload_buffer_unwaited(&mut all[2], bytemuck::cast_slice(&s.ids))?;
+            device.upload_buffer_unwaited(&mut all[3], bytemuck::cast_slice(&s.place))?;
             let mut free: Vec<u32> = vec![p.max_pages, 0, 0, 0];
             free.extend(0..p.max_pages);
-            device.upload_buffer(&mut all[9], bytemuck::cast_slice(&free))?;
+            device.upload_buffer_unwaited(&mut all[9], bytemuck::cast_slice(&free))?;
             let (cells, spans) = match paths {
                 Some((c, sp)) => (c.clone(), sp.clone()),
                 None => (vec![0], vec![[0u32; 4]; s.len().max(1)]),
             };
-            device.upload_buffer(&mut all[13], bytemuck::cast_slice(&cells))?;
-            device.upload_buffer(&mut all[14], bytemuck::cast_slice(&spans))?;
+            device.upload_buffer_unwaited(&mut all[13], bytemuck::cast_slice(&cells))?;
+            device.upload_buffer_unwaited(&mut all[14], bytemuck::cast_slice(&spans))?;
             if let Some(v) = scene {
-                device.upload_buffer(&mut all[15], bytemuck::cast_slice(&s.origin))?;
-                device.upload_buffer(&mut all[16], bytemuck::cast_slice(&s.shade))?;
-                device.upload_buffer(&mut all[17], bytemuck::cast_slice(&v.params))?;
+                device.upload_buffer_unwaited(&mut all[15], bytemuck::cast_slice(&s.origin))?;
+                device.upload_buffer_unwaited(&mut all[16], bytemuck::cast_slice(&s.shade))?;
+                device.upload_buffer_unwaited(&mut all[17], bytemuck::cast_slice(&v.params))?;
                 let uploads: [(usize, &[u8]); 4] = [
                     (18, bytemuck::cast_slice(&v.points)),
                     (20, bytemuck::cast_slice(&v.blocks)),
@@ -157,19 +113,19 @@ impl Buffers {
                 ];
                 for (binding, bytes) in uploads {
                     if !bytes.is_empty() {
-                        device.upload_buffer(&mut all[binding], bytes)?;
+                        device.upload_buffer_unwaited(&mut all[binding], bytes)?;
                     }
                 }
                 if !v.lights.is_empty() {
-                    device.upload_buffer(&mut all[24], bytemuck::cast_slice(&v.lights))?;
+                    device.upload_buffer_unwaited(&mut all[24], bytemuck::cast_slice(&v.lights))?;
                 }
                 let mut info = bytemuck::bytes_of(&v.header).to_vec();
                 info.extend_from_slice(bytemuck::cast_slice(&v.spans));
-                device.upload_buffer(&mut all[21], &info)?;
+                device.upload_buffer_unwaited(&mut all[21], &info)?;
                 // The next free ray slot follows the eye rays; counts zero.
                 let mut tally = [0u32; TALLY_BYTES as usize / 4];
                 tally[0] = s.len() as u32;
-                device.upload_buffer(&mut all[26], bytemuck::cast_slice(&tally))?;
+                device.upload_buffer_unwaited(&mut all[26], bytemuck::cast_slice(&tally))?;
             }
             Ok(())
         })();
@@ -285,6 +241,75 @@ impl Buffers {
         }
         result
     }
+}
+
+/// Each binding's buffer name and size for a frame of `slots` ray slots.
+fn binding_sizes(
+    slots: u32,
+    p: &TraceParams,
+    paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,
+    scene: Option<&SceneJob>,
+    pool_floats: u64,
+) -> [(&'static str, u64); BINDINGS] {
+    let n = u64::from(slots.max(1));
+    let pixels = scene.map_or(1, |sc| u64::from(sc.header.slots[2]).max(1));
+    // Bytes of a scene array of `len` records of `bytes` (one at least).
+    let of = |len: fn(&SceneJob) -> usize, bytes: u64| {
+        scene.map_or(bytes, |v| len(v).max(1) as u64 * bytes)
+    };
+    let cap = u64::from(p.tree_capacity);
+    let pages = u64::from(p.max_pages);
+    let cells = u64::from(p.n[3]);
+    [
+        ("trace params", 80),
+        ("trace ray walk", n * 32),
+        ("trace ray ids", n * 32),
+        ("trace ray places", n * 4),
+        ("trace tree keys", cap * 8),
+        ("trace tree nodes", cap * 16),
+        ("trace queues", QUEUES_BYTES),
+        // The cells' page tables, then the outside region's.
+        ("trace page table", (cells + 1) * pages * 4),
+        ("trace pages", pages * u64::from(p.page_size) * 4),
+        ("trace free pages", 16 + pages * 4),
+        ("trace exits", 16 + u64::from(p.exit_capacity) * 8),
+        ("trace control", 16),
+        ("trace args", 48),
+        (
+            "trace paths",
+            paths.map_or(4, |x| x.0.len().max(1) as u64 * 4),
+        ),
+        ("trace path positions", n * 16),
+        ("trace ray origins", n * 32),
+        ("trace ray shading", n * 64),
+        ("trace volume params", of(|v| v.params.len(), 176)),
+        ("trace transfer function", of(|v| v.points.len(), 32)),
+        ("trace cell pool", pool_floats.max(1) * 4),
+        ("trace empty blocks", of(|v| v.blocks.len(), 4)),
+        (
+            "trace scene",
+            (std::mem::size_of::<SceneHeader>() + 4 * std::mem::size_of::<VolumeSpan>()) as u64,
+        ),
+        ("trace objects", of(|v| v.objects.len(), 64)),
+        ("trace materials", of(|v| v.materials.len(), 32)),
+        ("trace lights", of(|v| v.lights.len(), 32)),
+        ("trace image", pixels * 4 * 8),
+        ("trace tally", TALLY_BYTES),
+        (
+            "trace shadow requests",
+            16 + scene.map_or(1, |v| u64::from(v.header.slots[3]).max(1)) * 80,
+        ),
+        ("trace free ray slots", 16 + n * 4),
+        ("trace resident cell", RESIDENT_BYTES),
+        (
+            "trace schedule state",
+            super::gpu_schedule::STATE_WORDS as u64 * 4,
+        ),
+        (
+            "trace schedule data",
+            super::gpu_schedule::data_bytes(cells.max(1) as usize),
+        ),
+    ]
 }
 
 /// Writes the batch's parameters into the mapped parameter buffer.

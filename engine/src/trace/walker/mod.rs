@@ -5,10 +5,13 @@
 //! A frame: the rays (placed in their first cells on the host, as the CPU
 //! tracer places its eye rays) are uploaded in structure-of-arrays streams;
 //! a *start* batch tags each with the root's child of its cell in the GPU
-//! cell-tree and queues it. Then, as the CPU tracer does, the host picks a
-//! cell from the queue lengths read back after each batch (any
-//! [`Scheduler`]; a fetch when the cell is not among the `K` resident,
-//! least recently used evicted) and submits one batch for it:
+//! cell-tree and queues it. Then, as the CPU tracer does, a cell is picked
+//! from the queue lengths after each batch (a fetch when the cell is not
+//! among the `K` resident, least recently used evicted) and one batch runs
+//! for it — picked on the GPU for max-work and planned schedules
+//! (`gpu_schedule.rs`: chunks of batches per submission, the host back
+//! only for cells whose voxels it uploads), on the host for any other
+//! [`Scheduler`] (the queue lengths read back after each batch):
 //!
 //! 1. *args*: the walk's group count from the cell's queue length;
 //! 2. *walk* (indirect): each queued ray takes one step of the cell walk —
@@ -36,6 +39,7 @@
 //! what to enlarge, never a lost ray.
 
 mod buffers;
+mod gpu_schedule;
 
 use super::cells::{CellBricks, CellRegions, Slots};
 use super::rays::RayStreams;
@@ -57,17 +61,19 @@ use flexblock_raytrace::world::World;
 use flexblock_shaders::trace::consts::{
     ADMIN, ARGS_NEWRAY, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, ROOT, SCATTER,
 };
-use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_WALK_SPV};
+use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_SCHEDULE_SPV, TRACE_WALK_SPV};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Storage buffers bound by every stage (bindings 0‥14 of
 /// `glsl/trace_common.glsl`, 15, 16 and 21‥28 of `glsl/trace_scene.glsl`,
-/// 17‥20 and 29 of `glsl/trace_volume.glsl`).
-const BINDINGS: usize = 30;
+/// 17‥20 and 29 of `glsl/trace_volume.glsl`, 30 and 31 of
+/// `glsl/trace_schedule.comp`): 32, as many as a stage may bind on many
+/// devices (`maxPerStageDescriptorStorageBuffers`).
+const BINDINGS: usize = 32;
 /// Pipelines, each with its own descriptor set: the eight fixed stages,
-/// the frame's march variant and its new-ray stage.
-const STAGES: usize = 10;
+/// the frame's march variant and its new-ray stage, the scheduler.
+const STAGES: usize = 11;
 /// Bytes read back after each batch: queue lengths, pages and incoming
 /// counts, the control words, the free-slot counters.
 const READBACK_BYTES: u64 = QUEUES_BYTES + 32;
@@ -163,6 +169,8 @@ pub struct GpuWalker {
     scatter: ComputePipeline,
     args_scatter: ComputePipeline,
     args_newray: ComputePipeline,
+    /// The scheduler of GPU-scheduled frames (`glsl/trace_schedule.comp`).
+    schedule: ComputePipeline,
     /// The march variants (and new-ray stages: `true`) built so far, on
     /// first use.
     variants: Mutex<Vec<Built>>,
@@ -231,6 +239,13 @@ impl GpuWalker {
             scatter: q("trace-scatter", SCATTER)?,
             args_scatter: q("trace-args-scatter", ARGS_SCATTER)?,
             args_newray: q("trace-args-newray", ARGS_NEWRAY)?,
+            schedule: ComputePipeline::new(
+                device,
+                "trace-schedule",
+                TRACE_SCHEDULE_SPV,
+                &TYPES,
+                &[],
+            )?,
             variants: Mutex::new(Vec::new()),
         })
     }
@@ -521,7 +536,11 @@ impl GpuWalker {
             .descriptor_count((BINDINGS * STAGES) as u32)];
         // The last sets serve the frame's march variant and new-ray stage.
         let mut layouts: Vec<_> = self.fixed().iter().map(|p| p.set_layout).collect();
-        layouts.extend([stages.0.set_layout, stages.1.set_layout]);
+        layouts.extend([
+            stages.0.set_layout,
+            stages.1.set_layout,
+            self.schedule.set_layout,
+        ]);
         let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
         let out = (|| {
             b.bind(device, &sets);
@@ -545,7 +564,7 @@ impl GpuWalker {
         out
     }
 
-    fn fixed(&self) -> [&ComputePipeline; STAGES - 2] {
+    fn fixed(&self) -> [&ComputePipeline; STAGES - 3] {
         [
             &self.start,
             &self.walk,
@@ -571,13 +590,34 @@ impl GpuWalker {
         (variant, stages): (Walk, (&ComputePipeline, &ComputePipeline)),
         mut pool: Option<Pool>,
     ) -> Result<WalkFrame> {
+        if let Some(plan) = scheduler.as_plan().filter(|(l, _)| {
+            options.capacity <= gpu_schedule::MAX_LRU && l.len() <= gpu_schedule::LIST_CAP as usize
+        }) {
+            let run = gpu_schedule::Run {
+                b,
+                sets,
+                readback,
+                variant,
+                stages,
+            };
+            return self.frame_on_gpu(device, &run, params, plan, options, pool);
+        }
         let cells = params.n[3] as usize;
         let mut uploaded = 0u64;
         let mut batches = 0u32;
         let mut one = |params: &mut TraceParams| -> Result<(Vec<usize>, [u32; 4])> {
             write_params(&b.all[0], params)?;
             let sub = device.submit("trace batch", |cmd| {
-                self.record(device, cmd, b, sets, readback, params, variant, stages);
+                self.record(
+                    device,
+                    cmd,
+                    b,
+                    sets,
+                    Some(readback),
+                    params,
+                    variant,
+                    stages,
+                );
                 Ok(())
             })?;
             device.wait(sub, Wait::TraceBatch)?;
@@ -631,7 +671,7 @@ impl GpuWalker {
             picks.push(c);
             params.cell = c;
             if let Some(pool) = &mut pool {
-                uploaded += pool.make_resident(device, b, c, lru.resident(), fetched)?;
+                uploaded += pool.make_resident(device, b, c, lru.resident(), fetched)?.0;
                 if let Some(n) = scheduler.upcoming() {
                     if !lru.resident().contains(&n) {
                         pool.read_ahead(n);
@@ -642,35 +682,14 @@ impl GpuWalker {
                 (lens, control) = batch(params)?;
             }
         }
-        let (tree, traced) = b.read_back(device, params, variant)?;
-        let mut frame = WalkFrame {
+        let done = Walked {
             picks,
             fetches,
-            created: 0,
-            finished: u64::from(control[1]),
-            created_kinds: RayCounts::default(),
-            finished_kinds: RayCounts::default(),
-            pixels: Vec::new(),
-            variant: None,
-            ray_slots: (0, 0),
-            uploaded_bytes: uploaded,
-            pool_misses: 0,
-            bricks_read: pool.as_ref().map_or(0, |p| p.bricks.bricks_read),
-            brick_wait_s: pool.as_ref().map_or(0.0, |p| p.bricks.wait_s),
-            steps: u64::from(control[3]),
-            tree,
+            control,
+            uploaded,
             batches,
-            seconds: 0.0,
         };
-        if let (Some(t), Walk::March(v)) = (traced, variant) {
-            frame.created_kinds = t.created;
-            frame.finished_kinds = t.finished;
-            frame.pixels = t.pixels;
-            frame.variant = Some(v);
-            frame.ray_slots = (t.slots_used, b.slots);
-            frame.pool_misses = u64::from(t.pool_misses);
-        }
-        Ok(frame)
+        assemble(device, b, params, variant, pool.as_ref(), done)
     }
 
     /// Records one batch: the start batch (`params.cell` is ROOT), the
@@ -682,7 +701,7 @@ impl GpuWalker {
         cmd: vk::CommandBuffer,
         b: &Buffers,
         sets: &[vk::DescriptorSet],
-        readback: &Buffer,
+        readback: Option<&Buffer>,
         params: &TraceParams,
         variant: Walk,
         (extra, new_rays): (&ComputePipeline, &ComputePipeline),
@@ -749,6 +768,9 @@ impl GpuWalker {
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::INDIRECT_AND_COMPUTE);
         self.scatter
             .dispatch_indirect(device, cmd, sets[4], args, 16);
+        let Some(readback) = readback else {
+            return;
+        };
         sync::memory(device, cmd, sync::COMPUTE_RW, sync::TRANSFER_READ);
         let copies = [
             vk::BufferCopy::default().size(u64::from(MAX_CELLS) * 4),
@@ -776,6 +798,7 @@ impl GpuWalker {
             self.scatter,
             self.args_scatter,
             self.args_newray,
+            self.schedule,
         ] {
             p.destroy(device);
         }
@@ -786,6 +809,57 @@ impl GpuWalker {
             }
         }
     }
+}
+
+/// What a frame's loop (on the host or the GPU) did, before the read-back.
+struct Walked {
+    picks: Vec<u32>,
+    fetches: u64,
+    /// The control words: overflow, finished, tree nodes, steps.
+    control: [u32; 4],
+    uploaded: u64,
+    batches: u32,
+}
+
+/// The frame's figures: the loop's, with the cell-tree and (traced
+/// frames) the ray counts and the image read back.
+fn assemble(
+    device: &Device,
+    b: &Buffers,
+    params: &TraceParams,
+    variant: Walk,
+    pool: Option<&Pool>,
+    w: Walked,
+) -> Result<WalkFrame> {
+    let (tree, traced) = b.read_back(device, params, variant)?;
+    let mut frame = WalkFrame {
+        picks: w.picks,
+        fetches: w.fetches,
+        created: 0,
+        finished: u64::from(w.control[1]),
+        created_kinds: RayCounts::default(),
+        finished_kinds: RayCounts::default(),
+        pixels: Vec::new(),
+        variant: None,
+        ray_slots: (0, 0),
+        uploaded_bytes: w.uploaded,
+        pool_misses: 0,
+        bricks_read: pool.map_or(0, |p| p.bricks.bricks_read),
+        brick_wait_s: pool.map_or(0.0, |p| p.bricks.wait_s),
+        steps: u64::from(w.control[3]),
+        tree,
+        batches: w.batches,
+        seconds: 0.0,
+    };
+    if let (Some(t), Walk::March(v)) = (traced, variant) {
+        frame.created_kinds = t.created;
+        frame.finished_kinds = t.finished;
+        frame.pixels = t.pixels;
+        frame.variant = Some(v);
+        frame.ray_slots = (t.slots_used, b.slots);
+        frame.pool_misses = u64::from(t.pool_misses);
+    }
+    Ok(frame)
 }
 
 /// A traced frame's cell pool: the scene's bricks and regions, where each
@@ -810,7 +884,7 @@ impl Pool<'_> {
         c: u32,
         resident: &[u32],
         fetched: bool,
-    ) -> Result<u64> {
+    ) -> Result<(u64, usize)> {
         let (slot, load) = self.slots.place(c, resident);
         debug_assert_eq!(load, fetched, "slots follow the LRU");
         let mut table = [[0u32; 4]; 8];
@@ -830,7 +904,7 @@ impl Pool<'_> {
             table[2 * v + 1] = [size[0], size[1], size[2], 0];
         }
         write_mapped(&b.all[29], bytemuck::cast_slice(&table))?;
-        Ok(bytes)
+        Ok((bytes, slot))
     }
 
     /// Starts reading cell `c`'s bricks, which the scheduler expects to

@@ -919,6 +919,17 @@ fn prep_with_levels_stays_within_memory_on_a_deep_volume() {
     assert_eq!(Some(counted), j["nonempty_voxels"].as_u64());
 }
 
+/// A short orbit of the built-in demo volume.
+const ORBIT: [&str; 7] = [
+    "render",
+    "--demo-size",
+    "32",
+    "--size",
+    "32x24",
+    "--frames",
+    "3",
+];
+
 /// GPU faults end the command with a clear error, never a hang
 /// (`FLEXBLOCK_FAULT` injects them, engine/src/fault.rs): a device lost at
 /// the second frame of an orbit names the lost device, and writes no EXR;
@@ -935,15 +946,7 @@ fn a_lost_device_and_a_pool_out_of_memory_are_clear_errors() {
         let o = std::process::Command::new("timeout")
             .arg("120")
             .arg(env!("CARGO_BIN_EXE_flexblock"))
-            .args([
-                "render",
-                "--demo-size",
-                "32",
-                "--size",
-                "32x24",
-                "--frames",
-                "3",
-            ])
+            .args(ORBIT)
             .args(["--output", out.to_str().expect("utf8")])
             .env("FLEXBLOCK_FAULT", fault)
             .env("FLEXBLOCK_VALIDATION", "0")
@@ -959,17 +962,9 @@ fn a_lost_device_and_a_pool_out_of_memory_are_clear_errors() {
     }
     // And on a clean run (gpu-allocator reports leaks when the device goes).
     let out = dir.path().join("clean.exr");
-    let o = flexblock(&[
-        "render",
-        "--demo-size",
-        "32",
-        "--size",
-        "32x24",
-        "--frames",
-        "3",
-        "--output",
-        out.to_str().expect("utf8"),
-    ]);
+    let mut args = ORBIT.to_vec();
+    args.extend(["--output", out.to_str().expect("utf8")]);
+    let o = flexblock(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("leak detected"), "{}", stderr(&o));
 }

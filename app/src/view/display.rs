@@ -87,14 +87,8 @@ pub fn show(
         }
     };
     let rgb = image.to_rgb8(background);
-    let readback: RefCell<Option<(Buffer, u32, u32, TexelOrder)>> = RefCell::default();
-    let read = |cmd, t: &present::Target| -> flexblock_engine::Result<()> {
-        let size = u64::from(t.extent.width) * u64::from(t.extent.height) * 4;
-        let buf = device.create_buffer("screenshot", BufferDesc::readback(size))?;
-        present::read_texels(device, cmd, t, &buf);
-        *readback.borrow_mut() = Some((buf, t.extent.width, t.extent.height, t.order));
-        Ok(())
-    };
+    let readback: RefCell<Option<Shot>> = RefCell::default();
+    let read = |cmd, t: &present::Target| copy_shot(device, cmd, t, &readback);
     let presented = swapchain.frame(
         device,
         window,
@@ -137,14 +131,8 @@ fn present_gpu(
     background: [f32; 3],
     shot: Option<&Path>,
 ) -> Result<Presented> {
-    let readback: RefCell<Option<(Buffer, u32, u32, TexelOrder)>> = RefCell::default();
-    let read = |cmd, t: &present::Target| -> flexblock_engine::Result<()> {
-        let size = u64::from(t.extent.width) * u64::from(t.extent.height) * 4;
-        let buf = device.create_buffer("screenshot", BufferDesc::readback(size))?;
-        present::read_texels(device, cmd, t, &buf);
-        *readback.borrow_mut() = Some((buf, t.extent.width, t.extent.height, t.order));
-        Ok(())
-    };
+    let readback: RefCell<Option<Shot>> = RefCell::default();
+    let read = |cmd, t: &present::Target| copy_shot(device, cmd, t, &readback);
     let presented = swapchain.frame(
         device,
         window,
@@ -155,11 +143,29 @@ fn present_gpu(
     Ok(presented)
 }
 
+/// A screenshot's buffer, extent and texel order.
+type Shot = (Buffer, u32, u32, TexelOrder);
+
+/// Records a copy of the presented image into a new buffer for a
+/// screenshot, kept in `into`.
+fn copy_shot(
+    device: &Device,
+    cmd: flexblock_engine::ash::vk::CommandBuffer,
+    t: &present::Target,
+    into: &RefCell<Option<Shot>>,
+) -> flexblock_engine::Result<()> {
+    let size = u64::from(t.extent.width) * u64::from(t.extent.height) * 4;
+    let buf = device.create_buffer("screenshot", BufferDesc::readback(size))?;
+    present::read_texels(device, cmd, t, &buf);
+    *into.borrow_mut() = Some((buf, t.extent.width, t.extent.height, t.order));
+    Ok(())
+}
+
 /// Writes a screenshot copied back by a presented frame.
 fn finish_shot(
     device: &Device,
     presented: Presented,
-    readback: Option<(Buffer, u32, u32, TexelOrder)>,
+    readback: Option<Shot>,
     shot: Option<&Path>,
 ) -> Result<()> {
     let Some((buf, w, h, order)) = readback else {

@@ -144,27 +144,25 @@ fn nifti_headers_claiming_more_than_the_file_are_refused_at_open() {
 /// A VTI of `dims` u8 with one zlib block header `[n, block, last, sizes..]`
 /// and `payload` as the compressed bytes.
 fn vti(dims: [u32; 3], header: &[u32], payload: &[u8]) -> String {
-    use base64::Engine;
-    let enc = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
     let hb: Vec<u8> = header.iter().flat_map(|v| v.to_le_bytes()).collect();
-    let e = [dims[0] - 1, dims[1] - 1, dims[2] - 1];
-    vti_text(
-        &format!("0 {} 0 {} 0 {}", e[0], e[1], e[2]),
-        "UInt32",
-        &(enc(&hb) + &enc(payload)),
-    )
+    vti_blocks(dims, "UInt32", &hb, payload)
 }
 
 /// Like [`vti`], with a UInt64 block header.
 fn vti64(dims: [u32; 3], header: &[u64], payload: &[u8]) -> String {
+    let hb: Vec<u8> = header.iter().flat_map(|v| v.to_le_bytes()).collect();
+    vti_blocks(dims, "UInt64", &hb, payload)
+}
+
+/// A zlib VTI of `dims` u8 whose block header bytes are `hb`.
+fn vti_blocks(dims: [u32; 3], header_type: &str, hb: &[u8], payload: &[u8]) -> String {
     use base64::Engine;
     let enc = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
-    let hb: Vec<u8> = header.iter().flat_map(|v| v.to_le_bytes()).collect();
     let e = [dims[0] - 1, dims[1] - 1, dims[2] - 1];
     vti_text(
         &format!("0 {} 0 {} 0 {}", e[0], e[1], e[2]),
-        "UInt64",
-        &(enc(&hb) + &enc(payload)),
+        header_type,
+        &(enc(hb) + &enc(payload)),
     )
 }
 

@@ -94,9 +94,10 @@ pub struct TraceArgs {
     /// shadow, reflection and refraction rays, volume shadows in bounded
     /// waves; only the stages the scene calls for are compiled in
     /// (`gpu_stages` in --json). Cells are copied to the device when
-    /// fetched, --capacity of them resident. Each frame under max-work and,
-    /// from the second, under the previous frame's GPU-built cell-tree;
-    /// FLEXBLOCK_DEVICE picks the device.
+    /// fetched, --capacity of them resident. Each frame is traced once:
+    /// under max-work, then (from the second) under the previous frame's
+    /// GPU-built cell-tree, scheduled on the GPU (--compare-schedulers
+    /// traces both); FLEXBLOCK_DEVICE picks the device.
     #[arg(long)]
     pub gpu: bool,
 

@@ -132,7 +132,17 @@ run_case() {
     run_case multipass "$fb" render --store "$tmp/demo.store" --size "$size" \
         --device-memory "$pool" --frames "$((frames / 2 > 2 ? frames / 2 : 3))" --orbit-deg 3 \
         --output "$tmp/multipass.exr" --json
+    # head-mirrors samples a real MRI head (data-cache/brainsmall.den):
+    # fetched once by scripts/fetch-data.sh where packages can be had.
+    if [[ ! -s $here/../data-cache/brainsmall.den ]]; then
+        FLEXBLOCK_DATA= bash "$here/../scripts/fetch-data.sh" >/dev/null 2>&1 || true
+    fi
     for scene in lake tunnel head-mirrors; do
+        if [[ $scene == head-mirrors && ! -s $here/../data-cache/brainsmall.den ]]; then
+            echo "gpu.sh: head-mirrors skipped: data-cache/brainsmall.den is missing (scripts/fetch-data.sh)" >&2
+            echo '{"case": "head-mirrors", "skipped": "data-cache/brainsmall.den is missing (scripts/fetch-data.sh)"}'
+            continue
+        fi
         run_case "$scene" "$fb" trace "$here/../assets/scenes/$scene.toml" --gpu \
             --size "$trace_size" --frames "$trace_frames" --output "$tmp/$scene" --json
     done

@@ -85,41 +85,34 @@ fn a_frame_of_600_scopes_gets_600_times() {
         assert_eq!(device.info().timestamp_valid_bits, 0);
         return;
     };
-    let sub = device
-        .submit("600 scopes", |cmd| {
-            profiler.reset(device, cmd);
-            for i in 0..600 {
-                let s = profiler
-                    .begin(device, cmd, &format!("scope {i}"))
-                    .expect("the profiler grows");
-                profiler.end(device, cmd, s);
-            }
-            Ok(())
-        })
-        .expect("submit");
-    device
-        .wait(sub, flexblock_engine::Wait::Readback)
-        .expect("wait");
-    let times = profiler.read(device).expect("times");
+    // One frame of `n` scopes, submitted and waited for; their times.
+    let mut frame = |n: usize| {
+        let sub = device
+            .submit("scopes", |cmd| {
+                profiler.reset(device, cmd);
+                for i in 0..n {
+                    let s = profiler
+                        .begin(device, cmd, &format!("scope {i}"))
+                        .expect("the profiler grows");
+                    profiler.end(device, cmd, s);
+                }
+                Ok(())
+            })
+            .expect("submit");
+        device
+            .wait(sub, flexblock_engine::Wait::Readback)
+            .expect("wait");
+        profiler.read(device).expect("times")
+    };
+    let times = frame(600);
     assert_eq!(times.len(), 600);
-    assert!(profiler.capacity() >= 600);
     for (i, t) in times.iter().enumerate() {
         assert_eq!(t.name, format!("scope {i}"));
         assert!(t.ms.is_finite() && t.ms >= 0.0, "{t:?}");
     }
     // The next frame reuses the grown pools.
-    let sub = device
-        .submit("again", |cmd| {
-            profiler.reset(device, cmd);
-            let s = profiler.begin(device, cmd, "one").expect("scope");
-            profiler.end(device, cmd, s);
-            Ok(())
-        })
-        .expect("submit");
-    device
-        .wait(sub, flexblock_engine::Wait::Readback)
-        .expect("wait");
-    assert_eq!(profiler.read(device).expect("times").len(), 1);
+    assert_eq!(frame(1).len(), 1);
+    assert!(profiler.capacity() >= 600);
     profiler.destroy(device);
     g.assert_no_validation_messages();
 }

@@ -15,7 +15,7 @@ use std::collections::HashMap;
 
 /// Bindings 0..=12, then atlases 1..=7 (13..=19) and their gradient
 /// atlases (20..=26), all combined image samplers.
-const BINDINGS: [vk::DescriptorType; 27] = [
+const BINDINGS: [vk::DescriptorType; 27] = with_atlases([
     vk::DescriptorType::UNIFORM_BUFFER,
     vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
     vk::DescriptorType::STORAGE_BUFFER,
@@ -29,21 +29,33 @@ const BINDINGS: [vk::DescriptorType; 27] = [
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
     vk::DescriptorType::STORAGE_BUFFER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-];
+]);
+
+/// `base` (N bindings), then `M - N` more: the first half combined image
+/// samplers (atlases 1..=7), the rest of `second`'s type (their gradient
+/// atlases, sampled or stored).
+const fn extended<const N: usize, const M: usize>(
+    base: [vk::DescriptorType; N],
+    second: vk::DescriptorType,
+) -> [vk::DescriptorType; M] {
+    let mut out = [vk::DescriptorType::COMBINED_IMAGE_SAMPLER; M];
+    let mut i = 0;
+    while i < M {
+        if i < N {
+            out[i] = base[i];
+        } else if i >= N + (M - N) / 2 {
+            out[i] = second;
+        }
+        i += 1;
+    }
+    out
+}
+
+/// The ray cast's bindings with atlases 1..=7 and their (sampled)
+/// gradient atlases after them.
+const fn with_atlases(base: [vk::DescriptorType; 13]) -> [vk::DescriptorType; 27] {
+    extended(base, vk::DescriptorType::COMBINED_IMAGE_SAMPLER)
+}
 const GROUP: u32 = 8;
 
 /// The ray-cast workgroups over screen rectangle `rect`.
@@ -64,27 +76,16 @@ const LIVENESS_BINDINGS: [vk::DescriptorType; 4] = [
     vk::DescriptorType::STORAGE_BUFFER,
 ];
 /// Bindings 0..=3, then atlases 1..=7 (4..=10) and their gradient
-/// atlases (11..=17).
-const GRADIENT_BINDINGS: [vk::DescriptorType; 18] = [
-    vk::DescriptorType::UNIFORM_BUFFER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+/// atlases (11..=17, stored).
+const GRADIENT_BINDINGS: [vk::DescriptorType; 18] = extended(
+    [
+        vk::DescriptorType::UNIFORM_BUFFER,
+        vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
+        vk::DescriptorType::STORAGE_IMAGE,
+        vk::DescriptorType::STORAGE_BUFFER,
+    ],
     vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_BUFFER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::COMBINED_IMAGE_SAMPLER,
-    vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_IMAGE,
-    vk::DescriptorType::STORAGE_IMAGE,
-];
+);
 
 /// Which compiled variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -474,4 +475,25 @@ pub(super) fn set_plan(
         (&LIVENESS_BINDINGS, passes.saturating_sub(1) as u32),
         (&GRADIENT_BINDINGS, gradient_passes as u32),
     ]
+}
+
+#[cfg(test)]
+mod binding_tests {
+    use super::*;
+
+    #[test]
+    fn atlas_bindings_follow_the_base_ones() {
+        use vk::DescriptorType as T;
+        assert!(BINDINGS[13..]
+            .iter()
+            .all(|&t| t == T::COMBINED_IMAGE_SAMPLER));
+        assert_eq!(BINDINGS[12], T::STORAGE_BUFFER);
+        assert_eq!(GRADIENT_BINDINGS[3], T::STORAGE_BUFFER);
+        assert!(GRADIENT_BINDINGS[4..11]
+            .iter()
+            .all(|&t| t == T::COMBINED_IMAGE_SAMPLER));
+        assert!(GRADIENT_BINDINGS[11..]
+            .iter()
+            .all(|&t| t == T::STORAGE_IMAGE));
+    }
 }

@@ -155,6 +155,7 @@ fn frames(
             "gpu_stages": t.walk.variant.map(|v| v.names()),
             "ray_slots_used": t.walk.ray_slots.0, "ray_slots": t.walk.ray_slots.1,
             "cell_bytes_uploaded": t.walk.uploaded_bytes, "cell_pool_misses": t.walk.pool_misses,
+            "cell_fetches_kept": t.walk.fetches_kept,
             "cell_bricks_read": t.walk.bricks_read, "cell_brick_wait_s": t.walk.brick_wait_s,
             "cell_tree_brick_wait_s": ct.as_ref().map(|c| c.walk.brick_wait_s),
             "cell_tree_nodes": t.walk.tree.len(), "picks": t.walk.picks.len(),

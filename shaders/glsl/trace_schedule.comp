@@ -8,7 +8,8 @@
 // lowest cell, as on the CPU) — and the pick recorded, the LRU of resident
 // cells touched (a fetch when the cell was not resident). A fetch whose
 // cell data must come from the host halts the loop (the host uploads it
-// and resumes); a resident cell's data table is switched here. Halted or
+// and resumes) unless a pool slot still holds the cell's voxels from an
+// earlier frame; a resident cell's data table is switched here. Halted or
 // done, it sets the cell to IDLE and the stages after it do nothing.
 #version 460
 
@@ -73,6 +74,8 @@ layout(std430, set = 0, binding = 30) buffer Sched {
     uvec4 stride;    // per volume: voxels per pool slot
     uint lru[MAX_LRU];         // least recently used first
     uint slot_of[MAX_CELLS];   // the pool slot holding each resident cell
+    uint held[MAX_LRU];        // the cell whose voxels each slot holds (NONE: none)
+    uint kept;                 // fetches whose cell its slot still held
 };
 // One buffer (stages may bind at most 32 storage buffers): the planned
 // schedule (LIST_CAP words), the picks (PICKS_CAP words), then per cell
@@ -181,9 +184,21 @@ void main() {
     cur = c;
     if (needs_data == 1u) {
         if (fetched) {
-            want = c;
-            halt(FETCH);
-            return;
+            // Still in a slot from an earlier frame (the host's Slots
+            // never reuse a slot that holds a resident cell): no upload.
+            uint at = NONE;
+            for (uint i = 0u; i < capacity; i++) {
+                if (held[i] == c) {
+                    at = i;
+                }
+            }
+            if (at == NONE) {
+                want = c;
+                halt(FETCH);
+                return;
+            }
+            slot_of[c] = at;
+            kept += 1u;
         }
         // A resident cell: point the march's data table at its slot.
         for (uint v = 0u; v < volumes; v++) {

@@ -60,9 +60,12 @@ fn cpu(w: &World, g: CellGrid, camera: &Camera, s: &mut dyn Scheduler) -> Frame 
         .expect("CPU trace")
 }
 
-/// Traces on the GPU with one walker for the whole test binary: its
-/// pipelines, and each shader variant it builds (slow to build under the
-/// validation layer), serve every test.
+/// One walker for the whole test binary: its pipelines, and each shader
+/// variant it builds (slow to build under the validation layer), serve
+/// every test.
+static WALKER: OnceLock<Mutex<Option<GpuWalker>>> = OnceLock::new();
+
+/// Traces on the GPU with the test binary's walker.
 fn gpu_trace(
     w: &World,
     g: &CellGrid,
@@ -70,17 +73,29 @@ fn gpu_trace(
     s: &mut dyn Scheduler,
     options: WalkOptions,
 ) -> flexblock_engine::Result<GpuTraced> {
-    static WALKER: OnceLock<Mutex<Option<GpuWalker>>> = OnceLock::new();
+    with_walker(|walker, gpu| {
+        let t = trace_frame(walker, &gpu.device, w, g, camera, s, options);
+        gpu.device.wait_idle().expect("idle");
+        gpu.assert_no_validation_messages();
+        t
+    })
+}
+
+/// Runs `f` with the test binary's walker and the GPU, no other test's
+/// frames in between.
+fn with_walker<T>(f: impl FnOnce(&GpuWalker, &flexblock_tests::Gpu) -> T) -> T {
     let gpu = gpu();
     let mut slot = WALKER
         .get_or_init(|| Mutex::new(None))
         .lock()
         .unwrap_or_else(|p| p.into_inner());
     let walker = slot.get_or_insert_with(|| GpuWalker::new(&gpu.device).expect("walker"));
-    let t = trace_frame(walker, &gpu.device, w, g, camera, s, options);
-    gpu.device.wait_idle().expect("idle");
-    gpu.assert_no_validation_messages();
-    t
+    f(walker, &gpu)
+}
+
+/// Makes the walker forget the cells its last frame left in the pool.
+fn forget() {
+    with_walker(|walker, gpu| walker.forget(&gpu.device));
 }
 
 fn kinds(c: &RayCounts) -> [u64; 4] {
@@ -422,6 +437,78 @@ fn cells_reach_the_device_when_fetched_and_only_then() {
     assert!(seen[2].0 < seen[0].0, "residency saves fetches: {seen:?}");
 }
 
+#[test]
+fn cells_that_all_fit_stay_on_the_device_from_frame_to_frame() {
+    // Every cell fits the pool: an orbit's later frames fetch what the CPU
+    // fetches (it counts from an empty pool every frame), but the slots
+    // still hold those cells, so nothing is uploaded and the host waits
+    // twice a frame: for the submission of batches and the read-back.
+    let w = asset_world("head-mirrors", 40);
+    let g = CellGrid::new(w.bounds, [2, 2, 2]);
+    let k = g.len();
+    let cpu_options = TraceOptions {
+        capacity: k,
+        ..Default::default()
+    };
+    let options = WalkOptions {
+        capacity: k,
+        ..Default::default()
+    };
+    // The orbit's frames hold the walker: no other test's frame between.
+    let (gpu, mut slot) = (
+        gpu(),
+        WALKER
+            .get_or_init(|| Mutex::new(None))
+            .lock()
+            .unwrap_or_else(|p| p.into_inner()),
+    );
+    let walker = slot.get_or_insert_with(|| GpuWalker::new(&gpu.device).expect("walker"));
+    let orbit = |s: &mut dyn Scheduler, camera: &Camera| {
+        let t = trace_frame(walker, &gpu.device, &w, &g, camera, s, options).expect("GPU");
+        gpu.device.wait_idle().expect("idle");
+        gpu.assert_no_validation_messages();
+        t
+    };
+    let mut plan: Option<Vec<u32>> = None;
+    for f in 0..3 {
+        let camera = w.camera(f, 10.0);
+        let cpu_trace = |s: &mut dyn Scheduler| {
+            QueueTracer::new(&w, g, cpu_options)
+                .trace(&camera, s)
+                .expect("CPU trace")
+        };
+        let (c, t) = match plan.take() {
+            None => (cpu_trace(&mut MaxWork), orbit(&mut MaxWork, &camera)),
+            Some(p) => (
+                cpu_trace(&mut Peeled::new(p.clone())),
+                orbit(&mut Peeled::new(p), &camera),
+            ),
+        };
+        agree(&format!("head-mirrors, frame {f}, all cells fit"), &t, &c);
+        plan = Some(c.tree.peel().schedule);
+        let wk = &t.walk;
+        println!(
+            "frame {f}: {} picks, {} batches, {} fetches, {} kept, {} bytes uploaded, {:?}",
+            wk.picks.len(),
+            wk.batches,
+            wk.fetches,
+            wk.fetches_kept,
+            wk.uploaded_bytes,
+            t.host
+        );
+        assert!(wk.fetches > 0, "frame {f}: cells are fetched");
+        if f == 0 {
+            assert_eq!(wk.fetches_kept, 0, "a new world's cells are uploaded");
+            assert!(wk.uploaded_bytes > 0);
+            assert!(t.host.host_waits <= 2 + wk.fetches, "{:?}", t.host);
+        } else {
+            assert_eq!(wk.fetches_kept, wk.fetches, "frame {f}: every cell kept");
+            assert_eq!(wk.uploaded_bytes, 0, "frame {f}: nothing uploaded");
+            assert!(t.host.host_waits <= 2, "frame {f}: {:?}", t.host);
+        }
+    }
+}
+
 /// A store `prep` writes of the demo volume (masked by "non-zero", so the
 /// stored voxels are the volume's, cropped to its data), in `dir`, and a
 /// scene of it.
@@ -470,6 +557,8 @@ fn cells_are_read_from_the_store_s_bricks() {
     // A cell-tree schedule names the cells it will fetch, so their bricks
     // are read ahead: the same image and bricks.
     let mut peeled = Peeled::new(c.picks.clone());
+    // From an empty pool again, as the first frame started.
+    forget();
     let ahead = gpu_trace(&w, &g, &camera, &mut peeled, WalkOptions::default()).expect("GPU");
     assert_eq!(ahead.image.pixels, t.image.pixels);
     assert_eq!(ahead.walk.bricks_read, t.walk.bricks_read);

@@ -226,6 +226,11 @@ impl Slots {
         self.held[i] = Some(c);
         (i, true)
     }
+
+    /// The cell each slot holds, if any.
+    pub fn held(&self) -> &[Option<u32>] {
+        &self.held
+    }
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! The walker's device buffers, one per binding of the stages, in binding
-//! order: created with the frame's rays and scene uploaded, bound to every
-//! stage's set, and read back (the cell-tree; traced frames: ray counts per
+//! order: allocated for a frame's sizes (and kept for the next frame of
+//! the same sizes, `kept.rs`), each frame's rays and scene uploaded, bound
+//! to every stage's set, and read back (the cell-tree; traced frames: ray counts per
 //! kind and the image); the per-batch parameters and the
 //! overflow flags' errors.
 
@@ -20,7 +21,8 @@ use flexblock_shaders::trace::consts::{
 };
 use flexblock_shaders::trace::{SceneHeader, TraceParams, VolumeSpan};
 
-/// The device buffers of one frame, in binding order.
+/// The device buffers of a frame, in binding order (kept for the next
+/// frame of the same sizes).
 pub(super) struct Buffers {
     pub(super) all: Vec<Buffer>,
     /// Ray slots the ray streams hold.
@@ -58,86 +60,97 @@ impl Buffers {
 }
 
 impl Buffers {
-    /// The frame's buffers in binding order, with the rays and the free
-    /// page stack uploaded.
-    pub(super) fn create(
+    /// Buffers of `sizes` (from [`binding_sizes`]) in binding order, for
+    /// frames of `slots` ray slots; nothing uploaded yet.
+    pub(super) fn allocate(
+        device: &Device,
+        sizes: &[(&'static str, u64); BINDINGS],
+        slots: u32,
+    ) -> Result<Buffers> {
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
+        let mut all = Vec::with_capacity(BINDINGS);
+        for (i, &(name, size)) in sizes.iter().enumerate() {
+            let desc = match i {
+                0 | 29 => BufferDesc::host_to_gpu(size, vk::BufferUsageFlags::STORAGE_BUFFER),
+                // Written by both sides between submissions, read by the host.
+                30 | 31 => BufferDesc {
+                    size,
+                    usage: vk::BufferUsageFlags::STORAGE_BUFFER,
+                    location: gpu_allocator::MemoryLocation::GpuToCpu,
+                },
+                12 => BufferDesc::gpu_only(size, storage | vk::BufferUsageFlags::INDIRECT_BUFFER),
+                _ => BufferDesc::gpu_only(size, storage),
+            };
+            match device.create_buffer(name, desc) {
+                Ok(b) => all.push(b),
+                Err(e) => {
+                    Buffers { all, slots }.release(device);
+                    return Err(e);
+                }
+            }
+        }
+        Ok(Buffers { all, slots })
+    }
+
+    /// Uploads a frame's rays, free page stack, paths and scene (queued
+    /// after all earlier work, not waited for). The buffers may have
+    /// served an earlier frame of the same sizes: everything a frame reads
+    /// before writing is uploaded here or cleared by its start batch.
+    pub(super) fn upload(
+        &mut self,
         device: &Device,
         s: &RayStreams,
         p: &TraceParams,
-        slots: u32,
         paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,
         scene: Option<&SceneJob>,
-        pool_floats: u64,
-    ) -> Result<Buffers> {
-        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC;
-        let sizes = binding_sizes(slots, p, paths, scene, pool_floats);
-        let mut all = Vec::with_capacity(BINDINGS);
-        let made = (|| -> Result<()> {
-            for (i, &(name, size)) in sizes.iter().enumerate() {
-                let desc = match i {
-                    0 | 29 => BufferDesc::host_to_gpu(size, vk::BufferUsageFlags::STORAGE_BUFFER),
-                    // Written by both sides between submissions, read by the host.
-                    30 | 31 => BufferDesc {
-                        size,
-                        usage: vk::BufferUsageFlags::STORAGE_BUFFER,
-                        location: gpu_allocator::MemoryLocation::GpuToCpu,
-                    },
-                    12 => {
-                        BufferDesc::gpu_only(size, storage | vk::BufferUsageFlags::INDIRECT_BUFFER)
-                    }
-                    _ => BufferDesc::gpu_only(size, storage),
-                };
-                all.push(device.create_buffer(name, desc)?);
-            }
-            device.upload_buffer_unwaited(&mut all[1], bytemuck::cast_slice(&s.walk))?;
-            device.upload_buffer_unwaited(&mut all[2], bytemuck::cast_slice(&s.ids))?;
-            device.upload_buffer_unwaited(&mut all[3], bytemuck::cast_slice(&s.place))?;
-            let mut free: Vec<u32> = vec![p.max_pages, 0, 0, 0];
-            free.extend(0..p.max_pages);
-            device.upload_buffer_unwaited(&mut all[9], bytemuck::cast_slice(&free))?;
-            let (cells, spans) = match paths {
-                Some((c, sp)) => (c.clone(), sp.clone()),
-                None => (vec![0], vec![[0u32; 4]; s.len().max(1)]),
-            };
-            device.upload_buffer_unwaited(&mut all[13], bytemuck::cast_slice(&cells))?;
-            device.upload_buffer_unwaited(&mut all[14], bytemuck::cast_slice(&spans))?;
-            if let Some(v) = scene {
-                device.upload_buffer_unwaited(&mut all[15], bytemuck::cast_slice(&s.origin))?;
-                device.upload_buffer_unwaited(&mut all[16], bytemuck::cast_slice(&s.shade))?;
-                device.upload_buffer_unwaited(&mut all[17], bytemuck::cast_slice(&v.params))?;
-                let uploads: [(usize, &[u8]); 4] = [
-                    (18, bytemuck::cast_slice(&v.points)),
-                    (20, bytemuck::cast_slice(&v.blocks)),
-                    (22, bytemuck::cast_slice(&v.objects)),
-                    (23, bytemuck::cast_slice(&v.materials)),
-                ];
-                for (binding, bytes) in uploads {
-                    if !bytes.is_empty() {
-                        device.upload_buffer_unwaited(&mut all[binding], bytes)?;
-                    }
+    ) -> Result<()> {
+        let all = &mut self.all;
+        device.upload_buffer_unwaited(&mut all[1], bytemuck::cast_slice(&s.walk))?;
+        device.upload_buffer_unwaited(&mut all[2], bytemuck::cast_slice(&s.ids))?;
+        device.upload_buffer_unwaited(&mut all[3], bytemuck::cast_slice(&s.place))?;
+        let mut free: Vec<u32> = vec![p.max_pages, 0, 0, 0];
+        free.extend(0..p.max_pages);
+        device.upload_buffer_unwaited(&mut all[9], bytemuck::cast_slice(&free))?;
+        let (cells, spans) = match paths {
+            Some((c, sp)) => (c.clone(), sp.clone()),
+            None => (vec![0], vec![[0u32; 4]; s.len().max(1)]),
+        };
+        device.upload_buffer_unwaited(&mut all[13], bytemuck::cast_slice(&cells))?;
+        device.upload_buffer_unwaited(&mut all[14], bytemuck::cast_slice(&spans))?;
+        if let Some(v) = scene {
+            device.upload_buffer_unwaited(&mut all[15], bytemuck::cast_slice(&s.origin))?;
+            device.upload_buffer_unwaited(&mut all[16], bytemuck::cast_slice(&s.shade))?;
+            device.upload_buffer_unwaited(&mut all[17], bytemuck::cast_slice(&v.params))?;
+            let uploads: [(usize, &[u8]); 4] = [
+                (18, bytemuck::cast_slice(&v.points)),
+                (20, bytemuck::cast_slice(&v.blocks)),
+                (22, bytemuck::cast_slice(&v.objects)),
+                (23, bytemuck::cast_slice(&v.materials)),
+            ];
+            for (binding, bytes) in uploads {
+                if !bytes.is_empty() {
+                    device.upload_buffer_unwaited(&mut all[binding], bytes)?;
                 }
-                if !v.lights.is_empty() {
-                    device.upload_buffer_unwaited(&mut all[24], bytemuck::cast_slice(&v.lights))?;
-                }
-                let mut info = bytemuck::bytes_of(&v.header).to_vec();
-                info.extend_from_slice(bytemuck::cast_slice(&v.spans));
-                device.upload_buffer_unwaited(&mut all[21], &info)?;
-                // The next free ray slot follows the eye rays; counts zero.
-                let mut tally = [0u32; TALLY_BYTES as usize / 4];
-                tally[0] = s.len() as u32;
-                device.upload_buffer_unwaited(&mut all[26], bytemuck::cast_slice(&tally))?;
             }
-            Ok(())
-        })();
-        match made {
-            Ok(()) => Ok(Buffers { all, slots }),
-            Err(e) => {
-                let last = device.last_submission();
-                for b in all {
-                    device.release_buffer_after(b, last);
-                }
-                Err(e)
+            if !v.lights.is_empty() {
+                device.upload_buffer_unwaited(&mut all[24], bytemuck::cast_slice(&v.lights))?;
             }
+            let mut info = bytemuck::bytes_of(&v.header).to_vec();
+            info.extend_from_slice(bytemuck::cast_slice(&v.spans));
+            device.upload_buffer_unwaited(&mut all[21], &info)?;
+            // The next free ray slot follows the eye rays; counts zero.
+            let mut tally = [0u32; TALLY_BYTES as usize / 4];
+            tally[0] = s.len() as u32;
+            device.upload_buffer_unwaited(&mut all[26], bytemuck::cast_slice(&tally))?;
+        }
+        Ok(())
+    }
+
+    /// Frees the buffers once the work submitted so far completes.
+    pub(super) fn release(self, device: &Device) {
+        let last = device.last_submission();
+        for b in self.all {
+            device.release_buffer_after(b, last);
         }
     }
 
@@ -244,7 +257,7 @@ impl Buffers {
 }
 
 /// Each binding's buffer name and size for a frame of `slots` ray slots.
-fn binding_sizes(
+pub(super) fn binding_sizes(
     slots: u32,
     p: &TraceParams,
     paths: Option<&(Vec<u32>, Vec<[u32; 4]>)>,

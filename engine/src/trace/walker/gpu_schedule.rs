@@ -9,7 +9,9 @@
 //! chunk once. The host reads the scheduler's state back once per chunk
 //! (most frames need one), plus once per fetched cell whose data must come
 //! from the host (the stage halts; the host uploads the cell into the slot
-//! the LRU gives it, reads the next planned cell ahead, and resumes).
+//! the LRU gives it, reads the next planned cell ahead, and resumes). A
+//! fetched cell whose slot still holds it from an earlier frame
+//! (`kept.rs`) is not a stop: the stage finds it among the slots' cells.
 //! Schedulers only the host can run keep the host loop.
 
 use super::buffers::{check_overflow, write_mapped, write_params, Buffers};
@@ -26,12 +28,17 @@ use flexblock_shaders::trace::consts::{MAX_CELLS, ROOT};
 use flexblock_shaders::trace::TraceParams;
 
 /// Scheduler iterations (a pick or a drain, and its batch) of the first
-/// submission, and of one after a fetch; a submission that ends with the
-/// frame still running doubles it for the next, up to [`MAX_CHUNK`]
-/// (iterations past the frame's end do nothing but cost a little).
+/// submission (at least; as many as the walker's last frame ran, up to
+/// [`FIRST_CHUNK_CAP`]), and of one after a fetch; a submission that ends
+/// with the frame still running doubles it for the next, up to
+/// [`MAX_CHUNK`] (iterations past the frame's end do nothing but cost a
+/// little).
 const CHUNK: usize = 128;
 const FETCH_CHUNK: usize = 8;
 const MAX_CHUNK: usize = 512;
+/// Most iterations of a frame's first submission, sized from the frame
+/// before it.
+const FIRST_CHUNK_CAP: usize = 4096;
 /// Most resident cells the stage's LRU holds (larger capacities keep the
 /// host loop).
 pub(super) const MAX_LRU: usize = 64;
@@ -67,9 +74,13 @@ mod word {
     pub const WANT: usize = 15;
     pub const STRIDE: usize = 16;
     pub const SLOT_OF: usize = 20 + super::MAX_LRU;
+    pub const HELD: usize = SLOT_OF + super::MAX_CELLS as usize;
+    pub const KEPT: usize = HELD + super::MAX_LRU;
 }
 /// Words of the state.
-pub(super) const STATE_WORDS: usize = word::SLOT_OF + MAX_CELLS as usize;
+pub(super) const STATE_WORDS: usize = word::KEPT + 1;
+/// "No cell" in the state's arrays.
+const NONE: u32 = u32::MAX;
 
 /// The stage's statuses.
 const RUNNING: u32 = 0;
@@ -88,6 +99,9 @@ pub(super) struct Run<'a> {
     pub readback: &'a Buffer,
     pub variant: Walk,
     pub stages: (&'a ComputePipeline, &'a ComputePipeline),
+    /// Scheduler iterations of the walker's last GPU-scheduled frame (in,
+    /// and this frame's, out).
+    pub iterations: &'a mut u32,
 }
 
 impl GpuWalker {
@@ -96,7 +110,7 @@ impl GpuWalker {
     pub(super) fn frame_on_gpu(
         &self,
         device: &Device,
-        run: &Run<'_>,
+        run: &mut Run<'_>,
         params: &mut TraceParams,
         (list, peeled): (Vec<u32>, bool),
         options: WalkOptions,
@@ -111,7 +125,12 @@ impl GpuWalker {
         state[word::CAPACITY] = options.capacity.max(1) as u32;
         state[word::RING] = b.slots;
         state[word::PICKS_CAP] = PICKS_CAP;
+        state[word::HELD..word::KEPT].fill(NONE);
         if let Some(pool) = &pool {
+            // Which cell each pool slot still holds from earlier frames.
+            for (i, h) in pool.slots.held().iter().enumerate().take(MAX_LRU) {
+                state[word::HELD + i] = h.unwrap_or(NONE);
+            }
             state[word::NEEDS_DATA] = 1;
             state[word::VOLUMES] = pool.regions.slot_voxels.len() as u32;
             for (v, &s) in pool.regions.slot_voxels.iter().enumerate().take(4) {
@@ -133,7 +152,8 @@ impl GpuWalker {
         let mut lru = Lru::new(options.capacity);
         let mut seen = 0usize;
         let (mut uploaded, mut chunks) = (0u64, 0u32);
-        let mut size = CHUNK;
+        // Enough iterations for a frame like the last one, if it ran here.
+        let mut size = (*run.iterations as usize + 2).clamp(CHUNK, FIRST_CHUNK_CAP);
         loop {
             self.submit_chunk(device, run, lead.take(), size)?;
             chunks += 1;
@@ -154,7 +174,8 @@ impl GpuWalker {
                     }
                     seen = picks.len();
                     let c = st[word::WANT];
-                    let (bytes, slot) = pool.make_resident(device, b, c, lru.resident(), true)?;
+                    let (bytes, slot, _) =
+                        pool.make_resident(device, b, c, lru.resident(), true)?;
                     uploaded += bytes;
                     if let Some(&next) = list.get(st[word::POS] as usize) {
                         if !lru.resident().contains(&next) {
@@ -166,12 +187,23 @@ impl GpuWalker {
                     resume[word::STATUS] = RUNNING;
                     resume[word::BATCHES] += 1;
                     resume[word::SLOT_OF + c as usize] = slot as u32;
+                    resume[word::HELD + slot] = c;
                     write_mapped(&b.all[30], bytemuck::cast_slice(&resume))?;
                     let mut p = read_params(&b.all[0])?;
                     p.cell = c;
                     write_params(&b.all[0], &p)?;
                     lead = Some(p);
-                    size = FETCH_CHUNK;
+                    // Once every cell is resident none can be fetched
+                    // again: the rest of the frame in one submission, as
+                    // long as four times the frame so far, or the rest of
+                    // the last frame.
+                    size = if lru.resident().len() >= cells {
+                        let done = resume[word::BATCHES] as usize;
+                        let rest = (*run.iterations as usize).saturating_sub(done) + 8;
+                        (4 * done).max(rest).clamp(4 * FETCH_CHUNK, MAX_CHUNK)
+                    } else {
+                        FETCH_CHUNK
+                    };
                 }
                 OVERFLOWED => {
                     check_overflow(st[word::WANT], params)?;
@@ -192,9 +224,11 @@ impl GpuWalker {
             .try_into()
             .map_err(|_| Error::Unsupported("control words".into()))?;
         check_overflow(control[0], params)?;
+        *run.iterations = 1 + st[word::BATCHES];
         let done = Walked {
             picks,
             fetches: u64::from(st[word::FETCHES]),
+            kept: u64::from(st[word::KEPT]),
             control,
             uploaded,
             // The start batch, then every batch the stage (or a resume) ran.

@@ -34,12 +34,14 @@
 //!
 //! Every dependency between stages has its barrier; no stage waits for
 //! itself; a batch records, [`GpuWalker::walk`] submits. The device
-//! buffers are in `buffers.rs`. Overflow of the
+//! buffers are in `buffers.rs`; a frame leaves them, and the cells in its
+//! pool, to the next (`kept.rs`). Overflow of the
 //! page pool, the exit records or the cell-tree hash is an error naming
 //! what to enlarge, never a lost ray.
 
 mod buffers;
 mod gpu_schedule;
+mod kept;
 
 use super::cells::{CellBricks, CellRegions, Slots};
 use super::rays::RayStreams;
@@ -52,7 +54,7 @@ use crate::pipeline::{pool_with_sets, ComputePipeline};
 use crate::sync;
 use crate::Wait;
 use ash::vk;
-use buffers::{check_overflow, write_mapped, write_params, Buffers};
+use buffers::{binding_sizes, check_overflow, write_mapped, write_params, Buffers};
 use flexblock_raytrace::cells::{CellGrid, Place};
 use flexblock_raytrace::residency::Lru;
 use flexblock_raytrace::schedule::Scheduler;
@@ -62,6 +64,7 @@ use flexblock_shaders::trace::consts::{
     ADMIN, ARGS_NEWRAY, ARGS_SCATTER, ARGS_WALK, GROUP, MAX_CELLS, ROOT, SCATTER,
 };
 use flexblock_shaders::trace::{TraceParams, TRACE_QUEUE_SPV, TRACE_SCHEDULE_SPV, TRACE_WALK_SPV};
+use kept::{Kept, KeptCells};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -145,6 +148,9 @@ pub struct WalkFrame {
     /// Bytes of cell regions copied into the device pool (traced frames),
     /// and voxel reads outside the resident cell's region (must be 0).
     pub uploaded_bytes: u64,
+    /// Fetches whose cell was still in its pool slot from an earlier
+    /// frame of the same walker and volumes (nothing uploaded for them).
+    pub fetches_kept: u64,
     pub pool_misses: u64,
     /// Brick records read for the cells fetched, and seconds the frame
     /// waited for them (reads ahead of need hide the rest).
@@ -174,6 +180,9 @@ pub struct GpuWalker {
     /// The march variants (and new-ray stages: `true`) built so far, on
     /// first use.
     variants: Mutex<Vec<Built>>,
+    /// The last frame's buffers, sets and cell pool, for the next
+    /// (`kept.rs`).
+    kept: Mutex<Option<Kept>>,
 }
 
 /// What one frame walks: rays, the grid, and fixed paths if any.
@@ -247,6 +256,7 @@ impl GpuWalker {
                 &[],
             )?,
             variants: Mutex::new(Vec::new()),
+            kept: Mutex::new(None),
         })
     }
 
@@ -424,7 +434,7 @@ impl GpuWalker {
                     .next_power_of_two() as u32,
             )
             .next_power_of_two();
-        let params = TraceParams {
+        let mut params = TraceParams {
             lo: job.lo,
             hi: job.hi,
             n: [job.n[0], job.n[1], job.n[2], cells as u32],
@@ -477,34 +487,25 @@ impl GpuWalker {
             pool = Some((bases, floats));
         }
         let pool_floats = pool.as_ref().map_or(1, |p| p.1);
-        let buffers = Buffers::create(
-            device,
-            &job.streams,
-            &params,
+        let sizes = binding_sizes(
             slots,
+            &params,
             job.paths.as_ref(),
             job.scene.as_ref(),
             pool_floats,
-        )?;
-        let pool = match (&job.scene, &job.regions, pool) {
-            (Some(scene), Some(regions), Some((bases, _))) => Some(Pool {
-                bricks: CellBricks::new(&scene.sources, regions, options.host_memory),
-                scene,
-                regions,
-                bases,
-                slots: Slots::new(options.capacity),
-            }),
-            _ => None,
-        };
+        );
         let extra = extra.as_deref().unwrap_or(&self.walk);
         let stages = (extra, new_rays.as_deref().unwrap_or(&self.walk));
-        let result = self.run(
-            device, &buffers, params, scheduler, options, variant, stages, pool,
+        let result = self.run_kept(
+            device,
+            &job,
+            &mut params,
+            &sizes,
+            scheduler,
+            options,
+            (variant, stages),
+            pool,
         );
-        let last = device.last_submission();
-        for b in buffers.all {
-            device.release_buffer_after(b, last);
-        }
         let mut frame = result?;
         if matches!(variant, Walk::March(_)) {
             // The eye rays were made on the host; the GPU counts the rest.
@@ -519,19 +520,103 @@ impl GpuWalker {
         Ok(frame)
     }
 
+    /// Runs the frame on the last frame's buffers, sets and cell pool when
+    /// they fit it (new ones otherwise), and keeps them for the next.
     #[allow(clippy::too_many_arguments)]
-    fn run(
+    fn run_kept(
         &self,
         device: &Device,
-        b: &Buffers,
-        mut params: TraceParams,
+        job: &Job,
+        params: &mut TraceParams,
+        sizes: &[(&'static str, u64); BINDINGS],
         scheduler: &mut dyn Scheduler,
         options: WalkOptions,
+        (variant, stages): (Walk, (&ComputePipeline, &ComputePipeline)),
+        pool: Option<(Vec<u64>, u64)>,
+    ) -> Result<WalkFrame> {
+        let slots = job.slots.max(job.streams.len() as u32);
+        // The last frame's buffers and sets when they fit this one.
+        let mut held = self.kept.lock().unwrap_or_else(|p| p.into_inner());
+        let mut kept = match held.take() {
+            Some(k) if k.fits(sizes, variant) => k,
+            old => {
+                if let Some(k) = old {
+                    k.release(device);
+                }
+                self.keep(device, sizes, slots, variant, stages)?
+            }
+        };
+        let result = (|| {
+            let Kept {
+                buffers,
+                sets,
+                readback,
+                cells,
+                iterations,
+                ..
+            } = &mut kept;
+            buffers.upload(
+                device,
+                &job.streams,
+                params,
+                job.paths.as_ref(),
+                job.scene.as_ref(),
+            )?;
+            let pool = match (&job.scene, &job.regions, pool) {
+                (Some(scene), Some(regions), Some((bases, _))) => {
+                    let k = options.capacity.max(1);
+                    // The pool's contents serve this frame only if they are
+                    // this frame's volumes, cut the same way.
+                    let fresh = !cells.as_ref().is_some_and(|c| c.holds(scene, regions, k));
+                    if fresh {
+                        *cells = Some(KeptCells::new(scene, regions, k));
+                    }
+                    cells.as_mut().map(|kept| Pool {
+                        bricks: CellBricks::new(&scene.sources, regions, options.host_memory),
+                        scene,
+                        regions,
+                        bases,
+                        slots: &mut kept.slots,
+                    })
+                }
+                _ => {
+                    *cells = None;
+                    None
+                }
+            };
+            self.frame(
+                device,
+                buffers,
+                sets,
+                readback,
+                params,
+                scheduler,
+                options,
+                (variant, stages),
+                pool,
+                iterations,
+            )
+        })();
+        match &result {
+            Ok(_) => *held = Some(kept),
+            // What the pool holds is not known after a failed frame.
+            Err(_) => kept.release(device),
+        }
+        drop(held);
+        result
+    }
+
+    /// New buffers of `sizes`, every stage's set bound to them, and the
+    /// queue readback: a frame's device state.
+    fn keep(
+        &self,
+        device: &Device,
+        sizes: &[(&'static str, u64); BINDINGS],
+        slots: u32,
         variant: Walk,
         stages: (&ComputePipeline, &ComputePipeline),
-        pool: Option<Pool>,
-    ) -> Result<WalkFrame> {
-        let sizes = [vk::DescriptorPoolSize::default()
+    ) -> Result<Kept> {
+        let counts = [vk::DescriptorPoolSize::default()
             .ty(vk::DescriptorType::STORAGE_BUFFER)
             .descriptor_count((BINDINGS * STAGES) as u32)];
         // The last sets serve the frame's march variant and new-ray stage.
@@ -541,27 +626,45 @@ impl GpuWalker {
             stages.1.set_layout,
             self.schedule.set_layout,
         ]);
-        let (dpool, sets) = pool_with_sets(device, &sizes, &layouts)?;
-        let out = (|| {
-            b.bind(device, &sets);
-            let readback = device
-                .create_buffer("trace queue readback", BufferDesc::readback(READBACK_BYTES))?;
-            let result = self.frame(
-                device,
-                b,
-                &sets,
-                &readback,
-                &mut params,
-                scheduler,
-                options,
-                (variant, stages),
-                pool,
-            );
-            device.release_buffer_after(readback, device.last_submission());
-            result
-        })();
-        device.release_descriptor_pool_after(dpool, device.last_submission());
-        out
+        let buffers = Buffers::allocate(device, sizes, slots)?;
+        let (dpool, sets) = match pool_with_sets(device, &counts, &layouts) {
+            Ok(x) => x,
+            Err(e) => {
+                buffers.release(device);
+                return Err(e);
+            }
+        };
+        buffers.bind(device, &sets);
+        let readback =
+            device.create_buffer("trace queue readback", BufferDesc::readback(READBACK_BYTES));
+        let readback = match readback {
+            Ok(r) => r,
+            Err(e) => {
+                buffers.release(device);
+                device.release_descriptor_pool_after(dpool, device.last_submission());
+                return Err(e);
+            }
+        };
+        Ok(Kept {
+            sizes: *sizes,
+            variant,
+            buffers,
+            dpool,
+            sets,
+            readback,
+            cells: None,
+            iterations: 0,
+        })
+    }
+
+    /// Frees what the last frame kept for the next (its buffers and cell
+    /// pool): the next frame starts from nothing resident. Frames of other
+    /// volumes or sizes do this themselves.
+    pub fn forget(&self, device: &Device) {
+        let mut held = self.kept.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(k) = held.take() {
+            k.release(device);
+        }
     }
 
     fn fixed(&self) -> [&ComputePipeline; STAGES - 3] {
@@ -589,18 +692,20 @@ impl GpuWalker {
         options: WalkOptions,
         (variant, stages): (Walk, (&ComputePipeline, &ComputePipeline)),
         mut pool: Option<Pool>,
+        iterations: &mut u32,
     ) -> Result<WalkFrame> {
         if let Some(plan) = scheduler.as_plan().filter(|(l, _)| {
             options.capacity <= gpu_schedule::MAX_LRU && l.len() <= gpu_schedule::LIST_CAP as usize
         }) {
-            let run = gpu_schedule::Run {
+            let mut run = gpu_schedule::Run {
                 b,
                 sets,
                 readback,
                 variant,
                 stages,
+                iterations,
             };
-            return self.frame_on_gpu(device, &run, params, plan, options, pool);
+            return self.frame_on_gpu(device, &mut run, params, plan, options, pool);
         }
         let cells = params.n[3] as usize;
         let mut uploaded = 0u64;
@@ -661,7 +766,7 @@ impl GpuWalker {
         };
         let (mut lens, mut control) = batch(params)?;
         let mut lru = Lru::new(options.capacity);
-        let (mut picks, mut fetches) = (Vec::new(), 0u64);
+        let (mut picks, mut fetches, mut kept) = (Vec::new(), 0u64, 0u64);
         while let Some(c) = scheduler.next_cell(&lens[..cells], lru.resident()) {
             if lens.get(c as usize).is_none_or(|&l| l == 0) || c as usize >= cells {
                 continue; // a scheduler may name an empty cell: skipped
@@ -671,7 +776,10 @@ impl GpuWalker {
             picks.push(c);
             params.cell = c;
             if let Some(pool) = &mut pool {
-                uploaded += pool.make_resident(device, b, c, lru.resident(), fetched)?.0;
+                let (bytes, _, loaded) =
+                    pool.make_resident(device, b, c, lru.resident(), fetched)?;
+                uploaded += bytes;
+                kept += u64::from(fetched && !loaded);
                 if let Some(n) = scheduler.upcoming() {
                     if !lru.resident().contains(&n) {
                         pool.read_ahead(n);
@@ -685,6 +793,7 @@ impl GpuWalker {
         let done = Walked {
             picks,
             fetches,
+            kept,
             control,
             uploaded,
             batches,
@@ -789,6 +898,9 @@ impl GpuWalker {
 
     /// Destroys the pipelines; the caller guarantees no pending work.
     pub fn destroy(self, device: &Device) {
+        if let Some(k) = self.kept.into_inner().unwrap_or_else(|p| p.into_inner()) {
+            k.release(device);
+        }
         for p in [
             self.start,
             self.walk,
@@ -815,6 +927,7 @@ impl GpuWalker {
 struct Walked {
     picks: Vec<u32>,
     fetches: u64,
+    kept: u64,
     /// The control words: overflow, finished, tree nodes, steps.
     control: [u32; 4],
     uploaded: u64,
@@ -843,6 +956,7 @@ fn assemble(
         variant: None,
         ray_slots: (0, 0),
         uploaded_bytes: w.uploaded,
+        fetches_kept: w.kept,
         pool_misses: 0,
         bricks_read: pool.map_or(0, |p| p.bricks.bricks_read),
         brick_wait_s: pool.map_or(0.0, |p| p.bricks.wait_s),
@@ -869,14 +983,17 @@ struct Pool<'a> {
     regions: &'a CellRegions,
     bricks: CellBricks,
     bases: Vec<u64>,
-    slots: Slots,
+    /// Kept across frames: a slot may still hold a cell fetched again.
+    slots: &'a mut Slots,
 }
 
 impl Pool<'_> {
     /// Makes cell `c` the resident one for the batches to come: its
     /// regions copied into a slot when it was fetched (`fetched`, as the
     /// LRU counted it; `resident` its resident set), and the table the
-    /// march reads voxels through pointed at them. Returns bytes copied.
+    /// march reads voxels through pointed at them (not copied when the
+    /// slot still holds them). Returns bytes copied, the slot, and whether
+    /// the cell was loaded.
     fn make_resident(
         &mut self,
         device: &Device,
@@ -884,9 +1001,11 @@ impl Pool<'_> {
         c: u32,
         resident: &[u32],
         fetched: bool,
-    ) -> Result<(u64, usize)> {
+    ) -> Result<(u64, usize, bool)> {
         let (slot, load) = self.slots.place(c, resident);
-        debug_assert_eq!(load, fetched, "slots follow the LRU");
+        // A cell the schedule fetches may still be in its slot from an
+        // earlier frame; one it does not fetch always is.
+        debug_assert!(fetched || !load, "slots follow the LRU");
         let mut table = [[0u32; 4]; 8];
         let mut bytes = 0;
         for (v, &(origin, size)) in self.regions.regions[c as usize].iter().enumerate() {
@@ -904,7 +1023,7 @@ impl Pool<'_> {
             table[2 * v + 1] = [size[0], size[1], size[2], 0];
         }
         write_mapped(&b.all[29], bytemuck::cast_slice(&table))?;
-        Ok((bytes, slot))
+        Ok((bytes, slot, load))
     }
 
     /// Starts reading cell `c`'s bricks, which the scheduler expects to

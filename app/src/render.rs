@@ -158,7 +158,7 @@ pub struct RenderArgs {
     pub filter: FilterArg,
 
     /// Shading normals (with --shading): `precomputed` per voxel on the GPU
-    /// after upload (1 filtered read per sample, 8 more bytes per voxel of
+    /// after upload (8 texel reads per sample, 8 more bytes per voxel of
     /// device memory, a compute pass per uploaded brick); central
     /// differences of the `exact` trilinear field (48 texel reads); or of
     /// hardware-`filtered` samples (6 reads). `auto`: precomputed when the

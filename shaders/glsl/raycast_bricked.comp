@@ -130,18 +130,23 @@ vec4 atlas_filter(vec3 c) {
     }
 }
 
-// The sampled tile's gradient atlas filtered at normalised coordinates c.
-vec4 gradient_filter(vec3 c) {
+// Texel i of the sampled tile's gradient atlas.
+vec4 gradient_fetch(ivec3 i) {
     switch (ATLASES == 1u ? 0u : g_atlas) {
-    case 1u: return texture(gradients1, c);
-    case 2u: return texture(gradients2, c);
-    case 3u: return texture(gradients3, c);
-    case 4u: return texture(gradients4, c);
-    case 5u: return texture(gradients5, c);
-    case 6u: return texture(gradients6, c);
-    case 7u: return texture(gradients7, c);
-    default: return texture(gradients, c);
+    case 1u: return texelFetch(gradients1, i, 0);
+    case 2u: return texelFetch(gradients2, i, 0);
+    case 3u: return texelFetch(gradients3, i, 0);
+    case 4u: return texelFetch(gradients4, i, 0);
+    case 5u: return texelFetch(gradients5, i, 0);
+    case 6u: return texelFetch(gradients6, i, 0);
+    case 7u: return texelFetch(gradients7, i, 0);
+    default: return texelFetch(gradients, i, 0);
     }
+}
+
+// The precomputed gradient of voxel i (texel units).
+vec3 gradient_texel(ivec3 i) {
+    return gradient_fetch(g_slot_lo + (i - g_record_lo)).xyz;
 }
 
 // The texel of the atlas (or gradient atlas) at clamped voxel coordinates c.
@@ -222,8 +227,21 @@ vec3 gradient(vec3 u) {
         if (g_constant) {
             return vec3(0.0);
         }
+        // Filtered here, not by the sampler: its weights come from
+        // coordinates normalised by the atlas's extent, which round
+        // differently for atlases of other sizes (and have as few as 8
+        // fractional bits on some GPUs); these depend on u alone.
         vec3 c = clamp(u, vec3(0.0), vec3(p.dims.xyz) - 1.0);
-        return gradient_filter(atlas_coord(c)).xyz * p.box_lo.w / p.spacing.xyz;
+        vec3 fl = floor(c);
+        ivec3 i0 = ivec3(fl);
+        ivec3 i1 = min(i0 + 1, ivec3(p.dims.xyz) - 1);
+        vec3 f = c - fl;
+        vec3 g00 = mix(gradient_texel(ivec3(i0.x, i0.y, i0.z)), gradient_texel(ivec3(i1.x, i0.y, i0.z)), f.x);
+        vec3 g10 = mix(gradient_texel(ivec3(i0.x, i1.y, i0.z)), gradient_texel(ivec3(i1.x, i1.y, i0.z)), f.x);
+        vec3 g01 = mix(gradient_texel(ivec3(i0.x, i0.y, i1.z)), gradient_texel(ivec3(i1.x, i0.y, i1.z)), f.x);
+        vec3 g11 = mix(gradient_texel(ivec3(i0.x, i1.y, i1.z)), gradient_texel(ivec3(i1.x, i1.y, i1.z)), f.x);
+        vec3 g = mix(mix(g00, g10, f.y), mix(g01, g11, f.y), f.z);
+        return g * p.box_lo.w / p.spacing.xyz;
     }
     if (GRADIENT == GRADIENT_FILTERED) {
         vec3 g;

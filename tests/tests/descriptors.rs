@@ -92,11 +92,9 @@ fn multipass_frames_take_every_set_from_one_pool_that_holds_them() {
 /// one allocation at a third of the budget, the pool is 3 or more atlases
 /// (each bound on its own, chosen by a switch on the page entry), and a
 /// shaded orbit — several passes and uploads, then resident — renders bit
-/// for bit as with one atlas where samples are fetched (exact gradients
-/// and filtering). Precomputed gradients are filtered by the sampler at
-/// coordinates normalised by the atlas's extent, which rounds differently
-/// for a smaller atlas: those images agree within 1e-5 (Vulkan allows no
-/// unnormalised coordinates on 3D images).
+/// for bit as with one atlas, with exact and with precomputed gradients
+/// (filtered in the shader from fetched texels, so no weight depends on
+/// an atlas's extent).
 #[test]
 fn a_pool_split_into_atlases_renders_bit_for_bit_as_one() {
     let v = procedural::demo(40);
@@ -139,18 +137,18 @@ fn a_pool_split_into_atlases_renders_bit_for_bit_as_one() {
         r.destroy(d).expect("destroy");
         out
     };
-    let modes = [(Gradient::Exact, 0.0f64), (Gradient::Precomputed, 1e-5)];
+    let modes = [Gradient::Exact, Gradient::Precomputed];
     let g = gpu();
     let budgets =
-        modes.map(|(m, _)| slot_budget(&g.device, src.as_ref(), 24, m == Gradient::Precomputed));
+        modes.map(|m| slot_budget(&g.device, src.as_ref(), 24, m == Gradient::Precomputed));
     let one: Vec<_> = modes
         .iter()
         .zip(budgets)
-        .map(|(&(m, _), b)| render(&g.device, b, m))
+        .map(|(&m, b)| render(&g.device, b, m))
         .collect();
     g.assert_no_validation_messages();
     drop(g);
-    for ((&(mode, bound), budget), one) in modes.iter().zip(budgets).zip(&one) {
+    for ((&mode, budget), one) in modes.iter().zip(budgets).zip(&one) {
         std::env::set_var("FLEXBLOCK_MAX_ALLOCATION", (budget / 3).to_string());
         let split = flexblock_engine::Device::new(&flexblock_engine::DeviceOptions::for_tests());
         std::env::remove_var("FLEXBLOCK_MAX_ALLOCATION");
@@ -170,14 +168,10 @@ fn a_pool_split_into_atlases_renders_bit_for_bit_as_one() {
             // (Tiling may fit a slot or two more into one atlas: the
             // passes can differ, the images may not.)
             let max = a.image.compare(&b.image).expect("sizes").1;
-            if bound == 0.0 {
-                assert!(
-                    a.image.pixels == b.image.pixels,
-                    "{mode:?} frame {i}: differs by {max}"
-                );
-            } else {
-                assert!(max <= bound, "{mode:?} frame {i}: differs by {max}");
-            }
+            assert!(
+                a.image.pixels == b.image.pixels,
+                "{mode:?} frame {i}: differs by {max}"
+            );
         }
         for (name, out) in [("one atlas", one), ("atlases", &many)] {
             assert!(out[0].1.passes > 2, "{mode:?}, {name}: a multipass frame");

@@ -15,8 +15,9 @@ pub enum Gradient {
     /// Central differences of hardware-filtered samples (6 fetches).
     Filtered,
     /// Per-voxel central differences computed on the GPU after upload into
-    /// an RGBA16F atlas (8 bytes per voxel of pool memory), one filtered
-    /// fetch per sample.
+    /// an RGBA16F atlas (8 bytes per voxel of pool memory), filtered in
+    /// the shader from 8 fetched texels per shaded sample (the sampler's
+    /// weights would depend on the atlas's extent).
     Precomputed,
 }
 

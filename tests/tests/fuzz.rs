@@ -169,20 +169,53 @@ fn nifti() -> Vec<u8> {
 }
 
 fn vti() -> Vec<u8> {
+    vti_with(false, true)
+}
+
+/// A VTI of the volume: block headers of UInt64 words (`header64`) or
+/// UInt32, the data zlib-compressed in blocks or raw.
+fn vti_with(header64: bool, compressed: bool) -> Vec<u8> {
     use base64::Engine;
     let enc = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
     let v = volume_bytes();
     let block = 32usize;
-    let chunks: Vec<Vec<u8>> = v.chunks(block).map(zlib).collect();
-    let mut header: Vec<u32> = vec![chunks.len() as u32, block as u32, (v.len() % block) as u32];
-    header.extend(chunks.iter().map(|c| c.len() as u32));
-    let hb: Vec<u8> = header.iter().flat_map(|w| w.to_le_bytes()).collect();
+    let (header, body): (Vec<u64>, Vec<u8>) = if compressed {
+        let chunks: Vec<Vec<u8>> = v.chunks(block).map(zlib).collect();
+        let mut header = vec![chunks.len() as u64, block as u64, (v.len() % block) as u64];
+        header.extend(chunks.iter().map(|c| c.len() as u64));
+        (header, chunks.concat())
+    } else {
+        (vec![v.len() as u64], v.clone())
+    };
+    let hb: Vec<u8> = if header64 {
+        header.iter().flat_map(|w| w.to_le_bytes()).collect()
+    } else {
+        header.iter().flat_map(|&w| (w as u32).to_le_bytes()).collect()
+    };
+    let (ht, comp) = (
+        if header64 { "UInt64" } else { "UInt32" },
+        if compressed {
+            " compressor=\"vtkZLibDataCompressor\""
+        } else {
+            ""
+        },
+    );
+    // Compressed: the header and the blocks are encoded apart; raw: the
+    // byte count and the data in one run.
+    let b64 = if compressed {
+        format!("{}{}", enc(&hb), enc(&body))
+    } else {
+        enc(&[hb, body].concat())
+    };
     format!(
-        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"0.1\" byte_order=\"LittleEndian\" header_type=\"UInt32\" compressor=\"vtkZLibDataCompressor\">\n<ImageData WholeExtent=\"0 5 0 4 0 3\" Origin=\"0 0 0\" Spacing=\"1 1 1.5\">\n<Piece Extent=\"0 5 0 4 0 3\"><PointData Scalars=\"v\">\n<DataArray type=\"UInt8\" Name=\"v\" format=\"binary\">\n  {}{}\n</DataArray></PointData></Piece></ImageData></VTKFile>\n",
-        enc(&hb),
-        enc(&chunks.concat())
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"ImageData\" version=\"0.1\" byte_order=\"LittleEndian\" header_type=\"{ht}\"{comp}>\n<ImageData WholeExtent=\"0 5 0 4 0 3\" Origin=\"0 0 0\" Spacing=\"1 1 1.5\">\n<Piece Extent=\"0 5 0 4 0 3\"><PointData Scalars=\"v\">\n<DataArray type=\"UInt8\" Name=\"v\" format=\"binary\">\n  {b64}\n</DataArray></PointData></Piece></ImageData></VTKFile>\n"
     )
     .into_bytes()
+}
+
+/// A detached NRRD header naming `v.raw`.
+fn nrrd_detached() -> Vec<u8> {
+    b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 6 5 4\nspacings: 1 1 1.5\nencoding: raw\nendian: little\ndata file: v.raw\n".to_vec()
 }
 
 fn png(z: u32) -> Vec<u8> {
@@ -386,6 +419,14 @@ fn targets(dir: &Path) -> Vec<Target> {
             names: None,
         },
         Target {
+            name: "nrrd detached",
+            file: "v.nrrd",
+            seed: nrrd_detached(),
+            extra: vec![("v.raw", volume_bytes())],
+            parse: |p| read_volume(p, false),
+            names: None,
+        },
+        Target {
             name: "nifti",
             file: "v.nii",
             seed: nifti(),
@@ -405,6 +446,22 @@ fn targets(dir: &Path) -> Vec<Target> {
             name: "vti",
             file: "v.vti",
             seed: vti(),
+            extra: vec![],
+            parse: |p| read_volume(p, false),
+            names: None,
+        },
+        Target {
+            name: "vti raw",
+            file: "v.vti",
+            seed: vti_with(false, false),
+            extra: vec![],
+            parse: |p| read_volume(p, false),
+            names: None,
+        },
+        Target {
+            name: "vti zlib UInt64",
+            file: "v.vti",
+            seed: vti_with(true, true),
             extra: vec![],
             parse: |p| read_volume(p, false),
             names: None,
@@ -590,4 +647,72 @@ fn write_case(dir: &Path, t: &Target, bytes: &[u8]) {
     let p = dir.join(t.file);
     std::fs::create_dir_all(p.parent().expect("parent")).expect("dir");
     std::fs::write(p, bytes).expect("write");
+}
+
+#[path = "../../fuzz/src/archive.rs"]
+mod archive;
+
+/// The coverage-guided fuzz target (`fuzz/fuzz_targets/`) each harness
+/// target seeds, and whether its input is an archive of several files.
+fn fuzz_target(name: &str) -> (&'static str, bool) {
+    let first = name.split(' ').next().unwrap_or(name);
+    match first {
+        "nrrd" => ("nrrd", true),
+        "nifti" => ("nifti", false),
+        "vti" => ("vti", false),
+        "raw" => ("raw", true),
+        "png" => ("stack", true),
+        "tiff" => ("tiff", false),
+        "dicom" => ("dicom", true),
+        "scene" => ("scene", false),
+        "partition" if name.ends_with("tree") => ("tree", false),
+        "partition" => ("grouping", false),
+        "cost" => ("profile", false),
+        "store" => ("store", true),
+        other => panic!("no fuzz target for {other}"),
+    }
+}
+
+/// The fuzz targets' seeds: each harness target's valid files as that
+/// target's input (the files packed into an archive where it takes
+/// several, named as the target writes them). Written into
+/// `FLEXBLOCK_FUZZ_SEEDS/TARGET/` when that is set (scripts/fuzz-cov.sh);
+/// always checked: every fuzz target has a seed, and every archive
+/// unpacks to the files it was packed from.
+#[test]
+fn the_fuzz_targets_are_seeded_with_the_harness_s_valid_files() {
+    let root = tempfile::tempdir().expect("dir");
+    let out = std::env::var_os("FLEXBLOCK_FUZZ_SEEDS").map(PathBuf::from);
+    let mut seeded = std::collections::BTreeSet::new();
+    for t in targets(root.path()) {
+        let (target, packed) = fuzz_target(t.name);
+        let bytes = if packed {
+            let base = |f: &'static str| f.rsplit('/').next().unwrap_or(f);
+            let mut files: Vec<(&str, &[u8])> =
+                t.extra.iter().map(|(f, b)| (base(f), b.as_slice())).collect();
+            // The mutated file first: the NRRD target names it the header.
+            files.insert(0, (base(t.file), t.seed.as_slice()));
+            let bytes = archive::pack(&files);
+            let back = archive::unpack(&bytes);
+            assert_eq!(back.len(), files.len(), "{}", t.name);
+            for ((n, b), (m, c)) in files.iter().zip(&back) {
+                assert_eq!((*n, *b), (m.as_str(), c.as_slice()), "{}", t.name);
+            }
+            bytes
+        } else {
+            t.seed.clone()
+        };
+        seeded.insert(target);
+        if let Some(dir) = &out {
+            let d = dir.join(target);
+            std::fs::create_dir_all(&d).expect("seed dir");
+            let name = format!("seed-{}", t.name.replace(' ', "-"));
+            std::fs::write(d.join(name), &bytes).expect("seed");
+        }
+    }
+    let all = [
+        "nrrd", "nifti", "vti", "tiff", "stack", "raw", "dicom", "scene", "tree", "grouping",
+        "profile", "store",
+    ];
+    assert_eq!(seeded, all.into_iter().collect(), "every fuzz target has a seed");
 }

@@ -20,6 +20,21 @@ pub struct NrrdSource {
     endian: Endian,
     skip: u64,
     buf: Vec<u8>,
+    /// The data are in another file (`data file:`): its errors name the
+    /// header too.
+    detached: bool,
+}
+
+/// An error about a detached data file, naming the header that points to
+/// it as well.
+fn of_header(header: &Path, detached: bool) -> impl Fn(Error) -> Error + '_ {
+    move |e| {
+        if detached {
+            Error::Invalid(format!("{}: {e}", header.display()))
+        } else {
+            e
+        }
+    }
 }
 
 impl NrrdSource {
@@ -116,6 +131,8 @@ impl NrrdSource {
             Some(file) => (path.parent().unwrap_or(Path::new(".")).join(file), 0),
             None => (path.to_path_buf(), header_len),
         };
+        let detached = data != path;
+        let named = of_header(path, detached);
         // `line skip`: whole lines before the data (raw data only; for
         // gzip the lines would be in the compressed file).
         let start = match get("line skip") {
@@ -129,19 +146,21 @@ impl NrrdSource {
                         "field `line skip` with gzip encoding is not supported".into()
                     ));
                 }
-                start + skip_lines(&data, start, lines)?
+                start + skip_lines(&data, start, lines).map_err(&named)?
             }
         };
-        let stream = Stream::open_at(&data, compression, start)?;
+        let stream = Stream::open_at(&data, compression, start).map_err(&named)?;
         let claimed = dims
             .iter()
             .try_fold(voxel.bytes() as u64, |a, &d| a.checked_mul(u64::from(d)))
             .and_then(|b| b.checked_add(skip))
             .ok_or_else(|| bad(format!("field `sizes`: {sizes:?} overflows a byte count")))?;
-        stream.check_claim(
-            claimed,
-            &format!("the header (sizes {sizes:?}, type {ty}, byte skip {skip})"),
-        )?;
+        stream
+            .check_claim(
+                claimed,
+                &format!("the header (sizes {sizes:?}, type {ty}, byte skip {skip})"),
+            )
+            .map_err(&named)?;
         Ok(Self {
             path: path.to_path_buf(),
             stream,
@@ -151,6 +170,7 @@ impl NrrdSource {
             endian,
             skip,
             buf: Vec::new(),
+            detached,
         })
     }
 }
@@ -239,7 +259,8 @@ impl SliceSource for NrrdSource {
         let n = self.dims[0] as u64 * self.dims[1] as u64 * self.voxel.bytes() as u64;
         self.buf.resize(n as usize, 0);
         self.stream
-            .read_at(self.skip + u64::from(z) * n, &mut self.buf)?;
+            .read_at(self.skip + u64::from(z) * n, &mut self.buf)
+            .map_err(of_header(&self.path, self.detached))?;
         Ok(decode(&self.buf, self.voxel, self.endian))
     }
 }

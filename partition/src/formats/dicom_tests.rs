@@ -3,9 +3,11 @@
 //! and clear errors for compressed syntaxes and mixed slices.
 
 use super::*;
+use crate::VoxelData;
 use dicom_core::{DataElement, PrimitiveValue, VR};
 use dicom_dictionary_std::{tags, uids};
 use dicom_object::{meta::FileMetaTableBuilder, InMemDicomObject};
+use std::path::PathBuf;
 
 /// Writes slice `z` (positions descending with z) of a 4x3 series.
 fn write_slice(dir: &Path, name: &str, z: u16, rescale: (&str, &str), signed: bool, ts: &str) {
@@ -118,7 +120,8 @@ fn compressed_syntaxes_and_mixed_slices_are_clear_errors() {
         false,
         uids::EXPLICIT_VR_LITTLE_ENDIAN,
     );
-    // Mark b as JPEG baseline: patch its transfer syntax UID in place.
+    // Mark b with a syntax no reader knows (the JPEG family's root, of the
+    // same length): patch its transfer syntax UID in place.
     let p = dir.path().join("b.dcm");
     let mut bytes = std::fs::read(&p).expect("read");
     let old = b"1.2.840.10008.1.2.1\0";
@@ -126,13 +129,13 @@ fn compressed_syntaxes_and_mixed_slices_are_clear_errors() {
         .windows(old.len())
         .position(|w| w == old)
         .expect("ts uid");
-    bytes[at..at + old.len()].copy_from_slice(b"1.2.840.10008.1.2.5\0");
+    bytes[at..at + old.len()].copy_from_slice(b"1.2.840.10008.1.2.4\0");
     std::fs::write(&p, bytes).expect("write");
     let e = open_source_with(dir.path(), None, [1.0; 3])
-        .expect_err("rle")
+        .expect_err("unknown syntax")
         .to_string();
     assert!(
-        e.contains("b.dcm") && e.contains("1.2.840.10008.1.2.5"),
+        e.contains("b.dcm") && e.contains("1.2.840.10008.1.2.4 (an unknown transfer syntax)"),
         "{e}"
     );
     // A slice with another rescale.
@@ -249,7 +252,8 @@ fn lengths_after_a_sequence_rows_and_big_endian_are_checked() {
     assert!(e.contains("r.dcm") && e.contains("need 24000 bytes"), "{e}");
 
     let big = tempfile::tempdir().expect("dir");
-    // Explicit VR big endian (retired, still met in old archives).
+    // Explicit VR big endian (retired, still met in old archives) reads
+    // as the little-endian file of the same values does.
     write_slice(
         big.path(),
         "b.dcm",
@@ -258,11 +262,198 @@ fn lengths_after_a_sequence_rows_and_big_endian_are_checked() {
         false,
         "1.2.840.10008.1.2.2",
     );
-    let e = open_source_with(big.path(), None, [1.0; 3])
-        .expect_err("big endian")
+    let mut s = open_source_with(big.path(), None, [1.0; 3]).expect("big endian");
+    let want: Vec<u16> = (0..12).map(|i| i * 3).collect();
+    assert_eq!(s.read_slice(0).expect("slice"), VoxelData::U16(want));
+}
+
+/// The cases of `tests/data/dicom/` (written by its `make.py` with other
+/// encoders than the decoders read here: libjpeg-turbo, OpenJPEG, CharLS,
+/// pydicom) and their expected values: the generated pixels for lossless
+/// syntaxes, another implementation's decode for lossy ones.
+fn data_cases() -> Vec<(String, PathBuf, serde_json::Value)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/dicom");
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(&root).expect("tests/data/dicom") {
+        let d = e.expect("entry").path();
+        if !d.is_dir() {
+            continue;
+        }
+        let meta = std::fs::read_to_string(d.join("meta.json")).expect("meta.json");
+        let meta: serde_json::Value = serde_json::from_str(&meta).expect("meta");
+        let name = d.file_name().expect("name").to_string_lossy().into_owned();
+        out.push((name, d, meta));
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+/// Every transfer syntax read decodes its case to the known values —
+/// lossless ones bit for bit, lossy ones within the case's tolerance (2)
+/// of the other decoder — with enhanced multi-frame files (one file, a
+/// volume; uncompressed and RLE) ordered by their per-frame positions and
+/// spaced by their shared pixel measures; JPEG-LS is refused naming its
+/// syntax (issue #28 item 5).
+#[test]
+fn compressed_and_multi_frame_files_decode_to_known_values() {
+    let cases = data_cases();
+    assert!(cases.len() >= 11, "{} cases", cases.len());
+    let mut read = Vec::new();
+    for (name, dir, meta) in cases {
+        let ts = meta["transfer_syntax"].as_str().expect("ts").to_string();
+        let opened = open_source_with(&dir, None, [1.0; 3]);
+        if ts == "1.2.840.10008.1.2.4.80" {
+            let e = opened.expect_err("JPEG-LS").to_string();
+            assert!(
+                e.contains(&ts) && e.contains("JPEG-LS Lossless") && e.contains(".dcm"),
+                "{e}"
+            );
+            continue;
+        }
+        let mut s = opened.unwrap_or_else(|e| panic!("{name}: {e}"));
+        let dims: Vec<u32> = meta["dims"]
+            .as_array()
+            .expect("dims")
+            .iter()
+            .map(|v| v.as_u64().expect("dim") as u32)
+            .collect();
+        assert_eq!(s.dims().to_vec(), dims, "{name}");
+        if let Some(sp) = meta.get("spacing").and_then(|v| v.as_array()) {
+            let want: Vec<f32> = sp.iter().map(|v| v.as_f64().expect("s") as f32).collect();
+            let got = s.spacing();
+            for a in 0..3 {
+                assert!((got[a] - want[a]).abs() < 1e-5, "{name}: spacing {got:?}");
+            }
+        }
+        let bytes = std::fs::read(dir.join("expected.raw")).expect("expected.raw");
+        let signed = meta["signed"].as_bool().expect("signed");
+        let want: Vec<f64> = match meta["bits"].as_u64().expect("bits") {
+            8 => bytes.iter().map(|&b| f64::from(b)).collect(),
+            _ => bytes
+                .chunks_exact(2)
+                .map(|c| {
+                    let v = u16::from_le_bytes([c[0], c[1]]);
+                    if signed {
+                        f64::from(v as i16)
+                    } else {
+                        f64::from(v)
+                    }
+                })
+                .collect(),
+        };
+        let tolerance = meta["tolerance"].as_f64().expect("tolerance");
+        let per = (dims[0] * dims[1]) as usize;
+        let mut worst = 0.0f64;
+        for z in 0..dims[2] {
+            let slice = s.read_slice(z).unwrap_or_else(|e| panic!("{name}: {e}"));
+            for i in 0..per {
+                let got = f64::from(slice.scalar(i).expect("scalar"));
+                let d = (got - want[z as usize * per + i]).abs();
+                worst = worst.max(d);
+            }
+        }
+        assert!(
+            worst <= tolerance,
+            "{name}: differs by {worst} (tolerance {tolerance})"
+        );
+        if tolerance == 0.0 {
+            assert_eq!(worst, 0.0, "{name}: lossless, bit for bit");
+        }
+        read.push(format!("{name} ({ts}): max diff {worst}"));
+    }
+    println!("{}", read.join("\n"));
+    assert_eq!(read.len(), 10, "{read:?}");
+}
+
+/// Found by the coverage-guided fuzzer (`fuzz/fuzz_targets/dicom.rs`):
+/// a deflated data set whose element claims 183 MB made dicom-rs allocate
+/// it; the inflated data set is now walked and its lengths checked first.
+#[test]
+fn a_deflated_data_set_s_lengths_are_checked_as_it_inflates() {
+    let dir =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-deflated-length");
+    let e = open_source_with(&dir, None, [1.0; 3])
+        .expect_err("a lying length")
         .to_string();
     assert!(
-        e.contains("b.dcm") && e.contains("1.2.840.10008.1.2.2") && !e.contains("damaged"),
+        e.contains("s0.dcm") && e.contains("deflated data set: element"),
         "{e}"
     );
+}
+
+/// Found by the coverage-guided fuzzer: an RLE fragment whose segment
+/// decodes to fewer bytes than pixels panicked inside dicom-rs's decoder;
+/// fragments are checked before decoding.
+#[test]
+fn an_rle_segment_shorter_than_its_frame_is_a_clear_error() {
+    let dir =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-rle-short-segment");
+    let mut s = open_source_with(&dir, None, [1.0; 3]).expect("the headers are valid");
+    let e = (0..s.dims()[2])
+        .find_map(|z| s.read_slice(z).err())
+        .expect("a damaged frame")
+        .to_string();
+    assert!(e.contains(".dcm") && e.contains("RLE"), "{e}");
+}
+
+/// Found by the coverage-guided fuzzer: an element inside a sequence of
+/// defined length claimed 1.3 GB, which dicom-rs allocated (the pre-check
+/// stepped over the sequence whole); sequences and items are walked into.
+#[test]
+fn lengths_inside_a_sequence_of_defined_length_are_checked() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-nested-length");
+    let e = open_source_with(&dir, None, [1.0; 3])
+        .expect_err("a lying length")
+        .to_string();
+    assert!(e.contains("volume.dcm") && e.contains("offset"), "{e}");
+}
+
+/// Found by the coverage-guided fuzzer: Columns as an SL of 2 bytes left
+/// dicom-rs's reader 2 bytes out of step (it reads whole values), and an
+/// element after it then claimed 774 MB; lengths of binary VRs must be
+/// whole values.
+#[test]
+fn a_length_that_is_not_whole_values_is_a_damaged_file() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-partial-value");
+    let e = open_source_with(&dir, None, [1.0; 3])
+        .expect_err("a partial value")
+        .to_string();
+    assert!(
+        e.contains("s0.dcm")
+            && e.contains("(0028,0011) SL of 2 bytes")
+            && e.contains("whole number"),
+        "{e}"
+    );
+}
+
+/// Found by the coverage-guided fuzzer: a JPEG stream declaring a larger
+/// image than Rows × Columns made jpeg-decoder allocate 115 MB; streams
+/// must declare the header's image.
+#[test]
+fn a_compressed_stream_must_declare_the_header_s_image() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-jpeg-size");
+    let err = match open_source_with(&dir, None, [1.0; 3]) {
+        Err(e) => e.to_string(),
+        Ok(mut s) => (0..s.dims()[2])
+            .find_map(|z| s.read_slice(z).err())
+            .expect("a damaged stream")
+            .to_string(),
+    };
+    assert!(
+        err.contains(".dcm") && err.contains("the compressed stream holds"),
+        "{err}"
+    );
+}
+
+/// Found by the coverage-guided fuzzer: a File Meta Information Group
+/// Length that disagrees with the meta group's elements made dicom-rs
+/// start the (deflated) data set elsewhere than the pre-check did, and
+/// read a 128 MB claim there; the two must agree.
+#[test]
+fn the_meta_group_length_must_match_its_elements() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-meta-length");
+    let e = open_source_with(&dir, None, [1.0; 3])
+        .expect_err("a lying group length")
+        .to_string();
+    assert!(e.contains("s0.dcm") && e.contains("Group Length"), "{e}");
 }

@@ -3,6 +3,9 @@
 //! picks one by file name.
 
 mod dicom;
+mod dicom_codec;
+mod dicom_header;
+mod dicom_lengths;
 mod nifti;
 mod nrrd;
 mod stack;

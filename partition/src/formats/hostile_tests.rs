@@ -276,3 +276,17 @@ fn vti_zero_blocks_bad_sizes_and_bombs_are_errors_not_panics() {
     let e = first_error(&p);
     assert!(e.contains("inflates to more"), "{e}");
 }
+
+/// Found by the coverage-guided fuzzer (`fuzz/fuzz_targets/vti.rs`): a
+/// zlib VTI whose base64 body holds a multi-byte character panicked
+/// slicing the text at a byte count inside it.
+#[test]
+fn vti_binary_data_that_is_not_ascii_is_an_error() {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/data/fuzz/vti-non-ascii.vti");
+    let e = first_error(&p);
+    assert!(
+        e.contains("vti-non-ascii.vti") && e.contains("not base64"),
+        "{e}"
+    );
+}

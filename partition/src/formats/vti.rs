@@ -183,6 +183,10 @@ fn decode_body(
     zlib: bool,
     total: u64,
 ) -> std::result::Result<Blocks, String> {
+    // Base64 is ASCII; a byte count into it must not split a character.
+    if let Some(c) = text.chars().find(|c| !c.is_ascii()) {
+        return Err(format!("the binary data holds {c:?}, which is not base64"));
+    }
     let w = if header64 { 8 } else { 4 };
     let word = |b: &[u8], i: usize| -> std::result::Result<u64, String> {
         let bytes = i

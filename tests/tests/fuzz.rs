@@ -190,7 +190,10 @@ fn vti_with(header64: bool, compressed: bool) -> Vec<u8> {
     let hb: Vec<u8> = if header64 {
         header.iter().flat_map(|w| w.to_le_bytes()).collect()
     } else {
-        header.iter().flat_map(|&w| (w as u32).to_le_bytes()).collect()
+        header
+            .iter()
+            .flat_map(|&w| (w as u32).to_le_bytes())
+            .collect()
     };
     let (ht, comp) = (
         if header64 { "UInt64" } else { "UInt32" },
@@ -688,8 +691,11 @@ fn the_fuzz_targets_are_seeded_with_the_harness_s_valid_files() {
         let (target, packed) = fuzz_target(t.name);
         let bytes = if packed {
             let base = |f: &'static str| f.rsplit('/').next().unwrap_or(f);
-            let mut files: Vec<(&str, &[u8])> =
-                t.extra.iter().map(|(f, b)| (base(f), b.as_slice())).collect();
+            let mut files: Vec<(&str, &[u8])> = t
+                .extra
+                .iter()
+                .map(|(f, b)| (base(f), b.as_slice()))
+                .collect();
             // The mutated file first: the NRRD target names it the header.
             files.insert(0, (base(t.file), t.seed.as_slice()));
             let bytes = archive::pack(&files);
@@ -714,5 +720,9 @@ fn the_fuzz_targets_are_seeded_with_the_harness_s_valid_files() {
         "nrrd", "nifti", "vti", "tiff", "stack", "raw", "dicom", "scene", "tree", "grouping",
         "profile", "store",
     ];
-    assert_eq!(seeded, all.into_iter().collect(), "every fuzz target has a seed");
+    assert_eq!(
+        seeded,
+        all.into_iter().collect(),
+        "every fuzz target has a seed"
+    );
 }

@@ -24,8 +24,10 @@ use std::path::{Path, PathBuf};
 /// A DICOM series as slices.
 #[derive(Debug)]
 pub struct DicomSeries {
-    /// Each slice's file and frame, in position order.
-    slices: Vec<(PathBuf, u32)>,
+    /// The files, and each slice's file (an index) and frame, in
+    /// position order.
+    files: Vec<PathBuf>,
+    slices: Vec<(usize, u32)>,
     dims: [u32; 3],
     voxel: VoxelType,
     /// Bits allocated and stored, signedness.
@@ -59,11 +61,18 @@ pub fn is_dicom(path: &Path) -> bool {
 impl DicomSeries {
     /// Opens the series in directory `dir` (every file that is DICOM).
     pub fn open(dir: &Path) -> Result<Self> {
-        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-            .map_err(|e| Error::io(dir, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_file() && is_dicom(p))
-            .collect();
+        let mut files: Vec<PathBuf> = Vec::new();
+        for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+            let p = e.map_err(|e| Error::io(dir, e))?.path();
+            if !p.is_file() {
+                continue;
+            }
+            // A file that cannot be read is an error, not a missing slice.
+            std::fs::File::open(&p).map_err(|e| Error::io(&p, e))?;
+            if is_dicom(&p) {
+                files.push(p);
+            }
+        }
         files.sort();
         if files.is_empty() {
             return Err(bad(dir, "no DICOM file in the directory"));
@@ -92,6 +101,13 @@ impl DicomSeries {
                 h0.encapsulated,
             )
         };
+        let kind = |h: &Header| (h.encapsulated, h.rle);
+        if let Some((_, f)) = heads.iter().find(|(h, _)| kind(h) != kind(&h0)) {
+            return Err(bad(
+                f,
+                "its transfer syntax is of another kind than the series' first file's (native, RLE or JPEG family): one kind per series is read",
+            ));
+        }
         if let Some((h, f)) = heads.iter().find(|(h, _)| !same(h)) {
             return Err(bad(
                 f,
@@ -103,13 +119,14 @@ impl DicomSeries {
             ));
         }
         // Every frame of every file, by position.
-        let mut slices: Vec<(f64, PathBuf, u32)> = heads
+        let mut slices: Vec<(f64, usize, u32)> = heads
             .iter()
-            .flat_map(|(h, f)| {
+            .enumerate()
+            .flat_map(|(i, (h, _))| {
                 h.positions
                     .iter()
                     .enumerate()
-                    .map(move |(k, &p)| (p, f.clone(), k as u32))
+                    .map(move |(k, &p)| (p, i, k as u32))
             })
             .collect();
         if u32::try_from(slices.len()).is_err() {
@@ -120,12 +137,12 @@ impl DicomSeries {
         if let Some(i) = gaps.iter().position(|&g| g.abs() < 1e-6) {
             let (a, b) = (&slices[i], &slices[i + 1]);
             return Err(bad(
-                &b.1,
+                &heads[b.1].1,
                 format!(
                     "frame {} has the same slice position as frame {} of {}",
                     b.2,
                     a.2,
-                    a.1.display()
+                    heads[a.1].1.display()
                 ),
             ));
         }
@@ -146,6 +163,7 @@ impl DicomSeries {
         Ok(Self {
             dims: [h0.cols, h0.rows, slices.len() as u32],
             slices: slices.into_iter().map(|(_, f, k)| (f, k)).collect(),
+            files: heads.into_iter().map(|(_, f)| f).collect(),
             voxel,
             stored: (h0.bits, h0.stored_bits, h0.signed),
             spacing: [h0.spacing[0] as f32, h0.spacing[1] as f32, dz as f32],
@@ -164,7 +182,7 @@ impl DicomSeries {
             self.open = None;
             let o = open_file(f).map_err(|e| bad(f, e))?;
             if self.encapsulated && !self.rle {
-                check_codestreams(&o, self.dims).map_err(|e| bad(f, e))?;
+                check_codestreams(&o, self.dims, self.stored.0).map_err(|e| bad(f, e))?;
             }
             self.open = Some((f.to_path_buf(), Box::new(o)));
         }
@@ -228,7 +246,8 @@ impl SliceSource for DicomSeries {
     }
     fn read_slice(&mut self, z: u32) -> Result<VoxelData> {
         crate::source::check_slice(z, self.dims[2])?;
-        let (f, frame) = self.slices[z as usize].clone();
+        let (i, frame) = self.slices[z as usize];
+        let f = self.files[i].clone();
         let bytes = self.frame_bytes(&f, frame)?;
         let n = self.dims[0] as usize * self.dims[1] as usize;
         let (bits, stored, signed) = self.stored;
@@ -242,35 +261,17 @@ impl SliceSource for DicomSeries {
                 ),
             ));
         }
-        // Native samples are masked to Bits Stored (sign-extended when
-        // signed); decoded ones are clamped to its range (a lossy codec
-        // may overshoot it).
+        // Samples are masked to Bits Stored, sign-extended when signed
+        // (as stored, and as lossless codecs give them back; lossy ones
+        // stay within the stored range).
         let mask = if stored >= 16 {
             u16::MAX
         } else {
             (1u16 << stored) - 1
         };
         let shift = 16 - stored.min(16);
-        let decoded = self.encapsulated;
-        let (lo, hi) = if signed {
-            (-(1i32 << (stored - 1)), (1i32 << (stored - 1)) - 1)
-        } else {
-            (0, i32::from(mask))
-        };
-        let unsigned = |v: u16| -> u16 {
-            if decoded {
-                v.min(mask)
-            } else {
-                v & mask
-            }
-        };
-        let sample = |v: u16| -> f64 {
-            if decoded {
-                f64::from(i32::from(v as i16).clamp(lo, hi))
-            } else {
-                f64::from((((v & mask) << shift) as i16) >> shift)
-            }
-        };
+        let unsigned = |v: u16| -> u16 { v & mask };
+        let sample = |v: u16| -> f64 { f64::from((((v & mask) << shift) as i16) >> shift) };
         let raw: Vec<f64> = match (bits, signed) {
             (8, false) => {
                 let v = bytes[..n].iter().map(|&b| unsigned(u16::from(b)) as u8);

@@ -18,18 +18,30 @@ fn fragments(o: &DefaultDicomObject) -> Result<&[Vec<u8>], String> {
 
 /// Checks every JPEG (SOI) and JPEG 2000 (SOC) stream that starts a
 /// fragment: the image it declares must be `dims`' columns × rows of one
-/// component, and the declaration must lie in that fragment.
-pub(super) fn check_codestreams(o: &DefaultDicomObject, dims: [u32; 3]) -> Result<(), String> {
+/// component, of a precision that fits `bits` (8 bits in 8, more in 16),
+/// and the declaration must lie in that fragment; a lossy JPEG must be of
+/// 8 bits (jpeg-decoder reads 12-bit JPEG only lossless). A JP2 file in
+/// place of a codestream is refused.
+pub(super) fn check_codestreams(
+    o: &DefaultDicomObject,
+    dims: [u32; 3],
+    bits: u16,
+) -> Result<(), String> {
+    const JP2: [u8; 8] = [0, 0, 0, 0x0C, 0x6A, 0x50, 0x20, 0x20];
     for (k, frag) in fragments(o)?.iter().enumerate() {
         let declared = if frag.starts_with(&[0xFF, 0xD8]) {
             jpeg_size(frag)
         } else if frag.starts_with(&[0xFF, 0x4F, 0xFF, 0x51]) {
-            j2k_size(frag)
+            j2k_size(frag).map(|(w, h, c, p)| (w, h, c, p, true))
+        } else if frag.starts_with(&JP2) {
+            return Err(format!(
+                "fragment {k} is a JP2 file, not a JPEG 2000 codestream: not read"
+            ));
         } else {
             // A basic offset table, or the rest of a stream.
             continue;
         };
-        let Some((w, h, c)) = declared else {
+        let Some((w, h, c, precision, lossless)) = declared else {
             return Err(format!(
                 "fragment {k}: its stream's image size is not in its first fragment (a damaged file)"
             ));
@@ -40,12 +52,23 @@ pub(super) fn check_codestreams(o: &DefaultDicomObject, dims: [u32; 3]) -> Resul
                 dims[0], dims[1]
             ));
         }
+        if (precision <= 8) != (bits == 8) || precision == 0 || precision > 16 {
+            return Err(format!(
+                "fragment {k}: a {precision}-bit stream in {bits}-bit pixels"
+            ));
+        }
+        if !lossless && precision != 8 {
+            return Err(format!(
+                "fragment {k}: {precision}-bit lossy JPEG is not read (8-bit, or lossless)"
+            ));
+        }
     }
     Ok(())
 }
 
-/// A JPEG stream's frame header (SOFn): width, height, components.
-fn jpeg_size(b: &[u8]) -> Option<(u32, u32, u32)> {
+/// A JPEG stream's frame header (SOFn): width, height, components,
+/// precision, and whether the process is lossless.
+fn jpeg_size(b: &[u8]) -> Option<(u32, u32, u32, u32, bool)> {
     let mut i = 2;
     while i + 4 <= b.len() {
         if b[i] != 0xFF {
@@ -62,7 +85,8 @@ fn jpeg_size(b: &[u8]) -> Option<(u32, u32, u32)> {
             let f = b.get(i + 4..i + 10)?;
             let h = u32::from(u16::from_be_bytes([f[1], f[2]]));
             let w = u32::from(u16::from_be_bytes([f[3], f[4]]));
-            return Some((w, h, u32::from(f[5])));
+            let lossless = matches!(m, 0xC3 | 0xC7 | 0xCB | 0xCF);
+            return Some((w, h, u32::from(f[5]), u32::from(f[0]), lossless));
         }
         if m == 0xDA || len < 2 {
             return None; // scan data before any frame header
@@ -72,15 +96,17 @@ fn jpeg_size(b: &[u8]) -> Option<(u32, u32, u32)> {
     None
 }
 
-/// A JPEG 2000 codestream's SIZ: width, height, components.
-fn j2k_size(b: &[u8]) -> Option<(u32, u32, u32)> {
-    let f = b.get(4..42)?;
+/// A JPEG 2000 codestream's SIZ: width, height, components, and the
+/// first component's precision.
+fn j2k_size(b: &[u8]) -> Option<(u32, u32, u32, u32)> {
+    let f = b.get(4..43)?;
     let be32 = |i: usize| u32::from_be_bytes([f[i], f[i + 1], f[i + 2], f[i + 3]]);
     // Lsiz, Rsiz, then Xsiz, Ysiz, XOsiz, YOsiz, XTsiz, YTsiz, XTOsiz,
-    // YTOsiz, Csiz.
+    // YTOsiz, Csiz, then per component Ssiz, XRsiz, YRsiz.
     let (x, y, x0, y0) = (be32(4), be32(8), be32(12), be32(16));
     let c = u32::from(u16::from_be_bytes([f[36], f[37]]));
-    Some((x.checked_sub(x0)?, y.checked_sub(y0)?, c))
+    let precision = u32::from(f[38] & 0x7F) + 1;
+    Some((x.checked_sub(x0)?, y.checked_sub(y0)?, c, precision))
 }
 
 /// Checks frame `frame`'s RLE Lossless fragment before it is decoded

@@ -138,7 +138,7 @@ fn grouped<T>(
 
 /// Reads the header of `path` (see the module note).
 pub(super) fn header(path: &Path) -> Result<Header> {
-    let (pixel_bytes, ts) = check_lengths(path)?;
+    let (pixel_bytes, fragments, ts) = check_lengths(path)?;
     // Refused before dicom-rs parses a data set it may not know.
     if !READ.iter().any(|(u, _)| *u == ts) {
         return Err(refuse(path, &ts));
@@ -160,6 +160,9 @@ pub(super) fn header(path: &Path) -> Result<Header> {
     let stored_bits = opt_int(tags::BITS_STORED).map_or(bits, |b| b as u16);
     let samples = opt_int(tags::SAMPLES_PER_PIXEL).unwrap_or(1);
     let frames = opt_int(tags::NUMBER_OF_FRAMES).unwrap_or(1);
+    if bits == 8 && opt_int(tags::PIXEL_REPRESENTATION) == Some(1) {
+        return Err(bad(path, "signed 8-bit pixels are not read"));
+    }
     if rows == 0
         || cols == 0
         || !(bits == 8 || bits == 16)
@@ -174,7 +177,27 @@ pub(super) fn header(path: &Path) -> Result<Header> {
     }
     // Native Pixel Data must hold every frame; encapsulated frames are
     // checked as they are decoded.
-    let need = u64::from(rows) * u64::from(cols) * u64::from(bits / 8) * u64::from(frames);
+    let need = u64::from(rows)
+        .checked_mul(u64::from(cols))
+        .and_then(|n| n.checked_mul(u64::from(bits / 8)))
+        .and_then(|n| n.checked_mul(u64::from(frames)))
+        .ok_or_else(|| {
+            bad(
+                path,
+                format!("{cols}x{rows} pixels in {frames} frames overflow a size"),
+            )
+        })?;
+    // Each encapsulated frame takes a fragment at least (after the basic
+    // offset table).
+    if encapsulated(&ts) && u64::from(frames) > fragments.saturating_sub(1) {
+        return Err(bad(
+            path,
+            format!(
+                "{frames} frames in {} fragments of Pixel Data (after the offset table)",
+                fragments.saturating_sub(1)
+            ),
+        ));
+    }
     if !encapsulated(&ts) {
         match pixel_bytes {
             Some(have) if have < need => {
@@ -205,7 +228,8 @@ pub(super) fn header(path: &Path) -> Result<Header> {
     }
     let first = per_frame.first().copied();
     let orientation = grouped(o, first, tags::PLANE_ORIENTATION_SEQUENCE, |x| {
-        floats(x, tags::IMAGE_ORIENTATION_PATIENT).filter(|v| v.len() == 6)
+        floats(x, tags::IMAGE_ORIENTATION_PATIENT)
+            .filter(|v| v.len() == 6 && v.iter().all(|p| p.is_finite()))
     })
     .unwrap_or(vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
     let d = &orientation;
@@ -217,7 +241,8 @@ pub(super) fn header(path: &Path) -> Result<Header> {
     let along = |p: &[f64]| (0..3).map(|a| p[a] * normal[a]).sum::<f64>();
     let position_of = |frame: Option<&InMemDicomObject>| {
         grouped(o, frame, tags::PLANE_POSITION_SEQUENCE, |x| {
-            floats(x, tags::IMAGE_POSITION_PATIENT).filter(|v| v.len() == 3)
+            floats(x, tags::IMAGE_POSITION_PATIENT)
+                .filter(|v| v.len() == 3 && v.iter().all(|p| p.is_finite()))
         })
         .map(|p| along(&p))
     };

@@ -297,7 +297,7 @@ fn data_cases() -> Vec<(String, PathBuf, serde_json::Value)> {
 #[test]
 fn compressed_and_multi_frame_files_decode_to_known_values() {
     let cases = data_cases();
-    assert!(cases.len() >= 11, "{} cases", cases.len());
+    assert!(cases.len() >= 12, "{} cases", cases.len());
     let mut read = Vec::new();
     for (name, dir, meta) in cases {
         let ts = meta["transfer_syntax"].as_str().expect("ts").to_string();
@@ -362,7 +362,7 @@ fn compressed_and_multi_frame_files_decode_to_known_values() {
         read.push(format!("{name} ({ts}): max diff {worst}"));
     }
     println!("{}", read.join("\n"));
-    assert_eq!(read.len(), 10, "{read:?}");
+    assert_eq!(read.len(), 11, "{read:?}");
 }
 
 /// Found by the coverage-guided fuzzer (`fuzz/fuzz_targets/dicom.rs`):
@@ -420,7 +420,8 @@ fn a_length_that_is_not_whole_values_is_a_damaged_file() {
         .to_string();
     assert!(
         e.contains("s0.dcm")
-            && e.contains("(0028,0011) SL of 2 bytes")
+            && e.contains("(0028,0011)")
+            && e.contains("SL of 2 bytes")
             && e.contains("whole number"),
         "{e}"
     );

@@ -152,6 +152,27 @@ def native_series(name, ts, signed, little=True):
     expected(d, np.stack(vols))
 
 
+def signed_lossless_series():
+    """Signed 12-bit CT in JPEG Lossless: the codec stores each sample's
+    12-bit two's-complement pattern as an unsigned 12-bit value, which the
+    reader must sign-extend."""
+    d = case("jpeg_lossless_signed", {"transfer_syntax": str(JPEGLosslessSV1), "bits": 16,
+                                      "signed": True, "dims": [COLS, ROWS, 2], "tolerance": 0}, 2)
+    vols = []
+    for z in range(2):
+        arr = pixels(z, 12, signed=True)
+        pattern = (arr.astype(np.int32) & 0xFFF).astype(np.uint16)
+        code = imagecodecs.jpeg8_encode(pattern, lossless=True, predictor=1, bitspersample=12)
+        assert (imagecodecs.imread(code) == pattern).all()
+        ds = base(CT, arr, z, signed=True, bits_stored=12)
+        ds.PixelData = encapsulate([code])
+        ds["PixelData"].VR = "OB"
+        ds["PixelData"].is_undefined_length = True
+        save(ds, os.path.join(d, f"s{1 - z}.dcm"), JPEGLosslessSV1)
+        vols.append(arr)
+    expected(d, np.stack(vols))
+
+
 def enhanced(name, ts):
     """One Enhanced CT file of 3 frames, the frames' positions (from the
     per-frame functional groups) in reverse order of the frames."""
@@ -229,6 +250,7 @@ def main():
         lambda a: imagecodecs.jpegls_encode(a),
         stored=12,
     )
+    signed_lossless_series()
     native_series("deflated", DeflatedExplicitVRLittleEndian, signed=False)
     native_series("big_endian", ExplicitVRBigEndian, signed=True, little=False)
     enhanced("enhanced", ExplicitVRLittleEndian)

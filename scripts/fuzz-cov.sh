@@ -7,8 +7,8 @@
 #   scripts/fuzz-cov.sh [SECONDS] [TARGET]     default: 600 s, every target
 #   scripts/fuzz-cov.sh --seeds                rewrite the seed files (the
 #       suite's valid files, tests/tests/fuzz.rs) into fuzz/corpus/
-#   FUZZ_UPDATE_CORPUS=1 scripts/fuzz-cov.sh … merge what the run found
-#       into fuzz/corpus/TARGET, minimised (cargo fuzz cmin)
+#   FUZZ_UPDATE_CORPUS=1 scripts/fuzz-cov.sh … replace fuzz/corpus/TARGET
+#       by the smallest set of the run's inputs covering every edge it saw
 #
 # Limits, per input: -malloc_limit_mb=64 (the bound the README states for
 # any parse), -rss_limit_mb=2048, -timeout=1 (no input over 1 s), and a
@@ -79,12 +79,14 @@ for t in "${targets[@]}"; do
   cp -r "corpus/$t/." "work/$t/" 2>/dev/null || true
   log="work/$t.log"
   echo "fuzz-cov: $t for ${seconds} s (max_len ${max_len[$t]})"
+  started=$(date +%s)
   set +e
   FLEXBLOCK_FUZZ_SCRATCH="${TMPDIR:-/tmp}" "${fuzz[@]}" run -O "$t" "work/$t" -- \
     -max_total_time="$seconds" -malloc_limit_mb=64 -rss_limit_mb=2048 -timeout=1 \
     -max_len="${max_len[$t]}" -print_final_stats=1 >"$log" 2>&1
   rc=$?
   set -e
+  took=$(( $(date +%s) - started ))
   # libFuzzer's last status line: #executions, coverage, features, corpus.
   last=$(grep -E '^#[0-9]+' "$log" | tail -n 1 || true)
   execs=$(sed -nE 's/^#([0-9]+).*/\1/p' <<<"$last")
@@ -97,11 +99,14 @@ for t in "${targets[@]}"; do
     failed=1
     grep -E 'ERROR|panicked|SUMMARY' "$log" | head -n 5 >&2 || true
   fi
-  line="$t: ${execs:-0} executions in ${seconds} s, coverage ${cov:-?} edges, ${ft:-?} features, corpus ${corp:-?}: $status"
+  line="$t: ${execs:-0} executions in ${took} s, coverage ${cov:-?} edges, ${ft:-?} features, corpus ${corp:-?}: $status"
   echo "$line" | tee -a work/summary.txt
   if [[ $rc -eq 0 && "${FUZZ_UPDATE_CORPUS:-0}" == 1 ]]; then
     rm -rf "work/$t.min" && mkdir -p "work/$t.min"
+    # The smallest set covering every edge (hit counts aside): the
+    # committed corpora stay small.
     "${fuzz[@]}" run -O "$t" "work/$t.min" "work/$t" -- -merge=1 \
+      -set_cover_merge=1 -use_counters=0 \
       -malloc_limit_mb=64 -rss_limit_mb=2048 -timeout=1 -max_len="${max_len[$t]}" \
       >"work/$t.merge.log" 2>&1
     rm -rf "corpus/$t" && mv "work/$t.min" "corpus/$t"

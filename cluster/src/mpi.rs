@@ -54,7 +54,10 @@ impl MpiTransport {
     /// Ends the whole job with `code` after printing `message` as this
     /// rank's error (`MPI_Abort`).
     pub fn abort(&self, code: i32, message: &str) -> ! {
-        eprintln!("rank {} of {}: error: {message}", self.rank, self.size);
+        say(&format!(
+            "rank {} of {}: error: {message}\n",
+            self.rank, self.size
+        ));
         self.world.abort(code)
     }
 
@@ -64,7 +67,7 @@ impl MpiTransport {
         let (rank, size) = (self.rank, self.size);
         let previous = std::panic::take_hook();
         std::panic::set_hook(Box::new(move |info| {
-            eprintln!("rank {rank} of {size}: panicked");
+            say(&format!("rank {rank} of {size}: panicked\n"));
             previous(info);
             SimpleCommunicator::world().abort(70);
         }));
@@ -125,4 +128,12 @@ impl Transport for MpiTransport {
         });
         Ok(data)
     }
+}
+
+/// Writes `line` to stderr in one write: `eprintln!` writes each
+/// formatted piece on its own (stderr is unbuffered), and mpirun's abort
+/// banner from another process could land between them.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().lock().write_all(line.as_bytes());
 }

@@ -365,16 +365,31 @@ fn compressed_and_multi_frame_files_decode_to_known_values() {
     assert_eq!(read.len(), 11, "{read:?}");
 }
 
+/// The first error reading the fuzzer's case `case` (a series under
+/// `tests/data/fuzz/`) gives, and whether the series opened (the error
+/// then came from a slice).
+fn fuzz_case_error(case: &str) -> (bool, String) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/data/fuzz")
+        .join(case);
+    match open_source_with(&dir, None, [1.0; 3]) {
+        Err(e) => (false, e.to_string()),
+        Ok(mut s) => {
+            let e = (0..s.dims()[2])
+                .find_map(|z| s.read_slice(z).err())
+                .unwrap_or_else(|| panic!("{case}: read without an error"));
+            (true, e.to_string())
+        }
+    }
+}
+
 /// Found by the coverage-guided fuzzer (`fuzz/fuzz_targets/dicom.rs`):
 /// a deflated data set whose element claims 183 MB made dicom-rs allocate
 /// it; the inflated data set is now walked and its lengths checked first.
 #[test]
 fn a_deflated_data_set_s_lengths_are_checked_as_it_inflates() {
-    let dir =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-deflated-length");
-    let e = open_source_with(&dir, None, [1.0; 3])
-        .expect_err("a lying length")
-        .to_string();
+    let (opened, e) = fuzz_case_error("dicom-deflated-length");
+    assert!(!opened, "a lying length is refused at open");
     assert!(
         e.contains("s0.dcm") && e.contains("deflated data set: element"),
         "{e}"
@@ -386,13 +401,8 @@ fn a_deflated_data_set_s_lengths_are_checked_as_it_inflates() {
 /// fragments are checked before decoding.
 #[test]
 fn an_rle_segment_shorter_than_its_frame_is_a_clear_error() {
-    let dir =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-rle-short-segment");
-    let mut s = open_source_with(&dir, None, [1.0; 3]).expect("the headers are valid");
-    let e = (0..s.dims()[2])
-        .find_map(|z| s.read_slice(z).err())
-        .expect("a damaged frame")
-        .to_string();
+    let (opened, e) = fuzz_case_error("dicom-rle-short-segment");
+    assert!(opened, "the headers are valid");
     assert!(e.contains(".dcm") && e.contains("RLE"), "{e}");
 }
 
@@ -401,10 +411,8 @@ fn an_rle_segment_shorter_than_its_frame_is_a_clear_error() {
 /// stepped over the sequence whole); sequences and items are walked into.
 #[test]
 fn lengths_inside_a_sequence_of_defined_length_are_checked() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-nested-length");
-    let e = open_source_with(&dir, None, [1.0; 3])
-        .expect_err("a lying length")
-        .to_string();
+    let (opened, e) = fuzz_case_error("dicom-nested-length");
+    assert!(!opened, "a lying length is refused at open");
     assert!(e.contains("volume.dcm") && e.contains("offset"), "{e}");
 }
 
@@ -414,10 +422,8 @@ fn lengths_inside_a_sequence_of_defined_length_are_checked() {
 /// whole values.
 #[test]
 fn a_length_that_is_not_whole_values_is_a_damaged_file() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-partial-value");
-    let e = open_source_with(&dir, None, [1.0; 3])
-        .expect_err("a partial value")
-        .to_string();
+    let (opened, e) = fuzz_case_error("dicom-partial-value");
+    assert!(!opened, "a partial value is refused at open");
     assert!(
         e.contains("s0.dcm")
             && e.contains("(0028,0011)")
@@ -432,14 +438,7 @@ fn a_length_that_is_not_whole_values_is_a_damaged_file() {
 /// must declare the header's image.
 #[test]
 fn a_compressed_stream_must_declare_the_header_s_image() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-jpeg-size");
-    let err = match open_source_with(&dir, None, [1.0; 3]) {
-        Err(e) => e.to_string(),
-        Ok(mut s) => (0..s.dims()[2])
-            .find_map(|z| s.read_slice(z).err())
-            .expect("a damaged stream")
-            .to_string(),
-    };
+    let (_, err) = fuzz_case_error("dicom-jpeg-size");
     assert!(
         err.contains(".dcm") && err.contains("the compressed stream holds"),
         "{err}"
@@ -452,9 +451,7 @@ fn a_compressed_stream_must_declare_the_header_s_image() {
 /// read a 128 MB claim there; the two must agree.
 #[test]
 fn the_meta_group_length_must_match_its_elements() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/fuzz/dicom-meta-length");
-    let e = open_source_with(&dir, None, [1.0; 3])
-        .expect_err("a lying group length")
-        .to_string();
+    let (opened, e) = fuzz_case_error("dicom-meta-length");
+    assert!(!opened, "a lying group length is refused at open");
     assert!(e.contains("s0.dcm") && e.contains("Group Length"), "{e}");
 }

@@ -31,6 +31,7 @@ mod encode;
 mod error;
 mod fault;
 pub mod lane;
+pub mod lod;
 mod memory;
 pub mod nodes;
 mod pipeline;
@@ -53,6 +54,7 @@ pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Vali
 pub use encode::PresentEncoder;
 pub use error::{Error, Result};
 pub use lane::{UploadLane, UploadSubmission};
+pub use lod::{LodOptions, LodRenderer, LodStats};
 pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
 pub use nodes::{NodeFrameStats, NodeRenderer, NodeStats, OwnImages, RunImage, RunStats};
 pub use pipeline::ComputePipeline;

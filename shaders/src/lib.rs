@@ -16,6 +16,14 @@ pub static RAYCAST_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/raycas
 pub static RAYCAST_BRICKED_SPV: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/raycast_bricked.comp.spv"));
 
+/// SPIR-V of the level-of-detail ray cast (`glsl/raycast_lod.comp`).
+pub static RAYCAST_LOD_SPV: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/raycast_lod.comp.spv"));
+
+/// SPIR-V of the level-of-detail request gathering (`glsl/lod_requests.comp`).
+pub static LOD_REQUESTS_SPV: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/lod_requests.comp.spv"));
+
 /// SPIR-V of the gradient precomputation pass (`glsl/gradients.comp`).
 pub static GRADIENTS_SPV: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/gradients.comp.spv"));
 
@@ -83,6 +91,37 @@ pub struct BrickParams {
     pub table: [f32; 4],
 }
 
+/// Levels a level-of-detail frame can sample (`MAX_LEVELS` in
+/// `glsl/lod_params.glsl`).
+pub const MAX_LOD_LEVELS: usize = 16;
+
+/// A page entry not resident and not yet classified (`PAGE_MISSING`).
+pub const PAGE_MISSING: u32 = 5;
+
+/// Transmittance's scale in a request's priority (`PRIORITY_SCALE`).
+pub const PRIORITY_SCALE: f32 = 65535.0;
+
+/// Host mirror of `LodLevel` in `glsl/lod_params.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LodLevel {
+    pub dims: [u32; 4],
+    pub tiles: [u32; 4],
+    pub origin: [f32; 4],
+    pub spacing: [f32; 4],
+}
+
+/// Host mirror of `LodParams` in `glsl/lod_params.glsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LodParams {
+    pub bands: [u32; 4],
+    pub atlas: [u32; 4],
+    pub bits: [u32; 4],
+    pub table: [f32; 4],
+    pub levels: [LodLevel; MAX_LOD_LEVELS],
+}
+
 /// Host mirror of `RaycastParams` in `glsl/raycast_params.glsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
@@ -131,6 +170,28 @@ mod tests {
         ];
         assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
         assert_eq!(std::mem::size_of::<RaycastParams>(), 11 * 16);
+    }
+
+    #[test]
+    fn lod_params_layout_matches_spirv() {
+        let spirv = member_offsets(RAYCAST_LOD_SPV, "LodParams").expect("struct in SPIR-V");
+        let host = [
+            offset_of!(LodParams, bands),
+            offset_of!(LodParams, atlas),
+            offset_of!(LodParams, bits),
+            offset_of!(LodParams, table),
+            offset_of!(LodParams, levels),
+        ];
+        assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
+        let level = member_offsets(RAYCAST_LOD_SPV, "LodLevel").expect("level in SPIR-V");
+        let host = [
+            offset_of!(LodLevel, dims),
+            offset_of!(LodLevel, tiles),
+            offset_of!(LodLevel, origin),
+            offset_of!(LodLevel, spacing),
+        ];
+        assert_eq!(level, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
+        assert_eq!(std::mem::size_of::<LodParams>(), 4 * 16 + 16 * 64);
     }
 
     #[test]

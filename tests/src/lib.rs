@@ -377,3 +377,196 @@ pub mod pyramid {
             .collect()
     }
 }
+
+/// The CPU reference of level-of-detail ray casting (`--lod auto`),
+/// written apart from the engine's band arithmetic: the wanted level of a
+/// sample comes from the pixel footprint at its distance (`2·tan(fov/2)/h`
+/// per unit of distance, or the orthographic pixel), a level's first
+/// sample is found by search over the footprint function itself, and each
+/// sample is classified by the CPU integrator of its level's brute-force
+/// volume ([`pyramid::halve`]).
+pub mod lod_reference {
+    use flexblock_partition::Volume;
+    use flexblock_raytrace::integrator::Reference;
+    use flexblock_raytrace::{
+        Camera, Image, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
+    };
+    use glam::Vec3;
+    use std::collections::BTreeSet;
+
+    /// The levels, each with its CPU integrator.
+    #[allow(missing_debug_implementations, reason = "holds the CPU integrators")]
+    pub struct Levels {
+        refs: Vec<Reference>,
+        dims: Vec<[u32; 3]>,
+        tile: u32,
+        /// Level 0's smallest voxel spacing (the footprint's unit).
+        voxel: f32,
+    }
+
+    /// What one view renders: the image, and every (level, tile index)
+    /// whose samples a ray takes at its wanted level.
+    #[derive(Debug)]
+    pub struct View {
+        pub image: Image,
+        pub wanted: BTreeSet<(usize, usize)>,
+        /// Samples per wanted level.
+        pub per_level: Vec<u64>,
+    }
+
+    impl Levels {
+        /// `volumes[l]` is level `l` (level 0 placed by `base`); voxel i of
+        /// level l sits at (i + ½)·2^l − ½ level-0 voxels; tiles of `tile`.
+        pub fn new(volumes: &[Volume], base: VolumeGeometry, tile: u32) -> Self {
+            let refs = volumes
+                .iter()
+                .enumerate()
+                .map(|(l, v)| {
+                    let f = (1u32 << l) as f32;
+                    let geo = VolumeGeometry {
+                        dims: v.dims,
+                        spacing: base.spacing * f,
+                        origin: base.origin + base.spacing * (0.5 * f - 0.5),
+                    };
+                    Reference::new(v, geo).expect("reference")
+                })
+                .collect();
+            Self {
+                refs,
+                dims: volumes.iter().map(|v| v.dims).collect(),
+                tile,
+                voxel: base.spacing.min_element(),
+            }
+        }
+
+        /// Level of a sample `t` along a ray of `camera` for images `h`
+        /// pixels high: ⌊log2(footprint / voxel) + bias⌋ within the levels.
+        fn wanted(&self, camera: &Camera, h: u32, bias: f32, t: f32) -> usize {
+            let pixel = match camera.projection {
+                Projection::Perspective { fovy_deg } => {
+                    2.0 * (fovy_deg.to_radians() / 2.0).tan() / h as f32 * t
+                }
+                Projection::Orthographic { height } => height / h as f32,
+            };
+            let l = ((pixel / self.voxel).log2() + bias).floor();
+            if l.is_nan() || l < 0.0 {
+                0
+            } else {
+                (l as usize).min(self.refs.len() - 1)
+            }
+        }
+
+        /// Where level `l` starts along every ray: the first multiple of
+        /// its step whose footprint wants it (0 for the finest level).
+        fn starts(&self, camera: &Camera, h: u32, bias: f32, step: f32) -> Vec<f32> {
+            let n = self.refs.len();
+            let mut starts = vec![0.0f32; n + 1];
+            starts[n] = f32::INFINITY;
+            let finest = self.wanted(camera, h, bias, 0.0);
+            for (l, s) in starts.iter_mut().enumerate().take(n).skip(1) {
+                if l <= finest {
+                    continue;
+                }
+                let d = step * (1u32 << l) as f32;
+                // The wanted level grows with t: search the first j.
+                let (mut lo, mut hi) = (0u64, 1u64 << 31);
+                if self.wanted(camera, h, bias, hi as f32 * d) < l {
+                    *s = f32::INFINITY;
+                    continue;
+                }
+                while lo < hi {
+                    let mid = (lo + hi) / 2;
+                    if self.wanted(camera, h, bias, mid as f32 * d) >= l {
+                        hi = mid;
+                    } else {
+                        lo = mid + 1;
+                    }
+                }
+                *s = lo as f32 * d;
+            }
+            for l in 1..n {
+                assert!(
+                    starts[l + 1] >= starts[l],
+                    "levels start in order: {starts:?}"
+                );
+            }
+            starts
+        }
+
+        /// Renders the view; `data` forces every sample's data to come
+        /// from that level (positions and opacity stay the wanted level's).
+        pub fn render(
+            &self,
+            camera: &Camera,
+            tf: &TransferFunction,
+            s: &RaycastSettings,
+            (w, h): (u32, u32),
+            bias: f32,
+            data: Option<usize>,
+        ) -> View {
+            let starts = self.starts(camera, h, bias, s.step);
+            let gen = camera.rays(w, h).expect("rays");
+            let mut image = Image::new(w, h);
+            let mut wanted = BTreeSet::new();
+            let mut per_level = vec![0u64; self.refs.len()];
+            let bounds = self.refs[0].geometry().bounds();
+            for y in 0..h {
+                for x in 0..w {
+                    let ray = gen.ray(x, y);
+                    let mut acc = [0.0f32; 4];
+                    if let Some((t0, t1)) = bounds.clip(&ray) {
+                        let t0 = t0.max(0.0);
+                        for l in 0..self.refs.len() {
+                            let d = s.step * (1u32 << l) as f32;
+                            let (a, b) = (starts[l].max(t0), starts[l + 1].min(t1));
+                            let mut j = (a / d).ceil();
+                            let exponent = d / s.step_ref;
+                            let src = &self.refs[data.unwrap_or(l)];
+                            loop {
+                                let t = j * d;
+                                if t >= b || t >= t1 {
+                                    break;
+                                }
+                                j += 1.0;
+                                per_level[l] += 1;
+                                let p = ray.origin + t * ray.dir;
+                                wanted.insert((l, self.tile_at(l, p)));
+                                let Some(c) = src.classify(p, ray.dir, tf, s, exponent) else {
+                                    continue;
+                                };
+                                if c.alpha <= 0.0 {
+                                    continue;
+                                }
+                                let wgt = (1.0 - acc[3]) * c.alpha;
+                                for (a, c) in acc.iter_mut().zip(c.rgb) {
+                                    *a += wgt * c;
+                                }
+                                acc[3] += wgt;
+                            }
+                        }
+                    }
+                    image.pixels[(y * w + x) as usize] = acc;
+                }
+            }
+            View {
+                image,
+                wanted,
+                per_level,
+            }
+        }
+
+        /// The tile of level `l` owning world point `p` (tile g owns voxel
+        /// coordinates u with u + ½ in [g·P, (g + 1)·P)).
+        fn tile_at(&self, l: usize, p: Vec3) -> usize {
+            let g = self.refs[l].geometry();
+            let d = self.dims[l];
+            let t: [u32; 3] = std::array::from_fn(|a| {
+                let u = (p[a] - g.origin[a]) / g.spacing[a];
+                let n = d[a].div_ceil(self.tile);
+                (((u + 0.5) / self.tile as f32).floor().max(0.0) as u32).min(n - 1)
+            });
+            let n: [u32; 3] = std::array::from_fn(|a| d[a].div_ceil(self.tile));
+            ((t[2] * n[1] + t[1]) * n[0] + t[0]) as usize
+        }
+    }
+}

@@ -11,7 +11,7 @@ mod options;
 pub mod pass;
 mod planner;
 pub mod pool;
-mod record;
+pub(crate) mod record;
 pub mod region;
 mod renderer;
 pub mod schedule;

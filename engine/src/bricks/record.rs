@@ -628,7 +628,7 @@ impl Recorder<'_> {
 
 /// Records the copies of staged bricks into their atlas slots, after
 /// `earlier` (what last touched those slots on this queue).
-fn record_copies(
+pub(crate) fn record_copies(
     device: &Device,
     cmd: vk::CommandBuffer,
     (staging, pool): (vk::Buffer, &BrickPool),
@@ -657,4 +657,4 @@ fn record_copies(
 }
 
 /// A staged brick's copy into its slot, and the atlas that holds the slot.
-pub(super) type SlotCopy = (usize, vk::BufferImageCopy);
+pub(crate) type SlotCopy = (usize, vk::BufferImageCopy);

@@ -131,32 +131,49 @@ pub fn classify(
     (0..l.tile_count())
         .map(|i| {
             let t = l.tile_at(i);
-            let data = ranges.has_data(t);
-            if meaning == RangeMeaning::Alpha {
-                return if data {
-                    TileClass::Upload
-                } else {
-                    TileClass::Skip
-                };
-            }
-            if !skipping {
-                return if data {
-                    TileClass::Upload
-                } else {
-                    TileClass::Constant(0.0)
-                };
-            }
-            let grown = ranges.grown_tile(t);
-            if tf.transparent(grown) {
-                TileClass::Skip
-            } else {
-                match grown.constant() {
-                    Some(v) if meaning == RangeMeaning::Scalar || !data => TileClass::Constant(v),
-                    _ => TileClass::Upload,
-                }
-            }
+            classify_tile(
+                ranges.has_data(t),
+                || ranges.grown_tile(t),
+                tf,
+                skipping,
+                meaning,
+            )
         })
         .collect()
+}
+
+/// The class of one tile (as [`classify`]): whether it holds data, and its
+/// grown range (asked for only when skipping needs it).
+pub fn classify_tile(
+    data: bool,
+    grown: impl FnOnce() -> Range,
+    tf: Classifier<'_>,
+    skipping: bool,
+    meaning: RangeMeaning,
+) -> TileClass {
+    if meaning == RangeMeaning::Alpha {
+        return if data {
+            TileClass::Upload
+        } else {
+            TileClass::Skip
+        };
+    }
+    if !skipping {
+        return if data {
+            TileClass::Upload
+        } else {
+            TileClass::Constant(0.0)
+        };
+    }
+    let grown = grown();
+    if tf.transparent(grown) {
+        TileClass::Skip
+    } else {
+        match grown.constant() {
+            Some(v) if meaning == RangeMeaning::Scalar || !data => TileClass::Constant(v),
+            _ => TileClass::Upload,
+        }
+    }
 }
 
 /// One bit per global 8³ block: set when the block's grown range is

@@ -210,6 +210,23 @@ impl BlockRanges {
         cache[self.layout.tile_index(t)]
     }
 
+    /// Grown range of tile `t` computed now (as [`Self::grown_tile`]),
+    /// without building the whole volume's cache: for a renderer that
+    /// classifies only the tiles its rays meet.
+    pub fn grown_tile_now(&self, t: [u32; 3]) -> Range {
+        let bpt = self.layout.blocks_per_tile();
+        let g = self.block_grid();
+        let lo = t.map(|v| v * bpt);
+        let hi: [u32; 3] = std::array::from_fn(|a| ((t[a] + 1) * bpt).min(g[a]) - 1);
+        self.grown(lo, hi)
+    }
+
+    /// Grown range of global block `b` computed now (as
+    /// [`Self::grown_block`]), without the cache.
+    pub fn grown_block_now(&self, b: [u32; 3]) -> Range {
+        self.grown(b, b)
+    }
+
     /// Smallest and largest finite value in the volume.
     pub fn value_range(&self) -> Option<(f32, f32)> {
         let mut r = Range::EMPTY;

@@ -1,0 +1,389 @@
+// Level-of-detail ray cast (`render --lod auto`): one pass over the whole
+// image from the bricks of every pyramid level the pool holds. Each
+// sample's level follows the pixel footprint (see lod_params.glsl for the
+// bands); its position, skipping and request follow that *wanted* level's
+// page entry. A wanted brick that is not resident is requested (a bit, a
+// priority and a ray count per page entry, the first ray to set the bit
+// listing it) and its samples read the finest resident coarser level at
+// the same position; the coarsest level is pinned, so there always is
+// one. Samples are composited with the opacity of the wanted level's
+// step. At level 0 every expression is the bricked pass's, so a view that
+// wants level 0 everywhere gives its bits.
+#version 460
+#extension GL_GOOGLE_include_directive : require
+#include "raycast_params.glsl"
+#include "brick_params.glsl"
+#include "lod_params.glsl"
+
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+layout(constant_id = 0) const bool SHADING = false;
+layout(constant_id = 1) const bool BLOCK_SKIP = false;
+layout(constant_id = 2) const bool TF_TABLE = false;
+// Atlas images the pool holds (1..8), chosen by the entry's atlas bits.
+layout(constant_id = 3) const uint ATLASES = 1u;
+
+layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
+layout(set = 0, binding = 1) uniform sampler3D atlas;
+layout(std430, set = 0, binding = 2) readonly buffer Tf { TfPoint points[]; };
+layout(set = 0, binding = 3, rgba32f) uniform writeonly image2D accum;
+layout(std430, set = 0, binding = 4) buffer Counters {
+    uint total_samples;
+    uint fallback_samples;  // samples whose data came from a coarser level than wanted
+    uint counters_pad[2];
+    uint level_samples[MAX_LEVELS];  // samples per level their data came from
+};
+layout(std140, set = 0, binding = 5) uniform Lod { LodParams l; };
+// Every level's page entries, level after level (`levels[l].dims.w`).
+layout(std430, set = 0, binding = 6) readonly buffer Pages { uvec2 pages[]; };
+// Per slot: one bit per 8^3 block of its brick, set when transparent.
+layout(std430, set = 0, binding = 7) readonly buffer SlotBits { uint slot_bits[]; };
+// Per level, a TF table with that level's opacity correction (TF_TABLE).
+layout(std430, set = 0, binding = 8) readonly buffer TfTable { vec4 tf_table[]; };
+layout(std430, set = 0, binding = 9) buffer Requests {
+    uint req_count;
+    uint req_capacity;
+    uint req_pad[2];
+    uint req_list[];
+};
+layout(std430, set = 0, binding = 10) buffer ReqBits { uint req_bits[]; };
+layout(std430, set = 0, binding = 11) buffer ReqPriority { uint req_priority[]; };
+layout(std430, set = 0, binding = 12) buffer ReqRays { uint req_rays[]; };
+// One bit per slot: sampled this frame (the host's LRU).
+layout(std430, set = 0, binding = 13) buffer Used { uint used_bits[]; };
+layout(set = 0, binding = 14) uniform sampler3D atlas1;
+layout(set = 0, binding = 15) uniform sampler3D atlas2;
+layout(set = 0, binding = 16) uniform sampler3D atlas3;
+layout(set = 0, binding = 17) uniform sampler3D atlas4;
+layout(set = 0, binding = 18) uniform sampler3D atlas5;
+layout(set = 0, binding = 19) uniform sampler3D atlas6;
+layout(set = 0, binding = 20) uniform sampler3D atlas7;
+
+#include "raycast_common.glsl"
+
+// The brick being sampled: its level's grid, the volume voxel of its
+// record's first texel, its atlas texel, or its constant value.
+ivec3 g_dims;
+vec3 g_spacing;
+ivec3 g_record_lo;
+ivec3 g_slot_lo;
+uint g_atlas;
+bool g_constant;
+float g_value;
+// Opacity exponent of the wanted level's step; its TF table's first entry.
+float g_exponent;
+uint g_table;
+
+vec4 atlas_fetch(ivec3 i) {
+    switch (ATLASES == 1u ? 0u : g_atlas) {
+    case 1u: return texelFetch(atlas1, i, 0);
+    case 2u: return texelFetch(atlas2, i, 0);
+    case 3u: return texelFetch(atlas3, i, 0);
+    case 4u: return texelFetch(atlas4, i, 0);
+    case 5u: return texelFetch(atlas5, i, 0);
+    case 6u: return texelFetch(atlas6, i, 0);
+    case 7u: return texelFetch(atlas7, i, 0);
+    default: return texelFetch(atlas, i, 0);
+    }
+}
+
+// Voxel i of the brick being sampled, in data units (the bricked pass's
+// expression).
+float texel(ivec3 i) {
+    if (g_constant) {
+        return g_value;
+    }
+    return atlas_fetch(g_slot_lo + (i - g_record_lo)).r * p.box_lo.w + p.box_hi.w;
+}
+
+// Exact trilinear reconstruction on the sampled level's grid.
+float sample_volume(vec3 u) {
+    vec3 hi = vec3(g_dims) - 1.0;
+    vec3 c = clamp(u, vec3(0.0), hi);
+    vec3 fl = floor(c);
+    ivec3 i0 = ivec3(fl);
+    ivec3 i1 = min(i0 + 1, g_dims - 1);
+    vec3 f = c - fl;
+    float c00 = lerp(texel(ivec3(i0.x, i0.y, i0.z)), texel(ivec3(i1.x, i0.y, i0.z)), f.x);
+    float c10 = lerp(texel(ivec3(i0.x, i1.y, i0.z)), texel(ivec3(i1.x, i1.y, i0.z)), f.x);
+    float c01 = lerp(texel(ivec3(i0.x, i0.y, i1.z)), texel(ivec3(i1.x, i0.y, i1.z)), f.x);
+    float c11 = lerp(texel(ivec3(i0.x, i1.y, i1.z)), texel(ivec3(i1.x, i1.y, i1.z)), f.x);
+    return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
+}
+
+// Central differences on the sampled level's grid, data units per world unit.
+vec3 gradient(vec3 u) {
+    vec3 g;
+    g.x = (sample_volume(u + vec3(1, 0, 0)) - sample_volume(u - vec3(1, 0, 0))) / (2.0 * g_spacing.x);
+    g.y = (sample_volume(u + vec3(0, 1, 0)) - sample_volume(u - vec3(0, 1, 0))) / (2.0 * g_spacing.y);
+    g.z = (sample_volume(u + vec3(0, 0, 1)) - sample_volume(u - vec3(0, 0, 1))) / (2.0 * g_spacing.z);
+    return g;
+}
+
+vec4 classify(float v) {
+    if (TF_TABLE) {
+        uint n = l.bands.w;
+        float x = clamp((v - l.table.x) * l.table.y, 0.0, float(n - 1u));
+        uint i = min(uint(x), n - 2u);
+        float f = x - float(i);
+        return mix(tf_table[g_table + i], tf_table[g_table + i + 1u], f);
+    }
+    vec4 c = transfer(v);
+    float a = c.a >= 1.0 ? 1.0 : 1.0 - pow(1.0 - c.a, g_exponent);
+    return vec4(c.rgb, a);
+}
+
+// Samples the brick being sampled at u (its level's voxel coordinates)
+// and composites front to back; true when the ray is opaque.
+bool composite(vec3 u, vec3 d, inout vec4 acc) {
+    float v = sample_volume(u);
+    if (isnan(v)) {
+        return false;
+    }
+    vec4 c = classify(v);
+    float alpha = c.a;
+    if (alpha <= 0.0) {
+        return false;
+    }
+    vec3 rgb = c.rgb;
+    if (SHADING) {
+        rgb = shade(rgb, u, d);
+    }
+    float w = (1.0 - acc.a) * alpha;
+    acc.rgb += w * rgb;
+    acc.a += w;
+    return acc.a >= p.up.w;
+}
+
+// Voxel coordinates of world point x on level lv's grid (at level 0 the
+// bricked pass's expression).
+vec3 level_coords(uint lv, vec3 x) {
+    return (x - l.levels[lv].origin.xyz) / l.levels[lv].spacing.xyz;
+}
+
+// The tile of level lv owning u: v = u + 1/2 in [g*P, (g+1)*P), by exact
+// comparisons (as the bricked pass).
+ivec3 tile_of(uint lv, vec3 u) {
+    float side = float(l.bits.z);
+    vec3 uh = u + 0.5;
+    ivec3 tile = ivec3(floor(uh / side));
+    tile -= ivec3(lessThan(uh, vec3(tile) * side));
+    tile += ivec3(greaterThanEqual(uh, vec3(tile + 1) * side));
+    return clamp(tile, ivec3(0), ivec3(l.levels[lv].tiles.xyz) - 1);
+}
+
+uint entry_index(uint lv, ivec3 tile) {
+    uvec3 n = l.levels[lv].tiles.xyz;
+    return l.levels[lv].dims.w + (uint(tile.z) * n.y + uint(tile.y)) * n.x + uint(tile.x);
+}
+
+// The first sample index of level lv worth visiting after leaving the
+// voxel-space box [lo, hi) of that level along the ray (o, d) from
+// sample j: one before the exit, at least j + 1 (the bricked `jump`).
+uint jump(uint lv, uint j, vec3 o, vec3 d, vec3 lo, vec3 hi) {
+    vec3 uo = (o - l.levels[lv].origin.xyz) / l.levels[lv].spacing.xyz;
+    vec3 ud = d / l.levels[lv].spacing.xyz;
+    float te = 1.0 / 0.0;
+    for (int a = 0; a < 3; ++a) {
+        if (ud[a] != 0.0) {
+            te = min(te, max((lo[a] - uo[a]) / ud[a], (hi[a] - uo[a]) / ud[a]));
+        }
+    }
+    float kj = ceil(te / l.levels[lv].spacing.w) - 1.0;
+    if (!(kj > float(j + 1u)) || isinf(kj)) {
+        return j + 1u;
+    }
+    return uint(min(kj, 4.0e9));
+}
+
+// Sample j of level lv moved into the band that holds it: coarser levels
+// take over at sample 2M (their sample M), rounding up.
+void settle(inout uint lv, inout uint j) {
+    uint m2 = 2u * l.bands.x;
+    while (lv < l.bands.z && j >= m2) {
+        j = (j + 1u) / 2u;
+        lv += 1u;
+    }
+}
+
+// Requests page entry e (once per ray and entry): the first ray lists it.
+uint g_last_request = 0xFFFFFFFFu;
+void request(uint e, float transmittance) {
+    if (e == g_last_request) {
+        return;
+    }
+    g_last_request = e;
+    uint bit = 1u << (e & 31u);
+    uint old = atomicOr(req_bits[e >> 5], bit);
+    if ((old & bit) == 0u) {
+        uint n = atomicAdd(req_count, 1u);
+        if (n < req_capacity) {
+            req_list[n] = e;
+        }
+    }
+    atomicMax(req_priority[e], uint(clamp(transmittance, 0.0, 1.0) * PRIORITY_SCALE));
+    atomicAdd(req_rays[e], 1u);
+}
+
+// Makes entry x (RESIDENT or CONSTANT, of level lv) the brick sampled.
+void use_brick(uint lv, ivec3 tile, uvec2 x) {
+    g_dims = ivec3(l.levels[lv].dims.xyz);
+    g_spacing = l.levels[lv].spacing.xyz;
+    g_constant = (x.x >> 28) == PAGE_CONSTANT;
+    g_value = uintBitsToFloat(x.y) * p.box_lo.w + p.box_hi.w;
+    g_record_lo = tile * int(l.bits.z) - int(APRON);
+    uint slot = x.x & PAGE_SLOT;
+    g_atlas = slot >> PAGE_ATLAS_SHIFT;
+    uint local = slot & PAGE_LOCAL_SLOT;
+    uvec3 s = uvec3(local % l.atlas.x, (local / l.atlas.x) % l.atlas.y, local / (l.atlas.x * l.atlas.y));
+    g_slot_lo = ivec3(s * l.atlas.w);
+    if (!g_constant) {
+        uint flat_slot = g_atlas * uint(l.table.z) + local;
+        atomicOr(used_bits[flat_slot >> 5], 1u << (flat_slot & 31u));
+    }
+}
+
+void main() {
+    uvec2 px = gl_GlobalInvocationID.xy;
+    if (px.x >= p.image.x || px.y >= p.image.y) {
+        return;
+    }
+    vec3 o;
+    vec3 d;
+    pixel_ray(px, o, d);
+    vec4 acc = vec4(0.0);
+    float t_enter;
+    float t_exit;
+    if (!clip(o, d, t_enter, t_exit)) {
+        imageStore(accum, ivec2(px), acc);
+        return;
+    }
+    uint lv = l.bands.y;
+    uint j = uint(ceil(max(t_enter, 0.0) / l.levels[lv].spacing.w));
+    settle(lv, j);
+    uint bpt = l.bits.y;
+    uint samples = 0u;
+    uint fallback = 0u;
+    uint iterations = 0u;
+    for (;;) {
+        // A bound no ray reaches: every iteration advances j.
+        if (++iterations > (1u << 24)) {
+            break;
+        }
+        float t = float(j) * l.levels[lv].spacing.w;
+        if (t >= t_exit) {
+            break;
+        }
+        vec3 x = o + t * d;
+        vec3 u = level_coords(lv, x);
+        ivec3 tile = tile_of(lv, u);
+        uint ei = entry_index(lv, tile);
+        uvec2 e = pages[ei];
+        uint state = e.x >> 28;
+        float side = float(l.bits.z);
+        vec3 tile_lo = vec3(tile) * side - 0.5;
+        if (state == PAGE_SKIP) {
+            j = jump(lv, j, o, d, tile_lo, tile_lo + side);
+            settle(lv, j);
+            continue;
+        }
+        // The level the data comes from: the wanted one, or the finest
+        // resident coarser one.
+        uint dl = lv;
+        ivec3 dtile = tile;
+        uvec2 de = e;
+        if (state == PAGE_MISSING) {
+            request(ei, 1.0 - acc.a);
+            uint found = PAGE_MISSING;
+            for (uint c = lv + 1u; c <= l.bits.w; ++c) {
+                ivec3 ct = tile_of(c, level_coords(c, x));
+                uvec2 ce = pages[entry_index(c, ct)];
+                uint cs = ce.x >> 28;
+                if (cs != PAGE_MISSING) {
+                    found = cs;
+                    dl = c;
+                    dtile = ct;
+                    de = ce;
+                    break;
+                }
+            }
+            if (found == PAGE_SKIP || found == PAGE_MISSING) {
+                // Transparent at the coarser level over all of this tile
+                // (a finer tile lies inside its ancestor).
+                j = jump(lv, j, o, d, tile_lo, tile_lo + side);
+                settle(lv, j);
+                continue;
+            }
+        }
+        use_brick(dl, dtile, de);
+        g_exponent = l.levels[lv].origin.w;
+        g_table = lv * l.bands.w;
+        // In-brick block skipping, where the wanted level is resident.
+        vec3 blo = vec3(-1.0 / 0.0);
+        vec3 bhi = vec3(1.0 / 0.0);
+        if (BLOCK_SKIP && dl == lv && !g_constant) {
+            ivec3 b = ivec3(floor(clamp(u, vec3(0.0), vec3(g_dims) - 1.0))) / int(BLOCK);
+            ivec3 lb = b - tile * int(bpt);
+            if (all(greaterThanEqual(lb, ivec3(0))) && all(lessThan(lb, ivec3(bpt)))) {
+                uint slot = (de.x & PAGE_SLOT);
+                uint flat_slot = (slot >> PAGE_ATLAS_SHIFT) * uint(l.table.z) + (slot & PAGE_LOCAL_SLOT);
+                uint bit = (uint(lb.z) * bpt + uint(lb.y)) * bpt + uint(lb.x);
+                uint word = slot_bits[flat_slot * l.bits.x + (bit >> 5)];
+                if ((word & (1u << (bit & 31u))) != 0u) {
+                    vec3 lo = vec3(b * int(BLOCK));
+                    j = jump(lv, j, o, d, lo, lo + float(BLOCK));
+                    settle(lv, j);
+                    continue;
+                }
+                blo = vec3(b * int(BLOCK));
+                bhi = blo + float(BLOCK);
+            }
+        }
+        // A run of samples in this tile of the wanted level (and block),
+        // ending where the band changes level.
+        ivec3 last_tile = ivec3(l.levels[lv].tiles.xyz) - 1;
+        vec3 tlo = mix(vec3(tile) * side, vec3(-1.0 / 0.0), equal(tile, ivec3(0)));
+        vec3 thi = mix(vec3(tile + 1) * side, vec3(1.0 / 0.0), equal(tile, last_tile));
+        uint m2 = 2u * l.bands.x;
+        uint wanted = lv;
+        bool finished = false;
+        uint run = 0u;
+        for (;;) {
+            vec3 ud = dl == lv ? u : level_coords(dl, x);
+            j += 1u;
+            run += 1u;
+            if (composite(ud, d, acc)) {
+                finished = true;
+                break;
+            }
+            if (lv < l.bands.z && j >= m2) {
+                settle(lv, j);
+                break;
+            }
+            t = float(j) * l.levels[lv].spacing.w;
+            if (t >= t_exit) {
+                break;
+            }
+            x = o + t * d;
+            u = level_coords(lv, x);
+            vec3 c = clamp(u, vec3(0.0), vec3(g_dims) - 1.0);
+            if (any(lessThan(u + 0.5, tlo)) || any(greaterThanEqual(u + 0.5, thi))
+                || any(lessThan(c, blo)) || any(greaterThanEqual(c, bhi))) {
+                break;
+            }
+        }
+        samples += run;
+        atomicAdd(level_samples[dl], run);
+        if (dl != wanted) {
+            fallback += run;
+        }
+        if (finished) {
+            break;
+        }
+    }
+    imageStore(accum, ivec2(px), acc);
+    atomicAdd(total_samples, samples);
+    if (fallback > 0u) {
+        atomicAdd(fallback_samples, fallback);
+    }
+}

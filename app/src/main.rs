@@ -14,6 +14,7 @@ mod prep;
 mod pyramid;
 mod ranks;
 mod render;
+mod render_lod;
 mod render_nodes;
 #[cfg(feature = "mpi")]
 mod render_ranks;

@@ -126,12 +126,36 @@ pub struct RenderArgs {
     #[arg(long, value_name = "VOXELS", default_value_t = 0.5)]
     pub step: f32,
 
-    /// Render every sample from pyramid level N of a store (`prep` writes
-    /// the levels; `info STORE` lists them): 2^N-times coarser voxels,
-    /// samples 2^N times farther apart with opacity corrected for the
-    /// step, about 8^N times less data. 0 is full resolution.
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    pub lod: u32,
+    /// Level of detail. N: every sample from pyramid level N of a store
+    /// (`prep` writes the levels; `info STORE` lists them): 2^N-times
+    /// coarser voxels, samples 2^N times farther apart with opacity
+    /// corrected for the step, about 8^N times less data; 0 is full
+    /// resolution, exact and multipass (the default for `render`).
+    /// `auto`: each sample at the level its pixel footprint wants, one
+    /// pass per frame from the bricks resident, the rays requesting what
+    /// they miss and reading a coarser level meanwhile; `render` repeats
+    /// a still view until it converges (`--max-frames`). The default for
+    /// `view`.
+    #[arg(long, value_name = "N|auto", value_parser = lod_parser)]
+    pub lod: Option<LodArg>,
+
+    /// With --lod auto: levels added to every sample's wanted level
+    /// (1: twice as coarse, -1: twice as fine; fractions shift where each
+    /// level starts). The bias rises by whole levels on its own while
+    /// the wanted bricks do not fit --device-memory.
+    #[arg(long, value_name = "LEVELS", default_value_t = 0.0, allow_negative_numbers = true, value_parser = bias_parser)]
+    pub lod_bias: f32,
+
+    /// With --lod auto: bytes of bricks streamed to the GPU per frame at
+    /// most, e.g. 64M (the first frame's coarsest level excepted).
+    #[arg(long, value_name = "SIZE", default_value = "64M", value_parser = bytes_parser)]
+    pub stream_bytes: u64,
+
+    /// With --lod auto and one still frame (--frames 1): frames rendered
+    /// at most until the view converges (every sample at its wanted
+    /// level); the image written is the last.
+    #[arg(long, value_name = "N", default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_frames: u32,
 
     /// Transfer function: a preset (default, ramp, opaque, transparent)
     /// spread over --tf-range, or a JSON file
@@ -316,6 +340,47 @@ pub(crate) fn size_parser(s: &str) -> Result<(u32, u32), String> {
     }
 }
 
+/// `--lod`: one pyramid level, or each sample's own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LodArg {
+    Level(u32),
+    Auto,
+}
+
+fn lod_parser(s: &str) -> Result<LodArg, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(LodArg::Auto);
+    }
+    s.parse::<u32>()
+        .ok()
+        .filter(|&n| n < 32)
+        .map(LodArg::Level)
+        .ok_or_else(|| "expected `auto` or a pyramid level from 0 to 31".into())
+}
+
+fn bias_parser(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(b) if b.is_finite() && b.abs() <= 32.0 => Ok(b),
+        _ => Err("expected a number of levels from -32 to 32, e.g. 0.5 or -1".into()),
+    }
+}
+
+impl RenderArgs {
+    /// The pyramid level every sample reads (`--lod N`; `auto` and the
+    /// default: 0, where level-of-detail frames start).
+    pub fn level(&self) -> u32 {
+        match self.lod {
+            Some(LodArg::Level(n)) => n,
+            _ => 0,
+        }
+    }
+
+    /// `--lod auto`.
+    pub fn lod_auto(&self) -> bool {
+        self.lod == Some(LodArg::Auto)
+    }
+}
+
 /// `--tf-table`: entries of the table, or `None` for the exact TF.
 #[derive(Clone, Copy, Debug)]
 pub struct TableArg(pub Option<u32>);
@@ -362,17 +427,11 @@ type Source = (Arc<dyn BrickSource>, [u32; 3], Option<(f32, f32)>);
 /// the input volume bricked in memory when its claimed size fits
 /// `--memory`.
 fn brick_source(args: &RenderArgs) -> Result<Source> {
-    let store = args.store.clone().or_else(|| {
-        args.input
-            .input
-            .clone()
-            .filter(|p| p.is_dir() && p.join("manifest.json").is_file())
-    });
-    if let Some(dir) = store {
-        let s = StoreBricks::open_level(&dir, args.lod)
+    if let Some(dir) = store_dir(args) {
+        let s = StoreBricks::open_level(&dir, args.level())
             .with_context(|| format!("opening store {}", dir.display()))?;
         let full = s.manifest().dims;
-        let range = match args.lod {
+        let range = match args.level() {
             0 => s.ranges().value_range(),
             _ => StoreBricks::open(&dir)
                 .with_context(|| format!("opening store {}", dir.display()))?
@@ -381,10 +440,10 @@ fn brick_source(args: &RenderArgs) -> Result<Source> {
         };
         return Ok((Arc::new(s), full, range));
     }
-    if args.lod > 0 {
+    if args.level() > 0 {
         bail!(
             "--lod {} renders a pyramid level of a store; prepare one first (`flexblock prep {} --out STORE`) and render it with --store STORE",
-            args.lod,
+            args.level(),
             args.input.describe()
         );
     }
@@ -413,6 +472,17 @@ fn brick_source(args: &RenderArgs) -> Result<Source> {
     let bricks = VolumeBricks::new(&volume, args.brick, args.input.describe())?;
     let range = bricks.ranges().value_range();
     Ok((Arc::new(bricks), full, range))
+}
+
+/// The store the arguments render: `--store`, or a VOLUME that is a
+/// store directory.
+pub(crate) fn store_dir(args: &RenderArgs) -> Option<PathBuf> {
+    args.store.clone().or_else(|| {
+        args.input
+            .input
+            .clone()
+            .filter(|p| p.is_dir() && p.join("manifest.json").is_file())
+    })
 }
 
 /// What every render sets up before its first frame.
@@ -451,7 +521,7 @@ impl Setup {
             .image
             .metadata
             .set("volume", self.source.describe())
-            .set("level", args.lod);
+            .set("level", args.level());
         rendered
             .image
             .save(&self.output, args.background.to_array())
@@ -475,13 +545,13 @@ pub(crate) fn setup_with(
         bail!("--frames must be at least 1");
     }
     let (source, full, range) = brick_source(args)?;
-    let (view_geometry, geometry) = geometries(args.lod, source.layout(), full);
+    let (view_geometry, geometry) = geometries(args.level(), source.layout(), full);
     let tf = transfer_function(args, range)?;
     let min_spacing = view_geometry.min_spacing();
     let mut settings = RaycastSettings::for_spacing(min_spacing);
     // Level N samples 2^N times farther apart; opacity is corrected
     // against the full-resolution reference step.
-    settings.step = args.step * min_spacing * (1u64 << args.lod) as f32;
+    settings.step = args.step * min_spacing * (1u64 << args.level()) as f32;
     settings.ert_threshold = args.ert;
     settings.shading = args.shading.then(Phong::default);
     settings.filter = match args.filter {
@@ -538,6 +608,11 @@ fn geometries(
 /// Runs `flexblock render`.
 pub fn run(args: &RenderArgs) -> Result<()> {
     let setup = setup(args)?;
+    if args.lod_auto() {
+        if let Some(levels) = crate::render_lod::levels(args, &setup)? {
+            return crate::render_lod::run(args, &setup, levels);
+        }
+    }
     if args.nodes.is_some() || args.partition.is_some() {
         return crate::render_nodes::run(args, setup);
     }
@@ -622,7 +697,7 @@ pub(crate) fn report_frame(
     if args.json {
         let line = serde_json::json!({
             "frame": i,
-            "level": args.lod,
+            "level": args.level(),
             "camera": frame.camera.describe(),
             "stats": s,
             "validation_messages": device.validation_messages().len(),
@@ -641,6 +716,39 @@ pub(crate) fn report_frame(
             s.tiles_skipped,
             s.tiles_constant,
             s.tiles_bricked
+        );
+    }
+}
+
+/// One line per `--lod auto` frame: JSON on stdout with `--json`, else a
+/// short summary on stderr.
+pub(crate) fn report_lod_frame(
+    args: &RenderArgs,
+    i: u32,
+    frame: &Frame<'_>,
+    s: &flexblock_engine::LodStats,
+    device: &Device,
+) {
+    if args.json {
+        let line = serde_json::json!({
+            "frame": i,
+            "level": "auto",
+            "camera": frame.camera.describe(),
+            "stats": s,
+            "validation_messages": device.validation_messages().len(),
+        });
+        crate::emit(&line.to_string());
+    } else {
+        let mib = s.lod_bytes_uploaded as f64 / (1u64 << 20) as f64;
+        eprintln!(
+            "frame {i:>3}: {:>8.2} ms, GPU {:>8.2} ms, levels {:?}, {} requests, {mib:.1} MiB uploaded, {} resident{}{}",
+            s.interval_ms,
+            s.gpu_ms.unwrap_or(0.0),
+            s.levels_sampled,
+            s.lod_requests,
+            s.resident,
+            if s.converged { ", converged" } else { "" },
+            if s.lod_budget_limited { ", pool full: bias raised" } else { "" },
         );
     }
 }

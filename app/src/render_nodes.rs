@@ -23,7 +23,7 @@ use std::time::Instant;
 /// partition coarsened to level N (a tree; brick groupings render level 0
 /// only).
 pub(crate) fn partition(args: &RenderArgs, brick: u32, nodes: Option<usize>) -> Result<Partition> {
-    at_level(args.lod, full_partition(args, brick, nodes)?)
+    at_level(args.level(), full_partition(args, brick, nodes)?)
 }
 
 /// Full-resolution partition `p` at pyramid level `lod` (ranks agree on

@@ -147,7 +147,7 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
                     .set("exchange", m.name())
                     .set("partition", &made_by)
                     .set("volume", setup.source.describe())
-                    .set("level", args.lod);
+                    .set("level", args.level());
                 let path = output_for(&setup.output, *m, methods.len() > 1);
                 let png = rendered
                     .image
@@ -224,7 +224,7 @@ fn agreed_partition(args: &RenderArgs, setup: &Setup, t: &dyn Transport) -> Resu
             side,
         },
     };
-    crate::render_nodes::at_level(args.lod, full)
+    crate::render_nodes::at_level(args.level(), full)
 }
 
 /// Fails on every rank unless all ranks list the same node for every run

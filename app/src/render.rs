@@ -517,11 +517,16 @@ impl Setup {
     /// Writes `rendered` (with the source named in its metadata) to the
     /// EXR and the PNG beside it; returns the PNG's path.
     pub(crate) fn save(&self, args: &RenderArgs, rendered: &mut Rendered) -> Result<PathBuf> {
-        rendered
+        let auto = rendered.image.metadata.get("lod") == Some("auto");
+        let meta = rendered
             .image
             .metadata
-            .set("volume", self.source.describe())
-            .set("level", args.level());
+            .set("volume", self.source.describe());
+        if auto {
+            meta.set("level", "auto");
+        } else {
+            meta.set("level", args.level());
+        }
         rendered
             .image
             .save(&self.output, args.background.to_array())

@@ -13,7 +13,10 @@ use std::sync::Arc;
 
 /// The store's levels, finest first; `None` (after a warning) when there
 /// is no pyramid to choose from, and level 0 is rendered as `--lod 0`.
-pub(crate) fn levels(args: &RenderArgs, setup: &Setup) -> Result<Option<Vec<Arc<dyn BrickSource>>>> {
+pub(crate) fn levels(
+    args: &RenderArgs,
+    setup: &Setup,
+) -> Result<Option<Vec<Arc<dyn BrickSource>>>> {
     if args.nodes.is_some() || args.partition.is_some() {
         bail!(
             "--lod auto renders on one node; render nodes at one level with --lod N (e.g. --lod 0)"
@@ -46,7 +49,11 @@ pub(crate) fn levels(args: &RenderArgs, setup: &Setup) -> Result<Option<Vec<Arc<
 }
 
 /// Renders the frames and writes the last image.
-pub(crate) fn run(args: &RenderArgs, setup: &Setup, levels: Vec<Arc<dyn BrickSource>>) -> Result<()> {
+pub(crate) fn run(
+    args: &RenderArgs,
+    setup: &Setup,
+    levels: Vec<Arc<dyn BrickSource>>,
+) -> Result<()> {
     let device = &setup.device;
     let options = LodOptions {
         device_memory: args.device_memory,
@@ -105,7 +112,11 @@ pub(crate) fn run(args: &RenderArgs, setup: &Setup, levels: Vec<Arc<dyn BrickSou
 
 /// A still view until it converges (at most `--max-frames`), or each
 /// orbit frame once: the last image and figures, and the frames rendered.
-fn frames(args: &RenderArgs, setup: &Setup, r: &mut LodRenderer) -> Result<(Rendered, LodStats, u32)> {
+fn frames(
+    args: &RenderArgs,
+    setup: &Setup,
+    r: &mut LodRenderer,
+) -> Result<(Rendered, LodStats, u32)> {
     let device = &setup.device;
     let still = args.frames == 1;
     let count = if still { args.max_frames } else { args.frames };

@@ -167,3 +167,117 @@ fn render_lod_renders_a_level_and_names_it() {
         stderr(&o)
     );
 }
+
+/// `render --lod auto` from the levels `prep` wrote: a still view renders
+/// until it converges and says so in every frame's JSON and the EXR; at a
+/// bias that wants level 0 everywhere it equals `--lod 0` bit for bit; a
+/// store without levels warns and renders level 0; bad values are errors
+/// naming the flag.
+#[test]
+fn render_lod_auto_converges_and_names_its_figures() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = common::demo_store(dir.path());
+    let run = |extra: &[&str], out: &Path| {
+        let mut a = common::view_args(&store, out);
+        a.extend_from_slice(&["--exact", "--json"]);
+        a.extend_from_slice(extra);
+        flexblock(&a)
+    };
+    let auto = dir.path().join("auto.exr");
+    let o = run(
+        &[
+            "--lod",
+            "auto",
+            "--device-memory",
+            "2M",
+            "--stream-bytes",
+            "64K",
+        ],
+        &auto,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let frames = frame_lines(&o);
+    assert!(
+        frames.len() >= 2,
+        "the pinned level first, then what it asked for"
+    );
+    for f in &frames {
+        assert_eq!(f["level"], "auto");
+        assert_eq!(f["validation_messages"], 0);
+        for key in [
+            "levels_sampled",
+            "lod_requests",
+            "lod_requests_dropped",
+            "lod_bytes_uploaded",
+            "lod_bias",
+            "converged",
+            "lod_budget_limited",
+            "submit_ms",
+        ] {
+            assert!(f["stats"].get(key).is_some(), "{key} in {}", f["stats"]);
+        }
+    }
+    let last = &frames[frames.len() - 1]["stats"];
+    assert_eq!(last["converged"], true);
+    assert_eq!(last["lod_budget_limited"], false);
+    assert!(frames[..frames.len() - 1]
+        .iter()
+        .all(|f| f["stats"]["converged"] == false));
+    let summary: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .last()
+            .expect("summary"),
+    )
+    .expect("JSON");
+    assert_eq!(summary["converged"], true);
+    assert_eq!(
+        summary["frames_rendered"].as_u64(),
+        Some(frames.len() as u64)
+    );
+    let img = flexblock_raytrace::Image::read_exr(&auto).expect("EXR");
+    assert_eq!(img.metadata.get("lod"), Some("auto"), "{:?}", img.metadata);
+    assert_eq!(img.metadata.get("converged"), Some("true"));
+    assert!(img.metadata.get("levels_sampled").is_some());
+    // Level 0 wanted everywhere: the exact multipass render's bits.
+    let fine = dir.path().join("fine.exr");
+    let o = run(&["--lod", "auto", "--lod-bias", "-30"], &fine);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let zero = dir.path().join("zero.exr");
+    let o = run(&["--lod", "0", "--device-memory", "64K"], &zero);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(common::rmse(&fine, &zero), 0.0);
+    // Bad values name the flag.
+    for (args, flag) in [
+        (&["--lod", "fast"][..], "--lod"),
+        (&["--lod", "auto", "--lod-bias", "nan"][..], "--lod-bias"),
+        (&["--lod", "auto", "--lod-bias", "40"][..], "--lod-bias"),
+        (&["--lod", "auto", "--max-frames", "0"][..], "--max-frames"),
+        (&["--lod", "auto", "--nodes", "2"][..], "--lod N"),
+    ] {
+        let o = run(args, &dir.path().join("bad.exr"));
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(flag), "{args:?}: {}", stderr(&o));
+    }
+    // A store without levels: a warning, then level 0.
+    let flat = dir.path().join("flat.store");
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "48",
+        "--brick",
+        "16",
+        "--nonzero",
+        "--levels",
+        "0",
+        "--out",
+        s(&flat),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut a = common::view_args(&flat, &fine);
+    a.extend_from_slice(&["--exact", "--lod", "auto"]);
+    let o = flexblock(&a);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("no pyramid levels"), "{}", stderr(&o));
+    assert_eq!(common::rmse(&fine, &zero), 0.0);
+}

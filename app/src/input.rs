@@ -4,9 +4,7 @@
 use anyhow::{bail, Result};
 use clap::Args;
 use flexblock_partition::formats::open_source_with;
-use flexblock_partition::{
-    parse_dims, parse_spacing, Endian, OwnedSlices, RawLayout, SliceSource, VoxelType,
-};
+use flexblock_partition::{parse_dims, parse_spacing, Endian, RawLayout, SliceSource, VoxelType};
 use std::path::PathBuf;
 
 /// Where volume data comes from. Without a path, the built-in procedural
@@ -47,7 +45,9 @@ pub struct InputArgs {
     #[arg(long, value_name = "SX,SY,SZ", default_value = "1,1,1", value_parser = spacing_parser)]
     pub spacing: [f32; 3],
 
-    /// Side length of the built-in demo volume (used when no VOLUME is given).
+    /// Side length of the built-in demo volume (used when no VOLUME is
+    /// given), 2 to 4096; it is generated slice by slice, so `prep` makes a
+    /// store of any size in bounded memory.
     #[arg(long, value_name = "N", default_value_t = 128)]
     pub demo_size: u32,
 }
@@ -90,18 +90,20 @@ impl InputArgs {
         })
     }
 
-    /// The input as a slice source (the demo volume is generated in memory).
+    /// The input as a slice source (the demo volume is generated slice by
+    /// slice as it is read).
     pub fn open(&self) -> Result<Box<dyn SliceSource>> {
         let Some(path) = &self.input else {
-            if !(2..=1024).contains(&self.demo_size) {
+            if !(2..=4096).contains(&self.demo_size) {
                 bail!(
-                    "--demo-size must be between 2 and 1024, got {}",
+                    "--demo-size must be between 2 and 4096, got {}",
                     self.demo_size
                 );
             }
-            let mut v = flexblock_partition::procedural::demo(self.demo_size);
-            v.spacing = self.spacing;
-            return Ok(Box::new(OwnedSlices(v)));
+            return Ok(Box::new(flexblock_partition::procedural::DemoSlices::new(
+                self.demo_size,
+                self.spacing,
+            )));
         };
         Ok(open_source_with(path, self.raw_layout(), self.spacing)?)
     }

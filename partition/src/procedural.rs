@@ -57,16 +57,54 @@ pub fn demo(n: u32) -> Volume {
 }
 
 /// Slice `z` of [`demo`]`(n)`, for generating volumes too large to hold.
+/// Each row evaluates the closed form only where some feature can be
+/// non-zero (conservative intervals from the features' supports): the
+/// same voxels as evaluating every one, at a small fraction of the cost.
 pub fn demo_slice(n: u32, z: u32) -> Vec<u8> {
     let s = n as f32;
     let w = (z as f32 + 0.5) / s;
-    let mut out = Vec::with_capacity(n as usize * n as usize);
+    let mut out = vec![0u8; n as usize * n as usize];
+    let margin = 2.0 / s + 1e-3;
     for y in 0..n {
         let v = (y as f32 + 0.5) / s;
-        for x in 0..n {
-            let u = (x as f32 + 0.5) / s;
-            out.push(demo_value(u, v, w).round().clamp(0.0, 255.0) as u8);
+        let row = &mut out[(y * n) as usize..((y + 1) * n) as usize];
+        for (lo, hi) in demo_row_support(v, w) {
+            let x0 = (((lo - margin) * s - 0.5).floor().max(0.0) as u32).min(n);
+            let x1 = (((hi + margin) * s - 0.5).ceil().max(0.0) as u32 + 1).min(n);
+            for x in x0..x1 {
+                let u = (x as f32 + 0.5) / s;
+                row[x as usize] = demo_value(u, v, w).round().clamp(0.0, 255.0) as u8;
+            }
         }
+    }
+    out
+}
+
+/// Intervals of `u` outside which every feature of [`demo_value`] is 0 on
+/// the row at `(v, w)` (each feature's support, widened by the caller).
+fn demo_row_support(v: f32, w: f32) -> Vec<(f32, f32)> {
+    let mut out = Vec::new();
+    let mut disc = |cu: f32, cv: f32, cw: f32, r: f32| {
+        let rest = r * r - (v - cv).powi(2) - (w - cw).powi(2);
+        if rest > -1e-4 {
+            let h = rest.max(0.0).sqrt();
+            out.push((cu - h, cu + h));
+        }
+    };
+    disc(0.28, 0.30, 0.30, 0.16);
+    disc(0.74, 0.72, 0.26, 0.09);
+    disc(0.70, 0.28, 0.74, 0.13);
+    if (w - 0.72).abs() < 0.05 {
+        disc(0.30, 0.70, w, 0.14 + 0.05);
+    }
+    if (0.39..0.96).contains(&w) {
+        let phase = TAU * 2.5 * w;
+        disc(
+            0.72 + 0.08 * phase.cos(),
+            0.72 + 0.08 * phase.sin(),
+            w,
+            0.03,
+        );
     }
     out
 }
@@ -90,6 +128,39 @@ fn demo_value(u: f32, v: f32, w: f32) -> f32 {
     // Hollow shell: a thin spherical surface.
     let shell = (d([0.70, 0.28, 0.74]) - 0.11).abs();
     val.max(110.0 * smooth_bump(shell, 0.02))
+}
+
+/// The demo volume as slices generated on demand (any size; none held).
+#[derive(Clone, Debug)]
+pub struct DemoSlices {
+    n: u32,
+    spacing: [f32; 3],
+}
+
+impl DemoSlices {
+    /// [`demo`]`(n)` placed with `spacing`.
+    pub fn new(n: u32, spacing: [f32; 3]) -> Self {
+        Self { n, spacing }
+    }
+}
+
+impl crate::SliceSource for DemoSlices {
+    fn dims(&self) -> [u32; 3] {
+        [self.n; 3]
+    }
+    fn voxel_type(&self) -> crate::VoxelType {
+        crate::VoxelType::U8
+    }
+    fn spacing(&self) -> [f32; 3] {
+        self.spacing
+    }
+    fn read_slice(&mut self, z: u32) -> crate::Result<VoxelData> {
+        crate::source::check_slice(z, self.n)?;
+        Ok(VoxelData::U8(demo_slice(self.n, z)))
+    }
+    fn describe(&self) -> String {
+        format!("the built-in demo volume ({0}x{0}x{0} u8)", self.n)
+    }
 }
 
 /// A cloud-like `n³` u8 volume: a soft ellipsoidal puff whose density is
@@ -144,6 +215,43 @@ fn smooth_bump(dist: f32, r: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::SliceSource;
+
+    #[test]
+    fn demo_slices_equal_the_closed_form_at_every_voxel() {
+        for n in [7u32, 41, 64, 97] {
+            let s = n as f32;
+            for z in 0..n {
+                let w = (z as f32 + 0.5) / s;
+                let every: Vec<u8> = (0..n * n)
+                    .map(|i| {
+                        let (x, y) = (i % n, i / n);
+                        let (u, v) = ((x as f32 + 0.5) / s, (y as f32 + 0.5) / s);
+                        demo_value(u, v, w).round().clamp(0.0, 255.0) as u8
+                    })
+                    .collect();
+                assert_eq!(demo_slice(n, z), every, "n {n}, slice {z}");
+            }
+        }
+    }
+
+    /// Slices of a volume too large to hold, generated as they are read.
+    #[test]
+    fn demo_slices_stream_as_a_source() {
+        let mut src = DemoSlices::new(9, [1.0; 3]);
+        assert_eq!(src.dims(), [9; 3]);
+        let v = demo(9);
+        let VoxelData::U8(all) = &v.data else {
+            panic!("u8")
+        };
+        for z in 0..9 {
+            let VoxelData::U8(s) = src.read_slice(z).expect("slice") else {
+                panic!("u8")
+            };
+            assert_eq!(&s[..], &all[(z * 81) as usize..((z + 1) * 81) as usize]);
+        }
+        assert!(src.read_slice(9).is_err());
+    }
 
     #[test]
     fn demo_is_mostly_empty_with_separated_features() {

@@ -177,23 +177,49 @@ uint entry_index(uint lv, ivec3 tile) {
     return l.levels[lv].dims.w + (uint(tile.z) * n.y + uint(tile.y)) * n.x + uint(tile.x);
 }
 
-// The first sample index of level lv worth visiting after leaving the
-// voxel-space box [lo, hi) of that level along the ray (o, d) from
-// sample j: one before the exit, at least j + 1 (the bricked `jump`).
-uint jump(uint lv, uint j, vec3 o, vec3 d, vec3 lo, vec3 hi) {
-    vec3 uo = (o - l.levels[lv].origin.xyz) / l.levels[lv].spacing.xyz;
-    vec3 ud = d / l.levels[lv].spacing.xyz;
+// Where the ray (o, d) leaves the voxel-space box [lo, hi) of level cl.
+float exit_t(uint cl, vec3 o, vec3 d, vec3 lo, vec3 hi) {
+    vec3 uo = (o - l.levels[cl].origin.xyz) / l.levels[cl].spacing.xyz;
+    vec3 ud = d / l.levels[cl].spacing.xyz;
     float te = 1.0 / 0.0;
     for (int a = 0; a < 3; ++a) {
         if (ud[a] != 0.0) {
             te = min(te, max((lo[a] - uo[a]) / ud[a], (hi[a] - uo[a]) / ud[a]));
         }
     }
+    return te;
+}
+
+// The first sample index of level lv worth visiting from sample j once
+// the ray is past t = te: one before (so no sample after te is passed
+// over by rounding), at least j + 1 (the bricked `jump`).
+uint index_before(uint lv, uint j, float te) {
     float kj = ceil(te / l.levels[lv].spacing.w) - 1.0;
     if (!(kj > float(j + 1u)) || isinf(kj)) {
         return j + 1u;
     }
     return uint(min(kj, 4.0e9));
+}
+
+// The first sample index of level lv worth visiting after leaving the
+// box [lo, hi) of that level's voxel space from sample j.
+uint jump(uint lv, uint j, vec3 o, vec3 d, vec3 lo, vec3 hi) {
+    return index_before(lv, j, exit_t(lv, o, d, lo, hi));
+}
+
+// True when 8^3 block b (level voxel coordinates) of the brick in the
+// slot of entry x, tile `tile` of its level, is transparent.
+bool block_transparent(uvec2 x, ivec3 tile, ivec3 b) {
+    uint bpt = l.bits.y;
+    ivec3 lb = b - tile * int(bpt);
+    if (any(lessThan(lb, ivec3(0))) || any(greaterThanEqual(lb, ivec3(bpt)))) {
+        return false;
+    }
+    uint slot = x.x & PAGE_SLOT;
+    uint flat_slot = (slot >> PAGE_ATLAS_SHIFT) * uint(l.table.z) + (slot & PAGE_LOCAL_SLOT);
+    uint bit = (uint(lb.z) * bpt + uint(lb.y)) * bpt + uint(lb.x);
+    uint word = slot_bits[flat_slot * l.bits.x + (bit >> 5)];
+    return (word & (1u << (bit & 31u))) != 0u;
 }
 
 // Sample j of level lv moved into the band that holds it: coarser levels
@@ -261,7 +287,6 @@ void main() {
     uint lv = l.bands.y;
     uint j = uint(ceil(max(t_enter, 0.0) / l.levels[lv].spacing.w));
     settle(lv, j);
-    uint bpt = l.bits.y;
     uint samples = 0u;
     uint fallback = 0u;
     uint iterations = 0u;
@@ -318,23 +343,26 @@ void main() {
         use_brick(dl, dtile, de);
         g_exponent = l.levels[lv].origin.w;
         g_table = lv * l.bands.w;
-        // In-brick block skipping, where the wanted level is resident.
+        // In-brick block skipping. Where the wanted level is resident, over
+        // its transparent blocks; where a coarser level stands in, over
+        // its transparent blocks but not past the wanted tile (whose
+        // neighbours must still be looked up and requested).
         vec3 blo = vec3(-1.0 / 0.0);
         vec3 bhi = vec3(1.0 / 0.0);
-        if (BLOCK_SKIP && dl == lv && !g_constant) {
-            ivec3 b = ivec3(floor(clamp(u, vec3(0.0), vec3(g_dims) - 1.0))) / int(BLOCK);
-            ivec3 lb = b - tile * int(bpt);
-            if (all(greaterThanEqual(lb, ivec3(0))) && all(lessThan(lb, ivec3(bpt)))) {
-                uint slot = (de.x & PAGE_SLOT);
-                uint flat_slot = (slot >> PAGE_ATLAS_SHIFT) * uint(l.table.z) + (slot & PAGE_LOCAL_SLOT);
-                uint bit = (uint(lb.z) * bpt + uint(lb.y)) * bpt + uint(lb.x);
-                uint word = slot_bits[flat_slot * l.bits.x + (bit >> 5)];
-                if ((word & (1u << (bit & 31u))) != 0u) {
-                    vec3 lo = vec3(b * int(BLOCK));
-                    j = jump(lv, j, o, d, lo, lo + float(BLOCK));
-                    settle(lv, j);
-                    continue;
+        if (BLOCK_SKIP && !g_constant) {
+            vec3 ub = dl == lv ? u : level_coords(dl, x);
+            ivec3 b = ivec3(floor(clamp(ub, vec3(0.0), vec3(g_dims) - 1.0))) / int(BLOCK);
+            if (block_transparent(de, dtile, b)) {
+                vec3 lo = vec3(b * int(BLOCK));
+                float te = exit_t(dl, o, d, lo, lo + float(BLOCK));
+                if (dl != lv) {
+                    te = min(te, exit_t(lv, o, d, tile_lo, tile_lo + side));
                 }
+                j = index_before(lv, j, te);
+                settle(lv, j);
+                continue;
+            }
+            if (dl == lv) {
                 blo = vec3(b * int(BLOCK));
                 bhi = blo + float(BLOCK);
             }

@@ -493,8 +493,9 @@ pub mod lod_reference {
             starts
         }
 
-        /// Renders the view; `data` forces every sample's data to come
-        /// from that level (positions and opacity stay the wanted level's).
+        /// Renders the view; with `data`, samples wanting a finer level
+        /// read that level's data instead (positions and opacity stay the
+        /// wanted level's): what the pinned levels alone show.
         pub fn render(
             &self,
             camera: &Camera,
@@ -521,7 +522,7 @@ pub mod lod_reference {
                             let (a, b) = (starts[l].max(t0), starts[l + 1].min(t1));
                             let mut j = (a / d).ceil();
                             let exponent = d / s.step_ref;
-                            let src = &self.refs[data.unwrap_or(l)];
+                            let src = &self.refs[data.map_or(l, |d| d.max(l))];
                             loop {
                                 let t = j * d;
                                 if t >= b || t >= t1 {

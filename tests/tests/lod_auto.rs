@@ -145,11 +145,16 @@ fn auto_equals_the_cpu_reference_across_levels_from_the_pinned_level_up() {
         options(device, sources[0].as_ref(), 700, bias),
     )
     .expect("renderer");
+    let pinned = r.pinned_level();
+    assert!(
+        pinned >= 2,
+        "a sixteenth of 700 slots pins levels 2 and 3 (8 + 1 bricks)"
+    );
     let frames = converge(&mut r, device, &frame, 8);
     r.destroy(device).expect("destroy");
-    // Frame 0: only the pinned level (3) is resident; positions and
-    // opacity follow the wanted level, the data is level 3's.
-    let pinned_only = reference.render(&cam, &tf, &s, SIZE, bias, Some(3));
+    // Frame 0: only the pinned levels are resident; positions and opacity
+    // follow the wanted level, the data is the finest pinned level's.
+    let pinned_only = reference.render(&cam, &tf, &s, SIZE, bias, Some(pinned));
     let (first, first_stats, first_requests) = &frames[0];
     assert_images_close("lod-auto-pinned", first, &pinned_only.image, 1e-5, 1e-5);
     assert!(first_stats.samples_fallback > 0);
@@ -158,7 +163,7 @@ fn auto_equals_the_cpu_reference_across_levels_from_the_pinned_level_up() {
         .wanted
         .iter()
         .copied()
-        .filter(|&(l, _)| l < 3)
+        .filter(|&(l, _)| l < pinned)
         .collect();
     assert_eq!(
         requested, wanted,
@@ -258,8 +263,12 @@ fn a_small_stream_budget_converges_on_what_was_requested_and_equals_a_preloaded_
     small.stream_bytes = per_frame * brick;
     let mut r = LodRenderer::new(device, sources.clone(), base, small).expect("renderer");
     let frames = converge(&mut r, device, &frame, 64);
-    let resident: BTreeSet<(usize, usize)> =
-        r.resident().into_iter().filter(|&(l, _)| l < 3).collect();
+    let pinned = r.pinned_level();
+    let resident: BTreeSet<(usize, usize)> = r
+        .resident()
+        .into_iter()
+        .filter(|&(l, _)| l < pinned)
+        .collect();
     r.destroy(device).expect("destroy");
     let (img, stats, _) = frames.last().expect("a frame");
     assert!(stats.converged);
@@ -270,9 +279,12 @@ fn a_small_stream_budget_converges_on_what_was_requested_and_equals_a_preloaded_
         "{} frames to converge on {wanted} bricks at {per_frame} a frame",
         frames.len()
     );
-    assert!(frames
-        .iter()
-        .all(|f| f.1.lod_bytes_uploaded <= per_frame * brick || f.1.lod_uploads <= 1));
+    assert!(
+        frames[1..]
+            .iter()
+            .all(|f| f.1.lod_bytes_uploaded <= per_frame * brick),
+        "the pinned levels' first upload aside, at most {per_frame} bricks a frame"
+    );
     let requested: BTreeSet<(usize, usize)> =
         frames.iter().flat_map(|f| f.2.iter().copied()).collect();
     assert!(

@@ -147,7 +147,7 @@ impl LodCache {
                 let slot = self.pinned as u32;
                 if self.pinned >= self.slots.len() / 2 {
                     return Err(format!(
-                        "the coarsest level needs more than half of the pool's {} slots",
+                        "the coarsest level needs more than half of the pool's {} slots (give --device-memory more, or write more levels with `flexblock pyramid --levels`)",
                         self.slots.len()
                     ));
                 }

@@ -165,8 +165,7 @@ impl LodRenderer {
             self.requests.clear();
         }
         if !self.pinned {
-            let top = self.levels.len() - 1;
-            let entries = self.first[top]..self.first[top + 1];
+            let entries = self.first[self.pinned_level]..self.first[self.levels.len()];
             let ch = self.cache.pin(entries, class).map_err(Error::Unsupported)?;
             out.entries.extend(ch.entries);
             out.uploads.extend(ch.uploads);

@@ -147,8 +147,12 @@ pub struct LodRenderer {
     /// rests).
     last_view: Option<(Camera, u32, u32)>,
     extra_bias: u32,
-    /// The pinned level is in the pool.
+    /// The pinned levels (this one and every coarser one) are in the pool.
     pinned: bool,
+    /// The finest pinned level: the coarsest, and finer ones while their
+    /// bricks with data take at most a sixteenth of the pool (a better
+    /// first image, and coarse data that skips well).
+    pinned_level: usize,
     /// The GPU state is unknown after a failed frame: start over.
     broken: bool,
     last_finish: Option<Instant>,
@@ -196,13 +200,23 @@ impl LodRenderer {
         let record = (layout.record_voxels() * format.bytes) as u64;
         let chunks = (options.stream_bytes / record).clamp(16, 1 << 16) as usize;
         let ring = StagingRing::new(device, record, chunks)?;
+        // Read-ahead buffers per level: a frame's uploads come mostly from
+        // one or two levels, and a reader refills its buffers as they are
+        // taken, so a few dozen keep the threads busy.
         let per_reader = (options.host_memory / levels.len() as u64 / layout.record_bytes() as u64)
-            .clamp(4, 4096) as usize;
+            .clamp(4, 64) as usize;
         let readers = levels
             .iter()
             .map(|l| Readers::new(Arc::clone(l), options.readers, per_reader))
             .collect();
         let cache = LodCache::new(pool.capacity(), pool.per_atlas());
+        let data = |l: usize| levels[l].ranges().data_tiles().len();
+        let mut pinned_level = levels.len() - 1;
+        let mut pinned_bricks = data(pinned_level);
+        while pinned_level > 0 && pinned_bricks + data(pinned_level - 1) <= pool.capacity() / 16 {
+            pinned_level -= 1;
+            pinned_bricks += data(pinned_level);
+        }
         let mut r = Self {
             levels,
             first,
@@ -225,6 +239,7 @@ impl LodRenderer {
             last_view: None,
             extra_bias: 0,
             pinned: false,
+            pinned_level,
             broken: true,
             last_finish: None,
         };
@@ -282,9 +297,14 @@ impl LodRenderer {
             .collect()
     }
 
-    /// Bricks of the pinned (coarsest) level in the pool.
+    /// Bricks of the pinned levels in the pool.
     pub fn pinned(&self) -> usize {
         self.cache.pinned()
+    }
+
+    /// The finest pinned level (every coarser one is pinned too).
+    pub fn pinned_level(&self) -> usize {
+        self.pinned_level
     }
 
     /// The level and the tile index (in that level's layout) of an entry.

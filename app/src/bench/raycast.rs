@@ -1,14 +1,17 @@
 //! The ray caster's knobs (bricked renderer, the frame path of `render`):
 //! step, early termination, filter, gradient mode, transfer-function table,
 //! brick size, device budget (passes) and the pyramid level rendered
-//! (`render --lod`, from a store of the volume), on the built-in demo volume,
+//! (`render --lod`, from a store of the volume) or `--lod auto`'s bias (−1 to
+//! 2, timed once converged), on the built-in demo volume,
 //! shaded, from `flexblock render`'s defaults (automatic gradients, a
 //! 4096-entry TF table), against a converged reference (step ⅛ voxel,
 //! every knob exact).
 
 use super::{Point, Section, Sizes};
 use anyhow::{Context, Result};
-use flexblock_engine::{BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, Gradient};
+use flexblock_engine::{
+    BrickOptions, BrickRenderer, Device, DeviceOptions, Frame, Gradient, LodOptions, LodRenderer,
+};
 use flexblock_partition::prep::{prep, PrepParams, Segmentation};
 use flexblock_partition::store::StoreBricks;
 use flexblock_partition::{procedural, BrickSource, VolumeBricks};
@@ -32,6 +35,9 @@ struct Config {
     budget: Option<f32>,
     /// The pyramid level rendered (`render --lod`; above 0 from a store).
     level: u32,
+    /// `render --lod auto` at this bias (from the store's pyramid; timed
+    /// once converged), instead of one level.
+    lod_bias: Option<f32>,
 }
 
 /// `flexblock render`'s defaults (and `prep`'s brick size).
@@ -44,6 +50,7 @@ const DEFAULT: Config = Config {
     brick: 32,
     budget: None,
     level: 0,
+    lod_bias: None,
 };
 
 /// The configurations tried: each knob alone off its default (levels 1
@@ -119,6 +126,16 @@ fn configs(levels: u32) -> Vec<(&'static str, String, Config)> {
             Config { level, ..DEFAULT },
         ));
     }
+    for bias in [-1.0f32, 0.0, 1.0, 2.0] {
+        v.push((
+            "level of detail (--lod auto)",
+            format!("bias {bias}"),
+            Config {
+                lod_bias: Some(bias),
+                ..DEFAULT
+            },
+        ));
+    }
     v
 }
 
@@ -148,6 +165,9 @@ impl Bench<'_> {
     /// Renders `cfg` for one warm-up and `frames` timed frames (none: the
     /// one frame is timed); a budget is a fraction of `data_bytes`.
     fn render(&self, cfg: Config, frames: usize, data_bytes: u64) -> Result<Rendered> {
+        if let Some(bias) = cfg.lod_bias {
+            return self.render_auto(cfg, bias, frames);
+        }
         let device = self.device;
         let (src, geo): (Arc<dyn BrickSource>, VolumeGeometry) = if cfg.level == 0 {
             let v = VolumeBricks::new(self.volume, cfg.brick, "demo".into())?;
@@ -198,6 +218,58 @@ impl Bench<'_> {
             image,
             ms: ms[ms.len() / 2],
             passes: st.passes,
+            uploaded,
+        })
+    }
+}
+
+impl Bench<'_> {
+    /// `--lod auto` at `bias`: frames until the view converges (the
+    /// uploads they make), then `frames` timed converged frames.
+    fn render_auto(&self, cfg: Config, bias: f32, frames: usize) -> Result<Rendered> {
+        let device = self.device;
+        let count = StoreBricks::open(self.store)?.manifest().levels.len() as u32;
+        let levels = (0..=count)
+            .map(|l| Ok(Arc::new(StoreBricks::open_level(self.store, l)?) as Arc<dyn BrickSource>))
+            .collect::<Result<Vec<_>>>()?;
+        let mut s = RaycastSettings::for_spacing(self.geo.min_spacing());
+        s.step = cfg.step * self.geo.min_spacing();
+        s.ert_threshold = cfg.ert;
+        s.shading = Some(Phong::default());
+        let frame = Frame {
+            camera: self.camera,
+            tf: self.tf,
+            settings: s,
+            width: self.size,
+            height: self.size,
+        };
+        let opts = LodOptions {
+            tf_table: cfg.table,
+            bias,
+            ..LodOptions::default()
+        };
+        let mut r = LodRenderer::new(device, levels, self.geo, opts)?;
+        let mut uploaded = 0;
+        for _ in 0..64 {
+            let (_, st) = r.render(device, &frame)?;
+            uploaded += st.lod_bytes_uploaded;
+            if st.converged {
+                break;
+            }
+        }
+        let mut ms = Vec::new();
+        let mut last = None;
+        for _ in 0..frames.max(1) {
+            let (img, st) = r.render(device, &frame)?;
+            ms.push(st.frame_ms);
+            last = Some(img.image);
+        }
+        r.destroy(device)?;
+        ms.sort_by(f64::total_cmp);
+        Ok(Rendered {
+            image: last.context("no frame")?,
+            ms: ms[ms.len() / 2],
+            passes: 1,
             uploaded,
         })
     }

@@ -48,14 +48,9 @@ pub(crate) fn levels(
     Ok(Some(levels))
 }
 
-/// Renders the frames and writes the last image.
-pub(crate) fn run(
-    args: &RenderArgs,
-    setup: &Setup,
-    levels: Vec<Arc<dyn BrickSource>>,
-) -> Result<()> {
-    let device = &setup.device;
-    let options = LodOptions {
+/// The level-of-detail options the arguments give.
+pub(crate) fn options(args: &RenderArgs, setup: &Setup) -> LodOptions {
+    LodOptions {
         device_memory: args.device_memory,
         host_memory: args.memory / 4,
         skipping: !args.no_skip,
@@ -63,7 +58,17 @@ pub(crate) fn run(
         bias: args.lod_bias,
         stream_bytes: args.stream_bytes,
         ..LodOptions::default()
-    };
+    }
+}
+
+/// Renders the frames and writes the last image.
+pub(crate) fn run(
+    args: &RenderArgs,
+    setup: &Setup,
+    levels: Vec<Arc<dyn BrickSource>>,
+) -> Result<()> {
+    let device = &setup.device;
+    let options = options(args, setup);
     let mut renderer = LodRenderer::new(device, levels, setup.geometry, options)?;
     let result = frames(args, setup, &mut renderer);
     let destroyed = renderer.destroy(device);

@@ -295,3 +295,101 @@ fn a_bad_script_is_refused_before_any_window_opens() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--script") && err.contains(".png"), "{err}");
 }
+
+/// `view` of a store with levels renders `--lod auto` by default: frames
+/// are presented while the bricks the rays asked for stream in (a few
+/// per frame under a small `--stream-bytes`), and the settled window
+/// equals `render --lod auto`'s converged PNG (≤ 1 LSB); the title names
+/// the level mix. `--stream-per-frame` there is an error naming
+/// `--stream-bytes`.
+#[test]
+fn the_viewer_streams_levels_of_detail_and_settles_on_the_converged_render() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let store = d.join("demo.store");
+    let out = flexblock()
+        .args([
+            "prep",
+            "--demo-size",
+            "64",
+            "--brick",
+            "16",
+            "--nonzero",
+            "--out",
+        ])
+        .arg(&store)
+        .output()
+        .expect("prep");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let store_arg = store.display().to_string();
+    // 2M: about 260 slots, so that only levels 1 and 2 are pinned (a
+    // sixteenth of the pool) and level 0 streams.
+    let common = [
+        "--store",
+        &store_arg,
+        "--shading",
+        "--size",
+        "160x128",
+        "--device-memory",
+        "2M",
+    ];
+    let script = format!("shot:{},quit", d.join("a.png").display());
+    // 16³ bricks of u8 with their apron: 8000 bytes; 20K streams two a frame.
+    let extra = ["--stream-bytes", "20K", "--script", &script];
+    let lines = view(d, &[&common[..], &extra[..]].concat());
+    let frames: Vec<&serde_json::Value> = lines.iter().filter(|v| v["frame"].is_u64()).collect();
+    let streaming: Vec<&&serde_json::Value> = frames
+        .iter()
+        .filter(|v| v["stats"]["converged"] == false)
+        .collect();
+    assert!(
+        streaming.len() >= 2,
+        "frames were presented before every wanted brick was resident: {} of {}",
+        streaming.len(),
+        frames.len()
+    );
+    assert!(frames
+        .iter()
+        .all(|v| v["stats"]["levels_sampled"].is_array()));
+    let settled = lines
+        .iter()
+        .find(|v| v["event"] == "settled")
+        .expect("settled");
+    assert_eq!(settled["stats"]["converged"], true, "{settled}");
+    let a = rgb(&d.join("a.png"));
+    let want = render(d, "auto", &[&common[..], &["--lod", "auto"]].concat());
+    assert!(
+        max_lsb(&a, &want) <= 1,
+        "the settled window differs from render --lod auto"
+    );
+    assert!(
+        a.pixels().any(|p| p.0 != [0, 0, 0]),
+        "the view shows the volume"
+    );
+    // --stream-per-frame is --lod N's.
+    let out = Command::new("timeout")
+        .args(["60", "xvfb-run", "-a", "-s", "-screen 0 640x480x24"])
+        .arg(env!("CARGO_BIN_EXE_flexblock"))
+        .args([
+            "view",
+            "--store",
+            &store_arg,
+            "--stream-per-frame",
+            "3",
+            "--script",
+            "quit",
+        ])
+        .env("XDG_RUNTIME_DIR", d.join("xdg"))
+        .output()
+        .expect("xvfb-run");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--stream-bytes"), "{err}");
+}

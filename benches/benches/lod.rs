@@ -11,6 +11,8 @@
 //!
 //! Stores are cached in `data-cache/lod/` (the 2048³ one takes about a
 //! minute to prep). `FLEXBLOCK_BENCH_QUICK=1` runs 256³ and 512³ only.
+//! `lod --child raw 1024 data-cache/lod/demo-1024.raw` writes the 1 GiB
+//! volume the VTK comparison reads.
 
 use flexblock_benches::{median, out_dir};
 use flexblock_engine::{
@@ -168,6 +170,18 @@ fn child_level0(store: &Path, image: &Path) {
     println!("{}", json!({"frames": ms, "peak_rss": peak_rss()}));
 }
 
+/// `--child raw N PATH`: the demo volume of side N as raw u8 slices (for
+/// the VTK peers, `benches/peers/vtk_side_by_side.py --volumes demo1024`).
+fn write_raw(n: u32, path: &Path) {
+    use std::io::Write;
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).expect("create"));
+    for z in 0..n {
+        f.write_all(&flexblock_partition::procedural::demo_slice(n, z))
+            .expect("write");
+    }
+    f.flush().expect("flush");
+}
+
 fn run_child(args: &[&str]) -> Value {
     let out = std::process::Command::new(std::env::current_exe().expect("exe"))
         .arg("--child")
@@ -231,6 +245,7 @@ fn main() {
         let image = PathBuf::from(&args[i + 3]);
         match args[i + 1].as_str() {
             "auto" => child_auto(&store, args[i + 4].parse().expect("bias"), &image),
+            "raw" => write_raw(args[i + 2].parse().expect("side"), &image),
             _ => child_level0(&store, &image),
         }
         return;

@@ -43,6 +43,17 @@ def load(name):
         nx, ny, nz = img.GetDimensions()
         a = numpy_support.vtk_to_numpy(img.GetPointData().GetScalars()).reshape(nz, ny, nx)
         return np.ascontiguousarray(a), img.GetSpacing(), ["data-cache/ch2.nii.gz"]
+    if name.startswith("demo"):
+        # The demo shape at side N (1024: 1 GiB), raw as the lod bench's
+        # `--child raw` writes it; flexblock renders its store (with levels).
+        n = int(name[4:])
+        raw = os.path.join(d, "lod", f"demo-{n}.raw")
+        store = os.path.join(d, "lod", f"demo-{n}.store")
+        if not (os.path.exists(raw) and os.path.isdir(store)):
+            raise SystemExit(f"run `cargo bench -p flexblock-benches --bench lod` and "
+                             f"`target/release/deps/lod-* --child raw {n} {raw}` first")
+        a = np.fromfile(raw, np.uint8).reshape(n, n, n)
+        return a, (1.0, 1.0, 1.0), ["--store", store]
     raise SystemExit(f"unknown volume {name}")
 
 
@@ -136,20 +147,31 @@ def main():
             g, ginfo = vtk_frames(a, spacing, "gpu", o.frames)
             row["vtk_gpu_ms"] = med(g)
             row["vtk_gpu_renderer"] = ginfo["renderer"]
-        for label, extra in [("flexblock_default", []), ("flexblock_exact", ["--exact"]),
-                             ("flexblock_exact_no_skip", ["--exact", "--no-skip"])]:
+        variants = [("flexblock_default", []), ("flexblock_exact", ["--exact"]),
+                    ("flexblock_exact_no_skip", ["--exact", "--no-skip"])]
+        if "--store" in args:
+            # Level of detail from the store's pyramid: the default bias,
+            # and level 0 everywhere (bias -30) for the cost of one pass.
+            variants += [("flexblock_lod_auto", ["--lod", "auto"]),
+                         ("flexblock_lod_auto_level0", ["--lod", "auto", "--lod-bias", "-30"])]
+        for label, extra in variants:
             t, s = flexblock_frames(o.flexblock, args, a, spacing, info["distance"], o.frames, extra)
             row[label + "_ms"] = med(t)
             px = 512 * 512
             row[label] = {"samples_per_pixel": s["samples"] / px, "gpu_ms": s["gpu_ms"],
                           "ns_per_sample": (s["gpu_ms"] or 0) * 1e6 / max(s["samples"], 1),
-                          "tiles_skipped": s["tiles_skipped"], "tiles_total": s["tiles_total"],
-                          "passes": s["passes"]}
+                          "tiles_skipped": s.get("tiles_skipped"), "tiles_total": s.get("tiles_total"),
+                          "passes": s.get("passes", 1), "converged": s.get("converged"),
+                          "levels_sampled": s.get("levels_sampled")}
         rows.append(row)
         print(json.dumps(row), flush=True)
     print()
     print(f"{'volume':<11} {'VTK FP ms':>10} {'VTK GPU ms':>11} {'fb default':>11} {'fb exact':>9} {'fb no-skip':>11} {'vs FP':>7} {'vs GPU':>7}")
     for r in rows:
+        if "flexblock_lod_auto_ms" in r:
+            a = r["flexblock_lod_auto_ms"]
+            print(f"{r['volume']}: --lod auto {a:.1f} ms ({a / r['vtk_fixed_point_ms']:.2f}x VTK fixed-point), "
+                  f"level 0 in one pass {r['flexblock_lod_auto_level0_ms']:.1f} ms, --lod 0 multipass {r['flexblock_default_ms']:.1f} ms")
         f = r["flexblock_default_ms"]
         g = r.get("vtk_gpu_ms", float("nan"))
         print(f"{r['volume']:<11} {r['vtk_fixed_point_ms']:>10.1f} {g:>11.1f} {f:>11.1f} {r['flexblock_exact_ms']:>9.1f} "

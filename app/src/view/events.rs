@@ -114,17 +114,21 @@ impl Viewer {
         let Some(cast) = self.cast.as_mut() else {
             return Ok(());
         };
+        if matches!(cast.renderer, Some(super::CastRenderer::Lod(_))) {
+            log::warn!("--lod auto shades with central differences of each level; the gradient key is for --lod N");
+            return Ok(());
+        }
         if let Some(old) = cast.renderer.take() {
             old.destroy(&self.device)?;
         }
         let mut options = cast.brick_options;
         options.gradient = self.settings.gradient;
-        cast.renderer = Some(BrickRenderer::new(
+        cast.renderer = Some(super::CastRenderer::Bricks(Box::new(BrickRenderer::new(
             &self.device,
             Arc::clone(&cast.source),
             cast.geometry,
             options,
-        )?);
+        )?)));
         Ok(())
     }
 

@@ -25,7 +25,9 @@ use clap::Args;
 use controls::{TfChoice, ViewSettings};
 use display::Shown;
 use flexblock_engine::present::{Presented, Swapchain};
-use flexblock_engine::{BrickOptions, BrickRenderer, Device, Frame, FrameStats, PresentEncoder};
+use flexblock_engine::{
+    BrickOptions, BrickRenderer, Device, Frame, FrameStats, LodRenderer, LodStats, PresentEncoder,
+};
 use flexblock_partition::BrickSource;
 use flexblock_raytrace::{Phong, RaycastSettings, TransferFunction, VolumeGeometry};
 use refine::{Next, Quality, Refinement};
@@ -56,11 +58,13 @@ pub struct ViewArgs {
     #[arg(long, value_name = "STEPS")]
     pub script: Option<String>,
 
-    /// New bricks streamed per frame when the pool holds the view (the
-    /// rest arrive over the next frames, front first, so the window never
-    /// waits for all of them); 0 streams everything each frame needs.
-    #[arg(long, value_name = "N", default_value_t = 8)]
-    pub stream_per_frame: usize,
+    /// Under --lod N: new bricks streamed per frame when the pool holds
+    /// the view (the rest arrive over the next frames, front first, so the
+    /// window never waits for all of them); 0 streams everything each
+    /// frame needs. Default 8. Under --lod auto (the default) the stream is
+    /// bounded in bytes instead: --stream-bytes.
+    #[arg(long, value_name = "N")]
+    pub stream_per_frame: Option<usize>,
 
     /// Ray trace a scene file (as `flexblock trace`, on the CPU) instead of
     /// ray casting a volume; `t` on a volume ray traces it as a scene.
@@ -214,8 +218,62 @@ struct Cast {
     given_tf: TransferFunction,
     settings: RaycastSettings,
     brick_options: BrickOptions,
-    renderer: Option<BrickRenderer>,
+    renderer: Option<CastRenderer>,
     preset_range: (f32, f32),
+}
+
+/// What draws the window's ray-cast frames.
+enum CastRenderer {
+    /// One pyramid level, in as many passes as the pool needs (`--lod N`).
+    Bricks(Box<BrickRenderer>),
+    /// Each sample at the level it wants, one pass, bricks requested by
+    /// the rays and streamed under `--stream-bytes` (`--lod auto`).
+    Lod(Box<LodRenderer>),
+}
+
+impl CastRenderer {
+    fn destroy(self, device: &Device) -> Result<()> {
+        match self {
+            CastRenderer::Bricks(r) => r.destroy(device)?,
+            CastRenderer::Lod(r) => r.destroy(device)?,
+        }
+        Ok(())
+    }
+}
+
+/// The ray caster `view` opens: `--lod auto` (the default) where the
+/// store has levels, else one level.
+fn cast_renderer(
+    view: &ViewArgs,
+    setup: &Setup,
+    brick_options: &mut BrickOptions,
+) -> Result<CastRenderer> {
+    let args = &view.render;
+    let auto = !matches!(args.lod, Some(render::LodArg::Level(_)));
+    if auto {
+        if let Some(levels) = crate::render_lod::levels(args, setup)? {
+            if view.stream_per_frame.is_some() {
+                bail!(
+                    "--stream-per-frame counts bricks under --lod N; under --lod auto (the viewer's default) the stream is bounded in bytes: use --stream-bytes SIZE"
+                );
+            }
+            let options = crate::render_lod::options(args, setup);
+            return Ok(CastRenderer::Lod(Box::new(LodRenderer::new(
+                &setup.device,
+                levels,
+                setup.geometry,
+                options,
+            )?)));
+        }
+    }
+    let cap = view.stream_per_frame.unwrap_or(8);
+    brick_options.upload_cap = (cap > 0).then_some(cap);
+    Ok(CastRenderer::Bricks(Box::new(BrickRenderer::new(
+        &setup.device,
+        Arc::clone(&setup.source),
+        setup.geometry,
+        *brick_options,
+    )?)))
 }
 
 /// Which integrator draws the window.
@@ -228,14 +286,18 @@ enum Mode {
 /// What a frame did, for the title and the JSON lines.
 enum Stats {
     Cast(Box<FrameStats>),
+    Lod(Box<LodStats>),
     Trace(TraceStats),
 }
 
 impl Stats {
-    /// Bricks still to stream (ray tracing streams nothing).
+    /// Bricks still to stream (ray tracing streams nothing; a
+    /// level-of-detail frame that has not converged still wants some).
     fn deferred(&self) -> usize {
         match self {
             Stats::Cast(s) => s.tiles_deferred,
+            Stats::Lod(s) if s.converged => 0,
+            Stats::Lod(s) => (s.lod_requests as usize).max(1),
             Stats::Trace(_) => 0,
         }
     }
@@ -252,6 +314,30 @@ impl Stats {
                     s.frame_ms, s.passes, s.uploaded, s.samples
                 )
             }
+            Stats::Lod(s) => {
+                let total = s.levels_sampled.iter().sum::<u64>().max(1) as f64;
+                let mix: Vec<String> = s
+                    .levels_sampled
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &n)| n > 0)
+                    .map(|(l, &n)| format!("L{l} {:.0}%", 100.0 * n as f64 / total))
+                    .collect();
+                let wanted = match s.converged {
+                    true => "all resident".to_string(),
+                    false => format!(
+                        "{:.1} MiB still wanted",
+                        s.lod_bytes_wanted as f64 / f64::from(1u32 << 20)
+                    ),
+                };
+                format!(
+                    "ray cast (lod auto) {:.1} ms, {}, {wanted}, bias {}, {} samples",
+                    s.frame_ms,
+                    mix.join(" "),
+                    s.lod_bias,
+                    s.samples
+                )
+            }
             Stats::Trace(s) => format!(
                 "ray traced (CPU) {:.1} ms, {} rays ({} shadow, {} reflection, {} refraction), {} fetches",
                 s.frame_ms, s.rays, s.shadow_rays, s.reflection_rays, s.refraction_rays, s.fetches
@@ -262,6 +348,7 @@ impl Stats {
     fn frame_ms(&self) -> f64 {
         match self {
             Stats::Cast(s) => s.frame_ms,
+            Stats::Lod(s) => s.frame_ms,
             Stats::Trace(s) => s.frame_ms,
         }
     }
@@ -269,6 +356,7 @@ impl Stats {
     fn json(&self) -> serde_json::Value {
         match self {
             Stats::Cast(s) => serde_json::json!(s),
+            Stats::Lod(s) => serde_json::json!(s),
             Stats::Trace(s) => serde_json::json!(s),
         }
     }
@@ -327,6 +415,8 @@ impl Viewer {
             }
             None => {
                 let setup = render::setup_with(args, |o| Device::for_window(o, display, handle))?;
+                let mut brick_options = setup.brick_options;
+                let renderer = cast_renderer(view, &setup, &mut brick_options)?;
                 let Setup {
                     source,
                     geometry,
@@ -335,13 +425,8 @@ impl Viewer {
                     tf,
                     settings,
                     device,
-                    mut brick_options,
                     ..
                 } = setup;
-                brick_options.upload_cap =
-                    (view.stream_per_frame > 0).then_some(view.stream_per_frame);
-                let renderer =
-                    BrickRenderer::new(&device, Arc::clone(&source), geometry, brick_options)?;
                 let orbit = args.eye.is_none().then(|| {
                     (
                         args.azimuth,
@@ -573,8 +658,16 @@ impl Viewer {
             bail!("no renderer");
         };
         // Left on the GPU: the present path encodes it there.
-        let out = r.render_on_gpu(&self.device, &frame)?;
-        Ok((Shown::Gpu(out.image), Stats::Cast(Box::new(out.stats))))
+        match r {
+            CastRenderer::Bricks(r) => {
+                let out = r.render_on_gpu(&self.device, &frame)?;
+                Ok((Shown::Gpu(out.image), Stats::Cast(Box::new(out.stats))))
+            }
+            CastRenderer::Lod(r) => {
+                let (image, stats) = r.render_on_gpu(&self.device, &frame)?;
+                Ok((Shown::Gpu(image), Stats::Lod(Box::new(stats))))
+            }
+        }
     }
 
     fn trace(&mut self, args: &RenderArgs, size: (u32, u32)) -> Result<(Shown, Stats)> {

@@ -11,7 +11,7 @@ use crate::bricks::schedule::{Classifier, TfTable};
 use crate::bricks::stream::to_texels;
 use crate::device::{Device, SubmitSync};
 use crate::error::{Error, Result};
-use crate::memory::color_layers;
+use crate::memory::{color_layers, GpuImage, ImageDesc};
 use crate::profiler::Profiler;
 use crate::raycast::{frame_params, tf_points, write_mapped};
 use crate::renderer::{fill_metadata, Frame, Rendered};
@@ -29,10 +29,42 @@ impl LodRenderer {
     /// Renders `frame` in one pass from what the pool holds and waits for
     /// its image; the bricks it missed are requested for the next frame.
     pub fn render(&mut self, device: &Device, frame: &Frame<'_>) -> Result<(Rendered, LodStats)> {
+        self.guarded(device, frame, None)
+    }
+
+    /// Renders `frame` into a new image left on the GPU (for a caller
+    /// that shows it without a readback: the viewer); only the figures
+    /// and the requests come back to the host.
+    pub fn render_on_gpu(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+    ) -> Result<(GpuImage, LodStats)> {
+        let image = device.create_image(
+            "lod frame image",
+            ImageDesc::storage_rgba32f(frame.width, frame.height),
+        )?;
+        match self.guarded(device, frame, Some(image.raw)) {
+            Ok((_, stats)) => Ok((image, stats)),
+            Err(e) => {
+                device.release_image_after(image, device.last_submission());
+                Err(e)
+            }
+        }
+    }
+
+    /// A frame (into `into` when given); a failed one leaves the renderer
+    /// to start over.
+    fn guarded(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        into: Option<vk::Image>,
+    ) -> Result<(Rendered, LodStats)> {
         if self.broken {
             self.start_over(device)?;
         }
-        let result = self.render_frame(device, frame);
+        let result = self.render_frame(device, frame, into);
         if result.is_err() {
             // What the pool and the page table hold is unknown.
             self.broken = true;
@@ -53,7 +85,12 @@ impl LodRenderer {
         Ok(())
     }
 
-    fn render_frame(&mut self, device: &Device, frame: &Frame<'_>) -> Result<(Rendered, LodStats)> {
+    fn render_frame(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        into: Option<vk::Image>,
+    ) -> Result<(Rendered, LodStats)> {
         let start = Instant::now();
         let counted = device.counters();
         self.check(frame)?;
@@ -108,11 +145,12 @@ impl LodRenderer {
         };
         self.passes
             .ensure(device, variant, &self.buffers, &self.pool, targets)?;
-        let sub = self.record_and_submit(device, &copies, &update_regions)?;
+        let sub = self.record_and_submit(device, &copies, &update_regions, into)?;
         self.clear_requests = false;
         stats.submit_ms = start.elapsed().as_secs_f64() * 1e3;
         device.wait(sub, Wait::Readback)?;
-        let rendered = self.read_back(&mut stats, start)?;
+        let rendered = self.read_back(&mut stats, start, into.is_none())?;
+        stats.lod_bytes_wanted = stats.lod_requests * self.ring_chunk();
         if let Some(p) = &self.profiler {
             stats.gpu_ms = Some(p.read(device)?.iter().map(|t| t.ms).sum());
         }
@@ -418,6 +456,7 @@ impl LodRenderer {
         device: &Device,
         copies: &[SlotCopy],
         (page_copies, bit_copies): &(Vec<vk::BufferCopy>, Vec<vk::BufferCopy>),
+        into: Option<vk::Image>,
     ) -> Result<crate::device::Submission> {
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("lod targets missing".into()));
@@ -479,51 +518,7 @@ impl LodRenderer {
             Profiler::scoped(profiler, device, cmd, "lod ray cast", || {
                 passes.record(device, cmd, size, capacity)
             })?;
-            // The ray cast's image and counters, the gathering's list
-            // count, read and reset by transfers.
-            sync::general_image(
-                device,
-                cmd,
-                t.accum.raw,
-                sync::COMPUTE_RW,
-                sync::TRANSFER_READ,
-            );
-            sync::memory(device, cmd, sync::COMPUTE_RW, TRANSFER_RW);
-            let pixel_bytes = Targets::pixel_bytes(size);
-            let regions = [crate::memory::whole_image_copy(size.0, size.1)];
-            device.count_image_readback(pixel_bytes);
-            // SAFETY: recording; sizes match the targets and buffers.
-            unsafe {
-                device.raw.cmd_fill_buffer(cmd, b.requests.raw, 0, 4, 0);
-                device.raw.cmd_copy_image_to_buffer(
-                    cmd,
-                    t.accum.raw,
-                    vk::ImageLayout::GENERAL,
-                    t.readback.raw,
-                    &regions,
-                );
-                device.raw.cmd_copy_buffer(
-                    cmd,
-                    b.counters.raw,
-                    t.readback.raw,
-                    &[vk::BufferCopy::default()
-                        .dst_offset(pixel_bytes)
-                        .size(COUNTER_BYTES)],
-                );
-                device.raw.cmd_copy_buffer(
-                    cmd,
-                    b.used.raw,
-                    t.readback.raw,
-                    &[vk::BufferCopy::default()
-                        .dst_offset(pixel_bytes + COUNTER_BYTES)
-                        .size(
-                            b.used
-                                .desc
-                                .size
-                                .min(t.readback.desc.size - pixel_bytes - COUNTER_BYTES),
-                        )],
-                );
-            }
+            record_readbacks(device, cmd, b, t, into);
             // The host reads the readback and the gathered requests.
             sync::memory(device, cmd, TRANSFER_AND_COMPUTE_WRITE, sync::HOST_READ);
             Ok(())
@@ -538,7 +533,12 @@ impl LodRenderer {
     }
 
     /// The image, the counters, the used slots and the new requests.
-    fn read_back(&mut self, stats: &mut LodStats, start: Instant) -> Result<Rendered> {
+    fn read_back(
+        &mut self,
+        stats: &mut LodStats,
+        start: Instant,
+        pixels: bool,
+    ) -> Result<Rendered> {
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("lod targets missing".into()));
         };
@@ -549,7 +549,10 @@ impl LodRenderer {
             .ok_or_else(|| Error::Unsupported("readback memory is not host-visible".into()))?;
         let (w, h) = t.size;
         let n = w as usize * h as usize;
-        let pixels: Vec<[f32; 4]> = bytemuck::cast_slice::<u8, [f32; 4]>(&bytes[..n * 16]).to_vec();
+        let pixels: Vec<[f32; 4]> = match pixels {
+            true => bytemuck::cast_slice::<u8, [f32; 4]>(&bytes[..n * 16]).to_vec(),
+            false => Vec::new(),
+        };
         let c: &[u32] = bytemuck::cast_slice(&bytes[n * 16..n * 16 + COUNTER_BYTES as usize]);
         stats.samples = u64::from(c[0]);
         stats.samples_fallback = u64::from(c[1]);
@@ -634,3 +637,85 @@ const TRANSFER_AND_COMPUTE_WRITE: sync::Scope = (
         vk::AccessFlags::TRANSFER_WRITE.as_raw() | vk::AccessFlags::SHADER_WRITE.as_raw(),
     ),
 );
+
+/// Records the copies of the frame's image (into `into`, or the readback),
+/// its counters and used bits, after the ray cast and gathering, and the
+/// reset of the request count.
+fn record_readbacks(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    b: &super::gpu::Buffers,
+    t: &Targets,
+    into: Option<vk::Image>,
+) {
+    let size = t.size;
+    // The ray cast's image and counters, the gathering's list
+    // count, read and reset by transfers.
+    sync::general_image(
+        device,
+        cmd,
+        t.accum.raw,
+        sync::COMPUTE_RW,
+        sync::TRANSFER_READ,
+    );
+    sync::memory(device, cmd, sync::COMPUTE_RW, TRANSFER_RW);
+    let pixel_bytes = Targets::pixel_bytes(size);
+    let regions = [crate::memory::whole_image_copy(size.0, size.1)];
+    if let Some(out) = into {
+        // A new image: nothing to wait for; the caller reads it.
+        sync::discard_to_general(device, cmd, out, sync::NONE, sync::TRANSFER_WRITE);
+        let copy = vk::ImageCopy::default()
+            .src_subresource(color_layers())
+            .dst_subresource(color_layers())
+            .extent(vk::Extent3D {
+                width: size.0,
+                height: size.1,
+                depth: 1,
+            });
+        let general = vk::ImageLayout::GENERAL;
+        // SAFETY: recording; both images are the frame's size.
+        unsafe {
+            device
+                .raw
+                .cmd_copy_image(cmd, t.accum.raw, general, out, general, &[copy])
+        };
+        sync::general_image(device, cmd, out, sync::TRANSFER_WRITE, sync::COMPUTE_READ);
+    } else {
+        device.count_image_readback(pixel_bytes);
+        // SAFETY: recording; the readback holds the image.
+        unsafe {
+            device.raw.cmd_copy_image_to_buffer(
+                cmd,
+                t.accum.raw,
+                vk::ImageLayout::GENERAL,
+                t.readback.raw,
+                &regions,
+            )
+        };
+    }
+    // SAFETY: recording; sizes match the targets and buffers.
+    unsafe {
+        device.raw.cmd_fill_buffer(cmd, b.requests.raw, 0, 4, 0);
+        device.raw.cmd_copy_buffer(
+            cmd,
+            b.counters.raw,
+            t.readback.raw,
+            &[vk::BufferCopy::default()
+                .dst_offset(pixel_bytes)
+                .size(COUNTER_BYTES)],
+        );
+        device.raw.cmd_copy_buffer(
+            cmd,
+            b.used.raw,
+            t.readback.raw,
+            &[vk::BufferCopy::default()
+                .dst_offset(pixel_bytes + COUNTER_BYTES)
+                .size(
+                    b.used
+                        .desc
+                        .size
+                        .min(t.readback.desc.size - pixel_bytes - COUNTER_BYTES),
+                )],
+        );
+    }
+}

@@ -88,6 +88,9 @@ pub struct LodStats {
     pub lod_classified: usize,
     pub lod_deferred: usize,
     pub lod_bytes_uploaded: u64,
+    /// At most this many bytes of bricks are still wanted (the requests
+    /// made, some of which turn out transparent or constant).
+    pub lod_bytes_wanted: u64,
     pub lod_evicted: usize,
     /// The bias this frame sampled at (the option's plus whole levels
     /// added while the wanted set did not fit).

@@ -17,11 +17,6 @@ pub(crate) fn levels(
     args: &RenderArgs,
     setup: &Setup,
 ) -> Result<Option<Vec<Arc<dyn BrickSource>>>> {
-    if args.nodes.is_some() || args.partition.is_some() {
-        bail!(
-            "--lod auto renders on one node; render nodes at one level with --lod N (e.g. --lod 0)"
-        );
-    }
     let Some(dir) = store_dir(args) else {
         log::warn!(
             "{} is not a store, so it has no pyramid: --lod auto renders level 0 (`flexblock prep` writes a store with levels)",
@@ -69,6 +64,9 @@ pub(crate) fn run(
 ) -> Result<()> {
     let device = &setup.device;
     let options = options(args, setup);
+    if args.nodes.is_some() || args.partition.is_some() {
+        return run_nodes(args, setup, &levels, options);
+    }
     let mut renderer = LodRenderer::new(device, levels, setup.geometry, options)?;
     let result = frames(args, setup, &mut renderer);
     let destroyed = renderer.destroy(device);
@@ -147,4 +145,94 @@ fn frames(
         );
     }
     Ok((rendered, stats, rendered_frames))
+}
+
+/// `--nodes N --lod auto`: each node renders its runs of the partition's
+/// cells (a tree) at every sample's wanted level; the images are
+/// composited in visibility order; a still view repeats until every run
+/// converged.
+fn run_nodes(
+    args: &RenderArgs,
+    setup: &Setup,
+    levels: &[Arc<dyn BrickSource>],
+    options: LodOptions,
+) -> Result<()> {
+    let device = &setup.device;
+    let tree = match crate::render_nodes::partition(args, setup.source.layout().tile, args.nodes)? {
+        flexblock_engine::nodes::Partition::Tree(t) => t,
+        flexblock_engine::nodes::Partition::Grouping { .. } => {
+            bail!("--lod auto renders nodes of a tree partition (--method kd, slab-kd, grid, grid-3d or walls), not a brick grouping")
+        }
+    };
+    let method = match args.composite {
+        crate::render::CompositeArg::Chain => flexblock_engine::CompositeMethod::Chain,
+        crate::render::CompositeArg::Tree => flexblock_engine::CompositeMethod::Tree,
+    };
+    let mut nodes =
+        flexblock_engine::LodNodes::new(device, levels, setup.geometry, options, tree, method)?;
+    let still = args.frames == 1;
+    let count = if still { args.max_frames } else { args.frames };
+    let mut last = None;
+    let mut rendered_frames = 0;
+    let result = (|| -> Result<()> {
+        for i in 0..count {
+            let frame = setup.frame(args, if still { 0 } else { i });
+            let (rendered, stats) = nodes.render(device, &frame)?;
+            rendered_frames += 1;
+            if args.json {
+                let line = serde_json::json!({"frame": i, "level": "auto", "camera": frame.camera.describe(), "stats": stats});
+                crate::emit(&line.to_string());
+            } else {
+                eprintln!(
+                    "frame {i:>3}: {:>8.2} ms, serial GPU {:>8.2} ms, parallel GPU {:>8.2} ms (computed), {} images, levels {:?}, {} requests{}",
+                    stats.frame_ms,
+                    stats.serial_gpu_ms,
+                    stats.parallel_gpu_ms,
+                    stats.images,
+                    stats.levels_sampled,
+                    stats.lod_requests,
+                    if stats.converged { ", converged" } else { "" }
+                );
+            }
+            let done = still && stats.converged;
+            last = Some((rendered, stats));
+            if done {
+                break;
+            }
+        }
+        Ok(())
+    })();
+    let destroyed = nodes.destroy(device);
+    result?;
+    destroyed?;
+    let Some((mut rendered, stats)) = last else {
+        bail!("no frame rendered");
+    };
+    let png = setup.save(args, &mut rendered)?;
+    if args.json {
+        let summary = serde_json::json!({
+            "output": setup.output,
+            "png": png,
+            "lod": "auto",
+            "nodes": args.nodes,
+            "frames_rendered": rendered_frames,
+            "converged": stats.converged,
+            "lod_budget_limited": stats.lod_budget_limited,
+            "validation_messages": device.validation_messages().len(),
+            "last_frame": stats,
+        });
+        crate::emit(&serde_json::to_string(&summary)?);
+    } else {
+        eprintln!(
+            "wrote {} and {} (--lod auto over render nodes: {rendered_frames} frame(s), {})",
+            setup.output.display(),
+            png.display(),
+            if stats.converged {
+                "converged"
+            } else {
+                "not converged"
+            }
+        );
+    }
+    Ok(())
 }

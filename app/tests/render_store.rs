@@ -253,12 +253,28 @@ fn render_lod_auto_converges_and_names_its_figures() {
         (&["--lod", "auto", "--lod-bias", "nan"][..], "--lod-bias"),
         (&["--lod", "auto", "--lod-bias", "40"][..], "--lod-bias"),
         (&["--lod", "auto", "--max-frames", "0"][..], "--max-frames"),
-        (&["--lod", "auto", "--nodes", "2"][..], "--lod N"),
     ] {
         let o = run(args, &dir.path().join("bad.exr"));
         assert!(!o.status.success(), "{args:?}");
         assert!(stderr(&o).contains(flag), "{args:?}: {}", stderr(&o));
     }
+    // Three render nodes converge on the one-node image.
+    let nodes = dir.path().join("nodes.exr");
+    let o = run(
+        &["--lod", "auto", "--device-memory", "2M", "--nodes", "3"],
+        &nodes,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .last()
+            .expect("summary"),
+    )
+    .expect("JSON");
+    assert_eq!(summary["converged"], true, "{summary}");
+    let r = common::rmse(&nodes, &auto);
+    assert!(r <= 1e-6, "three nodes vs one at --lod auto: RMSE {r}");
     // A store without levels: a warning, then level 0.
     let flat = dir.path().join("flat.store");
     let o = flexblock(&[

@@ -54,7 +54,7 @@ pub use device::{Device, DeviceInfo, DeviceOptions, Submission, SubmitSync, Vali
 pub use encode::PresentEncoder;
 pub use error::{Error, Result};
 pub use lane::{UploadLane, UploadSubmission};
-pub use lod::{LodOptions, LodRenderer, LodStats};
+pub use lod::{LodNodeStats, LodNodes, LodOptions, LodRenderer, LodStats};
 pub use memory::{Buffer, BufferDesc, GpuImage, ImageDesc};
 pub use nodes::{NodeFrameStats, NodeRenderer, NodeStats, OwnImages, RunImage, RunStats};
 pub use pipeline::ComputePipeline;

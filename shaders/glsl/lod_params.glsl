@@ -32,6 +32,8 @@ struct LodParams {
     uvec4 atlas;   // xyz: slots per axis of an atlas; w: slot side P + 2*APRON
     uvec4 bits;    // x: block-bit words per slot; y: blocks per tile side; z: tile side P; w: the pinned (coarsest) level
     vec4 table;    // x: value of table entry 0; y: entries per data unit; z: atlas slots (per atlas); w: unused
+    uvec4 rect;    // pixels [rect.xy, rect.zw) rendered
+    uvec4 region;  // x: boxes of the render's region (0: the whole volume)
     LodLevel levels[MAX_LEVELS];
 };
 

@@ -58,6 +58,12 @@ layout(set = 0, binding = 17) uniform sampler3D atlas4;
 layout(set = 0, binding = 18) uniform sampler3D atlas5;
 layout(set = 0, binding = 19) uniform sampler3D atlas6;
 layout(set = 0, binding = 20) uniform sampler3D atlas7;
+// The region this render covers (a render node's run of cells): boxes in
+// level-0 voxel-grid units (lo, hi pairs; a face on the volume's border is
+// infinite). A sample belongs to the box holding its level-0 coordinates
+// + 1/2, half-open, at every level (tile g of level l owns level-0 v in
+// [g*P*2^l, (g+1)*P*2^l)).
+layout(std430, set = 0, binding = 21) readonly buffer Region { vec4 region_boxes[]; };
 
 #include "raycast_common.glsl"
 
@@ -232,6 +238,36 @@ void settle(inout uint lv, inout uint j) {
     }
 }
 
+// A point v (level-0 voxel-grid units) in the region.
+bool in_region(vec3 v) {
+    for (uint i = 0u; i < l.region.x; ++i) {
+        vec3 lo = region_boxes[2u * i].xyz;
+        vec3 hi = region_boxes[2u * i + 1u].xyz;
+        if (all(greaterThanEqual(v, lo)) && all(lessThan(v, hi))) {
+            return true;
+        }
+    }
+    return false;
+}
+
+// How tile `tile` of level lv meets the region: 0 outside every box, 1
+// inside one, 2 cut by a face (its samples test the region).
+uint region_overlap(uint lv, ivec3 tile) {
+    float side = float(l.bits.z) * float(1u << lv);
+    vec3 lo = vec3(tile) * side;
+    vec3 hi = lo + side;
+    bool meets = false;
+    for (uint i = 0u; i < l.region.x; ++i) {
+        vec3 blo = region_boxes[2u * i].xyz;
+        vec3 bhi = region_boxes[2u * i + 1u].xyz;
+        if (all(greaterThanEqual(lo, blo)) && all(lessThanEqual(hi, bhi))) {
+            return 1u;
+        }
+        meets = meets || (all(lessThan(lo, bhi)) && all(greaterThan(hi, blo)));
+    }
+    return meets ? 2u : 0u;
+}
+
 // Requests page entry e (once per ray and entry): the first ray lists it.
 uint g_last_request = 0xFFFFFFFFu;
 void request(uint e, float transmittance) {
@@ -270,8 +306,8 @@ void use_brick(uint lv, ivec3 tile, uvec2 x) {
 }
 
 void main() {
-    uvec2 px = gl_GlobalInvocationID.xy;
-    if (px.x >= p.image.x || px.y >= p.image.y) {
+    uvec2 px = l.rect.xy + gl_GlobalInvocationID.xy;
+    if (px.x >= l.rect.z || px.y >= l.rect.w) {
         return;
     }
     vec3 o;
@@ -307,6 +343,23 @@ void main() {
         uint state = e.x >> 28;
         float side = float(l.bits.z);
         vec3 tile_lo = vec3(tile) * side - 0.5;
+        // A region render: tiles outside it are jumped over (never
+        // requested), samples of a cut tile outside it are passed.
+        bool cut = false;
+        if (l.region.x > 0u) {
+            uint overlap = region_overlap(lv, tile);
+            if (overlap == 0u) {
+                j = jump(lv, j, o, d, tile_lo, tile_lo + side);
+                settle(lv, j);
+                continue;
+            }
+            cut = overlap == 2u;
+            if (cut && !in_region(level_coords(0u, x) + 0.5)) {
+                j += 1u;
+                settle(lv, j);
+                continue;
+            }
+        }
         if (state == PAGE_SKIP) {
             j = jump(lv, j, o, d, tile_lo, tile_lo + side);
             settle(lv, j);
@@ -386,6 +439,10 @@ void main() {
             }
             if (lv < l.bands.z && j >= m2) {
                 settle(lv, j);
+                break;
+            }
+            if (cut) {
+                // The next sample may leave the region: look it up again.
                 break;
             }
             t = float(j) * l.levels[lv].spacing.w;

@@ -119,6 +119,8 @@ pub struct LodParams {
     pub atlas: [u32; 4],
     pub bits: [u32; 4],
     pub table: [f32; 4],
+    pub rect: [u32; 4],
+    pub region: [u32; 4],
     pub levels: [LodLevel; MAX_LOD_LEVELS],
 }
 
@@ -180,6 +182,8 @@ mod tests {
             offset_of!(LodParams, atlas),
             offset_of!(LodParams, bits),
             offset_of!(LodParams, table),
+            offset_of!(LodParams, rect),
+            offset_of!(LodParams, region),
             offset_of!(LodParams, levels),
         ];
         assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
@@ -191,7 +195,7 @@ mod tests {
             offset_of!(LodLevel, spacing),
         ];
         assert_eq!(level, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
-        assert_eq!(std::mem::size_of::<LodParams>(), 4 * 16 + 16 * 64);
+        assert_eq!(std::mem::size_of::<LodParams>(), 6 * 16 + 16 * 64);
     }
 
     #[test]

@@ -155,6 +155,14 @@ fn auto_equals_the_cpu_reference_across_levels_from_the_pinned_level_up() {
     // Frame 0: only the pinned levels are resident; positions and opacity
     // follow the wanted level, the data is the finest pinned level's.
     let pinned_only = reference.render(&cam, &tf, &s, SIZE, bias, Some(pinned));
+    let (apart, _) = pinned_only
+        .image
+        .compare(&converged.image)
+        .expect("same size");
+    assert!(
+        apart > 1e-3,
+        "the pinned levels alone look different: RMSE {apart}"
+    );
     let (first, first_stats, first_requests) = &frames[0];
     assert_images_close("lod-auto-pinned", first, &pinned_only.image, 1e-5, 1e-5);
     assert!(first_stats.samples_fallback > 0);
@@ -358,5 +366,91 @@ fn a_one_voxel_feature_invisible_at_level_1_appears_once_converged() {
     let (img, stats, _) = frames.last().expect("a frame");
     assert!(stats.converged);
     assert!(alpha(img) > 0.5, "the plane appears: {}", alpha(img));
+    g.assert_no_validation_messages();
+}
+
+#[test]
+fn three_nodes_converged_equal_one_node_converged() {
+    use flexblock_engine::{CompositeMethod, LodNodes};
+    use flexblock_partition::partitioners::TreeBuilder;
+    use flexblock_partition::Box3;
+    let dir = tempfile::tempdir().expect("dir");
+    let (sources, _) = store(dir.path(), &demo_bytes());
+    let base = VolumeGeometry::centered([N; 3], [1.0; 3]);
+    // Slabs across x (faces at 21 and 40 cut level-0 tiles and every
+    // coarser one), and a y cut inside node 1's slab: nodes 0, 1, 2.
+    let full = Box3::from_dims([N; 3]);
+    let mut tb = TreeBuilder::new();
+    let b = |lo: [u32; 3], hi: [u32; 3]| Box3::new(lo, hi);
+    let a = tb.leaf(b([0, 0, 0], [21, N, N]), 0, Vec::new());
+    let m0 = tb.leaf(b([21, 0, 0], [40, 30, N]), 1, Vec::new());
+    let m1 = tb.leaf(b([21, 30, 0], [40, N, N]), 1, Vec::new());
+    let c = tb.leaf(b([40, 0, 0], [N, N, N]), 2, Vec::new());
+    let mid = tb.inner(1, 30, m0, m1);
+    let right = tb.inner(0, 40, mid, c);
+    let root = tb.inner(0, 21, a, right);
+    let tree = tb.finish(full, root, "slabs".into()).expect("tree");
+    let tf = tf();
+    let g = gpu();
+    let device = &g.device;
+    for (i, projection) in [
+        Projection::Perspective { fovy_deg: 40.0 },
+        Projection::Orthographic { height: 90.0 },
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let cam = Camera::orbit(Vec3::ZERO, 50.0, 70.0 + 90.0 * i as f32, 20.0, projection);
+        let frame = Frame {
+            camera: cam,
+            tf: &tf,
+            settings: settings(1.0),
+            width: SIZE.0,
+            height: SIZE.1,
+        };
+        let opts = options(device, sources[0].as_ref(), 700, 2.8);
+        let mut one = LodRenderer::new(device, sources.clone(), base, opts).expect("one");
+        let single = converge(&mut one, device, &frame, 16);
+        one.destroy(device).expect("destroy");
+        let total = LodOptions {
+            device_memory: opts.device_memory.map(|m| m * 3),
+            ..opts
+        };
+        let mut many = LodNodes::new(
+            device,
+            &sources,
+            base,
+            total,
+            tree.clone(),
+            CompositeMethod::Chain,
+        )
+        .expect("nodes");
+        let mut last = None;
+        for _ in 0..16 {
+            let (img, stats) = many.render(device, &frame).expect("three nodes");
+            let done = stats.converged;
+            last = Some((img.image, stats));
+            if done {
+                break;
+            }
+        }
+        many.destroy(device).expect("destroy");
+        let (img, stats) = last.expect("a frame");
+        assert!(stats.converged, "three nodes converged");
+        assert!(
+            stats.images >= 3,
+            "every node drew: {} images",
+            stats.images
+        );
+        let (reference, rstats, _) = single.last().expect("a frame");
+        assert!(rstats.converged);
+        let sampled = stats.levels_sampled.iter().filter(|&&n| n > 0).count();
+        assert!(
+            i == 1 || sampled >= 2,
+            "perspective spans levels: {:?}",
+            stats.levels_sampled
+        );
+        assert_images_close(&format!("lod-auto-nodes-{i}"), &img, reference, 1e-6, 1e-5);
+    }
     g.assert_no_validation_messages();
 }

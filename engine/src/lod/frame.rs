@@ -9,6 +9,7 @@ use super::{block_bits, class_of, level_tables, sync_after_previous, LodRenderer
 use crate::bricks::record::{record_copies, SlotCopy};
 use crate::bricks::schedule::{Classifier, TfTable};
 use crate::bricks::stream::to_texels;
+use crate::bricks::Region;
 use crate::device::{Device, SubmitSync};
 use crate::error::{Error, Result};
 use crate::memory::{color_layers, GpuImage, ImageDesc};
@@ -25,11 +26,60 @@ use std::time::Instant;
 /// A slot and the block bits of the brick it takes.
 type SlotBits = (u32, Vec<u32>);
 
+/// Where a frame goes: the pixels rendered (`[x0, y0, x1, y1)`), the
+/// image they are copied into (else read back whole), and the region of
+/// the volume sampled (else all of it).
+#[derive(Clone, Copy, Debug)]
+struct Output<'a> {
+    into: Option<vk::Image>,
+    rect: [u32; 4],
+    region: Option<&'a Region>,
+}
+
 impl LodRenderer {
     /// Renders `frame` in one pass from what the pool holds and waits for
     /// its image; the bricks it missed are requested for the next frame.
     pub fn render(&mut self, device: &Device, frame: &Frame<'_>) -> Result<(Rendered, LodStats)> {
-        self.guarded(device, frame, None)
+        let out = Output {
+            into: None,
+            rect: [0, 0, frame.width, frame.height],
+            region: None,
+        };
+        self.guarded(device, frame, out)
+    }
+
+    /// Renders the samples of `frame` inside `region` (a render node's run
+    /// of cells) into a new image of the region's screen rectangle, left on
+    /// the GPU for compositing (premultiplied, transparent outside the
+    /// region); `None` when the region projects off screen. Its requests
+    /// are the region's only.
+    pub fn render_region(
+        &mut self,
+        device: &Device,
+        frame: &Frame<'_>,
+        region: &Region,
+    ) -> Result<Option<(GpuImage, [u32; 4], LodStats)>> {
+        let rays = frame.camera.rays(frame.width, frame.height)?;
+        let rect = region.screen_rect(&self.geometry, &rays);
+        if rect[2] <= rect[0] || rect[3] <= rect[1] {
+            return Ok(None);
+        }
+        let image = device.create_image(
+            "lod region image",
+            ImageDesc::storage_rgba32f(rect[2] - rect[0], rect[3] - rect[1]),
+        )?;
+        let out = Output {
+            into: Some(image.raw),
+            rect,
+            region: Some(region),
+        };
+        match self.guarded(device, frame, out) {
+            Ok((_, stats)) => Ok(Some((image, rect, stats))),
+            Err(e) => {
+                device.release_image_after(image, device.last_submission());
+                Err(e)
+            }
+        }
     }
 
     /// Renders `frame` into a new image left on the GPU (for a caller
@@ -44,7 +94,12 @@ impl LodRenderer {
             "lod frame image",
             ImageDesc::storage_rgba32f(frame.width, frame.height),
         )?;
-        match self.guarded(device, frame, Some(image.raw)) {
+        let out = Output {
+            into: Some(image.raw),
+            rect: [0, 0, frame.width, frame.height],
+            region: None,
+        };
+        match self.guarded(device, frame, out) {
             Ok((_, stats)) => Ok((image, stats)),
             Err(e) => {
                 device.release_image_after(image, device.last_submission());
@@ -59,12 +114,12 @@ impl LodRenderer {
         &mut self,
         device: &Device,
         frame: &Frame<'_>,
-        into: Option<vk::Image>,
+        out: Output<'_>,
     ) -> Result<(Rendered, LodStats)> {
         if self.broken {
             self.start_over(device)?;
         }
-        let result = self.render_frame(device, frame, into);
+        let result = self.render_frame(device, frame, out);
         if result.is_err() {
             // What the pool and the page table hold is unknown.
             self.broken = true;
@@ -89,7 +144,7 @@ impl LodRenderer {
         &mut self,
         device: &Device,
         frame: &Frame<'_>,
-        into: Option<vk::Image>,
+        out: Output<'_>,
     ) -> Result<(Rendered, LodStats)> {
         let start = Instant::now();
         let counted = device.counters();
@@ -126,7 +181,8 @@ impl LodRenderer {
         stats.lod_bias = bias;
         stats.lod_band = bands.m;
         stats.lod_levels = [bands.finest, bands.coarsest];
-        self.write_params(device, frame, &bands, tables.as_deref())?;
+        self.write_params(device, frame, (&bands, tables.as_deref()), out)?;
+        self.write_region(device, out)?;
         let (entries, bits) = self.updates(&changes, classifier);
         stats.page_entries_written = entries.len();
         let t_stage = Instant::now();
@@ -145,11 +201,11 @@ impl LodRenderer {
         };
         self.passes
             .ensure(device, variant, &self.buffers, &self.pool, targets)?;
-        let sub = self.record_and_submit(device, &copies, &update_regions, into)?;
+        let sub = self.record_and_submit(device, &copies, &update_regions, out)?;
         self.clear_requests = false;
         stats.submit_ms = start.elapsed().as_secs_f64() * 1e3;
         device.wait(sub, Wait::Readback)?;
-        let rendered = self.read_back(&mut stats, start, into.is_none())?;
+        let rendered = self.read_back(&mut stats, start, out.into.is_none())?;
         stats.lod_bytes_wanted = stats.lod_requests * self.ring_chunk();
         if let Some(p) = &self.profiler {
             stats.gpu_ms = Some(p.read(device)?.iter().map(|t| t.ms).sum());
@@ -369,14 +425,28 @@ impl LodRenderer {
         Ok((page_copies, bit_copies))
     }
 
+    /// The region's boxes and the rectangle rendered.
+    fn write_region(&mut self, device: &Device, out: Output<'_>) -> Result<()> {
+        let boxes = out
+            .region
+            .map(|r| r.gpu_boxes(self.geometry.dims))
+            .unwrap_or_default();
+        let bytes = (boxes.len() * 16) as u64;
+        self.buffers.ensure_region(device, bytes.max(16))?;
+        if !boxes.is_empty() {
+            write_mapped(&mut self.buffers.region, bytemuck::cast_slice(&boxes))?;
+        }
+        Ok(())
+    }
+
     /// The frame's parameters: the camera's, every level's grid, the
     /// bands, the transfer function and its per-level tables.
     fn write_params(
         &mut self,
         device: &Device,
         frame: &Frame<'_>,
-        bands: &super::Bands,
-        tables: Option<&[TfTable]>,
+        (bands, tables): (&super::Bands, Option<&[TfTable]>),
+        out: Output<'_>,
     ) -> Result<()> {
         let s = frame.settings;
         let params = frame_params(
@@ -415,6 +485,8 @@ impl LodRenderer {
                 self.pool.per_atlas() as f32,
                 0.0,
             ],
+            rect: out.rect,
+            region: [out.region.map_or(0, |r| r.boxes().len() as u32), 0, 0, 0],
             ..Default::default()
         };
         for (l, src) in self.levels.iter().enumerate() {
@@ -456,7 +528,7 @@ impl LodRenderer {
         device: &Device,
         copies: &[SlotCopy],
         (page_copies, bit_copies): &(Vec<vk::BufferCopy>, Vec<vk::BufferCopy>),
-        into: Option<vk::Image>,
+        out: Output<'_>,
     ) -> Result<crate::device::Submission> {
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("lod targets missing".into()));
@@ -467,7 +539,7 @@ impl LodRenderer {
         let (staging, pool) = (self.ring.buffer.raw, &self.pool);
         let clear = self.clear_requests;
         let capacity = self.capacity;
-        let size = t.size;
+        let rect_size = (out.rect[2] - out.rect[0], out.rect[3] - out.rect[1]);
         let profiler = &mut self.profiler;
         let passes = &self.passes;
         let recorded = (|| -> Result<()> {
@@ -516,9 +588,9 @@ impl LodRenderer {
                 sync::COMPUTE_RW,
             );
             Profiler::scoped(profiler, device, cmd, "lod ray cast", || {
-                passes.record(device, cmd, size, capacity)
+                passes.record(device, cmd, rect_size, capacity)
             })?;
-            record_readbacks(device, cmd, b, t, into);
+            record_readbacks(device, cmd, b, t, (out.into, out.rect));
             // The host reads the readback and the gathered requests.
             sync::memory(device, cmd, TRANSFER_AND_COMPUTE_WRITE, sync::HOST_READ);
             Ok(())
@@ -646,7 +718,7 @@ fn record_readbacks(
     cmd: vk::CommandBuffer,
     b: &super::gpu::Buffers,
     t: &Targets,
-    into: Option<vk::Image>,
+    (into, rect): (Option<vk::Image>, [u32; 4]),
 ) {
     let size = t.size;
     // The ray cast's image and counters, the gathering's list
@@ -667,13 +739,19 @@ fn record_readbacks(
         let copy = vk::ImageCopy::default()
             .src_subresource(color_layers())
             .dst_subresource(color_layers())
+            .src_offset(vk::Offset3D {
+                x: rect[0] as i32,
+                y: rect[1] as i32,
+                z: 0,
+            })
             .extent(vk::Extent3D {
-                width: size.0,
-                height: size.1,
+                width: rect[2] - rect[0],
+                height: rect[3] - rect[1],
                 depth: 1,
             });
         let general = vk::ImageLayout::GENERAL;
-        // SAFETY: recording; both images are the frame's size.
+        // SAFETY: recording; the rectangle lies in the accumulation and
+        // is the new image's size.
         unsafe {
             device
                 .raw

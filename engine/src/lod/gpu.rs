@@ -21,9 +21,9 @@ const S: vk::DescriptorType = vk::DescriptorType::STORAGE_BUFFER;
 const C: vk::DescriptorType = vk::DescriptorType::COMBINED_IMAGE_SAMPLER;
 const I: vk::DescriptorType = vk::DescriptorType::STORAGE_IMAGE;
 
-/// `raycast_lod.comp`'s bindings: 0..=13, then atlases 1..=7.
-const RAYCAST: [vk::DescriptorType; 21] = [
-    U, C, S, I, S, U, S, S, S, S, S, S, S, S, C, C, C, C, C, C, C,
+/// `raycast_lod.comp`'s bindings: 0..=13, atlases 1..=7, the region.
+const RAYCAST: [vk::DescriptorType; 22] = [
+    U, C, S, I, S, U, S, S, S, S, S, S, S, S, C, C, C, C, C, C, C, S,
 ];
 /// `lod_requests.comp`'s bindings.
 const GATHER: [vk::DescriptorType; 5] = [S, S, S, S, S];
@@ -81,6 +81,8 @@ pub(super) struct Buffers {
     pub gathered: Buffer,
     /// Entry and block-bit updates the frame copies in.
     pub updates: Buffer,
+    /// The render's region boxes (host-written).
+    pub region: Buffer,
 }
 
 /// Sizes of the persistent buffers.
@@ -132,10 +134,11 @@ impl Buffers {
                 1 << 16,
                 vk::BufferUsageFlags::TRANSFER_SRC,
             )?,
+            region: host_buffer(device, "lod region", 1024, storage)?,
         })
     }
 
-    fn all(&self) -> [&Buffer; 14] {
+    fn all(&self) -> [&Buffer; 15] {
         [
             &self.params,
             &self.lod,
@@ -151,6 +154,7 @@ impl Buffers {
             &self.counters,
             &self.gathered,
             &self.updates,
+            &self.region,
         ]
     }
 
@@ -198,6 +202,12 @@ impl Buffers {
         )
     }
 
+    /// Grows the region buffer to `bytes`.
+    pub(super) fn ensure_region(&mut self, device: &Device, bytes: u64) -> Result<()> {
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
+        grow(device, &mut self.region, bytes, "lod region", storage)
+    }
+
     /// Grows the TF and table buffers to hold `points` and `table` bytes.
     pub(super) fn ensure_tf(&mut self, device: &Device, points: u64, table: u64) -> Result<()> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
@@ -227,6 +237,7 @@ impl Buffers {
             counters,
             gathered,
             updates,
+            region,
         } = self;
         for b in [
             params,
@@ -243,6 +254,7 @@ impl Buffers {
             counters,
             gathered,
             updates,
+            region,
         ] {
             device.destroy_buffer(b);
         }
@@ -392,7 +404,7 @@ impl Passes {
         }
         let layouts = [self.pipeline(device, v)?.set_layout, self.gather.set_layout];
         let size = |ty, n| vk::DescriptorPoolSize::default().ty(ty).descriptor_count(n);
-        let sizes = [size(U, 2), size(C, 8), size(S, 10 + 5), size(I, 1)];
+        let sizes = [size(U, 2), size(C, 8), size(S, 11 + 5), size(I, 1)];
         let (dpool, sets) = crate::pipeline::pool_with_sets(device, &sizes, &layouts)?;
         let buf = |b: &Buffer| {
             [vk::DescriptorBufferInfo::default()
@@ -435,6 +447,7 @@ impl Passes {
             buf(&b.req_rays),
             buf(&b.used),
             buf(&b.gathered),
+            buf(&b.region),
         ];
         let mut writes = vec![
             r(0).buffer_info(&infos[0]),
@@ -460,6 +473,7 @@ impl Passes {
         for (i, a) in atlases.iter().enumerate().skip(1) {
             writes.push(r(13 + i as u32).image_info(a));
         }
+        writes.push(r(21).buffer_info(&infos[13]));
         // SAFETY: every resource is live; the sets are new.
         unsafe { device.raw.update_descriptor_sets(&writes, &[]) };
         self.sets = Some(Sets {
@@ -473,8 +487,8 @@ impl Passes {
         Ok(())
     }
 
-    /// Records the ray cast over a `size` image, then the gathering of
-    /// its `capacity` requests (after [`Passes::ensure`]).
+    /// Records the ray cast over a `size` rectangle of the image, then the
+    /// gathering of its `capacity` requests (after [`Passes::ensure`]).
     pub(super) fn record(
         &self,
         device: &Device,

@@ -15,9 +15,11 @@ pub mod bands;
 pub mod cache;
 mod frame;
 mod gpu;
+pub mod nodes;
 
 pub use bands::{bands, Bands};
 pub use cache::{Changes, LodCache, Request};
+pub use nodes::{LodNodeStats, LodNodes};
 
 use crate::bricks::schedule::{Classifier, RangeMeaning, TfTable};
 use crate::bricks::stream::{Readers, StagingRing};

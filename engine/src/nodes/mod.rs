@@ -288,55 +288,7 @@ impl NodeRenderer {
     /// The cells of `frame`, front to back: node, box, cell index (a
     /// grouping cell has one box per coarse brick).
     pub fn cells(&self, frame: &Frame<'_>) -> Result<Vec<(u32, Box3, u32)>> {
-        let rays = frame.camera.rays(frame.width, frame.height)?;
-        let g = &self.geometry;
-        // Spacing is positive: a world direction's signs are the voxels'.
-        let d = [0, 1, 2].map(|a| f64::from(rays.forward[a]));
-        match &self.partition {
-            Partition::Tree(tree) => {
-                // Tree units: voxel i spans [i, i + 1), its centre at i + 1/2.
-                let to_tree = |a: usize, w: f32| f64::from((w - g.origin[a]) / g.spacing[a] + 0.5);
-                let order = if rays.perspective {
-                    tree.order_perspective([0, 1, 2].map(|a| to_tree(a, rays.eye[a])))
-                } else {
-                    tree.order_orthographic(d)
-                };
-                // A cell coarsened to nothing (a pyramid level) holds no sample.
-                Ok(order
-                    .into_iter()
-                    .filter(|&c| !tree.cells[c as usize].bounds.is_empty())
-                    .map(|c| {
-                        (
-                            tree.cells[c as usize].node,
-                            tree.cells[c as usize].bounds,
-                            c,
-                        )
-                    })
-                    .collect())
-            }
-            Partition::Grouping { grouping, side } => {
-                if rays.perspective {
-                    return Err(Error::Unsupported(
-                        grouping
-                            .perspective()
-                            .err()
-                            .map_or_else(String::new, |e| e.to_string()),
-                    ));
-                }
-                let mut out = Vec::new();
-                for (k, &mask) in grouping.cells_for(d).iter().enumerate() {
-                    for (c, t) in grouping.tiles.iter().enumerate() {
-                        if mask >> c & 1 == 1 {
-                            let lo = t.map(|v| v * side);
-                            let hi: [u32; 3] =
-                                std::array::from_fn(|a| ((t[a] + 1) * side).min(g.dims[a]));
-                            out.push((k as u32, Box3::new(lo, hi), k as u32));
-                        }
-                    }
-                }
-                Ok(out)
-            }
-        }
+        cells_of(&self.partition, &self.geometry, frame)
     }
 
     /// The partition.
@@ -382,19 +334,7 @@ impl NodeRenderer {
     /// (node, cell indices, boxes); each run is one node image.
     #[allow(clippy::type_complexity)]
     pub fn runs(&self, frame: &Frame<'_>) -> Result<Vec<(u32, Vec<u32>, Vec<Box3>)>> {
-        let mut runs: Vec<(u32, Vec<u32>, Vec<Box3>)> = Vec::new();
-        for (node, b, c) in self.cells(frame)? {
-            match runs.last_mut() {
-                Some((n, cs, boxes)) if *n == node => {
-                    if cs.last() != Some(&c) {
-                        cs.push(c);
-                    }
-                    boxes.push(b);
-                }
-                _ => runs.push((node, vec![c], vec![b])),
-            }
-        }
-        Ok(runs)
+        Ok(runs_of(self.cells(frame)?))
     }
 
     /// Renders `frame`: every node its runs, then the composite.
@@ -607,6 +547,84 @@ impl NodeRenderer {
         self.compositor.destroy(device);
         Ok(())
     }
+}
+
+/// The cells of `partition` for `frame`, front to back: node, box, cell
+/// index (a grouping cell has one box per coarse brick); `geometry`
+/// places the partition's voxels.
+pub(crate) fn cells_of(
+    partition: &Partition,
+    geometry: &VolumeGeometry,
+    frame: &Frame<'_>,
+) -> Result<Vec<(u32, Box3, u32)>> {
+    let rays = frame.camera.rays(frame.width, frame.height)?;
+    let g = geometry;
+    // Spacing is positive: a world direction's signs are the voxels'.
+    let d = [0, 1, 2].map(|a| f64::from(rays.forward[a]));
+    match partition {
+        Partition::Tree(tree) => {
+            // Tree units: voxel i spans [i, i + 1), its centre at i + 1/2.
+            let to_tree = |a: usize, w: f32| f64::from((w - g.origin[a]) / g.spacing[a] + 0.5);
+            let order = if rays.perspective {
+                tree.order_perspective([0, 1, 2].map(|a| to_tree(a, rays.eye[a])))
+            } else {
+                tree.order_orthographic(d)
+            };
+            // A cell coarsened to nothing (a pyramid level) holds no sample.
+            Ok(order
+                .into_iter()
+                .filter(|&c| !tree.cells[c as usize].bounds.is_empty())
+                .map(|c| {
+                    (
+                        tree.cells[c as usize].node,
+                        tree.cells[c as usize].bounds,
+                        c,
+                    )
+                })
+                .collect())
+        }
+        Partition::Grouping { grouping, side } => {
+            if rays.perspective {
+                return Err(Error::Unsupported(
+                    grouping
+                        .perspective()
+                        .err()
+                        .map_or_else(String::new, |e| e.to_string()),
+                ));
+            }
+            let mut out = Vec::new();
+            for (k, &mask) in grouping.cells_for(d).iter().enumerate() {
+                for (c, t) in grouping.tiles.iter().enumerate() {
+                    if mask >> c & 1 == 1 {
+                        let lo = t.map(|v| v * side);
+                        let hi: [u32; 3] =
+                            std::array::from_fn(|a| ((t[a] + 1) * side).min(g.dims[a]));
+                        out.push((k as u32, Box3::new(lo, hi), k as u32));
+                    }
+                }
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// Consecutive cells of one node in `cells` (front to back) as runs: node,
+/// cell indices, boxes; each run is one node image.
+#[allow(clippy::type_complexity)]
+pub(crate) fn runs_of(cells: Vec<(u32, Box3, u32)>) -> Vec<(u32, Vec<u32>, Vec<Box3>)> {
+    let mut runs: Vec<(u32, Vec<u32>, Vec<Box3>)> = Vec::new();
+    for (node, b, c) in cells {
+        match runs.last_mut() {
+            Some((n, cs, boxes)) if *n == node => {
+                if cs.last() != Some(&c) {
+                    cs.push(c);
+                }
+                boxes.push(b);
+            }
+            _ => runs.push((node, vec![c], vec![b])),
+        }
+    }
+    runs
 }
 
 fn add(n: &mut NodeStats, s: &FrameStats) {

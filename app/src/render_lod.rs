@@ -52,6 +52,7 @@ pub(crate) fn options(args: &RenderArgs, setup: &Setup) -> LodOptions {
         tf_table: setup.brick_options.tf_table,
         bias: args.lod_bias,
         stream_bytes: args.stream_bytes,
+        gradient: setup.brick_options.gradient,
         ..LodOptions::default()
     }
 }

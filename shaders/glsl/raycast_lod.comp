@@ -22,6 +22,10 @@ layout(constant_id = 1) const bool BLOCK_SKIP = false;
 layout(constant_id = 2) const bool TF_TABLE = false;
 // Atlas images the pool holds (1..8), chosen by the entry's atlas bits.
 layout(constant_id = 3) const uint ATLASES = 1u;
+// Shading normals: central differences of the exact trilinear field
+// (GRADIENT_EXACT, 48 texel reads), or of the texture unit's filtered
+// samples (GRADIENT_FILTERED, 6 reads).
+layout(constant_id = 4) const uint GRADIENT = GRADIENT_EXACT;
 
 layout(std140, set = 0, binding = 0) uniform Params { RaycastParams p; };
 layout(set = 0, binding = 1) uniform sampler3D atlas;
@@ -117,8 +121,38 @@ float sample_volume(vec3 u) {
     return lerp(lerp(c00, c10, f.y), lerp(c01, c11, f.y), f.z);
 }
 
+// The sampled brick's atlas filtered by the texture unit at voxel
+// coordinates u of its level (clamped to the voxel-centre grid).
+float filtered(vec3 u) {
+    if (g_constant) {
+        return g_value;
+    }
+    vec3 c = clamp(u, vec3(0.0), vec3(g_dims) - 1.0);
+    vec3 extent = vec3(l.atlas.xyz * l.atlas.w);
+    vec3 at = (vec3(g_slot_lo) + (c - vec3(g_record_lo)) + 0.5) / extent;
+    vec4 t;
+    switch (ATLASES == 1u ? 0u : g_atlas) {
+    case 1u: t = texture(atlas1, at); break;
+    case 2u: t = texture(atlas2, at); break;
+    case 3u: t = texture(atlas3, at); break;
+    case 4u: t = texture(atlas4, at); break;
+    case 5u: t = texture(atlas5, at); break;
+    case 6u: t = texture(atlas6, at); break;
+    case 7u: t = texture(atlas7, at); break;
+    default: t = texture(atlas, at); break;
+    }
+    return t.r * p.box_lo.w + p.box_hi.w;
+}
+
 // Central differences on the sampled level's grid, data units per world unit.
 vec3 gradient(vec3 u) {
+    if (GRADIENT == GRADIENT_FILTERED) {
+        vec3 g;
+        g.x = (filtered(u + vec3(1, 0, 0)) - filtered(u - vec3(1, 0, 0))) / (2.0 * g_spacing.x);
+        g.y = (filtered(u + vec3(0, 1, 0)) - filtered(u - vec3(0, 1, 0))) / (2.0 * g_spacing.y);
+        g.z = (filtered(u + vec3(0, 0, 1)) - filtered(u - vec3(0, 0, 1))) / (2.0 * g_spacing.z);
+        return g;
+    }
     vec3 g;
     g.x = (sample_volume(u + vec3(1, 0, 0)) - sample_volume(u - vec3(1, 0, 0))) / (2.0 * g_spacing.x);
     g.y = (sample_volume(u + vec3(0, 1, 0)) - sample_volume(u - vec3(0, 1, 0))) / (2.0 * g_spacing.y);

@@ -87,6 +87,7 @@ fn options(
         tf_table: None,
         bias,
         stream_bytes: 1 << 30,
+        gradient: Gradient::Exact,
         ..LodOptions::default()
     }
 }
@@ -155,13 +156,13 @@ fn auto_equals_the_cpu_reference_across_levels_from_the_pinned_level_up() {
     // Frame 0: only the pinned levels are resident; positions and opacity
     // follow the wanted level, the data is the finest pinned level's.
     let pinned_only = reference.render(&cam, &tf, &s, SIZE, bias, Some(pinned));
-    let (apart, _) = pinned_only
+    let (_, apart) = pinned_only
         .image
         .compare(&converged.image)
         .expect("same size");
     assert!(
-        apart > 1e-3,
-        "the pinned levels alone look different: RMSE {apart}"
+        apart > 1e-2,
+        "the pinned levels alone look different: max abs {apart}"
     );
     let (first, first_stats, first_requests) = &frames[0];
     assert_images_close("lod-auto-pinned", first, &pinned_only.image, 1e-5, 1e-5);

@@ -115,7 +115,7 @@ impl Viewer {
             return Ok(());
         };
         if matches!(cast.renderer, Some(super::CastRenderer::Lod(_))) {
-            log::warn!("--lod auto shades with central differences of each level; the gradient key is for --lod N");
+            log::warn!("the gradient key is for --lod N; --lod auto takes --gradient exact or filtered when the viewer starts");
             return Ok(());
         }
         if let Some(old) = cast.renderer.take() {

@@ -194,6 +194,10 @@ impl LodRenderer {
             block_skip: self.options.skipping,
             tf_table: tables.is_some(),
             atlases: self.pool.atlases.len() as u32,
+            gradient: match self.options.gradient {
+                crate::bricks::Gradient::Filtered => flexblock_shaders::gradient::FILTERED,
+                _ => flexblock_shaders::gradient::EXACT,
+            },
         };
         let update_regions = self.write_updates(device, &entries, &bits)?;
         let Some(targets) = self.targets.as_ref() else {

@@ -39,6 +39,8 @@ pub(super) struct Variant {
     pub block_skip: bool,
     pub tf_table: bool,
     pub atlases: u32,
+    /// `flexblock_shaders::gradient::EXACT` or `FILTERED`.
+    pub gradient: u32,
 }
 
 /// A storage buffer in device memory, filled by the GPU or by copies.
@@ -357,10 +359,15 @@ impl Passes {
     fn pipeline(&mut self, device: &Device, v: Variant) -> Result<&ComputePipeline> {
         if let std::collections::hash_map::Entry::Vacant(e) = self.raycast.entry(v) {
             let name = format!(
-                "raycast-lod{}{}{}+{}-atlases",
+                "raycast-lod{}{}{}{}+{}-atlases",
                 if v.shading { "+shading" } else { "" },
                 if v.block_skip { "+blockskip" } else { "" },
                 if v.tf_table { "+tf-table" } else { "" },
+                if v.gradient == flexblock_shaders::gradient::FILTERED {
+                    "+filtered-gradient"
+                } else {
+                    ""
+                },
                 v.atlases
             );
             let spec = [
@@ -368,6 +375,7 @@ impl Passes {
                 u32::from(v.block_skip),
                 u32::from(v.tf_table),
                 v.atlases,
+                v.gradient,
             ];
             e.insert(ComputePipeline::new(
                 device,

@@ -55,6 +55,11 @@ pub struct LodOptions {
     /// Requests one frame can list (more are counted as dropped and made
     /// again by the next frame).
     pub max_requests: usize,
+    /// Shading normals: `Exact` central differences of the trilinear
+    /// field, or `Filtered` (of the texture unit's samples: 6 reads for
+    /// 48); `Auto` is filtered where the device filters the voxel format.
+    /// Precomputed gradients need every brick in the pool: refused.
+    pub gradient: crate::bricks::Gradient,
 }
 
 impl Default for LodOptions {
@@ -68,6 +73,7 @@ impl Default for LodOptions {
             stream_bytes: 64 << 20,
             readers: 2,
             max_requests: 1 << 16,
+            gradient: crate::bricks::Gradient::Auto,
         }
     }
 }
@@ -178,6 +184,19 @@ impl LodRenderer {
             .layout();
         check_levels(&levels, &layout, &geometry)?;
         let format = brick_format(layout.voxel);
+        let mut options = options;
+        options.gradient = match options.gradient {
+            crate::bricks::Gradient::Precomputed => {
+                return Err(Error::Unsupported(
+                    "precomputed gradients need every brick in the pool; --lod auto shades with --gradient exact or filtered".into(),
+                ))
+            }
+            crate::bricks::Gradient::Auto if device.supports_linear_filter(format.format) => {
+                crate::bricks::Gradient::Filtered
+            }
+            crate::bricks::Gradient::Auto => crate::bricks::Gradient::Exact,
+            g => g,
+        };
         let budget = options
             .device_memory
             .unwrap_or(device.info().device_local_heap / 2);
@@ -278,6 +297,11 @@ impl LodRenderer {
     /// Slots in the pool.
     pub fn pool_slots(&self) -> usize {
         self.pool.capacity()
+    }
+
+    /// The gradient mode in use (`Auto` resolved).
+    pub fn gradient(&self) -> crate::bricks::Gradient {
+        self.options.gradient
     }
 
     /// The finest level's bricks.

@@ -257,7 +257,12 @@ fn cast_renderer(
                     "--stream-per-frame counts bricks under --lod N; under --lod auto (the viewer's default) the stream is bounded in bytes: use --stream-bytes SIZE"
                 );
             }
-            let options = crate::render_lod::options(args, setup);
+            let options = flexblock_engine::LodOptions {
+                // Frames upload what the readers hold and never wait on
+                // the disk: moving the camera stays smooth.
+                wait_for_reads: false,
+                ..crate::render_lod::options(args, setup)
+            };
             return Ok(CastRenderer::Lod(Box::new(LodRenderer::new(
                 &setup.device,
                 levels,

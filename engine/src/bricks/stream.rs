@@ -119,10 +119,15 @@ impl Readers {
     }
 
     fn receive(&mut self) -> Result<()> {
-        let (tile, buf, r, secs) = self
+        let done = self
             .done
             .recv()
             .map_err(|_| Error::Unsupported("brick reader threads stopped".into()))?;
+        self.arrived(done)
+    }
+
+    /// A finished read: its record waits to be taken, or its error.
+    fn arrived(&mut self, (tile, buf, r, secs): Done) -> Result<()> {
         self.read_s += secs;
         self.read_bytes += buf.len() as u64;
         match r {
@@ -164,6 +169,21 @@ impl Readers {
                 }
             }
         }
+    }
+
+    /// Takes in every record the threads have finished, without waiting
+    /// (a failed read is an error).
+    pub fn poll(&mut self) -> Result<()> {
+        while let Ok(done) = self.done.try_recv() {
+            self.arrived(done)?;
+        }
+        Ok(())
+    }
+
+    /// True when `tile`'s record has been read and waits to be taken
+    /// (after [`Readers::poll`]).
+    pub fn is_ready(&self, tile: usize) -> bool {
+        matches!(self.pending.get(&tile), Some(Some(_)))
     }
 
     /// Gives back the buffers of records read but not taken that are not

@@ -52,6 +52,9 @@ pub struct Changes {
     /// A request found no slot: every slot holds a pinned brick or one the
     /// last frame sampled (the wanted set does not fit the pool).
     pub limited: bool,
+    /// Bricks chosen but not yet read (left for a later frame; the caller
+    /// asks its readers for them).
+    pub reading: Vec<u32>,
 }
 
 /// The residency of a level-of-detail pool.
@@ -178,12 +181,15 @@ impl LodCache {
 
     /// Answers `requests` (sorted here, most important first): entries
     /// for those `class` makes transparent or constant, uploads for the
-    /// rest, at most `max_uploads` of them.
+    /// rest, at most `max_uploads` of them; a brick that is not `ready`
+    /// (its record not read yet) is left for a later frame and listed in
+    /// `reading`.
     pub fn plan(
         &mut self,
         requests: &mut [Request],
         mut class: impl FnMut(u32) -> TileClass,
         max_uploads: usize,
+        mut ready: impl FnMut(u32) -> bool,
     ) -> Changes {
         requests.sort_unstable_by_key(|r| (std::cmp::Reverse(r.importance()), r.entry));
         let mut out = Changes::default();
@@ -202,7 +208,12 @@ impl LodCache {
             if out.limited {
                 continue;
             }
-            if out.uploads.len() >= max_uploads {
+            if out.uploads.len() + out.reading.len() >= max_uploads {
+                out.deferred += 1;
+                continue;
+            }
+            if !ready(r.entry) {
+                out.reading.push(r.entry);
                 out.deferred += 1;
                 continue;
             }
@@ -304,6 +315,7 @@ mod tests {
             &mut [req(1, 9, 1), req(2, 8, 1), req(3, 7, 1), req(4, 6, 1)],
             |_| TileClass::Upload,
             10,
+            |_| true,
         );
         // Three free slots; the fourth request finds none (1..3 are new,
         // not yet sampled, but not in use by the last frame either: they
@@ -320,6 +332,7 @@ mod tests {
             &mut [req(5, 1, 1), req(6, 100, 2), req(7, 50, 1)],
             |_| TileClass::Upload,
             2,
+            |_| true,
         );
         assert_eq!(
             ch.uploads.iter().map(|u| u.0).collect::<Vec<_>>(),
@@ -327,6 +340,22 @@ mod tests {
         );
         assert_eq!(ch.deferred, 1);
         assert!(!ch.limited);
+    }
+
+    #[test]
+    fn bricks_not_read_yet_wait_for_a_later_frame_within_the_budget() {
+        let mut c = LodCache::new(8, 8);
+        let ch = c.plan(
+            &mut [req(1, 9, 1), req(2, 8, 1), req(3, 7, 1)],
+            |_| TileClass::Upload,
+            2,
+            |e| e != 1,
+        );
+        // 1 is not read: it keeps its place in the budget, 3 is left out.
+        assert_eq!(ch.uploads, vec![(2, 0)]);
+        assert_eq!(ch.reading, vec![1]);
+        assert_eq!(ch.deferred, 2);
+        assert_eq!(c.slot_of(1), None);
     }
 
     #[test]
@@ -339,6 +368,7 @@ mod tests {
                 _ => TileClass::Constant(0.5),
             },
             0,
+            |_| true,
         );
         assert!(ch.uploads.is_empty());
         assert_eq!(ch.classified, 2);
@@ -356,18 +386,24 @@ mod tests {
             &mut [req(1, 3, 1), req(2, 2, 1), req(3, 1, 1)],
             |_| TileClass::Upload,
             9,
+            |_| true,
         );
         // Frame 1 samples slots 0 and 2; frame 2 samples slot 2 only.
         c.mark_used(&[0b101]);
         c.mark_used(&[0b100]);
-        let ch = c.plan(&mut [req(4, 1, 1), req(5, 1, 1)], |_| TileClass::Upload, 9);
+        let ch = c.plan(
+            &mut [req(4, 1, 1), req(5, 1, 1)],
+            |_| TileClass::Upload,
+            9,
+            |_| true,
+        );
         // Slot 1 (never sampled) goes first, then slot 0 (frame 1); slot 2
         // was sampled by the last frame and stays.
         assert_eq!(ch.uploads, vec![(4, 1), (5, 0)]);
         assert_eq!(ch.evicted, 2);
         assert!(ch.entries.contains(&(2, MISSING)) && ch.entries.contains(&(1, MISSING)));
         assert_eq!(c.slot_of(3), Some(2));
-        let ch = c.plan(&mut [req(6, 1, 1)], |_| TileClass::Upload, 9);
+        let ch = c.plan(&mut [req(6, 1, 1)], |_| TileClass::Upload, 9, |_| true);
         assert!(
             ch.limited,
             "every slot was sampled by the last frame or is new"

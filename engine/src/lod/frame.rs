@@ -276,7 +276,38 @@ impl LodRenderer {
         }
         let max_uploads = (self.options.stream_bytes / self.ring_chunk()).max(1) as usize;
         let mut requests = std::mem::take(&mut self.requests);
-        let ch = self.cache.plan(&mut requests, |e| class(e).0, max_uploads);
+        if !self.options.wait_for_reads {
+            for r in &mut self.readers {
+                r.poll()?;
+            }
+        }
+        let (wait, readers) = (self.options.wait_for_reads, &self.readers);
+        let ready = |e: u32| {
+            let (l, i) = Self::locate(first, e);
+            wait || readers[l].is_ready(i)
+        };
+        let ch = self
+            .cache
+            .plan(&mut requests, |e| class(e).0, max_uploads, ready);
+        if !ch.reading.is_empty() {
+            // Read ahead for the next frames; records read for bricks no
+            // longer wanted give their buffers back.
+            let n = self.levels.len();
+            let (mut want, mut keep) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+            for &e in &ch.reading {
+                let (l, i) = Self::locate(first, e);
+                want[l].push(i);
+                keep[l].push(i);
+            }
+            for &(e, _) in &ch.uploads {
+                let (l, i) = Self::locate(first, e);
+                keep[l].push(i);
+            }
+            for ((r, want), keep) in self.readers.iter_mut().zip(want).zip(keep) {
+                r.discard_except(&keep);
+                r.want(want);
+            }
+        }
         if ch.limited
             && self.options.bias + (self.extra_bias as f32) < (self.levels.len() - 1) as f32
         {

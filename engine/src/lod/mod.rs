@@ -60,6 +60,11 @@ pub struct LodOptions {
     /// 48); `Auto` is filtered where the device filters the voxel format.
     /// Precomputed gradients need every brick in the pool: refused.
     pub gradient: crate::bricks::Gradient,
+    /// Wait for the bricks a frame uploads to be read (`render`: each
+    /// frame streams its whole budget). Without, a frame uploads only
+    /// records the reader threads already hold and asks for the rest, so
+    /// it never waits on the disk (the viewer).
+    pub wait_for_reads: bool,
 }
 
 impl Default for LodOptions {
@@ -74,6 +79,7 @@ impl Default for LodOptions {
             readers: 2,
             max_requests: 1 << 16,
             gradient: crate::bricks::Gradient::Auto,
+            wait_for_reads: true,
         }
     }
 }

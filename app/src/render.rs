@@ -157,6 +157,19 @@ pub struct RenderArgs {
     #[arg(long, value_name = "N", default_value_t = 64, value_parser = clap::value_parser!(u32).range(1..))]
     pub max_frames: u32,
 
+    /// Keep only the samples inside this box, in voxel coordinates of full
+    /// resolution (voxel i's centre at i): X0:X1,Y0:Y1,Z0:Z1. Exact in
+    /// every ray caster (each ray's sample interval is cut before any
+    /// sample is taken; tiles outside are neither sampled nor uploaded,
+    /// and --lod auto requests nothing outside).
+    #[arg(long, value_name = "X0:X1,Y0:Y1,Z0:Z1", value_parser = clip_box_parser, allow_hyphen_values = true)]
+    pub clip_box: Option<[[f32; 2]; 3]>,
+
+    /// Keep only the samples x with NX*x + NY*y + NZ*z <= D, x in voxel
+    /// coordinates of full resolution: NX,NY,NZ,D.
+    #[arg(long, value_name = "NX,NY,NZ,D", value_parser = clip_plane_parser, allow_hyphen_values = true)]
+    pub clip_plane: Option<[f32; 4]>,
+
     /// Transfer function: a preset (default, ramp, opaque, transparent)
     /// spread over --tf-range, or a JSON file
     /// {"name": .., "points": [{"value": v, "rgba": [r, g, b, a]}, ..]}
@@ -407,6 +420,39 @@ fn vec3_parser(s: &str) -> Result<Vec3, String> {
     }
 }
 
+/// `--clip-box X0:X1,Y0:Y1,Z0:Z1`.
+fn clip_box_parser(s: &str) -> Result<[[f32; 2]; 3], String> {
+    let axes: Vec<&str> = s.split(',').collect();
+    if axes.len() != 3 {
+        return Err(
+            "expected X0:X1,Y0:Y1,Z0:Z1 (voxel coordinates), e.g. 10:90,0:128,20:60".into(),
+        );
+    }
+    let mut out = [[0.0f32; 2]; 3];
+    for (a, r) in axes.iter().enumerate() {
+        let (lo, hi) = range_parser(r).map_err(|e| format!("axis {}: {e}", ["x", "y", "z"][a]))?;
+        out[a] = [lo, hi];
+    }
+    Ok(out)
+}
+
+/// `--clip-plane NX,NY,NZ,D`.
+fn clip_plane_parser(s: &str) -> Result<[f32; 4], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| "expected four numbers NX,NY,NZ,D")?;
+    match v.as_slice() {
+        [nx, ny, nz, d]
+            if v.iter().all(|c| c.is_finite()) && (nx, ny, nz) != (&0.0, &0.0, &0.0) =>
+        {
+            Ok([*nx, *ny, *nz, *d])
+        }
+        _ => Err("expected four finite numbers NX,NY,NZ,D with a non-zero normal".into()),
+    }
+}
+
 fn range_parser(s: &str) -> Result<(f32, f32), String> {
     let (lo, hi) = s.split_once(':').ok_or("expected LO:HI, e.g. 0:255")?;
     let lo: f32 = lo.trim().parse().map_err(|_| "LO must be a number")?;
@@ -564,6 +610,9 @@ pub(crate) fn setup_with(
         FilterArg::Hardware => Filter::Hardware,
     };
     settings.validate().context("--step / --ert")?;
+    settings.clip =
+        flexblock_raytrace::Clip::from_voxels(&view_geometry, args.clip_box, args.clip_plane)
+            .context("--clip-box / --clip-plane")?;
 
     let device = open(&device_options(args))?;
     let brick_options = BrickOptions {

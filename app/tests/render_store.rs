@@ -297,3 +297,69 @@ fn render_lod_auto_converges_and_names_its_figures() {
     assert!(stderr(&o).contains("no pyramid levels"), "{}", stderr(&o));
     assert_eq!(common::rmse(&fine, &zero), 0.0);
 }
+
+/// `--clip-box` and `--clip-plane` (voxel coordinates of full resolution):
+/// the clipped render in several passes, over two render nodes and at
+/// `--lod auto` (level 0 wanted everywhere) equals the one-pass clipped
+/// render; the EXR names the clip; bad values name the flag.
+#[test]
+fn clipping_agrees_across_passes_nodes_and_levels_of_detail() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = common::demo_store(dir.path());
+    let clip = [
+        "--clip-box",
+        "6.5:40,0:47,9.25:44",
+        "--clip-plane",
+        "1,1,0,60",
+    ];
+    let run = |extra: &[&str], out: &Path| {
+        let mut a = common::view_args(&store, out);
+        a.extend_from_slice(&["--exact"]);
+        a.extend_from_slice(&clip);
+        a.extend_from_slice(extra);
+        flexblock(&a)
+    };
+    let one = dir.path().join("one.exr");
+    let o = run(&[], &one);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = flexblock_raytrace::Image::read_exr(&one).expect("EXR");
+    assert!(img
+        .metadata
+        .get("clip")
+        .is_some_and(|c| c.contains("box") && c.contains("plane")));
+    let whole = dir.path().join("whole.exr");
+    let mut a = common::view_args(&store, &whole);
+    a.push("--exact");
+    assert!(flexblock(&a).status.success());
+    assert!(
+        common::rmse(&one, &whole) > 1e-3,
+        "the clip changes the image"
+    );
+    for (name, extra, bound) in [
+        ("passes", &["--device-memory", "64K"][..], 0.0),
+        ("nodes", &["--nodes", "2"][..], 1e-6),
+        ("auto", &["--lod", "auto", "--lod-bias", "-30"][..], 0.0),
+    ] {
+        let out = dir.path().join(format!("{name}.exr"));
+        let o = run(extra, &out);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let r = common::rmse(&out, &one);
+        assert!(
+            r <= bound,
+            "{name}: RMSE {r} against the one-pass clipped render"
+        );
+    }
+    for (args, flag) in [
+        (&["--clip-box", "5:2,0:1,0:1"][..], "--clip-box"),
+        (&["--clip-box", "0:1,0:1"][..], "--clip-box"),
+        (&["--clip-plane", "0,0,0,4"][..], "--clip-plane"),
+        (&["--clip-plane", "1,2,nan,4"][..], "--clip-plane"),
+    ] {
+        let bad = dir.path().join("bad.exr");
+        let mut a = common::view_args(&store, &bad);
+        a.extend_from_slice(args);
+        let o = flexblock(&a);
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(flag), "{args:?}: {}", stderr(&o));
+    }
+}

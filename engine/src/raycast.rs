@@ -371,6 +371,14 @@ pub(crate) fn volume_params(
             tf.points.len() as u32,
         ],
         image: [0; 4],
+        clip_lo: s.clip.keep_box.map_or([0.0; 4], |b| v4(b.lo, 1.0)),
+        clip_hi: [
+            s.clip.keep_box.map_or(0.0, |b| b.hi.x),
+            s.clip.keep_box.map_or(0.0, |b| b.hi.y),
+            s.clip.keep_box.map_or(0.0, |b| b.hi.z),
+            if s.clip.plane.is_some() { 1.0 } else { 0.0 },
+        ],
+        clip_plane: s.clip.plane.map_or([0.0; 4], |(n, d)| v4(n, d)),
     }
 }
 

@@ -120,4 +120,7 @@ pub(crate) fn fill_metadata(
     if let Some(ms) = gpu_ms {
         m.set("gpu_ms", format!("{ms:.3}"));
     }
+    if !s.clip.is_none() {
+        m.set("clip", s.clip.describe());
+    }
 }

@@ -95,6 +95,9 @@ impl Reference {
         let Some((t_enter, t_exit)) = self.geometry.bounds().clip(ray) else {
             return (acc, 0);
         };
+        let Some((t_enter, t_exit)) = s.clip.cut(ray, t_enter, t_exit) else {
+            return (acc, 0);
+        };
         let t_enter = t_enter.max(0.0);
         let exponent = s.step / s.step_ref;
         let mut k = (t_enter / s.step).ceil();
@@ -268,6 +271,7 @@ mod tests {
                 ert_threshold: 1.0,
                 shading: None,
                 filter: crate::Filter::Exact,
+                clip: crate::Clip::default(),
             };
             let (c, n) = r.cast(&ray, &flat_tf(a_tf), &s);
             // Box spans z in [-8, 8]: t in [12, 28); samples at k·step.

@@ -17,6 +17,7 @@ pub mod bounds;
 mod camera;
 pub mod cells;
 pub mod celltree;
+mod clip;
 mod error;
 mod geometry;
 mod image;
@@ -36,6 +37,7 @@ mod transfer;
 pub mod world;
 
 pub use camera::{Camera, Projection, RayGenerator};
+pub use clip::Clip;
 pub use error::{Error, Result};
 pub use geometry::{Aabb, Ray, VolumeGeometry};
 pub use image::{Image, ImageMetadata};

@@ -56,6 +56,8 @@ pub struct RaycastSettings {
     pub ert_threshold: f32,
     pub shading: Option<Phong>,
     pub filter: Filter,
+    /// What of the volume is kept (`render --clip-box`, `--clip-plane`).
+    pub clip: crate::Clip,
 }
 
 impl RaycastSettings {
@@ -69,6 +71,7 @@ impl RaycastSettings {
             ert_threshold: 0.99,
             shading: None,
             filter: Filter::Exact,
+            clip: crate::Clip::default(),
         }
     }
 

@@ -61,20 +61,45 @@ vec3 shade(vec3 c, vec3 u, vec3 dir) {
     return clamp(c * (p.phong.x + p.phong.y * ndl) + spec, 0.0, 1.0);
 }
 
-// Closed-box clip; a zero direction component never divides.
-bool clip(vec3 o, vec3 d, out float t0, out float t1) {
-    t0 = -1.0 / 0.0;
-    t1 = 1.0 / 0.0;
+// Cuts [t0, t1] to the closed box [lo, hi]; a zero direction component
+// never divides.
+bool box_cut(vec3 lo, vec3 hi, vec3 o, vec3 d, inout float t0, inout float t1) {
     for (int a = 0; a < 3; ++a) {
         if (d[a] == 0.0) {
-            if (o[a] < p.box_lo[a] || o[a] > p.box_hi[a]) {
+            if (o[a] < lo[a] || o[a] > hi[a]) {
                 return false;
             }
         } else {
-            float ta = (p.box_lo[a] - o[a]) / d[a];
-            float tb = (p.box_hi[a] - o[a]) / d[a];
+            float ta = (lo[a] - o[a]) / d[a];
+            float tb = (hi[a] - o[a]) / d[a];
             t0 = max(t0, min(ta, tb));
             t1 = min(t1, max(ta, tb));
+        }
+    }
+    return t0 <= t1;
+}
+
+// The ray's interval inside the volume box and what the frame's clip keeps
+// (a box, and the half-space n·x <= d): every pass cuts here, so samples
+// outside are never taken. The CPU's own version is `Clip::cut`.
+bool clip(vec3 o, vec3 d, out float t0, out float t1) {
+    t0 = -1.0 / 0.0;
+    t1 = 1.0 / 0.0;
+    if (!box_cut(p.box_lo.xyz, p.box_hi.xyz, o, d, t0, t1)) {
+        return false;
+    }
+    if (p.clip_lo.w > 0.5 && !box_cut(p.clip_lo.xyz, p.clip_hi.xyz, o, d, t0, t1)) {
+        return false;
+    }
+    if (p.clip_hi.w > 0.5) {
+        float nd = dot(p.clip_plane.xyz, d);
+        float at = p.clip_plane.w - dot(p.clip_plane.xyz, o);
+        if (nd > 0.0) {
+            t1 = min(t1, at / nd);
+        } else if (nd < 0.0) {
+            t0 = max(t0, at / nd);
+        } else if (at < 0.0) {
+            return false;
         }
     }
     return t0 <= t1;

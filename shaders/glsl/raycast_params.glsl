@@ -17,6 +17,9 @@ struct RaycastParams {
     vec4 phong;    // ka, kd, ks, shininess
     uvec4 dims;    // xyz: voxel counts; w: transfer-function control points
     uvec4 image;   // x: width, y: height, z, w: unused
+    vec4 clip_lo;  // xyz: the kept box (world); w: 1 when a box clips
+    vec4 clip_hi;  // xyz: the kept box (world); w: 1 when a plane clips
+    vec4 clip_plane; // xyz: normal n, w: offset d (world): keeps n·x <= d
 };
 
 struct TfPoint {

@@ -139,6 +139,9 @@ pub struct RaycastParams {
     pub phong: [f32; 4],
     pub dims: [u32; 4],
     pub image: [u32; 4],
+    pub clip_lo: [f32; 4],
+    pub clip_hi: [f32; 4],
+    pub clip_plane: [f32; 4],
 }
 
 /// Host mirror of `TfPoint` in `glsl/raycast_params.glsl`.
@@ -169,9 +172,12 @@ mod tests {
             offset_of!(RaycastParams, phong),
             offset_of!(RaycastParams, dims),
             offset_of!(RaycastParams, image),
+            offset_of!(RaycastParams, clip_lo),
+            offset_of!(RaycastParams, clip_hi),
+            offset_of!(RaycastParams, clip_plane),
         ];
         assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
-        assert_eq!(std::mem::size_of::<RaycastParams>(), 11 * 16);
+        assert_eq!(std::mem::size_of::<RaycastParams>(), 14 * 16);
     }
 
     #[test]
@@ -210,7 +216,7 @@ mod tests {
         ];
         assert_eq!(spirv, host.iter().map(|&o| o as u32).collect::<Vec<_>>());
         let params = member_offsets(RAYCAST_BRICKED_SPV, "RaycastParams").expect("params");
-        assert_eq!(params.len(), 11, "both passes share RaycastParams");
+        assert_eq!(params.len(), 14, "both passes share RaycastParams");
     }
 
     #[test]

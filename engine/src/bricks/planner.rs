@@ -115,6 +115,16 @@ impl BrickRenderer {
                 *c = TileClass::Skip;
             }
         }
+        // A tile the clip keeps nothing of is never sampled.
+        let clip = frame.settings.clip;
+        if !clip.is_none() {
+            for (i, c) in classes.iter_mut().enumerate() {
+                let (lo, hi) = tile_world_box(&self.layout, &self.geometry, self.layout.tile_at(i));
+                if clip.excludes(lo, hi) {
+                    *c = TileClass::Skip;
+                }
+            }
+        }
         let Some((cut, region_rect)) = self.cut_by_region(frame, &rays, region, &mut classes)
         else {
             return Ok(None);

@@ -20,6 +20,7 @@ use flexblock_shaders::trace::consts::{
     FIXED_ONE, OVERFLOW_DEPOSITS, OVERFLOW_EXITS, OVERFLOW_PAGES, OVERFLOW_RAYS, OVERFLOW_TREE,
 };
 use flexblock_shaders::trace::{SceneHeader, TraceParams, VolumeSpan};
+use std::mem::size_of;
 
 /// The device buffers of a frame, in binding order (kept for the next
 /// frame of the same sizes).
@@ -295,8 +296,20 @@ pub(super) fn binding_sizes(
         ("trace path positions", n * 16),
         ("trace ray origins", n * 32),
         ("trace ray shading", n * 64),
-        ("trace volume params", of(|v| v.params.len(), 176)),
-        ("trace transfer function", of(|v| v.points.len(), 32)),
+        (
+            "trace volume params",
+            of(
+                |v| v.params.len(),
+                size_of::<flexblock_shaders::RaycastParams>() as u64,
+            ),
+        ),
+        (
+            "trace transfer function",
+            of(
+                |v| v.points.len(),
+                size_of::<flexblock_shaders::TfPoint>() as u64,
+            ),
+        ),
         ("trace cell pool", pool_floats.max(1) * 4),
         ("trace empty blocks", of(|v| v.blocks.len(), 4)),
         (

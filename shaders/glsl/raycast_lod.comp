@@ -233,12 +233,19 @@ float exit_t(uint cl, vec3 o, vec3 d, vec3 lo, vec3 hi) {
 // The first sample index of level lv worth visiting from sample j once
 // the ray is past t = te: one before (so no sample after te is passed
 // over by rounding), at least j + 1 (the bricked `jump`).
+// A jump never passes the band's edge (sample 2M of a level that is not
+// the coarsest): the next level starts there, and what is transparent at
+// this level's resolution need not be at the next one's.
 uint index_before(uint lv, uint j, float te) {
     float kj = ceil(te / l.levels[lv].spacing.w) - 1.0;
-    if (!(kj > float(j + 1u)) || isinf(kj)) {
-        return j + 1u;
+    uint next = j + 1u;
+    if (kj > float(j + 1u) && !isinf(kj)) {
+        next = uint(min(kj, 4.0e9));
     }
-    return uint(min(kj, 4.0e9));
+    if (lv < l.bands.z) {
+        next = min(next, 2u * l.bands.x);
+    }
+    return next;
 }
 
 // The first sample index of level lv worth visiting after leaving the

@@ -362,6 +362,15 @@ impl StagingRing {
         Ok((off, &mut mem[off as usize..(off + self.chunk) as usize]))
     }
 
+    /// Forgets the chunks handed out for copies that were never submitted
+    /// (their frame failed): each counts as read by `after` (the last
+    /// submission), so none is reused before the GPU is past it.
+    pub fn abandon_open(&mut self, after: Submission) {
+        for i in self.open.drain(..) {
+            self.busy_until[i] = CopiedBy::Main(after);
+        }
+    }
+
     /// Seconds waited for chunks since the last call.
     pub fn take_wait_s(&mut self) -> f64 {
         std::mem::take(&mut self.wait_s)

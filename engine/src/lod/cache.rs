@@ -70,7 +70,7 @@ pub struct LodCache {
     classified: HashSet<u32>,
     /// Slots `0..pinned` hold the pinned level.
     pinned: usize,
-    /// Frames planned so far.
+    /// The frame being rendered ([`LodCache::begin_frame`]).
     frame: u64,
     /// Encodes a flat slot for a page entry (atlas bits and local slot).
     per_atlas: u32,
@@ -169,9 +169,14 @@ impl LodCache {
         Ok(out)
     }
 
-    /// Takes the used bits of the frame just rendered (one per slot).
+    /// Starts frame `id` (increasing; render nodes pass one id for all the
+    /// runs of a frame, so a run's bricks count as that frame's).
+    pub fn begin_frame(&mut self, id: u64) {
+        self.frame = self.frame.max(id);
+    }
+
+    /// Takes the used bits of a render of the current frame (one per slot).
     pub fn mark_used(&mut self, used: &[u32]) {
-        self.frame += 1;
         for (s, last) in self.last_used.iter_mut().enumerate() {
             if used.get(s / 32).is_some_and(|w| w & (1 << (s % 32)) != 0) {
                 *last = self.frame;
@@ -236,15 +241,16 @@ impl LodCache {
         out
     }
 
-    /// Slots a new brick may take: free ones first, then those the last
-    /// frame did not sample, least recently used first; never pinned ones.
+    /// Slots a new brick may take: free ones first, then those neither this
+    /// frame nor the last one sampled, least recently used first; never
+    /// pinned ones.
     fn victims(&self) -> std::vec::IntoIter<u32> {
         let mut free: Vec<u32> = Vec::new();
         let mut old: Vec<(u64, u32)> = Vec::new();
         for s in self.pinned..self.slots.len() {
             match self.slots[s] {
                 None => free.push(s as u32),
-                Some(_) if self.last_used[s] < self.frame => {
+                Some(_) if self.last_used[s] + 1 < self.frame => {
                     old.push((self.last_used[s], s as u32))
                 }
                 Some(_) => {}
@@ -279,15 +285,6 @@ impl LodCache {
         }
         out
     }
-
-    /// Forgets an upload that failed (its slot is free again).
-    pub fn forget(&mut self, entry: u32) {
-        if let Some(s) = self.of_entry.remove(&entry) {
-            if s as usize >= self.pinned {
-                self.slots[s as usize] = None;
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -310,7 +307,9 @@ mod tests {
             .expect("pinned");
         assert_eq!(ch.uploads, vec![(10, 0)]);
         assert_eq!(ch.entries[1], (11, [page::SKIP << 28, 0]));
+        c.begin_frame(1);
         c.mark_used(&[0]);
+        c.begin_frame(2);
         let ch = c.plan(
             &mut [req(1, 9, 1), req(2, 8, 1), req(3, 7, 1), req(4, 6, 1)],
             |_| TileClass::Upload,
@@ -382,23 +381,27 @@ mod tests {
     #[test]
     fn eviction_takes_least_recently_used_bricks_the_last_frame_did_not_sample() {
         let mut c = LodCache::new(3, 3);
+        c.begin_frame(1);
         c.plan(
             &mut [req(1, 3, 1), req(2, 2, 1), req(3, 1, 1)],
             |_| TileClass::Upload,
             9,
             |_| true,
         );
-        // Frame 1 samples slots 0 and 2; frame 2 samples slot 2 only.
+        // Frame 2 samples slots 0 and 2; frame 3 samples slot 2 only.
+        c.begin_frame(2);
         c.mark_used(&[0b101]);
+        c.begin_frame(3);
         c.mark_used(&[0b100]);
+        c.begin_frame(4);
         let ch = c.plan(
             &mut [req(4, 1, 1), req(5, 1, 1)],
             |_| TileClass::Upload,
             9,
             |_| true,
         );
-        // Slot 1 (never sampled) goes first, then slot 0 (frame 1); slot 2
-        // was sampled by the last frame and stays.
+        // Slot 1 (not sampled since its upload in frame 1) goes first, then
+        // slot 0 (frame 2); slot 2 was sampled by the last frame and stays.
         assert_eq!(ch.uploads, vec![(4, 1), (5, 0)]);
         assert_eq!(ch.evicted, 2);
         assert!(ch.entries.contains(&(2, MISSING)) && ch.entries.contains(&(1, MISSING)));

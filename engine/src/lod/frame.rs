@@ -119,12 +119,30 @@ impl LodRenderer {
         if self.broken {
             self.start_over(device)?;
         }
+        // Refusals before anything changes leave the renderer as it was.
+        self.prepare(device, frame)?;
         let result = self.render_frame(device, frame, out);
         if result.is_err() {
-            // What the pool and the page table hold is unknown.
+            // What the pool and the page table hold is unknown, and staging
+            // chunks may have been handed out for copies never submitted.
             self.broken = true;
+            self.ring.abandon_open(device.last_submission());
         }
         result
+    }
+
+    /// Checks the frame and makes the targets for its size.
+    fn prepare(&mut self, device: &Device, frame: &Frame<'_>) -> Result<()> {
+        self.check(frame)?;
+        let (w, h) = (frame.width, frame.height);
+        let used_bytes = (self.pool.capacity() as u64).div_ceil(32) * 4;
+        if self.targets.as_ref().is_none_or(|t| t.size != (w, h)) {
+            if let Some(old) = self.targets.take() {
+                old.release_after(device, device.last_submission());
+            }
+            self.targets = Some(Targets::new(device, (w, h), used_bytes)?);
+        }
+        Ok(())
     }
 
     fn check(&self, frame: &Frame<'_>) -> Result<()> {
@@ -148,15 +166,10 @@ impl LodRenderer {
     ) -> Result<(Rendered, LodStats)> {
         let start = Instant::now();
         let counted = device.counters();
-        self.check(frame)?;
-        let (w, h) = (frame.width, frame.height);
-        let used_bytes = (self.pool.capacity() as u64).div_ceil(32) * 4;
-        if self.targets.as_ref().is_none_or(|t| t.size != (w, h)) {
-            if let Some(old) = self.targets.take() {
-                old.release_after(device, device.last_submission());
-            }
-            self.targets = Some(Targets::new(device, (w, h), used_bytes)?);
+        if !self.shared_frames {
+            self.frame_id += 1;
         }
+        self.cache.begin_frame(self.frame_id);
         let s = frame.settings;
         let exponent0 = s.step / s.step_ref;
         let tables = self
@@ -174,7 +187,7 @@ impl LodRenderer {
         stats.lod_classified = changes.classified;
         stats.lod_deferred = changes.deferred;
         stats.lod_evicted = changes.evicted;
-        let rays = frame.camera.rays(w, h)?;
+        let rays = frame.camera.rays(frame.width, frame.height)?;
         let top = (self.levels.len() - 1) as u32;
         let bias = self.options.bias + self.extra_bias as f32;
         let bands = super::bands(&rays, self.geometry.min_spacing(), s.step, bias, top);
@@ -365,9 +378,13 @@ impl LodRenderer {
             let (l, i) = Self::locate(&self.first, e);
             per_level[l].push(i);
         }
-        for (r, tiles) in self.readers.iter_mut().zip(per_level) {
-            if !tiles.is_empty() {
-                r.want(tiles);
+        // Without waiting, every upload's record is already held: asking
+        // for them would replace the read-ahead queue of later frames.
+        if self.options.wait_for_reads {
+            for (r, tiles) in self.readers.iter_mut().zip(per_level) {
+                if !tiles.is_empty() {
+                    r.want(tiles);
+                }
             }
         }
         let side = self.pool.side;

@@ -172,6 +172,10 @@ pub struct LodRenderer {
     pinned_level: usize,
     /// The GPU state is unknown after a failed frame: start over.
     broken: bool,
+    /// The frame being rendered (the cache's clock), counted here or, for
+    /// render nodes, set by [`LodRenderer::set_frame`].
+    frame_id: u64,
+    shared_frames: bool,
     last_finish: Option<Instant>,
 }
 
@@ -271,6 +275,8 @@ impl LodRenderer {
             pinned: false,
             pinned_level,
             broken: true,
+            frame_id: 0,
+            shared_frames: false,
             last_finish: None,
         };
         r.start_over(device)?;
@@ -293,6 +299,25 @@ impl LodRenderer {
         self.pinned = false;
         self.broken = false;
         Ok(())
+    }
+
+    /// Renders the next calls as frame `id` (render nodes: every run of a
+    /// frame is one frame for the eviction clock, so a node's runs do not
+    /// evict each other's bricks); from then on the caller sets the clock.
+    pub fn set_frame(&mut self, id: u64) {
+        self.shared_frames = true;
+        self.frame_id = id;
+    }
+
+    /// Whole levels added to the bias while the wanted set does not fit.
+    pub fn extra_bias(&self) -> u32 {
+        self.extra_bias
+    }
+
+    /// Sets the added levels (render nodes share one bias, so a sample's
+    /// level stays a function of its ray and distance on every node).
+    pub fn set_extra_bias(&mut self, levels: u32) {
+        self.extra_bias = levels;
     }
 
     /// The level count.

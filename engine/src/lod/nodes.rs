@@ -51,6 +51,8 @@ pub struct LodNodes {
     compositor: Compositor,
     geometry: VolumeGeometry,
     method: CompositeMethod,
+    /// Frames rendered (every node's eviction clock).
+    frames: u64,
 }
 
 impl LodNodes {
@@ -108,6 +110,7 @@ impl LodNodes {
             compositor: Compositor::new(device)?,
             geometry,
             method,
+            frames: 0,
         })
     }
 
@@ -132,6 +135,18 @@ impl LodNodes {
             levels_sampled: vec![0; levels],
             ..Default::default()
         };
+        // One clock and one bias for every node.
+        self.frames += 1;
+        let bias = self
+            .renderers
+            .iter()
+            .map(LodRenderer::extra_bias)
+            .max()
+            .unwrap_or(0);
+        for r in &mut self.renderers {
+            r.set_frame(self.frames);
+            r.set_extra_bias(bias);
+        }
         let mut node_gpu = vec![0.0f64; self.renderers.len()];
         let mut layers: Vec<Layer> = Vec::with_capacity(runs.len());
         let rendered = (|| -> Result<()> {

@@ -393,3 +393,118 @@ fn the_viewer_streams_levels_of_detail_and_settles_on_the_converged_render() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--stream-bytes"), "{err}");
 }
+
+/// The panel (egui over the volume): a control point dragged with
+/// `ui-drag` moves by the dragged amount in the saved transfer function
+/// (`tf-save:`), and the settled window with the panel off equals
+/// `render --tf SAVED` (≤ 1 LSB, both at `--lod auto`); screenshots
+/// (`shot:`) never hold the panel, `shot-ui:` does; the panel's histogram
+/// is the manifest's (`info --json`'s `value_histogram`); no validation
+/// messages.
+#[test]
+fn the_panel_edits_the_transfer_function_over_the_histogram() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let store = d.join("demo.store");
+    let out = flexblock()
+        .args([
+            "prep",
+            "--demo-size",
+            "64",
+            "--brick",
+            "16",
+            "--nonzero",
+            "--out",
+        ])
+        .arg(&store)
+        .output()
+        .expect("prep");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let store_arg = store.display().to_string();
+    let common = ["--store", &store_arg, "--shading", "--size", "320x240"];
+    // Where the editor draws (the same layout in every run of this size).
+    let lines = view(d, &[&common[..], &["--script", "quit"][..]].concat());
+    let hist = lines
+        .iter()
+        .find(|v| v["event"] == "panel")
+        .expect("the panel opened");
+    let info = flexblock()
+        .args(["info", "--json"])
+        .arg(&store)
+        .output()
+        .expect("info");
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).expect("info JSON");
+    assert_eq!(hist["histogram"]["bins"], info["value_histogram"]["bins"]);
+    assert_eq!(hist["histogram"]["min"], info["value_histogram"]["min"]);
+    let layout = lines
+        .iter()
+        .rev()
+        .find_map(|v| v.get("panel").filter(|p| p.is_object()))
+        .expect("a frame with the panel")
+        .clone();
+    let point = &layout["points"][3];
+    let (x, y) = (point[0].as_f64().expect("x"), point[1].as_f64().expect("y"));
+    let (dx, dy) = (30.0, -20.0);
+    let saved = d.join("tf.json");
+    let script = format!(
+        "shot:{a},ui-drag:{x}:{y}:{x1}:{y1},tf-save:{tf},shot-ui:{b},panel:off,shot:{c},quit",
+        a = d.join("a.png").display(),
+        b = d.join("b.png").display(),
+        c = d.join("c.png").display(),
+        tf = saved.display(),
+        x1 = x + dx,
+        y1 = y + dy,
+    );
+    let lines = view(d, &[&common[..], &["--script", &script][..]].concat());
+    assert!(lines.iter().any(|v| v["event"] == "settled"));
+    // The dragged point moved by the drag, in the plot's units.
+    let before = flexblock_raytrace::TransferFunction::preset(
+        "default",
+        info["min"].as_f64().unwrap_or(0.0) as f32,
+        info["max"].as_f64().unwrap_or(255.0) as f32,
+    )
+    .expect("preset");
+    let after = flexblock_raytrace::TransferFunction::load(&saved).expect("saved TF");
+    let plot = &layout["plot"];
+    let range = &layout["range"];
+    let span = range[1].as_f64().expect("hi") - range[0].as_f64().expect("lo");
+    let dv = dx / plot[2].as_f64().expect("w") * span;
+    let da = -dy / plot[3].as_f64().expect("h");
+    let (p0, p1) = (&before.points[3], &after.points[3]);
+    assert!(
+        (f64::from(p1.value - p0.value) - dv).abs() < 0.05 * dv.abs(),
+        "value {} -> {} (dragged {dv})",
+        p0.value,
+        p1.value
+    );
+    assert!(
+        (f64::from(p1.rgba[3] - p0.rgba[3]) - da).abs() < 0.05 * da.abs(),
+        "opacity {} -> {} (dragged {da})",
+        p0.rgba[3],
+        p1.rgba[3]
+    );
+    let saved_arg = saved.display().to_string();
+    let a = rgb(&d.join("a.png"));
+    let want = render(d, "before", &[&common[..], &["--lod", "auto"]].concat());
+    assert!(max_lsb(&a, &want) <= 1, "a screenshot holds no panel");
+    let c = rgb(&d.join("c.png"));
+    let edited = render(
+        d,
+        "edited",
+        &[&common[..], &["--lod", "auto", "--tf", &saved_arg]].concat(),
+    );
+    assert!(
+        max_lsb(&c, &edited) <= 1,
+        "the edited window differs from render --tf SAVED"
+    );
+    assert!(max_lsb(&a, &c) > 1, "the edit changed the image");
+    let b = rgb(&d.join("b.png"));
+    assert!(max_lsb(&b, &c) > 1, "shot-ui holds the panel");
+}

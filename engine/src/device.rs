@@ -103,6 +103,9 @@ pub struct DeviceInfo {
     /// `shaderInt64` and `shaderBufferInt64Atomics` are enabled (the GPU
     /// tracer's cell-tree hash needs them).
     pub int64_atomics: bool,
+    /// `VK_KHR_dynamic_rendering` is enabled (a window device that has it:
+    /// the viewer's panel draws with it).
+    pub dynamic_rendering: bool,
 }
 
 /// A command buffer being recorded by several steps before one
@@ -370,7 +373,7 @@ impl Device {
                     .queue_priorities(&priorities),
             );
         }
-        let (raw, int64_atomics) =
+        let (raw, int64_atomics, dynamic_rendering) =
             create_logical(&instance, c.physical, &queue_info, surface.is_some())?;
         let queue = unsafe { raw.get_device_queue(c.family, 0) };
         let upload_queue = match (transfer_family, upload_queue) {
@@ -413,6 +416,7 @@ impl Device {
             &families,
             (validation, int64_atomics),
         );
+        info.dynamic_rendering = dynamic_rendering;
         if let Some(cap) = crate::memory::allocation_cap()? {
             info.max_allocation = info.max_allocation.min(cap);
         }
@@ -864,7 +868,7 @@ fn create_logical(
     physical: vk::PhysicalDevice,
     queues: &[vk::DeviceQueueCreateInfo<'_>],
     window: bool,
-) -> Result<(ash::Device, bool)> {
+) -> Result<(ash::Device, bool, bool)> {
     let mut have12 = vk::PhysicalDeviceVulkan12Features::default();
     let mut have = vk::PhysicalDeviceFeatures2::default().push_next(&mut have12);
     // SAFETY: plain query on a live physical device (Vulkan 1.1 core).
@@ -875,19 +879,40 @@ fn create_logical(
     let mut v12 = vk::PhysicalDeviceVulkan12Features::default()
         .timeline_semaphore(true)
         .shader_buffer_int64_atomics(int64_atomics);
-    let device_exts: Vec<*const c_char> = if window {
+    // A window's panel draws with dynamic rendering, where the device has it.
+    let dynamic = window && has_extension(instance, physical, ash::khr::dynamic_rendering::NAME);
+    let mut device_exts: Vec<*const c_char> = if window {
         vec![ash::khr::swapchain::NAME.as_ptr()]
     } else {
         vec![]
     };
-    let info = vk::DeviceCreateInfo::default()
+    if dynamic {
+        device_exts.push(ash::khr::dynamic_rendering::NAME.as_ptr());
+    }
+    let mut rendering =
+        vk::PhysicalDeviceDynamicRenderingFeaturesKHR::default().dynamic_rendering(true);
+    let mut info = vk::DeviceCreateInfo::default()
         .queue_create_infos(queues)
         .enabled_extension_names(&device_exts)
         .enabled_features(&core)
         .push_next(&mut v12);
+    if dynamic {
+        info = info.push_next(&mut rendering);
+    }
     // SAFETY: valid physical device and create info.
     let raw = unsafe { instance.create_device(physical, &info, None) }.vk("vkCreateDevice")?;
-    Ok((raw, int64_atomics))
+    Ok((raw, int64_atomics, dynamic))
+}
+
+/// True when `physical` offers device extension `name`.
+fn has_extension(
+    instance: &ash::Instance,
+    physical: vk::PhysicalDevice,
+    name: &std::ffi::CStr,
+) -> bool {
+    // SAFETY: plain enumeration on a live physical device.
+    unsafe { instance.enumerate_device_extension_properties(physical) }
+        .is_ok_and(|exts| exts.iter().any(|e| e.extension_name_as_c_str() == Ok(name)))
 }
 
 /// What physical device `c` is and can do.
@@ -938,6 +963,7 @@ fn device_info(
         unified_memory,
         validation,
         int64_atomics,
+        dynamic_rendering: false,
     }
 }
 

@@ -34,6 +34,7 @@ pub mod lane;
 pub mod lod;
 mod memory;
 pub mod nodes;
+pub mod overlay;
 mod pipeline;
 pub mod present;
 mod profiler;

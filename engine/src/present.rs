@@ -93,6 +93,11 @@ pub struct Target {
 /// Records reads of a filled swapchain image (see [`Swapchain::frame`]).
 pub type ReadBack<'a> = &'a dyn Fn(vk::CommandBuffer, &Target) -> Result<()>;
 
+/// Records drawing over a filled swapchain image through its view (see
+/// [`Swapchain::frame_with_overlay`]).
+pub type OverlayDraw<'a> =
+    &'a mut dyn FnMut(vk::CommandBuffer, vk::ImageView, vk::Extent2D) -> Result<()>;
+
 #[derive(Debug)]
 struct Slot {
     acquired: vk::Semaphore,
@@ -104,6 +109,9 @@ pub struct Swapchain {
     loader: ash::khr::swapchain::Device,
     raw: vk::SwapchainKHR,
     images: Vec<vk::Image>,
+    /// Per image, a colour-attachment view (the panel draws through it);
+    /// empty when the surface cannot render into its images.
+    views: Vec<vk::ImageView>,
     format: vk::SurfaceFormatKHR,
     order: TexelOrder,
     extent: vk::Extent2D,
@@ -145,6 +153,7 @@ impl Swapchain {
             loader,
             raw: vk::SwapchainKHR::null(),
             images: Vec::new(),
+            views: Vec::new(),
             format: vk::SurfaceFormatKHR::default(),
             order: TexelOrder::Bgra,
             extent: vk::Extent2D::default(),
@@ -197,12 +206,19 @@ impl Swapchain {
                 formats.iter().map(|f| f.format).collect::<Vec<_>>()
             ))
         })?;
-        let usage = vk::ImageUsageFlags::TRANSFER_DST | vk::ImageUsageFlags::TRANSFER_SRC;
+        let mut usage = vk::ImageUsageFlags::TRANSFER_DST | vk::ImageUsageFlags::TRANSFER_SRC;
         if !caps.supported_usage_flags.contains(usage) {
             return Err(Error::Unsupported(format!(
                 "swapchain images cannot be copied to and from here (usage {:?})",
                 caps.supported_usage_flags
             )));
+        }
+        let attach = device.info().dynamic_rendering
+            && caps
+                .supported_usage_flags
+                .contains(vk::ImageUsageFlags::COLOR_ATTACHMENT);
+        if attach {
+            usage |= vk::ImageUsageFlags::COLOR_ATTACHMENT;
         }
         let mut count = caps.min_image_count + 1;
         if caps.max_image_count > 0 {
@@ -238,6 +254,23 @@ impl Swapchain {
         for (i, &img) in self.images.iter().enumerate() {
             device.set_name(img, &format!("swapchain image {i}"));
         }
+        for v in self.views.drain(..) {
+            // SAFETY: the device is idle; no frame uses the old views.
+            unsafe { device.raw.destroy_image_view(v, None) };
+        }
+        if attach {
+            for &img in &self.images {
+                let info = vk::ImageViewCreateInfo::default()
+                    .image(img)
+                    .view_type(vk::ImageViewType::TYPE_2D)
+                    .format(format.format)
+                    .subresource_range(color_range());
+                // SAFETY: a live swapchain image of this format.
+                let v =
+                    unsafe { device.raw.create_image_view(&info, None) }.vk("vkCreateImageView")?;
+                self.views.push(v);
+            }
+        }
         for sem in self.rendered.drain(..) {
             // SAFETY: the device is idle; no present waits on it.
             unsafe { device.raw.destroy_semaphore(sem, None) };
@@ -270,6 +303,38 @@ impl Swapchain {
         window: (u32, u32),
         record: impl FnOnce(vk::CommandBuffer, &Target) -> Result<()>,
         after_copy: Option<ReadBack<'_>>,
+    ) -> Result<Presented> {
+        self.frame_with_overlay(device, window, record, after_copy, None)
+    }
+
+    /// Makes the swapchain for a window of `window` pixels now if it is
+    /// missing, stale or of another size; false when the window has no
+    /// area (as [`Swapchain::frame`] would find).
+    pub fn ensure(&mut self, device: &Device, window: (u32, u32)) -> Result<bool> {
+        let size_changed = (self.extent.width, self.extent.height) != window;
+        if self.stale || size_changed || self.raw == vk::SwapchainKHR::null() {
+            return self.recreate(device, window);
+        }
+        Ok(true)
+    }
+
+    /// True when the images can be drawn into (the panel's overlay).
+    pub fn renders(&self) -> bool {
+        !self.views.is_empty()
+    }
+
+    /// [`Swapchain::frame`], then `overlay` draws over the filled image
+    /// (in `COLOR_ATTACHMENT_OPTIMAL`, through its view) after
+    /// `after_copy`'s reads, and `overlay`'s own reads see the result (in
+    /// `TRANSFER_SRC_OPTIMAL`): a screenshot without the panel, then one
+    /// with it.
+    pub fn frame_with_overlay(
+        &mut self,
+        device: &Device,
+        window: (u32, u32),
+        record: impl FnOnce(vk::CommandBuffer, &Target) -> Result<()>,
+        after_copy: Option<ReadBack<'_>>,
+        overlay: Option<(OverlayDraw<'_>, Option<ReadBack<'_>>)>,
     ) -> Result<Presented> {
         let size_changed = (self.extent.width, self.extent.height) != window;
         if (self.stale || size_changed || self.raw == vk::SwapchainKHR::null())
@@ -309,6 +374,7 @@ impl Swapchain {
             slot: slot_index,
         };
         let rendered = self.rendered[index as usize];
+        let views = &self.views;
         let sub = after_acquire(device, "present frame", slot.acquired, rendered, |cmd| {
             // After the acquire (its wait is at the transfer stage), before
             // the copies; the old contents are discarded.
@@ -342,6 +408,16 @@ impl Swapchain {
                 barrier(device, cmd, target.image, layout, src);
                 read(cmd, &target)?;
                 layout = (src.0, src.1, vk::AccessFlags::empty());
+            }
+            if let Some(overlay) = overlay {
+                layout = record_overlay(
+                    device,
+                    cmd,
+                    &target,
+                    views.get(index as usize),
+                    layout,
+                    overlay,
+                )?;
             }
             // Presentation is ordered by the semaphore; the layout change
             // happens before it is signalled.
@@ -451,12 +527,58 @@ impl Swapchain {
             {
                 device.raw.destroy_semaphore(*s, None);
             }
+            for v in &self.views {
+                device.raw.destroy_image_view(*v, None);
+            }
             if self.raw != vk::SwapchainKHR::null() {
                 self.loader.destroy_swapchain(self.raw, None);
             }
         }
         Ok(())
     }
+}
+
+/// An image's layout, the stage and the access that last touched it.
+type Layout = (vk::ImageLayout, vk::PipelineStageFlags, vk::AccessFlags);
+
+/// Records the overlay's drawing over the filled `target` (through `view`)
+/// and its reads of the result; returns the image's layout after them.
+fn record_overlay(
+    device: &Device,
+    cmd: vk::CommandBuffer,
+    target: &Target,
+    view: Option<&vk::ImageView>,
+    mut layout: Layout,
+    (draw, read): (OverlayDraw<'_>, Option<ReadBack<'_>>),
+) -> Result<Layout> {
+    let Some(&view) = view else {
+        return Err(Error::Unsupported(
+            "the swapchain's images cannot be drawn into".into(),
+        ));
+    };
+    let attachment = (
+        vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL,
+        vk::PipelineStageFlags::COLOR_ATTACHMENT_OUTPUT,
+        vk::AccessFlags::COLOR_ATTACHMENT_READ | vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
+    );
+    barrier(device, cmd, target.image, layout, attachment);
+    draw(cmd, view, target.extent)?;
+    layout = (
+        attachment.0,
+        attachment.1,
+        vk::AccessFlags::COLOR_ATTACHMENT_WRITE,
+    );
+    if let Some(read) = read {
+        let src = (
+            vk::ImageLayout::TRANSFER_SRC_OPTIMAL,
+            vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::TRANSFER_READ,
+        );
+        barrier(device, cmd, target.image, layout, src);
+        read(cmd, target)?;
+        layout = (src.0, src.1, vk::AccessFlags::empty());
+    }
+    Ok(layout)
 }
 
 /// Records a copy of `bytes` of 8-bit texels (tightly packed rows of

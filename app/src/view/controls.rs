@@ -17,11 +17,13 @@ keys:  0 the --tf transfer function, 1-4 presets default/ramp/opaque/transparent
        r  reset the camera              h  this help      q, Escape  quit";
 
 /// Which transfer function is shown.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum TfChoice {
     /// The one `--tf` named.
     Given,
     Preset(&'static str),
+    /// Edited in the panel (saved with the script's `tf-save:`).
+    Edited(Box<flexblock_raytrace::TransferFunction>),
 }
 
 /// The settings keys change, in `render`'s terms.
@@ -162,6 +164,7 @@ impl ViewSettings {
         let tf = match &self.tf {
             TfChoice::Given => "--tf",
             TfChoice::Preset(p) => p,
+            TfChoice::Edited(_) => "edited",
         };
         format!(
             "tf {tf}, step {} vx, ert {}, {}, {:?} filter, {:?} gradients",

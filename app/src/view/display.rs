@@ -63,6 +63,9 @@ pub struct Presenter<'a> {
     pub swapchain: &'a mut Swapchain,
     pub staging: &'a mut Staging,
     pub encoder: &'a mut PresentEncoder,
+    /// The panel, drawn over the frame after `shot` is taken, and the
+    /// screenshot with it (`shot-ui:`).
+    pub panel: Option<(present::OverlayDraw<'a>, Option<&'a Path>)>,
 }
 
 /// Presents `shown` (composited over `background`) to a window of
@@ -79,17 +82,29 @@ pub fn show(
         swapchain,
         staging,
         encoder,
+        panel,
     } = p;
     let image = match shown {
         Shown::Host(image) => image,
         Shown::Gpu(gpu) => {
-            return present_gpu(device, (swapchain, encoder), window, gpu, background, shot)
+            return present_gpu(
+                device,
+                (swapchain, encoder, panel),
+                window,
+                gpu,
+                background,
+                shot,
+            )
         }
     };
     let rgb = image.to_rgb8(background);
     let readback: RefCell<Option<Shot>> = RefCell::default();
     let read = |cmd, t: &present::Target| copy_shot(device, cmd, t, &readback);
-    let presented = swapchain.frame(
+    let ui_readback: RefCell<Option<Shot>> = RefCell::default();
+    let read_ui = |cmd, t: &present::Target| copy_shot(device, cmd, t, &ui_readback);
+    let ui_shot = panel.as_ref().and_then(|p| p.1);
+    let overlay = panel.map(|(draw, shot)| (draw, shot.map(|_| &read_ui as present::ReadBack<'_>)));
+    let presented = swapchain.frame_with_overlay(
         device,
         window,
         |cmd, t| {
@@ -115,17 +130,23 @@ pub fn show(
             Ok(())
         },
         shot.is_some().then_some(&read as present::ReadBack<'_>),
+        overlay,
     )?;
     finish_shot(device, presented, readback.into_inner(), shot)?;
+    finish_shot(device, presented, ui_readback.into_inner(), ui_shot)?;
     Ok(presented)
 }
 
 /// Presents a frame still on the GPU: encoded into the swapchain image on
 /// the GPU (no readback of the frame; a screenshot reads the swapchain
 /// image back, as on the host path).
-fn present_gpu(
+fn present_gpu<'a>(
     device: &Device,
-    (swapchain, encoder): (&mut Swapchain, &mut PresentEncoder),
+    (swapchain, encoder, panel): (
+        &mut Swapchain,
+        &mut PresentEncoder,
+        Option<(present::OverlayDraw<'a>, Option<&'a Path>)>,
+    ),
     window: (u32, u32),
     gpu: &GpuImage,
     background: [f32; 3],
@@ -133,13 +154,19 @@ fn present_gpu(
 ) -> Result<Presented> {
     let readback: RefCell<Option<Shot>> = RefCell::default();
     let read = |cmd, t: &present::Target| copy_shot(device, cmd, t, &readback);
-    let presented = swapchain.frame(
+    let ui_readback: RefCell<Option<Shot>> = RefCell::default();
+    let read_ui = |cmd, t: &present::Target| copy_shot(device, cmd, t, &ui_readback);
+    let ui_shot = panel.as_ref().and_then(|p| p.1);
+    let overlay = panel.map(|(draw, shot)| (draw, shot.map(|_| &read_ui as present::ReadBack<'_>)));
+    let presented = swapchain.frame_with_overlay(
         device,
         window,
         |cmd, t| encoder.record(device, cmd, gpu, t, background),
         shot.is_some().then_some(&read as present::ReadBack<'_>),
+        overlay,
     )?;
     finish_shot(device, presented, readback.into_inner(), shot)?;
+    finish_shot(device, presented, ui_readback.into_inner(), ui_shot)?;
     Ok(presented)
 }
 

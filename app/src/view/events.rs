@@ -177,6 +177,50 @@ impl Viewer {
                 }
             }
             Step::Hold(d) => self.hold_until = Some(Instant::now() + d),
+            Step::Panel(on) => {
+                if let Some(p) = self.panel.as_mut() {
+                    p.visible = on;
+                }
+                self.window.request_redraw();
+            }
+            Step::TfSave(p) => {
+                let Some(cast) = self.cast.as_ref() else {
+                    anyhow::bail!("tf-save:{}: the window ray traces a scene", p.display());
+                };
+                let tf = self.tf(cast)?;
+                std::fs::write(&p, serde_json::to_string_pretty(&tf)?)
+                    .with_context(|| format!("writing {}", p.display()))?;
+                eprintln!("wrote {} (the transfer function in use)", p.display());
+            }
+            Step::ShotUi(p) => {
+                if self.panel.as_ref().is_none_or(|p| !p.visible) {
+                    anyhow::bail!("shot-ui:{}: no panel is shown (panel:on, or a device that draws into the window)", p.display());
+                }
+                self.shot_ui = Some(p);
+                self.window.request_redraw();
+            }
+            Step::UiClick(x, y) => {
+                if let Some(p) = self.panel.as_mut() {
+                    p.pointer(&self.window, (x, y), None);
+                    p.pointer(&self.window, (x, y), Some(true));
+                    p.pointer(&self.window, (x, y), Some(false));
+                }
+                self.window.request_redraw();
+            }
+            Step::UiDrag(x0, y0, x1, y1) => {
+                if let Some(p) = self.panel.as_mut() {
+                    p.pointer(&self.window, (x0, y0), None);
+                    p.pointer(&self.window, (x0, y0), Some(true));
+                    // In steps, as a hand moves: egui starts a drag after
+                    // a few points of motion.
+                    for k in 1..=4 {
+                        let f = k as f32 / 4.0;
+                        p.pointer(&self.window, (x0 + f * (x1 - x0), y0 + f * (y1 - y0)), None);
+                    }
+                    p.pointer(&self.window, (x1, y1), Some(false));
+                }
+                self.window.request_redraw();
+            }
             Step::Quit => return Ok(true),
         }
         Ok(false)

@@ -14,6 +14,7 @@ mod camera;
 mod controls;
 mod display;
 mod events;
+mod panel;
 mod refine;
 mod script;
 mod trace;
@@ -145,6 +146,11 @@ impl ApplicationHandler for App<'_> {
                 return;
             }
             WindowEvent::RedrawRequested => v.redraw(&self.args.render),
+            other if v.panel_takes(&other) => {
+                // The panel changed: show the settled image again with it.
+                v.window.request_redraw();
+                Ok(())
+            }
             other => v.input(&self.args.render, other).map(|quit| {
                 if quit {
                     self.script.clear();
@@ -367,6 +373,15 @@ impl Stats {
     }
 }
 
+/// The value histogram of the store the arguments render (the manifest's),
+/// for the panel.
+fn store_histogram(args: &RenderArgs) -> Option<(Vec<u64>, (f32, f32))> {
+    let dir = render::store_dir(args)?;
+    let s = flexblock_partition::store::StoreBricks::open(&dir).ok()?;
+    let h = s.manifest().histogram.clone()?;
+    Some((h.bins, (h.min, h.max)))
+}
+
 /// The window and everything it renders with.
 struct Viewer {
     device: Device,
@@ -392,6 +407,19 @@ struct Viewer {
     hold_until: Option<Instant>,
     last_full: Option<Shown>,
     encoder: PresentEncoder,
+    /// The panel (made at the first present, once the swapchain's format
+    /// is known; `None` where the device cannot draw into its images).
+    panel: Option<panel::Panel>,
+    /// The panel was tried (made or found impossible).
+    panel_tried: bool,
+    /// A screenshot with the panel to take at the next present.
+    shot_ui: Option<PathBuf>,
+    /// The store's value histogram (the panel's).
+    histogram: Option<(Vec<u64>, (f32, f32))>,
+    /// The last frame's figures, for the panel.
+    last_title: String,
+    /// Host time of the last present (encoding, the panel, the submit).
+    present_ms: f64,
     frames: u64,
     exr_shots: u32,
     started: Instant,
@@ -497,11 +525,34 @@ impl Viewer {
             hold_until: None,
             last_full: None,
             encoder,
+            panel: None,
+            panel_tried: false,
+            shot_ui: None,
+            histogram: store_histogram(args),
+            last_title: String::new(),
+            present_ms: 0.0,
             frames: 0,
             exr_shots: 0,
             started: Instant::now(),
             window,
         })
+    }
+
+    /// Gives `event` to the panel first; true when it took it (`F1`
+    /// toggles it whatever the pointer is over).
+    fn panel_takes(&mut self, event: &WindowEvent) -> bool {
+        let Some(p) = self.panel.as_mut() else {
+            return false;
+        };
+        if let WindowEvent::KeyboardInput { event: k, .. } = event {
+            if k.state == winit::event::ElementState::Pressed
+                && k.logical_key == winit::keyboard::Key::Named(winit::keyboard::NamedKey::F1)
+            {
+                p.visible = !p.visible;
+                return true;
+            }
+        }
+        p.on_event(&self.window, event)
     }
 
     fn window_size(&self) -> (u32, u32) {
@@ -514,6 +565,8 @@ impl Viewer {
     fn ready_for_script(&self) -> bool {
         self.refine.settled()
             && self.shot.is_none()
+            && self.shot_ui.is_none()
+            && self.panel.as_ref().is_none_or(|p| !p.busy())
             && self.awaiting.is_none_or(|s| s == self.window_size())
             && self.hold_until.is_none_or(|t| Instant::now() >= t)
     }
@@ -547,7 +600,9 @@ impl Viewer {
         };
         self.good = self.settings.clone();
         let shot = (q == Quality::Full).then(|| self.shot.take()).flatten();
+        let shown_at = Instant::now();
         let presented = self.show(args, &image, shot.as_deref());
+        self.present_ms = shown_at.elapsed().as_secs_f64() * 1e3;
         let presented = match presented {
             Ok(p) => p,
             Err(e) => {
@@ -581,23 +636,87 @@ impl Viewer {
         image: &Shown,
         shot: Option<&std::path::Path>,
     ) -> Result<Presented> {
+        let status = self.status();
+        let tf = match &self.cast {
+            Some(c) => self.tf(c)?,
+            None => TransferFunction::preset("default", 0.0, 1.0)?,
+        };
         let Some(swapchain) = self.swapchain.as_mut() else {
             bail!("no swapchain");
         };
         let window = self.window.inner_size();
+        let size = (window.width, window.height);
+        if !self.panel_tried && swapchain.ensure(&self.device, size)? {
+            self.panel_tried = true;
+            if swapchain.renders() {
+                let format = swapchain.format().format;
+                let histogram = self.histogram.take();
+                if args.json {
+                    // What the panel's histogram shows (the store's).
+                    let line = serde_json::json!({
+                        "event": "panel",
+                        "histogram": histogram.as_ref().map(|(bins, (min, max))| {
+                            serde_json::json!({"min": min, "max": max, "bins": bins})
+                        }),
+                    });
+                    crate::emit(&line.to_string());
+                }
+                match panel::Panel::new(&self.device, &self.window, format, histogram) {
+                    Ok(p) => self.panel = Some(p),
+                    Err(e) => log::warn!("no panel: {e:#}"),
+                }
+            } else {
+                log::info!("the swapchain's images cannot be drawn into: no panel");
+            }
+        }
+        let device = &self.device;
+        let (drawn, edited) = match self.panel.as_mut() {
+            Some(p) => match p.run(device, &self.window, &status, &tf)? {
+                Some((d, e)) => (Some(d), e),
+                None => (None, None),
+            },
+            None => (None, None),
+        };
+        let shot_ui = self.shot_ui.clone();
+        let panel = &mut self.panel;
+        let mut draw = |cmd, view, extent| match (panel.as_mut(), drawn.as_ref()) {
+            (Some(p), Some(d)) => p.record(device, cmd, (view, extent), d),
+            _ => Ok(()),
+        };
+        let overlay = drawn.is_some().then_some((
+            &mut draw as flexblock_engine::present::OverlayDraw<'_>,
+            shot_ui.as_deref(),
+        ));
         let presenter = display::Presenter {
-            device: &self.device,
+            device,
             swapchain,
             staging: &mut self.staging,
             encoder: &mut self.encoder,
+            panel: overlay,
         };
-        display::show(
-            presenter,
-            (window.width, window.height),
-            image,
-            args.background.to_array(),
-            shot,
-        )
+        let presented = display::show(presenter, size, image, args.background.to_array(), shot)?;
+        if presented != Presented::Skipped && drawn.is_some() {
+            self.shot_ui = None;
+        }
+        if let Some(p) = self.panel.as_mut() {
+            p.presented(&self.device)?;
+        }
+        if let Some(tf) = edited {
+            // An edit re-renders at once (refining as any change does).
+            self.settings.tf = TfChoice::Edited(Box::new(tf));
+            self.changed();
+        } else if self.panel.as_ref().is_some_and(panel::Panel::busy) {
+            // Synthetic input waits for frames of its own.
+            self.window.request_redraw();
+        }
+        Ok(presented)
+    }
+
+    /// The panel's lines: the mode, the last frame's figures, the knobs.
+    fn status(&self) -> panel::Status {
+        let mut lines = vec![self.last_title.clone()];
+        lines.push(self.settings.describe());
+        panel::Status { lines }
     }
 
     /// Presents the last full-quality image again (taking a pending
@@ -631,8 +750,9 @@ impl Viewer {
 
     /// The transfer function the settings choose.
     fn tf(&self, cast: &Cast) -> Result<TransferFunction> {
-        Ok(match self.settings.tf {
+        Ok(match &self.settings.tf {
             TfChoice::Given => cast.given_tf.clone(),
+            TfChoice::Edited(tf) => (**tf).clone(),
             TfChoice::Preset(p) => {
                 TransferFunction::preset(p, cast.preset_range.0, cast.preset_range.1)?
             }
@@ -679,9 +799,17 @@ impl Viewer {
         // A volume's scene follows the keys: rebuilt when its look changed.
         if let Some(cast) = &self.cast {
             let look = Look {
-                tf: match self.settings.tf {
+                tf: match &self.settings.tf {
                     TfChoice::Given => args.tf.clone(),
                     TfChoice::Preset(p) => p.to_string(),
+                    TfChoice::Edited(tf) => {
+                        // The tracer reads a file, as `--tf` gives it.
+                        let path = std::env::temp_dir()
+                            .join(format!("flexblock-view-tf-{}.json", std::process::id()));
+                        std::fs::write(&path, serde_json::to_string(&**tf)?)
+                            .with_context(|| format!("writing {}", path.display()))?;
+                        path.display().to_string()
+                    }
                 },
                 tf_range: cast.preset_range,
                 shading: self.settings.shading,
@@ -704,7 +832,7 @@ impl Viewer {
     /// The frame's line (`--json`) or title; `host` is the whole frame's
     /// round trips, render and present.
     fn report(
-        &self,
+        &mut self,
         args: &RenderArgs,
         q: Quality,
         window: (u32, u32),
@@ -722,11 +850,13 @@ impl Viewer {
             (Some(t), Mode::Trace) => format!(" | {}", t.name),
             _ => String::new(),
         };
-        self.window.set_title(&format!(
+        let title = format!(
             "flexblock: {}, {state} | {}{what}",
             s.title(),
             self.settings.describe()
-        ));
+        );
+        self.window.set_title(&title);
+        self.last_title = format!("{}, {state}", s.title());
         if args.json {
             let line = serde_json::json!({
                 "event": if settled { "settled" } else { "frame" },
@@ -742,6 +872,8 @@ impl Viewer {
                 "host_blocked_ms": host.host_blocked_ms,
                 "image_readback_bytes": host.image_readback_bytes,
                 "validation_messages": self.device.validation_messages().len(),
+                "panel": self.panel.as_ref().filter(|p| p.visible).and_then(|p| p.layout.clone()),
+                "present_ms": self.present_ms,
             });
             crate::emit(&line.to_string());
         } else if settled {
@@ -767,6 +899,9 @@ impl Viewer {
         }
         self.encoder.destroy(device);
         self.staging.destroy(device);
+        if let Some(p) = self.panel.take() {
+            p.destroy(device);
+        }
         if let Some(s) = self.swapchain.take() {
             s.destroy(device)?;
         }

@@ -20,6 +20,16 @@ pub enum Step {
     Key(String),
     /// Keep the settled window open this long (for an outside screenshot).
     Hold(std::time::Duration),
+    /// Shows or hides the panel.
+    Panel(bool),
+    /// Writes the transfer function in use as `render --tf` reads it.
+    TfSave(PathBuf),
+    /// A screenshot with the panel.
+    ShotUi(PathBuf),
+    /// A click (press and release) at window pixel (x, y) into the panel.
+    UiClick(f32, f32),
+    /// A drag in the panel from (x0, y0) to (x1, y1).
+    UiDrag(f32, f32, f32, f32),
     Quit,
 }
 
@@ -72,10 +82,21 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
                 }
                 Step::Hold(std::time::Duration::from_secs_f32(secs))
             }
+            ("panel", [v]) if *v == "on" || *v == "off" => Step::Panel(*v == "on"),
+            ("tf-save", [p]) if p.to_lowercase().ends_with(".json") => Step::TfSave(PathBuf::from(p)),
+            ("shot-ui", [p]) if p.to_lowercase().ends_with(".png") => Step::ShotUi(PathBuf::from(p)),
+            ("ui-click", [x, y]) => Step::UiClick(num(x, "ui-click x")?, num(y, "ui-click y")?),
+            ("ui-drag", [x0, y0, x1, y1]) => Step::UiDrag(
+                num(x0, "ui-drag x0")?,
+                num(y0, "ui-drag y0")?,
+                num(x1, "ui-drag x1")?,
+                num(y1, "ui-drag y1")?,
+            ),
             ("quit", [""]) => Step::Quit,
             _ => bail!(
                 "--script: `{item}` is not a step (shot:PATH.png, resize:WxH, drag:DX:DY, \
-                 pan:DX:DY, zoom:N, key:K, hold:SECONDS, quit)"
+                 pan:DX:DY, zoom:N, key:K, hold:SECONDS, panel:on|off, shot-ui:PATH.png, tf-save:PATH.json, \
+                 ui-click:X:Y, ui-drag:X0:Y0:X1:Y1, quit)"
             ),
         };
         steps.push(step);

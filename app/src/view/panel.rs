@@ -35,6 +35,8 @@ pub struct Panel {
     /// Synthetic input (the script's), one batch per frame: a drag needs
     /// its press, its motion and its release in frames of their own.
     pending: std::collections::VecDeque<Vec<egui::Event>>,
+    /// egui asked for another frame soon (an animation runs).
+    animating: bool,
     /// Where the last frame drew the editor, in window pixels: the plot's
     /// rectangle `[x, y, w, h]`, its value range, and each control point.
     pub layout: Option<Layout>,
@@ -94,6 +96,7 @@ impl Panel {
             histogram,
             to_free: Vec::new(),
             pending: std::collections::VecDeque::new(),
+            animating: false,
             layout: None,
         })
     }
@@ -126,9 +129,10 @@ impl Panel {
         self.pending.push_back(batch);
     }
 
-    /// Synthetic input still to be given to a frame.
+    /// Synthetic input still to be given to a frame, or an animation
+    /// (a window fading in) still running: the panel wants another frame.
     pub fn busy(&self) -> bool {
-        !self.pending.is_empty()
+        self.visible && (!self.pending.is_empty() || self.animating)
     }
 
     /// Runs the panel's UI for this frame and uploads its textures; `None`
@@ -170,6 +174,10 @@ impl Panel {
                 });
         });
         let mut out = out;
+        self.animating = out
+            .viewport_output
+            .values()
+            .any(|v| v.repaint_delay < std::time::Duration::from_millis(500));
         self.state
             .handle_platform_output(window, std::mem::take(&mut out.platform_output));
         let set = self.overlay.set_textures(device, &out.textures_delta);

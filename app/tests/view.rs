@@ -42,6 +42,31 @@ fn render(dir: &Path, name: &str, extra: &[&str]) -> image::RgbImage {
     rgb(&exr.with_extension("png"))
 }
 
+/// `prep` of the 64³ demo volume in 16³ bricks (with its levels) into
+/// `dir/demo.store`.
+fn demo_store(dir: &Path) -> std::path::PathBuf {
+    let store = dir.join("demo.store");
+    let out = flexblock()
+        .args([
+            "prep",
+            "--demo-size",
+            "64",
+            "--brick",
+            "16",
+            "--nonzero",
+            "--out",
+        ])
+        .arg(&store)
+        .output()
+        .expect("prep");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    store
+}
+
 fn max_lsb(a: &image::RgbImage, b: &image::RgbImage) -> u8 {
     assert_eq!(a.dimensions(), b.dimensions());
     a.as_raw()
@@ -309,25 +334,7 @@ fn the_viewer_streams_levels_of_detail_and_settles_on_the_converged_render() {
         .unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let store = d.join("demo.store");
-    let out = flexblock()
-        .args([
-            "prep",
-            "--demo-size",
-            "64",
-            "--brick",
-            "16",
-            "--nonzero",
-            "--out",
-        ])
-        .arg(&store)
-        .output()
-        .expect("prep");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let store = demo_store(d);
     let store_arg = store.display().to_string();
     // 2M: about 260 slots, so that only levels 1 and 2 are pinned (a
     // sixteenth of the pool) and level 0 streams.
@@ -408,25 +415,7 @@ fn the_panel_edits_the_transfer_function_over_the_histogram() {
         .unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let store = d.join("demo.store");
-    let out = flexblock()
-        .args([
-            "prep",
-            "--demo-size",
-            "64",
-            "--brick",
-            "16",
-            "--nonzero",
-            "--out",
-        ])
-        .arg(&store)
-        .output()
-        .expect("prep");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let store = demo_store(d);
     let store_arg = store.display().to_string();
     let common = ["--store", &store_arg, "--shading", "--size", "320x240"];
     // Where the editor draws (the same layout in every run of this size).

@@ -52,6 +52,17 @@ pub struct Layer {
     pub rect: [u32; 4],
 }
 
+impl Layer {
+    /// Releases `layers` after everything submitted so far (a frame that
+    /// failed before compositing them).
+    pub fn release_all(device: &Device, layers: Vec<Layer>) {
+        let last = device.last_submission();
+        for l in layers {
+            device.release_image_after(l.image, last);
+        }
+    }
+}
+
 /// A layer read back to the host: its rectangle and its pixels, row by
 /// row.
 pub type HostLayer = ([u32; 4], Vec<[f32; 4]>);

@@ -407,6 +407,28 @@ impl BrickPool {
         [local % a, local / a % b, local / (a * b)].map(|v| v * self.side)
     }
 
+    /// The copy of a staged brick at byte `offset` into `slot`, and the
+    /// atlas that holds the slot.
+    pub fn slot_copy(&self, slot: u32, offset: u64) -> (usize, vk::BufferImageCopy) {
+        let (o, side) = (self.slot_origin(slot), self.side);
+        (
+            self.atlas_of(slot),
+            vk::BufferImageCopy::default()
+                .buffer_offset(offset)
+                .image_subresource(crate::memory::color_layers())
+                .image_offset(vk::Offset3D {
+                    x: o[0] as i32,
+                    y: o[1] as i32,
+                    z: o[2] as i32,
+                })
+                .image_extent(vk::Extent3D {
+                    width: side,
+                    height: side,
+                    depth: side,
+                }),
+        )
+    }
+
     /// Releases the atlas once all submitted work has completed.
     pub fn release(self, device: &Device) {
         let after = device.last_submission();

@@ -342,7 +342,6 @@ impl BrickRenderer {
         stats: &mut FrameStats,
     ) -> Result<Vec<SlotCopy>> {
         let stage_start = Instant::now();
-        let side = self.pool.side;
         let mut copies = Vec::with_capacity(group.len());
         for &(tile, slot) in group {
             let record = self.readers.take(tile)?;
@@ -350,23 +349,7 @@ impl BrickRenderer {
             let r = to_texels(self.layout.voxel, &self.format, &record, dst);
             self.readers.recycle(record);
             r?;
-            let o = self.pool.slot_origin(slot);
-            copies.push((
-                self.pool.atlas_of(slot),
-                vk::BufferImageCopy::default()
-                    .buffer_offset(offset)
-                    .image_subresource(color_layers())
-                    .image_offset(vk::Offset3D {
-                        x: o[0] as i32,
-                        y: o[1] as i32,
-                        z: o[2] as i32,
-                    })
-                    .image_extent(vk::Extent3D {
-                        width: side,
-                        height: side,
-                        depth: side,
-                    }),
-            ));
+            copies.push(self.pool.slot_copy(slot, offset));
         }
         let waited = self.ring.take_wait_s() * 1e3;
         stats.staging_wait_ms += waited;

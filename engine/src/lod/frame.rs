@@ -387,7 +387,6 @@ impl LodRenderer {
                 }
             }
         }
-        let side = self.pool.side;
         let chunks = self.ring.chunks();
         let groups: Vec<&[(u32, u32)]> = uploads.chunks(chunks).collect();
         let mut last = Vec::new();
@@ -401,23 +400,7 @@ impl LodRenderer {
                 let r = to_texels(voxel, &self.format, &record, dst);
                 self.readers[l].recycle(record);
                 r?;
-                let o = self.pool.slot_origin(slot);
-                copies.push((
-                    self.pool.atlas_of(slot),
-                    vk::BufferImageCopy::default()
-                        .buffer_offset(offset)
-                        .image_subresource(color_layers())
-                        .image_offset(vk::Offset3D {
-                            x: o[0] as i32,
-                            y: o[1] as i32,
-                            z: o[2] as i32,
-                        })
-                        .image_extent(vk::Extent3D {
-                            width: side,
-                            height: side,
-                            depth: side,
-                        }),
-                ));
+                copies.push(self.pool.slot_copy(slot, offset));
             }
             if g + 1 == groups.len() {
                 last = copies;

@@ -64,6 +64,48 @@ fn host_buffer(
     device.create_buffer(name, BufferDesc::host_to_gpu(size.max(16), usage))
 }
 
+/// Every buffer of a [`Buffers`], in one order (`$b.field` for each).
+macro_rules! buffers {
+    (&$b:ident) => {
+        [
+            &$b.params,
+            &$b.lod,
+            &$b.tf,
+            &$b.tf_table,
+            &$b.pages,
+            &$b.slot_bits,
+            &$b.requests,
+            &$b.req_bits,
+            &$b.req_priority,
+            &$b.req_rays,
+            &$b.used,
+            &$b.counters,
+            &$b.gathered,
+            &$b.updates,
+            &$b.region,
+        ]
+    };
+    ($b:ident) => {
+        [
+            $b.params,
+            $b.lod,
+            $b.tf,
+            $b.tf_table,
+            $b.pages,
+            $b.slot_bits,
+            $b.requests,
+            $b.req_bits,
+            $b.req_priority,
+            $b.req_rays,
+            $b.used,
+            $b.counters,
+            $b.gathered,
+            $b.updates,
+            $b.region,
+        ]
+    };
+}
+
 /// The frame's persistent buffers.
 #[derive(Debug)]
 pub(super) struct Buffers {
@@ -141,23 +183,11 @@ impl Buffers {
     }
 
     fn all(&self) -> [&Buffer; 15] {
-        [
-            &self.params,
-            &self.lod,
-            &self.tf,
-            &self.tf_table,
-            &self.pages,
-            &self.slot_bits,
-            &self.requests,
-            &self.req_bits,
-            &self.req_priority,
-            &self.req_rays,
-            &self.used,
-            &self.counters,
-            &self.gathered,
-            &self.updates,
-            &self.region,
-        ]
+        buffers!(&self)
+    }
+
+    fn into_all(self) -> [Buffer; 15] {
+        buffers!(self)
     }
 
     /// Records the initial state: every entry missing, no request, no
@@ -224,40 +254,7 @@ impl Buffers {
     }
 
     pub(super) fn destroy(self, device: &Device) {
-        let Self {
-            params,
-            lod,
-            tf,
-            tf_table,
-            pages,
-            slot_bits,
-            requests,
-            req_bits,
-            req_priority,
-            req_rays,
-            used,
-            counters,
-            gathered,
-            updates,
-            region,
-        } = self;
-        for b in [
-            params,
-            lod,
-            tf,
-            tf_table,
-            pages,
-            slot_bits,
-            requests,
-            req_bits,
-            req_priority,
-            req_rays,
-            used,
-            counters,
-            gathered,
-            updates,
-            region,
-        ] {
+        for b in self.into_all() {
             device.destroy_buffer(b);
         }
     }

@@ -169,10 +169,7 @@ impl LodNodes {
             Ok(())
         })();
         if let Err(e) = rendered {
-            let last = device.last_submission();
-            for l in layers {
-                device.release_image_after(l.image, last);
-            }
+            Layer::release_all(device, layers);
             return Err(e);
         }
         stats.images = layers.len();

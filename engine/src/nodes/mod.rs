@@ -396,10 +396,7 @@ impl NodeRenderer {
             Ok(())
         })();
         if let Err(e) = rendered {
-            let last = device.last_submission();
-            for l in layers {
-                device.release_image_after(l.image, last);
-            }
+            Layer::release_all(device, layers);
             return Err(e);
         }
         stats.images = layers.len();
@@ -477,10 +474,7 @@ impl NodeRenderer {
             Ok(())
         })();
         if let Err(e) = rendered {
-            let last = device.last_submission();
-            for l in layers {
-                device.release_image_after(l.image, last);
-            }
+            Layer::release_all(device, layers);
             return Err(e);
         }
         let t = Instant::now();

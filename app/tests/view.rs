@@ -497,3 +497,45 @@ fn the_panel_edits_the_transfer_function_over_the_histogram() {
     let b = rgb(&d.join("b.png"));
     assert!(max_lsb(&b, &c) > 1, "shot-ui holds the panel");
 }
+
+/// Clipping in the window: the script's `clip-box:` and `clip-plane:`
+/// (the panel's clip box does the same) give the image `render
+/// --clip-box --clip-plane` makes (≤ 1 LSB), and the panel offers the box.
+#[test]
+fn clipping_in_the_window_equals_render() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let store = demo_store(d);
+    let store_arg = store.display().to_string();
+    let common = ["--store", &store_arg, "--shading", "--size", "200x160"];
+    let script = format!(
+        "clip-box:6.5:40:0:63:9.25:50,clip-plane:1:1:0:70,shot:{a},quit",
+        a = d.join("a.png").display()
+    );
+    let lines = view(d, &[&common[..], &["--script", &script][..]].concat());
+    let settled = lines
+        .iter()
+        .rev()
+        .find(|v| v["event"] == "settled")
+        .expect("settled");
+    assert!(settled["panel"].is_object(), "the panel was on");
+    let a = rgb(&d.join("a.png"));
+    let clipped = [
+        "--lod",
+        "auto",
+        "--clip-box",
+        "6.5:40,0:63,9.25:50",
+        "--clip-plane",
+        "1,1,0,70",
+    ];
+    let want = render(d, "clipped", &[&common[..], &clipped[..]].concat());
+    assert!(
+        max_lsb(&a, &want) <= 1,
+        "the clipped window differs from render"
+    );
+    let whole = render(d, "whole", &[&common[..], &["--lod", "auto"][..]].concat());
+    assert!(max_lsb(&a, &whole) > 1, "the clip changed the image");
+}

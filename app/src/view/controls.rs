@@ -39,6 +39,17 @@ pub struct ViewSettings {
     pub shading: bool,
     pub filter: Filter,
     pub gradient: Gradient,
+    /// What of the volume is kept, in voxel coordinates of full
+    /// resolution (as `--clip-box`, `--clip-plane`).
+    pub clip: ClipVoxels,
+}
+
+/// A clip as `render` takes it: a box per axis `[lo, hi]` and a plane
+/// `n·u ≤ d`, both in voxel coordinates of full resolution.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ClipVoxels {
+    pub keep_box: Option<[[f32; 2]; 3]>,
+    pub plane: Option<[f32; 4]>,
 }
 
 /// What a key does.
@@ -166,8 +177,14 @@ impl ViewSettings {
             TfChoice::Preset(p) => p,
             TfChoice::Edited(_) => "edited",
         };
+        let clip = match (self.clip.keep_box.is_some(), self.clip.plane.is_some()) {
+            (false, false) => "",
+            (true, false) => ", clip box",
+            (false, true) => ", clip plane",
+            (true, true) => ", clip box + plane",
+        };
         format!(
-            "tf {tf}, step {} vx, ert {}, {}, {:?} filter, {:?} gradients",
+            "tf {tf}, step {} vx, ert {}, {}, {:?} filter, {:?} gradients{clip}",
             self.step_voxels,
             if self.ert < 1.0 {
                 format!("{}", self.ert)
@@ -195,6 +212,7 @@ mod tests {
             shading: false,
             filter: Filter::Exact,
             gradient: Gradient::Auto,
+            clip: ClipVoxels::default(),
         }
     }
 

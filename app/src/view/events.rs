@@ -183,6 +183,14 @@ impl Viewer {
                 }
                 self.window.request_redraw();
             }
+            Step::ClipBox(b) => {
+                self.settings.clip.keep_box = Some(b);
+                self.changed();
+            }
+            Step::ClipPlane(p) => {
+                self.settings.clip.plane = Some(p);
+                self.changed();
+            }
             Step::TfSave(p) => {
                 let Some(cast) = self.cast.as_ref() else {
                     anyhow::bail!("tf-save:{}: the window ray traces a scene", p.display());

@@ -221,6 +221,8 @@ struct Mouse {
 struct Cast {
     source: Arc<dyn BrickSource>,
     geometry: VolumeGeometry,
+    /// The full-resolution grid (the clip's voxel coordinates).
+    view_geometry: VolumeGeometry,
     given_tf: TransferFunction,
     settings: RaycastSettings,
     brick_options: BrickOptions,
@@ -478,6 +480,7 @@ impl Viewer {
                 let cast = Cast {
                     source,
                     geometry,
+                    view_geometry,
                     given_tf: tf,
                     settings,
                     brick_options,
@@ -500,6 +503,10 @@ impl Viewer {
             gradient: cast.as_ref().map_or(flexblock_engine::Gradient::Auto, |c| {
                 c.brick_options.gradient
             }),
+            clip: controls::ClipVoxels {
+                keep_box: args.clip_box,
+                plane: args.clip_plane,
+            },
         };
         eprintln!("{}", controls::HELP);
         let encoder = PresentEncoder::new(&device)?;
@@ -670,12 +677,14 @@ impl Viewer {
             }
         }
         let device = &self.device;
-        let (drawn, edited) = match self.panel.as_mut() {
-            Some(p) => match p.run(device, &self.window, &status, &tf)? {
+        let dims = self.cast.as_ref().map_or([1; 3], |c| c.view_geometry.dims);
+        let clip = self.settings.clip;
+        let (drawn, edits) = match self.panel.as_mut() {
+            Some(p) => match p.run(device, &self.window, &status, (&tf, clip, dims))? {
                 Some((d, e)) => (Some(d), e),
-                None => (None, None),
+                None => (None, panel::Edits::default()),
             },
-            None => (None, None),
+            None => (None, panel::Edits::default()),
         };
         let shot_ui = self.shot_ui.clone();
         let panel = &mut self.panel;
@@ -701,9 +710,15 @@ impl Viewer {
         if let Some(p) = self.panel.as_mut() {
             p.presented(&self.device)?;
         }
-        if let Some(tf) = edited {
-            // An edit re-renders at once (refining as any change does).
+        let edited = edits.tf.is_some() || edits.clip.is_some();
+        if let Some(tf) = edits.tf {
             self.settings.tf = TfChoice::Edited(Box::new(tf));
+        }
+        if let Some(c) = edits.clip {
+            self.settings.clip = c;
+        }
+        if edited {
+            // An edit re-renders at once (refining as any change does).
             self.changed();
         } else if self.panel.as_ref().is_some_and(panel::Panel::busy) {
             // Synthetic input waits for frames of its own.
@@ -772,6 +787,9 @@ impl Viewer {
         settings.ert_threshold = self.settings.ert;
         settings.shading = self.settings.shading.then(Phong::default);
         settings.filter = self.settings.filter;
+        let c = self.settings.clip;
+        settings.clip =
+            flexblock_raytrace::Clip::from_voxels(&cast.view_geometry, c.keep_box, c.plane)?;
         let frame = Frame {
             camera: self.camera.camera(),
             tf: &tf,

@@ -59,6 +59,15 @@ impl std::fmt::Debug for Panel {
     }
 }
 
+/// What the panel's controls changed this frame.
+#[derive(Debug, Default)]
+pub struct Edits {
+    /// A control point was dragged: the edited function.
+    pub tf: Option<TransferFunction>,
+    /// The clip box was switched or moved.
+    pub clip: Option<super::controls::ClipVoxels>,
+}
+
 /// One frame of the panel, tessellated: what the present draws.
 pub struct Drawn {
     pub primitives: Vec<egui::ClippedPrimitive>,
@@ -143,8 +152,8 @@ impl Panel {
         device: &Device,
         window: &Window,
         status: &Status,
-        tf: &TransferFunction,
-    ) -> Result<Option<(Drawn, Option<TransferFunction>)>> {
+        (tf, clip, dims): (&TransferFunction, super::controls::ClipVoxels, [u32; 3]),
+    ) -> Result<Option<(Drawn, Edits)>> {
         if !self.visible {
             return Ok(None);
         }
@@ -155,6 +164,7 @@ impl Panel {
         let histogram = self.histogram.as_ref();
         let mut edited = None;
         let mut layout = None;
+        let mut new_clip = clip;
         let out = self.ctx.run_ui(input, |ui| {
             egui::Window::new("flexblock")
                 .default_pos(Pos2::new(8.0, 8.0))
@@ -167,6 +177,8 @@ impl Panel {
                     let (e, l) = tf_editor(ui, histogram, tf);
                     edited = e;
                     layout = Some(l);
+                    ui.separator();
+                    clip_controls(ui, &mut new_clip, dims);
                     ui.separator();
                     for line in &status.lines {
                         ui.label(line);
@@ -198,12 +210,16 @@ impl Panel {
         let primitives = self
             .ctx
             .tessellate(std::mem::take(&mut out.shapes), pixels_per_point);
+        let edits = Edits {
+            tf: edited,
+            clip: (new_clip != clip).then_some(new_clip),
+        };
         Ok(Some((
             Drawn {
                 primitives,
                 pixels_per_point,
             },
-            edited,
+            edits,
         )))
     }
 
@@ -331,4 +347,32 @@ fn tf_editor(
         .then(|| TransferFunction::new("edited", points).ok())
         .flatten();
     (edited, layout)
+}
+
+/// The clip box: switched on and off, each axis's range in voxels of full
+/// resolution (the plane is set by `--clip-plane` or the script).
+fn clip_controls(ui: &mut egui::Ui, clip: &mut super::controls::ClipVoxels, dims: [u32; 3]) {
+    let mut on = clip.keep_box.is_some();
+    ui.checkbox(&mut on, "clip box (voxels)");
+    let full = dims.map(|d| [0.0, d.saturating_sub(1) as f32]);
+    match (on, clip.keep_box.as_mut()) {
+        (false, _) => clip.keep_box = None,
+        (true, None) => clip.keep_box = Some(full),
+        (true, Some(b)) => {
+            for (a, name) in ["x", "y", "z"].iter().enumerate() {
+                let top = full[a][1].max(1.0);
+                ui.horizontal(|ui| {
+                    ui.label(*name);
+                    ui.add(egui::Slider::new(&mut b[a][0], 0.0..=top).max_decimals(1));
+                    ui.add(egui::Slider::new(&mut b[a][1], 0.0..=top).max_decimals(1));
+                });
+                if b[a][1] <= b[a][0] {
+                    b[a][1] = (b[a][0] + 1.0).min(top + 1.0);
+                }
+            }
+        }
+    }
+    if clip.plane.is_some() {
+        ui.label("clip plane on (--clip-plane)");
+    }
 }

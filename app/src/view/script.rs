@@ -24,6 +24,10 @@ pub enum Step {
     Panel(bool),
     /// Writes the transfer function in use as `render --tf` reads it.
     TfSave(PathBuf),
+    /// Keeps only this box (voxel coordinates of full resolution).
+    ClipBox([[f32; 2]; 3]),
+    /// Keeps only `n·u ≤ d` (voxel coordinates of full resolution).
+    ClipPlane([f32; 4]),
     /// A screenshot with the panel.
     ShotUi(PathBuf),
     /// A click (press and release) at window pixel (x, y) into the panel.
@@ -84,6 +88,24 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             }
             ("panel", [v]) if *v == "on" || *v == "off" => Step::Panel(*v == "on"),
             ("tf-save", [p]) if p.to_lowercase().ends_with(".json") => Step::TfSave(PathBuf::from(p)),
+            ("clip-box", [x0, x1, y0, y1, z0, z1]) => {
+                let b = [
+                    [num(x0, "clip-box x0")?, num(x1, "clip-box x1")?],
+                    [num(y0, "clip-box y0")?, num(y1, "clip-box y1")?],
+                    [num(z0, "clip-box z0")?, num(z1, "clip-box z1")?],
+                ];
+                if b.iter().any(|r| r[0] >= r[1]) {
+                    bail!("--script: {item}: each axis needs LO < HI");
+                }
+                Step::ClipBox(b)
+            }
+            ("clip-plane", [nx, ny, nz, d]) => {
+                let p = [num(nx, "clip-plane nx")?, num(ny, "clip-plane ny")?, num(nz, "clip-plane nz")?, num(d, "clip-plane d")?];
+                if p[..3] == [0.0; 3] {
+                    bail!("--script: {item}: the plane's normal must not be 0");
+                }
+                Step::ClipPlane(p)
+            }
             ("shot-ui", [p]) if p.to_lowercase().ends_with(".png") => Step::ShotUi(PathBuf::from(p)),
             ("ui-click", [x, y]) => Step::UiClick(num(x, "ui-click x")?, num(y, "ui-click y")?),
             ("ui-drag", [x0, y0, x1, y1]) => Step::UiDrag(
@@ -96,6 +118,7 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             _ => bail!(
                 "--script: `{item}` is not a step (shot:PATH.png, resize:WxH, drag:DX:DY, \
                  pan:DX:DY, zoom:N, key:K, hold:SECONDS, panel:on|off, shot-ui:PATH.png, tf-save:PATH.json, \
+                 clip-box:X0:X1:Y0:Y1:Z0:Z1, clip-plane:NX:NY:NZ:D, \
                  ui-click:X:Y, ui-drag:X0:Y0:X1:Y1, quit)"
             ),
         };

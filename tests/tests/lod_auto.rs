@@ -455,3 +455,58 @@ fn three_nodes_converged_equal_one_node_converged() {
     }
     g.assert_no_validation_messages();
 }
+
+/// The viewer alternates sizes (coarse frames while the camera moves):
+/// every frame of a size equals the first of that size, however often the
+/// targets were remade (their freed handles come back, so the descriptor
+/// sets must be keyed by the targets' generation, not by a handle).
+#[test]
+fn frames_of_alternating_sizes_keep_their_own_targets() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (sources, _) = store(dir.path(), &demo_bytes());
+    let base = VolumeGeometry::centered([N; 3], [1.0; 3]);
+    let tf = tf();
+    let g = gpu();
+    let device = &g.device;
+    let mut r = LodRenderer::new(
+        device,
+        sources.clone(),
+        base,
+        options(device, sources[0].as_ref(), 700, -30.0),
+    )
+    .expect("renderer");
+    let frame = |w: u32, h: u32| Frame {
+        camera: camera(90.0),
+        tf: &tf,
+        settings: settings(0.99),
+        width: w,
+        height: h,
+    };
+    let sizes = [(48u32, 40u32), (24, 20)];
+    // Converge once at each size, then alternate.
+    let mut first: Vec<Image> = Vec::new();
+    for &(w, h) in &sizes {
+        let shots = converge(&mut r, device, &frame(w, h), 8);
+        first.push(shots.last().expect("a frame").0.clone());
+    }
+    for k in 0..12 {
+        let (w, h) = sizes[k % 2];
+        // As the viewer does: frames left on the GPU (a new image each),
+        // and what earlier frames released freed as it goes.
+        let (gpu_image, _) = r.render_on_gpu(device, &frame(w, h)).expect("frame");
+        let mut img = Image::new(w, h);
+        img.pixels = device.download_rgba32f(&gpu_image).expect("download");
+        device.release_image_after(gpu_image, device.last_submission());
+        device.wait_idle().expect("idle");
+        device.collect_garbage();
+        assert_images_close(
+            &format!("lod-sizes-{k}"),
+            &img,
+            &first[k % 2],
+            1e-300,
+            1e-300,
+        );
+    }
+    r.destroy(device).expect("destroy");
+    g.assert_no_validation_messages();
+}

@@ -140,7 +140,8 @@ impl LodRenderer {
             if let Some(old) = self.targets.take() {
                 old.release_after(device, device.last_submission());
             }
-            self.targets = Some(Targets::new(device, (w, h), used_bytes)?);
+            self.targets_made += 1;
+            self.targets = Some(Targets::new(device, (w, h), used_bytes, self.targets_made)?);
         }
         Ok(())
     }

@@ -127,6 +127,10 @@ pub(super) struct Buffers {
     pub updates: Buffer,
     /// The render's region boxes (host-written).
     pub region: Buffer,
+    /// Bumped whenever a buffer is replaced by a larger one (descriptor
+    /// sets made before point at the old one; a handle compare would not
+    /// do, as a freed handle's value can come back).
+    pub generation: u64,
 }
 
 /// Sizes of the persistent buffers.
@@ -179,6 +183,7 @@ impl Buffers {
                 vk::BufferUsageFlags::TRANSFER_SRC,
             )?,
             region: host_buffer(device, "lod region", 1024, storage)?,
+            generation: 0,
         })
     }
 
@@ -225,32 +230,41 @@ impl Buffers {
     /// Grows the update staging to `bytes` (the caller has waited for the
     /// frame that read it).
     pub(super) fn ensure_updates(&mut self, device: &Device, bytes: u64) -> Result<()> {
+        // The updates are copied from, never bound: no new sets needed.
         grow(
             device,
             &mut self.updates,
             bytes,
             "lod updates",
             vk::BufferUsageFlags::TRANSFER_SRC,
-        )
+        )?;
+        Ok(())
     }
 
     /// Grows the region buffer to `bytes`.
     pub(super) fn ensure_region(&mut self, device: &Device, bytes: u64) -> Result<()> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
-        grow(device, &mut self.region, bytes, "lod region", storage)
+        if grow(device, &mut self.region, bytes, "lod region", storage)? {
+            self.generation += 1;
+        }
+        Ok(())
     }
 
     /// Grows the TF and table buffers to hold `points` and `table` bytes.
     pub(super) fn ensure_tf(&mut self, device: &Device, points: u64, table: u64) -> Result<()> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER;
-        grow(
+        let a = grow(
             device,
             &mut self.tf,
             points,
             "lod transfer function",
             storage,
         )?;
-        grow(device, &mut self.tf_table, table, "lod tf tables", storage)
+        let b = grow(device, &mut self.tf_table, table, "lod tf tables", storage)?;
+        if a || b {
+            self.generation += 1;
+        }
+        Ok(())
     }
 
     pub(super) fn destroy(self, device: &Device) {
@@ -273,14 +287,14 @@ fn grow(
     size: u64,
     name: &str,
     usage: vk::BufferUsageFlags,
-) -> Result<()> {
+) -> Result<bool> {
     if buffer.desc.size >= size {
-        return Ok(());
+        return Ok(false);
     }
     let new = host_buffer(device, name, size.next_power_of_two(), usage)?;
     let old = std::mem::replace(buffer, new);
     device.release_buffer_after(old, device.last_submission());
-    Ok(())
+    Ok(true)
 }
 
 /// The image-sized targets: the accumulation and one readback (image,
@@ -290,10 +304,17 @@ pub(super) struct Targets {
     pub size: (u32, u32),
     pub accum: GpuImage,
     pub readback: Buffer,
+    /// Which targets these are (descriptor sets name them by it).
+    pub generation: u64,
 }
 
 impl Targets {
-    pub(super) fn new(device: &Device, (w, h): (u32, u32), used_bytes: u64) -> Result<Self> {
+    pub(super) fn new(
+        device: &Device,
+        (w, h): (u32, u32),
+        used_bytes: u64,
+        generation: u64,
+    ) -> Result<Self> {
         let max = device.info().max_image_dimension_2d;
         if w > max || h > max {
             return Err(Error::Unsupported(format!(
@@ -307,6 +328,7 @@ impl Targets {
                 "lod readback",
                 BufferDesc::readback(Self::pixel_bytes((w, h)) + COUNTER_BYTES + used_bytes),
             )?,
+            generation,
         })
     }
 
@@ -338,9 +360,8 @@ struct Sets {
     raycast: vk::DescriptorSet,
     gather: vk::DescriptorSet,
     variant: Variant,
-    image: vk::Image,
-    /// Buffers the sets point at (a grown buffer needs new sets).
-    buffers: Vec<vk::Buffer>,
+    /// The targets' and the buffers' generations the sets point at.
+    generations: (u64, u64),
 }
 
 impl Passes {
@@ -396,11 +417,11 @@ impl Passes {
         pool: &BrickPool,
         t: &Targets,
     ) -> Result<()> {
-        let buffers: Vec<vk::Buffer> = b.all().iter().map(|b| b.raw).collect();
+        let generations = (t.generation, b.generation);
         if self
             .sets
             .as_ref()
-            .is_some_and(|s| s.variant == v && s.image == t.accum.raw && s.buffers == buffers)
+            .is_some_and(|s| s.variant == v && s.generations == generations)
         {
             return Ok(());
         }
@@ -486,8 +507,7 @@ impl Passes {
             raycast: sets[0],
             gather: sets[1],
             variant: v,
-            image: t.accum.raw,
-            buffers,
+            generations,
         });
         Ok(())
     }

@@ -176,6 +176,8 @@ pub struct LodRenderer {
     /// render nodes, set by [`LodRenderer::set_frame`].
     frame_id: u64,
     shared_frames: bool,
+    /// Targets made so far (their generation).
+    targets_made: u64,
     last_finish: Option<Instant>,
 }
 
@@ -277,6 +279,7 @@ impl LodRenderer {
             broken: true,
             frame_id: 0,
             shared_frames: false,
+            targets_made: 0,
             last_finish: None,
         };
         r.start_over(device)?;

@@ -55,6 +55,23 @@ fn demo_bytes() -> Vec<u8> {
     }
 }
 
+/// The demo volume's store (with its levels) and level 0's placement.
+fn demo_store(dir: &std::path::Path) -> (Vec<Arc<dyn BrickSource>>, VolumeGeometry) {
+    let (sources, _) = store(dir, &demo_bytes());
+    (sources, VolumeGeometry::centered([N; 3], [1.0; 3]))
+}
+
+/// The test view of `tf` at `distance`, shaded, early termination `ert`.
+fn frame_at(tf: &TransferFunction, distance: f32, ert: f32) -> Frame<'_> {
+    Frame {
+        camera: camera(distance),
+        tf,
+        settings: settings(ert),
+        width: SIZE.0,
+        height: SIZE.1,
+    }
+}
+
 fn tf() -> TransferFunction {
     TransferFunction::preset("default", 0.0, 255.0).expect("preset")
 }
@@ -203,16 +220,9 @@ fn auto_equals_the_cpu_reference_across_levels_from_the_pinned_level_up() {
 #[test]
 fn auto_wanting_level_0_everywhere_equals_the_exact_multipass_render_bit_for_bit() {
     let dir = tempfile::tempdir().expect("dir");
-    let (sources, _) = store(dir.path(), &demo_bytes());
-    let base = VolumeGeometry::centered([N; 3], [1.0; 3]);
+    let (sources, base) = demo_store(dir.path());
     let tf = tf();
-    let frame = Frame {
-        camera: camera(90.0),
-        tf: &tf,
-        settings: settings(0.99),
-        width: SIZE.0,
-        height: SIZE.1,
-    };
+    let frame = frame_at(&tf, 90.0, 0.99);
     let mut g = gpu();
     let mut r = {
         let device = &g.device;
@@ -254,16 +264,9 @@ fn auto_wanting_level_0_everywhere_equals_the_exact_multipass_render_bit_for_bit
 #[test]
 fn a_small_stream_budget_converges_on_what_was_requested_and_equals_a_preloaded_render() {
     let dir = tempfile::tempdir().expect("dir");
-    let (sources, _) = store(dir.path(), &demo_bytes());
-    let base = VolumeGeometry::centered([N; 3], [1.0; 3]);
+    let (sources, base) = demo_store(dir.path());
     let tf = tf();
-    let frame = Frame {
-        camera: camera(50.0),
-        tf: &tf,
-        settings: settings(1.0),
-        width: SIZE.0,
-        height: SIZE.1,
-    };
+    let frame = frame_at(&tf, 50.0, 1.0);
     let brick = sources[0].layout().record_voxels() as u64;
     let per_frame = 6u64;
     let g = gpu();
@@ -376,8 +379,7 @@ fn three_nodes_converged_equal_one_node_converged() {
     use flexblock_partition::partitioners::TreeBuilder;
     use flexblock_partition::Box3;
     let dir = tempfile::tempdir().expect("dir");
-    let (sources, _) = store(dir.path(), &demo_bytes());
-    let base = VolumeGeometry::centered([N; 3], [1.0; 3]);
+    let (sources, base) = demo_store(dir.path());
     // Slabs across x (faces at 21 and 40 cut level-0 tiles and every
     // coarser one), and a y cut inside node 1's slab: nodes 0, 1, 2.
     let full = Box3::from_dims([N; 3]);
@@ -463,8 +465,7 @@ fn three_nodes_converged_equal_one_node_converged() {
 #[test]
 fn frames_of_alternating_sizes_keep_their_own_targets() {
     let dir = tempfile::tempdir().expect("dir");
-    let (sources, _) = store(dir.path(), &demo_bytes());
-    let base = VolumeGeometry::centered([N; 3], [1.0; 3]);
+    let (sources, base) = demo_store(dir.path());
     let tf = tf();
     let g = gpu();
     let device = &g.device;

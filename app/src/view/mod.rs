@@ -343,12 +343,18 @@ impl Stats {
                         s.lod_bytes_wanted as f64 / f64::from(1u32 << 20)
                     ),
                 };
+                let mib = |b: u64| b as f64 / f64::from(1u32 << 20);
                 format!(
-                    "ray cast (lod auto) {:.1} ms, {}, {wanted}, bias {}, {} samples",
+                    "ray cast (lod auto) {:.1} ms, {}, {wanted}, bias {}, {} samples, \
+                     {} of {} bricks resident, {:.0} MiB of device memory ({:.0} MiB pool)",
                     s.frame_ms,
                     mix.join(" "),
                     s.lod_bias,
-                    s.samples
+                    s.samples,
+                    s.resident,
+                    s.pool_slots,
+                    mib(s.device_bytes),
+                    mib(s.pool_bytes)
                 )
             }
             Stats::Trace(s) => format!(

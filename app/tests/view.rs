@@ -496,6 +496,30 @@ fn the_panel_edits_the_transfer_function_over_the_histogram() {
     assert!(max_lsb(&a, &c) > 1, "the edit changed the image");
     let b = rgb(&d.join("b.png"));
     assert!(max_lsb(&b, &c) > 1, "shot-ui holds the panel");
+    // A click on the plot away from the points adds one there.
+    let (px, py) = (
+        plot[0].as_f64().expect("x") + 0.2 * plot[2].as_f64().expect("w"),
+        plot[1].as_f64().expect("y") + 0.25 * plot[3].as_f64().expect("h"),
+    );
+    let added = d.join("added.json");
+    let script = format!("ui-click:{px}:{py},tf-save:{},quit", added.display());
+    view(d, &[&common[..], &["--script", &script][..]].concat());
+    let with_point = flexblock_raytrace::TransferFunction::load(&added).expect("saved TF");
+    assert_eq!(
+        with_point.points.len(),
+        before.points.len() + 1,
+        "one point added"
+    );
+    let want_value = range[0].as_f64().expect("lo") + 0.2 * span;
+    assert!(
+        with_point
+            .points
+            .iter()
+            .any(|p| (f64::from(p.value) - want_value).abs() < 0.01 * span
+                && (f64::from(p.rgba[3]) - 0.75).abs() < 0.02),
+        "a point at value {want_value}, opacity 0.75: {:?}",
+        with_point.points
+    );
 }
 
 /// Clipping in the window: the script's `clip-box:` and `clip-plane:`

@@ -173,7 +173,10 @@ impl Panel {
                 .show(ui.ctx(), |ui| {
                     // The editor first: its place does not move with the
                     // figures' text.
-                    ui.label(format!("transfer function: {} (drag a point)", tf.name));
+                    ui.label(format!(
+                        "transfer function: {} (drag a point, click to add)",
+                        tf.name
+                    ));
                     let (e, l) = tf_editor(ui, histogram, tf);
                     edited = e;
                     layout = Some(l);
@@ -259,14 +262,15 @@ impl Panel {
 /// The histogram (log counts) with the transfer function over it: opacity
 /// as a line through the control points, each point a dot in its colour
 /// that can be dragged (value across, opacity up; a point stays between
-/// its neighbours). Returns the edited function, if a point moved, and
-/// where it drew (in points).
+/// its neighbours); a click elsewhere on the plot adds a point there.
+/// Returns the edited function, if a point moved or was added, and where
+/// it drew (in points).
 fn tf_editor(
     ui: &mut egui::Ui,
     histogram: Option<&(Vec<f32>, (f32, f32))>,
     tf: &TransferFunction,
 ) -> (Option<TransferFunction>, Layout) {
-    let (rect, _) = ui.allocate_exact_size(Vec2::new(240.0, 120.0), egui::Sense::hover());
+    let (rect, plot) = ui.allocate_exact_size(Vec2::new(240.0, 120.0), egui::Sense::click());
     let (lo, hi) = match histogram {
         Some((_, r)) => *r,
         None => (
@@ -298,6 +302,28 @@ fn tf_editor(
                 let v = points[i].value + d.x / rect.width() * span;
                 points[i].value = v.clamp(below, above);
                 points[i].rgba[3] = (points[i].rgba[3] - d.y / rect.height()).clamp(0.0, 1.0);
+                moved = true;
+            }
+        }
+    }
+    // A click off the points adds one there, coloured as the function is.
+    if plot.clicked() && !moved {
+        if let Some(at) = plot.interact_pointer_pos() {
+            let near = points
+                .iter()
+                .any(|p| Pos2::new(x_of(p.value), y_of(p.rgba[3])).distance(at) < 7.0);
+            if !near {
+                let value = lo + (at.x - rect.left()) / rect.width() * span;
+                let alpha = ((rect.bottom() - at.y) / rect.height()).clamp(0.0, 1.0);
+                let [r, g, b, _] = tf.eval(value);
+                let i = points.partition_point(|p| p.value <= value);
+                points.insert(
+                    i,
+                    flexblock_raytrace::ControlPoint {
+                        value,
+                        rgba: [r, g, b, alpha],
+                    },
+                );
                 moved = true;
             }
         }

@@ -276,20 +276,7 @@ fn render_lod_auto_converges_and_names_its_figures() {
     let r = common::rmse(&nodes, &auto);
     assert!(r <= 1e-6, "three nodes vs one at --lod auto: RMSE {r}");
     // A store without levels: a warning, then level 0.
-    let flat = dir.path().join("flat.store");
-    let o = flexblock(&[
-        "prep",
-        "--demo-size",
-        "48",
-        "--brick",
-        "16",
-        "--nonzero",
-        "--levels",
-        "0",
-        "--out",
-        s(&flat),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let flat = common::demo_store_as(&dir.path().join("flat.store"), &["--levels", "0"]);
     let mut a = common::view_args(&flat, &fine);
     a.extend_from_slice(&["--exact", "--lod", "auto"]);
     let o = flexblock(&a);

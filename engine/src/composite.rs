@@ -63,6 +63,16 @@ impl Layer {
     }
 }
 
+/// A node frame's GPU times from its nodes' (`node_gpu`, ms) and the
+/// compositing's: serial (measured, one device: all of them) and parallel
+/// (computed: the slowest node plus the compositing's critical path).
+pub fn node_frame_gpu_ms(node_gpu: &[f64], composite: &CompositeStats) -> (f64, f64) {
+    let serial = node_gpu.iter().sum::<f64>() + composite.gpu_ms.unwrap_or(0.0);
+    let parallel =
+        node_gpu.iter().copied().fold(0.0, f64::max) + composite.critical_ms.unwrap_or(0.0);
+    (serial, parallel)
+}
+
 /// A layer read back to the host: its rectangle and its pixels, row by
 /// row.
 pub type HostLayer = ([u32; 4], Vec<[f32; 4]>);

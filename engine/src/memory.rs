@@ -624,6 +624,24 @@ pub(crate) fn whole_image_copy(width: u32, height: u32) -> vk::BufferImageCopy {
         })
 }
 
+/// The copy of pixels `rect` (`[x0, y0, x1, y1)`) of a 2D colour image
+/// to the origin of another image of the rectangle's size.
+pub(crate) fn rect_copy(rect: [u32; 4]) -> vk::ImageCopy {
+    vk::ImageCopy::default()
+        .src_subresource(color_layers())
+        .dst_subresource(color_layers())
+        .src_offset(vk::Offset3D {
+            x: rect[0] as i32,
+            y: rect[1] as i32,
+            z: 0,
+        })
+        .extent(vk::Extent3D {
+            width: rect[2] - rect[0],
+            height: rect[3] - rect[1],
+            depth: 1,
+        })
+}
+
 /// `FLEXBLOCK_MAX_ALLOCATION=SIZE` (bytes, or with a K, M or G suffix):
 /// a lower cap on one allocation than the device's, so that tests on a
 /// small device see the pool split into atlases as a large one would.

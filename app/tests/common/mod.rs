@@ -30,19 +30,19 @@ pub fn s(p: &std::path::Path) -> &str {
 /// `dir/demo.store`.
 #[allow(dead_code)]
 pub fn demo_store(dir: &std::path::Path) -> std::path::PathBuf {
-    let store = dir.join("demo.store");
-    let o = flexblock(&[
-        "prep",
-        "--demo-size",
-        "48",
-        "--brick",
-        "16",
-        "--nonzero",
-        "--out",
-        s(&store),
-    ]);
+    demo_store_as(&dir.join("demo.store"), &[])
+}
+
+/// [`demo_store`] into `store`, with `extra` arguments to `prep` (e.g.
+/// `--levels 0`).
+#[allow(dead_code)]
+pub fn demo_store_as(store: &std::path::Path, extra: &[&str]) -> std::path::PathBuf {
+    let mut args = vec!["prep", "--demo-size", "48", "--brick", "16", "--nonzero"];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", s(store)]);
+    let o = flexblock(&args);
     assert!(o.status.success(), "{}", stderr(&o));
-    store
+    store.to_path_buf()
 }
 
 /// RMSE between two EXR files of the same size.

@@ -22,7 +22,6 @@ use super::targets::{counter_bytes, Targets};
 use crate::device::{Device, Recording, Submission};
 use crate::error::{Error, Result};
 use crate::lane::UploadSubmission;
-use crate::memory::color_layers;
 use crate::pipeline::ComputePipeline;
 use crate::profiler::Profiler;
 use crate::sync;
@@ -568,19 +567,7 @@ impl Recorder<'_> {
         if let Some((dst, r)) = self.work.into {
             // A new image: nothing to wait for; the compositor reads it.
             sync::discard_to_general(device, cmd, dst, sync::NONE, sync::TRANSFER_WRITE);
-            let copy = vk::ImageCopy::default()
-                .src_subresource(color_layers())
-                .dst_subresource(color_layers())
-                .src_offset(vk::Offset3D {
-                    x: r[0] as i32,
-                    y: r[1] as i32,
-                    z: 0,
-                })
-                .extent(vk::Extent3D {
-                    width: r[2] - r[0],
-                    height: r[3] - r[1],
-                    depth: 1,
-                });
+            let copy = crate::memory::rect_copy(r);
             // SAFETY: recording; the rectangle lies inside both images.
             unsafe {
                 device

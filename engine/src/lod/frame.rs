@@ -12,7 +12,7 @@ use crate::bricks::stream::to_texels;
 use crate::bricks::Region;
 use crate::device::{Device, SubmitSync};
 use crate::error::{Error, Result};
-use crate::memory::{color_layers, GpuImage, ImageDesc};
+use crate::memory::{GpuImage, ImageDesc};
 use crate::profiler::Profiler;
 use crate::raycast::{frame_params, tf_points, write_mapped};
 use crate::renderer::{fill_metadata, Frame, Rendered};
@@ -772,19 +772,7 @@ fn record_readbacks(
     if let Some(out) = into {
         // A new image: nothing to wait for; the caller reads it.
         sync::discard_to_general(device, cmd, out, sync::NONE, sync::TRANSFER_WRITE);
-        let copy = vk::ImageCopy::default()
-            .src_subresource(color_layers())
-            .dst_subresource(color_layers())
-            .src_offset(vk::Offset3D {
-                x: rect[0] as i32,
-                y: rect[1] as i32,
-                z: 0,
-            })
-            .extent(vk::Extent3D {
-                width: rect[2] - rect[0],
-                height: rect[3] - rect[1],
-                depth: 1,
-            });
+        let copy = crate::memory::rect_copy(rect);
         let general = vk::ImageLayout::GENERAL;
         // SAFETY: recording; the rectangle lies in the accumulation and
         // is the new image's size.

@@ -176,10 +176,8 @@ impl LodNodes {
         let (image, composite) =
             self.compositor
                 .composite(device, layers, (frame.width, frame.height), self.method)?;
-        let comp = composite.gpu_ms.unwrap_or(0.0);
-        stats.serial_gpu_ms = node_gpu.iter().sum::<f64>() + comp;
-        stats.parallel_gpu_ms =
-            node_gpu.iter().copied().fold(0.0, f64::max) + composite.critical_ms.unwrap_or(0.0);
+        (stats.serial_gpu_ms, stats.parallel_gpu_ms) =
+            crate::composite::node_frame_gpu_ms(&node_gpu, &composite);
         stats.composite = composite;
         stats.frame_ms = start.elapsed().as_secs_f64() * 1e3;
         let mut rendered = Rendered {

@@ -405,10 +405,8 @@ impl NodeRenderer {
                 .composite(device, layers, (frame.width, frame.height), self.method)?;
         stats.composite = composite;
         let node_gpu: Vec<f64> = stats.nodes.iter().map(|n| n.gpu_ms).collect();
-        let comp = stats.composite.gpu_ms.unwrap_or(0.0);
-        stats.serial_gpu_ms = node_gpu.iter().sum::<f64>() + comp;
-        stats.parallel_gpu_ms = node_gpu.iter().copied().fold(0.0, f64::max)
-            + stats.composite.critical_ms.unwrap_or(0.0);
+        (stats.serial_gpu_ms, stats.parallel_gpu_ms) =
+            crate::composite::node_frame_gpu_ms(&node_gpu, &stats.composite);
         stats.frame_ms = start.elapsed().as_secs_f64() * 1e3;
         stats.host = device.counters().since(&counted);
         let mut rendered = self.frame_image(

@@ -230,7 +230,9 @@ impl BlockRanges {
     /// Smallest and largest finite value in the volume.
     pub fn value_range(&self) -> Option<(f32, f32)> {
         let mut r = Range::EMPTY;
-        for b in &self.blocks {
+        // Blocks wholly outside the volume (past its last voxel in a
+        // border tile) hold no voxels: their empty range adds nothing.
+        for b in self.blocks.iter().filter(|b| !b.is_empty()) {
             r = r.union(Range {
                 lo: b.lo,
                 hi: if b.hi.is_finite() { b.hi } else { b.lo },

@@ -107,6 +107,15 @@ fn block_ranges_match_brute_force_and_cover_interpolation() {
         }
     }
     assert_eq!(r.value_range(), v.value_range());
+    // Tiles larger than the volume hold blocks wholly outside it (empty
+    // ranges): they must not hide the range.
+    let b = VolumeBricks::new(&v, 32, "odd in 32³".into()).expect("bricks");
+    assert!(
+        v.dims.iter().any(|&d| d % 32 != 0 && d % 32 <= 24),
+        "{:?}",
+        v.dims
+    );
+    assert_eq!(b.ranges().value_range(), v.value_range());
 }
 
 fn prep_store(dir: &std::path::Path, v: &Volume, tile: u32) -> std::path::PathBuf {

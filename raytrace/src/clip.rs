@@ -94,6 +94,16 @@ impl Clip {
         (t0 <= t1).then_some((t0, t1))
     }
 
+    /// True when the clip keeps the world point `p` (the closed box, the
+    /// plane's side `n·p ≤ d`): the ray tracers test each sample so, as
+    /// their samples are not cut as one interval per ray.
+    pub fn keeps(&self, p: Vec3) -> bool {
+        let in_box = self
+            .keep_box
+            .is_none_or(|b| p.cmpge(b.lo).all() && p.cmple(b.hi).all());
+        in_box && self.plane.is_none_or(|(n, d)| n.dot(p) <= d)
+    }
+
     /// True when nothing of the world box `[lo, hi]` is kept (a tile there
     /// is never sampled).
     pub fn excludes(&self, lo: Vec3, hi: Vec3) -> bool {
@@ -167,6 +177,10 @@ mod tests {
         assert!(c.excludes(Vec3::new(0.0, 0.0, 0.0), Vec3::new(2.0, 2.0, 2.0)));
         assert!(!c.excludes(Vec3::new(-4.0, -4.0, -4.0), Vec3::new(-2.0, -2.0, -2.0)));
         assert!(c.excludes(Vec3::new(-30.0, 0.0, 0.0), Vec3::new(-20.0, 1.0, 1.0)));
+        assert!(c.keeps(Vec3::new(-3.0, 0.0, 0.0)));
+        assert!(!c.keeps(Vec3::new(0.0, 0.0, 0.0)), "beyond the plane");
+        assert!(!c.keeps(Vec3::new(-6.0, 0.0, 0.0)), "outside the box");
+        assert!(Clip::default().keeps(Vec3::splat(1e9)));
         assert!(Clip::from_voxels(&g, Some([[2.0, 1.0], [0.0, 9.0], [0.0, 9.0]]), None).is_err());
         assert!(Clip::from_voxels(&g, None, Some([0.0, 0.0, 0.0, 1.0])).is_err());
     }

@@ -131,6 +131,13 @@ pub struct VolumeSpec {
     /// rest arrives through the shadow rays.
     #[serde(default)]
     pub volume_shadows: bool,
+    /// Keep only the box `[[x0, x1], [y0, y1], [z0, z1]]`, in voxel
+    /// coordinates of the volume (voxel `i`'s centre at `i`), as
+    /// `render --clip-box`: samples outside are not taken, by any ray.
+    pub clip_box: Option<[[f32; 2]; 3]>,
+    /// Keep only voxel coordinates `u` with `n·u ≤ d`, given as
+    /// `[nx, ny, nz, d]` (as `render --clip-plane`).
+    pub clip_plane: Option<[f32; 4]>,
 }
 
 impl VolumeSpec {

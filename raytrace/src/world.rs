@@ -469,6 +469,8 @@ fn place_volume(
     settings.step = step;
     settings.ert_threshold = 1.0;
     settings.shading = spec.shading.then(Phong::default);
+    settings.clip = crate::Clip::from_voxels(&geometry, spec.clip_box, spec.clip_plane)
+        .map_err(|e| Error::invalid("clip_box / clip_plane", format!("volume {i}: {e}")))?;
     let data = Reference::new(&vol, geometry)?;
     let name = format!("volume {i} ({})", spec.source);
     let mut v = SceneVolume {

@@ -121,6 +121,20 @@ bool in_volume(vec3 q) {
     return all(greaterThanEqual(q, lo)) && all(lessThanEqual(q, hi));
 }
 
+// The volume takes a sample at q: inside its tolerant box and kept by its
+// clip (SceneVolume::keeps; a box and a plane in RaycastParams' clip
+// fields). Empty-space skipping asks the box alone (in_volume).
+bool keeps(vec3 q) {
+    if (!in_volume(q)) {
+        return false;
+    }
+    if (vp.clip_lo.w > 0.5
+        && (any(lessThan(q, vp.clip_lo.xyz)) || any(greaterThan(q, vp.clip_hi.xyz)))) {
+        return false;
+    }
+    return !(vp.clip_hi.w > 0.5 && dot(vp.clip_plane.xyz, q) > vp.clip_plane.w);
+}
+
 // The parameter of sample k (ray::sample_t).
 float sample_at(uint64_t k) {
     precise float t = float(k) * sh.misc.z;
@@ -230,7 +244,7 @@ void skipped_to(vec3 org, vec3 dir, uint64_t k, inout vec4 prev) {
     for (cv = 0u; cv < VOLUMES; cv++) {
         if (ISO && span[cv].iso.z != 0.0) {
             precise vec3 u = (q - vp.origin.xyz) / vp.spacing.xyz;
-            prev[cv] = in_volume(q) ? sample_volume(u) : uintBitsToFloat(0x7fc00000u);
+            prev[cv] = keeps(q) ? sample_volume(u) : uintBitsToFloat(0x7fc00000u);
         }
     }
 }
@@ -313,7 +327,7 @@ uint march_volume(uint s, float end, out IsoCrossing iso) {
         if (VSHADOWS && !shadow) {
             bool lit = false;
             for (cv = 0u; cv < VOLUMES; cv++) {
-                lit = lit || (span[cv].iso.w != 0.0 && in_volume(q));
+                lit = lit || (span[cv].iso.w != 0.0 && keeps(q));
             }
             if (lit) {
                 reserved = uint(sh.misc.w);
@@ -330,7 +344,7 @@ uint march_volume(uint s, float end, out IsoCrossing iso) {
         k += 1ul;
         bool visible = false;
         for (cv = 0u; cv < VOLUMES; cv++) {
-            if (!in_volume(q)) {
+            if (!keeps(q)) {
                 prev[cv] = nan;
                 continue;
             }

@@ -583,3 +583,32 @@ fn cells_are_read_from_the_store_s_bricks() {
         "{err}"
     );
 }
+
+#[test]
+fn clipped_volumes_trace_as_on_the_cpu() {
+    // A tilted plane through the shaded volume and a box through the one
+    // with a glass iso-surface: the GPU's per-sample test (trace_volume.glsl
+    // `keeps`) against the CPU's (`SceneVolume::keeps`).
+    let text = MIXED
+        .replace(
+            "shading = true\n",
+            "shading = true\nclip_plane = [1, 0.4, -0.3, 13.7]\n",
+        )
+        .replace(
+            "iso_material = 1\n",
+            "iso_material = 1\nclip_box = [[2.3, 12.6], [0, 15], [3.1, 15]]\n",
+        );
+    let clipped = world(&text);
+    assert!(
+        !clipped.volumes[0].settings.clip.is_none() && !clipped.volumes[1].settings.clip.is_none()
+    );
+    let whole = world(MIXED);
+    let g = CellGrid::new(clipped.bounds, [2, 2, 2]);
+    let camera = clipped.camera(1, 3.0);
+    let c = cpu(&clipped, g, &camera, &mut MaxWork);
+    let t = gpu_trace(&clipped, &g, &camera, &mut MaxWork, WalkOptions::default()).expect("GPU");
+    agree("mixed, clipped", &t, &c);
+    let u = cpu(&whole, g, &camera, &mut MaxWork);
+    let (cut, _) = c.image.compare(&u.image).expect("compare");
+    assert!(cut > 1e-3, "the clips remove something: RMSE {cut}");
+}

@@ -39,6 +39,8 @@ pub struct Look {
     pub ert: f32,
     /// Sample step, world units.
     pub step: f32,
+    /// What of the volume is kept (voxel coordinates, as the ray caster's).
+    pub clip: super::controls::ClipVoxels,
 }
 
 /// A world to trace and how.
@@ -108,6 +110,12 @@ impl TraceView {
         } else {
             quoted(&look.tf)
         };
+        if let Some(b) = look.clip.keep_box {
+            volume.push_str(&format!("clip_box = {b:?}\n"));
+        }
+        if let Some(p) = look.clip.plane {
+            volume.push_str(&format!("clip_plane = {p:?}\n"));
+        }
         let [r, g, b] = args.background.to_array();
         let text = format!(
             "[image]\nwidth = 16\nheight = 16\nmax_depth = 1\nthroughput_cutoff = {cutoff}\n\

@@ -118,7 +118,7 @@ pub fn march(world: &World, grid: &CellGrid, r: &mut TraceRay, end: f32, out: &m
         let p = r.ray.origin + t * r.ray.dir;
         let mut visible = false;
         for (i, v) in world.volumes.iter().enumerate() {
-            if !inside(&v.bounds, p) {
+            if !v.keeps(p) {
                 r.prev[i] = f32::NAN;
                 continue;
             }
@@ -248,6 +248,15 @@ const VOLUME_SHADOW_SALT: u64 = 1 << 63;
 
 /// Closed-box test with a tolerance of 10⁻⁵ of the box size, so samples a
 /// rounding error outside the box still count.
+impl crate::world::SceneVolume {
+    /// The volume takes a sample at `p`: inside its tolerant box and kept
+    /// by its clip (`clip_box`, `clip_plane`). Empty-space skipping asks
+    /// the box alone ([`inside`]): clipped samples are only left out.
+    pub(crate) fn keeps(&self, p: Vec3) -> bool {
+        inside(&self.bounds, p) && self.settings.clip.keeps(p)
+    }
+}
+
 pub(super) fn inside(b: &crate::Aabb, p: Vec3) -> bool {
     let t = tolerant(b);
     p.cmpge(t.lo).all() && p.cmple(t.hi).all()

@@ -134,7 +134,7 @@ pub(super) fn skip_empty(world: &World, r: &mut TraceRay, t: f32, p: Vec3, end: 
     let q = r.ray.origin + sample_t(k, step) * r.ray.dir;
     for (i, v) in world.volumes.iter().enumerate() {
         if v.iso.is_some() {
-            r.prev[i] = if inside(&v.bounds, q) {
+            r.prev[i] = if v.keeps(q) {
                 v.data.sample(v.data.geometry().to_voxel(q))
             } else {
                 f32::NAN

@@ -563,3 +563,198 @@ fn clipping_in_the_window_equals_render() {
     let whole = render(d, "whole", &[&common[..], &["--lod", "auto"][..]].concat());
     assert!(max_lsb(&a, &whole) > 1, "the clip changed the image");
 }
+
+/// The sRGB encoding of a linear value as an 8-bit PNG holds it (the
+/// test's own, apart from the engine's).
+fn srgb8(linear: f32) -> u8 {
+    let v = linear.clamp(0.0, 1.0);
+    let s = if v <= 0.003_130_8 {
+        12.92 * v
+    } else {
+        1.055 * v.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0 + 0.5) as u8
+}
+
+/// The last frame's panel layout of a viewer run.
+fn last_layout(lines: &[serde_json::Value]) -> serde_json::Value {
+    lines
+        .iter()
+        .rev()
+        .find_map(|v| v.get("panel").filter(|p| p.is_object()))
+        .expect("a frame with the panel")
+        .clone()
+}
+
+/// The centre of a widget's rectangle in the layout, in window pixels.
+fn centre(layout: &serde_json::Value, widget: &str) -> (f64, f64) {
+    let r = &layout["widgets"][widget];
+    let f = |i: usize| {
+        r[i].as_f64()
+            .unwrap_or_else(|| panic!("{widget}: {layout}"))
+    };
+    (f(0) + 0.5 * f(2), f(1) + 0.5 * f(3))
+}
+
+/// Slice views and the editor's other controls on a raw volume (its
+/// histogram computed when it is opened): the axial, coronal and sagittal
+/// slices through the crosshair equal the volume's slices under the
+/// transfer function, computed here from the file (≤ 1 LSB); `tf:` and
+/// `tf-point:` load and set points; a selected point is deleted with the
+/// panel's button; a ParaView colormap recolours the function and keeps
+/// its opacity.
+#[test]
+fn slices_equal_the_volume_and_the_editor_deletes_recolours_and_loads() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let (nx, ny, nz) = (40u32, 36u32, 30u32);
+    let value = |x: u32, y: u32, z: u32| ((x * 5 + y * 3 + z * 7) % 200) as u8;
+    let mut raw = Vec::new();
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                raw.push(value(x, y, z));
+            }
+        }
+    }
+    let vol = d.join("v.raw");
+    std::fs::write(&vol, &raw).expect("raw");
+    let tf_path = d.join("tf.json");
+    std::fs::write(
+        &tf_path,
+        r#"{"name": "t", "points": [
+            {"value": 0, "rgba": [0.0, 0.1, 0.9, 0.0]},
+            {"value": 80, "rgba": [0.9, 0.3, 0.1, 0.2]},
+            {"value": 140, "rgba": [0.2, 0.9, 0.3, 0.4]},
+            {"value": 200, "rgba": [1.0, 1.0, 0.8, 0.8]}]}"#,
+    )
+    .expect("tf");
+    let tf = flexblock_raytrace::TransferFunction::load(&tf_path).expect("tf");
+    let (vol_arg, tf_arg) = (vol.display().to_string(), tf_path.display().to_string());
+    let common = [
+        &vol_arg[..],
+        "--dims",
+        "40x36x30",
+        "--voxel",
+        "u8",
+        "--tf",
+        &tf_arg,
+        "--tf-range",
+        "0:200",
+        "--size",
+        "360x480",
+    ];
+    let (c, prefix) = ([11u32, 23, 7], d.join("s"));
+    let script = format!(
+        "tf-point:100:1:0:0:0.5,tf-save:{},tf:{tf_arg},slice:{}:{}:{},shot-slices:{},quit",
+        d.join("with.json").display(),
+        c[0],
+        c[1],
+        c[2],
+        prefix.display(),
+    );
+    let lines = view(d, &[&common[..], &["--script", &script][..]].concat());
+    let hist = lines.iter().find(|v| v["event"] == "panel").expect("panel");
+    let bins = hist["histogram"]["bins"]
+        .as_array()
+        .expect("a histogram for a volume file");
+    let total: u64 = bins.iter().map(|b| b.as_u64().expect("count")).sum();
+    assert_eq!(total, u64::from(nx * ny * nz), "every voxel counted");
+    // Axial: x across, y down at z; coronal: x across, z up at y;
+    // sagittal: y across, z up at x.
+    let colour = |v: u8| tf.eval(f32::from(v)).map(srgb8);
+    type Slice<'a> = (&'a str, u32, u32, Box<dyn Fn(u32, u32) -> u8 + 'a>);
+    let slices: [Slice<'_>; 3] = [
+        ("axial", nx, ny, Box::new(|i, j| value(i, j, c[2]))),
+        (
+            "coronal",
+            nx,
+            nz,
+            Box::new(|i, j| value(i, c[1], nz - 1 - j)),
+        ),
+        (
+            "sagittal",
+            ny,
+            nz,
+            Box::new(|i, j| value(c[0], i, nz - 1 - j)),
+        ),
+    ];
+    for (name, w, h, at) in slices {
+        let got = rgb(&d.join(format!("s-{name}.png")));
+        assert_eq!(got.dimensions(), (w, h), "{name}");
+        for j in 0..h {
+            for i in 0..w {
+                let want = colour(at(i, j));
+                let px = got.get_pixel(i, j).0;
+                for ch in 0..3 {
+                    assert!(
+                        px[ch].abs_diff(want[ch]) <= 1,
+                        "{name} ({i}, {j}): {px:?} vs {want:?}"
+                    );
+                }
+            }
+        }
+    }
+    let with = flexblock_raytrace::TransferFunction::load(&d.join("with.json")).expect("saved");
+    assert_eq!(with.points.len(), 5, "tf-point added one");
+    assert!(with
+        .points
+        .iter()
+        .any(|p| p.value == 100.0 && p.rgba == [1.0, 0.0, 0.0, 0.5]));
+    // Select point 2 with a click (where the last frame, with `tf:` back
+    // to the file's function, drew it), then delete it with the button.
+    let layout = last_layout(&lines);
+    let p2 = &layout["points"][2];
+    let (x, y) = (p2[0].as_f64().expect("x"), p2[1].as_f64().expect("y"));
+    let lines = view(
+        d,
+        &[
+            &common[..],
+            &["--script", &format!("ui-click:{x}:{y},quit")][..],
+        ]
+        .concat(),
+    );
+    let selected = last_layout(&lines);
+    assert_eq!(selected["selected"], 2, "the click selected point 2");
+    let (dx, dy) = centre(&selected, "delete");
+    let (jx, jy) = centre(&selected, "colormap:Jet");
+    let (deleted, jet) = (d.join("deleted.json"), d.join("jet.json"));
+    let script = format!(
+        "ui-click:{x}:{y},ui-click:{dx}:{dy},tf-save:{},tf:{},ui-click:{jx}:{jy},tf-save:{},quit",
+        deleted.display(),
+        tf_arg,
+        jet.display()
+    );
+    view(d, &[&common[..], &["--script", &script][..]].concat());
+    let after = flexblock_raytrace::TransferFunction::load(&deleted).expect("saved");
+    let mut want = tf.points.clone();
+    want.remove(2);
+    assert_eq!(after.points, want, "point 2 deleted");
+    let jet_tf = flexblock_raytrace::TransferFunction::load(&jet).expect("saved");
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/colormaps/paraview.json"),
+        )
+        .expect("colormaps"),
+    )
+    .expect("JSON");
+    let map =
+        flexblock_raytrace::paraview::from_preset(&json, Some("Jet"), 0.0, 200.0).expect("Jet");
+    for k in 0..=200 {
+        let v = k as f32;
+        let (got, c, a) = (jet_tf.eval(v), map.eval(v), tf.eval(v));
+        for ch in 0..3 {
+            assert!(
+                (got[ch] - c[ch]).abs() < 1e-4,
+                "Jet colour at {v}: {got:?} {c:?}"
+            );
+        }
+        assert!(
+            (got[3] - a[3]).abs() < 1e-4,
+            "opacity kept at {v}: {got:?} {a:?}"
+        );
+    }
+}

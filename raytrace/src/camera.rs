@@ -159,11 +159,55 @@ impl RayGenerator {
             }
         }
     }
+
+    /// Where the world point `p` falls on the image, in pixels (`(0, 0)`
+    /// the top-left corner; a pixel's centre at `+0.5`): the inverse of
+    /// [`ray`](Self::ray). `None` for a point behind a perspective eye.
+    pub fn project(&self, p: Vec3) -> Option<(f32, f32)> {
+        let d = p - self.eye;
+        let (mut sx, mut sy) = (
+            d.dot(self.right) / self.right.length_squared(),
+            d.dot(self.up) / self.up.length_squared(),
+        );
+        if self.perspective {
+            let z = d.dot(self.forward);
+            if z <= 0.0 {
+                return None;
+            }
+            sx /= z;
+            sy /= z;
+        }
+        Some((
+            0.5 * (sx + 1.0) * self.width as f32,
+            0.5 * (1.0 - sy) * self.height as f32,
+        ))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn project_inverts_ray() {
+        for projection in [
+            Projection::Perspective { fovy_deg: 40.0 },
+            Projection::Orthographic { height: 7.0 },
+        ] {
+            let cam = Camera {
+                eye: Vec3::new(3.0, 4.0, 10.0),
+                target: Vec3::new(0.5, 0.0, -1.0),
+                up: Vec3::Y,
+                projection,
+            };
+            let g = cam.rays(64, 48).expect("rays");
+            for (px, py) in [(0, 0), (10, 40), (63, 47)] {
+                let r = g.ray(px, py);
+                let (x, y) = g.project(r.origin + 5.0 * r.dir).expect("in front");
+                assert!((x - px as f32 - 0.5).abs() < 1e-3 && (y - py as f32 - 0.5).abs() < 1e-3);
+            }
+        }
+    }
 
     #[test]
     fn axis_aligned_ortho_has_exact_zero_components() {

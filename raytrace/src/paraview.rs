@@ -37,6 +37,18 @@ pub fn is_preset(json: &Value) -> bool {
     }
 }
 
+/// The names of the presets in `json` (a preset file), in file order.
+pub fn names(json: &Value) -> Vec<String> {
+    let presets: Vec<&Value> = match json {
+        Value::Array(v) => v.iter().collect(),
+        other => vec![other],
+    };
+    presets
+        .iter()
+        .filter_map(|p| p.get("Name").and_then(Value::as_str).map(str::to_string))
+        .collect()
+}
+
 /// The preset named `name` (or the only one) of `json`, mapped onto the
 /// data range `[lo, hi]`.
 pub fn from_preset(json: &Value, name: Option<&str>, lo: f32, hi: f32) -> Result<TransferFunction> {

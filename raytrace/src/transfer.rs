@@ -244,6 +244,22 @@ mod asset_tests {
     }
 
     #[test]
+    fn every_shipped_colormap_loads() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../assets/colormaps/paraview.json");
+        let text = std::fs::read_to_string(&path).expect("assets/colormaps/paraview.json");
+        let json: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+        let names = crate::paraview::names(&json);
+        assert!(names.len() >= 6, "{names:?}");
+        for n in &names {
+            let tf = crate::paraview::from_preset(&json, Some(n), 10.0, 20.0)
+                .unwrap_or_else(|e| panic!("{n}: {e}"));
+            assert_eq!(tf.points.first().map(|p| p.value), Some(10.0), "{n}");
+            assert_eq!(tf.points.last().map(|p| p.value), Some(20.0), "{n}");
+        }
+    }
+
+    #[test]
     fn bad_file_names_the_file() {
         let dir = tempfile::tempdir().expect("dir");
         let p = dir.path().join("bad.json");

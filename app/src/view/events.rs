@@ -154,6 +154,34 @@ impl Viewer {
         Ok(())
     }
 
+    /// Writes the transfer function in use as `render --tf` reads it (the
+    /// script's `tf-save:`, the panel's `save`).
+    pub(super) fn save_tf(&self, p: &std::path::Path) -> Result<()> {
+        let Some(cast) = self.cast.as_ref() else {
+            anyhow::bail!("tf-save:{}: the window ray traces a scene", p.display());
+        };
+        let tf = self.tf(cast)?;
+        std::fs::write(p, serde_json::to_string_pretty(&tf)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+        eprintln!("wrote {} (the transfer function in use)", p.display());
+        Ok(())
+    }
+
+    /// Uses the transfer function of `p` as `render --tf` reads it (a
+    /// ParaView preset spread over the preset range); the script's `tf:`,
+    /// the panel's `load`.
+    pub(super) fn load_tf(&mut self, p: &std::path::Path) -> Result<()> {
+        let Some(cast) = self.cast.as_ref() else {
+            anyhow::bail!("tf:{}: the window ray traces a scene", p.display());
+        };
+        let range = cast.preset_range;
+        let tf = flexblock_raytrace::TransferFunction::load_in(p, || Ok(range))
+            .with_context(|| format!("loading the transfer function {}", p.display()))?;
+        self.settings.tf = controls::TfChoice::Edited(Box::new(tf));
+        self.changed();
+        Ok(())
+    }
+
     /// Runs a script step; true to quit.
     pub(super) fn step(&mut self, args: &RenderArgs, step: Step) -> Result<bool> {
         match step {
@@ -191,14 +219,32 @@ impl Viewer {
                 self.settings.clip.plane = Some(p);
                 self.changed();
             }
-            Step::TfSave(p) => {
+            Step::TfSave(p) => self.save_tf(&p)?,
+            Step::Tf(p) => self.load_tf(&p)?,
+            Step::TfPoint([value, r, g, b, a]) => {
                 let Some(cast) = self.cast.as_ref() else {
-                    anyhow::bail!("tf-save:{}: the window ray traces a scene", p.display());
+                    anyhow::bail!("tf-point: the window ray traces a scene");
                 };
-                let tf = self.tf(cast)?;
-                std::fs::write(&p, serde_json::to_string_pretty(&tf)?)
-                    .with_context(|| format!("writing {}", p.display()))?;
-                eprintln!("wrote {} (the transfer function in use)", p.display());
+                let point = flexblock_raytrace::ControlPoint {
+                    value,
+                    rgba: [r, g, b, a],
+                };
+                let tf = super::tf_editor::with_point(&self.tf(cast)?, point)?;
+                self.settings.tf = controls::TfChoice::Edited(Box::new(tf));
+                self.changed();
+            }
+            Step::Slice(c) => {
+                if let Some(s) = self.slices.as_mut() {
+                    s.set_crosshair(c);
+                }
+                self.window.request_redraw();
+            }
+            Step::ShotSlices(p) => {
+                // Made at the last present (the panel shows them).
+                let Some(s) = self.slices.as_ref() else {
+                    anyhow::bail!("shot-slices:{}: the window ray traces a scene", p.display());
+                };
+                s.save(&p)?;
             }
             Step::ShotUi(p) => {
                 if self.panel.as_ref().is_none_or(|p| !p.visible) {

@@ -17,7 +17,10 @@ mod events;
 mod panel;
 mod refine;
 mod script;
+mod slices;
+mod tf_editor;
 mod trace;
+mod widgets;
 
 use crate::render::{self, RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
@@ -228,6 +231,8 @@ struct Cast {
     brick_options: BrickOptions,
     renderer: Option<CastRenderer>,
     preset_range: (f32, f32),
+    /// The pyramid level `--lod N` renders (0 otherwise).
+    level: usize,
 }
 
 /// What draws the window's ray-cast frames.
@@ -323,8 +328,14 @@ impl Stats {
                     n => format!(", {n} bricks to come"),
                 };
                 format!(
-                    "ray cast {:.1} ms, {} passes, {} uploads{streaming}, {} samples",
-                    s.frame_ms, s.passes, s.uploaded, s.samples
+                    "ray cast {:.1} ms, {} passes, {} uploads{streaming}, {} samples, \
+                     pool {:.0} MiB of device memory ({} slots)",
+                    s.frame_ms,
+                    s.passes,
+                    s.uploaded,
+                    s.samples,
+                    s.pool_bytes as f64 / f64::from(1u32 << 20),
+                    s.pool_slots
                 )
             }
             Stats::Lod(s) => {
@@ -424,6 +435,10 @@ struct Viewer {
     shot_ui: Option<PathBuf>,
     /// The store's value histogram (the panel's).
     histogram: Option<(Vec<u64>, (f32, f32))>,
+    /// The linked slice views (ray casting only).
+    slices: Option<slices::SliceViews>,
+    /// The panel layout last written to `--json`.
+    emitted_layout: Option<tf_editor::Layout>,
     /// The last frame's figures, for the panel.
     last_title: String,
     /// Host time of the last present (encoding, the panel, the submit).
@@ -492,11 +507,24 @@ impl Viewer {
                     brick_options,
                     renderer: Some(renderer),
                     preset_range,
+                    level: match args.lod {
+                        Some(render::LodArg::Level(n)) => n as usize,
+                        _ => 0,
+                    },
                 };
                 (device, Some(cast), None, camera)
             }
         };
         let swapchain = Swapchain::new(&device)?;
+        let slices = cast
+            .as_ref()
+            .map(|c| slices::SliceViews::new(c.view_geometry.dims));
+        // The store's histogram, or one computed now for a volume file.
+        let histogram = match (store_histogram(args), &cast) {
+            (Some(h), _) => Some(h),
+            (None, Some(c)) => slices::histogram(c.source.as_ref(), 256)?,
+            (None, None) => None,
+        };
         let settings = ViewSettings {
             tf: TfChoice::Given,
             step_voxels: args.step,
@@ -541,7 +569,9 @@ impl Viewer {
             panel: None,
             panel_tried: false,
             shot_ui: None,
-            histogram: store_histogram(args),
+            histogram,
+            slices,
+            emitted_layout: None,
             last_title: String::new(),
             present_ms: 0.0,
             frames: 0,
@@ -654,6 +684,11 @@ impl Viewer {
             Some(c) => self.tf(c)?,
             None => TransferFunction::preset("default", 0.0, 1.0)?,
         };
+        let shown = self.panel.as_ref().is_some_and(|p| p.visible) && self.mode == Mode::Cast;
+        if shown {
+            self.update_slices(&tf)?;
+        }
+        let crosshair_px = if shown { self.crosshair_px() } else { None };
         let Some(swapchain) = self.swapchain.as_mut() else {
             bail!("no swapchain");
         };
@@ -683,15 +718,37 @@ impl Viewer {
             }
         }
         let device = &self.device;
-        let dims = self.cast.as_ref().map_or([1; 3], |c| c.view_geometry.dims);
-        let clip = self.settings.clip;
+        let (dims, preset_range) = self.cast.as_ref().map_or(([1; 3], (0.0, 1.0)), |c| {
+            (c.view_geometry.dims, c.preset_range)
+        });
+        let inputs = panel::Inputs {
+            tf: &tf,
+            clip: self.settings.clip,
+            dims,
+            preset_range,
+            slices: self.slices.as_mut().filter(|_| shown),
+            crosshair_px,
+        };
         let (drawn, edits) = match self.panel.as_mut() {
-            Some(p) => match p.run(device, &self.window, &status, (&tf, clip, dims))? {
+            Some(p) => match p.run(device, &self.window, &status, inputs)? {
                 Some((d, e)) => (Some(d), e),
                 None => (None, panel::Edits::default()),
             },
             None => (None, panel::Edits::default()),
         };
+        if let Some(s) = self.slices.as_mut() {
+            s.fresh = false;
+        }
+        if args.json {
+            // The panel's layout whenever it changes (a selection, a
+            // resize), so a script can aim at what a click revealed.
+            let now = self.panel.as_ref().and_then(|p| p.layout.clone());
+            if now.is_some() && now != self.emitted_layout {
+                let line = serde_json::json!({"event": "layout", "panel": now});
+                crate::emit(&line.to_string());
+                self.emitted_layout = now;
+            }
+        }
         let shot_ui = self.shot_ui.clone();
         let panel = &mut self.panel;
         let mut draw = |cmd, view, extent| match (panel.as_mut(), drawn.as_ref()) {
@@ -723,6 +780,15 @@ impl Viewer {
         if let Some(c) = edits.clip {
             self.settings.clip = c;
         }
+        match edits.file {
+            Some(tf_editor::FileAction::Load(p)) => self.load_tf(&p)?,
+            Some(tf_editor::FileAction::Save(p)) => self.save_tf(&p)?,
+            None => {}
+        }
+        if edits.crosshair {
+            // New slices and the crosshair's new place: shown again.
+            self.window.request_redraw();
+        }
         if edited {
             // An edit re-renders at once (refining as any change does).
             self.changed();
@@ -731,6 +797,55 @@ impl Viewer {
             self.window.request_redraw();
         }
         Ok(presented)
+    }
+
+    /// Makes the slice images again where the crosshair, the level the 3D
+    /// view has resident, or the transfer function changed.
+    fn update_slices(&mut self, tf: &TransferFunction) -> Result<()> {
+        let (Some(cast), Some(s)) = (self.cast.as_ref(), self.slices.as_mut()) else {
+            return Ok(());
+        };
+        let src = match cast.renderer.as_ref() {
+            Some(CastRenderer::Lod(r)) => {
+                let levels = r.sources();
+                let resident: std::collections::HashSet<(usize, usize)> =
+                    r.resident().into_iter().collect();
+                let finest = slices::smallest_useful(levels, 512);
+                let l = slices::resident_level(
+                    levels,
+                    &resident,
+                    s.crosshair,
+                    (finest, r.pinned_level()),
+                );
+                slices::SliceSource {
+                    bricks: Arc::clone(&levels[l]),
+                    level: l,
+                }
+            }
+            Some(CastRenderer::Bricks(_)) => slices::SliceSource {
+                bricks: Arc::clone(&cast.source),
+                level: cast.level,
+            },
+            None => return Ok(()),
+        };
+        s.update(&src, tf)?;
+        Ok(())
+    }
+
+    /// Where the crosshair's point is in the window, in points.
+    fn crosshair_px(&self) -> Option<(f32, f32)> {
+        let (cast, s) = (self.cast.as_ref()?, self.slices.as_ref()?);
+        let g = &cast.view_geometry;
+        let p = g.origin + glam::Vec3::from(s.crosshair) * g.spacing;
+        let (w, h) = self.window_size();
+        let (x, y) = self
+            .camera
+            .camera()
+            .rays(w.max(1), h.max(1))
+            .ok()?
+            .project(p)?;
+        let k = self.window.scale_factor() as f32;
+        Some((x / k, y / k))
     }
 
     /// The panel's lines: the mode, the last frame's figures, the knobs.
@@ -839,6 +954,7 @@ impl Viewer {
                 shading: self.settings.shading,
                 ert: self.settings.ert,
                 step: self.settings.step_voxels * cast.geometry.min_spacing(),
+                clip: self.settings.clip,
             };
             if self.trace.is_none() || self.traced_look.as_ref() != Some(&look) {
                 self.trace = Some(TraceView::of_volume(args, &look, &self.camera.camera())?);

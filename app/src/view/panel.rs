@@ -5,13 +5,18 @@
 //! screenshot (`shot:`, `p`) has no panel and `shot-ui:` has it. `F1`
 //! shows and hides it; input over it goes to it, not to the camera.
 
+use super::slices::SliceViews;
+use super::tf_editor::{FileAction, Layout, Over, TfEditor};
 use anyhow::{Context, Result};
-use egui::{Color32, Pos2, Rect, Stroke, Vec2};
+use egui::Pos2;
 use flexblock_engine::overlay::Overlay;
 use flexblock_engine::Device;
 use flexblock_raytrace::TransferFunction;
 use winit::event::WindowEvent;
 use winit::window::Window;
+
+/// The panel's width, in points.
+const PANEL_WIDTH: f32 = 330.0;
 
 /// What the panel shows of a frame.
 #[derive(Clone, Debug, Default)]
@@ -37,18 +42,11 @@ pub struct Panel {
     pending: std::collections::VecDeque<Vec<egui::Event>>,
     /// egui asked for another frame soon (an animation runs).
     animating: bool,
-    /// Where the last frame drew the editor, in window pixels: the plot's
-    /// rectangle `[x, y, w, h]`, its value range, and each control point.
+    /// Where the last frame drew the editor, in window pixels.
     pub layout: Option<Layout>,
-}
-
-/// The transfer-function editor's place on the window (for `--json`, so
-/// a script can aim `ui-drag` at a control point).
-#[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct Layout {
-    pub plot: [f32; 4],
-    pub range: [f32; 2],
-    pub points: Vec<[f32; 2]>,
+    editor: TfEditor,
+    /// The slice images' textures.
+    textures: Option<[egui::TextureHandle; 3]>,
 }
 
 impl std::fmt::Debug for Panel {
@@ -66,6 +64,25 @@ pub struct Edits {
     pub tf: Option<TransferFunction>,
     /// The clip box was switched or moved.
     pub clip: Option<super::controls::ClipVoxels>,
+    /// The editor's `load` or `save` was pressed.
+    pub file: Option<FileAction>,
+    /// A click in a slice moved the crosshair.
+    pub crosshair: bool,
+}
+
+/// What the panel shows and edits this frame.
+pub struct Inputs<'a> {
+    /// The transfer function in use.
+    pub tf: &'a TransferFunction,
+    pub clip: super::controls::ClipVoxels,
+    /// Voxel counts of full resolution (the clip's and slices' grid).
+    pub dims: [u32; 3],
+    /// The range presets and colormaps are spread over.
+    pub preset_range: (f32, f32),
+    /// The slice views, when shown.
+    pub slices: Option<&'a mut SliceViews>,
+    /// The crosshair's place in the 3D view, in points.
+    pub crosshair_px: Option<(f32, f32)>,
 }
 
 /// One frame of the panel, tessellated: what the present draws.
@@ -107,6 +124,8 @@ impl Panel {
             pending: std::collections::VecDeque::new(),
             animating: false,
             layout: None,
+            editor: TfEditor::default(),
+            textures: None,
         })
     }
 
@@ -145,14 +164,13 @@ impl Panel {
     }
 
     /// Runs the panel's UI for this frame and uploads its textures; `None`
-    /// when hidden. `tf` is the transfer function in use; a control point
-    /// dragged this frame gives the edited function back.
+    /// when hidden. What the controls changed comes back as edits.
     pub fn run(
         &mut self,
         device: &Device,
         window: &Window,
         status: &Status,
-        (tf, clip, dims): (&TransferFunction, super::controls::ClipVoxels, [u32; 3]),
+        inputs: Inputs<'_>,
     ) -> Result<Option<(Drawn, Edits)>> {
         if !self.visible {
             return Ok(None);
@@ -161,14 +179,31 @@ impl Panel {
             self.state.egui_input_mut().events.extend(batch);
         }
         let input = self.state.take_egui_input(window);
-        let histogram = self.histogram.as_ref();
+        if let Some(s) = inputs.slices.as_deref() {
+            self.slice_textures(s);
+        }
+        let over = Over {
+            histogram: self.histogram.as_ref(),
+            preset_range: inputs.preset_range,
+        };
+        let editor = &mut self.editor;
+        let textures = &self.textures;
+        let (tf, clip, dims) = (inputs.tf, inputs.clip, inputs.dims);
         let mut edited = None;
+        let mut file = None;
         let mut layout = None;
         let mut new_clip = clip;
+        let mut slices = inputs.slices;
+        let mut crosshair_moved = false;
+        let mut slice_rects = Vec::new();
         let out = self.ctx.run_ui(input, |ui| {
+            // One width whatever the values shown, and never pushed back
+            // onto the screen: the panel does not move under the pointer.
             egui::Window::new("flexblock")
                 .default_pos(Pos2::new(8.0, 8.0))
-                .default_width(260.0)
+                .min_width(PANEL_WIDTH)
+                .max_width(PANEL_WIDTH)
+                .constrain(false)
                 .resizable(false)
                 .show(ui.ctx(), |ui| {
                     // The editor first: its place does not move with the
@@ -177,16 +212,27 @@ impl Panel {
                         "transfer function: {} (drag a point, click to add)",
                         tf.name
                     ));
-                    let (e, l) = tf_editor(ui, histogram, tf);
-                    edited = e;
-                    layout = Some(l);
+                    let out = editor.ui(ui, &over, tf);
+                    edited = out.tf;
+                    file = out.file;
+                    layout = Some(out.layout);
                     ui.separator();
-                    clip_controls(ui, &mut new_clip, dims);
+                    super::widgets::clip_controls(ui, &mut new_clip, dims);
+                    ui.separator();
+                    if let (Some(s), Some(t)) = (slices.as_deref_mut(), textures.as_ref()) {
+                        ui.separator();
+                        let (moved, rects) = super::widgets::slice_row(ui, s, t);
+                        crosshair_moved = moved;
+                        slice_rects = rects;
+                    }
                     ui.separator();
                     for line in &status.lines {
                         ui.label(line);
                     }
                 });
+            if let Some(at) = inputs.crosshair_px {
+                super::widgets::crosshair_3d(ui.ctx(), at);
+            }
         });
         let mut out = out;
         self.animating = out
@@ -201,14 +247,11 @@ impl Panel {
         out.textures_delta.clear();
         set?;
         let pixels_per_point = out.pixels_per_point;
-        self.layout = layout.map(|l: Layout| Layout {
-            plot: l.plot.map(|v| v * pixels_per_point),
-            range: l.range,
-            points: l
-                .points
-                .iter()
-                .map(|p| p.map(|v| v * pixels_per_point))
-                .collect(),
+        self.layout = layout.map(|mut l: Layout| {
+            for (name, r) in slice_rects {
+                l.widgets.insert(name, r);
+            }
+            l.scaled(pixels_per_point)
         });
         let primitives = self
             .ctx
@@ -216,6 +259,8 @@ impl Panel {
         let edits = Edits {
             tf: edited,
             clip: (new_clip != clip).then_some(new_clip),
+            file,
+            crosshair: crosshair_moved,
         };
         Ok(Some((
             Drawn {
@@ -224,6 +269,40 @@ impl Panel {
             },
             edits,
         )))
+    }
+
+    /// Uploads the slice images when they were made again.
+    fn slice_textures(&mut self, s: &SliceViews) {
+        let Some(images) = s
+            .images
+            .as_ref()
+            .filter(|_| s.fresh || self.textures.is_none())
+        else {
+            return;
+        };
+        let made: [egui::ColorImage; 3] = std::array::from_fn(|a| {
+            let im = &images[a];
+            egui::ColorImage::from_rgb(
+                [im.width as usize, im.height as usize],
+                &im.to_rgb8([0.0; 3]),
+            )
+        });
+        let opts = egui::TextureOptions::NEAREST;
+        match self.textures.as_mut() {
+            Some(t) => {
+                for (h, im) in t.iter_mut().zip(made) {
+                    h.set(im, opts);
+                }
+            }
+            None => {
+                let [a, b, c] = made;
+                self.textures = Some([
+                    self.ctx.load_texture("slice axial", a, opts),
+                    self.ctx.load_texture("slice coronal", b, opts),
+                    self.ctx.load_texture("slice sagittal", c, opts),
+                ]);
+            }
+        }
     }
 
     /// Records `drawn` over the swapchain image `view`.
@@ -256,149 +335,5 @@ impl Panel {
     /// Destroys the GPU side (the device is idle).
     pub fn destroy(self, device: &Device) {
         self.overlay.destroy(device);
-    }
-}
-
-/// The histogram (log counts) with the transfer function over it: opacity
-/// as a line through the control points, each point a dot in its colour
-/// that can be dragged (value across, opacity up; a point stays between
-/// its neighbours); a click elsewhere on the plot adds a point there.
-/// Returns the edited function, if a point moved or was added, and where
-/// it drew (in points).
-fn tf_editor(
-    ui: &mut egui::Ui,
-    histogram: Option<&(Vec<f32>, (f32, f32))>,
-    tf: &TransferFunction,
-) -> (Option<TransferFunction>, Layout) {
-    let (rect, plot) = ui.allocate_exact_size(Vec2::new(240.0, 120.0), egui::Sense::click());
-    let (lo, hi) = match histogram {
-        Some((_, r)) => *r,
-        None => (
-            tf.points.first().map_or(0.0, |p| p.value),
-            tf.points.last().map_or(1.0, |p| p.value),
-        ),
-    };
-    let span = if hi > lo { hi - lo } else { 1.0 };
-    let x_of = |v: f32| rect.left() + (v - lo) / span * rect.width();
-    let y_of = |a: f32| rect.bottom() - a.clamp(0.0, 1.0) * rect.height();
-    let mut points = tf.points.clone();
-    let mut moved = false;
-    for i in 0..points.len() {
-        let at = Pos2::new(x_of(points[i].value), y_of(points[i].rgba[3]));
-        let r = ui.interact(
-            Rect::from_center_size(at, Vec2::splat(14.0)),
-            ui.id().with(("tf point", i)),
-            egui::Sense::drag(),
-        );
-        if r.dragged() {
-            let d = r.drag_delta();
-            if d != Vec2::ZERO {
-                let below = if i > 0 {
-                    points[i - 1].value
-                } else {
-                    f32::NEG_INFINITY
-                };
-                let above = points.get(i + 1).map_or(f32::INFINITY, |p| p.value);
-                let v = points[i].value + d.x / rect.width() * span;
-                points[i].value = v.clamp(below, above);
-                points[i].rgba[3] = (points[i].rgba[3] - d.y / rect.height()).clamp(0.0, 1.0);
-                moved = true;
-            }
-        }
-    }
-    // A click off the points adds one there, coloured as the function is.
-    if plot.clicked() && !moved {
-        if let Some(at) = plot.interact_pointer_pos() {
-            let near = points
-                .iter()
-                .any(|p| Pos2::new(x_of(p.value), y_of(p.rgba[3])).distance(at) < 7.0);
-            if !near {
-                let value = lo + (at.x - rect.left()) / rect.width() * span;
-                let alpha = ((rect.bottom() - at.y) / rect.height()).clamp(0.0, 1.0);
-                let [r, g, b, _] = tf.eval(value);
-                let i = points.partition_point(|p| p.value <= value);
-                points.insert(
-                    i,
-                    flexblock_raytrace::ControlPoint {
-                        value,
-                        rgba: [r, g, b, alpha],
-                    },
-                );
-                moved = true;
-            }
-        }
-    }
-    let painter = ui.painter_at(rect);
-    painter.rect_filled(rect, 2.0, Color32::from_gray(24));
-    if let Some((logs, _)) = histogram {
-        let top = logs.iter().copied().fold(0.0f32, f32::max).max(1e-6);
-        let n = logs.len().max(1) as f32;
-        for (i, &c) in logs.iter().enumerate() {
-            let x0 = rect.left() + i as f32 / n * rect.width();
-            let x1 = rect.left() + (i + 1) as f32 / n * rect.width();
-            let h = c / top * rect.height();
-            painter.rect_filled(
-                Rect::from_min_max(
-                    Pos2::new(x0, rect.bottom() - h),
-                    Pos2::new(x1.max(x0 + 0.5), rect.bottom()),
-                ),
-                0.0,
-                Color32::from_gray(90),
-            );
-        }
-    }
-    let at: Vec<Pos2> = points
-        .iter()
-        .map(|p| Pos2::new(x_of(p.value), y_of(p.rgba[3])))
-        .collect();
-    painter.add(egui::Shape::line(
-        at.clone(),
-        Stroke::new(1.5, Color32::WHITE),
-    ));
-    for (p, cp) in at.iter().zip(&points) {
-        let [r, g, b, _] = cp.rgba.map(|c| (c.clamp(0.0, 1.0) * 255.0) as u8);
-        painter.circle(
-            *p,
-            4.0,
-            Color32::from_rgb(r, g, b),
-            Stroke::new(1.0, Color32::WHITE),
-        );
-    }
-    let layout = Layout {
-        plot: [rect.left(), rect.top(), rect.width(), rect.height()],
-        range: [lo, hi],
-        points: at.iter().map(|p| [p.x, p.y]).collect(),
-    };
-    let edited = moved
-        .then(|| TransferFunction::new("edited", points).ok())
-        .flatten();
-    (edited, layout)
-}
-
-/// The clip box: switched on and off, each axis's range in voxels of full
-/// resolution (the plane is set by `--clip-plane` or the script).
-fn clip_controls(ui: &mut egui::Ui, clip: &mut super::controls::ClipVoxels, dims: [u32; 3]) {
-    let mut on = clip.keep_box.is_some();
-    ui.checkbox(&mut on, "clip box (voxels)");
-    let full = dims.map(|d| [0.0, d.saturating_sub(1) as f32]);
-    match (on, clip.keep_box.as_mut()) {
-        (false, _) => clip.keep_box = None,
-        (true, None) => clip.keep_box = Some(full),
-        (true, Some(b)) => {
-            for (a, name) in ["x", "y", "z"].iter().enumerate() {
-                let top = full[a][1].max(1.0);
-                ui.horizontal(|ui| {
-                    ui.label(*name);
-                    ui.add(egui::Slider::new(&mut b[a][0], 0.0..=top).max_decimals(1));
-                    ui.add(egui::Slider::new(&mut b[a][1], 0.0..=top).max_decimals(1));
-                });
-                if b[a][1] <= b[a][0] {
-                    b[a][1] = (b[a][0] + 1.0).min(top + 1.0);
-                }
-            }
-        }
-    }
-    if clip.plane.is_some() {
-        ui.label("clip plane on (--clip-plane)");
     }
 }

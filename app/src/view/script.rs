@@ -24,6 +24,17 @@ pub enum Step {
     Panel(bool),
     /// Writes the transfer function in use as `render --tf` reads it.
     TfSave(PathBuf),
+    /// Loads a transfer function as `render --tf FILE.json` does (a
+    /// ParaView preset too, `FILE.json#NAME`).
+    Tf(PathBuf),
+    /// Sets the control point at value V to RGBA (adds it if none is at V):
+    /// `[v, r, g, b, a]`.
+    TfPoint([f32; 5]),
+    /// Moves the slice views' crosshair to this voxel (full resolution).
+    Slice([f32; 3]),
+    /// Writes the three slice views as PREFIX-axial.png, -coronal.png,
+    /// -sagittal.png.
+    ShotSlices(PathBuf),
     /// Keeps only this box (voxel coordinates of full resolution).
     ClipBox([[f32; 2]; 3]),
     /// Keeps only `n·u ≤ d` (voxel coordinates of full resolution).
@@ -88,6 +99,28 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             }
             ("panel", [v]) if *v == "on" || *v == "off" => Step::Panel(*v == "on"),
             ("tf-save", [p]) if p.to_lowercase().ends_with(".json") => Step::TfSave(PathBuf::from(p)),
+            ("tf", [p]) if flexblock_raytrace::TransferFunction::is_file_spec(p) => {
+                Step::Tf(PathBuf::from(p))
+            }
+            ("tf-point", [v, r, g, b, a]) => {
+                let p = [
+                    num(v, "tf-point value")?,
+                    num(r, "tf-point red")?,
+                    num(g, "tf-point green")?,
+                    num(b, "tf-point blue")?,
+                    num(a, "tf-point opacity")?,
+                ];
+                if p[1..].iter().any(|c| !(0.0..=1.0).contains(c)) {
+                    bail!("--script: {item}: colour and opacity must lie in [0, 1]");
+                }
+                Step::TfPoint(p)
+            }
+            ("slice", [x, y, z]) => Step::Slice([
+                num(x, "slice x")?,
+                num(y, "slice y")?,
+                num(z, "slice z")?,
+            ]),
+            ("shot-slices", [p]) if !p.is_empty() => Step::ShotSlices(PathBuf::from(p)),
             ("clip-box", [x0, x1, y0, y1, z0, z1]) => {
                 let b = [
                     [num(x0, "clip-box x0")?, num(x1, "clip-box x1")?],
@@ -117,7 +150,8 @@ pub fn parse(text: &str) -> Result<Vec<Step>> {
             ("quit", [""]) => Step::Quit,
             _ => bail!(
                 "--script: `{item}` is not a step (shot:PATH.png, resize:WxH, drag:DX:DY, \
-                 pan:DX:DY, zoom:N, key:K, hold:SECONDS, panel:on|off, shot-ui:PATH.png, tf-save:PATH.json, \
+                 pan:DX:DY, zoom:N, key:K, hold:SECONDS, panel:on|off, shot-ui:PATH.png, tf:PATH.json, \
+                 tf-point:V:R:G:B:A, tf-save:PATH.json, slice:X:Y:Z, shot-slices:PREFIX, \
                  clip-box:X0:X1:Y0:Y1:Z0:Z1, clip-plane:NX:NY:NZ:D, \
                  ui-click:X:Y, ui-drag:X0:Y0:X1:Y1, quit)"
             ),
@@ -147,6 +181,17 @@ mod tests {
                 Step::Quit
             ]
         );
+        let s = parse("tf:a.json,tf-point:40:1:0.5:0:0.25,slice:3:4.5:6,shot-slices:out/s")
+            .expect("parses");
+        assert_eq!(
+            s,
+            vec![
+                Step::Tf("a.json".into()),
+                Step::TfPoint([40.0, 1.0, 0.5, 0.0, 0.25]),
+                Step::Slice([3.0, 4.5, 6.0]),
+                Step::ShotSlices("out/s".into()),
+            ]
+        );
         for bad in [
             "shot:a.exr",
             "resize:0x5",
@@ -154,6 +199,10 @@ mod tests {
             "key:x",
             "jump",
             "zoom:nan",
+            "tf-point:10:1:0:0",
+            "tf-point:10:1.5:0:0:1",
+            "tf:a.txt",
+            "slice:1:2",
         ] {
             let e = parse(bad).expect_err(bad).to_string();
             assert!(e.contains("--script"), "{bad}: {e}");

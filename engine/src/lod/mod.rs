@@ -365,6 +365,11 @@ impl LodRenderer {
         self.cache.pinned()
     }
 
+    /// The pyramid's levels (level 0 first), as the renderer reads them.
+    pub fn sources(&self) -> &[Arc<dyn BrickSource>] {
+        &self.levels
+    }
+
     /// The finest pinned level (every coarser one is pinned too).
     pub fn pinned_level(&self) -> usize {
         self.pinned_level

@@ -245,7 +245,7 @@ pub struct RenderArgs {
     #[arg(long, value_name = "auto|inline|separate")]
     pub upload_queue: Option<flexblock_engine::UploadQueue>,
 
-    /// Render with N render nodes (ALGORITHMS.md §13): the store is
+    /// Render with N render nodes (docs/algorithms.md §13): the store is
     /// partitioned by --method, each node renders the cells it is given
     /// with its own pool (--device-memory and --memory are split evenly),
     /// and the node images are composited on the GPU in visibility order.
@@ -253,6 +253,12 @@ pub struct RenderArgs {
     /// time printed is computed from their measured GPU times.
     #[arg(long, value_name = "N")]
     pub nodes: Option<usize>,
+
+    /// With --nodes (at --lod N): each render node draws its cells in its
+    /// own colour, the transfer function's opacity kept — a picture of the
+    /// partition, composited as any frame is.
+    #[arg(long)]
+    pub node_colours: bool,
 
     /// Partitioner for --nodes: kd (N a power of two), slab-kd, grid,
     /// grid-3d, or walls (moving walls; needs a store).
@@ -664,11 +670,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let setup = setup(args)?;
     if args.lod_auto() {
         if let Some(levels) = crate::render_lod::levels(args, &setup)? {
+            if args.node_colours {
+                bail!("--node-colours is for --lod N (the bricked node renderer); --lod auto's nodes share one level-of-detail pass");
+            }
             return crate::render_lod::run(args, &setup, levels);
         }
     }
     if args.nodes.is_some() || args.partition.is_some() {
         return crate::render_nodes::run(args, setup);
+    }
+    if args.node_colours {
+        bail!("--node-colours tints render nodes' cells: give --nodes N (or --partition FILE)");
     }
     let layout = *setup.source.layout();
     let device = &setup.device;

@@ -148,6 +148,7 @@ pub fn run(args: &RenderArgs, setup: Setup) -> Result<()> {
         tree,
         method,
     )?;
+    nodes.set_node_colours(args.node_colours);
     let mut last = None;
     for i in 0..args.frames {
         let frame = setup.frame(args, i);

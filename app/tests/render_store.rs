@@ -350,3 +350,41 @@ fn clipping_agrees_across_passes_nodes_and_levels_of_detail() {
         assert!(stderr(&o).contains(flag), "{args:?}: {}", stderr(&o));
     }
 }
+
+/// `--node-colours`: each node's cells in its own colour, opacity kept —
+/// the alpha channel equals the plain render's, colours differ, and two
+/// nodes' colours both appear; without `--nodes` it is refused by name.
+#[test]
+fn node_colours_tint_each_nodes_cells_and_keep_opacity() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = common::demo_store(dir.path());
+    let run = |extra: &[&str], out: &Path| {
+        let mut a = common::view_args(&store, out);
+        a.extend_from_slice(&["--exact", "--nodes", "2", "--method", "grid"]);
+        a.extend_from_slice(extra);
+        flexblock(&a)
+    };
+    let (plain, tinted) = (dir.path().join("plain.exr"), dir.path().join("tinted.exr"));
+    let o = run(&[], &plain);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["--node-colours"], &tinted);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = flexblock_raytrace::Image::read_exr(&plain).expect("EXR");
+    let b = flexblock_raytrace::Image::read_exr(&tinted).expect("EXR");
+    let mut hues = std::collections::HashSet::new();
+    for (p, q) in a.pixels.iter().zip(&b.pixels) {
+        assert!((p[3] - q[3]).abs() < 1e-6, "opacity kept: {p:?} {q:?}");
+        if q[3] > 0.2 {
+            // The dominant channel names the node's hue.
+            let c = (0..3).max_by(|&i, &j| q[i].total_cmp(&q[j])).expect("rgb");
+            hues.insert(c);
+        }
+    }
+    assert!(hues.len() >= 2, "two nodes' colours: {hues:?}");
+    assert!(common::rmse(&plain, &tinted) > 1e-3, "colours differ");
+    let mut args = common::view_args(&store, &plain);
+    args.push("--node-colours");
+    let o = flexblock(&args);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--nodes"), "{}", stderr(&o));
+}

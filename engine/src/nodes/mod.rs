@@ -1,4 +1,4 @@
-//! Render nodes (ALGORITHMS.md §13): a flex-block tree's cells, each
+//! Render nodes (docs/algorithms.md §13): a flex-block tree's cells, each
 //! assigned to a node, rendered by per-node brick renderers — each with its
 //! own pool, staging and accumulation image, sized so that all pools
 //! together fit the budget — and composited in the tree's visibility order.
@@ -34,6 +34,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 mod stats;
+pub mod tint;
 pub use stats::{NodeFrameStats, NodeStats, RunStats};
 
 /// Fewest slots a node's own pool may have; below, nodes take turns.
@@ -48,7 +49,7 @@ pub enum Partition {
     /// voxels in front-to-back order, cell `k` on node `k`; orthographic
     /// views only. Samples outside every coarse brick with data are not
     /// rendered (exact when the TF is transparent there: see the note on
-    /// the cells' faces in ALGORITHMS.md §13).
+    /// the cells' faces in docs/algorithms.md §13).
     Grouping {
         grouping: GroupedPartition,
         side: u32,
@@ -101,6 +102,8 @@ pub struct NodeRenderer {
     geometry: VolumeGeometry,
     method: CompositeMethod,
     duplicated_bytes: u64,
+    /// Each node draws in its own colour (`--node-colours`).
+    node_colours: bool,
 }
 
 impl NodeRenderer {
@@ -253,6 +256,7 @@ impl NodeRenderer {
             geometry,
             method,
             duplicated_bytes,
+            node_colours: false,
         })
     }
 
@@ -337,6 +341,12 @@ impl NodeRenderer {
         Ok(runs_of(self.cells(frame)?))
     }
 
+    /// Each node draws its cells in its own colour ([`tint`]), opacity
+    /// unchanged: a picture of the partition.
+    pub fn set_node_colours(&mut self, on: bool) {
+        self.node_colours = on;
+    }
+
     /// Renders `frame`: every node its runs, then the composite.
     pub fn render(
         &mut self,
@@ -375,7 +385,12 @@ impl NodeRenderer {
                 let region = Region::new(boxes)?;
                 let t = Instant::now();
                 let which = if self.turns { 0 } else { node as usize };
-                let r = self.renderers[which].render_region(device, frame, &region)?;
+                let tinted = self.node_colours.then(|| tint::tinted(frame.tf, node));
+                let own = Frame {
+                    tf: tinted.as_ref().unwrap_or(frame.tf),
+                    ..frame.clone()
+                };
+                let r = self.renderers[which].render_region(device, &own, &region)?;
                 let s = &mut stats.nodes[node as usize];
                 s.wall_ms += t.elapsed().as_secs_f64() * 1e3;
                 let Some(img) = r else { continue };

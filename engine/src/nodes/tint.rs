@@ -25,8 +25,8 @@ pub fn tinted(tf: &TransferFunction, node: u32) -> TransferFunction {
         let [r, g, b, _] = p.rgba;
         let l = 0.2126 * r + 0.7152 * g + 0.0722 * b;
         let k = 0.35 + 0.65 * l.clamp(0.0, 1.0);
-        for c in 0..3 {
-            p.rgba[c] = (hue[c] * k).clamp(0.0, 1.0);
+        for (c, h) in p.rgba.iter_mut().zip(hue) {
+            *c = (h * k).clamp(0.0, 1.0);
         }
     }
     out.name = format!("{} (node {node})", tf.name);

@@ -1,4 +1,4 @@
-//! `flexblock partition --calibrate` and `--measure` (ALGORITHMS.md §13):
+//! `flexblock partition --calibrate` and `--measure` (docs/algorithms.md §13):
 //! render a store over render nodes for a set of orbit views and read the
 //! GPU timestamps. Calibration fits, per predictor of work (tiles,
 //! non-empty voxels, samples under the TF), render time per node image as

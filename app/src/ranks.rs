@@ -1,5 +1,5 @@
 //! Running under `mpirun`: the same `flexblock` binary, built with the
-//! `mpi` feature, becomes one rank of a job (ALGORITHMS.md §15). A rank
+//! `mpi` feature, becomes one rank of a job (docs/algorithms.md §15). A rank
 //! that fails prints its rank and error and aborts the whole job
 //! (`MPI_Abort`, also from a panic), so the job ends instead of leaving
 //! the other ranks waiting. Commands that make no sense per rank say so.

@@ -1,5 +1,5 @@
 //! `mpirun -n N flexblock render --store STORE`: every rank is one render
-//! node (ALGORITHMS.md §15) with its own Vulkan device. Rank 0 partitions
+//! node (docs/algorithms.md §15) with its own Vulkan device. Rank 0 partitions
 //! the store for `N` nodes and broadcasts the partition, and each frame's
 //! camera; each rank renders only its own runs of cells (reading only
 //! their bricks from the shared store) and reads their images back; the

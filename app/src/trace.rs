@@ -75,7 +75,7 @@ pub struct TraceArgs {
     pub no_pass: bool,
 
     /// Also compute, per frame, the stronger lower bounds and schedules of
-    /// ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the true
+    /// docs/algorithms.md §14 (capacity one cell): the pairwise bound, the true
     /// optimum where an A* search finds it within --states (at least 10⁶
     /// for trees of at most 150 nodes), the fetches of the same-frame
     /// schedule, and the share of max-work's excess over the best

@@ -1,6 +1,7 @@
 //! `flexblock trace SCENE --gpu`: the frames of the orbit traced by the GPU
-//! tracer (volumes, geometry, shadow / reflection / refraction rays; worlds
-//! with iso-surfaces or volume shadows are refused naming what). Each
+//! tracer (volumes with iso-surfaces, volume shadows and clips, geometry,
+//! shadow / reflection / refraction rays; a world of more volumes than the
+//! tracer holds is refused naming the limit). Each
 //! frame is traced once: under max-work on the first frame, then under
 //! cell-tree scheduling (the previous frame's cell-tree, built on the GPU,
 //! planned on the host). `--compare-schedulers` traces every frame under

@@ -1,5 +1,5 @@
 //! `mpirun -n N flexblock trace SCENE`: the CPU queue tracer across ranks
-//! (ALGORITHMS.md §15). The cells are dealt to the ranks in contiguous
+//! (docs/algorithms.md §15). The cells are dealt to the ranks in contiguous
 //! runs; rank 0 broadcasts each frame's camera; each rank creates the eye
 //! rays of every N-th pixel and runs its own cells' queues; rays entering
 //! another rank's cell are sent to it in one batch per round, bit for bit;

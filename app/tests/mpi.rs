@@ -1,4 +1,4 @@
-//! Across processes under `mpirun` (ALGORITHMS.md §15), built only with
+//! Across processes under `mpirun` (docs/algorithms.md §15), built only with
 //! the `mpi` feature (the README's test command builds it, and fails if
 //! OpenMPI is missing): ranks as render nodes write the EXR of the
 //! in-process `--nodes N` render by every exchange, for 2, 3 and 4 ranks,

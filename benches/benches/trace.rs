@@ -1,4 +1,4 @@
-//! The queue tracer's fetch figures (ALGORITHMS.md §10 targets) and speed.
+//! The queue tracer's fetch figures (docs/algorithms.md §10 targets) and speed.
 //!
 //! For the three asset scenes, 2×2×2 and 3×3×3 cells (capacity one cell:
 //! 1/8 and 1/27 of the volume), with rays passing through cells where they
@@ -10,7 +10,7 @@
 //! of building the cell-tree: frame 0 traced with and without it (median
 //! of 7), and the direct recursive tracer's speed for comparison.
 //! With rays passing through empty cells, each frame also gets the bounds
-//! of ALGORITHMS.md §14 (capacity one cell): the pairwise bound, the A*
+//! of docs/algorithms.md §14 (capacity one cell): the pairwise bound, the A*
 //! optimum where found (within 2·10⁴ states, 10⁶ for trees of at most 150
 //! nodes), the same-frame schedule, and the *headroom captured*
 //! `(max-work − cell-tree) / (max-work − best bound)`; for 2×2×2 cells at

@@ -1,4 +1,4 @@
-//! Sort-last compositing across ranks (ALGORITHMS.md §15): every rank holds
+//! Sort-last compositing across ranks (docs/algorithms.md §15): every rank holds
 //! the images of its runs of cells, the frame's visibility order numbers
 //! those images `0..M` front to back, and an exchange leaves the ordered
 //! composite on rank 0.

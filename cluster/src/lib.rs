@@ -1,4 +1,4 @@
-//! flexblock across processes (ALGORITHMS.md §15), free of MPI at its core.
+//! flexblock across processes (docs/algorithms.md §15), free of MPI at its core.
 //!
 //! Ranks talk through a [`Transport`]: blocking, tagged point-to-point
 //! messages. On it sit the ordered image exchanges ([`composite`] by

@@ -1,7 +1,7 @@
 //! Image pieces: premultiplied RGBA over a screen rectangle, the unit the
 //! exchanges crop, send and blend. Blending is the ordered
 //! `F(front, back) = (C_f + (1 − α_f)·C_b, α_f + (1 − α_f)·α_b)` of
-//! ALGORITHMS.md §13, the same formula the GPU compositor uses; pixels
+//! docs/algorithms.md §13, the same formula the GPU compositor uses; pixels
 //! outside a piece are transparent, so blending sparse pieces equals
 //! blending the full-frame images they came from.
 

@@ -1,4 +1,4 @@
-//! Ray forwarding between ranks (ALGORITHMS.md §15), for any ray format:
+//! Ray forwarding between ranks (docs/algorithms.md §15), for any ray format:
 //! bulk-synchronous rounds. In each round every rank runs its local work
 //! with the rays it received, and sends each other rank one batch (bytes)
 //! of the rays that entered that rank's cells; the round ends with the

@@ -1,4 +1,4 @@
-//! Sort-last compositing on the GPU (ALGORITHMS.md §13): node images, each
+//! Sort-last compositing on the GPU (docs/algorithms.md §13): node images, each
 //! covering a screen rectangle, are combined front to back with
 //! `F(i1, i2) = (C1 + (1 − α1)·C2, α1 + (1 − α1)·α2)` — associative, not
 //! commutative — by compute steps that touch rectangles only.

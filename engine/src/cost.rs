@@ -1,4 +1,4 @@
-//! Work per base brick for the measured cost model (ALGORITHMS.md §13):
+//! Work per base brick for the measured cost model (docs/algorithms.md §13):
 //! the three predictors of render time a profile is fitted with. Samples
 //! under the transfer function come from the brick metadata (the block
 //! ranges), classified as the renderer classifies them, so a transparent

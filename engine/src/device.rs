@@ -1020,7 +1020,7 @@ fn create_instance(
     let mut during = messenger_info(messages);
     // Synchronization validation sees hazards within and (with the layer's
     // QueueSubmit check, VK_LAYER_ENABLES=...QUEUE_SUBMIT) between command
-    // buffers; never host writes (ALGORITHMS.md §12).
+    // buffers; never host writes (docs/algorithms.md §12).
     let enables = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
     let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&enables);
     let mut info = vk::InstanceCreateInfo::default()

@@ -1,4 +1,4 @@
-//! Blocks and block groups (ALGORITHMS.md §3), built while mask slices
+//! Blocks and block groups (docs/algorithms.md §3), built while mask slices
 //! stream in, slab by slab (the slabs of the slab projections, §5).
 //!
 //! A *block* is a 6-connected region of the mask inside one slab, cropped to

@@ -1,4 +1,4 @@
-//! Base bricks (ALGORITHMS.md §6): the volume tiled by a regular grid of the
+//! Base bricks (docs/algorithms.md §6): the volume tiled by a regular grid of the
 //! device brick size; every tile holding a non-empty voxel records its tile
 //! index, its tight box and its exact count. Built while mask slices stream
 //! in, one tile layer at a time.

@@ -1,4 +1,4 @@
-//! Slab-projection slices (ALGORITHMS.md §5), built while mask slices stream
+//! Slab-projection slices (docs/algorithms.md §5), built while mask slices stream
 //! in: per slab `[z0, z1)` an `X × Y` count of non-empty voxels per column,
 //! stored cropped to its non-zero rectangle.
 //!

@@ -1,4 +1,4 @@
-//! Lower bounds on a frame's fetches beyond `Σ maxGen` (ALGORITHMS.md §14,
+//! Lower bounds on a frame's fetches beyond `Σ maxGen` (docs/algorithms.md §14,
 //! "fetch bounds and schedules"), so the schedulers can be judged by the
 //! share of the possible saving they capture, not only against a bound
 //! that may be far below any schedule.
@@ -131,7 +131,7 @@ pub fn optimum_by_dominance(tree: &CellTree, max_states: usize) -> Option<u64> {
     None
 }
 
-/// The *headroom captured* by a scheduler (ALGORITHMS.md §14):
+/// The *headroom captured* by a scheduler (docs/algorithms.md §14):
 /// `(max-work − scheduler) / (max-work − best lower bound)`; `None` when
 /// max-work already meets the bound (no headroom to capture).
 pub fn headroom_captured(max_work: f64, scheduler: f64, bound: f64) -> Option<f64> {

@@ -30,7 +30,7 @@ pub struct Camera {
 /// perspective rays start at `eye` with direction
 /// `normalize(forward + sx·right + sy·up)`, and orthographic rays start at
 /// `eye + sx·right + sy·up` with direction `forward`. `t = 0` is the eye or
-/// the eye plane (the near plane of ALGORITHMS.md §9).
+/// the eye plane (the near plane of docs/algorithms.md §9).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RayGenerator {
     pub eye: Vec3,

@@ -1,4 +1,4 @@
-//! Cells for ray queues (ALGORITHMS.md §10): a regular grid of cells tiling
+//! Cells for ray queues (docs/algorithms.md §10): a regular grid of cells tiling
 //! the volume box (2×2×2, 3×3×3, …), and exact stepping of a ray from cell
 //! to cell, with everything outside the box as the always-resident outside
 //! region.

@@ -1,4 +1,4 @@
-//! The cell-tree of a frame (ALGORITHMS.md §10) and peeling it into the next
+//! The cell-tree of a frame (docs/algorithms.md §10) and peeling it into the next
 //! frame's fetch schedule.
 //!
 //! Every node but the root has a cell id and a ray count. An eye ray whose

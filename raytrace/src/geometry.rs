@@ -47,7 +47,7 @@ impl Aabb {
     }
 }
 
-/// The world placement of a voxel grid (ALGORITHMS.md §9): voxel `(i, j, k)`
+/// The world placement of a voxel grid (docs/algorithms.md §9): voxel `(i, j, k)`
 /// has its centre at `origin + (i, j, k) ∘ spacing`; the volume box spans the
 /// centres' half-voxel neighbourhood.
 #[derive(Clone, Copy, Debug, PartialEq)]

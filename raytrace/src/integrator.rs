@@ -1,4 +1,4 @@
-//! The reference volume integrator (ALGORITHMS.md §9) on the CPU: the oracle
+//! The reference volume integrator (docs/algorithms.md §9) on the CPU: the oracle
 //! for the GPU ray-cast pass, written independently of the shader.
 //!
 //! For each pixel: clip the ray to the closed volume box, take samples at

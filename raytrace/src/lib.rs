@@ -5,7 +5,7 @@
 //! data values into colour and opacity, the volume's world placement
 //! ([`VolumeGeometry`]), the [`RaycastSettings`] of a frame, and the [`Image`]
 //! type with its EXR (with metadata) and PNG writers. Its reference volume
-//! integrator ([`integrator::Reference`]) implements ALGORITHMS.md §9 in plain
+//! integrator ([`integrator::Reference`]) implements docs/algorithms.md §9 in plain
 //! Rust (rayon over rows) and is the oracle the GPU ray-cast pass is tested
 //! against. [`celltree`] and [`schedule`] hold the cell-tree, its peeling
 //! and the fetch schedulers of §10, [`bounds`] and [`residency`] the lower

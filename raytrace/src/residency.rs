@@ -1,4 +1,4 @@
-//! Residency of more than one cell (ALGORITHMS.md §14): the picks a frame
+//! Residency of more than one cell (docs/algorithms.md §14): the picks a frame
 //! ran, replayed under a cache of `K` cells with least-recently-used and
 //! with Belady's (furthest next use) eviction. Belady is optimal for a
 //! fixed sequence of picks, so `(LRU − Belady) / (LRU − compulsory)` says

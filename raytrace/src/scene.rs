@@ -1,4 +1,4 @@
-//! Scene descriptions (ALGORITHMS.md §10): plain records parsed from TOML,
+//! Scene descriptions (docs/algorithms.md §10): plain records parsed from TOML,
 //! built into tracer objects elsewhere, and the analysis of which effects a
 //! scene actually calls for — "simulate only the effects a scene calls for".
 //!

@@ -1,4 +1,4 @@
-//! Fetch schedulers for per-cell ray queues (ALGORITHMS.md §10), and a
+//! Fetch schedulers for per-cell ray queues (docs/algorithms.md §10), and a
 //! queue simulation over fixed ray paths that counts fetches — the model the
 //! tracer's queues follow, small enough to check by hand.
 //!

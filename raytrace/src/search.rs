@@ -1,4 +1,4 @@
-//! Next-frame schedules searched on a cell-tree (ALGORITHMS.md §14, beyond
+//! Next-frame schedules searched on a cell-tree (docs/algorithms.md §14, beyond
 //! the original): peeling is one heuristic order of the tree's nodes, and
 //! on some trees max-work beats it. A beam search over the tree's states —
 //! which nodes are processed, one fetch per step, ranked by the A*

@@ -15,7 +15,7 @@ pub enum Filter {
     Hardware,
 }
 
-/// Phong shading with gradient normals (ALGORITHMS.md §9): for sample colour
+/// Phong shading with gradient normals (docs/algorithms.md §9): for sample colour
 /// `c`, normal `N`, light `L` and half vector `H`, the shaded colour is
 /// `c·(ka + kd·|N·L|) + ks·|N·H|^shininess`, clamped to [0, 1]. Lighting is
 /// two-sided and the light is a headlight (from the eye). Where the

@@ -1,6 +1,6 @@
 //! 1D RGBA transfer functions from sparse, piecewise-linear control points
 //! in data units (raw voxel values), so one function serves u8, u16, i16
-//! and f32 volumes alike (ALGORITHMS.md §9).
+//! and f32 volumes alike (docs/algorithms.md §9).
 
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};

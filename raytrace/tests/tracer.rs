@@ -1,6 +1,6 @@
 //! The queue tracer against the direct recursive tracer, schedules against
 //! each other, ray conservation, effect analysis and the hard cases of
-//! ALGORITHMS.md §10.
+//! docs/algorithms.md §10.
 
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::scene::SceneFile;

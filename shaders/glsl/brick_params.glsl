@@ -1,5 +1,5 @@
 // Host/GPU shared: the brick pool's layout for the bricked ray-cast pass,
-// and the page-table entry states (ALGORITHMS.md §12). Mirrored by
+// and the page-table entry states (docs/algorithms.md §12). Mirrored by
 // `flexblock_shaders::BrickParams`; only uvec4/vec4 members, so std140 and
 // std430 agree.
 #ifndef BRICK_PARAMS_GLSL

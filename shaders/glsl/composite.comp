@@ -1,4 +1,4 @@
-// Sort-last compositing (ALGORITHMS.md §13): one step of
+// Sort-last compositing (docs/algorithms.md §13): one step of
 // F(front, back) = (C1 + (1 - a1) C2, a1 + (1 - a1) a2) on premultiplied
 // RGBA images that each cover a screen rectangle (transparent outside it).
 // A step runs over the pixels of `area` only. IN_PLACE (chain): the

@@ -1,4 +1,4 @@
-// Ray-cast pass over one whole-volume texture (ALGORITHMS.md §9): the
+// Ray-cast pass over one whole-volume texture (docs/algorithms.md §9): the
 // oracle the bricked pass is tested against. One invocation per pixel. Samples at
 // global ray parameters t_k = k*ds inside [max(t_enter, 0), t_exit), exact
 // trilinear reconstruction (or the texture unit's, HW_FILTER), transfer

@@ -1,4 +1,4 @@
-// Bricked ray-cast pass (ALGORITHMS.md §12): one dispatch per pass over
+// Bricked ray-cast pass (docs/algorithms.md §12): one dispatch per pass over
 // the screen rectangle of the pass's batch of bricks. A ray resumes at its
 // saved sample index k (samples at t_k = k*ds, as in the whole-volume
 // pass), finds the tile owning each sample from the sample's own position
@@ -53,7 +53,7 @@ layout(set = 0, binding = 9) uniform sampler3D gradients;
 layout(std430, set = 0, binding = 10) readonly buffer TfTable { vec4 tf_table[]; };
 // One bit per macro cell of MACRO^3 tiles, set when every tile is skipped.
 layout(std430, set = 0, binding = 11) readonly buffer MacroSkip { uint macro_bits[]; };
-// The region this render covers (render nodes, ALGORITHMS.md §13): boxes
+// The region this render covers (render nodes, docs/algorithms.md §13): boxes
 // in voxel-grid units (lo, hi pairs; a face on the volume's border is
 // infinite). A sample at u belongs to the box holding u + 1/2, half-open;
 // only tiles whose entry has PAGE_CUT set test it (the others lie inside

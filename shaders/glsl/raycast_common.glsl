@@ -1,5 +1,5 @@
 // Shared by the ray-cast passes (whole-volume oracle and bricked): the
-// math of ALGORITHMS.md §9 that must be identical in both, so that
+// math of docs/algorithms.md §9 that must be identical in both, so that
 // bricked = single texture on the exact path. The including shader
 // declares `p` (RaycastParams), `points[]` (TfPoint, or TF_POINT) and defines
 // `sample_volume` and `gradient` (`central_gradient` on the exact path).

@@ -1,4 +1,4 @@
-// The GPU ray tracer's shared state (ALGORITHMS.md §14): parameters, the
+// The GPU ray tracer's shared state (docs/algorithms.md §14): parameters, the
 // ray record in structure-of-arrays streams, paged per-cell queues, exit
 // records, the cell-tree hash and the cell walk. Host mirrors of every
 // struct are in shaders/src/trace.rs, tested against this SPIR-V.

@@ -1,4 +1,4 @@
-// The GPU tracer's queue stages (ALGORITHMS.md §14): paged per-cell queues
+// The GPU tracer's queue stages (docs/algorithms.md §14): paged per-cell queues
 // over a pool of fixed-size pages, with no locks and no spinning.
 //   ARGS_WALK / ARGS_SCATTER / ARGS_NEWRAY (one invocation): indirect
 //     dispatch sizes from the resident cell's queue length / the

@@ -1,4 +1,4 @@
-// The GPU tracer's scene (ALGORITHMS.md §14): what a World holds besides
+// The GPU tracer's scene (docs/algorithms.md §14): what a World holds besides
 // its volumes — image settings, primitives, materials, lights — and the
 // frame's outputs: ray slots handed to new rays, rays created and finished
 // per kind, and the image every finished ray deposits into: per pixel and

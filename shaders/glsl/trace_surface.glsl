@@ -1,4 +1,4 @@
-// The GPU tracer's surfaces and new rays (ALGORITHMS.md §14): ports of the
+// The GPU tracer's surfaces and new rays (docs/algorithms.md §14): ports of the
 // CPU tracer's primitives (surfaces.rs, world.rs), its ray creation
 // (TraceRay::new), its shading and spawning at a surface (kernel::shade)
 // and its settling of a ray after a stretch of marching (kernel::settle).

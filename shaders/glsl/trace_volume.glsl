@@ -1,4 +1,4 @@
-// The GPU tracer's volume samples (ALGORITHMS.md §14): the march of one
+// The GPU tracer's volume samples (docs/algorithms.md §14): the march of one
 // ray through its samples k·Δs inside a resident cell, compositing front to
 // back over every volume whose box holds the sample, in volume order, as
 // the CPU tracer's kernel::march does (shadow rays only attenuate: no

@@ -1,4 +1,4 @@
-// The GPU tracer's walk and march stages (ALGORITHMS.md §14). Without
+// The GPU tracer's walk and march stages (docs/algorithms.md §14). Without
 // VOLUME, the fixed-path kernel of contract (a): every ray of the resident
 // cell's queue takes one step of the cell walk; a ray entering another cell
 // is tagged with the cell-tree node of that cell and leaves an exit record

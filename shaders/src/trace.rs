@@ -1,5 +1,5 @@
 //! Host mirrors of the GPU ray tracer's structs (`glsl/trace_common.glsl`,
-//! ALGORITHMS.md §14): its parameters and the ray record, kept in
+//! docs/algorithms.md §14): its parameters and the ray record, kept in
 //! structure-of-arrays streams so a stage touches only the fields it needs.
 
 /// SPIR-V of the tracer's march stage (`glsl/trace_walk.comp`).

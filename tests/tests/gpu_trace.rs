@@ -1,5 +1,5 @@
 //! The GPU tracer's fixed-path kernel against the CPU queue tracer
-//! (ALGORITHMS.md §14, contract (a)), on lavapipe with validation on.
+//! (docs/algorithms.md §14, contract (a)), on lavapipe with validation on.
 //!
 //! A world whose volume is transparent and whose rays are queued in every
 //! cell they cross (no passing through empty cells) makes the CPU tracer

@@ -1,11 +1,11 @@
 //! The GPU tracer on scenes with geometry and secondary rays against the
-//! CPU queue tracer (ALGORITHMS.md §14, contract (b)), on lavapipe with
+//! CPU queue tracer (docs/algorithms.md §14, contract (b)), on lavapipe with
 //! validation on: the three asset scenes and the mixed test scene (two
 //! volumes, one with a glass iso-surface, four kinds of primitive, two
 //! lights) with the CPU's eye rays, under max-work and under the CPU frame's peeled
-//! schedule. Rays created per kind may differ by at most `max(4,
-//! 1e-4·N)`; where they are equal, picks, fetches and the canonical
-//! cell-tree must be too; RMSE < 1e-4. Effects: the shader variant has
+//! schedule. Rays created per kind, picks, fetches and the canonical
+//! cell-tree must equal the CPU's; RMSE ≤ 1.5e-7. Clipped volumes
+//! (`clip_box`, `clip_plane`) too. Effects: the shader variant has
 //! exactly the stages the scene calls for, and kinds left out make zero
 //! rays. Hard cases: parallel mirrors at depth 1, 3 and 7, total internal
 //! reflection inside a glass sphere, eyes inside a cell, on a face, an edge

@@ -1,4 +1,4 @@
-//! Render nodes and sort-last compositing (ALGORITHMS.md §13) against the
+//! Render nodes and sort-last compositing (docs/algorithms.md §13) against the
 //! one-node bricked render (itself tested against the single texture), on
 //! lavapipe with validation on: random flex-block trees with cuts through
 //! tiles and nodes holding non-contiguous cells, random views (orthographic,
@@ -625,7 +625,7 @@ fn brick_grouping_renders_orthographic_views_and_refuses_perspective() {
     g.assert_no_validation_messages();
 }
 
-/// Each node as its own process would be (ALGORITHMS.md §15): a one-node
+/// Each node as its own process would be (docs/algorithms.md §15): a one-node
 /// renderer per node renders only its runs and reads them back; the
 /// images are exchanged over the thread transport by every exchange; the
 /// frame on rank 0 equals the in-process chain composite, for 1–8 nodes

@@ -1,7 +1,7 @@
 //! The GPU ray-cast pass against the CPU reference integrator, on lavapipe
 //! with the validation layer on: RMSE < 1e-3 and max abs error < 1e-2 per
 //! channel on premultiplied RGBA, for orthographic and perspective views
-//! including the numerically hard cases of ALGORITHMS.md §9.
+//! including the numerically hard cases of docs/algorithms.md §9.
 
 use flexblock_engine::Frame;
 use flexblock_partition::{procedural, Volume, VoxelData};

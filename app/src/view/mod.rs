@@ -57,8 +57,15 @@ pub struct ViewArgs {
 
     /// Steps to run, each once the window has settled (streaming and
     /// refinement done): shot:PATH.png (the swapchain image, copied before
-    /// present), resize:WxH, drag:DX:DY, pan:DX:DY, zoom:NOTCHES, key:K,
-    /// hold:SECONDS (keep the window open), quit. E.g. --script shot:out/a.png,drag:100:0,shot:out/b.png,quit
+    /// present, without the panel), shot-ui:PATH.png (with it),
+    /// resize:WxH, drag:DX:DY, pan:DX:DY, zoom:NOTCHES, key:K,
+    /// hold:SECONDS (keep the window open), panel:on|off, tf:FILE.json,
+    /// tf-point:V:R:G:B:A (set or add a control point), tf-save:FILE.json,
+    /// clip-box:X0:X1:Y0:Y1:Z0:Z1, clip-plane:NX:NY:NZ:D (voxels of full
+    /// resolution), slice:X:Y:Z (the slice views' crosshair),
+    /// shot-slices:PREFIX (PREFIX-axial.png, -coronal.png, -sagittal.png),
+    /// ui-click:X:Y, ui-drag:X0:Y0:X1:Y1 (pointer events into the panel;
+    /// --json gives its layout), quit. E.g. --script shot:out/a.png,drag:100:0,shot:out/b.png,quit
     #[arg(long, value_name = "STEPS")]
     pub script: Option<String>,
 

@@ -1,4 +1,4 @@
-//! Out-of-core ray casting from bricks (ALGORITHMS.md §12): the frame's
+//! Out-of-core ray casting from bricks (docs/algorithms.md §12): the frame's
 //! plan ([`schedule`]: what is skipped, constant or uploaded, in what
 //! order, cut into batches), the device [`pool`] and its residency,
 //! [`stream`]ing from a `BrickSource` through reader threads and a staging

@@ -1,6 +1,6 @@
 //! What a [`super::BrickRenderer`] is asked to do and what it reports: the
 //! accuracy knobs, memory budgets and skipping, and one frame's figures
-//! (ALGORITHMS.md §12).
+//! (docs/algorithms.md §12).
 
 /// How shading normals are computed (an accuracy-for-time knob).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]

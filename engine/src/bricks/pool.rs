@@ -1,4 +1,4 @@
-//! The device brick pool (ALGORITHMS.md §12): slots of one size, `(P + 4)³`
+//! The device brick pool (docs/algorithms.md §12): slots of one size, `(P + 4)³`
 //! texels, in one 3D atlas laid out as a grid of slots within
 //! `maxImageDimension3D` and `maxMemoryAllocationSize`, under a budget
 //! (`--device-memory`). [`Residency`] maps tiles to slots across frames and

@@ -1,4 +1,4 @@
-//! The part of the volume one render covers (ALGORITHMS.md §13): a render
+//! The part of the volume one render covers (docs/algorithms.md §13): a render
 //! node renders, per contiguous run of its cells in the visibility order,
 //! the samples inside that run's cells. A [`Region`] is those cells' boxes
 //! in voxel-grid units (voxel `i` spans `[i, i + 1)`, the flex-block tree's

@@ -1,5 +1,5 @@
 //! What one frame of bricked ray casting does, decided on the host before
-//! any GPU work (ALGORITHMS.md §12): which tiles are skipped (grown range
+//! any GPU work (docs/algorithms.md §12): which tiles are skipped (grown range
 //! transparent under the transfer function), which are sampled as a
 //! constant without upload, the visibility order of the rest, and its cut
 //! into batches that fit the pool — one pass per batch.

@@ -1,4 +1,4 @@
-//! Streaming bricks from a [`BrickSource`] into the pool (ALGORITHMS.md
+//! Streaming bricks from a [`BrickSource`] into the pool (docs/algorithms.md
 //! §12): a pool of reader threads reads records ahead of need, in schedule
 //! order, into a bounded number of host buffers (`--memory`); the frame
 //! converts each into the texel format in a persistent host-visible

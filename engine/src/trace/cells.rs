@@ -1,4 +1,4 @@
-//! Cells made resident on the device before their queues run (ALGORITHMS.md
+//! Cells made resident on the device before their queues run (docs/algorithms.md
 //! §14, "cells through the pool"): the GPU tracer's volumes are not whole
 //! device buffers but a pool of `K` cell slots per volume. The march in a
 //! cell reads only that cell's voxels — its samples lie in the cell,

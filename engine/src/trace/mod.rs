@@ -1,4 +1,4 @@
-//! The GPU ray tracer (ALGORITHMS.md §14), built up stage by stage against
+//! The GPU ray tracer (docs/algorithms.md §14), built up stage by stage against
 //! the CPU queue tracer in `raytrace`, its oracle.
 //!
 //! What is here: the ray record in structure-of-arrays streams

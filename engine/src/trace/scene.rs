@@ -1,4 +1,4 @@
-//! The world the GPU tracer traces (ALGORITHMS.md §14): what of a
+//! The world the GPU tracer traces (docs/algorithms.md §14): what of a
 //! [`World`] goes to the device for `glsl/trace_{scene,volume,surface}.glsl`
 //! — its volumes back to back, primitives, materials, lights and image
 //! settings — which shader variant it needs (the effect stages compiled in

@@ -1,4 +1,4 @@
-//! Cell-trees compared canonically (ALGORITHMS.md §14): node ids differ
+//! Cell-trees compared canonically (docs/algorithms.md §14): node ids differ
 //! between the CPU tree (creation order) and the GPU's hash (slot index),
 //! so a tree is compared as the map from each node's path of cells from
 //! the root to its ray count and generation.

@@ -1,4 +1,4 @@
-//! Bricks for the renderer (ALGORITHMS.md §12): the volume cut into tiles
+//! Bricks for the renderer (docs/algorithms.md §12): the volume cut into tiles
 //! of side `P` on the base-brick grid, each served as one *brick record* —
 //! its payload plus an apron of [`APRON`] voxels on every side, clamped at
 //! the volume border — with the min/max of every [`BLOCK`]³ block of its

@@ -1,5 +1,5 @@
 //! Out-of-core seeded region growing that equals the in-core result exactly
-//! (ALGORITHMS.md §3, "beyond").
+//! (docs/algorithms.md §3, "beyond").
 //!
 //! Pass 1 streams the slices once: each slab's qualifying voxels
 //! (`lo ≤ v ≤ hi`) are labelled in memory; components touching no slab face

@@ -1,4 +1,4 @@
-//! The cost model of the DP partitioners (ALGORITHMS.md §7): render time per
+//! The cost model of the DP partitioners (docs/algorithms.md §7): render time per
 //! brick `R`, local composite time `L`, network time per inter-node image
 //! `X` (one tier), and a per-node capacity in bricks.
 

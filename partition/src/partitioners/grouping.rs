@@ -1,4 +1,4 @@
-//! Brick-grouping DP (ALGORITHMS.md §7), one tier, exact.
+//! Brick-grouping DP (docs/algorithms.md §7), one tier, exact.
 //!
 //! A partition of the bricks into cells is feasible when every cell is
 //! connected under face adjacency, holds at most `M` bricks (and at most
@@ -205,7 +205,7 @@ fn cell_work(work: &[u64], cell: u64) -> u64 {
         .sum()
 }
 
-/// Loads in calibrated work (ALGORITHMS.md §13): the cost of `k` cells is
+/// Loads in calibrated work (docs/algorithms.md §13): the cost of `k` cells is
 /// `X·(k − 1) + R·β` for the largest cell work `β` (a cell is one image:
 /// no local term). Feasibility with `k` cells is monotone in `β`, so per
 /// `k` a binary search over the distinct works of connected sets finds the

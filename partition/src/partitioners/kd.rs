@@ -1,5 +1,5 @@
 //! Tree partitioners: grid, slab-projected kd-tree, and the kd-tree
-//! baseline that re-reads the store in every recursion (ALGORITHMS.md §7).
+//! baseline that re-reads the store in every recursion (docs/algorithms.md §7).
 
 use super::{Cell, FlexBlock, FlexBlockTree, TreeBuilder};
 use crate::store::Store;

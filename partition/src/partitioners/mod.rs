@@ -1,8 +1,8 @@
-//! Load-balanced partitioners (ALGORITHMS.md §7–§8). So far: the cost
-//! model, the brick graph, the exact brick-grouping DP (one tier) and the
-//! flex-block tree with visibility order and neighbours; grid, kd-tree,
-//! slab-projected kd-tree, moving walls and the `Partitioner` trait follow
-//! (issue #4).
+//! Load-balanced partitioners (docs/algorithms.md §7–§8): the cost model
+//! and its calibrated profile, the brick graph, grid, kd-tree,
+//! slab-projected kd-tree, moving walls and the exact brick-grouping DP
+//! (one and two tiers), all behind the `Partitioner` trait, and the
+//! flex-block tree with visibility order and neighbours.
 
 mod cost;
 mod graph;

@@ -1,4 +1,4 @@
-//! The measured cost model (ALGORITHMS.md §13): a versioned profile that
+//! The measured cost model (docs/algorithms.md §13): a versioned profile that
 //! `flexblock partition --calibrate` fits from GPU timestamps and the
 //! partitioners read. Render time of one node image is predicted as
 //! `per_image_ms + per_unit_ms · work`, where work is the chosen

@@ -1,4 +1,4 @@
-//! The flex-block tree (ALGORITHMS.md §8): a binary tree whose inner nodes
+//! The flex-block tree (docs/algorithms.md §8): a binary tree whose inner nodes
 //! hold an axis and a cut, and whose leaves are cells — boxes that tile the
 //! volume box, each holding its tight-cropped flex-blocks and the render
 //! node it is assigned to.

@@ -1,4 +1,4 @@
-//! Brick grouping with a two-tier network (ALGORITHMS.md §7): the first
+//! Brick grouping with a two-tier network (docs/algorithms.md §7): the first
 //! `N − 1` inter-node images cost `X1` each, any beyond `X2`. Cells may then
 //! outnumber nodes; a node's load is the sum of its cells' bricks, the
 //! cell-to-node assignment is part of the optimum, and the render term is

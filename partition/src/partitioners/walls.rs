@@ -1,4 +1,4 @@
-//! Moving walls DP (ALGORITHMS.md §7), exact within its cut family.
+//! Moving walls DP (docs/algorithms.md §7), exact within its cut family.
 //!
 //! Cut family: the slabs of the slab projections are grouped into `G`
 //! stages of consecutive slabs (as equal in slab count as possible); z-cuts

@@ -43,7 +43,7 @@ fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
     Store::open(&out).expect("store")
 }
 
-/// The cut family from its definition (ALGORITHMS.md §7), written here
+/// The cut family from its definition (docs/algorithms.md §7), written here
 /// again: stage boundaries `zs` (slabs grouped as evenly as possible),
 /// x-candidates `xs` every `spacing` voxels rounded up to whole tiles.
 fn family(input: &PartitionInput<'_>, stages: usize, spacing: u32) -> (Vec<u32>, Vec<u32>, usize) {

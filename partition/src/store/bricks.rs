@@ -1,4 +1,4 @@
-//! Bricks out of a store (ALGORITHMS.md §12). Version 2 keeps one record
+//! Bricks out of a store (docs/algorithms.md §12). Version 2 keeps one record
 //! per tile that can hold data in `bricks.bin`, so a brick is one read, and
 //! the block ranges in `ranges.bin`; `prep` cuts both from the cropped
 //! slices it has just written, one tile layer at a time. A version-1 store

@@ -1,4 +1,4 @@
-//! The cropping rule (ALGORITHMS.md §4): which rectangles of a slice are
+//! The cropping rule (docs/algorithms.md §4): which rectangles of a slice are
 //! stored.
 //!
 //! 1. Take the bounding rectangle of every 2D connected region of the

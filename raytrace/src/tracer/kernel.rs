@@ -3,7 +3,7 @@
 //! call these functions; they differ only in the order they run rays in.
 //!
 //! A stretch of marching takes the ray's samples up to an end parameter,
-//! compositing front to back (ALGORITHMS.md §9) over every volume whose
+//! compositing front to back (docs/algorithms.md §9) over every volume whose
 //! box holds the sample, in volume order. It stops early at a declared
 //! iso-surface crossing or when the ray is opaque enough. At a surface the
 //! ray finishes and spawns what the effect set allows: shadow rays towards

@@ -1,4 +1,4 @@
-//! The CPU ray tracer (ALGORITHMS.md §10): Whitted recursion over
+//! The CPU ray tracer (docs/algorithms.md §10): Whitted recursion over
 //! emission–absorption volumes and geometry, expressed as work on per-cell
 //! ray queues ([`QueueTracer`]), and a direct recursive tracer with no
 //! queues ([`trace_recursive`]) that must give the same image. Both run

@@ -1,4 +1,4 @@
-//! Frame sequences over a camera orbit (ALGORITHMS.md §10): every frame is
+//! Frame sequences over a camera orbit (docs/algorithms.md §10): every frame is
 //! traced under max-work and under the schedule planned from the previous
 //! frame's cell-tree ([`crate::search::plan`]: peeled, or searched where
 //! that is shorter on the tree; frame 0: max-work), and its figures are
@@ -6,7 +6,7 @@
 //! rays by type, cell-tree size, fetches under both schedulers and the
 //! lower bound; with [`OrbitOptions::bounds`], also the pairwise bound, the
 //! exact optimum where A* finds it, same-frame peeling and the headroom
-//! captured (ALGORITHMS.md §14). The CLI and the benchmark share this loop.
+//! captured (docs/algorithms.md §14). The CLI and the benchmark share this loop.
 
 use super::{trace_recursive, Frame, QueueTracer, RayCounts};
 use crate::bounds::{headroom_captured, pairwise_bound};

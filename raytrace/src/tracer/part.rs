@@ -1,4 +1,4 @@
-//! One rank's share of a frame traced across ranks (ALGORITHMS.md §15):
+//! One rank's share of a frame traced across ranks (docs/algorithms.md §15):
 //! the cells are dealt to ranks in contiguous runs of their index
 //! ([`cell_owner`]); a rank creates the eye rays of its pixels, runs the
 //! queues of its own cells (the outside region, geometry only, is resident

@@ -1,4 +1,4 @@
-//! The per-cell queue tracer (ALGORITHMS.md §10): eye rays are queued in
+//! The per-cell queue tracer (docs/algorithms.md §10): eye rays are queued in
 //! the place they start; a scheduler picks the cell to make resident; a
 //! resident cell runs every ray in its queue, and the rays spawned there
 //! that stay there, before it can be replaced. Rays leaving go to the

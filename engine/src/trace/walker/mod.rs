@@ -1,4 +1,4 @@
-//! The fixed-path kernel of the GPU tracer (ALGORITHMS.md §14, contract
+//! The fixed-path kernel of the GPU tracer (docs/algorithms.md §14, contract
 //! (a)): the wavefront frame loop with a march stage that walks rays from
 //! cell to cell and takes no samples.
 //!

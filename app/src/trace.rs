@@ -42,6 +42,14 @@ pub struct TraceArgs {
     #[arg(long, value_name = "K", default_value_t = 1)]
     pub capacity: usize,
 
+    /// Host memory for the scene's volumes: one whose values (as f32) fit
+    /// is held whole; a store larger than this is read through a brick
+    /// cache of half of it (the tracer reads only the bricks its rays
+    /// sample, every frame's reads in the JSON); another volume file larger
+    /// than this is refused (prep it into a store).
+    #[arg(long, value_name = "SIZE", default_value = "2G", value_parser = crate::prep::size_parser)]
+    pub memory: u64,
+
     /// Image size WxH (default: the scene's).
     #[arg(long, value_name = "WxH", value_parser = crate::render::size_parser)]
     pub size: Option<(u32, u32)>,
@@ -125,7 +133,10 @@ fn cells_parser(s: &str) -> Result<[u32; 3], String> {
 /// The scene's world as the arguments adjust it, its name, the frames'
 /// output directory (created) and the orbit's degrees per frame.
 pub(crate) fn load(args: &TraceArgs) -> Result<(World, String, PathBuf, f32)> {
-    let mut world = World::load(&args.scene)?;
+    let options = flexblock_raytrace::world::WorldOptions {
+        memory: args.memory,
+    };
+    let mut world = World::load_with(&args.scene, options)?;
     if let Some((w, h)) = args.size {
         flexblock_raytrace::scene::check_image_size(w, h).context("--size")?;
         world.scene.image.width = w;
@@ -184,7 +195,13 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         bounds: args.bounds,
         max_states: args.states,
     };
+    let mut read_before = brick_reads(&world);
     let rows = trace_orbit(&tracer, args.frames, deg, orbit, |row, frame| {
+        // A sample that met a failed read is missing: the frame is not good.
+        world.take_read_error()?;
+        let read_now = brick_reads(&world);
+        let read = (read_now.0 - read_before.0, read_now.1 - read_before.1);
+        read_before = read_now;
         let path = out_dir.join(format!("frame_{:03}.exr", row.frame));
         let mut image = frame.image.clone();
         let m = &mut image.metadata;
@@ -206,6 +223,9 @@ pub fn run(args: &TraceArgs) -> Result<()> {
                 reason: e.to_string(),
             })?;
             v["image"] = path.display().to_string().into();
+            v["peak_rss_bytes"] = crate::prep::peak_rss().into();
+            v["bricks_read"] = read.0.into();
+            v["brick_bytes_read"] = read.1.into();
             emit(&v.to_string());
         } else {
             bar.suspend(|| {
@@ -224,6 +244,15 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         report(&world, &grid, options, &rows, dir, &name)?;
     }
     Ok(())
+}
+
+/// Brick records and bytes read so far by the volumes read through bricks.
+fn brick_reads(world: &World) -> (u64, u64) {
+    world
+        .brick_stats()
+        .iter()
+        .flatten()
+        .fold((0, 0), |(n, b), s| (n + s.reads, b + s.bytes_read))
 }
 
 fn progress(n: u64, hidden: bool) -> indicatif::ProgressBar {

@@ -57,6 +57,9 @@ fn frames(
 ) -> Result<()> {
     let options = WalkOptions {
         capacity: args.capacity,
+        // Records read ahead of the cells share --memory with the volumes'
+        // brick caches (half of it).
+        host_memory: (args.memory / 4).clamp(1 << 20, 256 << 20),
         ..Default::default()
     };
     let (w, h) = world.image_size();
@@ -166,6 +169,7 @@ fn frames(
             "gpu_seconds": t.walk.seconds, "image": path.display().to_string(),
             "submissions": host.submissions, "host_waits": host.host_waits,
             "host_wait_reasons": host.host_wait_reasons, "host_blocked_ms": host.host_blocked_ms,
+            "peak_rss_bytes": crate::prep::peak_rss(),
         });
         let mut text = format!(
             "{:>5} {:>8} {:>8} {:>8} {:>8} {:>6} {:>8} {:>9} {:>6} {:>7.3}",

@@ -14,11 +14,14 @@ use flexblock_partition::Volume;
 use glam::Vec3;
 use rayon::prelude::*;
 
-/// A volume ready for CPU sampling: its values in data units and placement.
+/// A volume ready for CPU sampling: its values in data units and placement
+/// — held whole, or read through a bounded brick cache (a volume larger
+/// than host memory; the same samples, bit for bit).
 #[derive(Debug)]
 pub struct Reference {
     geometry: VolumeGeometry,
     values: Vec<f32>,
+    bricks: Option<std::sync::Arc<crate::bricked::BrickCache>>,
 }
 
 /// A classified sample: value, colour (not premultiplied) and step-corrected opacity.
@@ -49,7 +52,32 @@ impl Reference {
         Ok(Self {
             geometry,
             values: volume.scalar_values()?,
+            bricks: None,
         })
+    }
+
+    /// A volume read through `cache` (its bricks' dims must be
+    /// `geometry`'s): nothing is held but the cache's records.
+    pub fn from_bricks(
+        cache: std::sync::Arc<crate::bricked::BrickCache>,
+        geometry: VolumeGeometry,
+    ) -> Result<Self> {
+        if cache.layout().dims != geometry.dims {
+            return Err(Error::invalid(
+                "geometry",
+                "dimensions differ from the bricks'",
+            ));
+        }
+        Ok(Self {
+            geometry,
+            values: Vec::new(),
+            bricks: Some(cache),
+        })
+    }
+
+    /// The brick cache a volume larger than memory is read through.
+    pub fn bricks(&self) -> Option<&std::sync::Arc<crate::bricked::BrickCache>> {
+        self.bricks.as_ref()
     }
 
     /// Renders a `width × height` image.
@@ -174,7 +202,8 @@ impl Reference {
         &self.geometry
     }
 
-    /// The voxel values in data units, x fastest.
+    /// The voxel values in data units, x fastest (empty for a volume read
+    /// through bricks: see [`Self::bricks`]).
     pub fn values(&self) -> &[f32] {
         &self.values
     }
@@ -194,14 +223,31 @@ impl Reference {
             i1[a] = (i0[a] + 1).min(d[a] as usize - 1);
             f[a] = c - fl;
         }
-        let at =
-            |x: usize, y: usize, z: usize| self.values[(z * d[1] as usize + y) * d[0] as usize + x];
+        // The eight corners, x fastest then y then z.
+        let v = match &self.bricks {
+            Some(cache) => cache.corners(i0, i1),
+            None => {
+                let at = |x: usize, y: usize, z: usize| {
+                    self.values[(z * d[1] as usize + y) * d[0] as usize + x]
+                };
+                [
+                    at(i0[0], i0[1], i0[2]),
+                    at(i1[0], i0[1], i0[2]),
+                    at(i0[0], i1[1], i0[2]),
+                    at(i1[0], i1[1], i0[2]),
+                    at(i0[0], i0[1], i1[2]),
+                    at(i1[0], i0[1], i1[2]),
+                    at(i0[0], i1[1], i1[2]),
+                    at(i1[0], i1[1], i1[2]),
+                ]
+            }
+        };
         // a·(1−t) + b·t cannot overflow for finite a, b (a + t·(b−a) can).
         let lerp = |a: f32, b: f32, t: f32| a * (1.0 - t) + b * t;
-        let c00 = lerp(at(i0[0], i0[1], i0[2]), at(i1[0], i0[1], i0[2]), f[0]);
-        let c10 = lerp(at(i0[0], i1[1], i0[2]), at(i1[0], i1[1], i0[2]), f[0]);
-        let c01 = lerp(at(i0[0], i0[1], i1[2]), at(i1[0], i0[1], i1[2]), f[0]);
-        let c11 = lerp(at(i0[0], i1[1], i1[2]), at(i1[0], i1[1], i1[2]), f[0]);
+        let c00 = lerp(v[0], v[1], f[0]);
+        let c10 = lerp(v[2], v[3], f[0]);
+        let c01 = lerp(v[4], v[5], f[0]);
+        let c11 = lerp(v[6], v[7], f[0]);
         let c0 = lerp(c00, c10, f[1]);
         let c1 = lerp(c01, c11, f[1]);
         lerp(c0, c1, f[2])

@@ -14,6 +14,7 @@
 //! [`test_scenes`] are the scenes both tracers' tests trace.
 
 pub mod bounds;
+pub mod bricked;
 mod camera;
 pub mod cells;
 pub mod celltree;

@@ -205,9 +205,31 @@ pub struct World {
     pub pass_empty_cells: bool,
 }
 
+/// How a world is built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WorldOptions {
+    /// Host memory for volumes, in bytes (`trace --memory`): a volume whose
+    /// values (`f32`) fit is held whole; a store larger than that is read
+    /// through a brick cache of half of it; any other volume file larger
+    /// than that is refused (prep it into a store).
+    pub memory: u64,
+}
+
+impl Default for WorldOptions {
+    fn default() -> Self {
+        Self { memory: 2 << 30 }
+    }
+}
+
 impl World {
-    /// Builds `scene`, reading volume files relative to `base`.
+    /// Builds `scene`, reading volume files relative to `base`, with the
+    /// default options.
     pub fn build(scene: &SceneFile, base: &Path) -> Result<Self> {
+        Self::build_with(scene, base, WorldOptions::default())
+    }
+
+    /// Builds `scene`, reading volume files relative to `base`.
+    pub fn build_with(scene: &SceneFile, base: &Path, options: WorldOptions) -> Result<Self> {
         if scene.volumes.len() > MAX_VOLUMES {
             return Err(Error::invalid(
                 "volumes",
@@ -216,14 +238,14 @@ impl World {
         }
         let mut loaded = Vec::new();
         for (i, v) in scene.volumes.iter().enumerate() {
-            loaded.push(load_volume(v, base).map_err(|e| {
+            loaded.push(load_volume(v, base, options.memory).map_err(|e| {
                 Error::invalid("volumes", format!("volume {i} (`{}`): {e}", v.source))
             })?);
         }
         let min_voxel = loaded
             .iter()
             .map(|(vol, spec)| {
-                spec.voxel_size * vol.spacing.iter().copied().fold(f32::MAX, f32::min)
+                spec.voxel_size * vol.spacing().iter().copied().fold(f32::MAX, f32::min)
             })
             .fold(f32::MAX, f32::min);
         let step = match scene.image.step {
@@ -297,9 +319,34 @@ impl World {
 
     /// Loads and builds a scene file.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, WorldOptions::default())
+    }
+
+    /// Loads and builds a scene file with `options`.
+    pub fn load_with(path: &Path, options: WorldOptions) -> Result<Self> {
         let scene = SceneFile::load(path)?;
         let base = path.parent().unwrap_or(Path::new("."));
-        Self::build(&scene, base).map_err(|e| Error::file(path, e))
+        Self::build_with(&scene, base, options).map_err(|e| Error::file(path, e))
+    }
+
+    /// The brick caches of the volumes read through bricks: their reads
+    /// so far, per volume (`None` for a volume held whole).
+    pub fn brick_stats(&self) -> Vec<Option<crate::bricked::CacheStats>> {
+        self.volumes
+            .iter()
+            .map(|v| v.data.bricks().map(|c| c.stats()))
+            .collect()
+    }
+
+    /// The first brick read that failed since the last call (a frame
+    /// whose samples met one must not be taken as good).
+    pub fn take_read_error(&self) -> Result<()> {
+        for v in &self.volumes {
+            if let Some(e) = v.data.bricks().and_then(|c| c.take_error()) {
+                return Err(Error::invalid("volumes", format!("{}: {e}", v.name)));
+            }
+        }
+        Ok(())
     }
 
     /// The camera of frame `frame`: the scene's eye turned about the
@@ -376,7 +423,52 @@ impl World {
     }
 }
 
-fn load_volume<'a>(spec: &'a VolumeSpec, base: &Path) -> Result<(Volume, &'a VolumeSpec)> {
+/// A volume as loaded: held whole, or read through a brick cache.
+enum Loaded {
+    Memory(Volume),
+    Bricks(Arc<crate::bricked::BrickCache>),
+}
+
+impl Loaded {
+    fn dims(&self) -> [u32; 3] {
+        match self {
+            Loaded::Memory(v) => v.dims,
+            Loaded::Bricks(c) => c.layout().dims,
+        }
+    }
+
+    fn spacing(&self) -> [f32; 3] {
+        match self {
+            Loaded::Memory(v) => v.spacing,
+            Loaded::Bricks(c) => c.layout().spacing,
+        }
+    }
+
+    /// The finite values' range (`None`: none is finite).
+    fn value_range(&self) -> Result<Option<(f32, f32)>> {
+        Ok(match self {
+            Loaded::Memory(vol) => {
+                let vals = vol.scalar_values()?;
+                let finite = vals.iter().copied().filter(|v| v.is_finite());
+                let lo = finite.clone().fold(f32::INFINITY, f32::min);
+                let hi = finite.fold(f32::NEG_INFINITY, f32::max);
+                lo.is_finite().then_some((lo, hi))
+            }
+            Loaded::Bricks(c) => c.source().ranges().value_range(),
+        })
+    }
+}
+
+/// Bytes a volume of `dims` takes held whole (its values as `f32`).
+fn held_bytes(dims: [u32; 3]) -> u64 {
+    dims.iter().map(|&d| u64::from(d)).product::<u64>() * 4
+}
+
+fn load_volume<'a>(
+    spec: &'a VolumeSpec,
+    base: &Path,
+    memory: u64,
+) -> Result<(Loaded, &'a VolumeSpec)> {
     if !(spec.voxel_size.is_finite() && spec.voxel_size > 0.0) {
         return Err(Error::invalid("voxel_size", "must be > 0"));
     }
@@ -396,12 +488,18 @@ fn load_volume<'a>(spec: &'a VolumeSpec, base: &Path) -> Result<(Volume, &'a Vol
                 ))
             }
         };
-        return Ok((vol, spec));
+        return Ok((Loaded::Memory(vol), spec));
     }
     let path = base.join(&spec.source);
     if path.join("manifest.json").is_file() {
         let store = Store::open(&path)?;
         let m = &store.manifest;
+        if held_bytes(m.dims) > memory {
+            // Larger than memory: read through the store's own bricks.
+            let bricks: Arc<dyn BrickSource> = Arc::new(StoreBricks::open(&path)?);
+            let cache = crate::bricked::BrickCache::new(bricks, memory / 2)?;
+            return Ok((Loaded::Bricks(Arc::new(cache)), spec));
+        }
         let mut data = None;
         for z in 0..m.dims[2] {
             let (slice, _) = store.read_slice(z)?;
@@ -411,7 +509,7 @@ fn load_volume<'a>(spec: &'a VolumeSpec, base: &Path) -> Result<(Volume, &'a Vol
             }
         }
         let data = data.ok_or_else(|| Error::invalid("source", "the store has no slices"))?;
-        return Ok((Volume::new(m.dims, m.spacing, data)?, spec));
+        return Ok((Loaded::Memory(Volume::new(m.dims, m.spacing, data)?), spec));
     }
     let raw = match (spec.dims, &spec.voxel) {
         (Some(dims), Some(voxel)) => Some(RawLayout {
@@ -430,21 +528,34 @@ fn load_volume<'a>(spec: &'a VolumeSpec, base: &Path) -> Result<(Volume, &'a Vol
         }
     };
     let mut src = open_source_with(&path, raw, [1.0; 3])?;
-    Ok((Volume::load(src.as_mut())?, spec))
+    let need = held_bytes(src.dims());
+    if need > memory {
+        return Err(Error::invalid(
+            "memory",
+            format!(
+                "{} holds {need} bytes of values, more than the {memory} bytes of --memory: \
+                 prep it into a store (`flexblock prep {} --out VOLUME.store`), which is traced \
+                 through a bounded brick cache",
+                path.display(),
+                path.display()
+            ),
+        ));
+    }
+    Ok((Loaded::Memory(Volume::load(src.as_mut())?), spec))
 }
 
 fn place_volume(
     i: usize,
-    vol: Volume,
+    vol: Loaded,
     spec: &VolumeSpec,
     step: f32,
     base: &Path,
 ) -> Result<SceneVolume> {
-    let spacing = Vec3::from(vol.spacing) * spec.voxel_size;
-    let extent =
-        (Vec3::new(vol.dims[0] as f32, vol.dims[1] as f32, vol.dims[2] as f32) - 1.0) * spacing;
+    let dims = vol.dims();
+    let spacing = Vec3::from(vol.spacing()) * spec.voxel_size;
+    let extent = (Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32) - 1.0) * spacing;
     let geometry = VolumeGeometry {
-        dims: vol.dims,
+        dims,
         spacing,
         origin: Vec3::from(spec.center) - 0.5 * extent,
     };
@@ -453,11 +564,7 @@ fn place_volume(
         if let Some([lo, hi]) = spec.tf_range {
             return Ok((lo, hi));
         }
-        let vals = vol.scalar_values()?;
-        let finite = vals.iter().copied().filter(|v| v.is_finite());
-        let lo = finite.clone().fold(f32::INFINITY, f32::min);
-        let hi = finite.fold(f32::NEG_INFINITY, f32::max);
-        Ok(if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) })
+        Ok(vol.value_range()?.unwrap_or((0.0, 1.0)))
     };
     let tf = if TransferFunction::is_file_spec(&spec.transfer_function) {
         TransferFunction::load_in(&base.join(&spec.transfer_function), range)?
@@ -471,7 +578,10 @@ fn place_volume(
     settings.shading = spec.shading.then(Phong::default);
     settings.clip = crate::Clip::from_voxels(&geometry, spec.clip_box, spec.clip_plane)
         .map_err(|e| Error::invalid("clip_box / clip_plane", format!("volume {i}: {e}")))?;
-    let data = Reference::new(&vol, geometry)?;
+    let data = match &vol {
+        Loaded::Memory(v) => Reference::new(v, geometry)?,
+        Loaded::Bricks(c) => Reference::from_bricks(Arc::clone(c), geometry)?,
+    };
     let name = format!("volume {i} ({})", spec.source);
     let mut v = SceneVolume {
         name,
@@ -491,6 +601,10 @@ fn place_volume(
         }),
         bricks: OnceLock::new(),
     };
+    if let Loaded::Bricks(c) = &vol {
+        // The GPU tracer's cells come from the same bricks.
+        let _ = v.bricks.set(Arc::clone(c.source()));
+    }
     v.blocks = EmptyBlocks::new(&v);
     Ok(v)
 }

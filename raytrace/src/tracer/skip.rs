@@ -31,6 +31,9 @@ pub struct EmptyBlocks {
 impl EmptyBlocks {
     /// Finds the empty blocks of `v`.
     pub fn new(v: &SceneVolume) -> Self {
+        if let Some(cache) = v.data.bricks() {
+            return Self::of_ranges(v, cache.source().ranges());
+        }
         let d = v.data.geometry().dims;
         let values = v.data.values();
         let n = d.map(|x| x.div_ceil(BLOCK));
@@ -57,6 +60,33 @@ impl EmptyBlocks {
                     }
                     let iso_inside = v.iso.is_some_and(|(iso, _)| iso >= lo && iso <= hi);
                     empty.push(!nan && !iso_inside && v.tf.max_alpha(lo, hi) <= 0.0);
+                }
+            }
+        }
+        Self { n, empty }
+    }
+
+    /// The empty blocks of a volume read through bricks, from its source's
+    /// block ranges (no voxel is read): a block's grown range covers it and
+    /// its neighbours, more than the one voxel around it a sample there can
+    /// read, so a block found empty is empty; missing data (an infinite
+    /// range) is never empty.
+    fn of_ranges(v: &SceneVolume, ranges: &flexblock_partition::BlockRanges) -> Self {
+        debug_assert_eq!(BLOCK, flexblock_partition::bricksrc::BLOCK);
+        let n = ranges.block_grid();
+        let mut empty = Vec::with_capacity((n[0] * n[1] * n[2]) as usize);
+        for bz in 0..n[2] {
+            for by in 0..n[1] {
+                for bx in 0..n[0] {
+                    let r = ranges.grown_block_now([bx, by, bz]);
+                    let (lo, hi) = if r.is_empty() {
+                        (0.0, 0.0)
+                    } else {
+                        (r.lo, r.hi)
+                    };
+                    let finite = lo.is_finite() && hi.is_finite();
+                    let iso_inside = v.iso.is_some_and(|(iso, _)| iso >= lo && iso <= hi);
+                    empty.push(finite && !iso_inside && v.tf.max_alpha(lo, hi) <= 0.0);
                 }
             }
         }

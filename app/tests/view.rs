@@ -758,3 +758,78 @@ fn slices_equal_the_volume_and_the_editor_deletes_recolours_and_loads() {
         );
     }
 }
+
+/// The GPU tracer in the window (`--tracer gpu`): a scene's window equals
+/// `trace --gpu`'s first frame (≤ 1 LSB), the title and the JSON name the
+/// tracer; `t` on a volume traces it on the GPU too; `--tracer auto`
+/// settles on one of the two and says which.
+#[test]
+fn the_gpu_tracer_draws_the_window_as_trace_gpu() {
+    let _one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
+    let shot = d.join("lake.png");
+    let script = format!("shot:{},quit", shot.display());
+    let lines = view(
+        d,
+        &[
+            "--scene", scene, "--tracer", "gpu", "--size", "96x80", "--script", &script,
+        ],
+    );
+    let settled: Vec<_> = lines.iter().filter(|v| v["event"] == "settled").collect();
+    assert!(!settled.is_empty());
+    assert!(
+        settled.iter().all(|v| v["stats"]["tracer"] == "gpu"),
+        "{settled:?}"
+    );
+    let out = flexblock()
+        .args(["trace", scene, "--gpu", "--size", "96x80", "--output"])
+        .arg(d.join("trace"))
+        .output()
+        .expect("run trace --gpu");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let want = rgb(&d.join("trace/lake/frame_000.png"));
+    assert!(
+        max_lsb(&rgb(&shot), &want) <= 1,
+        "the window differs from trace --gpu"
+    );
+    // `t` on a volume, on the GPU; auto says which tracer it chose.
+    for choice in ["gpu", "auto"] {
+        let traced = d.join(format!("traced-{choice}.png"));
+        let script = format!("key:t,shot:{},quit", traced.display());
+        let lines = view(
+            d,
+            &[
+                "--demo-size",
+                "48",
+                "--tracer",
+                choice,
+                "--size",
+                "80x64",
+                "--script",
+                &script,
+            ],
+        );
+        let t = lines
+            .iter()
+            .rev()
+            .find(|v| v["event"] == "settled" && v["mode"] == "trace")
+            .expect("a settled traced frame");
+        let used = t["stats"]["tracer"].as_str().expect("tracer named");
+        assert!(
+            used == "gpu" || (choice == "auto" && used == "cpu"),
+            "{choice}: {t}"
+        );
+        assert!(
+            rgb(&traced).pixels().any(|p| p.0 != [0, 0, 0]),
+            "{choice}: something is seen"
+        );
+    }
+}

@@ -29,6 +29,7 @@ use clap::Args;
 use controls::{TfChoice, ViewSettings};
 use display::Shown;
 use flexblock_engine::present::{Presented, Swapchain};
+use flexblock_engine::trace::GpuWalker;
 use flexblock_engine::{
     BrickOptions, BrickRenderer, Device, Frame, FrameStats, LodRenderer, LodStats, PresentEncoder,
 };
@@ -77,10 +78,16 @@ pub struct ViewArgs {
     #[arg(long, value_name = "N")]
     pub stream_per_frame: Option<usize>,
 
-    /// Ray trace a scene file (as `flexblock trace`, on the CPU) instead of
-    /// ray casting a volume; `t` on a volume ray traces it as a scene.
+    /// Ray trace a scene file (as `flexblock trace`) instead of ray casting
+    /// a volume; `t` on a volume ray traces it as a scene.
     #[arg(long, value_name = "SCENE.toml")]
     pub scene: Option<PathBuf>,
+
+    /// The ray tracer the window uses: cpu, gpu (`trace --gpu`'s, on the
+    /// window's device) or auto (the faster on the first traced frame,
+    /// both traced once; the title names the one in use).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub tracer: trace::TracerChoice,
 }
 
 /// Runs `flexblock view`.
@@ -376,8 +383,14 @@ impl Stats {
                 )
             }
             Stats::Trace(s) => format!(
-                "ray traced (CPU) {:.1} ms, {} rays ({} shadow, {} reflection, {} refraction), {} fetches",
-                s.frame_ms, s.rays, s.shadow_rays, s.reflection_rays, s.refraction_rays, s.fetches
+                "ray traced ({}) {:.1} ms, {} rays ({} shadow, {} reflection, {} refraction), {} fetches",
+                s.tracer.name(),
+                s.frame_ms,
+                s.rays,
+                s.shadow_rays,
+                s.reflection_rays,
+                s.refraction_rays,
+                s.fetches
             ),
         }
     }
@@ -446,6 +459,10 @@ struct Viewer {
     slices: Option<slices::SliceViews>,
     /// The panel layout last written to `--json`.
     emitted_layout: Option<tf_editor::Layout>,
+    /// `--tracer`, the tracer it settled on, and the GPU tracer's walker.
+    tracer_choice: trace::TracerChoice,
+    tracer: Option<trace::Tracer>,
+    walker: Option<GpuWalker>,
     /// The last frame's figures, for the panel.
     last_title: String,
     /// Host time of the last present (encoding, the panel, the submit).
@@ -579,6 +596,9 @@ impl Viewer {
             histogram,
             slices,
             emitted_layout: None,
+            tracer_choice: view.tracer,
+            tracer: None,
+            walker: None,
             last_title: String::new(),
             present_ms: 0.0,
             frames: 0,
@@ -972,7 +992,51 @@ impl Viewer {
         let Some(t) = self.trace.as_mut() else {
             bail!("nothing to ray trace");
         };
-        let (image, stats) = t.render(&camera, size)?;
+        let use_gpu = match (self.tracer_choice, self.tracer) {
+            (trace::TracerChoice::Cpu, _) => false,
+            (trace::TracerChoice::Gpu, _) => true,
+            (trace::TracerChoice::Auto, Some(t)) => t == trace::Tracer::Gpu,
+            (trace::TracerChoice::Auto, None) => {
+                // Both, once: the faster draws from now on.
+                let (cpu_image, cpu) = t.render(&camera, size, None)?;
+                let walker = match &self.walker {
+                    Some(w) => Ok(w),
+                    None => GpuWalker::new(&self.device).map(|w| &*self.walker.insert(w)),
+                };
+                let gpu = walker
+                    .map_err(anyhow::Error::from)
+                    .and_then(|w| t.render(&camera, size, Some((w, &self.device))));
+                let (image, stats) = match gpu {
+                    Ok((gi, g)) if g.frame_ms < cpu.frame_ms => (gi, g),
+                    Ok((_, g)) => {
+                        log::info!(
+                            "tracer auto: CPU {:.1} ms, GPU {:.1} ms",
+                            cpu.frame_ms,
+                            g.frame_ms
+                        );
+                        (cpu_image, cpu)
+                    }
+                    Err(e) => {
+                        log::warn!(
+                            "tracer auto: the GPU tracer cannot trace this ({e:#}); the CPU traces"
+                        );
+                        (cpu_image, cpu)
+                    }
+                };
+                log::info!("tracer auto: the {} tracer draws", stats.tracer.name());
+                self.tracer = Some(stats.tracer);
+                return Ok((Shown::Host(image), Stats::Trace(stats)));
+            }
+        };
+        if use_gpu && self.walker.is_none() {
+            self.walker = Some(GpuWalker::new(&self.device).context("the GPU tracer")?);
+        }
+        let gpu = self
+            .walker
+            .as_ref()
+            .filter(|_| use_gpu)
+            .map(|w| (w, &self.device));
+        let (image, stats) = t.render(&camera, size, gpu)?;
         Ok((Shown::Host(image), Stats::Trace(stats)))
     }
 
@@ -1046,6 +1110,9 @@ impl Viewer {
         }
         self.encoder.destroy(device);
         self.staging.destroy(device);
+        if let Some(w) = self.walker.take() {
+            w.destroy(device);
+        }
         if let Some(p) = self.panel.take() {
             p.destroy(device);
         }

@@ -1,11 +1,15 @@
-//! Ray tracing in the window: the queue tracer `flexblock trace` runs (on
-//! the CPU until the GPU tracer's shading stages exist, issue #11), over a
-//! scene file, or over a scene made of the volume being ray cast (same
-//! source, transfer function, shading and step; no lights or objects), so
-//! that `t` switches between the two integrators on the same data.
+//! Ray tracing in the window: the queue tracer `flexblock trace` runs, on
+//! the CPU or on the GPU (`trace --gpu`'s walker on the window's device;
+//! `view --tracer cpu|gpu|auto`, auto picking the faster of a first frame
+//! traced by both), over a scene file, or over a scene made of the volume
+//! being ray cast (same source, transfer function, shading, step and clip;
+//! no lights or objects), so that `t` switches between the two integrators
+//! on the same data.
 
 use crate::render::RenderArgs;
 use anyhow::{Context, Result};
+use flexblock_engine::trace::{trace_frame, GpuWalker, WalkOptions};
+use flexblock_engine::Device;
 use flexblock_raytrace::cells::CellGrid;
 use flexblock_raytrace::scene::SceneFile;
 use flexblock_raytrace::schedule::MaxWork;
@@ -17,9 +21,38 @@ use std::path::{Path, PathBuf};
 /// Cells per axis the window traces with (as `flexblock trace`'s default).
 pub const CELLS: u32 = 2;
 
+/// Which tracer draws the window (`view --tracer`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum TracerChoice {
+    Cpu,
+    Gpu,
+    /// The faster of the two on the first traced frame.
+    #[default]
+    Auto,
+}
+
+/// The tracer a frame was traced with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Tracer {
+    #[default]
+    Cpu,
+    Gpu,
+}
+
+impl Tracer {
+    pub fn name(self) -> &'static str {
+        match self {
+            Tracer::Cpu => "CPU",
+            Tracer::Gpu => "GPU",
+        }
+    }
+}
+
 /// What one traced frame did.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct TraceStats {
+    pub tracer: Tracer,
     pub frame_ms: f64,
     pub rays: u64,
     pub shadow_rays: u64,
@@ -153,11 +186,40 @@ impl TraceView {
     }
 
     /// Traces one frame of `w × h` pixels seen by `camera`, with max-work
-    /// scheduling (coarse frames are smaller; the step is the scene's).
-    pub fn render(&mut self, camera: &Camera, (w, h): (u32, u32)) -> Result<(Image, TraceStats)> {
+    /// scheduling (coarse frames are smaller; the step is the scene's), on
+    /// the GPU when `gpu` gives the walker and its device, else on the CPU.
+    pub fn render(
+        &mut self,
+        camera: &Camera,
+        (w, h): (u32, u32),
+        gpu: Option<(&GpuWalker, &Device)>,
+    ) -> Result<(Image, TraceStats)> {
         let start = std::time::Instant::now();
         self.world.scene.image.width = w;
         self.world.scene.image.height = h;
+        if let Some((walker, device)) = gpu {
+            let t = trace_frame(
+                walker,
+                device,
+                &self.world,
+                &self.grid,
+                camera,
+                &mut MaxWork,
+                WalkOptions::default(),
+            )
+            .context("the GPU tracer")?;
+            let c = &t.walk.created_kinds;
+            let stats = TraceStats {
+                tracer: Tracer::Gpu,
+                frame_ms: start.elapsed().as_secs_f64() * 1e3,
+                rays: c.total(),
+                shadow_rays: c.shadow,
+                reflection_rays: c.reflection,
+                refraction_rays: c.refraction,
+                fetches: t.walk.fetches,
+            };
+            return Ok((t.image, stats));
+        }
         let options = TraceOptions {
             build_tree: false,
             ..Default::default()
@@ -166,6 +228,7 @@ impl TraceView {
             QueueTracer::new(&self.world, self.grid, options).trace(camera, &mut MaxWork)?;
         let c = &frame.created;
         let stats = TraceStats {
+            tracer: Tracer::Cpu,
             frame_ms: start.elapsed().as_secs_f64() * 1e3,
             rays: c.total(),
             shadow_rays: c.shadow,

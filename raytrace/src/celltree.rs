@@ -215,6 +215,20 @@ impl CellTree {
         ready
     }
 
+    /// The cells that still have nodes not in `done`, ascending.
+    pub(crate) fn cells_left(&self, done: &[u64]) -> Vec<u32> {
+        let is = |i: usize| done[i / 64] >> (i % 64) & 1 == 1;
+        let mut left = vec![false; self.cells];
+        for i in 1..self.nodes.len() {
+            if !is(i) {
+                left[self.nodes[i].cell as usize] = true;
+            }
+        }
+        (0..self.cells as u32)
+            .filter(|&c| left[c as usize])
+            .collect()
+    }
+
     /// A lower bound on the fetches the nodes not in `done` still need:
     /// over cells, the most not-yet-processed nodes of that cell on one
     /// path (as `Σ maxGen` for the whole tree). `done` is closed towards

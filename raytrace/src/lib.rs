@@ -28,6 +28,7 @@ pub mod residency;
 pub mod scene;
 pub mod schedule;
 pub mod search;
+pub mod search_lru;
 mod settings;
 pub mod surfaces;
 #[cfg(test)]

@@ -20,6 +20,11 @@ use std::collections::HashSet;
 pub const BEAM: usize = 16;
 const BEAM_WORK: usize = 16_000;
 
+/// Trees of at most this many nodes are planned exactly at `K > 1`
+/// ([`crate::search_lru::optimal_schedule`], within [`EXACT_STATES`]).
+pub const EXACT_NODES: usize = 24;
+const EXACT_STATES: usize = 20_000;
+
 /// The beam width [`plan`] is given for `tree` by the tracers.
 pub fn beam_width(tree: &CellTree) -> usize {
     (BEAM_WORK / tree.len().max(1)).clamp(2, BEAM)
@@ -139,8 +144,23 @@ pub fn beam_schedule(tree: &CellTree, width: usize) -> Vec<u32> {
 pub fn plan(tree: &CellTree, width: usize, capacity: usize) -> Plan {
     let peeling = tree.peel();
     let peeled_fetches = replay(tree, &peeling.schedule).fetches(capacity);
-    let searched = beam_schedule(tree, width);
-    let searched_fetches = replay(tree, &searched).fetches(capacity);
+    let mut searched = beam_schedule(tree, width);
+    let mut searched_fetches = replay(tree, &searched).fetches(capacity);
+    if capacity > 1 {
+        // Searched at the residency the tracer keeps: exact on small
+        // trees, a beam of the same width on the others.
+        let at_k = match (tree.len() <= EXACT_NODES)
+            .then(|| crate::search_lru::optimal_schedule(tree, capacity, EXACT_STATES))
+            .flatten()
+        {
+            Some((_, s)) => s,
+            None => crate::search_lru::beam_schedule(tree, width, capacity),
+        };
+        let f = replay(tree, &at_k).fetches(capacity);
+        if f < searched_fetches {
+            (searched, searched_fetches) = (at_k, f);
+        }
+    }
     if searched_fetches < peeled_fetches {
         Plan {
             schedule: searched,

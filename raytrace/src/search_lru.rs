@@ -7,8 +7,8 @@
 //!
 //! The heuristic is admissible at `K`: every cell with nodes still to
 //! process that is not resident needs at least one more fetch; at `K = 1`
-//! the stronger `Σ maxGen` of what is left (less one for the resident
-//! cell's next visit, which may be free) holds too. It is also consistent
+//! the stronger `Σ maxGen` of what is left (less one when the resident
+//! cell has nodes ready, whose visit is free) holds too. It is also consistent
 //! (a free step keeps it, a fetch lowers it by at most one), so the A*
 //! search ([`optimal_schedule`]) is exact; [`beam_schedule`] ranks the
 //! same way under a width for trees too large for it.
@@ -55,10 +55,12 @@ fn bound(tree: &CellTree, state: &State, capacity: usize) -> u64 {
     let ready_or_later = tree.cells_left(done);
     let missing = ready_or_later.iter().filter(|c| !lru.contains(c)).count() as u64;
     if capacity <= 1 {
-        let resident_left = lru.iter().any(|c| ready_or_later.contains(c));
-        let gens = tree
-            .remaining_bound(done)
-            .saturating_sub(u64::from(resident_left));
+        // Each cell's generations left need a visit each, a fetch each but
+        // the resident cell's next, when it can be processed right now
+        // (otherwise another cell comes first and evicts it).
+        let ready = tree.ready_by_cell(done);
+        let free = lru.iter().any(|c| ready.contains_key(c));
+        let gens = tree.remaining_bound(done).saturating_sub(u64::from(free));
         return gens.max(missing);
     }
     missing

@@ -33,8 +33,25 @@ pub fn run(args: &TraceArgs) -> Result<()> {
     }
     let (world, _, out_dir, deg) = load(args)?;
     SceneJob::of(&world).with_context(|| format!("{}: --gpu", args.scene.display()))?;
-    let grid = CellGrid::new(world.bounds, args.cells);
     let device = Device::new(&DeviceOptions::from_env())?;
+    let limit = u64::from(device.info().max_storage_buffer_range).min(args.memory / 4);
+    let cells = split_to_fit(&world, args.cells, args.capacity, limit)?;
+    if cells != args.cells {
+        eprintln!(
+            "cells split from {}x{}x{} to {}x{}x{}: {} resident cell(s) of the requested size \
+             would not fit the cell pool's {} MiB (the device's maxStorageBufferRange, and a \
+             quarter of --memory)",
+            args.cells[0],
+            args.cells[1],
+            args.cells[2],
+            cells[0],
+            cells[1],
+            cells[2],
+            args.capacity,
+            limit >> 20
+        );
+    }
+    let grid = CellGrid::new(world.bounds, cells);
     let walker = GpuWalker::new(&device)?;
     let result = frames(args, &world, &grid, &device, &walker, &out_dir, deg);
     device.wait_idle()?;
@@ -44,6 +61,38 @@ pub fn run(args: &TraceArgs) -> Result<()> {
         eprintln!("warning: {messages} validation message(s) (see RUST_LOG=warn)");
     }
     result
+}
+
+/// The cell grid the GPU tracer uses for `cells` asked for: that one when
+/// `capacity` resident cells' regions (every volume's, as `f32`) fit
+/// `limit` bytes — the pool is bound whole, never beyond the device's
+/// range — else each axis multiplied by the smallest factor that makes
+/// them fit (a cell is split, never bound whole).
+fn split_to_fit(
+    world: &flexblock_raytrace::world::World,
+    cells: [u32; 3],
+    capacity: usize,
+    limit: u64,
+) -> Result<[u32; 3]> {
+    use flexblock_engine::trace::cells::CellRegions;
+    let max = flexblock_engine::trace::MAX_CELLS;
+    for f in 1u32.. {
+        let n = cells.map(|c| c * f);
+        let count = n.iter().map(|&c| u64::from(c)).product::<u64>();
+        if count >= u64::from(max) {
+            bail!(
+                "the cells' regions do not fit {limit} bytes (the device's maxStorageBufferRange \
+                 and a quarter of --memory) below {max} cells: raise --memory, lower --capacity, \
+                 or trace on the CPU"
+            );
+        }
+        let regions = CellRegions::of(world, &CellGrid::new(world.bounds, n));
+        let bytes: u64 = regions.slot_voxels.iter().sum::<u64>() * 4 * capacity.max(1) as u64;
+        if bytes <= limit {
+            return Ok(n);
+        }
+    }
+    unreachable!("the loop returns or fails")
 }
 
 fn frames(

@@ -11,7 +11,8 @@ mod common;
 use common::{flexblock, s, stderr};
 
 /// A scene over `store`: the volume shaded with an iso-surface, a mirror
-/// and a light (eye, shadow and reflection rays all sample it).
+/// and a light (eye, shadow and reflection rays all sample it). The demo
+/// volume's box spans about ±128 voxels.
 fn scene(dir: &Path, store: &Path) -> std::path::PathBuf {
     let text = format!(
         r#"
@@ -20,7 +21,7 @@ width = 64
 height = 48
 max_depth = 2
 [camera]
-eye = [150, 90, 210]
+eye = [230, 140, 330]
 target = [0, 0, 0]
 fov_deg = 40
 [[volumes]]
@@ -32,12 +33,12 @@ diffuse = [0.8, 0.8, 0.9]
 reflect = 0.5
 [[objects]]
 kind = "plane"
-point = [0, -90, 0]
+point = [0, -140, 0]
 normal = [0, 1, 0]
 material = 0
 [[lights]]
 kind = "point"
-position = [100, 200, 150]
+position = [150, 300, 230]
 color = [1, 1, 1]
 "#,
         store.display()
@@ -87,8 +88,8 @@ fn a_store_larger_than_memory_traces_as_in_memory_within_the_budget() {
     let (whole, bounded) = (d.join("whole"), d.join("bounded"));
     let a = trace(&scene, &whole, &[]);
     // A quarter of the voxels' bytes.
-    let budget: u64 = 1 << 20;
-    let b = trace(&scene, &bounded, &["--memory", "1M"]);
+    let budget: u64 = 4 << 20;
+    let b = trace(&scene, &bounded, &["--memory", "4M"]);
     assert_eq!(a.len(), 2);
     assert_eq!(b.len(), 2);
     for (x, y) in a.iter().zip(&b) {
@@ -122,10 +123,31 @@ fn a_store_larger_than_memory_traces_as_in_memory_within_the_budget() {
             "{f}: the volume is seen"
         );
     }
-    // The GPU tracer over the same store under the same budget (cells of
-    // 40³ so that a cell's region fits it): the CPU's rays and image.
+    // The GPU tracer over the same store under the same budget: 2³ cells'
+    // regions do not fit a quarter of it, so the cells are split (never
+    // bound whole); the CPU's rays and image.
     let gpu = d.join("gpu");
-    let g = trace(&scene, &gpu, &["--memory", "1M", "--gpu", "--cells", "4"]);
+    let mut args = vec![
+        "trace",
+        s(&scene),
+        "--frames",
+        "2",
+        "--json",
+        "--output",
+        s(&gpu),
+    ];
+    args.extend_from_slice(&["--memory", "4M", "--gpu", "--cells", "2"]);
+    let o = flexblock(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cells split from 2x2x2"),
+        "{}",
+        stderr(&o)
+    );
+    let g: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
     assert_eq!(g.len(), 2);
     for (x, y) in a.iter().zip(&g) {
         assert_eq!(x["rays"], y["rays"], "GPU rays per kind: {x} vs {y}");

@@ -29,6 +29,8 @@ pub mod scene;
 pub mod tree;
 pub mod walker;
 
+/// Cells a grid may have (fewer than this) on the GPU.
+pub use flexblock_shaders::trace::consts::MAX_CELLS;
 pub use frame::{placed_eye_rays, trace_frame, GpuTraced};
 pub use scene::{SceneJob, Variant};
 pub use tree::CanonicalTree;

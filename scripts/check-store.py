@@ -170,6 +170,27 @@ class Checker:
             left -= len(b)
         return crc
 
+    def span(self, f, fname, size, w, off, ln, crc, desc, keep=False):
+        """Bytes off..off+ln of fname (size bytes long) against the
+        manifest's `w.crc32`: an error naming the field when they lie past
+        the end or their checksum differs (None then); else the bytes when
+        `keep`, True otherwise."""
+        if off + ln > size:
+            self.error(f"manifest.json: {w}.offset", f"bytes {off}..{off + ln} are past the "
+                       f"end of {fname} ({size} bytes)")
+            return None
+        if keep:
+            f.seek(off)
+            buf = f.read(ln)
+            got = zlib.crc32(buf)
+        else:
+            buf, got = True, self.crc_range(f, off, ln)
+        if got != crc:
+            self.error(desc, f"checksum mismatch: crc32 of the bytes is {got}, "
+                       f"manifest {w}.crc32 is {crc}")
+            return None
+        return buf
+
     # ---- the checks -------------------------------------------------------
     def run(self):
         if not os.path.isdir(self.store):
@@ -264,16 +285,8 @@ class Checker:
                                "(pieces are contiguous in manifest order)")
                 if missing:
                     continue
-                if off + ln > size:
-                    self.error(f"manifest.json: {w}.offset", f"bytes {off}..{off + ln} are past "
-                               f"the end of {fname} ({size} bytes)")
-                    continue
-                f.seek(off)
-                buf = f.read(ln)
-                got = zlib.crc32(buf)
-                if got != crc:
-                    self.error(desc, f"checksum mismatch: crc32 of the bytes is {got}, "
-                               f"manifest {w}.crc32 is {crc}")
+                buf = self.span(f, fname, size, w, off, ln, crc, desc, keep=True)
+                if buf is None:
                     continue
                 mask = buf[area * bpv:]
                 n = int.from_bytes(mask, "little")
@@ -342,17 +355,9 @@ class Checker:
                                "(slab projections are contiguous)")
                 if missing:
                     continue
-                if off + ln > size:
-                    self.error(f"manifest.json: {w}.offset", f"bytes {off}..{off + ln} are past "
-                               f"the end of {fname} ({size} bytes)")
-                    continue
-                f.seek(off)
-                buf = f.read(ln)
-                got = zlib.crc32(buf)
-                if got != crc:
-                    self.error(f"{fname}: slab {i} (z {z0}..{z1})",
-                               f"checksum mismatch: crc32 of the bytes is {got}, "
-                               f"manifest {w}.crc32 is {crc}")
+                buf = self.span(f, fname, size, w, off, ln, crc,
+                                f"{fname}: slab {i} (z {z0}..{z1})", keep=True)
+                if buf is None:
                     continue
                 counts = struct.unpack(f"<{ln // 4}I", buf)
                 if counts and max(counts) > z1 - z0:
@@ -522,15 +527,8 @@ class Checker:
                                f"(record {i} of {rb} bytes)")
                 if missing:
                     continue
-                if off + rb > size:
-                    self.error(f"manifest.json: {w}.offset", f"bytes {off}..{off + rb} are past the "
-                               f"end of {fname} ({size} bytes)")
-                    continue
-                got = self.crc_range(f, off, rb)
-                if got != crc:
-                    self.error(f"{fname}: brick record {i} (tile {t}, offset {off})",
-                               f"checksum mismatch: crc32 of the bytes is {got}, "
-                               f"manifest {w}.crc32 is {crc}")
+                self.span(f, fname, size, w, off, rb, crc,
+                          f"{fname}: brick record {i} (tile {t}, offset {off})")
         finally:
             if f:
                 f.close()

@@ -224,6 +224,40 @@ fn view(dir: &Path, args: &[&str]) -> Vec<serde_json::Value> {
     lines
 }
 
+/// The lake scene in the window with `--tracer TRACER` equals the first
+/// frame of `flexblock trace` with `trace_args` (≤ 1 LSB); the window's
+/// JSON lines.
+fn lake_window_equals_trace(d: &Path, tracer: &str, trace_args: &[&str]) -> Vec<serde_json::Value> {
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
+    let shot = d.join(format!("lake-{tracer}.png"));
+    let script = format!("shot:{},quit", shot.display());
+    let lines = view(
+        d,
+        &[
+            "--scene", scene, "--tracer", tracer, "--size", "96x80", "--script", &script,
+        ],
+    );
+    let out_dir = d.join(format!("trace-{tracer}"));
+    let out = flexblock()
+        .args(["trace", scene, "--size", "96x80"])
+        .args(trace_args)
+        .arg("--output")
+        .arg(&out_dir)
+        .output()
+        .expect("run trace");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let want = rgb(&out_dir.join("lake/frame_000.png"));
+    assert!(
+        max_lsb(&rgb(&shot), &want) <= 1,
+        "the window ({tracer}) differs from trace {trace_args:?}"
+    );
+    lines
+}
+
 #[test]
 fn ray_tracing_in_the_window_equals_trace_and_the_ray_caster() {
     let _one = ONE_WINDOW_AT_A_TIME
@@ -232,31 +266,10 @@ fn ray_tracing_in_the_window_equals_trace_and_the_ray_caster() {
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
     // A scene: the window shows `flexblock trace`'s first frame.
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
-    let shot = d.join("lake.png");
-    let script = format!("shot:{},quit", shot.display());
-    let lines = view(
-        d,
-        &["--scene", scene, "--size", "96x80", "--script", &script],
-    );
+    let lines = lake_window_equals_trace(d, "cpu", &[]);
     assert!(lines
         .iter()
         .any(|v| v["mode"] == "trace" && v["stats"]["shadow_rays"].as_u64() > Some(0)));
-    let out = flexblock()
-        .args(["trace", scene, "--size", "96x80", "--output"])
-        .arg(d.join("trace"))
-        .output()
-        .expect("run trace");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let want = rgb(&d.join("trace/lake/frame_000.png"));
-    assert!(
-        max_lsb(&rgb(&shot), &want) <= 1,
-        "the window differs from trace"
-    );
 
     // `t` on a volume: the CPU tracer over the same data, TF and camera
     // gives the ray caster's image (two independent integrators).
@@ -770,35 +783,12 @@ fn the_gpu_tracer_draws_the_window_as_trace_gpu() {
         .unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/scenes/lake.toml");
-    let shot = d.join("lake.png");
-    let script = format!("shot:{},quit", shot.display());
-    let lines = view(
-        d,
-        &[
-            "--scene", scene, "--tracer", "gpu", "--size", "96x80", "--script", &script,
-        ],
-    );
+    let lines = lake_window_equals_trace(d, "gpu", &["--gpu"]);
     let settled: Vec<_> = lines.iter().filter(|v| v["event"] == "settled").collect();
     assert!(!settled.is_empty());
     assert!(
         settled.iter().all(|v| v["stats"]["tracer"] == "gpu"),
         "{settled:?}"
-    );
-    let out = flexblock()
-        .args(["trace", scene, "--gpu", "--size", "96x80", "--output"])
-        .arg(d.join("trace"))
-        .output()
-        .expect("run trace --gpu");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let want = rgb(&d.join("trace/lake/frame_000.png"));
-    assert!(
-        max_lsb(&rgb(&shot), &want) <= 1,
-        "the window differs from trace --gpu"
     );
     // `t` on a volume, on the GPU; auto says which tracer it chose.
     for choice in ["gpu", "auto"] {

@@ -61,6 +61,27 @@ pub struct TraceStats {
     pub fetches: u64,
 }
 
+impl TraceStats {
+    /// A frame's figures: its tracer, time since `start`, rays by kind and
+    /// fetches.
+    fn of(
+        tracer: Tracer,
+        start: std::time::Instant,
+        c: &flexblock_raytrace::tracer::RayCounts,
+        fetches: u64,
+    ) -> Self {
+        Self {
+            tracer,
+            frame_ms: start.elapsed().as_secs_f64() * 1e3,
+            rays: c.total(),
+            shadow_rays: c.shadow,
+            reflection_rays: c.reflection,
+            refraction_rays: c.refraction,
+            fetches,
+        }
+    }
+}
+
 /// How the ray-traced volume looks: what the viewer's keys have chosen.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Look {
@@ -208,16 +229,7 @@ impl TraceView {
                 WalkOptions::default(),
             )
             .context("the GPU tracer")?;
-            let c = &t.walk.created_kinds;
-            let stats = TraceStats {
-                tracer: Tracer::Gpu,
-                frame_ms: start.elapsed().as_secs_f64() * 1e3,
-                rays: c.total(),
-                shadow_rays: c.shadow,
-                reflection_rays: c.reflection,
-                refraction_rays: c.refraction,
-                fetches: t.walk.fetches,
-            };
+            let stats = TraceStats::of(Tracer::Gpu, start, &t.walk.created_kinds, t.walk.fetches);
             return Ok((t.image, stats));
         }
         let options = TraceOptions {
@@ -226,16 +238,7 @@ impl TraceView {
         };
         let frame =
             QueueTracer::new(&self.world, self.grid, options).trace(camera, &mut MaxWork)?;
-        let c = &frame.created;
-        let stats = TraceStats {
-            tracer: Tracer::Cpu,
-            frame_ms: start.elapsed().as_secs_f64() * 1e3,
-            rays: c.total(),
-            shadow_rays: c.shadow,
-            reflection_rays: c.reflection,
-            refraction_rays: c.refraction,
-            fetches: frame.fetches,
-        };
+        let stats = TraceStats::of(Tracer::Cpu, start, &frame.created, frame.fetches);
         Ok((frame.image, stats))
     }
 }

@@ -66,8 +66,8 @@ pub fn run(args: &TraceArgs) -> Result<()> {
 /// The cell grid the GPU tracer uses for `cells` asked for: that one when
 /// `capacity` resident cells' regions (every volume's, as `f32`) fit
 /// `limit` bytes — the pool is bound whole, never beyond the device's
-/// range — else each axis multiplied by the smallest factor that makes
-/// them fit (a cell is split, never bound whole).
+/// range — else the first finer grid (one more cell on every axis at a
+/// time) whose cells fit: cells are made smaller, never bound whole.
 fn split_to_fit(
     world: &flexblock_raytrace::world::World,
     cells: [u32; 3],
@@ -76,8 +76,8 @@ fn split_to_fit(
 ) -> Result<[u32; 3]> {
     use flexblock_engine::trace::cells::CellRegions;
     let max = flexblock_engine::trace::MAX_CELLS;
-    for f in 1u32.. {
-        let n = cells.map(|c| c * f);
+    for more in 0u32.. {
+        let n = cells.map(|c| c + more);
         let count = n.iter().map(|&c| u64::from(c)).product::<u64>();
         if count >= u64::from(max) {
             bail!(
@@ -116,9 +116,9 @@ fn frames(
         "{}: {w}x{h} image on {} (GPU tracer), {}x{}x{} cells, capacity {}, {deg}° per frame",
         args.scene.display(),
         device.info().name,
-        args.cells[0],
-        args.cells[1],
-        args.cells[2],
+        grid.n[0],
+        grid.n[1],
+        grid.n[2],
         args.capacity,
     );
     if !args.json {

@@ -226,6 +226,16 @@ pub fn run(args: &PrepArgs) -> Result<()> {
             "choose a segmentation: --threshold LO:HI --seed X,Y,Z, --mask MASK [--labels SET], or --nonzero"
         ),
     };
+    if !args.brick.is_multiple_of(8) {
+        // The store would partition but hold no brick records, so nothing
+        // could render it and --levels would be ignored: say so now.
+        log::warn!(
+            "--brick {} is not a multiple of 8: the store will hold no brick records or pyramid \
+             levels (partition works; render, view and --levels need a multiple of 8 from 8 to \
+             1024, e.g. --brick 16 or 32)",
+            args.brick
+        );
+    }
     let cancel = Arc::new(AtomicBool::new(false));
     {
         let c = cancel.clone();

@@ -968,3 +968,40 @@ fn a_lost_device_and_a_pool_out_of_memory_are_clear_errors() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("leak detected"), "{}", stderr(&o));
 }
+
+/// `prep --brick N` with N not a multiple of 8 writes a store that
+/// partitions but cannot render: prep says so, naming the flag and what
+/// to give instead, and render refuses it naming the brick size.
+#[test]
+fn a_brick_size_that_cannot_render_is_named_at_prep() {
+    let dir = tempfile::tempdir().expect("dir");
+    let store = dir.path().join("b12.store");
+    let o = flexblock(&[
+        "prep",
+        "--demo-size",
+        "40",
+        "--brick",
+        "12",
+        "--levels",
+        "2",
+        "--nonzero",
+        "--out",
+        store.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("--brick 12 is not a multiple of 8") && e.contains("--levels"),
+        "{e}"
+    );
+    let out = dir.path().join("x.exr");
+    let o = flexblock(&[
+        "render",
+        "--store",
+        store.to_str().expect("utf8"),
+        "-o",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("multiple of 8"), "{}", stderr(&o));
+}

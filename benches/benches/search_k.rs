@@ -19,9 +19,16 @@ use std::path::PathBuf;
 fn main() {
     let quick = std::env::var("FLEXBLOCK_BENCH_QUICK").is_ok_and(|v| v == "1");
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let scenes: &[&str] = if quick { &["lake"] } else { &["lake", "tunnel", "head-mirrors"] };
+    let scenes: &[&str] = if quick {
+        &["lake"]
+    } else {
+        &["lake", "tunnel", "head-mirrors"]
+    };
     let mut rows = Vec::new();
-    println!("{:<13} {:>5} {:>2} {:>8} {:>8} {:>10} {:>9} {:>8}", "scene", "cells", "K", "before", "after", "compulsory", "captured", "plan s");
+    println!(
+        "{:<13} {:>5} {:>2} {:>8} {:>8} {:>10} {:>9} {:>8}",
+        "scene", "cells", "K", "before", "after", "compulsory", "captured", "plan s"
+    );
     for name in scenes {
         let world = World::load(&root.join(format!("assets/scenes/{name}.toml"))).expect("scene");
         for n in [2u32, 3] {
@@ -50,7 +57,12 @@ fn main() {
                 } else {
                     0.0
                 };
-                println!("{name:<13} {:>5} {k:>2} {before:>8} {after:>8} {floor:>10} {:>8.1}% {:>8.3}", format!("{n}³"), 100.0 * captured, secs / 6.0);
+                println!(
+                    "{name:<13} {:>5} {k:>2} {before:>8} {after:>8} {floor:>10} {:>8.1}% {:>8.3}",
+                    format!("{n}³"),
+                    100.0 * captured,
+                    secs / 6.0
+                );
                 rows.push(serde_json::json!({
                     "scene": name, "cells": n, "capacity": k, "frames": 6,
                     "fetches_before": before, "fetches_after": after,

@@ -15,28 +15,57 @@ use crate::{Error, Result};
 use flexblock_partition::bricksrc::{voxel_values, APRON};
 use flexblock_partition::{BrickLayout, BrickSource};
 use std::cell::RefCell;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// A record's values, apron included (`record_side()³`, x fastest).
 type Record = Arc<[f32]>;
 
-/// Distinguishes caches for the per-thread last record.
+/// Distinguishes caches for the per-thread last records.
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
 
+/// Per-thread last records kept: one per volume of a scene
+/// ([`crate::world::MAX_VOLUMES`]), so volumes sampled in turn at each
+/// step do not push each other out.
+const LAST_SLOTS: usize = 4;
+
+/// Thread-local hits between two refreshes of the record's place in the
+/// cache's least-recently-used order (records in use stay young).
+const TOUCH_EVERY: u32 = 256;
+
+/// One thread's last record of one cache: cache id, tile index, values,
+/// hits since the last refresh.
+type Last = (u64, usize, Record, u32);
+
 thread_local! {
-    /// The record this thread used last: cache id, tile index, values.
-    static LAST: RefCell<Option<(u64, usize, Record)>> = const { RefCell::new(None) };
+    static LAST: RefCell<[Option<Last>; LAST_SLOTS]> = const { RefCell::new([None, None, None, None]) };
 }
 
 #[derive(Debug, Default)]
 struct Inner {
     /// Tile index → values and the clock when last used.
     records: HashMap<usize, (Record, u64)>,
+    /// Clock → tile index: the least recently used first.
+    order: BTreeMap<u64, usize>,
     clock: u64,
     bytes: usize,
+    /// Tiles whose read failed: missing from now on, never read again.
+    failed: HashSet<usize>,
     error: Option<String>,
+}
+
+impl Inner {
+    /// Marks `index` used now.
+    fn touch(&mut self, index: usize) -> Option<Record> {
+        self.clock += 1;
+        let now = self.clock;
+        let (r, used) = self.records.get_mut(&index)?;
+        self.order.remove(used);
+        *used = now;
+        self.order.insert(now, index);
+        Some(Arc::clone(r))
+    }
 }
 
 /// Brick records of one source, cached under a byte budget.
@@ -70,14 +99,14 @@ impl BrickCache {
     /// sample in flight on every thread).
     pub fn new(source: Arc<dyn BrickSource>, budget: u64) -> Result<Self> {
         let layout = *source.layout();
-        let record = layout.record_voxels() * 4;
-        let least = 8 * rayon::current_num_threads().max(1) * record;
+        let least = Self::least_budget(&layout);
         let budget = usize::try_from(budget).unwrap_or(usize::MAX);
-        if budget < least {
+        if (budget as u64) < least {
             return Err(Error::invalid(
                 "memory",
                 format!(
-                    "a brick cache of {budget} bytes holds fewer than 8 records of {record} bytes per thread; raise --memory to at least {least} bytes"
+                    "a brick cache of {budget} bytes holds fewer than 8 records of {} bytes per thread: it needs at least {least} bytes",
+                    layout.record_voxels() * 4
                 ),
             ));
         }
@@ -90,6 +119,12 @@ impl BrickCache {
             reads: AtomicU64::new(0),
             bytes_read: AtomicU64::new(0),
         })
+    }
+
+    /// The smallest budget a cache over bricks of `layout` takes: 8
+    /// records per thread (the lookups in flight and a little reuse).
+    pub fn least_budget(layout: &BrickLayout) -> u64 {
+        (8 * rayon::current_num_threads().max(1) * layout.record_voxels() * 4) as u64
     }
 
     /// The bricks' layout (the volume's dims, voxel type, tile side).
@@ -114,37 +149,55 @@ impl BrickCache {
             return (None, local);
         }
         let index = self.layout.tile_index(t32);
-        let last = LAST.with(|l| {
-            l.borrow()
-                .as_ref()
-                .filter(|(id, ti, _)| *id == self.id && *ti == index)
-                .map(|(_, _, r)| Arc::clone(r))
+        let slot = (self.id as usize) % LAST_SLOTS;
+        let (last, refresh) = LAST.with(|l| {
+            let mut l = l.borrow_mut();
+            match l[slot].as_mut() {
+                Some((id, ti, r, hits)) if *id == self.id && *ti == index => {
+                    *hits += 1;
+                    let refresh = *hits >= TOUCH_EVERY;
+                    if refresh {
+                        *hits = 0;
+                    }
+                    (Some(Arc::clone(r)), refresh)
+                }
+                _ => (None, false),
+            }
         });
         if let Some(r) = last {
+            if refresh {
+                self.lock().touch(index);
+            }
             return (Some(r), local);
         }
         let r = self.fetch(index, t32);
         if let Some(r) = &r {
-            LAST.with(|l| *l.borrow_mut() = Some((self.id, index, Arc::clone(r))));
+            LAST.with(|l| l.borrow_mut()[slot] = Some((self.id, index, Arc::clone(r), 0)));
         }
         (r, local)
     }
 
-    /// The record of tile `t` (index `index`), from the cache or read.
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The record of tile `t` (index `index`), from the cache or read;
+    /// `None` once its read has failed.
     fn fetch(&self, index: usize, t: [u32; 3]) -> Option<Record> {
         {
-            let mut inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
-            inner.clock += 1;
-            let now = inner.clock;
-            if let Some((r, used)) = inner.records.get_mut(&index) {
-                *used = now;
-                return Some(Arc::clone(r));
+            let mut inner = self.lock();
+            if inner.failed.contains(&index) {
+                return None;
+            }
+            if let Some(r) = inner.touch(index) {
+                return Some(r);
             }
         }
         // Read outside the lock: other threads sample on meanwhile.
         let mut bytes = vec![0u8; self.layout.record_bytes()];
         if let Err(e) = self.source.read_brick(t, &mut bytes) {
-            let mut inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+            let mut inner = self.lock();
+            inner.failed.insert(index);
             inner.error.get_or_insert_with(|| {
                 format!("reading brick {t:?} of {}: {e}", self.source.describe())
             });
@@ -157,27 +210,24 @@ impl BrickCache {
         self.bytes_read
             .fetch_add(bytes.len() as u64, Ordering::Relaxed);
         let size = record.len() * 4;
-        let mut inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some((r, _)) = inner.records.get(&index) {
+        let mut inner = self.lock();
+        if let Some(r) = inner.touch(index) {
             // Another thread read it meanwhile.
-            return Some(Arc::clone(r));
+            return Some(r);
         }
-        while inner.bytes + size > self.budget && !inner.records.is_empty() {
-            let oldest = inner
-                .records
-                .iter()
-                .min_by_key(|(_, (_, used))| *used)
-                .map(|(&k, _)| k);
-            if let Some(k) = oldest {
-                if let Some((r, _)) = inner.records.remove(&k) {
-                    inner.bytes -= r.len() * 4;
-                }
+        while inner.bytes + size > self.budget {
+            let Some((_, oldest)) = inner.order.pop_first() else {
+                break;
+            };
+            if let Some((r, _)) = inner.records.remove(&oldest) {
+                inner.bytes -= r.len() * 4;
             }
         }
         inner.clock += 1;
         let now = inner.clock;
         inner.bytes += size;
         inner.records.insert(index, (Arc::clone(&record), now));
+        inner.order.insert(now, index);
         Some(record)
     }
 
@@ -210,16 +260,12 @@ impl BrickCache {
 
     /// The first read that failed since the last call, if any.
     pub fn take_error(&self) -> Option<String> {
-        self.inner
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .error
-            .take()
+        self.lock().error.take()
     }
 
     /// Reads and holdings so far.
     pub fn stats(&self) -> CacheStats {
-        let inner = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        let inner = self.lock();
         CacheStats {
             reads: self.reads.load(Ordering::Relaxed),
             bytes_read: self.bytes_read.load(Ordering::Relaxed),
@@ -273,6 +319,6 @@ mod tests {
         assert!(cache.take_error().is_none());
         // A budget below a few records per thread is refused by name.
         let e = BrickCache::new(src, 1000).expect_err("too small");
-        assert!(e.to_string().contains("--memory"), "{e}");
+        assert!(e.to_string().contains("at least"), "{e}");
     }
 }

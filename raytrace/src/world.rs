@@ -497,6 +497,19 @@ fn load_volume<'a>(
         if held_bytes(m.dims) > memory {
             // Larger than memory: read through the store's own bricks.
             let bricks: Arc<dyn BrickSource> = Arc::new(StoreBricks::open(&path)?);
+            let least = crate::bricked::BrickCache::least_budget(bricks.layout());
+            if memory / 2 < least {
+                return Err(Error::invalid(
+                    "memory",
+                    format!(
+                        "{} is larger than --memory ({memory} bytes) and is read through a brick \
+                         cache of half of it, which needs at least {least} bytes: raise --memory \
+                         to at least {}",
+                        path.display(),
+                        2 * least
+                    ),
+                ));
+            }
             let cache = crate::bricked::BrickCache::new(bricks, memory / 2)?;
             return Ok((Loaded::Bricks(Arc::new(cache)), spec));
         }

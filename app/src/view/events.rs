@@ -240,11 +240,16 @@ impl Viewer {
                 self.window.request_redraw();
             }
             Step::ShotSlices(p) => {
-                // Made at the last present (the panel shows them).
-                let Some(s) = self.slices.as_ref() else {
+                // Made again here: the panel may be hidden, and the
+                // crosshair moved since the last present.
+                let Some(cast) = self.cast.as_ref() else {
                     anyhow::bail!("shot-slices:{}: the window ray traces a scene", p.display());
                 };
-                s.save(&p)?;
+                let tf = self.tf(cast)?;
+                self.update_slices(&tf)?;
+                if let Some(s) = self.slices.as_ref() {
+                    s.save(&p)?;
+                }
             }
             Step::ShotUi(p) => {
                 if self.panel.as_ref().is_none_or(|p| !p.visible) {

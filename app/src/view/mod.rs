@@ -543,10 +543,14 @@ impl Viewer {
         let slices = cast
             .as_ref()
             .map(|c| slices::SliceViews::new(c.view_geometry.dims));
-        // The store's histogram, or one computed now for a volume file.
-        let histogram = match (store_histogram(args), &cast) {
-            (Some(h), _) => Some(h),
-            (None, Some(c)) => slices::histogram(c.source.as_ref(), 256)?,
+        // The store's histogram (an older store may have none), or one
+        // computed now for a volume file (held in memory already).
+        let histogram = match (render::store_dir(args), &cast) {
+            (Some(_), _) => store_histogram(args),
+            (None, Some(c)) => slices::histogram(c.source.as_ref(), 256).unwrap_or_else(|e| {
+                log::warn!("no histogram: {e:#}");
+                None
+            }),
             (None, None) => None,
         };
         let settings = ViewSettings {
@@ -713,7 +717,9 @@ impl Viewer {
         };
         let shown = self.panel.as_ref().is_some_and(|p| p.visible) && self.mode == Mode::Cast;
         if shown {
-            self.update_slices(&tf)?;
+            if let Err(e) = self.update_slices(&tf) {
+                log::warn!("the slice views: {e:#}");
+            }
         }
         let crosshair_px = if shown { self.crosshair_px() } else { None };
         let Some(swapchain) = self.swapchain.as_mut() else {
@@ -807,10 +813,15 @@ impl Viewer {
         if let Some(c) = edits.clip {
             self.settings.clip = c;
         }
-        match edits.file {
-            Some(tf_editor::FileAction::Load(p)) => self.load_tf(&p)?,
-            Some(tf_editor::FileAction::Save(p)) => self.save_tf(&p)?,
-            None => {}
+        // A file the panel could not read or write is said, and the window
+        // stays open.
+        let file = match edits.file {
+            Some(tf_editor::FileAction::Load(p)) => self.load_tf(&p),
+            Some(tf_editor::FileAction::Save(p)) => self.save_tf(&p),
+            None => Ok(()),
+        };
+        if let Err(e) = file {
+            log::warn!("{e:#}");
         }
         if edits.crosshair {
             // New slices and the crosshair's new place: shown again.
@@ -989,6 +1000,7 @@ impl Viewer {
             }
         }
         let camera = self.camera.camera();
+        let window = self.window_size();
         let Some(t) = self.trace.as_mut() else {
             bail!("nothing to ray trace");
         };
@@ -996,16 +1008,20 @@ impl Viewer {
             (trace::TracerChoice::Cpu, _) => false,
             (trace::TracerChoice::Gpu, _) => true,
             (trace::TracerChoice::Auto, Some(t)) => t == trace::Tracer::Gpu,
+            (trace::TracerChoice::Auto, None) if size != window => false,
             (trace::TracerChoice::Auto, None) => {
-                // Both, once: the faster draws from now on.
+                // Both, on a full-quality frame: the faster draws from now
+                // on. The GPU's first frame builds its pipelines and cells'
+                // bricks, so its second is the one timed.
                 let (cpu_image, cpu) = t.render(&camera, size, None)?;
                 let walker = match &self.walker {
                     Some(w) => Ok(w),
                     None => GpuWalker::new(&self.device).map(|w| &*self.walker.insert(w)),
                 };
-                let gpu = walker
-                    .map_err(anyhow::Error::from)
-                    .and_then(|w| t.render(&camera, size, Some((w, &self.device))));
+                let gpu = walker.map_err(anyhow::Error::from).and_then(|w| {
+                    t.render(&camera, size, Some((w, &self.device)))?;
+                    t.render(&camera, size, Some((w, &self.device)))
+                });
                 let (image, stats) = match gpu {
                     Ok((gi, g)) if g.frame_ms < cpu.frame_ms => (gi, g),
                     Ok((_, g)) => {

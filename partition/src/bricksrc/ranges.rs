@@ -232,7 +232,13 @@ impl BlockRanges {
         let mut r = Range::EMPTY;
         // Blocks wholly outside the volume (past its last voxel in a
         // border tile) hold no voxels: their empty range adds nothing.
-        for b in self.blocks.iter().filter(|b| !b.is_empty()) {
+        // A block of missing data only (NaN: lo = hi = +∞) holds no finite
+        // value either.
+        for b in self
+            .blocks
+            .iter()
+            .filter(|b| !b.is_empty() && b.lo.is_finite())
+        {
             r = r.union(Range {
                 lo: b.lo,
                 hi: if b.hi.is_finite() { b.hi } else { b.lo },

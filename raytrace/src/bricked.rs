@@ -3,8 +3,8 @@
 //! readers the ray caster uses) into a cache bounded in bytes, least
 //! recently used out first. A trilinear sample's 2×2×2 voxels always lie in
 //! one record (the record's apron reaches one voxel past its tile), so a
-//! sample costs one lookup, and each thread keeps the record it used last:
-//! consecutive samples along a ray mostly skip the lock. Tiles without data
+//! sample costs one lookup, and each thread keeps the record it used last
+//! per volume: consecutive samples along a ray mostly skip the lock. Tiles without data
 //! are zeros and are never read.
 //!
 //! A read that fails cannot stop a sample: the sample is NaN (missing data,

@@ -11,7 +11,9 @@ use crate::{Aabb, Camera, Error, Phong, Projection, Ray, RaycastSettings, Result
 use crate::{TransferFunction, VolumeGeometry};
 use flexblock_partition::formats::open_source_with;
 use flexblock_partition::store::{Store, StoreBricks};
-use flexblock_partition::{procedural, BrickSource, RawLayout, Volume, VolumeBricks, VoxelData};
+use flexblock_partition::{
+    procedural, BrickSource, RawLayout, Volume, VolumeBricks, VoxelData, VoxelType,
+};
 use glam::{Quat, Vec3};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
@@ -497,6 +499,14 @@ fn load_volume<'a>(
         if held_bytes(m.dims) > memory {
             // Larger than memory: read through the store's own bricks.
             let bricks: Arc<dyn BrickSource> = Arc::new(StoreBricks::open(&path)?);
+            let voxel = bricks.layout().voxel;
+            if matches!(voxel, VoxelType::Rgb8 | VoxelType::Rgba8) {
+                // As a volume held whole is refused (`Volume::scalar_values`).
+                return Err(Error::invalid(
+                    "source",
+                    format!("{voxel} volumes are not scalar: pick a channel first"),
+                ));
+            }
             let least = crate::bricked::BrickCache::least_budget(bricks.layout());
             if memory / 2 < least {
                 return Err(Error::invalid(

@@ -79,6 +79,10 @@ fn split_to_fit(
     for more in 0u32.. {
         let n = cells.map(|c| c + more);
         let count = n.iter().map(|&c| u64::from(c)).product::<u64>();
+        if count >= u64::from(max) && more == 0 {
+            // Too many cells already: the walker refuses them, naming its limit.
+            return Ok(n);
+        }
         if count >= u64::from(max) {
             bail!(
                 "the cells' regions do not fit {limit} bytes (the device's maxStorageBufferRange \

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Checks the project's own documentation (run by scripts/test.sh):
-# 1. nothing cites design notes outside the repository (../shared, the old
-#    ALGORITHMS/ARCHITECTURE/CONVENTIONS/SETUP-NOTES files);
+# 1. nothing cites the design notes that lived outside the repository (the
+#    shared design folder beside a checkout, and its four notes by name);
 # 2. every citation of a doc section, `docs/NAME.md §N` (or `NAME.md §N`
 #    inside docs/), names a file in docs/ that exists and a section
 #    `## N.` it has;
@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 fail=0
-old='\.\./shared|ALGORITHMS\.md|ARCHITECTURE\.md|CONVENTIONS\.md|SETUP-NOTES'
+old='\.\./shared|ALGORITHMS\.md|ARCHITECTURE\.md|CONVENTIONS\.md|SETUP-NOTE[S]'
 if hits=$(grep -rnE "$old" --exclude-dir=target --exclude-dir=.git --exclude-dir=fuzz \
     --exclude=check-docs.sh . 2>/dev/null); then
   echo "check-docs: citations of notes outside the repository (use docs/):" >&2

@@ -12,6 +12,15 @@ use std::sync::Mutex;
 
 static ONE_WINDOW_AT_A_TIME: Mutex<()> = Mutex::new(());
 
+/// A viewer test's turn at the display (held while the guard lives) and
+/// its scratch directory.
+fn one_window() -> (std::sync::MutexGuard<'static, ()>, tempfile::TempDir) {
+    let one = ONE_WINDOW_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    (one, tempfile::tempdir().expect("tempdir"))
+}
+
 fn flexblock() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_flexblock"));
     c.env("FLEXBLOCK_VALIDATION", "1");
@@ -79,10 +88,7 @@ fn max_lsb(a: &image::RgbImage, b: &image::RgbImage) -> u8 {
 
 #[test]
 fn the_settled_window_shows_the_render_image_through_resize_and_drag() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     // 16³ bricks, at most 3 new per frame: the first view streams in over
     // several frames before it settles.
@@ -260,10 +266,7 @@ fn lake_window_equals_trace(d: &Path, tracer: &str, trace_args: &[&str]) -> Vec<
 
 #[test]
 fn ray_tracing_in_the_window_equals_trace_and_the_ray_caster() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     // A scene: the window shows `flexblock trace`'s first frame.
     let lines = lake_window_equals_trace(d, "cpu", &[]);
@@ -308,9 +311,7 @@ fn ray_tracing_in_the_window_equals_trace_and_the_ray_caster() {
 
 #[test]
 fn without_a_display_the_viewer_says_how_to_get_one() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
+    let (_one, _dir) = one_window();
     let out = flexblock()
         .args(["view", "--script", "quit"])
         .env_remove("DISPLAY")
@@ -342,10 +343,7 @@ fn a_bad_script_is_refused_before_any_window_opens() {
 /// `--stream-bytes`.
 #[test]
 fn the_viewer_streams_levels_of_detail_and_settles_on_the_converged_render() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     let store = demo_store(d);
     let store_arg = store.display().to_string();
@@ -423,10 +421,7 @@ fn the_viewer_streams_levels_of_detail_and_settles_on_the_converged_render() {
 /// messages.
 #[test]
 fn the_panel_edits_the_transfer_function_over_the_histogram() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     let store = demo_store(d);
     let store_arg = store.display().to_string();
@@ -540,10 +535,7 @@ fn the_panel_edits_the_transfer_function_over_the_histogram() {
 /// --clip-box --clip-plane` makes (≤ 1 LSB), and the panel offers the box.
 #[test]
 fn clipping_in_the_window_equals_render() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     let store = demo_store(d);
     let store_arg = store.display().to_string();
@@ -618,10 +610,7 @@ fn centre(layout: &serde_json::Value, widget: &str) -> (f64, f64) {
 /// its opacity.
 #[test]
 fn slices_equal_the_volume_and_the_editor_deletes_recolours_and_loads() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     let (nx, ny, nz) = (40u32, 36u32, 30u32);
     let value = |x: u32, y: u32, z: u32| ((x * 5 + y * 3 + z * 7) % 200) as u8;
@@ -778,10 +767,7 @@ fn slices_equal_the_volume_and_the_editor_deletes_recolours_and_loads() {
 /// settles on one of the two and says which.
 #[test]
 fn the_gpu_tracer_draws_the_window_as_trace_gpu() {
-    let _one = ONE_WINDOW_AT_A_TIME
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let dir = tempfile::tempdir().expect("tempdir");
+    let (_one, dir) = one_window();
     let d = dir.path();
     let lines = lake_window_equals_trace(d, "gpu", &["--gpu"]);
     let settled: Vec<_> = lines.iter().filter(|v| v["event"] == "settled").collect();

@@ -245,17 +245,7 @@ impl BrickCache {
         };
         let side = self.layout.record_side() as usize;
         let l1: [usize; 3] = std::array::from_fn(|a| l0[a] + (i1[a] - i0[a]));
-        let at = |x: usize, y: usize, z: usize| record[(z * side + y) * side + x];
-        [
-            at(l0[0], l0[1], l0[2]),
-            at(l1[0], l0[1], l0[2]),
-            at(l0[0], l1[1], l0[2]),
-            at(l1[0], l1[1], l0[2]),
-            at(l0[0], l0[1], l1[2]),
-            at(l1[0], l0[1], l1[2]),
-            at(l0[0], l1[1], l1[2]),
-            at(l1[0], l1[1], l1[2]),
-        ]
+        crate::integrator::corners(l0, l1, |x, y, z| record[(z * side + y) * side + x])
     }
 
     /// The first read that failed since the last call, if any.

@@ -226,21 +226,9 @@ impl Reference {
         // The eight corners, x fastest then y then z.
         let v = match &self.bricks {
             Some(cache) => cache.corners(i0, i1),
-            None => {
-                let at = |x: usize, y: usize, z: usize| {
-                    self.values[(z * d[1] as usize + y) * d[0] as usize + x]
-                };
-                [
-                    at(i0[0], i0[1], i0[2]),
-                    at(i1[0], i0[1], i0[2]),
-                    at(i0[0], i1[1], i0[2]),
-                    at(i1[0], i1[1], i0[2]),
-                    at(i0[0], i0[1], i1[2]),
-                    at(i1[0], i0[1], i1[2]),
-                    at(i0[0], i1[1], i1[2]),
-                    at(i1[0], i1[1], i1[2]),
-                ]
-            }
+            None => corners(i0, i1, |x, y, z| {
+                self.values[(z * d[1] as usize + y) * d[0] as usize + x]
+            }),
         };
         // a·(1−t) + b·t cannot overflow for finite a, b (a + t·(b−a) can).
         let lerp = |a: f32, b: f32, t: f32| a * (1.0 - t) + b * t;
@@ -276,6 +264,27 @@ impl Reference {
         let spec = p.ks * ndl.powf(p.shininess);
         c.map(|x| (x * (p.ka + p.kd * ndl) + spec).clamp(0.0, 1.0))
     }
+}
+
+/// The eight corners of a trilinear sample with lower corner `i0` and upper
+/// corner `i1`, read by `at(x, y, z)`, x fastest then y then z — the one
+/// order both the whole volume and the brick cache read them in, so their
+/// samples are the same bits.
+pub(crate) fn corners(
+    i0: [usize; 3],
+    i1: [usize; 3],
+    at: impl Fn(usize, usize, usize) -> f32,
+) -> [f32; 8] {
+    [
+        at(i0[0], i0[1], i0[2]),
+        at(i1[0], i0[1], i0[2]),
+        at(i0[0], i1[1], i0[2]),
+        at(i1[0], i1[1], i0[2]),
+        at(i0[0], i0[1], i1[2]),
+        at(i1[0], i0[1], i1[2]),
+        at(i0[0], i1[1], i1[2]),
+        at(i1[0], i1[1], i1[2]),
+    ]
 }
 
 #[cfg(test)]

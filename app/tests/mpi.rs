@@ -245,16 +245,27 @@ fn a_command_that_does_not_run_across_ranks_says_so() {
     );
 }
 
-/// `trace` across 2 and 4 ranks: the single-process image (to the
-/// rounding of the ranks' sum) and exactly its ray counts by type.
+/// `trace` across 2 and 4 ranks over three frames of an orbit: the
+/// single-process image (to the rounding of the ranks' sum), exactly its
+/// ray counts by type and its cell-tree (node count); from frame 1 every
+/// rank follows the schedule rank 0 planned from the merged tree, and each
+/// rank's fetches equal that schedule's replay on the frame's tree
+/// (`replay_ranks`, checked against an independent simulation in
+/// `raytrace/tests/celltree_ranks.rs`).
 #[test]
 fn ranks_trace_the_single_process_image_and_counts() {
     let dir = tempfile::tempdir().expect("dir");
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    let lines = |o: &Output| -> Vec<serde_json::Value> {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("a JSON line"))
+            .collect()
+    };
     for scene in ["tunnel", "lake"] {
         let file = root.join(format!("{scene}.toml"));
         let one = dir.path().join("one");
-        let args = |out: &Path| {
+        let args = |out: &Path, capacity: &str| {
             vec![
                 "trace".to_string(),
                 s(&file).to_string(),
@@ -262,41 +273,55 @@ fn ranks_trace_the_single_process_image_and_counts() {
                 "48x40".into(),
                 "--cells".into(),
                 "2".into(),
+                "--capacity".into(),
+                capacity.into(),
+                "--frames".into(),
+                "3".into(),
+                "--orbit-deg".into(),
+                "15".into(),
                 "--json".into(),
                 "--output".into(),
                 s(out).to_string(),
             ]
         };
-        let a = args(&one);
-        let a: Vec<&str> = a.iter().map(String::as_str).collect();
-        let o = flexblock(&a);
-        assert!(o.status.success(), "{}", stderr(&o));
-        let single: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON line");
-        for n in [2usize, 4] {
+        for (n, capacity) in [(2usize, "1"), (4, "2")] {
+            let a = args(&one, capacity);
+            let a: Vec<&str> = a.iter().map(String::as_str).collect();
+            let o = flexblock(&a);
+            assert!(o.status.success(), "{}", stderr(&o));
+            let single = lines(&o);
             let out = dir.path().join(format!("ranks-{n}"));
-            let a = args(&out);
+            let a = args(&out, capacity);
             let a: Vec<&str> = a.iter().map(String::as_str).collect();
             let o = mpirun(n, &a);
             assert!(o.status.success(), "{scene} on {n} ranks: {}", stderr(&o));
-            let ranked: serde_json::Value =
-                serde_json::from_slice(&o.stdout).expect("one JSON line");
-            assert_eq!(
-                ranked["rays"], single["rays"],
-                "{scene} on {n} ranks: ray counts"
-            );
-            assert!(
-                ranked["rounds"].as_u64().expect("rounds") > 1,
-                "rays crossed ranks"
-            );
-            let e = rmse(
-                &out.join(scene).join("frame_000.exr"),
-                &one.join(scene).join("frame_000.exr"),
-            );
-            println!(
-                "{scene} on {n} ranks: RMSE {e:.3e}, {} rounds",
-                ranked["rounds"]
-            );
-            assert!(e < 1e-6, "{scene} on {n} ranks: RMSE {e:.3e}");
+            let ranked = lines(&o);
+            assert_eq!(ranked.len(), 3, "{scene} on {n} ranks: three frames");
+            for (f, (r, one_frame)) in ranked.iter().zip(&single).enumerate() {
+                let what = format!("{scene} on {n} ranks, frame {f}");
+                assert_eq!(r["rays"], one_frame["rays"], "{what}: ray counts");
+                assert_eq!(
+                    r["cell_tree_nodes"], one_frame["cell_tree_nodes"],
+                    "{what}: the merged cell-tree"
+                );
+                assert!(
+                    r["rounds"].as_u64().expect("rounds") > 1,
+                    "rays crossed ranks"
+                );
+                assert_eq!(
+                    r["fetches_per_rank"], r["fetches_simulated_per_rank"],
+                    "{what}: fetches against the schedule's replay"
+                );
+                let scheduler = r["scheduler"].as_str().expect("scheduler");
+                assert_eq!(f == 0, scheduler == "max-work", "{what}: {scheduler}");
+                let name = format!("frame_{f:03}.exr");
+                let e = rmse(&out.join(scene).join(&name), &one.join(scene).join(&name));
+                println!(
+                    "{what}: RMSE {e:.3e}, {} rounds, {scheduler}, fetches {} (one process {})",
+                    r["rounds"], r["fetches_per_rank"], one_frame["fetches_cell_tree"]
+                );
+                assert!(e < 1e-6, "{what}: RMSE {e:.3e}");
+            }
         }
     }
 }

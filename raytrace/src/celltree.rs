@@ -71,6 +71,12 @@ impl CellTree {
     /// Tags a ray tagged `from` that enters `cell`: `from`'s child of that
     /// cell, created if missing; its ray count goes up by one.
     pub fn enter(&mut self, from: NodeId, cell: u32) -> NodeId {
+        self.enter_rays(from, cell, 1)
+    }
+
+    /// As [`CellTree::enter`] for `rays` rays at once (a tree rebuilt from
+    /// ranks' parts, [`crate::celltree_ranks`]).
+    pub fn enter_rays(&mut self, from: NodeId, cell: u32, rays: u64) -> NodeId {
         let found = self.nodes[from as usize]
             .children
             .iter()
@@ -98,7 +104,7 @@ impl CellTree {
                 id
             }
         };
-        self.nodes[id as usize].rays += 1;
+        self.nodes[id as usize].rays += rays;
         id
     }
 

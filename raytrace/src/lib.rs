@@ -18,6 +18,7 @@ pub mod bricked;
 mod camera;
 pub mod cells;
 pub mod celltree;
+pub mod celltree_ranks;
 mod clip;
 mod error;
 mod geometry;

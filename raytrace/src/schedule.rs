@@ -113,6 +113,55 @@ impl Scheduler for Peeled {
     }
 }
 
+/// One rank's share of a planned schedule, followed across the rounds of
+/// a frame traced across ranks (docs/algorithms.md §15): the next pick is
+/// the earliest entry not yet used whose cell has work — an entry whose
+/// rays are still on another rank waits for them instead of being
+/// skipped — else max-work (a leftover). The queues a rank sees hold only
+/// its own cells, so the whole plan can be given to every rank.
+#[derive(Clone, Debug)]
+pub struct PlanShare {
+    schedule: Vec<u32>,
+    used: Vec<bool>,
+    /// Entries before this one are all used.
+    first: usize,
+    leftovers: u32,
+}
+
+impl PlanShare {
+    /// A scheduler following `schedule`'s entries for the cells with work.
+    pub fn new(schedule: Vec<u32>) -> Self {
+        let used = vec![false; schedule.len()];
+        Self {
+            schedule,
+            used,
+            first: 0,
+            leftovers: 0,
+        }
+    }
+}
+
+impl Scheduler for PlanShare {
+    fn next_cell(&mut self, queues: &[usize], resident: &[u32]) -> Option<u32> {
+        let has_work = |c: u32| queues.get(c as usize).is_some_and(|&q| q > 0);
+        if let Some(i) =
+            (self.first..self.schedule.len()).find(|&i| !self.used[i] && has_work(self.schedule[i]))
+        {
+            self.used[i] = true;
+            while self.used.get(self.first) == Some(&true) {
+                self.first += 1;
+            }
+            return Some(self.schedule[i]);
+        }
+        let c = MaxWork.next_cell(queues, resident)?;
+        self.leftovers += 1;
+        Some(c)
+    }
+    fn leftover_picks(&self) -> u32 {
+        self.leftovers
+    }
+}
+
 /// A random order: any cell with work, chosen by a seeded xorshift — for
 /// tests that the image does not depend on the schedule.
 #[derive(Clone, Debug)]
@@ -210,5 +259,19 @@ mod tests {
         assert_eq!(p.next_cell(&[0, 1, 0], &[2]), Some(1));
         assert_eq!(p.upcoming(), None);
         assert_eq!(MaxWork.upcoming(), None);
+    }
+
+    #[test]
+    fn a_plan_share_keeps_an_entry_until_its_cell_has_work() {
+        let mut p = PlanShare::new(vec![2, 0, 1, 0]);
+        // 2 has no work yet: 0 goes first, 2's entry waits.
+        assert_eq!(p.next_cell(&[1, 0, 0], &[]), Some(0));
+        assert_eq!(p.next_cell(&[0, 0, 0], &[0]), None, "a dry round ends");
+        assert_eq!(p.next_cell(&[0, 1, 1], &[0]), Some(2));
+        assert_eq!(p.next_cell(&[0, 1, 0], &[2]), Some(1));
+        assert_eq!(p.next_cell(&[3, 0, 0], &[1]), Some(0));
+        assert_eq!(p.leftover_picks(), 0);
+        assert_eq!(p.next_cell(&[0, 0, 4], &[0]), Some(2), "max-work");
+        assert_eq!(p.leftover_picks(), 1);
     }
 }

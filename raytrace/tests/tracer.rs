@@ -556,22 +556,27 @@ fn parts_over_ranks_trace_the_single_process_frame() {
         let mut parts: Vec<_> = (0..ranks)
             .map(|r| t.part(&cam, r, ranks).expect("part"))
             .collect();
-        let mut inbox: Vec<Vec<u8>> = vec![Vec::new(); ranks];
+        // inbox[to][from]: the bytes rank `from` sent rank `to` last round.
+        let mut inbox: Vec<Vec<Vec<u8>>> = vec![vec![Vec::new(); ranks]; ranks];
         let mut rounds = 0;
         loop {
             rounds += 1;
             assert!(rounds < 100, "rounds do not end");
-            let mut next: Vec<Vec<u8>> = vec![Vec::new(); ranks];
+            let mut next: Vec<Vec<Vec<u8>>> = vec![vec![Vec::new(); ranks]; ranks];
             for (r, part) in parts.iter_mut().enumerate() {
-                let incoming = decode_rays(&inbox[r], pixels as u32).expect("decode");
+                let incoming: Vec<_> = inbox[r]
+                    .iter()
+                    .map(|b| decode_rays(b, pixels as u32).expect("decode"))
+                    .collect();
                 assert!(incoming
                     .iter()
+                    .flatten()
                     .all(|&(c, _)| cell_owner(c, g.len(), ranks) == r));
                 let out = part.run(&t, &mut MaxWork, incoming).expect("run");
                 for (c, ray) in out {
                     let to = cell_owner(c, g.len(), ranks);
                     assert_ne!(to, r, "a ray for one's own cell is queued, not sent");
-                    encode_rays(&[(c, ray)], &mut next[to]);
+                    encode_rays(&[(c, ray)], &mut next[to][r]);
                 }
             }
             inbox = next;
@@ -583,7 +588,7 @@ fn parts_over_ranks_trace_the_single_process_frame() {
             }
             if created == finished {
                 assert!(
-                    inbox.iter().all(Vec::is_empty),
+                    inbox.iter().flatten().all(Vec::is_empty),
                     "no ray in flight at the end"
                 );
                 break;

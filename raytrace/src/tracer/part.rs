@@ -9,11 +9,17 @@
 //! the rounding of that sum, with the same ray counts. A ray's work does
 //! not depend on where or when it runs, so only deposit order differs.
 //!
-//! Across ranks the cell-tree is not built (its node ids are per process)
-//! and every rank schedules its own cells.
+//! The first round only places the eye rays (and runs the outside region
+//! they start in), so every ray of one of the root's cell-tree children is
+//! on its cell's owner before any cell is processed — and, by induction,
+//! every node's rays are queued together. Each rank builds the nodes of
+//! its own cells ([`crate::celltree_ranks`]); gathered, they are the tree
+//! one process builds, and a schedule planned from it is followed by every
+//! rank with [`crate::schedule::PlanShare`].
 
 use super::queues::{QueueTracer, State};
 use super::ray::{RayCounts, RayKind, TraceRay};
+use crate::celltree_ranks::PartTree;
 use crate::error::Error;
 use crate::geometry::Ray;
 use crate::schedule::Scheduler;
@@ -30,6 +36,8 @@ pub fn cell_owner(cell: u32, cells: usize, ranks: usize) -> usize {
 /// One rank's frame in progress.
 pub struct Part {
     st: State,
+    /// The eye rays are placed (the first [`Part::run`] did it).
+    placed: bool,
 }
 
 impl std::fmt::Debug for Part {
@@ -58,32 +66,47 @@ impl QueueTracer<'_> {
             .collect();
         let r = rank as u32;
         let k = ranks as u32;
-        let st = self.begin(camera, Some(owned), &|p| p % k == r)?;
-        Ok(Part { st })
+        let st = self.begin(camera, Some(rank), Some(owned), &|p| p % k == r)?;
+        Ok(Part { st, placed: false })
     }
 }
 
 impl Part {
-    /// Queues `incoming` (rays other ranks sent into this rank's cells),
-    /// then runs every queue dry; returns the rays that entered other
-    /// ranks' cells, with those cells.
+    /// One round: queues `incoming[r]` (the rays rank `r` sent into this
+    /// rank's cells, with those cells), then runs every queue dry — in the
+    /// first round, only the outside region the eye rays start in —;
+    /// returns the rays that entered other ranks' cells, with those cells.
     pub fn run(
         &mut self,
         tracer: &QueueTracer<'_>,
         scheduler: &mut dyn Scheduler,
-        incoming: Vec<(u32, TraceRay)>,
+        incoming: Vec<Vec<(u32, TraceRay)>>,
     ) -> Result<Vec<(u32, TraceRay)>> {
-        for (c, r) in incoming {
-            if c as usize >= tracer.grid.len() {
-                return Err(Error::invalid(
-                    "ray cell",
-                    format!("cell {c} of {}", tracer.grid.len()),
-                ));
+        for (from, rays) in incoming.into_iter().enumerate() {
+            for (c, r) in rays {
+                if c as usize >= tracer.grid.len() {
+                    return Err(Error::invalid(
+                        "ray cell",
+                        format!("cell {c} of {} from rank {from}", tracer.grid.len()),
+                    ));
+                }
+                self.st.receive(from, c, r);
             }
-            self.st.receive(c, r);
         }
-        tracer.work(&mut self.st, scheduler);
+        if self.placed {
+            tracer.work(&mut self.st, scheduler);
+        } else {
+            tracer.drain_outside(&mut self.st);
+            self.placed = true;
+        }
         Ok(std::mem::take(&mut self.st.outbox))
+    }
+
+    /// This rank's part of the frame's cell-tree so far (`None` when the
+    /// tracer builds none): gather the ranks' parts and
+    /// [`crate::celltree_ranks::merge`] them for the frame's tree.
+    pub fn tree(&self) -> Option<&PartTree> {
+        self.st.part_tree()
     }
 
     /// Rays created and finished on this rank so far.

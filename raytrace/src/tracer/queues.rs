@@ -17,6 +17,7 @@ use super::kernel::{advance, Out, Tally};
 use super::ray::{RayCounts, RayKind, TraceRay};
 use crate::cells::{CellGrid, Place};
 use crate::celltree::{CellTree, ROOT};
+use crate::celltree_ranks::PartTree;
 use crate::residency::Lru;
 use crate::schedule::Scheduler;
 use crate::world::World;
@@ -87,9 +88,8 @@ pub(super) struct State {
     queues: Vec<Vec<TraceRay>>,
     outside: Vec<TraceRay>,
     tally: Tally,
-    tree: CellTree,
+    tree: TreeBuild,
     tree_seconds: f64,
-    build_tree: bool,
     /// Cells this rank owns (`None`: all); a ray entering another cell
     /// goes to `outbox` instead of a queue.
     owned: Option<Vec<bool>>,
@@ -101,14 +101,35 @@ pub(super) struct State {
     start: Instant,
 }
 
+/// The cell-tree a frame builds: none, one process's, or one rank's part.
+enum TreeBuild {
+    Off,
+    Whole(CellTree),
+    Part(PartTree),
+}
+
 impl State {
     fn owns(&self, c: u32) -> bool {
         self.owned.as_ref().is_none_or(|o| o[c as usize])
     }
 
-    /// Queues a ray that entered owned cell `c` on another rank.
-    pub(super) fn receive(&mut self, c: u32, r: TraceRay) {
+    /// Queues a ray that rank `from` sent into owned cell `c`: its tag is
+    /// `from`'s, so its node here is the child of that rank's node.
+    pub(super) fn receive(&mut self, from: usize, c: u32, mut r: TraceRay) {
+        if let TreeBuild::Part(p) = &mut self.tree {
+            let clock = Instant::now();
+            r.tag = p.enter(PartTree::sender(from, r.tag), c);
+            self.tree_seconds += clock.elapsed().as_secs_f64();
+        }
         self.queues[c as usize].push(r);
+    }
+
+    /// This rank's part of the cell-tree, when one is built.
+    pub(super) fn part_tree(&self) -> Option<&PartTree> {
+        match &self.tree {
+            TreeBuild::Part(p) => Some(p),
+            _ => None,
+        }
     }
 
     /// Rays created and finished so far.
@@ -121,18 +142,27 @@ impl State {
     fn merge(&mut self, outs: Vec<Out>) {
         for o in outs {
             let mut next = self.tally.absorb(o);
-            if self.build_tree {
-                // Only a change of cell makes a node (see the module note).
-                let clock = Instant::now();
-                for (place, r) in &mut next {
-                    if let Place::Cell(c) = *place {
-                        if r.tag == ROOT || self.tree.node(r.tag).0 != c {
-                            r.tag = self.tree.enter(r.tag, c);
+            // Only a change of cell makes a node (see the module note);
+            // across ranks, the owner of the cell entered makes it.
+            let clock = Instant::now();
+            for (place, r) in &mut next {
+                let Place::Cell(c) = *place else { continue };
+                match &mut self.tree {
+                    TreeBuild::Off => break,
+                    TreeBuild::Whole(t) => {
+                        if r.tag == ROOT || t.node(r.tag).0 != c {
+                            r.tag = t.enter(r.tag, c);
+                        }
+                    }
+                    TreeBuild::Part(p) => {
+                        let owned = self.owned.as_ref().is_none_or(|o| o[c as usize]);
+                        if owned && (r.tag == ROOT || p.cell(r.tag) != c) {
+                            r.tag = p.enter(p.global(r.tag), c);
                         }
                     }
                 }
-                self.tree_seconds += clock.elapsed().as_secs_f64();
             }
+            self.tree_seconds += clock.elapsed().as_secs_f64();
             for (place, r) in next {
                 match place {
                     Place::Cell(c) if !self.owns(c) => self.outbox.push((c, r)),
@@ -169,7 +199,7 @@ impl<'w> QueueTracer<'w> {
             .collect()
     }
 
-    fn drain_outside(&self, st: &mut State) {
+    pub(super) fn drain_outside(&self, st: &mut State) {
         while !st.outside.is_empty() {
             let batch = std::mem::take(&mut st.outside);
             let outs = self.run(batch, Place::Outside);
@@ -179,16 +209,18 @@ impl<'w> QueueTracer<'w> {
 
     /// Traces one frame seen by `camera`, picking cells with `scheduler`.
     pub fn trace(&self, camera: &Camera, scheduler: &mut dyn Scheduler) -> Result<Frame> {
-        let mut st = self.begin(camera, None, &|_| true)?;
+        let mut st = self.begin(camera, None, None, &|_| true)?;
         self.work(&mut st, scheduler);
         Ok(self.finish(st, camera, scheduler))
     }
 
     /// A frame's state with the eye rays of the pixels `mine` accepts
-    /// queued (in the cells of `owned`, or every cell when `None`).
+    /// queued (in the cells of `owned`, or every cell when `None`); `rank`
+    /// names the rank of a share traced across ranks.
     pub(super) fn begin(
         &self,
         camera: &Camera,
+        rank: Option<usize>,
         owned: Option<Vec<bool>>,
         mine: &dyn Fn(u32) -> bool,
     ) -> Result<State> {
@@ -199,9 +231,12 @@ impl<'w> QueueTracer<'w> {
             queues: vec![Vec::new(); self.grid.len()],
             outside: Vec::new(),
             tally: Tally::new((w * h) as usize, self.options.audit),
-            tree: CellTree::new(),
+            tree: match (self.options.build_tree, rank) {
+                (false, _) => TreeBuild::Off,
+                (true, None) => TreeBuild::Whole(CellTree::new()),
+                (true, Some(r)) => TreeBuild::Part(PartTree::new(r)),
+            },
             tree_seconds: 0.0,
-            build_tree: self.options.build_tree && owned.is_none(),
             owned,
             outbox: Vec::new(),
             lru: Lru::new(self.options.capacity),
@@ -272,7 +307,10 @@ impl<'w> QueueTracer<'w> {
             cells_processed: st.processed,
             picks: st.picks,
             leftover_picks: scheduler.leftover_picks(),
-            tree: st.tree,
+            tree: match st.tree {
+                TreeBuild::Whole(t) => t,
+                _ => CellTree::new(),
+            },
             tree_seconds: st.tree_seconds,
             seconds: st.start.elapsed().as_secs_f64(),
             audit: st.tally.audit,

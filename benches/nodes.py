@@ -165,10 +165,10 @@ def main():
         print(f"{'N':>3} {'method':<22} {'cells':>5} {'max/mean B':>10} {'max/mean W':>10} "
               f"{'pred ms':>8} {'meas ms':>8} {'err %':>6} {'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")
         for r in b["rows"]:
-            err = 100 * (r["predicted_ms"] - r["measured_parallel_ms"]) / r["measured_parallel_ms"]
+            err = 100 * (r["predicted_ms"] - r["parallel_ms_computed"]) / r["parallel_ms_computed"]
             print(f"{r['nodes']:>3} {r['label']:<22} {r['cells']:>5} {r['max_over_mean']:>10.3f} "
                   f"{r['max_over_mean_work']:>10.3f} {r['predicted_ms']:>8.1f} "
-                  f"{r['measured_parallel_ms']:>8.1f} {err:>6.1f} {r['composite_chain_ms']:>8.2f} "
+                  f"{r['parallel_ms_computed']:>8.1f} {err:>6.1f} {r['composite_chain_ms']:>8.2f} "
                   f"{r['composite_tree_ms']:>8.2f} {r['duplicated_bytes'] / 2**20:>8.2f}")
         for k, v in b["tf_change"].items():
             print(f"TF change: {k}: mean of {v['frames']} orbit frames: parallel {v['parallel_gpu_ms']:.1f} ms, serial {v['serial_gpu_ms']:.1f} ms")

@@ -6,9 +6,11 @@
 //! predictor with the lowest held-out error is kept in a versioned profile
 //! with the compositing time per pixel. Measuring renders a partition on
 //! the held-out views and reports its parallel frame time (computed from
-//! the measured per-node times on one device).
+//! the measured per-node times on one device) and, with every node on its
+//! own thread and device, the measured one.
 
 use anyhow::{bail, Context, Result};
+use flexblock_cluster::{barrier, composite, Composition, Exchange, ThreadTransport, Transport};
 use flexblock_engine::{
     cost::brick_work, BrickOptions, CompositeMethod, Device, DeviceOptions, Frame, NodeFrameStats,
     NodeRenderer,
@@ -22,6 +24,7 @@ use flexblock_partition::{BaseBrick, Box3, BrickSource};
 use flexblock_raytrace::{Camera, Projection, RaycastSettings, TransferFunction, VolumeGeometry};
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::Instant;
 
 /// A store opened for rendering views over nodes.
 pub struct Bench {
@@ -240,6 +243,83 @@ pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<(f64, f64)> {
     let par = frames.iter().map(|(_, s)| s.parallel_gpu_ms).sum::<f64>() / n;
     let ser = frames.iter().map(|(_, s)| s.serial_gpu_ms).sum::<f64>() / n;
     Ok((par, ser))
+}
+
+/// Mean frame time of `tree` over the held-out (odd) views with every
+/// node on its own thread and its own Vulkan device, node images read back
+/// and composited on the host by binary swap (as ranks do, over a thread
+/// transport) — *measured*, ms, from the moment all nodes start a view to
+/// the composite on node 0. Each view is rendered once untimed (pools
+/// warm). On a CPU device the nodes share the host's cores: meaningful
+/// while nodes × `LP_NUM_THREADS` ≤ cores.
+pub fn measure_threads(bench: &Bench, tree: &FlexBlockTree) -> Result<f64> {
+    let n = tree
+        .cells
+        .iter()
+        .map(|c| c.node as usize + 1)
+        .max()
+        .unwrap_or(1);
+    let cameras: Vec<Camera> = (1..bench.views)
+        .step_by(2)
+        .map(|v| bench.camera(v))
+        .collect();
+    let (source, geometry, tf, settings) =
+        (&bench.source, bench.geometry, &bench.tf, bench.settings);
+    let (size, device_memory) = (bench.size, bench.device_memory);
+    let results = ThreadTransport::run(n, |t| -> Result<Vec<f64>> {
+        let device = Device::new(&DeviceOptions::from_env())?;
+        let options = BrickOptions {
+            device_memory,
+            readers: 2,
+            ..BrickOptions::default()
+        };
+        let rank = t.rank();
+        let mut node = NodeRenderer::for_node(
+            &device,
+            Arc::clone(source),
+            geometry,
+            options,
+            tree.clone(),
+            rank as u32,
+        )?;
+        let result = (|| -> Result<Vec<f64>> {
+            let mut times = Vec::new();
+            for camera in &cameras {
+                let frame = Frame {
+                    camera: *camera,
+                    tf,
+                    settings,
+                    width: size.0,
+                    height: size.1,
+                };
+                node.render_own(&device, &frame)?;
+                barrier(t)?;
+                let start = Instant::now();
+                let own = node.render_own(&device, &frame)?;
+                let job = Composition {
+                    width: size.0,
+                    height: size.1,
+                    owners: own.owners.iter().map(|&o| o as usize).collect(),
+                };
+                let pieces = crate::ranks::pieces(&own)?;
+                composite(t, &job, pieces, Exchange::Swap)?;
+                times.push(start.elapsed().as_secs_f64() * 1e3);
+            }
+            Ok(times)
+        })();
+        node.destroy(&device)?;
+        result
+    });
+    let mut first = None;
+    for (r, res) in results.into_iter().enumerate() {
+        let times = match res {
+            Ok(t) => t.with_context(|| format!("node {r} on its own thread"))?,
+            Err(_) => bail!("node {r} on its own thread panicked"),
+        };
+        first.get_or_insert(times);
+    }
+    let times = first.unwrap_or_default();
+    Ok(times.iter().sum::<f64>() / times.len().max(1) as f64)
 }
 
 /// Predicted frame time without a profile: the wave-1 cost model's

@@ -6,7 +6,7 @@ use clap::Args;
 use flexblock_partition::partitioners::MovingWalls;
 use flexblock_partition::partitioners::{
     stats, Composite, CostModel, FlexBlockTree, Grid, GroupedPartition, GroupingParams, KdTree,
-    PartitionInput, PartitionStats, Partitioner, SlabKd,
+    PartitionInput, PartitionStats, Partitioner, SlabKd, WallGrain,
 };
 use flexblock_partition::partitioners::{CostProfile, Predictor};
 use flexblock_partition::store::{Store, StoreBricks};
@@ -54,9 +54,18 @@ pub struct PartitionArgs {
     #[arg(long, value_name = "G", default_value_t = 8)]
     pub stages: usize,
 
-    /// Moving walls: x-cut candidate spacing w in voxels (default: the brick size).
+    /// Moving walls: x-cut candidate spacing w in voxels (default: one
+    /// unit of --wall-grain: 8 for blocks, the brick size for tiles).
     #[arg(long, value_name = "VOXELS")]
     pub spacing: Option<u32>,
+
+    /// Moving walls with a profile: cut at whole base-brick tiles (`tile`)
+    /// or at 8³ blocks (`block`: a wall may cut inside a tile and each
+    /// node samples its side; work counted per block, which is also how
+    /// `max_over_mean_work` counts it). Without a profile walls balance
+    /// uploaded bricks and stay on tiles.
+    #[arg(long, value_name = "GRAIN", default_value = "block", value_parser = grain_parser)]
+    pub wall_grain: WallGrain,
 
     /// Cost model: render time per brick R, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.001)]
@@ -121,8 +130,11 @@ pub struct PartitionArgs {
     pub calibrate_nodes: Vec<usize>,
 
     /// Also render every tree partition on the held-out views and report
-    /// its measured parallel frame time (computed from per-node GPU times
-    /// on this one device) beside the prediction.
+    /// its parallel frame time beside the prediction: computed from
+    /// per-node GPU times on this one device (`parallel_ms_computed`), and
+    /// measured with every node on its own thread and Vulkan device,
+    /// composited by binary swap (`parallel_ms_measured`; on a CPU device
+    /// only while nodes × LP_NUM_THREADS ≤ cores, say LP_NUM_THREADS=1).
     #[arg(long)]
     pub measure: bool,
 
@@ -210,11 +222,16 @@ fn evaluate(
             tree: None,
         }));
     }
+    let unit = match args.wall_grain {
+        WallGrain::Block if walls_cost.is_some() => 8,
+        _ => input.store.manifest.brick_size,
+    };
     let walls = MovingWalls {
         stages: args.stages,
-        spacing: args.spacing.unwrap_or(input.store.manifest.brick_size),
+        spacing: args.spacing.unwrap_or(unit),
         cost: walls_cost.unwrap_or(cost),
         one_cell_per_node: args.one_cell_per_node,
+        grain: args.wall_grain,
     };
     if method == "kd" && !nodes.is_power_of_two() {
         return Ok(None);
@@ -359,7 +376,12 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         &tf,
         0.5 * geometry.min_spacing() / s.step_ref,
     );
-    let weighted = PartitionInput::from_store(&store)?.with_work(work)?;
+    let mut weighted = PartitionInput::from_store(&store)?.with_work(work)?;
+    if args.wall_grain == WallGrain::Block {
+        let exponent = 0.5 * geometry.min_spacing() / s.step_ref;
+        let (grid, weights) = flexblock_engine::cost::block_weights(&source, &tf, exponent);
+        weighted = weighted.with_block_weights(grid, &weights)?;
+    }
     let walls_cost = profile.as_ref().map(CostProfile::cost_model);
     let bench = if args.measure {
         Some(crate::calibrate::Bench::open(
@@ -466,8 +488,9 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             );
             if let Some(b) = &bench {
                 let (par, ser) = crate::calibrate::measure(b, t)?;
-                r.insert("measured_parallel_ms".into(), serde_json::json!(par));
+                r.insert("parallel_ms_computed".into(), serde_json::json!(par));
                 r.insert("measured_serial_ms".into(), serde_json::json!(ser));
+                r.extend(parallel_measured(b, t, args.nodes)?);
             }
         }
         rows.push(row);
@@ -600,4 +623,47 @@ fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) ->
         eprintln!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// `parallel_ms_measured`: the nodes on their own threads and devices
+/// ([`crate::calibrate::measure_threads`]), when the host has a core per
+/// node; else `null` and the reason. Labelled with what shares the cores.
+fn parallel_measured(
+    bench: &crate::calibrate::Bench,
+    tree: &FlexBlockTree,
+    nodes: usize,
+) -> Result<serde_json::Map<String, serde_json::Value>> {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let lp = std::env::var("LP_NUM_THREADS").ok();
+    let per_node = lp
+        .as_deref()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or(cores);
+    let cpu = bench.device.info().kind == "CPU";
+    let mut m = serde_json::Map::new();
+    let note = if cpu && nodes * per_node > cores {
+        m.insert("parallel_ms_measured".into(), serde_json::Value::Null);
+        format!(
+            "not measured: {nodes} nodes x {per_node} device threads (LP_NUM_THREADS) > {cores} cores on a CPU device"
+        )
+    } else {
+        let ms = crate::calibrate::measure_threads(bench, tree)?;
+        m.insert("parallel_ms_measured".into(), serde_json::json!(ms));
+        if cpu {
+            format!("measured: {nodes} threads on one CPU device's host ({cores} cores, LP_NUM_THREADS={})", lp.unwrap_or_else(|| "unset".into()))
+        } else {
+            format!("measured: {nodes} threads, one device each")
+        }
+    };
+    m.insert("parallel_ms_measured_on".into(), note.into());
+    Ok(m)
+}
+
+/// `tile` or `block` (`--wall-grain`).
+fn grain_parser(s: &str) -> Result<WallGrain, String> {
+    match s.trim().to_ascii_lowercase().as_str() {
+        "tile" => Ok(WallGrain::Tile),
+        "block" => Ok(WallGrain::Block),
+        other => Err(format!("`{other}`: tile or block")),
+    }
 }

@@ -49,3 +49,19 @@ pub fn run(command: Command, t: &dyn Transport) -> Result<()> {
         ),
     }
 }
+
+/// A node's images as the pieces an exchange blends: image `run` of the
+/// frame's order over its rectangle (ranks, and nodes on threads).
+pub(crate) fn pieces(
+    own: &flexblock_engine::OwnImages,
+) -> anyhow::Result<Vec<(usize, flexblock_cluster::Piece)>> {
+    use anyhow::Context;
+    own.images
+        .iter()
+        .map(|im| {
+            flexblock_cluster::Piece::new(im.rect, im.pixels.clone())
+                .map(|p| (im.run, p))
+                .with_context(|| format!("run {}: image does not fill {:?}", im.run, im.rect))
+        })
+        .collect()
+}

@@ -102,6 +102,8 @@ pub(crate) fn full_partition(
         spacing: store.manifest.brick_size,
         cost: CostModel::default(),
         one_cell_per_node: args.one_cell_per_node,
+        // Brick-count loads: tiles are atomic.
+        grain: flexblock_partition::partitioners::WallGrain::Tile,
     };
     let p = crate::partition::tree_partitioner(&method, walls)?;
     let t0 = Instant::now();

@@ -9,7 +9,7 @@
 
 use crate::render::{RenderArgs, Setup};
 use anyhow::{bail, Context, Result};
-use flexblock_cluster::{all_gather, Piece, Transport};
+use flexblock_cluster::{all_gather, Transport};
 use flexblock_cluster::{broadcast, composite, gather, Composition, Exchange, ExchangeStats};
 use flexblock_engine::nodes::Partition;
 use flexblock_engine::{BrickOptions, Frame, Gradient, NodeRenderer, OwnImages};
@@ -106,7 +106,7 @@ pub fn run(args: &RenderArgs, t: &dyn Transport) -> Result<()> {
             report.wait_ms = t0.elapsed().as_secs_f64() * 1e3;
             let mut frames = Vec::new();
             for &m in &methods {
-                let (image, stats) = composite(t, &job, pieces(&own)?, m)?;
+                let (image, stats) = composite(t, &job, crate::ranks::pieces(&own)?, m)?;
                 report.exchanges.push(stats);
                 frames.extend(image.map(|p| (m, p)));
             }
@@ -292,17 +292,6 @@ fn report_of(rank: usize, own: &OwnImages, render_ms: f64) -> RankReport {
         validation_messages: 0,
         exchanges: Vec::new(),
     }
-}
-
-fn pieces(own: &OwnImages) -> Result<Vec<(usize, Piece)>> {
-    own.images
-        .iter()
-        .map(|im| {
-            Piece::new(im.rect, im.pixels.clone())
-                .map(|p| (im.run, p))
-                .with_context(|| format!("run {}: image does not fill {:?}", im.run, im.rect))
-        })
-        .collect()
 }
 
 /// `out.exr`, or `out-swap.exr` when several exchanges write.

@@ -179,7 +179,7 @@ pub fn plot_predicted(rows: &[serde_json::Value], out: &Path, title: &str) -> Re
             Some((
                 r["method"].as_str()?.to_string(),
                 r["predicted_ms"].as_f64()?,
-                r["measured_parallel_ms"].as_f64()?,
+                r["parallel_ms_computed"].as_f64()?,
             ))
         })
         .collect();

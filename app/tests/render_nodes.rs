@@ -173,6 +173,53 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
     }
     let walls = &rows[0];
     assert_eq!(walls["cells"], 4, "one cell per node: {walls}");
+    // Measured: the computed parallel time (from node times on one device)
+    // and, with each node on its own thread and device, the measured one.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args([
+            "partition",
+            "--store",
+            s(&store),
+            "--nodes",
+            "2",
+            "--method",
+            "grid",
+            "--measure",
+            "--views",
+            "4",
+            "--size",
+            "32x32",
+            "--profile",
+            s(&profile),
+            "--json",
+        ])
+        .env("LP_NUM_THREADS", "1")
+        .env(
+            "FLEXBLOCK_VALIDATION",
+            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
+        )
+        .output()
+        .expect("run flexblock");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    let r = &rows[0];
+    assert!(
+        r["parallel_ms_computed"].as_f64().is_some_and(|v| v > 0.0),
+        "{r}"
+    );
+    let on = r["parallel_ms_measured_on"].as_str().expect("labelled");
+    if std::thread::available_parallelism().map_or(1, |c| c.get()) >= 2 {
+        assert!(
+            r["parallel_ms_measured"].as_f64().is_some_and(|v| v > 0.0),
+            "{r}"
+        );
+        assert!(on.starts_with("measured: 2 threads"), "{on}");
+    } else {
+        assert!(
+            r["parallel_ms_measured"].is_null() && on.starts_with("not measured"),
+            "{r}"
+        );
+    }
     // A missing or foreign profile names the file.
     for bad in [dir.path().join("missing.json"), store.join("manifest.json")] {
         let o = flexblock(&[

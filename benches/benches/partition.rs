@@ -102,6 +102,7 @@ fn compare(input: &PartitionInput<'_>, label: &str) -> Vec<Value> {
             spacing: 16,
             cost,
             one_cell_per_node: false,
+            grain: flexblock_partition::partitioners::WallGrain::Tile,
         }),
     ];
     for nodes in [8usize, 16, 32, 64] {
@@ -203,6 +204,7 @@ fn main() {
                 spacing: w,
                 cost,
                 one_cell_per_node: false,
+                grain: flexblock_partition::partitioners::WallGrain::Tile,
             }
             .partition(&ui, 8)
             .expect("walls");

@@ -51,3 +51,30 @@ pub fn brick_work(
         })
         .collect()
 }
+
+/// One weight per 8³ block of the source's block grid (x fastest): 1 where
+/// a ray can see something under `tf` (the block's grown value range is
+/// not transparent), 0 elsewhere — how [`brick_work`] is spread over a
+/// tile's blocks for walls that cut inside tiles
+/// (`PartitionInput::with_block_weights`). Returns the grid and weights.
+pub fn block_weights(
+    source: &dyn BrickSource,
+    tf: &TransferFunction,
+    exponent: f32,
+) -> ([u32; 3], Vec<u64>) {
+    let ranges = source.ranges();
+    let table = TfTable::new(tf, 4096, exponent);
+    let classifier = Classifier::Table(&table);
+    let g = ranges.block_grid();
+    let mut out = Vec::with_capacity((g[0] * g[1] * g[2]) as usize);
+    for z in 0..g[2] {
+        for y in 0..g[1] {
+            for x in 0..g[0] {
+                out.push(u64::from(
+                    !classifier.transparent(ranges.grown_block([x, y, z])),
+                ));
+            }
+        }
+    }
+    (g, out)
+}

@@ -393,7 +393,7 @@ mod tests {
             vec![3],
         ];
         let mut whole = CellTree::new();
-        let mut parts = vec![PartTree::new(0), PartTree::new(1)];
+        let mut parts = [PartTree::new(0), PartTree::new(1)];
         for p in &paths {
             whole.record_path(p);
             let (mut at, mut tag) = (0usize, ROOT);

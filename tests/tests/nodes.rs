@@ -759,3 +759,90 @@ fn frame_of<'a>(tf: &'a TransferFunction, projection: Projection, azimuth: f32) 
         height: 36,
     }
 }
+
+/// Moving walls at the grain of 8³ blocks (`WallGrain::Block`) on a store
+/// of 16³ tiles: the walls cut through tiles, and the nodes' images
+/// composite (chain and tree) to the one-node image, early termination
+/// off, orthographic and perspective, through multipass pools.
+#[test]
+fn walls_through_tiles_render_the_one_node_image() {
+    use flexblock_partition::partitioners::{
+        CostModel, LoadUnit, MovingWalls, PartitionInput, Partitioner, Predictor, WallGrain,
+    };
+    use flexblock_partition::prep::{prep, PrepParams, Segmentation};
+    use flexblock_partition::store::{Store, StoreBricks};
+    use flexblock_partition::OwnedSlices;
+    // Data everywhere (the store is not cropped), denser towards a corner.
+    let v = procedural::from_fn_u8([40; 3], [1.0; 3], |x, y, z| {
+        let r2 = (x - 8.0).powi(2) + (y - 10.0).powi(2) + (z - 12.0).powi(2);
+        10.0 + 230.0 * (-r2 / 200.0).exp()
+    });
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("walls.store");
+    let mut p = PrepParams::new(
+        out.clone(),
+        Segmentation::nonzero(v.clone()),
+        dir.path().into(),
+    );
+    p.brick_size = 16;
+    prep(&mut OwnedSlices(v.clone()), p, None, &mut |_| {}).expect("prep");
+    let store = Store::open(&out).expect("store");
+    assert_eq!(store.manifest.dims, v.dims, "not cropped");
+    let source = StoreBricks::open(&out).expect("bricks");
+    let tf = tf_soft();
+    let work = flexblock_engine::cost::brick_work(
+        &source,
+        &store.manifest.bricks,
+        Predictor::Samples,
+        &tf,
+        1.0,
+    );
+    let (grid, weights) = flexblock_engine::cost::block_weights(&source, &tf, 1.0);
+    let input = PartitionInput::from_store(&store)
+        .expect("input")
+        .with_work(work)
+        .expect("work")
+        .with_block_weights(grid, &weights)
+        .expect("block work");
+    for nodes in [3usize, 4] {
+        let walls = MovingWalls {
+            stages: 4,
+            spacing: 8,
+            cost: CostModel {
+                render: 1e-6,
+                network: 1e-6,
+                unit: LoadUnit::Work,
+                ..Default::default()
+            },
+            one_cell_per_node: true,
+            grain: WallGrain::Block,
+        };
+        let tree = walls.partition(&input, nodes).expect("walls");
+        let through = tree
+            .cells
+            .iter()
+            .flat_map(|c| (0..3).flat_map(move |a| [c.bounds.lo[a], c.bounds.hi[a]]))
+            .filter(|&f| f % 16 != 0 && f != 40)
+            .count();
+        assert!(
+            through > 0,
+            "{nodes} nodes: no wall through a tile: {}",
+            tree.made_by
+        );
+        let frames: Vec<Frame<'_>> = [
+            Projection::Perspective { fovy_deg: 45.0 },
+            Projection::Orthographic { height: 70.0 },
+        ]
+        .iter()
+        .enumerate()
+        .map(|(i, &projection)| Frame {
+            camera: Camera::orbit(Vec3::ZERO, 80.0, 35.0 + 100.0 * i as f32, 20.0, projection),
+            tf: &tf,
+            settings: settings(i == 0, 1.0),
+            width: 40,
+            height: 40,
+        })
+        .collect();
+        check(&format!("walls-block-{nodes}"), &v, &tree, &frames, 2);
+    }
+}

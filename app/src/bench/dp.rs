@@ -43,6 +43,7 @@ pub fn run(sizes: &Sizes, out: &Path) -> Result<Section> {
                 spacing: brick * mult,
                 cost,
                 one_cell_per_node: false,
+                grain: flexblock_partition::partitioners::WallGrain::Tile,
             };
             let mut secs = Vec::new();
             let mut tree = None;

@@ -18,6 +18,10 @@ pub struct PartitionInput<'a> {
     /// brick count; or calibrated work under a transfer function, see
     /// [`super::CostProfile`]).
     pub work: Vec<u64>,
+    /// The work at the grain of 8³ blocks, when known
+    /// ([`PartitionInput::with_block_weights`]): node work counts blocks,
+    /// and moving walls may cut inside tiles.
+    pub fine: Option<super::FineWork>,
 }
 
 impl<'a> PartitionInput<'a> {
@@ -36,6 +40,7 @@ impl<'a> PartitionInput<'a> {
             bricks: &m.bricks,
             store,
             work: vec![1; m.bricks.len()],
+            fine: None,
         })
     }
 
@@ -49,15 +54,26 @@ impl<'a> PartitionInput<'a> {
             )));
         }
         self.work = work;
+        self.fine = None;
         Ok(self)
     }
 
-    /// Work per node of `tree`: the work of every base brick whose tile
-    /// meets one of the node's cells (a tile cut by a face counts on
-    /// both sides, as it is uploaded and sampled on both).
+    /// Work per node of `tree`: with block work, that of the 8³ blocks
+    /// the node's cells meet (a node samples only inside its cells);
+    /// otherwise the work of every base brick whose tile meets one of the
+    /// node's cells (a tile cut by a face counts on both sides, as it is
+    /// uploaded and sampled on both).
     pub fn node_work(&self, tree: &FlexBlockTree, nodes: usize) -> Vec<u64> {
-        let t = self.store.manifest.brick_size;
         let mut out = vec![0u64; nodes];
+        if let Some(f) = &self.fine {
+            for c in &tree.cells {
+                if let Some(w) = out.get_mut(c.node as usize) {
+                    *w += f.of(&c.bounds);
+                }
+            }
+            return out;
+        }
+        let t = self.store.manifest.brick_size;
         for (n, w) in out.iter_mut().enumerate() {
             for (b, &bw) in self.bricks.iter().zip(&self.work) {
                 let lo = b.tile.map(|v| v * t);

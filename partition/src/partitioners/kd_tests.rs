@@ -199,6 +199,7 @@ fn hard_cases_one_brick_one_slab_many_nodes_one_node() {
                 spacing: 8,
                 cost: CostModel::default(),
                 one_cell_per_node: false,
+                grain: super::WallGrain::Tile,
             }),
         ];
         for nodes in [1usize, 4, 64] {

@@ -5,6 +5,7 @@
 //! flex-block tree with visibility order and neighbours.
 
 mod cost;
+mod fine;
 mod graph;
 mod grouped;
 mod grouping;
@@ -15,6 +16,7 @@ mod two_tier;
 mod walls;
 
 pub use cost::{Composite, CostModel, LoadUnit};
+pub use fine::{FineWork, WallGrain};
 pub use graph::BrickGraph;
 pub use grouped::{coarsen, node_loads, Coarse, GroupedPartition, GROUPING_FORMAT};
 pub use grouping::{group_bricks, Grouping, GroupingParams};

@@ -4,11 +4,13 @@
 //! stages of consecutive slabs (as equal in slab count as possible); z-cuts
 //! lie only at stage boundaries, making z-slabs; inside each z-slab, cuts
 //! along the longer of x and y ("x") lie at candidates every `w` voxels,
-//! rounded to whole base-brick tiles; each resulting cell is one node's.
+//! rounded to whole *units* — base-brick tiles, or with
+//! [`WallGrain::Block`] and block work ([`super::FineWork`]) 8³ blocks, so
+//! a wall can cut inside a tile; each resulting cell is one node's.
 //!
-//! A cell's load `b` is the number of non-empty base-brick tiles it overlaps
-//! (a tile cut by a z-cut is loaded on both sides): O(1) from a 2D prefix
-//! table over (x-tile, z-tile) of the tiles' non-empty counts summed over y.
+//! A cell's load `b` is the work of the units it overlaps (a unit cut by a
+//! z-cut is loaded on both sides): O(1) from a 2D prefix table over
+//! (x-unit, z-unit) of the units' work summed over y.
 //! Every cell has `1 ≤ b ≤ C`, at most `n` cells, and the cost is
 //! `N_net·(r − 1) + R·max b + Σ L·(b − 1)`. The max does not add across
 //! z-slabs, so the bottleneck `β` loops over the distinct loads: for each,
@@ -18,7 +20,7 @@
 //! the loop stops once `R·β` alone exceeds the best total. Complexity per
 //! `β`: `O(G² · K² · n)` for `K` candidates (inner tables shared over `k`).
 
-use super::{CostModel, FlexBlockTree, PartitionInput, TreeBuilder};
+use super::{CostModel, FlexBlockTree, PartitionInput, TreeBuilder, WallGrain};
 use crate::{Box3, Error, Result};
 
 /// The knobs of moving walls: stages `G` and candidate spacing `w`.
@@ -31,6 +33,9 @@ pub struct MovingWalls {
     /// Exactly one cell per node (otherwise at most one: the model may
     /// prefer fewer cells than nodes).
     pub one_cell_per_node: bool,
+    /// Cut at tiles or at 8³ blocks (blocks need the input's block work;
+    /// without it walls stay on tiles, and the tree's `made_by` says so).
+    pub grain: WallGrain,
 }
 
 /// The loads of a cut family: tiles per (x-candidate interval, stage range).
@@ -41,14 +46,24 @@ pub(crate) struct Loads {
     /// Voxel positions of x-candidates along `axis`, including both ends.
     pub xs: Vec<u32>,
     pub axis: usize,
-    /// prefix[z-tile][x-tile] of non-empty tiles (summed over the other axis).
+    /// prefix[z-unit][x-unit] of work (summed over the other axis).
     prefix: Vec<Vec<u64>>,
-    tile: u32,
+    /// Side of a unit in voxels: the tile, or the 8³ block.
+    pub unit: u32,
 }
 
 impl Loads {
-    pub fn new(input: &PartitionInput<'_>, stages: usize, spacing: u32) -> Result<Self> {
-        let tile = input.store.manifest.brick_size.max(1);
+    pub fn new(
+        input: &PartitionInput<'_>,
+        stages: usize,
+        spacing: u32,
+        grain: WallGrain,
+    ) -> Result<Self> {
+        let fine = input.fine.as_ref().filter(|_| grain == WallGrain::Block);
+        let tile = match fine {
+            Some(_) => crate::bricksrc::BLOCK,
+            None => input.store.manifest.brick_size.max(1),
+        };
         let d = input.dims;
         let axis = if d[0] >= d[1] { 0 } else { 1 };
         let mut bounds: Vec<u32> = input.slabs.iter().map(|s| s.z0).collect();
@@ -68,8 +83,22 @@ impl Loads {
             d[2].div_ceil(tile) as usize,
         );
         let mut grid = vec![vec![0u64; tx]; tz];
-        for (b, &w) in input.bricks.iter().zip(&input.work) {
-            grid[b.tile[2] as usize][b.tile[axis] as usize] += w;
+        match fine {
+            Some(f) => {
+                for z in 0..f.grid[2] {
+                    for y in 0..f.grid[1] {
+                        for x in 0..f.grid[0] {
+                            let b = [x, y, z];
+                            grid[z as usize][b[axis] as usize] += f.at(b);
+                        }
+                    }
+                }
+            }
+            None => {
+                for (b, &w) in input.bricks.iter().zip(&input.work) {
+                    grid[b.tile[2] as usize][b.tile[axis] as usize] += w;
+                }
+            }
         }
         let mut prefix = vec![vec![0u64; tx + 1]; tz + 1];
         for z in 0..tz {
@@ -83,14 +112,14 @@ impl Loads {
             xs,
             axis,
             prefix,
-            tile,
+            unit: tile,
         })
     }
 
     /// Load of the cell over x-candidates `a..b` and stages `i..=j`: the
     /// work of the base bricks whose tiles it overlaps.
     pub fn load(&self, a: usize, b: usize, i: usize, j: usize) -> u64 {
-        let t = self.tile;
+        let t = self.unit;
         let (x0, x1) = ((self.xs[a] / t) as usize, self.xs[b].div_ceil(t) as usize);
         let (z0, z1) = (
             (self.zs[i] / t) as usize,
@@ -300,7 +329,7 @@ impl super::Partitioner for MovingWalls {
         if nodes == 0 {
             return Err(Error::Invalid("at least one render node is needed".into()));
         }
-        let l = Loads::new(input, self.stages, self.spacing)?;
+        let l = Loads::new(input, self.stages, self.spacing, self.grain)?;
         let w = solve(&l, nodes, &self.cost, self.one_cell_per_node).ok_or_else(|| {
             Error::Invalid(format!(
                 "moving walls: no partition into {} {nodes} cells fits a capacity of {} (with G = {}, w = {}; every cell needs data)",
@@ -332,9 +361,14 @@ impl super::Partitioner for MovingWalls {
             bounds,
             root,
             format!(
-                "moving-walls G={} w={}{} for {nodes} nodes, cost {:.6}",
+                "moving-walls G={} w={} grain={}{} for {nodes} nodes, cost {:.6}",
                 self.stages,
-                self.spacing,
+                self.spacing.max(1).div_ceil(l.unit) * l.unit,
+                if l.unit == crate::bricksrc::BLOCK && input.fine.is_some() {
+                    "block"
+                } else {
+                    "tile"
+                },
                 if self.one_cell_per_node {
                     " one-cell-per-node"
                 } else {

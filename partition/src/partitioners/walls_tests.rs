@@ -8,6 +8,10 @@ use crate::store::Store;
 use crate::{procedural, OwnedSlices};
 
 fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
+    store_with(dir, seed, n, 4)
+}
+
+fn store_with(dir: &std::path::Path, seed: u64, n: u32, brick_size: u32) -> Store {
     let mut rng = crate::test_data::XorShift(seed | 1);
     let mut rnd = move || rng.unit();
     // A few random dense boxes in an n³ volume.
@@ -28,9 +32,9 @@ fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
             0.0
         }
     });
-    let out = dir.join(format!("s{seed}"));
+    let out = dir.join(format!("s{seed}-{n}-{brick_size}"));
     let params = PrepParams {
-        brick_size: 4,
+        brick_size,
         slab_min: 2,
         slab_max: 4,
         ..PrepParams::new(
@@ -45,9 +49,19 @@ fn store_of(dir: &std::path::Path, seed: u64, n: u32) -> Store {
 
 /// The cut family from its definition (docs/algorithms.md §7), written here
 /// again: stage boundaries `zs` (slabs grouped as evenly as possible),
-/// x-candidates `xs` every `spacing` voxels rounded up to whole tiles.
-fn family(input: &PartitionInput<'_>, stages: usize, spacing: u32) -> (Vec<u32>, Vec<u32>, usize) {
-    let t = input.store.manifest.brick_size;
+/// x-candidates `xs` every `spacing` voxels rounded up to whole tiles (or
+/// 8³ blocks when the input has block work, `fine`).
+fn family(
+    input: &PartitionInput<'_>,
+    stages: usize,
+    spacing: u32,
+    fine: bool,
+) -> (Vec<u32>, Vec<u32>, usize) {
+    let t = if fine {
+        8
+    } else {
+        input.store.manifest.brick_size
+    };
     let d = input.dims;
     let axis = if d[0] >= d[1] { 0 } else { 1 };
     let mut bounds: Vec<u32> = input.slabs.iter().map(|s| s.z0).collect();
@@ -73,9 +87,25 @@ fn brute_force(
     c: &CostModel,
     exact: bool,
 ) -> Option<f64> {
-    let (zs, xs, axis) = family(input, stages, spacing);
+    let (zs, xs, axis) = family(input, stages, spacing, input.fine.is_some());
     let t = input.store.manifest.brick_size;
     let load = |x0: u32, x1: u32, z0: u32, z1: u32| -> u64 {
+        if let Some(f) = &input.fine {
+            // Every block the cell's x and z ranges overlap, all y.
+            let mut sum = 0;
+            for bz in 0..f.grid[2] {
+                for by in 0..f.grid[1] {
+                    for bx in 0..f.grid[0] {
+                        let b = [bx, by, bz];
+                        let (x, z) = (b[axis] * 8, bz * 8);
+                        if x < x1 && x0 < x + 8 && z < z1 && z0 < z + 8 {
+                            sum += f.work[((bz * f.grid[1] + by) * f.grid[0] + bx) as usize];
+                        }
+                    }
+                }
+            }
+            return sum;
+        }
         input
             .bricks
             .iter()
@@ -160,7 +190,7 @@ fn moving_walls_equals_brute_force_over_its_cut_family() {
             .expect("work");
         for input in [&input, &weighted] {
             for (stages, spacing) in [(3, 4), (4, 8), (2, 4)] {
-                let l = Loads::new(input, stages, spacing).expect("loads");
+                let l = Loads::new(input, stages, spacing, super::WallGrain::Tile).expect("loads");
                 if l.candidates() > 5 || l.stages() > 4 {
                     continue;
                 }
@@ -220,6 +250,7 @@ fn moving_walls_tree_is_valid_and_balanced() {
             spacing: 4,
             cost: CostModel::default(),
             one_cell_per_node: false,
+            grain: super::WallGrain::Tile,
         };
         let tree = mw.partition(&input, nodes).expect("walls");
         tree.validate().expect("valid");
@@ -238,10 +269,120 @@ fn moving_walls_tree_is_valid_and_balanced() {
             ..Default::default()
         },
         one_cell_per_node: false,
+        grain: super::WallGrain::Tile,
     };
     let e = tight
         .partition(&input, 2)
         .expect_err("capacity")
         .to_string();
     assert!(e.contains("capacity of 1"), "{e}");
+}
+
+/// Walls that cut inside tiles (`WallGrain::Block`): the DP equals the
+/// brute force over the block-grain cut family, with each cell's load
+/// summed here over the blocks it overlaps; the block work keeps every
+/// tile's sum and follows the weights.
+#[test]
+fn moving_walls_inside_tiles_equal_brute_force() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (mut checked, mut inside_tiles) = (0, 0);
+    let l_axis = |i: &PartitionInput<'_>| if i.dims[0] >= i.dims[1] { 0 } else { 1 };
+    for seed in 1..=4u64 {
+        let store = store_with(dir.path(), seed, 40, 16);
+        let input = PartitionInput::from_store(&store).expect("input");
+        let work: Vec<u64> = (0..input.bricks.len() as u64)
+            .map(|i| 100 + (i * 37 + seed * 11) % 400)
+            .collect();
+        let grid = [5u32; 3];
+        // Weights: a pseudo-random half of the blocks visible.
+        let weights: Vec<u64> = (0..125u64).map(|i| (i * 13 + seed) % 2).collect();
+        let fine_input = PartitionInput::from_store(&store)
+            .expect("input")
+            .with_work(work.clone())
+            .expect("work")
+            .with_block_weights(grid, &weights)
+            .expect("block work");
+        let f = fine_input.fine.as_ref().expect("fine");
+        for (b, &w) in input.bricks.iter().zip(&work) {
+            let mut sum = 0;
+            for z in b.tile[2] * 2..(b.tile[2] * 2 + 2).min(5) {
+                for y in b.tile[1] * 2..(b.tile[1] * 2 + 2).min(5) {
+                    for x in b.tile[0] * 2..(b.tile[0] * 2 + 2).min(5) {
+                        let v = f.at([x, y, z]);
+                        let i = ((z * 5 + y) * 5 + x) as usize;
+                        assert!(
+                            weights[i] == 1 || v == 0 || {
+                                // All-invisible tiles spread evenly.
+                                let any = (b.tile[2] * 2..(b.tile[2] * 2 + 2).min(5)).any(|zz| {
+                                    (b.tile[1] * 2..(b.tile[1] * 2 + 2).min(5)).any(|yy| {
+                                        (b.tile[0] * 2..(b.tile[0] * 2 + 2).min(5)).any(|xx| {
+                                            weights[((zz * 5 + yy) * 5 + xx) as usize] == 1
+                                        })
+                                    })
+                                });
+                                !any
+                            }
+                        );
+                        sum += v;
+                    }
+                }
+            }
+            assert_eq!(sum, w, "tile {:?} keeps its work", b.tile);
+        }
+        for (stages, spacing) in [(3, 8), (2, 8), (3, 16)] {
+            let l =
+                Loads::new(&fine_input, stages, spacing, super::WallGrain::Block).expect("loads");
+            assert_eq!(l.unit, 8);
+            for (exact, nodes) in [(false, 2usize), (true, 2), (true, 4), (false, 5)] {
+                for net in [0.0005, 0.0] {
+                    let c = CostModel {
+                        network: net,
+                        render: 1e-5,
+                        unit: LoadUnit::Work,
+                        ..Default::default()
+                    };
+                    let want = brute_force(&fine_input, (stages, spacing), nodes, &c, exact);
+                    let got = solve(&l, nodes, &c, exact);
+                    match (got, want) {
+                        (Some(g), Some(w)) => {
+                            assert!((g.cost - w).abs() < 1e-12, "seed {seed} G={stages} w={spacing} n={nodes} exact {exact}: DP {} vs brute {w}", g.cost);
+                        }
+                        (None, None) => {}
+                        (g, w) => panic!("seed {seed}: DP {g:?} vs brute force {w:?}"),
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        // The tree's walls may cut tiles: some cell face off the 16-grid.
+        let mw = MovingWalls {
+            stages: 3,
+            spacing: 8,
+            cost: CostModel {
+                render: 1e-5,
+                unit: LoadUnit::Work,
+                ..Default::default()
+            },
+            one_cell_per_node: true,
+            grain: super::WallGrain::Block,
+        };
+        let tree = mw.partition(&fine_input, 4).expect("walls");
+        tree.validate().expect("valid");
+        assert!(tree.made_by.contains("grain=block"), "{}", tree.made_by);
+        let w = fine_input.node_work(&tree, 4);
+        // Every block counted; one cut by a z-cut (slab boundaries are
+        // not on the 8-grid) counts on both sides.
+        assert!(w.iter().sum::<u64>() >= f.work.iter().sum::<u64>());
+        let axis = l_axis(&fine_input);
+        inside_tiles += tree
+            .cells
+            .iter()
+            .filter(|c| {
+                c.bounds.lo[axis] % 16 != 0
+                    || c.bounds.hi[axis] % 16 != 0 && c.bounds.hi[axis] != 40
+            })
+            .count();
+    }
+    assert!(checked >= 48, "only {checked} instances");
+    assert!(inside_tiles > 0, "no wall cut inside a tile");
 }

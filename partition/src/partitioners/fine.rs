@@ -33,12 +33,16 @@ impl WallGrain {
     }
 }
 
-/// Work per 8³ block of the volume, x fastest.
+/// Work per 8³ block of the volume, x fastest, in units of `1 / scale`
+/// of the bricks' work (so a brick of work 1 still spreads over its
+/// blocks).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct FineWork {
     /// Blocks per axis (`dims / 8`, rounded up).
     pub grid: [u32; 3],
     pub work: Vec<u64>,
+    /// Blocks per tile: block work sums to `scale ×` the brick work.
+    pub scale: u64,
 }
 
 impl FineWork {
@@ -48,8 +52,8 @@ impl FineWork {
         self.work[((b[2] * g[1] + b[1]) * g[0] + b[0]) as usize]
     }
 
-    /// Work of the blocks `cell` (voxels) meets: a block cut by a face
-    /// counts whole.
+    /// Work (in block units, `scale ×` brick work) of the blocks `cell`
+    /// (voxels) meets: a block cut by a face counts whole.
     pub fn of(&self, cell: &Box3) -> u64 {
         let lo = cell.lo.map(|v| v / BLOCK);
         let hi: [u32; 3] = std::array::from_fn(|a| cell.hi[a].div_ceil(BLOCK).min(self.grid[a]));
@@ -68,9 +72,10 @@ impl FineWork {
 impl PartitionInput<'_> {
     /// The same input with its brick work spread over the 8³ blocks by
     /// `weights` (one per block of a `grid`-sized block grid, x fastest):
-    /// each brick's work goes to the blocks of its tile in proportion to
-    /// their weights (evenly when they are all 0), the remainder of the
-    /// integer division to the first, so every tile keeps its sum.
+    /// each brick's work, times the blocks per tile, goes to the blocks
+    /// of its tile in proportion to their weights (evenly when they are
+    /// all 0), the remainder of the integer division to the first, so
+    /// every tile keeps its sum (times the scale).
     pub fn with_block_weights(mut self, grid: [u32; 3], weights: &[u64]) -> Result<Self> {
         let expect: [u32; 3] = std::array::from_fn(|a| self.dims[a].div_ceil(BLOCK));
         if grid != expect
@@ -88,9 +93,11 @@ impl PartitionInput<'_> {
             )));
         }
         let per = tile / BLOCK;
+        let scale = u64::from(per).pow(3);
         let index = |b: [u32; 3]| ((b[2] * grid[1] + b[1]) * grid[0] + b[0]) as usize;
         let mut work = vec![0u64; weights.len()];
         for (b, &w) in self.bricks.iter().zip(&self.work) {
+            let w = w * scale;
             let mut blocks = Vec::new();
             for z in b.tile[2] * per..((b.tile[2] + 1) * per).min(grid[2]) {
                 for y in b.tile[1] * per..((b.tile[1] + 1) * per).min(grid[1]) {
@@ -122,7 +129,7 @@ impl PartitionInput<'_> {
                 .unwrap_or(blocks[0]);
             work[first] += w - given;
         }
-        self.fine = Some(FineWork { grid, work });
+        self.fine = Some(FineWork { grid, work, scale });
         Ok(self)
     }
 }

@@ -71,7 +71,8 @@ impl<'a> PartitionInput<'a> {
                     *w += f.of(&c.bounds);
                 }
             }
-            return out;
+            // Back to brick units, rounded.
+            return out.iter().map(|&w| (w + f.scale / 2) / f.scale).collect();
         }
         let t = self.store.manifest.brick_size;
         for (n, w) in out.iter_mut().enumerate() {

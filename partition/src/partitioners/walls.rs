@@ -1,7 +1,8 @@
 //! Moving walls DP (docs/algorithms.md §7), exact within its cut family.
 //!
-//! Cut family: the slabs of the slab projections are grouped into `G`
-//! stages of consecutive slabs (as equal in slab count as possible); z-cuts
+//! Cut family: the slabs of the slab projections (with block work: the
+//! volume's 8-voxel layers) are grouped into `G` stages of consecutive
+//! slabs (as equal in slab count as possible); z-cuts
 //! lie only at stage boundaries, making z-slabs; inside each z-slab, cuts
 //! along the longer of x and y ("x") lie at candidates every `w` voxels,
 //! rounded to whole *units* — base-brick tiles, or with
@@ -50,6 +51,8 @@ pub(crate) struct Loads {
     prefix: Vec<Vec<u64>>,
     /// Side of a unit in voxels: the tile, or the 8³ block.
     pub unit: u32,
+    /// Loads are this many times the bricks' work (block work's scale).
+    pub scale: u64,
 }
 
 impl Loads {
@@ -60,13 +63,19 @@ impl Loads {
         grain: WallGrain,
     ) -> Result<Self> {
         let fine = input.fine.as_ref().filter(|_| grain == WallGrain::Block);
+        let scale = fine.map_or(1, |f| f.scale);
         let tile = match fine {
             Some(_) => crate::bricksrc::BLOCK,
             None => input.store.manifest.brick_size.max(1),
         };
         let d = input.dims;
         let axis = if d[0] >= d[1] { 0 } else { 1 };
-        let mut bounds: Vec<u32> = input.slabs.iter().map(|s| s.z0).collect();
+        // Stages group slabs, or with block work 8-voxel layers (the
+        // loads then come from the blocks, not the slab projections).
+        let mut bounds: Vec<u32> = match fine {
+            Some(_) => (0..d[2]).step_by(crate::bricksrc::BLOCK as usize).collect(),
+            None => input.slabs.iter().map(|s| s.z0).collect(),
+        };
         bounds.push(d[2]);
         bounds.dedup();
         let slabs = bounds.len() - 1;
@@ -113,6 +122,7 @@ impl Loads {
             axis,
             prefix,
             unit: tile,
+            scale,
         })
     }
 
@@ -329,8 +339,19 @@ impl super::Partitioner for MovingWalls {
         if nodes == 0 {
             return Err(Error::Invalid("at least one render node is needed".into()));
         }
-        let l = Loads::new(input, self.stages, self.spacing, self.grain)?;
-        let w = solve(&l, nodes, &self.cost, self.one_cell_per_node).ok_or_else(|| {
+        // Block work needs work loads (brick counts are whole tiles).
+        let grain = match self.cost.unit {
+            super::LoadUnit::Work => self.grain,
+            super::LoadUnit::Bricks => WallGrain::Tile,
+        };
+        let l = Loads::new(input, self.stages, self.spacing, grain)?;
+        // Loads in block units: the same model per brick-work unit.
+        let cost = CostModel {
+            render: self.cost.render / l.scale as f64,
+            capacity: self.cost.capacity.saturating_mul(l.scale as usize),
+            ..self.cost
+        };
+        let w = solve(&l, nodes, &cost, self.one_cell_per_node).ok_or_else(|| {
             Error::Invalid(format!(
                 "moving walls: no partition into {} {nodes} cells fits a capacity of {} (with G = {}, w = {}; every cell needs data)",
                 if self.one_cell_per_node { "exactly" } else { "at most" },
@@ -364,7 +385,7 @@ impl super::Partitioner for MovingWalls {
                 "moving-walls G={} w={} grain={}{} for {nodes} nodes, cost {:.6}",
                 self.stages,
                 self.spacing.max(1).div_ceil(l.unit) * l.unit,
-                if l.unit == crate::bricksrc::BLOCK && input.fine.is_some() {
+                if l.scale > 1 || (l.unit == crate::bricksrc::BLOCK && input.fine.is_some()) {
                     "block"
                 } else {
                     "tile"

@@ -64,7 +64,11 @@ fn family(
     };
     let d = input.dims;
     let axis = if d[0] >= d[1] { 0 } else { 1 };
-    let mut bounds: Vec<u32> = input.slabs.iter().map(|s| s.z0).collect();
+    let mut bounds: Vec<u32> = if fine {
+        (0..d[2]).step_by(8).collect()
+    } else {
+        input.slabs.iter().map(|s| s.z0).collect()
+    };
     bounds.push(d[2]);
     bounds.dedup();
     let slabs = bounds.len() - 1;
@@ -327,7 +331,7 @@ fn moving_walls_inside_tiles_equal_brute_force() {
                     }
                 }
             }
-            assert_eq!(sum, w, "tile {:?} keeps its work", b.tile);
+            assert_eq!(sum, w * f.scale, "tile {:?} keeps its work", b.tile);
         }
         for (stages, spacing) in [(3, 8), (2, 8), (3, 16)] {
             let l =
@@ -370,9 +374,13 @@ fn moving_walls_inside_tiles_equal_brute_force() {
         tree.validate().expect("valid");
         assert!(tree.made_by.contains("grain=block"), "{}", tree.made_by);
         let w = fine_input.node_work(&tree, 4);
-        // Every block counted; one cut by a z-cut (slab boundaries are
-        // not on the 8-grid) counts on both sides.
-        assert!(w.iter().sum::<u64>() >= f.work.iter().sum::<u64>());
+        // Every block counted once (the cuts are on the 8-grid), to the
+        // rounding back to brick units.
+        let total = f.work.iter().sum::<u64>() / f.scale;
+        assert!(
+            w.iter().sum::<u64>().abs_diff(total) <= 4,
+            "block work is counted once"
+        );
         let axis = l_axis(&fine_input);
         inside_tiles += tree
             .cells

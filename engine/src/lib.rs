@@ -43,6 +43,7 @@ mod raycast;
 mod renderer;
 pub mod sync;
 pub mod trace;
+pub mod view_cost;
 mod volume;
 
 pub use bricks::{

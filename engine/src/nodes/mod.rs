@@ -402,6 +402,7 @@ impl NodeRenderer {
                     gpu_ms: img.stats.gpu_ms.unwrap_or(0.0),
                     pixels: u64::from(img.rect[2] - img.rect[0])
                         * u64::from(img.rect[3] - img.rect[1]),
+                    samples: img.stats.samples,
                 });
                 layers.push(Layer {
                     image: img.image,
@@ -477,6 +478,7 @@ impl NodeRenderer {
                     gpu_ms: img.stats.gpu_ms.unwrap_or(0.0),
                     pixels: u64::from(img.rect[2] - img.rect[0])
                         * u64::from(img.rect[3] - img.rect[1]),
+                    samples: img.stats.samples,
                 });
                 which.push(i);
                 layers.push(Layer {
@@ -613,6 +615,17 @@ pub(crate) fn cells_of(
             Ok(out)
         }
     }
+}
+
+/// The runs of `partition` for `frame` (front to back): node, cell
+/// indices, boxes — each one node image, as [`NodeRenderer`] renders them.
+#[allow(clippy::type_complexity)]
+pub fn frame_runs(
+    partition: &Partition,
+    geometry: &VolumeGeometry,
+    frame: &Frame<'_>,
+) -> Result<Vec<(u32, Vec<u32>, Vec<Box3>)>> {
+    Ok(runs_of(cells_of(partition, geometry, frame)?))
 }
 
 /// Consecutive cells of one node in `cells` (front to back) as runs: node,

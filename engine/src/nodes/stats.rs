@@ -61,4 +61,6 @@ pub struct RunStats {
     pub gpu_ms: f64,
     /// Pixels of its screen rectangle.
     pub pixels: u64,
+    /// Samples its rays took (the ray caster's own count).
+    pub samples: u64,
 }

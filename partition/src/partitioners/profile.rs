@@ -191,6 +191,67 @@ pub fn fit_line(points: &[(f64, f64)]) -> (f64, f64) {
     (a, b)
 }
 
+/// Least squares of `y ≈ c₀ + c₁·x₁ + c₂·x₂` over `(x₁, x₂, y)` with
+/// every `cᵢ ≥ 0`: of the fits on each subset of the terms, the
+/// non-negative one with the smallest squared error (an exact
+/// non-negative least squares for three terms).
+pub fn fit_plane(points: &[([f64; 2], f64)]) -> [f64; 3] {
+    let mut best: Option<(f64, [f64; 3])> = None;
+    for mask in 1u32..8 {
+        let terms: Vec<usize> = (0..3).filter(|&t| mask >> t & 1 == 1).collect();
+        let col = |t: usize, p: &([f64; 2], f64)| if t == 0 { 1.0 } else { p.0[t - 1] };
+        let n = terms.len();
+        // Normal equations, solved by Gaussian elimination.
+        let mut m = vec![vec![0.0f64; n + 1]; n];
+        for p in points {
+            for (i, &ti) in terms.iter().enumerate() {
+                for (j, &tj) in terms.iter().enumerate() {
+                    m[i][j] += col(ti, p) * col(tj, p);
+                }
+                m[i][n] += col(ti, p) * p.1;
+            }
+        }
+        let mut ok = true;
+        for i in 0..n {
+            let piv = (i..n)
+                .max_by(|&a, &b| m[a][i].abs().total_cmp(&m[b][i].abs()))
+                .unwrap_or(i);
+            m.swap(i, piv);
+            if m[i][i].abs() < 1e-300 {
+                ok = false;
+                break;
+            }
+            let pivot = m[i].clone();
+            for (r, row) in m.iter_mut().enumerate() {
+                if r != i {
+                    let f = row[i] / pivot[i];
+                    for (x, p) in row.iter_mut().zip(&pivot).skip(i) {
+                        *x -= f * p;
+                    }
+                }
+            }
+        }
+        if !ok {
+            continue;
+        }
+        let mut c = [0.0; 3];
+        for (i, &t) in terms.iter().enumerate() {
+            c[t] = m[i][n] / m[i][i];
+        }
+        if c.iter().any(|&v| v < 0.0 || !v.is_finite()) {
+            continue;
+        }
+        let sse: f64 = points
+            .iter()
+            .map(|p| (c[0] + c[1] * p.0[0] + c[2] * p.0[1] - p.1).powi(2))
+            .sum();
+        if best.is_none_or(|(b, _)| sse < b) {
+            best = Some((sse, c));
+        }
+    }
+    best.map_or([0.0; 3], |b| b.1)
+}
+
 /// Mean relative error of `a + b·x` against `y` (points with `y > 0`).
 pub fn relative_error(points: &[(f64, f64)], (a, b): (f64, f64)) -> f64 {
     let v: Vec<f64> = points
@@ -261,6 +322,30 @@ mod tests {
         neg.best.per_unit_ms = -1.0;
         neg.save(&f).expect("save");
         assert!(CostProfile::load(&f).is_err());
+    }
+
+    #[test]
+    fn plane_fits_recover_a_plane_and_stay_non_negative() {
+        let pts: Vec<([f64; 2], f64)> = (0..30)
+            .map(|i| {
+                let (x, y) = (f64::from(i % 7) * 3.0, f64::from(i / 5) * 11.0);
+                ([x, y], 2.0 + 0.5 * x + 0.25 * y)
+            })
+            .collect();
+        let c = fit_plane(&pts);
+        assert!(
+            (c[0] - 2.0).abs() < 1e-9 && (c[1] - 0.5).abs() < 1e-9 && (c[2] - 0.25).abs() < 1e-9,
+            "{c:?}"
+        );
+        // A term that wants to be negative is dropped.
+        let pts: Vec<([f64; 2], f64)> = (0..30)
+            .map(|i| {
+                let (x, y) = (f64::from(i % 7), f64::from(i / 5));
+                ([x, y], 5.0 + 2.0 * x - 0.1 * y)
+            })
+            .collect();
+        let c = fit_plane(&pts);
+        assert!(c.iter().all(|&v| v >= 0.0) && c[2] == 0.0, "{c:?}");
     }
 
     #[test]

@@ -21,7 +21,7 @@ use flexblock_partition::partitioners::{
 };
 use flexblock_partition::store::{Store, StoreBricks};
 use flexblock_partition::{BaseBrick, Box3, BrickSource};
-use flexblock_raytrace::{Camera, Projection, RaycastSettings, TransferFunction, VolumeGeometry};
+use flexblock_raytrace::{Camera, RaycastSettings, TransferFunction, VolumeGeometry};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
@@ -79,13 +79,18 @@ impl Bench {
 
     /// View `i`: an orbit, elevation alternating above and below.
     pub fn camera(&self, i: usize) -> Camera {
-        let diag = self.geometry.diagonal();
-        Camera::orbit(
-            self.geometry.center(),
-            1.3 * diag,
-            360.0 * i as f32 / self.views as f32 + 11.0,
-            if i.is_multiple_of(2) { 25.0 } else { -15.0 },
-            Projection::Perspective { fovy_deg: 40.0 },
+        crate::predict::orbit_camera(&self.geometry, self.views, i)
+    }
+
+    /// The predictor's scorer for views `views` of this bench's orbit.
+    pub fn scorer(&self, views: impl Iterator<Item = usize>) -> crate::predict::ViewScorer {
+        crate::predict::ViewScorer::new(
+            self.source.as_ref(),
+            &self.tf,
+            self.settings,
+            self.geometry,
+            self.size,
+            views.map(|v| self.camera(v)).collect(),
         )
     }
 
@@ -95,13 +100,16 @@ impl Bench {
         brick_work(self.source.as_ref(), bricks, p, &self.tf, exponent)
     }
 
-    /// Renders `views` (indices) over `tree`'s nodes, each twice: the
-    /// second, with the pools warm, is kept.
+    /// Renders `views` (indices) over `tree`'s nodes: once untimed (the
+    /// pools warm, every brick loaded), then `repeats` times. Per view the
+    /// figures of the repeats, with each node image's time and the frame's
+    /// parallel and serial times their medians, and each image's CV.
     pub fn render(
         &self,
         tree: &FlexBlockTree,
         views: impl Iterator<Item = usize>,
-    ) -> Result<Vec<(usize, NodeFrameStats)>> {
+        repeats: usize,
+    ) -> Result<Vec<(usize, NodeFrameStats, Vec<f64>)>> {
         let options = BrickOptions {
             device_memory: self.device_memory,
             readers: 2,
@@ -126,16 +134,50 @@ impl Bench {
                     height: self.size.1,
                 };
                 nodes.render(&self.device, &frame)?;
-                let (_, stats) = nodes.render(&self.device, &frame)?;
-                out.push((v, stats));
+                let mut all = Vec::new();
+                for _ in 0..repeats.max(1) {
+                    all.push(nodes.render(&self.device, &frame)?.1);
+                }
+                out.push((v, median_stats(all)?));
             }
             Ok(())
         })();
         nodes.destroy(&self.device)?;
         result?;
-        Ok(out)
+        Ok(out.into_iter().map(|(v, (s, cv))| (v, s, cv)).collect())
     }
 }
+
+/// The median of `xs` (not empty).
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
+}
+
+/// Repeats of one view as one: the first's figures with every image's
+/// time, and the parallel and serial frame times, the repeats' medians;
+/// and each image's coefficient of variation over the repeats.
+fn median_stats(all: Vec<NodeFrameStats>) -> Result<(NodeFrameStats, Vec<f64>)> {
+    let first = all.first().cloned().context("no repeat")?;
+    if all.iter().any(|s| s.runs.len() != first.runs.len()) {
+        bail!("the repeats of a view rendered different images");
+    }
+    let mut out = first;
+    let mut cvs = Vec::with_capacity(out.runs.len());
+    for (k, run) in out.runs.iter_mut().enumerate() {
+        let xs: Vec<f64> = all.iter().map(|s| s.runs[k].gpu_ms).collect();
+        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+        cvs.push(if mean > 0.0 { var.sqrt() / mean } else { 0.0 });
+        run.gpu_ms = median(xs);
+    }
+    out.parallel_gpu_ms = median(all.iter().map(|s| s.parallel_gpu_ms).collect());
+    out.serial_gpu_ms = median(all.iter().map(|s| s.serial_gpu_ms).collect());
+    Ok((out, cvs))
+}
+
+/// Timed repeats of every calibration and measurement view.
+pub const REPEATS: usize = 3;
 
 /// Sum of `work` over the base bricks whose tiles meet one of `cells`.
 fn run_work(bricks: &[BaseBrick], work: &[u64], tile: u32, cells: &[Box3]) -> u64 {
@@ -157,9 +199,16 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
     let bricks = &store.manifest.bricks;
     let tile = store.manifest.brick_size;
     let mut frames = Vec::new();
+    let mut calibrated = Vec::new();
     for tree in trees {
-        for (v, s) in bench.render(tree, 0..bench.views)? {
-            frames.push((v, s, tree));
+        for (v, s, cvs) in bench.render(tree, 0..bench.views, REPEATS)? {
+            frames.push((v, s.clone(), tree));
+            calibrated.push(crate::predict::Calibrated {
+                view: v,
+                tree,
+                stats: s,
+                cvs,
+            });
         }
     }
     let works: HashMap<Predictor, Vec<u64>> = Predictor::ALL
@@ -215,6 +264,13 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
         runs += s.runs.len();
         run_px += s.runs.iter().map(|r| r.pixels).sum::<u64>();
     }
+    let composite_ms_per_pixel = if px > 0 { ms / px as f64 } else { 0.0 };
+    let view = crate::predict::fit_view(
+        &bench.scorer(0..bench.views),
+        &calibrated,
+        composite_ms_per_pixel,
+        REPEATS,
+    )?;
     Ok(CostProfile {
         format: PROFILE_FORMAT.into(),
         version: PROFILE_VERSION,
@@ -223,7 +279,7 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
         transfer_function: bench.tf.name.clone(),
         best,
         fits,
-        composite_ms_per_pixel: if px > 0 { ms / px as f64 } else { 0.0 },
+        composite_ms_per_pixel,
         mean_image_pixels: if runs > 0 {
             run_px as f64 / runs as f64
         } else {
@@ -232,17 +288,39 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
         transfer_ms_per_image: 0.0,
         fit_views: bench.views.div_ceil(2),
         held_out_views: bench.views / 2,
+        view: Some(view),
     })
 }
 
-/// Mean measured parallel and serial GPU frame time of `tree` over the
-/// held-out (odd) views, ms.
-pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<(f64, f64)> {
-    let frames = bench.render(tree, (1..bench.views).step_by(2))?;
+/// What `--measure` found for one partition on the held-out views.
+#[derive(Clone, Debug)]
+pub struct Measured {
+    /// Mean over the views of the computed parallel GPU frame time (the
+    /// median of the repeats), and of the serial one, ms.
+    pub parallel_ms: f64,
+    pub serial_ms: f64,
+    /// Each view's computed parallel time, in view order.
+    pub per_view: Vec<f64>,
+    /// Median CV of a node image's time over the repeats.
+    pub cv: f64,
+}
+
+/// `tree` rendered on the held-out (odd) views, [`REPEATS`] times each.
+pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<Measured> {
+    let frames = bench.render(tree, (1..bench.views).step_by(2), REPEATS)?;
     let n = frames.len().max(1) as f64;
-    let par = frames.iter().map(|(_, s)| s.parallel_gpu_ms).sum::<f64>() / n;
-    let ser = frames.iter().map(|(_, s)| s.serial_gpu_ms).sum::<f64>() / n;
-    Ok((par, ser))
+    let per_view: Vec<f64> = frames.iter().map(|(_, s, _)| s.parallel_gpu_ms).collect();
+    let mut cvs: Vec<f64> = frames
+        .iter()
+        .flat_map(|(_, _, c)| c.iter().copied())
+        .collect();
+    cvs.sort_by(f64::total_cmp);
+    Ok(Measured {
+        parallel_ms: per_view.iter().sum::<f64>() / n,
+        serial_ms: frames.iter().map(|(_, s, _)| s.serial_gpu_ms).sum::<f64>() / n,
+        per_view,
+        cv: cvs.get(cvs.len() / 2).copied().unwrap_or(0.0),
+    })
 }
 
 /// Mean frame time of `tree` over the held-out (odd) views with every

@@ -10,6 +10,7 @@ mod info;
 mod input;
 mod mosaic;
 mod partition;
+mod predict;
 mod prep;
 mod pyramid;
 mod ranks;

@@ -27,7 +27,10 @@ pub struct PartitionArgs {
 
     /// Methods, comma-separated: grid, grid-3d, kd (baseline, re-reads the
     /// store; N a power of two), slab-kd, grouping (brick-grouping DP,
-    /// orthographic views), moving-walls (DP over z-stages and x-walls), or all.
+    /// orthographic views), moving-walls (DP over z-stages and x-walls), all,
+    /// or auto: every tree method, each scored by the profile's predictor
+    /// over the --views orbit, the fastest predicted kept (its tree written
+    /// as auto-N.json; needs --profile or STORE/cost-profile.json).
     #[arg(
         long,
         value_name = "METHODS",
@@ -337,8 +340,26 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     if args.calibrate {
         return calibrate(args, &store, &input);
     }
-    let mut profile = args
-        .profile
+    let auto = args
+        .method
+        .iter()
+        .any(|m| m.trim().eq_ignore_ascii_case("auto"));
+    let profile_path = match (&args.profile, auto) {
+        (Some(p), _) => Some(p.clone()),
+        (None, true) => {
+            let p = args.store.join("cost-profile.json");
+            if !p.is_file() {
+                bail!(
+                    "--method auto ranks partitions by a cost profile, and {} has none: run `flexblock partition --store {} --calibrate` first, or pass --profile FILE",
+                    args.store.display(),
+                    args.store.display()
+                );
+            }
+            Some(p)
+        }
+        (None, false) => None,
+    };
+    let mut profile = profile_path
         .as_ref()
         .map(|p| CostProfile::load(p))
         .transpose()?;
@@ -394,6 +415,22 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     } else {
         None
     };
+    // The view predictor over the held-out views of the --views orbit
+    // (all of them for --method auto), when the profile has a view fit.
+    let scorer = profile.as_ref().filter(|p| p.view.is_some()).map(|_| {
+        let mut settings = flexblock_raytrace::RaycastSettings::for_spacing(geometry.min_spacing());
+        settings.step = 0.5 * geometry.min_spacing();
+        let views: Vec<usize> = if auto {
+            (0..args.views).collect()
+        } else {
+            (1..args.views).step_by(2).collect()
+        };
+        let cameras = views
+            .iter()
+            .map(|&v| crate::predict::orbit_camera(&geometry, args.views, v))
+            .collect();
+        crate::predict::ViewScorer::new(&source, &tf, settings, geometry, args.size, cameras)
+    });
     let out = args
         .out
         .clone()
@@ -404,7 +441,11 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         .iter()
         .map(|m| m.trim().to_ascii_lowercase())
         .collect();
-    if methods.iter().any(|m| m == "all") {
+    if auto {
+        methods = ["grid", "grid-3d", "kd", "slab-kd", "moving-walls"]
+            .map(String::from)
+            .to_vec();
+    } else if methods.iter().any(|m| m == "all") {
         methods = [
             "grid",
             "grid-3d",
@@ -486,10 +527,35 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                     "wave-1 constants"
                 }),
             );
+            let view_pred = match (&profile, &scorer) {
+                (Some(p), Some(sc)) => sc.predict_each(p, t)?,
+                _ => None,
+            };
+            if let Some(v) = &view_pred {
+                let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+                r.insert("predicted_view_ms".into(), serde_json::json!(mean));
+            }
             if let Some(b) = &bench {
-                let (par, ser) = crate::calibrate::measure(b, t)?;
-                r.insert("parallel_ms_computed".into(), serde_json::json!(par));
-                r.insert("measured_serial_ms".into(), serde_json::json!(ser));
+                let m = crate::calibrate::measure(b, t)?;
+                r.insert(
+                    "parallel_ms_computed".into(),
+                    serde_json::json!(m.parallel_ms),
+                );
+                r.insert("measured_serial_ms".into(), serde_json::json!(m.serial_ms));
+                r.insert("repeat_cv".into(), serde_json::json!(m.cv));
+                if let Some(v) = &view_pred {
+                    // Per held-out view, then the median over views.
+                    let mut errs: Vec<f64> = v
+                        .iter()
+                        .zip(&m.per_view)
+                        .filter(|(_, &q)| q > 0.0)
+                        .map(|(&p, &q)| (p - q) / q)
+                        .collect();
+                    errs.sort_by(f64::total_cmp);
+                    if let Some(&e) = errs.get(errs.len() / 2) {
+                        r.insert("view_prediction_error".into(), serde_json::json!(e));
+                    }
+                }
                 r.extend(parallel_measured(b, t, args.nodes)?);
             }
         }
@@ -497,6 +563,34 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         if let Some(t) = e.tree {
             trees.push((m.clone(), t));
         }
+    }
+    if auto {
+        let chosen = choose_auto(&rows)?;
+        let (i, runner_up) = chosen;
+        let mut row = rows[i].clone();
+        let key = if row.get("predicted_view_ms").is_some() {
+            "predicted_view_ms"
+        } else {
+            "predicted_ms"
+        };
+        let method = row["method"].as_str().unwrap_or_default().to_string();
+        if let Some((_, t)) = trees.iter().find(|(m, _)| *m == method) {
+            let f = out.join(format!("auto-{}.json", args.nodes));
+            write_atomic(&f, &t.to_json()?)?;
+            row["file"] = f.display().to_string().into();
+        }
+        row["auto"] = serde_json::json!({
+            "method": method, "predicted_ms": row[key], "predicted_by": key,
+            "runner_up": runner_up,
+        });
+        row["method"] = "auto".into();
+        eprintln!(
+            "auto: {method} ({} {:.2} ms), runner-up {}",
+            key,
+            row[key].as_f64().unwrap_or(0.0),
+            runner_up
+        );
+        rows.push(row);
     }
     if let Some(dir) = &args.report {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -611,6 +705,20 @@ fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) ->
                 100.0 * f.held_out_error
             );
         }
+        if let Some(v) = &profile.view {
+            eprintln!(
+                "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); repeats' CV {:.1}% ({} repeats)",
+                v.per_image_ms,
+                v.per_pixel_ms,
+                v.per_sample_ms,
+                100.0 * v.fit_error,
+                100.0 * v.held_out_error,
+                100.0 * v.held_out_frame_error,
+                100.0 * v.worst_partition_error,
+                100.0 * v.held_out_cv,
+                v.repeats
+            );
+        }
         eprintln!(
             "kept {:?}; composite {:.3e} ms per pixel; {} views fitted, {} held out; {:.1} s on {}",
             profile.best.predictor,
@@ -666,4 +774,29 @@ fn grain_parser(s: &str) -> Result<WallGrain, String> {
         "block" => Ok(WallGrain::Block),
         other => Err(format!("`{other}`: tile or block")),
     }
+}
+
+/// `--method auto`: the row with the lowest predicted frame time (the view
+/// predictor's when there, else the profile's), and the runner-up's method.
+fn choose_auto(rows: &[serde_json::Value]) -> Result<(usize, String)> {
+    let score = |r: &serde_json::Value| {
+        r["predicted_view_ms"]
+            .as_f64()
+            .or_else(|| r["predicted_ms"].as_f64())
+    };
+    let mut ranked: Vec<(usize, f64)> = rows
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| Some((i, score(r)?)))
+        .collect();
+    ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let Some(&(best, _)) = ranked.first() else {
+        bail!("--method auto: no partition could be scored");
+    };
+    let runner_up = ranked
+        .get(1)
+        .and_then(|&(i, _)| rows[i]["method"].as_str())
+        .unwrap_or("none")
+        .to_string();
+    Ok((best, runner_up))
 }

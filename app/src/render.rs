@@ -261,9 +261,16 @@ pub struct RenderArgs {
     pub node_colours: bool,
 
     /// Partitioner for --nodes: kd (N a power of two), slab-kd, grid,
-    /// grid-3d, or walls (moving walls; needs a store).
+    /// grid-3d, walls (moving walls; needs a store), or auto: each of them,
+    /// scored by the cost profile over this render's views, the fastest
+    /// predicted (needs --profile or STORE/cost-profile.json).
     #[arg(long, value_name = "METHOD", default_value = "slab-kd")]
     pub method: String,
+
+    /// Cost profile for --method auto (default: STORE/cost-profile.json,
+    /// written by `flexblock partition --calibrate`).
+    #[arg(long, value_name = "FILE.json")]
+    pub profile: Option<PathBuf>,
 
     /// With --method walls: exactly one cell per node.
     #[arg(long)]

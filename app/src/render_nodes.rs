@@ -94,6 +94,9 @@ pub(crate) fn full_partition(
         let side = g.factor * store.manifest.brick_size;
         return Ok(Partition::Grouping { grouping: g, side });
     }
+    if method == "auto" {
+        return auto_partition(args, dir, &store, nodes);
+    }
     if method == "kd" && !nodes.is_power_of_two() {
         bail!("--method kd needs a power-of-two --nodes, got {nodes} (slab-kd takes any)");
     }
@@ -250,4 +253,57 @@ fn print_table(s: &NodeFrameStats, method: CompositeMethod) {
             s.reassigned_bytes as f64 / 1048576.0
         );
     }
+}
+
+/// `--method auto`: the partition the profile (`--profile`, or the
+/// store's `cost-profile.json`) predicts fastest over this render's views.
+fn auto_partition(args: &RenderArgs, dir: &Path, store: &Store, nodes: usize) -> Result<Partition> {
+    let path = match &args.profile {
+        Some(p) => p.clone(),
+        None => dir.join("cost-profile.json"),
+    };
+    if !path.is_file() {
+        bail!(
+            "--method auto ranks partitions by a cost profile, and {} is missing: run `flexblock partition --store {} --calibrate` first, or pass --profile FILE",
+            path.display(),
+            dir.display()
+        );
+    }
+    let profile = flexblock_partition::partitioners::CostProfile::load(&path)?;
+    let source = flexblock_partition::store::StoreBricks::open(dir)
+        .with_context(|| format!("opening store {}", dir.display()))?;
+    let layout = *flexblock_partition::BrickSource::layout(&source);
+    let geometry = flexblock_raytrace::VolumeGeometry::centered(layout.dims, layout.spacing);
+    let range = flexblock_partition::BrickSource::ranges(&source).value_range();
+    let tf = crate::render::transfer_function(args, range)?;
+    let mut settings = flexblock_raytrace::RaycastSettings::for_spacing(geometry.min_spacing());
+    settings.step = args.step * geometry.min_spacing();
+    settings.ert_threshold = args.ert;
+    let cameras = (0..args.frames)
+        .map(|i| crate::render::camera(args, &geometry, i as f32 * args.orbit_deg))
+        .collect();
+    let scorer =
+        crate::predict::ViewScorer::new(&source, &tf, settings, geometry, args.size, cameras);
+    let t0 = Instant::now();
+    let (tree, choice) = crate::predict::auto_tree(
+        store,
+        &source,
+        nodes,
+        &profile,
+        &scorer,
+        args.one_cell_per_node,
+    )?;
+    eprintln!(
+        "auto: {} for {nodes} nodes ({} {:.2} ms over {} view(s); runner-up {}), chosen in {:.2} s",
+        choice.method,
+        choice.predicted_by,
+        choice.predicted_ms,
+        args.frames,
+        choice.runner_up,
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(Partition::Tree(FlexBlockTree {
+        made_by: format!("auto: {}", tree.made_by),
+        ..tree
+    }))
 }

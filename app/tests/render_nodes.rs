@@ -265,3 +265,131 @@ fn brick_grouping_renders_orthographic_views_only() {
         stderr(&o)
     );
 }
+
+/// `--method auto` on `partition` and `render --nodes`: every tree method
+/// scored by the calibrated profile's view predictor, the lowest predicted
+/// kept. On a volume whose visible data is one corner cube (the rest
+/// transparent under the TF, so the store keeps the whole box), a grid puts
+/// the cube on one node; auto picks a method that splits it, predicted
+/// well below the grid. Without a profile auto names --calibrate.
+#[test]
+fn auto_picks_the_partition_predicted_fastest() {
+    let dir = tempfile::tempdir().expect("dir");
+    let n = 64usize;
+    let mut v = vec![1u8; n * n * n];
+    for z in 0..24 {
+        for y in 0..24 {
+            for x in 0..24 {
+                v[(z * n + y) * n + x] = 200;
+            }
+        }
+    }
+    let raw = dir.path().join("corner.raw");
+    std::fs::write(&raw, &v).expect("raw");
+    let store = dir.path().join("corner.store");
+    let o = flexblock(&[
+        "prep",
+        s(&raw),
+        "--dims",
+        "64x64x64",
+        "--voxel",
+        "u8",
+        "--nonzero",
+        "--brick",
+        "16",
+        "--out",
+        s(&store),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // No profile yet: auto says how to make one.
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--nodes",
+        "4",
+        "--method",
+        "auto",
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--calibrate"), "{}", stderr(&o));
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--calibrate",
+        "--calibrate-nodes",
+        "2,8",
+        "--views",
+        "4",
+        "--size",
+        "32x32",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("view fit"), "{}", stderr(&o));
+    let profile: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(store.join("cost-profile.json")).expect("profile"),
+    )
+    .expect("json");
+    for k in [
+        "per_image_ms",
+        "per_pixel_ms",
+        "per_sample_ms",
+        "held_out_error",
+        "held_out_cv",
+    ] {
+        assert!(
+            profile["view"][k].as_f64().is_some_and(f64::is_finite),
+            "{k}: {profile}"
+        );
+    }
+    let out = dir.path().join("parts");
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--nodes",
+        "4",
+        "--method",
+        "auto",
+        "--views",
+        "4",
+        "--size",
+        "32x32",
+        "--json",
+        "--out",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).expect("json");
+    let auto = rows.last().expect("the auto row");
+    assert_eq!(auto["method"], "auto");
+    let chosen = auto["auto"]["method"].as_str().expect("method");
+    let predicted = |m: &str| {
+        rows.iter()
+            .find(|r| r["method"] == m)
+            .and_then(|r| r["predicted_view_ms"].as_f64())
+            .unwrap_or_else(|| panic!("{m}: predicted_view_ms in {rows:?}"))
+    };
+    let best = rows[..rows.len() - 1]
+        .iter()
+        .map(|r| predicted(r["method"].as_str().expect("method")))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(predicted(chosen), best, "auto keeps the lowest prediction");
+    assert_eq!(auto["auto"]["predicted_ms"].as_f64(), Some(best));
+    assert_ne!(auto["auto"]["runner_up"], chosen);
+    // The grid leaves the cube on one node (at 32² a node image's fixed
+    // cost is most of its time, so the margin is small).
+    assert_ne!(chosen, "grid");
+    assert!(
+        best < predicted("grid"),
+        "{chosen} {best:.2} ms vs grid {:.2} ms",
+        predicted("grid")
+    );
+    assert!(out.join("auto-4.json").is_file());
+    // render --nodes --method auto reads the store's profile.
+    let exr = dir.path().join("auto.exr");
+    let o = render(&store, &exr, &["--nodes", "4", "--method", "auto"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("auto: "), "{}", stderr(&o));
+}

@@ -395,6 +395,7 @@ fn targets(dir: &Path) -> Vec<Target> {
             transfer_ms_per_image: 0.0,
             fit_views: 1,
             held_out_views: 1,
+            view: None,
         }
         .save(&p)
         .expect("profile");

@@ -22,7 +22,7 @@ pub use grouped::{coarsen, node_loads, Coarse, GroupedPartition, GROUPING_FORMAT
 pub use grouping::{group_bricks, Grouping, GroupingParams};
 pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use profile::{
-    fit_line, fit_plane, relative_error, CostProfile, Fit, Predictor, PROFILE_FORMAT,
+    fit_line, fit_plane, relative_error, CostProfile, Fit, Predictor, ViewFit, PROFILE_FORMAT,
     PROFILE_VERSION,
 };
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};

@@ -45,6 +45,37 @@ pub struct Fit {
     pub held_out_error: f64,
 }
 
+/// The view-dependent fit: a node image's time from what a view makes of
+/// it, known before rendering (`engine::view_cost`): `per_image_ms +
+/// per_pixel_ms · pixels + per_sample_ms · samples` (estimated samples).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ViewFit {
+    pub per_image_ms: f64,
+    pub per_pixel_ms: f64,
+    pub per_sample_ms: f64,
+    /// Mean |predicted − measured| / measured per node image, on the
+    /// views fitted and on the held-out views.
+    pub fit_error: f64,
+    pub held_out_error: f64,
+    /// The same for whole frames (the slowest node plus the composite,
+    /// against the computed parallel frame time) on the held-out views,
+    /// the mean over partitions and views, and the worst partition's mean.
+    pub held_out_frame_error: f64,
+    pub worst_partition_error: f64,
+    /// Median coefficient of variation of a node image's time over the
+    /// repeats of a held-out view (what the errors can be judged against).
+    pub held_out_cv: f64,
+    /// Timed repeats per view.
+    pub repeats: usize,
+}
+
+impl ViewFit {
+    /// Predicted time of one node image, ms.
+    pub fn image_ms(&self, pixels: f64, samples: f64) -> f64 {
+        self.per_image_ms + self.per_pixel_ms * pixels + self.per_sample_ms * samples
+    }
+}
+
 /// A calibrated profile.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CostProfile {
@@ -70,6 +101,9 @@ pub struct CostProfile {
     /// Views fitted on and scored on.
     pub fit_views: usize,
     pub held_out_views: usize,
+    /// The view-dependent fit (profiles before it have none).
+    #[serde(default)]
+    pub view: Option<ViewFit>,
 }
 
 impl CostProfile {
@@ -86,13 +120,16 @@ impl CostProfile {
                 p.format, p.version
             )));
         }
-        let finite = [
+        let mut finite = vec![
             p.best.per_image_ms,
             p.best.per_unit_ms,
             p.composite_ms_per_pixel,
             p.mean_image_pixels,
             p.transfer_ms_per_image,
         ];
+        if let Some(v) = &p.view {
+            finite.extend([v.per_image_ms, v.per_pixel_ms, v.per_sample_ms]);
+        }
         if finite.iter().any(|v| !v.is_finite() || *v < 0.0) {
             return Err(Error::Invalid(format!(
                 "{name}: times must be finite and not negative"
@@ -125,6 +162,22 @@ impl CostProfile {
             unit: LoadUnit::Work,
             ..CostModel::default()
         }
+    }
+
+    /// Predicted frame time of one view from its node images — `(node,
+    /// pixels, estimated samples)` each — with the view fit: the slowest
+    /// node's images plus a chain composite of every image's pixels, ms.
+    /// `None` without a view fit.
+    pub fn predict_view_ms(&self, images: &[(u32, f64, f64)]) -> Option<f64> {
+        let v = self.view.as_ref()?;
+        let mut per_node: std::collections::BTreeMap<u32, f64> = Default::default();
+        let mut pixels = 0.0;
+        for &(node, px, samples) in images {
+            *per_node.entry(node).or_default() += v.image_ms(px, samples);
+            pixels += px;
+        }
+        let slowest = per_node.values().copied().fold(0.0, f64::max);
+        Some(slowest + self.composite_ms_per_pixel * pixels)
     }
 
     /// Predicted frame time of `tree` on its own devices, ms: the slowest
@@ -290,6 +343,7 @@ mod tests {
             transfer_ms_per_image: 0.0,
             fit_views: 4,
             held_out_views: 4,
+            view: None,
         }
     }
 

@@ -1,10 +1,15 @@
 #!/usr/bin/env python3
 """Render-node benchmark (issue #10; not a test): for ch2 and the uneven
 generated volume of the partition benchmark, calibrate a cost profile, then
-at N = 2, 4, 8, 16 per tree method: max/mean bytes and work, predicted and
-measured parallel frame time (computed from per-node GPU times on one
-device), composite GPU ms by chain and by tree, and duplicated bytes. Also
-what re-partitioning after a transfer-function change gains.
+at N = 2, 4, 8, 16 per tree method and `--method auto`: max/mean bytes and
+work, predicted frame time (the profile's, and the view predictor's over the
+held-out views), the parallel frame time computed from per-node GPU times on
+one device (median of 3 repeats per view, their CV beside), the view
+prediction's error, the parallel time measured with each node on its own
+thread and device where the cores allow (LP_NUM_THREADS=1), composite GPU ms
+by chain and by tree, and duplicated bytes; then per N whether auto's pick
+measures fastest. Also what re-partitioning after a transfer-function change
+gains.
 
 Drives the release `flexblock` binary through its JSON output. Writes
 out/bench/nodes.json and prints the tables. Validation off.
@@ -26,8 +31,8 @@ ENV = dict(os.environ, FLEXBLOCK_VALIDATION="0", RUST_LOG="warn")
 METHODS = ["grid", "grid-3d", "kd", "slab-kd", "moving-walls"]
 
 
-def run(args, json_out=True):
-    p = subprocess.run([str(BIN)] + [str(a) for a in args], capture_output=True, text=True, env=ENV)
+def run(args, json_out=True, env=None):
+    p = subprocess.run([str(BIN)] + [str(a) for a in args], capture_output=True, text=True, env=env or ENV)
     if p.returncode != 0:
         raise SystemExit(f"flexblock {' '.join(map(str, args))} failed:\n{p.stderr}")
     if not json_out:
@@ -96,17 +101,18 @@ def bench(name, store, nodes_list, size, views):
     rows = []
     for n in nodes_list:
         for one_cell in (False, True):
-            methods = METHODS if not one_cell else ["moving-walls"]
-            if n & (n - 1):
-                methods = [m for m in methods if m != "kd"]
+            # auto: every tree method, then the one predicted fastest.
+            methods = ["auto"] if not one_cell else ["moving-walls"]
             args = ["partition", "--store", store, "--nodes", n, "--method", ",".join(methods),
                     "--profile", profile, "--measure", "--views", views, "--size", size, "--json",
                     "--out", WORK / f"{name}-parts"]
             if one_cell:
                 args.append("--one-cell-per-node")
-            for r in run(args):
+            for r in run(args, env=dict(ENV, LP_NUM_THREADS="1")):
                 r["one_cell_per_node"] = one_cell
                 label = r["method"] + (" (1/node)" if one_cell else "")
+                if r["method"] == "auto":
+                    label = f"auto: {r['auto']['method']}"
                 comp = {}
                 for method in ("chain", "tree"):
                     part = WORK / f"{name}-parts" / f"{r['method']}-{n}.json"
@@ -162,14 +168,46 @@ def main():
         best = b["calibration"]["best"]
         print(f"calibration: kept {best['predictor']}, {best['per_image_ms']:.2f} ms/image + "
               f"{best['per_unit_ms']:.3e} ms/unit, held-out error {100 * best['held_out_error']:.1f}%")
+        view = b["calibration"].get("view") or {}
+        if view:
+            print(f"view fit: held-out image error {100 * view['held_out_error']:.1f}%, frames "
+                  f"{100 * view['held_out_frame_error']:.1f}% (worst partition "
+                  f"{100 * view['worst_partition_error']:.1f}%), repeats' CV {100 * view['held_out_cv']:.1f}%")
         print(f"{'N':>3} {'method':<22} {'cells':>5} {'max/mean B':>10} {'max/mean W':>10} "
-              f"{'pred ms':>8} {'meas ms':>8} {'err %':>6} {'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")
+              f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'CV %':>5} {'thr ms':>7} "
+              f"{'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")
         for r in b["rows"]:
-            err = 100 * (r["predicted_ms"] - r["parallel_ms_computed"]) / r["parallel_ms_computed"]
+            meas = r["parallel_ms_computed"]
+            ve = r.get("view_prediction_error")
+            thr = r.get("parallel_ms_measured")
             print(f"{r['nodes']:>3} {r['label']:<22} {r['cells']:>5} {r['max_over_mean']:>10.3f} "
                   f"{r['max_over_mean_work']:>10.3f} {r['predicted_ms']:>8.1f} "
-                  f"{r['parallel_ms_computed']:>8.1f} {err:>6.1f} {r['composite_chain_ms']:>8.2f} "
+                  f"{r.get('predicted_view_ms', float('nan')):>8.1f} {meas:>8.1f} "
+                  f"{100 * ve if ve is not None else float('nan'):>7.1f}% {100 * r.get('repeat_cv', 0):>5.1f} "
+                  f"{thr if thr is not None else float('nan'):>7.1f} {r['composite_chain_ms']:>8.2f} "
                   f"{r['composite_tree_ms']:>8.2f} {r['duplicated_bytes'] / 2**20:>8.2f}")
+        # Targets: auto's pick against the measured fastest; the DP against
+        # the best baseline; the worst and median held-out view errors.
+        for n in sorted({r["nodes"] for r in b["rows"]}):
+            rs = [r for r in b["rows"] if r["nodes"] == n and not r["one_cell_per_node"]]
+            auto = next((r for r in rs if r["method"] == "auto"), None)
+            tree_rows = [r for r in rs if r["method"] != "auto"]
+            if not auto or not tree_rows:
+                continue
+            fastest = min(tree_rows, key=lambda r: r["parallel_ms_computed"])
+            base = [r for r in tree_rows if r["method"] in ("grid", "grid-3d", "kd", "slab-kd")]
+            walls = next((r for r in tree_rows if r["method"] == "moving-walls"), None)
+            best_base = min(base, key=lambda r: r["parallel_ms_computed"]) if base else None
+            errs = sorted(abs(r["view_prediction_error"]) for r in tree_rows if "view_prediction_error" in r)
+            gap = 100 * (auto["parallel_ms_computed"] / fastest["parallel_ms_computed"] - 1)
+            line = (f"N={n}: auto picked {auto['auto']['method']} ({auto['parallel_ms_computed']:.1f} ms), "
+                    f"measured fastest {fastest['method']} ({fastest['parallel_ms_computed']:.1f} ms): {gap:+.1f}%")
+            if walls and best_base:
+                line += (f"; walls {walls['parallel_ms_computed']:.1f} vs best baseline "
+                         f"{best_base['method']} {best_base['parallel_ms_computed']:.1f} ms")
+            if errs:
+                line += f"; view error median {100 * errs[len(errs) // 2]:.1f}%, worst {100 * errs[-1]:.1f}%"
+            print(line)
         for k, v in b["tf_change"].items():
             print(f"TF change: {k}: mean of {v['frames']} orbit frames: parallel {v['parallel_gpu_ms']:.1f} ms, serial {v['serial_gpu_ms']:.1f} ms")
     (OUT / "nodes.json").write_text(json.dumps(report, indent=1))

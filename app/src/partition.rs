@@ -707,10 +707,11 @@ fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) ->
         }
         if let Some(v) = &profile.view {
             eprintln!(
-                "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); repeats' CV {:.1}% ({} repeats)",
+                "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample + {:.3e} per tile; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); repeats' CV {:.1}% ({} repeats)",
                 v.per_image_ms,
                 v.per_pixel_ms,
                 v.per_sample_ms,
+                v.per_tile_ms,
                 100.0 * v.fit_error,
                 100.0 * v.held_out_error,
                 100.0 * v.held_out_frame_error,

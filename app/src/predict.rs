@@ -1,6 +1,6 @@
 //! The view-dependent predictor (docs/algorithms.md §18) as `partition` and
 //! `render` use it: a partition's frame time for a view from its node
-//! images' screen pixels and estimated samples
+//! images' screen pixels, estimated samples and visible tiles
 //! ([`flexblock_engine::view_cost`]) and the profile's [`ViewFit`];
 //! the fit itself from calibration renders; and a partition's score over
 //! an orbit (the mean of its views), which `--method auto` ranks by.
@@ -9,7 +9,7 @@ use anyhow::Result;
 use flexblock_engine::nodes::{frame_runs, Partition};
 use flexblock_engine::view_cost::ViewCost;
 use flexblock_engine::{Frame, NodeFrameStats};
-use flexblock_partition::partitioners::{fit_plane, CostProfile, FlexBlockTree, ViewFit};
+use flexblock_partition::partitioners::{fit_nonneg, CostProfile, FlexBlockTree, ViewFit};
 use flexblock_partition::BrickSource;
 use flexblock_raytrace::{Camera, Projection, RaycastSettings, TransferFunction, VolumeGeometry};
 
@@ -32,6 +32,14 @@ pub struct Image {
     pub cells: Vec<u32>,
     pub pixels: f64,
     pub samples: f64,
+    pub tiles: f64,
+}
+
+impl Image {
+    /// The view fit's features: pixels, estimated samples, tiles.
+    pub fn features(&self) -> [f64; 3] {
+        [self.pixels, self.samples, self.tiles]
+    }
 }
 
 /// What the predictor needs of a volume and its views.
@@ -87,6 +95,7 @@ impl ViewScorer {
                 cells,
                 pixels: f.pixels,
                 samples: f.samples,
+                tiles: f.tiles,
             })
             .collect())
     }
@@ -103,10 +112,10 @@ impl ViewScorer {
         }
         let mut out = Vec::with_capacity(self.cameras.len());
         for c in &self.cameras {
-            let im: Vec<(u32, f64, f64)> = self
+            let im: Vec<(u32, [f64; 3])> = self
                 .images(tree, c)?
                 .iter()
-                .map(|i| (i.node, i.pixels, i.samples))
+                .map(|i| (i.node, i.features()))
                 .collect();
             out.extend(profile.predict_view_ms(&im));
         }
@@ -147,25 +156,29 @@ pub fn fit_view(
         let mut rows = Vec::new();
         for r in &f.stats.runs {
             if let Some(i) = images.iter().find(|i| i.cells == r.cells) {
-                rows.push((r.node, [i.pixels, i.samples], r.gpu_ms));
+                rows.push((r.node, i.features(), r.gpu_ms));
             }
         }
         per_frame.push(rows);
     }
-    let pts = |even: bool| -> Vec<([f64; 2], f64)> {
+    let pts = |even: bool| -> Vec<(Vec<f64>, f64)> {
         frames
             .iter()
             .zip(&per_frame)
             .filter(|(f, _)| f.view.is_multiple_of(2) == even)
-            .flat_map(|(_, rows)| rows.iter().map(|&(_, x, y)| (x, y)))
+            .flat_map(|(_, rows)| rows.iter().map(|&(_, x, y)| (x.to_vec(), y)))
             .collect()
     };
     let (fit_pts, held) = (pts(true), pts(false));
-    let c = fit_plane(&fit_pts);
+    // Unweighted: the large images, which make a frame's slowest node,
+    // weigh most (weighting by 1 / time lowered the image error and
+    // raised the frame error, 15.4 % -> 21.9 % on the uneven volume).
+    let c = fit_nonneg(&fit_pts, 3);
     let mut fit = ViewFit {
         per_image_ms: c[0],
         per_pixel_ms: c[1],
         per_sample_ms: c[2],
+        per_tile_ms: c[3],
         fit_error: 0.0,
         held_out_error: 0.0,
         held_out_frame_error: 0.0,
@@ -174,11 +187,11 @@ pub fn fit_view(
         repeats,
     };
     let model = fit.clone();
-    let err = |p: &[([f64; 2], f64)]| -> f64 {
+    let err = |p: &[(Vec<f64>, f64)]| -> f64 {
         let v: Vec<f64> = p
             .iter()
             .filter(|q| q.1 > 0.0)
-            .map(|q| (model.image_ms(q.0[0], q.0[1]) - q.1).abs() / q.1)
+            .map(|q| (model.image_ms(q.0[0], q.0[1], q.0[2]) - q.1).abs() / q.1)
             .collect();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     };
@@ -196,7 +209,7 @@ pub fn fit_view(
         let mut nodes: std::collections::BTreeMap<u32, f64> = Default::default();
         let mut pixels = 0.0;
         for &(node, x, _) in rows {
-            *nodes.entry(node).or_default() += fit.image_ms(x[0], x[1]);
+            *nodes.entry(node).or_default() += fit.image_ms(x[0], x[1], x[2]);
             pixels += x[0];
         }
         let predicted =

@@ -32,6 +32,9 @@ pub struct ImageFeatures {
     pub pixels: f64,
     /// Estimated samples its rays take.
     pub samples: f64,
+    /// Tiles with data visible under the TF that its cells meet (each is
+    /// uploaded, paged and stepped through by the image's rays).
+    pub tiles: f64,
 }
 
 /// The block grid's opacities under one transfer function and step.
@@ -43,6 +46,9 @@ pub struct ViewCost {
     alpha: Vec<f32>,
     step: f32,
     ert: f32,
+    /// Data tiles whose grown range the TF can see, and the tile side.
+    tiles: Vec<[u32; 3]>,
+    tile: u32,
 }
 
 impl ViewCost {
@@ -77,12 +83,20 @@ impl ViewCost {
                 }
             }
         }
+        let tiles = ranges
+            .data_tiles()
+            .iter()
+            .copied()
+            .filter(|&t| !table.transparent(ranges.grown_tile(t)))
+            .collect();
         Self {
             geometry,
             grid: g,
             alpha,
             step: settings.step,
             ert: settings.ert_threshold,
+            tiles,
+            tile: source.layout().tile,
         }
     }
 
@@ -102,10 +116,21 @@ impl ViewCost {
                 let r = Region::new(boxes.clone())
                     .map(|r| r.screen_rect(&self.geometry, &rays))
                     .unwrap_or([0; 4]);
+                let p = self.tile;
+                let tiles = self
+                    .tiles
+                    .iter()
+                    .filter(|t| {
+                        let lo = t.map(|v| v * p);
+                        let tb = Box3::new(lo, lo.map(|v| v + p));
+                        boxes.iter().any(|b| !b.intersect(&tb).is_empty())
+                    })
+                    .count();
                 ImageFeatures {
                     pixels: f64::from(r[2].saturating_sub(r[0]))
                         * f64::from(r[3].saturating_sub(r[1])),
                     samples: 0.0,
+                    tiles: tiles as f64,
                 }
             })
             .collect();

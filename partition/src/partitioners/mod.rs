@@ -22,8 +22,8 @@ pub use grouped::{coarsen, node_loads, Coarse, GroupedPartition, GROUPING_FORMAT
 pub use grouping::{group_bricks, Grouping, GroupingParams};
 pub use kd::{stats, Grid, KdTree, PartitionInput, PartitionStats, Partitioner, SlabKd};
 pub use profile::{
-    fit_line, fit_plane, relative_error, CostProfile, Fit, Predictor, ViewFit, PROFILE_FORMAT,
-    PROFILE_VERSION,
+    fit_line, fit_nonneg, fit_plane, relative_error, CostProfile, Fit, Predictor, ViewFit,
+    PROFILE_FORMAT, PROFILE_VERSION,
 };
 pub use tree::{Cell, FlexBlock, FlexBlockTree, TreeBuilder, TreeNode, TREE_FORMAT, TREE_VERSION};
 pub use two_tier::{group_bricks_two_tier, TwoTierGrouping, TwoTierParams};

@@ -47,12 +47,17 @@ pub struct Fit {
 
 /// The view-dependent fit: a node image's time from what a view makes of
 /// it, known before rendering (`engine::view_cost`): `per_image_ms +
-/// per_pixel_ms · pixels + per_sample_ms · samples` (estimated samples).
+/// per_pixel_ms · pixels + per_sample_ms · samples + per_tile_ms · tiles`
+/// (estimated samples; visible data tiles met).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViewFit {
     pub per_image_ms: f64,
     pub per_pixel_ms: f64,
     pub per_sample_ms: f64,
+    /// Per visible data tile the image's cells meet (profiles before it
+    /// have none: 0).
+    #[serde(default)]
+    pub per_tile_ms: f64,
     /// Mean |predicted − measured| / measured per node image, on the
     /// views fitted and on the held-out views.
     pub fit_error: f64,
@@ -71,8 +76,11 @@ pub struct ViewFit {
 
 impl ViewFit {
     /// Predicted time of one node image, ms.
-    pub fn image_ms(&self, pixels: f64, samples: f64) -> f64 {
-        self.per_image_ms + self.per_pixel_ms * pixels + self.per_sample_ms * samples
+    pub fn image_ms(&self, pixels: f64, samples: f64, tiles: f64) -> f64 {
+        self.per_image_ms
+            + self.per_pixel_ms * pixels
+            + self.per_sample_ms * samples
+            + self.per_tile_ms * tiles
     }
 }
 
@@ -165,15 +173,15 @@ impl CostProfile {
     }
 
     /// Predicted frame time of one view from its node images — `(node,
-    /// pixels, estimated samples)` each — with the view fit: the slowest
-    /// node's images plus a chain composite of every image's pixels, ms.
-    /// `None` without a view fit.
-    pub fn predict_view_ms(&self, images: &[(u32, f64, f64)]) -> Option<f64> {
+    /// [pixels, estimated samples, tiles])` each — with the view fit: the
+    /// slowest node's images plus a chain composite of every image's
+    /// pixels, ms. `None` without a view fit.
+    pub fn predict_view_ms(&self, images: &[(u32, [f64; 3])]) -> Option<f64> {
         let v = self.view.as_ref()?;
         let mut per_node: std::collections::BTreeMap<u32, f64> = Default::default();
         let mut pixels = 0.0;
-        for &(node, px, samples) in images {
-            *per_node.entry(node).or_default() += v.image_ms(px, samples);
+        for &(node, [px, samples, tiles]) in images {
+            *per_node.entry(node).or_default() += v.image_ms(px, samples, tiles);
             pixels += px;
         }
         let slowest = per_node.values().copied().fold(0.0, f64::max);
@@ -245,20 +253,30 @@ pub fn fit_line(points: &[(f64, f64)]) -> (f64, f64) {
 }
 
 /// Least squares of `y ≈ c₀ + c₁·x₁ + c₂·x₂` over `(x₁, x₂, y)` with
-/// every `cᵢ ≥ 0`: of the fits on each subset of the terms, the
-/// non-negative one with the smallest squared error (an exact
-/// non-negative least squares for three terms).
+/// every `cᵢ ≥ 0` ([`fit_nonneg`] with two terms).
 pub fn fit_plane(points: &[([f64; 2], f64)]) -> [f64; 3] {
-    let mut best: Option<(f64, [f64; 3])> = None;
-    for mask in 1u32..8 {
-        let terms: Vec<usize> = (0..3).filter(|&t| mask >> t & 1 == 1).collect();
-        let col = |t: usize, p: &([f64; 2], f64)| if t == 0 { 1.0 } else { p.0[t - 1] };
-        let n = terms.len();
-        // Normal equations, solved by Gaussian elimination.
+    let pts: Vec<(Vec<f64>, f64)> = points.iter().map(|p| (p.0.to_vec(), p.1)).collect();
+    let c = fit_nonneg(&pts, 2);
+    [c[0], c[1], c[2]]
+}
+
+/// Least squares of `y ≈ c₀ + Σ cᵢ·xᵢ` over points `(x, y)` with `terms`
+/// values each and every `cᵢ ≥ 0`: of the fits on each subset of the terms
+/// (the intercept one of them), the non-negative one with the smallest
+/// squared error — an exact non-negative least squares for a few terms.
+/// Returns `terms + 1` coefficients, the intercept first.
+pub fn fit_nonneg(points: &[(Vec<f64>, f64)], terms: usize) -> Vec<f64> {
+    let k = terms + 1;
+    let col = |t: usize, p: &(Vec<f64>, f64)| if t == 0 { 1.0 } else { p.0[t - 1] };
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for mask in 1u32..(1 << k) {
+        let used: Vec<usize> = (0..k).filter(|&t| mask >> t & 1 == 1).collect();
+        let n = used.len();
+        // Normal equations, solved by Gauss-Jordan elimination.
         let mut m = vec![vec![0.0f64; n + 1]; n];
         for p in points {
-            for (i, &ti) in terms.iter().enumerate() {
-                for (j, &tj) in terms.iter().enumerate() {
+            for (i, &ti) in used.iter().enumerate() {
+                for (j, &tj) in used.iter().enumerate() {
                     m[i][j] += col(ti, p) * col(tj, p);
                 }
                 m[i][n] += col(ti, p) * p.1;
@@ -287,8 +305,8 @@ pub fn fit_plane(points: &[([f64; 2], f64)]) -> [f64; 3] {
         if !ok {
             continue;
         }
-        let mut c = [0.0; 3];
-        for (i, &t) in terms.iter().enumerate() {
+        let mut c = vec![0.0; k];
+        for (i, &t) in used.iter().enumerate() {
             c[t] = m[i][n] / m[i][i];
         }
         if c.iter().any(|&v| v < 0.0 || !v.is_finite()) {
@@ -296,13 +314,16 @@ pub fn fit_plane(points: &[([f64; 2], f64)]) -> [f64; 3] {
         }
         let sse: f64 = points
             .iter()
-            .map(|p| (c[0] + c[1] * p.0[0] + c[2] * p.0[1] - p.1).powi(2))
+            .map(|p| {
+                let f: f64 = (0..k).map(|t| c[t] * col(t, p)).sum();
+                (f - p.1).powi(2)
+            })
             .sum();
-        if best.is_none_or(|(b, _)| sse < b) {
+        if best.as_ref().is_none_or(|(b, _)| sse < *b) {
             best = Some((sse, c));
         }
     }
-    best.map_or([0.0; 3], |b| b.1)
+    best.map_or(vec![0.0; k], |b| b.1)
 }
 
 /// Mean relative error of `a + b·x` against `y` (points with `y > 0`).

@@ -157,6 +157,25 @@ impl CellTree {
         &self.nodes[n as usize].children
     }
 
+    /// Every node as (its cells from the root down, rays, generation),
+    /// sorted: the tree without its numbering, equal for trees with the
+    /// same nodes built in any order (one process's and ranks' merged).
+    pub fn signature(&self) -> Vec<(Vec<u32>, u64, u32)> {
+        let mut v: Vec<_> = (1..self.nodes.len() as NodeId)
+            .map(|n| {
+                let mut path: Vec<u32> = self
+                    .ancestors(n)
+                    .map(|a| self.nodes[a as usize].cell)
+                    .collect();
+                path.reverse();
+                let x = &self.nodes[n as usize];
+                (path, x.rays, x.generation)
+            })
+            .collect();
+        v.sort();
+        v
+    }
+
     /// `maxGen(i)` for every cell with nodes.
     pub fn max_generations(&self) -> BTreeMap<u32, u32> {
         let mut m = BTreeMap::new();

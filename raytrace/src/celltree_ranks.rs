@@ -410,23 +410,8 @@ mod tests {
             .collect();
         let merged = merge(&wire).expect("merge");
         assert_eq!(merged.len(), whole.len());
-        let canon = |t: &CellTree| {
-            let mut v: Vec<(Vec<u32>, u64, u32)> = (1..=t.len() as u32)
-                .map(|n| {
-                    let mut path = Vec::new();
-                    let mut cur = n;
-                    while cur != ROOT {
-                        path.push(t.node(cur).0);
-                        cur = t.node(cur).1;
-                    }
-                    path.reverse();
-                    (path, t.node(n).2, t.node(n).3)
-                })
-                .collect();
-            v.sort();
-            v
-        };
-        assert_eq!(canon(&merged), canon(&whole));
+        assert_eq!(merged.signature(), whole.signature());
+        assert_eq!(merged.signature().len(), whole.len());
         assert!(PartTree::decode(0, &[0u8; 7]).is_err());
         let mut orphan = PartTree::new(1);
         orphan.enter(GlobalNode::Part { rank: 0, local: 5 }, 1);

@@ -16,7 +16,7 @@ use flexblock_raytrace::schedule::{MaxWork, PlanShare, Scheduler};
 use flexblock_raytrace::search::{beam_width, plan};
 use flexblock_raytrace::test_scenes::{cloud, MIXED};
 use flexblock_raytrace::tracer::{
-    cell_owner, decode_rays, encode_rays, Frame, QueueTracer, RayCounts, TraceOptions,
+    cell_owner, trace_parts, Frame, QueueTracer, RayCounts, TraceOptions,
 };
 use flexblock_raytrace::world::World;
 use flexblock_raytrace::Camera;
@@ -27,76 +27,13 @@ fn world(toml: &str) -> World {
     World::build(&s, Path::new(".")).expect("world")
 }
 
-/// One frame traced as `schedulers.len()` ranks' parts: each rank's frame
-/// and tree part, and the rounds it took.
-fn trace_parts(
+fn trace(
     t: &QueueTracer,
     cam: &Camera,
     schedulers: &mut [Box<dyn Scheduler>],
-) -> (Vec<Frame>, Vec<PartTree>, usize) {
-    let ranks = schedulers.len();
-    let cells = t.grid.len();
-    let pixels = t.size.0 * t.size.1;
-    let mut parts: Vec<_> = (0..ranks)
-        .map(|r| t.part(cam, r, ranks).expect("part"))
-        .collect();
-    // inbox[to][from]: what `from` sent `to` in the last round.
-    let mut inbox: Vec<Vec<Vec<u8>>> = vec![vec![Vec::new(); ranks]; ranks];
-    let mut rounds = 0;
-    loop {
-        rounds += 1;
-        assert!(rounds < 200, "rounds do not end");
-        let mut next: Vec<Vec<Vec<u8>>> = vec![vec![Vec::new(); ranks]; ranks];
-        for (r, part) in parts.iter_mut().enumerate() {
-            let incoming = inbox[r]
-                .iter()
-                .map(|b| decode_rays(b, pixels).expect("decode"))
-                .collect();
-            let out = part.run(t, schedulers[r].as_mut(), incoming).expect("run");
-            for (c, ray) in out {
-                encode_rays(&[(c, ray)], &mut next[cell_owner(c, cells, ranks)][r]);
-            }
-        }
-        inbox = next;
-        let (mut created, mut finished) = (RayCounts::default(), RayCounts::default());
-        for p in &parts {
-            let (c, f) = p.counts();
-            created.merge(&c);
-            finished.merge(&f);
-        }
-        if created == finished {
-            break;
-        }
-    }
-    let trees = parts
-        .iter()
-        .map(|p| p.tree().expect("a tree part").clone())
-        .collect();
-    let frames = parts
-        .into_iter()
-        .zip(schedulers.iter())
-        .map(|(p, s)| p.finish(t, cam, s.as_ref()))
-        .collect();
-    (frames, trees, rounds)
-}
-
-/// Every node as (its path of cells from the root, rays, generation),
-/// sorted: equal for trees with the same nodes whatever their numbering.
-fn canonical(t: &CellTree) -> Vec<(Vec<u32>, u64, u32)> {
-    let mut v: Vec<_> = (1..=t.len() as NodeId)
-        .map(|n| {
-            let mut path = Vec::new();
-            let mut cur = n;
-            while cur != ROOT {
-                path.push(t.node(cur).0);
-                cur = t.node(cur).1;
-            }
-            path.reverse();
-            (path, t.node(n).2, t.node(n).3)
-        })
-        .collect();
-    v.sort();
-    v
+) -> (Vec<Frame>, Vec<PartTree>) {
+    let p = trace_parts(t, cam, schedulers).expect("parts");
+    (p.frames, p.trees)
 }
 
 /// The oracle: each rank `r` following `schedules[r]` on `tree`, round by
@@ -239,11 +176,11 @@ fn ranks_build_the_one_process_tree_and_fetch_as_their_share_is_simulated() {
                 let mut mw: Vec<Box<dyn Scheduler>> = (0..ranks)
                     .map(|_| Box::new(MaxWork) as Box<dyn Scheduler>)
                     .collect();
-                let (frames, parts, _) = trace_parts(&t, &cam0, &mut mw);
+                let (frames, parts) = trace(&t, &cam0, &mut mw);
                 let merged = merge(&parts).expect("merge");
                 assert_eq!(
-                    canonical(&merged),
-                    canonical(&single0.tree),
+                    merged.signature(),
+                    single0.tree.signature(),
                     "{what}: the merged tree is the one-process tree"
                 );
                 let none = vec![Vec::new(); ranks];
@@ -263,11 +200,11 @@ fn ranks_build_the_one_process_tree_and_fetch_as_their_share_is_simulated() {
                     "{what}: plan_ranks vs max-work"
                 );
                 for schedules in [vec![shared.clone(); ranks], chosen.schedules.clone()] {
-                    let (frames, parts, _) = trace_parts(&t, &cam1, &mut schedulers(&schedules));
+                    let (frames, parts) = trace(&t, &cam1, &mut schedulers(&schedules));
                     let merged1 = merge(&parts).expect("merge");
                     assert_eq!(
-                        canonical(&merged1),
-                        canonical(&single1.tree),
+                        merged1.signature(),
+                        single1.tree.signature(),
                         "{what}: frame 1 tree"
                     );
                     let got: Vec<u64> = frames.iter().map(|f| f.fetches).collect();
@@ -291,7 +228,7 @@ fn ranks_build_the_one_process_tree_and_fetch_as_their_share_is_simulated() {
                 }
                 // The chosen schedules on the frame they were planned from:
                 // the fetches plan_ranks replayed.
-                let (frames, _, _) = trace_parts(&t, &cam0, &mut schedulers(&chosen.schedules));
+                let (frames, _) = trace(&t, &cam0, &mut schedulers(&chosen.schedules));
                 let got: Vec<u64> = frames.iter().map(|f| f.fetches).collect();
                 assert_eq!(got, chosen.fetches, "{what}: a plan on its own frame");
             }

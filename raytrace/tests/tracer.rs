@@ -544,7 +544,6 @@ fn surfaces_never_create_energy_and_total_internal_reflection_keeps_it() {
 /// single-process image to the rounding of the sum.
 #[test]
 fn parts_over_ranks_trace_the_single_process_frame() {
-    use flexblock_raytrace::tracer::{cell_owner, decode_rays, encode_rays};
     let w = world(MIXED);
     let cam = w.camera(0, 0.0);
     let g = grid(&w, 2);
@@ -553,51 +552,17 @@ fn parts_over_ranks_trace_the_single_process_frame() {
     let ids = conserved(&single);
     let pixels = (single.image.width * single.image.height) as usize;
     for ranks in 1..=5usize {
-        let mut parts: Vec<_> = (0..ranks)
-            .map(|r| t.part(&cam, r, ranks).expect("part"))
+        let mut schedulers: Vec<Box<dyn flexblock_raytrace::schedule::Scheduler>> = (0..ranks)
+            .map(|_| Box::new(MaxWork) as Box<dyn flexblock_raytrace::schedule::Scheduler>)
             .collect();
-        // inbox[to][from]: the bytes rank `from` sent rank `to` last round.
-        let mut inbox: Vec<Vec<Vec<u8>>> = vec![vec![Vec::new(); ranks]; ranks];
-        let mut rounds = 0;
-        loop {
-            rounds += 1;
-            assert!(rounds < 100, "rounds do not end");
-            let mut next: Vec<Vec<Vec<u8>>> = vec![vec![Vec::new(); ranks]; ranks];
-            for (r, part) in parts.iter_mut().enumerate() {
-                let incoming: Vec<_> = inbox[r]
-                    .iter()
-                    .map(|b| decode_rays(b, pixels as u32).expect("decode"))
-                    .collect();
-                assert!(incoming
-                    .iter()
-                    .flatten()
-                    .all(|&(c, _)| cell_owner(c, g.len(), ranks) == r));
-                let out = part.run(&t, &mut MaxWork, incoming).expect("run");
-                for (c, ray) in out {
-                    let to = cell_owner(c, g.len(), ranks);
-                    assert_ne!(to, r, "a ray for one's own cell is queued, not sent");
-                    encode_rays(&[(c, ray)], &mut next[to][r]);
-                }
-            }
-            inbox = next;
-            let (mut created, mut finished) = (RayCounts::default(), RayCounts::default());
-            for p in &parts {
-                let (c, f) = p.counts();
-                created.merge(&c);
-                finished.merge(&f);
-            }
-            if created == finished {
-                assert!(
-                    inbox.iter().flatten().all(Vec::is_empty),
-                    "no ray in flight at the end"
-                );
-                break;
-            }
-        }
+        // Routing checks (a ray only to its cell's owner, never to oneself)
+        // are errors of trace_parts.
+        let run =
+            flexblock_raytrace::tracer::trace_parts(&t, &cam, &mut schedulers).expect("parts");
+        let rounds = run.rounds;
         let mut image = vec![[0.0f32; 4]; pixels];
         let (mut created, mut all_ids) = (RayCounts::default(), Vec::new());
-        for p in parts {
-            let f = p.finish(&t, &cam, &MaxWork);
+        for f in run.frames {
             created.merge(&f.created);
             all_ids.extend(f.audit.expect("audit").0);
             for (a, b) in image.iter_mut().zip(&f.image.pixels) {

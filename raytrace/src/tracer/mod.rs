@@ -8,12 +8,14 @@
 pub mod kernel;
 pub mod orbit;
 mod part;
+mod parts;
 mod queues;
 mod ray;
 mod recursive;
 pub mod skip;
 
 pub use part::{cell_owner, decode_rays, encode_rays, Part, RAY_BYTES};
+pub use parts::{trace_parts, PartsFrame};
 pub use queues::{eye_ray, Frame, QueueTracer, TraceOptions};
 pub use ray::{child_id, RayCounts, RayKind, TraceRay, SHADOW_MIN_TRANSMITTANCE};
 pub use recursive::trace_recursive;

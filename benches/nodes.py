@@ -13,7 +13,9 @@ gains.
 
 Drives the release `flexblock` binary through its JSON output. Writes
 out/bench/nodes.json and prints the tables. Validation off.
-Usage: python3 benches/nodes.py [--quick]
+Usage: python3 benches/nodes.py [--quick] [--no-extras]  (numpy needed:
+a venv with numpy, e.g. python3 -m venv v && v/bin/pip install numpy;
+--no-extras skips the composite renders and the TF-change study)
 """
 
 import json
@@ -27,7 +29,11 @@ BIN = ROOT / "target" / "release" / "flexblock"
 OUT = ROOT / "out" / "bench"
 WORK = ROOT / "target" / "bench-nodes"
 QUICK = "--quick" in sys.argv
-ENV = dict(os.environ, FLEXBLOCK_VALIDATION="0", RUST_LOG="warn")
+# One lavapipe thread per device everywhere: the profile is fitted on the
+# device the partitions are measured on, and two nodes on their own
+# threads then fit this machine's two cores (parallel_ms_measured).
+ENV = dict(os.environ, FLEXBLOCK_VALIDATION="0", RUST_LOG="warn", LP_NUM_THREADS="1")
+EXTRAS = "--no-extras" not in sys.argv
 METHODS = ["grid", "grid-3d", "kd", "slab-kd", "moving-walls"]
 
 
@@ -96,7 +102,7 @@ def stores():
 
 def bench(name, store, nodes_list, size, views):
     profile = store / "cost-profile.json"
-    cal = run(["partition", "--store", store, "--calibrate", "--calibrate-nodes", "27",
+    cal = run(["partition", "--store", store, "--calibrate", "--calibrate-nodes", "2,8,27",
                "--views", views, "--size", size, "--profile", profile, "--json"])
     rows = []
     for n in nodes_list:
@@ -108,13 +114,14 @@ def bench(name, store, nodes_list, size, views):
                     "--out", WORK / f"{name}-parts"]
             if one_cell:
                 args.append("--one-cell-per-node")
-            for r in run(args, env=dict(ENV, LP_NUM_THREADS="1")):
+            for r in run(args):
                 r["one_cell_per_node"] = one_cell
                 label = r["method"] + (" (1/node)" if one_cell else "")
                 if r["method"] == "auto":
                     label = f"auto: {r['auto']['method']}"
-                comp = {}
-                for method in ("chain", "tree"):
+                comp = {"chain": float("nan"), "tree": float("nan")}
+                r["duplicated_bytes"], r["images"] = float("nan"), None
+                for method in ("chain", "tree") if EXTRAS else ():
                     part = WORK / f"{name}-parts" / f"{r['method']}-{n}.json"
                     out = run(["render", "--store", store, "--partition", part, "--composite", method,
                                "--size", size, "--frames", 3, "--orbit-deg", 40,
@@ -163,7 +170,7 @@ def main():
     for name, store in stores().items():
         print(f"== {name}")
         b = bench(name, store, nodes_list, size, views)
-        b["tf_change"] = tf_change(name, store, size, views)
+        b["tf_change"] = tf_change(name, store, size, views) if EXTRAS else {}
         report[name] = b
         best = b["calibration"]["best"]
         print(f"calibration: kept {best['predictor']}, {best['per_image_ms']:.2f} ms/image + "

@@ -331,12 +331,7 @@ pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<Measured> {
 /// warm). On a CPU device the nodes share the host's cores: meaningful
 /// while nodes × `LP_NUM_THREADS` ≤ cores.
 pub fn measure_threads(bench: &Bench, tree: &FlexBlockTree) -> Result<f64> {
-    let n = tree
-        .cells
-        .iter()
-        .map(|c| c.node as usize + 1)
-        .max()
-        .unwrap_or(1);
+    let n = tree.node_count().max(1);
     let cameras: Vec<Camera> = (1..bench.views)
         .step_by(2)
         .map(|v| bench.camera(v))

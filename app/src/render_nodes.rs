@@ -57,12 +57,7 @@ pub(crate) fn full_partition(
             (Partition::Grouping { grouping: g, side }, n)
         } else if text.contains(TREE_FORMAT) {
             let t = FlexBlockTree::from_json(&text, &name)?;
-            let n = t
-                .cells
-                .iter()
-                .map(|c| c.node as usize + 1)
-                .max()
-                .unwrap_or(0);
+            let n = t.node_count();
             (Partition::Tree(t), n)
         } else {
             bail!("{name}: neither a flex-block tree nor a brick grouping (write one with `flexblock partition`)");

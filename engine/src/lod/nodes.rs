@@ -78,12 +78,7 @@ impl LodNodes {
                 tree.bounds.hi
             )));
         }
-        let count = tree
-            .cells
-            .iter()
-            .map(|c| c.node as usize + 1)
-            .max()
-            .unwrap_or(1) as u64;
+        let count = tree.node_count().max(1) as u64;
         let total = options
             .device_memory
             .unwrap_or(device.info().device_local_heap / 2);

@@ -668,11 +668,7 @@ fn node_count(partition: &Partition, layout: &flexblock_partition::BrickLayout) 
                     tree.bounds.hi, layout.dims
                 )));
             }
-            tree.cells
-                .iter()
-                .map(|c| c.node as usize + 1)
-                .max()
-                .unwrap_or(1)
+            tree.node_count().max(1)
         }
         Partition::Grouping { grouping, side } => {
             if *side == 0 || side % layout.tile != 0 {

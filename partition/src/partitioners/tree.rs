@@ -123,6 +123,16 @@ impl TreeBuilder {
 }
 
 impl FlexBlockTree {
+    /// Render nodes the cells are dealt to: one more than the largest
+    /// node id (0 for a tree without cells).
+    pub fn node_count(&self) -> usize {
+        self.cells
+            .iter()
+            .map(|c| c.node as usize + 1)
+            .max()
+            .unwrap_or(0)
+    }
+
     /// The same partition of pyramid level `level`, whose voxel `i` covers
     /// level-0 voxels `[i·2^level, (i+1)·2^level)`: every bound and cut `x`
     /// becomes `⌈x / 2^level⌉` (monotone, so cells still tile the volume

@@ -62,8 +62,7 @@ impl Bench {
             .filter(|(a, b)| a < b)
             .unwrap_or((0.0, 1.0));
         let tf = TransferFunction::preset(tf, lo, hi)?;
-        let mut settings = RaycastSettings::for_spacing(geometry.min_spacing());
-        settings.step = 0.5 * geometry.min_spacing();
+        let settings = crate::predict::calibration_settings(&geometry);
         let device = Device::new(&DeviceOptions::from_env())?;
         Ok(Self {
             device,

@@ -386,23 +386,18 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         .filter(|(a, b)| a < b)
         .unwrap_or((0.0, 1.0));
     let tf = flexblock_raytrace::TransferFunction::preset(&args.tf, lo, hi)?;
-    let s = flexblock_raytrace::RaycastSettings::for_spacing(geometry.min_spacing());
+    let settings = crate::predict::calibration_settings(&geometry);
     let predictor = profile
         .as_ref()
         .map_or(Predictor::Samples, |p| p.best.predictor);
-    let work = flexblock_engine::cost::brick_work(
+    let weighted = crate::predict::weighted_input(
+        &store,
         &source,
-        &store.manifest.bricks,
         predictor,
         &tf,
-        0.5 * geometry.min_spacing() / s.step_ref,
-    );
-    let mut weighted = PartitionInput::from_store(&store)?.with_work(work)?;
-    if args.wall_grain == WallGrain::Block {
-        let exponent = 0.5 * geometry.min_spacing() / s.step_ref;
-        let (grid, weights) = flexblock_engine::cost::block_weights(&source, &tf, exponent);
-        weighted = weighted.with_block_weights(grid, &weights)?;
-    }
+        &settings,
+        args.wall_grain == WallGrain::Block,
+    )?;
     let walls_cost = profile.as_ref().map(CostProfile::cost_model);
     let bench = if args.measure {
         Some(crate::calibrate::Bench::open(
@@ -418,8 +413,6 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     // The view predictor over the held-out views of the --views orbit
     // (all of them for --method auto), when the profile has a view fit.
     let scorer = profile.as_ref().filter(|p| p.view.is_some()).map(|_| {
-        let mut settings = flexblock_raytrace::RaycastSettings::for_spacing(geometry.min_spacing());
-        settings.step = 0.5 * geometry.min_spacing();
         let views: Vec<usize> = if auto {
             (0..args.views).collect()
         } else {

@@ -25,6 +25,38 @@ pub fn orbit_camera(geometry: &VolumeGeometry, views: usize, i: usize) -> Camera
     )
 }
 
+/// The ray-casting settings calibration renders with, and the predictor
+/// and partitioners judge work at (half the smallest voxel spacing): one
+/// place, so a profile and its predictions agree on the step.
+pub fn calibration_settings(geometry: &VolumeGeometry) -> RaycastSettings {
+    let mut settings = RaycastSettings::for_spacing(geometry.min_spacing());
+    settings.step = 0.5 * geometry.min_spacing();
+    settings
+}
+
+/// The store's partition input with work per base brick under
+/// `predictor` and `tf` at `settings`' step and, with `blocks`, that work
+/// spread over the 8³ blocks (walls inside tiles).
+pub fn weighted_input<'a>(
+    store: &'a flexblock_partition::store::Store,
+    source: &dyn BrickSource,
+    predictor: flexblock_partition::partitioners::Predictor,
+    tf: &TransferFunction,
+    settings: &RaycastSettings,
+    blocks: bool,
+) -> Result<flexblock_partition::partitioners::PartitionInput<'a>> {
+    let exponent = settings.step / settings.step_ref;
+    let work =
+        flexblock_engine::cost::brick_work(source, &store.manifest.bricks, predictor, tf, exponent);
+    let input =
+        flexblock_partition::partitioners::PartitionInput::from_store(store)?.with_work(work)?;
+    if !blocks {
+        return Ok(input);
+    }
+    let (grid, weights) = flexblock_engine::cost::block_weights(source, tf, exponent);
+    Ok(input.with_block_weights(grid, &weights)?)
+}
+
 /// One node image of a view, as the predictor sees it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Image {
@@ -256,18 +288,14 @@ pub fn auto_tree(
 ) -> Result<(FlexBlockTree, AutoChoice)> {
     use flexblock_partition::partitioners::{MovingWalls, PartitionInput, WallGrain};
     let input = PartitionInput::from_store(store)?;
-    let exponent = scorer.settings.step / scorer.settings.step_ref;
-    let work = flexblock_engine::cost::brick_work(
+    let weighted = weighted_input(
+        store,
         source,
-        &store.manifest.bricks,
         profile.best.predictor,
         &scorer.tf,
-        exponent,
-    );
-    let (grid, weights) = flexblock_engine::cost::block_weights(source, &scorer.tf, exponent);
-    let weighted = PartitionInput::from_store(store)?
-        .with_work(work)?
-        .with_block_weights(grid, &weights)?;
+        &scorer.settings,
+        true,
+    )?;
     let walls = MovingWalls {
         stages: 8,
         spacing: 8,

@@ -18,7 +18,6 @@
 
 use crate::celltree::{CellTree, NodeId, ROOT};
 use crate::error::Error;
-use crate::residency::Lru;
 use crate::search::Replayed;
 use crate::Result;
 use std::collections::{BTreeMap, HashMap};
@@ -366,13 +365,7 @@ pub fn plan_ranks(
 /// Fetches per rank of [`replay_ranks`]'s picks with `capacity` cells
 /// resident on each rank (LRU, as the tracers keep them).
 pub fn fetches_per_rank(replayed: &[Replayed], capacity: usize) -> Vec<u64> {
-    replayed
-        .iter()
-        .map(|r| {
-            let mut lru = Lru::new(capacity);
-            r.picks.iter().filter(|&&c| lru.touch(c)).count() as u64
-        })
-        .collect()
+    replayed.iter().map(|r| r.fetches(capacity)).collect()
 }
 
 #[cfg(test)]

@@ -53,6 +53,8 @@ pub(crate) struct Loads {
     pub unit: u32,
     /// Loads are this many times the bricks' work (block work's scale).
     pub scale: u64,
+    /// The grain the units are: blocks only with the input's block work.
+    pub grain: WallGrain,
 }
 
 impl Loads {
@@ -123,6 +125,11 @@ impl Loads {
             prefix,
             unit: tile,
             scale,
+            grain: if fine.is_some() {
+                WallGrain::Block
+            } else {
+                WallGrain::Tile
+            },
         })
     }
 
@@ -385,11 +392,7 @@ impl super::Partitioner for MovingWalls {
                 "moving-walls G={} w={} grain={}{} for {nodes} nodes, cost {:.6}",
                 self.stages,
                 self.spacing.max(1).div_ceil(l.unit) * l.unit,
-                if l.scale > 1 || (l.unit == crate::bricksrc::BLOCK && input.fine.is_some()) {
-                    "block"
-                } else {
-                    "tile"
-                },
+                l.grain.name(),
                 if self.one_cell_per_node {
                     " one-cell-per-node"
                 } else {

@@ -4,8 +4,9 @@
 // pass), finds the tile owning each sample from the sample's own position
 // (tile g owns [g*P - 1/2, (g+1)*P - 1/2), far volume faces closed),
 // samples resident bricks through the atlas with global trilinear weights,
-// samples constant tiles without a brick, jumps over transparent tiles and
-// (BLOCK_SKIP) transparent 8^3 blocks, and at a tile of a later pass saves
+// samples constant tiles without a brick, jumps over transparent tiles,
+// (BLOCK_SKIP) transparent 8^3 blocks and, in a tile cut by the region's
+// faces, other regions' samples, and at a tile of a later pass saves
 // its state and stops. Meeting a tile of an earlier pass is counted: it
 // would mean the visibility order is wrong.
 #version 460
@@ -35,7 +36,8 @@ layout(set = 0, binding = 3, rgba32f) uniform image2D accum;
 layout(set = 0, binding = 4, r32ui) uniform uimage2D resume;
 layout(std430, set = 0, binding = 5) buffer Counters {
     uint earlier_pass_hits;
-    uint counters_pad[3];
+    uint total_lookups;  // iterations of the rays' loop: jumps and runs of samples
+    uint counters_pad[2];
     uint row_samples[];
 };
 layout(std140, set = 0, binding = 6) uniform Bricks { BrickParams q; };
@@ -57,7 +59,8 @@ layout(std430, set = 0, binding = 11) readonly buffer MacroSkip { uint macro_bit
 // in voxel-grid units (lo, hi pairs; a face on the volume's border is
 // infinite). A sample at u belongs to the box holding u + 1/2, half-open;
 // only tiles whose entry has PAGE_CUT set test it (the others lie inside
-// one box, or are skipped).
+// one box, or are skipped). The ray caster counts its loop's iterations
+// (jumps and runs of samples) in `total_lookups`, for the cost model.
 layout(std430, set = 0, binding = 12) readonly buffer Region {
     uvec4 region_count;
     vec4 region_boxes[];
@@ -65,16 +68,17 @@ layout(std430, set = 0, binding = 12) readonly buffer Region {
 
 #include "raycast_common.glsl"
 
-bool in_region(vec3 u) {
+// The region's box holding the sample at u, or -1 outside the region.
+int region_box(vec3 u) {
     vec3 v = u + 0.5;
     for (uint i = 0u; i < region_count.x; ++i) {
         vec3 lo = region_boxes[2u * i].xyz;
         vec3 hi = region_boxes[2u * i + 1u].xyz;
         if (all(greaterThanEqual(v, lo)) && all(lessThan(v, hi))) {
-            return true;
+            return int(i);
         }
     }
-    return false;
+    return -1;
 }
 
 // The tile being sampled: volume voxel of its record's first texel, atlas
@@ -318,6 +322,83 @@ uint skip_box(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
     return jump(k, uo, ud, lo, hi);
 }
 
+// Where u(t) = uo + t*ud, in a cut tile [lo, hi) (voxel-space, as
+// skip_box takes it), meets the region next in the frame's direction from
+// sample k (outside the region): the tile's exit, or the nearest entry
+// into one of the region's boxes before it. Returns the t to jump to and
+// false, or true when the ray is inside a box already (rounding: step).
+bool region_gap(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi, out float tn) {
+    float t = float(k) * p.forward.w;
+    float te = REVERSE ? -1.0 / 0.0 : 1.0 / 0.0;
+    for (int a = 0; a < 3; ++a) {
+        if (ud[a] != 0.0) {
+            float x = (lo[a] - uo[a]) / ud[a];
+            float y = (hi[a] - uo[a]) / ud[a];
+            te = REVERSE ? max(te, min(x, y)) : min(te, max(x, y));
+        }
+    }
+    tn = te;
+    for (uint i = 0u; i < region_count.x; ++i) {
+        // The box in sample coordinates: v = u + 1/2 in [blo, bhi).
+        vec3 blo = region_boxes[2u * i].xyz - 0.5;
+        vec3 bhi = region_boxes[2u * i + 1u].xyz - 0.5;
+        float t_in = -1.0 / 0.0;
+        float t_out = 1.0 / 0.0;
+        bool never = false;
+        for (int a = 0; a < 3; ++a) {
+            if (ud[a] != 0.0) {
+                float x = (blo[a] - uo[a]) / ud[a];
+                float y = (bhi[a] - uo[a]) / ud[a];
+                t_in = max(t_in, min(x, y));
+                t_out = min(t_out, max(x, y));
+            } else if (uo[a] < blo[a] || uo[a] >= bhi[a]) {
+                never = true;
+            }
+        }
+        if (never || t_in >= t_out) {
+            continue;
+        }
+        if (t_in <= t && t < t_out) {
+            return true;
+        }
+        if (REVERSE) {
+            if (t_out <= t) {
+                tn = max(tn, t_out);
+            }
+        } else if (t_in > t) {
+            tn = min(tn, t_in);
+        }
+    }
+    return false;
+}
+
+// From sample k outside the region in a cut tile [lo, hi): the first
+// sample index worth visiting, in the frame's direction. Only samples of
+// other regions are passed over: the jump stops one sample short of the
+// next box entry (or the tile's exit), as `jump` does at a box's exit.
+uint region_skip(uint k, vec3 uo, vec3 ud, vec3 lo, vec3 hi) {
+    float tn;
+    if (region_gap(k, uo, ud, lo, hi, tn) || isinf(tn)) {
+        return step_from(k);
+    }
+    float ds = p.forward.w;
+    if (REVERSE) {
+        if (k == 0u) {
+            return RAY_DONE;
+        }
+        float kj = floor(tn / ds) + 1.0;
+        if (!(kj < float(k - 1u))) {
+            return k - 1u;
+        }
+        return kj < 0.0 ? RAY_DONE : uint(kj);
+    }
+    float kj = ceil(tn / ds) - 1.0;
+    if (!(kj > float(k + 1u))) {
+        return k + 1u;
+    }
+    return uint(kj);
+}
+
 // Samples the tile being sampled at u and composites the sample into acc
 // (front to back, or under when REVERSE); true when the ray is opaque.
 bool composite(vec3 u, vec3 d, inout vec4 acc) {
@@ -401,6 +482,7 @@ void main() {
     // A bound the loop never reaches when the host's range check holds.
     uint cap = uint(max(ceil(t_exit / ds), 0.0)) + 2u;
     uint samples = 0u;
+    uint lookups = 0u;
     bool done = true;
     while (REVERSE ? (k != RAY_DONE && k >= k_first) : k < cap) {
         float t = float(k) * ds;
@@ -411,6 +493,7 @@ void main() {
             }
             break;
         }
+        lookups += 1u;
         vec3 u = (o + t * d - p.origin.xyz) / p.spacing.xyz;
         // Tile g owns v = u + 1/2 in [g*P, (g+1)*P), decided by exact
         // comparisons (the division may round across a face when P is not
@@ -446,10 +529,17 @@ void main() {
             k = skip_box(k, uo, ud, lo, lo + side);
             continue;
         }
-        if ((e.x & PAGE_CUT) != 0u && !in_region(u)) {
-            // Another region's sample in a tile cut by this region's face.
-            k = step_from(k);
-            continue;
+        // In a tile cut by the region's faces: the box of the region
+        // holding the sample bounds its run; a sample of another region
+        // jumps to this region's next box (or the tile's exit).
+        int box = -1;
+        if ((e.x & PAGE_CUT) != 0u) {
+            box = region_box(u);
+            if (box < 0) {
+                vec3 lo = vec3(tile) * side - 0.5;
+                k = region_skip(k, uo, ud, lo, lo + side);
+                continue;
+            }
         }
         g_constant = state == PAGE_CONSTANT;
         g_value = uintBitsToFloat(e.y) * p.box_lo.w + p.box_hi.w;
@@ -472,9 +562,14 @@ void main() {
         // skipped): later samples of the run need no lookup, only the exact
         // comparisons that decide their tile and block (the same ones as
         // above, so a run ends exactly where the lookup would change).
-        bool single = (e.x & PAGE_CUT) != 0u;
         vec3 tlo = mix(vec3(tile) * side, vec3(-1.0 / 0.0), equal(tile, ivec3(0)));
         vec3 thi = mix(vec3(tile + 1) * side, vec3(1.0 / 0.0), equal(tile, last_tile));
+        if (box >= 0) {
+            // The run also ends where the sample leaves its box (the same
+            // comparisons as region_box).
+            tlo = max(tlo, region_boxes[2u * uint(box)].xyz);
+            thi = min(thi, region_boxes[2u * uint(box) + 1u].xyz);
+        }
         vec3 blo = vec3(-1.0 / 0.0);
         vec3 bhi = vec3(1.0 / 0.0);
         if (BLOCK_SKIP && !g_constant) {
@@ -490,7 +585,7 @@ void main() {
                 finished = true;
                 break;
             }
-            if (single || (REVERSE ? (k == RAY_DONE || k < k_first) : k >= cap)) {
+            if (REVERSE ? (k == RAY_DONE || k < k_first) : k >= cap) {
                 break;
             }
             t = float(k) * ds;
@@ -511,4 +606,5 @@ void main() {
     imageStore(accum, ivec2(px), acc);
     imageStore(resume, ivec2(px), uvec4(done ? RAY_DONE : k));
     atomicAdd(row_samples[px.y], samples);
+    atomicAdd(total_lookups, lookups);
 }

@@ -152,6 +152,9 @@ pub struct FrameStats {
     /// Bytes uploaded per second of frame time spent staging.
     pub store_to_slot_gbps: f64,
     pub samples: u64,
+    /// Iterations of the rays' loop (the ray caster's own count): jumps
+    /// over skipped space and runs of samples.
+    pub lookups: u64,
     /// The gradient mode used (`auto` resolved) and the TF table's entries
     /// (0: the exact transfer function).
     pub gradient: Gradient,

@@ -529,8 +529,9 @@ impl BrickRenderer {
         let Some(t) = self.targets.as_ref() else {
             return Err(Error::Unsupported("bricked targets missing".into()));
         };
-        let (rendered, samples, earlier) = t.read_back(slot, start, out.is_none())?;
+        let (rendered, [samples, lookups], earlier) = t.read_back(slot, start, out.is_none())?;
         stats.samples = samples;
+        stats.lookups = lookups;
         stats.earlier_pass_hits = earlier;
         stats.batches_skipped_on_gpu = self.slots[slot].skipped_on_gpu()?;
         self.gpu_times(device, slot, &mut stats)?;

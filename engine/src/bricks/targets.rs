@@ -92,13 +92,14 @@ impl Targets {
     }
 
     /// The image (when `pixels`) and counters frame-in-flight `slot` copied
-    /// back: the render, its samples and the rays that met an earlier pass.
+    /// back: the render, its samples and lookups, and the rays that met an
+    /// earlier pass.
     pub(super) fn read_back(
         &self,
         slot: usize,
         start: Instant,
         pixels: bool,
-    ) -> Result<(Rendered, u64, u32)> {
+    ) -> Result<(Rendered, [u64; 2], u32)> {
         let bytes = self.readback[slot]
             .allocation
             .mapped_slice()
@@ -126,7 +127,7 @@ impl Targets {
                 wall_ms: start.elapsed().as_secs_f64() * 1e3,
                 samples,
             },
-            samples,
+            [samples, u64::from(counters[1])],
             counters[0],
         ))
     }

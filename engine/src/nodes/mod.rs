@@ -403,6 +403,7 @@ impl NodeRenderer {
                     pixels: u64::from(img.rect[2] - img.rect[0])
                         * u64::from(img.rect[3] - img.rect[1]),
                     samples: img.stats.samples,
+                    lookups: img.stats.lookups,
                 });
                 layers.push(Layer {
                     image: img.image,
@@ -479,6 +480,7 @@ impl NodeRenderer {
                     pixels: u64::from(img.rect[2] - img.rect[0])
                         * u64::from(img.rect[3] - img.rect[1]),
                     samples: img.stats.samples,
+                    lookups: img.stats.lookups,
                 });
                 which.push(i);
                 layers.push(Layer {

@@ -63,4 +63,6 @@ pub struct RunStats {
     pub pixels: u64,
     /// Samples its rays took (the ray caster's own count).
     pub samples: u64,
+    /// Iterations of its rays' loop (the ray caster's own count).
+    pub lookups: u64,
 }

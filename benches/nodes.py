@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Render-node benchmark (issue #10; not a test): for ch2 and the uneven
-generated volume of the partition benchmark, calibrate a cost profile, then
-at N = 2, 4, 8, 16 per tree method and `--method auto`: max/mean bytes and
+generated volume of the partition benchmark, at N = 2, 4, 8, 16: calibrate
+a cost profile (again for each N: the host's speed drifts), then per tree
+method and `--method auto`: max/mean bytes and
 work, predicted frame time (the profile's, and the view predictor's over the
 held-out views), the parallel frame time computed from per-node GPU times on
 one device (median of 3 repeats per view, their CV beside), the view
@@ -102,10 +103,14 @@ def stores():
 
 def bench(name, store, nodes_list, size, views):
     profile = store / "cost-profile.json"
-    cal = run(["partition", "--store", store, "--calibrate", "--calibrate-nodes", "2,8,27",
-               "--views", views, "--size", size, "--profile", profile, "--json"])
-    rows = []
+    rows, cals = [], {}
     for n in nodes_list:
+        # Calibrated again before each node count: this host's speed drifts
+        # by up to 30 % over minutes (the same render measured 44 and 58 ms
+        # a quarter of an hour apart), which a profile fitted once would
+        # read as prediction error. The fit still sees only the 3D grids.
+        cals[n] = run(["partition", "--store", store, "--calibrate", "--calibrate-nodes", "2,8,27",
+                       "--views", views, "--size", size, "--profile", profile, "--json"])
         for one_cell in (False, True):
             # auto: every tree method, then the one predicted fastest.
             methods = ["auto"] if not one_cell else ["moving-walls"]
@@ -134,7 +139,7 @@ def bench(name, store, nodes_list, size, views):
                 r["composite_tree_ms"] = comp["tree"]
                 r["label"] = label
                 rows.append(r)
-    return {"calibration": cal, "rows": rows}
+    return {"calibration": cals[nodes_list[0]], "calibrations": cals, "rows": rows}
 
 
 def tf_change(name, store, size, views):
@@ -175,11 +180,12 @@ def main():
         best = b["calibration"]["best"]
         print(f"calibration: kept {best['predictor']}, {best['per_image_ms']:.2f} ms/image + "
               f"{best['per_unit_ms']:.3e} ms/unit, held-out error {100 * best['held_out_error']:.1f}%")
-        view = b["calibration"].get("view") or {}
-        if view:
-            print(f"view fit: held-out image error {100 * view['held_out_error']:.1f}%, frames "
-                  f"{100 * view['held_out_frame_error']:.1f}% (worst partition "
-                  f"{100 * view['worst_partition_error']:.1f}%), repeats' CV {100 * view['held_out_cv']:.1f}%")
+        for n, cal in b["calibrations"].items():
+            view = cal.get("view") or {}
+            if view:
+                print(f"view fit before N={n}: held-out image error {100 * view['held_out_error']:.1f}%, frames "
+                      f"{100 * view['held_out_frame_error']:.1f}% (worst partition "
+                      f"{100 * view['worst_partition_error']:.1f}%), repeats' CV {100 * view['held_out_cv']:.1f}%")
         print(f"{'N':>3} {'method':<22} {'cells':>5} {'max/mean B':>10} {'max/mean W':>10} "
               f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'CV %':>5} {'thr ms':>7} "
               f"{'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")

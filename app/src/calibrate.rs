@@ -82,7 +82,7 @@ impl Bench {
     }
 
     /// The predictor's scorer for views `views` of this bench's orbit.
-    pub fn scorer(&self, views: impl Iterator<Item = usize>) -> crate::predict::ViewScorer {
+    pub fn scorer(&self, views: impl Iterator<Item = usize>) -> Result<crate::predict::ViewScorer> {
         crate::predict::ViewScorer::new(
             self.source.as_ref(),
             &self.tf,
@@ -265,7 +265,7 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
     }
     let composite_ms_per_pixel = if px > 0 { ms / px as f64 } else { 0.0 };
     let view = crate::predict::fit_view(
-        &bench.scorer(0..bench.views),
+        &bench.scorer(0..bench.views)?,
         &calibrated,
         composite_ms_per_pixel,
         REPEATS,
@@ -302,6 +302,8 @@ pub struct Measured {
     pub per_view: Vec<f64>,
     /// Median CV of a node image's time over the repeats.
     pub cv: f64,
+    /// Each view rendered: its index and figures.
+    pub frames: Vec<(usize, NodeFrameStats)>,
 }
 
 /// `tree` rendered on the held-out (odd) views, [`REPEATS`] times each.
@@ -319,6 +321,7 @@ pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<Measured> {
         serial_ms: frames.iter().map(|(_, s, _)| s.serial_gpu_ms).sum::<f64>() / n,
         per_view,
         cv: cvs.get(cvs.len() / 2).copied().unwrap_or(0.0),
+        frames: frames.into_iter().map(|(v, s, _)| (v, s)).collect(),
     })
 }
 

@@ -70,6 +70,14 @@ pub struct PartitionArgs {
     #[arg(long, value_name = "GRAIN", default_value = "block", value_parser = grain_parser)]
     pub wall_grain: WallGrain,
 
+    /// Moving walls: the axis walls cut inside z-slabs (`x` or `y`; the
+    /// other spans each cell whole), `longer` (the longer of the two), or
+    /// `auto`: with a profile's view fit both, keeping the one the view
+    /// predictor says renders the --views orbit faster (a cell spanning the
+    /// orbit's up axis covers more screen), else `longer`.
+    #[arg(long, value_name = "AXIS", default_value = "auto")]
+    pub wall_axis: WallAxis,
+
     /// Cost model: render time per brick R, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.001)]
     pub render: f64,
@@ -185,6 +193,7 @@ fn evaluate(
     args: &PartitionArgs,
     cost: CostModel,
     out: Option<&std::path::Path>,
+    cut_axis: Option<usize>,
 ) -> Result<Option<Evaluated>> {
     let t0 = Instant::now();
     if method == "grouping" && args.network2.is_some() {
@@ -235,6 +244,7 @@ fn evaluate(
         cost: walls_cost.unwrap_or(cost),
         one_cell_per_node: args.one_cell_per_node,
         grain: args.wall_grain,
+        cut_axis,
     };
     if method == "kd" && !nodes.is_power_of_two() {
         return Ok(None);
@@ -424,6 +434,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             .collect();
         crate::predict::ViewScorer::new(&source, &tf, settings, geometry, args.size, cameras)
     });
+    let scorer = scorer.transpose()?;
     let out = args
         .out
         .clone()
@@ -465,6 +476,37 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     let mut rows = Vec::new();
     let mut trees = Vec::new();
     for m in &methods {
+        // Walls along x and along y when the view predictor can tell them
+        // apart: the one predicted faster is kept (and written).
+        let mut axis = args.wall_axis.fixed();
+        let is_walls = m == "moving-walls" || m == "walls";
+        if let (true, WallAxis::Auto, Some(p), Some(sc)) =
+            (is_walls, args.wall_axis, &profile, &scorer)
+        {
+            let mut best: Option<(f64, usize)> = None;
+            for a in [0, 1] {
+                let e = evaluate(
+                    m,
+                    args.nodes,
+                    &input,
+                    &weighted,
+                    walls_cost,
+                    args,
+                    cost,
+                    None,
+                    Some(a),
+                );
+                let Ok(Some(Evaluated { tree: Some(t), .. })) = e else {
+                    continue;
+                };
+                if let Some(ms) = sc.predict_ms(p, &t)? {
+                    if best.is_none_or(|b| ms < b.0) {
+                        best = Some((ms, a));
+                    }
+                }
+            }
+            axis = best.map(|b| b.1).or(axis);
+        }
         let Some(e) = evaluate(
             m,
             args.nodes,
@@ -474,6 +516,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             args,
             cost,
             Some(&out),
+            axis,
         )?
         else {
             eprintln!(
@@ -530,6 +573,12 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             }
             if let Some(b) = &bench {
                 let m = crate::calibrate::measure(b, t)?;
+                if let Some(sc) = &scorer {
+                    for (v, stats) in &m.frames {
+                        let images = sc.images(t, &b.camera(*v))?;
+                        crate::predict::dump_images("measure", *v, t, &images, stats)?;
+                    }
+                }
                 r.insert(
                     "parallel_ms_computed".into(),
                     serde_json::json!(m.parallel_ms),
@@ -591,7 +640,17 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         for m in &methods {
             let mut pts = Vec::new();
             for n in [4usize, 8, 16, 32, 64] {
-                match evaluate(m, n, &input, &weighted, walls_cost, args, cost, None) {
+                match evaluate(
+                    m,
+                    n,
+                    &input,
+                    &weighted,
+                    walls_cost,
+                    args,
+                    cost,
+                    None,
+                    args.wall_axis.fixed(),
+                ) {
                     Ok(Some(e)) => pts.push((n, e.stats.max_bytes)),
                     Ok(None) => {}
                     // Exactly N cells may not exist in the cut family.
@@ -700,10 +759,11 @@ fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) ->
         }
         if let Some(v) = &profile.view {
             eprintln!(
-                "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample + {:.3e} per tile; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); repeats' CV {:.1}% ({} repeats)",
+                "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample + {:.3e} per lookup + {:.3e} per tile; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); repeats' CV {:.1}% ({} repeats)",
                 v.per_image_ms,
                 v.per_pixel_ms,
                 v.per_sample_ms,
+                v.per_lookup_ms,
                 v.per_tile_ms,
                 100.0 * v.fit_error,
                 100.0 * v.held_out_error,
@@ -793,4 +853,27 @@ fn choose_auto(rows: &[serde_json::Value]) -> Result<(usize, String)> {
         .unwrap_or("none")
         .to_string();
     Ok((best, runner_up))
+}
+
+/// `--wall-axis`: which axis moving walls cut inside z-slabs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum WallAxis {
+    /// Both, the one the view predictor prefers (without a view fit: the
+    /// longer).
+    Auto,
+    /// The longer of x and y.
+    Longer,
+    X,
+    Y,
+}
+
+impl WallAxis {
+    /// The axis when it is fixed (`None`: the longer, or chosen by view).
+    pub fn fixed(self) -> Option<usize> {
+        match self {
+            Self::X => Some(0),
+            Self::Y => Some(1),
+            Self::Auto | Self::Longer => None,
+        }
+    }
 }

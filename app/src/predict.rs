@@ -7,7 +7,7 @@
 
 use anyhow::Result;
 use flexblock_engine::nodes::{frame_runs, Partition};
-use flexblock_engine::view_cost::ViewCost;
+use flexblock_engine::view_cost::{ImageFeatures, ViewCost};
 use flexblock_engine::{Frame, NodeFrameStats};
 use flexblock_partition::partitioners::{fit_nonneg, CostProfile, FlexBlockTree, ViewFit};
 use flexblock_partition::BrickSource;
@@ -62,15 +62,13 @@ pub fn weighted_input<'a>(
 pub struct Image {
     pub node: u32,
     pub cells: Vec<u32>,
-    pub pixels: f64,
-    pub samples: f64,
-    pub tiles: f64,
+    pub features: ImageFeatures,
 }
 
 impl Image {
-    /// The view fit's features: pixels, estimated samples, tiles.
-    pub fn features(&self) -> [f64; 3] {
-        [self.pixels, self.samples, self.tiles]
+    /// The view fit's features: pixels, samples, lookups, tiles.
+    pub fn features(&self) -> [f64; 4] {
+        self.features.to_array()
     }
 }
 
@@ -85,7 +83,8 @@ pub struct ViewScorer {
 }
 
 impl ViewScorer {
-    /// A scorer of `source` under `tf` for `cameras` at `size`.
+    /// A scorer of `source` under `tf` for `cameras` at `size` (reads the
+    /// store's visible data once: [`ViewCost::new`]).
     pub fn new(
         source: &dyn BrickSource,
         tf: &TransferFunction,
@@ -93,15 +92,15 @@ impl ViewScorer {
         geometry: VolumeGeometry,
         size: (u32, u32),
         cameras: Vec<Camera>,
-    ) -> Self {
-        Self {
-            cost: ViewCost::new(source, tf, &settings, geometry),
+    ) -> Result<Self> {
+        Ok(Self {
+            cost: ViewCost::new(source, tf, &settings, geometry)?,
             geometry,
             tf: tf.clone(),
             settings,
             size,
             cameras,
-        }
+        })
     }
 
     /// The node images of `tree` for `camera`, front to back (off-screen
@@ -122,12 +121,10 @@ impl ViewScorer {
         Ok(runs
             .into_iter()
             .zip(f)
-            .map(|((node, cells, _), f)| Image {
+            .map(|((node, cells, _), features)| Image {
                 node,
                 cells,
-                pixels: f.pixels,
-                samples: f.samples,
-                tiles: f.tiles,
+                features,
             })
             .collect())
     }
@@ -144,7 +141,7 @@ impl ViewScorer {
         }
         let mut out = Vec::with_capacity(self.cameras.len());
         for c in &self.cameras {
-            let im: Vec<(u32, [f64; 3])> = self
+            let im: Vec<(u32, [f64; 4])> = self
                 .images(tree, c)?
                 .iter()
                 .map(|i| (i.node, i.features()))
@@ -185,6 +182,7 @@ pub fn fit_view(
     let mut per_frame = Vec::with_capacity(frames.len());
     for f in frames {
         let images = scorer.images(f.tree, &scorer.cameras[f.view])?;
+        dump_images("calibration", f.view, f.tree, &images, &f.stats)?;
         let mut rows = Vec::new();
         for r in &f.stats.runs {
             if let Some(i) = images.iter().find(|i| i.cells == r.cells) {
@@ -205,12 +203,13 @@ pub fn fit_view(
     // Unweighted: the large images, which make a frame's slowest node,
     // weigh most (weighting by 1 / time lowered the image error and
     // raised the frame error, 15.4 % -> 21.9 % on the uneven volume).
-    let c = fit_nonneg(&fit_pts, 3);
+    let c = fit_nonneg(&fit_pts, 4);
     let mut fit = ViewFit {
         per_image_ms: c[0],
         per_pixel_ms: c[1],
         per_sample_ms: c[2],
-        per_tile_ms: c[3],
+        per_lookup_ms: c[3],
+        per_tile_ms: c[4],
         fit_error: 0.0,
         held_out_error: 0.0,
         held_out_frame_error: 0.0,
@@ -223,7 +222,7 @@ pub fn fit_view(
         let v: Vec<f64> = p
             .iter()
             .filter(|q| q.1 > 0.0)
-            .map(|q| (model.image_ms(q.0[0], q.0[1], q.0[2]) - q.1).abs() / q.1)
+            .map(|q| (model.image_ms(std::array::from_fn(|i| q.0[i])) - q.1).abs() / q.1)
             .collect();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     };
@@ -241,7 +240,7 @@ pub fn fit_view(
         let mut nodes: std::collections::BTreeMap<u32, f64> = Default::default();
         let mut pixels = 0.0;
         for &(node, x, _) in rows {
-            *nodes.entry(node).or_default() += fit.image_ms(x[0], x[1], x[2]);
+            *nodes.entry(node).or_default() += fit.image_ms(x);
             pixels += x[0];
         }
         let predicted =
@@ -261,6 +260,40 @@ pub fn fit_view(
     cvs.sort_by(f64::total_cmp);
     fit.held_out_cv = cvs.get(cvs.len() / 2).copied().unwrap_or(0.0);
     Ok(fit)
+}
+
+/// With `FLEXBLOCK_VIEW_DUMP=FILE`, appends a JSON line per node image of
+/// a rendered view to FILE — its features and measured time — for
+/// studying the predictor outside the program (`kind`: calibration or
+/// measure).
+pub fn dump_images(
+    kind: &str,
+    view: usize,
+    tree: &FlexBlockTree,
+    images: &[Image],
+    stats: &NodeFrameStats,
+) -> Result<()> {
+    let Some(path) = std::env::var_os("FLEXBLOCK_VIEW_DUMP") else {
+        return Ok(());
+    };
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)?;
+    for r in &stats.runs {
+        if let Some(i) = images.iter().find(|i| i.cells == r.cells) {
+            let line = serde_json::json!({
+                "kind": kind, "method": tree.made_by, "nodes": tree.node_count(),
+                "view": view, "node": r.node, "cells": r.cells, "features": i.features,
+                "gpu_ms": r.gpu_ms, "parallel_ms": stats.parallel_gpu_ms,
+                "pixels_measured": r.pixels, "samples_measured": r.samples,
+                "lookups_measured": r.lookups,
+            });
+            writeln!(f, "{line}")?;
+        }
+    }
+    Ok(())
 }
 
 /// Which partition `--method auto` chose, and why.
@@ -302,6 +335,7 @@ pub fn auto_tree(
         cost: profile.cost_model(),
         one_cell_per_node,
         grain: WallGrain::Block,
+        cut_axis: None,
     };
     let mut scored: Vec<(String, f64, FlexBlockTree)> = Vec::new();
     let by_view = profile.view.is_some();
@@ -309,26 +343,40 @@ pub fn auto_tree(
         if m == "kd" && !nodes.is_power_of_two() {
             continue;
         }
-        let p = crate::partition::tree_partitioner(m, walls)?;
-        let tree = match p.partition(
-            if m == "moving-walls" {
-                &weighted
-            } else {
-                &input
-            },
-            nodes,
-        ) {
-            Ok(t) => t,
-            Err(e) => {
-                eprintln!("auto: {m} skipped: {e}");
-                continue;
+        // Walls cut along x and along y: the view tells them apart.
+        let axes: &[Option<usize>] = if m == "moving-walls" && by_view {
+            &[Some(0), Some(1)]
+        } else {
+            &[None]
+        };
+        let mut best: Option<(f64, FlexBlockTree)> = None;
+        for &cut_axis in axes {
+            let p = crate::partition::tree_partitioner(m, MovingWalls { cut_axis, ..walls })?;
+            let tree = match p.partition(
+                if m == "moving-walls" {
+                    &weighted
+                } else {
+                    &input
+                },
+                nodes,
+            ) {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("auto: {m} skipped: {e}");
+                    continue;
+                }
+            };
+            let ms = match scorer.predict_ms(profile, &tree)? {
+                Some(v) => v,
+                None => profile.predict_ms(&tree, &weighted, nodes),
+            };
+            if best.as_ref().is_none_or(|b| ms < b.0) {
+                best = Some((ms, tree));
             }
-        };
-        let ms = match scorer.predict_ms(profile, &tree)? {
-            Some(v) => v,
-            None => profile.predict_ms(&tree, &weighted, nodes),
-        };
-        scored.push((m.to_string(), ms, tree));
+        }
+        if let Some((ms, tree)) = best {
+            scored.push((m.to_string(), ms, tree));
+        }
     }
     scored.sort_by(|a, b| a.1.total_cmp(&b.1));
     let runner_up = scored.get(1).map_or("none".into(), |s| s.0.clone());

@@ -102,6 +102,7 @@ pub(crate) fn full_partition(
         one_cell_per_node: args.one_cell_per_node,
         // Brick-count loads: tiles are atomic.
         grain: flexblock_partition::partitioners::WallGrain::Tile,
+        cut_axis: None,
     };
     let p = crate::partition::tree_partitioner(&method, walls)?;
     let t0 = Instant::now();
@@ -278,7 +279,7 @@ fn auto_partition(args: &RenderArgs, dir: &Path, store: &Store, nodes: usize) ->
         .map(|i| crate::render::camera(args, &geometry, i as f32 * args.orbit_deg))
         .collect();
     let scorer =
-        crate::predict::ViewScorer::new(&source, &tf, settings, geometry, args.size, cameras);
+        crate::predict::ViewScorer::new(&source, &tf, settings, geometry, args.size, cameras)?;
     let t0 = Instant::now();
     let (tree, choice) = crate::predict::auto_tree(
         store,

@@ -2,16 +2,18 @@
 //! what the ray caster counts itself, on a generated volume with a known
 //! cost structure: two halves, one node each, the right one deeper along
 //! the view. The estimated samples per node image follow the ray caster's
-//! own sample counts (within 3 % without early termination; with it on an
-//! opaque function, 5 % low to 35 % high: a block's mean opacity stands for
-//! its partly empty voxels); and times built from those counts with known
-//! per-image, per-pixel and per-sample costs are fitted back to the built
+//! own sample counts (within 3 % without early termination, measured
+//! ±1.1 %; within 8 % with it on an opaque function, measured −4.1 % to
+//! +1.3 %: blocks' opacities are their voxels' means), its lookups (loop
+//! iterations: jumps and runs of samples) within 30 % (measured −11 % to
+//! −27 %); and times built from those counts with known per-image,
+//! per-pixel, per-sample and per-lookup costs are fitted back to the built
 //! costs (no timing: the costs are made, so the check is repeatable).
 
 use flexblock_engine::nodes::{frame_runs, Partition};
 use flexblock_engine::view_cost::ViewCost;
 use flexblock_engine::{BrickOptions, CompositeMethod, Frame, Gradient, NodeRenderer};
-use flexblock_partition::partitioners::{fit_plane, TreeBuilder};
+use flexblock_partition::partitioners::{fit_nonneg, TreeBuilder};
 use flexblock_partition::{procedural, Box3, BrickSource, VolumeBricks};
 use flexblock_raytrace::{
     Camera, ControlPoint, Projection, RaycastSettings, TransferFunction, VolumeGeometry,
@@ -19,6 +21,9 @@ use flexblock_raytrace::{
 use flexblock_tests::{gpu, slot_budget};
 use glam::Vec3;
 use std::sync::Arc;
+
+/// How far the march's lookups may be from the ray caster's.
+const LOOKUP_TOLERANCE: f64 = 0.3;
 
 fn tf(alpha: f32) -> TransferFunction {
     let p = |value: f32, a: f32| ControlPoint {
@@ -76,12 +81,12 @@ fn estimated_samples_follow_the_ray_caster_and_fits_recover_built_costs() {
     )
     .expect("nodes");
     let (mut points, mut translucent) = (Vec::new(), 0);
-    let (per_image, per_pixel, per_sample) = (0.4, 3e-5, 2e-6);
+    let (per_image, per_pixel, per_sample, per_lookup) = (0.4, 3e-5, 2e-6, 1e-6);
     for (alpha, ert) in [(0.02f32, 1.0f32), (0.6, 0.99)] {
         let tf = tf(alpha);
         let mut settings = RaycastSettings::for_spacing(1.0);
         settings.ert_threshold = ert;
-        let cost = ViewCost::new(src.as_ref(), &tf, &settings, geo);
+        let cost = ViewCost::new(src.as_ref(), &tf, &settings, geo).expect("view cost");
         let mut ratios = Vec::new();
         for (i, (az, el, projection)) in [
             (0.0f32, 89.0f32, Projection::Orthographic { height: 70.0 }),
@@ -122,12 +127,12 @@ fn estimated_samples_follow_the_ray_caster_and_fits_recover_built_costs() {
                 assert!(want > 0.0, "{what}: samples");
                 let err = (got - want) / want;
                 // Without termination the march counts what the ray caster
-                // samples; with it, a block's mean opacity stands for its
-                // partly empty voxels and the estimate runs high.
+                // samples; with it, the blocks' mean voxel opacities stand
+                // for the samples' own.
                 let ok = if ert >= 1.0 {
                     err.abs() <= 0.03
                 } else {
-                    (-0.05..=0.35).contains(&err)
+                    err.abs() <= 0.08
                 };
                 assert!(
                     ok,
@@ -140,8 +145,24 @@ fn estimated_samples_follow_the_ray_caster_and_fits_recover_built_costs() {
                     est[k].pixels,
                     run.pixels
                 );
-                let time = per_image + per_pixel * run.pixels as f64 + per_sample * want;
-                points.push(([est[k].pixels, got], time));
+                // Lookups: the march's jumps and runs against the ray
+                // caster's loop iterations.
+                let (lw, lg) = (run.lookups as f64, est[k].lookups);
+                assert!(lw > 0.0, "{what}: lookups");
+                let lerr = (lg - lw) / lw;
+                println!(
+                    "{what}: samples {:+.1} %, lookups {:+.1} %",
+                    100.0 * err,
+                    100.0 * lerr
+                );
+                assert!(
+                    lerr.abs() <= LOOKUP_TOLERANCE,
+                    "{what}: estimated lookups {lg:.0}, ray caster {lw:.0} ({:+.1} %)",
+                    100.0 * lerr
+                );
+                let time =
+                    per_image + per_pixel * run.pixels as f64 + per_sample * want + per_lookup * lw;
+                points.push((vec![est[k].pixels, got, lg], time));
             }
             if i == 0 {
                 let s = |n: u32| {
@@ -179,16 +200,21 @@ fn estimated_samples_follow_the_ray_caster_and_fits_recover_built_costs() {
     }
     // Fitted on the translucent views (estimates follow the ray caster)
     // the built costs come back within 10 %; on every view, with the
-    // opaque views' high estimates, within 15 %.
+    // opaque views' estimates, within 15 %.
     let rel = |got: f64, want: f64| (got - want).abs() / want;
     for (name, pts, tol) in [
         ("translucent", &points[..translucent], 0.10),
         ("all", &points[..], 0.15),
     ] {
-        let c = fit_plane(pts);
+        let c = fit_nonneg(pts, 3);
         println!(
-            "{name}: per image {:.4}, per pixel {:.3e}, per sample {:.3e}",
-            c[0], c[1], c[2]
+            "{name}: per image {:.4}, per pixel {:.3e}, per sample {:.3e}, per lookup {:.3e}",
+            c[0], c[1], c[2], c[3]
+        );
+        assert!(
+            rel(c[3], per_lookup) < tol,
+            "{name}: per lookup {} vs {per_lookup}",
+            c[3]
         );
         assert!(
             rel(c[2], per_sample) < tol,

@@ -12,8 +12,10 @@ use std::path::Path;
 
 /// The `format` of cost profiles.
 pub const PROFILE_FORMAT: &str = "flexblock-cost-profile";
-/// The profile version this code writes and reads.
-pub const PROFILE_VERSION: u32 = 1;
+/// The profile version this code writes and reads (2: the view fit has
+/// lookups, and its samples come from the blocks' voxel opacities, so a
+/// version-1 view fit does not fit version-2 features).
+pub const PROFILE_VERSION: u32 = 2;
 
 /// What a unit of render work counts, per base brick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -47,13 +49,18 @@ pub struct Fit {
 
 /// The view-dependent fit: a node image's time from what a view makes of
 /// it, known before rendering (`engine::view_cost`): `per_image_ms +
-/// per_pixel_ms · pixels + per_sample_ms · samples + per_tile_ms · tiles`
-/// (estimated samples; visible data tiles met).
+/// per_pixel_ms · pixels + per_sample_ms · samples + per_lookup_ms ·
+/// lookups + per_tile_ms · tiles` (estimated samples and lookups of the
+/// image's rays; visible data tiles met).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ViewFit {
     pub per_image_ms: f64,
     pub per_pixel_ms: f64,
     pub per_sample_ms: f64,
+    /// Per lookup of the image's rays: a jump over skipped space or a
+    /// run of samples (profiles before it have none: 0).
+    #[serde(default)]
+    pub per_lookup_ms: f64,
     /// Per visible data tile the image's cells meet (profiles before it
     /// have none: 0).
     #[serde(default)]
@@ -75,12 +82,26 @@ pub struct ViewFit {
 }
 
 impl ViewFit {
-    /// Predicted time of one node image, ms.
-    pub fn image_ms(&self, pixels: f64, samples: f64, tiles: f64) -> f64 {
+    /// Predicted time of one node image from its features `[pixels,
+    /// samples, lookups, tiles]`, ms.
+    pub fn image_ms(&self, [pixels, samples, lookups, tiles]: [f64; 4]) -> f64 {
         self.per_image_ms
             + self.per_pixel_ms * pixels
             + self.per_sample_ms * samples
+            + self.per_lookup_ms * lookups
             + self.per_tile_ms * tiles
+    }
+
+    /// The coefficients: the one per image, then those of the features in
+    /// the order [`ViewFit::image_ms`] takes them.
+    pub fn coefficients(&self) -> [f64; 5] {
+        [
+            self.per_image_ms,
+            self.per_pixel_ms,
+            self.per_sample_ms,
+            self.per_lookup_ms,
+            self.per_tile_ms,
+        ]
     }
 }
 
@@ -124,7 +145,7 @@ impl CostProfile {
             .map_err(|e| Error::Invalid(format!("{name}: not a cost profile: {e}")))?;
         if p.format != PROFILE_FORMAT || p.version != PROFILE_VERSION {
             return Err(Error::Invalid(format!(
-                "{name}: format `{}` version {} (expected `{PROFILE_FORMAT}` {PROFILE_VERSION})",
+                "{name}: format `{}` version {} (expected `{PROFILE_FORMAT}` {PROFILE_VERSION}; make a new one with `flexblock partition --store STORE --calibrate`)",
                 p.format, p.version
             )));
         }
@@ -136,7 +157,7 @@ impl CostProfile {
             p.transfer_ms_per_image,
         ];
         if let Some(v) = &p.view {
-            finite.extend([v.per_image_ms, v.per_pixel_ms, v.per_sample_ms]);
+            finite.extend(v.coefficients());
         }
         if finite.iter().any(|v| !v.is_finite() || *v < 0.0) {
             return Err(Error::Invalid(format!(
@@ -173,16 +194,16 @@ impl CostProfile {
     }
 
     /// Predicted frame time of one view from its node images — `(node,
-    /// [pixels, estimated samples, tiles])` each — with the view fit: the
+    /// [pixels, samples, lookups, tiles])` each — with the view fit: the
     /// slowest node's images plus a chain composite of every image's
     /// pixels, ms. `None` without a view fit.
-    pub fn predict_view_ms(&self, images: &[(u32, [f64; 3])]) -> Option<f64> {
+    pub fn predict_view_ms(&self, images: &[(u32, [f64; 4])]) -> Option<f64> {
         let v = self.view.as_ref()?;
         let mut per_node: std::collections::BTreeMap<u32, f64> = Default::default();
         let mut pixels = 0.0;
-        for &(node, [px, samples, tiles]) in images {
-            *per_node.entry(node).or_default() += v.image_ms(px, samples, tiles);
-            pixels += px;
+        for &(node, x) in images {
+            *per_node.entry(node).or_default() += v.image_ms(x);
+            pixels += x[0];
         }
         let slowest = per_node.values().copied().fold(0.0, f64::max);
         Some(slowest + self.composite_ms_per_pixel * pixels)

@@ -4,7 +4,8 @@
 //! volume's 8-voxel layers) are grouped into `G` stages of consecutive
 //! slabs (as equal in slab count as possible); z-cuts
 //! lie only at stage boundaries, making z-slabs; inside each z-slab, cuts
-//! along the longer of x and y ("x") lie at candidates every `w` voxels,
+//! along x or y ([`MovingWalls::cut_axis`]; by default the longer; "x"
+//! below) lie at candidates every `w` voxels,
 //! rounded to whole *units* — base-brick tiles, or with
 //! [`WallGrain::Block`] and block work ([`super::FineWork`]) 8³ blocks, so
 //! a wall can cut inside a tile; each resulting cell is one node's.
@@ -37,6 +38,12 @@ pub struct MovingWalls {
     /// Cut at tiles or at 8³ blocks (blocks need the input's block work;
     /// without it walls stay on tiles, and the tree's `made_by` says so).
     pub grain: WallGrain,
+    /// The axis the walls inside z-slabs cut (0: x, 1: y; the other spans
+    /// each cell whole); `None`: the longer of x and y. Which one renders
+    /// faster depends on the views (a cell spanning the orbit's up axis
+    /// covers more screen): `--method auto` and `--wall-axis auto` try both
+    /// and keep the one the view predictor prefers.
+    pub cut_axis: Option<usize>,
 }
 
 /// The loads of a cut family: tiles per (x-candidate interval, stage range).
@@ -63,6 +70,7 @@ impl Loads {
         stages: usize,
         spacing: u32,
         grain: WallGrain,
+        cut_axis: Option<usize>,
     ) -> Result<Self> {
         let fine = input.fine.as_ref().filter(|_| grain == WallGrain::Block);
         let scale = fine.map_or(1, |f| f.scale);
@@ -71,7 +79,16 @@ impl Loads {
             None => input.store.manifest.brick_size.max(1),
         };
         let d = input.dims;
-        let axis = if d[0] >= d[1] { 0 } else { 1 };
+        let axis = match cut_axis {
+            Some(a @ (0 | 1)) => a,
+            Some(a) => {
+                return Err(Error::Invalid(format!(
+                    "moving walls cut x or y inside z-slabs, not axis {a}"
+                )))
+            }
+            None if d[0] >= d[1] => 0,
+            None => 1,
+        };
         // Stages group slabs, or with block work 8-voxel layers (the
         // loads then come from the blocks, not the slab projections).
         let mut bounds: Vec<u32> = match fine {
@@ -351,7 +368,7 @@ impl super::Partitioner for MovingWalls {
             super::LoadUnit::Work => self.grain,
             super::LoadUnit::Bricks => WallGrain::Tile,
         };
-        let l = Loads::new(input, self.stages, self.spacing, grain)?;
+        let l = Loads::new(input, self.stages, self.spacing, grain, self.cut_axis)?;
         // Loads in block units: the same model per brick-work unit.
         let cost = CostModel {
             render: self.cost.render / l.scale as f64,
@@ -389,10 +406,11 @@ impl super::Partitioner for MovingWalls {
             bounds,
             root,
             format!(
-                "moving-walls G={} w={} grain={}{} for {nodes} nodes, cost {:.6}",
+                "moving-walls G={} w={} grain={} cuts={}{} for {nodes} nodes, cost {:.6}",
                 self.stages,
                 self.spacing.max(1).div_ceil(l.unit) * l.unit,
                 l.grain.name(),
+                ["x", "y"][l.axis],
                 if self.one_cell_per_node {
                     " one-cell-per-node"
                 } else {

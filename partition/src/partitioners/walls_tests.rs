@@ -194,7 +194,8 @@ fn moving_walls_equals_brute_force_over_its_cut_family() {
             .expect("work");
         for input in [&input, &weighted] {
             for (stages, spacing) in [(3, 4), (4, 8), (2, 4)] {
-                let l = Loads::new(input, stages, spacing, super::WallGrain::Tile).expect("loads");
+                let l = Loads::new(input, stages, spacing, super::WallGrain::Tile, None)
+                    .expect("loads");
                 if l.candidates() > 5 || l.stages() > 4 {
                     continue;
                 }
@@ -255,6 +256,7 @@ fn moving_walls_tree_is_valid_and_balanced() {
             cost: CostModel::default(),
             one_cell_per_node: false,
             grain: super::WallGrain::Tile,
+            cut_axis: None,
         };
         let tree = mw.partition(&input, nodes).expect("walls");
         tree.validate().expect("valid");
@@ -274,6 +276,7 @@ fn moving_walls_tree_is_valid_and_balanced() {
         },
         one_cell_per_node: false,
         grain: super::WallGrain::Tile,
+        cut_axis: None,
     };
     let e = tight
         .partition(&input, 2)
@@ -334,8 +337,8 @@ fn moving_walls_inside_tiles_equal_brute_force() {
             assert_eq!(sum, w * f.scale, "tile {:?} keeps its work", b.tile);
         }
         for (stages, spacing) in [(3, 8), (2, 8), (3, 16)] {
-            let l =
-                Loads::new(&fine_input, stages, spacing, super::WallGrain::Block).expect("loads");
+            let l = Loads::new(&fine_input, stages, spacing, super::WallGrain::Block, None)
+                .expect("loads");
             assert_eq!(l.unit, 8);
             for (exact, nodes) in [(false, 2usize), (true, 2), (true, 4), (false, 5)] {
                 for net in [0.0005, 0.0] {
@@ -369,6 +372,7 @@ fn moving_walls_inside_tiles_equal_brute_force() {
             },
             one_cell_per_node: true,
             grain: super::WallGrain::Block,
+            cut_axis: None,
         };
         let tree = mw.partition(&fine_input, 4).expect("walls");
         tree.validate().expect("valid");

@@ -139,6 +139,15 @@ def bench(name, store, nodes_list, size, views):
                 r["composite_tree_ms"] = comp["tree"]
                 r["label"] = label
                 rows.append(r)
+        # The drift probe: a calibration partition (the 8-node 3D grid)
+        # measured again after the node count's partitions. Its error is
+        # what the host's drift since calibrating adds to every row's.
+        probe = run(["partition", "--store", store, "--nodes", 8, "--method", "grid-3d",
+                     "--profile", profile, "--measure", "--views", views, "--size", size, "--json",
+                     "--out", WORK / f"{name}-probe"])[0]
+        cals[n]["drift_probe"] = {k: probe.get(k) for k in
+                                  ("predicted_view_ms", "parallel_ms_computed", "view_prediction_error",
+                                   "repeat_cv")}
     return {"calibration": cals[nodes_list[0]], "calibrations": cals, "rows": rows}
 
 
@@ -183,9 +192,12 @@ def main():
         for n, cal in b["calibrations"].items():
             view = cal.get("view") or {}
             if view:
+                probe = cal.get("drift_probe") or {}
                 print(f"view fit before N={n}: held-out image error {100 * view['held_out_error']:.1f}%, frames "
                       f"{100 * view['held_out_frame_error']:.1f}% (worst partition "
-                      f"{100 * view['worst_partition_error']:.1f}%), repeats' CV {100 * view['held_out_cv']:.1f}%")
+                      f"{100 * view['worst_partition_error']:.1f}%), repeats' CV {100 * view['held_out_cv']:.1f}%; "
+                      f"drift probe after N={n} (grid-3d, 8 nodes): "
+                      f"{100 * (probe.get('view_prediction_error') or float('nan')):+.1f}%")
         print(f"{'N':>3} {'method':<22} {'cells':>5} {'max/mean B':>10} {'max/mean W':>10} "
               f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'CV %':>5} {'thr ms':>7} "
               f"{'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")

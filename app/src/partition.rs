@@ -70,13 +70,15 @@ pub struct PartitionArgs {
     #[arg(long, value_name = "GRAIN", default_value = "block", value_parser = grain_parser)]
     pub wall_grain: WallGrain,
 
-    /// Moving walls: the axis walls cut inside z-slabs (`x` or `y`; the
-    /// other spans each cell whole), `longer` (the longer of the two), or
-    /// `auto`: with a profile's view fit both, keeping the one the view
-    /// predictor says renders the --views orbit faster (a cell spanning the
-    /// orbit's up axis covers more screen), else `longer`.
-    #[arg(long, value_name = "AXIS", default_value = "auto")]
-    pub wall_axis: WallAxis,
+    /// Moving walls' orientation: two letters, the axis stages are along
+    /// then the axis walls cut inside them (`zx`: z-slabs cut along x; the
+    /// third axis spans each cell whole); `default` (stages along z, walls
+    /// along the longer of x and y); or `auto`: with a profile's view fit
+    /// all six, keeping the one the view predictor says renders the
+    /// --views orbit fastest (a cell spanning the orbit's up axis covers
+    /// more screen), else `default`.
+    #[arg(long, value_name = "AXES", default_value = "auto", value_parser = wall_axes_parser)]
+    pub wall_axes: WallAxes,
 
     /// Cost model: render time per brick R, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.001)]
@@ -193,7 +195,7 @@ fn evaluate(
     args: &PartitionArgs,
     cost: CostModel,
     out: Option<&std::path::Path>,
-    cut_axis: Option<usize>,
+    axes: Option<[usize; 2]>,
 ) -> Result<Option<Evaluated>> {
     let t0 = Instant::now();
     if method == "grouping" && args.network2.is_some() {
@@ -244,7 +246,7 @@ fn evaluate(
         cost: walls_cost.unwrap_or(cost),
         one_cell_per_node: args.one_cell_per_node,
         grain: args.wall_grain,
-        cut_axis,
+        axes,
     };
     if method == "kd" && !nodes.is_power_of_two() {
         return Ok(None);
@@ -476,15 +478,15 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     let mut rows = Vec::new();
     let mut trees = Vec::new();
     for m in &methods {
-        // Walls along x and along y when the view predictor can tell them
-        // apart: the one predicted faster is kept (and written).
-        let mut axis = args.wall_axis.fixed();
+        // Walls in every orientation when the view predictor can tell them
+        // apart: the one predicted fastest is kept (and written).
+        let mut axes = args.wall_axes.fixed();
         let is_walls = m == "moving-walls" || m == "walls";
-        if let (true, WallAxis::Auto, Some(p), Some(sc)) =
-            (is_walls, args.wall_axis, &profile, &scorer)
+        if let (true, WallAxes::Auto, Some(p), Some(sc)) =
+            (is_walls, args.wall_axes, &profile, &scorer)
         {
-            let mut best: Option<(f64, usize)> = None;
-            for a in [0, 1] {
+            let mut best: Option<(f64, [usize; 2])> = None;
+            for a in MovingWalls::ORIENTATIONS {
                 let e = evaluate(
                     m,
                     args.nodes,
@@ -505,7 +507,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                     }
                 }
             }
-            axis = best.map(|b| b.1).or(axis);
+            axes = best.map(|b| b.1).or(axes);
         }
         let Some(e) = evaluate(
             m,
@@ -516,7 +518,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             args,
             cost,
             Some(&out),
-            axis,
+            axes,
         )?
         else {
             eprintln!(
@@ -649,7 +651,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                     args,
                     cost,
                     None,
-                    args.wall_axis.fixed(),
+                    args.wall_axes.fixed(),
                 ) {
                     Ok(Some(e)) => pts.push((n, e.stats.max_bytes)),
                     Ok(None) => {}
@@ -855,25 +857,45 @@ fn choose_auto(rows: &[serde_json::Value]) -> Result<(usize, String)> {
     Ok((best, runner_up))
 }
 
-/// `--wall-axis`: which axis moving walls cut inside z-slabs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum WallAxis {
-    /// Both, the one the view predictor prefers (without a view fit: the
-    /// longer).
+/// `--wall-axes`: moving walls' orientation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WallAxes {
+    /// Every orientation, the one the view predictor prefers (without a
+    /// view fit: the default).
     Auto,
-    /// The longer of x and y.
-    Longer,
-    X,
-    Y,
+    /// Stages along z, walls along the longer of x and y.
+    Default,
+    /// `[stage axis, wall axis]`.
+    Fixed([usize; 2]),
 }
 
-impl WallAxis {
-    /// The axis when it is fixed (`None`: the longer, or chosen by view).
-    pub fn fixed(self) -> Option<usize> {
+impl WallAxes {
+    /// The orientation when it is fixed (`None`: the default, or chosen by
+    /// the view).
+    pub fn fixed(self) -> Option<[usize; 2]> {
         match self {
-            Self::X => Some(0),
-            Self::Y => Some(1),
-            Self::Auto | Self::Longer => None,
+            Self::Fixed(a) => Some(a),
+            Self::Auto | Self::Default => None,
+        }
+    }
+}
+
+fn wall_axes_parser(s: &str) -> std::result::Result<WallAxes, String> {
+    let axis = |c: char| "xyz".find(c);
+    match s {
+        "auto" => Ok(WallAxes::Auto),
+        "default" => Ok(WallAxes::Default),
+        _ => {
+            let c: Vec<char> = s.chars().collect();
+            match c[..] {
+                [a, b] if a != b => match (axis(a), axis(b)) {
+                    (Some(a), Some(b)) => Ok(WallAxes::Fixed([a, b])),
+                    _ => Err(format!("`{s}`: two of x, y, z, auto or default")),
+                },
+                _ => Err(format!(
+                    "`{s}`: two different letters of x, y, z (stage axis, wall axis; e.g. zx), auto or default"
+                )),
+            }
         }
     }
 }

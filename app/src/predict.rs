@@ -335,7 +335,7 @@ pub fn auto_tree(
         cost: profile.cost_model(),
         one_cell_per_node,
         grain: WallGrain::Block,
-        cut_axis: None,
+        axes: None,
     };
     let mut scored: Vec<(String, f64, FlexBlockTree)> = Vec::new();
     let by_view = profile.view.is_some();
@@ -343,15 +343,15 @@ pub fn auto_tree(
         if m == "kd" && !nodes.is_power_of_two() {
             continue;
         }
-        // Walls cut along x and along y: the view tells them apart.
-        let axes: &[Option<usize>] = if m == "moving-walls" && by_view {
-            &[Some(0), Some(1)]
+        // Walls in every orientation: the view tells them apart.
+        let orientations: Vec<Option<[usize; 2]>> = if m == "moving-walls" && by_view {
+            MovingWalls::ORIENTATIONS.map(Some).to_vec()
         } else {
-            &[None]
+            vec![None]
         };
         let mut best: Option<(f64, FlexBlockTree)> = None;
-        for &cut_axis in axes {
-            let p = crate::partition::tree_partitioner(m, MovingWalls { cut_axis, ..walls })?;
+        for axes in orientations {
+            let p = crate::partition::tree_partitioner(m, MovingWalls { axes, ..walls })?;
             let tree = match p.partition(
                 if m == "moving-walls" {
                     &weighted

@@ -102,7 +102,7 @@ pub(crate) fn full_partition(
         one_cell_per_node: args.one_cell_per_node,
         // Brick-count loads: tiles are atomic.
         grain: flexblock_partition::partitioners::WallGrain::Tile,
-        cut_axis: None,
+        axes: None,
     };
     let p = crate::partition::tree_partitioner(&method, walls)?;
     let t0 = Instant::now();

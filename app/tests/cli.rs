@@ -630,6 +630,39 @@ fn partition_compares_methods_and_writes_files_that_load_back() {
         "{}",
         stderr(&o)
     );
+    // Walls in a chosen orientation: y-slabs cut along x, z whole.
+    let out = dir.path().join("yx");
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s,
+        "--nodes",
+        "4",
+        "--method",
+        "moving-walls",
+        "--wall-axes",
+        "yx",
+        "--json",
+        "--out",
+        out.to_str().expect("utf8"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let tree: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("moving-walls-4.json")).expect("tree"),
+    )
+    .expect("json");
+    assert!(
+        tree["made_by"]
+            .as_str()
+            .is_some_and(|m| m.contains("axes=yx")),
+        "{tree}"
+    );
+    let o = flexblock(&["partition", "--store", s, "--wall-axes", "xx"]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("two different letters"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]

@@ -103,7 +103,7 @@ fn compare(input: &PartitionInput<'_>, label: &str) -> Vec<Value> {
             cost,
             one_cell_per_node: false,
             grain: flexblock_partition::partitioners::WallGrain::Tile,
-            cut_axis: None,
+            axes: None,
         }),
     ];
     for nodes in [8usize, 16, 32, 64] {
@@ -206,7 +206,7 @@ fn main() {
                 cost,
                 one_cell_per_node: false,
                 grain: flexblock_partition::partitioners::WallGrain::Tile,
-                cut_axis: None,
+                axes: None,
             }
             .partition(&ui, 8)
             .expect("walls");

@@ -816,7 +816,7 @@ fn walls_through_tiles_render_the_one_node_image() {
             },
             one_cell_per_node: true,
             grain: WallGrain::Block,
-            cut_axis: None,
+            axes: None,
         };
         let tree = walls.partition(&input, nodes).expect("walls");
         let through = tree

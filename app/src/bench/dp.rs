@@ -44,7 +44,7 @@ pub fn run(sizes: &Sizes, out: &Path) -> Result<Section> {
                 cost,
                 one_cell_per_node: false,
                 grain: flexblock_partition::partitioners::WallGrain::Tile,
-                cut_axis: None,
+                axes: None,
             };
             let mut secs = Vec::new();
             let mut tree = None;

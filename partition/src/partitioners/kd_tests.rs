@@ -200,7 +200,7 @@ fn hard_cases_one_brick_one_slab_many_nodes_one_node() {
                 cost: CostModel::default(),
                 one_cell_per_node: false,
                 grain: super::WallGrain::Tile,
-                cut_axis: None,
+                axes: None,
             }),
         ];
         for nodes in [1usize, 4, 64] {

@@ -1,11 +1,12 @@
 //! Moving walls DP (docs/algorithms.md §7), exact within its cut family.
 //!
-//! Cut family: the slabs of the slab projections (with block work: the
-//! volume's 8-voxel layers) are grouped into `G` stages of consecutive
-//! slabs (as equal in slab count as possible); z-cuts
+//! Cut family, written for the default orientation (stages along z, walls
+//! along the longer of x and y, "x"; [`MovingWalls::axes`] permutes them):
+//! the slabs of the slab projections (with block work, or stages along
+//! another axis: the volume's 8-voxel or tile layers) are grouped into `G`
+//! stages of consecutive slabs (as equal in slab count as possible); z-cuts
 //! lie only at stage boundaries, making z-slabs; inside each z-slab, cuts
-//! along x or y ([`MovingWalls::cut_axis`]; by default the longer; "x"
-//! below) lie at candidates every `w` voxels,
+//! along x lie at candidates every `w` voxels,
 //! rounded to whole *units* — base-brick tiles, or with
 //! [`WallGrain::Block`] and block work ([`super::FineWork`]) 8³ blocks, so
 //! a wall can cut inside a tile; each resulting cell is one node's.
@@ -38,12 +39,19 @@ pub struct MovingWalls {
     /// Cut at tiles or at 8³ blocks (blocks need the input's block work;
     /// without it walls stay on tiles, and the tree's `made_by` says so).
     pub grain: WallGrain,
-    /// The axis the walls inside z-slabs cut (0: x, 1: y; the other spans
-    /// each cell whole); `None`: the longer of x and y. Which one renders
-    /// faster depends on the views (a cell spanning the orbit's up axis
-    /// covers more screen): `--method auto` and `--wall-axis auto` try both
-    /// and keep the one the view predictor prefers.
-    pub cut_axis: Option<usize>,
+    /// `[stage axis, wall axis]`: the axis stages (and the cuts between
+    /// them) are along, and the axis the walls inside a stage range cut;
+    /// the third spans each cell whole. `None`: stages along z, walls
+    /// along the longer of x and y. Which renders faster depends on the
+    /// views (a cell spanning the orbit's up axis covers more screen):
+    /// `--method auto` and `--wall-axes auto` solve all six and keep the
+    /// one the view predictor prefers.
+    pub axes: Option<[usize; 2]>,
+}
+
+impl MovingWalls {
+    /// Every `[stage axis, wall axis]` pair (what `--wall-axes auto` tries).
+    pub const ORIENTATIONS: [[usize; 2]; 6] = [[2, 0], [2, 1], [0, 1], [0, 2], [1, 0], [1, 2]];
 }
 
 /// The loads of a cut family: tiles per (x-candidate interval, stage range).
@@ -54,6 +62,8 @@ pub(crate) struct Loads {
     /// Voxel positions of x-candidates along `axis`, including both ends.
     pub xs: Vec<u32>,
     pub axis: usize,
+    /// The axis the stages are along (`zs` are positions on it).
+    pub stage_axis: usize,
     /// prefix[z-unit][x-unit] of work (summed over the other axis).
     prefix: Vec<Vec<u64>>,
     /// Side of a unit in voxels: the tile, or the 8³ block.
@@ -70,7 +80,7 @@ impl Loads {
         stages: usize,
         spacing: u32,
         grain: WallGrain,
-        cut_axis: Option<usize>,
+        axes: Option<[usize; 2]>,
     ) -> Result<Self> {
         let fine = input.fine.as_ref().filter(|_| grain == WallGrain::Block);
         let scale = fine.map_or(1, |f| f.scale);
@@ -79,23 +89,27 @@ impl Loads {
             None => input.store.manifest.brick_size.max(1),
         };
         let d = input.dims;
-        let axis = match cut_axis {
-            Some(a @ (0 | 1)) => a,
+        let [sa, axis] = match axes {
+            Some([s, a]) if s < 3 && a < 3 && s != a => [s, a],
             Some(a) => {
                 return Err(Error::Invalid(format!(
-                    "moving walls cut x or y inside z-slabs, not axis {a}"
+                    "moving walls: stage and wall axes must be two different axes of x, y, z, not {a:?}"
                 )))
             }
-            None if d[0] >= d[1] => 0,
-            None => 1,
+            None if d[0] >= d[1] => [2, 0],
+            None => [2, 1],
         };
-        // Stages group slabs, or with block work 8-voxel layers (the
-        // loads then come from the blocks, not the slab projections).
+        // Stages group slabs along z, or with block work 8-voxel layers
+        // (the loads then come from the blocks, not the slab projections),
+        // or along x or y tile layers.
         let mut bounds: Vec<u32> = match fine {
-            Some(_) => (0..d[2]).step_by(crate::bricksrc::BLOCK as usize).collect(),
-            None => input.slabs.iter().map(|s| s.z0).collect(),
+            Some(_) => (0..d[sa])
+                .step_by(crate::bricksrc::BLOCK as usize)
+                .collect(),
+            None if sa == 2 => input.slabs.iter().map(|s| s.z0).collect(),
+            None => (0..d[sa]).step_by(tile as usize).collect(),
         };
-        bounds.push(d[2]);
+        bounds.push(d[sa]);
         bounds.dedup();
         let slabs = bounds.len() - 1;
         let g = stages.clamp(1, slabs.max(1));
@@ -108,7 +122,7 @@ impl Loads {
         xs.push(d[axis]);
         let (tx, tz) = (
             d[axis].div_ceil(tile) as usize,
-            d[2].div_ceil(tile) as usize,
+            d[sa].div_ceil(tile) as usize,
         );
         let mut grid = vec![vec![0u64; tx]; tz];
         match fine {
@@ -117,14 +131,14 @@ impl Loads {
                     for y in 0..f.grid[1] {
                         for x in 0..f.grid[0] {
                             let b = [x, y, z];
-                            grid[z as usize][b[axis] as usize] += f.at(b);
+                            grid[b[sa] as usize][b[axis] as usize] += f.at(b);
                         }
                     }
                 }
             }
             None => {
                 for (b, &w) in input.bricks.iter().zip(&input.work) {
-                    grid[b.tile[2] as usize][b.tile[axis] as usize] += w;
+                    grid[b.tile[sa] as usize][b.tile[axis] as usize] += w;
                 }
             }
         }
@@ -139,6 +153,7 @@ impl Loads {
             zs,
             xs,
             axis,
+            stage_axis: sa,
             prefix,
             unit: tile,
             scale,
@@ -368,7 +383,7 @@ impl super::Partitioner for MovingWalls {
             super::LoadUnit::Work => self.grain,
             super::LoadUnit::Bricks => WallGrain::Tile,
         };
-        let l = Loads::new(input, self.stages, self.spacing, grain, self.cut_axis)?;
+        let l = Loads::new(input, self.stages, self.spacing, grain, self.axes)?;
         // Loads in block units: the same model per brick-work unit.
         let cost = CostModel {
             render: self.cost.render / l.scale as f64,
@@ -401,16 +416,17 @@ impl super::Partitioner for MovingWalls {
             };
             super::kd::split_list(tb, b, l.axis, cuts, &mut leaf)
         };
-        let root = super::kd::split_list(&mut tb, bounds, 2, &z_cuts, &mut by_x);
+        let root = super::kd::split_list(&mut tb, bounds, l.stage_axis, &z_cuts, &mut by_x);
         tb.finish(
             bounds,
             root,
             format!(
-                "moving-walls G={} w={} grain={} cuts={}{} for {nodes} nodes, cost {:.6}",
+                "moving-walls G={} w={} grain={} axes={}{}{} for {nodes} nodes, cost {:.6}",
                 self.stages,
                 self.spacing.max(1).div_ceil(l.unit) * l.unit,
                 l.grain.name(),
-                ["x", "y"][l.axis],
+                ["x", "y", "z"][l.stage_axis],
+                ["x", "y", "z"][l.axis],
                 if self.one_cell_per_node {
                     " one-cell-per-node"
                 } else {

@@ -56,20 +56,23 @@ fn family(
     stages: usize,
     spacing: u32,
     fine: bool,
-) -> (Vec<u32>, Vec<u32>, usize) {
+    axes: Option<[usize; 2]>,
+) -> (Vec<u32>, Vec<u32>, [usize; 2]) {
     let t = if fine {
         8
     } else {
         input.store.manifest.brick_size
     };
     let d = input.dims;
-    let axis = if d[0] >= d[1] { 0 } else { 1 };
+    let [sa, axis] = axes.unwrap_or(if d[0] >= d[1] { [2, 0] } else { [2, 1] });
     let mut bounds: Vec<u32> = if fine {
-        (0..d[2]).step_by(8).collect()
-    } else {
+        (0..d[sa]).step_by(8).collect()
+    } else if sa == 2 {
         input.slabs.iter().map(|s| s.z0).collect()
+    } else {
+        (0..d[sa]).step_by(t as usize).collect()
     };
-    bounds.push(d[2]);
+    bounds.push(d[sa]);
     bounds.dedup();
     let slabs = bounds.len() - 1;
     let g = stages.clamp(1, slabs);
@@ -77,7 +80,7 @@ fn family(
     let step = spacing.div_ceil(t) * t;
     let mut xs: Vec<u32> = (0..d[axis]).step_by(step as usize).collect();
     xs.push(d[axis]);
-    (zs, xs, axis)
+    (zs, xs, [sa, axis])
 }
 
 /// Every z-slab decomposition and every x-cut subset per z-slab; each
@@ -86,12 +89,12 @@ fn family(
 /// — none of it from the DP's code.
 fn brute_force(
     input: &PartitionInput<'_>,
-    (stages, spacing): (usize, u32),
+    (stages, spacing, axes): (usize, u32, Option<[usize; 2]>),
     n: usize,
     c: &CostModel,
     exact: bool,
 ) -> Option<f64> {
-    let (zs, xs, axis) = family(input, stages, spacing, input.fine.is_some());
+    let (zs, xs, [sa, axis]) = family(input, stages, spacing, input.fine.is_some(), axes);
     let t = input.store.manifest.brick_size;
     let load = |x0: u32, x1: u32, z0: u32, z1: u32| -> u64 {
         if let Some(f) = &input.fine {
@@ -101,7 +104,7 @@ fn brute_force(
                 for by in 0..f.grid[1] {
                     for bx in 0..f.grid[0] {
                         let b = [bx, by, bz];
-                        let (x, z) = (b[axis] * 8, bz * 8);
+                        let (x, z) = (b[axis] * 8, b[sa] * 8);
                         if x < x1 && x0 < x + 8 && z < z1 && z0 < z + 8 {
                             sum += f.work[((bz * f.grid[1] + by) * f.grid[0] + bx) as usize];
                         }
@@ -115,7 +118,7 @@ fn brute_force(
             .iter()
             .zip(&input.work)
             .filter(|(b, _)| {
-                let (bx, bz) = (b.tile[axis] * t, b.tile[2] * t);
+                let (bx, bz) = (b.tile[axis] * t, b.tile[sa] * t);
                 bx < x1 && x0 < bx + t && bz < z1 && z0 < bz + t
             })
             .map(|(_, &w)| w)
@@ -193,8 +196,14 @@ fn moving_walls_equals_brute_force_over_its_cut_family() {
             .with_work(work)
             .expect("work");
         for input in [&input, &weighted] {
-            for (stages, spacing) in [(3, 4), (4, 8), (2, 4)] {
-                let l = Loads::new(input, stages, spacing, super::WallGrain::Tile, None)
+            for (stages, spacing, axes) in [
+                (3, 4, None),
+                (4, 8, None),
+                (2, 4, None),
+                (3, 4, Some([0, 1])),
+                (2, 4, Some([1, 2])),
+            ] {
+                let l = Loads::new(input, stages, spacing, super::WallGrain::Tile, axes)
                     .expect("loads");
                 if l.candidates() > 5 || l.stages() > 4 {
                     continue;
@@ -217,7 +226,8 @@ fn moving_walls_equals_brute_force_over_its_cut_family() {
                                 unit,
                                 ..Default::default()
                             };
-                            let want = brute_force(input, (stages, spacing), nodes, &c, exact);
+                            let want =
+                                brute_force(input, (stages, spacing, axes), nodes, &c, exact);
                             let got = solve(&l, nodes, &c, exact);
                             match (got, want) {
                                 (Some(g), Some(w)) => {
@@ -249,14 +259,18 @@ fn moving_walls_tree_is_valid_and_balanced() {
     let dir = tempfile::tempdir().expect("dir");
     let store = store_of(dir.path(), 3, 32);
     let input = PartitionInput::from_store(&store).expect("input");
-    for nodes in [1usize, 3, 8] {
+    let orientations = std::iter::once(None).chain(MovingWalls::ORIENTATIONS.map(Some));
+    for (nodes, axes) in [1usize, 3, 8]
+        .into_iter()
+        .flat_map(|n| orientations.clone().map(move |a| (n, a)))
+    {
         let mw = MovingWalls {
             stages: 6,
             spacing: 4,
             cost: CostModel::default(),
             one_cell_per_node: false,
             grain: super::WallGrain::Tile,
-            cut_axis: None,
+            axes,
         };
         let tree = mw.partition(&input, nodes).expect("walls");
         tree.validate().expect("valid");
@@ -266,7 +280,32 @@ fn moving_walls_tree_is_valid_and_balanced() {
             s.voxels.iter().sum::<u64>(),
             store.manifest.stats.nonempty_voxels
         );
+        if let Some([a, b]) = axes {
+            // The axis neither stages nor walls cut spans every cell.
+            let whole = 3 - a - b;
+            assert!(
+                tree.cells
+                    .iter()
+                    .all(|c| c.bounds.lo[whole] == 0 && c.bounds.hi[whole] == input.dims[whole]),
+                "{axes:?}: every cell spans axis {whole}"
+            );
+            let name = format!("axes={}{}", ["x", "y", "z"][a], ["x", "y", "z"][b]);
+            assert!(tree.made_by.contains(&name), "{}", tree.made_by);
+        }
     }
+    let bad = MovingWalls {
+        axes: Some([1, 1]),
+        ..MovingWalls {
+            stages: 2,
+            spacing: 4,
+            cost: CostModel::default(),
+            one_cell_per_node: false,
+            grain: super::WallGrain::Tile,
+            axes: None,
+        }
+    };
+    let e = bad.partition(&input, 2).expect_err("axes").to_string();
+    assert!(e.contains("two different axes"), "{e}");
     let tight = MovingWalls {
         stages: 2,
         spacing: 32,
@@ -276,7 +315,7 @@ fn moving_walls_tree_is_valid_and_balanced() {
         },
         one_cell_per_node: false,
         grain: super::WallGrain::Tile,
-        cut_axis: None,
+        axes: None,
     };
     let e = tight
         .partition(&input, 2)
@@ -336,8 +375,14 @@ fn moving_walls_inside_tiles_equal_brute_force() {
             }
             assert_eq!(sum, w * f.scale, "tile {:?} keeps its work", b.tile);
         }
-        for (stages, spacing) in [(3, 8), (2, 8), (3, 16)] {
-            let l = Loads::new(&fine_input, stages, spacing, super::WallGrain::Block, None)
+        for (stages, spacing, axes) in [
+            (3, 8, None),
+            (2, 8, None),
+            (3, 16, None),
+            (3, 8, Some([0, 2])),
+            (2, 8, Some([1, 0])),
+        ] {
+            let l = Loads::new(&fine_input, stages, spacing, super::WallGrain::Block, axes)
                 .expect("loads");
             assert_eq!(l.unit, 8);
             for (exact, nodes) in [(false, 2usize), (true, 2), (true, 4), (false, 5)] {
@@ -348,7 +393,7 @@ fn moving_walls_inside_tiles_equal_brute_force() {
                         unit: LoadUnit::Work,
                         ..Default::default()
                     };
-                    let want = brute_force(&fine_input, (stages, spacing), nodes, &c, exact);
+                    let want = brute_force(&fine_input, (stages, spacing, axes), nodes, &c, exact);
                     let got = solve(&l, nodes, &c, exact);
                     match (got, want) {
                         (Some(g), Some(w)) => {
@@ -372,7 +417,7 @@ fn moving_walls_inside_tiles_equal_brute_force() {
             },
             one_cell_per_node: true,
             grain: super::WallGrain::Block,
-            cut_axis: None,
+            axes: None,
         };
         let tree = mw.partition(&fine_input, 4).expect("walls");
         tree.validate().expect("valid");

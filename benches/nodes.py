@@ -115,8 +115,8 @@ def bench(name, store, nodes_list, size, views):
             # auto: every tree method, then the one predicted fastest.
             methods = ["auto"] if not one_cell else ["moving-walls"]
             args = ["partition", "--store", store, "--nodes", n, "--method", ",".join(methods),
-                    "--profile", profile, "--measure", "--views", views, "--size", size, "--json",
-                    "--out", WORK / f"{name}-parts"]
+                    "--profile", profile, "--measure", "--drift-reference", "--views", views,
+                    "--size", size, "--json", "--out", WORK / f"{name}-parts"]
             if one_cell:
                 args.append("--one-cell-per-node")
             for r in run(args):
@@ -199,7 +199,7 @@ def main():
                       f"drift probe after N={n} (grid-3d, 8 nodes): "
                       f"{100 * (probe.get('view_prediction_error') or float('nan')):+.1f}%")
         print(f"{'N':>3} {'method':<22} {'cells':>5} {'max/mean B':>10} {'max/mean W':>10} "
-              f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'CV %':>5} {'thr ms':>7} "
+              f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'vs ref':>7} {'drift':>6} {'CV %':>5} {'thr ms':>7} "
               f"{'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")
         for r in b["rows"]:
             meas = r["parallel_ms_computed"]
@@ -208,7 +208,9 @@ def main():
             print(f"{r['nodes']:>3} {r['label']:<22} {r['cells']:>5} {r['max_over_mean']:>10.3f} "
                   f"{r['max_over_mean_work']:>10.3f} {r['predicted_ms']:>8.1f} "
                   f"{r.get('predicted_view_ms', float('nan')):>8.1f} {meas:>8.1f} "
-                  f"{100 * ve if ve is not None else float('nan'):>7.1f}% {100 * r.get('repeat_cv', 0):>5.1f} "
+                  f"{100 * ve if ve is not None else float('nan'):>7.1f}% "
+                  f"{100 * (r.get('view_prediction_error_vs_reference') or float('nan')):>6.1f}% "
+                  f"{100 * (r.get('reference_drift') or float('nan')):>5.1f}% {100 * r.get('repeat_cv', 0):>5.1f} "
                   f"{thr if thr is not None else float('nan'):>7.1f} {r['composite_chain_ms']:>8.2f} "
                   f"{r['composite_tree_ms']:>8.2f} {r['duplicated_bytes'] / 2**20:>8.2f}")
         # Targets: auto's pick against the measured fastest; the DP against
@@ -232,6 +234,21 @@ def main():
                          f"{best_base['method']} {best_base['parallel_ms_computed']:.1f} ms")
             if errs:
                 line += f"; view error median {100 * errs[len(errs) // 2]:.1f}%, worst {100 * errs[-1]:.1f}%"
+            rel = sorted(abs(r["view_prediction_error_vs_reference"]) for r in tree_rows
+                         if r.get("view_prediction_error_vs_reference") is not None)
+            if rel:
+                line += (f"; vs the interleaved reference: within 10 % {sum(e <= 0.10 for e in rel)}"
+                         f" of {len(rel)}, worst {100 * rel[-1]:.1f}%")
+            # Measured relative to the reference rendered beside it (the
+            # host's drift divided out): auto's pick and walls again.
+            ratio = lambda r: r["parallel_ms_computed"] / r["reference_ms"] if r.get("reference_ms") else None
+            if all(ratio(r) for r in tree_rows + [auto]):
+                fr = min(tree_rows, key=ratio)
+                line += (f"; per reference: auto {ratio(auto):.3f} vs fastest {fr['method']} {ratio(fr):.3f}"
+                         f" ({100 * (ratio(auto) / ratio(fr) - 1):+.1f}%)")
+                if walls and base:
+                    bb = min(base, key=ratio)
+                    line += f", walls {ratio(walls):.3f} vs best baseline {bb['method']} {ratio(bb):.3f}"
             print(line)
         for k, v in b["tf_change"].items():
             print(f"TF change: {k}: mean of {v['frames']} orbit frames: parallel {v['parallel_gpu_ms']:.1f} ms, serial {v['serial_gpu_ms']:.1f} ms")

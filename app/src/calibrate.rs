@@ -304,11 +304,31 @@ pub struct Measured {
     pub cv: f64,
     /// Each view rendered: its index and figures.
     pub frames: Vec<(usize, NodeFrameStats)>,
+    /// With a reference partition: its computed parallel time per view,
+    /// rendered right after the partition's.
+    pub reference_per_view: Option<Vec<f64>>,
 }
 
-/// `tree` rendered on the held-out (odd) views, [`REPEATS`] times each.
-pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<Measured> {
-    let frames = bench.render(tree, (1..bench.views).step_by(2), REPEATS)?;
+/// `tree` rendered on the held-out (odd) views, [`REPEATS`] times each;
+/// with a `reference`, it too, view by view right after the tree's (so
+/// that both see the host at the same speed).
+pub fn measure(
+    bench: &Bench,
+    tree: &FlexBlockTree,
+    reference: Option<&FlexBlockTree>,
+) -> Result<Measured> {
+    let (frames, reference_per_view) = match reference {
+        None => (bench.render(tree, (1..bench.views).step_by(2), REPEATS)?, None),
+        Some(r) => {
+            let (mut frames, mut refs) = (Vec::new(), Vec::new());
+            for v in (1..bench.views).step_by(2) {
+                frames.extend(bench.render(tree, std::iter::once(v), REPEATS)?);
+                let f = bench.render(r, std::iter::once(v), REPEATS)?;
+                refs.extend(f.iter().map(|(_, s, _)| s.parallel_gpu_ms));
+            }
+            (frames, Some(refs))
+        }
+    };
     let n = frames.len().max(1) as f64;
     let per_view: Vec<f64> = frames.iter().map(|(_, s, _)| s.parallel_gpu_ms).collect();
     let mut cvs: Vec<f64> = frames
@@ -322,6 +342,7 @@ pub fn measure(bench: &Bench, tree: &FlexBlockTree) -> Result<Measured> {
         per_view,
         cv: cvs.get(cvs.len() / 2).copied().unwrap_or(0.0),
         frames: frames.into_iter().map(|(v, s, _)| (v, s)).collect(),
+        reference_per_view,
     })
 }
 

@@ -151,6 +151,15 @@ pub struct PartitionArgs {
     #[arg(long)]
     pub measure: bool,
 
+    /// With --measure and a profile's view fit: render a calibration
+    /// partition (the 3D grid of 8 nodes) interleaved with every held-out
+    /// view of every partition, and report each prediction's error also
+    /// relative to it (`view_prediction_error_vs_reference`): what is left
+    /// when the host's speed has drifted since calibrating
+    /// (`reference_drift`: the reference's own error).
+    #[arg(long, requires = "measure")]
+    pub drift_reference: bool,
+
     /// Transfer-function preset (over the store's value range) for work
     /// under the TF, calibration and measurement.
     #[arg(long, value_name = "PRESET", default_value = "default")]
@@ -574,7 +583,11 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                 r.insert("predicted_view_ms".into(), serde_json::json!(mean));
             }
             if let Some(b) = &bench {
-                let m = crate::calibrate::measure(b, t)?;
+                let reference = match (args.drift_reference, &scorer) {
+                    (true, Some(_)) => Some(Grid { three_d: true }.partition(&input, 8)?),
+                    _ => None,
+                };
+                let m = crate::calibrate::measure(b, t, reference.as_ref())?;
                 if let Some(sc) = &scorer {
                     for (v, stats) in &m.frames {
                         let images = sc.images(t, &b.camera(*v))?;
@@ -598,6 +611,12 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                     errs.sort_by(f64::total_cmp);
                     if let Some(&e) = errs.get(errs.len() / 2) {
                         r.insert("view_prediction_error".into(), serde_json::json!(e));
+                    }
+                    if let (Some(rt), Some(rm), Some(p), Some(sc)) =
+                        (&reference, &m.reference_per_view, &profile, &scorer)
+                    {
+                        let rp = sc.predict_each(p, rt)?.unwrap_or_default();
+                        r.extend(drift_corrected(v, &m.per_view, &rp, rm));
                     }
                 }
                 r.extend(parallel_measured(b, t, args.nodes)?);
@@ -898,4 +917,41 @@ fn wall_axes_parser(s: &str) -> std::result::Result<WallAxes, String> {
             }
         }
     }
+}
+
+/// Per held-out view: the partition's prediction `p` and measurement `m`,
+/// the reference's `rp` and `rm` (rendered right after it); the median
+/// over views of the reference's error (`reference_drift`) and of the
+/// partition's error with the reference's measured-over-predicted ratio
+/// applied to its prediction (`view_prediction_error_vs_reference`).
+fn drift_corrected(
+    p: &[f64],
+    m: &[f64],
+    rp: &[f64],
+    rm: &[f64],
+) -> serde_json::Map<String, serde_json::Value> {
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied()
+    };
+    let n = p.len().min(m.len()).min(rp.len()).min(rm.len());
+    let ok = |i: &usize| m[*i] > 0.0 && rp[*i] > 0.0 && rm[*i] > 0.0;
+    let drift = median((0..n).filter(ok).map(|i| (rm[i] - rp[i]) / rp[i]).collect());
+    let corrected = median(
+        (0..n)
+            .filter(ok)
+            .map(|i| (p[i] * rm[i] / rp[i] - m[i]) / m[i])
+            .collect(),
+    );
+    let mut out = serde_json::Map::new();
+    out.insert("reference_drift".into(), serde_json::json!(drift));
+    out.insert(
+        "view_prediction_error_vs_reference".into(),
+        serde_json::json!(corrected),
+    );
+    out.insert(
+        "reference_ms".into(),
+        serde_json::json!(rm.iter().sum::<f64>() / rm.len().max(1) as f64),
+    );
+    out
 }

@@ -185,6 +185,7 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
             "--method",
             "grid",
             "--measure",
+            "--drift-reference",
             "--views",
             "4",
             "--size",
@@ -207,6 +208,16 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
         r["parallel_ms_computed"].as_f64().is_some_and(|v| v > 0.0),
         "{r}"
     );
+    // The drift reference: rendered beside every view, its own error and
+    // the partition's relative to it.
+    for k in [
+        "reference_ms",
+        "reference_drift",
+        "view_prediction_error_vs_reference",
+    ] {
+        assert!(r[k].as_f64().is_some_and(f64::is_finite), "{k}: {r}");
+    }
+    assert!(r["reference_ms"].as_f64().is_some_and(|v| v > 0.0), "{r}");
     let on = r["parallel_ms_measured_on"].as_str().expect("labelled");
     if std::thread::available_parallelism().map_or(1, |c| c.get()) >= 2 {
         assert!(

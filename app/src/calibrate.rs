@@ -318,7 +318,10 @@ pub fn measure(
     reference: Option<&FlexBlockTree>,
 ) -> Result<Measured> {
     let (frames, reference_per_view) = match reference {
-        None => (bench.render(tree, (1..bench.views).step_by(2), REPEATS)?, None),
+        None => (
+            bench.render(tree, (1..bench.views).step_by(2), REPEATS)?,
+            None,
+        ),
         Some(r) => {
             let (mut frames, mut refs) = (Vec::new(), Vec::new());
             for v in (1..bench.views).step_by(2) {

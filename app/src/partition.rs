@@ -487,6 +487,11 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     let mut rows = Vec::new();
     let mut trees = Vec::new();
     for m in &methods {
+        let eval = |out: Option<&std::path::Path>, axes| {
+            evaluate(
+                m, args.nodes, &input, &weighted, walls_cost, args, cost, out, axes,
+            )
+        };
         // Walls in every orientation when the view predictor can tell them
         // apart: the one predicted fastest is kept (and written).
         let mut axes = args.wall_axes.fixed();
@@ -496,18 +501,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         {
             let mut best: Option<(f64, [usize; 2])> = None;
             for a in MovingWalls::ORIENTATIONS {
-                let e = evaluate(
-                    m,
-                    args.nodes,
-                    &input,
-                    &weighted,
-                    walls_cost,
-                    args,
-                    cost,
-                    None,
-                    Some(a),
-                );
-                let Ok(Some(Evaluated { tree: Some(t), .. })) = e else {
+                let Ok(Some(Evaluated { tree: Some(t), .. })) = eval(None, Some(a)) else {
                     continue;
                 };
                 if let Some(ms) = sc.predict_ms(p, &t)? {
@@ -518,18 +512,7 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
             }
             axes = best.map(|b| b.1).or(axes);
         }
-        let Some(e) = evaluate(
-            m,
-            args.nodes,
-            &input,
-            &weighted,
-            walls_cost,
-            args,
-            cost,
-            Some(&out),
-            axes,
-        )?
-        else {
+        let Some(e) = eval(Some(&out), axes)? else {
             eprintln!(
                 "{m}: skipped, {} is not a power of two (slab-kd takes any)",
                 args.nodes

@@ -499,18 +499,11 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         if let (true, WallAxes::Auto, Some(p), Some(sc)) =
             (is_walls, args.wall_axes, &profile, &scorer)
         {
-            let mut best: Option<(f64, [usize; 2])> = None;
-            for a in MovingWalls::ORIENTATIONS {
-                let Ok(Some(Evaluated { tree: Some(t), .. })) = eval(None, Some(a)) else {
-                    continue;
-                };
-                if let Some(ms) = sc.predict_ms(p, &t)? {
-                    if best.is_none_or(|b| ms < b.0) {
-                        best = Some((ms, a));
-                    }
-                }
-            }
-            axes = best.map(|b| b.1).or(axes);
+            let best = sc.fastest_walls(p, |a| match eval(None, Some(a)) {
+                Ok(Some(Evaluated { tree, .. })) => tree,
+                _ => None,
+            })?;
+            axes = best.map(|b| b.0).or(axes);
         }
         let Some(e) = eval(Some(&out), axes)? else {
             eprintln!(

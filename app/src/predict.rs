@@ -151,6 +151,28 @@ impl ViewScorer {
         Ok(Some(out))
     }
 
+    /// Moving walls in every orientation ([`MovingWalls::ORIENTATIONS`]),
+    /// each tree made by `make` (`None`: not made), scored over the
+    /// cameras: the orientation, predicted ms and tree of the fastest.
+    /// `None` without a view fit or when no tree was made.
+    pub fn fastest_walls(
+        &self,
+        profile: &CostProfile,
+        mut make: impl FnMut([usize; 2]) -> Option<FlexBlockTree>,
+    ) -> Result<Option<([usize; 2], f64, FlexBlockTree)>> {
+        let mut best: Option<([usize; 2], f64, FlexBlockTree)> = None;
+        for axes in flexblock_partition::partitioners::MovingWalls::ORIENTATIONS {
+            let Some(tree) = make(axes) else { continue };
+            let Some(ms) = self.predict_ms(profile, &tree)? else {
+                return Ok(None);
+            };
+            if best.as_ref().is_none_or(|b| ms < b.1) {
+                best = Some((axes, ms, tree));
+            }
+        }
+        Ok(best)
+    }
+
     /// The mean of [`ViewScorer::predict_each`] over the cameras.
     pub fn predict_ms(&self, profile: &CostProfile, tree: &FlexBlockTree) -> Result<Option<f64>> {
         Ok(self
@@ -343,40 +365,37 @@ pub fn auto_tree(
         if m == "kd" && !nodes.is_power_of_two() {
             continue;
         }
-        // Walls in every orientation: the view tells them apart.
-        let orientations: Vec<Option<[usize; 2]>> = if m == "moving-walls" && by_view {
-            MovingWalls::ORIENTATIONS.map(Some).to_vec()
-        } else {
-            vec![None]
-        };
-        let mut best: Option<(f64, FlexBlockTree)> = None;
-        for axes in orientations {
+        let partition = |axes: Option<[usize; 2]>| -> Result<Option<FlexBlockTree>> {
             let p = crate::partition::tree_partitioner(m, MovingWalls { axes, ..walls })?;
-            let tree = match p.partition(
-                if m == "moving-walls" {
-                    &weighted
-                } else {
-                    &input
-                },
-                nodes,
-            ) {
-                Ok(t) => t,
+            let data = if m == "moving-walls" {
+                &weighted
+            } else {
+                &input
+            };
+            Ok(match p.partition(data, nodes) {
+                Ok(t) => Some(t),
                 Err(e) => {
                     eprintln!("auto: {m} skipped: {e}");
-                    continue;
+                    None
                 }
-            };
-            let ms = match scorer.predict_ms(profile, &tree)? {
-                Some(v) => v,
-                None => profile.predict_ms(&tree, &weighted, nodes),
-            };
-            if best.as_ref().is_none_or(|b| ms < b.0) {
-                best = Some((ms, tree));
+            })
+        };
+        // Walls in every orientation: the view tells them apart.
+        if m == "moving-walls" && by_view {
+            let best = scorer.fastest_walls(profile, |a| partition(Some(a)).ok().flatten())?;
+            if let Some((_, ms, tree)) = best {
+                scored.push((m.to_string(), ms, tree));
             }
+            continue;
         }
-        if let Some((ms, tree)) = best {
-            scored.push((m.to_string(), ms, tree));
-        }
+        let Some(tree) = partition(None)? else {
+            continue;
+        };
+        let ms = match scorer.predict_ms(profile, &tree)? {
+            Some(v) => v,
+            None => profile.predict_ms(&tree, &weighted, nodes),
+        };
+        scored.push((m.to_string(), ms, tree));
     }
     scored.sort_by(|a, b| a.1.total_cmp(&b.1));
     let runner_up = scored.get(1).map_or("none".into(), |s| s.0.clone());

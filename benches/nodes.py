@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Render-node benchmark (issue #10; not a test): for ch2 and the uneven
 generated volume of the partition benchmark, at N = 2, 4, 8, 16: calibrate
-a cost profile (again for each N: the host's speed drifts), then per tree
-method and `--method auto`: max/mean bytes and
+a cost profile (to choose partitions by), then per tree method and `--method
+auto`, all timed together with a new calibration in interleaved rounds (the
+host's speed drifts): max/mean bytes and
 work, predicted frame time (the profile's, and the view predictor's over the
 held-out views), the parallel frame time computed from per-node GPU times on
-one device (median of 3 repeats per view, their CV beside), the view
+one device (median of 3 rounds per view, their CV beside), the view
 prediction's error, the parallel time measured with each node on its own
 thread and device where the cores allow (LP_NUM_THREADS=1), composite GPU ms
 by chain and by tree, and duplicated bytes; then per N whether auto's pick
@@ -104,19 +105,22 @@ def stores():
 def bench(name, store, nodes_list, size, views):
     profile = store / "cost-profile.json"
     rows, cals = [], {}
+    # A first calibration: the profile the partitions are chosen by (walls'
+    # orientation, auto's pick) at every N.
+    first = run(["partition", "--store", store, "--calibrate", "--calibrate-nodes", "2,8,27",
+                 "--views", views, "--size", size, "--profile", profile, "--json"])
     for n in nodes_list:
-        # Calibrated again before each node count: this host's speed drifts
-        # by up to 30 % over minutes (the same render measured 44 and 58 ms
-        # a quarter of an hour apart), which a profile fitted once would
-        # read as prediction error. The fit still sees only the 3D grids.
-        cals[n] = run(["partition", "--store", store, "--calibrate", "--calibrate-nodes", "2,8,27",
-                       "--views", views, "--size", size, "--profile", profile, "--json"])
         for one_cell in (False, True):
-            # auto: every tree method, then the one predicted fastest.
+            # auto: every tree method, then the one predicted fastest. Each
+            # command calibrates again in the same interleaved timing rounds
+            # as its partitions (--calibrate --measure): this host's speed
+            # drifts by tens of percent over minutes, and a fit made minutes
+            # before would read that drift as prediction error. The fit
+            # still sees only the 3D grids, on the even views.
             methods = ["auto"] if not one_cell else ["moving-walls"]
             args = ["partition", "--store", store, "--nodes", n, "--method", ",".join(methods),
-                    "--profile", profile, "--measure", "--drift-reference", "--views", views,
-                    "--size", size, "--json", "--out", WORK / f"{name}-parts"]
+                    "--profile", profile, "--measure", "--calibrate", "--calibrate-nodes", "2,8,27",
+                    "--views", views, "--size", size, "--json", "--out", WORK / f"{name}-parts"]
             if one_cell:
                 args.append("--one-cell-per-node")
             for r in run(args):
@@ -139,16 +143,9 @@ def bench(name, store, nodes_list, size, views):
                 r["composite_tree_ms"] = comp["tree"]
                 r["label"] = label
                 rows.append(r)
-        # The drift probe: a calibration partition (the 8-node 3D grid)
-        # measured again after the node count's partitions. Its error is
-        # what the host's drift since calibrating adds to every row's.
-        probe = run(["partition", "--store", store, "--nodes", 8, "--method", "grid-3d",
-                     "--profile", profile, "--measure", "--views", views, "--size", size, "--json",
-                     "--out", WORK / f"{name}-probe"])[0]
-        cals[n]["drift_probe"] = {k: probe.get(k) for k in
-                                  ("predicted_view_ms", "parallel_ms_computed", "view_prediction_error",
-                                   "repeat_cv")}
-    return {"calibration": cals[nodes_list[0]], "calibrations": cals, "rows": rows}
+            key = f"{n}" + (" (1/node)" if one_cell else "")
+            cals[key] = json.loads(profile.read_text())
+    return {"calibration": first, "calibrations": cals, "rows": rows}
 
 
 def tf_change(name, store, size, views):
@@ -192,14 +189,11 @@ def main():
         for n, cal in b["calibrations"].items():
             view = cal.get("view") or {}
             if view:
-                probe = cal.get("drift_probe") or {}
-                print(f"view fit before N={n}: held-out image error {100 * view['held_out_error']:.1f}%, frames "
+                print(f"view fit beside N={n}: held-out image error {100 * view['held_out_error']:.1f}%, frames "
                       f"{100 * view['held_out_frame_error']:.1f}% (worst partition "
-                      f"{100 * view['worst_partition_error']:.1f}%), repeats' CV {100 * view['held_out_cv']:.1f}%; "
-                      f"drift probe after N={n} (grid-3d, 8 nodes): "
-                      f"{100 * (probe.get('view_prediction_error') or float('nan')):+.1f}%")
+                      f"{100 * view['worst_partition_error']:.1f}%), rounds' CV {100 * view['held_out_cv']:.1f}%")
         print(f"{'N':>3} {'method':<22} {'cells':>5} {'max/mean B':>10} {'max/mean W':>10} "
-              f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'vs ref':>7} {'drift':>6} {'CV %':>5} {'thr ms':>7} "
+              f"{'pred ms':>8} {'view ms':>8} {'meas ms':>8} {'view err':>8} {'CV %':>5} {'thr ms':>7} "
               f"{'chain ms':>8} {'tree ms':>8} {'dup MiB':>8}")
         for r in b["rows"]:
             meas = r["parallel_ms_computed"]
@@ -207,10 +201,8 @@ def main():
             thr = r.get("parallel_ms_measured")
             print(f"{r['nodes']:>3} {r['label']:<22} {r['cells']:>5} {r['max_over_mean']:>10.3f} "
                   f"{r['max_over_mean_work']:>10.3f} {r['predicted_ms']:>8.1f} "
-                  f"{r.get('predicted_view_ms', float('nan')):>8.1f} {meas:>8.1f} "
-                  f"{100 * ve if ve is not None else float('nan'):>7.1f}% "
-                  f"{100 * (r.get('view_prediction_error_vs_reference') or float('nan')):>6.1f}% "
-                  f"{100 * (r.get('reference_drift') or float('nan')):>5.1f}% {100 * r.get('repeat_cv', 0):>5.1f} "
+                  f"{r.get('predicted_held_out_ms', float('nan')):>8.1f} {meas:>8.1f} "
+                  f"{100 * ve if ve is not None else float('nan'):>7.1f}% {100 * r.get('repeat_cv', 0):>5.1f} "
                   f"{thr if thr is not None else float('nan'):>7.1f} {r['composite_chain_ms']:>8.2f} "
                   f"{r['composite_tree_ms']:>8.2f} {r['duplicated_bytes'] / 2**20:>8.2f}")
         # Targets: auto's pick against the measured fastest; the DP against
@@ -234,22 +226,13 @@ def main():
                          f"{best_base['method']} {best_base['parallel_ms_computed']:.1f} ms")
             if errs:
                 line += f"; view error median {100 * errs[len(errs) // 2]:.1f}%, worst {100 * errs[-1]:.1f}%"
-            rel = sorted(abs(r["view_prediction_error_vs_reference"]) for r in tree_rows
-                         if r.get("view_prediction_error_vs_reference") is not None)
-            if rel:
-                line += (f"; vs the interleaved reference: within 10 % {sum(e <= 0.10 for e in rel)}"
-                         f" of {len(rel)}, worst {100 * rel[-1]:.1f}%")
-            # Measured relative to the reference rendered beside it (the
-            # host's drift divided out): auto's pick and walls again.
-            ratio = lambda r: r["parallel_ms_computed"] / r["reference_ms"] if r.get("reference_ms") else None
-            if all(ratio(r) for r in tree_rows + [auto]):
-                fr = min(tree_rows, key=ratio)
-                line += (f"; per reference: auto {ratio(auto):.3f} vs fastest {fr['method']} {ratio(fr):.3f}"
-                         f" ({100 * (ratio(auto) / ratio(fr) - 1):+.1f}%)")
-                if walls and base:
-                    bb = min(base, key=ratio)
-                    line += f", walls {ratio(walls):.3f} vs best baseline {bb['method']} {ratio(bb):.3f}"
             print(line)
+        # The Done-when bound: per partition, the median held-out error
+        # within max(10 %, 2 x the rounds' CV).
+        parts = [r for r in b["rows"] if r["method"] != "auto" and "view_prediction_error" in r]
+        within = sum(abs(r["view_prediction_error"]) <= 0.10 for r in parts)
+        bound = sum(abs(r["view_prediction_error"]) <= max(0.10, 2 * r.get("repeat_cv", 0)) for r in parts)
+        print(f"partitions within 10 %: {within} of {len(parts)}; within max(10 %, 2 CV): {bound} of {len(parts)}")
         for k, v in b["tf_change"].items():
             print(f"TF change: {k}: mean of {v['frames']} orbit frames: parallel {v['parallel_gpu_ms']:.1f} ms, serial {v['serial_gpu_ms']:.1f} ms")
     (OUT / "nodes.json").write_text(json.dumps(report, indent=1))

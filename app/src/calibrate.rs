@@ -4,16 +4,18 @@
 //! non-empty voxels, samples under the TF), render time per node image as
 //! `a + b·work` on half the views and scores it on the other half; the
 //! predictor with the lowest held-out error is kept in a versioned profile
-//! with the compositing time per pixel. Measuring renders a partition on
-//! the held-out views and reports its parallel frame time (computed from
-//! the measured per-node times on one device) and, with every node on its
-//! own thread and device, the measured one.
+//! with the compositing time per pixel. Measuring renders partitions on
+//! the held-out views and reports their parallel frame times (computed
+//! from the measured per-node times on one device) and, with every node on
+//! its own thread and device, the measured one. Calibration and
+//! measurement time their partitions together, in interleaved rounds
+//! ([`crate::rounds`]).
 
+use crate::rounds::{Job, Timed};
 use anyhow::{bail, Context, Result};
 use flexblock_cluster::{barrier, composite, Composition, Exchange, ThreadTransport, Transport};
 use flexblock_engine::{
-    cost::brick_work, BrickOptions, CompositeMethod, Device, DeviceOptions, Frame, NodeFrameStats,
-    NodeRenderer,
+    cost::brick_work, BrickOptions, Device, DeviceOptions, Frame, NodeFrameStats, NodeRenderer,
 };
 use flexblock_partition::partitioners::{
     fit_line, relative_error, CostProfile, Fit, FlexBlockTree, PartitionInput, Predictor,
@@ -98,85 +100,11 @@ impl Bench {
         let exponent = self.settings.step / self.settings.step_ref;
         brick_work(self.source.as_ref(), bricks, p, &self.tf, exponent)
     }
-
-    /// Renders `views` (indices) over `tree`'s nodes: once untimed (the
-    /// pools warm, every brick loaded), then `repeats` times. Per view the
-    /// figures of the repeats, with each node image's time and the frame's
-    /// parallel and serial times their medians, and each image's CV.
-    pub fn render(
-        &self,
-        tree: &FlexBlockTree,
-        views: impl Iterator<Item = usize>,
-        repeats: usize,
-    ) -> Result<Vec<(usize, NodeFrameStats, Vec<f64>)>> {
-        let options = BrickOptions {
-            device_memory: self.device_memory,
-            readers: 2,
-            ..BrickOptions::default()
-        };
-        let mut nodes = NodeRenderer::new(
-            &self.device,
-            Arc::clone(&self.source),
-            self.geometry,
-            options,
-            tree.clone(),
-            CompositeMethod::Chain,
-        )?;
-        let mut out = Vec::new();
-        let result = (|| -> Result<()> {
-            for v in views {
-                let frame = Frame {
-                    camera: self.camera(v),
-                    tf: &self.tf,
-                    settings: self.settings,
-                    width: self.size.0,
-                    height: self.size.1,
-                };
-                nodes.render(&self.device, &frame)?;
-                let mut all = Vec::new();
-                for _ in 0..repeats.max(1) {
-                    all.push(nodes.render(&self.device, &frame)?.1);
-                }
-                out.push((v, median_stats(all)?));
-            }
-            Ok(())
-        })();
-        nodes.destroy(&self.device)?;
-        result?;
-        Ok(out.into_iter().map(|(v, (s, cv))| (v, s, cv)).collect())
-    }
 }
 
-/// The median of `xs` (not empty).
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
-}
-
-/// Repeats of one view as one: the first's figures with every image's
-/// time, and the parallel and serial frame times, the repeats' medians;
-/// and each image's coefficient of variation over the repeats.
-fn median_stats(all: Vec<NodeFrameStats>) -> Result<(NodeFrameStats, Vec<f64>)> {
-    let first = all.first().cloned().context("no repeat")?;
-    if all.iter().any(|s| s.runs.len() != first.runs.len()) {
-        bail!("the repeats of a view rendered different images");
-    }
-    let mut out = first;
-    let mut cvs = Vec::with_capacity(out.runs.len());
-    for (k, run) in out.runs.iter_mut().enumerate() {
-        let xs: Vec<f64> = all.iter().map(|s| s.runs[k].gpu_ms).collect();
-        let mean = xs.iter().sum::<f64>() / xs.len() as f64;
-        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
-        cvs.push(if mean > 0.0 { var.sqrt() / mean } else { 0.0 });
-        run.gpu_ms = median(xs);
-    }
-    out.parallel_gpu_ms = median(all.iter().map(|s| s.parallel_gpu_ms).collect());
-    out.serial_gpu_ms = median(all.iter().map(|s| s.serial_gpu_ms).collect());
-    Ok((out, cvs))
-}
-
-/// Timed repeats of every calibration and measurement view.
-pub const REPEATS: usize = 3;
+/// Timed rounds ([`crate::rounds`]) of every calibration and measurement
+/// view: each (partition, view) is timed this many times, a round apart.
+pub const ROUNDS: usize = 3;
 
 /// Sum of `work` over the base bricks whose tiles meet one of `cells`.
 fn run_work(bricks: &[BaseBrick], work: &[u64], tile: u32, cells: &[Box3]) -> u64 {
@@ -192,15 +120,41 @@ fn run_work(bricks: &[BaseBrick], work: &[u64], tile: u32, cells: &[Box3]) -> u6
         .sum()
 }
 
+/// The held-out views of `bench`'s orbit (the odd ones).
+pub fn held_out_views(bench: &Bench) -> Vec<usize> {
+    (1..bench.views).step_by(2).collect()
+}
+
 /// Fits the profile of `bench` from renders of `trees` (partitions whose
 /// cells span a wide range of work): even views fit, odd views score.
-pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Result<CostProfile> {
+/// `also` are rendered on the held-out views in the same rounds (so that
+/// the fit and their times see the host alike); their timings are
+/// returned, in order.
+pub fn calibrate(
+    bench: &Bench,
+    store: &Store,
+    trees: &[FlexBlockTree],
+    also: &[&FlexBlockTree],
+) -> Result<(CostProfile, Vec<Vec<Timed>>)> {
     let bricks = &store.manifest.bricks;
     let tile = store.manifest.brick_size;
+    let jobs: Vec<Job<'_>> = trees
+        .iter()
+        .map(|tree| Job {
+            tree,
+            views: (0..bench.views).collect(),
+        })
+        .chain(also.iter().map(|&tree| Job {
+            tree,
+            views: held_out_views(bench),
+        }))
+        .collect();
+    let mut timed = bench.render_rounds(&jobs, ROUNDS)?;
+    let others = timed.split_off(trees.len());
     let mut frames = Vec::new();
     let mut calibrated = Vec::new();
-    for tree in trees {
-        for (v, s, cvs) in bench.render(tree, 0..bench.views, REPEATS)? {
+    for (tree, per_view) in trees.iter().zip(timed) {
+        for (v, s, cvs) in per_view {
             frames.push((v, s.clone(), tree));
             calibrated.push(crate::predict::Calibrated {
                 view: v,
@@ -268,9 +222,9 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
         &bench.scorer(0..bench.views)?,
         &calibrated,
         composite_ms_per_pixel,
-        REPEATS,
+        ROUNDS,
     )?;
-    Ok(CostProfile {
+    let profile = CostProfile {
         format: PROFILE_FORMAT.into(),
         version: PROFILE_VERSION,
         device: bench.device.info().name.clone(),
@@ -288,7 +242,8 @@ pub fn calibrate(bench: &Bench, store: &Store, trees: &[FlexBlockTree]) -> Resul
         fit_views: bench.views.div_ceil(2),
         held_out_views: bench.views / 2,
         view: Some(view),
-    })
+    };
+    Ok((profile, others))
 }
 
 /// What `--measure` found for one partition on the held-out views.
@@ -309,44 +264,52 @@ pub struct Measured {
     pub reference_per_view: Option<Vec<f64>>,
 }
 
-/// `tree` rendered on the held-out (odd) views, [`REPEATS`] times each;
-/// with a `reference`, it too, view by view right after the tree's (so
-/// that both see the host at the same speed).
+impl Measured {
+    /// A partition's held-out views' timings as measured; `reference`:
+    /// the reference partition's, from the same rounds.
+    pub fn from_timed(frames: Vec<Timed>, reference: Option<&[Timed]>) -> Self {
+        let n = frames.len().max(1) as f64;
+        let per_view: Vec<f64> = frames.iter().map(|(_, s, _)| s.parallel_gpu_ms).collect();
+        let mut cvs: Vec<f64> = frames
+            .iter()
+            .flat_map(|(_, _, c)| c.iter().copied())
+            .collect();
+        cvs.sort_by(f64::total_cmp);
+        Self {
+            parallel_ms: per_view.iter().sum::<f64>() / n,
+            serial_ms: frames.iter().map(|(_, s, _)| s.serial_gpu_ms).sum::<f64>() / n,
+            per_view,
+            cv: cvs.get(cvs.len() / 2).copied().unwrap_or(0.0),
+            frames: frames.into_iter().map(|(v, s, _)| (v, s)).collect(),
+            reference_per_view: reference
+                .map(|r| r.iter().map(|(_, s, _)| s.parallel_gpu_ms).collect()),
+        }
+    }
+}
+
+/// `trees` rendered on the held-out (odd) views in [`ROUNDS`] interleaved
+/// rounds; with a `reference`, it too, in the same rounds (so that all see
+/// the host at the same speeds).
 pub fn measure(
     bench: &Bench,
-    tree: &FlexBlockTree,
+    trees: &[&FlexBlockTree],
     reference: Option<&FlexBlockTree>,
-) -> Result<Measured> {
-    let (frames, reference_per_view) = match reference {
-        None => (
-            bench.render(tree, (1..bench.views).step_by(2), REPEATS)?,
-            None,
-        ),
-        Some(r) => {
-            let (mut frames, mut refs) = (Vec::new(), Vec::new());
-            for v in (1..bench.views).step_by(2) {
-                frames.extend(bench.render(tree, std::iter::once(v), REPEATS)?);
-                let f = bench.render(r, std::iter::once(v), REPEATS)?;
-                refs.extend(f.iter().map(|(_, s, _)| s.parallel_gpu_ms));
-            }
-            (frames, Some(refs))
-        }
-    };
-    let n = frames.len().max(1) as f64;
-    let per_view: Vec<f64> = frames.iter().map(|(_, s, _)| s.parallel_gpu_ms).collect();
-    let mut cvs: Vec<f64> = frames
+) -> Result<Vec<Measured>> {
+    let jobs: Vec<Job<'_>> = trees
         .iter()
-        .flat_map(|(_, _, c)| c.iter().copied())
+        .copied()
+        .chain(reference)
+        .map(|tree| Job {
+            tree,
+            views: held_out_views(bench),
+        })
         .collect();
-    cvs.sort_by(f64::total_cmp);
-    Ok(Measured {
-        parallel_ms: per_view.iter().sum::<f64>() / n,
-        serial_ms: frames.iter().map(|(_, s, _)| s.serial_gpu_ms).sum::<f64>() / n,
-        per_view,
-        cv: cvs.get(cvs.len() / 2).copied().unwrap_or(0.0),
-        frames: frames.into_iter().map(|(v, s, _)| (v, s)).collect(),
-        reference_per_view,
-    })
+    let mut timed = bench.render_rounds(&jobs, ROUNDS)?;
+    let reference = reference.and_then(|_| timed.pop());
+    Ok(timed
+        .into_iter()
+        .map(|t| Measured::from_timed(t, reference.as_deref()))
+        .collect())
 }
 
 /// Mean frame time of `tree` over the held-out (odd) views with every

@@ -10,6 +10,7 @@ mod info;
 mod input;
 mod mosaic;
 mod partition;
+mod partition_measure;
 mod predict;
 mod prep;
 mod pyramid;
@@ -20,6 +21,7 @@ mod render_nodes;
 #[cfg(feature = "mpi")]
 mod render_ranks;
 mod report;
+mod rounds;
 mod trace;
 mod trace_gpu;
 #[cfg(feature = "mpi")]

@@ -1,6 +1,7 @@
 //! `flexblock partition`: partition a store for N render nodes with one or
 //! more methods, write the partitions, and print a comparison table.
 
+use crate::partition_measure::{measure_rows, MeasureJobs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use flexblock_partition::partitioners::MovingWalls;
@@ -29,8 +30,9 @@ pub struct PartitionArgs {
     /// store; N a power of two), slab-kd, grouping (brick-grouping DP,
     /// orthographic views), moving-walls (DP over z-stages and x-walls), all,
     /// or auto: every tree method, each scored by the profile's predictor
-    /// over the --views orbit, the fastest predicted kept (its tree written
-    /// as auto-N.json; needs --profile or STORE/cost-profile.json).
+    /// over the --views orbit (with --measure: over the held-out views it is
+    /// measured on), the fastest predicted kept (its tree written as
+    /// auto-N.json; needs --profile or STORE/cost-profile.json).
     #[arg(
         long,
         value_name = "METHODS",
@@ -128,7 +130,11 @@ pub struct PartitionArgs {
     /// against three predictors of work (tiles, non-empty voxels, samples
     /// under --tf) on half the views, score them on the other half, keep
     /// the best, and write the profile to --profile (default
-    /// STORE/cost-profile.json).
+    /// STORE/cost-profile.json). With --measure: calibrate in the same
+    /// timing rounds as the measured partitions (the host's drift falls on
+    /// the fit and the measurements alike) and predict them by the new fit;
+    /// the partitions themselves (walls' orientation, --method auto's pick)
+    /// are still chosen by the profile given before.
     #[arg(long)]
     pub calibrate: bool,
 
@@ -142,8 +148,10 @@ pub struct PartitionArgs {
     )]
     pub calibrate_nodes: Vec<usize>,
 
-    /// Also render every tree partition on the held-out views and report
-    /// its parallel frame time beside the prediction: computed from
+    /// Also render every tree partition on the held-out views — all of them
+    /// together, in interleaved timing rounds, each view timed once a
+    /// round — and report its parallel frame time beside the prediction
+    /// and the rounds' CV: computed from
     /// per-node GPU times on this one device (`parallel_ms_computed`), and
     /// measured with every node on its own thread and Vulkan device,
     /// composited by binary swap (`parallel_ms_measured`; on a CPU device
@@ -152,8 +160,8 @@ pub struct PartitionArgs {
     pub measure: bool,
 
     /// With --measure and a profile's view fit: render a calibration
-    /// partition (the 3D grid of 8 nodes) interleaved with every held-out
-    /// view of every partition, and report each prediction's error also
+    /// partition (the 3D grid of 8 nodes) in the same rounds as the
+    /// partitions, and report each prediction's error also
     /// relative to it (`view_prediction_error_vs_reference`): what is left
     /// when the host's speed has drifted since calibrating
     /// (`reference_drift`: the reference's own error).
@@ -358,7 +366,7 @@ fn two_tier(
 pub fn run(args: &PartitionArgs) -> Result<()> {
     let store = Store::open(&args.store)?;
     let input = PartitionInput::from_store(&store)?;
-    if args.calibrate {
+    if args.calibrate && !args.measure {
         return calibrate(args, &store, &input);
     }
     let auto = args
@@ -380,10 +388,20 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         }
         (None, false) => None,
     };
-    let mut profile = profile_path
-        .as_ref()
-        .map(|p| CostProfile::load(p))
-        .transpose()?;
+    // --calibrate --measure writes the profile it will predict by: one
+    // that is not there yet is not needed, except to choose by (auto).
+    let refits = args.calibrate && args.measure;
+    let mut profile = match &profile_path {
+        Some(p) if refits && !auto && !p.exists() => None,
+        Some(p) => Some(CostProfile::load(p).with_context(|| {
+            if refits {
+                "--method auto chooses by the profile given before --calibrate refits it beside the measurements: run `flexblock partition --calibrate` alone first"
+            } else {
+                "--profile"
+            }
+        })?),
+        None => None,
+    };
     if let (Some(p), Some(name)) = (profile.as_mut(), &args.predictor) {
         let fit = p
             .fits
@@ -432,9 +450,13 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
         None
     };
     // The view predictor over the held-out views of the --views orbit
-    // (all of them for --method auto), when the profile has a view fit.
-    let scorer = profile.as_ref().filter(|p| p.view.is_some()).map(|_| {
-        let views: Vec<usize> = if auto {
+    // (all of them for --method auto, unless measured), when the profile
+    // has a view fit.
+    // With --calibrate --measure the refitted profile will have one.
+    let viewed =
+        profile.as_ref().is_some_and(|p| p.view.is_some()) || (args.calibrate && bench.is_some());
+    let scorer = viewed.then(|| {
+        let views: Vec<usize> = if auto && !args.measure {
             (0..args.views).collect()
         } else {
             (1..args.views).step_by(2).collect()
@@ -486,6 +508,8 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
     };
     let mut rows = Vec::new();
     let mut trees = Vec::new();
+    // (row, tree) of each partition that has a tree: what --measure renders.
+    let mut measured_at = Vec::new();
     for m in &methods {
         let eval = |out: Option<&std::path::Path>, axes| {
             evaluate(
@@ -558,50 +582,29 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                 let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
                 r.insert("predicted_view_ms".into(), serde_json::json!(mean));
             }
-            if let Some(b) = &bench {
-                let reference = match (args.drift_reference, &scorer) {
-                    (true, Some(_)) => Some(Grid { three_d: true }.partition(&input, 8)?),
-                    _ => None,
-                };
-                let m = crate::calibrate::measure(b, t, reference.as_ref())?;
-                if let Some(sc) = &scorer {
-                    for (v, stats) in &m.frames {
-                        let images = sc.images(t, &b.camera(*v))?;
-                        crate::predict::dump_images("measure", *v, t, &images, stats)?;
-                    }
-                }
-                r.insert(
-                    "parallel_ms_computed".into(),
-                    serde_json::json!(m.parallel_ms),
-                );
-                r.insert("measured_serial_ms".into(), serde_json::json!(m.serial_ms));
-                r.insert("repeat_cv".into(), serde_json::json!(m.cv));
-                if let Some(v) = &view_pred {
-                    // Per held-out view, then the median over views.
-                    let mut errs: Vec<f64> = v
-                        .iter()
-                        .zip(&m.per_view)
-                        .filter(|(_, &q)| q > 0.0)
-                        .map(|(&p, &q)| (p - q) / q)
-                        .collect();
-                    errs.sort_by(f64::total_cmp);
-                    if let Some(&e) = errs.get(errs.len() / 2) {
-                        r.insert("view_prediction_error".into(), serde_json::json!(e));
-                    }
-                    if let (Some(rt), Some(rm), Some(p), Some(sc)) =
-                        (&reference, &m.reference_per_view, &profile, &scorer)
-                    {
-                        let rp = sc.predict_each(p, rt)?.unwrap_or_default();
-                        r.extend(drift_corrected(v, &m.per_view, &rp, rm));
-                    }
-                }
-                r.extend(parallel_measured(b, t, args.nodes)?);
-            }
         }
-        rows.push(row);
         if let Some(t) = e.tree {
+            measured_at.push((rows.len(), trees.len()));
             trees.push((m.clone(), t));
         }
+        rows.push(row);
+    }
+    // Every partition measured together, in interleaved rounds.
+    if let Some(b) = &bench {
+        let jobs = MeasureJobs {
+            trees: &trees,
+            at: &measured_at,
+        };
+        measure_rows(
+            args,
+            b,
+            &store,
+            &input,
+            &mut rows,
+            jobs,
+            &mut profile,
+            scorer.as_ref(),
+        )?;
     }
     if auto {
         let chosen = choose_auto(&rows)?;
@@ -715,6 +718,26 @@ fn write_atomic(path: &std::path::Path, text: &str) -> Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
 }
 
+/// The calibration partitions: 3D grids of `--calibrate-nodes` nodes
+/// (regular grids: their cells' work differs widely, what a fit needs).
+pub(crate) fn calibration_trees(
+    args: &PartitionArgs,
+    input: &PartitionInput<'_>,
+) -> Result<Vec<FlexBlockTree>> {
+    Ok(args
+        .calibrate_nodes
+        .iter()
+        .map(|&n| Grid { three_d: true }.partition(input, n))
+        .collect::<flexblock_partition::Result<Vec<_>>>()?)
+}
+
+/// Where `--calibrate` writes the profile.
+pub(crate) fn profile_path(args: &PartitionArgs) -> PathBuf {
+    args.profile
+        .clone()
+        .unwrap_or_else(|| args.store.join("cost-profile.json"))
+}
+
 /// `--calibrate`: fit the profile from renders of 3D grid partitions.
 fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) -> Result<()> {
     let bench = crate::calibrate::Bench::open(
@@ -724,107 +747,61 @@ fn calibrate(args: &PartitionArgs, store: &Store, input: &PartitionInput<'_>) ->
         args.views,
         args.device_memory,
     )?;
-    // Regular grids: their cells' work differs widely (what a fit needs).
-    let trees = args
-        .calibrate_nodes
-        .iter()
-        .map(|&n| Grid { three_d: true }.partition(input, n))
-        .collect::<flexblock_partition::Result<Vec<_>>>()?;
+    let trees = calibration_trees(args, input)?;
     let t0 = Instant::now();
-    let profile = crate::calibrate::calibrate(&bench, store, &trees)?;
-    let path = args
-        .profile
-        .clone()
-        .unwrap_or_else(|| args.store.join("cost-profile.json"));
+    let (profile, _) = crate::calibrate::calibrate(&bench, store, &trees, &[])?;
+    let path = profile_path(args);
     profile.save(&path)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&profile)?);
     } else {
-        eprintln!(
-            "{:<9} {:>14} {:>14} {:>10} {:>10}",
-            "predictor", "ms per image", "ms per unit", "fit err", "held out"
-        );
-        for f in &profile.fits {
-            eprintln!(
-                "{:<9} {:>14.4} {:>14.3e} {:>9.1}% {:>9.1}%",
-                format!("{:?}", f.predictor).to_lowercase(),
-                f.per_image_ms,
-                f.per_unit_ms,
-                100.0 * f.fit_error,
-                100.0 * f.held_out_error
-            );
-        }
-        if let Some(v) = &profile.view {
-            eprintln!(
-                "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample + {:.3e} per lookup + {:.3e} per tile; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); repeats' CV {:.1}% ({} repeats)",
-                v.per_image_ms,
-                v.per_pixel_ms,
-                v.per_sample_ms,
-                v.per_lookup_ms,
-                v.per_tile_ms,
-                100.0 * v.fit_error,
-                100.0 * v.held_out_error,
-                100.0 * v.held_out_frame_error,
-                100.0 * v.worst_partition_error,
-                100.0 * v.held_out_cv,
-                v.repeats
-            );
-        }
-        eprintln!(
-            "kept {:?}; composite {:.3e} ms per pixel; {} views fitted, {} held out; {:.1} s on {}",
-            profile.best.predictor,
-            profile.composite_ms_per_pixel,
-            profile.fit_views,
-            profile.held_out_views,
-            t0.elapsed().as_secs_f64(),
-            profile.device
-        );
+        print_profile(&profile, t0.elapsed().as_secs_f64());
         eprintln!("wrote {}", path.display());
     }
     Ok(())
 }
 
-/// `parallel_ms_measured`: the nodes on their own threads and devices
-/// ([`crate::calibrate::measure_threads`]), when the host has a core per
-/// node; else `null` and the reason. Labelled with what shares the cores.
-fn parallel_measured(
-    bench: &crate::calibrate::Bench,
-    tree: &FlexBlockTree,
-    nodes: usize,
-) -> Result<serde_json::Map<String, serde_json::Value>> {
-    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-    let lp = std::env::var("LP_NUM_THREADS").ok();
-    let per_node = lp
-        .as_deref()
-        .and_then(|v| v.parse::<usize>().ok())
-        .unwrap_or(cores);
-    let cpu = bench.device.info().kind == "CPU";
-    let mut m = serde_json::Map::new();
-    let note = if cpu && nodes * per_node > cores {
-        m.insert("parallel_ms_measured".into(), serde_json::Value::Null);
-        format!(
-            "not measured: {nodes} nodes x {per_node} device threads (LP_NUM_THREADS) > {cores} cores on a CPU device"
-        )
-    } else {
-        let ms = crate::calibrate::measure_threads(bench, tree)?;
-        m.insert("parallel_ms_measured".into(), serde_json::json!(ms));
-        if cpu {
-            format!("measured: {nodes} threads on one CPU device's host ({cores} cores, LP_NUM_THREADS={})", lp.unwrap_or_else(|| "unset".into()))
-        } else {
-            format!("measured: {nodes} threads, one device each")
-        }
-    };
-    m.insert("parallel_ms_measured_on".into(), note.into());
-    Ok(m)
-}
-
-/// `tile` or `block` (`--wall-grain`).
-fn grain_parser(s: &str) -> Result<WallGrain, String> {
-    match s.trim().to_ascii_lowercase().as_str() {
-        "tile" => Ok(WallGrain::Tile),
-        "block" => Ok(WallGrain::Block),
-        other => Err(format!("`{other}`: tile or block")),
+/// The profile's fits as a table on stderr.
+pub(crate) fn print_profile(profile: &CostProfile, seconds: f64) {
+    eprintln!(
+        "{:<9} {:>14} {:>14} {:>10} {:>10}",
+        "predictor", "ms per image", "ms per unit", "fit err", "held out"
+    );
+    for f in &profile.fits {
+        eprintln!(
+            "{:<9} {:>14.4} {:>14.3e} {:>9.1}% {:>9.1}%",
+            format!("{:?}", f.predictor).to_lowercase(),
+            f.per_image_ms,
+            f.per_unit_ms,
+            100.0 * f.fit_error,
+            100.0 * f.held_out_error
+        );
     }
+    if let Some(v) = &profile.view {
+        eprintln!(
+            "view fit: {:.4} ms per image + {:.3e} per pixel + {:.3e} per sample + {:.3e} per lookup + {:.3e} per tile; image error {:.1}% fitted, {:.1}% held out; held-out frames {:.1}% (worst partition {:.1}%); rounds' CV {:.1}% ({} rounds)",
+            v.per_image_ms,
+            v.per_pixel_ms,
+            v.per_sample_ms,
+            v.per_lookup_ms,
+            v.per_tile_ms,
+            100.0 * v.fit_error,
+            100.0 * v.held_out_error,
+            100.0 * v.held_out_frame_error,
+            100.0 * v.worst_partition_error,
+            100.0 * v.held_out_cv,
+            v.repeats
+        );
+    }
+    eprintln!(
+        "kept {:?}; composite {:.3e} ms per pixel; {} views fitted, {} held out; {:.1} s on {}",
+        profile.best.predictor,
+        profile.composite_ms_per_pixel,
+        profile.fit_views,
+        profile.held_out_views,
+        seconds,
+        profile.device
+    );
 }
 
 /// `--method auto`: the row with the lowest predicted frame time (the view
@@ -895,39 +872,11 @@ fn wall_axes_parser(s: &str) -> std::result::Result<WallAxes, String> {
     }
 }
 
-/// Per held-out view: the partition's prediction `p` and measurement `m`,
-/// the reference's `rp` and `rm` (rendered right after it); the median
-/// over views of the reference's error (`reference_drift`) and of the
-/// partition's error with the reference's measured-over-predicted ratio
-/// applied to its prediction (`view_prediction_error_vs_reference`).
-fn drift_corrected(
-    p: &[f64],
-    m: &[f64],
-    rp: &[f64],
-    rm: &[f64],
-) -> serde_json::Map<String, serde_json::Value> {
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied()
-    };
-    let n = p.len().min(m.len()).min(rp.len()).min(rm.len());
-    let ok = |i: &usize| m[*i] > 0.0 && rp[*i] > 0.0 && rm[*i] > 0.0;
-    let drift = median((0..n).filter(ok).map(|i| (rm[i] - rp[i]) / rp[i]).collect());
-    let corrected = median(
-        (0..n)
-            .filter(ok)
-            .map(|i| (p[i] * rm[i] / rp[i] - m[i]) / m[i])
-            .collect(),
-    );
-    let mut out = serde_json::Map::new();
-    out.insert("reference_drift".into(), serde_json::json!(drift));
-    out.insert(
-        "view_prediction_error_vs_reference".into(),
-        serde_json::json!(corrected),
-    );
-    out.insert(
-        "reference_ms".into(),
-        serde_json::json!(rm.iter().sum::<f64>() / rm.len().max(1) as f64),
-    );
-    out
+/// `tile` or `block` (`--wall-grain`).
+fn grain_parser(s: &str) -> Result<WallGrain, String> {
+    match s.trim().to_ascii_lowercase().as_str() {
+        "tile" => Ok(WallGrain::Tile),
+        "block" => Ok(WallGrain::Block),
+        other => Err(format!("`{other}`: tile or block")),
+    }
 }

@@ -72,6 +72,13 @@ impl Image {
     }
 }
 
+/// `profile`'s frame time for a view's node `images`, ms (`None`: the
+/// profile has no view fit).
+pub fn frame_ms(profile: &CostProfile, images: &[Image]) -> Option<f64> {
+    let im: Vec<(u32, [f64; 4])> = images.iter().map(|i| (i.node, i.features())).collect();
+    profile.predict_view_ms(&im)
+}
+
 /// What the predictor needs of a volume and its views.
 pub struct ViewScorer {
     cost: ViewCost,
@@ -141,12 +148,7 @@ impl ViewScorer {
         }
         let mut out = Vec::with_capacity(self.cameras.len());
         for c in &self.cameras {
-            let im: Vec<(u32, [f64; 4])> = self
-                .images(tree, c)?
-                .iter()
-                .map(|i| (i.node, i.features()))
-                .collect();
-            out.extend(profile.predict_view_ms(&im));
+            out.extend(frame_ms(profile, &self.images(tree, c)?));
         }
         Ok(Some(out))
     }

@@ -231,6 +231,47 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
             "{r}"
         );
     }
+    // Calibrated in the same rounds as the measurement: a profile that is
+    // not there yet is written, and the partition is predicted by it on the
+    // very views it was measured on.
+    let refit = dir.path().join("refit.json");
+    let o = flexblock(&[
+        "partition",
+        "--store",
+        s(&store),
+        "--nodes",
+        "2",
+        "--method",
+        "grid",
+        "--measure",
+        "--calibrate",
+        "--calibrate-nodes",
+        "8",
+        "--views",
+        "4",
+        "--size",
+        "32x32",
+        "--profile",
+        s(&refit),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("calibrated in the same rounds"),
+        "{}",
+        stderr(&o)
+    );
+    let text = std::fs::read_to_string(&refit).expect("the refitted profile");
+    assert!(text.contains("per_lookup_ms"), "{text}");
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    let r = &rows[0];
+    for k in [
+        "predicted_held_out_ms",
+        "view_prediction_error",
+        "repeat_cv",
+    ] {
+        assert!(r[k].as_f64().is_some_and(f64::is_finite), "{k}: {r}");
+    }
     // A missing or foreign profile names the file.
     for bad in [dir.path().join("missing.json"), store.join("manifest.json")] {
         let o = flexblock(&[

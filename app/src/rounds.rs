@@ -58,15 +58,20 @@ pub fn schedule(jobs: &[&[usize]], reverse: bool) -> Vec<(usize, usize)> {
 
 impl Bench {
     /// Renders every job's views in `rounds` interleaved rounds after one
-    /// untimed round (pools warm, every brick loaded; the device memory is
-    /// shared out among the jobs' renderers). Per job, per view in the
+    /// untimed round (pools warm, every brick loaded; the device and host
+    /// memory are shared out among the jobs' renderers). Per job, per view in the
     /// job's order: [`Timed`].
     pub fn render_rounds(&self, jobs: &[Job<'_>], rounds: usize) -> Result<Vec<Vec<Timed>>> {
         let total = self
             .device_memory
             .unwrap_or(self.device.info().device_local_heap / 2);
+        // Device and host memory shared out among the jobs' renderers (the
+        // host's staging and read-ahead, too: ten jobs of the default
+        // 256 MiB each took 3.2 GB of RSS on a 20 MB store).
+        let share = jobs.len().max(1) as u64;
         let options = BrickOptions {
-            device_memory: Some(total / jobs.len().max(1) as u64),
+            device_memory: Some(total / share),
+            host_memory: (BrickOptions::default().host_memory / share).max(1),
             readers: 2,
             ..BrickOptions::default()
         };

@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{demo_store, flexblock, rmse, s, stderr, view_args};
+use common::{demo_store, flexblock, prep_u8, rmse, s, stderr, view_args};
 use std::path::Path;
 
 fn render(store: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
@@ -235,7 +235,7 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
     // not there yet is written, and the partition is predicted by it on the
     // very views it was measured on.
     let refit = dir.path().join("refit.json");
-    let o = flexblock(&[
+    let grid = [
         "partition",
         "--store",
         s(&store),
@@ -243,10 +243,10 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
         "2",
         "--method",
         "grid",
-        "--measure",
-        "--calibrate",
-        "--calibrate-nodes",
-        "8",
+    ];
+    let mut args = grid.to_vec();
+    args.extend(["--measure", "--calibrate", "--calibrate-nodes", "8"]);
+    args.extend([
         "--views",
         "4",
         "--size",
@@ -255,6 +255,7 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
         s(&refit),
         "--json",
     ]);
+    let o = flexblock(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("calibrated in the same rounds"),
@@ -274,17 +275,9 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
     }
     // A missing or foreign profile names the file.
     for bad in [dir.path().join("missing.json"), store.join("manifest.json")] {
-        let o = flexblock(&[
-            "partition",
-            "--store",
-            s(&store),
-            "--nodes",
-            "2",
-            "--method",
-            "grid",
-            "--profile",
-            s(&bad),
-        ]);
+        let mut args = grid.to_vec();
+        args.extend(["--profile", s(&bad)]);
+        let o = flexblock(&args);
         assert!(!o.status.success());
         let name = bad.file_name().and_then(|n| n.to_str()).expect("name");
         assert!(stderr(&o).contains(name), "{}", stderr(&o));
@@ -339,20 +332,7 @@ fn auto_picks_the_partition_predicted_fastest() {
     let raw = dir.path().join("corner.raw");
     std::fs::write(&raw, &v).expect("raw");
     let store = dir.path().join("corner.store");
-    let o = flexblock(&[
-        "prep",
-        s(&raw),
-        "--dims",
-        "64x64x64",
-        "--voxel",
-        "u8",
-        "--nonzero",
-        "--brick",
-        "16",
-        "--out",
-        s(&store),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    prep_u8(&raw, "64x64x64", &store);
     // No profile yet: auto says how to make one.
     let o = flexblock(&[
         "partition",

@@ -45,6 +45,26 @@ pub fn demo_store_as(store: &std::path::Path, extra: &[&str]) -> std::path::Path
     store.to_path_buf()
 }
 
+/// `prep`s a raw u8 volume of `dims` (`WxHxD`) into `store` (bricks of
+/// 16, nonzero voxels kept).
+#[allow(dead_code)]
+pub fn prep_u8(raw: &std::path::Path, dims: &str, store: &std::path::Path) {
+    let o = flexblock(&[
+        "prep",
+        s(raw),
+        "--dims",
+        dims,
+        "--voxel",
+        "u8",
+        "--nonzero",
+        "--brick",
+        "16",
+        "--out",
+        s(store),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
 /// RMSE between two EXR files of the same size.
 #[allow(dead_code)]
 pub fn rmse(a: &std::path::Path, b: &std::path::Path) -> f64 {

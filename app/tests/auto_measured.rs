@@ -23,7 +23,7 @@
 
 mod common;
 
-use common::{flexblock, prep_u8, s, stderr};
+use common::{flexblock, flexblock_one_thread, prep_u8, s, stderr};
 use std::path::{Path, PathBuf};
 
 const N: usize = 128;
@@ -78,16 +78,7 @@ fn measured_rows(store: &Path, dir: &Path) -> Vec<serde_json::Value> {
         s(&out),
     ];
     args.extend(common);
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args(&args)
-        // One device thread: the node images are timed one at a time.
-        .env("LP_NUM_THREADS", "1")
-        .env(
-            "FLEXBLOCK_VALIDATION",
-            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
-        )
-        .output()
-        .expect("run flexblock");
+    let o = flexblock_one_thread(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("calibrated in the same rounds"),

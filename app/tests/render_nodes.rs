@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{demo_store, flexblock, prep_u8, rmse, s, stderr, view_args};
+use common::{demo_store, flexblock, flexblock_one_thread, prep_u8, rmse, s, stderr, view_args};
 use std::path::Path;
 
 fn render(store: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
@@ -175,32 +175,26 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
     assert_eq!(walls["cells"], 4, "one cell per node: {walls}");
     // Measured: the computed parallel time (from node times on one device)
     // and, with each node on its own thread and device, the measured one.
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flexblock"))
-        .args([
-            "partition",
-            "--store",
-            s(&store),
-            "--nodes",
-            "2",
-            "--method",
-            "grid",
-            "--measure",
-            "--drift-reference",
-            "--views",
-            "4",
-            "--size",
-            "32x32",
-            "--profile",
-            s(&profile),
-            "--json",
-        ])
-        .env("LP_NUM_THREADS", "1")
-        .env(
-            "FLEXBLOCK_VALIDATION",
-            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
-        )
-        .output()
-        .expect("run flexblock");
+    let grid = [
+        "partition",
+        "--store",
+        s(&store),
+        "--nodes",
+        "2",
+        "--method",
+        "grid",
+    ];
+    let mut args = grid.to_vec();
+    args.extend([
+        "--measure",
+        "--drift-reference",
+        "--views",
+        "4",
+        "--size",
+        "32x32",
+    ]);
+    args.extend(["--profile", s(&profile), "--json"]);
+    let o = flexblock_one_thread(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     let rows: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
     let r = &rows[0];

@@ -15,6 +15,21 @@ pub fn flexblock(args: &[&str]) -> Output {
         .expect("run flexblock")
 }
 
+/// [`flexblock`] with one lavapipe thread per device (`LP_NUM_THREADS=1`):
+/// for measurements, whose node images are timed one at a time.
+#[allow(dead_code)]
+pub fn flexblock_one_thread(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flexblock"))
+        .args(args)
+        .env("LP_NUM_THREADS", "1")
+        .env(
+            "FLEXBLOCK_VALIDATION",
+            std::env::var("FLEXBLOCK_VALIDATION").unwrap_or("1".into()),
+        )
+        .output()
+        .expect("run flexblock")
+}
+
 /// The run's stderr as text.
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

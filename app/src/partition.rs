@@ -574,8 +574,9 @@ pub fn run(args: &PartitionArgs) -> Result<()> {
                     "wave-1 constants"
                 }),
             );
-            let view_pred = match (&profile, &scorer) {
-                (Some(p), Some(sc)) => sc.predict_each(p, t)?,
+            // Measured, each view is predicted beside its measurement.
+            let view_pred = match (&profile, &scorer, &bench) {
+                (Some(p), Some(sc), None) => sc.predict_each(p, t)?,
                 _ => None,
             };
             if let Some(v) = &view_pred {

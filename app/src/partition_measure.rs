@@ -63,15 +63,12 @@ pub fn measure_rows(
     };
     for (&(row, t), m) in jobs.at.iter().zip(measured) {
         let t = &jobs.trees[t].1;
-        let view_pred = match (profile.as_ref(), scorer) {
-            (Some(p), Some(sc)) => sc.predict_each(p, t)?,
-            _ => None,
-        };
         let Some(r) = rows[row].as_object_mut() else {
             continue;
         };
         // The prediction of each measured (held-out) view, from the same
-        // node images the dump records.
+        // node images the dump records. Under --measure the scorer's
+        // cameras are these views, so this is also `predicted_view_ms`.
         let mut held_out_pred = Vec::new();
         if let Some(sc) = scorer {
             for (v, stats) in &m.frames {
@@ -86,14 +83,10 @@ pub fn measure_rows(
         );
         r.insert("measured_serial_ms".into(), serde_json::json!(m.serial_ms));
         r.insert("repeat_cv".into(), serde_json::json!(m.cv));
-        if let Some(v) = &view_pred {
-            // Over the scorer's views (all of the orbit for auto).
-            let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
-            r.insert("predicted_view_ms".into(), serde_json::json!(mean));
-        }
         if held_out_pred.len() == m.per_view.len() && !held_out_pred.is_empty() {
             let v = &held_out_pred;
             let mean = v.iter().sum::<f64>() / v.len() as f64;
+            r.insert("predicted_view_ms".into(), serde_json::json!(mean));
             r.insert("predicted_held_out_ms".into(), serde_json::json!(mean));
             // Per held-out view, then the median over views.
             let mut errs: Vec<f64> = v
@@ -109,10 +102,7 @@ pub fn measure_rows(
             if let (Some(rt), Some(rm), Some(p), Some(sc)) =
                 (&reference, &m.reference_per_view, profile.as_ref(), scorer)
             {
-                let rp = crate::calibrate::held_out_views(bench)
-                    .into_iter()
-                    .map(|w| Ok(frame_ms(p, &sc.images(rt, &bench.camera(w))?).unwrap_or(0.0)))
-                    .collect::<Result<Vec<f64>>>()?;
+                let rp = sc.predict_each(p, rt)?.unwrap_or_default();
                 r.extend(drift_corrected(v, &m.per_view, &rp, rm));
             }
         }

@@ -229,15 +229,6 @@ fn calibration_writes_a_profile_that_partitioning_reads() {
     // not there yet is written, and the partition is predicted by it on the
     // very views it was measured on.
     let refit = dir.path().join("refit.json");
-    let grid = [
-        "partition",
-        "--store",
-        s(&store),
-        "--nodes",
-        "2",
-        "--method",
-        "grid",
-    ];
     let mut args = grid.to_vec();
     args.extend(["--measure", "--calibrate", "--calibrate-nodes", "8"]);
     args.extend([
